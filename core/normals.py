@@ -1,0 +1,95 @@
+"""Normals: face normals, vertex normals (slide 50) and the normal matrix (slide 48).
+
+Vertex normals are estimated in object space and carried to world space by
+the normal matrix (M^T)^-1 of the object's transform, as slide 48 derives
+from the transformed plane equation.  Under non-uniform scale this is what
+keeps a normal perpendicular to its surface; transforming the normal with M
+itself would tilt it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+WEIGHTINGS = ("uniform", "area", "inverse_area", "angle")
+
+
+def normal_matrix(world_from_object):
+    """The 3x3 normal matrix (M^T)^-1 of an affine (4, 4) transform (slide 48).
+
+    A mirror (negative determinant) needs no extra sign: (M^T)^-1 maps an
+    outward normal of the mirrored surface to the outward side again.
+    """
+    m = np.asarray(world_from_object, dtype=np.float64)[:3, :3]
+    return np.linalg.inv(m).T
+
+
+def normalize(v, eps=1e-30):
+    """Rows of ``v`` scaled to unit length; zero rows stay zero.
+
+    v : (..., 3) float.  Returns the same shape and dtype.
+    """
+    n = np.sqrt(np.einsum("...i,...i->...", v, v))
+    return v / np.maximum(n, eps)[..., None]
+
+
+def transform_normals(world_from_object, normals):
+    """Object-space normals (..., 3) to unit world-space normals."""
+    nm = normal_matrix(world_from_object)
+    return normalize(normals @ nm.T)
+
+
+def face_normals(vertices, triangles):
+    """Unit face normals and twice the areas.
+
+    vertices : (V, 3) float64; triangles : (F, 3) int64.
+    Returns (normals (F, 3), double_area (F,)); a zero-area triangle gets a
+    zero normal and area 0 (the rasterizer skips it).
+    """
+    a, b, c = (vertices[triangles[:, i]] for i in range(3))
+    cross = np.cross(b - a, c - a)
+    double_area = np.linalg.norm(cross, axis=1)
+    return normalize(cross), double_area
+
+
+def corner_angles(vertices, triangles):
+    """Opening angle at each corner of each triangle, (F, 3) float64 radians."""
+    p = [vertices[triangles[:, i]] for i in range(3)]
+    out = np.empty(triangles.shape, dtype=np.float64)
+    for i in range(3):  # three corners, not a loop over triangles
+        e1 = normalize(p[(i + 1) % 3] - p[i])
+        e2 = normalize(p[(i + 2) % 3] - p[i])
+        out[:, i] = np.arccos(np.clip(np.einsum("ij,ij->i", e1, e2), -1.0, 1.0))
+    return out
+
+
+def vertex_normals(vertices, triangles, weighting="area"):
+    """Vertex normals averaged from the incident faces (slide 50).
+
+    n_v = normalize( sum_f w_f n_f ) over the faces f around vertex v, with
+    w_f = 1 ("uniform"), the face area ("area"; the slide's sum of cross
+    products), 1 / area ("inverse_area"), or the opening angle of f at v
+    ("angle").  Zero-area faces contribute nothing with every weighting.
+
+    vertices : (V, 3) float64; triangles : (F, 3) int64.
+    Returns (V, 3) float64; a vertex without faces gets a zero normal.
+    """
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"normal_weighting: must be one of {', '.join(WEIGHTINGS)}; got {weighting!r}")
+    n_f, dbl = face_normals(vertices, triangles)
+    valid = dbl > 0
+    if weighting == "uniform":
+        w = np.repeat(valid.astype(np.float64)[:, None], 3, axis=1)
+    elif weighting == "area":
+        w = np.repeat((0.5 * dbl)[:, None], 3, axis=1)
+    elif weighting == "inverse_area":
+        inv = np.where(valid, 1.0 / np.where(valid, 0.5 * dbl, 1.0), 0.0)
+        w = np.repeat(inv[:, None], 3, axis=1)
+    else:
+        w = np.where(valid[:, None], corner_angles(vertices, triangles), 0.0)
+    acc = np.zeros((len(vertices), 3), dtype=np.float64)
+    idx = triangles.reshape(-1)
+    contrib = (w[:, :, None] * n_f[:, None, :]).reshape(-1, 3)
+    for k in range(3):  # per coordinate: bincount is the fast scatter-add
+        acc[:, k] = np.bincount(idx, weights=contrib[:, k], minlength=len(vertices))
+    return normalize(acc)

@@ -1,0 +1,237 @@
+"""``core.render``: one image of a scene with one lighting model, shading mode
+and shadow technique.
+
+The passes, in the order data flows (STYLE.md):
+scene -> :class:`~core.geometry.SceneGeometry` (world space, normals)
+-> camera pass (:func:`~core.visibility.camera_pass`: what each sample sees)
+-> shadows (S(p, l) per light and sample) -> shading (colour per sample)
+-> depth cueing -> box filter -> :class:`Result`.
+:class:`Renderer` keeps the shared passes so that :func:`core.compare` pays
+for visibility and shadows once for a whole grid.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import lighting as lighting_models
+from . import shading as shading_modes
+from . import shadows as shadow_techniques
+from .geometry import SceneGeometry
+from .normals import WEIGHTINGS, normalize
+from .scene import Scene, SceneError
+from .visibility import camera_pass, screen_barycentrics
+
+INTERPOLATIONS = ("perspective", "screen")
+
+
+class Cancelled(Exception):
+    """Raised by a progress callback to stop a render; render() re-raises it."""
+
+
+class Result:
+    """The output of :func:`render`.
+
+    Attributes
+    ----------
+    color : (H, W, 3) float32, linear RGB (premultiplied by coverage; black background)
+    alpha : (H, W) float32, coverage in [0, 1]
+    depth : (H, W) float32, distance from the camera, +inf on background
+    triangle : (H, W) int32, global triangle index (meshes in scene order), -1 on background
+    normal : (H, W, 3) float32, world-space shading normal (facing the viewer), 0 on background
+    shadow : (L, H, W) float32, S(p, l) per light, 1 on background
+    light_names : list of str
+    settings : dict, the variant that produced the image
+    """
+
+    def __init__(self, color, alpha, depth, triangle, normal, shadow, light_names, settings):
+        self.color, self.alpha, self.depth = color, alpha, depth
+        self.triangle, self.normal, self.shadow = triangle, normal, shadow
+        self.light_names, self.settings = light_names, settings
+
+    @property
+    def width(self):
+        return self.color.shape[1]
+
+    @property
+    def height(self):
+        return self.color.shape[0]
+
+    def __repr__(self):
+        return f"Result({self.width}x{self.height}, {self.settings})"
+
+
+def _check_choice(field, value, allowed):
+    if value not in allowed:
+        raise ValueError(f"{field}: must be one of {', '.join(allowed)}; got {value!r}")
+
+
+class _Progress:
+    """Maps stage fractions onto the caller's callback (which may raise Cancelled)."""
+
+    def __init__(self, callback, start=0.0, stop=1.0):
+        self.callback, self.start, self.stop = callback, start, stop
+
+    def __call__(self, fraction, message):
+        if self.callback is not None:
+            self.callback(self.start + (self.stop - self.start) * min(max(fraction, 0.0), 1.0), message)
+
+    def sub(self, a, b):
+        span = self.stop - self.start
+        return _Progress(self.callback, self.start + span * a, self.start + span * b)
+
+
+class Renderer:
+    """Shared passes of one scene at one resolution, cached for reuse.
+
+    Parameters
+    ----------
+    scene : core.Scene
+    supersampling : int, 1..4 samples per pixel axis
+    shadow_options : dict or None, parameters of the shadow techniques
+    progress : callable(fraction, message) or None; may raise :class:`Cancelled`
+    """
+
+    def __init__(self, scene, supersampling=1, shadow_options=None, progress=None):
+        if not isinstance(scene, Scene):
+            raise SceneError(f"render: expected a core.Scene, got {type(scene).__name__}")
+        if isinstance(supersampling, bool) or supersampling not in (1, 2, 3, 4):
+            raise ValueError(f"supersampling: must be 1, 2, 3 or 4 samples per axis; got {supersampling!r}")
+        self.scene = scene
+        self.s = int(supersampling)
+        self.camera = scene.camera.with_resolution(scene.camera.width * self.s, scene.camera.height * self.s)
+        self.shadow_options = dict(shadow_options or {})
+        self.progress = _Progress(progress)
+        self._geometry = {}
+        self._surface = None
+        self._shadows = {}
+        self._bary = {}
+
+    def geometry(self, weighting):
+        _check_choice("normal_weighting", weighting, WEIGHTINGS)
+        if weighting not in self._geometry:
+            self._geometry[weighting] = SceneGeometry(self.scene, weighting)
+        return self._geometry[weighting]
+
+    @property
+    def base_geometry(self):
+        """Geometry for passes that need no shading normals (any weighting will do)."""
+        return next(iter(self._geometry.values())) if self._geometry else self.geometry("area")
+
+    def surface(self):
+        if self._surface is None:
+            self.progress(0.0, "visibility")
+            self._surface = camera_pass(self.base_geometry, self.camera)
+        return self._surface
+
+    def shadow(self, technique, progress=None):
+        _check_choice("shadows", technique, shadow_techniques.TECHNIQUES)
+        if technique not in self._shadows:
+            self._shadows[technique] = shadow_techniques.compute(
+                technique, self.scene, self.base_geometry, self.surface(), self.shadow_options,
+                progress=progress)
+        return self._shadows[technique]
+
+    def barycentrics(self, interpolation):
+        _check_choice("interpolation", interpolation, INTERPOLATIONS)
+        if interpolation not in self._bary:
+            surf = self.surface()
+            self._bary[interpolation] = (surf.bary if interpolation == "perspective"
+                                         else screen_barycentrics(surf, self.base_geometry))
+        return self._bary[interpolation]
+
+    def render(self, lighting="phong", shading="phong", shadows="none", interpolation="perspective",
+               normal_weighting="area", distribution="beckmann"):
+        _check_choice("lighting", lighting, lighting_models.MODELS)
+        _check_choice("shading", shading, shading_modes.MODES)
+        _check_choice("shadows", shadows, shadow_techniques.TECHNIQUES)
+        _check_choice("interpolation", interpolation, INTERPOLATIONS)
+        _check_choice("normal_weighting", normal_weighting, WEIGHTINGS)
+        prog = self.progress
+        geometry = self.geometry(normal_weighting)
+        surf = self.surface()
+        prog(0.3, "shadows")
+        shadow = self.shadow(shadows, progress=prog.sub(0.3, 0.7))
+        prog(0.7, "shading")
+        bary = self.barycentrics(interpolation)
+        color = shading_modes.shade(shading, lighting, self.scene, geometry, surf, bary, shadow,
+                                    distribution=distribution)
+        if self.scene.depth_cue is not None:
+            color = lighting_models.apply_depth_cue(color, self.scene.depth_cue, surf.distance).astype(np.float32)
+        prog(0.95, "resolve")
+        result = self._resolve(color, shadow, geometry, surf, bary,
+                               dict(lighting=lighting, shading=shading, shadows=shadows,
+                                    interpolation=interpolation, normal_weighting=normal_weighting,
+                                    supersampling=self.s))
+        prog(1.0, "done")
+        return result
+
+    def _resolve(self, color, shadow, geometry, surf, bary, settings):
+        """Samples to pixels: box filter for colour and alpha, one sample per pixel for AOVs."""
+        s = self.s
+        cam = self.scene.camera
+        W, H = cam.width, cam.height
+        n = surf.width * surf.height
+        full = np.zeros((n, 3), dtype=np.float32)
+        full[surf.index] = color
+        cover = np.zeros(n, dtype=np.float32)
+        cover[surf.index] = 1.0
+        img = full.reshape(H, s, W, s, 3).mean(axis=(1, 3))
+        alpha = cover.reshape(H, s, W, s).mean(axis=(1, 3))
+        # AOVs from the sample at sub-position (s // 2, s // 2) of each pixel:
+        # the pixel centre for odd s; a filtered depth or triangle id would be meaningless.
+        ys = np.arange(H) * s + s // 2
+        xs = np.arange(W) * s + s // 2
+        pick = (ys[:, None] * surf.width + xs[None, :]).reshape(-1)
+        slot = np.full(n, -1, dtype=np.int64)
+        slot[surf.index] = np.arange(len(surf.index))
+        k = slot[pick]
+        hit = k >= 0
+        kk = k[hit]
+        depth = np.full(W * H, np.inf, dtype=np.float32)
+        depth[hit] = surf.distance[kk]
+        tri = np.full(W * H, -1, dtype=np.int32)
+        tri[hit] = surf.tri[kk]
+        normal = np.zeros((W * H, 3), dtype=np.float32)
+        if len(kk):
+            b = bary[kk]
+            t = surf.tri[kk]
+            sign = np.where(surf.back[kk], -1.0, 1.0)
+            if settings["shading"] == "flat":
+                nrm = geometry.face_normal[t] * sign[:, None]
+            else:
+                nrm = normalize(np.einsum("kc,kci->ki", b, geometry.corner_normal[t]) * sign[:, None])
+            normal[hit] = nrm
+        sh = np.ones((len(self.scene.lights), W * H), dtype=np.float32)
+        if len(self.scene.lights):
+            sh[:, hit] = shadow[:, kk]
+        return Result(img.astype(np.float32), alpha.astype(np.float32), depth.reshape(H, W),
+                      tri.reshape(H, W), normal.reshape(H, W, 3), sh.reshape(-1, H, W),
+                      [light.name for light in self.scene.lights], settings)
+
+
+def render(scene, lighting="phong", shading="phong", shadows="none", interpolation="perspective",
+           normal_weighting="area", supersampling=1, distribution="beckmann", shadow_options=None,
+           progress=None):
+    """Render ``scene`` with one lighting model, shading mode and shadow technique.
+
+    Parameters
+    ----------
+    scene : core.Scene
+    lighting : "phong", "blinn_phong" or "cook_torrance" (slides 35 to 39)
+    shading : "flat", "gouraud" or "phong" (slides 52 to 55)
+    shadows : "none", "raytraced", "shadow_map", "psm" or "shadow_volume"
+    interpolation : "perspective" (object space, default) or "screen" (slide 54)
+    normal_weighting : "uniform", "area", "inverse_area" or "angle" (slide 50),
+        used for meshes without their own normals
+    supersampling : 1..4 samples per pixel axis, box-filtered
+    distribution : "beckmann" or "gaussian", Cook-Torrance's D
+    shadow_options : dict of shadow technique parameters
+    progress : callable(fraction, message), may raise :class:`Cancelled`
+
+    Returns
+    -------
+    Result
+    """
+    return Renderer(scene, supersampling, shadow_options, progress).render(
+        lighting, shading, shadows, interpolation, normal_weighting, distribution)

@@ -1,0 +1,486 @@
+"""Chiaro's scene model: meshes, materials, lights, camera, depth cueing.
+
+Every value is validated where it enters (the constructors below and
+:func:`core.scenefile.load_scene`).  An invalid value raises
+:class:`SceneError` whose message names the field, the value and what is
+allowed; everything inside the renderer trusts the validated data.
+
+Conventions are Blender's: a right-handed, Z-up world; the camera looks down
+its local -Z with +Y up; pixel (0, 0) is the top-left pixel and pixel centres
+sit at +0.5.  All arrays are stored as float64 (``int64`` for indices) and
+are read-only after construction.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "SceneError",
+    "Mesh",
+    "Material",
+    "PointLight",
+    "SpotLight",
+    "DirectionalLight",
+    "Camera",
+    "DepthCue",
+    "Scene",
+]
+
+
+class SceneError(ValueError):
+    """An invalid scene value; the message names the field and the fix."""
+
+
+# --------------------------------------------------------------------------
+# validation helpers: one place that turns user input into checked arrays
+# --------------------------------------------------------------------------
+
+def _shape_text(shape):
+    return "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+
+
+def _array(field, value, shape, *, dtype=np.float64, finite=True):
+    """Return ``value`` as a read-only array of ``shape`` (None = any length).
+
+    Raises :class:`SceneError` naming ``field`` when the value cannot be
+    converted, has the wrong shape, or (for floats) holds NaN or inf.
+    """
+    try:
+        raw = np.asarray(value)
+    except Exception as exc:  # ragged lists and the like
+        raise SceneError(f"{field}: cannot be read as an array ({exc})") from None
+    if raw.dtype == object:
+        raise SceneError(f"{field}: must be numeric, got a ragged or object array")
+    if np.issubdtype(dtype, np.integer):
+        if raw.size and not (np.issubdtype(raw.dtype, np.integer) or np.issubdtype(raw.dtype, np.bool_)):
+            if np.issubdtype(raw.dtype, np.floating) and np.all(np.isfinite(raw)) and np.all(raw == np.round(raw)):
+                pass
+            else:
+                raise SceneError(f"{field}: must hold integers, got dtype {raw.dtype}")
+    elif raw.size and not (np.issubdtype(raw.dtype, np.number) or np.issubdtype(raw.dtype, np.bool_)):
+        raise SceneError(f"{field}: must be numeric, got dtype {raw.dtype}")
+    if raw.ndim != len(shape) or any(s is not None and s != r for s, r in zip(shape, raw.shape)):
+        if raw.size == 0 and len(shape) >= 1 and shape[0] is None:
+            raw = raw.reshape((0,) + tuple(s for s in shape[1:]))
+        else:
+            raise SceneError(f"{field}: expected shape {_shape_text(shape)}, got {raw.shape}")
+    arr = np.array(raw, dtype=dtype)
+    if finite and np.issubdtype(dtype, np.floating) and arr.size and not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise SceneError(
+            f"{field}: holds NaN or inf at index {tuple(int(i) for i in bad)} "
+            f"(value {arr[tuple(bad)]}); every value must be finite"
+        )
+    arr.setflags(write=False)
+    return arr
+
+
+def _rgb(field, value):
+    arr = _array(field, np.broadcast_to(np.asarray(value, dtype=float), (3,)) if np.ndim(value) == 0 else value, (3,))
+    if np.any(arr < 0):
+        raise SceneError(f"{field}: colour components must be >= 0, got {arr.tolist()}")
+    return arr
+
+
+def _scalar(field, value, *, low=None, high=None, low_open=False):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise SceneError(f"{field}: must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise SceneError(f"{field}: must be finite, got {v}")
+    if low is not None and (v < low or (low_open and v == low)):
+        op = ">" if low_open else ">="
+        raise SceneError(f"{field}: must be {op} {low}, got {v}")
+    if high is not None and v > high:
+        raise SceneError(f"{field}: must be <= {high}, got {v}")
+    return v
+
+
+def _direction(field, value):
+    d = _array(field, value, (3,))
+    n = float(np.linalg.norm(d))
+    if n < 1e-12:
+        raise SceneError(f"{field}: zero-length direction {d.tolist()}; give a non-zero vector")
+    out = d / n
+    out.setflags(write=False)
+    return out
+
+
+def _transform(field, value):
+    m = _array(field, np.eye(4) if value is None else value, (4, 4))
+    if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-9):
+        raise SceneError(f"{field}: the last row must be (0, 0, 0, 1) for an affine transform, got {m[3].tolist()}")
+    if abs(np.linalg.det(m[:3, :3])) < 1e-12:
+        raise SceneError(f"{field}: the 3x3 part is singular (determinant ~0); a mesh needs an invertible transform")
+    return m
+
+
+# --------------------------------------------------------------------------
+# the model
+# --------------------------------------------------------------------------
+
+class Mesh:
+    """A triangle mesh with its object-to-world transform.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+        Object-space positions.
+    triangles : (F, 3) int
+        Vertex indices of each triangle, counter-clockwise seen from the
+        front (the side the face normal points to).
+    transform : (4, 4) float, optional
+        ``world_from_object``, an invertible affine matrix; identity if None.
+    normals : None, (V, 3) or (F, 3, 3) float, optional
+        Object-space shading normals per vertex or per triangle corner.  If
+        None, the renderer computes vertex normals from the faces with the
+        ``normal_weighting`` that :func:`core.render` is given.
+    material_ids : (F,) int or int, optional
+        Index into ``Scene.materials`` per triangle (default 0).
+    name : str
+    """
+
+    def __init__(self, vertices, triangles, transform=None, normals=None, material_ids=0, name="mesh"):
+        self.name = str(name)
+        f = f"Mesh {self.name!r}"
+        self.vertices = _array(f"{f}.vertices", vertices, (None, 3))
+        self.triangles = _array(f"{f}.triangles", triangles, (None, 3), dtype=np.int64)
+        nv = len(self.vertices)
+        if self.triangles.size:
+            lo, hi = int(self.triangles.min()), int(self.triangles.max())
+            if lo < 0 or hi >= nv:
+                bad = lo if lo < 0 else hi
+                raise SceneError(
+                    f"{f}.triangles: vertex index {bad} is out of range; the mesh has {nv} vertices "
+                    f"(valid indices 0..{nv - 1})"
+                )
+        self.transform = _transform(f"{f}.transform", transform)
+        nf = len(self.triangles)
+        if normals is None:
+            self.normals = None
+        else:
+            raw = np.asarray(normals)
+            if raw.ndim == 2:
+                self.normals = _array(f"{f}.normals", raw, (nv, 3))
+            elif raw.ndim == 3:
+                self.normals = _array(f"{f}.normals", raw, (nf, 3, 3))
+            else:
+                raise SceneError(
+                    f"{f}.normals: expected shape ({nv}, 3) per vertex or ({nf}, 3, 3) per corner, got {raw.shape}"
+                )
+        if np.ndim(material_ids) == 0:
+            mids = np.full(nf, int(_scalar(f"{f}.material_ids", material_ids)), dtype=np.int64)
+        else:
+            mids = material_ids
+        self.material_ids = _array(f"{f}.material_ids", mids, (nf,), dtype=np.int64)
+        if nf and self.material_ids.min() < 0:
+            raise SceneError(f"{f}.material_ids: negative material id {int(self.material_ids.min())}; ids are >= 0")
+
+    @property
+    def normals_kind(self):
+        """``None``, ``"vertex"`` or ``"corner"``."""
+        if self.normals is None:
+            return None
+        return "vertex" if self.normals.ndim == 2 else "corner"
+
+    def __repr__(self):
+        return f"Mesh({self.name!r}, {len(self.vertices)} vertices, {len(self.triangles)} triangles)"
+
+
+class Material:
+    """Material parameters of the lecture's local lighting models.
+
+    ``ambient``, ``diffuse``, ``specular`` are the RGB reflectances
+    alpha_a, alpha_d, alpha_sp (slides 29 to 39); ``shininess`` is the Phong /
+    Blinn-Phong exponent s; ``roughness`` is Beckmann's m; ``f0`` is the RGB
+    reflectance at normal incidence of Schlick's Fresnel approximation.
+    """
+
+    def __init__(self, name="material", ambient=(0.1, 0.1, 0.1), diffuse=(0.8, 0.8, 0.8),
+                 specular=(0.5, 0.5, 0.5), shininess=32.0, roughness=0.3, f0=(0.04, 0.04, 0.04)):
+        self.name = str(name)
+        f = f"Material {self.name!r}"
+        self.ambient = _rgb(f"{f}.ambient", ambient)
+        self.diffuse = _rgb(f"{f}.diffuse", diffuse)
+        self.specular = _rgb(f"{f}.specular", specular)
+        self.shininess = _scalar(f"{f}.shininess", shininess, low=0.0)
+        self.roughness = _scalar(f"{f}.roughness", roughness, low=0.0, low_open=True)
+        self.f0 = _rgb(f"{f}.f0", f0)
+        if np.any(self.f0 > 1):
+            raise SceneError(f"{f}.f0: Fresnel reflectance must be in [0, 1], got {self.f0.tolist()}")
+
+    def __repr__(self):
+        return f"Material({self.name!r})"
+
+
+def _attenuation(field, value):
+    att = _array(field, value, (3,))
+    if np.any(att < 0) or not np.any(att > 0):
+        raise SceneError(
+            f"{field}: (constant, linear, quadratic) must be >= 0 and not all zero, got {att.tolist()}"
+        )
+    return att
+
+
+class _Light:
+    kind = "light"
+
+    def _common(self, color, intensity, name):
+        self.name = str(name)
+        self.color = _rgb(f"{type(self).__name__} {self.name!r}.color", color)
+        self.intensity = _scalar(f"{type(self).__name__} {self.name!r}.intensity", intensity, low=0.0)
+
+    @property
+    def radiance(self):
+        """C_l: the light's colour times its intensity, (3,) float64."""
+        return self.color * self.intensity
+
+
+class PointLight(_Light):
+    """An isotropic point light at ``position``.
+
+    ``attenuation`` = (constant, linear, quadratic) gives
+    att(d) = 1 / (constant + linear d + quadratic d^2).  The lecture's slide 40
+    has no constant term; Chiaro adds one (the OpenGL form) so that a light
+    can also be left unattenuated with (1, 0, 0).  The default (0, 0, 1) is
+    the physical inverse-square law.
+    """
+
+    kind = "point"
+
+    def __init__(self, position, color=(1, 1, 1), intensity=1.0, attenuation=(0.0, 0.0, 1.0), name="point"):
+        self._common(color, intensity, name)
+        self.position = _array(f"PointLight {self.name!r}.position", position, (3,))
+        self.attenuation = _attenuation(f"PointLight {self.name!r}.attenuation", attenuation)
+
+
+class SpotLight(_Light):
+    """A spotlight: a point light with the lecture's factor (slide 41)
+    spot(p) = (d^T (p - l) / |p - l|)^f inside a cone of half-angle
+    ``cutoff_deg`` around ``direction`` d, and 0 outside it."""
+
+    kind = "spot"
+
+    def __init__(self, position, direction, color=(1, 1, 1), intensity=1.0, exponent=1.0, cutoff_deg=45.0,
+                 attenuation=(0.0, 0.0, 1.0), name="spot"):
+        self._common(color, intensity, name)
+        f = f"SpotLight {self.name!r}"
+        self.position = _array(f"{f}.position", position, (3,))
+        self.direction = _direction(f"{f}.direction", direction)
+        self.exponent = _scalar(f"{f}.exponent", exponent, low=0.0)
+        self.cutoff_deg = _scalar(f"{f}.cutoff_deg", cutoff_deg, low=0.0, low_open=True, high=90.0)
+        self.attenuation = _attenuation(f"{f}.attenuation", attenuation)
+
+
+class DirectionalLight(_Light):
+    """A light at infinity shining along ``direction`` (Blender's sun); no
+    attenuation and no spot factor."""
+
+    kind = "directional"
+
+    def __init__(self, direction, color=(1, 1, 1), intensity=1.0, name="sun"):
+        self._common(color, intensity, name)
+        self.direction = _direction(f"DirectionalLight {self.name!r}.direction", direction)
+
+
+class Camera:
+    """A pinhole (perspective) or orthographic camera.
+
+    Parameters
+    ----------
+    world_from_camera : (4, 4) float
+        The camera's placement; it looks down its local -Z with +Y up.  The
+        rotation part must be orthonormal (no scale).
+    projection : "perspective" or "orthographic"
+    fov_deg : float
+        Vertical field of view (perspective), in (0, 180).
+    ortho_height : float
+        Height of the view volume in world units (orthographic).
+    width, height : int
+        Resolution in pixels.
+    near, far : float
+        Clip distances along the view direction, 0 < near < far (orthographic
+        allows near >= 0 ... any near < far).
+    """
+
+    def __init__(self, world_from_camera=None, projection="perspective", fov_deg=50.0, ortho_height=2.0,
+                 width=640, height=480, near=0.1, far=1000.0):
+        if projection not in ("perspective", "orthographic"):
+            raise SceneError(f"Camera.projection: must be 'perspective' or 'orthographic', got {projection!r}")
+        self.projection = projection
+        m = _transform("Camera.world_from_camera", world_from_camera)
+        r = m[:3, :3]
+        if not np.allclose(r.T @ r, np.eye(3), atol=1e-5):
+            # Remove scale and shear (Blender cameras may carry object scale): keep the
+            # orientation, as Blender itself does when it renders through a scaled camera.
+            u, _, vt = np.linalg.svd(r)
+            rot = u @ vt
+            if np.linalg.det(rot) < 0:
+                raise SceneError("Camera.world_from_camera: the rotation is mirrored (negative determinant)")
+            m = m.copy()
+            m[:3, :3] = rot
+            m.setflags(write=False)
+        self.world_from_camera = m
+        self.fov_deg = _scalar("Camera.fov_deg", fov_deg, low=0.0, low_open=True)
+        if self.fov_deg >= 180.0:
+            raise SceneError(f"Camera.fov_deg: must be in (0, 180), got {self.fov_deg}")
+        self.ortho_height = _scalar("Camera.ortho_height", ortho_height, low=0.0, low_open=True)
+        for fname, v in (("width", width), ("height", height)):
+            if isinstance(v, bool) or not float(v).is_integer() or int(v) <= 0:
+                raise SceneError(f"Camera.{fname}: resolution must be a positive integer, got {v!r}")
+        self.width, self.height = int(width), int(height)
+        if self.width * self.height > 64_000_000:
+            raise SceneError(f"Camera: {self.width}x{self.height} is over the 64-megapixel limit")
+        self.near = _scalar("Camera.near", near, low=0.0, low_open=(projection == "perspective"))
+        self.far = _scalar("Camera.far", far)
+        if self.near >= self.far:
+            raise SceneError(f"Camera.near/far: near ({self.near}) must be smaller than far ({self.far})")
+
+    @classmethod
+    def look_at(cls, eye, target, up=(0.0, 0.0, 1.0), **kwargs):
+        """A camera at ``eye`` looking at ``target`` with ``up`` as the image's up."""
+        eye = _array("Camera.look_at eye", eye, (3,))
+        target = _array("Camera.look_at target", target, (3,))
+        forward = target - eye
+        if np.linalg.norm(forward) < 1e-12:
+            raise SceneError("Camera.look_at: eye and target are the same point; give distinct points")
+        forward = forward / np.linalg.norm(forward)
+        up = _direction("Camera.look_at up", up)
+        right = np.cross(forward, up)
+        if np.linalg.norm(right) < 1e-9:
+            raise SceneError("Camera.look_at: up is parallel to the view direction; choose another up vector")
+        right /= np.linalg.norm(right)
+        true_up = np.cross(right, forward)
+        m = np.eye(4)
+        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, true_up, -forward, eye
+        return cls(world_from_camera=m, **kwargs)
+
+    # -- derived transforms -------------------------------------------------
+    @property
+    def eye(self):
+        """Camera position in world space, (3,)."""
+        return self.world_from_camera[:3, 3].copy()
+
+    @property
+    def forward(self):
+        """Unit view direction in world space (the camera's -Z), (3,)."""
+        return -self.world_from_camera[:3, 2].copy()
+
+    @property
+    def camera_from_world(self):
+        return np.linalg.inv(self.world_from_camera)
+
+    @property
+    def aspect(self):
+        return self.width / self.height
+
+    @property
+    def clip_from_camera(self):
+        """OpenGL-style projection matrix (camera space -> clip space)."""
+        n, f = self.near, self.far
+        p = np.zeros((4, 4))
+        if self.projection == "perspective":
+            t = 1.0 / math.tan(math.radians(self.fov_deg) / 2.0)
+            p[0, 0] = t / self.aspect
+            p[1, 1] = t
+            p[2, 2] = -(f + n) / (f - n)
+            p[2, 3] = -2.0 * f * n / (f - n)
+            p[3, 2] = -1.0
+        else:
+            h = self.ortho_height / 2.0
+            p[0, 0] = 1.0 / (h * self.aspect)
+            p[1, 1] = 1.0 / h
+            p[2, 2] = -2.0 / (f - n)
+            p[2, 3] = -(f + n) / (f - n)
+            p[3, 3] = 1.0
+        return p
+
+    @property
+    def clip_from_world(self):
+        return self.clip_from_camera @ self.camera_from_world
+
+    def with_resolution(self, width, height):
+        """The same camera with another resolution (for supersampling, previews)."""
+        return Camera(self.world_from_camera, self.projection, self.fov_deg, self.ortho_height,
+                      width, height, self.near, self.far)
+
+    def __repr__(self):
+        return f"Camera({self.projection}, {self.width}x{self.height})"
+
+
+class DepthCue:
+    """Depth cueing (slide 44): C_final = b C_orig + (1 - b) C_DC.
+
+    The slide only bounds b to [B_min, B_max]; Chiaro chooses OpenGL's linear
+    fog: b = B_max at camera distance <= ``near``, B_min at >= ``far``, and
+    linear in distance between them.
+    """
+
+    def __init__(self, color=(0.5, 0.6, 0.7), near=1.0, far=100.0, b_min=0.0, b_max=1.0):
+        self.color = _rgb("DepthCue.color", color)
+        self.near = _scalar("DepthCue.near", near, low=0.0)
+        self.far = _scalar("DepthCue.far", far)
+        if self.near >= self.far:
+            raise SceneError(f"DepthCue.near/far: near ({self.near}) must be smaller than far ({self.far})")
+        self.b_min = _scalar("DepthCue.b_min", b_min, low=0.0, high=1.0)
+        self.b_max = _scalar("DepthCue.b_max", b_max, low=0.0, high=1.0)
+        if self.b_min > self.b_max:
+            raise SceneError(f"DepthCue.b_min/b_max: b_min ({self.b_min}) must be <= b_max ({self.b_max})")
+
+
+class Scene:
+    """Everything a render needs.
+
+    Parameters
+    ----------
+    meshes : list of Mesh
+    materials : list of Material
+        ``Mesh.material_ids`` index into this list.
+    lights : list of PointLight, SpotLight, DirectionalLight
+    camera : Camera
+    ambient : (3,) float
+        C_A, the global ambient intensity (slide 29).
+    depth_cue : DepthCue or None
+    """
+
+    def __init__(self, meshes, materials, lights, camera, ambient=(0.0, 0.0, 0.0), depth_cue=None):
+        self.meshes = list(meshes)
+        self.materials = list(materials)
+        self.lights = list(lights)
+        for i, m in enumerate(self.meshes):
+            if not isinstance(m, Mesh):
+                raise SceneError(f"Scene.meshes[{i}]: expected core.Mesh, got {type(m).__name__}")
+        for i, m in enumerate(self.materials):
+            if not isinstance(m, Material):
+                raise SceneError(f"Scene.materials[{i}]: expected core.Material, got {type(m).__name__}")
+        for i, light in enumerate(self.lights):
+            if not isinstance(light, (PointLight, SpotLight, DirectionalLight)):
+                raise SceneError(
+                    f"Scene.lights[{i}]: expected PointLight, SpotLight or DirectionalLight, got {type(light).__name__}"
+                )
+        if not isinstance(camera, Camera):
+            raise SceneError(f"Scene.camera: expected core.Camera, got {type(camera).__name__}")
+        self.camera = camera
+        self.ambient = _rgb("Scene.ambient", ambient)
+        if depth_cue is not None and not isinstance(depth_cue, DepthCue):
+            raise SceneError(f"Scene.depth_cue: expected core.DepthCue or None, got {type(depth_cue).__name__}")
+        self.depth_cue = depth_cue
+        for m in self.meshes:
+            if len(m.triangles) and int(m.material_ids.max()) >= len(self.materials):
+                bad = int(m.material_ids.max())
+                raise SceneError(
+                    f"Mesh {m.name!r}.material_ids: material id {bad} has no material; the scene has "
+                    f"{len(self.materials)} materials (add materials or use ids 0..{len(self.materials) - 1})"
+                )
+
+    @property
+    def triangle_count(self):
+        return int(sum(len(m.triangles) for m in self.meshes))
+
+    def __repr__(self):
+        return (f"Scene({len(self.meshes)} meshes, {self.triangle_count} triangles, "
+                f"{len(self.lights)} lights, {self.camera!r})")

@@ -1,0 +1,137 @@
+"""The Chiaro scene file: one ``.npz`` archive, loadable without pickle.
+
+Layout (format ``chiaro-scene``, version 1):
+
+- ``header``: a uint8 array holding UTF-8 JSON with the keys ``format``,
+  ``version``, ``meshes`` (list of ``{"name", "normals": null | "vertex" |
+  "corner"}``), ``materials`` (list of the :class:`core.Material` fields),
+  ``lights`` (list of ``{"type": "point" | "spot" | "directional", ...}``
+  with the constructor's fields), ``camera`` (the :class:`core.Camera`
+  fields except the matrix), ``ambient`` and ``depth_cue`` (null or the
+  :class:`core.DepthCue` fields).
+- per mesh *i*: ``mesh<i>.vertices`` (V, 3) float64, ``mesh<i>.triangles``
+  (F, 3) int64, ``mesh<i>.transform`` (4, 4) float64, ``mesh<i>.material_ids``
+  (F,) int64 and, if present, ``mesh<i>.normals`` (V, 3) or (F, 3, 3).
+- ``camera.world_from_camera`` (4, 4) float64.
+
+Everything read goes through the model's constructors, so a damaged or
+hand-edited file gets the same validation messages as code.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+
+import numpy as np
+
+from .scene import Camera, DepthCue, DirectionalLight, Material, Mesh, PointLight, Scene, SceneError, SpotLight
+
+FORMAT = "chiaro-scene"
+VERSION = 1
+
+
+class SceneFileError(SceneError):
+    """A scene file that is missing, unreadable or not a Chiaro scene."""
+
+
+def _vec(a):
+    return [float(x) for x in np.asarray(a).reshape(-1)]
+
+
+def save_scene(scene, path):
+    """Write ``scene`` to ``path`` (``.npz`` is appended if missing). Returns the path."""
+    path = os.fspath(path)
+    if not path.endswith(".npz"):
+        path += ".npz"
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise SceneFileError(f"save_scene: the folder {folder!r} does not exist; create it first")
+    arrays = {}
+    meshes = []
+    for i, m in enumerate(scene.meshes):
+        arrays[f"mesh{i}.vertices"] = m.vertices
+        arrays[f"mesh{i}.triangles"] = m.triangles
+        arrays[f"mesh{i}.transform"] = m.transform
+        arrays[f"mesh{i}.material_ids"] = m.material_ids
+        if m.normals is not None:
+            arrays[f"mesh{i}.normals"] = m.normals
+        meshes.append({"name": m.name, "normals": m.normals_kind})
+    materials = [dict(name=m.name, ambient=_vec(m.ambient), diffuse=_vec(m.diffuse), specular=_vec(m.specular),
+                      shininess=m.shininess, roughness=m.roughness, f0=_vec(m.f0)) for m in scene.materials]
+    lights = []
+    for light in scene.lights:
+        d = dict(type=light.kind, name=light.name, color=_vec(light.color), intensity=light.intensity)
+        if light.kind in ("point", "spot"):
+            d.update(position=_vec(light.position), attenuation=_vec(light.attenuation))
+        if light.kind in ("spot", "directional"):
+            d["direction"] = _vec(light.direction)
+        if light.kind == "spot":
+            d.update(exponent=light.exponent, cutoff_deg=light.cutoff_deg)
+        lights.append(d)
+    cam = scene.camera
+    arrays["camera.world_from_camera"] = cam.world_from_camera
+    dc = scene.depth_cue
+    header = dict(
+        format=FORMAT, version=VERSION, meshes=meshes, materials=materials, lights=lights,
+        camera=dict(projection=cam.projection, fov_deg=cam.fov_deg, ortho_height=cam.ortho_height,
+                    width=cam.width, height=cam.height, near=cam.near, far=cam.far),
+        ambient=_vec(scene.ambient),
+        depth_cue=None if dc is None else dict(color=_vec(dc.color), near=dc.near, far=dc.far,
+                                                b_min=dc.b_min, b_max=dc.b_max),
+    )
+    arrays["header"] = np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8)
+    np.savez_compressed(path, **arrays)
+    return path
+
+
+def load_scene(path):
+    """Read a scene written by :func:`save_scene`; raises SceneFileError / SceneError."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise SceneFileError(f"load_scene: no such file: {path}")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise SceneFileError(f"load_scene: {path} is not a Chiaro scene file (.npz): {exc}") from None
+    with data:
+        if "header" not in data.files:
+            raise SceneFileError(f"load_scene: {path} has no 'header' entry; it was not written by core.save_scene")
+        try:
+            header = json.loads(bytes(data["header"]).decode("utf-8"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise SceneFileError(f"load_scene: {path}: the header is not valid JSON ({exc})") from None
+        if header.get("format") != FORMAT:
+            raise SceneFileError(f"load_scene: {path}: format is {header.get('format')!r}, expected {FORMAT!r}")
+        if header.get("version", 0) > VERSION:
+            raise SceneFileError(
+                f"load_scene: {path}: version {header.get('version')} is newer than this Chiaro reads ({VERSION})")
+
+        def arr(key):
+            if key not in data.files:
+                raise SceneFileError(f"load_scene: {path}: missing array {key!r}")
+            return data[key]
+
+        try:
+            meshes = []
+            for i, mh in enumerate(header["meshes"]):
+                normals = arr(f"mesh{i}.normals") if mh.get("normals") else None
+                meshes.append(Mesh(arr(f"mesh{i}.vertices"), arr(f"mesh{i}.triangles"),
+                                   transform=arr(f"mesh{i}.transform"), normals=normals,
+                                   material_ids=arr(f"mesh{i}.material_ids"), name=mh.get("name", f"mesh{i}")))
+            materials = [Material(**m) for m in header["materials"]]
+            lights = []
+            for d in header["lights"]:
+                d = dict(d)
+                kind = d.pop("type")
+                cls = {"point": PointLight, "spot": SpotLight, "directional": DirectionalLight}.get(kind)
+                if cls is None:
+                    raise SceneFileError(f"load_scene: {path}: unknown light type {kind!r}")
+                lights.append(cls(**d))
+            camera = Camera(world_from_camera=arr("camera.world_from_camera"), **header["camera"])
+            dc = header.get("depth_cue")
+            return Scene(meshes, materials, lights, camera, ambient=header.get("ambient", (0, 0, 0)),
+                         depth_cue=None if dc is None else DepthCue(**dc))
+        except (KeyError, TypeError) as exc:
+            raise SceneFileError(f"load_scene: {path}: malformed header ({type(exc).__name__}: {exc})") from None

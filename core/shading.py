@@ -1,0 +1,101 @@
+"""Shading modes (slides 51 to 55): where the lighting model is evaluated.
+
+- flat: once per face, at its centroid with its geometric normal; the
+  colour is constant over the face (Mach bands, slide 53).
+- gouraud: at the three corners of each face with their vertex normals; the
+  colours are interpolated over the face (small highlights are lost).
+- phong: normals and positions are interpolated and the lighting model is
+  evaluated per sample (per pixel lighting).
+
+In all three the shadow term S(p, l) is taken per sample, as a fragment
+shader reads a shadow map: the unshadowed contribution of each light is
+interpolated (or held constant) and then multiplied by that light's S.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import lighting
+from .normals import normalize
+
+MODES = ("flat", "gouraud", "phong")
+
+_DTYPE = np.float32   # lighting arithmetic; positions stay float64 until here
+
+
+def _per_light(model, lights, points, normals, view_dirs, params, distribution):
+    """Unshadowed contribution of each light, (L, N, 3)."""
+    zero = np.zeros(3)
+    out = np.empty((len(lights), len(points), 3), dtype=_DTYPE)
+    for i, light in enumerate(lights):   # a loop over lights, each vectorized over points
+        out[i] = lighting.shade(model, [light], zero, points, normals, view_dirs, params,
+                                distribution=distribution)
+    return out
+
+
+def _view_dirs(camera, points):
+    if camera.projection == "perspective":
+        return normalize(camera.eye - points)
+    return np.broadcast_to(-camera.forward, points.shape).astype(points.dtype)
+
+
+def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="beckmann"):
+    """Colour C_orig (K, 3) float32 of every covered sample, before depth cueing.
+
+    Parameters
+    ----------
+    mode : "flat", "gouraud" or "phong"
+    model : a lighting model of :data:`core.lighting.MODELS`
+    scene : core.Scene
+    geometry : core.geometry.SceneGeometry
+    surface : core.visibility.Surface
+    bary : (K, 3) float64, the barycentrics to interpolate with
+    shadow : (L, K) float32, S(p, l) per light and sample
+    """
+    if mode not in MODES:
+        raise ValueError(f"shading: must be one of {', '.join(MODES)}; got {mode!r}")
+    tri = surface.tri
+    k = len(tri)
+    lights = scene.lights
+    camera = surface.camera
+    params_pix = lighting.SurfaceParams.from_materials(scene.materials, geometry.material_id[tri])
+    ambient = (params_pix.ambient * scene.ambient).astype(_DTYPE)         # C_A alpha_a (slide 29)
+    if k == 0:
+        return np.zeros((0, 3), dtype=_DTYPE)
+    sign = np.where(surface.back, -1.0, 1.0)
+
+    if mode == "phong":
+        n = normalize(np.einsum("kc,kci->ki", bary, geometry.corner_normal[tri]) * sign[:, None])
+        p = np.einsum("kc,kci->ki", bary, geometry.positions[geometry.triangles[tri]])
+        v = _view_dirs(camera, p)
+        contrib = _per_light(model, lights, p.astype(_DTYPE), n.astype(_DTYPE), v.astype(_DTYPE),
+                             params_pix, distribution)
+    else:
+        faces, inverse = np.unique(tri, return_inverse=True)
+        face_back = np.zeros(len(faces), dtype=bool)
+        face_back[inverse] = surface.back
+        fsign = np.where(face_back, -1.0, 1.0)
+        params_face = lighting.SurfaceParams.from_materials(scene.materials, geometry.material_id[faces])
+        corners = geometry.positions[geometry.triangles[faces]]              # (U, 3, 3)
+        if mode == "flat":
+            p = corners.mean(axis=1)
+            n = geometry.face_normal[faces] * fsign[:, None]
+            v = _view_dirs(camera, p)
+            per_face = _per_light(model, lights, p.astype(_DTYPE), n.astype(_DTYPE), v.astype(_DTYPE),
+                                  params_face, distribution)
+            contrib = per_face[:, inverse]
+        else:
+            u = len(faces)
+            p = corners.reshape(-1, 3)
+            n = (geometry.corner_normal[faces] * fsign[:, None, None]).reshape(-1, 3)
+            v = _view_dirs(camera, p)
+            params_corner = params_face.take(np.repeat(np.arange(u), 3))
+            per_corner = _per_light(model, lights, p.astype(_DTYPE), n.astype(_DTYPE), v.astype(_DTYPE),
+                                    params_corner, distribution).reshape(len(lights), u, 3, 3)
+            b = bary.astype(_DTYPE)
+            contrib = np.einsum("kc,lkci->lki", b, per_corner[:, inverse])
+    color = ambient.copy()
+    for i in range(len(lights)):
+        color += contrib[i] * shadow[i][:, None]
+    return color
