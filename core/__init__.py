@@ -8,6 +8,8 @@ from .scene import (Camera, DepthCue, DirectionalLight, Material, Mesh, PointLig
                     SpotLight)
 from .scenefile import SceneFileError, load_scene, save_scene
 from .render import Cancelled, Renderer, Result, render
+from .compare import compare, difference  # noqa: E402  (the function shadows the submodule name)
+from . import image  # noqa: F401
 
 __version__ = "0.1.0"
 
@@ -17,10 +19,3 @@ __all__ = [
     "compare", "difference",
 ]
 
-
-def __getattr__(name):
-    # compare pulls in the image and grid modules; load it on first use.
-    if name in ("compare", "difference"):
-        from . import compare as _compare
-        return getattr(_compare, name)
-    raise AttributeError(f"module 'core' has no attribute {name!r}")

@@ -83,8 +83,10 @@ def srgb_encode(linear):
     """
     x = _float_array(linear)
     x = np.clip(np.nan_to_num(x, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
-    # np.power on the clamped array is safe: x >= 0 everywhere.
-    high = (1.0 + _A) * np.power(x, 1.0 / _GAMMA) - _A
+    # np.power on the clamped array is safe: x >= 0 everywhere.  (1 + a) p - a
+    # is written p + a (p - 1) so that 1 encodes to exactly 1.
+    p = np.power(x, 1.0 / _GAMMA)
+    high = p + _A * (p - 1.0)
     return np.where(x <= _KNEE_LINEAR, _SLOPE * x, high).astype(x.dtype, copy=False)
 
 

@@ -113,7 +113,9 @@ def camera_pass(geometry, camera):
     origin, direction = sample_rays(camera, xs, ys)
     a, b, c = (geometry.positions[geometry.triangles[tri, i]] for i in range(3))
     t, bary = intersect_planes(origin, direction, a, b, c)
-    position = bary[:, 0:1] * a + bary[:, 1:2] * b + bary[:, 2:3] * c
+    # The hit point comes from the ray parameter, not the clamped barycentrics,
+    # so that depth is exact even for samples a hair outside after snapping.
+    position = origin + t[:, None] * direction
     if camera.projection == "perspective":
         distance = np.linalg.norm(position - camera.eye, axis=1)
         view_dir = normalize(camera.eye - position)

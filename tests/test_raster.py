@@ -1,0 +1,180 @@
+"""The vectorized rasterizer against the slow reference, clipping and the z-buffer."""
+
+import numpy as np
+import pytest
+
+import core
+from core import raster
+from core.visibility import camera_pass
+from core.geometry import SceneGeometry
+
+from reference_raster import covered_pixels
+
+
+def _clip_from_screen(tris, width, height, z=0.0):
+    """(F, 3, 2) pixel positions -> (F, 3, 4) clip coordinates with w = 1."""
+    tris = np.asarray(tris, dtype=np.float64)
+    x = tris[..., 0] / width * 2 - 1
+    y = 1 - tris[..., 1] / height * 2
+    zz = np.broadcast_to(np.asarray(z, dtype=np.float64), x.shape)
+    return np.stack([x, y, zz, np.ones_like(x)], axis=-1)
+
+
+def _fast(tris, width, height):
+    got = []
+    for f in raster.fragments(_clip_from_screen(tris, width, height), width, height):
+        got += list(zip(f.tri.tolist(), f.pixel.tolist()))
+    return sorted(got)
+
+
+def _grid_mesh(n, width, height, rng, jitter, snap_centres):
+    xs = np.linspace(-3, width + 3, n)
+    ys = np.linspace(-3, height + 3, n)
+    g = np.stack(np.meshgrid(xs, ys, indexing="xy"), -1)
+    g[1:-1, 1:-1] += rng.normal(0, jitter, (n - 2, n - 2, 2))
+    if snap_centres:   # put vertices exactly on pixel centres and rows: the fill rule's hard cases
+        g = np.floor(g) + 0.5
+    tris = []
+    for i in range(n - 1):
+        for j in range(n - 1):
+            a, b, c, d = g[i, j], g[i, j + 1], g[i + 1, j], g[i + 1, j + 1]
+            if (i + j) % 2:
+                tris += [[a, b, d], [a, d, c]]
+            else:
+                tris += [[a, b, c], [b, d, c]]
+    return np.array(tris)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_random_triangles_match_reference(seed):
+    rng = np.random.default_rng(seed)
+    w, h = 40, 30
+    tris = rng.uniform([-10, -10], [w + 10, h + 10], size=(60, 3, 2))
+    tris[:10] = np.floor(tris[:10]) + 0.5          # corners on pixel centres
+    tris[10:15, 1, 1] = tris[10:15, 0, 1]          # horizontal edges
+    assert _fast(tris, w, h) == sorted(covered_pixels(tris, w, h))
+
+
+@pytest.mark.parametrize("snap", [False, True])
+def test_shared_edges_cover_every_pixel_exactly_once(snap):
+    rng = np.random.default_rng(7)
+    w, h = 48, 36
+    tris = _grid_mesh(9, w, h, rng, jitter=0.8, snap_centres=snap)   # small enough not to fold
+    got = _fast(tris, w, h)
+    assert got == sorted(covered_pixels(tris, w, h))
+    counts = np.bincount([p for _, p in got], minlength=w * h)
+    assert counts.min() == 1 and counts.max() == 1
+
+
+def test_fan_around_a_pixel_centre():
+    # Eight triangles meeting exactly at a pixel centre: it belongs to exactly one.
+    w = h = 16
+    c = np.array([8.5, 8.5])
+    ang = np.linspace(0, 2 * np.pi, 9)
+    ring = c + 6 * np.stack([np.cos(ang), np.sin(ang)], 1)
+    ring = np.round(ring * 2) / 2
+    tris = np.array([[c, ring[i], ring[i + 1]] for i in range(8)])
+    got = _fast(tris, w, h)
+    assert got == sorted(covered_pixels(tris, w, h))
+    counts = np.bincount([p for _, p in got], minlength=w * h)
+    assert counts[8 * w + 8] == 1
+    assert counts.max() == 1
+
+
+def test_large_triangle_cost_is_its_area_not_rows_times_width():
+    w, h = 2000, 1500
+    tris = np.array([[[0.0, 0.0], [2000.0, 0.0], [0.0, 1500.0]]])
+    n = sum(len(f.pixel) for f in raster.fragments(_clip_from_screen(tris, w, h), w, h))
+    assert abs(n - w * h / 2) < w + h
+
+
+def test_zbuffer_nearest_wins_in_any_order():
+    w, h = 32, 32
+    a = [[2, 2], [30, 2], [2, 30]]
+    b = [[2, 2], [30, 2], [30, 30]]
+    for order in ([0, 1], [1, 0]):
+        tris = np.array([a, b])[order]
+        z = np.array([[0.5] * 3, [-0.2] * 3])[order]
+        clip = _clip_from_screen(tris, w, h)
+        clip[..., 2] = z
+        tri, depth = raster.zbuffer(clip, w, h)
+        near_id = order.index(1)
+        both = np.isfinite(depth)  # covered
+        overlap = np.zeros(w * h, bool)
+        fa = next(raster.fragments(clip[[order.index(0)]], w, h)).pixel
+        fb = next(raster.fragments(clip[[order.index(1)]], w, h)).pixel
+        overlap[np.intersect1d(fa, fb)] = True
+        assert overlap.sum() > 100
+        assert np.all(tri[overlap] == near_id)
+        assert np.allclose(depth[overlap], -0.2)
+        assert both.sum() == len(np.union1d(fa, fb))
+
+
+def test_depth_is_affine_in_screen_space():
+    w, h = 50, 40
+    tri = np.array([[[5, 5], [45, 8], [10, 35]]], float)
+    clip = _clip_from_screen(tri, w, h)
+    clip[0, :, 2] = [0.1, 0.5, -0.3]
+    f = next(raster.fragments(clip, w, h))
+    x = f.pixel % w + 0.5
+    y = f.pixel // w + 0.5
+    # Barycentrics of the pixel centre in the (snapped) screen triangle
+    p = np.round(tri[0] * 256) / 256
+    m = np.array([[p[1, 0] - p[0, 0], p[2, 0] - p[0, 0]], [p[1, 1] - p[0, 1], p[2, 1] - p[0, 1]]])
+    uv = np.linalg.solve(m, np.stack([x - p[0, 0], y - p[0, 1]]))
+    expect = 0.1 * (1 - uv[0] - uv[1]) + 0.5 * uv[0] - 0.3 * uv[1]
+    assert np.allclose(f.depth, expect, atol=1e-9)
+
+
+def _ground_scene(width=64, height=48, size=400.0):
+    from core import primitives
+    v, t = primitives.plane(size, 4)
+    mesh = core.Mesh(v, t, name="ground")
+    cam = core.Camera.look_at((0, 0, 1.0), (0, 10, 1.0), fov_deg=60, width=width, height=height, near=0.5, far=1e4)
+    return core.Scene([mesh], [core.Material()], [], cam)
+
+
+def test_near_plane_clipping_keeps_the_ground_and_its_depth():
+    scene = _ground_scene()
+    cam = scene.camera
+    surf = camera_pass(SceneGeometry(scene), cam)
+    covered = np.zeros(cam.width * cam.height, bool)
+    covered[surf.index] = True
+    covered = covered.reshape(cam.height, cam.width)
+    # The ground (z = 0) crosses the near plane; every pixel below the horizon is covered.
+    # The horizon of a level camera is the middle row; the plane is 200 units out, so the
+    # last rows above the middle see beyond its edge.
+    rows = np.nonzero(covered.all(axis=1))[0]
+    assert rows.min() <= cam.height // 2 + 1 and rows.max() == cam.height - 1
+    assert not covered[: cam.height // 2 - 1].any()
+    # Depth equals the analytic ray-plane distance.
+    from core.visibility import sample_rays
+    o, d = sample_rays(cam, surf.index % cam.width + 0.5, surf.index // cam.width + 0.5)
+    t = -o[:, 2] / d[:, 2]
+    assert np.allclose(surf.distance, t, rtol=1e-9)
+
+
+def test_triangle_behind_and_in_front_of_the_camera():
+    # One corner behind the eye: the triangle must neither vanish nor explode.
+    cam = core.Camera.look_at((0, 0, 0), (0, 1, 0), fov_deg=90, width=40, height=40, near=0.1, far=100)
+    v = np.array([[-2.0, -1.0, -0.5], [2.0, 3.0, -0.5], [-1.0, 3.0, 1.5]])
+    scene = core.Scene([core.Mesh(v, [[0, 1, 2]])], [core.Material()], [], cam)
+    surf = camera_pass(SceneGeometry(scene), cam)
+    from core.visibility import sample_rays, intersect_planes
+    xs, ys = np.meshgrid(np.arange(40) + 0.5, np.arange(40) + 0.5)
+    o, d = sample_rays(cam, xs.ravel(), ys.ravel())
+    # ray-cast reference: inside the triangle (unclamped barycentrics) and beyond the near plane
+    e1, e2 = v[1] - v[0], v[2] - v[0]
+    p = np.cross(d, e2)
+    det = p @ e1
+    s = o - v[0]
+    u = np.einsum("ij,ij->i", s, p) / det
+    q = np.cross(s, e1)
+    w = (d @ np.zeros(3)) + np.einsum("ij,ij->i", d, q) / det
+    t = (q @ e2) / det
+    forward_dist = t * (d @ cam.forward)
+    ref = (u >= 0) & (w >= 0) & (u + w <= 1) & (forward_dist > cam.near)
+    got = np.zeros(1600, bool)
+    got[surf.index] = True
+    assert ref.sum() > 200
+    assert (got != ref).sum() <= 4   # only pixels whose centre is within 1/256 px of an edge
