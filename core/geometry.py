@@ -82,6 +82,7 @@ class SceneGeometry:
         self.material_id = np.concatenate(mat) if mat else np.zeros(0, dtype=np.int64)
         self.mesh_id = np.concatenate(mid) if mid else np.zeros(0, dtype=np.int64)
         self.valid = np.linalg.norm(self.face_normal, axis=1) > 0.5
+        self._corner_position = None
         # A shading normal that is zero (e.g. a vertex of only degenerate faces)
         # falls back to the face normal.
         bad = np.linalg.norm(self.corner_normal, axis=2) < 0.5
@@ -98,6 +99,12 @@ class SceneGeometry:
     @property
     def triangle_count(self):
         return len(self.triangles)
+
+    def corner_position(self):
+        """World-space corner positions of every triangle, (F, 3, 3) float32 (cached)."""
+        if getattr(self, "_corner_position", None) is None:
+            self._corner_position = self.positions[self.triangles].astype(np.float32)
+        return self._corner_position
 
     def corners(self, tri=None):
         """World-space corner positions (F, 3, 3) of all or the given triangles."""

@@ -344,6 +344,9 @@ def _unfilter_slow(kind, line, prev, bpp):
     # this loop only runs for PNGs from other writers, when OpenImageIO is
     # missing.
     out = bytearray(line)
+    # Python ints, not numpy uint8 scalars: under numpy 2 (NEP 50) a + b of
+    # uint8 scalars wraps around at 256.
+    prev = bytes(np.asarray(prev, dtype=np.uint8))
     n = len(out)
     for i in range(n):
         a = out[i - bpp] if i >= bpp else 0

@@ -113,15 +113,18 @@ def clip_triangles(clip, ids, *, clip_far=True):
     if clip_far:
         out |= np.all(z > w, 1)
     clip, ids = clip[~out], ids[~out]
-    planes = [np.array([0.0, 0.0, 1.0, 1.0])]                      # near: z + w >= 0
-    if clip_far:
-        planes.append(np.array([0.0, 0.0, -1.0, 1.0]))             # far: w - z >= 0
     g = GUARD_BAND
-    planes += [np.array([-1.0, 0, 0, g]), np.array([1.0, 0, 0, g]),
-               np.array([0, -1.0, 0, g]), np.array([0, 1.0, 0, g])]
-    for plane in planes:
-        d = clip @ plane
-        if np.all(d >= 0):
+    # Each plane as a function of the corners (cheaper than a 4-vector product),
+    # skipped when no corner is outside it.
+    planes = [(np.array([0.0, 0.0, 1.0, 1.0]), lambda c: c[..., 2] + c[..., 3])]          # near: z + w >= 0
+    if clip_far:
+        planes.append((np.array([0.0, 0.0, -1.0, 1.0]), lambda c: c[..., 3] - c[..., 2]))  # far: w - z >= 0
+    planes += [(np.array([-1.0, 0, 0, g]), lambda c: g * c[..., 3] - c[..., 0]),
+               (np.array([1.0, 0, 0, g]), lambda c: g * c[..., 3] + c[..., 0]),
+               (np.array([0, -1.0, 0, g]), lambda c: g * c[..., 3] - c[..., 1]),
+               (np.array([0, 1.0, 0, g]), lambda c: g * c[..., 3] + c[..., 1])]
+    for plane, distance in planes:
+        if distance(clip).min(initial=0.0) >= 0:
             continue
         clip, ids = _clip_by_plane(clip, ids, plane)
     return clip, ids

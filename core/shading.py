@@ -34,6 +34,16 @@ def _per_light(model, lights, points, normals, view_dirs, params, distribution):
     return out
 
 
+def interpolate(bary, corner_values, tri):
+    """sum_i bary_i value_i over the corners of each sample's triangle, (K, 3) float32.
+
+    bary : (K, 3) float64; corner_values : (F, 3, 3); tri : (K,) int64.
+    """
+    b = bary.astype(_DTYPE)
+    c = corner_values[tri]
+    return (b[:, 0:1] * c[:, 0] + b[:, 1:2] * c[:, 1] + b[:, 2:3] * c[:, 2]).astype(_DTYPE, copy=False)
+
+
 def _view_dirs(camera, points):
     if camera.projection == "perspective":
         return normalize(camera.eye - points)
@@ -66,11 +76,14 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     sign = np.where(surface.back, -1.0, 1.0)
 
     if mode == "phong":
-        n = normalize(np.einsum("kc,kci->ki", bary, geometry.corner_normal[tri]) * sign[:, None])
-        p = np.einsum("kc,kci->ki", bary, geometry.positions[geometry.triangles[tri]])
+        n = normalize(interpolate(bary, geometry.corner_normal, tri) * sign[:, None].astype(_DTYPE))
+        if bary is surface.bary:
+            # Perspective-correct interpolation of the corners is the ray's hit point.
+            p = surface.position.astype(_DTYPE)
+        else:
+            p = interpolate(bary, geometry.corner_position(), tri)
         v = _view_dirs(camera, p)
-        contrib = _per_light(model, lights, p.astype(_DTYPE), n.astype(_DTYPE), v.astype(_DTYPE),
-                             params_pix, distribution)
+        contrib = _per_light(model, lights, p, n, v.astype(_DTYPE), params_pix, distribution)
     else:
         faces, inverse = np.unique(tri, return_inverse=True)
         face_back = np.zeros(len(faces), dtype=bool)

@@ -76,6 +76,15 @@ def sample_rays(camera, xs, ys):
     return origin, direction
 
 
+def _cross(u, v):
+    """Row-wise cross product of (K, 3) arrays (faster than np.cross for this shape)."""
+    out = np.empty_like(u)
+    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return out
+
+
 def intersect_planes(origin, direction, a, b, c):
     """Ray / triangle-plane intersection (Moeller-Trumbore without the bounds test).
 
@@ -83,13 +92,13 @@ def intersect_planes(origin, direction, a, b, c):
     since samples on an edge may land a hair outside after vertex snapping.
     """
     e1, e2 = b - a, c - a
-    p = np.cross(direction, e2)
+    p = _cross(direction, e2)
     det = np.einsum("ij,ij->i", e1, p)
     det = np.where(np.abs(det) < 1e-300, 1e-300, det)
     inv = 1.0 / det
     s = origin - a
     u = np.einsum("ij,ij->i", s, p) * inv
-    q = np.cross(s, e1)
+    q = _cross(s, e1)
     v = np.einsum("ij,ij->i", direction, q) * inv
     t = np.einsum("ij,ij->i", e2, q) * inv
     bary = np.stack([1.0 - u - v, u, v], axis=1)

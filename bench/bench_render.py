@@ -1,0 +1,88 @@
+"""Render speed: prints figures for the README (not a timed test).
+
+Targets (issue: core renderer): a 200k-triangle scene at 960x540 with
+Blinn-Phong, Phong shading and 2 lights in <= 0.25 s (median of 5); the 3x3
+lighting x shading grid at 512x512 per cell in <= 0.6 s; triangles and
+pixels per second; scaling from 50k to 1M triangles and 0.25 to 2 megapixels.
+Peak memory (ru_maxrss) is printed for 1920x1080 with 1M triangles.
+
+    .venv/bin/python bench/bench_render.py
+"""
+
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np  # noqa: E402
+
+import core  # noqa: E402
+from core import primitives  # noqa: E402
+
+
+def scene(triangles, width, height):
+    """Spheres on a ground plane, about ``triangles`` triangles in total."""
+    n_spheres = 16
+    per = max(triangles // n_spheres, 200)
+    seg = int(np.sqrt(per))
+    rings = max(per // (2 * seg), 3)
+    v, t = primitives.uv_sphere(0.45, seg, rings)
+    meshes = []
+    rng = np.random.default_rng(0)
+    for i in range(n_spheres):
+        x, y = (i % 4) * 1.1 - 1.65, (i // 4) * 1.1 - 1.65
+        meshes.append(core.Mesh(v, t, transform=primitives.translate_scale((x, y, 0.45 + 0.1 * rng.random())),
+                                material_ids=i % 3, name=f"s{i}"))
+    gv, gt = primitives.plane(10, 20)
+    meshes.append(core.Mesh(gv, gt, material_ids=0, name="ground"))
+    mats = [core.Material("a", diffuse=(0.7, 0.2, 0.2)), core.Material("b", diffuse=(0.2, 0.7, 0.2)),
+            core.Material("c", diffuse=(0.2, 0.2, 0.7), shininess=80)]
+    lights = [core.PointLight((3, -3, 5), intensity=30), core.SpotLight((-3, -2, 4), (0.5, 0.3, -0.8), intensity=20,
+                                                                        exponent=4, cutoff_deg=50)]
+    cam = core.Camera.look_at((4, -5, 3.5), (0, 0, 0.3), fov_deg=40, width=width, height=height, near=0.1, far=100)
+    return core.Scene(meshes, mats, lights, cam, ambient=(0.05, 0.05, 0.05))
+
+
+def median_time(fn, repeat=5):
+    fn()  # warm up
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def main():
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+          f"numpy {np.__version__}")
+    s = scene(200_000, 960, 540)
+    t = median_time(lambda: core.render(s, lighting="blinn_phong", shading="phong"))
+    print(f"render 960x540, {s.triangle_count} triangles, Blinn-Phong, Phong shading, 2 lights: "
+          f"{t:.3f} s (target 0.25 s); {s.triangle_count / t / 1e6:.2f} M triangles/s, "
+          f"{960 * 540 / t / 1e6:.2f} M pixels/s")
+    g = scene(200_000, 512, 512)
+    t = median_time(lambda: core.compare(g))
+    print(f"3x3 grid, 512x512 per cell, {g.triangle_count} triangles: {t:.3f} s (target 0.6 s)")
+    print("scaling with triangles at 960x540:")
+    for n in (50_000, 100_000, 200_000, 500_000, 1_000_000):
+        s = scene(n, 960, 540)
+        t = median_time(lambda: core.render(s, lighting="blinn_phong", shading="phong"), repeat=3)
+        print(f"  {s.triangle_count:>8} triangles: {t:.3f} s")
+    print("scaling with pixels at 200k triangles:")
+    for w, h in ((667, 375), (960, 540), (1333, 750), (1920, 1080)):
+        s = scene(200_000, w, h)
+        t = median_time(lambda: core.render(s, lighting="blinn_phong", shading="phong"), repeat=3)
+        print(f"  {w * h / 1e6:.2f} MP ({w}x{h}): {t:.3f} s")
+    s = scene(1_000_000, 1920, 1080)
+    core.render(s, lighting="blinn_phong", shading="phong")
+    print(f"peak memory (max RSS of this process, after 1920x1080 with 1M triangles): "
+          f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 / 1024:.2f} GiB (target 1.5 GiB)")
+
+
+if __name__ == "__main__":
+    main()

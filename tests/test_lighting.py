@@ -1,0 +1,525 @@
+"""Tests of core.lighting against analytic and hand-computed values.
+
+Every expected value below is computed independently of the code under test:
+by scalar ``math`` from the slides' formulas, or from a geometric fact
+(Lambert's cosine law, the Phong peak at the mirror direction, the
+Blinn-Phong peak at h = n).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from core.lighting import (
+    DISTRIBUTIONS,
+    MODELS,
+    SurfaceParams,
+    apply_depth_cue,
+    attenuation,
+    beckmann_distribution,
+    cook_torrance_brdf,
+    depth_cue_factor,
+    evaluate,
+    gaussian_distribution,
+    geometric_attenuation,
+    light_factor,
+    light_vectors,
+    schlick_fresnel,
+    shade,
+    spot_factor,
+)
+from core.scene import DepthCue, DirectionalLight, Material, PointLight, SpotLight
+
+Z = np.array([0.0, 0.0, 1.0])
+
+
+def in_plane(deg):
+    """Unit vector in the xz-plane at ``deg`` degrees from +z towards +x."""
+    a = math.radians(deg)
+    return np.array([math.sin(a), 0.0, math.cos(a)])
+
+
+def rows(v, n):
+    return np.tile(np.asarray(v, dtype=float), (n, 1))
+
+
+def fibonacci_sphere(count):
+    """Quasi-uniform unit vectors on the sphere, (count, 3)."""
+    i = np.arange(count) + 0.5
+    z = 1 - 2 * i / count
+    phi = i * math.pi * (3 - math.sqrt(5))
+    r = np.sqrt(1 - z * z)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+MAT = Material("m", ambient=(0.1, 0.2, 0.3), diffuse=(0.7, 0.5, 0.3), specular=(0.9, 0.6, 0.4),
+               shininess=20.0, roughness=0.35, f0=(0.04, 0.5, 0.95))
+
+
+# --------------------------------------------------------------------------
+# diffuse
+# --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("model", MODELS)
+def test_lambert_cosine_law(model):
+    rng = np.random.default_rng(1)
+    count = 2000
+    theta = np.linspace(0.0, math.pi, count)        # 0 .. 180 degrees from the normal
+    azimuth = rng.uniform(0, 2 * math.pi, count)
+    l = np.stack([np.sin(theta) * np.cos(azimuth), np.sin(theta) * np.sin(azimuth), np.cos(theta)], axis=1)
+    v = fibonacci_sphere(count)
+    diffuse, _ = evaluate(model, rows(Z, count), l, v, MAT)
+    expected = np.array([[a * max(math.cos(t), 0.0) for a in MAT.diffuse] for t in theta])
+    np.testing.assert_allclose(diffuse, expected, atol=1e-5, rtol=0)
+    # and it is independent of the viewer
+    diffuse2, _ = evaluate(model, rows(Z, count), l, v[::-1], MAT)
+    np.testing.assert_allclose(diffuse2, diffuse, atol=1e-12)
+
+
+# --------------------------------------------------------------------------
+# Phong and Blinn-Phong
+# --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("light_deg", [0.0, 25.0, 60.0, 80.0])
+def test_phong_peak_is_the_mirror_direction(light_deg):
+    l0 = in_plane(light_deg)
+    mirror = in_plane(-light_deg)                   # mirror of l about n = z
+    v = np.vstack([fibonacci_sphere(20000), mirror])
+    count = len(v)
+    mat = Material("p", specular=(0.8, 0.5, 0.25), shininess=30.0)
+    _, spec = evaluate("phong", rows(Z, count), rows(l0, count), v, mat)
+    peak = int(np.argmax(spec[:, 0]))
+    assert peak == count - 1, f"peak at {v[peak]}, expected mirror direction {mirror}"
+    np.testing.assert_allclose(spec[peak], mat.specular, rtol=1e-12)
+    # away from the mirror direction: alpha_sp cos(angle to mirror)^s, by hand
+    for deg in (5.0, 20.0, 45.0):
+        vv = in_plane(-light_deg + deg)
+        _, s1 = evaluate("phong", Z[None], l0[None], vv[None], mat)
+        np.testing.assert_allclose(s1[0], np.array(mat.specular) * math.cos(math.radians(deg)) ** 30.0,
+                                   rtol=1e-10)
+
+
+@pytest.mark.parametrize("light_deg", [10.0, 40.0, 70.0])
+def test_blinn_phong_peak_where_half_vector_is_normal(light_deg):
+    l0 = in_plane(light_deg)
+    mirror = in_plane(-light_deg)                   # v = mirror of l  <=>  h = n
+    v = np.vstack([fibonacci_sphere(20000), mirror])
+    count = len(v)
+    mat = Material("b", specular=(0.6, 0.6, 0.6), shininess=50.0)
+    _, spec = evaluate("blinn_phong", rows(Z, count), rows(l0, count), v, mat)
+    peak = int(np.argmax(spec[:, 0]))
+    assert peak == count - 1, f"peak at {v[peak]}, expected {mirror}"
+    np.testing.assert_allclose(spec[peak], mat.specular, rtol=1e-12)
+
+
+@pytest.mark.parametrize("a_deg, b_deg", [(30.0, -10.0), (45.0, 45.0), (60.0, -20.0), (0.0, 50.0)])
+def test_blinn_phong_in_plane_values(a_deg, b_deg):
+    # l and v in the xz-plane at angles a and b from n: h bisects them, so n.h = cos((a + b) / 2)
+    s = 12.0
+    mat = Material("b", specular=(0.5, 0.25, 1.0), shininess=s)
+    _, spec = evaluate("blinn_phong", Z[None], in_plane(a_deg)[None], in_plane(b_deg)[None], mat)
+    expected = math.cos(math.radians((a_deg + b_deg) / 2)) ** s
+    np.testing.assert_allclose(spec[0], np.array(mat.specular) * expected, rtol=1e-10)
+
+
+def test_blinn_phong_out_of_plane_value():
+    # l in the xz-plane at a, v in the yz-plane at b; h = (sin a, sin b, cos a + cos b) / norm
+    a, b, s = math.radians(35.0), math.radians(25.0), 8.0
+    l0 = np.array([math.sin(a), 0.0, math.cos(a)])
+    v0 = np.array([0.0, math.sin(b), math.cos(b)])
+    n_h = (math.cos(a) + math.cos(b)) / math.sqrt(math.sin(a) ** 2 + math.sin(b) ** 2 + (math.cos(a) + math.cos(b)) ** 2)
+    mat = Material("b", specular=(1.0, 0.5, 0.2), shininess=s)
+    _, spec = evaluate("blinn_phong", Z[None], l0[None], v0[None], mat)
+    np.testing.assert_allclose(spec[0], np.array(mat.specular) * n_h ** s, rtol=1e-10)
+
+
+# --------------------------------------------------------------------------
+# Cook-Torrance pieces
+# --------------------------------------------------------------------------
+
+def test_schlick_fresnel_hand_values():
+    f0 = np.array([[0.04, 0.5, 1.0], [0.04, 0.5, 1.0], [0.04, 0.5, 1.0]])
+    cos = np.array([1.0, 0.5, 0.0])
+    got = schlick_fresnel(f0, cos)
+    expected = np.array([
+        [0.04, 0.5, 1.0],                                    # normal incidence: F = F_lambda
+        [0.04 + 0.96 / 32, 0.5 + 0.5 / 32, 1.0],             # (1 - 0.5)^5 = 1/32
+        [1.0, 1.0, 1.0],                                     # grazing: F = 1
+    ])
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    assert got.shape == (3, 3)
+
+
+def test_beckmann_hand_values():
+    # a = 45 deg, m = 1: tan = 1, cos^4 = 1/4  ->  D = 4 / e
+    assert beckmann_distribution(np.array([math.cos(math.pi / 4)]), np.array([1.0]))[0] == pytest.approx(
+        4 / math.e, rel=1e-12)
+    # a = 0: D = 1 / m^2
+    assert beckmann_distribution(np.array([1.0]), np.array([0.3]))[0] == pytest.approx(1 / 0.09, rel=1e-12)
+    # a = 20 deg, m = 0.3, straight from the slide's formula
+    a, m = math.radians(20.0), 0.3
+    expected = math.exp(-(math.tan(a) / m) ** 2) / (m * m * math.cos(a) ** 4)
+    assert beckmann_distribution(np.array([math.cos(a)]), np.array([m]))[0] == pytest.approx(expected, rel=1e-12)
+    # h below the surface: no facets
+    assert beckmann_distribution(np.array([-0.2]), np.array([0.3]))[0] == 0.0
+
+
+def test_gaussian_hand_values():
+    a, m = 0.2, 0.4
+    got = gaussian_distribution(np.array([math.cos(a)]), np.array([m]))[0]
+    assert got == pytest.approx(math.exp(-0.25) / 0.16, rel=1e-10)
+    assert gaussian_distribution(np.array([1.0]), np.array([0.5]))[0] == pytest.approx(4.0, rel=1e-12)
+    # matches Beckmann for small angles (the documented choice of c = 1 / m^2)
+    cos_small = np.array([math.cos(0.01)])
+    np.testing.assert_allclose(gaussian_distribution(cos_small, np.array([0.3])),
+                               beckmann_distribution(cos_small, np.array([0.3])), rtol=1e-3)
+    assert gaussian_distribution(np.array([-0.5]), np.array([0.3]))[0] == 0.0
+
+
+def test_geometric_attenuation_hand_values():
+    n_h = np.array([0.9, 0.95, 0.9])
+    n_v = np.array([0.3, 0.9, 0.8])
+    n_l = np.array([0.8, 0.9, 0.2])
+    v_h = np.array([0.7, 0.9, 0.7])
+    got = geometric_attenuation(n_h, n_v, n_l, v_h)
+    expected = [
+        2 * 0.9 * 0.3 / 0.7,      # masking (view side) limits: 0.7714...
+        1.0,                      # both ratios > 1
+        2 * 0.9 * 0.2 / 0.7,      # shadowing (light side) limits: 0.5142...
+    ]
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+
+
+@pytest.mark.parametrize("distribution", DISTRIBUTIONS)
+def test_cook_torrance_brdf_hand_value(distribution):
+    # l at 30 deg, v at -50 deg in the xz-plane: h at -10 deg, v.h = cos 40 deg
+    a, b = math.radians(30.0), math.radians(-50.0)
+    m, f0 = 0.4, 0.2
+    n_l, n_v = math.cos(a), math.cos(b)
+    alpha = abs(a + b) / 2                         # angle between n and h
+    n_h, v_h = math.cos(alpha), math.cos(abs(a - b) / 2)
+    F = f0 + (1 - f0) * (1 - v_h) ** 5
+    if distribution == "beckmann":
+        D = math.exp(-(math.tan(alpha) / m) ** 2) / (m ** 2 * math.cos(alpha) ** 4)
+    else:
+        D = math.exp(-(alpha / m) ** 2) / m ** 2
+    G = min(1.0, 2 * n_h * n_v / v_h, 2 * n_h * n_l / v_h)
+    expected = F / math.pi * D * G / (n_l * n_v)
+    got = cook_torrance_brdf(Z[None], in_plane(30.0)[None], in_plane(-50.0)[None], np.array([m]),
+                             np.array([[f0, f0, f0]]), distribution)
+    np.testing.assert_allclose(got[0], [expected] * 3, rtol=1e-10)
+
+
+@pytest.mark.parametrize("distribution", DISTRIBUTIONS)
+def test_cook_torrance_brdf_symmetric(distribution):
+    rng = np.random.default_rng(7)
+    count = 500
+    n = rows(Z, count)
+    l = fibonacci_sphere(4 * count)
+    l = l[l[:, 2] > 0.05][:count]
+    v = rng.normal(size=(count, 3))
+    v[:, 2] = np.abs(v[:, 2]) + 0.05
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    m = rng.uniform(0.1, 0.8, count)
+    f0 = rng.uniform(0.0, 1.0, (count, 3))
+    f_lv = cook_torrance_brdf(n, l, v, m, f0, distribution)
+    f_vl = cook_torrance_brdf(n, v, l, m, f0, distribution)
+    assert np.all(f_lv > 0)
+    np.testing.assert_allclose(f_lv, f_vl, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("distribution", DISTRIBUTIONS)
+def test_cook_torrance_specular_is_brdf_times_cosine(distribution):
+    count = 300
+    l = fibonacci_sphere(2 * count)
+    l = l[l[:, 2] > 0.01][:count]
+    v = np.tile(in_plane(-35.0), (len(l), 1))
+    n = rows(Z, len(l))
+    params = SurfaceParams.from_material(MAT, len(l))
+    _, spec = evaluate("cook_torrance", n, l, v, params, distribution)
+    brdf = cook_torrance_brdf(n, l, v, params.roughness, params.f0, distribution)
+    expected = np.array(MAT.specular) * brdf * l[:, 2:3]         # n.l = l_z for n = z
+    np.testing.assert_allclose(spec, expected, rtol=1e-12)
+    # the hand value of one configuration, to tie the whole chain to the formulas
+    one_l, one_v = in_plane(30.0), in_plane(-50.0)
+    _, s1 = evaluate("cook_torrance", Z[None], one_l[None], one_v[None], MAT, distribution)
+    f_hand = cook_torrance_brdf(Z[None], one_l[None], one_v[None], np.array([MAT.roughness]),
+                                np.array([MAT.f0]), distribution)[0]
+    np.testing.assert_allclose(s1[0], np.array(MAT.specular) * f_hand * math.cos(math.radians(30.0)), rtol=1e-12)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_specular_zero_below_horizon(model):
+    count = 200
+    # light below the tangent plane, viewer anywhere above (including the Phong mirror of l)
+    l = np.tile(np.array([0.6, 0.0, -0.8]), (count, 1))
+    v = fibonacci_sphere(2 * count)
+    v = v[v[:, 2] > 0][:count]
+    v[0] = [-0.6, 0.0, 0.8]
+    v[1] = [0.6, 0.0, 0.8]   # 2 n (n.l) - l points here; Phong without the n.l guard would light it
+    mat = Material("x", specular=(1, 1, 1), shininess=1.0, roughness=0.5, f0=(0.5, 0.5, 0.5))
+    diffuse, spec = evaluate(model, rows(Z, len(v)), l[:len(v)], v, mat)
+    assert np.all(spec == 0)
+    assert np.all(diffuse == 0)
+
+
+@pytest.mark.parametrize("distribution", DISTRIBUTIONS)
+def test_cook_torrance_zero_when_viewer_below(distribution):
+    # viewer just below the tangent plane, opposite the light: h stays close to n, so D is
+    # large and G is negative; only the n.v <= 0 rule makes the term 0
+    l = np.array([[1.0, 0.0, 0.3]])
+    v = np.array([[-1.0, 0.0, -0.05]])
+    l /= np.linalg.norm(l)
+    v /= np.linalg.norm(v)
+    _, spec = evaluate("cook_torrance", Z[None], l, v, MAT, distribution)
+    assert np.all(spec == 0)
+    assert np.all(cook_torrance_brdf(Z[None], l, v, np.array([MAT.roughness]), np.array([MAT.f0]),
+                                     distribution) == 0)
+
+
+def test_cook_torrance_finite_at_grazing():
+    # light and viewer almost in the tangent plane: bounded, no NaN or inf
+    l = np.array([[1.0, 0.0, 1e-9], [1.0, 0.0, 1e-4], [0.0, 1.0, 1e-7]])
+    l /= np.linalg.norm(l, axis=1, keepdims=True)
+    v = np.array([[-1.0, 0.0, 1e-9], [0.3, 0.0, 1.0], [0.0, -1.0, 1e-3]])
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    for dist in DISTRIBUTIONS:
+        _, spec = evaluate("cook_torrance", rows(Z, 3), l, v, MAT, dist)
+        assert np.all(np.isfinite(spec)) and np.all(spec >= 0) and np.all(spec < 10)
+
+
+# --------------------------------------------------------------------------
+# attenuation, spotlights, light vectors
+# --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("coefficients, distances, expected", [
+    ((0.0, 0.0, 1.0), [1.0, 2.0, 4.0], [1.0, 0.25, 0.0625]),
+    ((1.0, 0.0, 0.0), [0.0, 3.0, 1e6], [1.0, 1.0, 1.0]),
+    ((0.0, 1.0, 0.0), [0.5, 4.0, 10.0], [2.0, 0.25, 0.1]),
+    ((1.0, 0.5, 0.25), [0.0, 2.0, 4.0], [1.0, 1 / 3, 1 / 7]),
+    ((2.0, 0.0, 0.5), [2.0, math.inf, 0.0], [0.25, 0.0, 0.5]),
+])
+def test_attenuation(coefficients, distances, expected):
+    got = attenuation(np.array(distances), np.array(coefficients))
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+
+
+def test_attenuation_constant_only_at_infinity_is_not_nan():
+    assert attenuation(np.array([math.inf]), (1.0, 0.0, 0.0))[0] == 1.0
+
+
+@pytest.mark.parametrize("exponent", [0.0, 1.0, 8.0])
+def test_spot_factor_inside_at_outside(exponent):
+    spot = SpotLight(position=(0, 0, 5), direction=(0, 0, -1), exponent=exponent, cutoff_deg=30.0,
+                     attenuation=(1, 0, 0))
+
+    def toward(deg):           # unit vector at deg from the spot axis (0, 0, -1)
+        a = math.radians(deg)
+        return [math.sin(a), 0.0, -math.cos(a)]
+
+    angles = [0.0, 20.0, 29.9, 30.0, 30.5, 60.0, 120.0]
+    got = spot_factor(spot, np.array([toward(a) for a in angles]))
+    inside = [math.cos(math.radians(a)) ** exponent for a in angles[:4]]
+    np.testing.assert_allclose(got, inside + [0.0, 0.0, 0.0], rtol=1e-10, atol=0)
+    if exponent == 0.0:
+        np.testing.assert_array_equal(got[:4], 1.0)
+
+
+def test_light_vectors_and_factor():
+    points = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 1.0], [0.0, 4.0, 4.0]])
+    point = PointLight(position=(0, 0, 4), attenuation=(1, 0, 1))
+    l, d = light_vectors(point, points)
+    np.testing.assert_allclose(d, [4.0, math.sqrt(18.0), 4.0], rtol=1e-12)
+    np.testing.assert_allclose(l, [[0, 0, 1], [-3 / math.sqrt(18), 0, 3 / math.sqrt(18)], [0, -1, 0]], atol=1e-12)
+    np.testing.assert_allclose(light_factor(point, points), [1 / 17, 1 / 19, 1 / 17], rtol=1e-12)
+
+    sun = DirectionalLight(direction=(0, 1, -1))
+    l, d = light_vectors(sun, points)
+    np.testing.assert_allclose(l, rows([0, -1 / math.sqrt(2), 1 / math.sqrt(2)], 3), atol=1e-12)
+    assert np.all(np.isinf(d))
+    np.testing.assert_array_equal(light_factor(sun, points), 1.0)
+
+    # spot at (0,0,4) pointing down, cutoff 40 deg: point 0 on axis, point 1 at 45 deg (outside),
+    # point 2 at 90 deg (outside)
+    spot = SpotLight(position=(0, 0, 4), direction=(0, 0, -1), exponent=2.0, cutoff_deg=40.0,
+                     attenuation=(0, 0, 1))
+    np.testing.assert_allclose(light_factor(spot, points), [1 / 16, 0.0, 0.0], rtol=1e-12)
+    spot50 = SpotLight(position=(0, 0, 4), direction=(0, 0, -1), exponent=2.0, cutoff_deg=50.0,
+                       attenuation=(0, 0, 1))
+    np.testing.assert_allclose(light_factor(spot50, points), [1 / 16, 0.5 / 18, 0.0], rtol=1e-12)
+
+    # a point exactly at a point light gets no light (direction undefined, att = inf there)
+    at_light = np.array([[0.0, 0.0, 4.0], [0.0, 0.0, 2.0]])
+    np.testing.assert_allclose(light_factor(point, at_light), [0.0, 1 / 5], rtol=1e-12)
+    got = shade("phong", [PointLight((0, 0, 4))], (0, 0, 0), at_light, rows(Z, 2), rows(Z, 2),
+                SurfaceParams.from_material(MAT, 2))
+    assert np.all(np.isfinite(got)) and np.all(got[0] == 0)
+
+
+# --------------------------------------------------------------------------
+# shade: the summary slide
+# --------------------------------------------------------------------------
+
+def _hand_blinn_phong(p, n, eye, light_pos, radiance, att_coef, mat):
+    """Slide 45 for one point and one point light, scalar math only."""
+    to_l = [light_pos[i] - p[i] for i in range(3)]
+    dist = math.sqrt(sum(c * c for c in to_l))
+    l = [c / dist for c in to_l]
+    to_v = [eye[i] - p[i] for i in range(3)]
+    dv = math.sqrt(sum(c * c for c in to_v))
+    v = [c / dv for c in to_v]
+    hs = [l[i] + v[i] for i in range(3)]
+    hn = math.sqrt(sum(c * c for c in hs))
+    h = [c / hn for c in hs]
+    n_l = sum(n[i] * l[i] for i in range(3))
+    n_h = sum(n[i] * h[i] for i in range(3))
+    att = 1.0 / (att_coef[0] + att_coef[1] * dist + att_coef[2] * dist * dist)
+    spec_w = max(n_h, 0.0) ** mat.shininess if n_l > 0 else 0.0
+    return [att * radiance[c] * (mat.diffuse[c] * max(n_l, 0.0) + mat.specular[c] * spec_w) for c in range(3)]
+
+
+def test_shade_two_lights_ambient_and_shadow():
+    mat = Material("s", ambient=(0.2, 0.3, 0.4), diffuse=(0.6, 0.5, 0.4), specular=(0.3, 0.3, 0.3), shininess=10.0)
+    ambient = np.array([0.5, 0.25, 1.0])
+    lights = [
+        PointLight(position=(1.0, 0.0, 3.0), color=(1.0, 0.8, 0.6), intensity=2.0, attenuation=(1.0, 0.1, 0.05)),
+        PointLight(position=(-2.0, 1.0, 2.0), color=(0.5, 0.5, 1.0), intensity=3.0, attenuation=(0.5, 0.0, 0.2)),
+    ]
+    points = np.array([[0.0, 0.0, 0.0], [0.5, -0.5, 0.0], [-1.0, 1.0, 0.0], [2.0, 2.0, 0.0]])
+    normals = rows(Z, 4)
+    eye = (0.0, -4.0, 5.0)
+    view = np.array(eye) - points
+    view /= np.linalg.norm(view, axis=1, keepdims=True)
+    params = SurfaceParams.from_material(mat, 4)
+
+    per_light = np.array([[_hand_blinn_phong(p, Z, eye, lt.position, lt.radiance, lt.attenuation, mat)
+                           for p in points] for lt in lights])           # (L, N, 3)
+    amb = np.array(ambient) * np.array(mat.ambient)
+
+    got = shade("blinn_phong", lights, ambient, points, normals, view, params)
+    np.testing.assert_allclose(got, amb + per_light[0] + per_light[1], rtol=1e-12)
+
+    shadow = np.array([[1.0, 1.0, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0]])       # light 1 blocked everywhere
+    got = shade("blinn_phong", lights, ambient, points, normals, view, params, shadow=shadow)
+    np.testing.assert_allclose(got, amb + per_light[0], rtol=1e-12)
+
+    shadow = np.array([[0.0, 1.0, 0.5, 1.0], [1.0, 0.0, 1.0, 0.25]])      # mixed and fractional
+    got = shade("blinn_phong", lights, ambient, points, normals, view, params, shadow=shadow)
+    np.testing.assert_allclose(got, amb + shadow[0][:, None] * per_light[0] + shadow[1][:, None] * per_light[1],
+                               rtol=1e-12)
+
+    got = shade("blinn_phong", [], ambient, points, normals, view, params)
+    np.testing.assert_allclose(got, np.tile(amb, (4, 1)), rtol=1e-12)
+
+    with pytest.raises(ValueError, match="shadow"):
+        shade("blinn_phong", lights, ambient, points, normals, view, params, shadow=np.ones((1, 4)))
+
+
+def test_shade_spot_and_sun_phong():
+    mat = Material("s", ambient=(0, 0, 0), diffuse=(1.0, 1.0, 1.0), specular=(0, 0, 0))
+    spot = SpotLight(position=(0, 0, 2), direction=(0, 0, -1), intensity=4.0, exponent=1.0, cutoff_deg=60.0,
+                     attenuation=(0, 0, 1))
+    sun = DirectionalLight(direction=(-1, 0, -1), intensity=2.0)
+    points = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    view = rows(Z, 3)
+    got = shade("phong", [spot, sun], (0, 0, 0), points, rows(Z, 3), view, SurfaceParams.from_material(mat, 3))
+    sun_part = 2.0 * math.cos(math.pi / 4)
+    c45 = math.cos(math.pi / 4)
+    # point 1: 45 deg off the spot axis, distance sqrt(8): spot = cos45, att = 1/8, n.l = cos45
+    expected = [4.0 / 4 * 1.0 + sun_part, 4.0 * c45 / 8 * c45 + sun_part, sun_part]
+    np.testing.assert_allclose(got, np.array(expected)[:, None] * np.ones(3), rtol=1e-12)
+
+
+# --------------------------------------------------------------------------
+# depth cueing
+# --------------------------------------------------------------------------
+
+def test_depth_cue_factor_and_apply():
+    cue = DepthCue(color=(0.5, 0.6, 0.7), near=2.0, far=10.0, b_min=0.2, b_max=0.9)
+    d = np.array([0.0, 2.0, 6.0, 10.0, 25.0, math.inf])
+    b = depth_cue_factor(cue, d)
+    np.testing.assert_allclose(b, [0.9, 0.9, 0.55, 0.2, 0.2, 0.2], rtol=1e-12)
+    color = np.tile([1.0, 0.0, 0.25], (6, 1))
+    got = apply_depth_cue(color, cue, d)
+    expected = [[bb * c + (1 - bb) * dc for c, dc in zip((1.0, 0.0, 0.25), (0.5, 0.6, 0.7))]
+                for bb in (0.9, 0.9, 0.55, 0.2, 0.2, 0.2)]
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    assert apply_depth_cue(color, None, d) is color
+
+
+# --------------------------------------------------------------------------
+# material table, dtype, errors
+# --------------------------------------------------------------------------
+
+def test_surface_params_gather_and_take():
+    a = Material("a", diffuse=(0.1, 0.2, 0.3), shininess=5.0, roughness=0.2)
+    b = Material("b", diffuse=(0.9, 0.8, 0.7), shininess=50.0, roughness=0.6, f0=(1.0, 0.5, 0.0))
+    ids = np.array([1, 0, 1, 1, 0])
+    p = SurfaceParams.from_materials([a, b], ids)
+    assert len(p) == 5
+    np.testing.assert_array_equal(p.diffuse, [b.diffuse, a.diffuse, b.diffuse, b.diffuse, a.diffuse])
+    np.testing.assert_array_equal(p.shininess, [50.0, 5.0, 50.0, 50.0, 5.0])
+    np.testing.assert_array_equal(p.roughness, [0.6, 0.2, 0.6, 0.6, 0.2])
+    np.testing.assert_array_equal(p.f0[0], [1.0, 0.5, 0.0])
+    sub = p.take(np.array([1, 3]))
+    np.testing.assert_array_equal(sub.shininess, [5.0, 50.0])
+    np.testing.assert_array_equal(sub.diffuse, [a.diffuse, b.diffuse])
+    one = SurfaceParams.from_material(b, 3)
+    np.testing.assert_array_equal(one.f0, [b.f0] * 3)
+    with pytest.raises(ValueError, match="out of range"):
+        SurfaceParams.from_materials([a, b], np.array([0, 2]))
+
+
+def test_per_point_materials_match_single_material():
+    a = Material("a", specular=(0.5, 0.5, 0.5), shininess=5.0)
+    b = Material("b", specular=(1.0, 0.2, 0.2), shininess=40.0)
+    n = rows(Z, 4)
+    l = rows(in_plane(20.0), 4)
+    v = rows(in_plane(-30.0), 4)
+    p = SurfaceParams.from_materials([a, b], np.array([0, 1, 1, 0]))
+    for model in MODELS:
+        _, spec = evaluate(model, n, l, v, p)
+        _, sa = evaluate(model, n[:1], l[:1], v[:1], a)
+        _, sb = evaluate(model, n[:1], l[:1], v[:1], b)
+        np.testing.assert_allclose(spec, np.vstack([sa, sb, sb, sa]), rtol=1e-14)
+    assert not np.allclose(sa, sb)
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("distribution", DISTRIBUTIONS)
+def test_float32_in_float32_out(model, distribution):
+    count = 64
+    n = rows(Z, count).astype(np.float32)
+    l = fibonacci_sphere(count).astype(np.float32)
+    v = fibonacci_sphere(count)[::-1].astype(np.float32)
+    d, s = evaluate(model, n, l, v, MAT, distribution)
+    assert d.dtype == np.float32 and s.dtype == np.float32
+    d64, s64 = evaluate(model, n.astype(np.float64), l.astype(np.float64), v.astype(np.float64), MAT, distribution)
+    np.testing.assert_allclose(s, s64, rtol=1e-3, atol=1e-5)
+    np.testing.assert_allclose(d, d64, rtol=1e-4, atol=1e-6)
+    lights = [PointLight((0, 0, 3)), SpotLight((1, 0, 3), (0, 0, -1)), DirectionalLight((0, 0, -1))]
+    points = (fibonacci_sphere(count) * 0.5).astype(np.float32)
+    params = SurfaceParams.from_material(MAT, count)
+    c = shade(model, lights, (0.1, 0.1, 0.1), points, n, v, params, shadow=np.ones((3, count), np.float32),
+              distribution=distribution)
+    assert c.dtype == np.float32
+    assert attenuation(np.ones(3, np.float32), (1, 1, 1)).dtype == np.float32
+    assert spot_factor(lights[1], -l).dtype == np.float32
+    cue = DepthCue()
+    assert depth_cue_factor(cue, np.ones(3, np.float32)).dtype == np.float32
+    assert apply_depth_cue(c, cue, np.ones(count, np.float32)).dtype == np.float32
+
+
+def test_invalid_model_and_distribution():
+    n = Z[None]
+    with pytest.raises(ValueError) as info:
+        evaluate("lambert", n, n, n, MAT)
+    for name in MODELS:
+        assert name in str(info.value)
+    with pytest.raises(ValueError) as info:
+        evaluate("cook_torrance", n, n, n, MAT, distribution="ggx")
+    for name in DISTRIBUTIONS:
+        assert name in str(info.value)
+    with pytest.raises(ValueError, match="phong"):
+        shade("gouraud", [], (0, 0, 0), n, n, n, SurfaceParams.from_material(MAT, 1))
