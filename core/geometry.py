@@ -100,6 +100,19 @@ class SceneGeometry:
     def triangle_count(self):
         return len(self.triangles)
 
+    def edge_vectors(self):
+        """(a, b - a, c - a) per triangle, each (F, 3) float64 (cached): ray/plane setup."""
+        if getattr(self, "_edges", None) is None:
+            a, b, c = (self.positions[self.triangles[:, i]] for i in range(3))
+            self._edges = (a, b - a, c - a)
+        return self._edges
+
+    def corner_normal32(self):
+        """``corner_normal`` as float32 (cached): what per-sample interpolation reads."""
+        if getattr(self, "_corner_normal32", None) is None:
+            self._corner_normal32 = self.corner_normal.astype(np.float32)
+        return self._corner_normal32
+
     def corner_position(self):
         """World-space corner positions of every triangle, (F, 3, 3) float32 (cached)."""
         if getattr(self, "_corner_position", None) is None:

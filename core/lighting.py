@@ -752,17 +752,25 @@ def shade(model, lights, ambient, points, normals, view_dirs, params, shadow=Non
                 f"shadow: expected shape ({len(lights)}, {n}) (lights, points), got {shadow.shape}; "
                 "give one visibility row per light or None"
             )
-    color = np.asarray(ambient, dtype=dt) * p.ambient
+    color = (np.asarray(ambient, dtype=dt) * p.ambient).astype(dt)
     for i, light in enumerate(lights):
         l, distance = light_vectors(light, points)
         factor = light_factor(light, points, l, distance)
         if shadow is not None:
             factor = factor * shadow[i].astype(dt, copy=False)
-        if not np.any(factor):
-            continue  # fully shadowed or outside a spot cone: nothing to add
-        diffuse, specular = evaluate(model, normals, l, view_dirs, p, distribution)
+        # Only points that receive light need the model: outside a spot cone, in
+        # shadow or facing away (n.l <= 0: both terms are 0) they get nothing.
+        active = np.nonzero((factor > 0) & (_dot(normals, l) > 0))[0]
+        if len(active) == 0:
+            continue
         radiance = np.asarray(light.radiance, dtype=dt)
-        color = color + factor[:, None] * radiance * (diffuse + specular)
+        if len(active) == n:
+            diffuse, specular = evaluate(model, normals, l, view_dirs, p, distribution)
+            color = color + factor[:, None] * radiance * (diffuse + specular)
+        else:
+            diffuse, specular = evaluate(model, normals[active], l[active], view_dirs[active], p.take(active),
+                                         distribution)
+            color[active] += factor[active, None] * radiance * (diffuse + specular)
     return np.ascontiguousarray(color, dtype=dt)
 
 

@@ -134,17 +134,28 @@ def clip_triangles(clip, ids, *, clip_far=True):
 # setup and spans
 # --------------------------------------------------------------------------
 
-def _setup(clip, ids, width, height, cull):
-    """Project, snap and orient triangles; returns per-triangle arrays."""
-    w = clip[..., 3]
-    ok = np.all(w > 0, axis=1)          # clipping guarantees this; guards NaN too
-    clip, ids, w = clip[ok], ids[ok], w[ok]
-    ndc = clip[..., :3] / w[..., None]
-    sx = (ndc[..., 0] + 1.0) * (0.5 * width)
-    sy = (1.0 - ndc[..., 1]) * (0.5 * height)
-    X = np.rint(sx * SUBPIXEL).astype(np.int64)
-    Y = np.rint(sy * SUBPIXEL).astype(np.int64)
-    z = ndc[..., 2]
+_HALF = SUBPIXEL // 2
+
+
+def _project(points, width, height):
+    """Clip-space points (..., 4) with w > 0 to snapped pixel coordinates.
+
+    Returns (X, Y) int64 in 1/SUBPIXEL pixel units (y down) and z_ndc float64.
+    """
+    w = points[..., 3]
+    inv = 1.0 / np.where(w > 0, w, 1.0)
+    X = np.rint((points[..., 0] * inv + 1.0) * (0.5 * width * SUBPIXEL)).astype(np.int64)
+    Y = np.rint((1.0 - points[..., 1] * inv) * (0.5 * height * SUBPIXEL)).astype(np.int64)
+    return X, Y, points[..., 2] * inv
+
+
+def _setup(X, Y, z, ids, width, height, cull):
+    """Per-triangle edge functions, row ranges and depth planes of snapped triangles.
+
+    X, Y : (F, 3) int64 snapped corners; z : (F, 3) float64 z_ndc; ids : (F,).
+    Triangles with zero area, culled, or covering no pixel centre are dropped
+    here, before any per-row work.
+    """
     # Twice the signed area in pixel space (y down). Negative = CCW in NDC = front.
     area = (X[:, 1] - X[:, 0]) * (Y[:, 2] - Y[:, 0]) - (X[:, 2] - X[:, 0]) * (Y[:, 1] - Y[:, 0])
     front = area < 0
@@ -153,101 +164,137 @@ def _setup(clip, ids, width, height, cull):
         keep &= front
     elif cull == "front":
         keep &= ~front
-    X, Y, z, ids, front, area = X[keep], Y[keep], z[keep], ids[keep], front[keep], area[keep]
+    # Rows (and columns) whose pixel centres lie within the triangle's extent.
+    row0 = np.maximum(-((_HALF - Y.min(1)) // SUBPIXEL), 0)          # ceil((ymin - half) / S)
+    row1 = np.minimum((Y.max(1) - _HALF) // SUBPIXEL, height - 1)
+    col0 = -((_HALF - X.min(1)) // SUBPIXEL)
+    col1 = (X.max(1) - _HALF) // SUBPIXEL
+    keep &= (row1 >= row0) & (col1 >= np.maximum(col0, 0)) & (np.minimum(col1, width - 1) >= col0)
+    sel = np.nonzero(keep)[0]
+    X, Y, z, ids, front, area = X[sel], Y[sel], z[sel], ids[sel], front[sel], area[sel]
+    row0, row1 = row0[sel], row1[sel]
     # Orient every triangle so that area > 0 (edge functions >= 0 inside).
-    flip = area < 0
-    X[flip] = X[flip][:, [0, 2, 1]]
-    Y[flip] = Y[flip][:, [0, 2, 1]]
-    z[flip] = z[flip][:, [0, 2, 1]]
-    area = np.abs(area)
-    # z plane: z(x, y) = z0 + dzdx (x - x0) + dzdy (y - y0), in pixel units.
-    fx = X.astype(np.float64) / SUBPIXEL
-    fy = Y.astype(np.float64) / SUBPIXEL
+    flip = (area < 0)[:, None]
+    X = np.where(flip, X[:, [0, 2, 1]], X)
+    Y = np.where(flip, Y[:, [0, 2, 1]], Y)
+    z = np.where(flip, z[:, [0, 2, 1]], z)
+    # Edge e from corner e to e+1: E(p) = (b - a) x (p - a) = gx px + gy py + c, > 0 inside.
+    ax, ay = X, Y
+    bx, by = X[:, [1, 2, 0]], Y[:, [1, 2, 0]]
+    gx = ay - by
+    gy = bx - ax
+    inclusive = ((gx > 0) | ((gx == 0) & (gy > 0))).astype(np.int64)   # left or top edge
+    # E at pixel column i and row centre py: S gx i + (gx (half - ax) + gy (py - ay)).
+    k0 = gx * (_HALF - ax) - gy * ay
+    # Depth plane z(x, y) = zc + dzdx x + dzdy y, in pixel units.
+    fx = X / SUBPIXEL
+    fy = Y / SUBPIXEL
     ex1, ey1 = fx[:, 1] - fx[:, 0], fy[:, 1] - fy[:, 0]
     ex2, ey2 = fx[:, 2] - fx[:, 0], fy[:, 2] - fy[:, 0]
     dz1, dz2 = z[:, 1] - z[:, 0], z[:, 2] - z[:, 0]
     det = ex1 * ey2 - ex2 * ey1
     dzdx = (dz1 * ey2 - dz2 * ey1) / det
     dzdy = (ex1 * dz2 - ex2 * dz1) / det
-    return dict(X=X, Y=Y, ids=ids, front=front, z0=z[:, 0], x0=fx[:, 0], y0=fy[:, 0], dzdx=dzdx, dzdy=dzdy)
-
-
-def _rows(t, height):
-    """Pixel rows whose centres lie within each triangle's y extent."""
-    ymin, ymax = t["Y"].min(1), t["Y"].max(1)
-    half = SUBPIXEL // 2
-    lo = -((-(ymin - half)) // SUBPIXEL)         # ceil((ymin - half) / S)
-    hi = (ymax - half) // SUBPIXEL               # floor
-    lo = np.maximum(lo, 0)
-    hi = np.minimum(hi, height - 1)
-    return lo, np.maximum(hi - lo + 1, 0)
+    zc = z[:, 0] - dzdx * fx[:, 0] - dzdy * fy[:, 0]
+    return dict(ids=ids, front=front, row0=row0, nrows=row1 - row0 + 1,
+                edge=np.concatenate([gx, gy, k0, inclusive], axis=1),     # (F, 12)
+                zc=zc, dzdx=dzdx, dzdy=dzdy)
 
 
 def _spans(t, tri_index, rows, width):
-    """Exact x interval [x_lo, x_hi] of each (triangle, row) pair."""
-    X, Y = t["X"][tri_index], t["Y"][tri_index]
-    half = SUBPIXEL // 2
-    py = rows * SUBPIXEL + half                  # row centre, subpixel units
+    """Exact x interval [x_lo, x_lo + length) of each (triangle, row) pair.
+
+    For an edge with gx > 0 the covered columns start at the smallest i with
+    S gx i + K >= 0 (> 0 for an exclusive edge); with gx < 0 they end at the
+    largest such i: one exact floor division each (int64).
+    """
+    e = t["edge"][tri_index]
+    py = rows * SUBPIXEL + _HALF                 # row centre, subpixel units
     x_lo = np.zeros(len(rows), dtype=np.int64)
     x_hi = np.full(len(rows), width - 1, dtype=np.int64)
     alive = np.ones(len(rows), dtype=bool)
-    for e in range(3):                           # three edges, not a per-triangle loop
-        ax, ay = X[:, e], Y[:, e]
-        bx, by = X[:, (e + 1) % 3], Y[:, (e + 1) % 3]
-        # E(p) = (b - a) x (p - a) with y down; > 0 inside after orientation.
-        # E = gx * px + gy * py + c with gx = -(by - ay), gy = (bx - ax).
-        gx = ay - by
-        gy = bx - ax
-        inclusive = (gx > 0) | ((gx == 0) & (gy > 0))      # left or top edge
-        # E at pixel i: gx * (S i + half - ax) + gy * (py - ay) = S gx i + K
-        K = gx * (half - ax) + gy * (py - ay)
+    for k in range(3):                           # three edges, not a per-triangle loop
+        gx, gy, k0, inc = e[:, k], e[:, 3 + k], e[:, 6 + k], e[:, 9 + k]
+        K = k0 + gy * py
         step = SUBPIXEL * gx
         pos = gx > 0
         neg = gx < 0
-        zero = ~(pos | neg)
-        # Lower bound (gx > 0): S gx i + K >= 0  (or > 0 when exclusive)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(pos, step, 1)
-            lo_incl = -((K) // s)                        # ceil(-K / s)
-            lo_excl = (-K) // s + 1                      # floor(-K / s) + 1
-            lo = np.where(inclusive, lo_incl, lo_excl)
-            sn = np.where(neg, -step, 1)
-            hi_incl = K // sn                            # floor(K / |s|)
-            hi_excl = -((-K) // sn) - 1                  # ceil(K / |s|) - 1
-            hi = np.where(inclusive, hi_incl, hi_excl)
-        x_lo = np.where(pos, np.maximum(x_lo, lo), x_lo)
-        x_hi = np.where(neg, np.minimum(x_hi, hi), x_hi)
-        alive &= ~zero | np.where(inclusive, K >= 0, K > 0)
+        # pos: ceil(-K / step) (inclusive) or floor(-K / step) + 1, as floor((step - K - inc) / step)
+        # neg: floor(K / -step) (inclusive) or ceil(K / -step) - 1, as floor((K - 1 + inc) / -step)
+        num = np.where(pos, step - K - inc, K - 1 + inc)
+        den = np.where(pos, step, np.where(neg, -step, 1))
+        q = num // den
+        x_lo = np.where(pos, np.maximum(x_lo, q), x_lo)
+        x_hi = np.where(neg, np.minimum(x_hi, q), x_hi)
+        alive &= pos | neg | (K + inc > 0)       # horizontal edge: the whole row or none
     x_lo = np.maximum(x_lo, 0)
     return x_lo, np.where(alive, x_hi - x_lo + 1, 0)
 
 
 def _expand(t, tri_index, rows, x_lo, length, width):
     """Fragments of the given spans (one np.repeat over all of them)."""
-    keep = length > 0
+    keep = np.nonzero(length > 0)[0]
     tri_index, rows, x_lo, length = tri_index[keep], rows[keep], x_lo[keep], length[keep]
     total = int(length.sum())
     owner = np.repeat(np.arange(len(length)), length)
     start = np.cumsum(length) - length
     x = x_lo[owner] + (np.arange(total) - start[owner])
-    y = rows[owner]
-    ti = tri_index[owner]
-    depth = (t["z0"][ti] + t["dzdx"][ti] * (x + 0.5 - t["x0"][ti])
-             + t["dzdy"][ti] * (y + 0.5 - t["y0"][ti]))
-    return Fragments(y * width + x, depth, t["ids"][ti], t["front"][ti])
+    z_row = t["zc"][tri_index] + t["dzdy"][tri_index] * (rows + 0.5)
+    depth = z_row[owner] + t["dzdx"][tri_index][owner] * (x + 0.5)
+    return Fragments(rows[owner] * width + x, depth, t["ids"][tri_index][owner], t["front"][tri_index][owner])
 
 
-def fragments(clip, width, height, *, ids=None, cull=None, clip_far=True):
-    """Yield :class:`Fragments` batches of the triangles ``clip``.
+def _emit(t, width):
+    """Yield the fragments of set-up triangles in memory-bounded chunks."""
+    nrows, row0 = t["nrows"], t["row0"]
+    csum = np.cumsum(nrows)
+    n = len(nrows)
+    i = 0
+    while i < n:
+        base = csum[i - 1] if i else 0
+        j = max(int(np.searchsorted(csum, base + MAX_ROWS_PER_CHUNK, side="right")), i + 1)
+        tri_index = np.repeat(np.arange(i, j), nrows[i:j])
+        starts = np.cumsum(nrows[i:j]) - nrows[i:j]
+        rows = row0[tri_index] + (np.arange(len(tri_index)) - np.repeat(starts, nrows[i:j]))
+        x_lo, length = _spans(t, tri_index, rows, width)
+        lsum = np.cumsum(length)
+        a, m = 0, len(length)
+        while a < m:
+            b0 = lsum[a - 1] if a else 0
+            b = max(int(np.searchsorted(lsum, b0 + MAX_FRAGMENTS_PER_CHUNK, side="right")), a + 1)
+            yield _expand(t, tri_index[a:b], rows[a:b], x_lo[a:b], length[a:b], width)
+            a = b
+        i = j
+
+
+# Outcode bits of a clip-space vertex.
+_RIGHT, _LEFT, _TOP, _BOTTOM, _NEAR, _FAR, _GUARD = 1, 2, 4, 8, 16, 32, 64
+
+
+def _outcodes(v, clip_far):
+    x, y, z, w = v[..., 0], v[..., 1], v[..., 2], v[..., 3]
+    c = ((x > w) * _RIGHT | (x < -w) * _LEFT | (y > w) * _TOP | (y < -w) * _BOTTOM | (z < -w) * _NEAR
+         | ((np.abs(x) > GUARD_BAND * w) | (np.abs(y) > GUARD_BAND * w)) * _GUARD).astype(np.uint8)
+    if clip_far:
+        c |= ((z > w) * _FAR).astype(np.uint8)
+    return c
+
+
+def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_far=True):
+    """Yield :class:`Fragments` batches of triangles.
 
     Parameters
     ----------
-    clip : (F, 3, 4) float64
-        Clip-space corners (OpenGL convention: visible where -w <= x, y, z <= w).
+    clip : (F, 3, 4) float64, or (V, 4) float64 with ``triangles``
+        Clip-space corners (OpenGL convention: visible where -w <= x, y, z <= w),
+        or clip-space vertices that ``triangles`` index (faster: each vertex is
+        projected once).
     width, height : int
         Viewport in pixels.
     ids : (F,) int64, optional
         Index reported per fragment (default: arange(F)).
+    triangles : (F, 3) int64, optional
+        Vertex indices into ``clip`` (V, 4).
     cull : None, "back" or "front"
         Skip back faces (clockwise in NDC) or front faces.
     clip_far : bool
@@ -257,43 +304,45 @@ def fragments(clip, width, height, *, ids=None, cull=None, clip_far=True):
     MAX_FRAGMENTS_PER_CHUNK fragments are alive at once (~200 MB).
     """
     clip = np.asarray(clip, dtype=np.float64)
-    ids = np.arange(len(clip), dtype=np.int64) if ids is None else np.asarray(ids, dtype=np.int64)
-    if len(clip) == 0:
+    n_tri = len(clip) if triangles is None else len(triangles)
+    ids = np.arange(n_tri, dtype=np.int64) if ids is None else np.asarray(ids, dtype=np.int64)
+    if n_tri == 0:
         return
-    # Clip in chunks of triangles so that clipping copies stay bounded too.
-    for c0 in range(0, len(clip), 1 << 20):
+    hard_corners, hard_ids = None, None
+    if triangles is not None:
+        triangles = np.asarray(triangles, dtype=np.int64)
+        codes = _outcodes(clip, clip_far)
+        X, Y, z = _project(clip, width, height)
+        for c0 in range(0, n_tri, 1 << 20):
+            tri = triangles[c0:c0 + (1 << 20)]
+            tid = ids[c0:c0 + (1 << 20)]
+            c = codes[tri]
+            both = c[:, 0] & c[:, 1] & c[:, 2]
+            either = c[:, 0] | c[:, 1] | c[:, 2]
+            visible = (both & (_RIGHT | _LEFT | _TOP | _BOTTOM | _NEAR | _FAR)) == 0
+            needs_clip = (either & (_NEAR | _FAR | _GUARD)) != 0
+            easy = np.nonzero(visible & ~needs_clip)[0]
+            hard = np.nonzero(visible & needs_clip)[0]
+            t_easy = tri[easy]
+            yield from _emit(_setup(X[t_easy], Y[t_easy], z[t_easy], tid[easy], width, height, cull), width)
+            if len(hard):
+                hc, hi = clip_triangles(clip[tri[hard]], tid[hard], clip_far=clip_far)
+                if len(hc):
+                    hx, hy, hz = _project(hc, width, height)
+                    yield from _emit(_setup(hx, hy, hz, hi, width, height, cull), width)
+        return
+    # Corner input: clip in chunks of triangles so that clipping copies stay bounded too.
+    for c0 in range(0, n_tri, 1 << 20):
         cc, ci = clip_triangles(clip[c0:c0 + (1 << 20)], ids[c0:c0 + (1 << 20)], clip_far=clip_far)
+        ok = np.all(cc[..., 3] > 0, axis=1)      # clipping guarantees this; guards NaN too
+        cc, ci = cc[ok], ci[ok]
         if len(cc) == 0:
             continue
-        t = _setup(cc, ci, width, height, cull)
-        row0, nrows = _rows(t, height)
-        # Chunk triangles by their row count.
-        csum = np.cumsum(nrows)
-        n = len(nrows)
-        i = 0
-        while i < n:
-            base = csum[i - 1] if i else 0
-            j = int(np.searchsorted(csum, base + MAX_ROWS_PER_CHUNK, side="right"))
-            j = max(j, i + 1)
-            tri_index = np.repeat(np.arange(i, j), nrows[i:j])
-            if len(tri_index):
-                starts = np.cumsum(nrows[i:j]) - nrows[i:j]
-                rows = row0[tri_index] + (np.arange(len(tri_index)) - np.repeat(starts, nrows[i:j]))
-                x_lo, length = _spans(t, tri_index, rows, width)
-                # Chunk spans by fragment count.
-                lsum = np.cumsum(length)
-                a = 0
-                m = len(length)
-                while a < m:
-                    b0 = lsum[a - 1] if a else 0
-                    b = int(np.searchsorted(lsum, b0 + MAX_FRAGMENTS_PER_CHUNK, side="right"))
-                    b = max(b, a + 1)
-                    yield _expand(t, tri_index[a:b], rows[a:b], x_lo[a:b], length[a:b], width)
-                    a = b
-            i = j
+        X, Y, z = _project(cc, width, height)
+        yield from _emit(_setup(X, Y, z, ci, width, height, cull), width)
 
 
-def zbuffer(clip, width, height, *, ids=None, cull=None, progress=None):
+def zbuffer(clip, width, height, *, ids=None, triangles=None, cull=None):
     """Nearest triangle and depth per pixel.
 
     Returns (tri (H*W,) int64 with -1 where empty, depth (H*W,) float64 z_ndc
@@ -303,7 +352,7 @@ def zbuffer(clip, width, height, *, ids=None, cull=None, progress=None):
     n = width * height
     depth = np.full(n, np.inf)
     tri = np.full(n, -1, dtype=np.int64)
-    for frag in fragments(clip, width, height, ids=ids, cull=cull):
+    for frag in fragments(clip, width, height, ids=ids, triangles=triangles, cull=cull):
         np.minimum.at(depth, frag.pixel, frag.depth)
         win = frag.depth <= depth[frag.pixel]
         tri[frag.pixel[win]] = frag.tri[win]

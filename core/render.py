@@ -18,7 +18,7 @@ from . import lighting as lighting_models
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
 from .geometry import SceneGeometry
-from .normals import WEIGHTINGS, normalize
+from .normals import WEIGHTINGS
 from .scene import Scene, SceneError
 from .visibility import camera_pass, screen_barycentrics
 
@@ -106,6 +106,7 @@ class Renderer:
         self._surface = None
         self._shadows = {}
         self._bary = {}
+        self._normals = {}
 
     def geometry(self, weighting):
         _check_choice("normal_weighting", weighting, WEIGHTINGS)
@@ -154,19 +155,28 @@ class Renderer:
         shadow = self.shadow(shadows, progress=prog.sub(0.3, 0.7))
         prog(0.7, "shading")
         bary = self.barycentrics(interpolation)
+        normals = self.normals(shading, normal_weighting, interpolation)
         color = shading_modes.shade(shading, lighting, self.scene, geometry, surf, bary, shadow,
-                                    distribution=distribution)
+                                    distribution=distribution, normals=normals)
         if self.scene.depth_cue is not None:
             color = lighting_models.apply_depth_cue(color, self.scene.depth_cue, surf.distance).astype(np.float32)
         prog(0.95, "resolve")
-        result = self._resolve(color, shadow, geometry, surf, bary,
+        result = self._resolve(color, shadow, normals, surf,
                                dict(lighting=lighting, shading=shading, shadows=shadows,
                                     interpolation=interpolation, normal_weighting=normal_weighting,
                                     supersampling=self.s))
         prog(1.0, "done")
         return result
 
-    def _resolve(self, color, shadow, geometry, surf, bary, settings):
+    def normals(self, shading, weighting, interpolation):
+        """Per-sample shading normals, shared by shading and the Normal AOV."""
+        key = ("flat",) if shading == "flat" else ("smooth", weighting, interpolation)
+        if key not in self._normals:
+            self._normals[key] = shading_modes.sample_normals(
+                shading, self.geometry(weighting), self.surface(), self.barycentrics(interpolation))
+        return self._normals[key]
+
+    def _resolve(self, color, shadow, normals, surf, settings):
         """Samples to pixels: box filter for colour and alpha, one sample per pixel for AOVs."""
         s = self.s
         cam = self.scene.camera
@@ -193,15 +203,7 @@ class Renderer:
         tri = np.full(W * H, -1, dtype=np.int32)
         tri[hit] = surf.tri[kk]
         normal = np.zeros((W * H, 3), dtype=np.float32)
-        if len(kk):
-            b = bary[kk]
-            t = surf.tri[kk]
-            sign = np.where(surf.back[kk], -1.0, 1.0)
-            if settings["shading"] == "flat":
-                nrm = geometry.face_normal[t] * sign[:, None]
-            else:
-                nrm = normalize(np.einsum("kc,kci->ki", b, geometry.corner_normal[t]) * sign[:, None])
-            normal[hit] = nrm
+        normal[hit] = normals[kk]
         sh = np.ones((len(self.scene.lights), W * H), dtype=np.float32)
         if len(self.scene.lights):
             sh[:, hit] = shadow[:, kk]

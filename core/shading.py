@@ -50,7 +50,19 @@ def _view_dirs(camera, points):
     return np.broadcast_to(-camera.forward, points.shape).astype(points.dtype)
 
 
-def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="beckmann"):
+def sample_normals(mode, geometry, surface, bary):
+    """Unit shading normal per covered sample, turned towards the viewer, (K, 3) float32.
+
+    flat: the geometric face normal; gouraud and phong: the corner normals
+    interpolated with ``bary`` (what a fragment shader would receive).
+    """
+    if mode == "flat":
+        return surface.normal_geo.astype(_DTYPE)
+    sign = np.where(surface.back, -1.0, 1.0).astype(_DTYPE)
+    return normalize(interpolate(bary, geometry.corner_normal32(), surface.tri) * sign[:, None])
+
+
+def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="beckmann", normals=None):
     """Colour C_orig (K, 3) float32 of every covered sample, before depth cueing.
 
     Parameters
@@ -62,6 +74,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     surface : core.visibility.Surface
     bary : (K, 3) float64, the barycentrics to interpolate with
     shadow : (L, K) float32, S(p, l) per light and sample
+    normals : (K, 3) float32, optional, :func:`sample_normals` if already computed
     """
     if mode not in MODES:
         raise ValueError(f"shading: must be one of {', '.join(MODES)}; got {mode!r}")
@@ -76,7 +89,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     sign = np.where(surface.back, -1.0, 1.0)
 
     if mode == "phong":
-        n = normalize(interpolate(bary, geometry.corner_normal, tri) * sign[:, None].astype(_DTYPE))
+        n = normals if normals is not None else sample_normals(mode, geometry, surface, bary)
         if bary is surface.bary:
             # Perspective-correct interpolation of the corners is the ray's hit point.
             p = surface.position.astype(_DTYPE)

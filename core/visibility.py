@@ -85,13 +85,13 @@ def _cross(u, v):
     return out
 
 
-def intersect_planes(origin, direction, a, b, c):
+def intersect_planes(origin, direction, a, e1, e2):
     """Ray / triangle-plane intersection (Moeller-Trumbore without the bounds test).
 
+    a : (K, 3) a corner; e1, e2 : (K, 3) the edges b - a and c - a.
     Returns (t (K,), bary (K, 3)); barycentrics are clamped to the triangle,
     since samples on an edge may land a hair outside after vertex snapping.
     """
-    e1, e2 = b - a, c - a
     p = _cross(direction, e2)
     det = np.einsum("ij,ij->i", e1, p)
     det = np.where(np.abs(det) < 1e-300, 1e-300, det)
@@ -112,16 +112,15 @@ def camera_pass(geometry, camera):
     w, h = camera.width, camera.height
     clip_from_world = camera.clip_from_world
     valid = np.nonzero(geometry.valid)[0]
-    corners = geometry.positions[geometry.triangles[valid]]                  # (F, 3, 3)
-    clip = raster.clip_coordinates(clip_from_world, corners.reshape(-1, 3)).reshape(-1, 3, 4)
-    tri_buf, zbuf = raster.zbuffer(clip, w, h, ids=valid)
+    clip = raster.clip_coordinates(clip_from_world, geometry.positions)          # (V, 4)
+    tri_buf, zbuf = raster.zbuffer(clip, w, h, ids=valid, triangles=geometry.triangles[valid])
     index = np.nonzero(tri_buf >= 0)[0]
     tri = tri_buf[index]
     xs = (index % w) + 0.5
     ys = (index // w) + 0.5
     origin, direction = sample_rays(camera, xs, ys)
-    a, b, c = (geometry.positions[geometry.triangles[tri, i]] for i in range(3))
-    t, bary = intersect_planes(origin, direction, a, b, c)
+    a, e1, e2 = (x[tri] for x in geometry.edge_vectors())
+    t, bary = intersect_planes(origin, direction, a, e1, e2)
     # The hit point comes from the ray parameter, not the clamped barycentrics,
     # so that depth is exact even for samples a hair outside after snapping.
     position = origin + t[:, None] * direction

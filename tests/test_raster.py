@@ -178,3 +178,23 @@ def test_triangle_behind_and_in_front_of_the_camera():
     got[surf.index] = True
     assert ref.sum() > 200
     assert (got != ref).sum() <= 4   # only pixels whose centre is within 1/256 px of an edge
+
+
+def test_indexed_vertices_give_the_same_fragments_as_corners():
+    # The fast path (shared vertices projected once) against the general corner path,
+    # with triangles that cross the near plane, the guard band and the screen edges.
+    rng = np.random.default_rng(3)
+    v = rng.uniform([-6, -6, -3], [6, 6, 1], size=(200, 3))
+    tris = rng.integers(0, 200, size=(300, 3))
+    cam = core.Camera.look_at((0, 0, 0.5), (0, 0, -5), up=(0, 1, 0), fov_deg=70, width=50, height=40,
+                              near=0.4, far=20)
+    clip_v = raster.clip_coordinates(cam.clip_from_world, v)
+    ids = np.arange(300) * 2
+    a = [(t, p, d) for f in raster.fragments(clip_v, 50, 40, ids=ids, triangles=tris)
+         for t, p, d in zip(f.tri.tolist(), f.pixel.tolist(), f.depth.tolist())]
+    b = [(t, p, d) for f in raster.fragments(clip_v[tris], 50, 40, ids=ids)
+         for t, p, d in zip(f.tri.tolist(), f.pixel.tolist(), f.depth.tolist())]
+    assert len(a) > 1000
+    assert sorted((t, p) for t, p, _ in a) == sorted((t, p) for t, p, _ in b)
+    da, db = dict(((t, p), d) for t, p, d in a), dict(((t, p), d) for t, p, d in b)
+    assert max(abs(da[k] - db[k]) for k in da) < 1e-9
