@@ -71,12 +71,12 @@ def main():
     print("scaling with triangles at 960x540:")
     for n in (50_000, 100_000, 200_000, 500_000, 1_000_000):
         s = scene(n, 960, 540)
-        t = median_time(lambda: core.render(s, lighting="blinn_phong", shading="phong"), repeat=3)
+        t = median_time(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong"), repeat=3)
         print(f"  {s.triangle_count:>8} triangles: {t:.3f} s")
     print("scaling with pixels at 200k triangles:")
     for w, h in ((667, 375), (960, 540), (1333, 750), (1920, 1080)):
         s = scene(200_000, w, h)
-        t = median_time(lambda: core.render(s, lighting="blinn_phong", shading="phong"), repeat=3)
+        t = median_time(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong"), repeat=3)
         print(f"  {w * h / 1e6:.2f} MP ({w}x{h}): {t:.3f} s")
     s = scene(1_000_000, 1920, 1080)
     core.render(s, lighting="blinn_phong", shading="phong")

@@ -4,12 +4,11 @@ It never imports bpy; the Blender extension in ``addon/`` exports scenes to
 it.  The public API is re-exported here and documented in the README.
 """
 
-from .scene import (Camera, DepthCue, DirectionalLight, Material, Mesh, PointLight, Scene, SceneError,
-                    SpotLight)
-from .scenefile import SceneFileError, load_scene, save_scene
-from .render import Cancelled, Renderer, Result, render
-from .compare import compare, difference  # noqa: E402  (the function shadows the submodule name)
 from . import image  # noqa: F401
+from .compare import compare, difference  # noqa: E402  (the function shadows the submodule name)
+from .render import Cancelled, Renderer, Result, render
+from .scene import Camera, DepthCue, DirectionalLight, Material, Mesh, PointLight, Scene, SceneError, SpotLight
+from .scenefile import SceneFileError, load_scene, save_scene
 
 __version__ = "0.1.0"
 

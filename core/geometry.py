@@ -21,7 +21,7 @@ class SceneGeometry:
         ``face_normal`` and the winding always agree.
     face_normal : (F, 3) float64
         Unit world-space geometric normals (zero for degenerate triangles).
-    corner_normal : (F, 3, 3) float64
+    corner_normal : (F, 3, 3) float32
         Unit world-space shading normal at each corner.
     material_id : (F,) int64
     mesh_id : (F,) int64
@@ -40,54 +40,59 @@ class SceneGeometry:
     """
 
     def __init__(self, scene, normal_weighting="area"):
-        pos, tris, fn, cn, mat, mid = [], [], [], [], [], []
+        n_faces = sum(len(m.triangles) for m in scene.meshes)
+        n_verts = sum(len(m.vertices) for m in scene.meshes)
+        # Preallocated: concatenating per-mesh pieces would touch every page twice.
+        self.positions = np.empty((n_verts, 3))
+        self.triangles = np.empty((n_faces, 3), dtype=np.int64)
+        self.face_normal = np.empty((n_faces, 3))
+        self.corner_normal = np.empty((n_faces, 3, 3), dtype=np.float32)
+        self.material_id = np.empty(n_faces, dtype=np.int64)
+        self.mesh_id = np.empty(n_faces, dtype=np.int64)
+        self.valid = np.empty(n_faces, dtype=bool)
         self.mesh_ranges, self.vertex_ranges = [], []
         v0 = f0 = 0
         for i, mesh in enumerate(scene.meshes):
             m = mesh.transform
             verts = mesh.vertices
             t = mesh.triangles
+            f1, v1 = f0 + len(t), v0 + len(verts)
             mirrored = np.linalg.det(m[:3, :3]) < 0
-            world = verts @ m[:3, :3].T + m[:3, 3]
+            self.positions[v0:v1] = verts @ m[:3, :3].T + m[:3, 3]
             nm = normal_matrix(m)
             # Normals in object space, carried by the normal matrix (slide 48).
             n_obj, dbl = face_normals(verts, t)
             n_face = normalize(n_obj @ nm.T)
             if mesh.normals is None:
-                vn = normalize(vertex_normals(verts, t, normal_weighting) @ nm.T)
-                n_corner = vn[t]
-            elif mesh.normals.ndim == 2:
-                n_corner = normalize(mesh.normals @ nm.T)[t]
+                source = normalize(vertex_normals(verts, t, normal_weighting) @ nm.T)
             else:
-                n_corner = normalize(mesh.normals.reshape(-1, 3) @ nm.T).reshape(-1, 3, 3)
+                source = normalize(mesh.normals.reshape(-1, 3) @ nm.T)
+            # A zero shading normal (a vertex of only degenerate faces, or a zero
+            # normal given by the user) falls back to the face normal.
+            zero = np.einsum("ij,ij->i", source, source) < 0.25
+            if mesh.normals is not None and mesh.normals.ndim == 3:
+                n_corner = source.reshape(-1, 3, 3)
+                zero = zero.reshape(-1, 3)
+            else:
+                n_corner = source[t]
+                zero = zero[t]
+            if np.any(zero):
+                n_corner = np.where(zero[..., None], n_face[:, None, :], n_corner)
             if mirrored:
                 # A mirror flips the winding; swap two corners so that the
                 # world-space winding matches the (correct) transformed normal.
                 t = t[:, [0, 2, 1]]
                 n_corner = n_corner[:, [0, 2, 1]]
-            pos.append(world)
-            tris.append(t + v0)
-            fn.append(n_face)
-            cn.append(n_corner)
-            mat.append(mesh.material_ids)
-            mid.append(np.full(len(t), i, dtype=np.int64))
-            self.mesh_ranges.append((f0, f0 + len(t)))
-            self.vertex_ranges.append((v0, v0 + len(verts)))
-            v0 += len(verts)
-            f0 += len(t)
-        self.positions = np.concatenate(pos) if pos else np.zeros((0, 3))
-        self.triangles = np.concatenate(tris) if tris else np.zeros((0, 3), dtype=np.int64)
-        self.face_normal = np.concatenate(fn) if fn else np.zeros((0, 3))
-        self.corner_normal = np.concatenate(cn) if cn else np.zeros((0, 3, 3))
-        self.material_id = np.concatenate(mat) if mat else np.zeros(0, dtype=np.int64)
-        self.mesh_id = np.concatenate(mid) if mid else np.zeros(0, dtype=np.int64)
-        self.valid = np.linalg.norm(self.face_normal, axis=1) > 0.5
+            self.triangles[f0:f1] = t + v0
+            self.face_normal[f0:f1] = n_face
+            self.corner_normal[f0:f1] = n_corner
+            self.material_id[f0:f1] = mesh.material_ids
+            self.mesh_id[f0:f1] = i
+            self.valid[f0:f1] = dbl > 0
+            self.mesh_ranges.append((f0, f1))
+            self.vertex_ranges.append((v0, v1))
+            v0, f0 = v1, f1
         self._corner_position = None
-        # A shading normal that is zero (e.g. a vertex of only degenerate faces)
-        # falls back to the face normal.
-        bad = np.linalg.norm(self.corner_normal, axis=2) < 0.5
-        if np.any(bad):
-            self.corner_normal[bad] = np.broadcast_to(self.face_normal[:, None, :], self.corner_normal.shape)[bad]
         if len(self.positions):
             self.bounds = np.stack([self.positions.min(0), self.positions.max(0)])
             self.scale = float(max(np.linalg.norm(self.bounds[1] - self.bounds[0]), 1e-6))
@@ -108,10 +113,8 @@ class SceneGeometry:
         return self._edges
 
     def corner_normal32(self):
-        """``corner_normal`` as float32 (cached): what per-sample interpolation reads."""
-        if getattr(self, "_corner_normal32", None) is None:
-            self._corner_normal32 = self.corner_normal.astype(np.float32)
-        return self._corner_normal32
+        """``corner_normal`` (stored as float32: what per-sample interpolation reads)."""
+        return self.corner_normal
 
     def corner_position(self):
         """World-space corner positions of every triangle, (F, 3, 3) float32 (cached)."""

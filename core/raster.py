@@ -308,7 +308,6 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
     ids = np.arange(n_tri, dtype=np.int64) if ids is None else np.asarray(ids, dtype=np.int64)
     if n_tri == 0:
         return
-    hard_corners, hard_ids = None, None
     if triangles is not None:
         triangles = np.asarray(triangles, dtype=np.int64)
         codes = _outcodes(clip, clip_far)

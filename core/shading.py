@@ -86,7 +86,6 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     ambient = (params_pix.ambient * scene.ambient).astype(_DTYPE)         # C_A alpha_a (slide 29)
     if k == 0:
         return np.zeros((0, 3), dtype=_DTYPE)
-    sign = np.where(surface.back, -1.0, 1.0)
 
     if mode == "phong":
         n = normals if normals is not None else sample_normals(mode, geometry, surface, bary)

@@ -1,0 +1,312 @@
+"""Ray-traced shadows: S(p, l) of slide 62 by one occlusion ray per sample and light.
+
+This is the reference the rasterized techniques are scored against.  For
+every covered camera sample p and light l one *shadow ray* asks "is anything
+between p and the light?" (slide 61: shadows are a visibility question
+between a point and the light):
+
+- point and spot lights: from p towards the light position, limited to the
+  distance to the light, so that geometry behind the light does not count;
+- directional lights: against the light's direction, long enough to leave the
+  scene's bounding box.
+
+S = 0 when the ray is blocked, 1 otherwise.
+
+The origin offset
+-----------------
+A ray started exactly on its own triangle may hit that triangle again
+("shadow acne"), and an origin pushed too far through a surface lets light
+leak under objects that touch it.  Each origin is moved off the surface along
+the geometric normal *on the side the ray leaves*: the normal turned towards
+the light.  A point lit from behind its visible side is therefore tested from
+the back side; on a closed mesh that ray runs through the interior and is
+blocked by the mesh itself, on an open sheet it is not (the lighting term
+n.l <= 0 darkens such a point anyway).  The offset is
+
+    eps = ray_offset * geometry.scale + (|p|_inf + distance to camera) * 2^-20
+
+The first term scales with the scene (a 1 m and a 1 km scene behave alike);
+the second covers float32 rounding: Embree stores vertices and origins in
+float32, whose spacing is 2^-23 |x|, so 8 units in the last place of the
+coordinates (and of the camera distance the sample's position was
+reconstructed from) keep an origin on the correct side of its own triangle.
+The ray length is shortened by the same eps at the light end, so a surface
+that passes through the light does not shadow itself.
+
+Backends
+--------
+``embreex`` (Embree 4) does the work: its scene is built once per
+:class:`~core.geometry.SceneGeometry` and cached on it, so every variant of
+a comparison grid reuses it.  A slow pure-NumPy twin (Moeller-Trumbore over
+all triangles, in chunks) gives the same answers; the tests run both, and it
+is the automatic fallback when embreex is missing, for scenes of fewer than
+:data:`NUMPY_FALLBACK_MAX_TRIANGLES` triangles only.  Otherwise the
+technique raises :class:`core.shadows.ShadowUnavailable` with the reason.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..scene import DirectionalLight
+
+OPTIONS = {
+    # Origin offset in units of the scene's bounding-box diagonal (geometry.scale).
+    "ray_offset": 1e-4,
+    # "auto" (Embree, or the NumPy twin for small scenes without embreex),
+    # "embree" or "numpy".
+    "raytrace_backend": "auto",
+}
+BACKENDS = ("auto", "embree", "numpy")
+
+NUMPY_FALLBACK_MAX_TRIANGLES = 2000
+FLOAT32_MARGIN = 2.0 ** -20        # 8 ulps of float32, relative
+RAYS_PER_CHUNK = 1 << 20           # bounds memory (~100 MB of ray arrays) and lets progress cancel
+NUMPY_PAIRS_PER_CHUNK = 1 << 21    # ray-triangle pairs alive at once in the NumPy twin (~200 MB)
+
+
+# --------------------------------------------------------------------------
+# embreex, optional
+# --------------------------------------------------------------------------
+
+_EMBREE = None          # (rtcore_scene, mesh_construction) once imported
+_EMBREE_ERROR = None    # why it could not be imported
+
+
+def _load_embree():
+    global _EMBREE, _EMBREE_ERROR
+    if _EMBREE is None and _EMBREE_ERROR is None:
+        try:
+            from embreex import mesh_construction, rtcore_scene
+            _EMBREE = (rtcore_scene, mesh_construction)
+        except Exception as exc:  # ImportError, or a broken binary (OSError)
+            _EMBREE_ERROR = f"embreex cannot be imported ({type(exc).__name__}: {exc})"
+    return _EMBREE
+
+
+def has_embree():
+    """True when embreex can be imported."""
+    return _load_embree() is not None
+
+
+def embree_unavailable_reason():
+    """Why embreex is unavailable (None when it is available)."""
+    _load_embree()
+    return _EMBREE_ERROR
+
+
+def to_float32(array):
+    """The one float64 -> float32 conversion for Embree: C-contiguous float32."""
+    return np.ascontiguousarray(array, dtype=np.float32)
+
+
+def _corners(geometry):
+    """World-space corners (F, 3, 3) float64 of the valid triangles (the occluders)."""
+    return geometry.positions[geometry.triangles[geometry.valid]]
+
+
+def embree_scene(geometry):
+    """The Embree scene of ``geometry``, built on first use and cached on it.
+
+    Returns an ``embreex.rtcore_scene.EmbreeScene``.  The cache lives on the
+    geometry object (``geometry._embree``), which :class:`core.Renderer`
+    shares between all variants of a render.
+    """
+    cached = getattr(geometry, "_embree", None)
+    if cached is not None:
+        return cached[0]
+    embree = _load_embree()
+    if embree is None:
+        from . import ShadowUnavailable
+        raise ShadowUnavailable(f"shadows='raytraced': {_EMBREE_ERROR}; install embreex (pip install embreex)")
+    rtcore_scene, mesh_construction = embree
+    scene = rtcore_scene.EmbreeScene()
+    # The mesh object must stay alive as long as the scene: keep both.
+    mesh = mesh_construction.TriangleMesh(scene, to_float32(_corners(geometry)))
+    geometry._embree = (scene, mesh)
+    return scene
+
+
+# --------------------------------------------------------------------------
+# the two backends: same rays in, same answers out
+# --------------------------------------------------------------------------
+
+def occluded_embree(geometry, origins, directions, lengths):
+    """Embree occlusion query.
+
+    Parameters
+    ----------
+    geometry : SceneGeometry
+    origins, directions : (K, 3) float
+        Ray origins and (not necessarily unit) directions.
+    lengths : (K,) float
+        The ray is blocked by a hit at parameter 0 <= t <= length (in units of
+        the direction's length).
+
+    Returns
+    -------
+    (K,) bool, True where something blocks the ray.
+    """
+    if len(origins) == 0 or geometry.valid.sum() == 0:
+        return np.zeros(len(origins), dtype=bool)
+    scene = embree_scene(geometry)
+    # embreex overwrites `dists` in place; the float32 copy is ours to lose.
+    # Embree's tnear is 0: the caller has already offset the origins.
+    hit = scene.run(to_float32(origins), to_float32(directions), dists=to_float32(lengths), query="OCCLUDED")
+    return np.asarray(hit) >= 0
+
+
+def occluded_numpy(geometry, origins, directions, lengths):
+    """The slow twin of :func:`occluded_embree`: Moeller-Trumbore over all triangles.
+
+    Works on the same float32-rounded vertices and rays that Embree sees, in
+    float64 arithmetic; both sides of a triangle block.  Cost K * F; memory
+    is bounded by :data:`NUMPY_PAIRS_PER_CHUNK` ray-triangle pairs.  Meant for
+    tests and small scenes.
+    """
+    k = len(origins)
+    hit = np.zeros(k, dtype=bool)
+    tri = to_float32(_corners(geometry)).astype(np.float64)
+    if k == 0 or len(tri) == 0:
+        return hit
+    o = to_float32(origins).astype(np.float64)
+    d = to_float32(directions).astype(np.float64)
+    t_max = to_float32(lengths).astype(np.float64)
+    a = tri[:, 0]
+    e1 = tri[:, 1] - a
+    e2 = tri[:, 2] - a
+    (ax, ay, az), (e1x, e1y, e1z), (e2x, e2y, e2z) = a.T, e1.T, e2.T     # (F,) each
+    step = max(1, NUMPY_PAIRS_PER_CHUNK // len(tri))
+    for s in range(0, k, step):   # chunks of rays, each against all triangles at once
+        ox, oy, oz = (o[s:s + step, i:i + 1] for i in range(3))          # (C, 1) each
+        dx, dy, dz = (d[s:s + step, i:i + 1] for i in range(3))
+        # p = d x e2, det = e1 . p (Moeller & Trumbore 1997), component-wise on (C, F)
+        px, py, pz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+        det = e1x * px + e1y * py + e1z * pz
+        ok = det != 0
+        inv = 1.0 / np.where(ok, det, 1.0)
+        sx, sy, sz = ox - ax, oy - ay, oz - az
+        u = (sx * px + sy * py + sz * pz) * inv
+        qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+        v = (dx * qx + dy * qy + dz * qz) * inv
+        t = (e2x * qx + e2y * qy + e2z * qz) * inv
+        inside = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= t_max[s:s + step, None])
+        hit[s:s + step] = inside.any(axis=1)
+    return hit
+
+
+def resolve_backend(geometry, backend="auto"):
+    """Which backend runs: "embree" or "numpy"; raises ShadowUnavailable if none can."""
+    from . import ShadowUnavailable
+    if backend not in BACKENDS:
+        raise ValueError(f"raytrace_backend: must be one of {', '.join(BACKENDS)}; got {backend!r}")
+    if backend == "numpy":
+        return "numpy"
+    if has_embree():
+        return "embree"
+    if backend == "auto" and int(geometry.valid.sum()) < NUMPY_FALLBACK_MAX_TRIANGLES:
+        return "numpy"
+    raise ShadowUnavailable(
+        f"shadows='raytraced': {_EMBREE_ERROR}; the NumPy fallback only runs scenes under "
+        f"{NUMPY_FALLBACK_MAX_TRIANGLES} triangles and this one has {int(geometry.valid.sum())}; "
+        "install embreex (pip install embreex)")
+
+
+def occluded(geometry, origins, directions, lengths, backend="auto"):
+    """Occlusion of rays with the chosen backend (see :func:`resolve_backend`)."""
+    if resolve_backend(geometry, backend) == "embree":
+        return occluded_embree(geometry, origins, directions, lengths)
+    return occluded_numpy(geometry, origins, directions, lengths)
+
+
+# --------------------------------------------------------------------------
+# shadow rays
+# --------------------------------------------------------------------------
+
+def ray_offset(geometry, points, camera_distance, relative=OPTIONS["ray_offset"]):
+    """The origin offset eps (K,) float64 (see the module docstring)."""
+    coord = np.abs(points).max(axis=1) if len(points) else np.zeros(0)
+    return relative * geometry.scale + (coord + np.abs(camera_distance)) * FLOAT32_MARGIN
+
+
+def shadow_rays(light, points, normals, eps, geometry):
+    """Shadow rays from surface points towards ``light``.
+
+    Parameters
+    ----------
+    light : core.PointLight, core.SpotLight or core.DirectionalLight
+    points : (K, 3) float64, world-space surface points
+    normals : (K, 3) float64, unit geometric normals (either orientation)
+    eps : (K,) float64, the origin offset
+    geometry : SceneGeometry (for the scene's extent)
+
+    Returns
+    -------
+    origins (K, 3), directions (K, 3) unit, lengths (K,) float64.  Lengths
+    are <= 0 where the point is within eps of a point or spot light: no
+    occluder fits between them, so the caller counts such a ray as free.
+    """
+    if isinstance(light, DirectionalLight):
+        to_light = np.broadcast_to(-np.asarray(light.direction), points.shape)
+    else:
+        to_light = np.asarray(light.position) - points
+    # Offset on the side the ray leaves: the normal turned towards the light.
+    side = np.where(np.einsum("ij,ij->i", normals, to_light) < 0, -1.0, 1.0)
+    origins = points + normals * (side * eps)[:, None]
+    if isinstance(light, DirectionalLight):
+        directions = np.broadcast_to(-np.asarray(light.direction), points.shape).copy()
+        centre = geometry.bounds.mean(axis=0)
+        # Long enough to leave the bounding box from anywhere inside it.
+        lengths = np.linalg.norm(origins - centre, axis=1) + geometry.scale
+    else:
+        v = np.asarray(light.position) - origins
+        dist = np.linalg.norm(v, axis=1)
+        directions = v / np.maximum(dist, 1e-300)[:, None]
+        lengths = dist - eps
+    return origins, directions, lengths
+
+
+def read_options(options):
+    """The ray-tracing options of ``options`` with defaults, validated."""
+    opts = dict(OPTIONS)
+    opts.update({k: v for k, v in (options or {}).items() if k in OPTIONS})
+    try:
+        opts["ray_offset"] = float(opts["ray_offset"])
+    except (TypeError, ValueError):
+        raise ValueError(f"ray_offset: must be a number, got {opts['ray_offset']!r}") from None
+    if not (0.0 <= opts["ray_offset"] < 0.1):
+        raise ValueError(f"ray_offset: must be in [0, 0.1) (a fraction of the scene size), got {opts['ray_offset']}")
+    if opts["raytrace_backend"] not in BACKENDS:
+        raise ValueError(f"raytrace_backend: must be one of {', '.join(BACKENDS)}; got {opts['raytrace_backend']!r}")
+    return opts
+
+
+def visibility(light, geometry, points, normals, camera_distance, options=None, backend=None):
+    """S(p, l) (K,) float32 of one light at the given surface points (1 lit, 0 blocked)."""
+    opts = read_options(options)
+    backend = resolve_backend(geometry, backend or opts["raytrace_backend"])
+    out = np.ones(len(points), dtype=np.float32)
+    for s in range(0, len(points), RAYS_PER_CHUNK):
+        sl = slice(s, s + RAYS_PER_CHUNK)
+        eps = ray_offset(geometry, points[sl], camera_distance[sl], opts["ray_offset"])
+        o, d, length = shadow_rays(light, points[sl], normals[sl], eps, geometry)
+        free = length <= 0
+        blocked = occluded(geometry, o, d, np.where(free, 0.0, length), backend)
+        out[sl] = np.where(blocked & ~free, 0.0, 1.0)
+    return out
+
+
+def compute(scene, geometry, surface, options, progress):
+    """S(p, l) (L, K) float32 for every light and covered sample (see core.shadows.compute)."""
+    opts = read_options(options)
+    backend = resolve_backend(geometry, opts["raytrace_backend"])
+    n_lights = len(scene.lights)
+    out = np.ones((n_lights, surface.count), dtype=np.float32)
+    for i, light in enumerate(scene.lights):     # a loop over lights; rays are vectorized
+        if progress is not None:
+            progress(i / n_lights, f"ray-traced shadows: {light.name}")
+        out[i] = visibility(light, geometry, surface.position, surface.normal_geo, surface.distance, opts,
+                            backend)
+    if progress is not None:
+        progress(1.0, "ray-traced shadows")
+    return out
