@@ -2,13 +2,12 @@
 
 import numpy as np
 import pytest
+from reference_raster import covered_pixels
 
 import core
 from core import raster
-from core.visibility import camera_pass
 from core.geometry import SceneGeometry
-
-from reference_raster import covered_pixels
+from core.visibility import camera_pass
 
 
 def _clip_from_screen(tris, width, height, z=0.0):
@@ -160,7 +159,7 @@ def test_triangle_behind_and_in_front_of_the_camera():
     v = np.array([[-2.0, -1.0, -0.5], [2.0, 3.0, -0.5], [-1.0, 3.0, 1.5]])
     scene = core.Scene([core.Mesh(v, [[0, 1, 2]])], [core.Material()], [], cam)
     surf = camera_pass(SceneGeometry(scene), cam)
-    from core.visibility import sample_rays, intersect_planes
+    from core.visibility import sample_rays
     xs, ys = np.meshgrid(np.arange(40) + 0.5, np.arange(40) + 0.5)
     o, d = sample_rays(cam, xs.ravel(), ys.ravel())
     # ray-cast reference: inside the triangle (unclamped barycentrics) and beyond the near plane
