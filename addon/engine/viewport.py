@@ -1,0 +1,418 @@
+"""The viewport's Rendered mode: Chiaro's image drawn with the ``gpu`` module.
+
+The UI must never wait for core.  So the work is split by thread:
+
+- main thread, ``view_update`` (the depsgraph changed: an object or a light
+  moved, a setting changed): export the evaluated scene (bpy data can only be
+  read here), then queue a render;
+- main thread, ``view_draw`` (every redraw): derive the camera from the
+  viewport's own view and projection matrices (not the scene camera), queue
+  a render if the view changed, and draw the newest finished image as a
+  texture;
+- one worker thread per viewport: renders each queued job first at
+  1/``divisor`` of the resolution (fast feedback while dragging), then at
+  full resolution.  A newer job cancels the running one through core's
+  progress callback (:class:`core.Cancelled`).
+
+A timer on the main thread asks the viewport to redraw when the worker has
+finished an image; the worker itself never touches bpy.
+"""
+
+import math
+import threading
+import time
+import weakref
+
+import numpy as np
+
+from ... import core
+from .. import export, jobs, preferences
+
+# --------------------------------------------------------------------------
+# the camera of a viewport (pure math, no bpy: tested with plain matrices)
+# --------------------------------------------------------------------------
+
+
+class ViewCamera:
+    """A symmetric core camera covering a viewport, and where to draw it.
+
+    Blender's window matrix can be off-centre (camera view with zoom and
+    pan, lens shift); core's cameras are symmetric.  An off-centre frustum is
+    a part of a larger symmetric one, so Chiaro renders the symmetric one and
+    draws it at ``placement``, partly outside the region (the GPU clips it).
+
+    Attributes
+    ----------
+    camera : core.Camera
+        At full viewport resolution (before the preview divisor).
+    placement : (x0, y0, x1, y1) float
+        Where the image goes, in region pixels (origin bottom-left).
+    key : tuple
+        Equal for equal views; a new key means a new render.
+    """
+
+    def __init__(self, camera, placement, key):
+        self.camera, self.placement, self.key = camera, placement, key
+
+
+def _view_extent(p, orthographic):
+    """Image-plane extents (u_lo, u_hi, v_lo, v_hi) of a projection matrix.
+
+    u, v are tan-space coordinates x / -z, y / -z for a perspective matrix
+    (ndc_x = p00 u - p02) and camera-space x, y for an orthographic one
+    (ndc_x = p00 x + p03); the region spans ndc -1..1.
+    """
+    if orthographic:
+        cu, cv = -p[0, 3], -p[1, 3]
+    else:
+        cu, cv = p[0, 2], p[1, 2]
+    return ((cu - 1) / p[0, 0], (cu + 1) / p[0, 0], (cv - 1) / p[1, 1], (cv + 1) / p[1, 1])
+
+
+def _near_far(p, orthographic):
+    a, b = p[2, 2], p[2, 3]
+    if orthographic:
+        span = -2.0 / a
+        mid = -b * span
+        return (mid - span) / 2.0, (mid + span) / 2.0
+    return b / (a - 1.0), b / (a + 1.0)
+
+
+def view_camera(view_matrix, window_matrix, region_width, region_height, max_pixels=640 * 480):
+    """The :class:`ViewCamera` of a viewport region.
+
+    Parameters
+    ----------
+    view_matrix : (4, 4) float
+        ``region_data.view_matrix``: camera_from_world of the view.
+    window_matrix : (4, 4) float
+        ``region_data.window_matrix``: the OpenGL-style projection.
+    region_width, region_height : int
+        The region's size in pixels.
+    max_pixels : int
+        Upper bound of the rendered image's pixel count; larger views are
+        rendered smaller and drawn scaled up.
+    """
+    camera_from_world = np.array(view_matrix, dtype=np.float64).reshape(4, 4)
+    p = np.array(window_matrix, dtype=np.float64).reshape(4, 4)
+    region_width, region_height = max(1, int(region_width)), max(1, int(region_height))
+    orthographic = abs(p[3, 3]) > 0.5  # perspective matrices have p33 = 0, orthographic 1
+    u_lo, u_hi, v_lo, v_hi = _view_extent(p, orthographic)
+    half_v = max(abs(v_lo), abs(v_hi))
+    half_u = max(abs(u_lo), abs(u_hi))
+    px_u = region_width / (u_hi - u_lo)  # region pixels per image-plane unit
+    px_v = region_height / (v_hi - v_lo)
+    width, height = 2.0 * half_u * px_u, 2.0 * half_v * px_v
+    scale = min(1.0, math.sqrt(max_pixels / (width * height)))
+    width, height = max(1, round(width * scale)), max(1, round(height * scale))
+    # core derives the horizontal extent from the aspect ratio of the integer
+    # resolution; place the image with that extent so no rounding shifts it.
+    half_u = half_v * width / height
+
+    world_from_camera = np.linalg.inv(camera_from_world)
+    near, far = _near_far(p, orthographic)
+    if orthographic:
+        if near < 0.0:
+            # Blender's orthographic views clip from behind the view point; core
+            # needs near >= 0, and moving the eye back along the view axis
+            # does not change an orthographic image.
+            world_from_camera = world_from_camera.copy()
+            world_from_camera[:3, 3] += world_from_camera[:3, 2] * (-near)
+            near, far = 0.0, far - near
+        camera = core.Camera(world_from_camera, "orthographic", ortho_height=2.0 * half_v,
+                             width=width, height=height, near=near, far=far)
+    else:
+        camera = core.Camera(world_from_camera, "perspective", fov_deg=math.degrees(2.0 * math.atan(half_v)),
+                             width=width, height=height, near=max(near, 1e-6), far=far)
+    placement = ((-half_u - u_lo) * px_u, (-half_v - v_lo) * px_v,
+                 (half_u - u_lo) * px_u, (half_v - v_lo) * px_v)
+    key = (np.round(camera_from_world, 6).tobytes(), np.round(p, 6).tobytes(),
+           region_width, region_height, width, height)
+    return ViewCamera(camera, placement, key)
+
+
+# --------------------------------------------------------------------------
+# the worker: renders queued jobs, newest first, preview then full
+# --------------------------------------------------------------------------
+
+class Frame:
+    """A finished viewport image.
+
+    Attributes
+    ----------
+    rgba : (H, W, 4) float32, rows bottom-up (as GPU textures take them)
+    placement : (x0, y0, x1, y1) region pixels
+    version : int, increases with each finished image
+    full : bool, False for the reduced-resolution preview
+    """
+
+    def __init__(self, rgba, placement, version, full):
+        self.rgba, self.placement, self.version, self.full = rgba, placement, version, full
+
+
+class ViewportSession:
+    """The state of one viewport in Rendered mode.
+
+    Parameters
+    ----------
+    on_frame : callable() or None
+        Called from the worker thread when a new :class:`Frame` is ready
+        (it must not touch bpy; the redraw timer polls :attr:`frame`).
+    """
+
+    def __init__(self, on_frame=None):
+        self._lock = threading.Condition()
+        self._parts = None          # exported scene without its camera
+        self._options = None        # core.render keyword arguments
+        self._transparent = False
+        self._scene_version = 0
+        self._view = None           # ViewCamera of the last draw
+        self._divisor = 4
+        self._job = None            # (scene_version, view key, ...) waiting for the worker
+        self._done_key = None       # what the newest queued or finished job renders
+        self._progress = None       # FlagProgress of the running job
+        self._stop = False
+        self._frame_version = 0
+        self.frame = None
+        self.error = None
+        self.busy = False
+        self.last_render_seconds = None
+        self._on_frame = on_frame
+        self._thread = threading.Thread(target=self._run, name="Chiaro viewport", daemon=True)
+        self._thread.start()
+
+    # -- main thread ---------------------------------------------------------
+    def set_scene(self, core_scene, options, film_transparent, divisor=4):
+        """A new export (the depsgraph changed): re-render the current view."""
+        parts = (core_scene.meshes, core_scene.materials, core_scene.lights, core_scene.ambient,
+                 core_scene.depth_cue)
+        with self._lock:
+            self._parts, self._options = parts, dict(options)
+            self._transparent = bool(film_transparent)
+            self._divisor = max(1, int(divisor))
+            self._scene_version += 1
+            self.error = None
+            self._queue_locked()
+
+    def set_error(self, message):
+        with self._lock:
+            self._parts = None
+            self.error = message
+            self._cancel_locked()
+
+    def set_view(self, view):
+        """The view of this draw; queues a render when it differs from the last."""
+        with self._lock:
+            self._view = view
+            self._queue_locked()
+
+    def stop(self):
+        with self._lock:
+            self._stop = True
+            self._cancel_locked()
+            self._lock.notify_all()
+
+    def join(self, timeout=None):
+        self._thread.join(timeout)
+
+    def wait_idle(self, timeout=30.0):
+        """Block until no job is queued or running (for tests and scripts)."""
+        end = time.monotonic() + timeout
+        with self._lock:
+            while (self._job is not None or self.busy) and time.monotonic() < end:
+                self._lock.wait(0.05)
+            return self._job is None and not self.busy
+
+    # -- shared --------------------------------------------------------------
+    def _cancel_locked(self):
+        self._job = None
+        if self._progress is not None:
+            self._progress.cancel()
+
+    def _queue_locked(self):
+        if self._parts is None or self._view is None:
+            return
+        key = (self._scene_version, self._view.key)
+        if key == self._done_key:
+            return
+        self._cancel_locked()
+        self._done_key = key
+        self._job = (self._parts, self._options, self._transparent, self._view, self._divisor)
+        self._lock.notify_all()
+
+    # -- worker thread -------------------------------------------------------
+    def _run(self):
+        while True:
+            with self._lock:
+                while self._job is None and not self._stop:
+                    self._lock.wait()
+                if self._stop:
+                    return
+                job, self._job = self._job, None
+                progress = self._progress = jobs.FlagProgress()
+                self.busy = True
+            try:
+                self._render_job(job, progress)
+            except core.Cancelled:
+                pass
+            except Exception as exc:  # shown in the viewport's header, never raised into Blender
+                with self._lock:
+                    self.error = jobs.describe(exc)
+                self._notify()
+            finally:
+                with self._lock:
+                    self.busy = False
+                    if self._progress is progress:
+                        self._progress = None
+                    self._lock.notify_all()
+
+    def _render_job(self, job, progress):
+        (meshes, materials, lights, ambient, depth_cue), options, transparent, view, divisor = job
+        full = view.camera
+        steps = [divisor, 1] if divisor > 1 and full.width * full.height > 64 * 64 else [1]
+        for step in steps:
+            camera = full if step == 1 else full.with_resolution(max(1, full.width // step),
+                                                                 max(1, full.height // step))
+            scene = core.Scene(meshes, materials, lights, camera, ambient, depth_cue)
+            start = time.perf_counter()
+            result = core.render(scene, progress=progress, **options)
+            seconds = time.perf_counter() - start
+            alpha = result.alpha if transparent else np.ones_like(result.alpha)
+            rgba = np.concatenate([result.color, alpha[..., None]], axis=-1)[::-1]
+            with self._lock:
+                if progress.cancelled:
+                    raise core.Cancelled("superseded")
+                self._frame_version += 1
+                self.frame = Frame(np.ascontiguousarray(rgba, dtype=np.float32), view.placement,
+                                   self._frame_version, step == 1)
+                self.last_render_seconds = seconds
+            self._notify()
+
+    def _notify(self):
+        if self._on_frame is not None:
+            self._on_frame()
+
+
+# --------------------------------------------------------------------------
+# glue to the RenderEngine (main thread, bpy and gpu)
+# --------------------------------------------------------------------------
+
+# Sessions waiting for a redraw; the timer polls them.  Weak references, so a
+# viewport closed by Blender is forgotten without our help.
+_watched = weakref.WeakSet()
+_POLL_SECONDS = 0.05
+
+
+def _poll_redraw():
+    """bpy.app.timers callback: redraw the 3D views whose session has a new image."""
+    import bpy
+
+    pending = False
+    for session in list(_watched):
+        frame = session.frame
+        if frame is not None and frame.version != getattr(session, "shown_version", 0):
+            pending = True
+        if session.error != getattr(session, "shown_error", None):
+            pending = True
+    if pending:
+        for window in bpy.context.window_manager.windows:
+            for area in window.screen.areas:
+                if area.type == "VIEW_3D":
+                    area.tag_redraw()
+    return _POLL_SECONDS if _watched else None
+
+
+def _ensure_timer():
+    import bpy
+
+    if not bpy.app.timers.is_registered(_poll_redraw):
+        bpy.app.timers.register(_poll_redraw, first_interval=_POLL_SECONDS, persistent=False)
+
+
+def _export_for_view(depsgraph, region, region_data):
+    """The exported scene for a viewport (its camera is replaced by each
+    draw's :func:`view_camera`; the view is given so that a scene without a
+    camera exports too)."""
+    return export.export_scene(depsgraph, view=(region_data.view_matrix, region_data.window_matrix,
+                                                max(1, region.width), max(1, region.height)))
+
+
+def view_update(engine, context, depsgraph):
+    """RenderEngine.view_update: the scene changed, export it again."""
+    session = getattr(engine, "session", None)
+    if session is None:
+        session = engine.session = ViewportSession()
+    _watched.add(session)
+    _ensure_timer()
+    prefs = preferences.get(context)
+    scene = depsgraph.scene
+    try:
+        core_scene = _export_for_view(depsgraph, context.region, context.region_data)
+    except Exception as exc:
+        session.set_error(jobs.describe(exc))
+        return
+    session.set_scene(core_scene, scene.chiaro.render_options(), scene.render.film_transparent,
+                      prefs.viewport_preview_divisor)
+
+
+def view_draw(engine, context, depsgraph):
+    """RenderEngine.view_draw: queue the view's render, draw the newest image."""
+    import gpu
+    from gpu_extras.presets import draw_texture_2d
+
+    session = getattr(engine, "session", None)
+    if session is None:
+        view_update(engine, context, depsgraph)
+        session = engine.session
+    region, region_data = context.region, context.region_data
+    prefs = preferences.get(context)
+    try:
+        view = view_camera(region_data.view_matrix, region_data.window_matrix, region.width, region.height,
+                           prefs.viewport_max_pixels)
+    except core.SceneError as exc:
+        session.set_error(jobs.describe(exc))
+        view = None
+    if view is not None:
+        session.set_view(view)
+    session.shown_error = session.error
+    if session.error:
+        engine.update_stats("", session.error)
+    elif session.busy:
+        engine.update_stats("", "Chiaro: rendering")
+    else:
+        engine.update_stats("", "")
+    frame = session.frame
+    if frame is None:
+        return
+    texture = getattr(session, "texture", None)
+    if texture is None or getattr(session, "texture_version", None) != frame.version:
+        h, w = frame.rgba.shape[:2]
+        buffer = gpu.types.Buffer("FLOAT", w * h * 4, frame.rgba.reshape(-1))
+        texture = session.texture = gpu.types.GPUTexture((w, h), format="RGBA16F", data=buffer)
+        session.texture_version = frame.version
+    session.shown_version = frame.version
+    x0, y0, x1, y1 = frame.placement
+    gpu.state.blend_set("ALPHA_PREMULT")
+    engine.bind_display_space_shader(depsgraph.scene)
+    draw_texture_2d(texture, (x0, y0), x1 - x0, y1 - y0)
+    engine.unbind_display_space_shader()
+    gpu.state.blend_set("NONE")
+
+
+def free(engine):
+    """The engine is going away (viewport closed or switched off Rendered)."""
+    session = getattr(engine, "session", None)
+    if session is not None:
+        session.stop()
+        _watched.discard(session)
+
+
+def unregister():
+    """Stop every viewport worker and the redraw timer."""
+    import bpy
+
+    for session in list(_watched):
+        session.stop()
+    _watched.clear()
+    if bpy.app.timers.is_registered(_poll_redraw):
+        bpy.app.timers.unregister(_poll_redraw)

@@ -1,0 +1,168 @@
+"""Chiaro's images in Blender: Image datablocks, files, the Image Editor.
+
+Core's images are linear RGB with row 0 at the top; Blender's pixels are
+rows bottom-up, RGBA.  Files are written by :func:`core.image.write_image`
+where OpenImageIO can be imported, and otherwise through Blender's own image
+API (some Blender builds, Debian's for example, have no OpenImageIO
+module), so that .png, .exr and the other formats Blender knows work in
+every build.
+"""
+
+import os
+
+import bpy
+import numpy as np
+
+from ..core import image as core_image
+
+# File extensions and Blender's file_format for them (Blender-API path).
+_FORMATS = {
+    ".png": "PNG",
+    ".exr": "OPEN_EXR",
+    ".jpg": "JPEG",
+    ".jpeg": "JPEG",
+    ".tif": "TIFF",
+    ".tiff": "TIFF",
+    ".bmp": "BMP",
+}
+
+
+def _blender_pixels(rgb, alpha=None):
+    """(H, W, 3) linear, top-down -> flat (H*W*4,) float32 RGBA, bottom-up."""
+    rgb = np.asarray(rgb, dtype=np.float32)
+    h, w = rgb.shape[:2]
+    a = np.ones((h, w, 1), np.float32) if alpha is None else np.asarray(alpha, np.float32)[..., None]
+    return np.ascontiguousarray(np.concatenate([rgb, a], axis=-1)[::-1]).reshape(-1)
+
+
+def _scene_linear(image):
+    """Mark a float image's pixels as scene-linear (the renderer's values)."""
+    settings = image.colorspace_settings
+    for name in ("Linear Rec.709", "Linear", "scene_linear"):
+        try:
+            settings.name = name
+            return
+        except TypeError:
+            continue
+
+
+def show_linear(name, rgb, alpha=None):
+    """Put a linear image into the Image datablock ``name`` (created or reused).
+
+    Reusing the datablock keeps every Image Editor that shows it up to date.
+
+    Parameters
+    ----------
+    name : str
+    rgb : (H, W, 3) float, linear RGB, row 0 at the top
+    alpha : (H, W) float or None (opaque)
+
+    Returns
+    -------
+    bpy.types.Image
+    """
+    h, w = np.shape(rgb)[:2]
+    image = bpy.data.images.get(name)
+    if image is not None and (image.source != "GENERATED" or not image.is_float):
+        bpy.data.images.remove(image)
+        image = None
+    if image is None:
+        image = bpy.data.images.new(name, width=w, height=h, alpha=True, float_buffer=True)
+        _scene_linear(image)
+    elif tuple(image.size) != (w, h):
+        image.generated_width, image.generated_height = w, h
+        if tuple(image.size) != (w, h):
+            image.scale(w, h)
+    image.pixels.foreach_set(_blender_pixels(rgb, alpha))
+    image.update()
+    return image
+
+
+def save_linear(image, rgb, path, alpha=None):
+    """Write ``rgb`` to ``path``: PNG as 8-bit sRGB, EXR as float linear.
+
+    ``image`` is the datablock that already holds the pixels (used when
+    Blender writes the file).  Returns the path.
+    """
+    path = os.path.abspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in _FORMATS:
+        raise ValueError(f"file path {path!r}: unsupported extension {ext or '(none)'!r}; "
+                         f"use one of {', '.join(sorted(_FORMATS))}")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    if core_image.has_oiio() and ext in core_image.SUPPORTED_EXTENSIONS:
+        return core_image.write_image(path, np.asarray(rgb, dtype=np.float32), alpha)
+    return _save_with_blender(image, path, _FORMATS[ext])
+
+
+def _save_with_blender(image, path, file_format):
+    """Blender's own writer: ``Image.save_render`` with a temporary scene.
+
+    ``save_render`` writes with a scene's output settings: the temporary
+    scene's Standard view transform makes 8-bit files the plain sRGB
+    encoding of the linear values (as core's writer gives them) and EXR
+    keeps them linear float.  (``Image.save`` would sRGB-encode an EXR in
+    Blender 5.0.)  The temporary scene is removed at once; the user's scenes
+    are not touched.
+    """
+    scene = bpy.data.scenes.new(".chiaro-save")
+    try:
+        view = scene.view_settings
+        view.view_transform = "Standard"
+        view.look = "None"
+        view.exposure = 0.0
+        view.gamma = 1.0
+        view.use_curve_mapping = False
+        scene.display_settings.display_device = "sRGB"
+        settings = scene.render.image_settings
+        settings.file_format = file_format
+        if file_format == "OPEN_EXR":
+            settings.color_depth = "32"
+            settings.color_mode = "RGB"
+        else:
+            settings.color_mode = "RGB"
+            if file_format in ("PNG", "TIFF"):
+                settings.color_depth = "8"
+        image.save_render(path, scene=scene)
+    finally:
+        bpy.data.scenes.remove(scene)
+    if not os.path.isfile(path):
+        raise OSError(f"Blender did not write {path!r}; check that the folder is writable")
+    return path
+
+
+def show_in_image_editor(context, image):
+    """Show ``image`` in an Image Editor when there is a UI.
+
+    An Image Editor of the current screen is used if there is one; otherwise
+    Blender's render view opens one (as F12 does, following Preferences >
+    Interface > Temporary Editors).  In background mode nothing is shown.
+    """
+    if bpy.app.background or context.window is None:
+        return None
+    area = _find_image_editor(context.window.screen)
+    if area is None:
+        try:
+            bpy.ops.render.view_show("INVOKE_DEFAULT")
+        except RuntimeError:
+            return None
+        for window in context.window_manager.windows:
+            area = _find_image_editor(window.screen)
+            if area is not None:
+                break
+    if area is None:
+        return None
+    area.spaces.active.image = image
+    area.tag_redraw()
+    return area
+
+
+def _find_image_editor(screen):
+    if screen is None:
+        return None
+    for area in screen.areas:
+        if area.type == "IMAGE_EDITOR":
+            return area
+    return None
+
+

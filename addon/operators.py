@@ -1,0 +1,270 @@
+"""Operators: Chiaro: Compare.
+
+``chiaro.compare`` renders the chosen variants of the active camera's view
+into one labelled image, the Image datablock "Chiaro Comparison":
+
+- mode ``lighting_shading``: a grid of lighting models (rows) by shading
+  modes (columns), with the scene's shadow technique (:func:`core.compare`);
+- mode ``shadows``: core's shadow sheet, one column per shadow technique,
+  each captioned with its score against ray-traced shadows, and below it
+  where it differs from them.
+
+From the UI (button, F3 search) it runs modal: the work happens in a
+background thread, the progress shows in the cursor and the status bar, and
+Esc cancels.  From scripts (``bpy.ops.chiaro.compare(...)``) it runs to the
+end before it returns.  The user's scene is only read.
+"""
+
+import threading
+
+import bpy
+from bpy.props import EnumProperty, IntProperty, StringProperty
+
+from .. import core
+from . import export, images, jobs
+from .engine import final
+from .properties import (
+    COMPARE_MODE_ITEMS,
+    COMPARE_SHADOW_ITEMS,
+    LIGHTING_ITEMS,
+    PATH_OPTIONS,
+    SHADING_ITEMS,
+    identifiers,
+)
+
+COMPARISON_IMAGE = "Chiaro Comparison"
+
+
+class CompareError(Exception):
+    """A problem the user can fix; the message says how."""
+
+
+# --------------------------------------------------------------------------
+# the work, without bpy (runs in the background thread)
+# --------------------------------------------------------------------------
+
+def _ordered(chosen, items):
+    """The chosen identifiers in the order of the enum (sets have none)."""
+    return [name for name in identifiers(items) if name in chosen]
+
+
+def compute(scene, mode, lighting, shading, shadows, options, progress=None):
+    """The comparison image of ``scene`` (pure core work, thread-safe).
+
+    Returns
+    -------
+    (H, W, 3) float32 linear RGB
+    """
+    if mode == "shadows":
+        # core's shadow sheet: each technique's render, its score against the
+        # ray-traced shadows, and the mismatch picture; unavailable ones say so.
+        from ..core.shadows.sheet import shadow_sheet
+
+        image, _scores, _results = shadow_sheet(scene, shadows, options["shadow_options"], progress,
+                                                lighting=options["lighting"], shading=options["shading"],
+                                                supersampling=options["supersampling"])
+        return image
+    kwargs = dict(options)
+    kwargs.pop("lighting", None)
+    kwargs.pop("shading", None)
+    return core.compare(scene, lighting=lighting, shading=shading, progress=progress, **kwargs).image
+
+
+# --------------------------------------------------------------------------
+# the operator
+# --------------------------------------------------------------------------
+
+class CHIARO_OT_compare(bpy.types.Operator):
+    """Render the chosen lighting models and shading modes (or shadow techniques)
+    of the active camera's view side by side into the Image "Chiaro Comparison\""""
+
+    bl_idname = "chiaro.compare"
+    bl_label = "Chiaro: Compare"
+    bl_options = {"REGISTER"}
+
+    mode: EnumProperty(name="Mode", items=COMPARE_MODE_ITEMS, default="lighting_shading",
+                       description="What to put side by side (default: the scene's Chiaro setting)")
+    lighting: EnumProperty(name="Lighting Models", items=LIGHTING_ITEMS, options={"ENUM_FLAG"},
+                           default={"phong", "blinn_phong", "cook_torrance"},
+                           description="Rows of the grid (default: the scene's Chiaro setting)")
+    shading: EnumProperty(name="Shading Modes", items=SHADING_ITEMS, options={"ENUM_FLAG"},
+                          default={"flat", "gouraud", "phong"},
+                          description="Columns of the grid (default: the scene's Chiaro setting)")
+    shadows: EnumProperty(name="Shadow Techniques", items=COMPARE_SHADOW_ITEMS, options={"ENUM_FLAG"},
+                          default={"raytraced", "shadow_map", "psm", "shadow_volume"},
+                          description="Cells of the shadow comparison (default: the scene's Chiaro setting)")
+    filepath: StringProperty(name="File Path", subtype="FILE_PATH", default="", options=PATH_OPTIONS,
+                             description="Also save the image here ('//' = next to the .blend; .png or .exr)")
+    resolution_percentage: IntProperty(name="Cell Resolution", subtype="PERCENTAGE", default=0, min=0,
+                                       max=100,
+                                       description="Cell size in percent of the render resolution "
+                                                   "(0 = the scene's Chiaro setting)")
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None
+
+    # -- choices ---------------------------------------------------------------
+    def _choice(self, name, scene_value):
+        return getattr(self, name) if self.properties.is_property_set(name) else scene_value
+
+    def _choices(self, context):
+        settings = context.scene.chiaro
+        mode = self._choice("mode", settings.compare_mode)
+        lighting = _ordered(self._choice("lighting", settings.compare_lighting), LIGHTING_ITEMS)
+        shading = _ordered(self._choice("shading", settings.compare_shading), SHADING_ITEMS)
+        shadows = _ordered(self._choice("shadows", settings.compare_shadows), COMPARE_SHADOW_ITEMS)
+        percentage = self.resolution_percentage or settings.compare_resolution_percentage
+        filepath = self.filepath if self.properties.is_property_set("filepath") else settings.compare_filepath
+        if mode == "lighting_shading" and (not lighting or not shading):
+            raise CompareError("Chiaro: choose at least one lighting model and one shading mode to compare")
+        if mode == "shadows" and not shadows:
+            raise CompareError("Chiaro: choose at least one shadow technique to compare")
+        return mode, lighting, shading, shadows, percentage, filepath
+
+    # -- stages ----------------------------------------------------------------
+    def _prepare(self, context):
+        """Validate, export (main thread); return the arguments of :func:`compute`."""
+        scene = context.scene
+        mode, lighting, shading, shadows, percentage, filepath = self._choices(context)
+        problem = final.check_scene(scene)
+        if problem:
+            raise CompareError(problem)
+        if filepath.startswith("//") and not bpy.data.filepath:
+            raise CompareError(f"Chiaro: the file path {filepath!r} is relative to the .blend file, which is "
+                               "not saved yet; save the .blend file first or give an absolute path")
+        width, height = final.render_size(scene.render)
+        width = max(1, round(width * percentage / 100))
+        height = max(1, round(height * percentage / 100))
+        depsgraph = context.evaluated_depsgraph_get()
+        warnings = []
+        try:
+            core_scene = export.export_scene(depsgraph, camera_object=scene.camera, resolution=(width, height),
+                                             warnings=warnings)
+        except core.SceneError as exc:
+            raise CompareError(f"Chiaro: {exc}") from None
+        if core_scene.triangle_count == 0:
+            raise CompareError("Chiaro: Scene: nothing to render; no visible object has faces; add a mesh "
+                               "with faces or make one visible in renders")
+        for message in warnings:
+            self.report({"WARNING"}, f"Chiaro: {message}")
+        self._filepath = filepath
+        return core_scene, mode, lighting, shading, shadows, scene.chiaro.render_options()
+
+    def _finish(self, context, rgb):
+        image = images.show_linear(COMPARISON_IMAGE, rgb)
+        message = f"Chiaro: comparison in Image '{image.name}' ({image.size[0]}x{image.size[1]})"
+        if self._filepath:
+            path = bpy.path.abspath(self._filepath)
+            images.save_linear(image, rgb, path)
+            message += f", saved to {path}"
+        images.show_in_image_editor(context, image)
+        self.report({"INFO"}, message)
+
+    # -- execute (scripts, background mode) -------------------------------------
+    def execute(self, context):
+        wm = context.window_manager
+        try:
+            args = self._prepare(context)
+            wm.progress_begin(0, 100)
+            try:
+                rgb = compute(*args, progress=lambda f, m="": wm.progress_update(int(100 * f)))
+            finally:
+                wm.progress_end()
+            self._finish(context, rgb)
+        except CompareError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        except core.Cancelled:
+            self.report({"WARNING"}, "Chiaro: comparison cancelled")
+            return {"CANCELLED"}
+        except Exception as exc:  # one line for the user, the traceback to the console
+            self.report({"ERROR"}, jobs.describe(exc))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+    # -- invoke + modal (UI): the work in a thread, Esc cancels ------------------
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            args = self._prepare(context)
+        except CompareError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        except Exception as exc:
+            self.report({"ERROR"}, jobs.describe(exc))
+            return {"CANCELLED"}
+        self._progress = jobs.FlagProgress()
+        self._outcome = {}
+
+        def work():
+            try:
+                self._outcome["rgb"] = compute(*args, progress=self._progress)
+            except BaseException as exc:  # handed to the main thread
+                self._outcome["error"] = exc
+
+        self._thread = threading.Thread(target=work, name="Chiaro compare", daemon=True)
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        self._thread.start()
+        return {"RUNNING_MODAL"}
+
+    def _end_modal(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._progress.cancel()
+            self._thread.join()
+            self._end_modal(context)
+            self.report({"WARNING"}, "Chiaro: comparison cancelled")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if self._thread.is_alive():
+            context.window_manager.progress_update(int(100 * self._progress.fraction))
+            if context.workspace is not None:
+                context.workspace.status_text_set(
+                    f"Chiaro: comparing ({int(100 * self._progress.fraction)}%, {self._progress.message}); "
+                    "Esc cancels")
+            return {"RUNNING_MODAL"}
+        self._end_modal(context)
+        error = self._outcome.get("error")
+        if isinstance(error, core.Cancelled):
+            self.report({"WARNING"}, "Chiaro: comparison cancelled")
+            return {"CANCELLED"}
+        if isinstance(error, CompareError):
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        if error is not None:
+            self.report({"ERROR"}, jobs.describe(error))
+            return {"CANCELLED"}
+        try:
+            self._finish(context, self._outcome["rgb"])
+        except CompareError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        except Exception as exc:
+            self.report({"ERROR"}, jobs.describe(exc))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+_CLASSES = (CHIARO_OT_compare,)
+
+
+def register():
+    for cls in _CLASSES:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(_CLASSES):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,481 @@
+"""Chiaro's settings stored in the .blend file.
+
+Three property groups, each registered as a ``chiaro`` pointer:
+
+- ``Scene.chiaro`` (:class:`ChiaroSceneSettings`): the Render properties
+  (lighting model, shading mode, shadow technique and its parameters,
+  vertex-normal weighting, interpolation, depth cueing, ambient,
+  supersampling) and the choices of the Compare operator.
+- ``Material.chiaro`` (:class:`ChiaroMaterialSettings`): an optional override
+  of the lecture's material parameters that ``addon/export.py`` otherwise
+  derives from the Principled BSDF.
+- ``Light.chiaro`` (:class:`ChiaroLightSettings`): the attenuation mode
+  (Blender's inverse-square or the lecture's constant / linear / quadratic
+  coefficients) and an explicit spot exponent.
+
+Tooltips use the lecture's terms and cite its slides, so that a student with
+the slides finds the formula behind each control.  ``render_options`` turns
+the scene settings into keyword arguments of :func:`core.render`, in one
+place for the final render, the viewport and the Compare operator.
+"""
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+# --------------------------------------------------------------------------
+# choices, shared with the operators (their arguments mirror these)
+# --------------------------------------------------------------------------
+
+# (identifier, name, description, number): the number is the bit of the
+# ENUM_FLAG variants used by the Compare choices.
+LIGHTING_ITEMS = (
+    ("phong", "Phong",
+     "Phong lighting: specular C_l alpha_sp (r.v)^s with the mirror direction "
+     "r = 2 n n^T (l - p) - (l - p) (slide 35)", 1),
+    ("blinn_phong", "Blinn-Phong",
+     "Blinn-Phong: specular C_l alpha_sp (n.h)^s with the half vector "
+     "h = (w_l + w_v) / |w_l + w_v| (slide 37)", 2),
+    ("cook_torrance", "Cook-Torrance",
+     "Cook-Torrance: specular C_l alpha_sp F D G / (pi (n.l)(n.v)) with Schlick's "
+     "Fresnel F, Beckmann's facet distribution D (roughness m) and geometric "
+     "attenuation G (slides 38-39)", 4),
+)
+
+SHADING_ITEMS = (
+    ("flat", "Flat",
+     "Flat shading: lighting evaluated once per triangle, one colour per "
+     "triangle; shows the Mach banding effect (slides 52-53)", 1),
+    ("gouraud", "Gouraud",
+     "Gouraud shading: lighting evaluated at the vertices, colours linearly "
+     "interpolated over the triangle (slide 54)", 2),
+    ("phong", "Phong",
+     "Phong shading: normals interpolated over the triangle, lighting "
+     "evaluated per pixel (slide 55; not the Phong lighting model)", 4),
+)
+
+SHADOW_ITEMS = (
+    ("none", "None", "No shadows: every light reaches every point (local lighting only)", 1),
+    ("raytraced", "Ray Traced",
+     "Ray-traced shadows: one shadow ray from each visible point to the light "
+     "(Embree); the reference the other techniques are scored against", 2),
+    ("shadow_map", "Shadow Map",
+     "Shadow map: render the depth seen from the light, then a point is in "
+     "shadow if its distance to the light is larger than the stored depth "
+     "(slides 77-81)", 4),
+    ("psm", "Perspective Shadow Map",
+     "Perspective shadow map: the shadow map is taken in the camera's "
+     "post-perspective space (normalized device coordinates), so that texels "
+     "near the camera get more resolution (slides 82-95)", 8),
+    ("shadow_volume", "Shadow Volume",
+     "Stencil shadow volumes: silhouette edges extruded away from the light; "
+     "a point is in shadow where the stencil count of volume faces is non-zero "
+     "(slides 63-76)", 16),
+)
+
+# The Compare operator's shadow choices: every technique but "none" (the
+# shadow sheet scores techniques against the ray-traced shadows).
+COMPARE_SHADOW_ITEMS = tuple(item for item in SHADOW_ITEMS if item[0] != "none")
+
+VOLUME_MODE_ITEMS = (
+    ("z_pass", "Z-Pass",
+     "Count the shadow-volume faces in front of the visible point (depth test "
+     "passes); fails when the camera is inside a shadow volume (slide 71)"),
+    ("z_fail", "Z-Fail",
+     "Reverse algorithm: count the faces behind the visible point (depth test "
+     "fails); needs capped volumes, but works with the camera inside a "
+     "shadow volume (slide 72, Carmack's reverse)"),
+    ("auto", "Auto",
+     "Z-pass where the camera is outside every shadow volume, z-fail where "
+     "it is inside one"),
+)
+
+NORMAL_WEIGHTING_ITEMS = (
+    ("uniform", "Uniform", "Vertex normal = average of the adjacent face normals (slide 50)"),
+    ("area", "Area",
+     "Vertex normal = face normals weighted by face area: sum of p_i x p_(i+1) (slide 50)"),
+    ("inverse_area", "Inverse Area",
+     "Vertex normal = face normals weighted by inverse face area, so that small "
+     "faces near sharp features count more (slide 50)"),
+    ("angle", "Opening Angle",
+     "Vertex normal = face normals weighted by the face's opening angle at the "
+     "vertex (slide 50)"),
+)
+
+INTERPOLATION_ITEMS = (
+    ("perspective", "Perspective-Correct",
+     "Interpolate attributes with barycentric coordinates in object space, "
+     "corrected for the perspective divide (slides 56-58)"),
+    ("screen", "Screen Space",
+     "Interpolate attributes linearly in screen space (bilinear scan-line "
+     "interpolation, slide 57): cheaper, visibly wrong on large triangles "
+     "seen at an angle"),
+)
+
+DISTRIBUTION_ITEMS = (
+    ("beckmann", "Beckmann",
+     "Cook-Torrance's facet slope distribution D = exp(-(tan a / m)^2) / (m^2 cos^4 a) (slide 39)"),
+    ("gaussian", "Gaussian",
+     "Torrance-Sparrow's Gauss distribution of facet slopes (slide 39)"),
+)
+
+COMPARE_MODE_ITEMS = (
+    ("lighting_shading", "Lighting x Shading",
+     "A grid of lighting models (rows) by shading modes (columns)"),
+    ("shadows", "Shadow Techniques",
+     "One image per shadow technique, each with its score against ray-traced shadows"),
+)
+
+ATTENUATION_ITEMS = (
+    ("inverse_square", "Inverse Square",
+     "Blender's physical fall-off 1 / d^2, so that Chiaro matches Cycles' "
+     "direct light (default)"),
+    ("lecture", "Lecture",
+     "att(p, l) = 1 / (constant + linear d + quadratic d^2) with d = |p - l| "
+     "(slide 40; the constant term is OpenGL's addition)"),
+)
+
+
+# File paths that may start with '//' (relative to the .blend): Blender 4.5+
+# wants this said (older versions accept it silently and lack the option).
+PATH_OPTIONS = ({"PATH_SUPPORTS_BLEND_RELATIVE"}
+                if bpy.types.Property.bl_rna.properties.get("is_path_supports_blend_relative") is not None
+                else set())
+
+
+def identifiers(items):
+    """The identifiers of an items tuple, in order."""
+    return [item[0] for item in items]
+
+
+# --------------------------------------------------------------------------
+# scene
+# --------------------------------------------------------------------------
+
+class ChiaroSceneSettings(bpy.types.PropertyGroup):
+    """Render settings of the Chiaro engine and choices of Chiaro: Compare."""
+
+    lighting: EnumProperty(
+        name="Lighting Model",
+        description="The local lighting model: how C_d and C_sp are computed (slides 26-39)",
+        items=LIGHTING_ITEMS,
+        default="blinn_phong",
+    )
+    shading: EnumProperty(
+        name="Shading",
+        description="Where the lighting is evaluated and what is interpolated over a triangle (slides 51-58)",
+        items=SHADING_ITEMS,
+        default="phong",
+    )
+    distribution: EnumProperty(
+        name="Facet Distribution",
+        description="D in the Cook-Torrance specular term (slide 39)",
+        items=DISTRIBUTION_ITEMS,
+        default="beckmann",
+    )
+    shadows: EnumProperty(
+        name="Shadows",
+        description="Shadow technique (slides 59-95)",
+        items=SHADOW_ITEMS,
+        default="raytraced",
+    )
+
+    # -- shadow parameters -------------------------------------------------
+    shadow_map_resolution: IntProperty(
+        name="Shadow Map Resolution",
+        description="Width and height in texels of each light's shadow map (and of each cube-map "
+                    "face of a point light); its finite resolution limits the shadow's detail and "
+                    "gives jaggies (slide 81)",
+        default=1024, min=16, soft_max=4096, max=16384,
+    )
+    shadow_constant_bias: FloatProperty(
+        name="Constant Bias",
+        description="Depth offset, as a fraction of the scene's size, added before the shadow-map "
+                    "comparison: against shadow acne from the map's discrete depths",
+        default=2e-4, min=0.0, max=1.0, soft_max=0.01, precision=5, step=0.001,
+    )
+    shadow_slope_bias: FloatProperty(
+        name="Slope Bias",
+        description="Extra depth offset in texels times tan(theta), theta the angle between the "
+                    "normal and the light: surfaces at grazing angles span more depth per texel",
+        default=1.0, min=0.0, max=1000.0, soft_max=10.0,
+    )
+    shadow_pcf_radius: IntProperty(
+        name="PCF Radius",
+        description="Percentage-closer filtering: the shadow test is averaged over a block of "
+                    "(2 r + 1) x (2 r + 1) shadow-map texels (0 = one hard test)",
+        default=0, min=0, max=7,
+    )
+    shadow_volume_mode: EnumProperty(
+        name="Volume Counting",
+        description="How the stencil buffer counts shadow-volume faces (slides 69-72)",
+        items=VOLUME_MODE_ITEMS,
+        default="auto",
+    )
+
+    # -- geometry ------------------------------------------------------------
+    normal_weighting: EnumProperty(
+        name="Vertex Normals",
+        description="How vertex normals are estimated from the face normals when the mesh "
+                    "has none of its own (slide 50)",
+        items=NORMAL_WEIGHTING_ITEMS,
+        default="area",
+    )
+    interpolation: EnumProperty(
+        name="Interpolation",
+        description="How vertex attributes (colours, normals) are interpolated over a "
+                    "triangle (slides 56-58)",
+        items=INTERPOLATION_ITEMS,
+        default="perspective",
+    )
+
+    # -- lighting ------------------------------------------------------------
+    ambient: FloatVectorProperty(
+        name="Ambient",
+        description="C_A: the global ambient intensity, one constant for the whole scene "
+                    "that stands in for indirect light; the ambient term is C_A alpha_a "
+                    "(slides 27-29)",
+        subtype="COLOR", size=3, min=0.0, soft_max=1.0,
+        default=(0.05, 0.05, 0.05),
+    )
+    use_depth_cue: BoolProperty(
+        name="Depth Cueing",
+        description="Fade colours with distance into a depth-cue colour: "
+                    "C_final = b C_orig + (1 - b) C_DC (slide 44)",
+        default=False,
+    )
+    depth_cue_color: FloatVectorProperty(
+        name="Colour",
+        description="C_DC: the colour distant points fade into (grey-blue in the lecture, slide 44)",
+        subtype="COLOR", size=3, min=0.0, soft_max=1.0,
+        default=(0.5, 0.6, 0.7),
+    )
+    depth_cue_near: FloatProperty(
+        name="Near",
+        description="Camera distance up to which b = B_max (linear in distance up to Far)",
+        default=1.0, min=0.0, unit="LENGTH",
+    )
+    depth_cue_far: FloatProperty(
+        name="Far",
+        description="Camera distance from which on b = B_min",
+        default=100.0, min=0.0, unit="LENGTH",
+    )
+    depth_cue_b_min: FloatProperty(
+        name="B Min",
+        description="B_min: the smallest weight b of the original colour (at Far and beyond, slide 44)",
+        default=0.0, min=0.0, max=1.0,
+    )
+    depth_cue_b_max: FloatProperty(
+        name="B Max",
+        description="B_max: the largest weight b of the original colour (at Near and closer, slide 44)",
+        default=1.0, min=0.0, max=1.0,
+    )
+    use_pass_shadow: BoolProperty(
+        name="Shadow Passes",
+        description="Write one render pass \"Shadow <light name>\" per light with the shadow "
+                    "term S(p, l) in [0, 1] (1 = lit), for the compositor",
+        default=True,
+    )
+    supersampling: IntProperty(
+        name="Supersampling",
+        description="Render at n x n samples per pixel and average them (anti-aliasing of "
+                    "edges and shadow borders; n^2 times the work)",
+        default=1, min=1, max=4,
+    )
+
+    # -- Compare ---------------------------------------------------------------
+    compare_mode: EnumProperty(
+        name="Compare",
+        description="What Chiaro: Compare puts side by side",
+        items=COMPARE_MODE_ITEMS,
+        default="lighting_shading",
+    )
+    compare_lighting: EnumProperty(
+        name="Lighting Models",
+        description="Lighting models compared (rows of the grid)",
+        items=LIGHTING_ITEMS,
+        options={"ENUM_FLAG"},
+        default={"phong", "blinn_phong", "cook_torrance"},
+    )
+    compare_shading: EnumProperty(
+        name="Shading Modes",
+        description="Shading modes compared (columns of the grid)",
+        items=SHADING_ITEMS,
+        options={"ENUM_FLAG"},
+        default={"flat", "gouraud", "phong"},
+    )
+    compare_shadows: EnumProperty(
+        name="Shadow Techniques",
+        description="Shadow techniques compared, each scored against ray-traced shadows",
+        items=COMPARE_SHADOW_ITEMS,
+        options={"ENUM_FLAG"},
+        default={"raytraced", "shadow_map", "psm", "shadow_volume"},
+    )
+    compare_filepath: StringProperty(
+        name="Save To",
+        description="Where Chiaro: Compare also saves the comparison image ('//' = next to "
+                    "the .blend file); empty = keep it only as the Image 'Chiaro Comparison'",
+        default="",
+        subtype="FILE_PATH",
+        options=PATH_OPTIONS,
+    )
+    compare_resolution_percentage: IntProperty(
+        name="Cell Resolution",
+        description="Size of each cell of the comparison, in percent of the scene's render "
+                    "resolution (after its own percentage)",
+        default=50, min=1, max=100, subtype="PERCENTAGE",
+    )
+
+    def shadow_options(self):
+        """The shadow techniques' parameters as ``core.render(shadow_options=...)``
+        (the keys of core.shadows.shadow_map, .psm and .volume)."""
+        return {
+            "shadow_map_resolution": int(self.shadow_map_resolution),
+            "shadow_bias_constant": float(self.shadow_constant_bias),
+            "shadow_bias_slope": float(self.shadow_slope_bias),
+            "shadow_pcf": 2 * int(self.shadow_pcf_radius) + 1,
+            "volume_mode": str(self.shadow_volume_mode),
+        }
+
+    def render_options(self):
+        """Keyword arguments of :func:`core.render` for these settings.
+
+        Returns
+        -------
+        dict
+            ``lighting``, ``shading``, ``shadows``, ``interpolation``,
+            ``normal_weighting``, ``supersampling``, ``distribution`` and
+            ``shadow_options``.
+        """
+        return {
+            "lighting": str(self.lighting),
+            "shading": str(self.shading),
+            "shadows": str(self.shadows),
+            "interpolation": str(self.interpolation),
+            "normal_weighting": str(self.normal_weighting),
+            "supersampling": int(self.supersampling),
+            "distribution": str(self.distribution),
+            "shadow_options": self.shadow_options(),
+        }
+
+
+# --------------------------------------------------------------------------
+# material and light (read by addon/export.py)
+# --------------------------------------------------------------------------
+
+class ChiaroMaterialSettings(bpy.types.PropertyGroup):
+    """Explicit lecture material parameters; used when ``use_override`` is on,
+    otherwise export.py maps the Principled BSDF to them."""
+
+    use_override: BoolProperty(
+        name="Override",
+        description="Use the values below instead of the ones derived from the Principled BSDF",
+        default=False,
+    )
+    ambient: FloatVectorProperty(
+        name="Ambient",
+        description="alpha_a: ambient reflectance, multiplied with the scene's C_A (slide 29)",
+        subtype="COLOR", size=3, min=0.0, soft_max=1.0,
+        default=(0.8, 0.8, 0.8),
+    )
+    diffuse: FloatVectorProperty(
+        name="Diffuse",
+        description="alpha_d: diffuse (Lambert) reflectance, C_d = C_l alpha_d max(n.l, 0) (slides 30-32)",
+        subtype="COLOR", size=3, min=0.0, soft_max=1.0,
+        default=(0.8, 0.8, 0.8),
+    )
+    specular: FloatVectorProperty(
+        name="Specular",
+        description="alpha_sp: specular reflectance of the Phong and Blinn-Phong highlight and "
+                    "Cook-Torrance's specular factor (slides 33-39)",
+        subtype="COLOR", size=3, min=0.0, soft_max=1.0,
+        default=(0.5, 0.5, 0.5),
+    )
+    shininess: FloatProperty(
+        name="Shininess",
+        description="s: the specular exponent of Phong and Blinn-Phong; larger = smaller, "
+                    "sharper highlight (slides 35-37)",
+        default=32.0, min=0.0, soft_max=512.0,
+    )
+    roughness: FloatProperty(
+        name="Roughness",
+        description="m: Beckmann's surface roughness in Cook-Torrance's facet slope "
+                    "distribution D (slide 39)",
+        default=0.3, min=0.001, max=1.0,
+    )
+    f0: FloatVectorProperty(
+        name="F0",
+        description="F_lambda: reflectance at normal incidence in Schlick's Fresnel "
+                    "approximation F = F0 + (1 - F0)(1 - cos theta)^5 (slide 39)",
+        subtype="COLOR", size=3, min=0.0, max=1.0,
+        default=(0.04, 0.04, 0.04),
+    )
+
+
+class ChiaroLightSettings(bpy.types.PropertyGroup):
+    """Lecture-specific light parameters, read by export.py."""
+
+    attenuation_mode: EnumProperty(
+        name="Attenuation",
+        description="Distance fall-off att(p, l) of point and spot lights (slide 40)",
+        items=ATTENUATION_ITEMS,
+        default="inverse_square",
+    )
+    attenuation_constant: FloatProperty(
+        name="Constant",
+        description="Constant coefficient of att(p, l) = 1 / (constant + linear d + quadratic d^2)",
+        default=1.0, min=0.0,
+    )
+    attenuation_linear: FloatProperty(
+        name="Linear",
+        description="att_lin: the linear coefficient; a linear fall-off can look more pleasing "
+                    "with local lighting's crude ambient term (slide 40)",
+        default=0.0, min=0.0,
+    )
+    attenuation_quadratic: FloatProperty(
+        name="Quadratic",
+        description="att_quad: the quadratic coefficient; quadratic fall-off is the physical one (slide 40)",
+        default=1.0, min=0.0,
+    )
+    use_spot_exponent: BoolProperty(
+        name="Explicit Spot Exponent",
+        description="Use the exponent f below instead of deriving it from the spot's Blend",
+        default=False,
+    )
+    spot_exponent: FloatProperty(
+        name="Spot Exponent",
+        description="f in the spotlight factor spot(p, l) = (d^T (p - l) / |p - l|)^f; larger = "
+                    "more focussed (slide 41)",
+        default=1.0, min=0.0, soft_max=128.0,
+    )
+
+
+_CLASSES = (ChiaroSceneSettings, ChiaroMaterialSettings, ChiaroLightSettings)
+
+# (ID type, settings class): each gets a ``chiaro`` pointer.
+_POINTERS = (
+    (bpy.types.Scene, ChiaroSceneSettings),
+    (bpy.types.Material, ChiaroMaterialSettings),
+    (bpy.types.Light, ChiaroLightSettings),
+)
+
+
+def register():
+    for cls in _CLASSES:
+        bpy.utils.register_class(cls)
+    for id_type, cls in _POINTERS:
+        id_type.chiaro = PointerProperty(type=cls, name="Chiaro")
+
+
+def unregister():
+    for id_type, _cls in reversed(_POINTERS):
+        del id_type.chiaro
+    for cls in reversed(_CLASSES):
+        bpy.utils.unregister_class(cls)

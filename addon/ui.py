@@ -1,0 +1,235 @@
+"""Chiaro's panels: Render properties (shown when Chiaro is the render
+engine), Material properties and Light (Object Data) properties, and the
+"Chiaro: Compare" entry in the Render menu."""
+
+import bpy
+
+ENGINE = "CHIARO"
+
+
+class _ChiaroPanel:
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+
+# --------------------------------------------------------------------------
+# Render properties
+# --------------------------------------------------------------------------
+
+class CHIARO_PT_render(_ChiaroPanel, bpy.types.Panel):
+    bl_context = "render"
+    bl_label = "Chiaro"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.chiaro
+        col = layout.column()
+        col.prop(settings, "lighting")
+        if settings.lighting == "cook_torrance":
+            col.prop(settings, "distribution")
+        col.prop(settings, "shading")
+        col.prop(settings, "normal_weighting")
+        col.prop(settings, "interpolation")
+        col.prop(settings, "supersampling")
+        layout.operator("chiaro.compare", icon="IMAGE_DATA")
+
+
+class CHIARO_PT_shadows(_ChiaroPanel, bpy.types.Panel):
+    bl_context = "render"
+    bl_label = "Shadows"
+    bl_parent_id = "CHIARO_PT_render"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.chiaro
+        layout.prop(settings, "shadows")
+        technique = settings.shadows
+        col = layout.column()
+        if technique in ("shadow_map", "psm"):
+            col.prop(settings, "shadow_map_resolution", text="Resolution")
+            col.prop(settings, "shadow_constant_bias")
+            col.prop(settings, "shadow_slope_bias")
+            col.prop(settings, "shadow_pcf_radius")
+        elif technique == "shadow_volume":
+            col.prop(settings, "shadow_volume_mode")
+
+
+class CHIARO_PT_lighting(_ChiaroPanel, bpy.types.Panel):
+    bl_context = "render"
+    bl_label = "Ambient"
+    bl_parent_id = "CHIARO_PT_render"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.chiaro, "ambient", text="C_A")
+
+
+class CHIARO_PT_depth_cue(_ChiaroPanel, bpy.types.Panel):
+    bl_context = "render"
+    bl_label = "Depth Cueing"
+    bl_parent_id = "CHIARO_PT_render"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw_header(self, context):
+        self.layout.prop(context.scene.chiaro, "use_depth_cue", text="")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.chiaro
+        col = layout.column()
+        col.active = settings.use_depth_cue
+        col.prop(settings, "depth_cue_color")
+        sub = col.column(align=True)
+        sub.prop(settings, "depth_cue_near")
+        sub.prop(settings, "depth_cue_far")
+        sub = col.column(align=True)
+        sub.prop(settings, "depth_cue_b_min")
+        sub.prop(settings, "depth_cue_b_max")
+
+
+class CHIARO_PT_passes(_ChiaroPanel, bpy.types.Panel):
+    bl_context = "render"
+    bl_label = "Passes"
+    bl_parent_id = "CHIARO_PT_render"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        col = layout.column(heading="Include")
+        col.prop(context.view_layer, "use_pass_z", text="Depth")
+        col.prop(context.view_layer, "use_pass_normal", text="Normal")
+        col.prop(context.scene.chiaro, "use_pass_shadow", text="Shadow per Light")
+
+
+class CHIARO_PT_compare(_ChiaroPanel, bpy.types.Panel):
+    bl_context = "render"
+    bl_label = "Compare"
+    bl_parent_id = "CHIARO_PT_render"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.chiaro
+        layout.prop(settings, "compare_mode")
+        if settings.compare_mode == "lighting_shading":
+            choices = ("compare_lighting", "compare_shading")
+        else:
+            choices = ("compare_shadows",)
+        for name in choices:
+            # One labelled toggle per variant (an ENUM_FLAG expands to toggles).
+            col = layout.column(align=True)
+            col.prop(settings, name, expand=True)
+        layout.prop(settings, "compare_resolution_percentage")
+        layout.prop(settings, "compare_filepath")
+        layout.operator("chiaro.compare", icon="IMAGE_DATA")
+
+
+# --------------------------------------------------------------------------
+# Material and Light properties
+# --------------------------------------------------------------------------
+
+class CHIARO_PT_material(_ChiaroPanel, bpy.types.Panel):
+    bl_context = "material"
+    bl_label = "Chiaro"
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and context.material is not None
+
+    def draw_header(self, context):
+        self.layout.prop(context.material.chiaro, "use_override", text="")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.material.chiaro
+        if not settings.use_override:
+            layout.label(text="Derived from the Principled BSDF; tick to override", icon="INFO")
+        col = layout.column()
+        col.active = settings.use_override
+        col.prop(settings, "ambient")
+        col.prop(settings, "diffuse")
+        col.prop(settings, "specular")
+        col.prop(settings, "shininess")
+        col.prop(settings, "roughness")
+        col.prop(settings, "f0")
+
+
+class CHIARO_PT_light(_ChiaroPanel, bpy.types.Panel):
+    bl_context = "data"
+    bl_label = "Chiaro"
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and context.light is not None
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        light = context.light
+        settings = light.chiaro
+        if light.type == "AREA":
+            layout.label(text="Area lights are approximated by a spot light at their centre", icon="INFO")
+        if light.type in ("POINT", "SPOT", "AREA"):
+            layout.prop(settings, "attenuation_mode")
+            if settings.attenuation_mode == "lecture":
+                col = layout.column(align=True)
+                col.prop(settings, "attenuation_constant")
+                col.prop(settings, "attenuation_linear")
+                col.prop(settings, "attenuation_quadratic")
+        if light.type == "SPOT":
+            col = layout.column(heading="Spot Exponent")
+            row = col.row(align=True)
+            row.prop(settings, "use_spot_exponent", text="")
+            sub = row.row(align=True)
+            sub.active = settings.use_spot_exponent
+            sub.prop(settings, "spot_exponent", text="f")
+        if light.type == "SUN":
+            layout.label(text="Sun: a directional light, no attenuation (slide 40)")
+
+
+def _draw_render_menu(self, context):
+    self.layout.separator()
+    self.layout.operator("chiaro.compare", icon="IMAGE_DATA")
+
+
+_CLASSES = (
+    CHIARO_PT_render,
+    CHIARO_PT_shadows,
+    CHIARO_PT_lighting,
+    CHIARO_PT_depth_cue,
+    CHIARO_PT_passes,
+    CHIARO_PT_compare,
+    CHIARO_PT_material,
+    CHIARO_PT_light,
+)
+
+
+def register():
+    for cls in _CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.TOPBAR_MT_render.append(_draw_render_menu)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_render.remove(_draw_render_menu)
+    for cls in reversed(_CLASSES):
+        bpy.utils.unregister_class(cls)

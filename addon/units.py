@@ -1,0 +1,220 @@
+"""Blender <-> core units: the one place where light and world values change units.
+
+Chiaro's default mode is meant to look like Cycles' *direct* light: a Lambert
+surface of base colour ``c`` under a Blender light renders, in Chiaro, with
+the value Cycles gives it with one bounce of direct light only.  Core's
+diffuse term has no 1/pi (slide 32)::
+
+    C_d = C_l alpha_d max(n.l, 0) att(p, l)
+
+while Cycles' Lambert BRDF is ``c / pi`` and its lights are given as power
+(watts) or irradiance (W/m^2).  Chiaro keeps ``alpha_d = c`` (the base
+colour, so that the material panel's numbers are Blender's) and puts
+everything else into the light intensity ``C_l``:
+
+=========================  ===========================  =====================
+Blender light              radiant intensity (W/sr)     core intensity C_l
+=========================  ===========================  =====================
+point, power P             P / (4 pi)                   P / (4 pi^2)
+spot, power P              P / (4 pi) (not normalized   P / (4 pi^2)
+                           by the cone)
+area, power P              P / pi along its normal,     P / pi^2, as a spot
+                           times cos (Lambert emitter)  of exponent 1, 90 deg
+sun, strength E (W/m^2)    irradiance E                 E / pi
+world colour L (W/m^2/sr)  radiance L                   C_A = L
+=========================  ===========================  =====================
+
+Every row was measured, not assumed: Cycles (Blender 5.0, CPU, max bounces
+0, Standard view transform, light radius 0) renders a plane of base colour
+0.8 directly below a point light of 100 W at 2 m with the value 0.5057,
+against 0.8 * 100 / (4 pi^2) / 2^2 = 0.5066 (the 0.2 % is the pixels'
+off-centre falloff); a spot of the same power gives the same value at the
+centre and off axis (no extra cosine inside the cone), a sun of 100 W/m^2
+gives 25.4648 = 0.8 * 100 / pi, an area light of 100 W at 3 m gives 0.8983
+against 0.8 * 100 / pi^2 / 9 = 0.9006.  ``tests/blender/test_cycles_units.py``
+repeats the comparison for every light type on each run.
+
+The world's ambient: a uniform environment of radiance L gives an
+unoccluded Lambert surface the irradiance pi L and so the value c L; with
+``alpha_a = c`` the lecture's ambient term C_A alpha_a equals it when
+C_A = L.
+
+Other Blender light settings, also measured:
+
+* ``exposure`` multiplies the power by 2^exposure.
+* ``use_temperature`` multiplies the colour by ``temperature_color``.
+* ``normalize = False`` (4.x and later): an area light's power is
+  multiplied by its world-space area; a point or spot light's by its
+  sphere area 4 pi r^2 (r = ``shadow_soft_size``), and by 4 when r = 0.
+  A sun is unaffected.
+* A point light's object scale does not change its intensity.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "POINT_INTENSITY_PER_WATT",
+    "AREA_INTENSITY_PER_WATT",
+    "SUN_INTENSITY_PER_IRRADIANCE",
+    "light_power",
+    "light_color",
+    "point_intensity",
+    "area_intensity",
+    "sun_intensity",
+    "world_ambient",
+    "spot_cutoff_deg",
+    "spot_exponent_from_blend",
+]
+
+# C_l per watt of a point or spot light: radiant intensity P / (4 pi) W/sr
+# times Lambert's 1 / pi, which Chiaro keeps out of alpha_d.
+POINT_INTENSITY_PER_WATT = 1.0 / (4.0 * math.pi ** 2)
+
+# C_l per watt of an area light, along its normal: a one-sided Lambertian
+# emitter of power P has radiant intensity (P / pi) cos(theta), times 1 / pi.
+AREA_INTENSITY_PER_WATT = 1.0 / math.pi ** 2
+
+# C_l per W/m^2 of a sun: the irradiance times Lambert's 1 / pi.
+SUN_INTENSITY_PER_IRRADIANCE = 1.0 / math.pi
+
+# Cycles' factor for a point or spot light with normalize off and radius 0
+# (measured: the value rises by 3.99 at radius 0 and by 4 pi r^2 otherwise).
+_UNNORMALIZED_POINT_AT_ZERO_RADIUS = 4.0
+
+
+def _area_light_area(light, scale):
+    """World-space area (m^2) of an area light of Blender light ``light``."""
+    sx, sy = abs(float(scale[0])), abs(float(scale[1]))
+    size = float(light.size)
+    size_y = float(light.size_y) if light.shape in ("RECTANGLE", "ELLIPSE") else size
+    area = size * sx * size_y * sy
+    if light.shape in ("DISK", "ELLIPSE"):
+        area *= math.pi / 4.0
+    return area
+
+
+def light_power(light, scale=(1.0, 1.0, 1.0)):
+    """The power (W) or, for a sun, the irradiance (W/m^2) a Blender light emits.
+
+    ``energy`` times 2^``exposure``, times the area factor Cycles applies
+    when ``normalize`` is off (see the module docstring).
+
+    Parameters
+    ----------
+    light : bpy.types.Light
+    scale : (3,) float
+        The light object's world-space scale (area lights only).
+
+    Returns
+    -------
+    float
+    """
+    power = float(light.energy) * 2.0 ** float(getattr(light, "exposure", 0.0))
+    if light.type != "SUN" and not getattr(light, "normalize", True):
+        if light.type == "AREA":
+            power *= _area_light_area(light, scale)
+        else:
+            r = float(light.shadow_soft_size)
+            power *= 4.0 * math.pi * r * r if r > 0 else _UNNORMALIZED_POINT_AT_ZERO_RADIUS
+    return power
+
+
+def light_color(light):
+    """Linear RGB colour of a Blender light, (3,) float64 (blackbody included)."""
+    color = np.array(light.color[:3], dtype=np.float64)
+    if getattr(light, "use_temperature", False):
+        color = color * np.array(light.temperature_color[:3], dtype=np.float64)
+    return color
+
+
+def point_intensity(power_w):
+    """Core intensity C_l of a point or spot light of ``power_w`` watts."""
+    return float(power_w) * POINT_INTENSITY_PER_WATT
+
+
+def area_intensity(power_w):
+    """Core intensity C_l, along the normal, of an area light of ``power_w`` watts."""
+    return float(power_w) * AREA_INTENSITY_PER_WATT
+
+
+def sun_intensity(irradiance):
+    """Core intensity C_l of a sun of strength ``irradiance`` W/m^2."""
+    return float(irradiance) * SUN_INTENSITY_PER_IRRADIANCE
+
+
+def world_ambient(radiance_rgb):
+    """C_A for a uniform world of linear RGB radiance ``radiance_rgb`` (3,) -> (3,) float64.
+
+    The identity, kept here so that the reason lives in one place: a uniform
+    environment of radiance L gives an unoccluded Lambert surface of colour c
+    the value c L, and C_A alpha_a with alpha_a = c equals it for C_A = L.
+    """
+    return np.maximum(np.asarray(radiance_rgb, dtype=np.float64).reshape(3), 0.0)
+
+
+def spot_cutoff_deg(spot_size_rad):
+    """The cone half-angle in degrees for Blender's full cone angle ``spot_size`` (radians)."""
+    return min(max(math.degrees(float(spot_size_rad)) / 2.0, 1e-3), 90.0)
+
+
+def _mean_spot_factor(c0, f):
+    """Mean of cos^f over the cone cos(theta) in [c0, 1], uniform in solid angle.
+
+    d(solid angle) = d(cos theta) d(phi), so the mean is
+    (1 - c0^(f+1)) / ((f + 1)(1 - c0)).
+    """
+    return (1.0 - c0 ** (f + 1.0)) / ((f + 1.0) * (1.0 - c0))
+
+
+def spot_exponent_from_blend(cutoff_deg, blend):
+    """The lecture's spot exponent f for a Blender spot of blend ``blend``.
+
+    Blender fades a spot from its edge inwards with
+    smoothstep((cos theta - c0) / ((1 - c0) blend)), c0 = cos(cutoff); the
+    lecture's factor is (cos theta)^f (slide 41).  Chiaro picks the f for
+    which both put the same power into the cone: their means over the
+    cone's solid angle agree.  Blender's mean is 1 - blend / 2 (the
+    smoothstep averages 1/2 over its ramp, which covers the fraction
+    ``blend`` of the interval [c0, 1] of cos theta, uniform in solid angle);
+    the lecture's is (1 - c0^(f+1)) / ((f + 1)(1 - c0)), decreasing in f
+    from 1 at f = 0.  So blend 0 (Blender's hard-edged spot) gives f = 0, a
+    constant factor, and larger blends and narrower cones larger f.  Solved
+    by bisection (60 halvings of the bracket; a scalar per light).
+    Measured against Cycles (the power reaching a ground plane below the
+    spot, tests/blender/test_cycles_units.py): within 0.2 % for a 40 degree
+    cone with blend 0.5 and a 90 degree cone with blend 1.  The shape
+    differs: the lecture's factor has no soft edge, it stops at the cutoff.
+
+    Parameters
+    ----------
+    cutoff_deg : float
+        Cone half-angle in (0, 90] degrees.
+    blend : float
+        Blender's ``spot_blend`` in [0, 1].
+
+    Returns
+    -------
+    float
+        f >= 0.
+    """
+    blend = min(max(float(blend), 0.0), 1.0)
+    if blend <= 0.0:
+        return 0.0
+    c0 = math.cos(math.radians(float(cutoff_deg)))
+    target = 1.0 - blend / 2.0
+    if c0 >= 1.0 - 1e-12:
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while _mean_spot_factor(c0, hi) > target and hi < 1e7:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _mean_spot_factor(c0, mid) > target:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)

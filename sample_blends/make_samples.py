@@ -1,0 +1,469 @@
+"""Make Chiaro's sample scenes: ``python sample_blends/make_samples.py [NAME ...]``.
+
+Run from the repository root with the bpy module (or ``blender -b -P
+sample_blends/make_samples.py``).  Writes ``NAME.blend`` next to this script
+for each scene in :data:`SAMPLES` (all of them by default).  Everything is
+built from fixed numbers, so every run makes the same scenes.
+
+Each scene uses the Standard view transform (so colours read as the
+lecture's formulas give them), Chiaro as render engine and its settings in
+``scene.chiaro``; both need the add-on's classes, so :func:`main` registers
+the repository's add-on first unless it is already registered (as in the
+tests, where the installed extension is enabled).
+
+The scenes (issue 4):
+
+``showcase``
+    Plastic, metal (gold, chrome) and matte objects on a ground plane, lit
+    by a point and a spot light; ray-traced shadows.  The chrome ball keeps
+    a live Subdivision Surface modifier.
+``shadow_volumes``
+    Closed meshes only (boxes, an icosphere, a torus) and a camera placed
+    inside the shadow volume of a roof slab, the case where z-pass counting
+    fails and z-fail works (slides 71-72).
+``psm_checkerboard``
+    The lecture's perspective-shadow-map scene (slide 82): a large
+    checkerboard (alternating material ids on a grid of quads) with a few
+    posts, a sun and a camera close to the board.
+``shading``
+    A low-poly sphere with a small highlight (Blinn-Phong, shininess ~250)
+    and a 12-sided cylinder with sharp rims (per-corner normals): flat
+    shading shows Mach bands, Gouraud misses the highlight, Phong shading
+    keeps it (slides 52-55).
+``lights``
+    Three spotlights with spot exponents 1, 8 and 64 (slide 41), a point
+    light with the lecture's linear attenuation (slide 40) and a row of
+    posts fading into the depth-cue colour (slide 44).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import sys
+
+import bpy
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+
+# Resolution of every sample (kept small so that F12 in the tests is quick;
+# raise it in Output properties for nicer pictures).
+RESOLUTION = (320, 240)
+
+
+# --------------------------------------------------------------------------
+# building blocks
+# --------------------------------------------------------------------------
+
+def new_scene(name):
+    """An empty scene with Chiaro's engine, the Standard view transform, no world light."""
+    # read_homefile, not read_factory_settings: the latter also resets the
+    # preferences and so would disable an enabled extension.
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    scene.name = name
+    scene.render.resolution_x, scene.render.resolution_y = RESOLUTION
+    scene.render.resolution_percentage = 100
+    scene.render.filepath = f"//{name}_"
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    try:
+        scene.render.engine = "CHIARO"
+    except TypeError:   # the add-on is not registered: keep Blender's default engine
+        pass
+    world = bpy.data.worlds.new("World")
+    scene.world = world
+    world.color = (0.0, 0.0, 0.0)
+    background = world.node_tree.nodes.get("Background") if world.node_tree else None
+    if background is not None:
+        background.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    return scene
+
+
+def chiaro_settings(scene, **values):
+    """Set ``scene.chiaro`` values (skipped when the add-on is not registered)."""
+    settings = getattr(scene, "chiaro", None)
+    if settings is None:
+        return
+    for key, value in values.items():
+        setattr(settings, key, value)
+
+
+def set_world_ambient(scene, rgb):
+    """Chiaro's C_A and, for Cycles / EEVEE, a world of the same radiance (units.world_ambient)."""
+    chiaro_settings(scene, ambient=rgb)
+    scene.world.color = rgb
+    background = scene.world.node_tree.nodes.get("Background") if scene.world.node_tree else None
+    if background is not None:
+        background.inputs["Color"].default_value = (*rgb, 1.0)
+
+
+def principled(name, base_color, metallic=0.0, roughness=0.5, specular=0.5):
+    """A material whose Principled BSDF has the given base colour, metallic, roughness, specular level."""
+    mat = bpy.data.materials.new(name)
+    node = mat.node_tree.nodes["Principled BSDF"]
+    node.inputs["Base Color"].default_value = (*base_color, 1.0)
+    node.inputs["Metallic"].default_value = metallic
+    node.inputs["Roughness"].default_value = roughness
+    node.inputs["Specular IOR Level"].default_value = specular
+    mat.diffuse_color = (*base_color, 1.0)   # the viewport's Solid mode shows the same colour
+    mat.metallic, mat.roughness = metallic, roughness
+    return mat
+
+
+def link(scene, obj):
+    scene.collection.objects.link(obj)
+    return obj
+
+
+def mesh_object(scene, name, vertices, faces, material=None, smooth=False, location=(0.0, 0.0, 0.0)):
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(vertices, [], faces)
+    mesh.validate()
+    if smooth:
+        mesh.shade_smooth()
+    if material is not None:
+        mesh.materials.append(material)
+    obj = bpy.data.objects.new(name, mesh)
+    obj.location = location
+    return link(scene, obj)
+
+
+# Shapes are built from explicit vertex and face lists (not bpy.ops.mesh
+# primitives) so that every run makes the same vertices in the same order.
+
+def uv_sphere(scene, name, material, segments, rings, radius, location, smooth=True):
+    """A UV sphere: poles on +-Z, ``rings`` bands of ``segments`` faces (triangle fans at the poles)."""
+    verts = [(0.0, 0.0, radius)]
+    for j in range(1, rings):
+        theta = math.pi * j / rings
+        for i in range(segments):
+            phi = 2.0 * math.pi * i / segments
+            verts.append((radius * math.sin(theta) * math.cos(phi), radius * math.sin(theta) * math.sin(phi),
+                          radius * math.cos(theta)))
+    verts.append((0.0, 0.0, -radius))
+    bottom = len(verts) - 1
+
+    def ring(j, i):
+        return 1 + (j - 1) * segments + i % segments
+
+    faces = [(0, ring(1, i), ring(1, i + 1)) for i in range(segments)]
+    for j in range(1, rings - 1):
+        faces += [(ring(j, i), ring(j + 1, i), ring(j + 1, i + 1), ring(j, i + 1)) for i in range(segments)]
+    faces += [(ring(rings - 1, i + 1), ring(rings - 1, i), bottom) for i in range(segments)]
+    return mesh_object(scene, name, verts, faces, material, smooth=smooth, location=location)
+
+
+def icosphere(scene, name, material, subdivisions, radius, location, smooth=False):
+    """An icosahedron subdivided ``subdivisions`` times (each triangle into 4), projected to the sphere."""
+    t = (1.0 + math.sqrt(5.0)) / 2.0
+    verts = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t), (0, -1, -t), (0, 1, -t),
+             (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
+    faces = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
+             (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5),
+             (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    verts = [tuple(c / math.sqrt(sum(x * x for x in v)) for c in v) for v in verts]
+    def mid(a, b, midpoint):
+        """Index of the (new) unit-length midpoint of edge (a, b)."""
+        key = (min(a, b), max(a, b))
+        if key not in midpoint:
+            m = [(p + q) / 2.0 for p, q in zip(verts[a], verts[b], strict=True)]
+            n = math.sqrt(sum(x * x for x in m))
+            verts.append(tuple(x / n for x in m))
+            midpoint[key] = len(verts) - 1
+        return midpoint[key]
+
+    for _ in range(subdivisions):
+        midpoint = {}
+        new_faces = []
+        for a, b, c in faces:
+            ab, bc, ca = mid(a, b, midpoint), mid(b, c, midpoint), mid(c, a, midpoint)
+            new_faces += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        faces = new_faces
+    verts = [tuple(radius * x for x in v) for v in verts]
+    return mesh_object(scene, name, verts, faces, material, smooth=smooth, location=location)
+
+
+def torus(scene, name, material, major_segments, minor_segments, major_radius, minor_radius, location):
+    verts, faces = [], []
+    for i in range(major_segments):
+        u = 2.0 * math.pi * i / major_segments
+        for j in range(minor_segments):
+            v = 2.0 * math.pi * j / minor_segments
+            r = major_radius + minor_radius * math.cos(v)
+            verts.append((r * math.cos(u), r * math.sin(u), minor_radius * math.sin(v)))
+    for i in range(major_segments):
+        for j in range(minor_segments):
+            a = i * minor_segments + j
+            b = ((i + 1) % major_segments) * minor_segments + j
+            c = ((i + 1) % major_segments) * minor_segments + (j + 1) % minor_segments
+            d = i * minor_segments + (j + 1) % minor_segments
+            faces.append((a, b, c, d))
+    return mesh_object(scene, name, verts, faces, material, smooth=True, location=location)
+
+
+def cylinder(scene, name, material, vertices, radius, depth, location, smooth=True):
+    """A closed cylinder along Z with n-gon caps; the side is smooth, the caps stay flat (sharp rims)."""
+    h = depth / 2.0
+    verts = [(radius * math.cos(2 * math.pi * i / vertices), radius * math.sin(2 * math.pi * i / vertices), z)
+             for z in (-h, h) for i in range(vertices)]
+    side = [(i, (i + 1) % vertices, vertices + (i + 1) % vertices, vertices + i) for i in range(vertices)]
+    caps = [tuple(reversed(range(vertices))), tuple(range(vertices, 2 * vertices))]
+    ob = mesh_object(scene, name, verts, side + caps, material, smooth=False, location=location)
+    if smooth:
+        mesh = ob.data
+        mesh.polygons.foreach_set("use_smooth", [True] * vertices + [False, False])
+        sharp = mesh.attributes.new("sharp_edge", "BOOLEAN", "EDGE")
+        rims = {frozenset(e) for k in (0, vertices) for e in ((k + i, k + (i + 1) % vertices)
+                                                             for i in range(vertices))}
+        sharp.data.foreach_set("value", [frozenset(e.vertices) in rims for e in mesh.edges])
+        mesh.update()
+    return ob
+
+
+def box(scene, name, center, size, material=None):
+    """A closed axis-aligned box (6 quads) of ``size`` (x, y, z) around ``center``."""
+    sx, sy, sz = (s / 2.0 for s in size)
+    v = [(-sx, -sy, -sz), (sx, -sy, -sz), (sx, sy, -sz), (-sx, sy, -sz),
+         (-sx, -sy, sz), (sx, -sy, sz), (sx, sy, sz), (-sx, sy, sz)]
+    f = [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
+    return mesh_object(scene, name, v, f, material, location=center)
+
+
+def ground(scene, name, size, material, subdivisions=1):
+    """A square ground grid of ``subdivisions`` x ``subdivisions`` quads at z = 0."""
+    n = subdivisions
+    h = size / 2.0
+    verts = [(-h + size * i / n, -h + size * j / n, 0.0) for j in range(n + 1) for i in range(n + 1)]
+    faces = [(j * (n + 1) + i, j * (n + 1) + i + 1, (j + 1) * (n + 1) + i + 1, (j + 1) * (n + 1) + i)
+             for j in range(n) for i in range(n)]
+    return mesh_object(scene, name, verts, faces, material)
+
+
+def aim(obj, target):
+    """Rotate ``obj`` so that its -Z looks at ``target`` with +Y up (cameras, spots, suns)."""
+    from mathutils import Vector
+
+    direction = Vector(target) - obj.location
+    obj.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
+
+
+def camera(scene, location, target, lens=40.0, clip_end=200.0):
+    cam = bpy.data.cameras.new("Camera")
+    cam.lens = lens
+    cam.clip_start = 0.05
+    cam.clip_end = clip_end
+    obj = link(scene, bpy.data.objects.new("Camera", cam))
+    obj.location = location
+    aim(obj, target)
+    scene.camera = obj
+    return obj
+
+
+def light(scene, name, kind, location, energy, target=None, color=(1.0, 1.0, 1.0), **settings):
+    """A light; ``target`` aims spots and suns; other keywords set Light attributes."""
+    data = bpy.data.lights.new(name, kind)
+    data.energy = energy
+    data.color = color
+    data.shadow_soft_size = 0.0   # Chiaro's lights are points: hard shadows in Cycles too
+    for key, value in settings.items():
+        setattr(data, key, value)
+    obj = link(scene, bpy.data.objects.new(name, data))
+    obj.location = location
+    if target is not None:
+        aim(obj, target)
+    return obj
+
+
+def light_chiaro(obj, **values):
+    """Set ``light.chiaro`` values (skipped when the add-on is not registered)."""
+    settings = getattr(obj.data, "chiaro", None)
+    if settings is None:
+        return
+    for key, value in values.items():
+        setattr(settings, key, value)
+
+
+# --------------------------------------------------------------------------
+# the scenes
+# --------------------------------------------------------------------------
+
+def build_showcase():
+    scene = new_scene("showcase")
+    floor = principled("Floor", (0.8, 0.8, 0.8), roughness=0.9, specular=0.2)
+    plastic = principled("Red Plastic", (0.8, 0.05, 0.04), roughness=0.3)
+    metal = principled("Gold", (1.0, 0.71, 0.29), metallic=1.0, roughness=0.35)
+    matte = principled("Blue Matte", (0.1, 0.25, 0.8), roughness=1.0, specular=0.0)
+    chrome_material = principled("Chrome", (0.9, 0.9, 0.92), metallic=1.0, roughness=0.2)
+    ground(scene, "Ground", 24.0, floor, subdivisions=24)   # fine enough for Gouraud to show the spot
+    uv_sphere(scene, "Plastic Sphere", plastic, 48, 24, 0.8, (-1.9, 0.2, 0.8))
+    gold_torus = torus(scene, "Gold Torus", metal, 64, 24, 0.7, 0.28, (0.3, 1.4, 0.28))
+    gold_torus.rotation_euler = (0.0, 0.0, math.radians(20))
+    # A coarse icosphere made round by a live Subdivision Surface modifier (the
+    # export reads the evaluated mesh).
+    chrome = icosphere(scene, "Chrome Ball", chrome_material, 2, 0.6, (0.1, -0.9, 0.6), smooth=True)
+    subdivision = chrome.modifiers.new("Subdivision", "SUBSURF")
+    subdivision.levels = subdivision.render_levels = 1
+    cube = box(scene, "Matte Cube", (2.0, 0.2, 0.6), (1.2, 1.2, 1.2), matte)
+    cube.rotation_euler = (0.0, 0.0, math.radians(30))
+    light(scene, "Key Point", "POINT", (-3.0, -3.5, 4.5), energy=700.0)
+    light(scene, "Spot", "SPOT", (3.5, -2.0, 5.0), energy=900.0, target=(0.5, 0.0, 0.0),
+          spot_size=math.radians(50), spot_blend=0.3)
+    camera(scene, (0.0, -7.0, 4.2), (0.0, 0.2, 0.3), lens=36.0)
+    set_world_ambient(scene, (0.08, 0.08, 0.09))
+    chiaro_settings(scene, lighting="blinn_phong", shading="phong", shadows="raytraced")
+    return scene
+
+
+def build_shadow_volumes():
+    scene = new_scene("shadow_volumes")
+    grey = principled("Grey", (0.75, 0.75, 0.75), roughness=0.8, specular=0.2)
+    orange = principled("Orange", (0.9, 0.35, 0.05), roughness=0.4)
+    green = principled("Green", (0.1, 0.6, 0.2), roughness=0.5)
+    # The floor is a thin closed box: every mesh of the scene is closed, as
+    # stencil shadow volumes require (slide 68).
+    box(scene, "Floor", (0.0, 0.0, -0.1), (14.0, 14.0, 0.2), grey)
+    box(scene, "Roof", (0.0, -2.0, 3.0), (3.0, 3.0, 0.2), grey)
+    box(scene, "Pillar", (1.5, 1.5, 0.75), (0.6, 0.6, 1.5), orange)
+    icosphere(scene, "Icosphere", green, 2, 0.6, (-1.2, 1.0, 0.6))
+    torus(scene, "Torus", orange, 32, 12, 0.6, 0.2, (0.2, 2.6, 0.2))
+    light(scene, "Point", "POINT", (0.0, -2.0, 6.0), energy=1000.0)
+    # The camera is below the roof, straight under the light: inside the roof's
+    # shadow volume, so z-pass counts one face too few everywhere (slide 71).
+    camera(scene, (0.0, -2.5, 1.4), (0.2, 1.8, 0.3), lens=24.0)
+    set_world_ambient(scene, (0.04, 0.04, 0.04))
+    chiaro_settings(scene, lighting="blinn_phong", shading="phong", shadows="shadow_volume",
+                    shadow_volume_mode="z_fail", compare_mode="shadows")
+    return scene
+
+
+def build_psm_checkerboard():
+    scene = new_scene("psm_checkerboard")
+    white = principled("Checker White", (0.85, 0.85, 0.85), roughness=0.9, specular=0.1)
+    black = principled("Checker Black", (0.05, 0.05, 0.05), roughness=0.9, specular=0.1)
+    posts = principled("Posts", (0.7, 0.5, 0.3), roughness=0.6)
+    n, size = 40, 40.0
+    board = ground(scene, "Checkerboard", size, white, subdivisions=n)
+    board.data.materials.append(black)
+    # A checker by geometry: polygon (i, j) of the n x n grid gets material (i + j) % 2.
+    board.data.polygons.foreach_set("material_index", [(p % n + p // n) % 2 for p in range(n * n)])
+    board.data.update()
+    for k, (x, y) in enumerate(((-0.6, 1.2), (0.5, 2.0), (-0.2, 3.5), (1.4, 5.0), (-1.5, 7.0))):
+        box(scene, f"Post {k + 1}", (x, y, 0.5), (0.12, 0.12, 1.0), posts)
+    uv_sphere(scene, "Ball", posts, 32, 16, 0.35, (1.0, 1.0, 0.35))
+    light(scene, "Sun", "SUN", (5.0, 8.0, 10.0), energy=4.0, target=(0.0, 0.0, 0.0), angle=0.0)
+    # Close to the board and looking along it: the near squares cover many
+    # pixels but few shadow-map texels with a uniform shadow map (slide 82).
+    camera(scene, (0.0, -1.0, 0.8), (0.0, 4.0, 0.0), lens=26.0)
+    set_world_ambient(scene, (0.05, 0.05, 0.06))
+    chiaro_settings(scene, lighting="blinn_phong", shading="phong", shadows="psm", shadow_map_resolution=256,
+                    compare_mode="shadows")
+    return scene
+
+
+def build_shading():
+    scene = new_scene("shading")
+    red = principled("Glossy Red", (0.7, 0.08, 0.06), roughness=0.3)
+    blue = principled("Satin Blue", (0.1, 0.2, 0.7), roughness=0.45)
+    # 10 x 6 faces: big enough facets for Mach bands under flat shading and for
+    # Gouraud to miss the highlight that falls inside a face (slides 52-55).
+    uv_sphere(scene, "Low-poly Sphere", red, 10, 6, 1.0, (-1.2, 0.0, 1.0))
+    cylinder(scene, "Faceted Cylinder", blue, 12, 0.8, 2.0, (1.3, 0.3, 1.0))
+    floor = principled("Floor", (0.5, 0.5, 0.5), roughness=0.9, specular=0.1)
+    ground(scene, "Floor", 10.0, floor, subdivisions=8)
+    light(scene, "Point", "POINT", (-1.5, -5.0, 4.0), energy=2500.0)
+    camera(scene, (0.0, -6.0, 2.2), (0.0, 0.0, 0.9), lens=45.0)
+    set_world_ambient(scene, (0.04, 0.04, 0.04))
+    chiaro_settings(scene, lighting="blinn_phong", shading="flat", shadows="none", normal_weighting="angle",
+                    compare_mode="lighting_shading")
+    return scene
+
+
+def build_lights():
+    scene = new_scene("lights")
+    floor = principled("Floor", (0.8, 0.8, 0.8), roughness=0.9, specular=0.1)
+    posts = principled("Posts", (0.8, 0.6, 0.4), roughness=0.5)
+    # A fine grid so that Gouraud shading can follow the spots' falloff.
+    ground(scene, "Floor", 24.0, floor, subdivisions=48)
+    for k, x in enumerate((-4.0, 0.0, 4.0)):
+        box(scene, f"Post {k + 1}", (x + 0.9, 1.4, 0.4), (0.3, 0.3, 0.8), posts)
+    for k in range(6):
+        box(scene, f"Far Post {k + 1}", (-5.0, 4.0 + 3.5 * k, 0.75), (0.5, 0.5, 1.5), posts)
+    for x, exponent in ((-4.0, 1.0), (0.0, 8.0), (4.0, 64.0)):
+        spot = light(scene, f"Spot f={exponent:g}", "SPOT", (x, 0.0, 4.0), energy=500.0, target=(x, 0.8, 0.0),
+                     spot_size=math.radians(55), spot_blend=0.0)
+        light_chiaro(spot, use_spot_exponent=True, spot_exponent=exponent)
+    lamp = light(scene, "Point (linear attenuation)", "POINT", (-2.5, 9.0, 2.0), energy=100.0,
+                 color=(1.0, 0.85, 0.6))
+    light_chiaro(lamp, attenuation_mode="lecture", attenuation_constant=1.0, attenuation_linear=0.5,
+                 attenuation_quadratic=0.0)
+    camera(scene, (0.5, -8.0, 4.0), (-0.5, 4.0, 0.0), lens=30.0, clip_end=100.0)
+    set_world_ambient(scene, (0.02, 0.02, 0.02))
+    chiaro_settings(scene, lighting="phong", shading="phong", shadows="raytraced", use_depth_cue=True,
+                    depth_cue_color=(0.5, 0.6, 0.7), depth_cue_near=6.0, depth_cue_far=30.0, depth_cue_b_min=0.1,
+                    depth_cue_b_max=1.0)
+    return scene
+
+
+SAMPLES = {
+    "showcase": build_showcase,
+    "shadow_volumes": build_shadow_volumes,
+    "psm_checkerboard": build_psm_checkerboard,
+    "shading": build_shading,
+    "lights": build_lights,
+}
+
+
+# --------------------------------------------------------------------------
+# writing
+# --------------------------------------------------------------------------
+
+def ensure_addon():
+    """Register the repository's add-on unless Chiaro's classes are registered already.
+
+    Returns the registered package (None if Chiaro was registered before).
+    The repository root is loaded as the package ``chiaro``, as inside the
+    extension zip, so that its relative imports work.
+    """
+    if hasattr(bpy.types.Scene, "chiaro"):
+        return None
+    spec = importlib.util.spec_from_file_location("chiaro", os.path.join(ROOT, "__init__.py"),
+                                                  submodule_search_locations=[ROOT])
+    package = importlib.util.module_from_spec(spec)
+    sys.modules["chiaro"] = package
+    spec.loader.exec_module(package)
+    package.register()
+    return package
+
+
+def write(name, directory=HERE):
+    """Build sample ``name`` and save it as ``directory/name.blend`` (zstd-compressed); returns the path."""
+    scene = SAMPLES[name]()
+    path = os.path.join(directory, f"{name}.blend")
+    # libraries.write saves the scene and what it uses, without the window
+    # layout (whose file browser would record this machine's home folder).
+    bpy.data.libraries.write(path, {scene}, path_remap="RELATIVE_ALL", fake_user=False, compress=True)
+    return path
+
+
+def main(argv):
+    names = argv or list(SAMPLES)
+    unknown = [n for n in names if n not in SAMPLES]
+    if unknown:
+        raise SystemExit(f"make_samples: unknown sample(s) {', '.join(unknown)}; choose from {', '.join(SAMPLES)}")
+    package = ensure_addon()
+    try:
+        for name in names:
+            path = write(name)
+            print(f"{path}: {os.path.getsize(path) / 1e6:.2f} MB")
+    finally:
+        if package is not None:
+            package.unregister()
+
+
+if __name__ == "__main__":
+    # Under ``blender -b -P make_samples.py -- NAME``, the script's arguments follow "--".
+    args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+    main(args)

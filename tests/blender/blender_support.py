@@ -1,0 +1,123 @@
+"""Helpers of the Blender tests (imported by conftest.py and the tests)."""
+
+import importlib
+
+PACKAGE = "bl_ext.user_default.chiaro"
+
+
+def install_extension(bpy, zip_path):
+    """Install and enable the zip as a user would; return the package module."""
+    result = bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default",
+                                                      enable_on_install=True)
+    assert result == {"FINISHED"}, f"package_install_files returned {result}"
+    assert PACKAGE in bpy.context.preferences.addons, "the extension was installed but not enabled"
+    return importlib.import_module(PACKAGE)
+
+
+def build_simple_scene(bpy, width=64, height=48, light=True, camera=True):
+    """A ground plane, a cube, a point light and a camera; the engine is Chiaro.
+
+    Everything is made with the data API (no operators), so the scene is the
+    same in every Blender version.
+    """
+    scene = bpy.context.scene
+    scene.render.engine = "CHIARO"
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = "Standard"
+
+    def add_mesh(name, vertices, faces, location=(0.0, 0.0, 0.0)):
+        mesh = bpy.data.meshes.new(name)
+        mesh.from_pydata(vertices, [], faces)
+        mesh.update()
+        ob = bpy.data.objects.new(name, mesh)
+        ob.location = location
+        scene.collection.objects.link(ob)
+        return ob
+
+    add_mesh("Ground", [(-4, -4, 0), (4, -4, 0), (4, 4, 0), (-4, 4, 0)], [(0, 1, 2, 3)])
+    cube_v = [(x, y, z) for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (0.0, 1.0)]
+    # Vertex index = 4 x + 2 y + z (each 0 or 1); faces counter-clockwise seen from outside.
+    cube_f = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    add_mesh("Cube", cube_v, cube_f)
+    material = bpy.data.materials.new("Red")
+    material.diffuse_color = (0.8, 0.1, 0.1, 1.0)
+    if material.node_tree is None:  # Blender 4.x; 5.x materials always have nodes
+        material.use_nodes = True
+    bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf.inputs["Base Color"].default_value = (0.8, 0.1, 0.1, 1.0)
+    bpy.data.objects["Cube"].data.materials.append(material)
+    if light:
+        lamp = bpy.data.lights.new("Lamp", "POINT")
+        lamp.energy = 800.0
+        lamp.shadow_soft_size = 0.0
+        lamp_ob = bpy.data.objects.new("Lamp", lamp)
+        lamp_ob.location = (2.0, -1.0, 4.0)
+        scene.collection.objects.link(lamp_ob)
+    if camera:
+        cam = bpy.data.cameras.new("Camera")
+        cam_ob = bpy.data.objects.new("Camera", cam)
+        cam_ob.location = (0.0, -6.0, 3.0)
+        cam_ob.rotation_euler = (1.1, 0.0, 0.0)
+        scene.collection.objects.link(cam_ob)
+        scene.camera = cam_ob
+    return scene
+
+
+def read_image(path):
+    """(H, W, C) float32 pixels of an image file, row 0 at the top (core's order),
+    and the channel names."""
+    import pytest
+
+    oiio = pytest.importorskip("OpenImageIO")
+    inp = oiio.ImageInput.open(path)
+    assert inp is not None, f"cannot open {path}: {oiio.geterror()}"
+    try:
+        pixels = inp.read_image(format="float")
+        names = list(inp.spec().channelnames)
+    finally:
+        inp.close()
+    return pixels, names
+
+
+def read_exr_layers(path):
+    """Every channel of a (multi-part, multilayer) EXR: {channel name: (H, W) float32}."""
+    import pytest
+
+    oiio = pytest.importorskip("OpenImageIO")
+    inp = oiio.ImageInput.open(path)
+    assert inp is not None, f"cannot open {path}: {oiio.geterror()}"
+    channels = {}
+    try:
+        part = 0
+        while inp.seek_subimage(part, 0):
+            pixels = inp.read_image(format="float")
+            for i, name in enumerate(inp.spec().channelnames):
+                channels[name] = pixels[..., i]
+            part += 1
+    finally:
+        inp.close()
+    return channels
+
+
+def shadow_technique_available(chiaro, technique):
+    """Whether core can run a shadow technique here (it may be missing or unimplemented)."""
+    core = chiaro.core
+    scene = core.Scene([core.Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])], [core.Material()],
+                       [core.PointLight([0, 0, 3])],
+                       core.Camera.look_at([0.3, 0.3, 2], [0.3, 0.3, 0], up=(0, 1, 0), width=8, height=8))
+    try:
+        core.render(scene, shadows=technique)
+    except Exception:
+        return False
+    return True
+
+
+def set_multilayer_exr(image_settings):
+    """Multilayer EXR output in Blender 4.x ('OPEN_EXR_MULTILAYER') and 5.x (media type)."""
+    if hasattr(image_settings, "media_type"):
+        image_settings.media_type = "MULTI_LAYER_IMAGE"
+        image_settings.file_format = "OPEN_EXR_MULTILAYER"
+    else:
+        image_settings.file_format = "OPEN_EXR_MULTILAYER"
+    image_settings.color_depth = "32"

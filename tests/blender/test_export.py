@@ -1,0 +1,773 @@
+"""addon/export.py: the evaluated Blender scene -> core.Scene, against known counts and values."""
+
+import hashlib
+import math
+
+import numpy as np
+import pytest
+
+# --------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------
+
+def add_mesh(bpy, name, vertices, faces, location=(0.0, 0.0, 0.0), link=True):
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(vertices, [], faces)
+    mesh.update()
+    ob = bpy.data.objects.new(name, mesh)
+    ob.location = location
+    if link:
+        bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+# Vertex index = 4 x + 2 y + z (each 0 or 1); faces counter-clockwise seen from outside.
+CUBE_V = [(x - 0.5, y - 0.5, z - 0.5) for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+CUBE_F = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+TETRA_V = [(0.0, 0.0, 0.0), (0.2, 0.0, 0.0), (0.0, 0.2, 0.0), (0.0, 0.0, 0.2)]
+TETRA_F = [(0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2)]
+
+
+def add_camera(bpy, location=(0.0, -8.0, 4.0), rotation=(1.1, 0.0, 0.0)):
+    scene = bpy.context.scene
+    ob = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    ob.location, ob.rotation_euler = location, rotation
+    scene.collection.objects.link(ob)
+    scene.camera = ob
+    scene.render.resolution_x, scene.render.resolution_y = 64, 48
+    scene.render.resolution_percentage = 100
+    return ob
+
+
+def add_light(bpy, name="Lamp", kind="POINT", location=(1.0, -1.0, 4.0), energy=500.0):
+    light = bpy.data.lights.new(name, kind)
+    light.energy = energy
+    ob = bpy.data.objects.new(name, light)
+    ob.location = location
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def export(bpy, chiaro, **kwargs):
+    warnings = []
+    scene = chiaro.addon.export.export_scene(bpy.context.evaluated_depsgraph_get(), warnings=warnings, **kwargs)
+    return scene, warnings
+
+
+def meshes_named(scene, prefix):
+    return [m for m in scene.meshes if m.name.split("/")[-1].startswith(prefix) or m.name.startswith(prefix)]
+
+
+def translations(meshes):
+    return sorted(tuple(np.round(m.transform[:3, 3], 6)) for m in meshes)
+
+
+# --------------------------------------------------------------------------
+# geometry
+# --------------------------------------------------------------------------
+
+def test_subdivision_modifier_is_applied_and_the_mesh_untouched(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    cube = add_mesh(bpy, "Cube", CUBE_V, CUBE_F)
+    mod = cube.modifiers.new("Subdivision", "SUBSURF")
+    mod.levels = mod.render_levels = 1
+    scene, _ = export(bpy, chiaro)
+    (mesh,) = scene.meshes
+    # Level 1 splits each of the 6 quads into 4: 24 quads = 48 triangles, 26 vertices.
+    assert len(mesh.triangles) == 48
+    assert len(mesh.vertices) == 26
+    assert len(cube.data.vertices) == 8 and len(cube.data.polygons) == 6
+
+
+def test_collection_instances_share_one_mesh(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    collection = bpy.data.collections.new("Tetras")   # not linked to the scene: only its instances render
+    collection.objects.link(add_mesh(bpy, "Tetra", TETRA_V, TETRA_F, link=False))
+    lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", "POINT"))
+    lamp.location = (0.0, 0.0, 1.0)
+    collection.objects.link(lamp)
+    spots = [(0.0, 0.0, 0.0), (3.0, 0.0, 0.0), (0.0, 2.0, 1.0)]
+    for i, loc in enumerate(spots):
+        empty = bpy.data.objects.new(f"Instancer{i}", None)
+        empty.instance_type = "COLLECTION"
+        empty.instance_collection = collection
+        empty.location = loc
+        bpy.context.scene.collection.objects.link(empty)
+    scene, _ = export(bpy, chiaro)
+    assert len(scene.meshes) == 3
+    assert all(len(m.triangles) == 4 for m in scene.meshes)
+    assert translations(scene.meshes) == sorted(spots)
+    # Read once, reused: the instances share their vertex arrays.
+    assert scene.meshes[1].vertices is scene.meshes[0].vertices
+    assert scene.meshes[2].triangles is scene.meshes[0].triangles
+    # Instanced lights come along, one per instance.
+    assert sorted(tuple(np.round(light.position, 6)) for light in scene.lights) == sorted(
+        (x, y, z + 1.0) for x, y, z in spots)
+    assert sorted(light.name for light in scene.lights) == ["Instancer0/Lamp", "Instancer1/Lamp", "Instancer2/Lamp"]
+
+
+def _instance_on_points_tree(bpy):
+    tree = bpy.data.node_groups.new("Instances", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    nodes, links = tree.nodes, tree.links
+    group_in, group_out = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
+    on_points = nodes.new("GeometryNodeInstanceOnPoints")
+    cube = nodes.new("GeometryNodeMeshCube")
+    cube.inputs["Size"].default_value = (0.2, 0.2, 0.2)
+    links.new(group_in.outputs[0], on_points.inputs["Points"])
+    links.new(cube.outputs["Mesh"], on_points.inputs["Instance"])
+    links.new(on_points.outputs["Instances"], group_out.inputs[0])
+    return tree
+
+
+def test_geometry_nodes_instances_at_the_points(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    corners = [(0.0, 0.0, 0.0), (2.0, 0.0, 0.0), (2.0, 2.0, 0.0), (0.0, 2.0, 0.0)]
+    base = add_mesh(bpy, "Points", corners, [(0, 1, 2, 3)], location=(1.0, 0.0, 0.5))
+    base.modifiers.new("GN", "NODES").node_group = _instance_on_points_tree(bpy)
+    scene, _ = export(bpy, chiaro)
+    # The modifier replaces the quad by 4 instanced cubes (12 triangles each) at its corners.
+    assert len(scene.meshes) == 4
+    assert all(len(m.triangles) == 12 for m in scene.meshes)
+    expected = sorted((x + 1.0, y, z + 0.5) for x, y, z in corners)
+    assert translations(scene.meshes) == expected
+    assert scene.meshes[3].vertices is scene.meshes[0].vertices
+
+
+def test_particle_instances_without_the_emitter(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    corners = [(0.0, 0.0, 0.0), (2.0, 0.0, 0.0), (2.0, 2.0, 0.0), (0.0, 2.0, 0.0)]
+    emitter = add_mesh(bpy, "Emitter", corners, [(0, 1, 2, 3)])
+    tetra = add_mesh(bpy, "Tetra", TETRA_V, TETRA_F, link=False)
+    emitter.modifiers.new("Particles", "PARTICLE_SYSTEM")
+    settings = emitter.particle_systems[0].settings
+    settings.type = "HAIR"
+    settings.count = 4
+    settings.emit_from = "VERT"
+    settings.use_emit_random = False
+    settings.render_type = "OBJECT"
+    settings.instance_object = tetra
+    emitter.show_instancer_for_render = emitter.show_instancer_for_viewport = False
+    scene, _ = export(bpy, chiaro)
+    assert len(scene.meshes) == 4, [m.name for m in scene.meshes]
+    assert all(len(m.triangles) == 4 for m in scene.meshes)
+    assert translations(scene.meshes) == sorted(corners)
+
+
+def test_objects_hidden_from_render_are_left_out(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    add_mesh(bpy, "Shown", CUBE_V, CUBE_F)
+    add_mesh(bpy, "Hidden", CUBE_V, CUBE_F, location=(3, 0, 0)).hide_render = True
+    hidden_collection = bpy.data.collections.new("Hidden In Renders")
+    bpy.context.scene.collection.children.link(hidden_collection)
+    hidden_collection.hide_render = True
+    hidden_collection.objects.link(add_mesh(bpy, "In Hidden Collection", CUBE_V, CUBE_F, link=False))
+    lamp = add_light(bpy, "Hidden Lamp")
+    lamp.hide_render = True
+    add_light(bpy, "Lamp")
+    scene, _ = export(bpy, chiaro)
+    assert [m.name for m in scene.meshes] == ["Shown"]
+    assert [light.name for light in scene.lights] == ["Lamp"]
+    assert chiaro.addon.export.export_light_names(bpy.context.scene) == ["Lamp"]
+    # The viewport's Rendered mode shows what the viewport shows.
+    scene, _ = export(bpy, chiaro, final_visibility=False)
+    assert sorted(m.name for m in scene.meshes) == ["Hidden", "In Hidden Collection", "Shown"]
+
+
+def test_ngon_is_triangulated(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    hexagon = [(math.cos(a), math.sin(a), 0.0) for a in np.arange(6) * math.pi / 3]
+    add_mesh(bpy, "Hexagon", hexagon, [tuple(range(6))])
+    scene, _ = export(bpy, chiaro)
+    (mesh,) = scene.meshes
+    assert mesh.triangles.shape == (4, 3)
+    corners = mesh.vertices[mesh.triangles]
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    assert area.sum() == pytest.approx(3 * math.sqrt(3) / 2, rel=1e-6)   # the hexagon's area, no overlaps
+    z = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])[:, 2]
+    assert np.all(z > 0), "triangles keep the polygon's counter-clockwise winding"
+
+
+def test_custom_split_normals_are_read_as_given(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    ob = add_mesh(bpy, "Plane", [(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], [(0, 1, 2, 3)])
+    mesh = ob.data
+    # A different tilted normal at each corner (loop), as a normal-editing tool would set.
+    given = np.array([[-0.3, -0.2, 1.0], [0.4, -0.1, 1.0], [0.2, 0.5, 1.0], [-0.1, 0.3, 1.0]])
+    given /= np.linalg.norm(given, axis=1, keepdims=True)
+    mesh.normals_split_custom_set([tuple(n) for n in given])
+    assert mesh.has_custom_normals
+    scene, _ = export(bpy, chiaro)
+    (out,) = scene.meshes
+    assert out.normals_kind == "corner" and out.normals.shape == (2, 3, 3)
+    loops = [list(t.loops) for t in mesh.loop_triangles]
+    expected = given[np.array(loops)]
+    np.testing.assert_allclose(out.normals, expected, atol=2e-3)   # Blender stores custom normals compressed
+
+
+def test_sharp_edge_gives_corner_normals_smooth_gives_none(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    # Two quads folded 90 degrees along the edge (1, 2), shaded smooth.
+    verts = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (1, 0, -1), (1, 1, -1)]
+    ob = add_mesh(bpy, "Fold", verts, [(0, 1, 2, 3), (1, 4, 5, 2)])
+    ob.data.shade_smooth()
+    scene, _ = export(bpy, chiaro)
+    assert scene.meshes[0].normals is None, "a smooth mesh leaves the vertex normals to core's weighting"
+    sharp = ob.data.attributes.new("sharp_edge", "BOOLEAN", "EDGE")
+    edge = next(e.index for e in ob.data.edges if set(e.vertices) == {1, 2})
+    sharp.data[edge].value = True
+    ob.data.update()
+    scene, _ = export(bpy, chiaro)
+    normals = scene.meshes[0].normals
+    assert normals is not None and normals.shape == (4, 3, 3)
+    # Split at the sharp edge: each face keeps its own normal at every corner.
+    poly = np.array([t.polygon_index for t in ob.data.loop_triangles])
+    face_normal = np.array([(0.0, 0.0, 1.0), (1.0, 0.0, 0.0)])[poly]
+    np.testing.assert_allclose(normals, np.repeat(face_normal[:, None, :], 3, axis=1), atol=1e-5)
+
+
+def _outward_fraction(geometry, center):
+    """Fraction of triangles whose world face normal and corner normals point away from ``center``."""
+    corners = geometry.corners()
+    out = corners.mean(axis=1) - center
+    face_ok = np.einsum("ij,ij->i", geometry.face_normal, out) > 0
+    corner_ok = np.all(np.einsum("ikj,ij->ik", geometry.corner_normal, out) > 0, axis=1)
+    return face_ok.mean(), corner_ok.mean()
+
+
+def test_negative_scale_keeps_normals_outward(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    # An asymmetric closed box (off-centre in x, planar quads), flat shaded.
+    verts = [(-0.2 + 1.2 * x, y - 0.5, -0.5 + 1.3 * z) for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+    mirrored = add_mesh(bpy, "Mirrored", verts, CUBE_F, location=(0.0, 0.0, 0.0))
+    mirrored.scale = (-1.0, 1.0, 1.0)
+    # The same shape built directly at x -> -x, with the winding reversed: no mirror in its transform.
+    plain_verts = [(-x, y, z) for x, y, z in verts]
+    add_mesh(bpy, "Plain", plain_verts, [tuple(reversed(f)) for f in CUBE_F], location=(5.0, 0.0, 0.0))
+    scene, _ = export(bpy, chiaro)
+    by_name = {m.name: m for m in scene.meshes}
+    assert np.linalg.det(by_name["Mirrored"].transform[:3, :3]) < 0
+    core = chiaro.core
+    geometry = {}
+    for name, center in (("Mirrored", (-0.4, 0.0, 0.15)), ("Plain", (4.6, 0.0, 0.15))):
+        geometry[name] = chiaro.core.geometry.SceneGeometry(core.Scene([by_name[name]], scene.materials, [],
+                                                                       scene.camera))
+        assert _outward_fraction(geometry[name], np.array(center)) == (1.0, 1.0), name
+    # The mirrored object's world-space vertices and face normals are those of the plain one.
+    g_m, g_p = geometry["Mirrored"], geometry["Plain"]
+    np.testing.assert_allclose(np.unique(np.round(g_m.positions, 5), axis=0),
+                               np.unique(np.round(g_p.positions - (5.0, 0.0, 0.0), 5), axis=0), atol=1e-5)
+    np.testing.assert_allclose(np.sort(np.round(g_m.face_normal, 5), axis=0),
+                               np.sort(np.round(g_p.face_normal, 5), axis=0), atol=1e-5)
+    np.testing.assert_allclose(g_m.corner_normal, np.repeat(g_m.face_normal[:, None], 3, axis=1), atol=1e-5)
+
+
+def test_multi_material_ids_follow_the_polygons(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    verts = [(x, y, 0.0) for y in (0, 1) for x in range(4)]
+    faces = [(0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6)]
+    ob = add_mesh(bpy, "Strip", verts, faces)
+    mats = [bpy.data.materials.new(n) for n in ("Red", "Green", "Blue")]
+    for m in mats:
+        ob.data.materials.append(m)
+    ob.data.materials.append(None)                      # an empty fourth slot
+    indices = [2, 3, 1]
+    ob.data.polygons.foreach_set("material_index", indices)
+    ob.data.update()
+    scene, _ = export(bpy, chiaro)
+    (mesh,) = scene.meshes
+    slot_names = ["Red", "Green", "Blue", "Default"]
+    expected = [slot_names[indices[t.polygon_index]] for t in ob.data.loop_triangles]
+    assert [scene.materials[i].name for i in mesh.material_ids] == expected
+    assert expected == ["Blue", "Blue", "Default", "Default", "Green", "Green"]
+
+
+def test_object_linked_materials_on_a_shared_mesh(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    a = add_mesh(bpy, "A", CUBE_V, CUBE_F)
+    b = bpy.data.objects.new("B", a.data)               # a linked duplicate
+    b.location = (3.0, 0.0, 0.0)
+    bpy.context.scene.collection.objects.link(b)
+    a.data.materials.append(bpy.data.materials.new("Mesh Material"))
+    b.material_slots[0].link = "OBJECT"
+    b.material_slots[0].material = bpy.data.materials.new("Object Material")
+    scene, _ = export(bpy, chiaro)
+    names = {m.name: {scene.materials[i].name for i in m.material_ids} for m in scene.meshes}
+    assert names == {"A": {"Mesh Material"}, "B": {"Object Material"}}
+
+
+def test_curve_and_text_objects_are_converted(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    curve = bpy.data.curves.new("Text", "FONT")
+    curve.body = "Hi"
+    bpy.context.scene.collection.objects.link(bpy.data.objects.new("Text", curve))
+    scene, _ = export(bpy, chiaro)
+    assert len(scene.meshes) == 1 and len(scene.meshes[0].triangles) > 10
+    assert len(bpy.data.meshes) == 0, "no mesh datablock is left behind"
+
+    # Converting the object itself (the path for curves that come without a mesh
+    # instance) frees its temporary mesh: every to_mesh() has its to_mesh_clear().
+    class Counting:
+        def __init__(self, ob):
+            self._ob, self.open = ob, 0
+
+        def __getattr__(self, name):
+            return getattr(self._ob, name)
+
+        def to_mesh(self):
+            self.open += 1
+            return self._ob.to_mesh()
+
+        def to_mesh_clear(self):
+            self.open -= 1
+            return self._ob.to_mesh_clear()
+
+    text = Counting(bpy.data.objects["Text"].evaluated_get(bpy.context.evaluated_depsgraph_get()))
+    mesh = chiaro.addon.export.export_mesh(text)
+    assert len(mesh.triangles) == len(scene.meshes[0].triangles)
+    assert text.open == 0
+
+
+# --------------------------------------------------------------------------
+# materials, lights, camera
+# --------------------------------------------------------------------------
+
+def test_principled_mapping_values(bpy, chiaro):
+    export_mod = chiaro.addon.export
+    plastic = export_mod.principled_to_material("p", (0.8, 0.1, 0.1), metallic=0.0, roughness=0.5, ior=1.5,
+                                                specular_level=0.5)
+    np.testing.assert_allclose(plastic.diffuse, (0.8, 0.1, 0.1))
+    np.testing.assert_allclose(plastic.ambient, (0.8, 0.1, 0.1))
+    np.testing.assert_allclose(plastic.f0, 0.04, rtol=1e-9)           # ((1.5 - 1) / (1.5 + 1))^2
+    assert plastic.roughness == pytest.approx(0.25)                  # m = R^2
+    assert plastic.shininess == pytest.approx(2 / 0.25 ** 2 - 2)     # 30
+    np.testing.assert_allclose(plastic.specular, 0.04 * (30 + 8) / 8)
+    gold = export_mod.principled_to_material("g", (1.0, 0.7, 0.3), metallic=1.0, roughness=0.5)
+    np.testing.assert_allclose(gold.diffuse, 0.0)
+    np.testing.assert_allclose(gold.f0, (1.0, 0.7, 0.3))
+    no_specular = export_mod.principled_to_material("l", (0.5, 0.5, 0.5), specular_level=0.0, roughness=0.0)
+    np.testing.assert_allclose(no_specular.specular, 0.0)
+    assert no_specular.roughness == pytest.approx(0.05)              # the clamp of a mirror
+
+
+def test_material_nodes_override_and_defaults(bpy, chiaro, empty_file):
+    export_material = chiaro.addon.export.export_material
+    mat = bpy.data.materials.new("Principled")
+    node = mat.node_tree.nodes["Principled BSDF"]
+    node.inputs["Base Color"].default_value = (0.2, 0.4, 0.6, 1.0)
+    node.inputs["Metallic"].default_value = 0.5
+    node.inputs["Roughness"].default_value = 0.7
+    m = export_material(mat)
+    np.testing.assert_allclose(m.diffuse, np.array((0.2, 0.4, 0.6)) * 0.5, rtol=1e-6)
+    assert m.roughness == pytest.approx(0.49, rel=1e-5)
+    # An RGB node linked to the base colour gives its colour.
+    rgb = mat.node_tree.nodes.new("ShaderNodeRGB")
+    rgb.outputs[0].default_value = (0.9, 0.1, 0.0, 1.0)
+    mat.node_tree.links.new(rgb.outputs[0], node.inputs["Base Color"])
+    np.testing.assert_allclose(export_material(mat).ambient, (0.9, 0.1, 0.0), rtol=1e-6)
+    # The Chiaro panel's override wins.
+    mat.chiaro.use_override = True
+    mat.chiaro.diffuse = (0.1, 0.2, 0.3)
+    mat.chiaro.shininess = 77.0
+    m = export_material(mat)
+    np.testing.assert_allclose(m.diffuse, (0.1, 0.2, 0.3), rtol=1e-6)
+    assert m.shininess == pytest.approx(77.0)
+    # A Diffuse BSDF is a Lambert surface; no material is the default grey.
+    diffuse = bpy.data.materials.new("Diffuse")
+    tree = diffuse.node_tree
+    tree.nodes.remove(tree.nodes["Principled BSDF"])
+    bsdf = tree.nodes.new("ShaderNodeBsdfDiffuse")
+    bsdf.inputs["Color"].default_value = (0.3, 0.6, 0.9, 1.0)
+    tree.links.new(bsdf.outputs[0], tree.nodes["Material Output"].inputs["Surface"])
+    d = export_material(diffuse)
+    np.testing.assert_allclose(d.diffuse, (0.3, 0.6, 0.9), rtol=1e-6)
+    np.testing.assert_allclose(d.specular, 0.0)
+    grey = export_material(None)
+    np.testing.assert_allclose(grey.diffuse, 0.8, rtol=1e-6)
+
+
+def test_light_mapping(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    add_mesh(bpy, "Cube", CUBE_V, CUBE_F)
+    units = chiaro.addon.units
+    point = add_light(bpy, "Point", "POINT", (1.0, 2.0, 3.0), energy=100.0)
+    point.data.color = (1.0, 0.5, 0.25)
+    spot = add_light(bpy, "Spot", "SPOT", (0.0, 0.0, 5.0), energy=200.0)
+    spot.data.spot_size = math.radians(60)
+    spot.data.spot_blend = 0.0
+    spot.rotation_euler = (math.radians(90), 0.0, 0.0)      # -Z turned to +Y
+    blended = add_light(bpy, "Blended", "SPOT", (0.0, 0.0, 5.0), energy=200.0)
+    blended.data.spot_size = math.radians(60)
+    blended.data.spot_blend = 0.5
+    explicit = add_light(bpy, "Explicit", "SPOT", (0.0, 0.0, 5.0), energy=200.0)
+    explicit.data.chiaro.use_spot_exponent = True
+    explicit.data.chiaro.spot_exponent = 12.0
+    lecture = add_light(bpy, "Lecture", "POINT", (0.0, 0.0, 2.0), energy=100.0)
+    lecture.data.chiaro.attenuation_mode = "lecture"
+    lecture.data.chiaro.attenuation_constant = 1.0
+    lecture.data.chiaro.attenuation_linear = 0.5
+    lecture.data.chiaro.attenuation_quadratic = 0.0
+    lecture.data.exposure = 1.0
+    sun = add_light(bpy, "Sun", "SUN", (0.0, 0.0, 10.0), energy=3.0)
+    sun.rotation_euler = (math.radians(45), 0.0, 0.0)
+    add_light(bpy, "Area", "AREA", (0.0, 0.0, 3.0), energy=50.0)
+    scene, _ = export(bpy, chiaro)
+    lights = {light.name: light for light in scene.lights}
+    p = lights["Point"]
+    assert p.kind == "point"
+    np.testing.assert_allclose(p.position, (1, 2, 3))
+    assert p.intensity == pytest.approx(100.0 / (4 * math.pi ** 2))
+    np.testing.assert_allclose(p.color, (1.0, 0.5, 0.25))
+    np.testing.assert_allclose(p.attenuation, (0, 0, 1))
+    s = lights["Spot"]
+    assert s.kind == "spot" and s.cutoff_deg == pytest.approx(30.0) and s.exponent == 0.0
+    np.testing.assert_allclose(s.direction, (0.0, 1.0, 0.0), atol=1e-6)
+    assert s.intensity == pytest.approx(200.0 / (4 * math.pi ** 2))
+    b = lights["Blended"]
+    assert b.exponent == pytest.approx(units.spot_exponent_from_blend(30.0, 0.5)) and b.exponent > 0
+    assert lights["Explicit"].exponent == 12.0
+    lec = lights["Lecture"]
+    np.testing.assert_allclose(lec.attenuation, (1.0, 0.5, 0.0))
+    assert lec.intensity == pytest.approx(2 * 100.0 / (4 * math.pi ** 2))   # exposure 1 doubles
+    su = lights["Sun"]
+    assert su.kind == "directional" and su.intensity == pytest.approx(3.0 / math.pi)
+    np.testing.assert_allclose(su.direction, (0.0, math.sqrt(0.5), -math.sqrt(0.5)), atol=1e-6)
+    a = lights["Area"]
+    assert a.kind == "spot" and a.cutoff_deg == 90.0 and a.exponent == 1.0
+    assert a.intensity == pytest.approx(50.0 / math.pi ** 2)
+
+
+def test_spot_exponent_puts_the_same_power_into_the_cone(chiaro):
+    units = chiaro.addon.units
+    assert units.spot_exponent_from_blend(30.0, 0.0) == 0.0
+    for cutoff, blend in ((30.0, 0.5), (60.0, 1.0), (10.0, 0.2)):
+        f = units.spot_exponent_from_blend(cutoff, blend)
+        c0 = math.cos(math.radians(cutoff))
+        u = np.linspace(c0, 1.0, 200001)          # cos(theta), uniform in solid angle
+        blender = np.clip((u - c0) / ((1 - c0) * blend), 0, 1)
+        blender = blender * blender * (3 - 2 * blender)
+        assert np.mean(u ** f) == pytest.approx(np.mean(blender), rel=1e-4)
+
+
+def test_chiaro_settings_changed_after_an_evaluation_are_used(bpy, chiaro, empty_file):
+    """Add-on properties set from Python do not tag the depsgraph: export reads the originals."""
+    add_camera(bpy)
+    cube = add_mesh(bpy, "Cube", CUBE_V, CUBE_F)
+    cube.data.materials.append(bpy.data.materials.new("Mat"))
+    lamp = add_light(bpy)
+    export(bpy, chiaro)                                   # evaluates the depsgraph once
+    bpy.context.scene.chiaro.ambient = (0.0, 0.25, 0.5)
+    bpy.context.scene.chiaro.use_depth_cue = True
+    lamp.data.chiaro.attenuation_mode = "lecture"
+    lamp.data.chiaro.attenuation_linear = 0.7
+    mat = bpy.data.materials["Mat"]
+    mat.chiaro.use_override = True
+    mat.chiaro.shininess = 99.0
+    scene, _ = export(bpy, chiaro)
+    np.testing.assert_allclose(scene.ambient, (0.0, 0.25, 0.5))
+    assert scene.depth_cue is not None
+    np.testing.assert_allclose(scene.lights[0].attenuation, (1.0, 0.7, 1.0))
+    assert scene.materials[int(scene.meshes[0].material_ids[0])].shininess == 99.0
+
+
+@pytest.mark.parametrize("kind,fit,size", [("PERSP", "AUTO", (64, 48)), ("PERSP", "AUTO", (40, 64)),
+                                           ("PERSP", "VERTICAL", (64, 48)), ("ORTHO", "AUTO", (64, 48)),
+                                           ("ORTHO", "HORIZONTAL", (40, 64))])
+def test_camera_projects_like_blender(bpy, chiaro, empty_file, kind, fit, size):
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    cam = add_camera(bpy, location=(1.0, -6.0, 2.5), rotation=(1.2, 0.1, 0.3))
+    cam.data.type = kind
+    cam.data.sensor_fit = fit
+    cam.data.lens = 35.0
+    cam.data.ortho_scale = 5.0
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = size
+    add_mesh(bpy, "Cube", CUBE_V, CUBE_F)
+    out, _ = export(bpy, chiaro)
+    points = np.array([(0.0, 0.0, 0.0), (1.0, 0.5, 0.3), (-1.2, 1.0, -0.4), (0.4, -0.8, 1.1)])
+    clip = np.c_[points, np.ones(len(points))] @ out.camera.clip_from_world.T
+    ndc = clip[:, :2] / clip[:, 3:4]
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    for p, q in zip(points, ndc):
+        v = world_to_camera_view(depsgraph.scene_eval, cam.evaluated_get(depsgraph), Vector(p))
+        np.testing.assert_allclose((q + 1) / 2, (v.x, v.y), atol=1e-5)
+
+
+def test_viewport_view_matches_the_camera(bpy, chiaro, empty_file):
+    cam = add_camera(bpy, location=(1.0, -6.0, 2.5), rotation=(1.2, 0.1, 0.3))
+    add_mesh(bpy, "Cube", CUBE_V, CUBE_F)
+    export_mod = chiaro.addon.export
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    for kind in ("PERSP", "ORTHO"):
+        cam.data.type = kind
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        cam_eval = cam.evaluated_get(depsgraph)
+        view = cam_eval.matrix_world.inverted()
+        window = cam_eval.calc_matrix_camera(depsgraph, x=64, y=48)
+        from_view = export_mod.camera_from_view(view, window, 64, 48)
+        from_camera, _ = export(bpy, chiaro)
+        points = np.array([(0.0, 0.0, 0.0), (1.0, 0.5, 0.3), (-1.2, 1.0, -0.4)])
+        for camera in (from_view, from_camera.camera):
+            clip = np.c_[points, np.ones(3)] @ camera.clip_from_world.T
+            camera.ndc = clip[:, :3] / clip[:, 3:4]
+        np.testing.assert_allclose(from_view.ndc[:, :2], from_camera.camera.ndc[:, :2], atol=1e-5)
+        assert from_view.projection == from_camera.camera.projection
+
+
+# --------------------------------------------------------------------------
+# "Export scene": the core scene file, rendered without Blender
+# --------------------------------------------------------------------------
+
+def test_export_operator_writes_a_scene_file_that_core_renders(bpy, chiaro, empty_file, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    add_camera(bpy)
+    add_mesh(bpy, "Cube", CUBE_V, CUBE_F)
+    add_light(bpy)
+    path = tmp_path / "scene.npz"
+    assert bpy.ops.chiaro.export_scene(filepath=str(path)) == {"FINISHED"}
+    loaded = chiaro.core.load_scene(str(path))
+    exported, _ = export(bpy, chiaro)
+    assert loaded.triangle_count == exported.triangle_count == 12
+    np.testing.assert_allclose(loaded.lights[0].intensity, exported.lights[0].intensity)
+    # ``python -m core render`` in a plain Python (no bpy import) renders the file.
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    out = tmp_path / "render.png"
+    run = subprocess.run([sys.executable, "-m", "core", "render", str(path), "-o", str(out), "--resolution",
+                          "32x24"], cwd=root, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert out.exists() and out.stat().st_size > 0
+
+
+def test_export_operator_reports_errors(bpy, chiaro, empty_file, tmp_path):
+    add_mesh(bpy, "Cube", CUBE_V, CUBE_F)        # no camera
+    with pytest.raises(RuntimeError, match="no camera"):
+        bpy.ops.chiaro.export_scene(filepath=str(tmp_path / "scene.npz"))
+    assert not (tmp_path / "scene.npz").exists()
+
+
+# --------------------------------------------------------------------------
+# bad input
+# --------------------------------------------------------------------------
+
+def test_no_camera_is_a_clear_error(bpy, chiaro, empty_file):
+    add_mesh(bpy, "Cube", CUBE_V, CUBE_F)
+    with pytest.raises(chiaro.core.SceneError, match="no camera"):
+        export(bpy, chiaro)
+
+
+def test_nan_vertex_names_the_object(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    verts = [list(v) for v in CUBE_V]
+    verts[3] = [float("nan"), 0.0, 0.0]
+    add_mesh(bpy, "Broken", verts, CUBE_F)
+    with pytest.raises(chiaro.addon.export.ExportError, match="'Broken'.*vertex 3"):
+        export(bpy, chiaro)
+
+
+def test_empty_mesh_and_no_lights_are_warnings(bpy, chiaro, empty_file):
+    add_camera(bpy)
+    add_mesh(bpy, "Empty", [], [])
+    with pytest.raises(chiaro.core.SceneError, match="nothing to render.*'Empty'"):
+        export(bpy, chiaro)
+    add_mesh(bpy, "Cube", CUBE_V, CUBE_F)
+    scene, warnings = export(bpy, chiaro)
+    assert [m.name for m in scene.meshes] == ["Cube"]
+    assert any("'Empty'" in w and "no faces" in w for w in warnings), warnings
+    assert any("no lights" in w for w in warnings), warnings
+
+
+# --------------------------------------------------------------------------
+# the user's data is never changed
+# --------------------------------------------------------------------------
+
+_SKIP = {"rna_type", "users", "tag", "is_evaluated", "original", "preview", "session_uid", "is_runtime_data",
+         "is_editmode", "bl_rna", "is_dirty", "use_extra_user", "is_missing", "library_weak_reference",
+         "name_full", "is_library_indirect", "is_embedded_data", "use_nodes",
+         "depsgraph"}   # derived data, rebuilt by every evaluation
+
+
+def _record_struct(out, path, struct, depth, seen):
+    """Record every property value of an RNA struct as ``out[path] = repr`` (pointers to IDs by name)."""
+    import bpy
+
+    if struct is None or depth > 4:
+        return
+    for prop in struct.bl_rna.properties:
+        key = prop.identifier
+        if key in _SKIP:
+            continue
+        try:
+            value = getattr(struct, key)
+        except Exception:     # properties that are not readable in this context
+            continue
+        here = f"{path}.{key}"
+        if prop.type == "POINTER":
+            if value is None:
+                out[here] = "None"
+            elif isinstance(value, bpy.types.ID) and not value.is_embedded_data:
+                out[here] = value.name_full
+            elif value.as_pointer() not in seen:
+                seen.add(value.as_pointer())
+                _record_struct(out, here, value, depth + 1, seen)
+        elif prop.type == "COLLECTION":
+            out[here + "#len"] = str(len(value))
+            if len(value) > 64:      # big arrays (vertices, loops, ...) are hashed by foreach_get
+                continue
+            for i, item in enumerate(value):
+                if isinstance(item, bpy.types.ID):
+                    out[f"{here}[{i}]"] = item.name_full
+                else:
+                    _record_struct(out, f"{here}[{i}]", item, depth + 1, seen)
+        else:
+            try:
+                out[here] = repr(value[:] if hasattr(value, "__getitem__") and not isinstance(value, str) else value)
+            except TypeError:
+                out[here] = repr(value)
+
+
+def _array_digest(seq, field, dtype, width):
+    n = len(seq) * width if width else sum(len(p.vertices) for p in seq)
+    arr = np.empty(n, dtype=dtype)
+    seq.foreach_get(field, arr)
+    return hashlib.sha256(arr.tobytes()).hexdigest()
+
+
+def datablock_records(bpy):
+    """Per datablock of bpy.data: its RNA property values, its mesh arrays (by foreach_get) and
+    object matrices, as {"kind:name": {path: value}}."""
+    import warnings
+
+    records = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        for attr in ("objects", "meshes", "materials", "lights", "cameras", "scenes", "worlds", "collections",
+                     "node_groups", "curves", "particles", "images", "textures"):
+            for block in getattr(bpy.data, attr):
+                out = {}
+                _record_struct(out, "", block, 0, set())
+                if attr == "meshes":
+                    out["co"] = _array_digest(block.vertices, "co", np.float32, 3)
+                    out["polygons"] = _array_digest(block.polygons, "vertices", np.int32, None)
+                    out["material_index"] = _array_digest(block.polygons, "material_index", np.int32, 1)
+                    out["loops"] = _array_digest(block.loops, "vertex_index", np.int32, 1)
+                    out["edges"] = _array_digest(block.edges, "vertices", np.int32, 2)
+                    for attribute in block.attributes:
+                        data = attribute.data
+                        if len(data) == 0:
+                            continue
+                        prop = next((p for p in ("vector", "color", "value") if hasattr(data[0], p)), None)
+                        if prop is None:
+                            continue
+                        first = getattr(data[0], prop)
+                        width = len(first) if hasattr(first, "__len__") and not isinstance(first, str) else 1
+                        arr = np.empty(len(data) * width, dtype=np.float64)
+                        try:
+                            data.foreach_get(prop, arr)
+                        except (TypeError, RuntimeError):
+                            continue
+                        out[f"attribute {attribute.name}"] = hashlib.sha256(arr.tobytes()).hexdigest()
+                if attr == "objects":
+                    out["matrix_world"] = repr(np.array(block.matrix_world).round(9).tolist())
+                records[f"{attr}:{block.name_full}"] = out
+    return records
+
+
+def changed_datablocks(before, after):
+    """{"kind:name": [changed paths]} between two :func:`datablock_records`."""
+    changed = {}
+    for key, old in before.items():
+        new = after.get(key)
+        if new is None:
+            changed[key] = ["(deleted)"]
+            continue
+        paths = sorted(p for p in set(old) | set(new) if old.get(p) != new.get(p))
+        if paths:
+            changed[key] = paths
+    return changed
+
+
+def _rich_scene(bpy):
+    scene = bpy.context.scene
+    cam = add_camera(bpy)
+    cube = add_mesh(bpy, "Cube", CUBE_V, CUBE_F)
+    cube.modifiers.new("Subdivision", "SUBSURF").levels = 1
+    mat = bpy.data.materials.new("Plastic")
+    mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0.8, 0.2, 0.1, 1.0)
+    cube.data.materials.append(mat)
+    ground = add_mesh(bpy, "Ground", [(-4, -4, -0.5), (4, -4, -0.5), (4, 4, -0.5), (-4, 4, -0.5)], [(0, 1, 2, 3)])
+    ground.data.normals_split_custom_set([(0.0, 0.0, 1.0)] * 4)
+    mirrored = add_mesh(bpy, "Mirrored", CUBE_V, CUBE_F, location=(2.0, 1.0, 0.0))
+    mirrored.scale = (-1.0, 1.0, 1.0)
+    base = add_mesh(bpy, "Points", [(-2, 2, 0), (-1, 2, 0), (-1, 3, 0)], [(0, 1, 2)])
+    base.modifiers.new("GN", "NODES").node_group = _instance_on_points_tree(bpy)
+    add_light(bpy, "Lamp", "POINT", (2.0, -2.0, 4.0), energy=800.0)
+    spot = add_light(bpy, "Spot", "SPOT", (-2.0, -2.0, 4.0), energy=800.0)
+    spot.data.chiaro.attenuation_mode = "lecture"
+    scene.render.engine = "CHIARO"
+    scene.chiaro.shadows = "none"
+    # Evaluate once, so that matrix_world is up to date before the first snapshot
+    # (evaluation derives it; it is not a change of the user's data).
+    bpy.context.view_layer.update()
+    return scene, cam
+
+
+def test_export_render_and_compare_change_no_datablock(bpy, chiaro, empty_file, tmp_path):
+    scene, _cam = _rich_scene(bpy)
+    before = datablock_records(bpy)
+    core_scene = chiaro.addon.export.write_scene_file(bpy.context.evaluated_depsgraph_get(),
+                                                      str(tmp_path / "scene.npz"))
+    assert (tmp_path / "scene.npz").exists()
+    chiaro.core.render(core_scene, lighting="phong", shading="gouraud", shadows="none")
+    bpy.ops.render.render()                                   # F12 through the Chiaro engine
+    if hasattr(bpy.ops.chiaro, "compare"):
+        bpy.ops.chiaro.compare(mode="lighting_shading", lighting={"phong"}, shading={"flat", "phong"})
+    after = datablock_records(bpy)
+    # Render Result and the comparison image are Chiaro's own output, not user data.
+    new = {k for k in after if k not in before}
+    assert all(k.startswith("images:") for k in new), new
+    changed = changed_datablocks(before, after)
+    assert not changed, f"datablocks changed by export / render / compare: {changed}"
+
+
+def test_datablock_hash_sees_a_change(bpy, chiaro, empty_file):
+    """The hash above can fail: moving one vertex, a light or a material value changes it."""
+    _rich_scene(bpy)
+    before = datablock_records(bpy)
+    bpy.data.meshes["Cube"].vertices[0].co.x += 1e-3
+    bpy.data.lights["Spot"].energy += 1.0
+    mat = bpy.data.materials["Plastic"]
+    mat.node_tree.nodes["Principled BSDF"].inputs["Roughness"].default_value = 0.123
+    after = datablock_records(bpy)
+    changed = changed_datablocks(before, after)
+    assert "co" in changed["meshes:Cube"]
+    assert ".energy" in changed["lights:Spot"]
+    assert any(p.endswith("default_value") for p in changed["materials:Plastic"]), changed["materials:Plastic"]
+    assert set(changed) == {"meshes:Cube", "lights:Spot", "materials:Plastic"}, set(changed)
+
+
+# --------------------------------------------------------------------------
+# speed (issue 4: 1M triangles in at most 1.5 s; bench/bench_export.py prints the figures)
+# --------------------------------------------------------------------------
+
+def test_one_million_triangles_export_within_1_5_s(bpy, chiaro, empty_file):
+    import time
+
+    add_camera(bpy)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=708, y_subdivisions=708, size=10.0)   # 708^2 quads
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    export_scene = chiaro.addon.export.export_scene
+    times = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        scene = export_scene(depsgraph)
+        times.append(time.perf_counter() - t0)
+    assert scene.triangle_count == 2 * 708 * 708
+    assert scene.meshes[0].normals_kind == "corner"      # the slower path: flat faces, corner normals
+    # The first call also builds Blender's loop-triangle and corner-normal caches, as a first F12 does.
+    assert max(times) <= 1.5, f"exporting {scene.triangle_count} triangles took {times[0]:.2f} s, then {times[1]:.2f} s"
