@@ -6,6 +6,21 @@ technique: ``raytrace`` (Embree occlusion rays, the reference),
 ``shadow_map`` (slides 79 to 81, cube maps for point lights), ``psm``
 (perspective shadow maps, slides 82 to 95) and ``volume`` (stencil shadow
 volumes, slides 64 to 78).
+
+Where the light cannot reach a sample at all, S is 0 for every technique
+(:func:`reach`): when the light is behind the visible side of the surface
+(n_geo . l <= 0; the surface itself blocks it, slide 62) or outside a
+spotlight's cone (spot = 0, slide 41; the lamp's housing blocks it).  The
+lighting term is 0 there already (for flat shading exactly; with
+interpolated normals a sliver at the terminator of a smooth surface turns
+dark, as it does with any ray-traced shadow of a closed mesh, whose ray
+runs through the object).  It makes every technique agree on samples where
+shadows cannot show, so that :func:`score` and the mismatch pictures report
+only differences one can see, and it spares work: rays and map lookups run
+only where the light reaches.
+
+:func:`score` (``core.shadows.score``) compares a technique's shadows with a
+reference's.
 """
 
 from __future__ import annotations
@@ -21,6 +36,40 @@ _MODULES = {"raytraced": "raytrace", "shadow_map": "shadow_map", "psm": "psm", "
 
 class ShadowUnavailable(RuntimeError):
     """A technique cannot run here (for example embreex is not installed)."""
+
+
+def reach(scene, surface):
+    """Where each light can reach the visible side of each covered sample, (L, K) bool.
+
+    False where the light is behind the visible side (n_geo . l <= 0, with
+    the geometric normal turned towards the viewer), outside a spot cone,
+    or at the light's own position.  Cached on the surface for the scene's
+    lights (every technique of a render asks for it).
+    """
+    from ..lighting import spot_factor
+    from ..scene import DirectionalLight, SpotLight
+    cached = getattr(surface, "_reach", None)
+    if cached is not None and len(cached[0]) == len(scene.lights) and all(
+            a is b for a, b in zip(cached[0], scene.lights)):
+        return cached[1]
+    out = np.zeros((len(scene.lights), surface.count), dtype=bool)
+    n = surface.normal_geo
+    for i, light in enumerate(scene.lights):   # a loop over lights, vectorized over samples
+        if isinstance(light, DirectionalLight):
+            out[i] = n @ -np.asarray(light.direction) > 1e-9
+            continue
+        v = np.asarray(light.position) - surface.position
+        dist = np.sqrt(np.einsum("ij,ij->i", v, v))
+        # A tolerance in the cosine makes a light lying in a surface's plane (n . l = 0
+        # up to rounding) graze it for every technique alike, instead of at random.
+        ok = (np.einsum("ij,ij->i", n, v) > 1e-9 * dist) & (dist > 0)
+        if isinstance(light, SpotLight):
+            sel = np.nonzero(ok)[0]
+            # The same cone test as the lighting (core.lighting.spot_factor).
+            ok[sel] = spot_factor(light, -v[sel] / dist[sel, None]) > 0
+        out[i] = ok
+    surface._reach = (list(scene.lights), out)
+    return out
 
 
 def compute(technique, scene, geometry, surface, options=None, progress=None):
@@ -41,4 +90,10 @@ def compute(technique, scene, geometry, surface, options=None, progress=None):
     if technique == "none" or n_lights == 0 or k == 0:
         return np.ones((n_lights, k), dtype=np.float32)
     module = importlib.import_module(f".{_MODULES[technique]}", __name__)
-    return module.compute(scene, geometry, surface, dict(options or {}), progress)
+    shadow = module.compute(scene, geometry, surface, dict(options or {}), progress)
+    return np.where(reach(scene, surface), shadow, 0.0).astype(np.float32)
+
+
+
+# Re-exported function (bound after the submodule import, so the name is the function).
+from .score import score  # noqa: E402, F401

@@ -16,20 +16,20 @@ The origin offset
 -----------------
 A ray started exactly on its own triangle may hit that triangle again
 ("shadow acne"), and an origin pushed too far through a surface lets light
-leak under objects that touch it.  Each origin is moved off the surface along
-the geometric normal *on the side the ray leaves*: the normal turned towards
-the light.  A point lit from behind its visible side is therefore tested from
-the back side; on a closed mesh that ray runs through the interior and is
-blocked by the mesh itself, on an open sheet it is not (the lighting term
-n.l <= 0 darkens such a point anyway).  The offset is
+leak under objects that touch it.  Rays are traced only where the light
+reaches the visible side of the surface (:func:`core.shadows.reach`; S is 0
+elsewhere for every technique), so each origin is moved off the surface
+along the geometric normal on that side, which is the side the ray leaves.
+The offset is
 
-    eps = ray_offset * geometry.scale + (|p|_inf + distance to camera) * 2^-20
+    eps = ray_offset * geometry.scale + (max |bounds| + distance to camera) * 2^-20
 
 The first term scales with the scene (a 1 m and a 1 km scene behave alike);
 the second covers float32 rounding: Embree stores vertices and origins in
 float32, whose spacing is 2^-23 |x|, so 8 units in the last place of the
-coordinates (and of the camera distance the sample's position was
-reconstructed from) keep an origin on the correct side of its own triangle.
+largest coordinate of the scene (and of the camera distance the sample's
+position was reconstructed from) keep an origin on the correct side of its
+own triangle.
 The ray length is shortened by the same eps at the light end, so a surface
 that passes through the light does not shadow itself.
 
@@ -223,47 +223,52 @@ def occluded(geometry, origins, directions, lengths, backend="auto"):
 # shadow rays
 # --------------------------------------------------------------------------
 
-def ray_offset(geometry, points, camera_distance, relative=OPTIONS["ray_offset"]):
-    """The origin offset eps (K,) float64 (see the module docstring)."""
-    coord = np.abs(points).max(axis=1) if len(points) else np.zeros(0)
+def ray_offset(geometry, camera_distance, relative=OPTIONS["ray_offset"]):
+    """The origin offset eps (K,) float64 (see the module docstring).
+
+    The float32 term uses the largest coordinate of the scene's bounding box
+    (one number for all samples) plus each sample's camera distance.
+    """
+    coord = float(np.abs(geometry.bounds).max())
     return relative * geometry.scale + (coord + np.abs(camera_distance)) * FLOAT32_MARGIN
 
 
-def shadow_rays(light, points, normals, eps, geometry):
+def shadow_rays(light, points, normals, eps, geometry, facing=False):
     """Shadow rays from surface points towards ``light``.
 
     Parameters
     ----------
     light : core.PointLight, core.SpotLight or core.DirectionalLight
     points : (K, 3) float64, world-space surface points
-    normals : (K, 3) float64, unit geometric normals (either orientation)
+    normals : (K, 3) float64, unit geometric normals
     eps : (K,) float64, the origin offset
     geometry : SceneGeometry (for the scene's extent)
+    facing : bool
+        The normals are known to face the light (as where
+        :func:`core.shadows.reach` holds); otherwise each is turned towards it.
 
     Returns
     -------
-    origins (K, 3), directions (K, 3) unit, lengths (K,) float64.  Lengths
-    are <= 0 where the point is within eps of a point or spot light: no
-    occluder fits between them, so the caller counts such a ray as free.
+    origins (K, 3) float64, directions (K, 3) or (3,) unit float64, lengths (K,)
+    float64.  Directional lights share one direction and one length: the
+    scene's diagonal, enough to leave its bounding box from anywhere in it.
+    Lengths are <= 0 where the point is within eps of a point or spot light:
+    no occluder fits between them, so the caller counts such a ray as free.
     """
-    if isinstance(light, DirectionalLight):
-        to_light = np.broadcast_to(-np.asarray(light.direction), points.shape)
+    directional = isinstance(light, DirectionalLight)
+    to_light = -np.asarray(light.direction) if directional else np.asarray(light.position) - points
+    if facing:
+        offset = eps
     else:
-        to_light = np.asarray(light.position) - points
-    # Offset on the side the ray leaves: the normal turned towards the light.
-    side = np.where(np.einsum("ij,ij->i", normals, to_light) < 0, -1.0, 1.0)
-    origins = points + normals * (side * eps)[:, None]
-    if isinstance(light, DirectionalLight):
-        directions = np.broadcast_to(-np.asarray(light.direction), points.shape).copy()
-        centre = geometry.bounds.mean(axis=0)
-        # Long enough to leave the bounding box from anywhere inside it.
-        lengths = np.linalg.norm(origins - centre, axis=1) + geometry.scale
-    else:
-        v = np.asarray(light.position) - origins
-        dist = np.linalg.norm(v, axis=1)
-        directions = v / np.maximum(dist, 1e-300)[:, None]
-        lengths = dist - eps
-    return origins, directions, lengths
+        # Offset on the side the ray leaves: the normal turned towards the light.
+        cos = normals @ to_light if directional else np.einsum("ij,ij->i", normals, to_light)
+        offset = np.where(cos < 0, -eps, eps)
+    origins = points + normals * offset[:, None]
+    if directional:
+        return origins, to_light, np.full(len(points), 1.01 * geometry.scale + 2.0 * float(np.max(eps, initial=0)))
+    v = np.asarray(light.position) - origins
+    dist = np.sqrt(np.einsum("ij,ij->i", v, v))
+    return origins, v / np.maximum(dist, 1e-300)[:, None], dist - eps
 
 
 def read_options(options):
@@ -281,15 +286,20 @@ def read_options(options):
     return opts
 
 
-def visibility(light, geometry, points, normals, camera_distance, options=None, backend=None):
-    """S(p, l) (K,) float32 of one light at the given surface points (1 lit, 0 blocked)."""
+def visibility(light, geometry, points, normals, camera_distance, options=None, backend=None, facing=False):
+    """S(p, l) (K,) float32 of one light at the given surface points (1 lit, 0 blocked).
+
+    ``facing``: the normals face the light (see :func:`shadow_rays`).
+    """
     opts = read_options(options)
     backend = resolve_backend(geometry, backend or opts["raytrace_backend"])
     out = np.ones(len(points), dtype=np.float32)
     for s in range(0, len(points), RAYS_PER_CHUNK):
         sl = slice(s, s + RAYS_PER_CHUNK)
-        eps = ray_offset(geometry, points[sl], camera_distance[sl], opts["ray_offset"])
-        o, d, length = shadow_rays(light, points[sl], normals[sl], eps, geometry)
+        eps = ray_offset(geometry, camera_distance[sl], opts["ray_offset"])
+        o, d, length = shadow_rays(light, points[sl], normals[sl], eps, geometry, facing)
+        if d.ndim == 1:
+            d = np.broadcast_to(d, o.shape)
         free = length <= 0
         blocked = occluded(geometry, o, d, np.where(free, 0.0, length), backend)
         out[sl] = np.where(blocked & ~free, 0.0, 1.0)
@@ -297,16 +307,27 @@ def visibility(light, geometry, points, normals, camera_distance, options=None, 
 
 
 def compute(scene, geometry, surface, options, progress):
-    """S(p, l) (L, K) float32 for every light and covered sample (see core.shadows.compute)."""
+    """S(p, l) (L, K) float32 for every light and covered sample (see core.shadows.compute).
+
+    Rays are traced only where the light reaches the visible side
+    (:func:`core.shadows.reach`); S is 0 elsewhere.
+    """
+    from . import reach
     opts = read_options(options)
     backend = resolve_backend(geometry, opts["raytrace_backend"])
     n_lights = len(scene.lights)
-    out = np.ones((n_lights, surface.count), dtype=np.float32)
+    reached = reach(scene, surface)
+    out = np.zeros((n_lights, surface.count), dtype=np.float32)
     for i, light in enumerate(scene.lights):     # a loop over lights; rays are vectorized
         if progress is not None:
             progress(i / n_lights, f"ray-traced shadows: {light.name}")
-        out[i] = visibility(light, geometry, surface.position, surface.normal_geo, surface.distance, opts,
-                            backend)
+        if reached[i].all():
+            out[i] = visibility(light, geometry, surface.position, surface.normal_geo, surface.distance, opts,
+                                backend, facing=True)
+            continue
+        idx = np.nonzero(reached[i])[0]
+        out[i, idx] = visibility(light, geometry, surface.position[idx], surface.normal_geo[idx],
+                                 surface.distance[idx], opts, backend, facing=True)
     if progress is not None:
         progress(1.0, "ray-traced shadows")
     return out

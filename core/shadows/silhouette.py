@@ -25,13 +25,14 @@ directions cancel.  What is left on an edge (u, v) is its *multiplicity*
               towards the light) runs u -> v, -1 if it runs v -> u,
 
 and the edge is extruded m times (a negative m is the reversed edge).  For a
-closed 2-manifold whose casters are the faces turned away from the light,
-m is +-1 exactly on the silhouette edges of slide 65 and 0 elsewhere.  For
-any other triangle soup, taking *every* face as a caster (each turned to the
-light: a two-sided surface, a closed solid of zero thickness) gives edges
-with multiplicity 0, 1 or 2 (more where many faces meet) and a volume that
-is still exact: its winding number at a point is the number of faces the
-segment from the light to that point crosses.
+closed 2-manifold whose casters are the faces towards the light (or all the
+faces turned away from it), m is +-1 exactly on the silhouette edges of
+slide 65 and 0 elsewhere.  For any other triangle soup, taking *every*
+face as a caster (each turned to the light: a two-sided surface, a closed
+solid of zero thickness) gives edges with multiplicity 0, 1 or 2 (more
+where many faces meet) and a volume that is still exact: its winding number
+at a point is the number of faces the segment from the light to that point
+crosses.
 """
 
 from __future__ import annotations
@@ -218,37 +219,57 @@ def analyze_groups(adjacency, edge_group, n_groups):
 # --------------------------------------------------------------------------
 
 def light_side(positions, triangles, light):
-    """Signed side of each face towards the light, (F,) float64.
+    """Cosine between each face's normal and the direction to the light, (F,) float64.
 
     Positive where the face's front (the side its counter-clockwise winding
-    faces) sees the light: n . (l - a) for point and spot lights at l,
-    n . (-d) for directional lights travelling along d, with the unnormalized
-    normal n = (b - a) x (c - a).  Zero for faces whose plane contains the
-    light and for zero-area faces.
+    faces) sees the light: n . (l - a) / (|n| |l - a|) for point and spot
+    lights at l, n . (-d) / |n| for directional lights travelling along d,
+    with n = (b - a) x (c - a).  Zero for zero-area faces and for a light
+    at a vertex.
     """
     a, b, c = (positions[triangles[:, i]] for i in range(3))
     n = np.cross(b - a, c - a)
+    length = np.linalg.norm(n, axis=1)
     if light.kind == "directional":
-        return n @ (-np.asarray(light.direction, dtype=np.float64))
-    return np.einsum("ij,ij->i", n, np.asarray(light.position, dtype=np.float64) - a)
+        to_light = np.broadcast_to(-np.asarray(light.direction, dtype=np.float64), n.shape)
+    else:
+        to_light = np.asarray(light.position, dtype=np.float64) - a
+        length = length * np.linalg.norm(to_light, axis=1)
+    dot = np.einsum("ij,ij->i", n, to_light)
+    return np.where(length > 0, dot / np.where(length > 0, length, 1.0), 0.0)
 
 
-def caster_orientation(side, two_sided, scale=1.0):
+FLAT_COSINE = 1e-10   # |cos| below this: the face's plane holds the light (rounding noise is ~1e-16)
+
+
+CASTERS = ("front", "back", "two_sided")
+
+
+def caster_orientation(side, casters):
     """Which faces cast, and turned which way, (F,) int64 in {-1, 0, +1}.
 
     +1: the face casts as it is wound (it faces the light); -1: it casts
-    reversed; 0: it does not cast.  One-sided (closed 2-manifolds): the
-    faces turned away from the light cast, reversed, so the caps lie on the
-    dark side of the object where no lit surface can coincide with them.
-    Two-sided (every other mesh): every face casts, turned to the light.
-    Faces whose plane contains the light (``|side|`` below a relative
-    tolerance) never cast: their prism is flat.
+    reversed (turned to face the light); 0: it does not cast.
+
+    casters : "front", "back" or "two_sided", or an (F,) int array of
+        indices into that tuple (one choice per face).
+        "front": the faces towards the light cast (slide 65's silhouette;
+        the volume holds the object and its shadow).  "back": the faces
+        turned away from the light cast, reversed (for a closed mesh with
+        the light inside it).  "two_sided": every face casts, turned to the
+        light (meshes that are not closed 2-manifolds).
+    side : (F,) float64, :func:`light_side`.  Faces whose plane contains
+    the light (``|side|`` <= :data:`FLAT_COSINE`) never cast: their prism
+    is flat.
     """
-    flat = np.abs(side) <= 1e-12 * scale * scale * scale
-    if two_sided:
-        o = np.where(side > 0, 1, -1)
+    flat = np.abs(side) <= FLAT_COSINE
+    choices = np.stack([np.where(side > 0, 1, 0), np.where(side < 0, -1, 0), np.where(side > 0, 1, -1)])
+    if isinstance(casters, str):
+        if casters not in CASTERS:
+            raise ValueError(f"casters: must be one of {', '.join(CASTERS)}; got {casters!r}")
+        o = choices[CASTERS.index(casters)]
     else:
-        o = np.where(side < 0, -1, 0)
+        o = np.take_along_axis(choices, np.asarray(casters, dtype=np.int64)[None, :], axis=0)[0]
     return np.where(flat, 0, o).astype(np.int64)
 
 
@@ -260,7 +281,7 @@ def edge_multiplicity(adjacency, orientation):
     return np.rint(np.bincount(fe[ok], weights=w, minlength=len(adjacency.edges))).astype(np.int64)
 
 
-def silhouette_edges(positions, triangles, adjacency, light, two_sided=False, scale=1.0):
+def silhouette_edges(positions, triangles, adjacency, light, casters="front"):
     """Silhouette edges of a mesh seen from ``light``, oriented for extrusion.
 
     Parameters
@@ -269,25 +290,24 @@ def silhouette_edges(positions, triangles, adjacency, light, two_sided=False, sc
     triangles : (F, 3) int64 (welded: see :func:`weld`)
     adjacency : :class:`EdgeAdjacency` of ``triangles``
     light : core.PointLight, core.SpotLight or core.DirectionalLight
-    two_sided : bool
-        False for closed 2-manifolds (slide 65: edges between a face towards
-        the light and one away from it); True to treat the mesh as a
-        two-sided surface (see the module docstring), for meshes that are
-        not closed.
-    scale : float
-        Scene size, for the tolerance of faces edge-on to the light.
+    casters : "front", "back" or "two_sided" (see :func:`caster_orientation`)
+        "front" or "back" for closed 2-manifolds (slide 65: the edges
+        between a face towards the light and one away from it, the same
+        edges either way); "two_sided" treats the mesh as a two-sided
+        surface (see the module docstring), for meshes that are not closed.
 
     Returns
     -------
     edges : (S, 2) int64
         Vertex pairs (u, v), oriented as the face towards the light runs
-        them, so that the quad (v, u, u_inf), (v, u_inf, v_inf) of the
-        extrusion faces out of the shadow volume.
+        them (for "back", as the reversed face away from it does, which is
+        the same), so that the quad (v, u, u_inf), (v, u_inf, v_inf) of
+        the extrusion faces out of the shadow volume.
     multiplicity : (S,) int64
         How many times each edge is extruded (>= 1; 1 on closed meshes).
     """
     side = light_side(positions, triangles, light)
-    m = edge_multiplicity(adjacency, caster_orientation(side, two_sided, scale))
+    m = edge_multiplicity(adjacency, caster_orientation(side, casters))
     keep = m != 0
     e = adjacency.edges[keep]
     mk = m[keep]

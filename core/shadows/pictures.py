@@ -1,0 +1,222 @@
+"""Pictures that explain the shadow-map techniques.
+
+- :func:`shadow_map_depth`: a light's shadow map as a depth image (slide 79's
+  "store z-buffer"); a cube map as its six faces.
+- :func:`texel_footprint`: how many screen pixels one shadow-map texel
+  covers, for the standard map and for PSM (slides 84 to 94: projection and
+  perspective aliasing).  Every camera sample finds the texel it reads; the
+  samples that read the same texel are counted (``np.bincount``) and the
+  count is mapped back onto each of them.  Large values near the camera in
+  a standard map are the perspective aliasing that PSM removes.
+- :func:`mismatch`: pixels wrongly lit and wrongly shadowed against a
+  reference (the ray-traced shadows), in two colours.
+
+All images are linear float32 RGB (H, W, 3) for :func:`core.image.write_image`
+and :func:`core.grid.compose_grid`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..grid import heatmap, two_colour_mismatch
+from ..text import draw_text, text_size
+from . import psm as psm_module
+from . import shadow_map as sm
+
+MAP_TECHNIQUES = ("shadow_map", "psm")
+
+
+def _renderer(scene, renderer, options):
+    from ..render import Renderer
+    return renderer if renderer is not None else Renderer(scene, shadow_options=options)
+
+
+def _check_light(scene, light):
+    n = len(scene.lights)
+    if isinstance(light, bool) or not isinstance(light, (int, np.integer)) or not 0 <= light < n:
+        raise ValueError(f"light: must be an index in 0..{n - 1} (the scene has {n} lights), got {light!r}")
+    return int(light)
+
+
+def light_maps(scene, light=0, technique="shadow_map", options=None, renderer=None):
+    """Rendered maps of one light: (LightMaps or None, sample indices (k,) int64, renderer).
+
+    None when the light reaches no visible sample.
+    """
+    if technique not in MAP_TECHNIQUES:
+        raise ValueError(f"technique: must be one of {', '.join(MAP_TECHNIQUES)}; got {technique!r}")
+    light = _check_light(scene, light)
+    r = _renderer(scene, renderer, options)
+    opts = dict(r.shadow_options if options is None else options)
+    from . import reach
+    surf = r.surface()
+    idx = np.nonzero(reach(scene, surf)[light])[0]
+    if len(idx) == 0:
+        return None, idx, r
+    lt = scene.lights[light]
+    if technique == "shadow_map":
+        lm = sm.prepare_light(lt, r.base_geometry, surf.position[idx], surf.normal_geo[idx], sm.read_options(opts))
+    else:
+        lm = psm_module.prepare_light(lt, surf.camera, r.base_geometry, surf.position[idx], surf.normal_geo[idx],
+                                      psm_module.read_options(opts))
+    return lm, idx, r
+
+
+# --------------------------------------------------------------------------
+# depth images
+# --------------------------------------------------------------------------
+
+def _block_min(depth, size):
+    """Downsample a (res, res) depth image to about size x size, keeping the nearest depth per block."""
+    res = depth.shape[0]
+    f = max(1, res // max(int(size), 1))
+    n = res // f
+    d = depth[:n * f, :n * f].reshape(n, f, n, f)
+    with np.errstate(all="ignore"):
+        finite = np.isfinite(d).any(axis=(1, 3))
+        out = np.where(finite, np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=(1, 3)), np.nan)
+    return out
+
+
+def depth_image(light_maps, size=256, scale=2):
+    """The view depth stored in a light's map(s) as a heat map with a legend.
+
+    Parameters
+    ----------
+    light_maps : core.shadows.shadow_map.LightMaps (rendered)
+    size : int, about the displayed pixels per map side (block-min downsampled)
+    scale : int, font scale
+
+    Returns
+    -------
+    (H, W, 3) float32.  A cube map shows its faces +X -X +Y / -Y +Z -Z;
+    empty texels (nothing in front of the light) are grey.
+    """
+    faces = [_block_min(m.depth_image(), size) for m in light_maps.maps]
+    finite = np.concatenate([f[np.isfinite(f)] for f in faces])
+    vmin = float(finite.min()) if len(finite) else 0.0
+    vmax = float(finite.max()) if len(finite) else 1.0
+    if vmax <= vmin:
+        vmax = vmin + 1.0
+    what = "NDC depth" if light_maps.notes and "post-perspective" in " ".join(light_maps.notes) else "depth"
+    label = f"{light_maps.light.name}: {what} from the light"
+    if len(faces) == 1:
+        return heatmap(faces[0], vmin, vmax, "viridis", label=label, scale=scale)
+    n = faces[0].shape[0]
+    gap = 2 * scale
+    gaps = _gap_mask(n, gap)
+    tiled = np.full(gaps.shape, vmin)          # finite in the gaps: they are not "empty texels"
+    for i, f in enumerate(faces):
+        y, x = (i // 3) * (n + gap), (i % 3) * (n + gap)
+        tiled[y:y + n, x:x + n] = f
+    img = heatmap(tiled, vmin, vmax, "viridis", label=label + " (cube map)", scale=scale)
+    img[:gaps.shape[0], :gaps.shape[1]][gaps] = (0.05, 0.05, 0.05)
+    for i, name in enumerate(sm.CUBE_FACES):
+        y, x = (i // 3) * (n + gap), (i % 3) * (n + gap)
+        draw_text(img, name, x + scale, y + scale, (1.0, 1.0, 1.0), scale, background=(0.0, 0.0, 0.0))
+    return img
+
+
+def _gap_mask(n, gap):
+    m = np.ones((2 * n + gap, 3 * n + 2 * gap), dtype=bool)
+    for i in range(6):
+        y, x = (i // 3) * (n + gap), (i % 3) * (n + gap)
+        m[y:y + n, x:x + n] = False
+    return m
+
+
+def shadow_map_depth(scene, light=0, technique="shadow_map", options=None, renderer=None, size=256):
+    """A light's shadow map (standard or PSM) as a depth image; see :func:`depth_image`."""
+    lm, _, _ = light_maps(scene, light, technique, options, renderer)
+    if lm is None:
+        return _note_image(f"{scene.lights[light].name}: reaches no visible point", size)
+    return depth_image(lm, size)
+
+
+def _note_image(text, size, scale=2):
+    img = np.full((max(size // 4, 24), max(size, text_size(text, scale)[0] + 8), 3), 0.05, dtype=np.float32)
+    draw_text(img, text, 4, 4, (0.9, 0.9, 0.9), scale)
+    return img
+
+
+# --------------------------------------------------------------------------
+# texel footprint
+# --------------------------------------------------------------------------
+
+def footprint(light_maps, indices, surface, supersampling=1):
+    """Screen pixels covered by the texel each sample reads, (height, width) float64 of the surface grid.
+
+    ``count[texel] / supersampling^2`` for the texel of each sample the light
+    reaches; NaN elsewhere.
+    """
+    values = np.full(surface.width * surface.height, np.nan)
+    if light_maps is None or len(indices) == 0:
+        return values.reshape(surface.height, surface.width)
+    tid = light_maps.texel_index()
+    ok = tid >= 0
+    uniq, inverse, counts = np.unique(tid[ok], return_inverse=True, return_counts=True)
+    per_sample = counts[inverse.reshape(-1)] / float(supersampling * supersampling)
+    values[surface.index[indices[ok]]] = per_sample
+    return values.reshape(surface.height, surface.width)
+
+
+def texel_footprint(scene, light=0, technique="shadow_map", options=None, renderer=None, vmax=None, scale=2):
+    """How many screen pixels one shadow texel covers, as a heat map (slides 84 to 94).
+
+    Returns
+    -------
+    image : (H, W', 3) float32, the heat map with its legend
+    stats : dict with median, mean, p95 and max pixels per texel over the lit samples
+    """
+    lm, idx, r = light_maps(scene, light, technique, options, renderer)
+    surf = r.surface()
+    values = footprint(lm, idx, surf, r.s)
+    # Back to image resolution: the centre sample of each pixel, as Result's AOVs do.
+    s = r.s
+    values = values[s // 2::s, s // 2::s][:scene.camera.height, :scene.camera.width]
+    finite = values[np.isfinite(values)]
+    stats = dict(median=float(np.median(finite)) if len(finite) else float("nan"),
+                 mean=float(finite.mean()) if len(finite) else float("nan"),
+                 p95=float(np.percentile(finite, 95)) if len(finite) else float("nan"),
+                 max=float(finite.max()) if len(finite) else float("nan"))
+    if vmax is None:
+        vmax = max(4.0, float(np.percentile(finite, 99))) if len(finite) else 4.0
+    name = "PSM" if technique == "psm" else "shadow map"
+    img = heatmap(values, 0.0, vmax, "inferno",
+                  label=f"{name}, {scene.lights[light].name}: screen pixels per shadow texel", scale=scale)
+    return img, stats
+
+
+# --------------------------------------------------------------------------
+# mismatch against a reference
+# --------------------------------------------------------------------------
+
+def mismatch(result, reference, light=None):
+    """Pixels wrongly lit (red) and wrongly shadowed (blue) in ``result`` against ``reference``.
+
+    Parameters
+    ----------
+    result, reference : core.Result
+    light : int or None
+        One light, or None for all: a pixel is wrongly lit if it is for some
+        light, else wrongly shadowed if it is for some light.
+
+    Returns
+    -------
+    core.grid.Mismatch (image (H, W, 3) float32 over the reference's
+    luminance, a_only = wrongly lit pixels, b_only = wrongly shadowed pixels)
+    """
+    a, b = np.asarray(result.shadow), np.asarray(reference.shadow)
+    if a.shape != b.shape:
+        raise ValueError(f"result and reference: shadow shapes differ, {a.shape} vs {b.shape}")
+    if light is not None:
+        a, b = a[light:light + 1], b[light:light + 1]
+    cover = (np.asarray(result.alpha) > 0) & (np.asarray(reference.alpha) > 0)
+    lit_a, lit_b = a >= 0.5, b >= 0.5
+    wrongly_lit = (lit_a & ~lit_b).any(axis=0) & cover
+    wrongly_shadowed = (~lit_a & lit_b).any(axis=0) & cover & ~wrongly_lit
+    return two_colour_mismatch(wrongly_lit, wrongly_shadowed, base=reference.color)
+
+
+__all__ = ["light_maps", "depth_image", "shadow_map_depth", "footprint", "texel_footprint", "mismatch"]

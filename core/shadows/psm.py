@@ -1,0 +1,370 @@
+"""Perspective shadow maps (slides 82 to 95; Stamminger & Drettakis, SIGGRAPH 2002).
+
+A standard shadow map spends its texels uniformly in the light's view, so
+near the camera one texel covers many screen pixels: *perspective aliasing*,
+the factor r_s / r_i of slides 86 to 90.  PSM takes the map in the camera's
+*post-perspective space* (normalized device coordinates, slide 91) instead,
+where the camera's viewing rays are parallel and the scene is already
+distorted by the perspective: texels are then spread uniformly over the
+screen, and only the projective factor cos(beta) / cos(alpha) of slide 94
+remains.
+
+What Chiaro does, per light:
+
+1. **The virtual camera**, shifted back.  Only geometry in front of the
+   camera has a proper image in NDC.  Casters that can shade a visible
+   point lie on segments from the visible samples towards the light, inside
+   the scene's bounding box; the smallest camera depth on them is at a
+   segment's end (:func:`nearest_caster_depth`).  The camera is moved back
+   along its view axis until that depth is half the nearest sample's depth
+   in front of it, and its near plane is put just before the nearest caster
+   (a near plane as far out as possible spreads NDC depth best).  The far
+   plane is at infinity, so every relevant point gets z_ndc in [-1, 1).  The
+   camera's field of view is kept.  Geometry before the near plane cannot
+   cast onto a visible sample; triangles crossing that plane are clipped in
+   homogeneous coordinates before anything is divided by w.
+2. **The light in NDC**.  The light position (point, spot) or
+   the point at infinity the light comes from, (-d, 0) for a directional
+   light, is transformed by the virtual camera's clip_from_world:
+   L' = (x, y, z, w).
+   - w > 0: a point light at L'/w in post-perspective space.
+   - w < 0: the light is behind the (virtual) camera and ends up "beyond
+     infinity", where the paper inverts the order of depths along the
+     light's rays.  Occluders of a sample then lie
+     on its far side from L'/w, so the map keeps the *farthest* surface and
+     the depth test flips (:class:`~core.shadows.shadow_map.DepthMap`'s
+     ``reverse``).
+   - w ~ 0 (L'/w farther than 1e4 x the size of the region): a directional
+     light in NDC along -xyz -- the optimal configurations of slide 91: a
+     directional light parallel to the image plane, or a point light in the
+     camera plane.
+3. **The map** in NDC: orthographic for a directional NDC light, fitted to
+   the samples' NDC bounds; for a point NDC light one perspective map aimed
+   at the samples' NDC bounds, or a cube map around L'/w when those bounds
+   hold the light or need a half-angle over 60 degrees (a light inside the
+   view frustum is inside the unit cube and sees samples in every
+   direction).  The casters are those of the standard map
+   (:func:`~core.shadows.shadow_map.caster_triangles`).
+4. **The lookup** projects every sample to NDC and runs the same biased,
+   PCF-filtered depth test as :mod:`core.shadows.shadow_map`.  The slope
+   term uses the sample's plane carried to NDC (planes transform by M^-T);
+   the constant bias is ``shadow_bias_constant`` x the scene size in *world*
+   units, moved towards the light and carried to NDC per sample, because a
+   constant NDC depth would be a huge world distance far from the camera.
+
+Fallback (documented, recorded in the notes): an orthographic camera has an
+affine post-perspective space, in which PSM is the standard map; Chiaro uses
+:mod:`core.shadows.shadow_map` there and warns.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from .. import raster
+from ..normals import normalize
+from ..scene import DirectionalLight
+from . import shadow_map as sm
+
+OPTIONS = {
+    "psm_resolution": None,   # texels per side; None = shadow_map_resolution
+    # and shadow_cube_resolution, shadow_bias_constant, shadow_bias_slope,
+    # shadow_pcf of core.shadows.shadow_map
+}
+
+CUBE_HALF_ANGLE_DEG = 60.0
+DIRECTIONAL_DISTANCE = 1e4       # |L'/w - centre| / region size beyond which L' is directional
+
+
+class PSMWarning(UserWarning):
+    """PSM fell back to another map for a light (the reason is in the message)."""
+
+
+def read_options(options):
+    return sm.read_options(options, resolution_key="psm_resolution")
+
+
+# --------------------------------------------------------------------------
+# the virtual camera
+# --------------------------------------------------------------------------
+
+def infinite_perspective(camera, near):
+    """clip_from_camera (4, 4) with the camera's field of view, ``near`` and an infinite far plane."""
+    t = 1.0 / math.tan(math.radians(camera.fov_deg) / 2.0)
+    p = np.zeros((4, 4))
+    p[0, 0] = t / camera.aspect
+    p[1, 1] = t
+    p[2, 2] = -1.0
+    p[2, 3] = -2.0 * near
+    p[3, 2] = -1.0
+    return p
+
+
+def exit_distance(points, directions, bounds):
+    """Distance (K,) along unit ``directions`` at which rays from ``points`` leave the box ``bounds`` (slab test)."""
+    lo, hi = bounds
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(directions > 0, (hi - points) / directions,
+                     np.where(directions < 0, (lo - points) / directions, np.inf))
+    return np.maximum(t.min(axis=1), 0.0)
+
+
+def nearest_caster_depth(camera, light, geometry, points):
+    """The smallest camera depth a caster of the visible ``points`` can have.
+
+    A caster lies on a segment from a sample towards the light, inside the
+    scene's bounding box.  Depth is linear along a segment, so its smallest
+    value is at an end: the sample, or where the segment reaches the light
+    or leaves the box.
+    """
+    forward, eye = camera.forward, camera.eye
+    if isinstance(light, DirectionalLight):
+        d = np.broadcast_to(-np.asarray(light.direction), points.shape)
+        t = exit_distance(points, d, geometry.bounds)
+    else:
+        v = np.asarray(light.position) - points
+        dist = np.linalg.norm(v, axis=1)
+        d = v / np.maximum(dist, 1e-300)[:, None]
+        t = np.minimum(exit_distance(points, d, geometry.bounds), dist)
+    ends = points + d * t[:, None]
+    return float(min(((points - eye) @ forward).min(), ((ends - eye) @ forward).min()))
+
+
+def virtual_camera(camera, light, geometry, points):
+    """The post-perspective transform of PSM for one light.
+
+    Returns (clip_from_world (4, 4), shift, near): the camera moved back by
+    ``shift`` along its view axis, with its near plane at ``near`` from the
+    moved eye (see the module docstring, step 1).
+    """
+    nearest = float(((points - camera.eye) @ camera.forward).min())
+    caster = min(nearest_caster_depth(camera, light, geometry, points), nearest)
+    shift = max(0.0, 0.5 * nearest - caster)
+    near = 0.98 * (caster + shift)
+    camera_from_world = camera.camera_from_world.copy()
+    camera_from_world[2, 3] -= shift          # z_virtual = z_camera - shift: the eye moves back
+    return infinite_perspective(camera, near) @ camera_from_world, shift, near
+
+
+def ndc_casters(geometry, light, clip_from_world):
+    """:class:`~core.shadows.shadow_map.Casters` in the virtual camera's homogeneous clip space.
+
+    Triangles wholly before the near plane cannot cast onto a visible sample
+    and are dropped; those crossing it are clipped against it (z >= -w) in
+    homogeneous coordinates, before anything is divided by w.
+    """
+    vertices = raster.clip_coordinates(clip_from_world, geometry.positions)
+    tri = geometry.triangles[sm.caster_triangles(geometry, light)]
+    d = (vertices[:, 2] + vertices[:, 3])[tri]          # >= 0 in front of the near plane
+    front = np.all(d >= 0, axis=1)
+    cross = ~front & np.any(d >= 0, axis=1)
+    corners = np.zeros((0, 3, 4))
+    if cross.any():
+        c = vertices[tri[cross]]
+        corners, _ = raster._clip_by_plane(c, np.zeros(len(c), dtype=np.int64), np.array([0.0, 0.0, 1.0, 1.0]))
+    return sm.Casters(vertices, tri[front], corners)
+
+
+def _ndc_vertices(casters):
+    """NDC positions (N, 3) of every caster vertex in use (for fitting far and near planes)."""
+    used = casters.vertices[np.unique(casters.triangles)] if len(casters.triangles) else np.zeros((0, 4))
+    h = np.concatenate([used, casters.corners.reshape(-1, 4)])
+    return h[:, :3] / h[:, 3:4]
+
+
+def to_ndc(clip_from_world, points):
+    """World points (K, 3) to NDC (K, 3) (all have w > 0 by construction of the virtual camera)."""
+    h = points @ clip_from_world[:3, :3].T + clip_from_world[:3, 3]
+    w = points @ clip_from_world[3, :3] + clip_from_world[3, 3]
+    return h / w[:, None]
+
+
+def planes_to_ndc(clip_from_world, points, normals):
+    """Normals (K, 3) of the samples' tangent planes carried into NDC (planes map by M^-T)."""
+    planes = np.concatenate([normals, -np.einsum("ij,ij->i", normals, points)[:, None]], axis=1)
+    return normalize((planes @ np.linalg.inv(clip_from_world))[:, :3])
+
+
+# --------------------------------------------------------------------------
+# the maps of one light in NDC
+# --------------------------------------------------------------------------
+
+def _frustum_towards(q, lo, hi, resolution, pcf):
+    """A perspective view from q aimed at the box [lo, hi]; None if it needs over 60 degrees."""
+    corners = sm._bounds_corners(np.stack([lo, hi]))
+    centre = 0.5 * (lo + hi)
+    if np.all((q >= lo) & (q <= hi)):
+        return None
+    view = sm.view_matrix(q, centre - q)
+    cv = corners @ view[:3, :3].T + view[:3, 3]
+    depth = -cv[:, 2]
+    if np.any(depth <= 0):
+        return None
+    tan_half = max(np.abs(cv[:, 0] / depth).max(), np.abs(cv[:, 1] / depth).max(), 1e-9)
+    if tan_half > math.tan(math.radians(CUBE_HALF_ANGLE_DEG)):
+        return None
+    return view, tan_half * sm.pad_for_filter(resolution, pcf), depth
+
+
+def _far_inverted(q, view, tan_half, ndc_corners):
+    """Far plane of an inverted light's frustum from q.
+
+    The occluders of an inverted light lie beyond the samples, up to the
+    virtual camera's near plane z_ndc = -1.  Where every corner ray of the
+    frustum reaches that plane, the deepest point of the frustum inside the
+    slab is on one of them; otherwise the clipped casters' farthest vertex
+    bounds the depth.
+    """
+    r = view[:3, :3].T @ np.array([[sx * tan_half, sy * tan_half, -1.0]
+                                   for sx in (-1, 1) for sy in (-1, 1)]).T   # (3, 4), axial depth 1 per unit
+    if np.all(r[2] < 0):
+        return 1.01 * float(((-1.0 - q[2]) / r[2]).max())
+    if len(ndc_corners):
+        return 1.01 * float(np.linalg.norm(ndc_corners - q, axis=1).max())
+    return 1.0
+
+
+def light_maps(light, camera, geometry, world_points, world_normals, opts):
+    """The (not yet rendered) NDC maps of one light, and the NDC triangles to render into them.
+
+    Returns (LightMaps, :class:`~core.shadows.shadow_map.Casters` in the
+    virtual camera's homogeneous clip coordinates).
+    """
+    res, pcf = opts["resolution"], opts["pcf"]
+    m, shift, near = virtual_camera(camera, light, geometry, world_points)
+    notes = [f"virtual camera shifted back by {shift:.4g}, near plane {near:.4g}"]
+    tris = ndc_casters(geometry, light, m)
+    points = to_ndc(m, world_points)
+    normals = planes_to_ndc(m, world_points, world_normals)
+    # The constant bias: a world distance towards the light, carried to NDC per sample.
+    if isinstance(light, DirectionalLight):
+        to_light = np.broadcast_to(-np.asarray(light.direction), world_points.shape)
+    else:
+        to_light = normalize(np.asarray(light.position) - world_points)
+    nudged = to_ndc(m, world_points + to_light * (opts["bias_constant"] * geometry.scale))
+    world_tan = sm.tan_theta(world_normals, to_light)
+    lo, hi = points.min(0), points.max(0)
+    size = max(float(np.linalg.norm(hi - lo)), 1e-12)
+    centre = 0.5 * (lo + hi)
+    lh = np.append(np.asarray(light.direction) * -1.0, 0.0) if isinstance(light, DirectionalLight) \
+        else np.append(np.asarray(light.position, dtype=np.float64), 1.0)
+    lp = m @ lh
+    xyz, w = lp[:3], lp[3]
+    zero = np.zeros(len(points), np.int64)
+    if w == 0 or np.linalg.norm(xyz / w - centre) > DIRECTIONAL_DISTANCE * size:
+        # A directional light in post-perspective space, travelling along -xyz.
+        direction = -xyz / np.linalg.norm(xyz)
+        ndc_corners = _ndc_vertices(tris) if len(tris) else points
+        dm = sm.orthographic_fit(direction, points, ndc_corners, res, pcf, name="NDC directional")
+        lm = sm.LightMaps(light, [dm], "orthographic", points, normals, zero, None,
+                          notes + ["directional in post-perspective space (orthographic map)"])
+        _set_bias(lm, nudged)
+        lm.world_tan = world_tan
+        return lm, tris
+    q = xyz / w
+    reverse = w < 0
+    notes.append("inverted light (behind the camera): farthest depth kept, test flipped" if reverse
+                 else "point light in post-perspective space")
+    box = sm._bounds_corners(np.stack([lo, hi]))
+    dist = np.linalg.norm(box - q, axis=1)
+    far = max(1.01 * float(dist.max()), 1e-9)
+    # Near: casters may sit right at a point light, so near is tiny; an inverted
+    # light has no occluders before the samples, and near only has to stay in front of them.
+    near = sm.NEAR_FRACTION * far
+    fit = _frustum_towards(q, lo, hi, res, pcf)
+    ndc_corners = _ndc_vertices(tris) if reverse else None
+    if fit is not None:
+        view, tan_half, depth = fit
+        if reverse:
+            near = 0.5 * float(depth.min()) if depth.min() > 0 else near
+            far = max(far, _far_inverted(q, view, tan_half, ndc_corners))
+        dm = sm.DepthMap(view, "perspective", res, near, far, tan_half=tan_half,
+                         reverse=reverse, name="NDC perspective")
+        lm = sm.LightMaps(light, [dm], "perspective", points, normals, zero, None, notes)
+    else:
+        cres = opts["cube_resolution"]
+        if reverse:
+            near = 0.5 * max(float(np.abs(points - q).max(axis=1).min()), 1e-12)
+            if len(ndc_corners):
+                far = max(far, 1.01 * float(np.linalg.norm(ndc_corners - q, axis=1).max()))
+        maps = sm.cube_maps(q, near, far, cres, pcf, reverse=reverse)
+        lm = sm.LightMaps(light, maps, "cube", points, normals, sm.cube_face(q, points), None,
+                          notes + ["the light sees the samples over more than 60 degrees: cube map in NDC"])
+    _set_bias(lm, nudged)
+    lm.world_tan = world_tan
+    return lm, tris
+
+
+def _set_bias(lm, nudged):
+    """Constant bias per sample: the order-depth change of the sample nudged towards the light."""
+    c = np.zeros(len(lm.points))
+    for i, dm in enumerate(lm.maps):
+        sel = np.nonzero(lm.face == i)[0]
+        if len(sel):
+            _, _, o_p, _ = dm.project(lm.points[sel])
+            _, _, o_n, _ = dm.project(nudged[sel])
+            c[sel] = np.maximum(o_p - o_n, 0.0)
+    lm.bias_constant = c
+
+
+def _fallback(camera, light):
+    if camera.projection != "perspective":
+        return "an orthographic camera has an affine post-perspective space: the standard shadow map is used"
+    return None
+
+
+def prepare_light(light, camera, geometry, points, normals, opts):
+    """Rendered :class:`~core.shadows.shadow_map.LightMaps` of one light (NDC, or world on fallback)."""
+    reason = _fallback(camera, light)
+    if reason is not None:
+        warnings.warn(f"psm: light {light.name!r}: {reason}", PSMWarning, stacklevel=3)
+        lm = sm.prepare_light(light, geometry, points, normals, opts)
+        lm.notes.insert(0, f"fallback: {reason}")
+        return lm
+    lm, tris = light_maps(light, camera, geometry, points, normals, opts)
+    return lm.render(tris)
+
+
+def prepare(scene, geometry, surface, options=None, progress=None):
+    """Rendered maps of every light, for the samples each light reaches.
+
+    Returns a list of (LightMaps or None, sample indices (k,) int64), like
+    :func:`core.shadows.shadow_map.prepare`.
+    """
+    from . import reach
+    opts = read_options(options)
+    reached = reach(scene, surface)
+    out = []
+    for i, light in enumerate(scene.lights):
+        idx = np.nonzero(reached[i])[0]
+        lm = (prepare_light(light, surface.camera, geometry, surface.position[idx], surface.normal_geo[idx], opts)
+              if len(idx) else None)
+        out.append((lm, idx))
+    return out
+
+
+def compute(scene, geometry, surface, options, progress):
+    """S(p, l) (L, K) float32 for every light and covered sample (see core.shadows.compute).
+
+    The map is fitted to, and looked up by, the samples the light reaches
+    (:func:`core.shadows.reach`); one light's maps are alive at a time.
+    """
+    from . import reach
+    opts = read_options(options)
+    n = len(scene.lights)
+    reached = reach(scene, surface)
+    out = np.zeros((n, surface.count), dtype=np.float32)
+    for i, light in enumerate(scene.lights):   # a loop over lights
+        if progress is not None:
+            progress(i / n, f"perspective shadow map: {light.name}")
+        idx = np.nonzero(reached[i])[0]
+        if len(idx) == 0:
+            continue
+        lm = prepare_light(light, surface.camera, geometry, surface.position[idx], surface.normal_geo[idx], opts)
+        out[i, idx] = lm.visibility(opts["pcf"], opts["bias_slope"])
+    if progress is not None:
+        progress(1.0, "perspective shadow maps")
+    return out

@@ -1,0 +1,663 @@
+"""Shadow maps (slides 79 to 81): depth seen from the light, compared per sample.
+
+1. Render the scene seen from the light source and keep only its z-buffer:
+   the "shadow map", a discrete representation of the shadow volume
+   (slide 79).  Chiaro renders it with the same rasterizer as the camera
+   (:mod:`core.raster`), both faces of every triangle, nearest depth wins.
+2. For every camera sample, re-project it into the map; if its distance to
+   the light is larger than the depth stored there, something nearer to the
+   light covers it: in shadow (slide 79, "distance point-to-light > depth
+   stored in map").
+
+Which projection (slide 80: "the modelview matrix for pass 1 will be based
+on the light position, direction and opening angle"):
+
+- spot lights: a perspective map along the spot direction whose field of
+  view is the cone (2 x cutoff).  Cones wider than
+  :data:`SPOT_CUBE_CUTOFF_DEG` would need a map of nearly 180 degrees and
+  use the cube map instead.
+- directional lights: an orthographic map along the light direction,
+  fitted to what the camera sees (the light-space bounds of the visible
+  samples), reaching towards the light far enough to hold every caster of
+  the scene's bounding box.
+- point lights: six 90-degree maps, one per cube face (slide 96: omni-
+  directional lights "require six-sided shadow cube maps").
+
+What is rasterized: every valid triangle of open meshes, and of closed
+2-manifolds only the faces turned towards the light
+(:func:`caster_triangles`): a ray from a light outside a solid enters it
+through such a face before anything else of it, so the faces turned away
+can never be the nearest.  That halves the work for closed objects.
+
+Depth, bias and filtering
+-------------------------
+Maps store a *linear* depth along the light's axis (view-space distance,
+float64), recovered from the rasterizer's z_ndc, so that biases are lengths.
+A sample is lit by a map texel when (slide 81's "epsilon thresholds")
+
+    depth(p) - bias <= stored,
+    bias = c + s * (|dd/du| (|o_u| + 1/2) + |dd/dv| (|o_v| + 1/2))
+
+c = ``shadow_bias_constant`` x the scene size (geometry.scale) covers the
+bends of curved surfaces and rounding.  The second term is the slope-scaled
+bias: dd/du and dd/dv are the change of the receiver plane's stored depth
+per texel (the "depth slope" of OpenGL's polygon offset), computed exactly
+from the sample's geometric normal and its position in the map; a texel's
+centre lies up to |o| + 1/2 texels from the sample along each axis (o is the
+PCF tap's offset), so s = ``shadow_bias_slope`` = 1 is exactly the worst case
+of a planar receiver.  Where the light grazes the surface (tan theta >
+:data:`MAX_SLOPE`, 84 degrees, theta between the normal and the light's ray
+in world space) the slope is scaled down to that angle's: n.l ~ 0 leaves
+nothing to shadow there, and an unbounded bias would let light leak under
+the casters.
+
+``shadow_pcf`` = n filters the test over n x n texels around the sample
+(percentage-closer filtering): S is the fraction of lit taps, fractional at
+shadow edges.  Samples outside a map (outside a spot cone) are lit, like
+OpenGL's border depth 1.
+
+The classes below (:class:`DepthMap`, :class:`LightMaps`) work in any space
+given by a 4x4 matrix; :mod:`core.shadows.psm` reuses them in the camera's
+post-perspective space.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import raster
+from ..normals import normalize
+from ..scene import DirectionalLight, SpotLight
+
+OPTIONS = {
+    "shadow_map_resolution": 2048,   # texels per side of a map (and of each cube face)
+    "shadow_cube_resolution": None,  # texels per cube face; None = shadow_map_resolution
+    "shadow_bias_constant": 2e-4,    # constant depth bias, in units of the scene size
+    "shadow_bias_slope": 1.0,        # slope-scaled depth bias, in texels x tan(theta)
+    "shadow_pcf": 1,                 # PCF filter size in texels: 1 = one test, 3 = 3x3, ...
+}
+
+SPOT_CUBE_CUTOFF_DEG = 60.0
+MAX_SLOPE = 10.0
+NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane
+CUBE_FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
+
+
+# --------------------------------------------------------------------------
+# options
+# --------------------------------------------------------------------------
+
+def _int_option(opts, key, low, high, odd=False):
+    v = opts[key]
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)) or float(v) != int(v):
+        raise ValueError(f"{key}: must be an integer, got {v!r}")
+    v = int(v)
+    if not low <= v <= high:
+        raise ValueError(f"{key}: must be in [{low}, {high}], got {v}")
+    if odd and v % 2 == 0:
+        raise ValueError(f"{key}: must be odd (1 = a single test, 3 = 3x3 texels, ...), got {v}; use {v + 1}")
+    return v
+
+
+def _float_option(opts, key, low, high):
+    try:
+        v = float(opts[key])
+    except (TypeError, ValueError):
+        raise ValueError(f"{key}: must be a number, got {opts[key]!r}") from None
+    if not (math.isfinite(v) and low <= v <= high):
+        raise ValueError(f"{key}: must be in [{low}, {high}], got {v}")
+    return v
+
+
+def read_options(options, resolution_key="shadow_map_resolution"):
+    """Shadow-map options with defaults, validated.
+
+    ``resolution_key`` is read first for the map resolution (PSM passes
+    "psm_resolution" and falls back to shadow_map_resolution when it is
+    absent or None).  Keys of other techniques are ignored.
+    """
+    given = dict(options or {})
+    opts = dict(OPTIONS)
+    opts.update({k: v for k, v in given.items() if k in OPTIONS})
+    if resolution_key != "shadow_map_resolution" and given.get(resolution_key) is not None:
+        opts["shadow_map_resolution"] = given[resolution_key]
+        key = resolution_key
+    else:
+        key = "shadow_map_resolution"
+    res = _int_option({key: opts["shadow_map_resolution"]}, key, 16, 16384)
+    cube = opts["shadow_cube_resolution"]
+    cube = res if cube is None else _int_option(opts, "shadow_cube_resolution", 16, 16384)
+    return dict(resolution=res, cube_resolution=cube,
+                bias_constant=_float_option(opts, "shadow_bias_constant", 0.0, 1.0),
+                bias_slope=_float_option(opts, "shadow_bias_slope", 0.0, 1000.0),
+                pcf=_int_option(opts, "shadow_pcf", 1, 15, odd=True))
+
+
+# --------------------------------------------------------------------------
+# matrices
+# --------------------------------------------------------------------------
+
+def view_matrix(eye, forward, up_hint=None):
+    """view_from_space (4, 4): a camera at ``eye`` looking down ``forward``.
+
+    OpenGL/Blender convention: the view looks down its -Z with +Y up.  The up
+    vector is the axis least parallel to ``forward`` unless given.
+    """
+    f = np.asarray(forward, dtype=np.float64)
+    f = f / np.linalg.norm(f)
+    if up_hint is None:
+        up_hint = np.eye(3)[int(np.argmin(np.abs(f)))]
+    right = np.cross(f, up_hint)
+    right /= np.linalg.norm(right)
+    up = np.cross(right, f)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3] = right, up, -f
+    m[:3, 3] = -m[:3, :3] @ np.asarray(eye, dtype=np.float64)
+    return m
+
+
+def perspective(tan_half, near, far):
+    """clip_from_view (4, 4) of a square frustum with half-angle atan(tan_half)."""
+    p = np.zeros((4, 4))
+    p[0, 0] = p[1, 1] = 1.0 / tan_half
+    p[2, 2] = -(far + near) / (far - near)
+    p[2, 3] = -2.0 * far * near / (far - near)
+    p[3, 2] = -1.0
+    return p
+
+
+def orthographic(half, near, far):
+    """clip_from_view (4, 4) of a square box of half-width ``half``."""
+    p = np.eye(4)
+    p[0, 0] = p[1, 1] = 1.0 / half
+    p[2, 2] = -2.0 / (far - near)
+    p[2, 3] = -(far + near) / (far - near)
+    return p
+
+
+# --------------------------------------------------------------------------
+# one depth map
+# --------------------------------------------------------------------------
+
+def rasterize_depth(clip, resolution, triangles=None, depth=None):
+    """Nearest z_ndc per texel, (res * res,) float64, +inf where empty.
+
+    A depth-only z-buffer over :func:`core.raster.fragments` (no triangle
+    ids, which a shadow map does not need); both faces are drawn.  ``clip``
+    is (F, 3, 4) corners, or (V, 4) vertices indexed by ``triangles`` (F, 3)
+    (each vertex projected once).  ``depth`` accumulates into an existing buffer.
+    """
+    if depth is None:
+        depth = np.full(resolution * resolution, np.inf)
+    if triangles is not None and len(triangles) == 0:
+        return depth
+    for frag in raster.fragments(clip, resolution, resolution, triangles=triangles):
+        np.minimum.at(depth, frag.pixel, frag.depth)
+    return depth
+
+
+class Casters:
+    """The triangles a light's maps are rendered from, in homogeneous coordinates of the maps' space.
+
+    vertices : (V, 4) float64 with triangles (F, 3) int64 indexing them, and
+    corners : (F2, 3, 4) float64 of further triangles (e.g. clipped ones).
+    """
+
+    def __init__(self, vertices=None, triangles=None, corners=None):
+        self.vertices = vertices
+        self.triangles = np.zeros((0, 3), np.int64) if triangles is None else triangles
+        self.corners = np.zeros((0, 3, 4)) if corners is None else corners
+
+    def __len__(self):
+        return len(self.triangles) + len(self.corners)
+
+
+class DepthMap:
+    """One shadow map: a view, a projection and the depth it stores.
+
+    Parameters
+    ----------
+    view_from_space : (4, 4) float64
+        Rigid transform from the space of the points (world, or the
+        post-perspective space of PSM) to the light's view (looking down -Z).
+    projection : "perspective" or "orthographic"
+    resolution : int
+    near, far : float
+        Depth range along the view axis (orthographic near may be negative).
+    tan_half : float
+        Perspective: tangent of the half field of view.
+    half : float
+        Orthographic: half-width of the box.
+    reverse : bool
+        Keep the *farthest* surface instead of the nearest (the inverted
+        light of PSM, see :mod:`core.shadows.psm`).  The stored "order depth"
+        is then the negated view depth, so that the test stays
+        ``depth(p) - bias <= stored`` either way.
+    name : str
+
+    Attributes
+    ----------
+    clip_from_space : (4, 4) float64
+    z_ndc : (res * res,) float64, the rasterizer's depth per texel (+inf = empty), after :meth:`render`;
+        :meth:`stored` turns texels into order depths (only those looked up).
+    """
+
+    def __init__(self, view_from_space, projection, resolution, near, far, tan_half=None, half=None,
+                 reverse=False, name="map"):
+        self.view_from_space = np.asarray(view_from_space, dtype=np.float64)
+        self.projection = projection
+        self.resolution = int(resolution)
+        self.near, self.far = float(near), float(far)
+        self.tan_half, self.half = tan_half, half
+        self.reverse = bool(reverse)
+        self.name = name
+        if projection == "perspective":
+            clip_from_view = perspective(tan_half, near, far)
+        else:
+            clip_from_view = orthographic(half, near, far)
+        if self.reverse:
+            # Negating z_clip flips the depth order: the rasterizer's "nearest"
+            # is then the farthest surface, and near/far swap roles.
+            clip_from_view[2] *= -1.0
+        self.clip_from_view = clip_from_view
+        self.clip_from_space = clip_from_view @ self.view_from_space
+        self.z_ndc = None
+
+    @property
+    def eye(self):
+        """The view's origin in the space of the points, (3,)."""
+        r = self.view_from_space[:3, :3]
+        return -r.T @ self.view_from_space[:3, 3]
+
+    @property
+    def forward(self):
+        return -self.view_from_space[2, :3].copy()
+
+    def render(self, casters):
+        """Rasterize :class:`Casters` (homogeneous coordinates of the map's space) into the map."""
+        m = self.clip_from_space.T
+        z = np.full(self.resolution * self.resolution, np.inf)
+        if len(casters.triangles):
+            rasterize_depth(casters.vertices @ m, self.resolution, casters.triangles, z)
+        if len(casters.corners):
+            rasterize_depth(casters.corners @ m, self.resolution, None, z)
+        self.z_ndc = z
+        return self
+
+    def stored(self, texels):
+        """Order depth (K,) float64 stored at flat texel indices (K,) int64 (+inf where empty)."""
+        return self.order_from_ndc(self.z_ndc[texels])
+
+    def order_from_ndc(self, z):
+        """Stored order depth from the rasterizer's z_ndc (inverse of the projection's z row)."""
+        n, f = self.near, self.far
+        zz = -z if self.reverse else z
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if self.projection == "perspective":
+                d = 2.0 * f * n / ((f + n) - zz * (f - n))
+            else:
+                d = (zz * (f - n) + (f + n)) / 2.0
+        order = -d if self.reverse else d
+        return np.where(np.isfinite(z), order, np.inf)
+
+    def project(self, points):
+        """Texel coordinates and order depth of points (K, 3) of the map's space.
+
+        Returns u, v (K,) float64 in texels (pixel centres at +0.5, v down),
+        order (K,) float64, and ``front`` (K,) bool: in front of the view
+        (perspective maps see nothing behind them).
+        """
+        view = points @ self.view_from_space[:3, :3].T + self.view_from_space[:3, 3]
+        depth = -view[:, 2]
+        if self.projection == "perspective":
+            front = depth > 0
+            scale = 1.0 / (np.where(front, depth, 1.0) * self.tan_half)
+        else:
+            front = np.ones(len(points), dtype=bool)
+            scale = np.full(len(points), 1.0 / self.half)
+        half_res = 0.5 * self.resolution
+        u = (view[:, 0] * scale + 1.0) * half_res
+        v = (1.0 - view[:, 1] * scale) * half_res
+        return u, v, (-depth if self.reverse else depth), front
+
+    def depth_slope(self, points, normals):
+        """|d depth / du|, |d depth / dv| (K,) of the receivers' planes, per texel.
+
+        Perspective: a point on the ray through image coordinates (a, b) is
+        d (a, b, -1) in view space, so the plane n . x = c gives
+        d = c / (n . (a, b, -1)) and dd/da = -d n_x / (n . (a, b, -1)).
+        Orthographic: d = (n_x x + n_y y - c) / n_z, dd/dx = n_x / n_z.
+        One texel is 2 tan_half / res in a (2 half / res in x).
+        """
+        r = self.view_from_space[:3, :3]
+        view = points @ r.T + self.view_from_space[:3, 3]
+        n = normals @ r.T
+        if self.projection == "perspective":
+            depth = np.maximum(-view[:, 2], 1e-300)
+            a, b = view[:, 0] / depth, view[:, 1] / depth
+            denom = np.abs(n[:, 0] * a + n[:, 1] * b - n[:, 2])
+            scale = depth / np.maximum(denom, 1e-12) * (2.0 * self.tan_half / self.resolution)
+        else:
+            scale = (2.0 * self.half / self.resolution) / np.maximum(np.abs(n[:, 2]), 1e-12)
+        return np.abs(n[:, 0]) * scale, np.abs(n[:, 1]) * scale
+
+    def to_light(self, points):
+        """Unit directions (K, 3) from the points towards the light."""
+        if self.projection == "perspective":
+            return normalize(self.eye - points)
+        return np.broadcast_to(-self.forward, points.shape)
+
+    def depth_image(self):
+        """The stored view depth as (res, res) float64, NaN where empty."""
+        d = np.abs(self.order_from_ndc(self.z_ndc))
+        return np.where(np.isfinite(d), d, np.nan).reshape(self.resolution, self.resolution)
+
+
+def pad_for_filter(resolution, pcf):
+    """Factor (>= 1) that widens a map so the PCF taps of a sample on its edge stay inside."""
+    r = pcf // 2 + 1
+    return resolution / max(resolution - 2 * r, 1)
+
+
+def cube_maps(centre, near, far, resolution, pcf, reverse=False):
+    """Six perspective maps around ``centre``, one per cube face (order :data:`CUBE_FACES`).
+
+    Each face is widened a little beyond 90 degrees (:func:`pad_for_filter`)
+    so that the filter taps of samples on a face's edge stay on that face.
+    """
+    tan_half = pad_for_filter(resolution, pcf)
+    maps = []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            forward = np.zeros(3)
+            forward[axis] = sign
+            up = np.eye(3)[(axis + 2) % 3]
+            maps.append(DepthMap(view_matrix(centre, forward, up), "perspective", resolution, near, far,
+                                 tan_half=tan_half, reverse=reverse, name=CUBE_FACES[len(maps)]))
+    return maps
+
+
+def cube_face(centre, points):
+    """Index (K,) of the cube face whose frustum holds each point (the major axis)."""
+    d = points - centre
+    axis = np.argmax(np.abs(d), axis=1)
+    negative = d[np.arange(len(d)), axis] < 0
+    return axis * 2 + negative
+
+
+# --------------------------------------------------------------------------
+# the maps of one light, and the lookup
+# --------------------------------------------------------------------------
+
+def tan_theta(normals, to_light):
+    """tan of the angle between normals and light directions (K,), both (K, 3) unit; 1e12 at 90 deg."""
+    cos = np.abs(np.einsum("ij,ij->i", normals, to_light))
+    return np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / np.maximum(cos, 1e-12)
+
+
+class LightMaps:
+    """The shadow map(s) of one light and the samples that look them up.
+
+    Attributes
+    ----------
+    light : core light
+    maps : list of DepthMap (one, or six for a cube map)
+    kind : "perspective", "orthographic" or "cube"
+    points : (K, 3) float64, the camera samples in the maps' space
+    normals : (K, 3) float64, their geometric normals in that space
+    face : (K,) int64, the map each sample looks up
+    bias_constant : float or (K,) float64, c in the maps' depth units
+    world_tan : None or (K,) float64
+        tan(theta) of each sample in world space, when the maps' space is
+        another one (PSM; None: the maps' space is the world).  The slope
+        clamp at MAX_SLOPE looks at the world angle, where n.l -> 0 leaves
+        nothing to shadow, while the bias follows the slope in the maps'
+        space (post-perspective space turns faces towards the camera nearly
+        parallel to the light's rays).
+    notes : list of str, what was decided for this light (fallbacks, fits)
+    """
+
+    def __init__(self, light, maps, kind, points, normals, face, bias_constant, notes=None, world_tan=None):
+        self.light, self.maps, self.kind = light, maps, kind
+        self.points, self.normals, self.face = points, normals, face
+        self.bias_constant = bias_constant
+        self.world_tan = world_tan
+        self.notes = list(notes or [])
+
+    def render(self, casters, progress=None, start=0.0, stop=1.0):
+        """Render every map from :class:`Casters` in the maps' space."""
+        for i, m in enumerate(self.maps):   # one map, or six cube faces
+            if progress is not None:
+                progress(start + (stop - start) * i / len(self.maps), f"shadow map: {self.light.name} {m.name}")
+            m.render(casters)
+        return self
+
+    def _per_map(self):
+        for i, m in enumerate(self.maps):
+            sel = np.nonzero(self.face == i)[0]
+            if len(sel):
+                yield m, sel
+
+    def visibility(self, pcf=1, bias_slope=1.0):
+        """S (K,) float32: the fraction of the pcf x pcf taps that pass the depth test."""
+        k = len(self.points)
+        lit = np.zeros(k, dtype=np.float32)
+        r = pcf // 2
+        c_all = np.broadcast_to(np.asarray(self.bias_constant, dtype=np.float64), (k,))
+        for m, sel in self._per_map():
+            p = self.points[sel]
+            u, v, order, front = m.project(p)
+            gu, gv = m.depth_slope(p, self.normals[sel])
+            world = tan_theta(self.normals[sel], m.to_light(p)) if self.world_tan is None else self.world_tan[sel]
+            clamp = bias_slope * np.minimum(1.0, MAX_SLOPE / np.maximum(world, 1e-300))
+            gu, gv = gu * clamp, gv * clamp
+            c = c_all[sel]
+            res = m.resolution
+            ix0 = np.floor(u).astype(np.int64)
+            iy0 = np.floor(v).astype(np.int64)
+            acc = np.zeros(len(sel), dtype=np.float32)
+            for dy in range(-r, r + 1):           # the filter's taps (pcf^2), each vectorized
+                for dx in range(-r, r + 1):
+                    ix, iy = ix0 + dx, iy0 + dy
+                    inside = front & (ix >= 0) & (ix < res) & (iy >= 0) & (iy < res)
+                    stored = np.full(len(sel), np.inf)
+                    stored[inside] = m.stored(iy[inside] * res + ix[inside])
+                    bias = c + gu * (abs(dx) + 0.5) + gv * (abs(dy) + 0.5)
+                    acc += (order - bias <= stored)
+            lit[sel] = acc / float(pcf * pcf)
+        return lit
+
+    def texel_index(self):
+        """Global texel id (K,) int64 of each sample (map * res^2 + row * res + col), -1 outside."""
+        out = np.full(len(self.points), -1, dtype=np.int64)
+        offset = 0
+        for i, m in enumerate(self.maps):
+            sel = np.nonzero(self.face == i)[0]
+            if len(sel):
+                u, v, _, front = m.project(self.points[sel])
+                ix, iy = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+                ok = front & (ix >= 0) & (ix < m.resolution) & (iy >= 0) & (iy < m.resolution)
+                out[sel[ok]] = offset + iy[ok] * m.resolution + ix[ok]
+            offset += m.resolution * m.resolution
+        return out
+
+
+# --------------------------------------------------------------------------
+# standard shadow maps in world space
+# --------------------------------------------------------------------------
+
+def _closed_orientation(geometry):
+    """Per mesh: +1 closed 2-manifold wound outwards, -1 wound inwards, 0 not closed (or unknown).
+
+    Closedness comes from the shadow volumes' cached edge analysis
+    (:func:`core.shadows.volume.topology`); without it no mesh counts as closed.
+    Cached on the geometry.
+    """
+    cached = getattr(geometry, "_closed_orientation", None)
+    if cached is not None:
+        return cached
+    n_mesh = len(geometry.mesh_ranges)
+    out = np.zeros(n_mesh, dtype=np.int64)
+    try:
+        from .volume import topology
+        closed = ~np.asarray(topology(geometry).two_sided, dtype=bool)
+    except Exception:   # the volume module is optional here: no culling then
+        closed = np.zeros(n_mesh, dtype=bool)
+    if closed.any():
+        c = geometry.positions[geometry.triangles]
+        # Signed volume (divergence theorem): > 0 when the faces are wound outwards.
+        vol = np.bincount(geometry.mesh_id, weights=np.einsum("fi,fi->f", c[:, 0], np.cross(c[:, 1], c[:, 2])),
+                          minlength=n_mesh)
+        out = np.where(closed, np.sign(vol), 0).astype(np.int64)
+    geometry._closed_orientation = out
+    return out
+
+
+def caster_triangles(geometry, light):
+    """Indices of the valid triangles that can be nearest to ``light``, (F',) int64.
+
+    On a closed mesh wound outwards the surface nearest to a light outside it
+    is always a face turned towards the light (a ray from the light enters
+    the solid before it leaves it), so the faces turned away are left out:
+    half the rasterization of closed objects.  Open meshes keep every face;
+    a mesh whose bounding box holds a point or spot light keeps every face
+    too (the light may be inside it).
+    """
+    orient = _closed_orientation(geometry)
+    sign = orient[geometry.mesh_id]
+    if not isinstance(light, DirectionalLight):
+        lp = np.asarray(light.position)
+        for i, (v0, v1) in enumerate(geometry.vertex_ranges):   # per mesh
+            if orient[i] != 0 and v1 > v0:
+                pts = geometry.positions[v0:v1]
+                if np.all(pts.min(0) <= lp) and np.all(lp <= pts.max(0)):
+                    sign = np.where(geometry.mesh_id == i, 0, sign)
+    if not sign.any():
+        return np.nonzero(geometry.valid)[0]
+    plane_d = getattr(geometry, "_plane_d", None)    # n . v0 of each triangle's plane, cached
+    if plane_d is None:
+        plane_d = np.einsum("fi,fi->f", geometry.face_normal, geometry.positions[geometry.triangles[:, 0]])
+        geometry._plane_d = plane_d
+    if isinstance(light, DirectionalLight):
+        facing = geometry.face_normal @ -np.asarray(light.direction)
+    else:
+        facing = geometry.face_normal @ np.asarray(light.position) - plane_d
+    keep = geometry.valid & ((sign == 0) | (facing * sign > 0))
+    return np.nonzero(keep)[0]
+
+
+def world_casters(geometry, light):
+    """:class:`Casters` of a standard map: world vertices (w = 1) and the light's caster triangles."""
+    vertices = np.concatenate([geometry.positions, np.ones((len(geometry.positions), 1))], axis=1)
+    return Casters(vertices, geometry.triangles[caster_triangles(geometry, light)])
+
+
+def _bounds_corners(bounds):
+    lo, hi = bounds
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def _far_from(position, geometry):
+    d = np.linalg.norm(_bounds_corners(geometry.bounds) - position, axis=1).max()
+    return max(1.01 * d, 1e-6 * geometry.scale, 1e-9)
+
+
+def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directional"):
+    """An orthographic map along ``forward`` fitted to the receivers' light-space footprint.
+
+    The box is the receivers' x/y bounds in the light's frame (padded so the
+    filter taps of the outermost samples stay inside) and reaches from the
+    nearest of ``casters`` (points, (N, 3), e.g. the scene's bounding-box
+    corners) to the farthest receiver.  Casters outside the footprint cannot
+    shade a receiver under parallel light, so nothing is lost.
+    """
+    centre = 0.5 * (receivers.min(0) + receivers.max(0))
+    view = view_matrix(centre, forward)
+    rv = receivers @ view[:3, :3].T + view[:3, 3]
+    cv = casters @ view[:3, :3].T + view[:3, 3]
+    half = max(np.abs(rv[:, 0]).max(), np.abs(rv[:, 1]).max())
+    extent = max(np.ptp(rv[:, 2]), np.ptp(cv[:, 2]), half, 1e-9)
+    half = max(half, 1e-6 * extent) * pad_for_filter(resolution, pcf)
+    near = float(min((-cv[:, 2]).min(), (-rv[:, 2]).min()))
+    far = float((-rv[:, 2]).max())
+    margin = 1e-3 * max(far - near, half)
+    return DepthMap(view, "orthographic", resolution, near - margin, far + margin, half=half, name=name)
+
+
+def light_maps(light, geometry, points, normals, opts):
+    """The (not yet rendered) world-space maps of one light for the given samples."""
+    res, pcf = opts["resolution"], opts["pcf"]
+    c = opts["bias_constant"] * geometry.scale
+    if isinstance(light, DirectionalLight):
+        m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf)
+        return LightMaps(light, [m], "orthographic", points, normals, np.zeros(len(points), np.int64), c,
+                         [f"orthographic {res}^2 fitted to the visible samples"])
+    position = np.asarray(light.position, dtype=np.float64)
+    far = _far_from(position, geometry)
+    near = NEAR_FRACTION * far
+    if isinstance(light, SpotLight) and light.cutoff_deg <= SPOT_CUBE_CUTOFF_DEG:
+        tan_half = math.tan(math.radians(light.cutoff_deg)) * pad_for_filter(res, pcf)
+        m = DepthMap(view_matrix(position, light.direction), "perspective", res, near, far, tan_half=tan_half,
+                     name="spot")
+        return LightMaps(light, [m], "perspective", points, normals, np.zeros(len(points), np.int64), c,
+                         [f"perspective {res}^2, field of view {2 * light.cutoff_deg:g} deg (the cone)"])
+    cres = opts["cube_resolution"]
+    notes = [f"cube map 6 x {cres}^2"]
+    if isinstance(light, SpotLight):
+        notes.append(f"cone of {light.cutoff_deg:g} deg > {SPOT_CUBE_CUTOFF_DEG:g} deg: cube map instead of one map")
+    maps = cube_maps(position, near, far, cres, pcf)
+    return LightMaps(light, maps, "cube", points, normals, cube_face(position, points), c, notes)
+
+
+def prepare_light(light, geometry, points, normals, opts, progress=None, start=0.0, stop=1.0):
+    """Rendered :class:`LightMaps` of one light for the given world-space samples."""
+    lm = light_maps(light, geometry, points, normals, opts)
+    return lm.render(world_casters(geometry, light), progress, start, stop)
+
+
+def prepare(scene, geometry, surface, options=None, progress=None):
+    """Rendered maps of every light, for the samples each light reaches.
+
+    Returns a list of (LightMaps or None where a light reaches no sample,
+    sample indices (k,) int64 into the surface).  Holds every light's maps
+    at once (for pictures).
+    """
+    from . import reach
+    opts = read_options(options)
+    reached = reach(scene, surface)
+    out = []
+    for i, light in enumerate(scene.lights):
+        idx = np.nonzero(reached[i])[0]
+        lm = (prepare_light(light, geometry, surface.position[idx], surface.normal_geo[idx], opts)
+              if len(idx) else None)
+        out.append((lm, idx))
+    return out
+
+
+def compute(scene, geometry, surface, options, progress):
+    """S(p, l) (L, K) float32 for every light and covered sample (see core.shadows.compute).
+
+    Maps are looked up only where the light reaches (:func:`core.shadows.reach`);
+    one light's maps are alive at a time (a 2048^2 cube map holds 200 MB).
+    """
+    from . import reach
+    opts = read_options(options)
+    n = len(scene.lights)
+    reached = reach(scene, surface)
+    out = np.zeros((n, surface.count), dtype=np.float32)
+    for i, light in enumerate(scene.lights):   # a loop over lights (and cube faces inside)
+        if reached[i].all():
+            idx = slice(None)
+            points, normals = surface.position, surface.normal_geo
+        else:
+            idx = np.nonzero(reached[i])[0]
+            if len(idx) == 0:
+                continue
+            points, normals = surface.position[idx], surface.normal_geo[idx]
+        lm = prepare_light(light, geometry, points, normals, opts, progress, i / n, (i + 1) / n)
+        out[i, idx] = lm.visibility(opts["pcf"], opts["bias_slope"])
+    if progress is not None:
+        progress(1.0, "shadow maps")
+    return out

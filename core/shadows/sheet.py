@@ -1,0 +1,252 @@
+"""The shadow sheet: every shadow technique on one scene, side by side, scored.
+
+``python -m core shadows SCENE.npz -o SHEET.png`` renders the scene once per
+technique with :class:`core.Renderer` (so the camera pass and geometry are
+shared), scores each technique against the ray-traced shadows with
+:func:`core.shadows.score`, and writes
+
+- SHEET.png: the renders in a row, each with its score underneath, and
+  below them the mismatch against the ray-traced shadows (red: wrongly lit,
+  blue: wrongly shadowed);
+- SHEET.json beside it: the scores, timings, options and the techniques
+  that could not run (with the reason).
+
+Scores compare, for each light, only the pixels that light reaches
+(:func:`core.shadows.reach`): elsewhere every technique says S = 0 by
+definition, and counting those pixels would only dilute the fraction and
+inflate the IoU.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+
+from . import ShadowUnavailable, reach
+from .pictures import mismatch
+from .score import score
+
+DEFAULT_TECHNIQUES = ("raytraced", "shadow_map", "psm", "shadow_volume")
+REFERENCE = "raytraced"
+
+
+def reach_image(renderer):
+    """Where each light reaches the visible surface, (L, H, W) bool at image resolution.
+
+    The centre sample of each pixel decides, as for :class:`core.Result`'s
+    per-pixel channels.
+    """
+    surf = renderer.surface()
+    scene = renderer.scene
+    s = renderer.s
+    cam = scene.camera
+    full = np.zeros((len(scene.lights), surf.width * surf.height), dtype=bool)
+    full[:, surf.index] = reach(scene, surf)
+    full = full.reshape(len(scene.lights), surf.height, surf.width)
+    return full[:, s // 2::s, s // 2::s][:, :cam.height, :cam.width]
+
+
+def _caption(entry):
+    if "unavailable" in entry:
+        return "unavailable"
+    if entry.get("reference"):
+        return f"reference  {entry['seconds']:.2f} s"
+    if "unscored" in entry:
+        return f"not scored  {entry['seconds']:.2f} s"
+    return (f"differ {100 * entry['fraction_differ']:.2f}%  IoU {entry['iou_shadowed']:.3f}  "
+            f"{entry['seconds']:.2f} s")
+
+
+def _shadow_picture(result):
+    """The reference's own shadow term (mean over lights) as grey, for the mismatch row."""
+    if result.shadow.shape[0] == 0:
+        return np.zeros(result.color.shape, dtype=np.float32)
+    v = result.shadow.mean(axis=0) * (result.alpha > 0)
+    return np.repeat((0.05 + 0.6 * v)[..., None], 3, axis=2).astype(np.float32)
+
+
+def shadow_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=None, lighting="phong",
+                 shading="phong", supersampling=1):
+    """Render ``techniques`` side by side and score them against the ray-traced shadows.
+
+    Parameters
+    ----------
+    scene : core.Scene
+    techniques : sequence of shadow techniques (see core.shadows.TECHNIQUES)
+    options : dict or None, shadow options shared by all techniques
+    progress : callable(fraction, message) or None; may raise core.Cancelled
+    lighting, shading : the lighting model and shading mode of every cell
+    supersampling : 1..4
+
+    Returns
+    -------
+    image : (H, W, 3) float32 linear RGB
+    scores : dict technique -> dict (fraction_differ, iou_shadowed, pixels, pairs,
+        wrongly_lit, wrongly_shadowed, seconds (the shadow pass), or
+        unavailable: reason; the reference has reference: True)
+    results : dict technique -> core.Result (techniques that ran)
+    """
+    from ..grid import compose_grid
+    from ..render import Renderer
+    from . import TECHNIQUES
+    techniques = list(techniques)
+    for t in techniques:
+        if t not in TECHNIQUES or t == "none":
+            raise ValueError(f"techniques: {t!r} is not a shadow technique; use some of "
+                             f"{', '.join(x for x in TECHNIQUES if x != 'none')}")
+    if REFERENCE in techniques:      # the reference first: the others are scored against it
+        techniques.remove(REFERENCE)
+        techniques.insert(0, REFERENCE)
+    renderer = Renderer(scene, supersampling, options, None)
+    results, entries = {}, {}
+    n = len(techniques)
+    for i, t in enumerate(techniques):
+        if progress is not None:
+            progress(i / n, f"shadows: {t}")
+        try:
+            t0 = time.perf_counter()
+            renderer.shadow(t)
+            seconds = time.perf_counter() - t0
+            results[t] = renderer.render(lighting, shading, shadows=t)
+            entries[t] = {"seconds": seconds}
+        except (ShadowUnavailable, ImportError) as exc:
+            entries[t] = {"unavailable": f"{type(exc).__name__}: {exc}"}
+    reference = results.get(REFERENCE)
+    where = reach_image(renderer) if reference is not None else None
+    for t, res in results.items():
+        if t == REFERENCE:
+            entries[t]["reference"] = True
+        elif reference is not None:
+            s = score(res, reference, where=where)
+            s.pop("per_light")
+            entries[t].update(s)
+        else:
+            entries[t]["unscored"] = f"no reference: {entries.get(REFERENCE, {}).get('unavailable', 'not run')}"
+    if progress is not None:
+        progress(1.0, "shadows: sheet")
+
+    cam = scene.camera
+    blank = np.full((cam.height, cam.width, 3), 0.05, dtype=np.float32)
+    row_render = [results[t].color if t in results else blank for t in techniques]
+    captions = [[_caption(entries[t]) for t in techniques]]
+    cells = [row_render]
+    row_labels = ["render"]
+    if reference is not None:
+        row_mm = []
+        for t in techniques:
+            if t == REFERENCE:
+                row_mm.append(_shadow_picture(reference))
+            elif t in results:
+                row_mm.append(mismatch(results[t], reference).image)
+            else:
+                row_mm.append(blank)
+        cells.append(row_mm)
+        captions.append(["S, mean over lights" if t == REFERENCE else
+                         f"wrongly lit {entries[t]['wrongly_lit']}, shadowed {entries[t]['wrongly_shadowed']}"
+                         if t in results else entries[t].get("unavailable", "")[:60] for t in techniques])
+        row_labels.append("vs ray traced\nred: wrongly lit\nblue: wrongly\nshadowed")
+    title = (f"shadows: {len(scene.lights)} lights, {scene.triangle_count} triangles, "
+             f"{cam.width}x{cam.height}")
+    grid = compose_grid(cells, row_labels=row_labels, col_labels=techniques, title=title, captions=captions,
+                        scale=1 if cam.width < 400 else 2)
+    return grid.image, entries, results
+
+
+# --------------------------------------------------------------------------
+# command line: python -m core shadows SCENE.npz -o SHEET.png
+# --------------------------------------------------------------------------
+
+def add_arguments(parser):
+    """Add the arguments of ``python -m core shadows`` to an argparse (sub)parser."""
+    parser.add_argument("scene", help="scene file (.npz, from core.save_scene or the Blender extension)")
+    parser.add_argument("-o", "--output", required=True,
+                        help="sheet image (.png or .exr); scores go to .json beside it")
+    parser.add_argument("--techniques", default=",".join(DEFAULT_TECHNIQUES),
+                        help="comma-separated shadow techniques (default: %(default)s)")
+    parser.add_argument("--shadow-map-resolution", type=int, default=None,
+                        help="shadow map and PSM resolution in texels (default 2048)")
+    parser.add_argument("--cube-resolution", type=int, default=None,
+                        help="cube map face resolution (default: --shadow-map-resolution)")
+    parser.add_argument("--pcf", type=int, default=None, help="PCF filter size in texels, odd (default 1)")
+    parser.add_argument("--bias-constant", type=float, default=None,
+                        help="constant depth bias x scene size (default 2e-4)")
+    parser.add_argument("--bias-slope", type=float, default=None, help="slope-scaled depth bias (default 1)")
+    parser.add_argument("--volume-mode", default=None, choices=("z_pass", "z_fail", "auto"),
+                        help="stencil shadow volume counting (default auto)")
+    parser.add_argument("--lighting", default="phong", choices=("phong", "blinn_phong", "cook_torrance"))
+    parser.add_argument("--shading", default="phong", choices=("flat", "gouraud", "phong"))
+    parser.add_argument("--supersampling", type=int, default=1, choices=(1, 2, 3, 4))
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    return parser
+
+
+def options_from_args(args):
+    """The shadow options dict of parsed arguments (only the ones given)."""
+    pairs = [("shadow_map_resolution", "shadow_map_resolution"), ("shadow_cube_resolution", "cube_resolution"),
+             ("shadow_pcf", "pcf"), ("shadow_bias_constant", "bias_constant"), ("shadow_bias_slope", "bias_slope"),
+             ("volume_mode", "volume_mode")]
+    return {key: getattr(args, name) for key, name in pairs if getattr(args, name, None) is not None}
+
+
+def write_sheet(scene, output, techniques=None, options=None, progress=None, lighting="phong", shading="phong",
+                supersampling=1, extra=None):
+    """Render :func:`shadow_sheet`, write the image to ``output`` and the scores beside it.
+
+    Parameters
+    ----------
+    scene : core.Scene
+    output : str, the image path (.png or .exr); the JSON goes to the same name with .json
+    techniques : sequence or None (None = :data:`DEFAULT_TECHNIQUES`)
+    options, progress, lighting, shading, supersampling : as for :func:`shadow_sheet`
+    extra : dict or None, more entries for the JSON report (e.g. the scene file's name)
+
+    Returns
+    -------
+    (image path, JSON path)
+    """
+    from ..image import write_image
+    techniques = list(DEFAULT_TECHNIQUES if techniques is None else techniques)
+    options = dict(options or {})
+    image, scores, _ = shadow_sheet(scene, techniques, options, progress, lighting, shading, supersampling)
+    image_path = write_image(output, image)
+    json_path = os.path.splitext(output)[0] + ".json"
+    cam = scene.camera
+    report = {"reference": REFERENCE, "options": options, "lighting": lighting, "shading": shading,
+              "supersampling": supersampling,
+              "scene": {"triangles": scene.triangle_count, "lights": [light.name for light in scene.lights],
+                        "resolution": [cam.width, cam.height]},
+              "compared": "pixels that some light reaches (core.shadows.reach), all lights; shadowed = S < 0.5",
+              "techniques": scores}
+    report.update(extra or {})
+    with open(json_path, "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=2)
+    return image_path, json_path
+
+
+def main_shadows(args):
+    """Run ``python -m core shadows`` for parsed ``args`` (see :func:`add_arguments`); returns 0."""
+    import sys
+
+    from ..scenefile import load_scene
+    scene = load_scene(args.scene)
+    techniques = [t.strip() for t in args.techniques.split(",") if t.strip()]
+    options = options_from_args(args)
+
+    def progress(fraction, message):
+        if not getattr(args, "quiet", False):
+            print(f"\r{100 * fraction:5.1f}%  {message:<40s}", end="", file=sys.stderr, flush=True)
+
+    image_path, json_path = write_sheet(scene, args.output, techniques, options, progress, args.lighting,
+                                        args.shading, args.supersampling,
+                                        extra={"scene_file": os.path.basename(args.scene)})
+    if not getattr(args, "quiet", False):
+        print(file=sys.stderr)
+    with open(json_path, encoding="utf-8") as f:
+        scores = json.load(f)["techniques"]
+    for t, e in scores.items():
+        print(f"{t:14s} {_caption(e)}" + (f"  ({e['unavailable']})" if "unavailable" in e else ""))
+    print(f"wrote {image_path} and {json_path}")
+    return 0

@@ -1,0 +1,725 @@
+"""Stencil shadow volumes (slides 64 to 78): ``shadows="shadow_volume"``.
+
+For each light, every mesh's silhouette edges (:mod:`.silhouette`) are
+extruded away from the light to infinity, and the shadow volume's faces are
+rasterized against the camera's depth buffer, counting per pixel as the
+stencil buffer does (slide 72): a sample is lit by the light when its count
+is 0 (slides 68 to 71: S(p, l) = 1 where the count is 0, else 0).
+
+The volume of a mesh
+--------------------
+The volume is the sum of the *prisms* of the mesh's caster triangles: the
+region a caster sweeps on its way from the light to infinity (see the
+:mod:`.silhouette` docstring).  Its boundary, with normals pointing out of
+the volume, is made of
+
+* the silhouette quads: edge (u, v) -> triangles (v, u, u_inf) and
+  (v, u_inf, v_inf), drawn with the edge's multiplicity;
+* the near caps: the casters themselves, turned to face the light;
+* the far caps: the casters at infinity, turned away from the light.
+
+Points go to infinity with homogeneous w = 0 (slide 78 extrudes "to
+infinity"): a point light at l sends p to (p - l, 0), a directional light
+travelling along d sends every p to (d, 0).  The rasterizer clips such
+points at the near plane and the guard band like any other and never clips
+at the far plane (``clip_far=False``), so nothing of a volume is lost
+however far it reaches.  With a directional light the far cap shrinks to
+the single point (d, 0) and is not drawn.
+
+Which faces cast (a documented choice).  A closed 2-manifold casts with its
+faces towards the light, as in the lecture (slide 65): their prisms hold the
+object and its shadow, the near caps are the lit faces themselves and the
+far caps are those faces at infinity (the same region of the sphere at
+infinity as the back faces' projection).  When the light is *inside* a
+closed mesh (odd number of crossings of a ray from the light), or on its
+surface, that volume would be empty (or hold nothing but the faces the
+light sits on), so the mesh casts with its faces turned away from the light
+(reversed), whose prisms are everything outside it.  A mesh that is not a
+closed 2-manifold (open edges, edges of more than two faces, inconsistent
+winding: :func:`.silhouette.analyze`) casts as a two-sided surface: every
+face is a caster, turned to the light, and edges are extruded with their
+multiplicity.  That volume is exact for any triangle soup (its count at a
+point is the number of faces between the point and the light), so such
+meshes are handled correctly; a :class:`ShadowVolumeWarning` names each one
+and its problem.  Faces whose plane contains the light cast nothing (their
+prism is flat).
+
+Counting (slides 72 and 74)
+---------------------------
+The depth of each volume fragment is the rasterizer's z_ndc with the
+camera's own ``clip_from_world``, the very quantity in the camera pass's
+z-buffer, so the comparison is exact; a point at infinity in front of the
+camera gets z_ndc = -P[2, 2] (perspective), above every finite depth.
+
+* z-pass: front faces +1, back faces -1, where the volume fragment is in
+  front of the visible surface.  It counts from where the camera ray starts
+  (the near plane), so it is right only when that start lies outside every
+  volume (slide 73).  Far caps at infinity are never in front of anything
+  and near caps lie on opaque surfaces, so z-pass draws the silhouette
+  quads only, plus (without drawing it) the near cap of the visible
+  triangle itself where the evaluation point below lies behind it.  And it
+  draws them only inside the box around the scene and the near-plane
+  rectangle (:func:`z_pass_region`): every segment it counts along lies in
+  there, so what a quad reaches beyond cannot be in front of anything (slide
+  78: quads need only "extend the shadow volume out of the scene").  That
+  cut is what makes z-pass cheap: a quad no longer runs across the screen
+  to the light's vanishing point under the ground.
+* z-fail ("Carmack's reverse", slides 74 and 75): back faces +1, front faces
+  -1, where the fragment is behind the visible surface.  It counts towards
+  infinity, so it needs the caps but does not care where the camera is.
+
+Where the count is taken (a documented choice).  Both orders evaluate the
+volume's winding number at the same point: the visible surface point moved
+``depth_epsilon`` times the scene size along the camera ray, towards the
+camera where the light is on the camera's side of the surface and away from
+it where the light is behind the surface, i.e. always to the side the light
+is on.  That is the ray-traced reference's convention (its shadow rays leave
+from the side of the surface that faces the light), it keeps a lit surface
+out of its own prism (whose near cap lies on it), and a surface lit from
+behind is then tested from inside its closed mesh, where it is in shadow.
+No shadow boundary moves by more than that distance (nor, through vertex
+snapping, by more than 1/512 pixel).  :func:`core.shadows.compute` then
+also zeroes S where the light is behind the visible side (``reach``), as for
+every technique.
+
+``volume_mode="auto"`` (the default) decides per light *and per mesh*
+whether the near-plane rectangle, where the camera rays start, is inside or
+touches that mesh's volume: if the winding number at its centre is not 0
+(counted by intersecting the segment from the light with the casters) or any
+volume face or the mesh itself crosses the rectangle, that mesh's volume is
+counted with z-fail, otherwise with z-pass.  The counts of the meshes add up
+(the stencil is linear), so mixing the two orders is exact and only the
+meshes whose volume holds the camera pay for caps.
+
+Orthographic cameras: every camera ray ends at the same point at infinity
+(the view direction), which has clip w = 0 and cannot be drawn.  For point
+and spot lights z-fail then adds, instead of rasterizing the far caps, the
+number of casters hit by the ray from the light along the view direction
+(the count at the end of every camera ray).  For directional lights the
+volume is extruded a finite distance instead, past the scene's bounding box
+and the near plane (exact for parallel extrusion).  A point light whose
+extrusion of some vertex is exactly parallel to an orthographic view axis
+loses that vertex's quads (the point projects to nowhere); this needs an
+exact alignment and is not handled.
+
+Cost and memory: per light, O(F) work to classify faces and find the
+silhouette, then the rasterizer's cost, proportional to the rows and pixels
+the volume covers (never to bounding boxes).  One light's volume is built
+and counted at a time; the arrays of one light are O(F) (z-fail caps: two
+triangles of 96 bytes per caster) plus the rasterizer's own bounded
+batches.
+"""
+
+from __future__ import annotations
+
+import warnings
+import weakref
+from typing import NamedTuple
+
+import numpy as np
+
+from .. import raster
+from . import silhouette as sil
+from .silhouette import ShadowVolumeWarning
+
+MODES = ("z_pass", "z_fail", "auto")
+
+OPTIONS = {
+    "volume_mode": "auto",      # "z_pass", "z_fail" or "auto" (slides 73 to 75)
+    "depth_epsilon": 1e-5,      # where the count is taken: this times the scene size off the surface
+}
+
+__all__ = ["MODES", "OPTIONS", "ShadowVolumeWarning", "Topology", "LightVolume", "StencilCounts", "compute",
+           "stencil_counts", "topology", "light_volume", "count_light", "depth_threshold", "near_rectangle_hits",
+           "surface_cuts_near"]
+
+
+# --------------------------------------------------------------------------
+# options
+# --------------------------------------------------------------------------
+
+def _options(options):
+    opts = dict(OPTIONS)
+    opts.update({k: v for k, v in (options or {}).items() if k in OPTIONS})
+    if opts["volume_mode"] not in MODES:
+        raise ValueError(f"shadow_options['volume_mode']: must be one of {', '.join(MODES)}; "
+                         f"got {opts['volume_mode']!r}")
+    eps = opts["depth_epsilon"]
+    if isinstance(eps, bool) or not isinstance(eps, (int, float, np.floating, np.integer)) \
+            or not np.isfinite(eps) or not 0 <= eps < 0.1:
+        raise ValueError(f"shadow_options['depth_epsilon']: must be a number in [0, 0.1) (a fraction of the "
+                         f"scene size; default {OPTIONS['depth_epsilon']}); got {eps!r}")
+    opts["depth_epsilon"] = float(eps)
+    return opts
+
+
+# --------------------------------------------------------------------------
+# topology, once per SceneGeometry
+# --------------------------------------------------------------------------
+
+class Topology(NamedTuple):
+    """Edge adjacency of every mesh of a scene, shared by all lights.
+
+    Attributes
+    ----------
+    triangles : (F, 3) int64
+        The scene's triangles (global vertex indices, row for row those of
+        the SceneGeometry) with exact duplicate vertices of a mesh welded.
+    adjacency : :class:`.silhouette.EdgeAdjacency` of ``triangles``
+    face_mesh : (F,) int64
+    edge_mesh : (E,) int64
+    two_sided : (M,) bool
+        Meshes that are not closed 2-manifolds (they cast two-sided).
+    mesh_bounds : (M, 2, 3) float64
+        World-space bounding box of each mesh.
+    reports : list of :class:`.silhouette.ManifoldReport`, one per mesh
+    warnings : list of str, one per mesh that is not a closed 2-manifold
+    """
+
+    triangles: np.ndarray
+    adjacency: sil.EdgeAdjacency
+    face_mesh: np.ndarray
+    edge_mesh: np.ndarray
+    two_sided: np.ndarray
+    mesh_bounds: np.ndarray
+    reports: list
+    warnings: list
+
+
+_TOPOLOGY = weakref.WeakKeyDictionary()
+
+
+def topology(geometry):
+    """The :class:`Topology` of a SceneGeometry (cached while it lives)."""
+    topo = _TOPOLOGY.get(geometry)
+    if topo is not None:
+        return topo
+    n_mesh = len(geometry.mesh_ranges)
+    vertex_mesh = np.zeros(len(geometry.positions), dtype=np.int64)
+    bounds = np.zeros((n_mesh, 2, 3))
+    for i, (v0, v1) in enumerate(geometry.vertex_ranges):   # per mesh, not per vertex
+        vertex_mesh[v0:v1] = i
+        if v1 > v0:
+            bounds[i] = geometry.positions[v0:v1].min(0), geometry.positions[v0:v1].max(0)
+    tri = sil.weld(geometry.positions, geometry.triangles, vertex_mesh)
+    adj = sil.edge_adjacency(tri)
+    edge_mesh = vertex_mesh[adj.edges[:, 0]] if len(adj.edges) else np.zeros(0, dtype=np.int64)
+    reports = sil.analyze_groups(adj, edge_mesh, n_mesh)
+    two_sided = np.array([not r.closed for r in reports], dtype=bool)
+    messages = []
+    for name, r in zip(geometry.mesh_names, reports):
+        if not r.closed:
+            messages.append(
+                f"shadow volumes: mesh {name!r} is not a closed 2-manifold ({r.describe()}); slide 65's "
+                f"silhouette needs one, so it casts as a two-sided surface (every face extruded, edges "
+                f"counted with multiplicity), which is exact but costs more in z-fail. Close the mesh "
+                f"(or fix its winding) to cast one-sided.")
+    topo = Topology(tri, adj, geometry.mesh_id.copy(), edge_mesh, two_sided, bounds, reports, messages)
+    _TOPOLOGY[geometry] = topo
+    return topo
+
+
+# --------------------------------------------------------------------------
+# ray counts (camera inside a volume, light inside a mesh)
+# --------------------------------------------------------------------------
+
+def _light_point(light):
+    return None if light.kind == "directional" else np.asarray(light.position, dtype=np.float64)
+
+
+def _ray_hits(origin, direction, corners, t_min, t_max, tol):
+    """Moeller-Trumbore of one ray against many triangles, (C,) bool.
+
+    origin, direction : (3,); corners : (C, 3, 3).  ``tol`` > 0 widens every
+    triangle and the t range a little (an edge hit then counts on both faces).
+    """
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    e1, e2 = b - a, c - a
+    p = np.cross(direction, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    ok = np.abs(det) > 1e-300
+    inv = 1.0 / np.where(ok, det, 1.0)
+    s = origin - a
+    u = np.einsum("ij,ij->i", s, p) * inv
+    q = np.cross(s, e1)
+    v = (q @ direction) * inv
+    t = np.einsum("ij,ij->i", e2, q) * inv
+    return ok & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol) & (t >= t_min - tol) & (t <= t_max + tol)
+
+
+# Three fixed, unrelated unit directions: counts taken along three slightly
+# different rays cannot all hit a mesh edge or vertex exactly; the median wins.
+_JITTER = np.array([[0.5773, 0.2113, 0.7887], [-0.3333, 0.8944, -0.2981], [0.7071, -0.4082, 0.5774]])
+_JITTER /= np.linalg.norm(_JITTER, axis=1, keepdims=True)
+_GENERIC = np.array([0.2673, 0.5345, 0.8018])     # a direction no test scene aligns with
+
+
+def _may_contain(point, light, corners, mesh, n_mesh):
+    """Per mesh, whether ``point`` may lie in a caster prism, (M,) bool.
+
+    q lies in the prism of caster g when the segment from a point light to q
+    crosses g, or the ray from q against a directional light's direction
+    does.  Triangles are widened a little so that an edge hit is never
+    missed: the answer errs towards True, which only makes auto mode pick
+    z-fail (always right) where z-pass would also have been.
+    """
+    if len(corners) == 0:
+        return np.zeros(n_mesh, dtype=bool)
+    lp = _light_point(light)
+    if lp is None:
+        hit = _ray_hits(point, -np.asarray(light.direction), corners, 0.0, np.inf, 1e-9)
+    else:
+        hit = _ray_hits(lp, point - lp, corners, 0.0, 1.0, 1e-9)
+    return np.bincount(mesh[hit], minlength=n_mesh) > 0
+
+
+def _median_count(origin, direction, corners, mesh, n_mesh):
+    """Per mesh, the median over three jittered rays of triangles hit (t > 0), (M,) int64."""
+    counts = []
+    for jitter in _JITTER:       # three rays, each against all triangles at once
+        hit = _ray_hits(origin, direction + 1e-6 * np.linalg.norm(direction) * jitter, corners, 0.0, np.inf, 0.0)
+        counts.append(np.bincount(mesh[hit], minlength=n_mesh))
+    return np.median(np.stack(counts), axis=0).astype(np.int64)
+
+
+def _light_inside(geometry, topo, light, side):
+    """(M,) bool: closed meshes that enclose a point or spot light, or have it on their surface.
+
+    Inside: an odd number of crossings of a ray from the light.  On: the
+    light lies on a face (its plane holds the light, ``side`` ~ 0, and the
+    light is within the triangle).  side : (F,) :func:`.silhouette.light_side`.
+    """
+    n_mesh = len(geometry.mesh_ranges)
+    lp = _light_point(light)
+    inside = np.zeros(n_mesh, dtype=bool)
+    if lp is None or n_mesh == 0:
+        return inside
+    box = topo.mesh_bounds
+    near = ~topo.two_sided & np.all(box[:, 0] <= lp, axis=1) & np.all(lp <= box[:, 1], axis=1)
+    if not near.any():
+        return inside
+    faces = np.nonzero(near[topo.face_mesh])[0]
+    corners = geometry.positions[topo.triangles[faces]]
+    count = _median_count(lp, _GENERIC, corners, topo.face_mesh[faces], n_mesh)
+    inside = near & (count % 2 == 1)
+    # On the surface: barycentrics of the light in the faces whose plane holds it.
+    flat = np.abs(side[faces]) <= sil.FLAT_COSINE
+    if flat.any():
+        a, b, c = corners[flat, 0], corners[flat, 1], corners[flat, 2]
+        e1, e2, r = b - a, c - a, lp - a
+        d11, d12, d22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+        d1r, d2r = (e1 * r).sum(1), (e2 * r).sum(1)
+        den = d11 * d22 - d12 * d12
+        ok = den > 0
+        den = np.where(ok, den, 1.0)
+        v = (d22 * d1r - d12 * d2r) / den
+        w = (d11 * d2r - d12 * d1r) / den
+        on = ok & (v >= -1e-9) & (w >= -1e-9) & (v + w <= 1 + 1e-9)
+        inside |= np.bincount(topo.face_mesh[faces[flat][on]], minlength=n_mesh) > 0
+    return inside
+
+
+def near_rectangle_hits(clip):
+    """Which triangles cross the camera's near-plane rectangle, (T,) bool.
+
+    clip : (T, 3, 4) homogeneous clip coordinates.  The rectangle is
+    z = -w, |x| <= w, |y| <= w (where the camera rays start).  Each
+    triangle that straddles the near plane is cut to a segment on it, and the
+    segment is clipped against the rectangle (Liang-Barsky, in homogeneous
+    coordinates so that points at infinity work too).
+    """
+    out = np.zeros(len(clip), dtype=bool)
+    if len(clip) == 0:
+        return out
+    d = clip[..., 2] + clip[..., 3]
+    pos = d >= 0
+    sel = np.nonzero(pos.any(1) & ~pos.all(1))[0]
+    if len(sel) == 0:
+        return out
+    c, dd, pp = clip[sel], d[sel], pos[sel]
+    i0, i1 = np.array([0, 1, 2]), np.array([1, 2, 0])
+    cross = pp[:, i0] != pp[:, i1]                                  # (n, 3), two True per row
+    da, db = dd[:, i0], dd[:, i1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(cross, da / (da - db), 0.0)
+    pts = c[:, i0] + t[..., None] * (c[:, i1] - c[:, i0])         # (n, 3, 4)
+    which = np.argsort(~cross, axis=1, kind="stable")[:, :2]
+    seg = pts[np.arange(len(sel))[:, None], which]                 # (n, 2, 4)
+
+    def planes(p):   # w - x, w + x, w - y, w + y >= 0 inside
+        return np.stack([p[:, 3] - p[:, 0], p[:, 3] + p[:, 0], p[:, 3] - p[:, 1], p[:, 3] + p[:, 1]], axis=1)
+
+    fa, fb = planes(seg[:, 0]), planes(seg[:, 1])
+    slope = fb - fa
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = -fa / slope
+    lo = np.max(np.where(slope > 0, root, -np.inf), axis=1, initial=0.0)
+    hi = np.min(np.where(slope < 0, root, np.inf), axis=1, initial=1.0)
+    never = np.any((slope == 0) & (fa < 0), axis=1)
+    out[sel] = (lo <= hi) & ~never
+    return out
+
+
+def _near_centre(clip_from_world):
+    """World-space centre of the near-plane rectangle (clip (0, 0, -1, 1))."""
+    p = np.linalg.solve(clip_from_world, np.array([0.0, 0.0, -1.0, 1.0]))
+    return p[:3] / p[3]
+
+
+def surface_cuts_near(geometry, clip_from_world):
+    """(M,) bool: meshes whose own surface crosses the near-plane rectangle.
+
+    Their near caps may be cut there, so auto mode counts them with z-fail.
+    """
+    n_mesh = len(geometry.mesh_ranges)
+    if len(geometry.triangles) == 0:
+        return np.zeros(n_mesh, dtype=bool)
+    m = np.asarray(clip_from_world, dtype=np.float64)
+    c = geometry.positions @ m[:, :3].T + m[:, 3]
+    behind = (c[:, 2] + c[:, 3]) < 0
+    t = geometry.triangles
+    b = behind[t]
+    straddle = np.nonzero(b.any(1) & ~b.all(1))[0]
+    hit = near_rectangle_hits(c[t[straddle]])
+    return np.bincount(geometry.mesh_id[straddle[hit]], minlength=n_mesh) > 0
+
+
+# --------------------------------------------------------------------------
+# one light's volume
+# --------------------------------------------------------------------------
+
+QUAD, NEAR_CAP, FAR_CAP = 0, 1, 2
+
+
+class LightVolume(NamedTuple):
+    """The shadow volume of one light, in the camera's clip space.
+
+    Attributes
+    ----------
+    clip : (T, 3, 4) float64
+        Homogeneous clip coordinates of each volume triangle's corners,
+        wound so that the normal points out of the volume.
+    weight : (T,) int64
+        Multiplicity of each triangle (silhouette quads of two-sided meshes
+        may count twice).
+    mesh : (T,) int64
+    kind : (T,) int8, QUAD, NEAR_CAP or FAR_CAP
+    edges : (S, 2) int64
+        The silhouette edges (oriented, see :func:`.silhouette.silhouette_edges`).
+    edge_mesh : (S,) int64
+    orientation : (F,) int64
+        Caster orientation of every scene triangle
+        (:func:`.silhouette.caster_orientation`).
+    casters : (M,) int64
+        The caster choice of each mesh, an index into
+        :data:`.silhouette.CASTERS` ("front", "back", "two_sided").
+    z_fail : (M,) bool
+        Meshes whose volume is counted with z-fail.
+    winding_at_infinity : (M,) int64
+        Orthographic cameras and point or spot lights: the count at the
+        end of every camera ray (added in z-fail instead of far caps); else 0.
+    """
+
+    clip: np.ndarray
+    weight: np.ndarray
+    mesh: np.ndarray
+    kind: np.ndarray
+    edges: np.ndarray
+    edge_mesh: np.ndarray
+    orientation: np.ndarray
+    casters: np.ndarray
+    z_fail: np.ndarray
+    winding_at_infinity: np.ndarray
+
+
+def _box_planes(lo, hi):
+    """The six half-spaces of an axis-aligned box as (6, 4) homogeneous planes (p . plane >= 0)."""
+    planes = []
+    for axis in range(3):
+        a = np.zeros(4)
+        a[axis], a[3] = 1.0, -lo[axis]            # x - lo w >= 0
+        b = np.zeros(4)
+        b[axis], b[3] = -1.0, hi[axis]            # hi w - x >= 0
+        planes += [a, b]
+    return planes
+
+
+def z_pass_region(geometry, clip_from_world, margin):
+    """(2, 3) box holding every segment a z-pass count looks along.
+
+    The camera rays start on the near-plane rectangle and end at visible
+    points, inside the scene's bounding box; the box around both (plus a
+    margin) holds every such segment, so the parts of a volume outside it
+    can never be in front of a visible surface.  Slide 78 says as much:
+    the quads need only "extend the shadow volume out of the scene".
+    """
+    rect = np.array([[sx, sy, -1.0, 1.0] for sx in (-1, 1) for sy in (-1, 1)]) @ np.linalg.inv(clip_from_world).T
+    rect = rect[:, :3] / rect[:, 3:]
+    lo = np.minimum(geometry.bounds[0], rect.min(0)) - margin
+    hi = np.maximum(geometry.bounds[1], rect.max(0)) + margin
+    return np.stack([lo, hi])
+
+
+def light_volume(geometry, light, clip_from_world, camera, mode="auto", topo=None, cuts_near=None,
+                 z_pass_box=None):
+    """Build the shadow volume of ``light`` for a camera.
+
+    Parameters
+    ----------
+    geometry : core.geometry.SceneGeometry
+    light : core.PointLight, core.SpotLight or core.DirectionalLight
+    clip_from_world : (4, 4) float64, the camera's
+    camera : core.Camera (for its projection and view direction)
+    mode : "z_pass", "z_fail" or "auto"
+    topo : :class:`Topology`, optional (default: ``topology(geometry)``)
+    cuts_near : (M,) bool, optional, :func:`surface_cuts_near` (auto mode)
+    z_pass_box : (2, 3) float64, optional
+        The quads of meshes counted with z-pass are clipped to this box
+        (:func:`z_pass_region`); None keeps them whole.
+
+    Returns
+    -------
+    :class:`LightVolume`
+        Caps are included only for the meshes counted with z-fail.
+    """
+    topo = topology(geometry) if topo is None else topo
+    pos = geometry.positions
+    tri = topo.triangles
+    n_mesh = len(geometry.mesh_ranges)
+    scale = geometry.scale
+    m = np.asarray(clip_from_world, dtype=np.float64)
+    ortho = camera.projection == "orthographic"
+    lp = _light_point(light)
+    d = None if lp is not None else np.asarray(light.direction, dtype=np.float64)
+
+    # Casters per mesh: "front" (0), "back" (1) when the light is inside the
+    # closed mesh or on it, "two_sided" (2) for meshes that are not closed.
+    side = sil.light_side(pos, tri, light)
+    casters = np.where(topo.two_sided, 2, np.where(_light_inside(geometry, topo, light, side), 1, 0))
+    orient = sil.caster_orientation(side, casters[topo.face_mesh])
+    mult = sil.edge_multiplicity(topo.adjacency, orient)
+    keep = mult != 0
+    edges = topo.adjacency.edges[keep]
+    edges = np.where((mult[keep] > 0)[:, None], edges, edges[:, ::-1])
+    weight_e = np.abs(mult[keep])
+    edge_mesh = topo.edge_mesh[keep]
+
+    # Light-oriented casters: (a, b, c) if the face casts as wound, else (a, c, b).
+    cast = np.nonzero(orient)[0]
+    ct = tri[cast]
+    ct = np.where((orient[cast] > 0)[:, None], ct, ct[:, [0, 2, 1]])
+    cast_mesh = topo.face_mesh[cast]
+
+    # Everything is built in homogeneous world coordinates (x, y, z, w) and
+    # taken to clip space by clip_from_world at the end.
+    def point(idx):
+        return np.concatenate([pos[idx], np.ones(idx.shape + (1,))], axis=-1)
+
+    finite_extrusion = ortho and lp is None
+    if lp is not None:
+        def extrude(idx):                      # p -> (p - l, 0): to infinity (slide 78)
+            return np.concatenate([pos[idx] - lp, np.zeros(idx.shape + (1,))], axis=-1)
+    elif not finite_extrusion:
+        def extrude(idx):                      # every p -> (d, 0)
+            return np.broadcast_to(np.append(d, 0.0), idx.shape + (4,))
+    else:
+        # Orthographic camera, directional light: a sweep along d that ends
+        # past the scene and the near-plane rectangle is the exact prism there.
+        box = np.array([[x, y, z] for x in geometry.bounds[:, 0] for y in geometry.bounds[:, 1]
+                        for z in geometry.bounds[:, 2]])
+        rect = np.array([[sx, sy, -1.0, 1.0] for sx in (-1, 1) for sy in (-1, 1)]) @ np.linalg.inv(m).T
+        rect = rect[:, :3] / rect[:, 3:]
+        reach = max(float((box @ d).max()), float((rect @ d).max())) + 0.05 * scale
+
+        def extrude(idx):
+            return point(idx) + (reach - pos[idx] @ d)[..., None] * np.append(d, 0.0)
+
+    parallel = lp is None and not finite_extrusion       # u_inf == v_inf: one triangle per quad
+    u, v = edges[:, 0], edges[:, 1]
+    pu, pv, iu = point(u), point(v), extrude(u)
+    quads, q_weight, q_mesh = [np.stack([pv, pu, iu], axis=1)], [weight_e], [edge_mesh]
+    if not parallel:
+        quads.append(np.stack([pv, iu, extrude(v)], axis=1))
+        q_weight.append(weight_e)
+        q_mesh.append(edge_mesh)
+    quad_world = np.concatenate(quads)
+    quad_weight = np.concatenate(q_weight)
+    quad_mesh = np.concatenate(q_mesh)
+
+    # Which meshes are counted with z-fail (slides 73 to 75).
+    if mode == "z_fail":
+        z_fail = np.ones(n_mesh, dtype=bool)
+    elif mode == "z_pass":
+        z_fail = np.zeros(n_mesh, dtype=bool)
+    else:
+        z_fail = _may_contain(_near_centre(m), light, pos[ct], cast_mesh, n_mesh)
+        z_fail |= np.bincount(quad_mesh[near_rectangle_hits(quad_world @ m.T)], minlength=n_mesh) > 0
+        z_fail |= surface_cuts_near(geometry, m) if cuts_near is None else cuts_near
+
+    # z-pass quads need only their part inside the z-pass region.
+    if z_pass_box is not None:
+        zp = ~z_fail[quad_mesh]
+        cut, cut_id = quad_world[zp], np.nonzero(zp)[0]
+        for plane in _box_planes(*z_pass_box):
+            if len(cut) == 0:
+                break
+            cut, cut_id = raster._clip_by_plane(cut, cut_id, plane)
+        whole = np.nonzero(~zp)[0]
+        quad_world = np.concatenate([quad_world[whole], cut])
+        src = np.concatenate([whole, cut_id])
+        quad_weight, quad_mesh = quad_weight[src], quad_mesh[src]
+
+    parts = [(quad_world, quad_weight, quad_mesh, QUAD)]
+    w_inf = np.zeros(n_mesh, dtype=np.int64)
+    zc = z_fail[cast_mesh]
+    if zc.any():
+        cz, cz_mesh = ct[zc], cast_mesh[zc]
+        ones = np.ones(len(cz), dtype=np.int64)
+        parts.append((point(cz), ones, cz_mesh, NEAR_CAP))                     # faces the light
+        if (lp is not None and not ortho) or finite_extrusion:
+            far = np.ascontiguousarray(extrude(cz[:, [0, 2, 1]]))              # faces away from it
+            parts.append((far, ones, cz_mesh, FAR_CAP))
+        elif lp is not None:
+            # Orthographic: the far caps lie where clip w = 0 and cannot be
+            # drawn; every camera ray ends at the point at infinity along the
+            # view direction, whose count is the casters the light sees there.
+            w_inf = np.where(z_fail, _median_count(lp, camera.forward, pos[cz], cz_mesh, n_mesh), 0)
+    world = np.concatenate([p[0] for p in parts])
+    return LightVolume(world @ m.T, np.concatenate([p[1] for p in parts]),
+                       np.concatenate([p[2] for p in parts]),
+                       np.concatenate([np.full(len(p[0]), p[3], dtype=np.int8) for p in parts]),
+                       edges, edge_mesh, orient, casters, z_fail, w_inf)
+
+
+# --------------------------------------------------------------------------
+# counting
+# --------------------------------------------------------------------------
+
+def depth_threshold(z_ndc, camera, offset):
+    """z_ndc of surface points moved ``offset`` towards the camera.
+
+    z_ndc : (K,) float64 finite; offset : (K,) or scalar, in view depth
+    (world units; negative moves away from the camera).  Converted through
+    the projection: perspective z_ndc = -P22 + P23 / d, orthographic
+    z_ndc = -P22 d + P23, with d the depth along the view axis; d never goes
+    below the near plane.
+    """
+    p = camera.clip_from_camera
+    z = np.asarray(z_ndc, dtype=np.float64)
+    if camera.projection == "perspective":
+        depth = np.maximum(p[2, 3] / (z + p[2, 2]) - offset, camera.near)
+        return -p[2, 2] + p[2, 3] / depth
+    depth = np.maximum((p[2, 3] - z) / p[2, 2] - offset, camera.near)
+    return -p[2, 2] * depth + p[2, 3]
+
+
+def light_on_camera_side(surface, light):
+    """(K,) bool: the light is on the camera's side of each visible surface point."""
+    if light.kind == "directional":
+        to_light = -np.asarray(light.direction, dtype=np.float64)
+        return surface.normal_geo @ to_light >= 0
+    to_light = np.asarray(light.position, dtype=np.float64) - surface.position
+    return np.einsum("ij,ij->i", surface.normal_geo, to_light) >= 0
+
+
+class StencilCounts(NamedTuple):
+    """The stencil buffer of every light at the covered camera samples.
+
+    Attributes
+    ----------
+    count : (L, K) int32
+        The stencil value per light and covered sample (0 = lit).
+    z_fail : (L, M) bool
+        Which meshes each light counted with z-fail.
+    volumes : list of :class:`LightVolume` or None
+        Kept when requested (for pictures).
+    warnings : list of str
+        The :class:`ShadowVolumeWarning` messages issued.
+    """
+
+    count: np.ndarray
+    z_fail: np.ndarray
+    volumes: list
+    warnings: list
+
+
+def count_light(volume, surface, geometry, light, epsilon):
+    """Stencil counts (K,) int64 of one light's volume at the covered samples.
+
+    epsilon : the evaluation offset in world units (see the module docstring).
+    """
+    w, h = surface.width, surface.height
+    n = w * h
+    front_side = light_on_camera_side(surface, light)
+    threshold = np.full(n, np.inf)        # background: z-fail counts nothing there
+    threshold[surface.index] = depth_threshold(surface.zbuffer[surface.index], surface.camera,
+                                               np.where(front_side, epsilon, -epsilon))
+    total = np.zeros(n, dtype=np.float64)
+    if len(volume.clip):
+        tri_z_fail = volume.z_fail[volume.mesh]
+        weight = volume.weight.astype(np.float64)
+        for frag in raster.fragments(volume.clip, w, h, clip_far=False):
+            t = frag.tri
+            zf = tri_z_fail[t]
+            th = threshold[frag.pixel]
+            # z-pass counts where the depth test passes (slide 72), z-fail where it fails (slide 74):
+            # z-pass front +1 / back -1, z-fail back +1 / front -1.
+            counted = np.where(zf, frag.depth >= th, frag.depth < th)
+            value = np.where(frag.front != zf, 1.0, -1.0) * weight[t]
+            total += np.bincount(frag.pixel[counted], weights=value[counted], minlength=n)
+    count = total[surface.index] + float(volume.winding_at_infinity.sum())
+    # z-pass: where the count is taken behind the visible surface, that
+    # surface's own near cap (if it casts) lies in between; it is not drawn
+    # (caps are not, in z-pass), so its crossing is added here.  In z-fail the
+    # drawn cap is in front of the threshold and rightly not counted.
+    t = surface.tri
+    own = ~front_side & (volume.orientation[t] != 0) & ~volume.z_fail[geometry.mesh_id[t]]
+    if own.any():
+        cap_normal = volume.orientation[t[own], None] * geometry.face_normal[t[own]]
+        sees_front = np.einsum("ij,ij->i", cap_normal, surface.view_dir[own]) > 0
+        count[own] += np.where(sees_front, 1.0, -1.0)
+    return np.rint(count).astype(np.int64)
+
+
+def stencil_counts(scene, geometry, surface, options=None, progress=None, keep_volumes=False, lights=None):
+    """Stencil counts of every light, :class:`StencilCounts`.
+
+    Parameters are those of :func:`compute`; ``keep_volumes`` keeps each
+    light's :class:`LightVolume` for the pictures; ``lights`` (list of
+    indices, default all) limits the work to some lights (rows in that order).
+    """
+    opts = _options(options)
+    topo = topology(geometry)
+    for message in topo.warnings:
+        warnings.warn(message, ShadowVolumeWarning, stacklevel=2)
+    chosen = [scene.lights[j] for j in (range(len(scene.lights)) if lights is None else lights)]
+    n_light, k = len(chosen), surface.count
+    n_mesh = len(geometry.mesh_ranges)
+    count = np.zeros((n_light, k), dtype=np.int32)
+    z_fail = np.zeros((n_light, n_mesh), dtype=bool)
+    volumes = []
+    epsilon = opts["depth_epsilon"] * geometry.scale
+    cuts = surface_cuts_near(geometry, surface.clip_from_world) if opts["volume_mode"] == "auto" else None
+    box = z_pass_region(geometry, surface.clip_from_world, 1e-4 * geometry.scale + 4 * epsilon)
+    for i, light in enumerate(chosen):            # one light's volume at a time bounds memory
+        if progress is not None:
+            progress(i / max(n_light, 1), f"shadow volumes: light {light.name!r}")
+        vol = light_volume(geometry, light, surface.clip_from_world, surface.camera, opts["volume_mode"], topo,
+                           cuts, box)
+        z_fail[i] = vol.z_fail
+        count[i] = count_light(vol, surface, geometry, light, epsilon)
+        volumes.append(vol if keep_volumes else None)
+    if progress is not None:
+        progress(1.0, "shadow volumes: done")
+    return StencilCounts(count, z_fail, volumes, list(topo.warnings))
+
+
+def compute(scene, geometry, surface, options, progress):
+    """S(p, l) by stencil shadow volumes, (L, K) float32: 1 where the count is 0.
+
+    options : dict; reads ``volume_mode`` ("z_pass", "z_fail", "auto";
+    default "auto") and ``depth_epsilon`` (default 1e-5 of the scene size);
+    other techniques' keys are ignored.
+    """
+    counts = stencil_counts(scene, geometry, surface, options, progress)
+    return (counts.count == 0).astype(np.float32)

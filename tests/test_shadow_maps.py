@@ -1,0 +1,402 @@
+"""Shadow maps and perspective shadow maps against the ray-traced reference.
+
+The reference is core.shadows.raytrace (itself checked against a NumPy
+twin in test_shadows_raytrace.py).  Agreement is the fraction of covered
+(pixel, light) pairs whose shadowed/lit state matches (core.shadows.score);
+a failing comparison writes its mismatch image to tests/_failures/.
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+import core
+from core import primitives as prim
+from core.scene import Camera, DirectionalLight, Material, Mesh, PointLight, Scene, SpotLight
+from core.shadows import pictures, psm, raytrace, reach, score
+from core.shadows import shadow_map as sm
+
+pytestmark = pytest.mark.skipif(not raytrace.has_embree(), reason="the reference needs embreex")
+
+FAILURES = os.path.join(os.path.dirname(__file__), "_failures")
+
+
+def _compare(name, result, reference, where=None):
+    """score(), writing the mismatch image when a caller's assertion is likely to fail."""
+    s = score(result, reference, where=where)
+    print(f"{name}: {100 * s['fraction_differ']:.3f}% differ, IoU {s['iou_shadowed']:.4f}")   # shown on failure
+    s["_save"] = lambda: _save(name, pictures.mismatch(result, reference).image)
+    return s
+
+
+def _save(name, image):
+    from core.image import write_image
+    os.makedirs(FAILURES, exist_ok=True)
+    write_image(os.path.join(FAILURES, name + ".png"), image)
+
+
+def _check(s, condition, message):
+    if not condition:
+        s["_save"]()
+    assert condition, message
+
+
+def simple_scene(lights, width=200, height=150):
+    """A ground plane, a box and a sphere: the scene of the 98 % agreement tests."""
+    gv, gt = prim.plane(10.0, 2)
+    bv, bt = prim.box((1.2, 1.2, 1.2))
+    sv, st = prim.uv_sphere(0.7, 32, 16)
+    meshes = [Mesh(gv, gt, name="ground"),
+              Mesh(bv, bt, transform=prim.translate_scale((1.0, 0.5, 0.6)), name="box"),
+              Mesh(sv, st, transform=prim.translate_scale((-1.3, -0.5, 1.0)), name="sphere")]
+    cam = Camera.look_at((5.0, -6.0, 4.5), (0, 0, 0.4), fov_deg=45, width=width, height=height, near=0.1,
+                         far=100)
+    return Scene(meshes, [Material()], list(lights), cam, ambient=(0.1, 0.1, 0.1))
+
+
+def checkerboard_scene(light=None, width=240, height=180):
+    """The lecture's checkerboard (slides 82 to 95): a 200 m ground, a grid of
+    small boxes over it, a camera close to the ground looking along it."""
+    n, spacing, size, height_above = 24, 2.0, 0.8, 0.6
+    gv, gt = prim.plane(200.0, 1)
+    bv, bt = prim.box((size, size, size))
+    xs = (np.arange(n) - n / 2 + 0.5) * spacing
+    X, Y = np.meshgrid(xs, xs + n / 2 * spacing - 2)
+    centres = np.stack([X.ravel(), Y.ravel(), np.full(X.size, height_above + size / 2)], 1)
+    verts = (bv[None] + centres[:, None]).reshape(-1, 3)
+    tris = (bt[None] + len(bv) * np.arange(len(centres))[:, None, None]).reshape(-1, 3)
+    meshes = [Mesh(gv, gt, name="ground"), Mesh(verts, tris, name="boxes")]
+    cam = Camera.look_at((0, -4, 2.0), (0, 6, 0), fov_deg=60, width=width, height=height, near=0.05, far=500)
+    return Scene(meshes, [Material()], [light or DirectionalLight((0.4, 0.3, -1.0), name="sun")], cam)
+
+
+# --------------------------------------------------------------------------
+# agreement with the ray-traced shadows
+# --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("light", [
+    SpotLight((-3.0, -2.5, 4.0), (0.5, 0.35, -0.8), cutoff_deg=45, name="spot"),
+    DirectionalLight((0.5, -0.6, -1.0), name="sun"),
+], ids=["spot", "directional"])
+def test_a_2048_shadow_map_agrees_with_ray_tracing_on_98_percent(light):
+    scene = simple_scene([light])
+    r = core.Renderer(scene)
+    ref = r.render(shadows="raytraced")
+    s = _compare(f"shadow_map_{light.kind}", r.render(shadows="shadow_map"), ref)
+    shadowed = (ref.shadow[0] < 0.5) & (ref.alpha > 0)
+    assert shadowed.sum() > 0.05 * (ref.alpha > 0).sum()          # a real shadow to get right
+    _check(s, s["fraction_differ"] <= 0.02, f"{light.kind}: {100 * s['fraction_differ']:.2f}% differ")
+    _check(s, s["iou_shadowed"] >= 0.95, f"{light.kind}: IoU {s['iou_shadowed']:.3f}")
+
+
+def test_psm_disagrees_less_than_the_standard_map_on_the_checkerboard():
+    # At 512^2 the standard map, fitted to all the visible ground up to the
+    # horizon, gives a texel of ~0.1 m that covers dozens of pixels near the
+    # camera; PSM spreads its texels over the screen instead (slides 84 to 94).
+    scene = checkerboard_scene()
+    opts = {"shadow_map_resolution": 512}
+    r = core.Renderer(scene, shadow_options=opts)
+    ref = r.render(shadows="raytraced")
+    standard = _compare("checkerboard_standard", r.render(shadows="shadow_map"), ref)
+    perspective = _compare("checkerboard_psm", r.render(shadows="psm"), ref)
+    _check(standard, standard["fraction_differ"] > 0.012,
+           f"standard map differs on {100 * standard['fraction_differ']:.2f}% only: the scene shows no aliasing")
+    _check(perspective, perspective["fraction_differ"] < 0.009,
+           f"PSM differs on {100 * perspective['fraction_differ']:.2f}%")
+    assert perspective["fraction_differ"] < 0.5 * standard["fraction_differ"]
+    assert perspective["iou_shadowed"] > standard["iou_shadowed"]
+    # The reason, measured: screen pixels per shadow texel (slide 90's r_s / r_i).
+    _, fp_standard = pictures.texel_footprint(scene, 0, "shadow_map", renderer=r)
+    _, fp_psm = pictures.texel_footprint(scene, 0, "psm", renderer=r)
+    assert fp_standard["median"] > 10 * fp_psm["median"]
+
+
+def test_point_lights_cast_shadows_in_every_direction_with_the_cube_map():
+    # A point light in the middle of a closed room, an occluder on each of its
+    # six sides; two wide cameras from opposite corners see all six walls.
+    walls = []
+    half = 4.0
+    pv, pt = prim.plane(2 * half, 4)
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            # A plane (normal +z) turned so its normal points into the room.
+            normal = np.zeros(3)
+            normal[axis] = -sign
+            z = np.array([0.0, 0.0, 1.0])
+            v = np.cross(z, normal)
+            if np.linalg.norm(v) < 1e-9:
+                rot = np.eye(3) if normal[2] > 0 else np.diag([1.0, -1.0, -1.0])
+            else:
+                c = float(z @ normal)
+                vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+                rot = np.eye(3) + vx + vx @ vx * (1 / (1 + c))
+            m = np.eye(4)
+            m[:3, :3] = rot
+            m[:3, 3] = -normal * half
+            walls.append(Mesh(pv, pt, transform=m, name=f"wall {'+-'[sign < 0]}{'xyz'[axis]}"))
+    bv, bt = prim.box((0.8, 0.8, 0.8))
+    occluders = []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            c = np.zeros(3)
+            c[axis] = 1.6 * sign
+            occluders.append(Mesh(bv, bt, transform=prim.translate_scale(c), name=f"occluder {axis}{sign:+.0f}"))
+    light = PointLight((0.0, 0.0, 0.0), name="bulb")
+    opts = {"shadow_map_resolution": 1024}
+    shadowed_walls = set()
+    for eye, target in (((3.5, 3.5, 3.5), (-1, -1, -1)), ((-3.5, -3.5, -3.5), (1, 1, 1))):
+        cam = Camera.look_at(eye, target, up=(0, 0, 1) if eye[2] > 0 else (0, 0, -1), fov_deg=120,
+                             width=160, height=160, near=0.05, far=50)
+        scene = Scene(walls + occluders, [Material()], [light], cam)
+        r = core.Renderer(scene, shadow_options=opts)
+        ref = r.render(shadows="raytraced")
+        res = r.render(shadows="shadow_map")
+        s = _compare(f"cube_map_{eye[0]:+.0f}", res, ref)
+        _check(s, s["fraction_differ"] <= 0.02, f"cube map: {100 * s['fraction_differ']:.2f}% differ")
+        geometry = r.base_geometry
+        mesh = np.where(res.triangle >= 0, geometry.mesh_id[np.maximum(res.triangle, 0)], -1)
+        for w in range(6):
+            on_wall = mesh == w
+            if on_wall.sum() > 500:
+                dark = (res.shadow[0] < 0.5) & on_wall
+                dark_ref = (ref.shadow[0] < 0.5) & on_wall
+                if dark.sum() > 50 and dark_ref.sum() > 50:
+                    shadowed_walls.add(w)
+    assert shadowed_walls == set(range(6)), f"walls with a shadow: {sorted(shadowed_walls)}"
+
+
+def test_psm_agrees_with_ray_tracing_for_lights_in_front_beside_and_behind_the_camera():
+    eye, fwd = np.array([5.0, -6.0, 4.5]), None
+    base = simple_scene([], 160, 120)
+    fwd = base.camera.forward
+    side = np.cross(fwd, (0, 0, 1))
+    lights = {
+        "point in front": PointLight((0.5, 0.5, 3.0)),
+        "point behind the camera": PointLight(eye - 2 * fwd + (0, 0, 1.0)),
+        "point in the camera plane": PointLight(eye + 3 * side / np.linalg.norm(side)),
+        "sun from the front": DirectionalLight(-fwd + (0, 0, -1.5)),
+        "sun from behind": DirectionalLight(fwd + (0, 0, -1.5)),
+        "sun parallel to the image plane": DirectionalLight(side + (0, 0, -0.8)),
+    }
+    kinds = set()
+    for name, light in lights.items():
+        scene = Scene(base.meshes, base.materials, [light], base.camera)
+        r = core.Renderer(scene, shadow_options={"shadow_map_resolution": 1024})
+        ref = r.render(shadows="raytraced")
+        s = _compare(f"psm_{name.replace(' ', '_')}", r.render(shadows="psm"), ref)
+        _check(s, s["fraction_differ"] <= 0.01, f"{name}: {100 * s['fraction_differ']:.2f}% differ")
+        lm, _ = psm.prepare(scene, r.base_geometry, r.surface(), r.shadow_options)[0]
+        kinds.add(" ".join(lm.notes[1:]).split(" (")[0].split(":")[0])
+    # Every case of the paper occurred: point, inverted and directional in NDC.
+    assert any("inverted" in k for k in kinds) and any("directional" in k for k in kinds) \
+        and any(k.startswith("point light") for k in kinds), kinds
+
+
+# --------------------------------------------------------------------------
+# defined results in the corner cases
+# --------------------------------------------------------------------------
+
+TECHNIQUES = ("raytraced", "shadow_map", "psm")
+SMALL = {"shadow_map_resolution": 512}
+
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
+def test_an_empty_scene_is_all_lit(technique):
+    cam = Camera.look_at((0, -5, 2), (0, 0, 0), width=32, height=24)
+    scene = Scene([], [Material()], [PointLight((0, 0, 3)), DirectionalLight((0, 0, -1))], cam)
+    res = core.render(scene, shadows=technique, shadow_options=SMALL)
+    assert res.shadow.shape == (2, 24, 32) and np.all(res.shadow == 1)
+
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
+def test_a_light_inside_a_closed_box_shadows_everything_outside(technique):
+    gv, gt = prim.plane(10.0, 2)
+    bv, bt = prim.box((1.0, 1.0, 1.0))
+    scene = Scene([Mesh(gv, gt, name="ground"), Mesh(bv, bt, transform=prim.translate_scale((0, 0, 1.0)), name="box")],
+                  [Material()], [PointLight((0.1, -0.05, 1.1), name="caged")],
+                  Camera.look_at((4, -5, 4), (0, 0, 0.5), width=80, height=60))
+    res = core.render(scene, shadows=technique, shadow_options=SMALL)
+    covered = res.alpha > 0
+    assert np.all((res.shadow >= 0) & (res.shadow <= 1))
+    # The box's outer faces see the light only from inside (n . l < 0) and the
+    # ground is walled off: nothing the camera sees is lit.
+    assert np.all(res.shadow[0][covered] == 0)
+
+
+@pytest.mark.parametrize("technique", ("shadow_map", "psm"))
+def test_a_light_exactly_on_a_surface(technique):
+    # The light lies in the ground plane: the plane is edge-on to it (S = 0 by
+    # n . l = 0) and the box's faces towards the light are lit.
+    gv, gt = prim.plane(10.0, 2)
+    bv, bt = prim.box((1.0, 1.0, 1.0))
+    box = Mesh(bv, bt, transform=prim.translate_scale((1.5, 0, 0.5)), name="box")
+    scene = Scene([Mesh(gv, gt, name="ground"), box], [Material()], [PointLight((0.0, 0.0, 0.0), name="on the ground")],
+                  Camera.look_at((-4, -5, 4), (0.5, 0, 0.5), width=120, height=90))
+    r = core.Renderer(scene, shadow_options=SMALL)
+    ref = r.render(shadows="raytraced")
+    res = r.render(shadows=technique)
+    covered = res.alpha > 0
+    ground = covered & (res.triangle < 8)
+    assert np.all(res.shadow[0][ground] == 0) and np.all(ref.shadow[0][ground] == 0)
+    lit_faces = (ref.shadow[0] > 0.5) & covered
+    assert lit_faces.sum() > 50
+    s = _compare(f"on_surface_{technique}", res, ref)
+    _check(s, s["fraction_differ"] <= 0.01, f"{100 * s['fraction_differ']:.2f}% differ")
+
+
+@pytest.mark.parametrize("technique", ("shadow_map", "psm"))
+def test_a_light_behind_the_camera(technique):
+    base = simple_scene([], 160, 120)
+    cam = base.camera
+    light = SpotLight(cam.eye - 1.5 * cam.forward + (0, 0, 1.0), cam.forward + (0, 0, -0.3), cutoff_deg=40,
+                      name="behind")
+    scene = Scene(base.meshes, base.materials, [light, PointLight(cam.eye - 3 * cam.forward)], cam)
+    r = core.Renderer(scene, shadow_options={"shadow_map_resolution": 1024})
+    ref = r.render(shadows="raytraced")
+    res = r.render(shadows=technique)
+    assert np.all((res.shadow >= 0) & (res.shadow <= 1))
+    s = _compare(f"behind_camera_{technique}", res, ref)
+    _check(s, s["fraction_differ"] <= 0.01, f"{100 * s['fraction_differ']:.2f}% differ")
+
+
+def test_psm_with_an_orthographic_camera_falls_back_to_the_standard_map_and_warns():
+    scene = simple_scene([PointLight((1, -2, 4))], 64, 48)
+    ortho = Camera(scene.camera.world_from_camera, projection="orthographic", ortho_height=8, width=64, height=48)
+    scene = Scene(scene.meshes, scene.materials, scene.lights, ortho)
+    r = core.Renderer(scene, shadow_options=SMALL)
+    with pytest.warns(psm.PSMWarning, match="orthographic camera"):
+        a = r.shadow("psm")
+    assert np.array_equal(a, r.shadow("shadow_map"))
+
+
+# --------------------------------------------------------------------------
+# lights, options, filtering
+# --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
+def test_each_light_gets_its_own_shadow_term(technique):
+    a = PointLight((3.0, -1.0, 3.0), name="right")
+    b = DirectionalLight((0.6, 0.5, -1.0), name="sun")
+    both = simple_scene([a, b], 120, 90)
+    res = core.render(both, shadows=technique, shadow_options={"shadow_map_resolution": 1024})
+    covered = res.alpha > 0
+    masks = res.shadow < 0.5
+    assert (masks[0] != masks[1])[covered].mean() > 0.05, "the two lights cast the same shadows"
+    for i, light in enumerate((a, b)):
+        alone = core.render(simple_scene([light], 120, 90), shadows=technique,
+                            shadow_options={"shadow_map_resolution": 1024})
+        assert np.array_equal(res.shadow[i], alone.shadow[0])
+
+
+def test_pcf_gives_fractions_at_shadow_edges_and_the_same_shadows_otherwise():
+    scene = simple_scene([DirectionalLight((0.5, -0.6, -1.0))], 120, 90)
+    hard = core.render(scene, shadows="shadow_map", shadow_options={"shadow_map_resolution": 256})
+    soft = core.render(scene, shadows="shadow_map", shadow_options={"shadow_map_resolution": 256, "shadow_pcf": 5})
+    covered = soft.alpha > 0
+    frac = (soft.shadow[0] > 0) & (soft.shadow[0] < 1)
+    assert np.all((soft.shadow >= 0) & (soft.shadow <= 1))
+    assert frac.sum() > 50                                  # soft edges exist ...
+    assert frac.sum() < 0.1 * covered.sum()                 # ... and only at edges, not as noise
+    assert np.all(np.isin(hard.shadow, (0.0, 1.0)))         # a single test is binary
+    assert score(soft, hard)["fraction_differ"] < 0.02
+
+
+def test_a_wide_spot_cone_uses_the_cube_map():
+    spot = SpotLight((0.0, -1.0, 3.0), (0.1, 0.2, -1.0), cutoff_deg=75, name="wide")
+    scene = simple_scene([spot], 96, 72)
+    r = core.Renderer(scene, shadow_options=SMALL)
+    (lm, _), = sm.prepare(scene, r.base_geometry, r.surface(), SMALL)
+    assert lm.kind == "cube" and "cube map instead" in " ".join(lm.notes)
+    s = score(r.render(shadows="shadow_map"), r.render(shadows="raytraced"))
+    assert s["fraction_differ"] < 0.03
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("shadow_pcf", 2, "shadow_pcf: must be odd"),
+    ("shadow_pcf", 0, "shadow_pcf: must be in"),
+    ("shadow_map_resolution", 8, "shadow_map_resolution: must be in"),
+    ("shadow_map_resolution", "big", "shadow_map_resolution: must be an integer"),
+    ("shadow_bias_slope", -1, "shadow_bias_slope"),
+    ("psm_resolution", 3.5, "psm_resolution: must be an integer"),
+])
+def test_bad_options_name_the_field(key, value, match):
+    scene = simple_scene([PointLight((1, 1, 3))], 16, 12)
+    technique = "psm" if key.startswith("psm") else "shadow_map"
+    with pytest.raises(ValueError, match=match):
+        core.render(scene, shadows=technique, shadow_options={key: value})
+
+
+def test_bias_is_needed_and_sufficient():
+    # Without any bias a lit plane shadows itself (acne, slide 81's "epsilon
+    # thresholds"); with the defaults it does not.
+    gv, gt = prim.plane(10.0, 2)
+    cam = Camera.look_at((0, -6, 3), (0, 0, 0), width=80, height=60)
+    scene = Scene([Mesh(gv, gt)], [Material()], [SpotLight((1, -1, 4), (-0.1, 0.2, -1.0), cutoff_deg=50)], cam)
+    r = core.Renderer(scene)
+    lit = reach(scene, r.surface())[0]
+    good = r.shadow("shadow_map")[0]
+    assert np.all(good[lit] == 1)
+    no_bias = {"shadow_bias_constant": 0, "shadow_bias_slope": 0}
+    acne = core.Renderer(scene, shadow_options=no_bias).shadow("shadow_map")[0]
+    assert (acne[lit] < 1).mean() > 0.05
+
+
+def test_pictures_of_the_maps():
+    scene = simple_scene([PointLight((1, -1, 3)), SpotLight((-3, -2.5, 4), (0.5, 0.35, -0.8), cutoff_deg=45)], 64, 48)
+    r = core.Renderer(scene, shadow_options={"shadow_map_resolution": 256})
+    cube = pictures.shadow_map_depth(scene, 0, renderer=r, size=64)
+    spot = pictures.shadow_map_depth(scene, 1, "psm", renderer=r, size=64)
+    assert cube.shape[0] >= 2 * 64 and cube.shape[1] >= 3 * 64 and cube.dtype == np.float32
+    assert spot.shape[0] >= 64 and np.all(np.isfinite(spot))
+    img, stats = pictures.texel_footprint(scene, 1, "shadow_map", renderer=r)
+    assert img.shape[0] >= 48 and stats["median"] >= 1.0 / 1.0 - 1e-9
+    m = pictures.mismatch(r.render(shadows="shadow_map"), r.render(shadows="raytraced"))
+    assert m.image.shape == (48, 64, 3)
+
+
+def test_closed_meshes_rasterize_only_their_faces_towards_the_light(monkeypatch):
+    # Leaving out the faces of closed meshes turned away from the light must
+    # not change a single shadow -- also for a mesh wound inside out.
+    bv, bt = prim.box((0.8, 0.8, 0.8))
+    inside_out = Mesh(bv, bt[:, [0, 2, 1]], transform=prim.translate_scale((-1.5, 1.0, 0.6)), name="inside out")
+    scene = simple_scene([PointLight((2.0, -1.5, 3.0)), DirectionalLight((0.5, -0.6, -1.0))], 120, 90)
+    scene = Scene(scene.meshes + [inside_out], scene.materials, scene.lights, scene.camera)
+    r = core.Renderer(scene, shadow_options={"shadow_map_resolution": 512})
+    geometry = r.base_geometry
+    for light in scene.lights:
+        assert len(sm.caster_triangles(geometry, light)) < 0.7 * geometry.valid.sum()
+    assert list(sm._closed_orientation(geometry)) == [0, 1, 1, -1]      # ground open, inside-out box -1
+    culled = {t: r.shadow(t).copy() for t in ("shadow_map", "psm")}
+    monkeypatch.setattr(geometry, "_closed_orientation", np.zeros(4, dtype=np.int64))
+    for t, s in culled.items():
+        r._shadows.pop(t)
+        assert np.array_equal(s, r.shadow(t)), t
+
+
+PROGRESS = {"raytraced": "ray-traced shadows: ", "shadow_map": "shadow map: ", "psm": "perspective shadow map: "}
+
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
+def test_progress_is_reported_per_light_and_can_cancel(technique):
+    lights = [PointLight((2.0, -1.5, 3.0), name="first"), DirectionalLight((0.5, -0.6, -1.0), name="second")]
+    scene = simple_scene(lights, 48, 36)
+    messages = []
+
+    def record(fraction, message):
+        assert 0.0 <= fraction <= 1.0
+        messages.append(message)
+
+    core.render(scene, shadows=technique, shadow_options=SMALL, progress=record)
+    ours = [m for m in messages if m.startswith(PROGRESS[technique])]
+    assert any("first" in m for m in ours) and any("second" in m for m in ours), messages
+    seen = []
+
+    def cancel(fraction, message):
+        seen.append(message)
+        if message.startswith(PROGRESS[technique]) and "second" in message:
+            raise core.Cancelled()
+
+    with pytest.raises(core.Cancelled):
+        core.render(scene, shadows=technique, shadow_options=SMALL, progress=cancel)
+    assert not any(m.startswith("shading") for m in seen)     # stopped inside the shadow pass
