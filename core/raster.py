@@ -50,7 +50,7 @@ class Fragments:
 # clipping in homogeneous clip space
 # --------------------------------------------------------------------------
 
-def _clip_by_plane(clip, ids, plane):
+def clip_by_plane(clip, ids, plane):
     """Clip triangles (F, 3, 4) by the half-space plane . p >= 0.
 
     Returns the surviving triangles and their ids; a triangle with one corner
@@ -126,7 +126,7 @@ def clip_triangles(clip, ids, *, clip_far=True):
     for plane, distance in planes:
         if distance(clip).min(initial=0.0) >= 0:
             continue
-        clip, ids = _clip_by_plane(clip, ids, plane)
+        clip, ids = clip_by_plane(clip, ids, plane)
     return clip, ids
 
 
@@ -231,7 +231,7 @@ def _spans(t, tri_index, rows, width):
     return x_lo, np.where(alive, x_hi - x_lo + 1, 0)
 
 
-def _expand(t, tri_index, rows, x_lo, length, width):
+def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     """Fragments of the given spans (one np.repeat over all of them)."""
     keep = np.nonzero(length > 0)[0]
     tri_index, rows, x_lo, length = tri_index[keep], rows[keep], x_lo[keep], length[keep]
@@ -241,10 +241,12 @@ def _expand(t, tri_index, rows, x_lo, length, width):
     x = x_lo[owner] + (np.arange(total) - start[owner])
     z_row = t["zc"][tri_index] + t["dzdy"][tri_index] * (rows + 0.5)
     depth = z_row[owner] + t["dzdx"][tri_index][owner] * (x + 0.5)
+    if depth_only:
+        return Fragments(rows[owner] * width + x, depth, None, None)
     return Fragments(rows[owner] * width + x, depth, t["ids"][tri_index][owner], t["front"][tri_index][owner])
 
 
-def _emit(t, width):
+def _emit(t, width, depth_only=False):
     """Yield the fragments of set-up triangles in memory-bounded chunks."""
     nrows, row0 = t["nrows"], t["row0"]
     csum = np.cumsum(nrows)
@@ -262,9 +264,12 @@ def _emit(t, width):
         while a < m:
             b0 = lsum[a - 1] if a else 0
             b = max(int(np.searchsorted(lsum, b0 + MAX_FRAGMENTS_PER_CHUNK, side="right")), a + 1)
-            yield _expand(t, tri_index[a:b], rows[a:b], x_lo[a:b], length[a:b], width)
+            yield _expand(t, tri_index[a:b], rows[a:b], x_lo[a:b], length[a:b], width, depth_only)
             a = b
         i = j
+
+
+_clip_by_plane = clip_by_plane   # the name the shadow modules used first
 
 
 # Outcode bits of a clip-space vertex.
@@ -280,7 +285,7 @@ def _outcodes(v, clip_far):
     return c
 
 
-def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_far=True):
+def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_far=True, depth_only=False):
     """Yield :class:`Fragments` batches of triangles.
 
     Parameters
@@ -299,6 +304,8 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         Skip back faces (clockwise in NDC) or front faces.
     clip_far : bool
         Clip at the far plane (False for geometry extruded to infinity).
+    depth_only : bool
+        Leave ``tri`` and ``front`` of the fragments None (shadow maps need depth only).
 
     Memory is bounded: at most MAX_ROWS_PER_CHUNK spans and about
     MAX_FRAGMENTS_PER_CHUNK fragments are alive at once (~200 MB).
@@ -323,12 +330,12 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
             easy = np.nonzero(visible & ~needs_clip)[0]
             hard = np.nonzero(visible & needs_clip)[0]
             t_easy = tri[easy]
-            yield from _emit(_setup(X[t_easy], Y[t_easy], z[t_easy], tid[easy], width, height, cull), width)
+            yield from _emit(_setup(X[t_easy], Y[t_easy], z[t_easy], tid[easy], width, height, cull), width, depth_only)
             if len(hard):
                 hc, hi = clip_triangles(clip[tri[hard]], tid[hard], clip_far=clip_far)
                 if len(hc):
                     hx, hy, hz = _project(hc, width, height)
-                    yield from _emit(_setup(hx, hy, hz, hi, width, height, cull), width)
+                    yield from _emit(_setup(hx, hy, hz, hi, width, height, cull), width, depth_only)
         return
     # Corner input: clip in chunks of triangles so that clipping copies stay bounded too.
     for c0 in range(0, n_tri, 1 << 20):
@@ -338,7 +345,7 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         if len(cc) == 0:
             continue
         X, Y, z = _project(cc, width, height)
-        yield from _emit(_setup(X, Y, z, ci, width, height, cull), width)
+        yield from _emit(_setup(X, Y, z, ci, width, height, cull), width, depth_only)
 
 
 def zbuffer(clip, width, height, *, ids=None, triangles=None, cull=None):

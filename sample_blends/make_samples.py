@@ -1,15 +1,31 @@
-"""Make Chiaro's sample scenes: ``python sample_blends/make_samples.py [NAME ...]``.
+"""Make Chiaro's sample scenes: ``python sample_blends/make_samples.py [NAME ...] [--output-dir DIR]``.
 
-Run from the repository root with the bpy module (or ``blender -b -P
-sample_blends/make_samples.py``).  Writes ``NAME.blend`` next to this script
-for each scene in :data:`SAMPLES` (all of them by default).  Everything is
-built from fixed numbers, so every run makes the same scenes.
+Run from the repository root with the bpy module, or with a Blender binary
+(4.2 or later)::
+
+    blender -b --factory-startup --python sample_blends/make_samples.py -- [NAME ...] [--output-dir DIR]
+
+Writes ``NAME.blend`` for each scene in :data:`SAMPLES` (all of them by
+default) next to this script, or into ``DIR``.  A .blend is written in the
+format of the Blender that runs the script, and Blender cannot open files of
+a newer version than its own: the committed files are Blender 5.0's (the
+bpy module of requirements.txt); ``--output-dir`` makes copies for an older
+Blender without touching them.  Everything is built from fixed numbers, so
+every run makes the same scenes.
+
+The files are saved as ordinary .blend files (with Blender's factory window
+layout, opening on the camera view and the Render properties), holding no
+path of the machine that made them (:func:`forget_file_browser_folders`).
 
 Each scene uses the Standard view transform (so colours read as the
 lecture's formulas give them), Chiaro as render engine and its settings in
 ``scene.chiaro``; both need the add-on's classes, so :func:`main` registers
 the repository's add-on first unless it is already registered (as in the
-tests, where the installed extension is enabled).
+tests, where the installed extension is enabled).  Standard clips at 1, so
+light powers and ground colours are chosen to keep the lit ground of every
+scene well below it (the mean of its lit pixels between 0.1 and 0.85 in
+Chiaro's render, tested): the images keep their gradients, highlights and
+shadows.
 
 The scenes (issue 4):
 
@@ -38,6 +54,7 @@ The scenes (issue 4):
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import math
 import os
@@ -75,11 +92,24 @@ def new_scene(name):
         pass
     world = bpy.data.worlds.new("World")
     scene.world = world
+    node_tree(world)
     world.color = (0.0, 0.0, 0.0)
     background = world.node_tree.nodes.get("Background") if world.node_tree else None
     if background is not None:
         background.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
     return scene
+
+
+def node_tree(datablock):
+    """The node tree of a new material or world, made first where Blender does not make it.
+
+    Blender 5.0 gives every new material and world a node tree; 4.x leaves
+    ``node_tree`` None until ``use_nodes`` is switched on (an attribute that
+    5.0 deprecates, so it is only touched where it is needed).
+    """
+    if datablock.node_tree is None:
+        datablock.use_nodes = True
+    return datablock.node_tree
 
 
 def chiaro_settings(scene, **values):
@@ -103,7 +133,7 @@ def set_world_ambient(scene, rgb):
 def principled(name, base_color, metallic=0.0, roughness=0.5, specular=0.5):
     """A material whose Principled BSDF has the given base colour, metallic, roughness, specular level."""
     mat = bpy.data.materials.new(name)
-    node = mat.node_tree.nodes["Principled BSDF"]
+    node = node_tree(mat).nodes["Principled BSDF"]
     node.inputs["Base Color"].default_value = (*base_color, 1.0)
     node.inputs["Metallic"].default_value = metallic
     node.inputs["Roughness"].default_value = roughness
@@ -292,7 +322,10 @@ def light_chiaro(obj, **values):
 
 def build_showcase():
     scene = new_scene("showcase")
-    floor = principled("Floor", (0.8, 0.8, 0.8), roughness=0.9, specular=0.2)
+    # A mid-grey ground: where the spot and the point light overlap it stays
+    # near 0.5 (Standard shows it as light grey, not white) and the coloured
+    # objects stand out against it.
+    floor = principled("Floor", (0.5, 0.5, 0.5), roughness=0.9, specular=0.2)
     plastic = principled("Red Plastic", (0.8, 0.05, 0.04), roughness=0.3)
     metal = principled("Gold", (1.0, 0.71, 0.29), metallic=1.0, roughness=0.35)
     matte = principled("Blue Matte", (0.1, 0.25, 0.8), roughness=1.0, specular=0.0)
@@ -329,7 +362,7 @@ def build_shadow_volumes():
     box(scene, "Pillar", (1.5, 1.5, 0.75), (0.6, 0.6, 1.5), orange)
     icosphere(scene, "Icosphere", green, 2, 0.6, (-1.2, 1.0, 0.6))
     torus(scene, "Torus", orange, 32, 12, 0.6, 0.2, (0.2, 2.6, 0.2))
-    light(scene, "Point", "POINT", (0.0, -2.0, 6.0), energy=1000.0)
+    light(scene, "Point", "POINT", (0.0, -2.0, 6.0), energy=1500.0)
     # The camera is below the roof, straight under the light: inside the roof's
     # shadow volume, so z-pass counts one face too few everywhere (slide 71).
     camera(scene, (0.0, -2.5, 1.4), (0.2, 1.8, 0.3), lens=24.0)
@@ -353,11 +386,11 @@ def build_psm_checkerboard():
     for k, (x, y) in enumerate(((-0.6, 1.2), (0.5, 2.0), (-0.2, 3.5), (1.4, 5.0), (-1.5, 7.0))):
         box(scene, f"Post {k + 1}", (x, y, 0.5), (0.12, 0.12, 1.0), posts)
     uv_sphere(scene, "Ball", posts, 32, 16, 0.35, (1.0, 1.0, 0.35))
-    light(scene, "Sun", "SUN", (5.0, 8.0, 10.0), energy=4.0, target=(0.0, 0.0, 0.0), angle=0.0)
+    light(scene, "Sun", "SUN", (5.0, 8.0, 10.0), energy=3.0, target=(0.0, 0.0, 0.0), angle=0.0)
     # Close to the board and looking along it: the near squares cover many
     # pixels but few shadow-map texels with a uniform shadow map (slide 82).
     camera(scene, (0.0, -1.0, 0.8), (0.0, 4.0, 0.0), lens=26.0)
-    set_world_ambient(scene, (0.05, 0.05, 0.06))
+    set_world_ambient(scene, (0.08, 0.08, 0.09))
     chiaro_settings(scene, lighting="blinn_phong", shading="phong", shadows="psm", shadow_map_resolution=256,
                     compare_mode="shadows")
     return scene
@@ -373,7 +406,9 @@ def build_shading():
     cylinder(scene, "Faceted Cylinder", blue, 12, 0.8, 2.0, (1.3, 0.3, 1.0))
     floor = principled("Floor", (0.5, 0.5, 0.5), roughness=0.9, specular=0.1)
     ground(scene, "Floor", 10.0, floor, subdivisions=8)
-    light(scene, "Point", "POINT", (-1.5, -5.0, 4.0), energy=2500.0)
+    # Bright enough for the highlight, dim enough that the lit facets stay in
+    # mid-tones below 1, where flat shading's Mach bands show.
+    light(scene, "Point", "POINT", (-1.5, -5.0, 4.0), energy=1200.0)
     camera(scene, (0.0, -6.0, 2.2), (0.0, 0.0, 0.9), lens=45.0)
     set_world_ambient(scene, (0.04, 0.04, 0.04))
     chiaro_settings(scene, lighting="blinn_phong", shading="flat", shadows="none", normal_weighting="angle",
@@ -383,7 +418,7 @@ def build_shading():
 
 def build_lights():
     scene = new_scene("lights")
-    floor = principled("Floor", (0.8, 0.8, 0.8), roughness=0.9, specular=0.1)
+    floor = principled("Floor", (0.6, 0.6, 0.6), roughness=0.9, specular=0.1)
     posts = principled("Posts", (0.8, 0.6, 0.4), roughness=0.5)
     # A fine grid so that Gouraud shading can follow the spots' falloff.
     ground(scene, "Floor", 24.0, floor, subdivisions=48)
@@ -438,25 +473,80 @@ def ensure_addon():
     return package
 
 
+def forget_file_browser_folders():
+    """Point every file browser of the UI at the .blend's own folder ('//').
+
+    The file is saved with its window layout, so that Blender opens it as
+    an ordinary file (a file without one is read as a library: "Library
+    file, loading empty scene").  The factory layout's Shading workspace has
+    a file browser whose folder Blender sets to this machine's home folder;
+    Blender writes that fixed-size buffer whole, bytes after the string's
+    end included, so the buffer is first filled with '/' and then set, which
+    leaves nothing of the old folder behind.
+    """
+    for screen in bpy.data.screens:
+        for area in screen.areas:
+            for space in area.spaces:
+                params = getattr(space, "params", None) if space.type == "FILE_BROWSER" else None
+                if params is None:
+                    continue
+                size = params.bl_rna.properties["directory"].length_max
+                params.directory = b"/" * (size - 1)
+                params.directory = b"//"
+                params.filename = ""
+
+
+def open_on_the_camera_view():
+    """In the Layout workspace (the one the file opens in): the 3D viewport looks
+    through the scene camera, as F12 renders, and the Properties editor shows
+    the Render tab, where Chiaro's panels are."""
+    layout = bpy.data.screens.get("Layout")
+    for area in layout.areas if layout is not None else ():
+        for space in area.spaces:
+            if space.type == "VIEW_3D":
+                space.region_3d.view_perspective = "CAMERA"
+            elif space.type == "PROPERTIES":
+                space.context = "RENDER"
+
+
 def write(name, directory=HERE):
     """Build sample ``name`` and save it as ``directory/name.blend`` (zstd-compressed); returns the path."""
-    scene = SAMPLES[name]()
-    path = os.path.join(directory, f"{name}.blend")
-    # libraries.write saves the scene and what it uses, without the window
-    # layout (whose file browser would record this machine's home folder).
-    bpy.data.libraries.write(path, {scene}, path_remap="RELATIVE_ALL", fake_user=False, compress=True)
+    SAMPLES[name]()
+    forget_file_browser_folders()
+    open_on_the_camera_view()
+    path = os.path.join(os.path.abspath(directory), f"{name}.blend")
+    if os.path.exists(path):
+        os.remove(path)   # replaced, not backed up: saving over a file would leave NAME.blend1 beside it
+    # copy=True: the session stays on its unsaved file, so that '//' paths
+    # of what runs next (the tests) do not point into this folder.
+    bpy.ops.wm.save_as_mainfile(filepath=path, compress=True, relative_remap=True, copy=True,
+                                check_existing=False)
     return path
 
 
-def main(argv):
-    names = argv or list(SAMPLES)
-    unknown = [n for n in names if n not in SAMPLES]
+def parse_args(argv):
+    parser = argparse.ArgumentParser(
+        prog="make_samples.py",
+        description="Write Chiaro's sample scenes as .blend files (in the format of the running Blender).")
+    parser.add_argument("names", nargs="*", metavar="NAME",
+                        help=f"samples to write (default: all of {', '.join(SAMPLES)})")
+    parser.add_argument("--output-dir", default=HERE, metavar="DIR",
+                        help="folder for the .blend files (default: sample_blends/, the committed ones); "
+                             "created if missing")
+    args = parser.parse_args(argv)
+    unknown = [n for n in args.names if n not in SAMPLES]
     if unknown:
-        raise SystemExit(f"make_samples: unknown sample(s) {', '.join(unknown)}; choose from {', '.join(SAMPLES)}")
+        parser.error(f"unknown sample(s) {', '.join(unknown)}; choose from {', '.join(SAMPLES)}")
+    return args.names or list(SAMPLES), args.output_dir
+
+
+def main(argv):
+    names, directory = parse_args(argv)
+    os.makedirs(directory, exist_ok=True)
     package = ensure_addon()
     try:
         for name in names:
-            path = write(name)
+            path = write(name, directory)
             print(f"{path}: {os.path.getsize(path) / 1e6:.2f} MB")
     finally:
         if package is not None:

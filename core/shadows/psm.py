@@ -164,7 +164,7 @@ def ndc_casters(geometry, light, clip_from_world):
     corners = np.zeros((0, 3, 4))
     if cross.any():
         c = vertices[tri[cross]]
-        corners, _ = raster._clip_by_plane(c, np.zeros(len(c), dtype=np.int64), np.array([0.0, 0.0, 1.0, 1.0]))
+        corners, _ = raster.clip_by_plane(c, np.zeros(len(c), dtype=np.int64), np.array([0.0, 0.0, 1.0, 1.0]))
     return sm.Casters(vertices, tri[front], corners)
 
 

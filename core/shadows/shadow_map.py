@@ -193,7 +193,7 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None):
         depth = np.full(resolution * resolution, np.inf)
     if triangles is not None and len(triangles) == 0:
         return depth
-    for frag in raster.fragments(clip, resolution, resolution, triangles=triangles):
+    for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True):
         np.minimum.at(depth, frag.pixel, frag.depth)
     return depth
 

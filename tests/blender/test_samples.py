@@ -3,6 +3,12 @@
 * each committed .blend is under 2 MB, holds no absolute path of this
   checkout, and equals what ``make_samples.py`` makes now (so the script and
   the files cannot drift apart);
+* each is an ordinary .blend with a window layout (not a library file, which
+  Blender reads with "Library file, loading empty scene") that opens on the
+  camera view and the Render properties;
+* each one's lit ground stays in the range where the Standard view
+  transform shows it with contrast (mean in (0.1, 0.85), 95th percentile
+  below 0.75);
 * each exports with the expected objects and lights and renders with core
   to a non-empty image, with its own settings (``scene.chiaro``);
 * F12 through the Chiaro engine writes an image;
@@ -101,6 +107,25 @@ def test_sample_file_is_small_and_machine_independent(name):
         assert local.encode() not in data, f"{name}.blend contains the local path {local!r}"
 
 
+@pytest.mark.parametrize("name", list(EXPECTED))
+def test_sample_opens_as_an_ordinary_file_on_the_camera_view(bpy, chiaro, name):
+    # A file without a window layout is read as a library ("Library file,
+    # loading empty scene"); the samples carry Blender's layout.
+    with bpy.data.libraries.load(os.path.join(SAMPLES_DIR, f"{name}.blend")) as (in_file, _nothing_loaded):
+        workspaces, scenes = list(in_file.workspaces), list(in_file.scenes)
+    assert "Layout" in workspaces, f"{name}.blend has no window layout (workspaces: {workspaces})"
+    assert scenes == [name]
+    open_sample(bpy, name)
+    screen = bpy.context.window.screen
+    assert screen.name == "Layout"
+    spaces = {area.type: area.spaces.active for area in screen.areas}
+    assert spaces["VIEW_3D"].region_3d.view_perspective == "CAMERA"
+    assert spaces["PROPERTIES"].context == "RENDER"
+    folders = [space.params.directory for s in bpy.data.screens for area in s.areas for space in area.spaces
+               if space.type == "FILE_BROWSER" and space.params is not None]
+    assert all(folder == b"//" for folder in folders), folders
+
+
 _SAMPLES = {}
 
 
@@ -169,6 +194,36 @@ def test_sample_f12_through_the_engine(bpy, chiaro, name, tmp_path):
     pixels, _names = read_image(scene.render.filepath)
     assert pixels.shape[:2] == (60, 80)
     assert np.asarray(pixels)[..., :3].max() > 0.1
+
+
+# The ground of each sample: the surface that the exposure test measures.
+GROUND = {"showcase": "Ground", "shadow_volumes": "Floor", "psm_checkerboard": "Checkerboard",
+          "shading": "Floor", "lights": "Floor"}
+
+
+@pytest.mark.parametrize("name", list(EXPECTED))
+def test_sample_exposure_suits_the_standard_view_transform(bpy, chiaro, name):
+    # Standard clips scene-linear values at 1 and its sRGB curve flattens
+    # towards it (0.75 shows as 0.88 of white): a lit ground near 1 reads as
+    # flat white, without its falloff, spot edges or the shadows' contrast.
+    core_scene, options, *_ = sample_export(bpy, chiaro, name)
+    small = chiaro.core.Scene(core_scene.meshes, core_scene.materials, core_scene.lights,
+                              core_scene.camera.with_resolution(80, 60), core_scene.ambient, core_scene.depth_cue)
+    technique = options["shadows"] if technique_available(chiaro, options["shadows"]) else "none"
+    result = chiaro.core.render(small, **dict(options, shadows=technique, supersampling=1))
+    names = [mesh.name for mesh in core_scene.meshes]
+    first = np.cumsum([0] + [len(mesh.triangles) for mesh in core_scene.meshes])
+    k = names.index(GROUND[name])
+    on_ground = (result.triangle >= first[k]) & (result.triangle < first[k + 1])
+    lit = on_ground & (result.shadow.max(axis=0) > 0.5)   # seen by at least one light
+    assert lit.sum() > 300, f"{name}: only {lit.sum()} pixels of lit {GROUND[name]}"
+    values = result.color[lit]                              # (N, 3) float32
+    mean = float(values.mean())
+    assert 0.1 < mean < 0.85, (f"{name} ({technique}): the lit {GROUND[name]} averages {mean:.3f}; "
+                               "keep it in (0.1, 0.85): change the light powers or the ground colour")
+    bright = float(np.percentile(values.max(axis=1), 95))
+    assert bright < 0.75, (f"{name} ({technique}): 5% of the lit {GROUND[name]} is above {bright:.3f}, "
+                           "which the Standard view transform shows as almost white")
 
 
 # --------------------------------------------------------------------------
