@@ -144,6 +144,7 @@ def _project(points, width, height):
     """
     w = points[..., 3]
     inv = 1.0 / np.where(w > 0, w, 1.0)
+    # (Callers pass vertices (V, 4), or corners transposed to (3, F, 4).)
     X = np.rint((points[..., 0] * inv + 1.0) * (0.5 * width * SUBPIXEL)).astype(np.int64)
     Y = np.rint((1.0 - points[..., 1] * inv) * (0.5 * height * SUBPIXEL)).astype(np.int64)
     return X, Y, points[..., 2] * inv
@@ -152,12 +153,13 @@ def _project(points, width, height):
 def _setup(X, Y, z, ids, width, height, cull):
     """Per-triangle edge functions, row ranges and depth planes of snapped triangles.
 
-    X, Y : (F, 3) int64 snapped corners; z : (F, 3) float64 z_ndc; ids : (F,).
-    Triangles with zero area, culled, or covering no pixel centre are dropped
-    here, before any per-row work.
+    X, Y : (3, F) int64 snapped corners (corner-major: each row contiguous, which
+    halves the cost of every array operation here); z : (3, F) float64 z_ndc;
+    ids : (F,).  Triangles with zero area, culled, or covering no pixel centre
+    are dropped here, before any per-row work.
     """
     # Twice the signed area in pixel space (y down). Negative = CCW in NDC = front.
-    area = (X[:, 1] - X[:, 0]) * (Y[:, 2] - Y[:, 0]) - (X[:, 2] - X[:, 0]) * (Y[:, 1] - Y[:, 0])
+    area = (X[1] - X[0]) * (Y[2] - Y[0]) - (X[2] - X[0]) * (Y[1] - Y[0])
     front = area < 0
     keep = area != 0
     if cull == "back":
@@ -165,39 +167,41 @@ def _setup(X, Y, z, ids, width, height, cull):
     elif cull == "front":
         keep &= ~front
     # Rows (and columns) whose pixel centres lie within the triangle's extent.
-    row0 = np.maximum(-((_HALF - Y.min(1)) // SUBPIXEL), 0)          # ceil((ymin - half) / S)
-    row1 = np.minimum((Y.max(1) - _HALF) // SUBPIXEL, height - 1)
-    col0 = -((_HALF - X.min(1)) // SUBPIXEL)
-    col1 = (X.max(1) - _HALF) // SUBPIXEL
+    ymin, ymax = np.minimum(np.minimum(Y[0], Y[1]), Y[2]), np.maximum(np.maximum(Y[0], Y[1]), Y[2])
+    xmin, xmax = np.minimum(np.minimum(X[0], X[1]), X[2]), np.maximum(np.maximum(X[0], X[1]), X[2])
+    row0 = np.maximum(-((_HALF - ymin) // SUBPIXEL), 0)          # ceil((ymin - half) / S)
+    row1 = np.minimum((ymax - _HALF) // SUBPIXEL, height - 1)
+    col0 = -((_HALF - xmin) // SUBPIXEL)
+    col1 = (xmax - _HALF) // SUBPIXEL
     keep &= (row1 >= row0) & (col1 >= np.maximum(col0, 0)) & (np.minimum(col1, width - 1) >= col0)
     sel = np.nonzero(keep)[0]
-    X, Y, z, ids, front, area = X[sel], Y[sel], z[sel], ids[sel], front[sel], area[sel]
+    X, Y, z = X[:, sel], Y[:, sel], z[:, sel]
+    ids, front, area = ids[sel], front[sel], area[sel]
     row0, row1 = row0[sel], row1[sel]
-    # Orient every triangle so that area > 0 (edge functions >= 0 inside).
-    flip = (area < 0)[:, None]
-    X = np.where(flip, X[:, [0, 2, 1]], X)
-    Y = np.where(flip, Y[:, [0, 2, 1]], Y)
-    z = np.where(flip, z[:, [0, 2, 1]], z)
+    # Orient every triangle so that area > 0 (edge functions >= 0 inside): swap corners 1 and 2.
+    flip = area < 0
+    X = np.stack([X[0], np.where(flip, X[2], X[1]), np.where(flip, X[1], X[2])])
+    Y = np.stack([Y[0], np.where(flip, Y[2], Y[1]), np.where(flip, Y[1], Y[2])])
+    z = np.stack([z[0], np.where(flip, z[2], z[1]), np.where(flip, z[1], z[2])])
     # Edge e from corner e to e+1: E(p) = (b - a) x (p - a) = gx px + gy py + c, > 0 inside.
-    ax, ay = X, Y
-    bx, by = X[:, [1, 2, 0]], Y[:, [1, 2, 0]]
-    gx = ay - by
-    gy = bx - ax
+    bx, by = X[[1, 2, 0]], Y[[1, 2, 0]]
+    gx = Y - by
+    gy = bx - X
     inclusive = ((gx > 0) | ((gx == 0) & (gy > 0))).astype(np.int64)   # left or top edge
     # E at pixel column i and row centre py: S gx i + (gx (half - ax) + gy (py - ay)).
-    k0 = gx * (_HALF - ax) - gy * ay
+    k0 = gx * (_HALF - X) - gy * Y
     # Depth plane z(x, y) = zc + dzdx x + dzdy y, in pixel units.
     fx = X / SUBPIXEL
     fy = Y / SUBPIXEL
-    ex1, ey1 = fx[:, 1] - fx[:, 0], fy[:, 1] - fy[:, 0]
-    ex2, ey2 = fx[:, 2] - fx[:, 0], fy[:, 2] - fy[:, 0]
-    dz1, dz2 = z[:, 1] - z[:, 0], z[:, 2] - z[:, 0]
+    ex1, ey1 = fx[1] - fx[0], fy[1] - fy[0]
+    ex2, ey2 = fx[2] - fx[0], fy[2] - fy[0]
+    dz1, dz2 = z[1] - z[0], z[2] - z[0]
     det = ex1 * ey2 - ex2 * ey1
     dzdx = (dz1 * ey2 - dz2 * ey1) / det
     dzdy = (ex1 * dz2 - ex2 * dz1) / det
-    zc = z[:, 0] - dzdx * fx[:, 0] - dzdy * fy[:, 0]
+    zc = z[0] - dzdx * fx[0] - dzdy * fy[0]
     return dict(ids=ids, front=front, row0=row0, nrows=row1 - row0 + 1,
-                edge=np.concatenate([gx, gy, k0, inclusive], axis=1),     # (F, 12)
+                edge=np.concatenate([gx, gy, k0, inclusive], axis=0),     # (12, F)
                 zc=zc, dzdx=dzdx, dzdy=dzdy)
 
 
@@ -208,13 +212,13 @@ def _spans(t, tri_index, rows, width):
     S gx i + K >= 0 (> 0 for an exclusive edge); with gx < 0 they end at the
     largest such i: one exact floor division each (int64).
     """
-    e = t["edge"][tri_index]
+    e = t["edge"][:, tri_index]                  # (12, P)
     py = rows * SUBPIXEL + _HALF                 # row centre, subpixel units
     x_lo = np.zeros(len(rows), dtype=np.int64)
     x_hi = np.full(len(rows), width - 1, dtype=np.int64)
     alive = np.ones(len(rows), dtype=bool)
     for k in range(3):                           # three edges, not a per-triangle loop
-        gx, gy, k0, inc = e[:, k], e[:, 3 + k], e[:, 6 + k], e[:, 9 + k]
+        gx, gy, k0, inc = e[k], e[3 + k], e[6 + k], e[9 + k]
         K = k0 + gy * py
         step = SUBPIXEL * gx
         pos = gx > 0
@@ -329,12 +333,12 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
             needs_clip = (either & (_NEAR | _FAR | _GUARD)) != 0
             easy = np.nonzero(visible & ~needs_clip)[0]
             hard = np.nonzero(visible & needs_clip)[0]
-            t_easy = tri[easy]
+            t_easy = tri[easy].T                        # (3, F): corner-major for _setup
             yield from _emit(_setup(X[t_easy], Y[t_easy], z[t_easy], tid[easy], width, height, cull), width, depth_only)
             if len(hard):
                 hc, hi = clip_triangles(clip[tri[hard]], tid[hard], clip_far=clip_far)
                 if len(hc):
-                    hx, hy, hz = _project(hc, width, height)
+                    hx, hy, hz = _project(hc.transpose(1, 0, 2), width, height)
                     yield from _emit(_setup(hx, hy, hz, hi, width, height, cull), width, depth_only)
         return
     # Corner input: clip in chunks of triangles so that clipping copies stay bounded too.
@@ -344,7 +348,7 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         cc, ci = cc[ok], ci[ok]
         if len(cc) == 0:
             continue
-        X, Y, z = _project(cc, width, height)
+        X, Y, z = _project(np.ascontiguousarray(cc.transpose(1, 0, 2)), width, height)
         yield from _emit(_setup(X, Y, z, ci, width, height, cull), width, depth_only)
 
 
