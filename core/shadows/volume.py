@@ -70,7 +70,8 @@ camera gets z_ndc = -P[2, 2] (perspective), above every finite depth.
 
 Where the count is taken (a documented choice).  Both orders evaluate the
 volume's winding number at the same point: the visible surface point moved
-``depth_epsilon`` times the scene size along the camera ray, towards the
+off the surface by ``depth_epsilon`` times the scene size, along the camera
+ray (so by that over the cosine of the view angle in depth), towards the
 camera where the light is on the camera's side of the surface and away from
 it where the light is behind the surface, i.e. always to the side the light
 is on.  That is the ray-traced reference's convention (its shadow rays leave
@@ -102,12 +103,14 @@ extrusion of some vertex is exactly parallel to an orthographic view axis
 loses that vertex's quads (the point projects to nowhere); this needs an
 exact alignment and is not handled.
 
-Cost and memory: per light, O(F) work to classify faces and find the
-silhouette, then the rasterizer's cost, proportional to the rows and pixels
-the volume covers (never to bounding boxes).  One light's volume is built
-and counted at a time; the arrays of one light are O(F) (z-fail caps: two
-triangles of 96 bytes per caster) plus the rasterizer's own bounded
-batches.
+Cost and memory: the edge adjacency once per SceneGeometry (cached, about
+0.1 s for 200k triangles); per light, O(F) work to classify faces and find
+the silhouette, then the rasterizer's cost, proportional to the rows and
+pixels the volume covers (never to bounding boxes).  One light's volume is
+built and counted at a time: O(F) arrays of about 40 bytes per triangle,
+plus about 200 bytes per silhouette edge and, for meshes counted with
+z-fail, about 400 bytes per caster (near and far cap, in world and clip
+coordinates), plus the rasterizer's own bounded batches (~200 MB).
 """
 
 from __future__ import annotations
@@ -131,7 +134,7 @@ OPTIONS = {
 
 __all__ = ["MODES", "OPTIONS", "ShadowVolumeWarning", "Topology", "LightVolume", "StencilCounts", "compute",
            "stencil_counts", "topology", "light_volume", "count_light", "depth_threshold", "near_rectangle_hits",
-           "surface_cuts_near"]
+           "surface_cuts_near", "z_pass_region"]
 
 
 # --------------------------------------------------------------------------
@@ -389,6 +392,7 @@ def surface_cuts_near(geometry, clip_from_world):
 # --------------------------------------------------------------------------
 
 QUAD, NEAR_CAP, FAR_CAP = 0, 1, 2
+_MIN_COSINE = 0.02      # grazing views: the evaluation offset along the ray is at most epsilon / this
 
 
 class LightVolume(NamedTuple):
@@ -444,15 +448,17 @@ def _box_planes(lo, hi):
     return planes
 
 
-def z_pass_region(geometry, clip_from_world, margin):
+def z_pass_region(geometry, clip_from_world, epsilon=0.0):
     """(2, 3) box holding every segment a z-pass count looks along.
 
-    The camera rays start on the near-plane rectangle and end at visible
-    points, inside the scene's bounding box; the box around both (plus a
-    margin) holds every such segment, so the parts of a volume outside it
-    can never be in front of a visible surface.  Slide 78 says as much:
-    the quads need only "extend the shadow volume out of the scene".
+    The camera rays start on the near-plane rectangle and end at the
+    evaluation points, within ``epsilon / _MIN_COSINE`` of visible surfaces
+    inside the scene's bounding box; the box around both (plus that margin)
+    holds every such segment, so the parts of a volume outside it can never
+    be in front of an evaluation point.  Slide 78 says as much: the quads
+    need only "extend the shadow volume out of the scene".
     """
+    margin = 1e-4 * geometry.scale + 2 * epsilon / _MIN_COSINE
     rect = np.array([[sx, sy, -1.0, 1.0] for sx in (-1, 1) for sy in (-1, 1)]) @ np.linalg.inv(clip_from_world).T
     rect = rect[:, :3] / rect[:, 3:]
     lo = np.minimum(geometry.bounds[0], rect.min(0)) - margin
@@ -651,9 +657,13 @@ def count_light(volume, surface, geometry, light, epsilon):
     w, h = surface.width, surface.height
     n = w * h
     front_side = light_on_camera_side(surface, light)
+    # epsilon off the surface along its normal: along the camera ray that is
+    # epsilon / cos(view angle), so grazing views are not left within rounding
+    # of the surface (clamped at cos = _MIN_COSINE).
+    along = epsilon / np.maximum(np.abs(np.einsum("ij,ij->i", surface.normal_geo, surface.view_dir)), _MIN_COSINE)
     threshold = np.full(n, np.inf)        # background: z-fail counts nothing there
     threshold[surface.index] = depth_threshold(surface.zbuffer[surface.index], surface.camera,
-                                               np.where(front_side, epsilon, -epsilon))
+                                               np.where(front_side, along, -along))
     total = np.zeros(n, dtype=np.float64)
     if len(volume.clip):
         tri_z_fail = volume.z_fail[volume.mesh]
@@ -700,7 +710,7 @@ def stencil_counts(scene, geometry, surface, options=None, progress=None, keep_v
     volumes = []
     epsilon = opts["depth_epsilon"] * geometry.scale
     cuts = surface_cuts_near(geometry, surface.clip_from_world) if opts["volume_mode"] == "auto" else None
-    box = z_pass_region(geometry, surface.clip_from_world, 1e-4 * geometry.scale + 4 * epsilon)
+    box = z_pass_region(geometry, surface.clip_from_world, epsilon)
     for i, light in enumerate(chosen):            # one light's volume at a time bounds memory
         if progress is not None:
             progress(i / max(n_light, 1), f"shadow volumes: light {light.name!r}")

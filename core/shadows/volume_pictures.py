@@ -34,6 +34,8 @@ HIDDEN_SILHOUETTE_COLOR = (0.35, 0.08, 0.05)
 
 def _check_light(scene, light):
     n = len(scene.lights)
+    if n == 0:
+        raise ValueError("light: the scene has no lights; add one to see its shadow volume")
     if isinstance(light, str):
         names = [lt.name for lt in scene.lights]
         if light not in names:

@@ -1,0 +1,91 @@
+"""Stencil shadow volume speed: prints figures for the README (not a timed test).
+
+Target (issue 3): shadow volumes add at most 1.0 s at 960x540 with a
+200k-triangle scene and 2 lights.  Timed here is the shadow technique alone
+(``core.shadows.compute("shadow_volume", ...)``) on a camera pass that is
+already done, median of 5, for the default ``volume_mode="auto"`` (z-pass
+where the camera is outside every volume) and for z-pass and z-fail forced;
+then the camera inside a volume (auto picks z-fail for that mesh only).
+Scenes: bench_render's 16 spheres on a ground plane, and the demo scene at
+detail 10.
+
+    .venv/bin/python bench/bench_volumes.py
+"""
+
+import os
+import platform
+import statistics
+import sys
+import time
+import warnings
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+import numpy as np  # noqa: E402
+from bench_render import scene as spheres_scene  # noqa: E402
+
+import core  # noqa: E402
+from core import raster  # noqa: E402
+from core import shadows as shadow_techniques  # noqa: E402
+from core.demo import demo_scene  # noqa: E402
+from core.render import Renderer  # noqa: E402
+from core.shadows import volume  # noqa: E402
+
+
+def median_time(fn, repeat=5):
+    fn()  # warm up (and build the cached edge adjacency)
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def fragment_count(r, mode):
+    surf, g = r.surface(), r.base_geometry
+    box = volume.z_pass_region(g, surf.clip_from_world, volume.OPTIONS["depth_epsilon"] * g.scale)
+    tris = frags = 0
+    for light in r.scene.lights:
+        vol = volume.light_volume(g, light, surf.clip_from_world, surf.camera, mode, z_pass_box=box)
+        tris += len(vol.clip)
+        frags += sum(len(f.pixel) for f in raster.fragments(vol.clip, surf.width, surf.height, clip_far=False))
+    return tris, frags
+
+
+def report(name, s):
+    r = Renderer(s)
+    surf, g = r.surface(), r.base_geometry
+    t0 = time.perf_counter()
+    volume.topology(g)
+    t_topo = time.perf_counter() - t0
+    print(f"{name}: {s.triangle_count} triangles, {len(s.lights)} lights, "
+          f"{surf.width}x{surf.height}; edge adjacency (once per geometry, cached): {t_topo:.3f} s")
+    for mode in ("auto", "z_pass", "z_fail"):
+        opts = {"volume_mode": mode}
+        t = median_time(lambda opts=opts: shadow_techniques.compute("shadow_volume", s, g, surf, opts))
+        z_fail = volume.stencil_counts(s, g, surf, opts).z_fail
+        tris, frags = fragment_count(r, mode)
+        target = " (target 1.0 s)" if mode == "auto" else ""
+        print(f"  {mode:7s} {t:.3f} s{target}; meshes counted with z-fail per light: {z_fail.sum(axis=1).tolist()}; "
+              f"{tris} volume triangles, {frags / 1e6:.2f} M fragments")
+
+
+def main():
+    warnings.simplefilter("ignore", volume.ShadowVolumeWarning)   # the open ground planes
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+          f"numpy {np.__version__}")
+    report("16 spheres on a plane (bench_render)", spheres_scene(200_000, 960, 540))
+    report("demo scene, detail 10", demo_scene(960, 540, detail=10))
+    # The camera inside a volume: just behind the corner sphere, in its shadow from a low light.
+    s = spheres_scene(200_000, 960, 540)
+    light = core.PointLight((-5.0, -5.0, 1.5), intensity=30, name="low")
+    cam = core.Camera.look_at((-1.1, -1.1, 0.5), (2.0, 2.0, 0.0), fov_deg=60, width=960, height=540, near=0.05,
+                              far=100)
+    report("camera in the corner sphere's shadow", core.Scene(s.meshes, s.materials, [light, s.lights[1]], cam))
+
+
+if __name__ == "__main__":
+    main()
