@@ -11,6 +11,7 @@ import argparse
 import os
 import sys
 import time
+import warnings
 
 from .lighting import MODELS
 from .normals import WEIGHTINGS
@@ -189,6 +190,8 @@ def main(argv=None):
     from .scene import SceneError
     from .shadows import ShadowUnavailable
     args = build_parser().parse_args(argv)
+    # Warnings (a mesh that cannot cast shadow volumes, ...) as one line each, no source excerpt.
+    warnings.formatwarning = lambda message, category, *a, **k: f"{PROG} {args.command}: warning: {message}\n"
     progress = ProgressPrinter()
     try:
         args.func(args, progress)

@@ -68,8 +68,51 @@ def _shadow_picture(result):
     return np.repeat((0.05 + 0.6 * v)[..., None], 3, axis=2).astype(np.float32)
 
 
+def explain_pictures(scene, renderer, results, light=0, options=None):
+    """The pictures that explain each technique, for one light (slides 66-67, 79-94).
+
+    Returns a dict technique -> list of (image, caption): the silhouette edges
+    over the ray-traced render; the shadow map as a depth image and its texel
+    footprint on screen; the same two for the perspective shadow map; the
+    stencil count as a heat map and the volumes drawn translucent.  A picture
+    that cannot be made (for example a light that reaches nothing) is left out.
+    """
+    from . import pictures, volume_pictures
+    name = scene.lights[light].name
+    out = {t: [] for t in results}
+
+    def add(t, make, caption):
+        try:
+            img = make()
+        except (ShadowUnavailable, ValueError) as exc:
+            img, caption = None, f"{caption}: {exc}"[:70]
+        if img is not None:
+            out[t].append((np.asarray(img, dtype=np.float32), caption))
+
+    if "raytraced" in results:
+        add("raytraced", lambda: volume_pictures.silhouette_overlay(scene, light, options, renderer,
+                                                                     results["raytraced"]),
+            f"silhouette edges seen from {name}")
+    for t in ("shadow_map", "psm"):
+        if t in results:
+            label = "PSM" if t == "psm" else "shadow map"
+            size = max(96, scene.camera.width // 3)     # a cube map tiles six of these
+            add(t, lambda t=t, size=size: pictures.shadow_map_depth(scene, light, t, options, renderer, size=size),
+                f"{label} of {name} (depth)")
+            add(t, lambda t=t: pictures.texel_footprint(scene, light, t, options, renderer, vmax=16.0, scale=1)[0],
+                f"screen pixels per {label} texel")
+    if "shadow_volume" in results:
+        add("shadow_volume", lambda: volume_pictures.stencil_heatmap(scene, light, options, renderer, legend=True,
+                                                                      scale=1),
+            f"stencil count, {name}")
+        add("shadow_volume", lambda: volume_pictures.volume_overlay(scene, light, options, renderer,
+                                                                    results["shadow_volume"]),
+            f"shadow volumes of {name}")
+    return out
+
+
 def shadow_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=None, lighting="phong",
-                 shading="phong", supersampling=1):
+                 shading="phong", supersampling=1, explain=True):
     """Render ``techniques`` side by side and score them against the ray-traced shadows.
 
     Parameters
@@ -80,6 +123,8 @@ def shadow_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
     progress : callable(fraction, message) or None; may raise core.Cancelled
     lighting, shading : the lighting model and shading mode of every cell
     supersampling : 1..4
+    explain : bool, add the rows of pictures that explain each technique
+        (:func:`explain_pictures`, for the first light)
 
     Returns
     -------
@@ -148,6 +193,13 @@ def shadow_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
                          f"wrongly lit {entries[t]['wrongly_lit']}, shadowed {entries[t]['wrongly_shadowed']}"
                          if t in results else entries[t].get("unavailable", "")[:60] for t in techniques])
         row_labels.append("vs ray traced\nred: wrongly lit\nblue: wrongly\nshadowed")
+    if explain and scene.lights and results:
+        pics = explain_pictures(scene, renderer, results, 0, options)
+        rows = max((len(v) for v in pics.values()), default=0)
+        for k in range(rows):
+            cells.append([pics[t][k][0] if t in pics and len(pics[t]) > k else None for t in techniques])
+            captions.append([pics[t][k][1] if t in pics and len(pics[t]) > k else None for t in techniques])
+            row_labels.append("explained" if k == 0 else "")
     title = (f"shadows: {len(scene.lights)} lights, {scene.triangle_count} triangles, "
              f"{cam.width}x{cam.height}")
     grid = compose_grid(cells, row_labels=row_labels, col_labels=techniques, title=title, captions=captions,
