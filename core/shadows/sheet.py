@@ -99,7 +99,7 @@ def explain_pictures(scene, renderer, results, light=0, options=None):
             size = max(96, scene.camera.width // 3)     # a cube map tiles six of these
             add(t, lambda t=t, size=size: pictures.shadow_map_depth(scene, light, t, options, renderer, size=size),
                 f"{label} of {name} (depth)")
-            add(t, lambda t=t: pictures.texel_footprint(scene, light, t, options, renderer, vmax=16.0, scale=1)[0],
+            add(t, lambda t=t: pictures.texel_footprint(scene, light, t, options, renderer, scale=1)[0],
                 f"screen pixels per {label} texel")
     if "shadow_volume" in results:
         add("shadow_volume", lambda: volume_pictures.stencil_heatmap(scene, light, options, renderer, legend=True,
