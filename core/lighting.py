@@ -764,7 +764,9 @@ def shade(model, lights, ambient, points, normals, view_dirs, params, shadow=Non
         if len(active) == 0:
             continue
         radiance = np.asarray(light.radiance, dtype=dt)
-        if len(active) == n:
+        if len(active) > 0.7 * n:
+            # Most points are lit: gathering the subset would cost more than it saves
+            # (evaluate gives 0 where n.l <= 0, and factor is 0 where no light arrives).
             diffuse, specular = evaluate(model, normals, l, view_dirs, p, distribution)
             color = color + factor[:, None] * radiance * (diffuse + specular)
         else:

@@ -186,27 +186,31 @@ class Renderer:
         full[surf.index] = color
         cover = np.zeros(n, dtype=np.float32)
         cover[surf.index] = 1.0
-        img = full.reshape(H, s, W, s, 3).mean(axis=(1, 3))
-        alpha = cover.reshape(H, s, W, s).mean(axis=(1, 3))
-        # AOVs from the sample at sub-position (s // 2, s // 2) of each pixel:
-        # the pixel centre for odd s; a filtered depth or triangle id would be meaningless.
-        ys = np.arange(H) * s + s // 2
-        xs = np.arange(W) * s + s // 2
-        pick = (ys[:, None] * surf.width + xs[None, :]).reshape(-1)
-        slot = np.full(n, -1, dtype=np.int64)
-        slot[surf.index] = np.arange(len(surf.index))
-        k = slot[pick]
-        hit = k >= 0
-        kk = k[hit]
+        if s == 1:
+            img, alpha = full.reshape(H, W, 3), cover.reshape(H, W)
+            pix, kk = surf.index, slice(None)          # every sample is a pixel
+        else:
+            img = full.reshape(H, s, W, s, 3).mean(axis=(1, 3))
+            alpha = cover.reshape(H, s, W, s).mean(axis=(1, 3))
+            # AOVs from the sample at sub-position (s // 2, s // 2) of each pixel:
+            # the pixel centre for odd s; a filtered depth or triangle id would be meaningless.
+            ys = np.arange(H) * s + s // 2
+            xs = np.arange(W) * s + s // 2
+            pick = (ys[:, None] * surf.width + xs[None, :]).reshape(-1)
+            slot = np.full(n, -1, dtype=np.int64)
+            slot[surf.index] = np.arange(len(surf.index))
+            k = slot[pick]
+            pix = np.nonzero(k >= 0)[0]
+            kk = k[pix]
         depth = np.full(W * H, np.inf, dtype=np.float32)
-        depth[hit] = surf.distance[kk]
+        depth[pix] = surf.distance[kk]
         tri = np.full(W * H, -1, dtype=np.int32)
-        tri[hit] = surf.tri[kk]
+        tri[pix] = surf.tri[kk]
         normal = np.zeros((W * H, 3), dtype=np.float32)
-        normal[hit] = normals[kk]
+        normal[pix] = normals[kk]
         sh = np.ones((len(self.scene.lights), W * H), dtype=np.float32)
         if len(self.scene.lights):
-            sh[:, hit] = shadow[:, kk]
+            sh[:, pix] = shadow[:, kk]
         return Result(img.astype(np.float32), alpha.astype(np.float32), depth.reshape(H, W),
                       tri.reshape(H, W), normal.reshape(H, W, 3), sh.reshape(-1, H, W),
                       [light.name for light in self.scene.lights], settings)

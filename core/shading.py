@@ -90,12 +90,14 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     if mode == "phong":
         n = normals if normals is not None else sample_normals(mode, geometry, surface, bary)
         if bary is surface.bary:
-            # Perspective-correct interpolation of the corners is the ray's hit point.
+            # Perspective-correct interpolation of the corners is the ray's hit point,
+            # and the camera pass already has its view direction.
             p = surface.position.astype(_DTYPE)
+            v = surface.view_dir.astype(_DTYPE)
         else:
             p = interpolate(bary, geometry.corner_position(), tri)
-        v = _view_dirs(camera, p)
-        contrib = _per_light(model, lights, p, n, v.astype(_DTYPE), params_pix, distribution)
+            v = _view_dirs(camera, p).astype(_DTYPE)
+        contrib = _per_light(model, lights, p, n, v, params_pix, distribution)
     else:
         faces, inverse = np.unique(tri, return_inverse=True)
         face_back = np.zeros(len(faces), dtype=bool)
