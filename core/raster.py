@@ -188,8 +188,29 @@ def _setup(X, Y, z, ids, width, height, cull):
     gx = Y - by
     gy = bx - X
     inclusive = ((gx > 0) | ((gx == 0) & (gy > 0))).astype(np.int64)   # left or top edge
-    # E at pixel column i and row centre py: S gx i + (gx (half - ax) + gy (py - ay)).
+    # E at pixel column i and row centre py is S gx i + K with K = k0 + gy py.
     k0 = gx * (_HALF - X) - gy * Y
+    # An edge with gx > 0 bounds the span from below, gx < 0 from above:
+    #   gx > 0: i >= ceil(-K / step) (inclusive) or floor(-K / step) + 1, = floor((step - K - inc) / step)
+    #   gx < 0: i <= floor(K / -step) (inclusive) or ceil(K / -step) - 1, = floor((K - 1 + inc) / -step)
+    # both of the form floor((a py + b) / d).  The gx of a triangle's edges sum to 0,
+    # so each has one or two edges of each kind: two slots per kind, the first and the
+    # last such edge (the same edge twice when there is one, which max/min ignore).
+    cols = np.arange(gx.shape[1])
+    pos, neg = gx > 0, gx < 0
+    slots = [np.argmax(pos, axis=0), 2 - np.argmax(pos[::-1], axis=0),
+             np.argmax(neg, axis=0), 2 - np.argmax(neg[::-1], axis=0)]
+    g = [gx[k, cols] for k in slots]
+    h = [gy[k, cols] for k in slots]
+    c = [k0[k, cols] for k in slots]
+    inc = [inclusive[k, cols] for k in slots]
+    S = SUBPIXEL
+    bounds = np.stack([-h[0], -h[1], S * g[0] - c[0] - inc[0], S * g[1] - c[1] - inc[1], S * g[0], S * g[1],
+                       h[2], h[3], c[2] - 1 + inc[2], c[3] - 1 + inc[3], -S * g[2], -S * g[3]])   # (12, F)
+    # A horizontal edge lies at the triangle's top (inclusive) or bottom (exclusive):
+    # a row whose centre is exactly on a bottom edge belongs to the triangle below.
+    on_bottom = ((gx == 0) & (gy < 0) & (Y == Y.max(0))).any(axis=0) & ((Y.max(0) - _HALF) % SUBPIXEL == 0)
+    row1 = row1 - (on_bottom & (row1 == (Y.max(0) - _HALF) // SUBPIXEL))
     # Depth plane z(x, y) = zc + dzdx x + dzdy y, in pixel units.
     fx = X / SUBPIXEL
     fy = Y / SUBPIXEL
@@ -200,54 +221,45 @@ def _setup(X, Y, z, ids, width, height, cull):
     dzdx = (dz1 * ey2 - dz2 * ey1) / det
     dzdy = (ex1 * dz2 - ex2 * dz1) / det
     zc = z[0] - dzdx * fx[0] - dzdy * fy[0]
-    return dict(ids=ids, front=front, row0=row0, nrows=row1 - row0 + 1,
-                edge=np.concatenate([gx, gy, k0, inclusive], axis=0),     # (12, F)
-                zc=zc, dzdx=dzdx, dzdy=dzdy)
+    return dict(ids=ids, front=front, row0=row0, nrows=np.maximum(row1 - row0 + 1, 0),
+                bounds=bounds, zc=zc, dzdx=dzdx, dzdy=dzdy)
 
 
 def _spans(t, tri_index, rows, width):
     """Exact x interval [x_lo, x_lo + length) of each (triangle, row) pair.
 
-    For an edge with gx > 0 the covered columns start at the smallest i with
-    S gx i + K >= 0 (> 0 for an exclusive edge); with gx < 0 they end at the
-    largest such i: one exact floor division each (int64).
+    The span starts at the largest of the triangle's lower bounds and ends at
+    the smallest of its upper bounds, each floor((a py + b) / d) for the row
+    centre py: one exact int64 floor division per bound (see ``_setup``).
     """
-    e = t["edge"][:, tri_index]                  # (12, P)
+    e = t["bounds"][:, tri_index]                # (12, P)
     py = rows * SUBPIXEL + _HALF                 # row centre, subpixel units
-    x_lo = np.zeros(len(rows), dtype=np.int64)
-    x_hi = np.full(len(rows), width - 1, dtype=np.int64)
-    alive = np.ones(len(rows), dtype=bool)
-    for k in range(3):                           # three edges, not a per-triangle loop
-        gx, gy, k0, inc = e[k], e[3 + k], e[6 + k], e[9 + k]
-        K = k0 + gy * py
-        step = SUBPIXEL * gx
-        pos = gx > 0
-        neg = gx < 0
-        # pos: ceil(-K / step) (inclusive) or floor(-K / step) + 1, as floor((step - K - inc) / step)
-        # neg: floor(K / -step) (inclusive) or ceil(K / -step) - 1, as floor((K - 1 + inc) / -step)
-        num = np.where(pos, step - K - inc, K - 1 + inc)
-        den = np.where(pos, step, np.where(neg, -step, 1))
-        q = num // den
-        x_lo = np.where(pos, np.maximum(x_lo, q), x_lo)
-        x_hi = np.where(neg, np.minimum(x_hi, q), x_hi)
-        alive &= pos | neg | (K + inc > 0)       # horizontal edge: the whole row or none
-    x_lo = np.maximum(x_lo, 0)
-    return x_lo, np.where(alive, x_hi - x_lo + 1, 0)
+    lo = np.maximum((e[0] * py + e[2]) // e[4], (e[1] * py + e[3]) // e[5])
+    hi = np.minimum((e[6] * py + e[8]) // e[10], (e[7] * py + e[9]) // e[11])
+    x_lo = np.maximum(lo, 0)
+    return x_lo, np.maximum(np.minimum(hi, width - 1) - x_lo + 1, 0)
 
 
 def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
-    """Fragments of the given spans (one np.repeat over all of them)."""
+    """Fragments of the given spans.
+
+    Per-span values are spread with ``np.repeat`` (a sequential copy) rather
+    than gathered per fragment; the column offset inside its span is exact
+    (integers), and depth is the span's start depth plus dzdx per column.
+    """
     keep = np.nonzero(length > 0)[0]
     tri_index, rows, x_lo, length = tri_index[keep], rows[keep], x_lo[keep], length[keep]
     total = int(length.sum())
-    owner = np.repeat(np.arange(len(length)), length)
     start = np.cumsum(length) - length
-    x = x_lo[owner] + (np.arange(total) - start[owner])
-    z_row = t["zc"][tri_index] + t["dzdy"][tri_index] * (rows + 0.5)
-    depth = z_row[owner] + t["dzdx"][tri_index][owner] * (x + 0.5)
+    offset = np.arange(total) - np.repeat(start, length)            # column within the span
+    pixel = np.repeat(rows * width + x_lo, length) + offset
+    dzdx = t["dzdx"][tri_index]
+    z_lo = t["zc"][tri_index] + t["dzdy"][tri_index] * (rows + 0.5) + dzdx * (x_lo + 0.5)
+    depth = np.repeat(z_lo, length) + np.repeat(dzdx, length) * offset
     if depth_only:
-        return Fragments(rows[owner] * width + x, depth, None, None)
-    return Fragments(rows[owner] * width + x, depth, t["ids"][tri_index][owner], t["front"][tri_index][owner])
+        return Fragments(pixel, depth, None, None)
+    return Fragments(pixel, depth, np.repeat(t["ids"][tri_index], length),
+                     np.repeat(t["front"][tri_index], length))
 
 
 def _emit(t, width, depth_only=False):
