@@ -112,10 +112,6 @@ class SceneGeometry:
             self._edges = (a, b - a, c - a)
         return self._edges
 
-    def corner_normal32(self):
-        """``corner_normal`` (stored as float32: what per-sample interpolation reads)."""
-        return self.corner_normal
-
     def corner_position(self):
         """World-space corner positions of every triangle, (F, 3, 3) float32 (cached)."""
         if getattr(self, "_corner_position", None) is None:

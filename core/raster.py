@@ -285,9 +285,6 @@ def _emit(t, width, depth_only=False):
         i = j
 
 
-_clip_by_plane = clip_by_plane   # the name the shadow modules used first
-
-
 # Outcode bits of a clip-space vertex.
 _RIGHT, _LEFT, _TOP, _BOTTOM, _NEAR, _FAR, _GUARD = 1, 2, 4, 8, 16, 32, 64
 

@@ -59,7 +59,7 @@ def sample_normals(mode, geometry, surface, bary):
     if mode == "flat":
         return surface.normal_geo.astype(_DTYPE)
     sign = np.where(surface.back, -1.0, 1.0).astype(_DTYPE)
-    return normalize(interpolate(bary, geometry.corner_normal32(), surface.tri) * sign[:, None])
+    return normalize(interpolate(bary, geometry.corner_normal, surface.tri) * sign[:, None])
 
 
 def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="beckmann", normals=None):

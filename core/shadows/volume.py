@@ -569,7 +569,7 @@ def light_volume(geometry, light, clip_from_world, camera, mode="auto", topo=Non
         for plane in _box_planes(*z_pass_box):
             if len(cut) == 0:
                 break
-            cut, cut_id = raster._clip_by_plane(cut, cut_id, plane)
+            cut, cut_id = raster.clip_by_plane(cut, cut_id, plane)
         whole = np.nonzero(~zp)[0]
         quad_world = np.concatenate([quad_world[whole], cut])
         src = np.concatenate([whole, cut_id])
