@@ -124,12 +124,11 @@ def camera_pass(geometry, camera):
     # The hit point comes from the ray parameter, not the clamped barycentrics,
     # so that depth is exact even for samples a hair outside after snapping.
     position = origin + t[:, None] * direction
-    if camera.projection == "perspective":
-        distance = np.linalg.norm(position - camera.eye, axis=1)
-        view_dir = normalize(camera.eye - position)
-    else:
-        distance = (position - camera.eye) @ camera.forward
-        view_dir = np.broadcast_to(-camera.forward, position.shape).copy()
+    # The ray directions are unit vectors from the eye (perspective) or from the
+    # image plane along the view axis (orthographic): t is the distance, and the
+    # direction back along the ray is v - p normalized.
+    distance = t
+    view_dir = -np.asarray(direction)
     n_geo = geometry.face_normal[tri]
     back = np.einsum("ij,ij->i", n_geo, view_dir) < 0
     n_geo = np.where(back[:, None], -n_geo, n_geo)
