@@ -64,7 +64,7 @@ class SceneGeometry:
             n_obj, dbl = face_normals(verts, t)
             n_face = normalize(n_obj @ nm.T)
             if mesh.normals is None:
-                source = normalize(vertex_normals(verts, t, normal_weighting) @ nm.T)
+                source = normalize(vertex_normals(verts, t, normal_weighting, faces=(n_obj, dbl)) @ nm.T)
             else:
                 source = normalize(mesh.normals.reshape(-1, 3) @ nm.T)
             # A zero shading normal (a vertex of only degenerate faces, or a zero

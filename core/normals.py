@@ -63,7 +63,7 @@ def corner_angles(vertices, triangles):
     return out
 
 
-def vertex_normals(vertices, triangles, weighting="area"):
+def vertex_normals(vertices, triangles, weighting="area", faces=None):
     """Vertex normals averaged from the incident faces (slide 50).
 
     n_v = normalize( sum_f w_f n_f ) over the faces f around vertex v, with
@@ -71,12 +71,13 @@ def vertex_normals(vertices, triangles, weighting="area"):
     products), 1 / area ("inverse_area"), or the opening angle of f at v
     ("angle").  Zero-area faces contribute nothing with every weighting.
 
-    vertices : (V, 3) float64; triangles : (F, 3) int64.
+    vertices : (V, 3) float64; triangles : (F, 3) int64; faces : the result of
+    :func:`face_normals` if the caller has it already.
     Returns (V, 3) float64; a vertex without faces gets a zero normal.
     """
     if weighting not in WEIGHTINGS:
         raise ValueError(f"normal_weighting: must be one of {', '.join(WEIGHTINGS)}; got {weighting!r}")
-    n_f, dbl = face_normals(vertices, triangles)
+    n_f, dbl = face_normals(vertices, triangles) if faces is None else faces
     valid = dbl > 0
     if weighting == "uniform":
         w = np.repeat(valid.astype(np.float64)[:, None], 3, axis=1)
@@ -87,9 +88,8 @@ def vertex_normals(vertices, triangles, weighting="area"):
         w = np.repeat(inv[:, None], 3, axis=1)
     else:
         w = np.where(valid[:, None], corner_angles(vertices, triangles), 0.0)
-    acc = np.zeros((len(vertices), 3), dtype=np.float64)
+    acc = np.empty((3, len(vertices)), dtype=np.float64)
     idx = triangles.reshape(-1)
-    contrib = (w[:, :, None] * n_f[:, None, :]).reshape(-1, 3)
     for k in range(3):  # per coordinate: bincount is the fast scatter-add
-        acc[:, k] = np.bincount(idx, weights=contrib[:, k], minlength=len(vertices))
-    return normalize(acc)
+        acc[k] = np.bincount(idx, weights=(w * n_f[:, k:k + 1]).reshape(-1), minlength=len(vertices))
+    return normalize(acc.T)
