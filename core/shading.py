@@ -50,6 +50,14 @@ def _view_dirs(camera, points):
     return np.broadcast_to(-camera.forward, points.shape).astype(points.dtype)
 
 
+SAMPLES_PER_CHUNK = 1 << 15   # per-sample work in cache-sized blocks (~1 MB per (n, 3) array)
+
+
+def _chunks(n):
+    for a in range(0, n, SAMPLES_PER_CHUNK):
+        yield slice(a, min(a + SAMPLES_PER_CHUNK, n))
+
+
 def sample_normals(mode, geometry, surface, bary):
     """Unit shading normal per covered sample, turned towards the viewer, (K, 3) float32.
 
@@ -58,8 +66,11 @@ def sample_normals(mode, geometry, surface, bary):
     """
     if mode == "flat":
         return surface.normal_geo.astype(_DTYPE)
-    sign = np.where(surface.back, -1.0, 1.0).astype(_DTYPE)
-    return normalize(interpolate(bary, geometry.corner_normal, surface.tri) * sign[:, None])
+    out = np.empty((len(surface.tri), 3), dtype=_DTYPE)
+    for sl in _chunks(len(out)):
+        sign = np.where(surface.back[sl], -1.0, 1.0).astype(_DTYPE)
+        out[sl] = normalize(interpolate(bary[sl], geometry.corner_normal, surface.tri[sl]) * sign[:, None])
+    return out
 
 
 def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="beckmann", normals=None):
@@ -75,6 +86,9 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     bary : (K, 3) float64, the barycentrics to interpolate with
     shadow : (L, K) float32, S(p, l) per light and sample
     normals : (K, 3) float32, optional, :func:`sample_normals` if already computed
+
+    Per-face work (flat, Gouraud) is done once per visible face; per-sample
+    work runs in blocks of SAMPLES_PER_CHUNK samples.
     """
     if mode not in MODES:
         raise ValueError(f"shading: must be one of {', '.join(MODES)}; got {mode!r}")
@@ -82,24 +96,14 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     k = len(tri)
     lights = scene.lights
     camera = surface.camera
-    params_pix = lighting.SurfaceParams.from_materials(scene.materials, geometry.material_id[tri])
-    ambient = (params_pix.ambient * scene.ambient).astype(_DTYPE)         # C_A alpha_a (slide 29)
+    color = np.empty((k, 3), dtype=_DTYPE)
     if k == 0:
-        return np.zeros((0, 3), dtype=_DTYPE)
-
+        return color
     if mode == "phong":
-        n = normals if normals is not None else sample_normals(mode, geometry, surface, bary)
-        if bary is surface.bary:
-            # Perspective-correct interpolation of the corners is the ray's hit point,
-            # and the camera pass already has its view direction.
-            p = surface.position.astype(_DTYPE)
-            v = surface.view_dir.astype(_DTYPE)
-        else:
-            p = interpolate(bary, geometry.corner_position(), tri)
-            v = _view_dirs(camera, p).astype(_DTYPE)
-        contrib = _per_light(model, lights, p, n, v, params_pix, distribution)
+        n_all = normals if normals is not None else sample_normals(mode, geometry, surface, bary)
+        exact = bary is surface.bary
     else:
-        faces, inverse = np.unique(tri, return_inverse=True)
+        faces, inverse = surface.visible_faces()
         face_back = np.zeros(len(faces), dtype=bool)
         face_back[inverse] = surface.back
         fsign = np.where(face_back, -1.0, 1.0)
@@ -110,8 +114,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
             n = geometry.face_normal[faces] * fsign[:, None]
             v = _view_dirs(camera, p)
             per_face = _per_light(model, lights, p.astype(_DTYPE), n.astype(_DTYPE), v.astype(_DTYPE),
-                                  params_face, distribution)
-            contrib = per_face[:, inverse]
+                                  params_face, distribution)                   # (L, U, 3)
         else:
             u = len(faces)
             p = corners.reshape(-1, 3)
@@ -120,9 +123,28 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
             params_corner = params_face.take(np.repeat(np.arange(u), 3))
             per_corner = _per_light(model, lights, p.astype(_DTYPE), n.astype(_DTYPE), v.astype(_DTYPE),
                                     params_corner, distribution).reshape(len(lights), u, 3, 3)
-            b = bary.astype(_DTYPE)
-            contrib = np.einsum("kc,lkci->lki", b, per_corner[:, inverse])
-    color = ambient.copy()
-    for i in range(len(lights)):
-        color += contrib[i] * shadow[i][:, None]
+    for sl in _chunks(k):
+        t = tri[sl]
+        params = lighting.SurfaceParams.from_materials(scene.materials, geometry.material_id[t])
+        c = (params.ambient * scene.ambient).astype(_DTYPE)                  # C_A alpha_a (slide 29)
+        if mode == "phong":
+            if exact:
+                # Perspective-correct interpolation of the corners is the ray's hit point,
+                # and the camera pass already has its view direction.
+                p = surface.position[sl].astype(_DTYPE)
+                v = surface.view_dir[sl].astype(_DTYPE)
+            else:
+                p = interpolate(bary[sl], geometry.corner_position(), t)
+                v = _view_dirs(camera, p).astype(_DTYPE)
+            contrib = _per_light(model, lights, p, n_all[sl], v, params, distribution)
+        elif mode == "flat":
+            contrib = per_face[:, inverse[sl]]
+        else:
+            b = bary[sl].astype(_DTYPE)
+            pc = per_corner[:, inverse[sl]]                                   # (L, c, 3 corners, 3)
+            contrib = b[None, :, 0, None] * pc[:, :, 0] + b[None, :, 1, None] * pc[:, :, 1] \
+                + b[None, :, 2, None] * pc[:, :, 2]
+        for i in range(len(lights)):
+            c += contrib[i] * shadow[i, sl][:, None]
+        color[sl] = c
     return color

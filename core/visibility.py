@@ -15,6 +15,8 @@ import numpy as np
 from . import raster
 from .normals import normalize
 
+SAMPLES_PER_CHUNK = 1 << 15   # per-sample reconstruction in cache-sized blocks
+
 
 class Surface:
     """What the camera sees at each covered sample.
@@ -52,6 +54,14 @@ class Surface:
     @property
     def count(self):
         return len(self.index)
+
+    def visible_faces(self):
+        """(faces, inverse): the distinct visible triangles and each sample's
+        position among them (cached; flat and Gouraud shading work per face)."""
+        if getattr(self, "_faces", None) is None:
+            faces, inverse = np.unique(self.tri, return_inverse=True)
+            self._faces = (faces, inverse.reshape(-1))
+        return self._faces
 
 
 def sample_rays(camera, xs, ys):
@@ -116,22 +126,31 @@ def camera_pass(geometry, camera):
     tri_buf, zbuf = raster.zbuffer(clip, w, h, ids=valid, triangles=geometry.triangles[valid])
     index = np.nonzero(tri_buf >= 0)[0]
     tri = tri_buf[index]
-    xs = (index % w) + 0.5
-    ys = (index // w) + 0.5
-    origin, direction = sample_rays(camera, xs, ys)
-    a, e1, e2 = (x[tri] for x in geometry.edge_vectors())
-    t, bary = intersect_planes(origin, direction, a, e1, e2)
-    # The hit point comes from the ray parameter, not the clamped barycentrics,
-    # so that depth is exact even for samples a hair outside after snapping.
-    position = origin + t[:, None] * direction
-    # The ray directions are unit vectors from the eye (perspective) or from the
-    # image plane along the view axis (orthographic): t is the distance, and the
-    # direction back along the ray is v - p normalized.
-    distance = t
-    view_dir = -np.asarray(direction)
-    n_geo = geometry.face_normal[tri]
-    back = np.einsum("ij,ij->i", n_geo, view_dir) < 0
-    n_geo = np.where(back[:, None], -n_geo, n_geo)
+    k = len(index)
+    bary = np.empty((k, 3))
+    position = np.empty((k, 3))
+    distance = np.empty(k)
+    view_dir = np.empty((k, 3))
+    back = np.empty(k, dtype=bool)
+    n_geo = np.empty((k, 3))
+    corner, edge1, edge2 = geometry.edge_vectors()
+    for a0 in range(0, k, SAMPLES_PER_CHUNK):     # cache-sized blocks of samples
+        sl = slice(a0, min(a0 + SAMPLES_PER_CHUNK, k))
+        t_ = tri[sl]
+        origin, direction = sample_rays(camera, (index[sl] % w) + 0.5, (index[sl] // w) + 0.5)
+        t, bary[sl] = intersect_planes(origin, direction, corner[t_], edge1[t_], edge2[t_])
+        # The hit point comes from the ray parameter, not the clamped barycentrics,
+        # so that depth is exact even for samples a hair outside after snapping.
+        position[sl] = origin + t[:, None] * direction
+        # The ray directions are unit vectors from the eye (perspective) or from the
+        # image plane along the view axis (orthographic): t is the distance, and the
+        # direction back along the ray is v - p normalized.
+        distance[sl] = t
+        view_dir[sl] = -direction
+        n = geometry.face_normal[t_]
+        b = np.einsum("ij,ij->i", n, view_dir[sl]) < 0
+        back[sl] = b
+        n_geo[sl] = np.where(b[:, None], -n, n)
     return Surface(width=w, height=h, index=index, tri=tri, bary=bary, position=position,
                    distance=distance, view_dir=view_dir, back=back, normal_geo=n_geo,
                    zbuffer=zbuf, tri_buffer=tri_buf, clip_from_world=clip_from_world, camera=camera)
