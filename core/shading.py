@@ -58,6 +58,15 @@ def _chunks(n):
         yield slice(a, min(a + SAMPLES_PER_CHUNK, n))
 
 
+def _sample_params(scene, geometry, surface):
+    """Material parameters of every covered sample, float32 (cached on the surface:
+    every cell of a comparison grid shades the same samples)."""
+    if getattr(surface, "_params", None) is None:
+        surface._params = lighting.SurfaceParams.from_materials(scene.materials, geometry.material_id[surface.tri],
+                                                                dtype=_DTYPE)
+    return surface._params
+
+
 def sample_normals(mode, geometry, surface, bary):
     """Unit shading normal per covered sample, turned towards the viewer, (K, 3) float32.
 
@@ -123,9 +132,10 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
             params_corner = params_face.take(np.repeat(np.arange(u), 3))
             per_corner = _per_light(model, lights, p.astype(_DTYPE), n.astype(_DTYPE), v.astype(_DTYPE),
                                     params_corner, distribution).reshape(len(lights), u, 3, 3)
+    params_all = _sample_params(scene, geometry, surface)
     for sl in _chunks(k):
         t = tri[sl]
-        params = lighting.SurfaceParams.from_materials(scene.materials, geometry.material_id[t])
+        params = params_all.take(sl)
         c = (params.ambient * scene.ambient).astype(_DTYPE)                  # C_A alpha_a (slide 29)
         if mode == "phong":
             if exact:
