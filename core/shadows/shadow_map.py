@@ -80,6 +80,7 @@ OPTIONS = {
 }
 
 SPOT_CUBE_CUTOFF_DEG = 60.0
+LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
 MAX_SLOPE = 10.0
 NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane
 CUBE_FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
@@ -138,6 +139,15 @@ def read_options(options, resolution_key="shadow_map_resolution"):
 # --------------------------------------------------------------------------
 # matrices
 # --------------------------------------------------------------------------
+
+def affine(m, points):
+    """points (K, 3) through the affine part of the (4, 4) matrix ``m``.
+
+    The 3x3 block is copied to a contiguous array first: with a strided view of
+    ``m`` the product takes NumPy's slow path (2.5x slower here).
+    """
+    return points @ np.ascontiguousarray(m[:3, :3].T) + m[:3, 3]
+
 
 def view_matrix(eye, forward, up_hint=None):
     """view_from_space (4, 4): a camera at ``eye`` looking down ``forward``.
@@ -309,7 +319,7 @@ class DepthMap:
         order (K,) float64, and ``front`` (K,) bool: in front of the view
         (perspective maps see nothing behind them).
         """
-        view = points @ self.view_from_space[:3, :3].T + self.view_from_space[:3, 3]
+        view = affine(self.view_from_space, points)
         depth = -view[:, 2]
         if self.projection == "perspective":
             front = depth > 0
@@ -332,8 +342,8 @@ class DepthMap:
         One texel is 2 tan_half / res in a (2 half / res in x).
         """
         r = self.view_from_space[:3, :3]
-        view = points @ r.T + self.view_from_space[:3, 3]
-        n = normals @ r.T
+        view = affine(self.view_from_space, points)
+        n = normals @ np.ascontiguousarray(r.T)
         if self.projection == "perspective":
             depth = np.maximum(-view[:, 2], 1e-300)
             a, b = view[:, 0] / depth, view[:, 1] / depth
@@ -446,28 +456,34 @@ class LightMaps:
         lit = np.zeros(k, dtype=np.float32)
         r = pcf // 2
         c_all = np.broadcast_to(np.asarray(self.bias_constant, dtype=np.float64), (k,))
-        for m, sel in self._per_map():
-            p = self.points[sel]
-            u, v, order, front = m.project(p)
-            gu, gv = m.depth_slope(p, self.normals[sel])
-            world = tan_theta(self.normals[sel], m.to_light(p)) if self.world_tan is None else self.world_tan[sel]
-            clamp = bias_slope * np.minimum(1.0, MAX_SLOPE / np.maximum(world, 1e-300))
-            gu, gv = gu * clamp, gv * clamp
-            c = c_all[sel]
-            res = m.resolution
-            ix0 = np.floor(u).astype(np.int64)
-            iy0 = np.floor(v).astype(np.int64)
-            acc = np.zeros(len(sel), dtype=np.float32)
-            for dy in range(-r, r + 1):           # the filter's taps (pcf^2), each vectorized
-                for dx in range(-r, r + 1):
-                    ix, iy = ix0 + dx, iy0 + dy
-                    inside = front & (ix >= 0) & (ix < res) & (iy >= 0) & (iy < res)
-                    stored = np.full(len(sel), np.inf)
-                    stored[inside] = m.stored(iy[inside] * res + ix[inside])
-                    bias = c + gu * (abs(dx) + 0.5) + gv * (abs(dy) + 0.5)
-                    acc += (order - bias <= stored)
-            lit[sel] = acc / float(pcf * pcf)
+        for m, sel_all in self._per_map():
+            for a in range(0, len(sel_all), LOOKUPS_PER_CHUNK):   # cache-sized blocks of samples
+                sel = sel_all[a:a + LOOKUPS_PER_CHUNK]
+                lit[sel] = self._lookup(m, sel, r, pcf, bias_slope, c_all)
         return lit
+
+    def _lookup(self, m, sel, r, pcf, bias_slope, c_all):
+        """S of the samples ``sel`` that read map ``m``, (len(sel),) float32."""
+        p = self.points[sel]
+        u, v, order, front = m.project(p)
+        gu, gv = m.depth_slope(p, self.normals[sel])
+        world = tan_theta(self.normals[sel], m.to_light(p)) if self.world_tan is None else self.world_tan[sel]
+        clamp = bias_slope * np.minimum(1.0, MAX_SLOPE / np.maximum(world, 1e-300))
+        gu, gv = gu * clamp, gv * clamp
+        c = c_all[sel]
+        res = m.resolution
+        ix0 = np.floor(u).astype(np.int64)
+        iy0 = np.floor(v).astype(np.int64)
+        acc = np.zeros(len(sel), dtype=np.float32)
+        for dy in range(-r, r + 1):           # the filter's taps (pcf^2), each vectorized
+            for dx in range(-r, r + 1):
+                ix, iy = ix0 + dx, iy0 + dy
+                inside = front & (ix >= 0) & (ix < res) & (iy >= 0) & (iy < res)
+                stored = np.full(len(sel), np.inf)
+                stored[inside] = m.stored(iy[inside] * res + ix[inside])
+                bias = c + gu * (abs(dx) + 0.5) + gv * (abs(dy) + 0.5)
+                acc += (order - bias <= stored)
+        return acc / float(pcf * pcf)
 
     def texel_index(self):
         """Global texel id (K,) int64 of each sample (map * res^2 + row * res + col), -1 outside."""
@@ -575,8 +591,8 @@ def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directi
     """
     centre = 0.5 * (receivers.min(0) + receivers.max(0))
     view = view_matrix(centre, forward)
-    rv = receivers @ view[:3, :3].T + view[:3, 3]
-    cv = casters @ view[:3, :3].T + view[:3, 3]
+    rv = affine(view, receivers)
+    cv = affine(view, casters)
     half = max(np.abs(rv[:, 0]).max(), np.abs(rv[:, 1]).max())
     extent = max(np.ptp(rv[:, 2]), np.ptp(cv[:, 2]), half, 1e-9)
     half = max(half, 1e-6 * extent) * pad_for_filter(resolution, pcf)
