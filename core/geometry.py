@@ -74,7 +74,7 @@ class SceneGeometry:
                 n_corner = source.reshape(-1, 3, 3)
                 zero = zero.reshape(-1, 3)
             else:
-                n_corner = source[t]
+                n_corner = np.take(source, t, axis=0)
                 zero = zero[t]
             if np.any(zero):
                 n_corner = np.where(zero[..., None], n_face[:, None, :], n_corner)

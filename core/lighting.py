@@ -216,7 +216,8 @@ class SurfaceParams:
             )
             for name in cls._FIELDS
         }
-        return cls(**{name: table[name][ids] for name in cls._FIELDS})
+        # np.take gathers rows several times faster than fancy indexing
+        return cls(**{name: np.take(table[name], ids, axis=0) for name in cls._FIELDS})
 
     def take(self, index):
         """The parameters of a subset of the points.
@@ -226,7 +227,9 @@ class SurfaceParams:
         index : (K,) int or (N,) bool
             Anything NumPy accepts as a first-axis index.
         """
-        return SurfaceParams(**{name: getattr(self, name)[index] for name in self._FIELDS})
+        if isinstance(index, slice) or np.asarray(index).dtype == bool:
+            return SurfaceParams(**{name: getattr(self, name)[index] for name in self._FIELDS})
+        return SurfaceParams(**{name: np.take(getattr(self, name), index, axis=0) for name in self._FIELDS})
 
     def astype(self, dtype):
         """These parameters in ``dtype`` (no copy where already that dtype)."""

@@ -207,7 +207,7 @@ class Renderer:
         tri = np.full(W * H, -1, dtype=np.int32)
         tri[pix] = surf.tri[kk]
         normal = np.zeros((W * H, 3), dtype=np.float32)
-        normal[pix] = normals[kk]
+        normal[pix] = normals[kk] if isinstance(kk, slice) else np.take(normals, kk, axis=0)
         sh = np.ones((len(self.scene.lights), W * H), dtype=np.float32)
         if len(self.scene.lights):
             sh[:, pix] = shadow[:, kk]

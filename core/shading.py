@@ -40,7 +40,7 @@ def interpolate(bary, corner_values, tri):
     bary : (K, 3) float64; corner_values : (F, 3, 3); tri : (K,) int64.
     """
     b = bary.astype(_DTYPE)
-    c = corner_values[tri]
+    c = np.take(corner_values, tri, axis=0)     # row gathers: np.take is several times faster
     return (b[:, 0:1] * c[:, 0] + b[:, 1:2] * c[:, 1] + b[:, 2:3] * c[:, 2]).astype(_DTYPE, copy=False)
 
 

@@ -138,7 +138,8 @@ def camera_pass(geometry, camera):
         sl = slice(a0, min(a0 + SAMPLES_PER_CHUNK, k))
         t_ = tri[sl]
         origin, direction = sample_rays(camera, (index[sl] % w) + 0.5, (index[sl] // w) + 0.5)
-        t, bary[sl] = intersect_planes(origin, direction, corner[t_], edge1[t_], edge2[t_])
+        t, bary[sl] = intersect_planes(origin, direction, np.take(corner, t_, axis=0),
+                                       np.take(edge1, t_, axis=0), np.take(edge2, t_, axis=0))
         # The hit point comes from the ray parameter, not the clamped barycentrics,
         # so that depth is exact even for samples a hair outside after snapping.
         position[sl] = origin + t[:, None] * direction
@@ -147,7 +148,7 @@ def camera_pass(geometry, camera):
         # direction back along the ray is v - p normalized.
         distance[sl] = t
         view_dir[sl] = -direction
-        n = geometry.face_normal[t_]
+        n = np.take(geometry.face_normal, t_, axis=0)
         b = np.einsum("ij,ij->i", n, view_dir[sl]) < 0
         back[sl] = b
         n_geo[sl] = np.where(b[:, None], -n, n)

@@ -464,7 +464,7 @@ class LightMaps:
 
     def _lookup(self, m, sel, r, pcf, bias_slope, c_all):
         """S of the samples ``sel`` that read map ``m``, (len(sel),) float32."""
-        p = self.points[sel]
+        p = np.take(self.points, sel, axis=0)
         u, v, order, front = m.project(p)
         gu, gv = m.depth_slope(p, self.normals[sel])
         world = tan_theta(self.normals[sel], m.to_light(p)) if self.world_tan is None else self.world_tan[sel]
