@@ -108,14 +108,14 @@ class SceneGeometry:
     def edge_vectors(self):
         """(a, b - a, c - a) per triangle, each (F, 3) float64 (cached): ray/plane setup."""
         if getattr(self, "_edges", None) is None:
-            a, b, c = (self.positions[self.triangles[:, i]] for i in range(3))
+            a, b, c = (np.take(self.positions, self.triangles[:, i], axis=0) for i in range(3))
             self._edges = (a, b - a, c - a)
         return self._edges
 
     def corner_position(self):
         """World-space corner positions of every triangle, (F, 3, 3) float32 (cached)."""
         if getattr(self, "_corner_position", None) is None:
-            self._corner_position = self.positions[self.triangles].astype(np.float32)
+            self._corner_position = np.take(self.positions, self.triangles, axis=0).astype(np.float32)
         return self._corner_position
 
     def corners(self, tri=None):

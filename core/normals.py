@@ -46,7 +46,7 @@ def face_normals(vertices, triangles):
     Returns (normals (F, 3), double_area (F,)); a zero-area triangle gets a
     zero normal and area 0 (the rasterizer skips it).
     """
-    a, b, c = (vertices[triangles[:, i]] for i in range(3))
+    a, b, c = (np.take(vertices, triangles[:, i], axis=0) for i in range(3))
     cross = np.cross(b - a, c - a)
     double_area = np.linalg.norm(cross, axis=1)
     return normalize(cross), double_area
@@ -54,7 +54,7 @@ def face_normals(vertices, triangles):
 
 def corner_angles(vertices, triangles):
     """Opening angle at each corner of each triangle, (F, 3) float64 radians."""
-    p = [vertices[triangles[:, i]] for i in range(3)]
+    p = [np.take(vertices, triangles[:, i], axis=0) for i in range(3)]
     out = np.empty(triangles.shape, dtype=np.float64)
     for i in range(3):  # three corners, not a loop over triangles
         e1 = normalize(p[(i + 1) % 3] - p[i])

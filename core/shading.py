@@ -117,7 +117,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
         face_back[inverse] = surface.back
         fsign = np.where(face_back, -1.0, 1.0)
         params_face = lighting.SurfaceParams.from_materials(scene.materials, geometry.material_id[faces])
-        corners = geometry.positions[geometry.triangles[faces]]              # (U, 3, 3)
+        corners = np.take(geometry.positions, geometry.triangles[faces], axis=0)     # (U, 3, 3)
         if mode == "flat":
             p = corners.mean(axis=1)
             n = geometry.face_normal[faces] * fsign[:, None]

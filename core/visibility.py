@@ -165,7 +165,7 @@ def screen_barycentrics(surface, geometry):
     the perspective-correct barycentrics are kept instead.
     """
     tri = surface.tri
-    corners = geometry.positions[geometry.triangles[tri]]                    # (K, 3, 3)
+    corners = np.take(geometry.positions, geometry.triangles[tri], axis=0)      # (K, 3, 3)
     clip = raster.clip_coordinates(surface.clip_from_world, corners.reshape(-1, 3)).reshape(-1, 3, 4)
     wv = clip[..., 3]
     ok = np.all(wv > 1e-12, axis=1)

@@ -102,7 +102,7 @@ def to_float32(array):
 
 def _corners(geometry):
     """World-space corners (F, 3, 3) float64 of the valid triangles (the occluders)."""
-    return geometry.positions[geometry.triangles[geometry.valid]]
+    return np.take(geometry.positions, geometry.triangles[geometry.valid], axis=0)
 
 
 def embree_scene(geometry):

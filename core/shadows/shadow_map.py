@@ -522,7 +522,7 @@ def _closed_orientation(geometry):
     except Exception:   # the volume module is optional here: no culling then
         closed = np.zeros(n_mesh, dtype=bool)
     if closed.any():
-        c = geometry.positions[geometry.triangles]
+        c = np.take(geometry.positions, geometry.triangles, axis=0)
         # Signed volume (divergence theorem): > 0 when the faces are wound outwards.
         vol = np.bincount(geometry.mesh_id, weights=np.einsum("fi,fi->f", c[:, 0], np.cross(c[:, 1], c[:, 2])),
                           minlength=n_mesh)
