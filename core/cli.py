@@ -8,6 +8,7 @@ stderr.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -45,6 +46,7 @@ class ProgressPrinter:
     def close(self):
         if self.shown and self.stream.isatty():
             self.stream.write("\n")
+        self.shown = False
 
 
 def _add_variant_args(p, many):
@@ -66,21 +68,26 @@ def _add_variant_args(p, many):
 
 
 def _add_shadow_args(p):
-    p.add_argument("--shadow-map-resolution", type=int, default=None, help="shadow map size in texels")
-    p.add_argument("--pcf", type=int, default=None, help="PCF filter size in texels (1 = no filtering)")
+    p.add_argument("--shadow-map-resolution", type=int, default=None,
+                   help="shadow map and PSM resolution in texels (default 2048)")
+    p.add_argument("--cube-resolution", type=int, default=None,
+                   help="cube map face resolution (default: --shadow-map-resolution)")
+    p.add_argument("--pcf", type=int, default=None, help="PCF filter size in texels, odd (1 = no filtering)")
+    p.add_argument("--bias-constant", type=float, default=None, help="constant depth bias x scene size (default 2e-4)")
+    p.add_argument("--bias-slope", type=float, default=None, help="slope-scaled depth bias (default 1)")
     p.add_argument("--volume-mode", choices=("z_pass", "z_fail", "auto"), default=None,
                    help="stencil shadow volume counting order")
 
 
+# command-line name -> shadow option (core.shadows' OPTIONS keys)
+_SHADOW_OPTIONS = (("shadow_map_resolution", "shadow_map_resolution"), ("cube_resolution", "shadow_cube_resolution"),
+                   ("pcf", "shadow_pcf"), ("bias_constant", "shadow_bias_constant"),
+                   ("bias_slope", "shadow_bias_slope"), ("volume_mode", "volume_mode"))
+
+
 def _shadow_options(args):
-    opts = {}
-    if getattr(args, "shadow_map_resolution", None):
-        opts["shadow_map_resolution"] = args.shadow_map_resolution
-    if getattr(args, "pcf", None):
-        opts["shadow_pcf"] = args.pcf
-    if getattr(args, "volume_mode", None):
-        opts["volume_mode"] = args.volume_mode
-    return opts
+    """The shadow options dict of the parsed arguments that were given."""
+    return {key: getattr(args, name) for name, key in _SHADOW_OPTIONS if getattr(args, name, None) is not None}
 
 
 def _resolution(text):
@@ -127,7 +134,14 @@ def _cmd_shadows(args, progress):
     from .shadows import sheet
     scene = _load(args)
     image_path, json_path = sheet.write_sheet(scene, args.output, techniques=args.techniques,
-                                              options=_shadow_options(args), progress=progress)
+                                              options=_shadow_options(args), progress=progress,
+                                              lighting=args.lighting, shading=args.shading,
+                                              supersampling=args.supersampling,
+                                              extra={"scene_file": os.path.basename(args.scene)})
+    progress.close()
+    with open(json_path, encoding="utf-8") as f:
+        for t, entry in json.load(f)["techniques"].items():
+            print(f"{t:14s} {sheet.caption(entry)}" + (f"  ({entry['unavailable']})" if "unavailable" in entry else ""))
     print(image_path)
     print(json_path)
 
@@ -173,6 +187,9 @@ def build_parser():
     p.add_argument("--techniques", nargs="+", choices=[t for t in TECHNIQUES if t != "none"], default=None,
                    help="techniques to include (default: all)")
     p.add_argument("--resolution", type=_resolution, default=None, metavar="WxH")
+    p.add_argument("--lighting", choices=MODELS, default="phong", help="lighting model of every cell")
+    p.add_argument("--shading", choices=MODES, default="phong", help="shading mode of every cell")
+    p.add_argument("--supersampling", type=int, choices=(1, 2, 3, 4), default=1)
     _add_shadow_args(p)
     p.set_defaults(func=_cmd_shadows)
 

@@ -1,6 +1,5 @@
 """core.shadows.score on hand-made masks, and the shadow sheet (image + JSON)."""
 
-import argparse
 import json
 
 import numpy as np
@@ -131,13 +130,13 @@ def test_python_m_core_shadows(tmp_path, capsys):
     assert main(["shadows", str(path), "-o", str(out), "--techniques", "raytraced", "shadow_map", "psm",
                  "--shadow-map-resolution", "512"]) == 0
     _check_report(out, tmp_path / "cli.json", {"shadow_map_resolution": 512})
-    # The module's own argument set (for callers without core.cli) works too.
-    parser = argparse.ArgumentParser()
-    sheet.add_arguments(parser)
-    args = parser.parse_args([str(path), "-o", str(tmp_path / "own.png"), "--techniques", "raytraced,psm",
-                              "--shadow-map-resolution", "256", "--quiet"])
-    assert sheet.main_shadows(args) == 0
-    assert "psm" in json.loads((tmp_path / "own.json").read_text())["techniques"]
+    # The further shadow options and the cells' lighting reach the sheet too.
+    assert main(["shadows", str(path), "-o", str(tmp_path / "own.png"), "--techniques", "raytraced", "psm",
+                 "--shadow-map-resolution", "256", "--bias-slope", "2", "--lighting", "blinn_phong"]) == 0
+    report = json.loads((tmp_path / "own.json").read_text())
+    assert "psm" in report["techniques"]
+    assert report["options"] == {"shadow_map_resolution": 256, "shadow_bias_slope": 2.0}
+    assert report["lighting"] == "blinn_phong"
 
 
 def test_the_sheet_reports_unavailable_techniques(monkeypatch):

@@ -49,7 +49,7 @@ def reach_image(renderer):
     return full[:, s // 2::s, s // 2::s][:, :cam.height, :cam.width]
 
 
-def _caption(entry):
+def caption(entry):
     if "unavailable" in entry:
         return "unavailable"
     if entry.get("reference"):
@@ -176,7 +176,7 @@ def shadow_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
     cam = scene.camera
     blank = np.full((cam.height, cam.width, 3), 0.05, dtype=np.float32)
     row_render = [results[t].color if t in results else blank for t in techniques]
-    captions = [[_caption(entries[t]) for t in techniques]]
+    captions = [[caption(entries[t]) for t in techniques]]
     cells = [row_render]
     row_labels = ["render"]
     if reference is not None:
@@ -211,38 +211,6 @@ def shadow_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
 # command line: python -m core shadows SCENE.npz -o SHEET.png
 # --------------------------------------------------------------------------
 
-def add_arguments(parser):
-    """Add the arguments of ``python -m core shadows`` to an argparse (sub)parser."""
-    parser.add_argument("scene", help="scene file (.npz, from core.save_scene or the Blender extension)")
-    parser.add_argument("-o", "--output", required=True,
-                        help="sheet image (.png or .exr); scores go to .json beside it")
-    parser.add_argument("--techniques", default=",".join(DEFAULT_TECHNIQUES),
-                        help="comma-separated shadow techniques (default: %(default)s)")
-    parser.add_argument("--shadow-map-resolution", type=int, default=None,
-                        help="shadow map and PSM resolution in texels (default 2048)")
-    parser.add_argument("--cube-resolution", type=int, default=None,
-                        help="cube map face resolution (default: --shadow-map-resolution)")
-    parser.add_argument("--pcf", type=int, default=None, help="PCF filter size in texels, odd (default 1)")
-    parser.add_argument("--bias-constant", type=float, default=None,
-                        help="constant depth bias x scene size (default 2e-4)")
-    parser.add_argument("--bias-slope", type=float, default=None, help="slope-scaled depth bias (default 1)")
-    parser.add_argument("--volume-mode", default=None, choices=("z_pass", "z_fail", "auto"),
-                        help="stencil shadow volume counting (default auto)")
-    parser.add_argument("--lighting", default="phong", choices=("phong", "blinn_phong", "cook_torrance"))
-    parser.add_argument("--shading", default="phong", choices=("flat", "gouraud", "phong"))
-    parser.add_argument("--supersampling", type=int, default=1, choices=(1, 2, 3, 4))
-    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    return parser
-
-
-def options_from_args(args):
-    """The shadow options dict of parsed arguments (only the ones given)."""
-    pairs = [("shadow_map_resolution", "shadow_map_resolution"), ("shadow_cube_resolution", "cube_resolution"),
-             ("shadow_pcf", "pcf"), ("shadow_bias_constant", "bias_constant"), ("shadow_bias_slope", "bias_slope"),
-             ("volume_mode", "volume_mode")]
-    return {key: getattr(args, name) for key, name in pairs if getattr(args, name, None) is not None}
-
-
 def write_sheet(scene, output, techniques=None, options=None, progress=None, lighting="phong", shading="phong",
                 supersampling=1, extra=None):
     """Render :func:`shadow_sheet`, write the image to ``output`` and the scores beside it.
@@ -276,29 +244,3 @@ def write_sheet(scene, output, techniques=None, options=None, progress=None, lig
     with open(json_path, "w", encoding="utf-8") as f:
         json.dump(report, f, indent=2)
     return image_path, json_path
-
-
-def main_shadows(args):
-    """Run ``python -m core shadows`` for parsed ``args`` (see :func:`add_arguments`); returns 0."""
-    import sys
-
-    from ..scenefile import load_scene
-    scene = load_scene(args.scene)
-    techniques = [t.strip() for t in args.techniques.split(",") if t.strip()]
-    options = options_from_args(args)
-
-    def progress(fraction, message):
-        if not getattr(args, "quiet", False):
-            print(f"\r{100 * fraction:5.1f}%  {message:<40s}", end="", file=sys.stderr, flush=True)
-
-    image_path, json_path = write_sheet(scene, args.output, techniques, options, progress, args.lighting,
-                                        args.shading, args.supersampling,
-                                        extra={"scene_file": os.path.basename(args.scene)})
-    if not getattr(args, "quiet", False):
-        print(file=sys.stderr)
-    with open(json_path, encoding="utf-8") as f:
-        scores = json.load(f)["techniques"]
-    for t, e in scores.items():
-        print(f"{t:14s} {_caption(e)}" + (f"  ({e['unavailable']})" if "unavailable" in e else ""))
-    print(f"wrote {image_path} and {json_path}")
-    return 0
