@@ -37,6 +37,7 @@ import math
 
 import numpy as np
 
+from .normals import normalize
 from .scene import DirectionalLight, Material, PointLight, SpotLight
 
 __all__ = [
@@ -89,12 +90,6 @@ def _float_dtype(a):
 def _dot(a, b):
     """Row-wise dot product of (N, 3) arrays -> (N,)."""
     return np.einsum("ij,ij->i", a, b)
-
-
-def _normalize(a):
-    """Rows of ``a`` (N, 3) scaled to unit length; zero rows stay zero."""
-    length = np.sqrt(_dot(a, a))
-    return a / np.maximum(length, _EPS)[:, None]
 
 
 def _check_model(model):
@@ -318,7 +313,7 @@ def half_vector(l, v):
     -------
     (N, 3) float
     """
-    return _normalize(l + v)
+    return normalize(l + v, _EPS)
 
 
 def blinn_phong_specular(n, l, v, alpha_sp, shininess):

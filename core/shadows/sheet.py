@@ -208,7 +208,7 @@ def shadow_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
 
 
 # --------------------------------------------------------------------------
-# command line: python -m core shadows SCENE.npz -o SHEET.png
+# writing the sheet and its scores (core.cli's `python -m core shadows`)
 # --------------------------------------------------------------------------
 
 def write_sheet(scene, output, techniques=None, options=None, progress=None, lighting="phong", shading="phong",
