@@ -48,7 +48,7 @@ def scene(triangles, width, height):
 
 
 def median_time(fn, repeat=5):
-    fn()  # warm up
+    fn()  # warm up (and build caches such as the Embree scene or the edge adjacency)
     times = []
     for _ in range(repeat):
         t = time.perf_counter()

@@ -19,7 +19,6 @@ import argparse
 import importlib
 import os
 import platform
-import statistics
 import sys
 import time
 
@@ -28,22 +27,13 @@ sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
+from bench_render import median_time  # noqa: E402
 from bench_render import scene as render_scene  # noqa: E402
 
 import core  # noqa: E402
 from core import raster  # noqa: E402
 from core.shadows import psm, raytrace, reach  # noqa: E402
 from core.shadows import shadow_map as sm  # noqa: E402
-
-
-def median_time(fn, repeat):
-    fn()  # warm up (and build caches such as the Embree scene)
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def row(label, seconds, target=None, extra=""):

@@ -14,7 +14,6 @@ detail 10.
 
 import os
 import platform
-import statistics
 import sys
 import time
 import warnings
@@ -24,6 +23,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
+from bench_render import median_time  # noqa: E402
 from bench_render import scene as spheres_scene  # noqa: E402
 
 import core  # noqa: E402
@@ -32,16 +32,6 @@ from core import shadows as shadow_techniques  # noqa: E402
 from core.demo import demo_scene  # noqa: E402
 from core.render import Renderer  # noqa: E402
 from core.shadows import volume  # noqa: E402
-
-
-def median_time(fn, repeat=5):
-    fn()  # warm up (and build the cached edge adjacency)
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def fragment_count(r, mode):
