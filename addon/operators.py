@@ -161,6 +161,16 @@ class CHIARO_OT_compare(bpy.types.Operator):
         images.show_in_image_editor(context, image)
         self.report({"INFO"}, message)
 
+    def _fail(self, exc):
+        """Report ``exc`` as one line (never a traceback in the UI); returns {'CANCELLED'}."""
+        if isinstance(exc, core.Cancelled):
+            self.report({"WARNING"}, "Chiaro: comparison cancelled")
+        elif isinstance(exc, CompareError):
+            self.report({"ERROR"}, str(exc))
+        else:  # one line for the user, the traceback to the console
+            self.report({"ERROR"}, jobs.describe(exc))
+        return {"CANCELLED"}
+
     # -- execute (scripts, background mode) -------------------------------------
     def execute(self, context):
         wm = context.window_manager
@@ -172,15 +182,8 @@ class CHIARO_OT_compare(bpy.types.Operator):
             finally:
                 wm.progress_end()
             self._finish(context, rgb)
-        except CompareError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        except core.Cancelled:
-            self.report({"WARNING"}, "Chiaro: comparison cancelled")
-            return {"CANCELLED"}
-        except Exception as exc:  # one line for the user, the traceback to the console
-            self.report({"ERROR"}, jobs.describe(exc))
-            return {"CANCELLED"}
+        except Exception as exc:
+            return self._fail(exc)
         return {"FINISHED"}
 
     # -- invoke + modal (UI): the work in a thread, Esc cancels ------------------
@@ -189,12 +192,8 @@ class CHIARO_OT_compare(bpy.types.Operator):
             return self.execute(context)
         try:
             args = self._prepare(context)
-        except CompareError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
         except Exception as exc:
-            self.report({"ERROR"}, jobs.describe(exc))
-            return {"CANCELLED"}
+            return self._fail(exc)
         self._progress = jobs.FlagProgress()
         self._outcome = {}
 
@@ -237,23 +236,12 @@ class CHIARO_OT_compare(bpy.types.Operator):
             return {"RUNNING_MODAL"}
         self._end_modal(context)
         error = self._outcome.get("error")
-        if isinstance(error, core.Cancelled):
-            self.report({"WARNING"}, "Chiaro: comparison cancelled")
-            return {"CANCELLED"}
-        if isinstance(error, CompareError):
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
         if error is not None:
-            self.report({"ERROR"}, jobs.describe(error))
-            return {"CANCELLED"}
+            return self._fail(error)
         try:
             self._finish(context, self._outcome["rgb"])
-        except CompareError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
         except Exception as exc:
-            self.report({"ERROR"}, jobs.describe(exc))
-            return {"CANCELLED"}
+            return self._fail(exc)
         return {"FINISHED"}
 
 

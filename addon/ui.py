@@ -16,6 +16,13 @@ class _ChiaroPanel:
     def poll(cls, context):
         return context.engine in cls.COMPAT_ENGINES
 
+    def split_layout(self):
+        """The panel's layout in Blender's property-split style (labels left, no decorators)."""
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        return layout
+
 
 # --------------------------------------------------------------------------
 # Render properties
@@ -26,9 +33,7 @@ class CHIARO_PT_render(_ChiaroPanel, bpy.types.Panel):
     bl_label = "Chiaro"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         settings = context.scene.chiaro
         col = layout.column()
         col.prop(settings, "lighting")
@@ -47,9 +52,7 @@ class CHIARO_PT_shadows(_ChiaroPanel, bpy.types.Panel):
     bl_parent_id = "CHIARO_PT_render"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         settings = context.scene.chiaro
         layout.prop(settings, "shadows")
         technique = settings.shadows
@@ -69,9 +72,7 @@ class CHIARO_PT_lighting(_ChiaroPanel, bpy.types.Panel):
     bl_parent_id = "CHIARO_PT_render"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.chiaro, "ambient", text="C_A")
 
 
@@ -85,9 +86,7 @@ class CHIARO_PT_depth_cue(_ChiaroPanel, bpy.types.Panel):
         self.layout.prop(context.scene.chiaro, "use_depth_cue", text="")
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         settings = context.scene.chiaro
         col = layout.column()
         col.active = settings.use_depth_cue
@@ -107,9 +106,7 @@ class CHIARO_PT_passes(_ChiaroPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         col = layout.column(heading="Include")
         col.prop(context.view_layer, "use_pass_z", text="Depth")
         col.prop(context.view_layer, "use_pass_normal", text="Normal")
@@ -122,9 +119,7 @@ class CHIARO_PT_compare(_ChiaroPanel, bpy.types.Panel):
     bl_parent_id = "CHIARO_PT_render"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         settings = context.scene.chiaro
         layout.prop(settings, "compare_mode")
         if settings.compare_mode == "lighting_shading":
@@ -156,9 +151,7 @@ class CHIARO_PT_material(_ChiaroPanel, bpy.types.Panel):
         self.layout.prop(context.material.chiaro, "use_override", text="")
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         settings = context.material.chiaro
         if not settings.use_override:
             layout.label(text="Derived from the Principled BSDF; tick to override", icon="INFO")
@@ -181,9 +174,7 @@ class CHIARO_PT_light(_ChiaroPanel, bpy.types.Panel):
         return super().poll(context) and context.light is not None
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         light = context.light
         settings = light.chiaro
         if light.type == "AREA":
