@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .normals import face_normals, normal_matrix, normalize, vertex_normals
+from .normals import face_cross, normal_matrix, normalize, unit_columns, vertex_normal_sums
 
 
 class SceneGeometry:
@@ -58,15 +58,17 @@ class SceneGeometry:
             t = mesh.triangles
             f1, v1 = f0 + len(t), v0 + len(verts)
             mirrored = np.linalg.det(m[:3, :3]) < 0
-            self.positions[v0:v1] = verts @ m[:3, :3].T + m[:3, 3]
+            vt = np.ascontiguousarray(verts.T)                          # (3, V): coordinate rows
+            self.positions[v0:v1] = (m[:3, :3] @ vt + m[:3, 3:4]).T
             nm = normal_matrix(m)
             # Normals in object space, carried by the normal matrix (slide 48).
-            n_obj, dbl = face_normals(verts, t)
-            n_face = normalize(n_obj @ nm.T)
+            n_obj, dbl = unit_columns(face_cross(vt, t))
+            n_face = unit_columns(nm @ n_obj)[0]                        # (3, F)
             if mesh.normals is None:
-                source = normalize(vertex_normals(verts, t, normal_weighting, faces=(n_obj, dbl)) @ nm.T)
+                source = unit_columns(nm @ vertex_normal_sums(verts, t, normal_weighting, n_obj, dbl)[0])[0].T
             else:
                 source = normalize(mesh.normals.reshape(-1, 3) @ nm.T)
+            n_face = n_face.T
             # A zero shading normal (a vertex of only degenerate faces, or a zero
             # normal given by the user) falls back to the face normal.
             zero = np.einsum("ij,ij->i", source, source) < 0.25
@@ -94,7 +96,8 @@ class SceneGeometry:
             v0, f0 = v1, f1
         self._corner_position = None
         if len(self.positions):
-            self.bounds = np.stack([self.positions.min(0), self.positions.max(0)])
+            pt = self.positions.T
+            self.bounds = np.stack([pt.min(axis=1), pt.max(axis=1)])
             self.scale = float(max(np.linalg.norm(self.bounds[1] - self.bounds[0]), 1e-6))
         else:
             self.bounds = np.zeros((2, 3))
@@ -104,13 +107,6 @@ class SceneGeometry:
     @property
     def triangle_count(self):
         return len(self.triangles)
-
-    def edge_vectors(self):
-        """(a, b - a, c - a) per triangle, each (F, 3) float64 (cached): ray/plane setup."""
-        if getattr(self, "_edges", None) is None:
-            a, b, c = (np.take(self.positions, self.triangles[:, i], axis=0) for i in range(3))
-            self._edges = (a, b - a, c - a)
-        return self._edges
 
     def corner_position(self):
         """World-space corner positions of every triangle, (F, 3, 3) float32 (cached)."""

@@ -37,7 +37,7 @@ import math
 
 import numpy as np
 
-from .normals import normalize
+from .normals import unit_columns
 from .scene import DirectionalLight, Material, PointLight, SpotLight
 
 __all__ = [
@@ -88,8 +88,23 @@ def _float_dtype(a):
 
 
 def _dot(a, b):
-    """Row-wise dot product of (N, 3) arrays -> (N,)."""
-    return np.einsum("ij,ij->i", a, b)
+    """Dot product of (3, N) column arrays -> (N,)."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cols(a, dtype=None):
+    """(N, 3) rows as the (3, N) columns the kernels compute in (a view where possible).
+
+    Every formula below is written once, on (3, N) columns: NumPy streams a
+    (N,) row of components far faster than it broadcasts over (N, 3) rows.
+    The public functions take and return (N, 3) and transpose at the edges.
+    """
+    return np.asarray(a, dtype=dtype).T
+
+
+def _rows(c):
+    """(3, N) columns back to contiguous (N, 3) rows."""
+    return np.ascontiguousarray(c.T)
 
 
 def _check_model(model):
@@ -230,18 +245,57 @@ class SurfaceParams:
         """These parameters in ``dtype`` (no copy where already that dtype)."""
         return SurfaceParams(**{name: getattr(self, name).astype(dtype, copy=False) for name in self._FIELDS})
 
+    def columns(self, dtype):
+        """The parameters as :class:`ParamColumns` in ``dtype`` (views where possible)."""
+        return ParamColumns(*(_cols(getattr(self, name), dtype) if name not in ("shininess", "roughness")
+                              else np.asarray(getattr(self, name), dtype=dtype) for name in self._FIELDS))
+
     def __repr__(self):
         return f"SurfaceParams({len(self)} points, {self.shininess.dtype})"
 
 
+class ParamColumns:
+    """:class:`SurfaceParams` in the kernels' layout: RGB fields (3, N), scalars (N,)."""
+
+    __slots__ = SurfaceParams._FIELDS
+
+    def __init__(self, ambient, diffuse, specular, shininess, roughness, f0):
+        self.ambient, self.diffuse, self.specular = ambient, diffuse, specular
+        self.shininess, self.roughness, self.f0 = shininess, roughness, f0
+
+    @classmethod
+    def from_table(cls, materials, material_ids, dtype):
+        """Gather per-point columns from a material table (ids already checked)."""
+        dt = np.dtype(dtype)
+        out = []
+        for name in SurfaceParams._FIELDS:
+            table = np.array([np.asarray(getattr(mat, name), dtype=dt) for mat in materials], dtype=dt)
+            out.append(np.take(table.T, material_ids, axis=-1) if table.ndim == 2 else np.take(table, material_ids))
+        return cls(*out)
+
+    def take(self, index):
+        """The columns of a subset of the points (``index``: ints or a slice)."""
+        if isinstance(index, slice):
+            return ParamColumns(*(getattr(self, name)[..., index] for name in self.__slots__))
+        return ParamColumns(*(np.take(getattr(self, name), index, axis=-1) for name in self.__slots__))
+
+    def __len__(self):
+        return self.shininess.shape[-1]
+
+
 def _params(material, n, dtype):
+    """``material`` as :class:`ParamColumns` of ``n`` points in ``dtype``."""
+    if isinstance(material, ParamColumns):
+        if len(material) != n:
+            raise ValueError(f"material: ParamColumns has {len(material)} points but the normals have {n}")
+        return material
     if isinstance(material, SurfaceParams):
         if len(material) != n:
             raise ValueError(f"material: SurfaceParams has {len(material)} points but the normals have {n}; "
                              "give one entry per point")
-        return material.astype(dtype)
+        return material.columns(dtype)
     if isinstance(material, Material):
-        return SurfaceParams.from_material(material, n, dtype=dtype)
+        return SurfaceParams.from_material(material, n, dtype=dtype).columns(dtype)
     raise ValueError(f"material: expected core.Material or SurfaceParams, got {type(material).__name__}")
 
 
@@ -267,7 +321,11 @@ def diffuse_term(n_l, alpha_d):
     -------
     (N, 3) float
     """
-    return alpha_d * np.maximum(n_l, 0)[:, None]
+    return _rows(_diffuse(np.asarray(n_l), _cols(alpha_d)))
+
+
+def _diffuse(n_l, alpha_d):
+    return alpha_d * np.maximum(n_l, 0)
 
 
 def phong_specular(n, l, v, alpha_sp, shininess):
@@ -293,10 +351,14 @@ def phong_specular(n, l, v, alpha_sp, shininess):
     -------
     (N, 3) float
     """
-    n_l = _dot(n, l)
-    r = 2 * n_l[:, None] * n - l
+    return _rows(_phong(_cols(n), _cols(l), _cols(v), _cols(alpha_sp), np.asarray(shininess)))
+
+
+def _phong(n, l, v, alpha_sp, shininess, n_l=None):
+    n_l = _dot(n, l) if n_l is None else n_l
+    r = 2 * n_l * n - l
     lobe = np.maximum(_dot(r, v), 0) ** shininess
-    return alpha_sp * np.where(n_l > 0, lobe, 0)[:, None]
+    return alpha_sp * np.where(n_l > 0, lobe, 0)
 
 
 def half_vector(l, v):
@@ -313,7 +375,7 @@ def half_vector(l, v):
     -------
     (N, 3) float
     """
-    return normalize(l + v, _EPS)
+    return _rows(unit_columns(_cols(l) + _cols(v), _EPS)[0])
 
 
 def blinn_phong_specular(n, l, v, alpha_sp, shininess):
@@ -339,10 +401,14 @@ def blinn_phong_specular(n, l, v, alpha_sp, shininess):
     -------
     (N, 3) float
     """
-    n_l = _dot(n, l)
-    h = half_vector(l, v)
+    return _rows(_blinn_phong(_cols(n), _cols(l), _cols(v), _cols(alpha_sp), np.asarray(shininess)))
+
+
+def _blinn_phong(n, l, v, alpha_sp, shininess, n_l=None):
+    n_l = _dot(n, l) if n_l is None else n_l
+    h = unit_columns(l + v, _EPS)[0]
     lobe = np.maximum(_dot(n, h), 0) ** shininess
-    return alpha_sp * np.where(n_l > 0, lobe, 0)[:, None]
+    return alpha_sp * np.where(n_l > 0, lobe, 0)
 
 
 def schlick_fresnel(f0, cos):
@@ -364,10 +430,15 @@ def schlick_fresnel(f0, cos):
     -------
     (N, 3) float
     """
-    f0 = np.asarray(f0)
     cos = np.asarray(cos)
+    f0 = np.broadcast_to(np.asarray(f0), cos.shape + (3,))
+    return np.ascontiguousarray(np.moveaxis(_schlick(np.moveaxis(f0, -1, 0), cos), 0, -1))
+
+
+def _schlick(f0, cos):
+    """f0 (3, ...) columns (or (3, 1)), cos (...)."""
     w = (1 - np.clip(cos, 0, 1)) ** 5
-    return f0 + (1 - f0) * w[..., None]
+    return f0 + (1 - f0) * w
 
 
 def beckmann_distribution(cos_a, m):
@@ -472,17 +543,23 @@ def cook_torrance_brdf(n, l, v, roughness, f0, distribution="beckmann"):
     (N, 3) float
     """
     _check_distribution(distribution)
-    h = half_vector(l, v)
-    n_l = _dot(n, l)
+    n = np.asarray(n)
+    f0 = np.broadcast_to(np.asarray(f0), n.shape)
+    return _rows(_cook_torrance_brdf(_cols(n), _cols(l), _cols(v), np.asarray(roughness), _cols(f0), distribution))
+
+
+def _cook_torrance_brdf(n, l, v, roughness, f0, distribution, n_l=None):
+    h = unit_columns(l + v, _EPS)[0]
+    n_l = _dot(n, l) if n_l is None else n_l
     n_v = _dot(n, v)
     n_h = _dot(n, h)
     v_h = _dot(v, h)
-    fresnel = schlick_fresnel(f0, v_h)
+    fresnel = _schlick(f0, v_h)
     dist = (beckmann_distribution if distribution == "beckmann" else gaussian_distribution)(n_h, roughness)
     geom = geometric_attenuation(n_h, n_v, n_l, v_h)
     ok = (n_l > 0) & (n_v > 0)
     scalar = dist * geom / (np.pi * np.maximum(n_l, _EPS) * np.maximum(n_v, _EPS))
-    return fresnel * np.where(ok, scalar, 0)[:, None]
+    return fresnel * np.where(ok, scalar, 0)
 
 
 def cook_torrance_specular(n, l, v, alpha_sp, roughness, f0, distribution="beckmann"):
@@ -514,8 +591,16 @@ def cook_torrance_specular(n, l, v, alpha_sp, roughness, f0, distribution="beckm
     -------
     (N, 3) float
     """
-    n_l = np.maximum(_dot(n, l), 0)
-    return alpha_sp * cook_torrance_brdf(n, l, v, roughness, f0, distribution) * n_l[:, None]
+    _check_distribution(distribution)
+    n = np.asarray(n)
+    f0 = np.broadcast_to(np.asarray(f0), n.shape)
+    return _rows(_cook_torrance(_cols(n), _cols(l), _cols(v), _cols(alpha_sp), np.asarray(roughness), _cols(f0),
+                                distribution))
+
+
+def _cook_torrance(n, l, v, alpha_sp, roughness, f0, distribution, n_l=None):
+    n_l = _dot(n, l) if n_l is None else n_l
+    return alpha_sp * _cook_torrance_brdf(n, l, v, roughness, f0, distribution, n_l) * np.maximum(n_l, 0)
 
 
 def evaluate(model, n, l, v, material, distribution="beckmann"):
@@ -555,18 +640,22 @@ def evaluate(model, n, l, v, material, distribution="beckmann"):
     _check_distribution(distribution)
     dt = _float_dtype(n)
     n = np.asarray(n, dtype=dt)
-    l = np.asarray(l, dtype=dt)
-    v = np.asarray(v, dtype=dt)
     p = _params(material, len(n), dt)
-    n_l = _dot(n, l)
-    diffuse = diffuse_term(n_l, p.diffuse)
+    diffuse, specular = _evaluate(model, _cols(n), _cols(l, dt), _cols(v, dt), p, distribution)
+    return _rows(diffuse.astype(dt, copy=False)), _rows(specular.astype(dt, copy=False))
+
+
+def _evaluate(model, n, l, v, p, distribution, n_l=None):
+    """:func:`evaluate` on (3, N) columns with :class:`ParamColumns` ``p``."""
+    n_l = _dot(n, l) if n_l is None else n_l
+    diffuse = _diffuse(n_l, p.diffuse)
     if model == "phong":
-        specular = phong_specular(n, l, v, p.specular, p.shininess)
+        specular = _phong(n, l, v, p.specular, p.shininess, n_l)
     elif model == "blinn_phong":
-        specular = blinn_phong_specular(n, l, v, p.specular, p.shininess)
+        specular = _blinn_phong(n, l, v, p.specular, p.shininess, n_l)
     else:
-        specular = cook_torrance_specular(n, l, v, p.specular, p.roughness, p.f0, distribution)
-    return diffuse.astype(dt, copy=False), specular.astype(dt, copy=False)
+        specular = _cook_torrance(n, l, v, p.specular, p.roughness, p.f0, distribution, n_l)
+    return diffuse, specular
 
 
 # --------------------------------------------------------------------------
@@ -626,8 +715,14 @@ def spot_factor(light: SpotLight, to_point):
     (N,) float, the dtype of ``to_point``
     """
     dt = _float_dtype(to_point)
-    to_point = np.asarray(to_point, dtype=dt)
-    cos = to_point @ np.asarray(light.direction, dtype=dt)
+    return _spot(light, _cols(to_point, dt))
+
+
+def _spot(light, to_point):
+    """:func:`spot_factor` of (3, N) unit columns from the light to the points."""
+    dt = to_point.dtype
+    d = np.asarray(light.direction, dtype=dt)
+    cos = d[0] * to_point[0] + d[1] * to_point[1] + d[2] * to_point[2]
     inside = cos >= math.cos(math.radians(light.cutoff_deg)) - _SPOT_COS_SLACK
     falloff = np.maximum(cos, 0) ** dt.type(light.exponent)
     return np.where(inside, falloff, 0).astype(dt, copy=False)
@@ -654,15 +749,20 @@ def light_vectors(light, points):
         Both in the dtype of ``points``.
     """
     dt = _float_dtype(points)
-    points = np.asarray(points, dtype=dt)
+    l, distance = _light_vectors(light, _cols(points, dt))
+    return _rows(l), distance
+
+
+def _light_vectors(light, points):
+    """:func:`light_vectors` of (3, N) columns: l (3, N), distance (N,)."""
+    dt = points.dtype
     if isinstance(light, DirectionalLight):
-        l = np.broadcast_to(-np.asarray(light.direction, dtype=dt), points.shape).copy()
-        return l, np.full(len(points), np.inf, dtype=dt)
+        l = np.repeat(-np.asarray(light.direction, dtype=dt)[:, None], points.shape[1], axis=1)
+        return l, np.full(points.shape[1], np.inf, dtype=dt)
     if isinstance(light, (PointLight, SpotLight)):
-        to_light = np.asarray(light.position, dtype=dt) - points
+        to_light = np.asarray(light.position, dtype=dt)[:, None] - points
         distance = np.sqrt(_dot(to_light, to_light))
-        l = to_light / np.maximum(distance, _EPS)[:, None]
-        return l, distance
+        return to_light / np.maximum(distance, _EPS), distance
     raise ValueError(f"light: expected PointLight, SpotLight or DirectionalLight, got {type(light).__name__}")
 
 
@@ -689,11 +789,17 @@ def light_factor(light, points, l=None, distance=None):
         return np.ones(len(points), dtype=dt)
     if l is None or distance is None:
         l, distance = light_vectors(light, points)
-    l = np.asarray(l, dtype=dt)
-    distance = np.asarray(distance, dtype=dt)
+    return _light_factor(light, _cols(l, dt), np.asarray(distance, dtype=dt))
+
+
+def _light_factor(light, l, distance):
+    """:func:`light_factor` from (3, N) columns ``l`` and the distances (N,)."""
+    dt = distance.dtype
+    if isinstance(light, DirectionalLight):
+        return np.ones(len(distance), dtype=dt)
     factor = attenuation(distance, light.attenuation)
     if isinstance(light, SpotLight):
-        factor = factor * spot_factor(light, -l)
+        factor = factor * _spot(light, -l)
     return np.where(distance > 0, factor, 0).astype(dt, copy=False)
 
 
@@ -739,8 +845,6 @@ def shade(model, lights, ambient, points, normals, view_dirs, params, shadow=Non
     _check_distribution(distribution)
     dt = _float_dtype(normals)
     normals = np.asarray(normals, dtype=dt)
-    points = np.asarray(points, dtype=dt)
-    view_dirs = np.asarray(view_dirs, dtype=dt)
     n = len(normals)
     p = _params(params, n, dt)
     if shadow is not None:
@@ -750,28 +854,40 @@ def shade(model, lights, ambient, points, normals, view_dirs, params, shadow=Non
                 f"shadow: expected shape ({len(lights)}, {n}) (lights, points), got {shadow.shape}; "
                 "give one visibility row per light or None"
             )
-    color = (np.asarray(ambient, dtype=dt) * p.ambient).astype(dt)
+    color = _shade(model, lights, ambient, _cols(points, dt), _cols(normals), _cols(view_dirs, dt), p, shadow,
+                   distribution)
+    return _rows(color)
+
+
+def _shade(model, lights, ambient, points, normals, view_dirs, p, shadow, distribution):
+    """:func:`shade` on (3, N) columns with :class:`ParamColumns`; returns (3, N)."""
+    dt = normals.dtype
+    n = normals.shape[1]
+    color = (np.asarray(ambient, dtype=dt)[:, None] * p.ambient).astype(dt)
     for i, light in enumerate(lights):
-        l, distance = light_vectors(light, points)
-        factor = light_factor(light, points, l, distance)
+        l, distance = _light_vectors(light, points)
+        factor = _light_factor(light, l, distance)
         if shadow is not None:
             factor = factor * shadow[i].astype(dt, copy=False)
+        n_l = _dot(normals, l)
         # Only points that receive light need the model: outside a spot cone, in
         # shadow or facing away (n.l <= 0: both terms are 0) they get nothing.
-        active = np.nonzero((factor > 0) & (_dot(normals, l) > 0))[0]
+        active = np.flatnonzero((factor > 0) & (n_l > 0))
         if len(active) == 0:
             continue
-        radiance = np.asarray(light.radiance, dtype=dt)
+        radiance = np.asarray(light.radiance, dtype=dt)[:, None]
         if len(active) > 0.7 * n:
             # Most points are lit: gathering the subset would cost more than it saves
             # (evaluate gives 0 where n.l <= 0, and factor is 0 where no light arrives).
-            diffuse, specular = evaluate(model, normals, l, view_dirs, p, distribution)
-            color = color + factor[:, None] * radiance * (diffuse + specular)
+            diffuse, specular = _evaluate(model, normals, l, view_dirs, p, distribution, n_l)
+            color += radiance * (factor * (diffuse + specular))
         else:
-            diffuse, specular = evaluate(model, normals[active], l[active], view_dirs[active], p.take(active),
-                                         distribution)
-            color[active] += factor[active, None] * radiance * (diffuse + specular)
-    return np.ascontiguousarray(color, dtype=dt)
+            def sub(a):
+                return np.take(a, active, axis=-1)
+            diffuse, specular = _evaluate(model, sub(normals), sub(l), sub(view_dirs), p.take(active),
+                                          distribution, sub(n_l))
+            color[:, active] += radiance * (sub(factor) * (diffuse + specular))
+    return color
 
 
 # --------------------------------------------------------------------------

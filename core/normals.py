@@ -39,6 +39,25 @@ def transform_normals(world_from_object, normals):
     return normalize(normals @ nm.T)
 
 
+def _columns(vertices):
+    """(V, 3) points as a contiguous (3, V) array: per-coordinate rows stream fast."""
+    return np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
+
+
+def face_cross(vertices_t, triangles):
+    """(b - a) x (c - a) per triangle as a (3, F) array, from (3, V) vertex rows."""
+    a = np.take(vertices_t, triangles[:, 0], axis=1)
+    e1 = np.take(vertices_t, triangles[:, 1], axis=1) - a
+    e2 = np.take(vertices_t, triangles[:, 2], axis=1) - a
+    return np.stack([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]])
+
+
+def unit_columns(v, eps=1e-30):
+    """(3, N) vectors scaled to unit length, and their lengths (N,); zero stays zero."""
+    length = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return v / np.maximum(length, eps), length
+
+
 def face_normals(vertices, triangles):
     """Unit face normals and twice the areas.
 
@@ -46,10 +65,8 @@ def face_normals(vertices, triangles):
     Returns (normals (F, 3), double_area (F,)); a zero-area triangle gets a
     zero normal and area 0 (the rasterizer skips it).
     """
-    a, b, c = (np.take(vertices, triangles[:, i], axis=0) for i in range(3))
-    cross = np.cross(b - a, c - a)
-    double_area = np.linalg.norm(cross, axis=1)
-    return normalize(cross), double_area
+    n, double_area = unit_columns(face_cross(_columns(vertices), np.asarray(triangles)))
+    return np.ascontiguousarray(n.T), double_area
 
 
 def corner_angles(vertices, triangles):
@@ -75,21 +92,33 @@ def vertex_normals(vertices, triangles, weighting="area", faces=None):
     :func:`face_normals` if the caller has it already.
     Returns (V, 3) float64; a vertex without faces gets a zero normal.
     """
+    n_f, dbl = face_normals(vertices, triangles) if faces is None else faces
+    return np.ascontiguousarray(vertex_normal_sums(vertices, triangles, weighting, n_f.T, dbl)[0].T)
+
+
+def vertex_normal_sums(vertices, triangles, weighting, n_f, dbl):
+    """Unit vertex normals (3, V) and the lengths of their weighted sums (V,).
+
+    n_f : (3, F) unit face normals; dbl : (F,) twice the face areas.  See
+    :func:`vertex_normals`.
+    """
     if weighting not in WEIGHTINGS:
         raise ValueError(f"normal_weighting: must be one of {', '.join(WEIGHTINGS)}; got {weighting!r}")
-    n_f, dbl = face_normals(vertices, triangles) if faces is None else faces
+    triangles = np.asarray(triangles)
     valid = dbl > 0
     if weighting == "uniform":
-        w = np.repeat(valid.astype(np.float64)[:, None], 3, axis=1)
+        w = valid.astype(np.float64)
     elif weighting == "area":
-        w = np.repeat((0.5 * dbl)[:, None], 3, axis=1)
+        w = 0.5 * dbl
     elif weighting == "inverse_area":
-        inv = np.where(valid, 1.0 / np.where(valid, 0.5 * dbl, 1.0), 0.0)
-        w = np.repeat(inv[:, None], 3, axis=1)
+        w = np.where(valid, 1.0 / np.where(valid, 0.5 * dbl, 1.0), 0.0)
     else:
-        w = np.where(valid[:, None], corner_angles(vertices, triangles), 0.0)
-    acc = np.empty((3, len(vertices)), dtype=np.float64)
-    idx = triangles.reshape(-1)
+        w = np.where(valid[:, None], corner_angles(vertices, triangles), 0.0).T      # (3 corners, F)
+    nv = len(vertices)
+    idx = np.ascontiguousarray(triangles.T).reshape(-1)          # corner-major: all first corners, ...
+    acc = np.empty((3, nv), dtype=np.float64)
     for k in range(3):  # per coordinate: bincount is the fast scatter-add
-        acc[k] = np.bincount(idx, weights=(w * n_f[:, k:k + 1]).reshape(-1), minlength=len(vertices))
-    return normalize(acc.T)
+        contrib = w * n_f[k]                                      # (F,) or (3, F)
+        weights = np.tile(contrib, 3) if contrib.ndim == 1 else contrib.reshape(-1)
+        acc[k] = np.bincount(idx, weights=weights, minlength=nv)
+    return unit_columns(acc)

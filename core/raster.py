@@ -154,6 +154,26 @@ def _project(points, width, height):
     return X, Y, points[..., 2] * inv
 
 
+def _slot_table():
+    """For each pattern of edge slopes, the edges that bound a span (see ``_setup``).
+
+    Index: sum over edges e of k_e 3^e with k_e = 1 where gx_e > 0, 2 where
+    gx_e < 0, 0 where the edge is horizontal.  Row: (first, last) edge with
+    gx > 0, then (first, last) edge with gx < 0 (the same edge twice when
+    there is one; max and min ignore the repeat).
+    """
+    table = np.zeros((27, 4), dtype=np.int64)
+    for code in range(27):
+        kind = [(code // 3 ** e) % 3 for e in range(3)]
+        pos = [e for e in range(3) if kind[e] == 1] or [0]
+        neg = [e for e in range(3) if kind[e] == 2] or [0]
+        table[code] = (pos[0], pos[-1], neg[0], neg[-1])
+    return table
+
+
+_SLOTS = _slot_table()
+
+
 def _setup(X, Y, z, ids, width, height, cull):
     """Per-triangle edge functions, row ranges and depth planes of snapped triangles.
 
@@ -178,43 +198,39 @@ def _setup(X, Y, z, ids, width, height, cull):
     col0 = -((_HALF - xmin) // SUBPIXEL)
     col1 = (xmax - _HALF) // SUBPIXEL
     keep &= (row1 >= row0) & (col1 >= np.maximum(col0, 0)) & (np.minimum(col1, width - 1) >= col0)
-    sel = np.nonzero(keep)[0]
-    X, Y, z = X[:, sel], Y[:, sel], z[:, sel]
-    ids, front, area = ids[sel], front[sel], area[sel]
-    row0, row1 = row0[sel], row1[sel]
-    # Orient every triangle so that area > 0 (edge functions >= 0 inside): swap corners 1 and 2.
-    flip = area < 0
-    X = np.stack([X[0], np.where(flip, X[2], X[1]), np.where(flip, X[1], X[2])])
-    Y = np.stack([Y[0], np.where(flip, Y[2], Y[1]), np.where(flip, Y[1], Y[2])])
-    z = np.stack([z[0], np.where(flip, z[2], z[1]), np.where(flip, z[1], z[2])])
-    # Edge e from corner e to e+1: E(p) = (b - a) x (p - a) = gx px + gy py + c, > 0 inside.
-    bx, by = X[[1, 2, 0]], Y[[1, 2, 0]]
-    gx = Y - by
-    gy = bx - X
-    inclusive = ((gx > 0) | ((gx == 0) & (gy > 0))).astype(np.int64)   # left or top edge
-    # E at pixel column i and row centre py is S gx i + K with K = k0 + gy py.
-    k0 = gx * (_HALF - X) - gy * Y
-    # An edge with gx > 0 bounds the span from below, gx < 0 from above:
-    #   gx > 0: i >= ceil(-K / step) (inclusive) or floor(-K / step) + 1, = floor((step - K - inc) / step)
-    #   gx < 0: i <= floor(K / -step) (inclusive) or ceil(K / -step) - 1, = floor((K - 1 + inc) / -step)
-    # both of the form floor((a py + b) / d).  The gx of a triangle's edges sum to 0,
-    # so each has one or two edges of each kind: two slots per kind, the first and the
-    # last such edge (the same edge twice when there is one, which max/min ignore).
-    cols = np.arange(gx.shape[1])
-    pos, neg = gx > 0, gx < 0
-    slots = [np.argmax(pos, axis=0), 2 - np.argmax(pos[::-1], axis=0),
-             np.argmax(neg, axis=0), 2 - np.argmax(neg[::-1], axis=0)]
-    g = [gx[k, cols] for k in slots]
-    h = [gy[k, cols] for k in slots]
-    c = [k0[k, cols] for k in slots]
-    inc = [inclusive[k, cols] for k in slots]
-    S = SUBPIXEL
-    bounds = np.stack([-h[0], -h[1], S * g[0] - c[0] - inc[0], S * g[1] - c[1] - inc[1], S * g[0], S * g[1],
-                       h[2], h[3], c[2] - 1 + inc[2], c[3] - 1 + inc[3], -S * g[2], -S * g[3]])   # (12, F)
+    sel = np.flatnonzero(keep)
+    if len(sel) < len(keep):
+        X, Y, z = np.take(X, sel, axis=1), np.take(Y, sel, axis=1), np.take(z, sel, axis=1)
+        ids, front, area = np.take(ids, sel), np.take(front, sel), np.take(area, sel)
+        row0, row1, ymax = np.take(row0, sel), np.take(row1, sel), np.take(ymax, sel)
+    n = len(sel)
+    # Edge e from corner e to e+1: E(p) = (b - a) x (p - a) = gx px + gy py + c.  Orient
+    # every triangle so that E >= 0 inside: for a clockwise one, negate (the same as
+    # reversing each edge, so the fill rule below sees the edges it would after a swap).
+    sign = np.where(area < 0, -1, 1)
+    gx = (Y - Y[[1, 2, 0]]) * sign
+    gy = (X[[1, 2, 0]] - X) * sign
+    inclusive = (gx > 0) | ((gx == 0) & (gy > 0))              # left or top edge
+    # E at pixel column i and row centre py is S gx i + K with K = gx (half - X) - gy Y + gy py.
+    # An edge with gx > 0 bounds the span from below: i >= ceil(-K / (S gx)) when inclusive,
+    # floor(-K / (S gx)) + 1 when not; both are floor((a py + b) / d) with the integers
+    #   a = -gy,  b = S gx - gx (half - X) + gy Y - inc,  d = S gx.
+    # An edge with gx < 0 bounds it from above: i <= floor((K - 1 + inc) / (-S gx)), which
+    # with the same a, b, d (now d < 0) is floor((a py + b + 1) / d) - 1.
+    # The gx of a triangle's edges sum to 0, so each has one or two edges of each kind;
+    # the slot table picks them (two slots per kind).
+    d = SUBPIXEL * gx
+    b = d - gx * (_HALF - X) + gy * Y - inclusive
+    code = ((gx > 0) + 2 * (gx < 0)) * np.array([[1], [3], [9]])
+    slots = np.take(_SLOTS, code[0] + code[1] + code[2], axis=0)            # (F, 4)
+    per_edge = np.stack([-gy, b, d]).reshape(3, 3 * n)                     # (a, b, d) of edge e at e * n + i
+    bounds = np.take(per_edge, slots.T * n + np.arange(n), axis=1).astype(np.float64)   # (3, 4, F)
+    bounds[1, 2:] += 1
     # A horizontal edge lies at the triangle's top (inclusive) or bottom (exclusive):
     # a row whose centre is exactly on a bottom edge belongs to the triangle below.
-    on_bottom = ((gx == 0) & (gy < 0) & (Y == Y.max(0))).any(axis=0) & ((Y.max(0) - _HALF) % SUBPIXEL == 0)
-    row1 = row1 - (on_bottom & (row1 == (Y.max(0) - _HALF) // SUBPIXEL))
+    last = ymax - _HALF
+    on_bottom = ((gx == 0) & (gy < 0)).any(axis=0) & (last % SUBPIXEL == 0) & (row1 == last // SUBPIXEL)
+    row1 = row1 - on_bottom
     # Depth plane z(x, y) = zc + dzdx x + dzdy y, in pixel units.
     fx = X / SUBPIXEL
     fy = Y / SUBPIXEL
@@ -226,44 +242,54 @@ def _setup(X, Y, z, ids, width, height, cull):
     dzdy = (ex1 * dz2 - ex2 * dz1) / det
     zc = z[0] - dzdx * fx[0] - dzdy * fy[0]
     return dict(ids=ids, front=front, row0=row0, nrows=np.maximum(row1 - row0 + 1, 0),
-                bounds=bounds, zc=zc, dzdx=dzdx, dzdy=dzdy)
+                bounds=bounds.reshape(12, n), plane=np.stack([zc, dzdx, dzdy]))
 
 
-def _spans(t, tri_index, rows, width):
+def _spans(bounds, rows, width):
     """Exact x interval [x_lo, x_lo + length) of each (triangle, row) pair.
 
-    The span starts at the largest of the triangle's lower bounds and ends at
-    the smallest of its upper bounds, each floor((a py + b) / d) for the row
-    centre py: one exact int64 floor division per bound (see ``_setup``).
+    ``bounds`` (12, P) holds each span's triangle's a, b, d of its four slots
+    (see ``_setup``).  The span starts at the larger of the two lower bounds
+    and ends at the smaller of the two upper bounds, each floor(N / d) for
+    the row centre py, N = a py + b.  The integers are carried in float64,
+    where this is still exact and several times faster than int64 floor
+    division: the guard band keeps |N| far below 2^53, so every product and
+    sum is exact, and the correctly rounded quotient of two such integers
+    never crosses an integer the true quotient does not reach (its error is
+    below |q| 2^-53, while a non-integer q is at least 1/|d| from the next one).
     """
-    e = t["bounds"][:, tri_index]                # (12, P)
-    py = rows * SUBPIXEL + _HALF                 # row centre, subpixel units
-    lo = np.maximum((e[0] * py + e[2]) // e[4], (e[1] * py + e[3]) // e[5])
-    hi = np.minimum((e[6] * py + e[8]) // e[10], (e[7] * py + e[9]) // e[11])
-    x_lo = np.maximum(lo, 0)
-    return x_lo, np.maximum(np.minimum(hi, width - 1) - x_lo + 1, 0)
+    a, b, d = bounds[0:4], bounds[4:8], bounds[8:12]
+    py = (rows * SUBPIXEL + _HALF).astype(np.float64)      # row centre, subpixel units
+    lo = np.maximum((a[0] * py + b[0]) / d[0], (a[1] * py + b[1]) / d[1])
+    hi = np.minimum(np.minimum((a[2] * py + b[2]) / d[2], (a[3] * py + b[3]) / d[3]), float(width))
+    # floor() is needed only where the quotient is >= 0: below 0 the span is clamped
+    # at column 0 or empty either way, so truncation (a cast, much cheaper) is exact.
+    # hi is floor(q) - 1 (see _setup); length = min(floor(q), width) - x_lo.
+    x_lo = np.maximum(lo, 0.0).astype(np.int64)
+    return x_lo, np.maximum(hi.astype(np.int64) - x_lo, 0)
 
 
 def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     """Fragments of the given spans.
 
-    Per-span values are spread with ``np.repeat`` (a sequential copy) rather
-    than gathered per fragment; the column offset inside its span is exact
-    (integers), and depth is the span's start depth plus dzdx per column.
+    Each fragment finds its span once (``np.repeat`` of the span numbers);
+    everything else is gathered with that index.  The column offset inside
+    a span is exact (integers), and depth is the span's start depth plus
+    dzdx per column.
     """
-    keep = np.nonzero(length > 0)[0]
-    tri_index, rows, x_lo, length = tri_index[keep], rows[keep], x_lo[keep], length[keep]
-    total = int(length.sum())
+    keep = np.flatnonzero(length)
+    tri_index, rows, x_lo, length = (np.take(a, keep) for a in (tri_index, rows, x_lo, length))
     start = np.cumsum(length) - length
-    offset = np.arange(total) - np.repeat(start, length)            # column within the span
-    pixel = np.repeat(rows * width + x_lo, length) + offset
-    dzdx = t["dzdx"][tri_index]
-    z_lo = t["zc"][tri_index] + t["dzdy"][tri_index] * (rows + 0.5) + dzdx * (x_lo + 0.5)
-    depth = np.repeat(z_lo, length) + np.repeat(dzdx, length) * offset
+    own = np.repeat(np.arange(len(length)), length)                 # span of each fragment
+    offset = np.arange(len(own)) - np.take(start, own)              # column within the span
+    pixel = np.take(rows * width + x_lo, own) + offset
+    zc, dzdx, dzdy = np.take(t["plane"], tri_index, axis=1)
+    z_lo = zc + dzdy * (rows + 0.5) + dzdx * (x_lo + 0.5)
+    depth = np.take(z_lo, own) + np.take(dzdx, own) * offset
     if depth_only:
         return Fragments(pixel, depth, None, None)
-    return Fragments(pixel, depth, np.repeat(t["ids"][tri_index], length),
-                     np.repeat(t["front"][tri_index], length))
+    span_tri = np.take(tri_index, own)
+    return Fragments(pixel, depth, np.take(t["ids"], span_tri), np.take(t["front"], span_tri))
 
 
 def _emit(t, width, depth_only=False):
@@ -276,9 +302,10 @@ def _emit(t, width, depth_only=False):
         base = csum[i - 1] if i else 0
         j = max(int(np.searchsorted(csum, base + MAX_ROWS_PER_CHUNK, side="right")), i + 1)
         tri_index = np.repeat(np.arange(i, j), nrows[i:j])
-        starts = np.cumsum(nrows[i:j]) - nrows[i:j]
-        rows = row0[tri_index] + (np.arange(len(tri_index)) - np.repeat(starts, nrows[i:j]))
-        x_lo, length = _spans(t, tri_index, rows, width)
+        # Row of span p of triangle k: row0[k] + p - (first span of k) = (row0 - first)[k] + p.
+        first = csum[i:j] - nrows[i:j] - base
+        rows = np.take(row0[i:j] - first, tri_index - i) + np.arange(len(tri_index))
+        x_lo, length = _spans(np.take(t["bounds"], tri_index, axis=1), rows, width)
         lsum = np.cumsum(length)
         a, m = 0, len(length)
         while a < m:

@@ -183,12 +183,12 @@ class Renderer:
         W, H = cam.width, cam.height
         n = surf.width * surf.height
         full = np.zeros((n, 3), dtype=np.float32)
-        full[surf.index] = color
+        scatter_rows(full, surf.index, color)
         cover = np.zeros(n, dtype=np.float32)
         cover[surf.index] = 1.0
         if s == 1:
             img, alpha = full.reshape(H, W, 3), cover.reshape(H, W)
-            pix, kk = surf.index, slice(None)          # every sample is a pixel
+            pix, kk = surf.index, None          # every sample is a pixel
         else:
             img = full.reshape(H, s, W, s, 3).mean(axis=(1, 3))
             alpha = cover.reshape(H, s, W, s).mean(axis=(1, 3))
@@ -202,18 +202,36 @@ class Renderer:
             k = slot[pick]
             pix = np.nonzero(k >= 0)[0]
             kk = k[pix]
+
+        def picked(a, axis=0):
+            return a if kk is None else np.take(a, kk, axis=axis)
+
         depth = np.full(W * H, np.inf, dtype=np.float32)
-        depth[pix] = surf.distance[kk]
+        depth[pix] = picked(surf.distance)
         tri = np.full(W * H, -1, dtype=np.int32)
-        tri[pix] = surf.tri[kk]
+        tri[pix] = picked(surf.tri)
         normal = np.zeros((W * H, 3), dtype=np.float32)
-        normal[pix] = normals[kk] if isinstance(kk, slice) else np.take(normals, kk, axis=0)
+        scatter_rows(normal, pix, picked(normals))
         sh = np.ones((len(self.scene.lights), W * H), dtype=np.float32)
-        if len(self.scene.lights):
-            sh[:, pix] = shadow[:, kk]
-        return Result(img.astype(np.float32), alpha.astype(np.float32), depth.reshape(H, W),
-                      tri.reshape(H, W), normal.reshape(H, W, 3), sh.reshape(-1, H, W),
+        for i in range(len(self.scene.lights)):
+            sh[i][pix] = picked(shadow[i])
+        return Result(img.astype(np.float32, copy=False), alpha.astype(np.float32, copy=False),
+                      depth.reshape(H, W), tri.reshape(H, W), normal.reshape(H, W, 3), sh.reshape(-1, H, W),
                       [light.name for light in self.scene.lights], settings)
+
+
+def scatter_rows(out, index, rows):
+    """out[index] = rows for (N, C) ``out`` and (K, C) ``rows`` of the same dtype.
+
+    Each row is moved as one opaque element (a void view): 2 to 3 times faster
+    than NumPy's row-wise fancy assignment for the (K, 3) float32 images here.
+    """
+    rows = np.ascontiguousarray(rows, dtype=out.dtype)
+    if not (out.flags.c_contiguous and out.ndim == 2 and rows.shape[1:] == out.shape[1:]):
+        out[index] = rows
+        return
+    v = np.dtype((np.void, out.dtype.itemsize * out.shape[1]))
+    out.view(v).reshape(-1)[index] = rows.view(v).reshape(-1)
 
 
 def render(scene, lighting="phong", shading="phong", shadows="none", interpolation="perspective",

@@ -59,12 +59,17 @@ def _chunks(n):
 
 
 def _sample_params(scene, geometry, surface):
-    """Material parameters of every covered sample, float32 (cached on the surface:
-    every cell of a comparison grid shades the same samples)."""
+    """Material parameters of every covered sample as float32 columns (cached on the
+    surface: every cell of a comparison grid shades the same samples)."""
     if getattr(surface, "_params", None) is None:
-        surface._params = lighting.SurfaceParams.from_materials(scene.materials, geometry.material_id[surface.tri],
-                                                                dtype=_DTYPE)
+        surface._params = lighting.ParamColumns.from_table(
+            scene.materials, np.take(geometry.material_id, surface.tri), _DTYPE)
     return surface._params
+
+
+def _columns(rows):
+    """(n, 3) rows as contiguous float32 (3, n) columns, the layout lighting computes in."""
+    return np.ascontiguousarray(rows.T, dtype=_DTYPE)
 
 
 def sample_normals(mode, geometry, surface, bary):
@@ -136,18 +141,21 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     for sl in _chunks(k):
         t = tri[sl]
         params = params_all.take(sl)
-        c = (params.ambient * scene.ambient).astype(_DTYPE)                  # C_A alpha_a (slide 29)
         if mode == "phong":
             if exact:
                 # Perspective-correct interpolation of the corners is the ray's hit point,
                 # and the camera pass already has its view direction.
-                p = surface.position[sl].astype(_DTYPE)
-                v = surface.view_dir[sl].astype(_DTYPE)
+                p = surface.position[sl]
+                v = surface.view_dir[sl]
             else:
                 p = interpolate(bary[sl], geometry.corner_position(), t)
-                v = _view_dirs(camera, p).astype(_DTYPE)
-            contrib = _per_light(model, lights, p, n_all[sl], v, params, distribution)
-        elif mode == "flat":
+                v = _view_dirs(camera, p)
+            # C_A alpha_a + sum_l S spot att C_l [C_d + C_sp] (slide 45) in one call.
+            color[sl] = lighting._shade(model, lights, scene.ambient, _columns(p), _columns(n_all[sl]), _columns(v),
+                                        params, shadow[:, sl], distribution).T
+            continue
+        c = (params.ambient.T * scene.ambient).astype(_DTYPE)                # C_A alpha_a (slide 29)
+        if mode == "flat":
             contrib = per_face[:, inverse[sl]]
         else:
             b = bary[sl].astype(_DTYPE)

@@ -86,39 +86,64 @@ def sample_rays(camera, xs, ys):
     return origin, direction
 
 
-def _cross(u, v):
-    """Row-wise cross product of (K, 3) arrays (faster than np.cross for this shape)."""
-    out = np.empty_like(u)
-    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
-    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
-    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-    return out
+TRIANGLES_PER_CHUNK = 1 << 14  # per-triangle plane setup in cache-sized blocks
 
 
-def intersect_planes(origin, direction, a, e1, e2):
-    """Ray / triangle-plane intersection (Moeller-Trumbore without the bounds test).
+def triangle_planes(camera, clip, triangles, positions):
+    """Per-triangle linear functions of the normalized device coordinates (x, y).
 
-    a : (K, 3) a corner; e1, e2 : (K, 3) the edges b - a and c - a.
-    Returns (t (K,), bary (K, 3)); barycentrics are clamped to the triangle,
-    since samples on an edge may land a hair outside after vertex snapping.
+    With the clip-space corners c_i = (X_i, Y_i, W_i) as the columns of A, a
+    point with barycentrics b has clip coordinates A b = W (x, y, 1): so
+    b = W A^-1 (x, y, 1), and with e = A^-1 (x, y, 1) the barycentrics are
+    e / sum(e) (slide 54's perspective-correct interpolation, exactly; it also
+    holds for triangles the near plane cut, which are never re-projected).
+    The fourth function gives the depth: perspective, 1 / W = sum(e), the
+    sum of the rows r_i of A^-1; orthographic (W = 1), the camera-space
+    depth d = sum_i d_i e_i, a combination of the rows with the corner depths.
+
+    Returns (planes (12, F) float64, front (F,) bool): rows 0:4, 4:8 and 8:12
+    are the x, y and constant coefficients of (e_0, e_1, e_2, depth function),
+    and ``front`` is det A > 0: the viewer sees the side the winding (and the
+    face normal) points to.
     """
-    p = _cross(direction, e2)
-    det = np.einsum("ij,ij->i", e1, p)
-    det = np.where(np.abs(det) < 1e-300, 1e-300, det)
-    inv = 1.0 / det
-    s = origin - a
-    u = np.einsum("ij,ij->i", s, p) * inv
-    q = _cross(s, e1)
-    v = np.einsum("ij,ij->i", direction, q) * inv
-    t = np.einsum("ij,ij->i", e2, q) * inv
-    bary = np.stack([1.0 - u - v, u, v], axis=1)
-    bary = np.clip(bary, 0.0, 1.0)
-    bary /= np.maximum(bary.sum(1, keepdims=True), 1e-300)
-    return t, bary
+    n = len(triangles)
+    planes = np.empty((12, n))
+    front = np.empty(n, dtype=bool)
+    cx, cy, cw = (np.ascontiguousarray(clip[:, k]) for k in (0, 1, 3))
+    depth = None if camera.projection == "perspective" else (positions - camera.eye) @ camera.forward
+    for a in range(0, n, TRIANGLES_PER_CHUNK):   # cache-sized blocks of triangles
+        sl = slice(a, min(a + TRIANGLES_PER_CHUNK, n))
+        corner = [triangles[sl, i] for i in range(3)]
+        X = [np.take(cx, c) for c in corner]
+        Y = [np.take(cy, c) for c in corner]
+        W = [np.take(cw, c) for c in corner]
+        # Rows of the adjugate of A = [c0 c1 c2]: r_i = c_j x c_k, (i, j, k) cyclic.
+        rows = []
+        for i in range(3):
+            j, k = (i + 1) % 3, (i + 2) % 3
+            rows.append((Y[j] * W[k] - W[j] * Y[k], W[j] * X[k] - X[j] * W[k], X[j] * Y[k] - Y[j] * X[k]))
+        det = X[0] * rows[0][0] + Y[0] * rows[0][1] + W[0] * rows[0][2]
+        front[sl] = det > 0
+        inv = 1.0 / np.where(np.abs(det) > 1e-300, det, 1e-300)
+        weight = [1.0] * 3 if depth is None else [np.take(depth, c) for c in corner]
+        for axis in range(3):                      # x, y, constant coefficient
+            for i in range(3):
+                planes[4 * axis + i, sl] = rows[i][axis] * inv
+            planes[4 * axis + 3, sl] = (weight[0] * rows[0][axis] + weight[1] * rows[1][axis]
+                                        + weight[2] * rows[2][axis]) * inv
+    return planes, front
 
 
 def camera_pass(geometry, camera):
-    """Rasterize the scene from ``camera`` and reconstruct the visible surface."""
+    """Rasterize the scene from ``camera`` and reconstruct the visible surface.
+
+    Per covered sample, the triangle's plane functions (:func:`triangle_planes`)
+    give the barycentrics and the depth along the sample's ray, so the hit
+    point lies exactly on the ray.  Barycentrics a hair outside the triangle
+    (vertex snapping) are clamped to it.  The per-sample work runs on
+    coordinate-major (3, n) blocks, which NumPy streams far faster than
+    (n, 3) rows.
+    """
     w, h = camera.width, camera.height
     clip_from_world = camera.clip_from_world
     valid = np.nonzero(geometry.valid)[0]
@@ -133,25 +158,57 @@ def camera_pass(geometry, camera):
     view_dir = np.empty((k, 3))
     back = np.empty(k, dtype=bool)
     n_geo = np.empty((k, 3))
-    corner, edge1, edge2 = geometry.edge_vectors()
+    # Planes of the visible triangles only (often far fewer than all).
+    seen = np.zeros(len(geometry.triangles), dtype=bool)
+    seen[tri] = True
+    visible = np.nonzero(seen)[0]
+    slot = np.zeros(len(seen), dtype=np.int64)
+    slot[visible] = np.arange(len(visible))
+    planes, front = triangle_planes(camera, clip, geometry.triangles[visible], geometry.positions)
+    facing_normal = np.take(geometry.face_normal, visible, axis=0)
+    facing_normal[~front] *= -1.0
+    r = camera.world_from_camera[:3, :3]
+    eye = camera.eye[:, None]
+    perspective = camera.projection == "perspective"
+    if perspective:
+        t = np.tan(np.radians(camera.fov_deg) / 2.0)
+        sx, sy = t * camera.aspect, t
+    else:
+        sx, sy = camera.ortho_height / 2.0 * camera.aspect, camera.ortho_height / 2.0
+    # World-space steps per unit of x_ndc, y_ndc and depth, as (3, 1) columns.
+    ax, ay, az = (r[:, 0] * sx)[:, None], (r[:, 1] * sy)[:, None], -r[:, 2][:, None]
     for a0 in range(0, k, SAMPLES_PER_CHUNK):     # cache-sized blocks of samples
         sl = slice(a0, min(a0 + SAMPLES_PER_CHUNK, k))
-        t_ = tri[sl]
-        origin, direction = sample_rays(camera, (index[sl] % w) + 0.5, (index[sl] // w) + 0.5)
-        t, bary[sl] = intersect_planes(origin, direction, np.take(corner, t_, axis=0),
-                                       np.take(edge1, t_, axis=0), np.take(edge2, t_, axis=0))
-        # The hit point comes from the ray parameter, not the clamped barycentrics,
-        # so that depth is exact even for samples a hair outside after snapping.
-        position[sl] = origin + t[:, None] * direction
-        # The ray directions are unit vectors from the eye (perspective) or from the
-        # image plane along the view axis (orthographic): t is the distance, and the
-        # direction back along the ray is v - p normalized.
-        distance[sl] = t
-        view_dir[sl] = -direction
-        n = np.take(geometry.face_normal, t_, axis=0)
-        b = np.einsum("ij,ij->i", n, view_dir[sl]) < 0
-        back[sl] = b
-        n_geo[sl] = np.where(b[:, None], -n, n)
+        s_ = np.take(slot, tri[sl])
+        row, col = np.divmod(index[sl], w)
+        x = (col + 0.5) * (2.0 / w) - 1.0
+        y = 1.0 - (row + 0.5) * (2.0 / h)
+        g = np.take(planes, s_, axis=1)                            # (12, n)
+        e = g[0:4] * x
+        e += g[4:8] * y
+        e += g[8:12]
+        if perspective:
+            depth = 1.0 / e[3]                                     # W = camera-space depth
+            b = e[:3] * depth
+            d = ax * x + ay * y + az                               # ray direction at depth 1
+            length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            position[sl] = (eye + depth * d).T
+            distance[sl] = depth * length
+            view_dir[sl] = (d / -length).T
+        else:
+            depth = e[3]
+            b = e[:3]
+            position[sl] = (eye + ax * x + ay * y + az * depth).T
+            distance[sl] = depth
+            view_dir[sl] = -az[:, 0]
+        b = b.T
+        outside = np.nonzero((b < 0.0).any(axis=1))[0]
+        if len(outside):
+            c = np.maximum(b[outside], 0.0)
+            b[outside] = c / np.maximum(c.sum(1, keepdims=True), 1e-300)
+        bary[sl] = b
+        back[sl] = ~np.take(front, s_)
+        n_geo[sl] = np.take(facing_normal, s_, axis=0)
     return Surface(width=w, height=h, index=index, tri=tri, bary=bary, position=position,
                    distance=distance, view_dir=view_dir, back=back, normal_geo=n_geo,
                    zbuffer=zbuf, tri_buffer=tri_buf, clip_from_world=clip_from_world, camera=camera)

@@ -312,6 +312,34 @@ class DepthMap:
         order = -d if self.reverse else d
         return np.where(np.isfinite(z), order, np.inf)
 
+    def _view(self, points):
+        """View-space x, y, z (three (K,) arrays) of points (K, 3) of the map's space.
+
+        Written out per coordinate: NumPy streams (K,) arrays far faster than it
+        multiplies (K, 3) rows by a 3x3 matrix.
+        """
+        m = self.view_from_space
+        x, y, z = points[:, 0], points[:, 1], points[:, 2]
+        return tuple(m[i, 0] * x + m[i, 1] * y + m[i, 2] * z + m[i, 3] for i in range(3))
+
+    def _rotate(self, normals):
+        m = self.view_from_space
+        x, y, z = normals[:, 0], normals[:, 1], normals[:, 2]
+        return tuple(m[i, 0] * x + m[i, 1] * y + m[i, 2] * z for i in range(3))
+
+    def _texels(self, vx, vy, vz):
+        depth = -vz
+        if self.projection == "perspective":
+            front = depth > 0
+            scale = 1.0 / (np.where(front, depth, 1.0) * self.tan_half)
+        else:
+            front = np.ones(len(vx), dtype=bool)
+            scale = 1.0 / self.half
+        half_res = 0.5 * self.resolution
+        u = (vx * scale + 1.0) * half_res
+        v = (1.0 - vy * scale) * half_res
+        return u, v, (-depth if self.reverse else depth), front
+
     def project(self, points):
         """Texel coordinates and order depth of points (K, 3) of the map's space.
 
@@ -319,18 +347,7 @@ class DepthMap:
         order (K,) float64, and ``front`` (K,) bool: in front of the view
         (perspective maps see nothing behind them).
         """
-        view = affine(self.view_from_space, points)
-        depth = -view[:, 2]
-        if self.projection == "perspective":
-            front = depth > 0
-            scale = 1.0 / (np.where(front, depth, 1.0) * self.tan_half)
-        else:
-            front = np.ones(len(points), dtype=bool)
-            scale = np.full(len(points), 1.0 / self.half)
-        half_res = 0.5 * self.resolution
-        u = (view[:, 0] * scale + 1.0) * half_res
-        v = (1.0 - view[:, 1] * scale) * half_res
-        return u, v, (-depth if self.reverse else depth), front
+        return self._texels(*self._view(points))
 
     def depth_slope(self, points, normals):
         """|d depth / du|, |d depth / dv| (K,) of the receivers' planes, per texel.
@@ -341,17 +358,39 @@ class DepthMap:
         Orthographic: d = (n_x x + n_y y - c) / n_z, dd/dx = n_x / n_z.
         One texel is 2 tan_half / res in a (2 half / res in x).
         """
-        r = self.view_from_space[:3, :3]
-        view = affine(self.view_from_space, points)
-        n = normals @ np.ascontiguousarray(r.T)
+        return self._slope(self._view(points), self._rotate(normals))
+
+    def _slope(self, view, n):
+        vx, vy, vz = view
+        nx, ny, nz = n
         if self.projection == "perspective":
-            depth = np.maximum(-view[:, 2], 1e-300)
-            a, b = view[:, 0] / depth, view[:, 1] / depth
-            denom = np.abs(n[:, 0] * a + n[:, 1] * b - n[:, 2])
+            depth = np.maximum(-vz, 1e-300)
+            denom = np.abs((nx * vx + ny * vy) / depth - nz)
             scale = depth / np.maximum(denom, 1e-12) * (2.0 * self.tan_half / self.resolution)
         else:
-            scale = (2.0 * self.half / self.resolution) / np.maximum(np.abs(n[:, 2]), 1e-12)
-        return np.abs(n[:, 0]) * scale, np.abs(n[:, 1]) * scale
+            scale = (2.0 * self.half / self.resolution) / np.maximum(np.abs(nz), 1e-12)
+        return np.abs(nx) * scale, np.abs(ny) * scale
+
+    def lookup_terms(self, points, normals):
+        """Everything a lookup needs of points and unit normals (K, 3) of the map's space.
+
+        Returns u, v, order, front (as :meth:`project`), gu, gv (as
+        :meth:`depth_slope`) and tan (K,): :func:`tan_theta` of the normals and
+        the directions to the light (valid where the map's space is the world,
+        or any space a rotation away from it).
+        """
+        view = self._view(points)
+        n = self._rotate(normals)
+        u, v, order, front = self._texels(*view)
+        gu, gv = self._slope(view, n)
+        if self.projection == "perspective":        # the light sits at the view's origin
+            vx, vy, vz = view
+            length = np.sqrt(np.maximum(vx * vx + vy * vy + vz * vz, 1e-300))
+            cos = np.abs(n[0] * vx + n[1] * vy + n[2] * vz) / length
+        else:                                      # the light shines down the view's -Z
+            cos = np.abs(n[2])
+        tan = np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / np.maximum(cos, 1e-12)
+        return u, v, order, front, gu, gv, tan
 
     def to_light(self, points):
         """Unit directions (K, 3) from the points towards the light."""
@@ -465,9 +504,9 @@ class LightMaps:
     def _lookup(self, m, sel, r, pcf, bias_slope, c_all):
         """S of the samples ``sel`` that read map ``m``, (len(sel),) float32."""
         p = np.take(self.points, sel, axis=0)
-        u, v, order, front = m.project(p)
-        gu, gv = m.depth_slope(p, self.normals[sel])
-        world = tan_theta(self.normals[sel], m.to_light(p)) if self.world_tan is None else self.world_tan[sel]
+        u, v, order, front, gu, gv, world = m.lookup_terms(p, np.take(self.normals, sel, axis=0))
+        if self.world_tan is not None:
+            world = self.world_tan[sel]
         clamp = bias_slope * np.minimum(1.0, MAX_SLOPE / np.maximum(world, 1e-300))
         gu, gv = gu * clamp, gv * clamp
         c = c_all[sel]
