@@ -882,11 +882,9 @@ def _shade(model, lights, ambient, points, normals, view_dirs, p, shadow, distri
             diffuse, specular = _evaluate(model, normals, l, view_dirs, p, distribution, n_l)
             color += radiance * (factor * (diffuse + specular))
         else:
-            def sub(a):
-                return np.take(a, active, axis=-1)
-            diffuse, specular = _evaluate(model, sub(normals), sub(l), sub(view_dirs), p.take(active),
-                                          distribution, sub(n_l))
-            color[:, active] += radiance * (sub(factor) * (diffuse + specular))
+            nn, ll, vv = (np.take(a, active, axis=1) for a in (normals, l, view_dirs))
+            diffuse, specular = _evaluate(model, nn, ll, vv, p.take(active), distribution, np.take(n_l, active))
+            color[:, active] += radiance * (np.take(factor, active) * (diffuse + specular))
     return color
 
 

@@ -128,7 +128,8 @@ def test_blinn_phong_out_of_plane_value():
     a, b, s = math.radians(35.0), math.radians(25.0), 8.0
     l0 = np.array([math.sin(a), 0.0, math.cos(a)])
     v0 = np.array([0.0, math.sin(b), math.cos(b)])
-    n_h = (math.cos(a) + math.cos(b)) / math.sqrt(math.sin(a) ** 2 + math.sin(b) ** 2 + (math.cos(a) + math.cos(b)) ** 2)
+    c = math.cos(a) + math.cos(b)
+    n_h = c / math.sqrt(math.sin(a) ** 2 + math.sin(b) ** 2 + c ** 2)
     mat = Material("b", specular=(1.0, 0.5, 0.2), shininess=s)
     _, spec = evaluate("blinn_phong", Z[None], l0[None], v0[None], mat)
     np.testing.assert_allclose(spec[0], np.array(mat.specular) * n_h ** s, rtol=1e-10)
