@@ -25,12 +25,14 @@ _DTYPE = np.float32   # lighting arithmetic; positions stay float64 until here
 
 
 def _per_light(model, lights, points, normals, view_dirs, params, distribution):
-    """Unshadowed contribution of each light, (L, N, 3)."""
+    """Unshadowed contribution of each light, (L, 3, N) float32.
+
+    points, normals, view_dirs : (3, N) float32 columns; params : ParamColumns.
+    """
     zero = np.zeros(3)
-    out = np.empty((len(lights), len(points), 3), dtype=_DTYPE)
+    out = np.empty((len(lights), 3, points.shape[1]), dtype=_DTYPE)
     for i, light in enumerate(lights):   # a loop over lights, each vectorized over points
-        out[i] = lighting.shade(model, [light], zero, points, normals, view_dirs, params,
-                                distribution=distribution)
+        out[i] = lighting._shade(model, [light], zero, points, normals, view_dirs, params, None, distribution)
     return out
 
 
@@ -118,26 +120,26 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
         exact = bary is surface.bary
     else:
         faces, inverse = surface.visible_faces()
-        face_back = np.zeros(len(faces), dtype=bool)
+        u = len(faces)
+        face_back = np.zeros(u, dtype=bool)
         face_back[inverse] = surface.back
         fsign = np.where(face_back, -1.0, 1.0)
-        params_face = lighting.SurfaceParams.from_materials(scene.materials, geometry.material_id[faces])
+        params_face = lighting.ParamColumns.from_table(scene.materials, np.take(geometry.material_id, faces), _DTYPE)
         corners = np.take(geometry.positions, geometry.triangles[faces], axis=0)     # (U, 3, 3)
         if mode == "flat":
             p = corners.mean(axis=1)
             n = geometry.face_normal[faces] * fsign[:, None]
-            v = _view_dirs(camera, p)
-            per_face = _per_light(model, lights, p.astype(_DTYPE), n.astype(_DTYPE), v.astype(_DTYPE),
-                                  params_face, distribution)                   # (L, U, 3)
+            per_face = _per_light(model, lights, _columns(p), _columns(n), _columns(_view_dirs(camera, p)),
+                                  params_face, distribution)                   # (L, 3, U)
         else:
-            u = len(faces)
-            p = corners.reshape(-1, 3)
-            n = (geometry.corner_normal[faces] * fsign[:, None, None]).reshape(-1, 3)
-            v = _view_dirs(camera, p)
-            params_corner = params_face.take(np.repeat(np.arange(u), 3))
-            per_corner = _per_light(model, lights, p.astype(_DTYPE), n.astype(_DTYPE), v.astype(_DTYPE),
-                                    params_corner, distribution).reshape(len(lights), u, 3, 3)
+            # Corner-major points: corner c of visible face f at c * U + f.
+            p = corners.transpose(1, 0, 2).reshape(-1, 3)
+            n = (geometry.corner_normal[faces] * fsign[:, None, None]).transpose(1, 0, 2).reshape(-1, 3)
+            params_corner = params_face.take(np.tile(np.arange(u), 3))
+            per_corner = _per_light(model, lights, _columns(p), _columns(n), _columns(_view_dirs(camera, p)),
+                                    params_corner, distribution).reshape(len(lights), 3, 3, u)
     params_all = _sample_params(scene, geometry, surface)
+    ambient = np.asarray(scene.ambient, dtype=_DTYPE)[:, None]
     for sl in _chunks(k):
         t = tri[sl]
         params = params_all.take(sl)
@@ -154,15 +156,16 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
             color[sl] = lighting._shade(model, lights, scene.ambient, _columns(p), _columns(n_all[sl]), _columns(v),
                                         params, shadow[:, sl], distribution).T
             continue
-        c = (params.ambient.T * scene.ambient).astype(_DTYPE)                # C_A alpha_a (slide 29)
-        if mode == "flat":
-            contrib = per_face[:, inverse[sl]]
-        else:
-            b = bary[sl].astype(_DTYPE)
-            pc = per_corner[:, inverse[sl]]                                   # (L, c, 3 corners, 3)
-            contrib = b[None, :, 0, None] * pc[:, :, 0] + b[None, :, 1, None] * pc[:, :, 1] \
-                + b[None, :, 2, None] * pc[:, :, 2]
+        c = params.ambient * ambient                                        # C_A alpha_a (slide 29)
+        inv = inverse[sl]
+        if mode == "gouraud":
+            b = _columns(bary[sl])
         for i in range(len(lights)):
-            c += contrib[i] * shadow[i, sl][:, None]
-        color[sl] = c
+            if mode == "flat":
+                contrib = np.take(per_face[i], inv, axis=1)                    # (3, n)
+            else:
+                pc = np.take(per_corner[i], inv, axis=2)                      # (3 rgb, 3 corners, n)
+                contrib = pc[:, 0] * b[0] + pc[:, 1] * b[1] + pc[:, 2] * b[2]
+            c += contrib * shadow[i, sl]
+        color[sl] = c.T
     return color
