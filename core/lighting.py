@@ -255,32 +255,48 @@ class SurfaceParams:
 
 
 class ParamColumns:
-    """:class:`SurfaceParams` in the kernels' layout: RGB fields (3, N), scalars (N,)."""
+    """:class:`SurfaceParams` in the kernels' layout: RGB fields (3, N), scalars (N,).
 
-    __slots__ = SurfaceParams._FIELDS
+    A field that is the same for every point may be held once, as (3, 1) or
+    (1,): the kernels broadcast it, and :meth:`take` keeps it.
+    """
 
-    def __init__(self, ambient, diffuse, specular, shininess, roughness, f0):
+    __slots__ = SurfaceParams._FIELDS + ("count",)
+
+    def __init__(self, ambient, diffuse, specular, shininess, roughness, f0, count=None):
         self.ambient, self.diffuse, self.specular = ambient, diffuse, specular
         self.shininess, self.roughness, self.f0 = shininess, roughness, f0
+        self.count = shininess.shape[-1] if count is None else int(count)
 
     @classmethod
     def from_table(cls, materials, material_ids, dtype):
-        """Gather per-point columns from a material table (ids already checked)."""
+        """Gather per-point columns from a material table (ids already checked).
+
+        A field that all materials share is not gathered at all.
+        """
         dt = np.dtype(dtype)
         out = []
         for name in SurfaceParams._FIELDS:
             table = np.array([np.asarray(getattr(mat, name), dtype=dt) for mat in materials], dtype=dt)
-            out.append(np.take(table.T, material_ids, axis=-1) if table.ndim == 2 else np.take(table, material_ids))
-        return cls(*out)
+            if len(table) and np.all(table == table[0]):
+                out.append(table[0][:, None] if table.ndim == 2 else table[:1])
+            else:
+                out.append(np.take(table.T, material_ids, axis=-1) if table.ndim == 2 else np.take(table, material_ids))
+        return cls(*out, count=len(material_ids))
 
     def take(self, index):
         """The columns of a subset of the points (``index``: ints or a slice)."""
-        if isinstance(index, slice):
-            return ParamColumns(*(getattr(self, name)[..., index] for name in self.__slots__))
-        return ParamColumns(*(np.take(getattr(self, name), index, axis=-1) for name in self.__slots__))
+        is_slice = isinstance(index, slice)
+        count = len(range(*index.indices(self.count))) if is_slice else len(index)
+
+        def pick(a):
+            if a.shape[-1] == 1 and self.count != 1:      # one value for every point
+                return a
+            return a[..., index] if is_slice else np.take(a, index, axis=-1)
+        return ParamColumns(*(pick(getattr(self, name)) for name in SurfaceParams._FIELDS), count=count)
 
     def __len__(self):
-        return self.shininess.shape[-1]
+        return self.count
 
 
 def _params(material, n, dtype):
@@ -863,7 +879,7 @@ def _shade(model, lights, ambient, points, normals, view_dirs, p, shadow, distri
     """:func:`shade` on (3, N) columns with :class:`ParamColumns`; returns (3, N)."""
     dt = normals.dtype
     n = normals.shape[1]
-    color = (np.asarray(ambient, dtype=dt)[:, None] * p.ambient).astype(dt)
+    color = np.broadcast_to(np.asarray(ambient, dtype=dt)[:, None] * p.ambient, (3, n)).astype(dt)
     for i, light in enumerate(lights):
         l, distance = _light_vectors(light, points)
         factor = _light_factor(light, l, distance)

@@ -134,11 +134,12 @@ class Renderer:
         return self._shadows[technique]
 
     def barycentrics(self, interpolation):
+        """(3, K) barycentric rows of the covered samples (slide 54's two kinds)."""
         _check_choice("interpolation", interpolation, INTERPOLATIONS)
         if interpolation not in self._bary:
             surf = self.surface()
-            self._bary[interpolation] = (surf.bary if interpolation == "perspective"
-                                         else screen_barycentrics(surf, self.base_geometry))
+            self._bary[interpolation] = (surf.bary_t if interpolation == "perspective"
+                                         else np.ascontiguousarray(screen_barycentrics(surf, self.base_geometry).T))
         return self._bary[interpolation]
 
     def render(self, lighting="phong", shading="phong", shadows="none", interpolation="perspective",

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import lighting
-from .normals import normalize
+from .normals import normalize, unit_columns
 
 MODES = ("flat", "gouraud", "phong")
 
@@ -37,13 +37,15 @@ def _per_light(model, lights, points, normals, view_dirs, params, distribution):
 
 
 def interpolate(bary, corner_values, tri):
-    """sum_i bary_i value_i over the corners of each sample's triangle, (K, 3) float32.
+    """sum_i bary_i value_i over the corners of each sample's triangle, (3, K) float32 columns.
 
-    bary : (K, 3) float64; corner_values : (F, 3, 3); tri : (K,) int64.
+    bary : (3, K) barycentric rows; corner_values : (F, 3 corners, 3); tri : (K,) int64.
     """
     b = bary.astype(_DTYPE)
-    c = np.take(corner_values, tri, axis=0)     # row gathers: np.take is several times faster
-    return (b[:, 0:1] * c[:, 0] + b[:, 1:2] * c[:, 1] + b[:, 2:3] * c[:, 2]).astype(_DTYPE, copy=False)
+    # A row gather (np.take is several times faster than fancy indexing), then
+    # corner-major coordinate rows, which NumPy streams fast.
+    c = np.ascontiguousarray(np.take(corner_values.reshape(-1, 9), tri, axis=0).T.astype(_DTYPE, copy=False))
+    return c[0:3] * b[0] + c[3:6] * b[1] + c[6:9] * b[2]
 
 
 def _view_dirs(camera, points):
@@ -84,8 +86,8 @@ def sample_normals(mode, geometry, surface, bary):
         return surface.normal_geo.astype(_DTYPE)
     out = np.empty((len(surface.tri), 3), dtype=_DTYPE)
     for sl in _chunks(len(out)):
-        sign = np.where(surface.back[sl], -1.0, 1.0).astype(_DTYPE)
-        out[sl] = normalize(interpolate(bary[sl], geometry.corner_normal, surface.tri[sl]) * sign[:, None])
+        b = bary[:, sl] * np.where(surface.back[sl], -1.0, 1.0)             # faces seen from behind
+        out[sl] = unit_columns(interpolate(b, geometry.corner_normal, surface.tri[sl]))[0].T
     return out
 
 
@@ -99,7 +101,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     scene : core.Scene
     geometry : core.geometry.SceneGeometry
     surface : core.visibility.Surface
-    bary : (K, 3) float64, the barycentrics to interpolate with
+    bary : (3, K) float64, the barycentrics to interpolate with (coordinate rows)
     shadow : (L, K) float32, S(p, l) per light and sample
     normals : (K, 3) float32, optional, :func:`sample_normals` if already computed
 
@@ -117,7 +119,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
         return color
     if mode == "phong":
         n_all = normals if normals is not None else sample_normals(mode, geometry, surface, bary)
-        exact = bary is surface.bary
+        exact = bary is surface.bary_t
     else:
         faces, inverse = surface.visible_faces()
         u = len(faces)
@@ -147,19 +149,19 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
             if exact:
                 # Perspective-correct interpolation of the corners is the ray's hit point,
                 # and the camera pass already has its view direction.
-                p = surface.position[sl]
-                v = surface.view_dir[sl]
+                p = surface.position_t[:, sl].astype(_DTYPE)
+                v = surface.view_dir_t[:, sl].astype(_DTYPE)
             else:
-                p = interpolate(bary[sl], geometry.corner_position(), t)
-                v = _view_dirs(camera, p)
+                p = interpolate(bary[:, sl], geometry.corner_position(), t)
+                v = _columns(_view_dirs(camera, p.T))
             # C_A alpha_a + sum_l S spot att C_l [C_d + C_sp] (slide 45) in one call.
-            color[sl] = lighting._shade(model, lights, scene.ambient, _columns(p), _columns(n_all[sl]), _columns(v),
+            color[sl] = lighting._shade(model, lights, scene.ambient, p, _columns(n_all[sl]), v,
                                         params, shadow[:, sl], distribution).T
             continue
-        c = params.ambient * ambient                                        # C_A alpha_a (slide 29)
+        c = np.broadcast_to(params.ambient * ambient, (3, sl.stop - sl.start)).astype(_DTYPE)   # C_A alpha_a
         inv = inverse[sl]
         if mode == "gouraud":
-            b = _columns(bary[sl])
+            b = bary[:, sl].astype(_DTYPE)
         for i in range(len(lights)):
             if mode == "flat":
                 contrib = np.take(per_face[i], inv, axis=1)                    # (3, n)

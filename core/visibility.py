@@ -29,15 +29,18 @@ class Surface:
         Flat sample index (y * width + x) of each covered sample.
     tri : (K,) int64
         Global triangle index (:class:`core.geometry.SceneGeometry`).
-    bary : (K, 3) float64
+    bary_t : (3, K) float64
         Perspective-correct barycentric coordinates of the hit point.
-    position : (K, 3) float64
+    position_t : (3, K) float64
         World-space hit point.
     distance : (K,) float64
         Distance from the camera (perspective: from the eye; orthographic:
         from the image plane).
-    view_dir : (K, 3) float64
+    view_dir_t : (3, K) float64
         Unit vector from the hit point towards the viewer (v - p normalized).
+    bary, position, view_dir : (K, 3) float64
+        The same as rows, made on first use (shadow techniques want rows;
+        shading works on the coordinate rows ``*_t``).
     back : (K,) bool
         The triangle is seen from its back side; shading normals are
         flipped there (Blender draws both sides of a face).
@@ -48,8 +51,17 @@ class Surface:
     clip_from_world : (4, 4) float64
     """
 
+    _ROWS = ("bary", "position", "view_dir")
+
     def __init__(self, **kw):
         self.__dict__.update(kw)
+
+    def __getattr__(self, name):          # only for attributes not set yet
+        if name in Surface._ROWS:
+            rows = np.ascontiguousarray(self.__dict__[name + "_t"].T)
+            self.__dict__[name] = rows
+            return rows
+        raise AttributeError(f"Surface has no attribute {name!r}")
 
     @property
     def count(self):
@@ -152,10 +164,10 @@ def camera_pass(geometry, camera):
     index = np.nonzero(tri_buf >= 0)[0]
     tri = tri_buf[index]
     k = len(index)
-    bary = np.empty((k, 3))
-    position = np.empty((k, 3))
+    bary = np.empty((3, k))
+    position = np.empty((3, k))
     distance = np.empty(k)
-    view_dir = np.empty((k, 3))
+    view_dir = np.empty((3, k))
     back = np.empty(k, dtype=bool)
     n_geo = np.empty((k, 3))
     # Planes of the visible triangles only (often far fewer than all).
@@ -192,25 +204,24 @@ def camera_pass(geometry, camera):
             b = e[:3] * depth
             d = ax * x + ay * y + az                               # ray direction at depth 1
             length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            position[sl] = (eye + depth * d).T
+            position[:, sl] = eye + depth * d
             distance[sl] = depth * length
-            view_dir[sl] = (d / -length).T
+            view_dir[:, sl] = d / -length
         else:
             depth = e[3]
             b = e[:3]
-            position[sl] = (eye + ax * x + ay * y + az * depth).T
+            position[:, sl] = eye + ax * x + ay * y + az * depth
             distance[sl] = depth
-            view_dir[sl] = -az[:, 0]
-        b = b.T
-        outside = np.nonzero((b < 0.0).any(axis=1))[0]
+            view_dir[:, sl] = -az
+        outside = np.flatnonzero((b[0] < 0.0) | (b[1] < 0.0) | (b[2] < 0.0))
         if len(outside):
-            c = np.maximum(b[outside], 0.0)
-            b[outside] = c / np.maximum(c.sum(1, keepdims=True), 1e-300)
-        bary[sl] = b
+            c = np.maximum(b[:, outside], 0.0)
+            b[:, outside] = c / np.maximum(c.sum(0), 1e-300)
+        bary[:, sl] = b
         back[sl] = ~np.take(front, s_)
         n_geo[sl] = np.take(facing_normal, s_, axis=0)
-    return Surface(width=w, height=h, index=index, tri=tri, bary=bary, position=position,
-                   distance=distance, view_dir=view_dir, back=back, normal_geo=n_geo,
+    return Surface(width=w, height=h, index=index, tri=tri, bary_t=bary, position_t=position,
+                   distance=distance, view_dir_t=view_dir, back=back, normal_geo=n_geo,
                    zbuffer=zbuf, tri_buffer=tri_buf, clip_from_world=clip_from_world, camera=camera)
 
 
