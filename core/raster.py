@@ -31,7 +31,7 @@ GUARD_BAND = 8.0          # clip x and y at |ndc| <= GUARD_BAND: keeps snapped
 # 4M-fragment chunks), large enough that Python overhead per chunk is negligible.
 TRIANGLES_PER_CHUNK = 1 << 13
 MAX_ROWS_PER_CHUNK = 1 << 16
-MAX_FRAGMENTS_PER_CHUNK = 1 << 18
+MAX_FRAGMENTS_PER_CHUNK = 1 << 17
 
 
 class Fragments:
@@ -281,10 +281,12 @@ def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     tri_index, rows, x_lo, length = (np.take(a, keep) for a in (tri_index, rows, x_lo, length))
     start = np.cumsum(length) - length
     own = np.repeat(np.arange(len(length)), length)                 # span of each fragment
-    offset = np.arange(len(own)) - np.take(start, own)              # column within the span
-    pixel = np.take(rows * width + x_lo, own) + offset
+    index = np.arange(len(own))
+    pixel = np.take(rows * width + x_lo - start, own) + index       # span start + column within it
     zc, dzdx, dzdy = np.take(t["plane"], tri_index, axis=1)
     z_lo = zc + dzdy * (rows + 0.5) + dzdx * (x_lo + 0.5)
+    # Column within the span, exact in float64 (integers far below 2^53).
+    offset = index.astype(np.float64) - np.take(start.astype(np.float64), own)
     depth = np.take(z_lo, own) + np.take(dzdx, own) * offset
     if depth_only:
         return Fragments(pixel, depth, None, None)

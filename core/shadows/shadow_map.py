@@ -484,6 +484,11 @@ class LightMaps:
         return self
 
     def _per_map(self):
+        """(map, samples) pairs; the samples as a slice when one map serves them all."""
+        if len(self.maps) == 1:
+            if len(self.points):
+                yield self.maps[0], slice(0, len(self.points))
+            return
         for i, m in enumerate(self.maps):
             sel = np.nonzero(self.face == i)[0]
             if len(sel):
@@ -496,30 +501,36 @@ class LightMaps:
         r = pcf // 2
         c_all = np.broadcast_to(np.asarray(self.bias_constant, dtype=np.float64), (k,))
         for m, sel_all in self._per_map():
-            for a in range(0, len(sel_all), LOOKUPS_PER_CHUNK):   # cache-sized blocks of samples
-                sel = sel_all[a:a + LOOKUPS_PER_CHUNK]
+            n = len(range(k)[sel_all]) if isinstance(sel_all, slice) else len(sel_all)
+            for a in range(0, n, LOOKUPS_PER_CHUNK):   # cache-sized blocks of samples
+                if isinstance(sel_all, slice):
+                    sel = slice(a, min(a + LOOKUPS_PER_CHUNK, n))
+                else:
+                    sel = sel_all[a:a + LOOKUPS_PER_CHUNK]
                 lit[sel] = self._lookup(m, sel, r, pcf, bias_slope, c_all)
         return lit
 
     def _lookup(self, m, sel, r, pcf, bias_slope, c_all):
-        """S of the samples ``sel`` that read map ``m``, (len(sel),) float32."""
-        p = np.take(self.points, sel, axis=0)
-        u, v, order, front, gu, gv, world = m.lookup_terms(p, np.take(self.normals, sel, axis=0))
+        """S of the samples ``sel`` (indices or a slice) that read map ``m``, float32."""
+        def pick(a):
+            return a[sel] if isinstance(sel, slice) else np.take(a, sel, axis=0)
+        u, v, order, front, gu, gv, world = m.lookup_terms(pick(self.points), pick(self.normals))
         if self.world_tan is not None:
-            world = self.world_tan[sel]
+            world = pick(self.world_tan)
         clamp = bias_slope * np.minimum(1.0, MAX_SLOPE / np.maximum(world, 1e-300))
         gu, gv = gu * clamp, gv * clamp
-        c = c_all[sel]
+        c = pick(c_all)
         res = m.resolution
-        ix0 = np.floor(u).astype(np.int64)
-        iy0 = np.floor(v).astype(np.int64)
-        acc = np.zeros(len(sel), dtype=np.float32)
+        # Texel coordinates as float (floor is exact); taps outside the map (or
+        # behind a perspective map) read texel 0 and are then treated as empty: lit.
+        fx0, fy0 = np.floor(u), np.floor(v)
+        acc = np.zeros(len(u), dtype=np.float32)
         for dy in range(-r, r + 1):           # the filter's taps (pcf^2), each vectorized
             for dx in range(-r, r + 1):
-                ix, iy = ix0 + dx, iy0 + dy
-                inside = front & (ix >= 0) & (ix < res) & (iy >= 0) & (iy < res)
-                stored = np.full(len(sel), np.inf)
-                stored[inside] = m.stored(iy[inside] * res + ix[inside])
+                fx, fy = fx0 + dx, fy0 + dy
+                inside = front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)
+                texel = np.where(inside, fy * res + fx, 0.0).astype(np.int64)
+                stored = np.where(inside, m.stored(texel), np.inf)
                 bias = c + gu * (abs(dx) + 0.5) + gv * (abs(dy) + 0.5)
                 acc += (order - bias <= stored)
         return acc / float(pcf * pcf)
@@ -628,15 +639,17 @@ def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directi
     corners) to the farthest receiver.  Casters outside the footprint cannot
     shade a receiver under parallel light, so nothing is lost.
     """
-    centre = 0.5 * (receivers.min(0) + receivers.max(0))
+    rt = np.ascontiguousarray(receivers.T)    # coordinate rows: NumPy reduces and streams them fast
+    centre = 0.5 * (rt.min(axis=1) + rt.max(axis=1))
     view = view_matrix(centre, forward)
-    rv = affine(view, receivers)
-    cv = affine(view, casters)
-    half = max(np.abs(rv[:, 0]).max(), np.abs(rv[:, 1]).max())
-    extent = max(np.ptp(rv[:, 2]), np.ptp(cv[:, 2]), half, 1e-9)
+    m = view[:3]
+    rx, ry, rz = (m[i, 0] * rt[0] + m[i, 1] * rt[1] + m[i, 2] * rt[2] + m[i, 3] for i in range(3))
+    cz = affine(view, casters)[:, 2]
+    half = max(np.abs(rx).max(), np.abs(ry).max())
+    extent = max(np.ptp(rz), np.ptp(cz), half, 1e-9)
     half = max(half, 1e-6 * extent) * pad_for_filter(resolution, pcf)
-    near = float(min((-cv[:, 2]).min(), (-rv[:, 2]).min()))
-    far = float((-rv[:, 2]).max())
+    near = float(min((-cz).min(), (-rz).min()))
+    far = float((-rz).max())
     margin = 1e-3 * max(far - near, half)
     return DepthMap(view, "orthographic", resolution, near - margin, far + margin, half=half, name=name)
 
@@ -710,7 +723,7 @@ def compute(scene, geometry, surface, options, progress):
             idx = np.nonzero(reached[i])[0]
             if len(idx) == 0:
                 continue
-            points, normals = surface.position[idx], surface.normal_geo[idx]
+            points, normals = np.take(surface.position, idx, axis=0), np.take(surface.normal_geo, idx, axis=0)
         lm = prepare_light(light, geometry, points, normals, opts, progress, i / n, (i + 1) / n)
         out[i, idx] = lm.visibility(opts["pcf"], opts["bias_slope"])
     if progress is not None:
