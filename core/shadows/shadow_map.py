@@ -616,8 +616,12 @@ def caster_triangles(geometry, light):
 
 def world_casters(geometry, light):
     """:class:`Casters` of a standard map: world vertices (w = 1) and the light's caster triangles."""
-    vertices = np.concatenate([geometry.positions, np.ones((len(geometry.positions), 1))], axis=1)
-    return Casters(vertices, geometry.triangles[caster_triangles(geometry, light)])
+    vertices = getattr(geometry, "_homogeneous", None)     # (V, 4), the same for every light: cached
+    if vertices is None:
+        vertices = np.concatenate([geometry.positions, np.ones((len(geometry.positions), 1))], axis=1)
+        vertices.setflags(write=False)
+        geometry._homogeneous = vertices
+    return Casters(vertices, np.take(geometry.triangles, caster_triangles(geometry, light), axis=0))
 
 
 def _bounds_corners(bounds):
