@@ -524,3 +524,38 @@ def test_invalid_model_and_distribution():
         assert name in str(info.value)
     with pytest.raises(ValueError, match="phong"):
         shade("gouraud", [], (0, 0, 0), n, n, n, SurfaceParams.from_material(MAT, 1))
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_column_kernels_with_shared_material_fields_match_the_public_rows(model):
+    # The renderer shades (3, N) columns with ParamColumns that hold a field shared by all
+    # materials once (3, 1); the public shade() takes (N, 3) rows and per-point SurfaceParams.
+    from core import lighting
+    rng = np.random.default_rng(4)
+    n = 500
+    mats = [Material("a", diffuse=(0.7, 0.2, 0.2), specular=(0.5, 0.5, 0.5), shininess=20, roughness=0.3),
+            Material("b", diffuse=(0.2, 0.7, 0.2), specular=(0.5, 0.5, 0.5), shininess=80, roughness=0.3),
+            Material("c", diffuse=(0.2, 0.2, 0.7), specular=(0.5, 0.5, 0.5), shininess=5, roughness=0.6,
+                     f0=(0.9, 0.6, 0.3))]
+    ids = rng.integers(0, 3, n)
+    points = rng.uniform(-1, 1, (n, 3))
+    normals = rng.normal(size=(n, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    views = rng.normal(size=(n, 3))
+    views /= np.linalg.norm(views, axis=1, keepdims=True)
+    lights = [PointLight((0.5, 2.0, 3.0), intensity=5.0, attenuation=(1, 0.2, 0.1)),
+              SpotLight((-2.0, 0.0, 2.5), (0.6, 0.0, -0.8), intensity=4.0, exponent=3, cutoff_deg=40),
+              DirectionalLight((0.2, -0.3, -1.0), intensity=1.5)]
+    shadow = rng.uniform(0, 1, (3, n)) * (rng.uniform(size=(3, n)) > 0.3)
+    ambient = (0.1, 0.2, 0.3)
+    cols = lighting.ParamColumns.from_table(mats, ids, np.float64)
+    assert cols.specular.shape == (3, 1) and cols.diffuse.shape == (3, n)       # shared, and gathered
+    want = shade(model, lights, ambient, points, normals, views, SurfaceParams.from_materials(mats, ids),
+                 shadow=shadow)
+    got = lighting._shade(model, lights, ambient, points.T.copy(), normals.T.copy(), views.T.copy(), cols,
+                          shadow, "beckmann").T
+    assert np.abs(want).max() > 0.5
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+    sub = cols.take(np.arange(0, n, 7))
+    assert len(sub) == len(range(0, n, 7)) and sub.specular.shape == (3, 1)
+    np.testing.assert_array_equal(sub.diffuse, cols.diffuse[:, ::7])

@@ -197,3 +197,73 @@ def test_indexed_vertices_give_the_same_fragments_as_corners():
     assert sorted((t, p) for t, p, _ in a) == sorted((t, p) for t, p, _ in b)
     da, db = dict(((t, p), d) for t, p, d in a), dict(((t, p), d) for t, p, d in b)
     assert max(abs(da[k] - db[k]) for k in da) < 1e-9
+
+
+def _ray_triangle(o, d, a, b, c):
+    """Per-sample ray / triangle-plane hit (Moeller-Trumbore, no bounds), float64 loops' worth
+    of clarity: returns t and the unclamped barycentrics (w0, u, v)."""
+    e1, e2 = b - a, c - a
+    p = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    s = o - a
+    u = np.einsum("ij,ij->i", s, p) / det
+    q = np.cross(s, e1)
+    v = np.einsum("ij,ij->i", d, q) / det
+    t = np.einsum("ij,ij->i", e2, q) / det
+    return t, np.stack([1 - u - v, u, v], axis=1)
+
+
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test_camera_pass_matches_per_sample_ray_casting(projection):
+    # Random triangles in front of, around and (some corners) behind the camera, both windings.
+    from core.visibility import sample_rays
+    rng = np.random.default_rng(11)
+    v = rng.uniform([-4, -4, -6], [4, 4, 1.5], size=(240, 3))
+    tris = rng.integers(0, 240, size=(160, 3))
+    cam = core.Camera.look_at((0, 0, 1.0), (0, 0, -5), up=(0, 1, 0), projection=projection, fov_deg=60,
+                              ortho_height=6.0, width=64, height=48, near=0.3, far=30)
+    scene = core.Scene([core.Mesh(v, tris)], [core.Material()], [], cam)
+    geometry = SceneGeometry(scene)
+    surf = camera_pass(geometry, cam)
+    assert surf.count > 1500
+    o, d = sample_rays(cam, surf.index % cam.width + 0.5, surf.index // cam.width + 0.5)
+    corners = geometry.positions[geometry.triangles[surf.tri]]
+    t, bary = _ray_triangle(o, d, corners[:, 0], corners[:, 1], corners[:, 2])
+    np.testing.assert_allclose(surf.distance, t, rtol=1e-9)
+    np.testing.assert_allclose(surf.position, o + t[:, None] * d, atol=1e-9)
+    np.testing.assert_allclose(surf.view_dir, -d, atol=1e-12)
+    inside = (bary >= 1e-9).all(axis=1)            # away from edges the barycentrics are not clamped
+    assert inside.mean() > 0.9
+    np.testing.assert_allclose(surf.bary[inside], bary[inside], atol=1e-9)
+    assert np.all(surf.bary >= 0) and np.allclose(surf.bary.sum(axis=1), 1.0)
+    n = geometry.face_normal[surf.tri]
+    back = np.einsum("ij,ij->i", n, -d) < 0
+    clear = np.abs(np.einsum("ij,ij->i", n, d)) > 1e-6
+    assert 0.2 < back.mean() < 0.8                  # both sides are seen
+    np.testing.assert_array_equal(surf.back[clear], back[clear])
+    np.testing.assert_allclose(surf.normal_geo, np.where(surf.back[:, None], -n, n), atol=0)
+
+
+def test_float_spans_equal_exact_integer_floor_division():
+    # _spans divides in float64; at the largest viewport (the guard band's corners at a
+    # 16384-pixel width) it must still give exactly the int64 floor divisions.
+    rng = np.random.default_rng(5)
+    width = height = 16384
+    clip = np.concatenate([rng.uniform(-raster.GUARD_BAND, raster.GUARD_BAND, size=(3000, 3, 2)),
+                           np.zeros((3000, 3, 1)), np.ones((3000, 3, 1))], axis=2)
+    clip[:1000] = np.round(clip[:1000] * 64) / 64          # vertices on pixel centres and rows, too
+    X, Y, z = raster._project(np.ascontiguousarray(clip.transpose(1, 0, 2)), width, height)
+    t = raster._setup(X, Y, z, np.arange(3000), width, height, None)
+    tri = np.repeat(np.arange(len(t["nrows"])), np.minimum(t["nrows"], 50))
+    rows = t["row0"][tri] + rng.integers(0, 50, len(tri)) % np.maximum(t["nrows"][tri], 1)
+    bounds = np.take(t["bounds"], tri, axis=1)
+    x_lo, length = raster._spans(bounds, rows, width)
+    a, b, d = (bounds[k:k + 4].astype(np.int64) for k in (0, 4, 8))
+    assert np.abs(np.concatenate([a, b, d])).max() < 2 ** 53
+    py = rows * raster.SUBPIXEL + raster.SUBPIXEL // 2
+    lo = np.maximum((a[0] * py + b[0]) // d[0], (a[1] * py + b[1]) // d[1])
+    hi = np.minimum((a[2] * py + b[2]) // d[2], (a[3] * py + b[3]) // d[3]) - 1
+    lo_c = np.maximum(lo, 0)
+    np.testing.assert_array_equal(x_lo, lo_c)
+    np.testing.assert_array_equal(length, np.maximum(np.minimum(hi, width - 1) - lo_c + 1, 0))
+    assert (length > 1000).sum() > 100 and (lo < 0).sum() > 100

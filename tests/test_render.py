@@ -203,3 +203,19 @@ def test_cli_render_compare_and_errors(tmp_path):
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and ".png" in bad.stderr
     bad = _cli("render", scene_path, "-o", str(tmp_path / "x.png"), "--resolution", "0x5")
     assert bad.returncode == 2
+
+
+def test_scatter_rows_equals_fancy_assignment():
+    from core.render import scatter_rows
+    rng = np.random.default_rng(2)
+    index = rng.choice(1000, 300, replace=False)
+    for dtype, cols in ((np.float32, 3), (np.float64, 3), (np.int32, 2)):
+        rows = rng.uniform(-5, 5, (300, cols)).astype(dtype)
+        want = np.zeros((1000, cols), dtype)
+        want[index] = rows
+        got = np.zeros((1000, cols), dtype)
+        scatter_rows(got, index, rows)
+        np.testing.assert_array_equal(got, want)
+    strided = np.zeros((1000, 6), np.float32)[:, ::2]            # not contiguous: the plain path
+    scatter_rows(strided, index, rows[:, :1].repeat(3, 1).astype(np.float32))
+    np.testing.assert_array_equal(strided[index], rows[:, :1].repeat(3, 1).astype(np.float32))

@@ -400,3 +400,51 @@ def test_progress_is_reported_per_light_and_can_cancel(technique):
     with pytest.raises(core.Cancelled):
         core.render(scene, shadows=technique, shadow_options=SMALL, progress=cancel)
     assert not any(m.startswith("shading") for m in seen)     # stopped inside the shadow pass
+
+
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test_lookup_terms_match_the_projection_and_the_receiver_planes(projection):
+    # u, v from the homogeneous clip_from_space; the depth slope by stepping one texel
+    # along the receiver's plane; tan(theta) from the world normal and the light direction.
+    rng = np.random.default_rng(9)
+    res = 512
+    if projection == "perspective":
+        m = sm.DepthMap(sm.view_matrix((0.5, -1.0, 6.0), (0.1, 0.2, -1.0)), "perspective", res, 0.1, 50.0,
+                        tan_half=0.8)
+    else:
+        m = sm.DepthMap(sm.view_matrix((0.0, 0.0, 8.0), (0.3, -0.2, -1.0)), "orthographic", res, -5.0, 30.0,
+                        half=4.0)
+    p = rng.uniform([-2, -2, -1], [2, 2, 1], (400, 3))
+    n = rng.normal(size=(400, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    u, v, order, front, gu, gv, tan = m.lookup_terms(p, n)
+    h = np.concatenate([p, np.ones((400, 1))], 1) @ m.clip_from_space.T
+    np.testing.assert_allclose(u, (h[:, 0] / h[:, 3] + 1) * res / 2, rtol=1e-10)
+    np.testing.assert_allclose(v, (1 - h[:, 1] / h[:, 3]) * res / 2, rtol=1e-10)
+    view = np.concatenate([p, np.ones((400, 1))], 1) @ m.view_from_space.T
+    np.testing.assert_allclose(order, -view[:, 2], rtol=1e-12)
+    assert front.all()
+    # A step to the right in the map: the point of the receiver's plane that projects there.
+    r = m.view_from_space[:3, :3]
+    nv = n @ r.T
+    if projection == "perspective":
+        a, b = view[:, 0] / -view[:, 2], view[:, 1] / -view[:, 2]
+        step = 2 * m.tan_half / res
+        eps = 1e-3                                   # of a texel: a central difference, the derivative
+
+        def depth_at(da, db):
+            ray = np.stack([a + da, b + db, -np.ones(400)], 1)
+            return np.einsum("ij,ij->i", nv, view[:, :3]) / np.einsum("ij,ij->i", nv, ray)
+        d = eps * step
+        expect_gu = np.abs(depth_at(d, 0) - depth_at(-d, 0)) / (2 * eps)
+        expect_gv = np.abs(depth_at(0, d) - depth_at(0, -d)) / (2 * eps)
+    else:
+        step = 2 * m.half / res
+        expect_gu, expect_gv = np.abs(nv[:, 0] / nv[:, 2]) * step, np.abs(nv[:, 1] / nv[:, 2]) * step
+    steep = np.abs(nv[:, 2]) > 0.2
+    np.testing.assert_allclose(gu[steep], expect_gu[steep], rtol=1e-4)
+    np.testing.assert_allclose(gv[steep], expect_gv[steep], rtol=1e-4)
+    to_light = (m.eye - p) if projection == "perspective" else np.broadcast_to(-m.forward, p.shape)
+    to_light = to_light / np.linalg.norm(to_light, axis=1, keepdims=True)
+    cos = np.abs(np.einsum("ij,ij->i", n, to_light))
+    np.testing.assert_allclose(tan, np.tan(np.arccos(cos)), rtol=1e-7)
