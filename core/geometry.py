@@ -52,6 +52,7 @@ class SceneGeometry:
         self.valid = np.empty(n_faces, dtype=bool)
         self.mesh_ranges, self.vertex_ranges = [], []
         v0 = f0 = 0
+        lo, hi = [], []                    # per-mesh world bounds
         for i, mesh in enumerate(scene.meshes):
             m = mesh.transform
             verts = mesh.vertices
@@ -59,13 +60,18 @@ class SceneGeometry:
             f1, v1 = f0 + len(t), v0 + len(verts)
             mirrored = np.linalg.det(m[:3, :3]) < 0
             vt = np.ascontiguousarray(verts.T)                          # (3, V): coordinate rows
-            self.positions[v0:v1] = (m[:3, :3] @ vt + m[:3, 3:4]).T
+            world = m[:3, :3] @ vt + m[:3, 3:4]
+            self.positions[v0:v1] = world.T
+            if len(verts):
+                lo.append(world.min(axis=1))
+                hi.append(world.max(axis=1))
             nm = normal_matrix(m)
             # Normals in object space, carried by the normal matrix (slide 48).
             n_obj, dbl = unit_columns(face_cross(vt, t))
             n_face = unit_columns(nm @ n_obj)[0]                        # (3, F)
             if mesh.normals is None:
-                source = unit_columns(nm @ vertex_normal_sums(verts, t, normal_weighting, n_obj, dbl)[0])[0].T
+                source = np.ascontiguousarray(
+                    unit_columns(nm @ vertex_normal_sums(verts, t, normal_weighting, n_obj, dbl)[0])[0].T)
             else:
                 source = normalize(mesh.normals.reshape(-1, 3) @ nm.T)
             n_face = n_face.T
@@ -96,8 +102,7 @@ class SceneGeometry:
             v0, f0 = v1, f1
         self._corner_position = None
         if len(self.positions):
-            pt = self.positions.T
-            self.bounds = np.stack([pt.min(axis=1), pt.max(axis=1)])
+            self.bounds = np.stack([np.min(lo, axis=0), np.max(hi, axis=0)])
             self.scale = float(max(np.linalg.norm(self.bounds[1] - self.bounds[0]), 1e-6))
         else:
             self.bounds = np.zeros((2, 3))

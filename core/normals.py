@@ -115,10 +115,10 @@ def vertex_normal_sums(vertices, triangles, weighting, n_f, dbl):
     else:
         w = np.where(valid[:, None], corner_angles(vertices, triangles), 0.0).T      # (3 corners, F)
     nv = len(vertices)
-    idx = np.ascontiguousarray(triangles.T).reshape(-1)          # corner-major: all first corners, ...
-    acc = np.empty((3, nv), dtype=np.float64)
-    for k in range(3):  # per coordinate: bincount is the fast scatter-add
-        contrib = w * n_f[k]                                      # (F,) or (3, F)
-        weights = np.tile(contrib, 3) if contrib.ndim == 1 else contrib.reshape(-1)
-        acc[k] = np.bincount(idx, weights=weights, minlength=nv)
+    corners = np.ascontiguousarray(triangles.T)                   # (3, F): each corner's vertex ids
+    acc = np.zeros((3, nv), dtype=np.float64)
+    for k in range(3):  # per coordinate and corner: bincount is the fast scatter-add
+        contrib = w * n_f[k]                                      # (F,) or (3 corners, F)
+        for c in range(3):
+            acc[k] += np.bincount(corners[c], weights=contrib if contrib.ndim == 1 else contrib[c], minlength=nv)
     return unit_columns(acc)

@@ -45,7 +45,7 @@ class Surface:
         The triangle is seen from its back side; shading normals are
         flipped there (Blender draws both sides of a face).
     normal_geo : (K, 3) float64
-        Geometric normal, turned towards the viewer.
+        Geometric normal, turned towards the viewer (made on first use).
     zbuffer : (height * width,) float64
         z_ndc of the nearest surface, +inf on background.
     clip_from_world : (4, 4) float64
@@ -57,11 +57,16 @@ class Surface:
         self.__dict__.update(kw)
 
     def __getattr__(self, name):          # only for attributes not set yet
+        d = self.__dict__
         if name in Surface._ROWS:
-            rows = np.ascontiguousarray(self.__dict__[name + "_t"].T)
-            self.__dict__[name] = rows
-            return rows
-        raise AttributeError(f"Surface has no attribute {name!r}")
+            value = np.ascontiguousarray(d[name + "_t"].T)
+        elif name == "normal_geo" and "_face_normal" in d:
+            value = np.take(d["_face_normal"], d["tri"], axis=0)
+            value[d["back"]] *= -1.0
+        else:
+            raise AttributeError(f"Surface has no attribute {name!r}")
+        d[name] = value
+        return value
 
     @property
     def count(self):
@@ -169,7 +174,6 @@ def camera_pass(geometry, camera):
     distance = np.empty(k)
     view_dir = np.empty((3, k))
     back = np.empty(k, dtype=bool)
-    n_geo = np.empty((k, 3))
     # Planes of the visible triangles only (often far fewer than all).
     seen = np.zeros(len(geometry.triangles), dtype=bool)
     seen[tri] = True
@@ -177,8 +181,6 @@ def camera_pass(geometry, camera):
     slot = np.zeros(len(seen), dtype=np.int64)
     slot[visible] = np.arange(len(visible))
     planes, front = triangle_planes(camera, clip, geometry.triangles[visible], geometry.positions)
-    facing_normal = np.take(geometry.face_normal, visible, axis=0)
-    facing_normal[~front] *= -1.0
     r = camera.world_from_camera[:3, :3]
     eye = camera.eye[:, None]
     perspective = camera.projection == "perspective"
@@ -219,9 +221,8 @@ def camera_pass(geometry, camera):
             b[:, outside] = c / np.maximum(c.sum(0), 1e-300)
         bary[:, sl] = b
         back[sl] = ~np.take(front, s_)
-        n_geo[sl] = np.take(facing_normal, s_, axis=0)
     return Surface(width=w, height=h, index=index, tri=tri, bary_t=bary, position_t=position,
-                   distance=distance, view_dir_t=view_dir, back=back, normal_geo=n_geo,
+                   distance=distance, view_dir_t=view_dir, back=back, _face_normal=geometry.face_normal,
                    zbuffer=zbuf, tri_buffer=tri_buf, clip_from_world=clip_from_world, camera=camera)
 
 
