@@ -727,7 +727,9 @@ def compute(scene, geometry, surface, options, progress):
             idx = np.nonzero(reached[i])[0]
             if len(idx) == 0:
                 continue
-            points, normals = np.take(surface.position, idx, axis=0), np.take(surface.normal_geo, idx, axis=0)
+            # (K, 3) views of coordinate rows: the lookups read whole coordinates at a time.
+            points = np.take(surface.position_t, idx, axis=1).T
+            normals = np.take(surface.normal_geo.T, idx, axis=1).T
         lm = prepare_light(light, geometry, points, normals, opts, progress, i / n, (i + 1) / n)
         out[i, idx] = lm.visibility(opts["pcf"], opts["bias_slope"])
     if progress is not None:
