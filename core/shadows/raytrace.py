@@ -326,8 +326,9 @@ def compute(scene, geometry, surface, options, progress):
                                 backend, facing=True)
             continue
         idx = np.nonzero(reached[i])[0]
-        out[i, idx] = visibility(light, geometry, surface.position[idx], surface.normal_geo[idx],
-                                 surface.distance[idx], opts, backend, facing=True)
+        out[i, idx] = visibility(light, geometry, np.take(surface.position, idx, axis=0),
+                                 np.take(surface.normal_geo, idx, axis=0), np.take(surface.distance, idx), opts,
+                                 backend, facing=True)
     if progress is not None:
         progress(1.0, "ray-traced shadows")
     return out
