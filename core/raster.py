@@ -323,11 +323,14 @@ _RIGHT, _LEFT, _TOP, _BOTTOM, _NEAR, _FAR, _GUARD = 1, 2, 4, 8, 16, 32, 64
 
 
 def _outcodes(v, clip_far):
-    x, y, z, w = v[..., 0], v[..., 1], v[..., 2], v[..., 3]
-    c = ((x > w) * _RIGHT | (x < -w) * _LEFT | (y > w) * _TOP | (y < -w) * _BOTTOM | (z < -w) * _NEAR
-         | ((np.abs(x) > GUARD_BAND * w) | (np.abs(y) > GUARD_BAND * w)) * _GUARD).astype(np.uint8)
+    x, y, z, w = (np.ascontiguousarray(v[..., k]) for k in range(4))
+    bits = [(x > w, _RIGHT), (x < -w, _LEFT), (y > w, _TOP), (y < -w, _BOTTOM), (z < -w, _NEAR),
+            ((np.abs(x) > GUARD_BAND * w) | (np.abs(y) > GUARD_BAND * w), _GUARD)]
     if clip_far:
-        c |= ((z > w) * _FAR).astype(np.uint8)
+        bits.append((z > w, _FAR))
+    c = np.zeros(x.shape, dtype=np.uint8)
+    for test, bit in bits:       # bool -> uint8 is a free view; shifting and or-ing bytes is cheap
+        c |= test.view(np.uint8) << np.uint8(bit.bit_length() - 1)
     return c
 
 

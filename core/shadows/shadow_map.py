@@ -524,16 +524,17 @@ class LightMaps:
         # Texel coordinates as float (floor is exact); taps outside the map (or
         # behind a perspective map) read texel 0 and are then treated as empty: lit.
         fx0, fy0 = np.floor(u), np.floor(v)
-        acc = np.zeros(len(u), dtype=np.float32)
+        test = order - c                      # depth - bias <= stored, the bias's constant part
+        acc = None
         for dy in range(-r, r + 1):           # the filter's taps (pcf^2), each vectorized
             for dx in range(-r, r + 1):
                 fx, fy = fx0 + dx, fy0 + dy
                 inside = front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)
                 texel = np.where(inside, fy * res + fx, 0.0).astype(np.int64)
                 stored = np.where(inside, m.stored(texel), np.inf)
-                bias = c + gu * (abs(dx) + 0.5) + gv * (abs(dy) + 0.5)
-                acc += (order - bias <= stored)
-        return acc / float(pcf * pcf)
+                lit = test - (gu * (abs(dx) + 0.5) + gv * (abs(dy) + 0.5)) <= stored
+                acc = lit.astype(np.float32) if acc is None else acc + lit
+        return acc if pcf == 1 else acc / np.float32(pcf * pcf)
 
     def texel_index(self):
         """Global texel id (K,) int64 of each sample (map * res^2 + row * res + col), -1 outside."""
@@ -637,23 +638,32 @@ def _far_from(position, geometry):
 def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directional"):
     """An orthographic map along ``forward`` fitted to the receivers' light-space footprint.
 
-    The box is the receivers' x/y bounds in the light's frame (padded so the
-    filter taps of the outermost samples stay inside) and reaches from the
-    nearest of ``casters`` (points, (N, 3), e.g. the scene's bounding-box
-    corners) to the farthest receiver.  Casters outside the footprint cannot
-    shade a receiver under parallel light, so nothing is lost.
+    The box is the receivers' x/y bounds in the light's frame, centred on
+    them (padded so the filter taps of the outermost samples stay inside),
+    and reaches from the nearest of ``casters`` (points, (N, 3), e.g. the
+    scene's bounding-box corners) to the farthest receiver.  Casters outside
+    the footprint cannot shade a receiver under parallel light, so nothing is
+    lost.
     """
-    rt = np.ascontiguousarray(receivers.T)    # coordinate rows: NumPy reduces and streams them fast
-    centre = 0.5 * (rt.min(axis=1) + rt.max(axis=1))
-    view = view_matrix(centre, forward)
-    m = view[:3]
-    rx, ry, rz = (m[i, 0] * rt[0] + m[i, 1] * rt[1] + m[i, 2] * rt[2] + m[i, 3] for i in range(3))
+    r = view_matrix(np.zeros(3), forward)[:3, :3]         # the light's axes (they depend on forward only)
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for a in range(0, len(receivers), LOOKUPS_PER_CHUNK):  # cache-sized blocks
+        p = receivers[a:a + LOOKUPS_PER_CHUNK]
+        x, y, z = p[:, 0], p[:, 1], p[:, 2]
+        for i in range(3):
+            c = r[i, 0] * x + r[i, 1] * y + r[i, 2] * z
+            lo[i], hi[i] = min(lo[i], c.min()), max(hi[i], c.max())
+    if not np.all(np.isfinite(lo)):
+        lo = hi = np.zeros(3)
+    centre = 0.5 * (lo + hi)
+    view = view_matrix(r.T @ centre, forward)
     cz = affine(view, casters)[:, 2]
-    half = max(np.abs(rx).max(), np.abs(ry).max())
-    extent = max(np.ptp(rz), np.ptp(cz), half, 1e-9)
+    half = 0.5 * max(hi[0] - lo[0], hi[1] - lo[1])
+    extent = max(hi[2] - lo[2], np.ptp(cz), half, 1e-9)
     half = max(half, 1e-6 * extent) * pad_for_filter(resolution, pcf)
-    near = float(min((-cz).min(), (-rz).min()))
-    far = float((-rz).max())
+    # Receivers' view depth -z runs from centre_z - hi_z to centre_z - lo_z.
+    near = float(min((-cz).min(), centre[2] - hi[2]))
+    far = float(centre[2] - lo[2])
     margin = 1e-3 * max(far - near, half)
     return DepthMap(view, "orthographic", resolution, near - margin, far + margin, half=half, name=name)
 
