@@ -4,10 +4,12 @@ One pixel's path: a triangle's clip-space corners are clipped against the
 near plane (and a guard band), divided by w, mapped to pixels and snapped to
 1/256 pixel.  Each triangle is then cut into rows (spans): for the row of
 pixel centres y + 0.5, each edge function E(x) = gx x + K is linear in x, so
-the covered pixels are one interval whose ends come from an exact integer
-division.  All spans of all triangles are expanded into fragments with one
-``np.repeat``.  The work is proportional to rows + covered pixels, never to a
-triangle's bounding box, so a huge shadow-volume face costs its area only.
+the covered pixels are one interval whose ends come from an exact floor
+division of integers (carried out in float64, exact here: see ``_spans``).
+All spans of all triangles are expanded into fragments with one
+``np.repeat`` of the span numbers.  The work is proportional to rows +
+covered pixels, never to a triangle's bounding box, so a huge shadow-volume
+face costs its area only.
 
 Fill rule: a pixel centre exactly on an edge belongs to the triangle for
 which that edge is a *left* edge (the interior lies towards +x) or a *top*

@@ -2,10 +2,13 @@
 
 Visibility is computed once per camera and resolution and shared by every
 shading variant and shadow technique (STYLE: data flows one way).
-Barycentric coordinates are recovered per sample by intersecting the
-sample's camera ray with the visible triangle's plane: that gives the
-perspective-correct ("object space") barycentrics of slide 54 exactly, and
-works unchanged for triangles that the near plane clipped.
+Barycentric coordinates are recovered per sample from linear functions of
+the sample's NDC position, set up once per visible triangle
+(:func:`triangle_planes`): their ratios are the perspective-correct ("object
+space") barycentrics of slide 54 exactly, the hit point lies on the sample's
+camera ray, and they work unchanged for triangles that the near plane
+clipped.  Per-sample arrays are kept as coordinate rows (3, K), the layout
+NumPy streams fastest; (K, 3) rows are made on first use.
 """
 
 from __future__ import annotations
