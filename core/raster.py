@@ -287,11 +287,17 @@ def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     pixel = np.take(rows * width + x_lo - start, own) + index       # span start + column within it
     zc, dzdx, dzdy = np.take(t["plane"], tri_index, axis=1)
     z_lo = zc + dzdy * (rows + 0.5) + dzdx * (x_lo + 0.5)
-    # Column within the span, exact in float64 (integers far below 2^53).
+    if depth_only:
+        # Depth maps only need the nearest depth to well within their bias, so the
+        # span's start is folded into its constant (one pass fewer; rounding of a
+        # few 1e-14 that depends on where the span falls in the batch).
+        depth = np.take(z_lo - dzdx * start, own) + np.take(dzdx, own) * index
+        return Fragments(pixel, depth, None, None)
+    # Column within the span, exact in float64 (integers far below 2^53): a fragment's
+    # depth does not depend on the batch, so passes that compare depths of the same
+    # triangle (the camera's z-buffer and the shadow volumes' caps) agree to the bit.
     offset = index.astype(np.float64) - np.take(start.astype(np.float64), own)
     depth = np.take(z_lo, own) + np.take(dzdx, own) * offset
-    if depth_only:
-        return Fragments(pixel, depth, None, None)
     span_tri = np.take(tri_index, own)
     return Fragments(pixel, depth, np.take(t["ids"], span_tri), np.take(t["front"], span_tri))
 
