@@ -298,7 +298,7 @@ class DepthMap:
 
     def stored(self, texels):
         """Order depth (K,) float64 stored at flat texel indices (K,) int64 (+inf where empty)."""
-        return self.order_from_ndc(self.z_ndc[texels])
+        return self.order_from_ndc(np.take(self.z_ndc, texels))
 
     def order_from_ndc(self, z):
         """Stored order depth from the rasterizer's z_ndc (inverse of the projection's z row)."""
