@@ -105,8 +105,8 @@ def compose_grid(cells, row_labels=None, col_labels=None, title=None, captions=N
     ``pad`` apart, and a final ``pad``.  A column is as wide as its widest
     cell, column label or caption; a row as tall as its tallest cell, plus,
     when the row has captions, ``pad // 2`` and one caption's height.
-    Cells smaller than their slot are centred in it.  Each text area is left
-    out entirely when it holds no text.
+    Cells smaller than their slot are centred in it, with their caption right
+    under them.  Each text area is left out entirely when it holds no text.
 
     Parameters
     ----------
@@ -215,9 +215,11 @@ def compose_grid(cells, row_labels=None, col_labels=None, title=None, captions=N
                 image[y0:y0 + h, x0:x0 + w] = cell
                 boxes[i][j] = (y0, x0, h, w)
             if caps[i][j]:
+                # Right under its cell (a short cell is centred in a tall row; a caption at the
+                # row's bottom would sit far from it), or at the row's bottom for an empty slot.
                 tw, _ = size(caps[i][j])
-                draw_text(image, caps[i][j], col_x[j] + (col_w[j] - tw) // 2,
-                          row_y[i] + row_h[i] + pad // 2, label_color, scale)
+                bottom = boxes[i][j][0] + boxes[i][j][2] if cell is not None else row_y[i] + row_h[i]
+                draw_text(image, caps[i][j], col_x[j] + (col_w[j] - tw) // 2, bottom + pad // 2, label_color, scale)
     boxes = [r[:len(rows[i])] for i, r in enumerate(boxes)]
     return GridImage(image=image, boxes=boxes)
 

@@ -219,6 +219,16 @@ def test_captions_are_drawn_under_their_cell():
     assert x0 <= box[1] and box[1] + box[3] <= x0 + w         # under the second cell, not the first
     w_text, h_text = text_size("0.75", 2)
     assert box[3] == w_text and box[2] == h_text - 2          # no descender: the last font row is empty
+    assert box[0] == y0 + h + 2                               # pad // 2 under the cell
+
+
+def test_a_caption_stays_under_a_short_cell_in_a_tall_row():
+    cells = [[np.zeros((60, 30, 3), np.float32), np.zeros((10, 30, 3), np.float32)]]
+    g = compose_grid(cells, captions=[[None, "7"]], pad=4, background=(0, 0, 0), label_color=(1, 1, 1))
+    y0, x0, h, w = g.boxes[0][1]
+    assert y0 == g.boxes[0][0][0] + 25                        # centred in the 60-tall row
+    box = _lit_box(g.image[..., 0] > 0.5)
+    assert box[0] == y0 + h + 2                               # right under it, not under the row
 
 
 def test_empty_slots_and_wide_title():
