@@ -870,13 +870,19 @@ def shade(model, lights, ambient, points, normals, view_dirs, params, shadow=Non
                 f"shadow: expected shape ({len(lights)}, {n}) (lights, points), got {shadow.shape}; "
                 "give one visibility row per light or None"
             )
-    color = _shade(model, lights, ambient, _cols(points, dt), _cols(normals), _cols(view_dirs, dt), p, shadow,
+    color = shade_columns(model, lights, ambient, _cols(points, dt), _cols(normals), _cols(view_dirs, dt), p, shadow,
                    distribution)
     return _rows(color)
 
 
-def _shade(model, lights, ambient, points, normals, view_dirs, p, shadow, distribution):
-    """:func:`shade` on (3, N) columns with :class:`ParamColumns`; returns (3, N)."""
+def shade_columns(model, lights, ambient, points, normals, view_dirs, p, shadow, distribution):
+    """:func:`shade` in the kernels' layout, for the renderer's per-sample loop.
+
+    points, normals, view_dirs : (3, N) columns (the dtype of ``normals`` is
+    the computation's); p : :class:`ParamColumns`; shadow : (L, N) or None.
+    Returns C_orig as (3, N).  No argument checks: :func:`shade` is the
+    checked entry point.
+    """
     dt = normals.dtype
     n = normals.shape[1]
     color = np.broadcast_to(np.asarray(ambient, dtype=dt)[:, None] * p.ambient, (3, n)).astype(dt)

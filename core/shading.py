@@ -32,7 +32,7 @@ def _per_light(model, lights, points, normals, view_dirs, params, distribution):
     zero = np.zeros(3)
     out = np.empty((len(lights), 3, points.shape[1]), dtype=_DTYPE)
     for i, light in enumerate(lights):   # a loop over lights, each vectorized over points
-        out[i] = lighting._shade(model, [light], zero, points, normals, view_dirs, params, None, distribution)
+        out[i] = lighting.shade_columns(model, [light], zero, points, normals, view_dirs, params, None, distribution)
     return out
 
 
@@ -155,7 +155,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
                 p = interpolate(bary[:, sl], geometry.corner_position(), t)
                 v = _columns(_view_dirs(camera, p.T))
             # C_A alpha_a + sum_l S spot att C_l [C_d + C_sp] (slide 45) in one call.
-            color[sl] = lighting._shade(model, lights, scene.ambient, p, _columns(n_all[sl]), v,
+            color[sl] = lighting.shade_columns(model, lights, scene.ambient, p, _columns(n_all[sl]), v,
                                         params, shadow[:, sl], distribution).T
             continue
         c = np.broadcast_to(params.ambient * ambient, (3, sl.stop - sl.start)).astype(_DTYPE)   # C_A alpha_a

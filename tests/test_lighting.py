@@ -552,7 +552,7 @@ def test_column_kernels_with_shared_material_fields_match_the_public_rows(model)
     assert cols.specular.shape == (3, 1) and cols.diffuse.shape == (3, n)       # shared, and gathered
     want = shade(model, lights, ambient, points, normals, views, SurfaceParams.from_materials(mats, ids),
                  shadow=shadow)
-    got = lighting._shade(model, lights, ambient, points.T.copy(), normals.T.copy(), views.T.copy(), cols,
+    got = lighting.shade_columns(model, lights, ambient, points.T.copy(), normals.T.copy(), views.T.copy(), cols,
                           shadow, "beckmann").T
     assert np.abs(want).max() > 0.5
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
