@@ -870,8 +870,8 @@ def shade(model, lights, ambient, points, normals, view_dirs, params, shadow=Non
                 f"shadow: expected shape ({len(lights)}, {n}) (lights, points), got {shadow.shape}; "
                 "give one visibility row per light or None"
             )
-    color = shade_columns(model, lights, ambient, _cols(points, dt), _cols(normals), _cols(view_dirs, dt), p, shadow,
-                   distribution)
+    color = shade_columns(model, lights, ambient, _cols(points, dt), _cols(normals), _cols(view_dirs, dt), p,
+                          shadow, distribution)
     return _rows(color)
 
 
