@@ -156,7 +156,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
                 v = _columns(_view_dirs(camera, p.T))
             # C_A alpha_a + sum_l S spot att C_l [C_d + C_sp] (slide 45) in one call.
             color[sl] = lighting.shade_columns(model, lights, scene.ambient, p, _columns(n_all[sl]), v,
-                                        params, shadow[:, sl], distribution).T
+                                               params, shadow[:, sl], distribution).T
             continue
         c = np.broadcast_to(params.ambient * ambient, (3, sl.stop - sl.start)).astype(_DTYPE)   # C_A alpha_a
         inv = inverse[sl]
