@@ -139,7 +139,7 @@ class Renderer:
         if interpolation not in self._bary:
             surf = self.surface()
             self._bary[interpolation] = (surf.bary_t if interpolation == "perspective"
-                                         else np.ascontiguousarray(screen_barycentrics(surf, self.base_geometry).T))
+                                         else screen_barycentrics(surf, self.base_geometry))
         return self._bary[interpolation]
 
     def render(self, lighting="phong", shading="phong", shadows="none", interpolation="perspective",

@@ -16,7 +16,6 @@ from __future__ import annotations
 import numpy as np
 
 from . import raster
-from .normals import normalize
 
 SAMPLES_PER_CHUNK = 1 << 15   # per-sample reconstruction in cache-sized blocks
 
@@ -82,28 +81,6 @@ class Surface:
             faces, inverse = np.unique(self.tri, return_inverse=True)
             self._faces = (faces, inverse.reshape(-1))
         return self._faces
-
-
-def sample_rays(camera, xs, ys):
-    """World-space rays through sample positions (pixel units, +0.5 = centre).
-
-    Returns (origin (K, 3), direction (K, 3) unit).
-    """
-    w, h = camera.width, camera.height
-    x_ndc = xs / w * 2.0 - 1.0
-    y_ndc = 1.0 - ys / h * 2.0
-    r = camera.world_from_camera[:3, :3]
-    if camera.projection == "perspective":
-        t = np.tan(np.radians(camera.fov_deg) / 2.0)
-        d_cam = np.stack([x_ndc * t * camera.aspect, y_ndc * t, -np.ones_like(x_ndc)], axis=1)
-        direction = normalize(d_cam @ r.T)
-        origin = np.broadcast_to(camera.eye, direction.shape)
-    else:
-        hh = camera.ortho_height / 2.0
-        o_cam = np.stack([x_ndc * hh * camera.aspect, y_ndc * hh, np.zeros_like(x_ndc)], axis=1)
-        origin = o_cam @ r.T + camera.eye
-        direction = np.broadcast_to(camera.forward, origin.shape)
-    return origin, direction
 
 
 TRIANGLES_PER_CHUNK = 1 << 14  # per-triangle plane setup in cache-sized blocks
@@ -230,11 +207,12 @@ def camera_pass(geometry, camera):
 
 
 def screen_barycentrics(surface, geometry):
-    """Screen-space linear barycentrics (slide 54's "screen space" interpolation).
+    """Screen-space linear barycentrics (slide 54's "screen space" interpolation), (3, K).
 
     Computed from the projected corners in pixel space.  Where a triangle has
     a corner behind the camera (w <= 0) its projection is not a triangle, and
-    the perspective-correct barycentrics are kept instead.
+    the perspective-correct barycentrics are kept instead.  Coordinate rows,
+    like ``surface.bary_t``.
     """
     tri = surface.tri
     corners = np.take(geometry.positions, geometry.triangles[tri], axis=0)      # (K, 3, 3)
@@ -255,7 +233,6 @@ def screen_barycentrics(surface, geometry):
     dx, dy = px - x0, py - y0
     u = (dx * e2y - e2x * dy) / det
     v = (e1x * dy - dx * e1y) / det
-    bary = np.stack([1.0 - u - v, u, v], axis=1)
-    bary = np.clip(bary, 0.0, 1.0)
-    bary /= np.maximum(bary.sum(1, keepdims=True), 1e-300)
-    return np.where(ok[:, None], bary, surface.bary)
+    bary = np.clip(np.stack([1.0 - u - v, u, v]), 0.0, 1.0)
+    bary /= np.maximum(bary.sum(0), 1e-300)
+    return np.where(ok, bary, surface.bary_t)

@@ -65,3 +65,28 @@ def covered_pixels(screen_triangles, width, height):
                 if inside:
                     out.append((t, py * width + px))
     return out
+
+
+def sample_rays(camera, xs, ys):
+    """World-space camera rays through sample positions (pixel units, +0.5 = centre).
+
+    Built from the camera's field of view and axes, independently of the
+    projection matrix the camera pass uses.  Returns (origin (K, 3),
+    direction (K, 3) unit).
+    """
+    w, h = camera.width, camera.height
+    x_ndc = np.asarray(xs) / w * 2.0 - 1.0
+    y_ndc = 1.0 - np.asarray(ys) / h * 2.0
+    r = camera.world_from_camera[:3, :3]
+    if camera.projection == "perspective":
+        t = np.tan(np.radians(camera.fov_deg) / 2.0)
+        d_cam = np.stack([x_ndc * t * camera.aspect, y_ndc * t, -np.ones_like(x_ndc)], axis=1)
+        direction = d_cam @ r.T
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+        origin = np.broadcast_to(camera.eye, direction.shape)
+    else:
+        hh = camera.ortho_height / 2.0
+        o_cam = np.stack([x_ndc * hh * camera.aspect, y_ndc * hh, np.zeros_like(x_ndc)], axis=1)
+        origin = o_cam @ r.T + camera.eye
+        direction = np.broadcast_to(camera.forward, origin.shape)
+    return origin, direction

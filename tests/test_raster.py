@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from reference_raster import covered_pixels
+from reference_raster import covered_pixels, sample_rays
 
 import core
 from core import raster
@@ -147,7 +147,6 @@ def test_near_plane_clipping_keeps_the_ground_and_its_depth():
     assert rows.min() <= cam.height // 2 + 1 and rows.max() == cam.height - 1
     assert not covered[: cam.height // 2 - 1].any()
     # Depth equals the analytic ray-plane distance.
-    from core.visibility import sample_rays
     o, d = sample_rays(cam, surf.index % cam.width + 0.5, surf.index // cam.width + 0.5)
     t = -o[:, 2] / d[:, 2]
     assert np.allclose(surf.distance, t, rtol=1e-9)
@@ -159,7 +158,6 @@ def test_triangle_behind_and_in_front_of_the_camera():
     v = np.array([[-2.0, -1.0, -0.5], [2.0, 3.0, -0.5], [-1.0, 3.0, 1.5]])
     scene = core.Scene([core.Mesh(v, [[0, 1, 2]])], [core.Material()], [], cam)
     surf = camera_pass(SceneGeometry(scene), cam)
-    from core.visibility import sample_rays
     xs, ys = np.meshgrid(np.arange(40) + 0.5, np.arange(40) + 0.5)
     o, d = sample_rays(cam, xs.ravel(), ys.ravel())
     # ray-cast reference: inside the triangle (unclamped barycentrics) and beyond the near plane
@@ -216,7 +214,6 @@ def _ray_triangle(o, d, a, b, c):
 @pytest.mark.parametrize("projection", ["perspective", "orthographic"])
 def test_camera_pass_matches_per_sample_ray_casting(projection):
     # Random triangles in front of, around and (some corners) behind the camera, both windings.
-    from core.visibility import sample_rays
     rng = np.random.default_rng(11)
     v = rng.uniform([-4, -4, -6], [4, 4, 1.5], size=(240, 3))
     tris = rng.integers(0, 240, size=(160, 3))
