@@ -68,7 +68,6 @@ import math
 import numpy as np
 
 from .. import raster
-from ..normals import normalize
 from ..scene import DirectionalLight, SpotLight
 
 OPTIONS = {
@@ -349,7 +348,7 @@ class DepthMap:
         """
         return self._texels(*self._view(points))
 
-    def depth_slope(self, points, normals):
+    def _slope(self, view, n):
         """|d depth / du|, |d depth / dv| (K,) of the receivers' planes, per texel.
 
         Perspective: a point on the ray through image coordinates (a, b) is
@@ -357,10 +356,8 @@ class DepthMap:
         d = c / (n . (a, b, -1)) and dd/da = -d n_x / (n . (a, b, -1)).
         Orthographic: d = (n_x x + n_y y - c) / n_z, dd/dx = n_x / n_z.
         One texel is 2 tan_half / res in a (2 half / res in x).
+        ``view`` and ``n``: view-space coordinates of points and normals.
         """
-        return self._slope(self._view(points), self._rotate(normals))
-
-    def _slope(self, view, n):
         vx, vy, vz = view
         nx, ny, nz = n
         if self.projection == "perspective":
@@ -374,10 +371,10 @@ class DepthMap:
     def lookup_terms(self, points, normals):
         """Everything a lookup needs of points and unit normals (K, 3) of the map's space.
 
-        Returns u, v, order, front (as :meth:`project`), gu, gv (as
-        :meth:`depth_slope`) and tan (K,): :func:`tan_theta` of the normals and
-        the directions to the light (valid where the map's space is the world,
-        or any space a rotation away from it).
+        Returns u, v, order, front (as :meth:`project`), gu, gv (the depth
+        slopes per texel, see ``_slope``) and tan (K,): :func:`tan_theta` of
+        the normals and the directions to the light (valid where the map's
+        space is the world, or any space a rotation away from it).
         """
         view = self._view(points)
         n = self._rotate(normals)
@@ -389,14 +386,7 @@ class DepthMap:
             cos = np.abs(n[0] * vx + n[1] * vy + n[2] * vz) / length
         else:                                      # the light shines down the view's -Z
             cos = np.abs(n[2])
-        tan = np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / np.maximum(cos, 1e-12)
-        return u, v, order, front, gu, gv, tan
-
-    def to_light(self, points):
-        """Unit directions (K, 3) from the points towards the light."""
-        if self.projection == "perspective":
-            return normalize(self.eye - points)
-        return np.broadcast_to(-self.forward, points.shape)
+        return u, v, order, front, gu, gv, tan_of_cos(cos)
 
     def depth_image(self):
         """The stored view depth as (res, res) float64, NaN where empty."""
@@ -442,7 +432,11 @@ def cube_face(centre, points):
 
 def tan_theta(normals, to_light):
     """tan of the angle between normals and light directions (K,), both (K, 3) unit; 1e12 at 90 deg."""
-    cos = np.abs(np.einsum("ij,ij->i", normals, to_light))
+    return tan_of_cos(np.abs(np.einsum("ij,ij->i", normals, to_light)))
+
+
+def tan_of_cos(cos):
+    """tan(theta) from |cos(theta)| (K,); 1e12 at 90 deg."""
     return np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / np.maximum(cos, 1e-12)
 
 
@@ -484,10 +478,9 @@ class LightMaps:
         return self
 
     def _per_map(self):
-        """(map, samples) pairs; the samples as a slice when one map serves them all."""
+        """(map, sample indices) pairs; the indices are None when one map serves all samples."""
         if len(self.maps) == 1:
-            if len(self.points):
-                yield self.maps[0], slice(0, len(self.points))
+            yield self.maps[0], None
             return
         for i, m in enumerate(self.maps):
             sel = np.nonzero(self.face == i)[0]
@@ -501,12 +494,9 @@ class LightMaps:
         r = pcf // 2
         c_all = np.broadcast_to(np.asarray(self.bias_constant, dtype=np.float64), (k,))
         for m, sel_all in self._per_map():
-            n = len(range(k)[sel_all]) if isinstance(sel_all, slice) else len(sel_all)
+            n = k if sel_all is None else len(sel_all)
             for a in range(0, n, LOOKUPS_PER_CHUNK):   # cache-sized blocks of samples
-                if isinstance(sel_all, slice):
-                    sel = slice(a, min(a + LOOKUPS_PER_CHUNK, n))
-                else:
-                    sel = sel_all[a:a + LOOKUPS_PER_CHUNK]
+                sel = slice(a, a + LOOKUPS_PER_CHUNK) if sel_all is None else sel_all[a:a + LOOKUPS_PER_CHUNK]
                 lit[sel] = self._lookup(m, sel, r, pcf, bias_slope, c_all)
         return lit
 
