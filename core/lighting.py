@@ -218,16 +218,9 @@ class SurfaceParams:
                 f"SurfaceParams.from_materials material_ids: id {bad} is out of range for {m} materials "
                 f"(valid ids 0..{m - 1})"
             )
-        dt = np.dtype(dtype)
-        # Stack once per table (M is small), then one fancy-index gather per field.
-        table = {
-            name: np.array([np.asarray(getattr(mat, name), dtype=dt) for mat in materials], dtype=dt).reshape(
-                (m, 3) if name not in ("shininess", "roughness") else (m,)
-            )
-            for name in cls._FIELDS
-        }
-        # np.take gathers rows several times faster than fancy indexing
-        return cls(**{name: np.take(table[name], ids, axis=0) for name in cls._FIELDS})
+        # Stack once per table (M is small), then one gather per field
+        # (np.take gathers rows several times faster than fancy indexing).
+        return cls(**{name: np.take(_material_table(materials, name, dtype), ids, axis=0) for name in cls._FIELDS})
 
     def take(self, index):
         """The parameters of a subset of the points.
@@ -274,10 +267,9 @@ class ParamColumns:
 
         A field that all materials share is not gathered at all.
         """
-        dt = np.dtype(dtype)
         out = []
         for name in SurfaceParams._FIELDS:
-            table = np.array([np.asarray(getattr(mat, name), dtype=dt) for mat in materials], dtype=dt)
+            table = _material_table(materials, name, dtype)
             if len(table) and np.all(table == table[0]):
                 out.append(table[0][:, None] if table.ndim == 2 else table[:1])
             else:
@@ -297,6 +289,13 @@ class ParamColumns:
 
     def __len__(self):
         return self.count
+
+
+def _material_table(materials, name, dtype):
+    """One field of every material, stacked: (M, 3) for colours, (M,) for scalars."""
+    dt = np.dtype(dtype)
+    shape = (len(materials),) if name in ("shininess", "roughness") else (len(materials), 3)
+    return np.array([np.asarray(getattr(mat, name), dtype=dt) for mat in materials], dtype=dt).reshape(shape)
 
 
 def _params(material, n, dtype):
@@ -737,8 +736,7 @@ def spot_factor(light: SpotLight, to_point):
 def _spot(light, to_point):
     """:func:`spot_factor` of (3, N) unit columns from the light to the points."""
     dt = to_point.dtype
-    d = np.asarray(light.direction, dtype=dt)
-    cos = d[0] * to_point[0] + d[1] * to_point[1] + d[2] * to_point[2]
+    cos = _dot(np.asarray(light.direction, dtype=dt), to_point)
     inside = cos >= math.cos(math.radians(light.cutoff_deg)) - _SPOT_COS_SLACK
     falloff = np.maximum(cos, 0) ** dt.type(light.exponent)
     return np.where(inside, falloff, 0).astype(dt, copy=False)
