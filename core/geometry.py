@@ -68,13 +68,12 @@ class SceneGeometry:
             nm = normal_matrix(m)
             # Normals in object space, carried by the normal matrix (slide 48).
             n_obj, dbl = unit_columns(face_cross(vt, t))
-            n_face = unit_columns(nm @ n_obj)[0]                        # (3, F)
+            n_face = unit_columns(nm @ n_obj)[0].T                      # (F, 3)
             if mesh.normals is None:
                 source = np.ascontiguousarray(
                     unit_columns(nm @ vertex_normal_sums(verts, t, normal_weighting, n_obj, dbl)[0])[0].T)
             else:
                 source = normalize(mesh.normals.reshape(-1, 3) @ nm.T)
-            n_face = n_face.T
             # A zero shading normal (a vertex of only degenerate faces, or a zero
             # normal given by the user) falls back to the face normal.
             zero = np.einsum("ij,ij->i", source, source) < 0.25

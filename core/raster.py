@@ -337,8 +337,8 @@ def _outcodes(v, clip_far):
     if clip_far:
         bits.append((z > w, _FAR))
     c = np.zeros(x.shape, dtype=np.uint8)
-    for test, bit in bits:       # bool -> uint8 is a free view; shifting and or-ing bytes is cheap
-        c |= test.view(np.uint8) << np.uint8(bit.bit_length() - 1)
+    for test, bit in bits:       # bool -> uint8 is a free view; or-ing bytes is cheap
+        c |= test.view(np.uint8) * np.uint8(bit)
     return c
 
 
