@@ -17,7 +17,7 @@ import core
 from core import primitives as prim
 from core import raster
 from core.render import Renderer
-from core.shadows import reach, volume
+from core.shadows import raytrace, reach, volume
 from core.shadows import silhouette as sil
 from core.shadows import volume_pictures as vp
 from core.shadows.silhouette import ShadowVolumeWarning
@@ -36,7 +36,10 @@ def reference_occluded(geometry, light, points, normals, offset=1e-6, pairs=1 <<
     points, normals : (K, 3); the point moves ``offset * scale`` along the
     normal turned to the light.  Directional lights: a segment 10 scene
     sizes long against the light's direction.  Moeller-Trumbore, float64,
-    every sample against every triangle (in chunks of ``pairs``).
+    every sample against every triangle (in chunks of ``pairs``): the kernel of
+    the ray tracer's NumPy twin, ``raytrace.segments_blocked``, which
+    test_shadows_raytrace.py holds to exact agreement with Embree; here it runs
+    on the unrounded float64 geometry.
     """
     tri = geometry.positions[geometry.triangles[geometry.valid]]
     if light.kind == "directional":
@@ -50,26 +53,7 @@ def reference_occluded(geometry, light, points, normals, offset=1e-6, pairs=1 <<
     side = np.where(np.einsum("ij,ij->i", normals, dirs) < 0, -1.0, 1.0)
     origin = points + normals * (side * eps)[:, None]
     length = length - eps
-    blocked = np.zeros(len(points), dtype=bool)
-    if len(tri) == 0:
-        return blocked
-    (ax, ay, az), (e1x, e1y, e1z), (e2x, e2y, e2z) = tri[:, 0].T, (tri[:, 1] - tri[:, 0]).T, (tri[:, 2] - tri[:, 0]).T
-    step = max(1, pairs // len(tri))
-    for s in range(0, len(points), step):          # chunks of samples, each against all triangles
-        ox, oy, oz = (origin[s:s + step, i:i + 1] for i in range(3))
-        dx, dy, dz = (dirs[s:s + step, i:i + 1] for i in range(3))
-        px, py, pz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
-        det = e1x * px + e1y * py + e1z * pz
-        ok = det != 0
-        inv = 1.0 / np.where(ok, det, 1.0)
-        sx, sy, sz = ox - ax, oy - ay, oz - az
-        u = (sx * px + sy * py + sz * pz) * inv
-        qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
-        v = (dx * qx + dy * qy + dz * qz) * inv
-        t = (e2x * qx + e2y * qy + e2z * qz) * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= length[s:s + step, None])
-        blocked[s:s + step] = hit.any(axis=1)
-    return blocked
+    return raytrace.segments_blocked(tri, origin, dirs, length, pairs)
 
 
 class Case:

@@ -164,23 +164,32 @@ def occluded_numpy(geometry, origins, directions, lengths):
     is bounded by :data:`NUMPY_PAIRS_PER_CHUNK` ray-triangle pairs.  Meant for
     tests and small scenes.
     """
+    def rounded(a):
+        return to_float32(a).astype(np.float64)
+    return segments_blocked(rounded(_corners(geometry)), rounded(origins), rounded(directions), rounded(lengths))
+
+
+def segments_blocked(corners, origins, directions, lengths, pairs=NUMPY_PAIRS_PER_CHUNK):
+    """(K,) bool: does any triangle cross the ray at a parameter 0 <= t <= length?
+
+    corners : (F, 3, 3) float64; origins, directions : (K, 3); lengths : (K,).
+    Moeller-Trumbore (1997), component-wise, every ray against every triangle
+    in chunks of about ``pairs`` ray-triangle pairs; both sides of a triangle
+    block.  No rounding of its own: callers choose the precision.
+    """
     k = len(origins)
     hit = np.zeros(k, dtype=bool)
-    tri = to_float32(_corners(geometry)).astype(np.float64)
-    if k == 0 or len(tri) == 0:
+    if k == 0 or len(corners) == 0:
         return hit
-    o = to_float32(origins).astype(np.float64)
-    d = to_float32(directions).astype(np.float64)
-    t_max = to_float32(lengths).astype(np.float64)
-    a = tri[:, 0]
-    e1 = tri[:, 1] - a
-    e2 = tri[:, 2] - a
+    a = corners[:, 0]
+    e1 = corners[:, 1] - a
+    e2 = corners[:, 2] - a
     (ax, ay, az), (e1x, e1y, e1z), (e2x, e2y, e2z) = a.T, e1.T, e2.T     # (F,) each
-    step = max(1, NUMPY_PAIRS_PER_CHUNK // len(tri))
+    step = max(1, pairs // len(corners))
     for s in range(0, k, step):   # chunks of rays, each against all triangles at once
-        ox, oy, oz = (o[s:s + step, i:i + 1] for i in range(3))          # (C, 1) each
-        dx, dy, dz = (d[s:s + step, i:i + 1] for i in range(3))
-        # p = d x e2, det = e1 . p (Moeller & Trumbore 1997), component-wise on (C, F)
+        ox, oy, oz = (origins[s:s + step, i:i + 1] for i in range(3))    # (C, 1) each
+        dx, dy, dz = (directions[s:s + step, i:i + 1] for i in range(3))
+        # p = d x e2, det = e1 . p, component-wise on (C, F)
         px, py, pz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
         det = e1x * px + e1y * py + e1z * pz
         ok = det != 0
@@ -190,7 +199,7 @@ def occluded_numpy(geometry, origins, directions, lengths):
         qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
         v = (dx * qx + dy * qy + dz * qz) * inv
         t = (e2x * qx + e2y * qy + e2z * qz) * inv
-        inside = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= t_max[s:s + step, None])
+        inside = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= lengths[s:s + step, None])
         hit[s:s + step] = inside.any(axis=1)
     return hit
 
