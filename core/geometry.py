@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .normals import face_cross, normal_matrix, normalize, unit_columns, vertex_normal_sums
+from .normals import face_cross, normal_matrix, transform_normals, unit_columns, vertex_normal_sums
 
 
 class SceneGeometry:
@@ -73,7 +73,7 @@ class SceneGeometry:
                 source = np.ascontiguousarray(
                     unit_columns(nm @ vertex_normal_sums(verts, t, normal_weighting, n_obj, dbl)[0])[0].T)
             else:
-                source = normalize(mesh.normals.reshape(-1, 3) @ nm.T)
+                source = transform_normals(m, mesh.normals.reshape(-1, 3))
             # A zero shading normal (a vertex of only degenerate faces, or a zero
             # normal given by the user) falls back to the face normal.
             zero = np.einsum("ij,ij->i", source, source) < 0.25
