@@ -52,6 +52,57 @@ class Fragments:
         self.pixel, self.depth, self.tri, self.front = pixel, depth, tri, front
 
 
+class Tiles:
+    """The square tiles of a viewport whose pixels are wanted; the rest may be skipped.
+
+    mask : (ceil(H / size), ceil(W / size)) bool, True where the tile's pixels are wanted
+    size : int, tile side in pixels
+
+    With tiles, :func:`fragments` yields every fragment that falls in a wanted
+    tile, and may leave out fragments elsewhere: triangles whose pixel bounds
+    touch no wanted tile are dropped before their rows are set up, and (for
+    depth-only fragments) each span is cut to run from the first to the last
+    wanted tile it crosses.  Fragments with triangle ids keep their spans
+    whole, so that their depths stay bit-identical to a full pass's (a cut
+    span starts its depth steps elsewhere; see ``_expand``).  A shadow map
+    rendered with tiles (see :mod:`core.shadows.shadow_map`) holds the same
+    depth as a full one at every texel a lookup reads.
+    """
+
+    __slots__ = ("mask", "size", "_sat", "_next", "_prev")
+
+    def __init__(self, mask, size):
+        self.mask = np.asarray(mask, dtype=bool)
+        self.size = int(size)
+        th, tw = self.mask.shape
+        sat = np.zeros((th + 1, tw + 1), dtype=np.int64)   # summed-area table: wanted tiles in a rectangle
+        sat[1:, 1:] = self.mask.cumsum(0).cumsum(1)
+        self._sat = sat.reshape(-1)
+        col = np.arange(tw)
+        # Per tile row: the nearest wanted tile column at or after / at or before each column.
+        nxt = np.where(self.mask, col, tw)[:, ::-1]
+        self._next = np.minimum.accumulate(nxt, axis=1)[:, ::-1].reshape(-1)
+        self._prev = np.maximum.accumulate(np.where(self.mask, col, -1), axis=1).reshape(-1)
+
+    def any_in(self, row0, row1, col0, col1):
+        """Whether any wanted tile meets each pixel rectangle [row0, row1] x [col0, col1] (inclusive, in range)."""
+        p, tw1 = self.size, self.mask.shape[1] + 1
+        r0, r1, c0, c1 = row0 // p, row1 // p + 1, col0 // p, col1 // p + 1
+        sat = self._sat
+        n = (np.take(sat, r1 * tw1 + c1) - np.take(sat, r0 * tw1 + c1)
+             - np.take(sat, r1 * tw1 + c0) + np.take(sat, r0 * tw1 + c0))
+        return n > 0
+
+    def cut(self, rows, x_lo, length):
+        """Spans cut to their first and last wanted tile: (x_lo, length), length 0 where none is wanted."""
+        p, tw = self.size, self.mask.shape[1]
+        base = (rows // p) * tw
+        first = np.take(self._next, base + np.minimum(x_lo // p, tw - 1))
+        last = np.take(self._prev, base + np.clip((x_lo + length - 1) // p, 0, tw - 1))
+        lo = np.maximum(x_lo, first * p)
+        return lo, np.maximum(np.minimum(x_lo + length, (last + 1) * p) - lo, 0)
+
+
 # --------------------------------------------------------------------------
 # clipping in homogeneous clip space
 # --------------------------------------------------------------------------
@@ -176,13 +227,14 @@ def _slot_table():
 _SLOTS = _slot_table()
 
 
-def _setup(X, Y, z, ids, width, height, cull):
+def _setup(X, Y, z, ids, width, height, cull, tiles=None):
     """Per-triangle edge functions, row ranges and depth planes of snapped triangles.
 
     X, Y : (3, F) int64 snapped corners (corner-major: each row contiguous, which
     halves the cost of every array operation here); z : (3, F) float64 z_ndc;
-    ids : (F,).  Triangles with zero area, culled, or covering no pixel centre
-    are dropped here, before any per-row work.
+    ids : (F,).  Triangles with zero area, culled, covering no pixel centre,
+    or (with :class:`Tiles`) meeting no wanted tile are dropped here, before
+    any per-row work.
     """
     # Twice the signed area in pixel space (y down). Negative = CCW in NDC = front.
     area = (X[1] - X[0]) * (Y[2] - Y[0]) - (X[2] - X[0]) * (Y[1] - Y[0])
@@ -200,6 +252,11 @@ def _setup(X, Y, z, ids, width, height, cull):
     col0 = -((_HALF - xmin) // SUBPIXEL)
     col1 = (xmax - _HALF) // SUBPIXEL
     keep &= (row1 >= row0) & (col1 >= np.maximum(col0, 0)) & (np.minimum(col1, width - 1) >= col0)
+    if tiles is not None:
+        # Only the rectangles that remain are meaningful; the others are clamped into range.
+        top = np.minimum(row0, height - 1)
+        keep &= tiles.any_in(top, np.clip(row1, top, height - 1), np.clip(col0, 0, width - 1),
+                             np.clip(col1, 0, width - 1))
     sel = np.flatnonzero(keep)
     if len(sel) < len(keep):
         X, Y, z = np.take(X, sel, axis=1), np.take(Y, sel, axis=1), np.take(z, sel, axis=1)
@@ -302,7 +359,7 @@ def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     return Fragments(pixel, depth, np.take(t["ids"], span_tri), np.take(t["front"], span_tri))
 
 
-def _emit(t, width, depth_only=False):
+def _emit(t, width, depth_only=False, tiles=None):
     """Yield the fragments of set-up triangles in memory-bounded chunks."""
     nrows, row0 = t["nrows"], t["row0"]
     csum = np.cumsum(nrows)
@@ -316,6 +373,8 @@ def _emit(t, width, depth_only=False):
         first = csum[i:j] - nrows[i:j] - base
         rows = np.take(row0[i:j] - first, tri_index - i) + np.arange(len(tri_index))
         x_lo, length = _spans(np.take(t["bounds"], tri_index, axis=1), rows, width)
+        if tiles is not None and depth_only:
+            x_lo, length = tiles.cut(rows, x_lo, length)
         lsum = np.cumsum(length)
         a, m = 0, len(length)
         while a < m:
@@ -342,7 +401,8 @@ def _outcodes(v, clip_far):
     return c
 
 
-def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_far=True, depth_only=False):
+def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_far=True, depth_only=False,
+              tiles=None):
     """Yield :class:`Fragments` batches of triangles.
 
     Parameters
@@ -363,6 +423,8 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         Clip at the far plane (False for geometry extruded to infinity).
     depth_only : bool
         Leave ``tri`` and ``front`` of the fragments None (shadow maps need depth only).
+    tiles : :class:`Tiles`, optional
+        Only the fragments in these tiles are needed (others may be left out).
 
     Memory is bounded: at most MAX_ROWS_PER_CHUNK spans and about
     MAX_FRAGMENTS_PER_CHUNK fragments are alive at once (a few tens of MB).
@@ -387,12 +449,13 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
             easy = np.nonzero(visible & ~needs_clip)[0]
             hard = np.nonzero(visible & needs_clip)[0]
             t_easy = tri[easy].T                        # (3, F): corner-major for _setup
-            yield from _emit(_setup(X[t_easy], Y[t_easy], z[t_easy], tid[easy], width, height, cull), width, depth_only)
+            yield from _emit(_setup(X[t_easy], Y[t_easy], z[t_easy], tid[easy], width, height, cull, tiles), width,
+                             depth_only, tiles)
             if len(hard):
                 hc, hi = clip_triangles(clip[tri[hard]], tid[hard], clip_far=clip_far)
                 if len(hc):
                     hx, hy, hz = _project(hc.transpose(1, 0, 2), width, height)
-                    yield from _emit(_setup(hx, hy, hz, hi, width, height, cull), width, depth_only)
+                    yield from _emit(_setup(hx, hy, hz, hi, width, height, cull, tiles), width, depth_only, tiles)
         return
     # Corner input: clip in chunks of triangles so that clipping copies stay bounded too.
     for c0 in range(0, n_tri, TRIANGLES_PER_CHUNK):
@@ -403,7 +466,7 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         if len(cc) == 0:
             continue
         X, Y, z = _project(np.ascontiguousarray(cc.transpose(1, 0, 2)), width, height)
-        yield from _emit(_setup(X, Y, z, ci, width, height, cull), width, depth_only)
+        yield from _emit(_setup(X, Y, z, ci, width, height, cull, tiles), width, depth_only, tiles)
 
 
 def zbuffer(clip, width, height, *, ids=None, triangles=None, cull=None):

@@ -264,3 +264,52 @@ def test_float_spans_equal_exact_integer_floor_division():
     np.testing.assert_array_equal(x_lo, lo_c)
     np.testing.assert_array_equal(length, np.maximum(np.minimum(hi, width - 1) - lo_c + 1, 0))
     assert (length > 1000).sum() > 100 and (lo < 0).sum() > 100
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tiles_keep_every_fragment_of_the_wanted_tiles(seed):
+    # Random triangles (also crossing the near plane and the edges), random tile masks:
+    # inside the wanted tiles the fragments are exactly those without tiles, depth included;
+    # outside, most are skipped (a triangle that touches no wanted tile costs nothing).
+    rng = np.random.default_rng(seed)
+    w, h, size = 70, 50, 8
+    v = rng.uniform([-6, -6, -3], [6, 6, 1], size=(300, 3))
+    tris = rng.integers(0, 300, size=(400, 3))
+    small = rng.uniform([-5, -5, -2], [5, 5, 0], size=(150, 1, 3)) + rng.normal(0, 0.15, (150, 3, 3))
+    v = np.concatenate([v, small.reshape(-1, 3)])
+    tris = np.concatenate([tris, 300 + np.arange(450).reshape(150, 3)])
+    cam = core.Camera.look_at((0, 0, 0.5), (0, 0, -5), up=(0, 1, 0), fov_deg=70, width=w, height=h,
+                              near=0.4, far=20)
+    clip_v = raster.clip_coordinates(cam.clip_from_world, v)
+    mask = rng.random((-(-h // size), -(-w // size))) < 0.3
+    tiles = raster.Tiles(mask, size)
+
+    def wanted(pixel):
+        y, x = np.divmod(pixel, w)
+        return mask[y // size, x // size]
+
+    for depth_only in (False, True):
+        full = [f for f in raster.fragments(clip_v, w, h, triangles=tris, depth_only=depth_only)]
+        cut = [f for f in raster.fragments(clip_v, w, h, triangles=tris, depth_only=depth_only, tiles=tiles)]
+        pf, df = np.concatenate([f.pixel for f in full]), np.concatenate([f.depth for f in full])
+        pc, dc = np.concatenate([f.pixel for f in cut]), np.concatenate([f.depth for f in cut])
+        assert len(pf) > 3000 and 0.1 * len(pf) < wanted(pf).sum() < 0.6 * len(pf)
+        zf, zc = np.full(w * h, np.inf), np.full(w * h, np.inf)
+        np.minimum.at(zf, pf, df)
+        np.minimum.at(zc, pc, dc)
+        inside = wanted(np.arange(w * h))
+        assert np.array_equal(np.isfinite(zf[inside]), np.isfinite(zc[inside]))
+        if depth_only:      # a cut span starts its depth steps elsewhere: rounding only
+            fin = inside & np.isfinite(zf)
+            assert np.abs(zf[fin] - zc[fin]).max() < 1e-9
+        else:
+            assert np.array_equal(zf[inside], zc[inside])
+        if not depth_only:     # the same fragments, triangle by triangle
+            tf = np.concatenate([f.tri for f in full])
+            tc = np.concatenate([f.tri for f in cut])
+            a = sorted(zip(tf[wanted(pf)].tolist(), pf[wanted(pf)].tolist()))
+            b = sorted(zip(tc[wanted(pc)].tolist(), pc[wanted(pc)].tolist()))
+            assert a == b
+            assert len(pc) < len(pf)          # the small triangles away from every wanted tile
+        else:
+            assert len(pc) < 0.75 * len(pf)   # and the cut spans

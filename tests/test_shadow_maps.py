@@ -448,3 +448,34 @@ def test_lookup_terms_match_the_projection_and_the_receiver_planes(projection):
     to_light = to_light / np.linalg.norm(to_light, axis=1, keepdims=True)
     cos = np.abs(np.einsum("ij,ij->i", n, to_light))
     np.testing.assert_allclose(tan, np.tan(np.arccos(cos)), rtol=1e-7)
+
+
+@pytest.mark.parametrize("technique", ("shadow_map", "psm"))
+@pytest.mark.parametrize("pcf", (1, 5))
+def test_maps_rendered_only_where_read_give_the_shadows_of_whole_maps(technique, pcf):
+    # compute() renders only the tiles of texels some lookup reads; the lookups
+    # must see exactly what whole maps give them, while texels nobody reads stay empty.
+    lights = [SpotLight((-3.0, -2.5, 4.0), (0.5, 0.35, -0.8), cutoff_deg=45, name="spot"),
+              DirectionalLight((0.5, -0.6, -1.0), name="sun"), PointLight((0.5, -1.0, 2.5), name="point")]
+    scene = simple_scene(lights, width=160, height=120)
+    r = core.Renderer(scene)
+    geometry, surface = r.base_geometry, r.surface()
+    opts = {"shadow_map_resolution": 512, "shadow_pcf": pcf}
+    got = core.shadows.compute(technique, scene, geometry, surface, opts)
+    o = sm.read_options(opts)
+    reached = reach(scene, surface)
+    for i, light in enumerate(lights):
+        idx = np.nonzero(reached[i])[0]
+        args = (light, geometry, surface.position[idx], surface.normal_geo[idx], o)
+        if technique == "psm":
+            args = (light, surface.camera) + args[1:]
+        whole = (psm if technique == "psm" else sm).prepare_light(*args)
+        sparse = (psm if technique == "psm" else sm).prepare_light(*args, read_only=True)
+        expected = whole.visibility(o["pcf"], o["bias_slope"])
+        assert 0.05 < (expected < 0.5).mean() < 0.95            # shadows to get right
+        assert np.array_equal(got[i, idx], expected), light.name
+        assert np.array_equal(sparse.visibility(o["pcf"], o["bias_slope"]), expected), light.name
+        drawn = sum(np.isfinite(m.z_ndc).sum() for m in whole.maps)
+        kept = sum(np.isfinite(m.z_ndc).sum() for m in sparse.maps)
+        # (The camera sees most of this small scene, so most of each map is read.)
+        assert kept < 0.95 * drawn, (light.name, kept, drawn)

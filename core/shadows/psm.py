@@ -316,16 +316,20 @@ def _fallback(camera, light):
     return None
 
 
-def prepare_light(light, camera, geometry, points, normals, opts):
-    """Rendered :class:`~core.shadows.shadow_map.LightMaps` of one light (NDC, or world on fallback)."""
+def prepare_light(light, camera, geometry, points, normals, opts, read_only=False):
+    """Rendered :class:`~core.shadows.shadow_map.LightMaps` of one light (NDC, or world on fallback).
+
+    ``read_only``: render only the texels the samples' lookups read (see
+    :meth:`core.shadows.shadow_map.LightMaps.render`).
+    """
     reason = _fallback(camera, light)
     if reason is not None:
         warnings.warn(f"psm: light {light.name!r}: {reason}", PSMWarning, stacklevel=3)
-        lm = sm.prepare_light(light, geometry, points, normals, opts)
+        lm = sm.prepare_light(light, geometry, points, normals, opts, read_only=read_only)
         lm.notes.insert(0, f"fallback: {reason}")
         return lm
     lm, tris = light_maps(light, camera, geometry, points, normals, opts)
-    return lm.render(tris)
+    return lm.render(tris, pcf=opts["pcf"] if read_only else None)
 
 
 def prepare(scene, geometry, surface, options=None, progress=None):
@@ -363,7 +367,8 @@ def compute(scene, geometry, surface, options, progress):
         idx = np.nonzero(reached[i])[0]
         if len(idx) == 0:
             continue
-        lm = prepare_light(light, surface.camera, geometry, surface.position[idx], surface.normal_geo[idx], opts)
+        lm = prepare_light(light, surface.camera, geometry, surface.position[idx], surface.normal_geo[idx], opts,
+                           read_only=True)
         out[i, idx] = lm.visibility(opts["pcf"], opts["bias_slope"])
     if progress is not None:
         progress(1.0, "perspective shadow maps")

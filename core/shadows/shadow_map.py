@@ -80,6 +80,7 @@ OPTIONS = {
 
 SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
+TILE = 16                            # texels per side of the tiles that a map renders only where read
 MAX_SLOPE = 10.0
 NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane
 CUBE_FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
@@ -190,19 +191,21 @@ def orthographic(half, near, far):
 # one depth map
 # --------------------------------------------------------------------------
 
-def rasterize_depth(clip, resolution, triangles=None, depth=None):
+def rasterize_depth(clip, resolution, triangles=None, depth=None, tiles=None):
     """Nearest z_ndc per texel, (res * res,) float64, +inf where empty.
 
     A depth-only z-buffer over :func:`core.raster.fragments` (no triangle
     ids, which a shadow map does not need); both faces are drawn.  ``clip``
     is (F, 3, 4) corners, or (V, 4) vertices indexed by ``triangles`` (F, 3)
     (each vertex projected once).  ``depth`` accumulates into an existing buffer.
+    ``tiles`` (:class:`core.raster.Tiles`): exact in these tiles, possibly
+    empty elsewhere.
     """
     if depth is None:
         depth = np.full(resolution * resolution, np.inf)
     if triangles is not None and len(triangles) == 0:
         return depth
-    for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True):
+    for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True, tiles=tiles):
         np.minimum.at(depth, frag.pixel, frag.depth)
     return depth
 
@@ -251,6 +254,7 @@ class DepthMap:
     clip_from_space : (4, 4) float64
     z_ndc : (res * res,) float64, the rasterizer's depth per texel (+inf = empty), after :meth:`render`;
         :meth:`stored` turns texels into order depths (only those looked up).
+    tiles : None (every texel rendered) or the :class:`core.raster.Tiles` that were.
     """
 
     def __init__(self, view_from_space, projection, resolution, near, far, tan_half=None, half=None,
@@ -273,6 +277,7 @@ class DepthMap:
         self.clip_from_view = clip_from_view
         self.clip_from_space = clip_from_view @ self.view_from_space
         self.z_ndc = None
+        self.tiles = None
 
     @property
     def eye(self):
@@ -284,16 +289,44 @@ class DepthMap:
     def forward(self):
         return -self.view_from_space[2, :3].copy()
 
-    def render(self, casters):
-        """Rasterize :class:`Casters` (homogeneous coordinates of the map's space) into the map."""
+    def render(self, casters, tiles=None):
+        """Rasterize :class:`Casters` (homogeneous coordinates of the map's space) into the map.
+
+        ``tiles`` (:class:`core.raster.Tiles`, e.g. from :meth:`read_tiles`):
+        render only there; texels of other tiles may stay empty.
+        """
         m = self.clip_from_space.T
         z = np.full(self.resolution * self.resolution, np.inf)
+        self.z_ndc, self.tiles = z, tiles
+        if tiles is not None and not tiles.mask.any():     # no lookup reads this map
+            return self
         if len(casters.triangles):
-            rasterize_depth(casters.vertices @ m, self.resolution, casters.triangles, z)
+            rasterize_depth(casters.vertices @ m, self.resolution, casters.triangles, z, tiles)
         if len(casters.corners):
-            rasterize_depth(casters.corners @ m, self.resolution, None, z)
-        self.z_ndc = z
+            rasterize_depth(casters.corners @ m, self.resolution, None, z, tiles)
         return self
+
+    def read_tiles(self, texels, pcf=1):
+        """:class:`core.raster.Tiles` of :data:`TILE` texels holding every texel that lookups read.
+
+        ``texels``: (u, v, front) blocks of the samples, as :meth:`project`
+        and :meth:`lookup_terms` return them.  A lookup with a pcf x pcf
+        filter reads the texels within pcf // 2 of the sample's texel; the
+        tiles of the corners of that square (and, for filters wider than a
+        tile, of the taps between) are marked.
+        """
+        res, r = self.resolution, pcf // 2
+        n = -(-res // TILE)
+        mask = np.zeros(n * n, dtype=bool)
+        offsets = sorted(set(range(-r, r + 1, TILE)) | {r})
+        for u, v, front in texels:
+            ok = front & (u > -r) & (u < res + r + 1) & (v > -r) & (v < res + r + 1)   # False for NaN
+            ix, iy = np.floor(u[ok]).astype(np.int64), np.floor(v[ok]).astype(np.int64)
+            for oy in offsets:
+                ty = np.clip(iy + oy, 0, res - 1) // TILE * n
+                for ox in offsets:
+                    mask[ty + np.clip(ix + ox, 0, res - 1) // TILE] = True
+        return raster.Tiles(mask.reshape(n, n), TILE)
 
     def stored(self, texels):
         """Order depth (K,) float64 stored at flat texel indices (K,) int64 (+inf where empty)."""
@@ -468,13 +501,28 @@ class LightMaps:
         self.bias_constant = bias_constant
         self.world_tan = world_tan
         self.notes = list(notes or [])
+        self._terms = {}     # lookup terms kept from a read-only render, per map
 
-    def render(self, casters, progress=None, start=0.0, stop=1.0):
-        """Render every map from :class:`Casters` in the maps' space."""
+    def render(self, casters, progress=None, start=0.0, stop=1.0, pcf=None):
+        """Render every map from :class:`Casters` in the maps' space.
+
+        ``pcf`` (the filter size of the lookups to come): render only the
+        tiles of texels that the samples' lookups read (:meth:`DepthMap.read_tiles`);
+        the lookups then give exactly what full maps give, and the other
+        texels stay empty.  None: every texel (for pictures of the maps).
+        """
+        per_map = dict((id(m), sel) for m, sel in self._per_map()) if pcf is not None else {}
+        self._terms = {}
         for i, m in enumerate(self.maps):   # one map, or six cube faces
             if progress is not None:
                 progress(start + (stop - start) * i / len(self.maps), f"shadow map: {self.light.name} {m.name}")
-            m.render(casters)
+            tiles = None
+            if pcf is not None:
+                # The lookups' terms, kept for visibility(): their texels say which tiles to render.
+                sel_all = per_map.get(id(m), np.zeros(0, np.int64))        # (None: every sample)
+                terms = self._terms[id(m)] = [self._lookup_terms(m, sel) for sel in self._blocks(sel_all)]
+                tiles = m.read_tiles([(t[0], t[1], t[3]) for _, t in terms], pcf)
+            m.render(casters, tiles)
         return self
 
     def _per_map(self):
@@ -487,41 +535,59 @@ class LightMaps:
             if len(sel):
                 yield m, sel
 
+    def _blocks(self, sel_all):
+        """Cache-sized blocks (slices, or index arrays) of the samples ``sel_all`` (None: all)."""
+        if sel_all is None:
+            return [slice(a, a + LOOKUPS_PER_CHUNK) for a in range(0, len(self.points), LOOKUPS_PER_CHUNK)]
+        return [sel_all[a:a + LOOKUPS_PER_CHUNK] for a in range(0, len(sel_all), LOOKUPS_PER_CHUNK)]
+
+    def _lookup_terms(self, m, sel):
+        """(sel, :meth:`DepthMap.lookup_terms` of the samples ``sel``) for map ``m``."""
+        def pick(a):
+            return a[sel] if isinstance(sel, slice) else np.take(a, sel, axis=0)
+        terms = m.lookup_terms(pick(self.points), pick(self.normals))
+        if self.world_tan is not None:
+            terms = terms[:6] + (pick(self.world_tan),)
+        return sel, terms
+
     def visibility(self, pcf=1, bias_slope=1.0):
         """S (K,) float32: the fraction of the pcf x pcf taps that pass the depth test."""
         k = len(self.points)
         lit = np.zeros(k, dtype=np.float32)
         r = pcf // 2
         c_all = np.broadcast_to(np.asarray(self.bias_constant, dtype=np.float64), (k,))
+        kept = self._terms
         for m, sel_all in self._per_map():
-            n = k if sel_all is None else len(sel_all)
-            for a in range(0, n, LOOKUPS_PER_CHUNK):   # cache-sized blocks of samples
-                sel = slice(a, a + LOOKUPS_PER_CHUNK) if sel_all is None else sel_all[a:a + LOOKUPS_PER_CHUNK]
-                lit[sel] = self._lookup(m, sel, r, pcf, bias_slope, c_all)
+            blocks = kept.get(id(m)) or [self._lookup_terms(m, sel) for sel in self._blocks(sel_all)]
+            for sel, terms in blocks:
+                lit[sel] = self._lookup(m, sel, terms, r, pcf, bias_slope, c_all)
+        self._terms = {}       # (once: they are the size of several copies of the samples)
         return lit
 
-    def _lookup(self, m, sel, r, pcf, bias_slope, c_all):
+    def _lookup(self, m, sel, terms, r, pcf, bias_slope, c_all):
         """S of the samples ``sel`` (indices or a slice) that read map ``m``, float32."""
-        def pick(a):
-            return a[sel] if isinstance(sel, slice) else np.take(a, sel, axis=0)
-        u, v, order, front, gu, gv, world = m.lookup_terms(pick(self.points), pick(self.normals))
-        if self.world_tan is not None:
-            world = pick(self.world_tan)
+        u, v, order, front, gu, gv, world = terms
         clamp = bias_slope * np.minimum(1.0, MAX_SLOPE / np.maximum(world, 1e-300))
         gu, gv = gu * clamp, gv * clamp
-        c = pick(c_all)
+        c = c_all[sel] if isinstance(sel, slice) else np.take(c_all, sel)
         res = m.resolution
         # Texel coordinates as float (floor is exact); taps outside the map (or
         # behind a perspective map) read texel 0 and are then treated as empty: lit.
         fx0, fy0 = np.floor(u), np.floor(v)
         test = order - c                      # depth - bias <= stored, the bias's constant part
+        # Every tap of every sample inside the map (a fitted orthographic map, say): no per-tap masks.
+        all_in = (len(u) > 0 and bool(front.all()) and r <= fx0.min() and fx0.max() < res - r
+                  and r <= fy0.min() and fy0.max() < res - r)
         acc = None
         for dy in range(-r, r + 1):           # the filter's taps (pcf^2), each vectorized
             for dx in range(-r, r + 1):
                 fx, fy = fx0 + dx, fy0 + dy
-                inside = front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)
-                texel = np.where(inside, fy * res + fx, 0.0).astype(np.int64)
-                stored = np.where(inside, m.stored(texel), np.inf)
+                if all_in:
+                    stored = m.stored((fy * res + fx).astype(np.int64))
+                else:
+                    inside = front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)
+                    texel = np.where(inside, fy * res + fx, 0.0).astype(np.int64)
+                    stored = np.where(inside, m.stored(texel), np.inf)
                 lit = test - (gu * (abs(dx) + 0.5) + gv * (abs(dy) + 0.5)) <= stored
                 acc = lit.astype(np.float32) if acc is None else acc + lit
         return acc if pcf == 1 else acc / np.float32(pcf * pcf)
@@ -683,10 +749,14 @@ def light_maps(light, geometry, points, normals, opts):
     return LightMaps(light, maps, "cube", points, normals, cube_face(position, points), c, notes)
 
 
-def prepare_light(light, geometry, points, normals, opts, progress=None, start=0.0, stop=1.0):
-    """Rendered :class:`LightMaps` of one light for the given world-space samples."""
+def prepare_light(light, geometry, points, normals, opts, progress=None, start=0.0, stop=1.0, read_only=False):
+    """Rendered :class:`LightMaps` of one light for the given world-space samples.
+
+    ``read_only``: render only the texels the samples' lookups read (see
+    :meth:`LightMaps.render`); the default renders whole maps.
+    """
     lm = light_maps(light, geometry, points, normals, opts)
-    return lm.render(world_casters(geometry, light), progress, start, stop)
+    return lm.render(world_casters(geometry, light), progress, start, stop, opts["pcf"] if read_only else None)
 
 
 def prepare(scene, geometry, surface, options=None, progress=None):
@@ -729,8 +799,8 @@ def compute(scene, geometry, surface, options, progress):
                 continue
             # (K, 3) views of coordinate rows: the lookups read whole coordinates at a time.
             points = np.take(surface.position_t, idx, axis=1).T
-            normals = np.take(surface.normal_geo.T, idx, axis=1).T
-        lm = prepare_light(light, geometry, points, normals, opts, progress, i / n, (i + 1) / n)
+            normals = np.take(surface.normal_geo, idx, axis=0)
+        lm = prepare_light(light, geometry, points, normals, opts, progress, i / n, (i + 1) / n, read_only=True)
         out[i, idx] = lm.visibility(opts["pcf"], opts["bias_slope"])
     if progress is not None:
         progress(1.0, "shadow maps")
