@@ -328,6 +328,22 @@ def _spans(bounds, rows, width):
     return x_lo, np.maximum(hi.astype(np.int64) - x_lo, 0)
 
 
+_RANGE_I = np.arange(0, dtype=np.int64)
+_RANGE_F = np.arange(0, dtype=np.float64)
+
+
+def _ranges(n):
+    """arange(n) as int64 and as float64: read-only views of cached arrays, grown when needed."""
+    global _RANGE_I, _RANGE_F
+    if len(_RANGE_I) < n:
+        size = max(n, 2 * MAX_FRAGMENTS_PER_CHUNK)
+        _RANGE_I = np.arange(size, dtype=np.int64)
+        _RANGE_F = _RANGE_I.astype(np.float64)
+        _RANGE_I.setflags(write=False)
+        _RANGE_F.setflags(write=False)
+    return _RANGE_I[:n], _RANGE_F[:n]
+
+
 def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     """Fragments of the given spans.
 
@@ -339,8 +355,8 @@ def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     keep = np.flatnonzero(length)
     tri_index, rows, x_lo, length = (np.take(a, keep) for a in (tri_index, rows, x_lo, length))
     start = np.cumsum(length) - length
-    own = np.repeat(np.arange(len(length)), length)                 # span of each fragment
-    index = np.arange(len(own))
+    own = np.repeat(_ranges(len(length))[0], length)                 # span of each fragment
+    index, findex = _ranges(len(own))
     pixel = np.take(rows * width + x_lo - start, own) + index       # span start + column within it
     zc, dzdx, dzdy = np.take(t["plane"], tri_index, axis=1)
     z_lo = zc + dzdy * (rows + 0.5) + dzdx * (x_lo + 0.5)
@@ -348,12 +364,13 @@ def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
         # Depth maps only need the nearest depth to well within their bias, so the
         # span's start is folded into its constant (one pass fewer; rounding of a
         # few 1e-14 that depends on where the span falls in the batch).
-        depth = np.take(z_lo - dzdx * start, own) + np.take(dzdx, own) * index
+        depth = np.take(dzdx, own) * findex
+        depth += np.take(z_lo - dzdx * start, own)
         return Fragments(pixel, depth, None, None)
     # Column within the span, exact in float64 (integers far below 2^53): a fragment's
     # depth does not depend on the batch, so passes that compare depths of the same
     # triangle (the camera's z-buffer and the shadow volumes' caps) agree to the bit.
-    offset = index.astype(np.float64) - np.take(start.astype(np.float64), own)
+    offset = findex - np.take(start.astype(np.float64), own)
     depth = np.take(z_lo, own) + np.take(dzdx, own) * offset
     span_tri = np.take(tri_index, own)
     return Fragments(pixel, depth, np.take(t["ids"], span_tri), np.take(t["front"], span_tri))

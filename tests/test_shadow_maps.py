@@ -469,13 +469,16 @@ def test_maps_rendered_only_where_read_give_the_shadows_of_whole_maps(technique,
         args = (light, geometry, surface.position[idx], surface.normal_geo[idx], o)
         if technique == "psm":
             args = (light, surface.camera) + args[1:]
-        whole = (psm if technique == "psm" else sm).prepare_light(*args)
-        sparse = (psm if technique == "psm" else sm).prepare_light(*args, read_only=True)
+            whole = psm.prepare_light(*args)
+            lm, casters = psm._maps_and_casters(*args)
+        else:
+            whole = sm.prepare_light(*args)
+            lm, casters = sm.light_maps(*args), sm.world_casters(geometry, light)
         expected = whole.visibility(o["pcf"], o["bias_slope"])
         assert 0.05 < (expected < 0.5).mean() < 0.95            # shadows to get right
         assert np.array_equal(got[i, idx], expected), light.name
-        assert np.array_equal(sparse.visibility(o["pcf"], o["bias_slope"]), expected), light.name
+        assert np.array_equal(lm.shadow(casters, o["pcf"], o["bias_slope"], keep_maps=True), expected), light.name
         drawn = sum(np.isfinite(m.z_ndc).sum() for m in whole.maps)
-        kept = sum(np.isfinite(m.z_ndc).sum() for m in sparse.maps)
+        kept = sum(np.isfinite(m.z_ndc).sum() for m in lm.maps if m.z_ndc is not None)
         # (The camera sees most of this small scene, so most of each map is read.)
         assert kept < 0.95 * drawn, (light.name, kept, drawn)

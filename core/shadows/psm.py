@@ -316,20 +316,21 @@ def _fallback(camera, light):
     return None
 
 
-def prepare_light(light, camera, geometry, points, normals, opts, read_only=False):
-    """Rendered :class:`~core.shadows.shadow_map.LightMaps` of one light (NDC, or world on fallback).
-
-    ``read_only``: render only the texels the samples' lookups read (see
-    :meth:`core.shadows.shadow_map.LightMaps.render`).
-    """
+def _maps_and_casters(light, camera, geometry, points, normals, opts):
+    """(not yet rendered LightMaps, Casters) of one light: in NDC, or the standard map's on fallback."""
     reason = _fallback(camera, light)
     if reason is not None:
-        warnings.warn(f"psm: light {light.name!r}: {reason}", PSMWarning, stacklevel=3)
-        lm = sm.prepare_light(light, geometry, points, normals, opts, read_only=read_only)
+        warnings.warn(f"psm: light {light.name!r}: {reason}", PSMWarning, stacklevel=4)
+        lm = sm.light_maps(light, geometry, points, normals, opts)
         lm.notes.insert(0, f"fallback: {reason}")
-        return lm
-    lm, tris = light_maps(light, camera, geometry, points, normals, opts)
-    return lm.render(tris, pcf=opts["pcf"] if read_only else None)
+        return lm, sm.world_casters(geometry, light)
+    return light_maps(light, camera, geometry, points, normals, opts)
+
+
+def prepare_light(light, camera, geometry, points, normals, opts):
+    """Rendered (whole) :class:`~core.shadows.shadow_map.LightMaps` of one light (NDC, or world on fallback)."""
+    lm, casters = _maps_and_casters(light, camera, geometry, points, normals, opts)
+    return lm.render(casters)
 
 
 def prepare(scene, geometry, surface, options=None, progress=None):
@@ -367,9 +368,9 @@ def compute(scene, geometry, surface, options, progress):
         idx = np.nonzero(reached[i])[0]
         if len(idx) == 0:
             continue
-        lm = prepare_light(light, surface.camera, geometry, surface.position[idx], surface.normal_geo[idx], opts,
-                           read_only=True)
-        out[i, idx] = lm.visibility(opts["pcf"], opts["bias_slope"])
+        lm, casters = _maps_and_casters(light, surface.camera, geometry, surface.position[idx],
+                                        surface.normal_geo[idx], opts)
+        out[i, idx] = lm.shadow(casters, opts["pcf"], opts["bias_slope"])
     if progress is not None:
         progress(1.0, "perspective shadow maps")
     return out

@@ -64,6 +64,7 @@ post-perspective space.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -81,6 +82,7 @@ OPTIONS = {
 SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
 TILE = 16                            # texels per side of the tiles that a map renders only where read
+SCRATCH_MAX_TEXELS = 4096 * 4096      # largest map buffer kept for reuse between maps (128 MB)
 MAX_SLOPE = 10.0
 NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane
 CUBE_FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
@@ -191,6 +193,34 @@ def orthographic(half, near, far):
 # one depth map
 # --------------------------------------------------------------------------
 
+class _Scratch(threading.local):
+    """One released map buffer per thread, for the next map of the same size.
+
+    A fresh 2048^2 buffer costs twice what refilling a used one does (the
+    operating system maps and zeroes its pages first).  At most one buffer
+    of at most :data:`SCRATCH_MAX_TEXELS` texels is held; :func:`release_scratch`
+    drops it.
+    """
+
+    buffer = None
+
+    def take(self, n):
+        b, self.buffer = self.buffer, None
+        return b if b is not None and len(b) == n else None
+
+    def give(self, b):
+        if b is not None and len(b) <= SCRATCH_MAX_TEXELS:
+            self.buffer = b
+
+
+_SCRATCH = _Scratch()
+
+
+def release_scratch():
+    """Drop the map buffer kept for reuse by this thread (see :meth:`LightMaps.shadow`)."""
+    _SCRATCH.buffer = None
+
+
 def rasterize_depth(clip, resolution, triangles=None, depth=None, tiles=None):
     """Nearest z_ndc per texel, (res * res,) float64, +inf where empty.
 
@@ -289,14 +319,20 @@ class DepthMap:
     def forward(self):
         return -self.view_from_space[2, :3].copy()
 
-    def render(self, casters, tiles=None):
+    def render(self, casters, tiles=None, buffer=None):
         """Rasterize :class:`Casters` (homogeneous coordinates of the map's space) into the map.
 
         ``tiles`` (:class:`core.raster.Tiles`, e.g. from :meth:`read_tiles`):
-        render only there; texels of other tiles may stay empty.
+        render only there; texels of other tiles may stay empty.  ``buffer``:
+        a (res * res,) float64 array to render into (its contents are replaced).
         """
         m = self.clip_from_space.T
-        z = np.full(self.resolution * self.resolution, np.inf)
+        n = self.resolution * self.resolution
+        if buffer is None:
+            z = np.full(n, np.inf)
+        else:
+            z = buffer
+            z.fill(np.inf)
         self.z_ndc, self.tiles = z, tiles
         if tiles is not None and not tiles.mask.any():     # no lookup reads this map
             return self
@@ -409,16 +445,27 @@ class DepthMap:
         the normals and the directions to the light (valid where the map's
         space is the world, or any space a rotation away from it).
         """
-        view = self._view(points)
         n = self._rotate(normals)
+        if self.projection == "orthographic":
+            # Texel coordinates and order depth are affine in the points: one combined
+            # row each (what _texels of _view gives, in fewer passes); the light
+            # shines down the view's -Z, so cos theta = |n_z|.
+            m = self.view_from_space
+            k, half_res = 0.5 * self.resolution / self.half, 0.5 * self.resolution
+            sign = 1.0 if self.reverse else -1.0
+            rows = np.array([k * m[0], -k * m[1], sign * m[2]])
+            rows[:, 3] += (half_res, half_res, 0.0)
+            x, y, z = points[:, 0], points[:, 1], points[:, 2]
+            u, v, order = (r[0] * x + r[1] * y + r[2] * z + r[3] for r in rows)
+            a = np.abs(n[2])
+            scale = (2.0 * self.half / self.resolution) / np.maximum(a, 1e-12)
+            return u, v, order, np.ones(len(u), dtype=bool), np.abs(n[0]) * scale, np.abs(n[1]) * scale, tan_of_cos(a)
+        view = self._view(points)
         u, v, order, front = self._texels(*view)
         gu, gv = self._slope(view, n)
-        if self.projection == "perspective":        # the light sits at the view's origin
-            vx, vy, vz = view
-            length = np.sqrt(np.maximum(vx * vx + vy * vy + vz * vz, 1e-300))
-            cos = np.abs(n[0] * vx + n[1] * vy + n[2] * vz) / length
-        else:                                      # the light shines down the view's -Z
-            cos = np.abs(n[2])
+        vx, vy, vz = view                           # the light sits at the view's origin
+        length = np.sqrt(np.maximum(vx * vx + vy * vy + vz * vz, 1e-300))
+        cos = np.abs(n[0] * vx + n[1] * vy + n[2] * vz) / length
         return u, v, order, front, gu, gv, tan_of_cos(cos)
 
     def depth_image(self):
@@ -501,29 +548,44 @@ class LightMaps:
         self.bias_constant = bias_constant
         self.world_tan = world_tan
         self.notes = list(notes or [])
-        self._terms = {}     # lookup terms kept from a read-only render, per map
 
-    def render(self, casters, progress=None, start=0.0, stop=1.0, pcf=None):
-        """Render every map from :class:`Casters` in the maps' space.
-
-        ``pcf`` (the filter size of the lookups to come): render only the
-        tiles of texels that the samples' lookups read (:meth:`DepthMap.read_tiles`);
-        the lookups then give exactly what full maps give, and the other
-        texels stay empty.  None: every texel (for pictures of the maps).
-        """
-        per_map = dict((id(m), sel) for m, sel in self._per_map()) if pcf is not None else {}
-        self._terms = {}
+    def render(self, casters, progress=None, start=0.0, stop=1.0):
+        """Render every map, whole, from :class:`Casters` in the maps' space (for pictures of the maps)."""
         for i, m in enumerate(self.maps):   # one map, or six cube faces
             if progress is not None:
                 progress(start + (stop - start) * i / len(self.maps), f"shadow map: {self.light.name} {m.name}")
-            tiles = None
-            if pcf is not None:
-                # The lookups' terms, kept for visibility(): their texels say which tiles to render.
-                sel_all = per_map.get(id(m), np.zeros(0, np.int64))        # (None: every sample)
-                terms = self._terms[id(m)] = [self._lookup_terms(m, sel) for sel in self._blocks(sel_all)]
-                tiles = m.read_tiles([(t[0], t[1], t[3]) for _, t in terms], pcf)
-            m.render(casters, tiles)
+            m.render(casters)
         return self
+
+    def shadow(self, casters, pcf=1, bias_slope=1.0, progress=None, start=0.0, stop=1.0, keep_maps=False):
+        """S (K,) float32 of every sample: render each map where it is read, look it up, let it go.
+
+        Each map is rendered only in the tiles of texels its samples' lookups
+        read (:meth:`DepthMap.read_tiles`): the lookups get exactly what a
+        whole map gives them.  Then its samples look it up, and its texels
+        are released into a buffer that the next map (of this light, the
+        next light or the next render) reuses, so that one map's texels are
+        alive at a time (a cube map's six faces would hold 200 MB at 2048^2).
+        Maps no sample reads are not rendered.  ``keep_maps``: keep each
+        map's texels instead (rendered tiles only; the rest is empty).
+        """
+        k = len(self.points)
+        lit = np.zeros(k, dtype=np.float32)
+        r = pcf // 2
+        c_all = np.broadcast_to(np.asarray(self.bias_constant, dtype=np.float64), (k,))
+        per_map = list(self._per_map())
+        for i, (m, sel_all) in enumerate(per_map):
+            if progress is not None:
+                progress(start + (stop - start) * i / len(per_map), f"shadow map: {self.light.name} {m.name}")
+            terms = [self._lookup_terms(m, sel) for sel in self._blocks(sel_all)]
+            tiles = m.read_tiles([(t[0], t[1], t[3]) for _, t in terms], pcf)
+            m.render(casters, tiles, None if keep_maps else _SCRATCH.take(m.resolution ** 2))
+            for sel, t in terms:
+                lit[sel] = self._lookup(m, sel, t, r, pcf, bias_slope, c_all)
+            if not keep_maps:
+                _SCRATCH.give(m.z_ndc)
+                m.z_ndc = None
+        return lit
 
     def _per_map(self):
         """(map, sample indices) pairs; the indices are None when one map serves all samples."""
@@ -556,12 +618,10 @@ class LightMaps:
         lit = np.zeros(k, dtype=np.float32)
         r = pcf // 2
         c_all = np.broadcast_to(np.asarray(self.bias_constant, dtype=np.float64), (k,))
-        kept = self._terms
         for m, sel_all in self._per_map():
-            blocks = kept.get(id(m)) or [self._lookup_terms(m, sel) for sel in self._blocks(sel_all)]
-            for sel, terms in blocks:
+            for sel in self._blocks(sel_all):
+                _, terms = self._lookup_terms(m, sel)
                 lit[sel] = self._lookup(m, sel, terms, r, pcf, bias_slope, c_all)
-        self._terms = {}       # (once: they are the size of several copies of the samples)
         return lit
 
     def _lookup(self, m, sel, terms, r, pcf, bias_slope, c_all):
@@ -749,14 +809,10 @@ def light_maps(light, geometry, points, normals, opts):
     return LightMaps(light, maps, "cube", points, normals, cube_face(position, points), c, notes)
 
 
-def prepare_light(light, geometry, points, normals, opts, progress=None, start=0.0, stop=1.0, read_only=False):
-    """Rendered :class:`LightMaps` of one light for the given world-space samples.
-
-    ``read_only``: render only the texels the samples' lookups read (see
-    :meth:`LightMaps.render`); the default renders whole maps.
-    """
+def prepare_light(light, geometry, points, normals, opts, progress=None, start=0.0, stop=1.0):
+    """Rendered (whole) :class:`LightMaps` of one light for the given world-space samples."""
     lm = light_maps(light, geometry, points, normals, opts)
-    return lm.render(world_casters(geometry, light), progress, start, stop, opts["pcf"] if read_only else None)
+    return lm.render(world_casters(geometry, light), progress, start, stop)
 
 
 def prepare(scene, geometry, surface, options=None, progress=None):
@@ -800,8 +856,9 @@ def compute(scene, geometry, surface, options, progress):
             # (K, 3) views of coordinate rows: the lookups read whole coordinates at a time.
             points = np.take(surface.position_t, idx, axis=1).T
             normals = np.take(surface.normal_geo, idx, axis=0)
-        lm = prepare_light(light, geometry, points, normals, opts, progress, i / n, (i + 1) / n, read_only=True)
-        out[i, idx] = lm.visibility(opts["pcf"], opts["bias_slope"])
+        lm = light_maps(light, geometry, points, normals, opts)
+        out[i, idx] = lm.shadow(world_casters(geometry, light), opts["pcf"], opts["bias_slope"], progress,
+                                i / n, (i + 1) / n)
     if progress is not None:
         progress(1.0, "shadow maps")
     return out
