@@ -101,22 +101,35 @@ def main():
         single = core.Scene(scene.meshes, scene.materials, [light], scene.camera)
         return lambda: core.shadows.compute(technique, single, geometry, surface, {})
 
+    print("  (each map rendered only in the 16x16-texel tiles its samples' lookups read; [whole map]: every texel,")
+    print("   as the pictures of the maps render it, plus the same lookups)")
     for light, label, target in ((spot, "spot (perspective)", 0.15), (sun, "sun (orthographic, fitted)", 0.15),
                                  (point, "point (cube map, 6 faces)", 0.6)):
         seconds = median_time(one(light, "shadow_map"), rep)
         single = core.Scene(scene.meshes, scene.materials, [light], scene.camera)
         idx = np.nonzero(reach(single, surface)[0])[0]
-        lm = sm.light_maps(light, geometry, surface.position[idx], surface.normal_geo[idx], opts)
+        pts, nrm = surface.position[idx], surface.normal_geo[idx]
+        lm = sm.light_maps(light, geometry, pts, nrm, opts)
         casters = sm.world_casters(geometry, light)
-        frags = 0
-        for m in lm.maps:
+        frags = read = 0
+        tiles_read = []
+        for i, m in enumerate(lm.maps):
             clip = casters.vertices @ m.clip_from_space.T
             frags += sum(len(f.pixel) for f in raster.fragments(clip, m.resolution, m.resolution,
-                                                                triangles=casters.triangles))
-        lm.render(casters)
-        lookup = median_time(lambda lm=lm: lm.visibility(opts["pcf"], opts["bias_slope"]), rep)
-        row(label, seconds, target, f"  [{len(casters.triangles) / 1e3:.0f}k of {geometry.triangle_count // 1000}k "
-                                    f"triangles face it, {frags / 1e6:.1f} M fragments; lookup {lookup * 1000:.0f} ms]")
+                                                                triangles=casters.triangles, depth_only=True))
+            sel = np.nonzero(lm.face == i)[0]
+            u, v, _, front = m.project(pts[sel])
+            tiles = m.read_tiles([(u, v, front)], opts["pcf"])
+            tiles_read.append(tiles.mask.mean())
+            if tiles.mask.any():
+                read += sum(len(f.pixel) for f in raster.fragments(clip, m.resolution, m.resolution, tiles=tiles,
+                                                                   triangles=casters.triangles, depth_only=True))
+        whole = median_time(lambda: sm.prepare_light(light, geometry, pts, nrm, opts).visibility(
+            opts["pcf"], opts["bias_slope"]), rep)
+        row(label, seconds, target,
+            f"  [{len(casters.triangles) / 1e3:.0f}k of {geometry.triangle_count // 1000}k triangles face it; "
+            f"{100 * np.mean(tiles_read):.0f}% of the tiles read, {read / 1e6:.1f} of {frags / 1e6:.1f} M fragments; "
+            f"whole map {whole * 1000:.0f} ms]")
     seconds = median_time(lambda: core.shadows.compute("shadow_map", scene, geometry, surface,
                                                         {"shadow_pcf": 3}), rep)
     row("both scene lights, PCF 3x3", seconds)
@@ -144,16 +157,34 @@ def main():
         row("2 lights", seconds, 1.0)
 
     # ---------------------------------------------------------------- rasterizer breakdown
-    print("where a 2048^2 map's time goes (spot light)")
-    m = sm.light_maps(spot, geometry, surface.position, surface.normal_geo, opts).maps[0]
-    casters = sm.world_casters(geometry, spot)
-    clip = casters.vertices @ m.clip_from_space.T
-    row("core.raster.fragments (all stages)", median_time(
-        lambda: sum(len(f.pixel) for f in raster.fragments(clip, m.resolution, m.resolution,
-                                                           triangles=casters.triangles)), rep))
-    row("depth-only z-buffer (fragments + minimum.at)",
-        median_time(lambda: sm.rasterize_depth(clip, m.resolution, casters.triangles), rep))
-    row("choosing the light-facing casters", median_time(lambda: sm.world_casters(geometry, spot), rep))
+    for light, name in ((spot, "spot"), (sun, "sun")):
+        print(f"where a 2048^2 map's time goes ({name} light)")
+        single = core.Scene(scene.meshes, scene.materials, [light], scene.camera)
+        idx = np.nonzero(reach(single, surface)[0])[0]
+        lm = sm.light_maps(light, geometry, surface.position[idx], surface.normal_geo[idx], opts)
+        m = lm.maps[0]
+        casters = sm.world_casters(geometry, light)
+        clip = casters.vertices @ m.clip_from_space.T
+        blocks = lm._blocks(None)
+        terms = [lm._lookup_terms(m, sel) for sel in blocks]
+        tiles = m.read_tiles([(t[0], t[1], t[3]) for _, t in terms], opts["pcf"])
+        row("choosing the light-facing casters", median_time(lambda: sm.world_casters(geometry, light), rep))
+        row("fitting the map to the light (and the samples)", median_time(
+            lambda: sm.light_maps(light, geometry, lm.points, lm.normals, opts), rep))
+        row("lookup terms of the samples (texel, depth, slopes)", median_time(
+            lambda: [lm._lookup_terms(m, sel) for sel in blocks], rep))
+        row("the tiles the lookups read", median_time(
+            lambda: m.read_tiles([(t[0], t[1], t[3]) for _, t in terms], opts["pcf"]), rep))
+        row("depth-only z-buffer in those tiles", median_time(
+            lambda: sm.rasterize_depth(clip, m.resolution, casters.triangles, tiles=tiles), rep))
+        row("  of which core.raster.fragments", median_time(
+            lambda: sum(len(f.pixel) for f in raster.fragments(clip, m.resolution, m.resolution, tiles=tiles,
+                                                               triangles=casters.triangles, depth_only=True)), rep))
+        m.render(casters, tiles)
+        c_all = np.broadcast_to(np.asarray(lm.bias_constant, dtype=np.float64), (len(lm.points),))
+        row("the lookups (depth tests)", median_time(
+            lambda: [lm._lookup(m, sel, t, opts["pcf"] // 2, opts["pcf"], opts["bias_slope"], c_all)
+                     for sel, t in terms], rep))
 
 
 if __name__ == "__main__":

@@ -282,14 +282,20 @@ def _setup(X, Y, z, ids, width, height, cull, tiles=None):
     b = d - gx * (_HALF - X) + gy * Y - inclusive
     code = ((gx > 0) + 2 * (gx < 0)) * np.array([[1], [3], [9]])
     slots = np.take(_SLOTS, code[0] + code[1] + code[2], axis=0)            # (F, 4)
-    per_edge = np.stack([-gy, b, d]).reshape(3, 3 * n)                     # (a, b, d) of edge e at e * n + i
-    bounds = np.take(per_edge, slots.T * n + np.arange(n), axis=1).astype(np.float64)   # (3, 4, F)
+    per_edge = np.empty((3, 3, n))                                         # (a, b, d) of edge e at e * n + i
+    np.negative(gy, out=per_edge[0])
+    per_edge[1], per_edge[2] = b, d
+    bounds = np.take(per_edge.reshape(3, 3 * n), slots.T * n + _ranges(n)[0], axis=1)   # (3, 4, F)
     bounds[1, 2:] += 1
     # A horizontal edge lies at the triangle's top (inclusive) or bottom (exclusive):
     # a row whose centre is exactly on a bottom edge belongs to the triangle below.
     last = ymax - _HALF
-    on_bottom = ((gx == 0) & (gy < 0)).any(axis=0) & (last % SUBPIXEL == 0) & (row1 == last // SUBPIXEL)
-    row1 = row1 - on_bottom
+    on_row = np.flatnonzero(last % SUBPIXEL == 0)            # a bottom corner exactly on a row centre (rare)
+    if len(on_row):
+        gx_r, gy_r = np.take(gx, on_row, axis=1), np.take(gy, on_row, axis=1)
+        bottom = ((gx_r == 0) & (gy_r < 0)).any(axis=0) & (np.take(row1, on_row) == last[on_row] // SUBPIXEL)
+        row1 = row1.copy()
+        row1[on_row[bottom]] -= 1
     # Depth plane z(x, y) = zc + dzdx x + dzdy y, in pixel units.
     fx = X / SUBPIXEL
     fy = Y / SUBPIXEL
