@@ -55,6 +55,55 @@ def test_embree_and_numpy_twin_agree_exactly_on_random_rays():
     assert np.array_equal(a, b), f"{int((a != b).sum())} of {k} rays disagree"
 
 
+@pytest.mark.parametrize("light", [PointLight((0.3, -2.0, 1.5), name="point"),
+                                   DirectionalLight((0.4, 0.5, -1.0), name="sun")], ids=["point", "sun"])
+@pytest.mark.parametrize("facing", [True, False])
+def test_shadow_rays_against_the_textbook_formulas(light, facing):
+    # Blocked per-coordinate arithmetic (and float32 output for Embree) against the
+    # formulas written out over whole (K, 3) rows; F-ordered points as compute() passes them.
+    rng = np.random.default_rng(11)
+    geometry = SceneGeometry(_random_scene(rng))
+    k = 3 * raytrace.RAY_BLOCK + 17
+    points = np.asfortranarray(rng.uniform(-1, 1, (k, 3)))
+    normals = rng.normal(size=(k, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    eps = rng.uniform(1e-5, 1e-3, k)
+    directional = isinstance(light, DirectionalLight)
+    to_light = -np.asarray(light.direction) if directional else np.asarray(light.position) - points
+    side = np.sign(np.sum(normals * to_light, axis=1)) if not facing else np.ones(k)
+    side[side == 0] = 1.0
+    want_o = points + normals * (eps * side)[:, None]
+    if directional:
+        want_d = np.broadcast_to(to_light, (k, 3))
+        want_l = np.full(k, 1.01 * geometry.scale + 2 * eps.max())
+    else:
+        v = np.asarray(light.position) - want_o
+        dist = np.linalg.norm(v, axis=1)
+        want_d, want_l = v / dist[:, None], dist - eps
+    o, d, length = raytrace.shadow_rays(light, points, normals, eps, geometry, facing)
+    np.testing.assert_allclose(o, want_o, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.broadcast_to(d, (k, 3)), want_d, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(length, want_l, rtol=0, atol=1e-14)
+    o32, d32, l32 = raytrace.shadow_rays(light, points, normals, eps, geometry, facing, np.float32)
+    assert o32.dtype == np.float32 and o32.flags.c_contiguous
+    assert np.array_equal(o32, o.astype(np.float32)) and np.array_equal(l32, length.astype(np.float32))
+    assert np.array_equal(np.broadcast_to(d32, (k, 3)), np.broadcast_to(d, (k, 3)).astype(np.float32))
+
+
+@needs_embree
+def test_embree_leaves_the_callers_lengths_alone():
+    rng = np.random.default_rng(5)
+    geometry = SceneGeometry(_random_scene(rng))
+    o = rng.uniform(-1.5, 1.5, (1000, 3)).astype(np.float32)
+    d = rng.normal(size=(1000, 3)).astype(np.float32)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    lengths = rng.uniform(0.05, 3.0, 1000).astype(np.float32)
+    before = lengths.copy()
+    hit = raytrace.occluded_embree(geometry, o, d, lengths)
+    assert 0.1 < hit.mean() < 0.9
+    assert np.array_equal(lengths, before)
+
+
 def _ground_box_scene(light, width=96, height=72, eye=(4.0, -5.0, 4.0)):
     gv, gt = prim.plane(8.0, 4)
     bv, bt = prim.box((1.0, 1.0, 1.0))

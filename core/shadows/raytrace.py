@@ -62,6 +62,7 @@ BACKENDS = ("auto", "embree", "numpy")
 NUMPY_FALLBACK_MAX_TRIANGLES = 2000
 FLOAT32_MARGIN = 2.0 ** -20        # 8 ulps of float32, relative
 RAYS_PER_CHUNK = 1 << 20           # bounds memory (~100 MB of ray arrays) and lets progress cancel
+RAY_BLOCK = 1 << 15                # rays per block of the ray arithmetic (keeps its rows in cache)
 NUMPY_PAIRS_PER_CHUNK = 1 << 21    # ray-triangle pairs alive at once in the NumPy twin (~200 MB)
 
 
@@ -150,9 +151,10 @@ def occluded_embree(geometry, origins, directions, lengths):
     if len(origins) == 0 or geometry.valid.sum() == 0:
         return np.zeros(len(origins), dtype=bool)
     scene = embree_scene(geometry)
-    # embreex overwrites `dists` in place; the float32 copy is ours to lose.
+    # embreex overwrites `dists` in place: it gets a copy (always), ours to lose.
     # Embree's tnear is 0: the caller has already offset the origins.
-    hit = scene.run(to_float32(origins), to_float32(directions), dists=to_float32(lengths), query="OCCLUDED")
+    hit = scene.run(to_float32(origins), to_float32(directions), dists=np.array(lengths, dtype=np.float32),
+                    query="OCCLUDED")
     return np.asarray(hit) >= 0
 
 
@@ -242,7 +244,7 @@ def ray_offset(geometry, camera_distance, relative=OPTIONS["ray_offset"]):
     return relative * geometry.scale + (coord + np.abs(camera_distance)) * FLOAT32_MARGIN
 
 
-def shadow_rays(light, points, normals, eps, geometry, facing=False):
+def shadow_rays(light, points, normals, eps, geometry, facing=False, dtype=np.float64):
     """Shadow rays from surface points towards ``light``.
 
     Parameters
@@ -255,29 +257,54 @@ def shadow_rays(light, points, normals, eps, geometry, facing=False):
     facing : bool
         The normals are known to face the light (as where
         :func:`core.shadows.reach` holds); otherwise each is turned towards it.
+    dtype : the type of the returned arrays (Embree takes float32: the rays
+        are then rounded once, as they are written).  The arithmetic is float64.
 
     Returns
     -------
-    origins (K, 3) float64, directions (K, 3) or (3,) unit float64, lengths (K,)
-    float64.  Directional lights share one direction and one length: the
-    scene's diagonal, enough to leave its bounding box from anywhere in it.
-    Lengths are <= 0 where the point is within eps of a point or spot light:
-    no occluder fits between them, so the caller counts such a ray as free.
+    origins (K, 3), directions (K, 3) or (3,) unit, lengths (K,).  Directional
+    lights share one direction and one length: the scene's diagonal, enough
+    to leave its bounding box from anywhere in it.  Lengths are <= 0 where
+    the point is within eps of a point or spot light: no occluder fits
+    between them, so the caller counts such a ray as free.
+
+    The arithmetic runs per coordinate on cache-sized blocks (NumPy streams
+    (K,) rows several times faster than it broadcasts over rows of three).
     """
+    k = len(points)
     directional = isinstance(light, DirectionalLight)
-    to_light = -np.asarray(light.direction) if directional else np.asarray(light.position) - points
-    if facing:
-        offset = eps
-    else:
-        # Offset on the side the ray leaves: the normal turned towards the light.
-        cos = normals @ to_light if directional else np.einsum("ij,ij->i", normals, to_light)
-        offset = np.where(cos < 0, -eps, eps)
-    origins = points + normals * offset[:, None]
+    origins = np.empty((k, 3), dtype=dtype)
     if directional:
-        return origins, to_light, np.full(len(points), 1.01 * geometry.scale + 2.0 * float(np.max(eps, initial=0)))
-    v = np.asarray(light.position) - origins
-    dist = np.sqrt(np.einsum("ij,ij->i", v, v))
-    return origins, v / np.maximum(dist, 1e-300)[:, None], dist - eps
+        to_light = -np.asarray(light.direction, dtype=np.float64)
+        directions, lengths = to_light.astype(dtype), np.empty(k, dtype=dtype)
+        lengths.fill(1.01 * geometry.scale + 2.0 * float(np.max(eps, initial=0)))
+    else:
+        position = np.asarray(light.position, dtype=np.float64)
+        directions, lengths = np.empty((k, 3), dtype=dtype), np.empty(k, dtype=dtype)
+    for a in range(0, k, RAY_BLOCK):
+        b = min(a + RAY_BLOCK, k)
+        p = [points[a:b, j] for j in range(3)]
+        n = [normals[a:b, j] for j in range(3)]
+        e = eps[a:b]
+        if not facing:
+            # Offset on the side the ray leaves: the normal turned towards the light.
+            if directional:
+                cos = n[0] * to_light[0] + n[1] * to_light[1] + n[2] * to_light[2]
+            else:
+                cos = n[0] * (position[0] - p[0]) + n[1] * (position[1] - p[1]) + n[2] * (position[2] - p[2])
+            e = np.where(cos < 0, -e, e)
+        o = [p[j] + n[j] * e for j in range(3)]
+        for j in range(3):
+            origins[a:b, j] = o[j]
+        if directional:
+            continue
+        v = [position[j] - o[j] for j in range(3)]
+        dist = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        safe = np.maximum(dist, 1e-300)
+        for j in range(3):
+            directions[a:b, j] = v[j] / safe
+        lengths[a:b] = dist - eps[a:b]
+    return origins, directions, lengths
 
 
 def read_options(options):
@@ -306,11 +333,14 @@ def visibility(light, geometry, points, normals, camera_distance, options=None, 
     for s in range(0, len(points), RAYS_PER_CHUNK):
         sl = slice(s, s + RAYS_PER_CHUNK)
         eps = ray_offset(geometry, camera_distance[sl], opts["ray_offset"])
-        o, d, length = shadow_rays(light, points[sl], normals[sl], eps, geometry, facing)
+        # Embree's rays are float32: written so at once (the same values to_float32 would give).
+        o, d, length = shadow_rays(light, points[sl], normals[sl], eps, geometry, facing,
+                                   np.float32 if backend == "embree" else np.float64)
         if d.ndim == 1:
             d = np.broadcast_to(d, o.shape)
         free = length <= 0
-        blocked = occluded(geometry, o, d, np.where(free, 0.0, length), backend)
+        length[free] = 0.0
+        blocked = occluded(geometry, o, d, length, backend)
         out[sl] = np.where(blocked & ~free, 0.0, 1.0)
     return out
 
@@ -335,7 +365,8 @@ def compute(scene, geometry, surface, options, progress):
                                 backend, facing=True)
             continue
         idx = np.nonzero(reached[i])[0]
-        out[i, idx] = visibility(light, geometry, np.take(surface.position, idx, axis=0),
+        # Points as a (K, 3) view of coordinate rows: shadow_rays reads whole coordinates.
+        out[i, idx] = visibility(light, geometry, np.take(surface.position_t, idx, axis=1).T,
                                  np.take(surface.normal_geo, idx, axis=0), np.take(surface.distance, idx), opts,
                                  backend, facing=True)
     if progress is not None:

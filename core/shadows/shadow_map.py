@@ -56,6 +56,20 @@ the casters.
 shadow edges.  Samples outside a map (outside a spot cone) are lit, like
 OpenGL's border depth 1.
 
+Rendering only what is read
+---------------------------
+A lookup reads the texels within pcf // 2 of its sample's texel, and no
+other.  :meth:`LightMaps.shadow` (what :func:`compute` and PSM use) first
+works out each sample's texel, marks the :data:`TILE` x TILE tiles those
+reads fall in (:meth:`DepthMap.read_tiles`) and has the rasterizer skip the
+rest (:class:`core.raster.Tiles`: triangles that touch no marked tile are
+dropped before their setup, spans are cut to their first and last marked
+tile).  Every texel a lookup reads holds what a whole map holds there, so S
+is the same (tested); the texels nobody reads stay empty.  On the benchmark
+scene a sun map is read in 47% of its tiles, a spot map in 32%, a cube map
+in 7% (three of its faces in none, and those are not rendered).  Pictures of
+the maps (:func:`prepare_light`, :meth:`LightMaps.render`) render them whole.
+
 The classes below (:class:`DepthMap`, :class:`LightMaps`) work in any space
 given by a 4x4 matrix; :mod:`core.shadows.psm` reuses them in the camera's
 post-perspective space.
