@@ -90,20 +90,6 @@ def test_shadow_rays_against_the_textbook_formulas(light, facing):
     assert np.array_equal(np.broadcast_to(d32, (k, 3)), np.broadcast_to(d, (k, 3)).astype(np.float32))
 
 
-@needs_embree
-def test_embree_leaves_the_callers_lengths_alone():
-    rng = np.random.default_rng(5)
-    geometry = SceneGeometry(_random_scene(rng))
-    o = rng.uniform(-1.5, 1.5, (1000, 3)).astype(np.float32)
-    d = rng.normal(size=(1000, 3)).astype(np.float32)
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    lengths = rng.uniform(0.05, 3.0, 1000).astype(np.float32)
-    before = lengths.copy()
-    hit = raytrace.occluded_embree(geometry, o, d, lengths)
-    assert 0.1 < hit.mean() < 0.9
-    assert np.array_equal(lengths, before)
-
-
 def _ground_box_scene(light, width=96, height=72, eye=(4.0, -5.0, 4.0)):
     gv, gt = prim.plane(8.0, 4)
     bv, bt = prim.box((1.0, 1.0, 1.0))

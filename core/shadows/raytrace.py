@@ -151,10 +151,10 @@ def occluded_embree(geometry, origins, directions, lengths):
     if len(origins) == 0 or geometry.valid.sum() == 0:
         return np.zeros(len(origins), dtype=bool)
     scene = embree_scene(geometry)
-    # embreex overwrites `dists` in place: it gets a copy (always), ours to lose.
+    # embreex writes hit distances into `dists` for DISTANCE queries, not for OCCLUDED
+    # ones (checked with embreex 4.4), so the caller's lengths are passed as they are.
     # Embree's tnear is 0: the caller has already offset the origins.
-    hit = scene.run(to_float32(origins), to_float32(directions), dists=np.array(lengths, dtype=np.float32),
-                    query="OCCLUDED")
+    hit = scene.run(to_float32(origins), to_float32(directions), dists=to_float32(lengths), query="OCCLUDED")
     return np.asarray(hit) >= 0
 
 
