@@ -482,3 +482,30 @@ def test_maps_rendered_only_where_read_give_the_shadows_of_whole_maps(technique,
         kept = sum(np.isfinite(m.z_ndc).sum() for m in lm.maps if m.z_ndc is not None)
         # (The camera sees most of this small scene, so most of each map is read.)
         assert kept < 0.95 * drawn, (light.name, kept, drawn)
+
+
+def test_a_fitted_orthographic_map_looks_up_from_the_fits_axes_as_from_the_points():
+    # orthographic_fit hands the receivers' light-axis coordinates to the lookups,
+    # which then skip re-projecting the points: the same terms either way.
+    rng = np.random.default_rng(4)
+    p = rng.uniform([-3, -2, 0], [3, 2, 1.5], (70000, 3))       # more than one block of lookups
+    n = rng.normal(size=(70000, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    axes = np.empty((3, len(p)))
+    m = sm.orthographic_fit((0.3, -0.4, -1.0), p, p[:100], 1024, 3, axes=axes)
+    r = m.view_from_space[:3, :3]
+    np.testing.assert_allclose(axes, r @ p.T, rtol=0, atol=1e-12)
+    a = m.lookup_terms(p, n)
+    b = m.lookup_terms(p, n, axes)
+    for x, y in zip(a, b):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-9)
+    # And through LightMaps: the same S with and without the fit's axes.
+    lm = sm.LightMaps(DirectionalLight((0.3, -0.4, -1.0)), [m], "orthographic", p, n, np.zeros(len(p), np.int64),
+                      1e-3)
+    m.z_ndc = np.full(1024 * 1024, np.inf)
+    m.z_ndc[rng.integers(0, 1024 * 1024, 300000)] = rng.uniform(-1, 1, 300000)
+    without = lm.visibility(3, 1.0)
+    lm.axes = axes
+    with_axes = lm.visibility(3, 1.0)
+    assert 0.2 < without.mean() < 0.9
+    assert np.abs(with_axes - without).max() <= 1 / 9 + 1e-6 and (with_axes != without).mean() < 1e-3

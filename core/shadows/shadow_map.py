@@ -95,7 +95,7 @@ OPTIONS = {
 
 SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
-TILE = 16                            # texels per side of the tiles that a map renders only where read
+TILE = 8                             # texels per side of the tiles that a map renders only where read
 SCRATCH_MAX_TEXELS = 4096 * 4096      # largest map buffer kept for reuse between maps (128 MB)
 MAX_SLOPE = 10.0
 NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane
@@ -451,13 +451,16 @@ class DepthMap:
             scale = (2.0 * self.half / self.resolution) / np.maximum(np.abs(nz), 1e-12)
         return np.abs(nx) * scale, np.abs(ny) * scale
 
-    def lookup_terms(self, points, normals):
+    def lookup_terms(self, points, normals, axes=None):
         """Everything a lookup needs of points and unit normals (K, 3) of the map's space.
 
         Returns u, v, order, front (as :meth:`project`), gu, gv (the depth
         slopes per texel, see ``_slope``) and tan (K,): :func:`tan_theta` of
         the normals and the directions to the light (valid where the map's
         space is the world, or any space a rotation away from it).
+        ``axes`` (orthographic maps): the points' coordinates along the
+        view's axes, (3, K) rows without the view's translation, when the
+        caller has them already (:func:`orthographic_fit` does).
         """
         n = self._rotate(normals)
         if self.projection == "orthographic":
@@ -469,8 +472,11 @@ class DepthMap:
             sign = 1.0 if self.reverse else -1.0
             rows = np.array([k * m[0], -k * m[1], sign * m[2]])
             rows[:, 3] += (half_res, half_res, 0.0)
-            x, y, z = points[:, 0], points[:, 1], points[:, 2]
-            u, v, order = (r[0] * x + r[1] * y + r[2] * z + r[3] for r in rows)
+            if axes is None:
+                x, y, z = points[:, 0], points[:, 1], points[:, 2]
+                u, v, order = (r[0] * x + r[1] * y + r[2] * z + r[3] for r in rows)
+            else:     # rows[i, :3] are multiples of the axes: a scale and a shift each
+                u, v, order = (f * a + r[3] for f, a, r in zip((k, -k, sign), axes, rows))
             a = np.abs(n[2])
             scale = (2.0 * self.half / self.resolution) / np.maximum(a, 1e-12)
             return u, v, order, np.ones(len(u), dtype=bool), np.abs(n[0]) * scale, np.abs(n[1]) * scale, tan_of_cos(a)
@@ -562,6 +568,7 @@ class LightMaps:
         self.bias_constant = bias_constant
         self.world_tan = world_tan
         self.notes = list(notes or [])
+        self.axes = None     # (3, K): the samples along an orthographic map's axes, when its fit made them
 
     def render(self, casters, progress=None, start=0.0, stop=1.0):
         """Render every map, whole, from :class:`Casters` in the maps' space (for pictures of the maps)."""
@@ -621,7 +628,10 @@ class LightMaps:
         """(sel, :meth:`DepthMap.lookup_terms` of the samples ``sel``) for map ``m``."""
         def pick(a):
             return a[sel] if isinstance(sel, slice) else np.take(a, sel, axis=0)
-        terms = m.lookup_terms(pick(self.points), pick(self.normals))
+        axes = None
+        if self.axes is not None:
+            axes = self.axes[:, sel] if isinstance(sel, slice) else np.take(self.axes, sel, axis=1)
+        terms = m.lookup_terms(pick(self.points), pick(self.normals), axes)
         if self.world_tan is not None:
             terms = terms[:6] + (pick(self.world_tan),)
         return sel, terms
@@ -765,7 +775,7 @@ def _far_from(position, geometry):
     return max(1.01 * d, 1e-6 * geometry.scale, 1e-9)
 
 
-def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directional"):
+def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directional", axes=None):
     """An orthographic map along ``forward`` fitted to the receivers' light-space footprint.
 
     The box is the receivers' x/y bounds in the light's frame, centred on
@@ -773,7 +783,8 @@ def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directi
     and reaches from the nearest of ``casters`` (points, (N, 3), e.g. the
     scene's bounding-box corners) to the farthest receiver.  Casters outside
     the footprint cannot shade a receiver under parallel light, so nothing is
-    lost.
+    lost.  ``axes``: a (3, N) float64 array that receives the receivers'
+    coordinates along the light's axes (for :meth:`DepthMap.lookup_terms`).
     """
     r = view_matrix(np.zeros(3), forward)[:3, :3]         # the light's axes (they depend on forward only)
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
@@ -783,6 +794,8 @@ def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directi
         for i in range(3):
             c = r[i, 0] * x + r[i, 1] * y + r[i, 2] * z
             lo[i], hi[i] = min(lo[i], c.min()), max(hi[i], c.max())
+            if axes is not None:
+                axes[i, a:a + LOOKUPS_PER_CHUNK] = c
     if not np.all(np.isfinite(lo)):
         lo = hi = np.zeros(3)
     centre = 0.5 * (lo + hi)
@@ -803,9 +816,12 @@ def light_maps(light, geometry, points, normals, opts):
     res, pcf = opts["resolution"], opts["pcf"]
     c = opts["bias_constant"] * geometry.scale
     if isinstance(light, DirectionalLight):
-        m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf)
-        return LightMaps(light, [m], "orthographic", points, normals, np.zeros(len(points), np.int64), c,
-                         [f"orthographic {res}^2 fitted to the visible samples"])
+        axes = np.empty((3, len(points)))
+        m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf, axes=axes)
+        lm = LightMaps(light, [m], "orthographic", points, normals, np.zeros(len(points), np.int64), c,
+                       [f"orthographic {res}^2 fitted to the visible samples"])
+        lm.axes = axes
+        return lm
     position = np.asarray(light.position, dtype=np.float64)
     far = _far_from(position, geometry)
     near = NEAR_FRACTION * far
