@@ -355,7 +355,8 @@ def compute(scene, geometry, surface, options, progress):
     """S(p, l) (L, K) float32 for every light and covered sample (see core.shadows.compute).
 
     The map is fitted to, and looked up by, the samples the light reaches
-    (:func:`core.shadows.reach`); one light's maps are alive at a time.
+    (:func:`core.shadows.reach`), rendered only where it is read, and one map
+    is alive at a time (:meth:`core.shadows.shadow_map.LightMaps.shadow`).
     """
     from . import reach
     opts = read_options(options)

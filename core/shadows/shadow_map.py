@@ -867,8 +867,9 @@ def prepare(scene, geometry, surface, options=None, progress=None):
 def compute(scene, geometry, surface, options, progress):
     """S(p, l) (L, K) float32 for every light and covered sample (see core.shadows.compute).
 
-    Maps are looked up only where the light reaches (:func:`core.shadows.reach`);
-    one light's maps are alive at a time (a 2048^2 cube map holds 200 MB).
+    Maps are looked up only where the light reaches (:func:`core.shadows.reach`),
+    rendered only where they are read, and one map is alive at a time
+    (:meth:`LightMaps.shadow`; a 2048^2 cube map's six faces would hold 200 MB).
     """
     from . import reach
     opts = read_options(options)
