@@ -298,7 +298,6 @@ class DepthMap:
     clip_from_space : (4, 4) float64
     z_ndc : (res * res,) float64, the rasterizer's depth per texel (+inf = empty), after :meth:`render`;
         :meth:`stored` turns texels into order depths (only those looked up).
-    tiles : None (every texel rendered) or the :class:`core.raster.Tiles` that were.
     """
 
     def __init__(self, view_from_space, projection, resolution, near, far, tan_half=None, half=None,
@@ -321,7 +320,6 @@ class DepthMap:
         self.clip_from_view = clip_from_view
         self.clip_from_space = clip_from_view @ self.view_from_space
         self.z_ndc = None
-        self.tiles = None
 
     @property
     def eye(self):
@@ -347,7 +345,7 @@ class DepthMap:
         else:
             z = buffer
             z.fill(np.inf)
-        self.z_ndc, self.tiles = z, tiles
+        self.z_ndc = z
         if tiles is not None and not tiles.mask.any():     # no lookup reads this map
             return self
         if len(casters.triangles):
@@ -540,6 +538,13 @@ def tan_of_cos(cos):
     return np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / np.maximum(cos, 1e-12)
 
 
+def _pick(a, sel, axis=0):
+    """The samples ``sel`` (a slice, or indices) of ``a`` along ``axis``: a view for a slice."""
+    if isinstance(sel, slice):
+        return a[(slice(None),) * axis + (sel,)]
+    return np.take(a, sel, axis=axis)
+
+
 class LightMaps:
     """The shadow map(s) of one light and the samples that look them up.
 
@@ -626,14 +631,10 @@ class LightMaps:
 
     def _lookup_terms(self, m, sel):
         """(sel, :meth:`DepthMap.lookup_terms` of the samples ``sel``) for map ``m``."""
-        def pick(a):
-            return a[sel] if isinstance(sel, slice) else np.take(a, sel, axis=0)
-        axes = None
-        if self.axes is not None:
-            axes = self.axes[:, sel] if isinstance(sel, slice) else np.take(self.axes, sel, axis=1)
-        terms = m.lookup_terms(pick(self.points), pick(self.normals), axes)
+        axes = None if self.axes is None else _pick(self.axes, sel, axis=1)
+        terms = m.lookup_terms(_pick(self.points, sel), _pick(self.normals, sel), axes)
         if self.world_tan is not None:
-            terms = terms[:6] + (pick(self.world_tan),)
+            terms = terms[:6] + (_pick(self.world_tan, sel),)
         return sel, terms
 
     def visibility(self, pcf=1, bias_slope=1.0):
@@ -653,7 +654,7 @@ class LightMaps:
         u, v, order, front, gu, gv, world = terms
         clamp = bias_slope * np.minimum(1.0, MAX_SLOPE / np.maximum(world, 1e-300))
         gu, gv = gu * clamp, gv * clamp
-        c = c_all[sel] if isinstance(sel, slice) else np.take(c_all, sel)
+        c = _pick(c_all, sel)
         res = m.resolution
         # Texel coordinates as float (floor is exact); taps outside the map (or
         # behind a perspective map) read texel 0 and are then treated as empty: lit.
