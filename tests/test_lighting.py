@@ -81,17 +81,24 @@ def test_lambert_cosine_law(model):
 # Phong and Blinn-Phong
 # --------------------------------------------------------------------------
 
+def _assert_specular_peak_at_the_mirror(model, light_deg, mat):
+    """Over 20000 view directions and the mirror of l about n = z, the highlight peaks at the
+    mirror direction, where it is exactly alpha_sp."""
+    l0 = in_plane(light_deg)
+    mirror = in_plane(-light_deg)
+    v = np.vstack([fibonacci_sphere(20000), mirror])
+    count = len(v)
+    _, spec = evaluate(model, rows(Z, count), rows(l0, count), v, mat)
+    peak = int(np.argmax(spec[:, 0]))
+    assert peak == count - 1, f"{model}: peak at {v[peak]}, expected mirror direction {mirror}"
+    np.testing.assert_allclose(spec[peak], mat.specular, rtol=1e-12)
+
+
 @pytest.mark.parametrize("light_deg", [0.0, 25.0, 60.0, 80.0])
 def test_phong_peak_is_the_mirror_direction(light_deg):
     l0 = in_plane(light_deg)
-    mirror = in_plane(-light_deg)                   # mirror of l about n = z
-    v = np.vstack([fibonacci_sphere(20000), mirror])
-    count = len(v)
     mat = Material("p", specular=(0.8, 0.5, 0.25), shininess=30.0)
-    _, spec = evaluate("phong", rows(Z, count), rows(l0, count), v, mat)
-    peak = int(np.argmax(spec[:, 0]))
-    assert peak == count - 1, f"peak at {v[peak]}, expected mirror direction {mirror}"
-    np.testing.assert_allclose(spec[peak], mat.specular, rtol=1e-12)
+    _assert_specular_peak_at_the_mirror("phong", light_deg, mat)
     # away from the mirror direction: alpha_sp cos(angle to mirror)^s, by hand
     for deg in (5.0, 20.0, 45.0):
         vv = in_plane(-light_deg + deg)
@@ -102,15 +109,9 @@ def test_phong_peak_is_the_mirror_direction(light_deg):
 
 @pytest.mark.parametrize("light_deg", [10.0, 40.0, 70.0])
 def test_blinn_phong_peak_where_half_vector_is_normal(light_deg):
-    l0 = in_plane(light_deg)
-    mirror = in_plane(-light_deg)                   # v = mirror of l  <=>  h = n
-    v = np.vstack([fibonacci_sphere(20000), mirror])
-    count = len(v)
-    mat = Material("b", specular=(0.6, 0.6, 0.6), shininess=50.0)
-    _, spec = evaluate("blinn_phong", rows(Z, count), rows(l0, count), v, mat)
-    peak = int(np.argmax(spec[:, 0]))
-    assert peak == count - 1, f"peak at {v[peak]}, expected {mirror}"
-    np.testing.assert_allclose(spec[peak], mat.specular, rtol=1e-12)
+    # v = mirror of l  <=>  h = n
+    _assert_specular_peak_at_the_mirror("blinn_phong", light_deg,
+                                        Material("b", specular=(0.6, 0.6, 0.6), shininess=50.0))
 
 
 @pytest.mark.parametrize("a_deg, b_deg", [(30.0, -10.0), (45.0, 45.0), (60.0, -20.0), (0.0, 50.0)])
