@@ -101,35 +101,11 @@ def main():
         single = core.Scene(scene.meshes, scene.materials, [light], scene.camera)
         return lambda: core.shadows.compute(technique, single, geometry, surface, {})
 
-    print("  (each map rendered only in the 16x16-texel tiles its samples' lookups read; [whole map]: every texel,")
+    print("  (each map rendered only at the texels its samples' lookups read; [whole map]: every texel,")
     print("   as the pictures of the maps render it, plus the same lookups)")
     for light, label, target in ((spot, "spot (perspective)", 0.15), (sun, "sun (orthographic, fitted)", 0.15),
                                  (point, "point (cube map, 6 faces)", 0.6)):
-        seconds = median_time(one(light, "shadow_map"), rep)
-        single = core.Scene(scene.meshes, scene.materials, [light], scene.camera)
-        idx = np.nonzero(reach(single, surface)[0])[0]
-        pts, nrm = surface.position[idx], surface.normal_geo[idx]
-        lm = sm.light_maps(light, geometry, pts, nrm, opts)
-        casters = sm.world_casters(geometry, light)
-        frags = read = 0
-        tiles_read = []
-        for i, m in enumerate(lm.maps):
-            clip = casters.vertices @ m.clip_from_space.T
-            frags += sum(len(f.pixel) for f in raster.fragments(clip, m.resolution, m.resolution,
-                                                                triangles=casters.triangles, depth_only=True))
-            sel = np.nonzero(lm.face == i)[0]
-            u, v, _, front = m.project(pts[sel])
-            tiles = m.read_tiles([(u, v, front)], opts["pcf"])
-            tiles_read.append(tiles.mask.mean())
-            if tiles.mask.any():
-                read += sum(len(f.pixel) for f in raster.fragments(clip, m.resolution, m.resolution, tiles=tiles,
-                                                                   triangles=casters.triangles, depth_only=True))
-        whole = median_time(lambda: sm.prepare_light(light, geometry, pts, nrm, opts).visibility(
-            opts["pcf"], opts["bias_slope"]), rep)
-        row(label, seconds, target,
-            f"  [{len(casters.triangles) / 1e3:.0f}k of {geometry.triangle_count // 1000}k triangles face it; "
-            f"{100 * np.mean(tiles_read):.0f}% of the tiles read, {read / 1e6:.1f} of {frags / 1e6:.1f} M fragments; "
-            f"whole map {whole * 1000:.0f} ms]")
+        map_row(light, label, target, scene, geometry, surface, opts, rep, one(light, "shadow_map"))
     seconds = median_time(lambda: core.shadows.compute("shadow_map", scene, geometry, surface,
                                                         {"shadow_pcf": 3}), rep)
     row("both scene lights, PCF 3x3", seconds)
@@ -158,34 +134,70 @@ def main():
 
     # ---------------------------------------------------------------- rasterizer breakdown
     for light, name in ((spot, "spot"), (sun, "sun")):
-        print(f"where a 2048^2 map's time goes ({name} light)")
-        single = core.Scene(scene.meshes, scene.materials, [light], scene.camera)
-        idx = np.nonzero(reach(single, surface)[0])[0]
-        lm = sm.light_maps(light, geometry, surface.position[idx], surface.normal_geo[idx], opts)
-        m = lm.maps[0]
-        casters = sm.world_casters(geometry, light)
-        clip = casters.vertices @ m.clip_from_space.T
-        blocks = lm._blocks(None)
-        terms = [lm._lookup_terms(m, sel) for sel in blocks]
-        tiles = m.read_tiles([(t[0], t[1], t[3]) for _, t in terms], opts["pcf"])
-        row("choosing the light-facing casters", median_time(lambda: sm.world_casters(geometry, light), rep))
-        row("fitting the map to the light (and the samples)", median_time(
-            lambda: sm.light_maps(light, geometry, lm.points, lm.normals, opts), rep))
-        row("lookup terms of the samples (texel, depth, slopes)", median_time(
-            lambda: [lm._lookup_terms(m, sel) for sel in blocks], rep))
-        row("the tiles the lookups read", median_time(
-            lambda: m.read_tiles([(t[0], t[1], t[3]) for _, t in terms], opts["pcf"]), rep))
-        row("depth-only z-buffer in those tiles", median_time(
-            lambda: sm.rasterize_depth(clip, m.resolution, casters.triangles, tiles=tiles), rep))
-        row("  of which core.raster.fragments", median_time(
-            lambda: sum(len(f.pixel) for f in raster.fragments(clip, m.resolution, m.resolution, tiles=tiles,
-                                                               triangles=casters.triangles, depth_only=True)), rep))
-        m.render(casters, tiles)
-        c_all = np.broadcast_to(np.asarray(lm.bias_constant, dtype=np.float64), (len(lm.points),))
-        row("the lookups (depth tests)", median_time(
-            lambda: [lm._lookup(m, sel, t, opts["pcf"] // 2, opts["pcf"], opts["bias_slope"], c_all)
-                     for sel, t in terms], rep))
+        breakdown(light, name, scene, geometry, surface, opts, rep)
 
+
+def map_row(light, label, target, scene, geometry, surface, opts, rep, compute):
+    """One light's map: compute() timed, with its counts and the cost of whole maps beside it."""
+    seconds = median_time(compute, rep)
+    single = core.Scene(scene.meshes, scene.materials, [light], scene.camera)
+    idx = np.nonzero(reach(single, surface)[0])[0]
+    pts, nrm = surface.position[idx], surface.normal_geo[idx]
+    lm = sm.light_maps(light, geometry, pts, nrm, opts)
+    casters = sm.world_casters(geometry, light)
+    frags = read = wanted = 0
+    for i, m in enumerate(lm.maps):
+        clip = casters.vertices @ m.clip_from_space.T
+        frags += sum(len(f.pixel) for f in raster.fragments(clip, m.resolution, m.resolution,
+                                                            triangles=casters.triangles, depth_only=True))
+        sel = np.nonzero(lm.face == i)[0]
+        u, v, _, front = m.project(pts[sel])
+        at = m.read_texels([(u, v, front)], opts["pcf"])
+        wanted += len(at)
+        if len(at):
+            read += sum(len(f.pixel) for f in raster.fragments(clip, m.resolution, m.resolution, at=at,
+                                                               triangles=casters.triangles))
+    texels = sum(m.resolution ** 2 for m in lm.maps)
+    whole = median_time(lambda: sm.prepare_light(light, geometry, pts, nrm, opts).visibility(
+        opts["pcf"], opts["bias_slope"]), rep)
+    row(label, seconds, target,
+        f"  [{len(casters.triangles) / 1e3:.0f}k of {geometry.triangle_count // 1000}k triangles face it; "
+        f"{100 * wanted / texels:.1f}% of the texels read, {read / 1e6:.2f} of {frags / 1e6:.1f} M fragments; "
+        f"whole map {whole * 1000:.0f} ms]")
+
+
+def breakdown(light, name, scene, geometry, surface, opts, rep):
+    """Where one 2048^2 map's time goes, stage by stage (as LightMaps.shadow runs them)."""
+    print(f"where a 2048^2 map's time goes ({name} light)")
+    single = core.Scene(scene.meshes, scene.materials, [light], scene.camera)
+    idx = np.nonzero(reach(single, surface)[0])[0]
+    lm = sm.light_maps(light, geometry, surface.position[idx], surface.normal_geo[idx], opts)
+    m = lm.maps[0]
+    casters = sm.world_casters(geometry, light)
+    clip = casters.vertices @ m.clip_from_space.T
+    blocks = lm._blocks(None)
+    terms = [lm._lookup_terms(m, sel) for sel in blocks]
+    texels = [(t[0], t[1], t[3]) for _, t in terms]
+    mask = m.read_mask(texels, opts["pcf"])
+    at = raster.Texels(mask, m.resolution, m.resolution)
+    row("choosing the light-facing casters", median_time(lambda: sm.world_casters(geometry, light), rep))
+    row("fitting the map to the light (and the samples)", median_time(
+        lambda: sm.light_maps(light, geometry, lm.points, lm.normals, opts), rep))
+    row("lookup terms of the samples (texel, depth, slopes)", median_time(
+        lambda: [lm._lookup_terms(m, sel) for sel in blocks], rep))
+    row("marking the texels the lookups read", median_time(lambda: m.read_mask(texels, opts["pcf"]), rep))
+    row("packing them (core.raster.Texels)", median_time(
+        lambda: raster.Texels(mask, m.resolution, m.resolution), rep))
+    row("depth-only z-buffer at those texels", median_time(
+        lambda: sm.rasterize_depth(clip, m.resolution, casters.triangles, at=at), rep))
+    row("  of which core.raster.fragments", median_time(
+        lambda: sum(len(f.pixel) for f in raster.fragments(clip, m.resolution, m.resolution, at=at,
+                                                           triangles=casters.triangles)), rep))
+    m.render(casters, at)
+    c_all = np.broadcast_to(np.asarray(lm.bias_constant, dtype=np.float64), (len(lm.points),))
+    row("the lookups (depth tests)", median_time(
+        lambda: [lm._lookup(m, sel, t, opts["pcf"] // 2, opts["pcf"], opts["bias_slope"], c_all)
+                 for sel, t in terms], rep))
 
 if __name__ == "__main__":
     main()

@@ -9,7 +9,9 @@ division of integers (carried out in float64, exact here: see ``_spans``).
 All spans of all triangles are expanded into fragments with one
 ``np.repeat`` of the span numbers.  The work is proportional to rows +
 covered pixels, never to a triangle's bounding box, so a huge shadow-volume
-face costs its area only.
+face costs its area only.  When only some pixels are wanted (the texels a
+shadow map's lookups read), :class:`Texels` lets each span count and list
+its wanted pixels from a packed bit mask, and only those become fragments.
 
 Fill rule: a pixel centre exactly on an edge belongs to the triangle for
 which that edge is a *left* edge (the interior lies towards +x) or a *top*
@@ -53,23 +55,19 @@ class Fragments:
 
 
 class Tiles:
-    """The square tiles of a viewport whose pixels are wanted; the rest may be skipped.
+    """The square tiles of a viewport whose pixels are wanted; triangles away from them may be skipped.
 
     mask : (ceil(H / size), ceil(W / size)) bool, True where the tile's pixels are wanted
     size : int, tile side in pixels
 
-    With tiles, :func:`fragments` yields every fragment that falls in a wanted
-    tile, and may leave out fragments elsewhere: triangles whose pixel bounds
-    touch no wanted tile are dropped before their rows are set up, and (for
-    depth-only fragments) each span is cut to run from the first to the last
-    wanted tile it crosses.  Fragments with triangle ids keep their spans
-    whole, so that their depths stay bit-identical to a full pass's (a cut
-    span starts its depth steps elsewhere; see ``_expand``).  A shadow map
-    rendered with tiles (see :mod:`core.shadows.shadow_map`) holds the same
-    depth as a full one at every texel a lookup reads.
+    With ``at=tiles``, :func:`fragments` drops the triangles whose pixel
+    bounds touch no wanted tile before their rows are set up; the others
+    yield all their fragments, as without tiles.  So every fragment in a
+    wanted tile is there, with the depth a full pass gives it.  (A
+    :class:`Texels` carries the tiles of its pixels for the same purpose.)
     """
 
-    __slots__ = ("mask", "size", "_sat", "_next", "_prev")
+    __slots__ = ("mask", "size", "_sat")
 
     def __init__(self, mask, size):
         self.mask = np.asarray(mask, dtype=bool)
@@ -78,11 +76,16 @@ class Tiles:
         sat = np.zeros((th + 1, tw + 1), dtype=np.int64)   # summed-area table: wanted tiles in a rectangle
         sat[1:, 1:] = self.mask.cumsum(0).cumsum(1)
         self._sat = sat.reshape(-1)
-        col = np.arange(tw)
-        # Per tile row: the nearest wanted tile column at or after / at or before each column.
-        nxt = np.where(self.mask, col, tw)[:, ::-1]
-        self._next = np.minimum.accumulate(nxt, axis=1)[:, ::-1].reshape(-1)
-        self._prev = np.maximum.accumulate(np.where(self.mask, col, -1), axis=1).reshape(-1)
+
+    @classmethod
+    def of_mask(cls, mask, size=8):
+        """The tiles of ``size`` pixels that hold a True of the (H, W) bool ``mask``."""
+        mask = np.asarray(mask, dtype=bool)
+        h, w = mask.shape
+        th, tw = -(-h // size), -(-w // size)
+        padded = np.zeros((th * size, tw * size), dtype=bool)
+        padded[:h, :w] = mask
+        return cls(padded.reshape(th, size, tw, size).any(axis=(1, 3)), size)
 
     def any_in(self, row0, row1, col0, col1):
         """Whether any wanted tile meets each pixel rectangle [row0, row1] x [col0, col1] (inclusive, in range)."""
@@ -93,14 +96,82 @@ class Tiles:
              - np.take(sat, r1 * tw1 + c0) + np.take(sat, r0 * tw1 + c0))
         return n > 0
 
-    def cut(self, rows, x_lo, length):
-        """Spans cut to their first and last wanted tile: (x_lo, length), length 0 where none is wanted."""
-        p, tw = self.size, self.mask.shape[1]
-        base = (rows // p) * tw
-        first = np.take(self._next, base + np.minimum(x_lo // p, tw - 1))
-        last = np.take(self._prev, base + np.clip((x_lo + length - 1) // p, 0, tw - 1))
-        lo = np.maximum(x_lo, first * p)
-        return lo, np.maximum(np.minimum(x_lo + length, (last + 1) * p) - lo, 0)
+
+_POP = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)   # set bits per byte
+
+
+# _LOW_POP[8 v + k]: the set bits of byte v below bit k
+_LOW_POP = np.array([bin(v & ((1 << k) - 1)).count("1") for v in range(256) for k in range(8)], dtype=np.int64)
+
+
+class Texels:
+    """A sparse set of wanted pixels of a viewport: :func:`fragments` then yields only those.
+
+    mask : (H, W) or (H * W,) bool, True where the pixel is wanted
+    width, height : int
+
+    Attributes
+    ----------
+    index : (N,) int64, the wanted pixels' flat indices row * W + col,
+        ascending.  With ``at=texels``, :func:`fragments` reports a
+        fragment's position in this list (its *rank*) instead of its pixel.
+    col : (N,) int64, their columns
+    tiles : :class:`Tiles` of 8 x 8 pixels holding a wanted pixel (used to
+        drop triangles before their setup)
+
+    How a span of row y, columns [x0, x1), finds its wanted pixels without
+    touching the others: each row of the mask is packed into bytes of 8
+    pixels, and B(j) counts the wanted pixels before byte j, so the rank of
+    (y, x) (the number of wanted pixels before it in row-major order) is
+    B(y nb + x // 8) plus the set bits of that byte below bit x % 8 (one
+    table look-up; nb bytes per row).  The span holds rank(y, x1) -
+    rank(y, x0) wanted pixels, at ranks rank(y, x0) onwards.  Everything
+    after packing works on bytes, or on the wanted pixels.
+    """
+
+    __slots__ = ("width", "height", "col", "tiles", "_before", "_bits8", "_bytes", "_nz", "_first", "_index")
+
+    def __init__(self, mask, width, height):
+        self.width, self.height = w, h = int(width), int(height)
+        mask = np.asarray(mask, dtype=bool)
+        if mask.size != w * h:
+            raise ValueError(f"Texels: mask has {mask.size} entries, expected width x height = {w} x {h}")
+        th = -(-h // 8)
+        # Rows padded to whole tiles, plus one zero row: rank(H - 1, W) with W a multiple
+        # of 8 reads the byte past the last.
+        packed = np.zeros((th * 8 + 1, -(-w // 8)), dtype=np.uint8)
+        packed[:h] = np.packbits(mask.reshape(h, w), axis=1, bitorder="little")   # bit i of byte j: column 8j + i
+        self._bytes = nb = packed.shape[1]
+        self.tiles = Tiles(packed[:th * 8].reshape(th, 8, nb).max(axis=1) != 0, 8)
+        bits = packed.reshape(-1)[:h * nb + 1]
+        nz = np.flatnonzero(bits != 0)              # never the last byte (a zero one)
+        value = np.take(bits, nz)
+        counts = np.zeros(len(bits), dtype=np.int32)        # (int32: at most 2^31 pixels)
+        counts[nz + 1] = np.take(_POP, value)
+        self._before = np.cumsum(counts, dtype=np.int32)    # B(j): wanted pixels before byte j
+        self._bits8 = bits.astype(np.int16) << 3             # 8 x byte j: the row of _LOW_POP
+        # The wanted pixels in row-major order: bit b of the i-th nonzero byte is
+        # entry 8 i + b of the bytes' bits, unpacked.
+        f = np.flatnonzero(np.unpackbits(value, bitorder="little").view(bool))
+        self._first, bit = f >> 3, f & 7            # the nonzero byte of each wanted pixel, and its bit
+        self._nz = nz
+        self.col = np.take((nz % nb) * 8, self._first)
+        self.col += bit
+        self._index = None
+
+    def __len__(self):
+        return len(self.col)
+
+    @property
+    def index(self):
+        if self._index is None:
+            self._index = np.take(self._nz // self._bytes, self._first) * self.width + self.col
+        return self._index
+
+    def rank(self, row, x):
+        """The number of wanted pixels before (row, x) in row-major order, (K,) int64, 0 <= x <= W."""
+        j = row * self._bytes + (x >> 3)
+        return np.take(self._before, j) + np.take(_LOW_POP, np.take(self._bits8, j) + (x & 7))
 
 
 # --------------------------------------------------------------------------
@@ -254,9 +325,9 @@ def _setup(X, Y, z, ids, width, height, cull, tiles=None):
     keep &= (row1 >= row0) & (col1 >= np.maximum(col0, 0)) & (np.minimum(col1, width - 1) >= col0)
     if tiles is not None:
         # Only the rectangles that remain are meaningful; the others are clamped into range.
-        top = np.minimum(row0, height - 1)
-        keep &= tiles.any_in(top, np.clip(row1, top, height - 1), np.clip(col0, 0, width - 1),
-                             np.clip(col1, 0, width - 1))
+        top = np.minimum(row0, height - 1)      # (np.minimum and np.maximum: np.clip costs twice as much)
+        keep &= tiles.any_in(top, np.maximum(np.minimum(row1, height - 1), top),
+                             np.minimum(np.maximum(col0, 0), width - 1), np.minimum(np.maximum(col1, 0), width - 1))
     sel = np.flatnonzero(keep)
     if len(sel) < len(keep):
         X, Y, z = np.take(X, sel, axis=1), np.take(Y, sel, axis=1), np.take(z, sel, axis=1)
@@ -365,24 +436,46 @@ def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     index, findex = _ranges(len(own))
     pixel = np.take(rows * width + x_lo - start, own) + index       # span start + column within it
     zc, dzdx, dzdy = np.take(t["plane"], tri_index, axis=1)
-    z_lo = zc + dzdy * (rows + 0.5) + dzdx * (x_lo + 0.5)
     if depth_only:
-        # Depth maps only need the nearest depth to well within their bias, so the
-        # span's start is folded into its constant (one pass fewer; rounding of a
-        # few 1e-14 that depends on where the span falls in the batch).
-        depth = np.take(dzdx, own) * findex
-        depth += np.take(z_lo - dzdx * start, own)
+        # The plane at the pixel centre, as _expand_at computes it: a depth map
+        # rendered whole and one rendered at some texels agree there to the bit.
+        col = np.take((x_lo - start).astype(np.float64), own)
+        col += findex
+        depth = np.take(dzdx, own) * col
+        depth += np.take(zc + dzdy * (rows + 0.5) + 0.5 * dzdx, own)
         return Fragments(pixel, depth, None, None)
     # Column within the span, exact in float64 (integers far below 2^53): a fragment's
     # depth does not depend on the batch, so passes that compare depths of the same
     # triangle (the camera's z-buffer and the shadow volumes' caps) agree to the bit.
     offset = findex - np.take(start.astype(np.float64), own)
+    z_lo = zc + dzdy * (rows + 0.5) + dzdx * (x_lo + 0.5)
     depth = np.take(z_lo, own) + np.take(dzdx, own) * offset
     span_tri = np.take(tri_index, own)
     return Fragments(pixel, depth, np.take(t["ids"], span_tri), np.take(t["front"], span_tri))
 
 
-def _emit(t, width, depth_only=False, tiles=None):
+def _expand_at(t, at, tri_index, rows, first, count):
+    """Fragments of the given spans at the wanted pixels of :class:`Texels` ``at`` only.
+
+    ``first``, ``count`` (P,): the rank of each span's first wanted pixel
+    and how many it holds.  Fragment.pixel is the rank (the position in
+    ``at.index``).  Depth is the triangle's plane at the pixel centre,
+    (zc + dzdy (row + 1/2) + dzdx / 2) + dzdx col, in this order of
+    operations, which does not depend on the batch, and is what ``_expand``
+    gives depth-only fragments too.
+    """
+    keep = np.flatnonzero(count)
+    tri_index, rows, first, count = (np.take(a, keep) for a in (tri_index, rows, first, count))
+    start = np.cumsum(count) - count
+    own = np.repeat(_ranges(len(count))[0], count)                   # span of each fragment
+    rank = np.take(first - start, own) + _ranges(len(own))[0]
+    zc, dzdx, dzdy = np.take(t["plane"], tri_index, axis=1)
+    depth = np.take(dzdx, own) * np.take(at.col, rank)
+    depth += np.take(zc + dzdy * (rows + 0.5) + 0.5 * dzdx, own)
+    return Fragments(rank, depth, None, None)
+
+
+def _emit(t, width, depth_only=False, at=None):
     """Yield the fragments of set-up triangles in memory-bounded chunks."""
     nrows, row0 = t["nrows"], t["row0"]
     csum = np.cumsum(nrows)
@@ -396,8 +489,21 @@ def _emit(t, width, depth_only=False, tiles=None):
         first = csum[i:j] - nrows[i:j] - base
         rows = np.take(row0[i:j] - first, tri_index - i) + np.arange(len(tri_index))
         x_lo, length = _spans(np.take(t["bounds"], tri_index, axis=1), rows, width)
-        if tiles is not None and depth_only:
-            x_lo, length = tiles.cut(rows, x_lo, length)
+        if isinstance(at, Texels):
+            # Spans of flat indices [lo, lo + length): their wanted pixels are the ranks
+            # first .. first + count - 1 of at.index (see Texels).
+            x0 = np.minimum(x_lo, width)                     # an empty span may start past the row's end
+            first = at.rank(rows, x0)
+            count = at.rank(rows, x0 + length) - first
+            csum_f = np.cumsum(count)
+            a, m = 0, len(count)
+            while a < m:
+                b0 = csum_f[a - 1] if a else 0
+                b = max(int(np.searchsorted(csum_f, b0 + MAX_FRAGMENTS_PER_CHUNK, side="right")), a + 1)
+                yield _expand_at(t, at, tri_index[a:b], rows[a:b], first[a:b], count[a:b])
+                a = b
+            i = j
+            continue
         lsum = np.cumsum(length)
         a, m = 0, len(length)
         while a < m:
@@ -425,7 +531,7 @@ def _outcodes(v, clip_far):
 
 
 def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_far=True, depth_only=False,
-              tiles=None):
+              at=None):
     """Yield :class:`Fragments` batches of triangles.
 
     Parameters
@@ -446,13 +552,24 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         Clip at the far plane (False for geometry extruded to infinity).
     depth_only : bool
         Leave ``tri`` and ``front`` of the fragments None (shadow maps need depth only).
-    tiles : :class:`Tiles`, optional
-        Only the fragments in these tiles are needed (others may be left out).
+    at : :class:`Texels` or :class:`Tiles`, optional
+        Texels: only the fragments at these pixels, each batch's ``pixel``
+        then being the fragment's rank in ``at.index`` (not its flat pixel
+        index), ``tri`` and ``front`` None.  Triangles that touch none of
+        them are dropped before their rows are set up (``at.tiles``), spans
+        that cross none yield nothing, and the others only their wanted
+        pixels: the work is per triangle and row as usual, but per *wanted*
+        pixel instead of per covered pixel.  Tiles: the triangles that
+        touch no wanted tile are dropped, the others yield every fragment.
 
     Memory is bounded: at most MAX_ROWS_PER_CHUNK spans and about
     MAX_FRAGMENTS_PER_CHUNK fragments are alive at once (a few tens of MB).
     """
     clip = np.asarray(clip, dtype=np.float64)
+    tiles = at.tiles if isinstance(at, Texels) else at
+    if isinstance(at, Texels) and (at.width, at.height) != (width, height):
+        raise ValueError(f"fragments: at= is a set of pixels of a {at.width} x {at.height} viewport, "
+                         f"not of this {width} x {height} one")
     n_tri = len(clip) if triangles is None else len(triangles)
     ids = np.arange(n_tri, dtype=np.int64) if ids is None else np.asarray(ids, dtype=np.int64)
     if n_tri == 0:
@@ -473,12 +590,12 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
             hard = np.nonzero(visible & needs_clip)[0]
             t_easy = tri[easy].T                        # (3, F): corner-major for _setup
             yield from _emit(_setup(X[t_easy], Y[t_easy], z[t_easy], tid[easy], width, height, cull, tiles), width,
-                             depth_only, tiles)
+                             depth_only, at)
             if len(hard):
                 hc, hi = clip_triangles(clip[tri[hard]], tid[hard], clip_far=clip_far)
                 if len(hc):
                     hx, hy, hz = _project(hc.transpose(1, 0, 2), width, height)
-                    yield from _emit(_setup(hx, hy, hz, hi, width, height, cull, tiles), width, depth_only, tiles)
+                    yield from _emit(_setup(hx, hy, hz, hi, width, height, cull, tiles), width, depth_only, at)
         return
     # Corner input: clip in chunks of triangles so that clipping copies stay bounded too.
     for c0 in range(0, n_tri, TRIANGLES_PER_CHUNK):
@@ -489,7 +606,7 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         if len(cc) == 0:
             continue
         X, Y, z = _project(np.ascontiguousarray(cc.transpose(1, 0, 2)), width, height)
-        yield from _emit(_setup(X, Y, z, ci, width, height, cull, tiles), width, depth_only, tiles)
+        yield from _emit(_setup(X, Y, z, ci, width, height, cull, tiles), width, depth_only, at)
 
 
 def zbuffer(clip, width, height, *, ids=None, triangles=None, cull=None):

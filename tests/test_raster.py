@@ -266,13 +266,8 @@ def test_float_spans_equal_exact_integer_floor_division():
     assert (length > 1000).sum() > 100 and (lo < 0).sum() > 100
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_tiles_keep_every_fragment_of_the_wanted_tiles(seed):
-    # Random triangles (also crossing the near plane and the edges), random tile masks:
-    # inside the wanted tiles the fragments are exactly those without tiles, depth included;
-    # outside, most are skipped (a triangle that touches no wanted tile costs nothing).
-    rng = np.random.default_rng(seed)
-    w, h, size = 70, 50, 8
+def _random_clip_triangles(rng, w, h):
+    """Large random triangles (crossing the near plane and the edges) and small ones, in clip space."""
     v = rng.uniform([-6, -6, -3], [6, 6, 1], size=(300, 3))
     tris = rng.integers(0, 300, size=(400, 3))
     small = rng.uniform([-5, -5, -2], [5, 5, 0], size=(150, 1, 3)) + rng.normal(0, 0.15, (150, 3, 3))
@@ -280,36 +275,70 @@ def test_tiles_keep_every_fragment_of_the_wanted_tiles(seed):
     tris = np.concatenate([tris, 300 + np.arange(450).reshape(150, 3)])
     cam = core.Camera.look_at((0, 0, 0.5), (0, 0, -5), up=(0, 1, 0), fov_deg=70, width=w, height=h,
                               near=0.4, far=20)
-    clip_v = raster.clip_coordinates(cam.clip_from_world, v)
-    mask = rng.random((-(-h // size), -(-w // size))) < 0.3
-    tiles = raster.Tiles(mask, size)
+    return raster.clip_coordinates(cam.clip_from_world, v), tris
 
-    def wanted(pixel):
-        y, x = np.divmod(pixel, w)
-        return mask[y // size, x // size]
 
-    for depth_only in (False, True):
-        full = [f for f in raster.fragments(clip_v, w, h, triangles=tris, depth_only=depth_only)]
-        cut = [f for f in raster.fragments(clip_v, w, h, triangles=tris, depth_only=depth_only, tiles=tiles)]
-        pf, df = np.concatenate([f.pixel for f in full]), np.concatenate([f.depth for f in full])
-        pc, dc = np.concatenate([f.pixel for f in cut]), np.concatenate([f.depth for f in cut])
-        assert len(pf) > 3000 and 0.1 * len(pf) < wanted(pf).sum() < 0.6 * len(pf)
-        zf, zc = np.full(w * h, np.inf), np.full(w * h, np.inf)
-        np.minimum.at(zf, pf, df)
-        np.minimum.at(zc, pc, dc)
-        inside = wanted(np.arange(w * h))
-        assert np.array_equal(np.isfinite(zf[inside]), np.isfinite(zc[inside]))
-        if depth_only:      # a cut span starts its depth steps elsewhere: rounding only
-            fin = inside & np.isfinite(zf)
-            assert np.abs(zf[fin] - zc[fin]).max() < 1e-9
-        else:
-            assert np.array_equal(zf[inside], zc[inside])
-        if not depth_only:     # the same fragments, triangle by triangle
-            tf = np.concatenate([f.tri for f in full])
-            tc = np.concatenate([f.tri for f in cut])
-            a = sorted(zip(tf[wanted(pf)].tolist(), pf[wanted(pf)].tolist()))
-            b = sorted(zip(tc[wanted(pc)].tolist(), pc[wanted(pc)].tolist()))
-            assert a == b
-            assert len(pc) < len(pf)          # the small triangles away from every wanted tile
-        else:
-            assert len(pc) < 0.75 * len(pf)   # and the cut spans
+@pytest.mark.parametrize("w, h", [(70, 50), (64, 48), (61, 9)])
+def test_texels_rank_and_list_the_wanted_pixels(w, h):
+    # The packed-byte bookkeeping of Texels against plain counting: rank(y, x) is the
+    # number of wanted pixels before (y, x) in row-major order, for every x in [0, W].
+    rng = np.random.default_rng(w)
+    for density in (0.0, 0.02, 0.4, 1.0):
+        mask = rng.random((h, w)) < density
+        at = raster.Texels(mask, w, h)
+        assert len(at) == mask.sum()
+        np.testing.assert_array_equal(at.index, np.flatnonzero(mask))
+        np.testing.assert_array_equal(at.col, np.flatnonzero(mask) % w)
+        rows, xs = np.meshgrid(np.arange(h), np.arange(w + 1), indexing="ij")
+        before = np.concatenate([[0], np.cumsum(mask)])[:-1].reshape(h, w)
+        expected = np.where(xs < w, before[:, np.minimum(xs, w - 1)[0]], before[:, -1:] + mask[:, -1:])
+        np.testing.assert_array_equal(at.rank(rows.ravel(), xs.ravel()), expected.ravel())
+        tiles = np.zeros((-(-h // 8), -(-w // 8)), dtype=bool)
+        y, x = np.nonzero(mask)
+        tiles[y // 8, x // 8] = True
+        np.testing.assert_array_equal(at.tiles.mask, tiles)
+    with pytest.raises(ValueError, match="expected width x height"):
+        raster.Texels(np.ones(10, bool), w, h)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fragments_at_some_pixels_are_exactly_those_of_a_full_pass(seed):
+    # Random triangles, a random sparse set of pixels: fragments(at=Texels) gives, at each
+    # wanted pixel, the very fragments (count and depth, to the bit) that a full depth-only
+    # pass gives there, and none elsewhere; at=Tiles keeps every fragment in the tiles.
+    rng = np.random.default_rng(seed)
+    w, h = 70, 50
+    clip_v, tris = _random_clip_triangles(rng, w, h)
+    full = list(raster.fragments(clip_v, w, h, triangles=tris, depth_only=True))
+    pf, df = np.concatenate([f.pixel for f in full]), np.concatenate([f.depth for f in full])
+    # Cluster the wanted pixels (as a map's lookups are) so that whole tiles go unwanted.
+    mask = (rng.random((h, w)) < 0.15) & (rng.random((-(-h // 8), -(-w // 8))) < 0.5).repeat(8, 0).repeat(8, 1)[:h, :w]
+    at = raster.Texels(mask, w, h)
+    sparse = list(raster.fragments(clip_v, w, h, triangles=tris, at=at))
+    assert all(f.tri is None and f.front is None for f in sparse)
+    rank, ds = np.concatenate([f.pixel for f in sparse]), np.concatenate([f.depth for f in sparse])
+    wanted = mask.reshape(-1)[pf]
+    assert len(pf) > 3000 and 0.02 * len(pf) < wanted.sum() < 0.2 * len(pf)
+    assert sorted(zip(pf[wanted].tolist(), df[wanted].tolist())) == sorted(zip(at.index[rank].tolist(), ds.tolist()))
+    # The per-texel minimum, as a depth map takes it.
+    near = np.full(len(at), np.inf)
+    np.minimum.at(near, rank, ds)
+    zf = np.full(w * h, np.inf)
+    np.minimum.at(zf, pf, df)
+    np.testing.assert_array_equal(near, zf[at.index])
+    # Tiles: exact in the wanted tiles; triangles away from them are dropped.
+    tiles = raster.Tiles.of_mask(mask, 8)
+    coarse = list(raster.fragments(clip_v, w, h, triangles=tris, depth_only=True, at=tiles))
+    pc, dc = np.concatenate([f.pixel for f in coarse]), np.concatenate([f.depth for f in coarse])
+    y, x = np.divmod(pf, w)
+    in_tiles = tiles.mask[y // 8, x // 8]
+    kept = tiles.mask[pc // w // 8, pc % w // 8]
+    assert sorted(zip(pf[in_tiles].tolist(), df[in_tiles].tolist())) == \
+        sorted(zip(pc[kept].tolist(), dc[kept].tolist()))
+    small = tris[400:]         # the small triangles away from every wanted tile cost nothing
+    left = raster.Tiles.of_mask(np.arange(w)[None, :].repeat(h, 0) < w // 3, 8)
+    n_full = sum(len(f.pixel) for f in raster.fragments(clip_v, w, h, triangles=small, depth_only=True))
+    n_left = sum(len(f.pixel) for f in raster.fragments(clip_v, w, h, triangles=small, depth_only=True, at=left))
+    assert 50 < n_full and n_left < 0.7 * n_full
+    with pytest.raises(ValueError, match="viewport"):
+        list(raster.fragments(clip_v, w + 1, h, triangles=tris, at=at))

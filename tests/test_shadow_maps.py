@@ -452,9 +452,12 @@ def test_lookup_terms_match_the_projection_and_the_receiver_planes(projection):
 
 @pytest.mark.parametrize("technique", ("shadow_map", "psm"))
 @pytest.mark.parametrize("pcf", (1, 5))
-def test_maps_rendered_only_where_read_give_the_shadows_of_whole_maps(technique, pcf):
-    # compute() renders only the tiles of texels some lookup reads; the lookups
-    # must see exactly what whole maps give them, while texels nobody reads stay empty.
+@pytest.mark.parametrize("sparse", (True, False))
+def test_maps_rendered_only_where_read_give_the_shadows_of_whole_maps(technique, pcf, sparse, monkeypatch):
+    # compute() renders a map only at the texels some lookup reads (sparse), or, when
+    # they are many, whole but only in their tiles; either way the lookups must see
+    # exactly what whole maps give them, while texels nobody reads stay empty.
+    monkeypatch.setattr(sm, "SPARSE_FRACTION", 1.0 if sparse else 0.0)
     lights = [SpotLight((-3.0, -2.5, 4.0), (0.5, 0.35, -0.8), cutoff_deg=45, name="spot"),
               DirectionalLight((0.5, -0.6, -1.0), name="sun"), PointLight((0.5, -1.0, 2.5), name="point")]
     scene = simple_scene(lights, width=160, height=120)
@@ -479,9 +482,12 @@ def test_maps_rendered_only_where_read_give_the_shadows_of_whole_maps(technique,
         assert np.array_equal(got[i, idx], expected), light.name
         assert np.array_equal(lm.shadow(casters, o["pcf"], o["bias_slope"], keep_maps=True), expected), light.name
         drawn = sum(np.isfinite(m.z_ndc).sum() for m in whole.maps)
-        kept = sum(np.isfinite(m.z_ndc).sum() for m in lm.maps if m.z_ndc is not None)
-        # (The camera sees most of this small scene, so most of each map is read.)
-        assert kept < 0.95 * drawn, (light.name, kept, drawn)
+        read = [m for m in lm.maps if m.texels is not None or m.z_ndc is not None]
+        assert read and all((m.texels is not None) == sparse for m in read)
+        kept = sum(np.isfinite(m.order_at if sparse else m.z_ndc).sum() for m in read)
+        # (The camera sees most of this small scene, so most of each map is read; a dense
+        # map skips only triangles away from every read tile, and here there are none.)
+        assert kept < 0.95 * drawn if sparse else kept <= drawn, (light.name, kept, drawn)
 
 
 def test_a_fitted_orthographic_map_looks_up_from_the_fits_axes_as_from_the_points():
@@ -509,3 +515,34 @@ def test_a_fitted_orthographic_map_looks_up_from_the_fits_axes_as_from_the_point
     with_axes = lm.visibility(3, 1.0)
     assert 0.2 < without.mean() < 0.9
     assert np.abs(with_axes - without).max() <= 1 / 9 + 1e-6 and (with_axes != without).mean() < 1e-3
+
+
+@pytest.mark.parametrize("pcf", (1, 3))
+def test_samples_at_and_beyond_a_maps_edges_read_a_sparse_map_as_a_whole_one(pcf, monkeypatch):
+    # Lookups whose taps leave the map (samples outside the frustum, behind the light,
+    # on the border rows and columns, NaN) take the masked path through a map rendered
+    # at some texels only: each in-map tap must find its own texel's depth.
+    rng = np.random.default_rng(pcf)
+    eye, res = np.array([0.0, 0.0, 5.0]), 128
+    m = sm.DepthMap(sm.view_matrix(eye, (0.0, 0.0, -1.0)), "perspective", res, 0.5, 20.0, tan_half=0.8)
+    corners = rng.uniform([-2.5, -2.5, 0.5], [2.5, 2.5, 3.0], (400, 1, 3)) + rng.normal(0, 0.3, (400, 3, 3))
+    casters = sm.Casters(np.concatenate([corners.reshape(-1, 3), np.ones((1200, 1))], axis=1),
+                         np.arange(1200).reshape(400, 3))
+    points = rng.uniform([-4.0, -4.0, -1.0], [4.0, 4.0, 5.6], (6000, 3))   # some outside, some behind
+    points[:5] = np.nan
+    u, v, _, front = m.project(points)
+    normals = rng.normal(size=(6000, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    lm = sm.LightMaps(SpotLight(eye, (0, 0, -1)), [m], "perspective", points, normals,
+                      np.zeros(len(points), np.int64), 1e-3)
+    expected = m.render(casters) and lm.visibility(pcf)
+    inside = front & (u >= 0) & (u < res) & (v >= 0) & (v < res)
+    assert 0.3 < inside.mean() < 0.8 and (~front).sum() > 100                # both paths' samples
+    border = inside & ((np.floor(u) < pcf // 2 + 1) | (np.floor(u) >= res - pcf // 2 - 1))
+    assert border.sum() > 10
+    assert 0.1 < (expected[inside] < 1).mean() < 0.9                         # shadows to get right
+    assert np.all(expected[~front & np.isfinite(u)] == 1)                    # nothing behind: lit
+    monkeypatch.setattr(sm, "SPARSE_FRACTION", 1.0)
+    got = lm.shadow(casters, pcf, keep_maps=True)
+    assert m.texels is not None and len(m.texels) < res * res
+    np.testing.assert_array_equal(got, expected)

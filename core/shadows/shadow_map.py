@@ -60,15 +60,20 @@ Rendering only what is read
 ---------------------------
 A lookup reads the texels within pcf // 2 of its sample's texel, and no
 other.  :meth:`LightMaps.shadow` (what :func:`compute` and PSM use) first
-works out each sample's texel, marks the :data:`TILE` x TILE tiles those
-reads fall in (:meth:`DepthMap.read_tiles`) and has the rasterizer skip the
-rest (:class:`core.raster.Tiles`: triangles that touch no marked tile are
-dropped before their setup, spans are cut to their first and last marked
-tile).  Every texel a lookup reads holds what a whole map holds there, so S
-is the same (tested); the texels nobody reads stay empty.  On the benchmark
-scene a sun map is read in 47% of its tiles, a spot map in 32%, a cube map
-in 7% (three of its faces in none, and those are not rendered).  Pictures of
-the maps (:func:`prepare_light`, :meth:`LightMaps.render`) render them whole.
+works out each sample's texel and marks every texel its lookup reads
+(:meth:`DepthMap.read_mask`).  When those are at most
+:data:`SPARSE_FRACTION` of the map, the map is rendered at those texels
+only (:class:`core.raster.Texels`): the rasterizer still sets up every
+triangle that meets a marked 8 x 8 tile and still cuts it into rows, but
+each row yields fragments at its marked texels alone, and the map is a list
+of their depths, not a res x res array.  When more are marked (wide PCF
+filters), the whole map is rendered, skipping the triangles that meet no
+marked tile.  Either way every texel a lookup reads holds what a whole map
+holds there, to the bit, so S is the same (tested).  On the benchmark
+scene (PCF 1) a sun map is read at 7.4% of its texels, a spot map at 5.5%,
+a cube map at 1.3% (three of its faces at none, and those are not
+rendered); the sun's 4.0 M fragments become 0.40 M.  Pictures of the maps
+(:func:`prepare_light`, :meth:`LightMaps.render`) render them whole.
 
 The classes below (:class:`DepthMap`, :class:`LightMaps`) work in any space
 given by a 4x4 matrix; :mod:`core.shadows.psm` reuses them in the camera's
@@ -78,7 +83,6 @@ post-perspective space.
 from __future__ import annotations
 
 import math
-import threading
 
 import numpy as np
 
@@ -95,8 +99,8 @@ OPTIONS = {
 
 SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
-TILE = 8                             # texels per side of the tiles that a map renders only where read
-SCRATCH_MAX_TEXELS = 4096 * 4096      # largest map buffer kept for reuse between maps (128 MB)
+TILE = 8                             # texels per side of the tiles of a densely read map (see LightMaps.shadow)
+SPARSE_FRACTION = 0.2                # a map read at up to this fraction of its texels is rendered at those only
 MAX_SLOPE = 10.0
 NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane
 CUBE_FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
@@ -207,49 +211,23 @@ def orthographic(half, near, far):
 # one depth map
 # --------------------------------------------------------------------------
 
-class _Scratch(threading.local):
-    """One released map buffer per thread, for the next map of the same size.
-
-    A fresh 2048^2 buffer costs twice what refilling a used one does (the
-    operating system maps and zeroes its pages first).  At most one buffer
-    of at most :data:`SCRATCH_MAX_TEXELS` texels is held; :func:`release_scratch`
-    drops it.
-    """
-
-    buffer = None
-
-    def take(self, n):
-        b, self.buffer = self.buffer, None
-        return b if b is not None and len(b) == n else None
-
-    def give(self, b):
-        if b is not None and len(b) <= SCRATCH_MAX_TEXELS:
-            self.buffer = b
-
-
-_SCRATCH = _Scratch()
-
-
-def release_scratch():
-    """Drop the map buffer kept for reuse by this thread (see :meth:`LightMaps.shadow`)."""
-    _SCRATCH.buffer = None
-
-
-def rasterize_depth(clip, resolution, triangles=None, depth=None, tiles=None):
+def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None):
     """Nearest z_ndc per texel, (res * res,) float64, +inf where empty.
 
     A depth-only z-buffer over :func:`core.raster.fragments` (no triangle
     ids, which a shadow map does not need); both faces are drawn.  ``clip``
     is (F, 3, 4) corners, or (V, 4) vertices indexed by ``triangles`` (F, 3)
     (each vertex projected once).  ``depth`` accumulates into an existing buffer.
-    ``tiles`` (:class:`core.raster.Tiles`): exact in these tiles, possibly
+    ``at``: a :class:`core.raster.Texels`: only those texels, (len(at),)
+    float64 in the order of ``at.index`` (and ``depth``, if given, is that
+    size); or a :class:`core.raster.Tiles`: exact in those tiles, possibly
     empty elsewhere.
     """
     if depth is None:
-        depth = np.full(resolution * resolution, np.inf)
+        depth = np.full(len(at) if isinstance(at, raster.Texels) else resolution * resolution, np.inf)
     if triangles is not None and len(triangles) == 0:
         return depth
-    for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True, tiles=tiles):
+    for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True, at=at):
         np.minimum.at(depth, frag.pixel, frag.depth)
     return depth
 
@@ -296,8 +274,11 @@ class DepthMap:
     Attributes
     ----------
     clip_from_space : (4, 4) float64
-    z_ndc : (res * res,) float64, the rasterizer's depth per texel (+inf = empty), after :meth:`render`;
-        :meth:`stored` turns texels into order depths (only those looked up).
+    z_ndc : (res * res,) float64, the rasterizer's depth per texel (+inf = empty), after :meth:`render`
+        of the whole map; :meth:`stored` turns texels into order depths (only those looked up).
+    texels : :class:`core.raster.Texels` or None
+        After :meth:`render` at some texels only: those texels, and
+        ``order_at`` (len(texels),) float64 their order depths (``z_ndc`` is then None).
     """
 
     def __init__(self, view_from_space, projection, resolution, near, far, tan_half=None, half=None,
@@ -320,6 +301,7 @@ class DepthMap:
         self.clip_from_view = clip_from_view
         self.clip_from_space = clip_from_view @ self.view_from_space
         self.z_ndc = None
+        self.texels = self.order_at = None
 
     @property
     def eye(self):
@@ -331,54 +313,96 @@ class DepthMap:
     def forward(self):
         return -self.view_from_space[2, :3].copy()
 
-    def render(self, casters, tiles=None, buffer=None):
+    def render(self, casters, at=None):
         """Rasterize :class:`Casters` (homogeneous coordinates of the map's space) into the map.
 
-        ``tiles`` (:class:`core.raster.Tiles`, e.g. from :meth:`read_tiles`):
-        render only there; texels of other tiles may stay empty.  ``buffer``:
-        a (res * res,) float64 array to render into (its contents are replaced).
+        Whole (``z_ndc``), or with ``at`` a :class:`core.raster.Texels` (e.g.
+        from :meth:`read_texels`) at those texels only (``texels``,
+        ``order_at``: no texel array of the whole map is made), or with
+        ``at`` a :class:`core.raster.Tiles` into a whole ``z_ndc`` whose
+        texels outside those tiles may stay empty (triangles that meet no
+        tile are skipped).
         """
         m = self.clip_from_space.T
-        n = self.resolution * self.resolution
-        if buffer is None:
-            z = np.full(n, np.inf)
+        sparse = isinstance(at, raster.Texels)
+        if sparse:
+            z = np.full(len(at), np.inf)
+            self.z_ndc, self.texels = None, at
         else:
-            z = buffer
-            z.fill(np.inf)
-        self.z_ndc = z
-        if tiles is not None and not tiles.mask.any():     # no lookup reads this map
-            return self
-        if len(casters.triangles):
-            rasterize_depth(casters.vertices @ m, self.resolution, casters.triangles, z, tiles)
-        if len(casters.corners):
-            rasterize_depth(casters.corners @ m, self.resolution, None, z, tiles)
+            z = np.full(self.resolution * self.resolution, np.inf)
+            self.z_ndc, self.texels, self.order_at = z, None, None
+            if at is not None and not at.mask.any():
+                return self
+        if len(z) and len(casters.triangles):
+            rasterize_depth(casters.vertices @ m, self.resolution, casters.triangles, z, at)
+        if len(z) and len(casters.corners):
+            rasterize_depth(casters.corners @ m, self.resolution, None, z, at)
+        if sparse:
+            self.order_at = self.order_from_ndc(z)
         return self
 
-    def read_tiles(self, texels, pcf=1):
-        """:class:`core.raster.Tiles` of :data:`TILE` texels holding every texel that lookups read.
+    def release(self):
+        """Drop the rendered texels (the map can be rendered again)."""
+        self.z_ndc = self.texels = self.order_at = None
+
+    def read_mask(self, texels, pcf=1):
+        """(res, res) bool: True at every texel that lookups with a pcf x pcf filter read.
 
         ``texels``: (u, v, front) blocks of the samples, as :meth:`project`
-        and :meth:`lookup_terms` return them.  A lookup with a pcf x pcf
-        filter reads the texels within pcf // 2 of the sample's texel; the
-        tiles of the corners of that square (and, for filters wider than a
-        tile, of the taps between) are marked.
+        and :meth:`lookup_terms` return them.  A lookup reads the texels
+        within pcf // 2 of its sample's texel that lie inside the map (see
+        :meth:`LightMaps._lookup`); the sample texels are marked on a map
+        widened by that radius, which is then dilated by it (a box, one
+        shifted OR per texel of radius and axis) and cropped.
         """
         res, r = self.resolution, pcf // 2
-        n = -(-res // TILE)
-        mask = np.zeros(n * n, dtype=bool)
-        offsets = sorted(set(range(-r, r + 1, TILE)) | {r})
+        side = res + 2 * r
+        mask = np.zeros((side, side), dtype=bool)
+        flat = mask.reshape(-1)
         for u, v, front in texels:
-            ok = front & (u > -r) & (u < res + r + 1) & (v > -r) & (v < res + r + 1)   # False for NaN
-            ix, iy = np.floor(u[ok]).astype(np.int64), np.floor(v[ok]).astype(np.int64)
-            for oy in offsets:
-                ty = np.clip(iy + oy, 0, res - 1) // TILE * n
-                for ox in offsets:
-                    mask[ty + np.clip(ix + ox, 0, res - 1) // TILE] = True
-        return raster.Tiles(mask.reshape(n, n), TILE)
+            fx, fy = np.floor(u), np.floor(v)
+            if not (len(u) and front.all() and -r <= fx.min() and fx.max() < res + r
+                    and -r <= fy.min() and fy.max() < res + r):        # (a fitted map holds every sample)
+                ok = front & (fx >= -r) & (fx < res + r) & (fy >= -r) & (fy < res + r)   # False for NaN
+                fx, fy = fx[ok], fy[ok]
+            flat[(fy.astype(np.int64) + r) * side + (fx.astype(np.int64) + r)] = True
+        if r:
+            grown = mask.copy()
+            for d in range(1, r + 1):
+                grown[:, d:] |= mask[:, :-d]
+                grown[:, :-d] |= mask[:, d:]
+            mask = grown.copy()
+            for d in range(1, r + 1):
+                mask[d:] |= grown[:-d]
+                mask[:-d] |= grown[d:]
+            mask = mask[r:r + res, r:r + res]
+        return mask
+
+    def read_texels(self, texels, pcf=1):
+        """:class:`core.raster.Texels` of :meth:`read_mask`."""
+        return raster.Texels(self.read_mask(texels, pcf), self.resolution, self.resolution)
 
     def stored(self, texels):
-        """Order depth (K,) float64 stored at flat texel indices (K,) int64 (+inf where empty)."""
-        return self.order_from_ndc(np.take(self.z_ndc, texels))
+        """Order depth (K,) float64 stored at flat texel indices (K,) int64 (+inf where empty).
+
+        A map rendered at some texels only answers for those texels (any
+        other gets the next one's depth).
+        """
+        if self.texels is None:
+            return self.order_from_ndc(np.take(self.z_ndc, texels))
+        if len(self.texels) == 0:
+            return np.full(len(texels), np.inf)
+        rows, cols = np.divmod(texels, self.resolution)
+        return np.take(self.order_at, np.minimum(self.texels.rank(rows, cols), len(self.texels) - 1))
+
+    def stored_xy(self, cols, rows):
+        """As :meth:`stored`, for the texel columns and rows (K,) float64 (whole numbers in range)."""
+        if self.texels is None:
+            return self.stored((rows * self.resolution + cols).astype(np.int64))
+        if len(self.texels) == 0:
+            return np.full(len(cols), np.inf)
+        rank = self.texels.rank(rows.astype(np.int64), cols.astype(np.int64))
+        return np.take(self.order_at, np.minimum(rank, len(self.texels) - 1))
 
     def order_from_ndc(self, z):
         """Stored order depth from the rasterizer's z_ndc (inverse of the projection's z row)."""
@@ -488,7 +512,11 @@ class DepthMap:
 
     def depth_image(self):
         """The stored view depth as (res, res) float64, NaN where empty."""
-        d = np.abs(self.order_from_ndc(self.z_ndc))
+        if self.texels is None:
+            d = np.abs(self.order_from_ndc(self.z_ndc))
+        else:
+            d = np.full(self.resolution * self.resolution, np.inf)
+            d[self.texels.index] = np.abs(self.order_at)
         return np.where(np.isfinite(d), d, np.nan).reshape(self.resolution, self.resolution)
 
 
@@ -586,14 +614,15 @@ class LightMaps:
     def shadow(self, casters, pcf=1, bias_slope=1.0, progress=None, start=0.0, stop=1.0, keep_maps=False):
         """S (K,) float32 of every sample: render each map where it is read, look it up, let it go.
 
-        Each map is rendered only in the tiles of texels its samples' lookups
-        read (:meth:`DepthMap.read_tiles`): the lookups get exactly what a
-        whole map gives them.  Then its samples look it up, and its texels
-        are released into a buffer that the next map (of this light, the
-        next light or the next render) reuses, so that one map's texels are
-        alive at a time (a cube map's six faces would hold 200 MB at 2048^2).
-        Maps no sample reads are not rendered.  ``keep_maps``: keep each
-        map's texels instead (rendered tiles only; the rest is empty).
+        Each map is rendered only at the texels its samples' lookups read
+        (:meth:`DepthMap.read_mask`; sparse, or whole but only in the read
+        tiles when more than :data:`SPARSE_FRACTION` of it is read, see the
+        module's notes): the lookups get exactly what a whole map gives
+        them.  Then its samples look it up and its texels are dropped, so
+        that one map is alive at a time (a cube map's six faces would hold
+        200 MB at 2048^2).  Maps no sample reads are not rendered.
+        ``keep_maps``: keep each map's texels instead (``DepthMap.texels`` and
+        ``order_at``, or ``z_ndc``, exact in the read tiles).
         """
         k = len(self.points)
         lit = np.zeros(k, dtype=np.float32)
@@ -604,13 +633,15 @@ class LightMaps:
             if progress is not None:
                 progress(start + (stop - start) * i / len(per_map), f"shadow map: {self.light.name} {m.name}")
             terms = [self._lookup_terms(m, sel) for sel in self._blocks(sel_all)]
-            tiles = m.read_tiles([(t[0], t[1], t[3]) for _, t in terms], pcf)
-            m.render(casters, tiles, None if keep_maps else _SCRATCH.take(m.resolution ** 2))
+            mask = m.read_mask([(t[0], t[1], t[3]) for _, t in terms], pcf)
+            if np.count_nonzero(mask) <= SPARSE_FRACTION * mask.size:
+                m.render(casters, raster.Texels(mask, m.resolution, m.resolution))
+            else:
+                m.render(casters, raster.Tiles.of_mask(mask, TILE))
             for sel, t in terms:
                 lit[sel] = self._lookup(m, sel, t, r, pcf, bias_slope, c_all)
             if not keep_maps:
-                _SCRATCH.give(m.z_ndc)
-                m.z_ndc = None
+                m.release()
         return lit
 
     def _per_map(self):
@@ -664,15 +695,38 @@ class LightMaps:
         all_in = (len(u) > 0 and bool(front.all()) and r <= fx0.min() and fx0.max() < res - r
                   and r <= fy0.min() and fy0.max() < res - r)
         acc = None
+        sparse = m.texels is not None and len(m.texels) > 0
+        if sparse:
+            # The map holds exactly the texels these lookups read (read_mask), so the
+            # in-map taps of one row of the filter are consecutive ranks of m.texels:
+            # one rank per row of taps, not per tap.  (Integers, with non-finite and far
+            # coordinates pinned outside the map, where the taps are masked anyway.)
+            last = len(m.texels) - 1
+            if all_in:
+                ix0, iy0 = fx0.astype(np.int64), fy0.astype(np.int64)
+            else:
+                ix0, iy0 = (np.clip(np.where(np.isfinite(f), f, -1.0 - r), -1.0 - r, res + r).astype(np.int64)
+                            for f in (fx0, fy0))
         for dy in range(-r, r + 1):           # the filter's taps (pcf^2), each vectorized
+            fy = fy0 + dy if dy else fy0
+            if sparse and all_in:             # the row's first tap, at rank base: tap dx at base + dx + r
+                base = m.texels.rank(iy0 + dy if dy else iy0, ix0 - r if r else ix0)
+            elif sparse:                      # the row's first tap inside the map, at column x_first
+                x_first = np.clip(ix0 - r, 0, res)
+                base = m.texels.rank(np.clip(iy0 + dy, 0, res - 1), x_first) - x_first
             for dx in range(-r, r + 1):
-                fx, fy = fx0 + dx, fy0 + dy
-                if all_in:
-                    stored = m.stored((fy * res + fx).astype(np.int64))
+                fx = fx0 + dx if dx else fx0
+                if all_in and sparse:
+                    stored = np.take(m.order_at, base + (dx + r) if dx + r else base)
+                elif all_in:
+                    stored = m.stored_xy(fx, fy)
                 else:
                     inside = front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)
-                    texel = np.where(inside, fy * res + fx, 0.0).astype(np.int64)
-                    stored = np.where(inside, m.stored(texel), np.inf)
+                    if sparse:
+                        stored = np.take(m.order_at, np.clip(base + (ix0 + dx), 0, last))
+                    else:
+                        stored = m.stored_xy(np.where(inside, fx, 0.0), np.where(inside, fy, 0.0))
+                    stored = np.where(inside, stored, np.inf)
                 lit = test - (gu * (abs(dx) + 0.5) + gv * (abs(dy) + 0.5)) <= stored
                 acc = lit.astype(np.float32) if acc is None else acc + lit
         return acc if pcf == 1 else acc / np.float32(pcf * pcf)
