@@ -61,13 +61,15 @@ class Tiles:
     size : int, tile side in pixels
 
     With ``at=tiles``, :func:`fragments` drops the triangles whose pixel
-    bounds touch no wanted tile before their rows are set up; the others
-    yield all their fragments, as without tiles.  So every fragment in a
-    wanted tile is there, with the depth a full pass gives it.  (A
-    :class:`Texels` carries the tiles of its pixels for the same purpose.)
+    bounds touch no wanted tile before their rows are set up, and (for
+    depth-only fragments) cuts each span to run from the first to the last
+    wanted tile it crosses.  So every fragment in a wanted tile is there,
+    with the depth a full pass gives it (depth-only fragments take their
+    depth from the pixel centre, not from the span's start).  (A
+    :class:`Texels` carries the tiles of its pixels for the culling.)
     """
 
-    __slots__ = ("mask", "size", "_sat")
+    __slots__ = ("mask", "size", "_sat", "_next", "_prev")
 
     def __init__(self, mask, size):
         self.mask = np.asarray(mask, dtype=bool)
@@ -76,6 +78,22 @@ class Tiles:
         sat = np.zeros((th + 1, tw + 1), dtype=np.int64)   # summed-area table: wanted tiles in a rectangle
         sat[1:, 1:] = self.mask.cumsum(0).cumsum(1)
         self._sat = sat.reshape(-1)
+        self._next = self._prev = None
+
+    def cut(self, rows, x_lo, length):
+        """Spans cut to their first and last wanted tile: (x_lo, length), length 0 where none is wanted."""
+        p, tw = self.size, self.mask.shape[1]
+        if self._next is None:
+            # Per tile row: the nearest wanted tile column at or after / at or before each column.
+            col = np.arange(tw)
+            nxt = np.where(self.mask, col, tw)[:, ::-1]
+            self._next = np.minimum.accumulate(nxt, axis=1)[:, ::-1].reshape(-1)
+            self._prev = np.maximum.accumulate(np.where(self.mask, col, -1), axis=1).reshape(-1)
+        base = (rows // p) * tw
+        first = np.take(self._next, base + np.minimum(x_lo // p, tw - 1))
+        last = np.take(self._prev, base + np.clip((x_lo + length - 1) // p, 0, tw - 1))
+        lo = np.maximum(x_lo, first * p)
+        return lo, np.maximum(np.minimum(x_lo + length, (last + 1) * p) - lo, 0)
 
     @classmethod
     def of_mask(cls, mask, size=8):
@@ -83,6 +101,10 @@ class Tiles:
         mask = np.asarray(mask, dtype=bool)
         h, w = mask.shape
         th, tw = -(-h // size), -(-w // size)
+        if size == 8:       # a byte of packed bits per tile row and column: 8x fewer entries to reduce
+            packed = np.zeros((th * 8, tw), dtype=np.uint8)
+            packed[:h] = np.packbits(mask, axis=1)
+            return cls(packed.reshape(th, 8, tw).max(axis=1) != 0, 8)
         padded = np.zeros((th * size, tw * size), dtype=bool)
         padded[:h, :w] = mask
         return cls(padded.reshape(th, size, tw, size).any(axis=(1, 3)), size)
@@ -504,6 +526,8 @@ def _emit(t, width, depth_only=False, at=None):
                 a = b
             i = j
             continue
+        if at is not None and depth_only:
+            x_lo, length = at.cut(rows, x_lo, length)
         lsum = np.cumsum(length)
         a, m = 0, len(length)
         while a < m:
@@ -560,7 +584,8 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         that cross none yield nothing, and the others only their wanted
         pixels: the work is per triangle and row as usual, but per *wanted*
         pixel instead of per covered pixel.  Tiles: the triangles that
-        touch no wanted tile are dropped, the others yield every fragment.
+        touch no wanted tile are dropped, and depth-only spans are cut to
+        the wanted tiles (see :class:`Tiles`).
 
     Memory is bounded: at most MAX_ROWS_PER_CHUNK spans and about
     MAX_FRAGMENTS_PER_CHUNK fragments are alive at once (a few tens of MB).

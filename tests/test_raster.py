@@ -305,7 +305,8 @@ def test_texels_rank_and_list_the_wanted_pixels(w, h):
 def test_fragments_at_some_pixels_are_exactly_those_of_a_full_pass(seed):
     # Random triangles, a random sparse set of pixels: fragments(at=Texels) gives, at each
     # wanted pixel, the very fragments (count and depth, to the bit) that a full depth-only
-    # pass gives there, and none elsewhere; at=Tiles keeps every fragment in the tiles.
+    # pass gives there, and none elsewhere; at=Tiles keeps every fragment in the tiles, and
+    # skips most of the others.
     rng = np.random.default_rng(seed)
     w, h = 70, 50
     clip_v, tris = _random_clip_triangles(rng, w, h)
@@ -332,6 +333,7 @@ def test_fragments_at_some_pixels_are_exactly_those_of_a_full_pass(seed):
     pc, dc = np.concatenate([f.pixel for f in coarse]), np.concatenate([f.depth for f in coarse])
     y, x = np.divmod(pf, w)
     in_tiles = tiles.mask[y // 8, x // 8]
+    assert len(pc) < 0.85 * len(pf)             # the spans are cut to the wanted tiles
     kept = tiles.mask[pc // w // 8, pc % w // 8]
     assert sorted(zip(pf[in_tiles].tolist(), df[in_tiles].tolist())) == \
         sorted(zip(pc[kept].tolist(), dc[kept].tolist()))

@@ -83,6 +83,7 @@ post-perspective space.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -101,6 +102,7 @@ SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
 TILE = 8                             # texels per side of the tiles of a densely read map (see LightMaps.shadow)
 SPARSE_FRACTION = 0.2                # a map read at up to this fraction of its texels is rendered at those only
+SCRATCH_MAX_TEXELS = 4096 * 4096     # largest whole-map buffer kept for reuse between maps (128 MB)
 MAX_SLOPE = 10.0
 NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane
 CUBE_FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
@@ -211,6 +213,34 @@ def orthographic(half, near, far):
 # one depth map
 # --------------------------------------------------------------------------
 
+class _Scratch(threading.local):
+    """One released whole-map buffer per thread, for the next densely read map of the same size.
+
+    A fresh 2048^2 buffer costs twice what refilling a used one does (the
+    operating system maps and zeroes its pages first).  At most one buffer
+    of at most :data:`SCRATCH_MAX_TEXELS` texels is held; :func:`release_scratch`
+    drops it.  (Sparse maps, see :class:`core.raster.Texels`, need none.)
+    """
+
+    buffer = None
+
+    def take(self, n):
+        b, self.buffer = self.buffer, None
+        return b if b is not None and len(b) == n else None
+
+    def give(self, b):
+        if b is not None and len(b) <= SCRATCH_MAX_TEXELS:
+            self.buffer = b
+
+
+_SCRATCH = _Scratch()
+
+
+def release_scratch():
+    """Drop the map buffer kept for reuse by this thread (see :meth:`LightMaps.shadow`)."""
+    _SCRATCH.buffer = None
+
+
 def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None):
     """Nearest z_ndc per texel, (res * res,) float64, +inf where empty.
 
@@ -313,7 +343,7 @@ class DepthMap:
     def forward(self):
         return -self.view_from_space[2, :3].copy()
 
-    def render(self, casters, at=None):
+    def render(self, casters, at=None, buffer=None):
         """Rasterize :class:`Casters` (homogeneous coordinates of the map's space) into the map.
 
         Whole (``z_ndc``), or with ``at`` a :class:`core.raster.Texels` (e.g.
@@ -321,7 +351,8 @@ class DepthMap:
         ``order_at``: no texel array of the whole map is made), or with
         ``at`` a :class:`core.raster.Tiles` into a whole ``z_ndc`` whose
         texels outside those tiles may stay empty (triangles that meet no
-        tile are skipped).
+        tile are skipped).  ``buffer``: a (res * res,) float64 array for a
+        whole map to render into (its contents are replaced).
         """
         m = self.clip_from_space.T
         sparse = isinstance(at, raster.Texels)
@@ -329,7 +360,11 @@ class DepthMap:
             z = np.full(len(at), np.inf)
             self.z_ndc, self.texels = None, at
         else:
-            z = np.full(self.resolution * self.resolution, np.inf)
+            if buffer is None:
+                z = np.full(self.resolution * self.resolution, np.inf)
+            else:
+                z = buffer
+                z.fill(np.inf)
             self.z_ndc, self.texels, self.order_at = z, None, None
             if at is not None and not at.mask.any():
                 return self
@@ -637,10 +672,12 @@ class LightMaps:
             if np.count_nonzero(mask) <= SPARSE_FRACTION * mask.size:
                 m.render(casters, raster.Texels(mask, m.resolution, m.resolution))
             else:
-                m.render(casters, raster.Tiles.of_mask(mask, TILE))
+                m.render(casters, raster.Tiles.of_mask(mask, TILE),
+                         None if keep_maps else _SCRATCH.take(m.resolution ** 2))
             for sel, t in terms:
                 lit[sel] = self._lookup(m, sel, t, r, pcf, bias_slope, c_all)
             if not keep_maps:
+                _SCRATCH.give(m.z_ndc)
                 m.release()
         return lit
 
