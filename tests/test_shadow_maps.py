@@ -546,3 +546,22 @@ def test_samples_at_and_beyond_a_maps_edges_read_a_sparse_map_as_a_whole_one(pcf
     got = lm.shadow(casters, pcf, keep_maps=True)
     assert m.texels is not None and len(m.texels) < res * res
     np.testing.assert_array_equal(got, expected)
+
+
+def test_a_map_rendered_at_some_texels_holds_nothing_at_the_others():
+    # DepthMap.stored on a sparse map: the depth of the whole map at the texels it was
+    # rendered at, +inf (empty) everywhere else; depth_image shows the same.
+    rng = np.random.default_rng(7)
+    m = sm.DepthMap(sm.view_matrix((0.0, 0.0, 5.0), (0.0, 0.0, -1.0)), "perspective", 64, 0.5, 20.0, tan_half=0.8)
+    corners = rng.uniform([-3, -3, 0], [3, 3, 2], (200, 1, 3)) + rng.normal(0, 0.4, (200, 3, 3))
+    casters = sm.Casters(np.concatenate([corners.reshape(-1, 3), np.ones((600, 1))], axis=1),
+                         np.arange(600).reshape(200, 3))
+    whole = m.render(casters).stored(np.arange(64 * 64))
+    mask = rng.random((64, 64)) < 0.1
+    sparse = m.render(casters, core.raster.Texels(mask, 64, 64))
+    got = sparse.stored(np.arange(64 * 64))
+    assert np.isfinite(whole[mask.ravel()]).mean() > 0.5
+    np.testing.assert_array_equal(got[mask.ravel()], whole[mask.ravel()])
+    assert np.all(got[~mask.ravel()] == np.inf)
+    image = sparse.depth_image()
+    np.testing.assert_array_equal(np.isfinite(image), mask & np.isfinite(whole.reshape(64, 64)))

@@ -420,24 +420,21 @@ class DepthMap:
     def stored(self, texels):
         """Order depth (K,) float64 stored at flat texel indices (K,) int64 (+inf where empty).
 
-        A map rendered at some texels only answers for those texels (any
-        other gets the next one's depth).
+        A map rendered at some texels only (``texels``) holds nothing, +inf,
+        at the others.
         """
         if self.texels is None:
             return self.order_from_ndc(np.take(self.z_ndc, texels))
         if len(self.texels) == 0:
             return np.full(len(texels), np.inf)
         rows, cols = np.divmod(texels, self.resolution)
-        return np.take(self.order_at, np.minimum(self.texels.rank(rows, cols), len(self.texels) - 1))
+        rank = np.minimum(self.texels.rank(rows, cols), len(self.texels) - 1)
+        held = np.take(self.texels.index, rank) == texels
+        return np.where(held, np.take(self.order_at, rank), np.inf)
 
     def stored_xy(self, cols, rows):
         """As :meth:`stored`, for the texel columns and rows (K,) float64 (whole numbers in range)."""
-        if self.texels is None:
-            return self.stored((rows * self.resolution + cols).astype(np.int64))
-        if len(self.texels) == 0:
-            return np.full(len(cols), np.inf)
-        rank = self.texels.rank(rows.astype(np.int64), cols.astype(np.int64))
-        return np.take(self.order_at, np.minimum(rank, len(self.texels) - 1))
+        return self.stored((rows * self.resolution + cols).astype(np.int64))
 
     def order_from_ndc(self, z):
         """Stored order depth from the rasterizer's z_ndc (inverse of the projection's z row)."""
