@@ -72,6 +72,20 @@ def reach(scene, surface):
     return out
 
 
+def reached_samples(surface, reached):
+    """The samples one light reaches: (idx, points (k, 3), normals (k, 3)).
+
+    ``reached`` : (K,) bool, a row of :func:`reach`.  ``idx`` is a slice of
+    every sample where the light reaches them all (no copies), else their
+    indices; ``points`` is then a (k, 3) view of coordinate rows, the layout
+    in which the techniques read whole coordinates at a time.
+    """
+    if reached.all():
+        return slice(None), surface.position, surface.normal_geo
+    idx = np.flatnonzero(reached)
+    return idx, np.take(surface.position_t, idx, axis=1).T, np.take(surface.normal_geo, idx, axis=0)
+
+
 def compute(technique, scene, geometry, surface, options=None, progress=None):
     """S(p, l) per light and covered sample, (L, K) float32 in [0, 1].
 

@@ -358,7 +358,7 @@ def compute(scene, geometry, surface, options, progress):
     (:func:`core.shadows.reach`), rendered only where it is read, and one map
     is alive at a time (:meth:`core.shadows.shadow_map.LightMaps.shadow`).
     """
-    from . import reach
+    from . import reach, reached_samples
     opts = read_options(options)
     n = len(scene.lights)
     reached = reach(scene, surface)
@@ -366,11 +366,10 @@ def compute(scene, geometry, surface, options, progress):
     for i, light in enumerate(scene.lights):   # a loop over lights
         if progress is not None:
             progress(i / n, f"perspective shadow map: {light.name}")
-        idx = np.nonzero(reached[i])[0]
-        if len(idx) == 0:
+        if not reached[i].any():
             continue
-        lm, casters = _maps_and_casters(light, surface.camera, geometry, surface.position[idx],
-                                        surface.normal_geo[idx], opts)
+        idx, points, normals = reached_samples(surface, reached[i])
+        lm, casters = _maps_and_casters(light, surface.camera, geometry, points, normals, opts)
         out[i, idx] = lm.shadow(casters, opts["pcf"], opts["bias_slope"])
     if progress is not None:
         progress(1.0, "perspective shadow maps")

@@ -351,7 +351,7 @@ def compute(scene, geometry, surface, options, progress):
     Rays are traced only where the light reaches the visible side
     (:func:`core.shadows.reach`); S is 0 elsewhere.
     """
-    from . import reach
+    from . import reach, reached_samples
     opts = read_options(options)
     backend = resolve_backend(geometry, opts["raytrace_backend"])
     n_lights = len(scene.lights)
@@ -360,15 +360,10 @@ def compute(scene, geometry, surface, options, progress):
     for i, light in enumerate(scene.lights):     # a loop over lights; rays are vectorized
         if progress is not None:
             progress(i / n_lights, f"ray-traced shadows: {light.name}")
-        if reached[i].all():
-            out[i] = visibility(light, geometry, surface.position, surface.normal_geo, surface.distance, opts,
-                                backend, facing=True)
+        if not reached[i].any():
             continue
-        idx = np.nonzero(reached[i])[0]
-        # Points as a (K, 3) view of coordinate rows: shadow_rays reads whole coordinates.
-        out[i, idx] = visibility(light, geometry, np.take(surface.position_t, idx, axis=1).T,
-                                 np.take(surface.normal_geo, idx, axis=0), np.take(surface.distance, idx), opts,
-                                 backend, facing=True)
+        idx, points, normals = reached_samples(surface, reached[i])
+        out[i, idx] = visibility(light, geometry, points, normals, surface.distance[idx], opts, backend, facing=True)
     if progress is not None:
         progress(1.0, "ray-traced shadows")
     return out

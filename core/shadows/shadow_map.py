@@ -960,22 +960,15 @@ def compute(scene, geometry, surface, options, progress):
     rendered only where they are read, and one map is alive at a time
     (:meth:`LightMaps.shadow`; a 2048^2 cube map's six faces would hold 200 MB).
     """
-    from . import reach
+    from . import reach, reached_samples
     opts = read_options(options)
     n = len(scene.lights)
     reached = reach(scene, surface)
     out = np.zeros((n, surface.count), dtype=np.float32)
     for i, light in enumerate(scene.lights):   # a loop over lights (and cube faces inside)
-        if reached[i].all():
-            idx = slice(None)
-            points, normals = surface.position, surface.normal_geo
-        else:
-            idx = np.nonzero(reached[i])[0]
-            if len(idx) == 0:
-                continue
-            # (K, 3) views of coordinate rows: the lookups read whole coordinates at a time.
-            points = np.take(surface.position_t, idx, axis=1).T
-            normals = np.take(surface.normal_geo, idx, axis=0)
+        if not reached[i].any():
+            continue
+        idx, points, normals = reached_samples(surface, reached[i])
         lm = light_maps(light, geometry, points, normals, opts)
         out[i, idx] = lm.shadow(world_casters(geometry, light), opts["pcf"], opts["bias_slope"], progress,
                                 i / n, (i + 1) / n)
