@@ -432,10 +432,6 @@ class DepthMap:
         held = np.take(self.texels.index, rank) == texels
         return np.where(held, np.take(self.order_at, rank), np.inf)
 
-    def stored_xy(self, cols, rows):
-        """As :meth:`stored`, for the texel columns and rows (K,) float64 (whole numbers in range)."""
-        return self.stored((rows * self.resolution + cols).astype(np.int64))
-
     def order_from_ndc(self, z):
         """Stored order depth from the rasterizer's z_ndc (inverse of the projection's z row)."""
         n, f = self.near, self.far
@@ -598,6 +594,11 @@ def tan_of_cos(cos):
     return np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / np.maximum(cos, 1e-12)
 
 
+def _plus(a, k):
+    """a + k, without a pass over ``a`` where k is the integer 0 (the one tap of PCF 1)."""
+    return a if isinstance(k, int) and k == 0 else a + k
+
+
 def _pick(a, sel, axis=0):
     """The samples ``sel`` (a slice, or indices) of ``a`` along ``axis``: a view for a slice."""
     if isinstance(sel, slice):
@@ -741,25 +742,25 @@ class LightMaps:
             else:
                 ix0, iy0 = (np.clip(np.where(np.isfinite(f), f, -1.0 - r), -1.0 - r, res + r).astype(np.int64)
                             for f in (fx0, fy0))
+            # Rank of the row's first tap inside the map, at column x_first, then of the
+            # sample's own column: shift columns on (r everywhere when every tap is inside).
+            x_first = _plus(ix0, -r) if all_in else np.clip(ix0 - r, 0, res)
+            shift = r if all_in else ix0 - x_first
         for dy in range(-r, r + 1):           # the filter's taps (pcf^2), each vectorized
-            fy = fy0 + dy if dy else fy0
-            if sparse and all_in:             # the row's first tap, at rank base: tap dx at base + dx + r
-                base = m.texels.rank(iy0 + dy if dy else iy0, ix0 - r if r else ix0)
-            elif sparse:                      # the row's first tap inside the map, at column x_first
-                x_first = np.clip(ix0 - r, 0, res)
-                base = m.texels.rank(np.clip(iy0 + dy, 0, res - 1), x_first) - x_first
+            if sparse:
+                y = _plus(iy0, dy)
+                centre = _plus(m.texels.rank(y if all_in else np.clip(y, 0, res - 1), x_first), shift)
             for dx in range(-r, r + 1):
-                fx = fx0 + dx if dx else fx0
-                if all_in and sparse:
-                    stored = np.take(m.order_at, base + (dx + r) if dx + r else base)
-                elif all_in:
-                    stored = m.stored_xy(fx, fy)
-                else:
+                if not all_in:
+                    fx, fy = fx0 + dx, fy0 + dy
                     inside = front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)
-                    if sparse:
-                        stored = np.take(m.order_at, np.clip(base + (ix0 + dx), 0, last))
-                    else:
-                        stored = m.stored_xy(np.where(inside, fx, 0.0), np.where(inside, fy, 0.0))
+                if sparse:
+                    rank = _plus(centre, dx)
+                    stored = np.take(m.order_at, rank if all_in else np.clip(rank, 0, last))
+                else:
+                    flat = _plus(fy0, dy) * res + _plus(fx0, dx)
+                    stored = m.stored((flat if all_in else np.where(inside, flat, 0.0)).astype(np.int64))
+                if not all_in:
                     stored = np.where(inside, stored, np.inf)
                 lit = test - (gu * (abs(dx) + 0.5) + gv * (abs(dy) + 0.5)) <= stored
                 acc = lit.astype(np.float32) if acc is None else acc + lit
