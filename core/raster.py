@@ -186,6 +186,7 @@ class Texels:
 
     @property
     def index(self):
+        """(N,) int64, the wanted pixels' flat indices (made on first use: a map's lookups need none)."""
         if self._index is None:
             self._index = np.take(self._nz // self._bytes, self._first) * self.width + self.col
         return self._index
@@ -497,45 +498,40 @@ def _expand_at(t, at, tri_index, rows, first, count):
     return Fragments(rank, depth, None, None)
 
 
+def _chunks(counts, limit):
+    """(a, b) ranges of consecutive items whose ``counts`` sum to at most ``limit`` (at least one item each)."""
+    csum = np.cumsum(counts)
+    a, m = 0, len(counts)
+    while a < m:
+        before = csum[a - 1] if a else 0
+        b = max(int(np.searchsorted(csum, before + limit, side="right")), a + 1)
+        yield a, b
+        a = b
+
+
 def _emit(t, width, depth_only=False, at=None):
     """Yield the fragments of set-up triangles in memory-bounded chunks."""
     nrows, row0 = t["nrows"], t["row0"]
-    csum = np.cumsum(nrows)
-    n = len(nrows)
-    i = 0
-    while i < n:
-        base = csum[i - 1] if i else 0
-        j = max(int(np.searchsorted(csum, base + MAX_ROWS_PER_CHUNK, side="right")), i + 1)
-        tri_index = np.repeat(np.arange(i, j), nrows[i:j])
+    for i, j in _chunks(nrows, MAX_ROWS_PER_CHUNK):
+        nr = nrows[i:j]
+        tri_index = np.repeat(np.arange(i, j), nr)
         # Row of span p of triangle k: row0[k] + p - (first span of k) = (row0 - first)[k] + p.
-        first = csum[i:j] - nrows[i:j] - base
+        first = np.cumsum(nr) - nr
         rows = np.take(row0[i:j] - first, tri_index - i) + np.arange(len(tri_index))
         x_lo, length = _spans(np.take(t["bounds"], tri_index, axis=1), rows, width)
         if isinstance(at, Texels):
-            # Spans of flat indices [lo, lo + length): their wanted pixels are the ranks
-            # first .. first + count - 1 of at.index (see Texels).
+            # The span of row r, columns [x0, x0 + length), holds the wanted pixels of
+            # ranks rank0 .. rank0 + count - 1 (see Texels).
             x0 = np.minimum(x_lo, width)                     # an empty span may start past the row's end
-            first = at.rank(rows, x0)
-            count = at.rank(rows, x0 + length) - first
-            csum_f = np.cumsum(count)
-            a, m = 0, len(count)
-            while a < m:
-                b0 = csum_f[a - 1] if a else 0
-                b = max(int(np.searchsorted(csum_f, b0 + MAX_FRAGMENTS_PER_CHUNK, side="right")), a + 1)
-                yield _expand_at(t, at, tri_index[a:b], rows[a:b], first[a:b], count[a:b])
-                a = b
-            i = j
+            rank0 = at.rank(rows, x0)
+            count = at.rank(rows, x0 + length) - rank0
+            for a, b in _chunks(count, MAX_FRAGMENTS_PER_CHUNK):
+                yield _expand_at(t, at, tri_index[a:b], rows[a:b], rank0[a:b], count[a:b])
             continue
         if at is not None and depth_only:
             x_lo, length = at.cut(rows, x_lo, length)
-        lsum = np.cumsum(length)
-        a, m = 0, len(length)
-        while a < m:
-            b0 = lsum[a - 1] if a else 0
-            b = max(int(np.searchsorted(lsum, b0 + MAX_FRAGMENTS_PER_CHUNK, side="right")), a + 1)
+        for a, b in _chunks(length, MAX_FRAGMENTS_PER_CHUNK):
             yield _expand(t, tri_index[a:b], rows[a:b], x_lo[a:b], length[a:b], width, depth_only)
-            a = b
-        i = j
 
 
 # Outcode bits of a clip-space vertex.
