@@ -80,7 +80,7 @@ def corner_angles(vertices, triangles):
     return out
 
 
-def vertex_normals(vertices, triangles, weighting="area", faces=None):
+def vertex_normals(vertices, triangles, weighting="area"):
     """Vertex normals averaged from the incident faces (slide 50).
 
     n_v = normalize( sum_f w_f n_f ) over the faces f around vertex v, with
@@ -88,11 +88,10 @@ def vertex_normals(vertices, triangles, weighting="area", faces=None):
     products), 1 / area ("inverse_area"), or the opening angle of f at v
     ("angle").  Zero-area faces contribute nothing with every weighting.
 
-    vertices : (V, 3) float64; triangles : (F, 3) int64; faces : the result of
-    :func:`face_normals` if the caller has it already.
+    vertices : (V, 3) float64; triangles : (F, 3) int64.
     Returns (V, 3) float64; a vertex without faces gets a zero normal.
     """
-    n_f, dbl = face_normals(vertices, triangles) if faces is None else faces
+    n_f, dbl = face_normals(vertices, triangles)
     return np.ascontiguousarray(vertex_normal_sums(vertices, triangles, weighting, n_f.T, dbl)[0].T)
 
 
