@@ -455,11 +455,14 @@ def test_maps_rendered_only_where_read_give_the_shadows_of_whole_maps(technique,
     plain = core.shadows.compute(technique, scene, geometry, surface, dict(opts, shadow_map_render="whole"))
     assert np.array_equal(got, plain)
     o = sm.read_options(opts)
-    reached = reach(scene, surface)
-    orientation = r.shadow_state().closed_orientation()
+    state = r.shadow_state()
+    reached = state.reach()
+    orientation = state.closed_orientation()
     for i, light in enumerate(lights):
         idx = np.nonzero(reached[i])[0]
-        args = (light, geometry, surface.position[:, idx], surface.normal_geo[:, idx], o, orientation)
+        # The samples as core.shadows.compute gives them (moved by the terminator offset).
+        samples = core.shadows.reached_samples(surface, reached[i], state.smooth(), light, 0.1)
+        args = (light, geometry, samples.position, samples.normal, o, orientation)
         if technique == "psm":
             args = (light, surface.camera) + args[1:]
             whole = psm.prepare_light(*args)

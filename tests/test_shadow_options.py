@@ -9,6 +9,7 @@ from scenes import box_on_ground
 import core
 from core.scene import Camera, DirectionalLight, PointLight
 from core.shadows import REGISTRY, Option, Technique, reach
+from core.shadows.technique import COMMON_OPTIONS
 
 
 def small_scene(lights):
@@ -41,8 +42,8 @@ def test_options_are_checked_once_for_every_technique_and_defaults_filled_in():
     opts = core.shadows.validated_options({"shadow_pcf": 3.0, "volume_mode": "z_fail"})
     assert opts["shadow_pcf"] == 3 and isinstance(opts["shadow_pcf"], int)
     assert opts["volume_mode"] == "z_fail" and opts["ray_offset"] == 1.0 and opts["psm_resolution"] is None
-    names = [o.name for t in REGISTRY.values() if t is not None for o in t.options]
-    declared = {}
+    names = [o.name for o in COMMON_OPTIONS] + [o.name for t in REGISTRY.values() if t is not None for o in t.options]
+    declared = {o.name: o for o in COMMON_OPTIONS}
     for t in REGISTRY.values():
         for o in (t.options if t is not None else ()):
             assert isinstance(o, Option)

@@ -511,7 +511,7 @@ def test_pictures():
     count, _ = vp.stencil_count(scene, "sun", renderer=r)
     surf = r.surface()
     reached = np.zeros(W * H, dtype=bool)
-    reached[surf.index] = reach(scene, surf)[1]
+    reached[surf.index] = r.shadow_state().reach()[1]
     covered = base.alpha.reshape(-1) > 0
     # The picture shows the very counts the renderer used: S = 1 exactly where reached and 0.
     assert np.array_equal((base.shadow[1].reshape(-1) == 1)[covered], (reached & (count.reshape(-1) == 0))[covered])

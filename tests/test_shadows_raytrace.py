@@ -148,9 +148,11 @@ def test_no_acne_on_a_convex_tessellated_sphere():
                   [DirectionalLight((0.6, 0.8, -0.3)), PointLight((-2.0, -2.0, 1.0))], cam)
     r = core.Renderer(scene)
     s = r.shadow("raytraced")
-    reached = reach(scene, r.surface())
-    # Facets facing a light see it (a convex surface cannot block itself);
-    # facets facing away are 0 by the definition of S (core.shadows.reach).
+    reached = r.shadow_state().reach()
+    # Facets facing a light see it (a convex surface cannot block itself), and so do
+    # the points the terminator offset lifts where the smooth shading faces it;
+    # elsewhere S is 0 by its definition (core.shadows.reach).
+    assert reached.sum() > reach(scene, r.surface()).sum()
     assert np.all(s[reached] == 1.0)
     assert np.all(s[~reached] == 0.0)
     assert 0.1 < reached.mean() < 0.95       # both kinds of facet are seen

@@ -60,7 +60,8 @@ def stencil_count(scene, light=0, options=None, renderer=None):
     z_fail = np.zeros(len(scene.meshes), dtype=bool)
     if surf.count:
         opts = dict(r.shadow_options if options is None else options)
-        counts = vol.stencil_counts(scene, r.base_geometry, surf, opts, lights=[i], topo=r.shadow_state().topology())
+        counts = vol.stencil_counts(scene, r.base_geometry, surf, opts, lights=[i], topo=r.shadow_state().topology(),
+                                    lifts=vol.terminator_lifts(scene, r.base_geometry, surf, opts, [i]))
         full[surf.index] = counts.count[0]
         z_fail = counts.z_fail[0]
     return surface_pixels(r, full), z_fail

@@ -14,7 +14,10 @@ options, per-light preparation and visibility of given samples) and one line
 in :data:`REGISTRY`.
 
 Where the light cannot reach a sample at all, S is 0 for every technique
-(:func:`~core.shadows.reach`).  :func:`score` (``core.shadows.score``)
+(:func:`~core.shadows.reach`).  On smooth-shaded meshes the samples near the
+terminator are moved to the smooth surface their normals describe before any
+technique sees them (:mod:`.terminator`, the ``terminator_offset`` option),
+so that the shadow follows the shading instead of the facets.  :func:`score` (``core.shadows.score``)
 compares a technique's shadows with a reference's.
 """
 
@@ -93,7 +96,9 @@ def compute(technique, scene, geometry, surface, options=None, progress=None, st
 
     # The shared preparation (the Embree scene, the meshes' topology: built once per
     # renderer) reports in steps too; then each light covers an equal part.
-    reached = state.reach()
+    cutoff = opts["terminator_offset"]
+    reached = state.reach(cutoff)
+    smooth = state.smooth() if cutoff > 0 else None
     method = cls(scene, geometry, surface, opts, state, progress=part(0.0, SETUP_PART, f"{cls.label}: preparing"))
     out = np.zeros((n_lights, k), dtype=np.float32)
     for i, light in enumerate(scene.lights):      # a loop over lights; the work inside is vectorized
@@ -102,7 +107,7 @@ def compute(technique, scene, geometry, surface, options=None, progress=None, st
         report(a, f"{cls.label}: {light.name}")
         if not reached[i].any():
             continue
-        samples = reached_samples(surface, reached[i])
+        samples = reached_samples(surface, reached[i], smooth, light, cutoff)
         prepared = method.prepare_light(light, samples)
         out[i, samples.index] = method.visibility(prepared, samples, part(a, b))
     report(1.0, cls.label)
@@ -127,10 +132,12 @@ def soft_shadows(scene, geometry, surface, options=None, state=None):
         return shadow, error
     state = ShadowState(scene, geometry, surface) if state is None else state
     method = RayTraced(scene, geometry, surface, opts, state)
-    reached = state.reach()
+    cutoff = opts["terminator_offset"]
+    reached = state.reach(cutoff)
+    smooth = state.smooth() if cutoff > 0 else None
     for i, light in enumerate(scene.lights):      # a loop over lights; the work inside is vectorized
         if not reached[i].any():
             continue
-        samples = reached_samples(surface, reached[i])
+        samples = reached_samples(surface, reached[i], smooth, light, cutoff)
         shadow[i, samples.index], error[i, samples.index] = method.visibility_and_error(light, samples)
     return shadow, error

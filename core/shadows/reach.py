@@ -11,6 +11,14 @@ technique agree on samples where shadows cannot show, so that
 :func:`core.shadows.score` and the mismatch pictures report only differences
 one can see, and it spares work: rays and map lookups run only where the
 light reaches.
+
+Smooth-shaded meshes (:mod:`.terminator`): with ``terminator_offset`` > 0 a
+sample on a curved triangle is also reached where its interpolated normal
+faces the light (n_s . l > 0, and inside the cone, as above) and the
+terminator offset lifts it off its facet (height > 0): the smooth shading
+lights it, so its shadow is taken (at the lifted point) instead of being
+forced dark by the facet.  Flat triangles, and every sample the geometric
+test reaches, are decided as before.
 """
 
 from __future__ import annotations
@@ -20,38 +28,53 @@ import numpy as np
 from ..lighting import spot_factor
 from ..scene import AreaLight, DirectionalLight, SpotLight
 from .technique import Samples
+from .terminator import along_view, offset_amount
 
 
-def reach(scene, surface):
+def reach(scene, surface, smooth=None):
     """Where each light can reach the visible side of each covered sample, (L, K) bool.
 
     False where the light is behind the visible side (n_geo . l <= 0, with
     the geometric normal turned towards the viewer), outside a spot cone,
     or at the light's own position; for an area light, where no part of it
     is above the tangent plane or the sample is behind the light.
+
+    ``smooth``: the :class:`~core.shadows.terminator.SmoothSurface` of the
+    samples on curved triangles, or None (the terminator offset is off):
+    those of its samples the geometric test leaves out are reached by the
+    same tests with their interpolated normal, where they are lifted
+    (height > 0).
     """
     out = np.zeros((len(scene.lights), surface.count), dtype=bool)
-    n = surface.normal_geo                        # (3, K) rows
-    position = surface.position
     for i, light in enumerate(scene.lights):      # a loop over lights, vectorized over samples
-        if isinstance(light, DirectionalLight):
-            to_light = -np.asarray(light.direction, dtype=np.float64)
-            out[i] = n[0] * to_light[0] + n[1] * to_light[1] + n[2] * to_light[2] > 1e-9
-            continue
-        if isinstance(light, AreaLight):
-            out[i] = _area_reach(light, position, n)
-            continue
-        v = np.asarray(light.position, dtype=np.float64)[:, None] - position
-        dist = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-        # A tolerance in the cosine makes a light lying in a surface's plane (n . l = 0
-        # up to rounding) graze it for every technique alike, instead of at random.
-        ok = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2] > 1e-9 * dist) & (dist > 0)
-        if isinstance(light, SpotLight):
-            sel = np.nonzero(ok)[0]
-            # The same cone test as the lighting (core.lighting.spot_factor).
-            ok[sel] = spot_factor(light, (-v[:, sel] / dist[sel]).T) > 0
-        out[i] = ok
+        out[i] = _reach_light(light, surface.position, surface.normal_geo)
+        if smooth is not None:
+            sel = smooth.index
+            extra = ~out[i, sel] & (smooth.height > 0)
+            if extra.any():
+                pick = np.flatnonzero(extra)
+                out[i, sel[pick]] = _reach_light(light, np.take(surface.position, sel[pick], axis=1),
+                                                 np.take(smooth.normal, pick, axis=1))
     return out
+
+
+def _reach_light(light, position, n):
+    """(k,) bool: the light reaches the points (3, k) on the side of the unit normals n (3, k)."""
+    if isinstance(light, DirectionalLight):
+        to_light = -np.asarray(light.direction, dtype=np.float64)
+        return n[0] * to_light[0] + n[1] * to_light[1] + n[2] * to_light[2] > 1e-9
+    if isinstance(light, AreaLight):
+        return _area_reach(light, position, n)
+    v = np.asarray(light.position, dtype=np.float64)[:, None] - position
+    dist = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    # A tolerance in the cosine makes a light lying in a surface's plane (n . l = 0
+    # up to rounding) graze it for every technique alike, instead of at random.
+    ok = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2] > 1e-9 * dist) & (dist > 0)
+    if isinstance(light, SpotLight):
+        sel = np.nonzero(ok)[0]
+        # The same cone test as the lighting (core.lighting.spot_factor).
+        ok[sel] = spot_factor(light, (-v[:, sel] / dist[sel]).T) > 0
+    return ok
 
 
 def _area_reach(light, position, n):
@@ -67,15 +90,67 @@ def _area_reach(light, position, n):
     return front & (n[0] * v[0] + n[1] * v[1] + n[2] * v[2] + support > 1e-9 * dist)
 
 
-def reached_samples(surface, reached):
+def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
     """:class:`~core.shadows.technique.Samples` of the samples one light reaches.
 
     ``reached`` : (K,) bool, a row of :func:`reach`.  The index is a slice of
     every sample where the light reaches them all (then the rows are the
     surface's own, no copies), else their indices.
+
+    ``smooth``, ``light``, ``cutoff``: with a
+    :class:`~core.shadows.terminator.SmoothSurface` and ``cutoff`` =
+    ``terminator_offset`` > 0, the samples on curved triangles are moved by
+    the terminator offset, faded in by :func:`~core.shadows.terminator.offset_amount`
+    for ``light``; their normal is the interpolated one where the facet
+    faces away from the light (the samples only the smooth shading reaches).
+    Samples on flat triangles keep the surface's rows to the bit.
     """
     if reached.all():
-        return Samples(slice(None), surface.position, surface.normal_geo, surface.distance)
-    idx = np.flatnonzero(reached)
-    return Samples(idx, np.take(surface.position, idx, axis=1), np.take(surface.normal_geo, idx, axis=1),
-                   np.take(surface.distance, idx))
+        samples = Samples(slice(None), surface.position, surface.normal_geo, surface.distance)
+        idx = None
+    else:
+        idx = np.flatnonzero(reached)
+        samples = Samples(idx, np.take(surface.position, idx, axis=1), np.take(surface.normal_geo, idx, axis=1),
+                          np.take(surface.distance, idx))
+    if smooth is None or cutoff <= 0 or len(samples) == 0:
+        return samples
+    # The curved samples among the reached ones: where in smooth, and where in samples.
+    if idx is None:
+        mine, at = np.arange(len(smooth)), smooth.index
+    else:
+        pos = np.searchsorted(idx, smooth.index)
+        pos_c = np.minimum(pos, len(idx) - 1)
+        mine = np.flatnonzero(idx[pos_c] == smooth.index)
+        at = pos_c[mine]
+    if len(mine) == 0:
+        return samples
+    p = np.take(samples.position, at, axis=1)
+    ng = np.take(samples.normal, at, axis=1)
+    ns = np.take(smooth.normal, mine, axis=1)
+    to_light = _to_light(light, p)
+    ng_l = ng[0] * to_light[0] + ng[1] * to_light[1] + ng[2] * to_light[2]
+    ns_l = ns[0] * to_light[0] + ns[1] * to_light[1] + ns[2] * to_light[2]
+    amount = offset_amount(ns_l, ng_l, cutoff)
+    moved = amount > 0
+    if not moved.any():
+        return samples
+    view = surface.view_dir[:, smooth.index[mine]]
+    t = along_view(np.take(smooth.height, mine), amount, ng, view)
+    position, normal = samples.position.copy(), samples.normal.copy()      # never the surface's own rows
+    offset = np.zeros_like(position)
+    offset[:, at] = view * t
+    position[:, at] += offset[:, at]
+    # The samples the facet turns away from the light face it with their smooth normal.
+    away = ng_l <= 0
+    normal[:, at[away]] = ns[:, away]
+    return Samples(samples.index, position, normal, samples.distance, offset)
+
+
+def _to_light(light, p):
+    """(3, k) unit directions from the points p (3, k) to the light (its centre for a light with a size)."""
+    if isinstance(light, DirectionalLight):
+        d = -np.asarray(light.direction, dtype=np.float64)
+        return np.broadcast_to(d[:, None], p.shape)
+    v = np.asarray(light.position, dtype=np.float64)[:, None] - p
+    length = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return v / np.maximum(length, 1e-300)

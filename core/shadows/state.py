@@ -12,6 +12,7 @@ from __future__ import annotations
 from ..timings import StageTimes
 from . import raytrace, volume
 from .reach import reach
+from .terminator import DEFAULT_TERMINATOR_OFFSET, smooth_surface
 
 MAP_BUFFER_MAX_TEXELS = 4096 * 4096     # largest whole-map buffer kept for reuse between maps (128 MB)
 
@@ -31,13 +32,28 @@ class ShadowState:
         self.scene, self.geometry, self.surface = scene, geometry, surface
         self.timings = StageTimes() if timings is None else timings
         self._reach = self._embree = self._topology = self._closed = None
+        self._smooth, self._reach_smooth = False, None
         self._map_buffer = None
 
-    def reach(self):
-        """:func:`core.shadows.reach` of the scene's lights, (L, K) bool."""
+    def reach(self, terminator_offset=DEFAULT_TERMINATOR_OFFSET):
+        """:func:`core.shadows.reach` of the scene's lights, (L, K) bool.
+
+        With ``terminator_offset`` > 0 (the option's default) the samples the
+        smooth shading of curved triangles lights are reached too (:meth:`smooth`).
+        """
+        if terminator_offset > 0 and self.smooth() is not None:
+            if self._reach_smooth is None:
+                self._reach_smooth = reach(self.scene, self.surface, self.smooth())
+            return self._reach_smooth
         if self._reach is None:
             self._reach = reach(self.scene, self.surface)
         return self._reach
+
+    def smooth(self):
+        """:func:`core.shadows.terminator.smooth_surface` of the camera pass (None without curved triangles)."""
+        if self._smooth is False:
+            self._smooth = smooth_surface(self.geometry, self.surface)
+        return self._smooth
 
     # Each cache below is assigned only once complete, so a progress callback that
     # raises (core.Cancelled) part-way leaves it unset, and the next render builds it again.

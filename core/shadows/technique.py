@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..scene import SceneError
+from .terminator import DEFAULT_TERMINATOR_OFFSET
 
 
 class ShadowUnavailable(RuntimeError):
@@ -83,15 +84,24 @@ class Option(NamedTuple):
         return v
 
 
+# The options of the shadow loop itself, read by every technique (core.shadows.compute).
+# The shadow terminator of smooth-shaded meshes (core.shadows.terminator): Cycles'
+# "Shadow Terminator > Geometry Offset" cutoff; 0 takes every shadow on the flat facets.
+TERMINATOR_OFFSET = Option("terminator_offset", DEFAULT_TERMINATOR_OFFSET, "float", 0.0, 1.0,
+                           note="the cosine below which the shadow point of a smooth-shaded triangle moves to "
+                                "its smooth surface; 0 = off")
+COMMON_OPTIONS = (TERMINATOR_OFFSET,)
+
+
 def read_options(options, techniques):
     """Every option the ``techniques`` (classes) declare: name -> validated value (defaults filled in).
 
     One dictionary of options serves every technique (a comparison renders
     several with the same options), so a key is known when any technique
-    declares it; an unknown key (a misspelt one, say) is an error that
-    lists the known ones.
+    declares it (or the shadow loop: :data:`COMMON_OPTIONS`); an unknown
+    key (a misspelt one, say) is an error that lists the known ones.
     """
-    declared = {}
+    declared = {option.name: option for option in COMMON_OPTIONS}
     for technique in techniques:
         for option in technique.options:
             declared.setdefault(option.name, option)
@@ -107,15 +117,24 @@ class Samples:
     """The camera samples one light reaches; ``len()`` is their number k.
 
     index : a slice of every covered sample, or (k,) int64 indices into them
-    position : (3, k) float64 coordinate rows, world space
-    normal : (3, k) float64, unit geometric normals (facing the light)
+    position : (3, k) float64 coordinate rows, world space: where S is taken,
+        the visible surface point, moved by the terminator offset on curved
+        triangles of smooth-shaded meshes (:mod:`core.shadows.terminator`)
+    normal : (3, k) float64, unit normals facing the light: the geometric
+        normal, or the interpolated one where only the smooth shading
+        reaches the sample (the facet faces away from the light)
     distance : (k,) float64, distance to the camera
+    offset : (3, k) float64 or None, the terminator offset added to
+        ``position`` (zero rows where none; None where no sample moved):
+        what a technique that cannot take S at an arbitrary point (the
+        stencil test of the shadow volumes) reads instead
     """
 
-    __slots__ = ("index", "position", "normal", "distance")
+    __slots__ = ("index", "position", "normal", "distance", "offset")
 
-    def __init__(self, index, position, normal, distance):
+    def __init__(self, index, position, normal, distance, offset=None):
         self.index, self.position, self.normal, self.distance = index, position, normal, distance
+        self.offset = offset
 
     def __len__(self):
         return self.position.shape[1]

@@ -127,8 +127,10 @@ import numpy as np
 
 from .. import raster
 from . import silhouette as sil
+from .reach import reach, reached_samples
 from .silhouette import ShadowVolumeWarning
-from .technique import Option, Technique
+from .technique import TERMINATOR_OFFSET, Option, Technique
+from .terminator import smooth_surface
 
 MODES = ("z_pass", "z_fail", "auto")
 
@@ -753,11 +755,14 @@ class StencilCounts(NamedTuple):
     warnings: list
 
 
-def count_light(volume, surface, geometry, light, epsilon, progress=None):
+def count_light(volume, surface, geometry, light, epsilon, progress=None, lift=None):
     """Stencil counts (K,) int64 of one light's volume at the covered samples.
 
     epsilon : the evaluation offset in world units, (K,) per covered sample or
         a scalar (see the module docstring and :func:`evaluation_offset`).
+    lift : (K,) float64 or None, the terminator offset per covered sample
+        (:mod:`core.shadows.terminator`): the count is taken that much
+        farther along the camera ray, towards the camera.
     progress : callable(fraction, message) or None, called per chunk of the
         volume's faces (:func:`core.raster.fragments`); may raise core.Cancelled.
     """
@@ -767,10 +772,16 @@ def count_light(volume, surface, geometry, light, epsilon, progress=None):
     # epsilon off the surface along its normal: along the camera ray that is
     # epsilon / cos(view angle), so grazing views are not left within rounding
     # of the surface (clamped at cos = _MIN_COSINE).
-    along = epsilon / np.maximum(np.abs(_dot(surface.normal_geo, surface.view_dir)), _MIN_COSINE)
+    cos = np.maximum(np.abs(_dot(surface.normal_geo, surface.view_dir)), _MIN_COSINE)
+    along = epsilon / cos
+    if lift is not None:
+        # A moved sample is counted at its moved point, and off it on the same side
+        # (the ray-traced reference starts its ray there too).
+        front_side = front_side | (lift > 0)
+        along = np.where(lift > 0, lift + along, along)
+    along = np.where(front_side, along, -along)
     threshold = np.full(n, np.inf)        # background: z-fail counts nothing there
-    threshold[surface.index] = depth_threshold(surface.zbuffer[surface.index], surface.camera,
-                                               np.where(front_side, along, -along))
+    threshold[surface.index] = depth_threshold(surface.zbuffer[surface.index], surface.camera, along)
     total = np.zeros(n, dtype=np.float64)
     if len(volume.clip):
         tri_z_fail = volume.z_fail[volume.mesh]
@@ -799,17 +810,20 @@ def count_light(volume, surface, geometry, light, epsilon, progress=None):
 
 
 def stencil_counts(scene, geometry, surface, options=None, progress=None, keep_volumes=False, lights=None,
-                   topo=None):
+                   topo=None, lifts=None):
     """Stencil counts of every light, :class:`StencilCounts`.
 
     ``options``: ``volume_mode`` and ``depth_epsilon`` (others' keys are
     ignored); ``keep_volumes`` keeps each light's :class:`LightVolume` for
     the pictures; ``lights`` (list of indices, default all) limits the work
     to some lights (rows in that order); ``topo``: the :class:`Topology`
-    (made here if None).
+    (made here if None); ``lifts``: per chosen light the terminator offset
+    of :func:`count_light` (:func:`terminator_lifts`), or None (the counts
+    at the visible surface).
     """
     counter = VolumeCounter(geometry, surface, _options(options), topology(geometry) if topo is None else topo)
     chosen = [scene.lights[j] for j in (range(len(scene.lights)) if lights is None else lights)]
+
     n_light, k = len(chosen), surface.count
     count = np.zeros((n_light, k), dtype=np.int32)
     z_fail = np.zeros((n_light, len(geometry.mesh_ranges)), dtype=bool)
@@ -819,11 +833,27 @@ def stencil_counts(scene, geometry, surface, options=None, progress=None, keep_v
             progress(i / max(n_light, 1), f"shadow volumes: light {light.name!r}")
         vol = counter.volume(light)
         z_fail[i] = vol.z_fail
-        count[i] = counter.count(vol, light)
+        count[i] = counter.count(vol, light, lift=None if lifts is None else lifts[i])
         volumes.append(vol if keep_volumes else None)
     if progress is not None:
         progress(1.0, "shadow volumes: done")
     return StencilCounts(count, z_fail, volumes, list(counter.topo.warnings))
+
+
+def terminator_lifts(scene, geometry, surface, options=None, lights=None):
+    """Per light (``lights``: indices, default all) the terminator offsets (K,) or None, as the renderer counts.
+
+    :func:`core.shadows.compute` moves the samples of smooth-shaded meshes
+    (:mod:`core.shadows.terminator`); this is that move for
+    :func:`stencil_counts`, so that a picture shows the very counts a render used.
+    """
+    cutoff = TERMINATOR_OFFSET.read((options or {}).get(TERMINATOR_OFFSET.name, TERMINATOR_OFFSET.default))
+    chosen = range(len(scene.lights)) if lights is None else lights
+    smooth = smooth_surface(geometry, surface) if cutoff > 0 else None
+    if smooth is None:
+        return [None for _ in chosen]
+    reached = reach(scene, surface, smooth)
+    return [_lift(reached_samples(surface, reached[j], smooth, scene.lights[j], cutoff), surface) for j in chosen]
 
 
 def evaluation_offset(surface, depth_epsilon=DEFAULT_DEPTH_EPSILON):
@@ -873,9 +903,18 @@ class VolumeCounter:
         return light_volume(self.geometry, light, self.surface.clip_from_world, self.surface.camera, self.mode,
                             self.topo, self.cuts, self.box, progress)
 
-    def count(self, vol, light, progress=None):
-        """Stencil counts (K,) int64 of ``vol`` at every covered sample (``progress``: see count_light)."""
-        return count_light(vol, self.surface, self.geometry, light, self.epsilon, progress)
+    def count(self, vol, light, progress=None, lift=None):
+        """Stencil counts (K,) int64 of ``vol`` at every covered sample (``progress``, ``lift``: see count_light)."""
+        return count_light(vol, self.surface, self.geometry, light, self.epsilon, progress, lift)
+
+
+def _lift(samples, surface):
+    """(K,) the samples' terminator offsets along their camera rays, or None (no sample moved)."""
+    if samples.offset is None:
+        return None
+    lift = np.zeros(surface.count)
+    lift[samples.index] = _dot(samples.offset, surface.view_dir[:, samples.index])
+    return lift
 
 
 class ShadowVolumes(Technique):
@@ -900,5 +939,6 @@ class ShadowVolumes(Technique):
         progress(VOLUME_PART, message)
         with self.state.timings.stage("shadow_volume: count"):
             count = self.counter.count(vol, light,
-                                       lambda f, _: progress(VOLUME_PART + (1.0 - VOLUME_PART) * f, message))
+                                       lambda f, _: progress(VOLUME_PART + (1.0 - VOLUME_PART) * f, message),
+                                       _lift(samples, self.surface))
         return (count[samples.index] == 0).astype(np.float32)

@@ -1,0 +1,175 @@
+"""The shadow terminator of smooth-shaded meshes: Hanika's offset of the shadow point.
+
+A coarse mesh with interpolated (vertex) normals is *shaded* as the round
+surface its normals describe, but its shadows are taken on the flat facets.
+Near the terminator the smooth shading still says n_s . l > 0 where the
+facet already faces away from the light (n_geo . l <= 0): the reach test
+(:mod:`.reach`) and any shadow ray started on the facet (which runs into the
+mesh) make those samples dark, and the lit cap of a sphere ends in a blocky
+step along the facets where the shading should fade to zero.
+
+The fix (Hanika, "Hacking the Shadow Terminator", Ray Tracing Gems II,
+2021): take the shadow at a point of a smooth surface through the triangle
+instead of at the facet point p.  With the triangle's corners V_i, their
+unit vertex normals n_i and p's barycentrics b_i, project p onto each
+corner's tangent plane, but only where p lies below it (the surface bulges
+out there; concave corners, where p is above, move nothing), and blend the
+projections with the barycentrics:
+
+    p' = sum_i b_i (p - min(0, (p - V_i) . n_i) n_i)
+       = p + sum_i b_i max(0, (V_i - p) . n_i) n_i
+
+p' = p at the corners, it is continuous across edges (the projections of an
+edge's points depend on that edge's two corners only) and on a convex
+surface it lies above the facet, close to the round surface the shading
+shows (for a sphere, within a few percent of the facet's sagitta).  A
+flat-shaded triangle (every corner normal the face normal) has p' = p; those
+triangles are left exactly as they are (:func:`curved_triangles`).
+
+Where it is applied (Cycles' default behaviour): only near the terminator,
+faded in as Cycles' "Shadow Terminator > Geometry Offset" does with its
+per-object cutoff c (0.1 by default in Blender 4 and 5): the offset amount is
+
+    a = clamp(2 - (n_geo . l + n_s . l) / c, 0, 1)   where n_s . l < c
+    a = clamp(1 - n_geo . l / c, 0, 1)              elsewhere
+
+with l the unit direction to the light (its centre, for lights with a
+size), so that p + a (p' - p) leaves every sample with n_geo . l >= c where
+it is (the lit cap, and every cast shadow on it) and takes the full offset
+wherever the facet faces away from the light.  ``terminator_offset`` = c
+(0 turns the fix off: today's facet-exact shadows).  Cycles lifts its point
+along the interpolated normal by a parabola through the corner normals,
+bounded by a linear envelope; the projections above are Hanika's original
+construction: the same idea, the same point to first order.
+
+The reach test then follows the shading too: a sample on a curved triangle
+whose facet faces away from the light is reached where its interpolated
+normal faces the light *and* the offset lifts it off the facet (see
+:func:`core.shadows.reach`).  Every technique then takes S at the lifted
+point (:class:`~core.shadows.technique.Samples` ``position``): the shadow
+ray starts there, the shadow maps and PSM look it up, and the shadow volumes
+count at the point of the camera ray at the same height above the facet
+(the stencil test can only move along the camera ray).  The residual limit:
+at the corners p' = p, so a sliver of samples right at the vertices on the
+terminator line, where n_s . l is nearly 0 anyway, can stay dark.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+DEFAULT_TERMINATOR_OFFSET = 0.1    # Cycles' default geometry offset (Blender 4 and 5)
+
+# A triangle is curved when a corner normal differs from its face normal by more than this
+# (component-wise; float32 corner normals of a flat face agree to ~1e-7).
+CURVED_TOLERANCE = 1e-4
+
+# Corner normals farther than this from their face normal average across a crease (a box
+# with shared vertices: 70 degrees) rather than sample one round surface (a UV sphere of
+# 8 x 6 facets: 28 degrees, 12 x 8: 19 degrees); such triangles keep their facet shadows.
+MAX_CORNER_DEVIATION_DEG = 45.0
+
+SAMPLES_PER_CHUNK = 1 << 16        # the per-sample gathers in blocks of ~15 MB
+
+# The shadow point moves along the camera ray by height / cos(view angle), the view angle's
+# cosine clamped here: at grazing views the ray runs nearly along the facet, and the
+# smooth surface above a point farther than a few heights away is no longer the one above p.
+MIN_VIEW_COSINE = 0.25
+
+
+class SmoothSurface:
+    """The smooth surface at the covered samples that lie on curved triangles.
+
+    index : (m,) int64, the samples' indices among the covered samples (ascending)
+    height : (m,) float64, (p' - p) . n_geo: how far the smooth surface lies above the facet
+        (> 0 where it bulges out; <= 0 on concave parts and where the normals point inwards)
+    normal : (3, m) float64, the unit interpolated normal n_s (turned to the seen side)
+    """
+
+    __slots__ = ("index", "height", "normal")
+
+    def __init__(self, index, height, normal):
+        self.index, self.height, self.normal = index, height, normal
+
+    def __len__(self):
+        return len(self.index)
+
+
+def curved_triangles(geometry):
+    """(F,) bool: the smooth-shaded triangles the offset treats.
+
+    A corner normal differs from the face normal (by more than
+    CURVED_TOLERANCE in a component), and none stands more than
+    MAX_CORNER_DEVIATION_DEG from it (see the module docstring).
+    """
+    n_face = geometry.face_normal[:, None, :].astype(np.float32)
+    diff = np.abs(geometry.corner_normal - n_face).max(axis=(1, 2), initial=0.0)
+    cos = (geometry.corner_normal * n_face).sum(axis=2).min(axis=1, initial=1.0)
+    return geometry.valid & (diff > CURVED_TOLERANCE) & (cos >= np.cos(np.radians(MAX_CORNER_DEVIATION_DEG)))
+
+
+def smooth_surface(geometry, surface):
+    """:class:`SmoothSurface` of the covered samples on curved triangles, or None if there are none.
+
+    Light-independent: computed once per camera pass (the shadow state keeps it).
+    The per-sample work runs in blocks of SAMPLES_PER_CHUNK samples; the result
+    holds 40 bytes per sample on a curved triangle.
+    """
+    curved = curved_triangles(geometry)
+    if not curved.any():
+        return None
+    index = np.flatnonzero(curved[surface.tri])
+    if len(index) == 0:
+        return None
+    m = len(index)
+    normal = np.empty((3, m))
+    height = np.empty(m)
+    for a in range(0, m, SAMPLES_PER_CHUNK):
+        idx = index[a:a + SAMPLES_PER_CHUNK]
+        tri = surface.tri[idx]
+        sign = np.where(surface.back[idx], -1.0, 1.0)               # the side the camera sees
+        corners = np.take(geometry.positions, geometry.triangles[tri], axis=0)              # (n, 3, 3)
+        n_c = geometry.corner_normal[tri].astype(np.float64) * sign[:, None, None]          # (n, 3, 3)
+        b = surface.bary[:, idx]                                                            # (3, n)
+        p = surface.position[:, idx]
+        ng = surface.normal_geo[:, idx]
+        h = np.zeros(len(idx))
+        n_s = np.zeros((3, len(idx)))
+        for i in range(3):                                         # the three corners
+            v, n = corners[:, i].T, n_c[:, i].T                    # (3, n) rows
+            # How far p lies below corner i's tangent plane (0 above it), along n_i.
+            below = np.maximum((v[0] - p[0]) * n[0] + (v[1] - p[1]) * n[1] + (v[2] - p[2]) * n[2], 0.0)
+            h += b[i] * below * (n[0] * ng[0] + n[1] * ng[1] + n[2] * ng[2])
+            n_s += b[i] * n
+        length = np.sqrt(n_s[0] * n_s[0] + n_s[1] * n_s[1] + n_s[2] * n_s[2])
+        # Interpolated normals that cancel (opposite corner normals) fall back to the facet's.
+        sl = slice(a, a + len(idx))
+        normal[:, sl] = np.where(length > 1e-12, n_s / np.maximum(length, 1e-300), ng)
+        height[sl] = h
+    return SmoothSurface(index, height, normal)
+
+
+def offset_amount(n_dot_l, ng_dot_l, cutoff):
+    """Cycles' fade of the offset, (k,) float64 in [0, 1] (module docstring); 0 everywhere for cutoff 0.
+
+    0 also where the smooth shading faces away from the light (n_s . l <= 0):
+    nothing is lit there to need it (Cycles moves such points for
+    transmission, which the lecture's models have not).
+    """
+    if cutoff <= 0:
+        return np.zeros_like(ng_dot_l)
+    grazing = np.clip(2.0 - (ng_dot_l + n_dot_l) / cutoff, 0.0, 1.0)
+    amount = np.where(n_dot_l < cutoff, grazing, np.clip(1.0 - ng_dot_l / cutoff, 0.0, 1.0))
+    return np.where(n_dot_l > 0, amount, 0.0)
+
+
+def along_view(height, amount, normal_geo, view_dir):
+    """How far (k,) the shadow point moves along the camera ray, towards the camera: amount x height / cos.
+
+    height, amount : (k,); normal_geo, view_dir : (3, k) unit rows (the
+    normal turned towards the viewer).  The point on the camera ray at the
+    smooth surface's height above the facet (see the module docstring);
+    the cosine is clamped at MIN_VIEW_COSINE.
+    """
+    cos = normal_geo[0] * view_dir[0] + normal_geo[1] * view_dir[1] + normal_geo[2] * view_dir[2]
+    return amount * np.maximum(height, 0.0) / np.maximum(cos, MIN_VIEW_COSINE)
