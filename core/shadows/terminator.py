@@ -9,49 +9,67 @@ mesh) make those samples dark, and the lit cap of a sphere ends in a blocky
 step along the facets where the shading should fade to zero.
 
 The fix (Hanika, "Hacking the Shadow Terminator", Ray Tracing Gems II,
-2021): take the shadow at a point of a smooth surface through the triangle
-instead of at the facet point p.  With the triangle's corners V_i, their
-unit vertex normals n_i and p's barycentrics b_i, project p onto each
-corner's tangent plane, but only where p lies below it (the surface bulges
-out there; concave corners, where p is above, move nothing), and blend the
-projections with the barycentrics:
+2021): take the shadow above the facet, at the height of a smooth surface
+the corner normals describe.  With the triangle's corners V_i, their unit
+vertex normals n_i and the sample's barycentrics b_i, project the facet
+point p onto each corner's tangent plane, but only where p lies below it
+(the surface bulges out there; concave corners, where p is above, move
+nothing), and blend the projections with the barycentrics:
 
     p' = sum_i b_i (p - min(0, (p - V_i) . n_i) n_i)
        = p + sum_i b_i max(0, (V_i - p) . n_i) n_i
 
-p' = p at the corners, it is continuous across edges (the projections of an
-edge's points depend on that edge's two corners only) and on a convex
-surface it lies above the facet, close to the round surface the shading
-shows (for a sphere, within a few percent of the facet's sagitta).  A
-flat-shaded triangle (every corner normal the face normal) has p' = p; those
-triangles are left exactly as they are (:func:`curved_triangles`).
+p' = p at the corners and it is continuous across edges (an edge's points
+depend on that edge's two corners only); on a convex surface it lies above
+the facet.  Its height h = (p' - p) . n_geo is what frees the terminator:
+the facet itself no longer stands between the point and a light just above
+the smooth horizon.  On a sphere h is about twice the sphere's own height
+above the facet (the tangent planes lie outside the sphere; measured 1.8 to
+2.2 on a 12 x 8 UV sphere, tests/test_terminator.py): a safe margin that
+the construction keeps on purpose (half of it leaves steps near the
+terminator of a point light).
 
-Where it is applied (Cycles' default behaviour): only near the terminator,
-faded in as Cycles' "Shadow Terminator > Geometry Offset" does with its
-per-object cutoff c (0.1 by default in Blender 4 and 5): the offset amount is
+Where the point goes (a documented choice): to the point of the sample's
+*camera ray* at height h above the facet, q = p + h / cos(view) v (v towards
+the camera, the cosine clamped at MIN_VIEW_COSINE).  Hanika and Cycles move
+along the normals instead; the two differ only sideways, by a fraction of h.
+On the camera ray every technique can take S at the same point: the shadow
+ray starts there, the shadow maps and PSM look it up there, and the stencil
+test of the shadow volumes counts there (it can only move along the camera
+ray); so the techniques agree with the reference as they did before.
+
+How much (Cycles' default behaviour): the offset is faded in as Cycles'
+"Shadow Terminator > Geometry Offset" does with its per-object cutoff c
+(0.1 by default in Blender 4 and 5); with l the unit direction to the light
+(its centre, for lights with a size) the amount is
 
     a = clamp(2 - (n_geo . l + n_s . l) / c, 0, 1)   where n_s . l < c
     a = clamp(1 - n_geo . l / c, 0, 1)              elsewhere
 
-with l the unit direction to the light (its centre, for lights with a
-size), so that p + a (p' - p) leaves every sample with n_geo . l >= c where
-it is (the lit cap, and every cast shadow on it) and takes the full offset
-wherever the facet faces away from the light.  ``terminator_offset`` = c
-(0 turns the fix off: today's facet-exact shadows).  Cycles lifts its point
-along the interpolated normal by a parabola through the corner normals,
+(and 0 where n_s . l <= 0: nothing is lit there), so that every sample with
+n_geo . l >= c stays where it is (the lit cap, and every cast shadow on it)
+and every sample whose facet faces away from the light takes the full
+offset.  ``terminator_offset`` = c; 0 turns the fix off (the facet-exact
+shadows of before).  Cycles lifts by a parabola through the corner normals
 bounded by a linear envelope; the projections above are Hanika's original
-construction: the same idea, the same point to first order.
+construction of the height.
 
-The reach test then follows the shading too: a sample on a curved triangle
-whose facet faces away from the light is reached where its interpolated
-normal faces the light *and* the offset lifts it off the facet (see
-:func:`core.shadows.reach`).  Every technique then takes S at the lifted
-point (:class:`~core.shadows.technique.Samples` ``position``): the shadow
-ray starts there, the shadow maps and PSM look it up, and the shadow volumes
-count at the point of the camera ray at the same height above the facet
-(the stencil test can only move along the camera ray).  The residual limit:
-at the corners p' = p, so a sliver of samples right at the vertices on the
-terminator line, where n_s . l is nearly 0 anyway, can stay dark.
+The reach test follows the shading: a sample on a curved triangle whose
+facet faces away from the light is reached where its interpolated normal
+faces the light and h > 0 (:func:`core.shadows.reach`).
+
+Which triangles (:func:`curved_triangles`): those whose corner normals are
+not their face normal (flat-shaded triangles keep their shadows to the bit)
+and stand at most MAX_CORNER_DEVIATION_DEG from it.  Farther, the normals
+average across a crease (the 8 shared corners of a box: 70 degrees) rather
+than sample one round surface, and the "smooth surface" they describe would
+be an inflated blob a third of the box's side away: such triangles keep
+their facet shadows (Cycles has no such limit).
+
+The residual: at the corners h = 0, so samples right at a vertex on the
+terminator line stay on the facet; on the test spheres (8 x 6 to 24 x 12
+facets, tests/test_terminator.py) no step of the diffuse image along a
+scanline is larger than the smooth shading's own change there.
 """
 
 from __future__ import annotations

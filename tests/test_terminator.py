@@ -1,0 +1,205 @@
+"""The shadow terminator of smooth-shaded low-poly meshes (core.shadows.terminator).
+
+A smooth-shaded UV sphere of few facets, lit from the side: without the
+terminator offset every technique ends the lit cap in a step along the
+facets (S jumps from 1 to 0 where the smooth shading n_s . l is still well
+above 0); with it, no step of the diffuse image S (n_s . l) along a scanline
+is larger than the smooth shading's own change between those two pixels.
+Real cast shadows (a box and a sphere on a flat ground) stay where they were,
+and flat-shaded meshes are unchanged to the bit.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+from scenes import camera
+
+import core
+from core import primitives as prim
+from core.geometry import SceneGeometry
+from core.scene import DirectionalLight, Material, Mesh, PointLight, Scene, SpotLight
+from core.shadows import raytrace
+from core.shadows import terminator as term
+
+TECHNIQUES = ("raytraced", "shadow_map", "psm", "shadow_volume")
+DIFFUSE_ONLY = Material("diffuse", ambient=(0, 0, 0), diffuse=(0.8, 0.8, 0.8), specular=(0, 0, 0))
+SIDE_SUN = DirectionalLight((-1.0, 0.0, -0.25), name="sun")
+LIGHTS = {
+    "sun": SIDE_SUN,
+    "high sun": DirectionalLight((-1.0, 0.6, 0.5), name="high sun"),
+    "point": PointLight((3.0, -0.5, 1.0), intensity=20, name="point"),
+    "spot": SpotLight((3.0, -1.5, 1.5), direction=(-3.0, 1.5, -1.5), cutoff_deg=40, intensity=20, name="spot"),
+}
+
+
+def _skip_without_embree(technique):
+    if technique == "raytraced" and not raytrace.has_embree():
+        pytest.skip(str(raytrace.embree_unavailable_reason()))
+
+
+def sphere_scene(light, segments=12, rings=8, flat=False, w=320, h=240):
+    """A smooth-shaded (or, ``flat``, flat-shaded) unit UV sphere seen from the front."""
+    v, t = prim.uv_sphere(1.0, segments, rings)
+    normals = None
+    if flat:
+        n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        normals = np.repeat(n[:, None, :], 3, axis=1)
+    mesh = Mesh(v, t, normals=normals, name="sphere")
+    return Scene([mesh], [DIFFUSE_ONLY], [light], camera((0, -5, 0.6), (0, 0, 0), w, h))
+
+
+def render(scene, technique, cutoff, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return core.render(scene, shadows=technique, shadow_options={"terminator_offset": cutoff}, **kw)
+
+
+def largest_excess_step(scene, technique, cutoff):
+    """The largest |step| of the diffuse image along a scanline less the unshadowed image's step there.
+
+    Only pairs of pixels inside the sphere (both, and their outer neighbours,
+    covered) count: the silhouette is an edge of its own.
+    """
+    lit = render(scene, technique, cutoff)
+    free = render(scene, "none", cutoff)
+    d, d0 = lit.color[..., 1], free.color[..., 1]
+    cover = lit.alpha > 0.5
+    inner = cover[:, 1:] & cover[:, :-1]
+    inner[:, 1:] &= cover[:, :-2]
+    inner[:, :-1] &= cover[:, 2:]
+    excess = (np.abs(np.diff(d, axis=1)) - np.abs(np.diff(d0, axis=1)))[inner]
+    own = np.abs(np.diff(d0, axis=1))[inner]
+    return float(excess.max()), float(own.max())
+
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
+@pytest.mark.parametrize("light", list(LIGHTS))
+def test_no_step_in_the_lit_cap_of_a_low_poly_sphere(technique, light):
+    _skip_without_embree(technique)
+    scene = sphere_scene(LIGHTS[light])
+    before, own = largest_excess_step(scene, technique, 0.0)
+    after, _ = largest_excess_step(scene, technique, term.DEFAULT_TERMINATOR_OFFSET)
+    # Without the offset the facets show: a step several times the shading's own change.
+    assert before > 0.1, before
+    # With it, no step exceeds the smooth shading's own (up to float32 rounding).
+    assert after <= 1e-5 * max(own, 1.0), (after, own)
+
+
+@pytest.mark.parametrize("segments, rings", [(8, 6), (16, 8), (24, 12)])
+def test_no_step_on_other_tessellations(segments, rings):
+    for technique in ("raytraced", "shadow_volume") if raytrace.has_embree() else ("shadow_volume",):
+        after, own = largest_excess_step(sphere_scene(SIDE_SUN, segments, rings), technique, 0.1)
+        assert after <= 1e-5 * max(own, 1.0), (technique, after, own)
+
+
+def ground_scene(light, flat_box=True):
+    """A flat ground (z = 0) with a box standing on it and a smooth 12 x 8 sphere resting on it."""
+    gv, gt = prim.plane(8.0, 2)
+    bv, bt = prim.box((1.0, 1.0, 1.0))
+    box_normals = None
+    if flat_box:
+        n = np.cross(bv[bt[:, 1]] - bv[bt[:, 0]], bv[bt[:, 2]] - bv[bt[:, 0]])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        box_normals = np.repeat(n[:, None, :], 3, axis=1)
+    sv, st = prim.uv_sphere(0.6, 12, 8)
+    meshes = [Mesh(gv, gt, name="ground"),
+              Mesh(bv, bt, transform=prim.translate_scale((-1.0, 0.5, 0.5)), normals=box_normals, name="box"),
+              Mesh(sv, st, transform=prim.translate_scale((1.0, -0.2, 0.6)), name="sphere")]
+    return Scene(meshes, [Material()], [light], camera((2.0, -6.0, 4.0), (0, 0, 0.3), 240, 180))
+
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
+@pytest.mark.parametrize("light", [DirectionalLight((0.5, 0.4, -1.0), name="sun"),
+                                   PointLight((-2.5, -1.5, 3.0), name="point")], ids=["sun", "point"])
+def test_cast_shadows_on_the_ground_do_not_move(technique, light):
+    _skip_without_embree(technique)
+    scene = ground_scene(light, flat_box=False)       # the box with shared corners: crease-averaged normals
+    before = render(scene, technique, 0.0)
+    after = render(scene, technique, 0.1)
+    ground = (before.triangle >= 0) & (before.triangle < len(scene.meshes[0].triangles))
+    a, b = before.shadow[0][ground] < 0.5, after.shadow[0][ground] < 0.5
+    assert a.sum() > 500, "the ground must show the box's and the sphere's shadows"
+    iou = (a & b).sum() / (a | b).sum()
+    assert iou >= 0.99, iou
+    # The box's normals average across its creases (70 degrees): it keeps its facet shadows.
+    box = (before.triangle >= len(scene.meshes[0].triangles)) & (
+        before.triangle < len(scene.meshes[0].triangles) + len(scene.meshes[1].triangles))
+    assert np.array_equal(before.shadow[0][box], after.shadow[0][box])
+
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
+def test_flat_shaded_meshes_are_unchanged_to_the_bit(technique):
+    _skip_without_embree(technique)
+    for scene in (sphere_scene(SIDE_SUN, flat=True), ground_scene(LIGHTS["point"], flat_box=True)):
+        if scene.meshes[-1].name == "sphere" and len(scene.meshes) > 1:
+            v, t = prim.uv_sphere(0.6, 12, 8)
+            n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            scene.meshes[-1] = Mesh(v, t, transform=scene.meshes[-1].transform,
+                                    normals=np.repeat(n[:, None, :], 3, axis=1), name="sphere")
+        before = render(scene, technique, 0.0, shading="phong")
+        after = render(scene, technique, 0.1, shading="phong")
+        assert np.array_equal(before.shadow, after.shadow)
+        assert np.array_equal(before.color, after.color)
+
+
+def test_the_offset_is_off_for_flat_and_crease_averaged_triangles_and_on_for_a_sphere():
+    def curved(mesh):
+        scene = Scene([mesh], [Material()], [SIDE_SUN], camera((0, -5, 0), (0, 0, 0), 8, 8))
+        return term.curved_triangles(SceneGeometry(scene))
+
+    v, t = prim.uv_sphere(1.0, 12, 8)
+    assert curved(Mesh(v, t)).all()
+    n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    assert not curved(Mesh(v, t, normals=np.repeat(n[:, None, :], 3, axis=1))).any()
+    assert not curved(Mesh(*prim.box())).any()                 # 70 degrees between corner and face normals
+    assert not curved(Mesh(*prim.plane(2.0, 3))).any()          # every vertex normal is the face normal
+
+
+def test_the_height_is_the_smooth_surface_above_the_facet():
+    # Hanika's blend of the projections onto the corners' tangent planes: 0 at the corners,
+    # the same from both triangles of an edge, and near the sphere's own height above the facet.
+    v, t = prim.uv_sphere(1.0, 12, 8)
+    scene = Scene([Mesh(v, t)], [Material()], [SIDE_SUN], camera((0, -5, 0.6), (0, 0, 0), 160, 120))
+    r = core.Renderer(scene)
+    surf, g = r.surface(), r.base_geometry
+    smooth = term.smooth_surface(g, surf)
+    assert len(smooth) == surf.count                          # every triangle of the sphere is curved
+    # The unit sphere's height above the facet plane along the facet normal at each sample.
+    p, n = surf.position, surf.normal_geo
+    pn = (p * n).sum(axis=0)
+    true = -pn + np.sqrt(np.maximum(pn * pn - (p * p).sum(axis=0) + 1.0, 0.0))
+    h = smooth.height
+    mid = surf.bary.min(axis=0) > 0.2                          # away from the corners
+    ratio = h[mid] / true[mid]
+    assert 1.5 < ratio.min() and ratio.max() < 2.5, (ratio.min(), ratio.max())   # about 2: see core.shadows.terminator
+    near_corner = surf.bary.max(axis=0) > 0.999
+    assert np.all(h[near_corner] < 0.01 * true[mid].max())
+    # The interpolated normal is the shading's.
+    from core.shading import sample_normals
+    np.testing.assert_allclose(smooth.normal, sample_normals("phong", g, surf, surf.bary), atol=1e-6)
+
+
+def test_cycles_fade_of_the_offset():
+    c = 0.1
+    ns = np.array([0.5, 0.5, 0.05, 0.05, 0.05, -0.2, 0.15])
+    ng = np.array([0.5, 0.05, 0.02, -0.3, 0.12, 0.1, 0.08])
+    expect = np.array([0.0, 0.5, 1.0, 1.0, 0.3, 0.0, 0.2])
+    # rows: lit cap; grazing facet (1 - ng/c); grazing shading: 2 - (ng + ns)/c, clipped;
+    # facet away; 2 - 1.7; shading away (0); n_s >= c: 1 - 0.8
+    np.testing.assert_allclose(term.offset_amount(ns, ng, c), expect, atol=1e-12)
+    assert not term.offset_amount(ns, ng, 0.0).any()
+
+
+def test_the_option_is_validated_and_off_restores_the_facet_shadows():
+    with pytest.raises(ValueError, match=r"^terminator_offset: must be in \[0.0, 1.0\]"):
+        core.render(sphere_scene(SIDE_SUN, w=16, h=12), shadows="shadow_volume",
+                    shadow_options={"terminator_offset": 1.5})
+    scene = sphere_scene(SIDE_SUN, w=80, h=60)
+    r = core.Renderer(scene, shadow_options={"terminator_offset": 0.0})
+    s = r.shadow("shadow_volume")
+    from core.shadows import reach
+    assert np.array_equal(s[0] > 0, reach(scene, r.surface())[0])     # exactly the geometric reach
