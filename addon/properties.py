@@ -241,6 +241,30 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
                     "the shadow test over (2 r + 1) x (2 r + 1) texels (0 = one hard test)",
         default=0, min=0, max=7,
     )
+    soft_shadow_rays: IntProperty(
+        name="Soft Rays",
+        description="Smoother penumbrae at higher values, proportionally slower: the shadow rays "
+                    "per pixel towards a light with a size (an area light, a point or spot light's "
+                    "Radius, a sun's Angle); S is the fraction of them that reach the light. Hard "
+                    "lights always take one ray. 256 rays are Compare's converged reference",
+        default=16, min=1, soft_max=256, max=4096,
+    )
+    soft_shadow_seed: IntProperty(
+        name="Seed",
+        description="Changes the pattern of the soft-shadow rays (their rotation per pixel), "
+                    "not their number: another seed gives another, equally likely noise",
+        default=0, min=0, max=2 ** 31 - 1,
+    )
+    terminator_offset: FloatProperty(
+        name="Terminator",
+        description="Removes the blocky shadow edge of smooth-shaded low-poly meshes, where the "
+                    "smooth shading fades out but the flat faces turn away from the light: near "
+                    "that edge the shadow is taken on the smooth surface the vertex normals "
+                    "describe (Hanika's offset). The faces it affects are those lit at a cosine "
+                    "below this, as Cycles' Shadow Terminator Geometry Offset (0.1 there too); "
+                    "0 takes every shadow on the flat faces",
+        default=0.1, min=0.0, max=1.0,
+    )
     shadow_volume_mode: EnumProperty(
         name="Counting",
         description="Which shadow-volume faces the stencil buffer counts: in front of the "
@@ -375,13 +399,18 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
 
     def shadow_options(self):
         """The shadow techniques' parameters as ``core.render(shadow_options=...)``
-        (the keys of core.shadows.shadow_map, .psm and .volume)."""
+        (the keys of core.shadows.shadow_map, .psm, .volume, .raytrace and
+        the shadow loop's own, core.shadows.technique.COMMON_OPTIONS)."""
         return {
             "shadow_map_resolution": int(self.shadow_map_resolution),
             "shadow_bias_constant": float(self.shadow_constant_bias),
             "shadow_bias_slope": float(self.shadow_slope_bias),
             "shadow_pcf": 2 * int(self.shadow_pcf_radius) + 1,
             "volume_mode": str(self.shadow_volume_mode),
+            "soft_shadow_rays": int(self.soft_shadow_rays),
+            "soft_shadow_seed": int(self.soft_shadow_seed),
+            # Blender stores float32: 0.1 would reach core as 0.10000000149 (not core's default).
+            "terminator_offset": round(float(self.terminator_offset), 6),
         }
 
     def render_options(self):

@@ -9,6 +9,8 @@ across the whole width under the panel's own title.  Each panel has at most
 one Compare button (the Compare sub-panel's).
 """
 
+import math
+
 import bpy
 
 from .export import ExportError
@@ -86,6 +88,13 @@ class CHIARO_PT_shadows(_ChiaroPanel, bpy.types.Panel):
             col.prop(settings, "shadow_pcf_radius")
         elif technique == "shadow_volume":
             col.prop(settings, "shadow_volume_mode")
+        elif technique == "raytraced":
+            # Lights with a size (area, Radius, sun Angle): rays towards points of the light.
+            sub = col.column(align=True)
+            sub.prop(settings, "soft_shadow_rays")
+            sub.prop(settings, "soft_shadow_seed")
+        if technique != "none":
+            col.prop(settings, "terminator_offset")
 
 
 class CHIARO_PT_lighting(_ChiaroPanel, bpy.types.Panel):
@@ -230,8 +239,25 @@ class CHIARO_PT_light(_ChiaroPanel, bpy.types.Panel):
         layout = self.split_layout()
         light = context.light
         settings = light.chiaro
+        # The light's size as Chiaro uses it (Blender's own settings: its Light panel is not
+        # shown for this engine): it softens the shadows (penumbrae).
         if light.type == "AREA":
-            _note(layout, ("Approximated by a spot light", "at the area light's centre"))
+            if settings.attenuation_mode == "lecture":
+                _note(layout, ("Lecture attenuation: a spot", "light at the centre, hard", "shadows"))
+            else:
+                col = layout.column(align=True)
+                col.prop(light, "shape")
+                if light.shape in ("RECTANGLE", "ELLIPSE"):
+                    col.prop(light, "size", text="Size X")
+                    col.prop(light, "size_y", text="Y")
+                else:
+                    col.prop(light, "size")
+                if light.spread < math.pi - 1e-6:     # as the export warns (addon/export/light.py)
+                    _note(layout, ("Spread is ignored: Chiaro", "emits into the half space"), icon="ERROR")
+        elif light.type in ("POINT", "SPOT"):
+            layout.prop(light, "shadow_soft_size", text="Radius")
+        elif light.type == "SUN":
+            layout.prop(light, "angle")
         if light.type in ("POINT", "SPOT", "AREA"):
             layout.prop(settings, "attenuation_mode")
             if settings.attenuation_mode == "lecture":

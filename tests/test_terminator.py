@@ -161,7 +161,7 @@ def test_the_offset_is_off_for_flat_and_crease_averaged_triangles_and_on_for_a_s
 
 def test_the_height_is_the_smooth_surface_above_the_facet():
     # Hanika's blend of the projections onto the corners' tangent planes: 0 at the corners,
-    # the same from both triangles of an edge, and near the sphere's own height above the facet.
+    # and about twice the sphere's own height above the facet in the middle.
     v, t = prim.uv_sphere(1.0, 12, 8)
     scene = Scene([Mesh(v, t)], [Material()], [SIDE_SUN], camera((0, -5, 0.6), (0, 0, 0), 160, 120))
     r = core.Renderer(scene)

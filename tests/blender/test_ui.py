@@ -98,13 +98,15 @@ def _check_item(item, where):
     width = (LABEL_CHARS if item.split else ROW_CHARS)
     if item.label:
         assert len(item.label) <= width, f"{where}: label {item.label!r} is cut off at the default width"
+    ours = item.data.bl_rna.identifier.startswith("Chiaro")   # Blender's own settings have Blender's tooltips
     if rna.type == "ENUM":
         value_width = VALUE_CHARS if item.split else ROW_CHARS
         for enum_item in rna.enum_items:
             assert len(enum_item.name) <= value_width, \
                 f"{where}: {item.name} shows {enum_item.name!r}, cut off at the default width"
-            _check_tooltip(enum_item.description, f"{where}: {item.name} = {enum_item.identifier}")
-    if item.data.bl_rna.identifier.startswith("Chiaro"):  # Blender's own settings have Blender's tooltips
+            if ours:
+                _check_tooltip(enum_item.description, f"{where}: {item.name} = {enum_item.identifier}")
+    if ours:
         _check_tooltip(rna.description, f"{where}: {item.name}")
 
 
@@ -144,6 +146,8 @@ def test_render_panels_draw_for_every_setting(bpy, chiaro, simple_scene):
                 assert ("distribution" in shown) == (lighting == "cook_torrance")
                 assert ("shadow_map_resolution" in shown) == (shadows in ("shadow_map", "psm"))
                 assert ("shadow_volume_mode" in shown) == (shadows == "shadow_volume")
+                assert ("soft_shadow_rays" in shown) == ("soft_shadow_seed" in shown) == (shadows == "raytraced")
+                assert ("terminator_offset" in shown) == (shadows != "none")
                 assert ("compare_shadows" in shown) == (mode == "shadows")
                 # One Compare button in the Render properties' Chiaro panel and its sub-panels.
                 buttons = [item for _w, item in drawn if item.kind == "operator" and item.idname == "chiaro.compare"]
@@ -187,10 +191,68 @@ def test_material_and_light_panels_draw_for_every_setting(bpy, chiaro, simple_sc
                             _check_item(item, f"CHIARO_PT_light ({kind})")
                     shown = {item.name for item in drawn if item.kind == "prop"}
                     assert ("attenuation_linear" in shown) == (mode == "lecture" and kind != "SUN")
+                    # The light's size as Chiaro uses it: the area's shape and size (not with the
+                    # lecture's attenuation, which exports a spot at the centre), a radius, an angle.
+                    assert ("shape" in shown) == ("size" in shown) == (kind == "AREA" and mode != "lecture")
+                    assert ("shadow_soft_size" in shown) == (kind in ("POINT", "SPOT"))
+                    assert ("angle" in shown) == (kind == "SUN")
+                    for item in drawn:
+                        if item.kind == "label":
+                            assert len(item.text) <= ROW_CHARS, f"CHIARO_PT_light ({kind}): {item.text!r}"
+            if kind == "AREA":
+                light.chiaro.attenuation_mode = "inverse_square"
+                for shape in ("SQUARE", "RECTANGLE", "DISK", "ELLIPSE"):
+                    light.shape = shape
+                    shown = {item.name for item in _draw(ui.CHIARO_PT_light, _context(bpy, scene, light=light))
+                             if item.kind == "prop"}
+                    assert ("size_y" in shown) == (shape in ("RECTANGLE", "ELLIPSE")), shape
+
+                def texts(light=light):
+                    return [item.text for item in _draw(ui.CHIARO_PT_light, _context(bpy, scene, light=light))
+                            if item.kind == "label"]
+
+                assert not any("Spread" in t for t in texts())
+                light.spread = 1.0
+                assert any("Spread is ignored" in t for t in texts())
             kinds += 1
         finally:
             bpy.data.lights.remove(light)
     assert kinds == 4
+
+
+def test_soft_shadow_settings_reach_cores_shadow_options(bpy, chiaro, simple_scene):
+    settings = simple_scene.chiaro
+    core = chiaro.core
+    opts = settings.render_options()["shadow_options"]
+    # The defaults are core's own.
+    defaults = core.shadows.validated_options({})
+    for key in ("soft_shadow_rays", "soft_shadow_seed", "terminator_offset"):
+        assert opts[key] == defaults[key], key
+    settings.soft_shadow_rays, settings.soft_shadow_seed, settings.terminator_offset = 64, 7, 0.0
+    opts = settings.render_options()["shadow_options"]
+    assert (opts["soft_shadow_rays"], opts["soft_shadow_seed"], opts["terminator_offset"]) == (64, 7, 0.0)
+    checked = core.shadows.validated_options(opts)         # every key is one core knows, in range
+    assert checked["soft_shadow_rays"] == 64 and checked["terminator_offset"] == 0.0
+    # The bounds of the settings are core's (a value Blender accepts is one core accepts).
+    for name, option in (("soft_shadow_rays", "soft_shadow_rays"), ("soft_shadow_seed", "soft_shadow_seed"),
+                         ("terminator_offset", "terminator_offset")):
+        rna = settings.bl_rna.properties[name]
+        for value in (rna.hard_min, rna.hard_max):
+            core.shadows.validated_options({option: type(opts[option])(value)})
+    # And they change the render: one soft-shadow ray per pixel is noisier than 64.
+    light = next(o for o in simple_scene.objects if o.type == "LIGHT")
+    light.data.shadow_soft_size = 0.8
+    settings.shadows = "raytraced"
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    core_scene = chiaro.addon.export.export_scene(depsgraph)
+    shadows = {}
+    for rays in (1, 64):
+        settings.soft_shadow_rays = rays
+        shadows[rays] = core.render(core_scene, **settings.render_options()).shadow[0]
+    penumbra = (shadows[64] > 0.05) & (shadows[64] < 0.95)
+    assert penumbra.sum() > 20
+    assert np.all(np.isin(shadows[1], (0.0, 1.0)))           # one ray: hit or miss
+    assert not np.array_equal(shadows[1], shadows[64])
 
 
 def test_preferences_draw_and_every_preference_is_read(bpy, chiaro):
