@@ -50,6 +50,12 @@ The scenes (issue 4):
     Three spotlights with spot exponents 1, 8 and 64 (slide 41), a point
     light with the lecture's linear attenuation (slide 40) and a row of
     posts fading into the depth-cue colour (slide 44).
+``soft_shadows``
+    Lights with a size (issue 11): a square area light, a point light with
+    a radius and a sun with an angle over a ground with a box, a smooth
+    sphere and a thin post standing on the ground, whose shadow is sharp at
+    its foot and soft farther away (contact hardening); ray-traced soft
+    shadows.
 """
 
 from __future__ import annotations
@@ -442,12 +448,38 @@ def build_lights():
     return scene
 
 
+def build_soft_shadows():
+    scene = new_scene("soft_shadows")
+    floor = principled("Floor", (0.5, 0.5, 0.5), roughness=0.9, specular=0.1)
+    grey = principled("Warm Grey", (0.6, 0.55, 0.5), roughness=0.6)
+    blue = principled("Satin Blue", (0.15, 0.25, 0.6), roughness=0.45)
+    ground(scene, "Ground", 14.0, floor, subdivisions=8)
+    box(scene, "Box", (-1.5, 0.8, 0.5), (1.0, 1.0, 1.0), grey)
+    uv_sphere(scene, "Sphere", blue, 32, 16, 0.6, (1.1, 1.0, 0.6))
+    # A thin post standing on the ground: its shadow is sharp at its foot and
+    # widens away from it (contact hardening: the penumbra grows with the
+    # distance from the blocker to the receiver).
+    box(scene, "Post", (0.1, -0.5, 0.8), (0.08, 0.08, 1.6), grey)
+    # Three lights with a size: a 1.5 m square area light, a point light of
+    # radius 0.35 m and a sun of 6 degrees.
+    light(scene, "Area", "AREA", (-2.5, -0.5, 3.5), energy=120.0, target=(-0.5, 0.8, 0.0), shape="SQUARE",
+          size=1.5)
+    light(scene, "Point", "POINT", (3.0, -2.5, 3.0), energy=250.0, shadow_soft_size=0.35)
+    light(scene, "Sun", "SUN", (1.0, 5.0, 7.0), energy=1.2, target=(0.0, 0.0, 0.0), angle=math.radians(6.0))
+    camera(scene, (0.5, -6.5, 5.5), (0.0, 0.9, 0.0), lens=36.0)
+    set_world_ambient(scene, (0.03, 0.03, 0.03))
+    chiaro_settings(scene, lighting="blinn_phong", shading="phong", shadows="raytraced", soft_shadow_rays=16,
+                    compare_mode="shadows")
+    return scene
+
+
 SAMPLES = {
     "showcase": build_showcase,
     "shadow_volumes": build_shadow_volumes,
     "psm_checkerboard": build_psm_checkerboard,
     "shading": build_shading,
     "lights": build_lights,
+    "soft_shadows": build_soft_shadows,
 }
 
 

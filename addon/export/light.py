@@ -96,6 +96,7 @@ def export_light(obj, matrix_world=None, name=None, warnings=None):
 # Blender's area-light shapes -> core's; a square or disk scaled unevenly is a rectangle or ellipse.
 _AREA_SHAPES = {"SQUARE": "square", "RECTANGLE": "rectangle", "DISK": "disk", "ELLIPSE": "ellipse"}
 _STRETCHED = {"square": "rectangle", "disk": "ellipse"}
+_SAME_SCALE = 1e-6           # relative: sizes closer than this are one size (float32 matrices)
 
 
 def _area_light(light, name, m, scale, color, power, warnings):
@@ -106,7 +107,9 @@ def _area_light(light, name, m, scale, color, power, warnings):
         raise ExportError(f"Light {name!r}: area shape {light.shape!r} is not supported")
     size = float(light.size) * sx
     size_y = (float(light.size_y) if shape in ("rectangle", "ellipse") else float(light.size)) * sy
-    if shape in _STRETCHED and not math.isclose(size, size_y, rel_tol=1e-9):
+    # A square stays a square under a rotation: its world scales agree to float32's rounding
+    # of the object's matrix (a few 1e-8), not to float64's.
+    if shape in _STRETCHED and not math.isclose(size, size_y, rel_tol=_SAME_SCALE):
         shape = _STRETCHED[shape]
     if not (size > 0 and size_y > 0):
         raise ExportError(f"Light {name!r}: the area light's size is {size:g} x {size_y:g} in world space; "

@@ -35,6 +35,7 @@ EXPECTED = {
     "psm_checkerboard": (7, 1, 4220),
     "shading": (3, 1, 272),
     "lights": (10, 4, 4716),
+    "soft_shadows": (4, 3, 1112),
 }
 
 
@@ -78,8 +79,10 @@ def scene_digest(core_scene):
     for m in core_scene.materials:
         parts[f"material {m.name}"] = digest(m.ambient, m.diffuse, m.specular, m.shininess, m.roughness, m.f0)
     for light in core_scene.lights:
-        parts[f"light {light.name}"] = digest(*(np.asarray(v, dtype=float) for k, v in sorted(vars(light).items())
-                                                if k not in ("name", "falloff"))) + getattr(light, "falloff", "")
+        items = sorted(vars(light).items())
+        parts[f"light {light.name}"] = (digest(*(np.asarray(v, dtype=float) for k, v in items
+                                                 if k != "name" and not isinstance(v, str)))
+                                        + "".join(v for k, v in items if k != "name" and isinstance(v, str)))
     parts["camera"] = digest(core_scene.camera.clip_from_world)
     parts["ambient"] = digest(core_scene.ambient)
     cue = core_scene.depth_cue
@@ -198,7 +201,7 @@ def test_sample_f12_through_the_engine(bpy, chiaro, name, tmp_path):
 
 # The ground of each sample: the surface that the exposure test measures.
 GROUND = {"showcase": "Ground", "shadow_volumes": "Floor", "psm_checkerboard": "Checkerboard",
-          "shading": "Floor", "lights": "Floor"}
+          "shading": "Floor", "lights": "Floor", "soft_shadows": "Ground"}
 
 
 @pytest.mark.parametrize("name", list(EXPECTED))
@@ -311,3 +314,38 @@ def test_showcase_has_plastic_metal_and_matte(bpy, chiaro):
     assert used["Red Plastic"].f0.max() == pytest.approx(0.04)                         # dielectric
     assert np.all(used["Blue Matte"].specular == 0)                                    # matte
     assert sorted(light.kind for light in core_scene.lights) == ["point", "spot"]
+
+
+def test_soft_shadows_sample_has_sized_lights_and_a_post_whose_shadow_hardens_at_its_foot(bpy, chiaro):
+    core_scene, options, *_ = sample_export(bpy, chiaro, "soft_shadows")
+    core = chiaro.core
+    assert options["shadows"] == "raytraced"
+    area, point, sun = (next(light for light in core_scene.lights if light.kind == kind)
+                        for kind in ("area", "point", "directional"))
+    assert (area.shape, area.size) == ("square", pytest.approx(1.5))
+    assert point.radius == pytest.approx(0.35) and sun.angle_deg == pytest.approx(6.0)
+    post = next(m for m in core_scene.meshes if m.name == "Post")
+    corners = _world_corners(post).reshape(-1, 3)
+    assert corners[:, 2].min() == pytest.approx(0.0, abs=1e-6), "the post stands on the ground"
+    assert np.ptp(corners[:, 0]) < 0.1 and corners[:, 2].max() > 1.5, "a thin, tall post"
+    # Contact hardening: across the post's shadow from the sun, the penumbra (0.15 < S < 0.85)
+    # is narrow near the post's foot and wide far from it.  S from 256 shadow rays per point.
+    geometry = core.geometry.SceneGeometry(core_scene)
+    raytrace = core.shadows.raytrace
+    occluders = raytrace.EmbreeScene(geometry) if raytrace.has_embree() else raytrace.NumpyOccluders(geometry)
+    foot = corners.mean(axis=0) * np.array([1.0, 1.0, 0.0])
+    d = np.asarray(sun.direction, dtype=float)
+    along = d[:2] / np.linalg.norm(d[:2])                   # the shadow's way on the ground
+    across = np.array([-along[1], along[0]])
+    widths = []
+    for distance in (0.15, 0.8):
+        t = np.linspace(-0.4, 0.4, 161)
+        xy = foot[:2] + distance * along + t[:, None] * across
+        points = np.stack([xy[:, 0], xy[:, 1], np.zeros(len(t))])
+        normals = np.repeat(np.array([[0.0], [0.0], [1.0]]), len(t), axis=1)
+        s, _ = raytrace.soft_visibility(sun, geometry, points, normals, np.full(len(t), 7.0), occluders,
+                                        np.arange(len(t)), 256)
+        # An umbra at the foot; far from it the thin post hides less than the whole sun.
+        assert s.min() < (0.15 if distance < 0.5 else 0.85), f"no shadow {distance} m from the post's foot"
+        widths.append(((s > 0.15) & (s < 0.85)).sum() * (t[1] - t[0]))
+    assert widths[1] > 2.0 * widths[0], f"penumbra widths {widths} m: no contact hardening"
