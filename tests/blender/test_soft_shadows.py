@@ -15,6 +15,12 @@ On the ground (the pixels whose unshadowed Chiaro value is above 2 % of its larg
 
 The figures are printed (pytest -s) and quoted in docs/shadows.md ("Soft shadows").  On failure
 the test writes Cycles | Chiaro | difference images with failures.save_failure.
+
+The shadow terminator (core.shadows.terminator): a smooth-shaded UV sphere of 12 x 8 faces lit
+from the side by a hard sun, Cycles (its default Shadow Terminator Geometry Offset, 0.1) against
+Chiaro with every technique.  Chiaro's local shading differs from Cycles' by a few percent (its
+normals are interpolated over triangles, Blender's over quads), so the test measures what the
+shadow adds to that difference: |Chiaro - Cycles| - |Chiaro unshadowed - Cycles| per pixel.
 """
 
 import math
@@ -115,3 +121,77 @@ def test_area_light_spread_is_ignored_with_a_warning(bpy, chiaro):
     light = chiaro.addon.export.export_light(bpy.data.objects["Light"])
     assert light.shape == "rectangle", "a square scaled unevenly is a rectangle"
     assert (light.size, light.size_y) == (pytest.approx(2.0), pytest.approx(1.0))
+
+
+TERMINATOR_SIZE = (160, 120)
+MAX_TERMINATOR_EXCESS = 0.02      # of the sphere's brightest unshadowed value
+
+
+def build_terminator_scene(bpy):
+    """A smooth 12 x 8 UV sphere (Lambert, black world) seen from the front, a hard sun from its side."""
+    import importlib.util
+
+    from mathutils import Vector
+
+    # The samples' UV sphere (explicit vertex and face lists, poles on +-Z).
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    path = os.path.join(root, "sample_blends", "make_samples.py")
+    spec = importlib.util.spec_from_file_location("make_samples", path)
+    make_samples = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(make_samples)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = TERMINATOR_SIZE
+    scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    world = bpy.data.worlds.new("Black")
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    scene.world = world
+    lambert = bpy.data.materials.new("Lambert")
+    bsdf = lambert.node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Base Color"].default_value = (0.8, 0.8, 0.8, 1.0)
+    bsdf.inputs["Roughness"].default_value = 1.0
+    bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    sphere = make_samples.uv_sphere(scene, "Sphere", lambert, 12, 8, 1.0, (0.0, 0.0, 0.0), smooth=True)
+    assert sphere.shadow_terminator_geometry_offset == pytest.approx(0.1)    # Cycles' default
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    cam.data.lens = 50.0
+    cam.location = (0.0, -5.0, 0.6)
+    cam.rotation_euler = (-cam.location).to_track_quat("-Z", "Y").to_euler()
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    data = bpy.data.lights.new("Sun", "SUN")
+    data.energy, data.angle = 3.0, 0.0
+    sun = bpy.data.objects.new("Sun", data)
+    sun.rotation_euler = Vector((-1.0, 0.0, -0.25)).to_track_quat("-Z", "Y").to_euler()
+    scene.collection.objects.link(sun)
+    bpy.context.view_layer.update()
+    return scene
+
+
+def test_low_poly_sphere_terminator_matches_cycles(bpy, chiaro, tmp_path):
+    scene = build_terminator_scene(bpy)
+    cycles = render_cycles_direct(bpy, scene, str(tmp_path / "cycles.exr"), samples=16)[..., :3].mean(axis=2)
+    core_scene = chiaro.addon.export.export_scene(bpy.context.evaluated_depsgraph_get())
+    figures = {}
+    for technique in ("raytraced", "shadow_map", "psm", "shadow_volume"):
+        for cutoff in (0.0, 0.1):
+            r = chiaro.core.Renderer(core_scene, shadow_options={"terminator_offset": cutoff})
+            shadowed = r.render(lighting="phong", shading="phong", shadows=technique).color.mean(axis=2)
+            plain = r.render(lighting="phong", shading="phong", shadows="none")
+            unshadowed = plain.color.mean(axis=2)
+            inner = plain.triangle >= 0                   # the sphere less a pixel at its silhouette
+            for axis in (0, 1):
+                inner = inner & np.roll(inner, 1, axis) & np.roll(inner, -1, axis)
+            scale = unshadowed[inner].max()
+            excess = (np.abs(shadowed - cycles) - np.abs(unshadowed - cycles))[inner] / scale
+            figures[technique, cutoff] = float(excess.max())
+            if (technique, cutoff) == ("raytraced", 0.1) and figures[technique, cutoff] > MAX_TERMINATOR_EXCESS:
+                strip = np.concatenate([cycles, shadowed, np.abs(shadowed - cycles) * 4.0], axis=1)
+                save_failure("terminator_cycles", strip / scale, ".exr")
+    print("terminator against Cycles, largest excess |Chiaro - Cycles| over the unshadowed difference: " +
+          ", ".join(f"{t} {c:g}: {v:.4f}" for (t, c), v in figures.items()))
+    for technique in ("raytraced", "shadow_map", "psm", "shadow_volume"):
+        assert figures[technique, 0.0] > 0.1, "without the offset the facets' step shows against Cycles"
+        assert figures[technique, 0.1] <= MAX_TERMINATOR_EXCESS, (technique, figures[technique, 0.1])
