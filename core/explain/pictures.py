@@ -22,6 +22,7 @@ import numpy as np
 from ..grid import heatmap, two_colour_mismatch
 from ..render import Renderer
 from ..shadows import psm as psm_module
+from ..shadows import reached_samples, validated_options
 from ..shadows import shadow_map as sm
 from ..text import draw_text, text_size
 from . import check_light, surface_pixels
@@ -47,11 +48,15 @@ def light_maps(scene, light=0, technique="shadow_map", options=None, renderer=No
     opts = dict(r.shadow_options if options is None else options)
     surf = r.surface()
     state = r.shadow_state()
-    idx = np.nonzero(state.reach()[light])[0]
+    cutoff = validated_options(opts)["terminator_offset"]
+    reached = state.reach(cutoff)[light]
+    idx = np.nonzero(reached)[0]
     if len(idx) == 0:
         return None, idx, r
     lt = scene.lights[light]
-    points, normals = surf.position[:, idx], surf.normal_geo[:, idx]
+    # The samples as the shadow pass gives them (moved by the terminator offset).
+    samples = reached_samples(surf, reached, state.smooth() if cutoff > 0 else None, lt, cutoff)
+    points, normals = samples.position, samples.normal
     if technique == "shadow_map":
         lm = sm.prepare_light(lt, r.base_geometry, points, normals, sm.read_options(opts), state.closed_orientation())
     else:

@@ -34,7 +34,7 @@ from .. import budget
 from ..grid import compose_grid
 from ..image import write_image, write_text
 from ..render import Renderer
-from ..shadows import REGISTRY, TECHNIQUES, ShadowUnavailable, score
+from ..shadows import REGISTRY, TECHNIQUES, ShadowUnavailable, score, validated_options
 from ..text import ADVANCE, scale_for
 from . import pictures, surface_pixels, volume_pictures
 from .pictures import mismatch
@@ -57,7 +57,8 @@ def reach_image(renderer):
     """
     surf = renderer.surface()
     full = np.zeros((len(renderer.scene.lights), surf.width * surf.height), dtype=bool)
-    full[:, surf.index] = renderer.shadow_state().reach()
+    cutoff = validated_options(renderer.shadow_options)["terminator_offset"]
+    full[:, surf.index] = renderer.shadow_state().reach(cutoff)
     return surface_pixels(renderer, full)
 
 
