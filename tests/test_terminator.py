@@ -94,6 +94,29 @@ def test_no_step_on_other_tessellations(segments, rings):
         assert after <= 1e-5 * max(own, 1.0), (technique, after, own)
 
 
+def test_no_step_under_an_area_light():
+    # Part of an area light stays above the smooth horizon beyond its centre's: the offset is
+    # faded in there too (core.shadows.terminator.offset_amount's ``lit``).
+    if not raytrace.has_embree():
+        pytest.skip(str(raytrace.embree_unavailable_reason()))
+    area = core.AreaLight((3.0, -0.5, 0.8), direction=(-1.0, 0.15, -0.25), size=1.2, intensity=30, name="area")
+    scene = sphere_scene(area)
+
+    def excess(cutoff):
+        lit = core.render(scene, shadows="raytraced",
+                          shadow_options={"terminator_offset": cutoff, "soft_shadow_rays": 256})
+        free = core.render(scene, shadows="none")
+        cover = lit.alpha > 0.5
+        inner = cover[:, 1:] & cover[:, :-1]
+        inner[:, 1:] &= cover[:, :-2]
+        inner[:, :-1] &= cover[:, 2:]
+        d, d0 = lit.color[..., 1], free.color[..., 1]
+        return float((np.abs(np.diff(d, axis=1)) - np.abs(np.diff(d0, axis=1)))[inner].max())
+
+    assert excess(0.0) > 0.03
+    assert excess(0.1) <= 1e-5
+
+
 def ground_scene(light, flat_box=True):
     """A flat ground (z = 0) with a box standing on it and a smooth 12 x 8 sphere resting on it."""
     gv, gt = prim.plane(8.0, 2)

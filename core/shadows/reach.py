@@ -130,7 +130,10 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
     to_light = _to_light(light, p)
     ng_l = ng[0] * to_light[0] + ng[1] * to_light[1] + ng[2] * to_light[2]
     ns_l = ns[0] * to_light[0] + ns[1] * to_light[1] + ns[2] * to_light[2]
-    amount = offset_amount(ns_l, ng_l, cutoff)
+    # An area light lights the smooth surface while any of it is above the smooth tangent
+    # plane (its clipped polygon), beyond the horizon of its centre.
+    lit = _area_reach(light, p, ns) if isinstance(light, AreaLight) else None
+    amount = offset_amount(ns_l, ng_l, cutoff, lit)
     moved = amount > 0
     if not moved.any():
         return samples

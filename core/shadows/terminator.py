@@ -167,18 +167,19 @@ def smooth_surface(geometry, surface):
     return SmoothSurface(index, height, normal)
 
 
-def offset_amount(n_dot_l, ng_dot_l, cutoff):
+def offset_amount(n_dot_l, ng_dot_l, cutoff, lit=None):
     """Cycles' fade of the offset, (k,) float64 in [0, 1] (module docstring); 0 everywhere for cutoff 0.
 
-    0 also where the smooth shading faces away from the light (n_s . l <= 0):
-    nothing is lit there to need it (Cycles moves such points for
-    transmission, which the lecture's models have not).
+    0 also where the smooth shading faces away from the light (n_s . l <= 0,
+    or ``lit`` (k,) bool is False: for an area light, whether any of it is
+    above the smooth tangent plane): nothing is lit there to need it (Cycles
+    moves such points for transmission, which the lecture's models have not).
     """
     if cutoff <= 0:
         return np.zeros_like(ng_dot_l)
     grazing = np.clip(2.0 - (ng_dot_l + n_dot_l) / cutoff, 0.0, 1.0)
     amount = np.where(n_dot_l < cutoff, grazing, np.clip(1.0 - ng_dot_l / cutoff, 0.0, 1.0))
-    return np.where(n_dot_l > 0, amount, 0.0)
+    return np.where(n_dot_l > 0 if lit is None else lit, amount, 0.0)
 
 
 def along_view(height, amount, normal_geo, view_dir):
