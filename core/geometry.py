@@ -61,7 +61,7 @@ class SceneGeometry:
     whose order of additions a cut would change).
     """
 
-    def __init__(self, scene, normal_weighting="area", progress=None):
+    def __init__(self, scene, normal_weighting="area", progress=None, previous=None):
         n_faces = sum(len(m.triangles) for m in scene.meshes)
         n_verts = sum(len(m.vertices) for m in scene.meshes)
         # Preallocated: concatenating per-mesh pieces would touch every page twice.
@@ -77,11 +77,20 @@ class SceneGeometry:
         self.polygon_id = (np.empty(n_faces, dtype=np.int64)
                            if any(m.polygons is not None for m in scene.meshes) else None)
         self.mesh_ranges, self.vertex_ranges = [], []
+        self.normal_weighting = normal_weighting
+        self.meshes = tuple(scene.meshes)   # the Mesh objects, for a later build's ``previous``
+        self.mesh_bounds = []              # per-mesh world bounds (lo, hi), None for a mesh without vertices
+        kept = {}
+        if previous is not None and previous.normal_weighting == normal_weighting:
+            kept = {id(m): j for j, m in enumerate(previous.meshes)}
         v0 = f0 = 0
-        lo, hi = [], []                    # per-mesh world bounds
         for i, mesh in enumerate(scene.meshes):
             if progress is not None:
                 progress(f0 / max(n_faces, 1), "geometry")
+            j = kept.get(id(mesh))
+            if j is not None and previous.meshes[j] is mesh:
+                v0, f0 = self._copy_mesh(i, previous, j, v0, f0)
+                continue
             m = mesh.transform
             verts = mesh.vertices
             t = mesh.triangles
@@ -90,9 +99,7 @@ class SceneGeometry:
             vt = np.ascontiguousarray(verts.T)                          # (3, V): coordinate rows
             world = m[:3, :3] @ vt + m[:3, 3:4]
             self.positions[v0:v1] = world.T
-            if len(verts):
-                lo.append(world.min(axis=1))
-                hi.append(world.max(axis=1))
+            self.mesh_bounds.append((world.min(axis=1), world.max(axis=1)) if len(verts) else None)
             nm = normal_matrix(m)
             # Normals in object space, carried by the normal matrix (slide 48).
             n_obj, dbl = unit_columns(face_cross(vt, t))
@@ -133,6 +140,8 @@ class SceneGeometry:
             self.mesh_ranges.append((f0, f1))
             self.vertex_ranges.append((v0, v1))
             v0, f0 = v1, f1
+        lo = [b[0] for b in self.mesh_bounds if b is not None]
+        hi = [b[1] for b in self.mesh_bounds if b is not None]
         if len(self.positions):
             self.bounds = np.stack([np.min(lo, axis=0), np.max(hi, axis=0)])
             self.scale = float(max(np.linalg.norm(self.bounds[1] - self.bounds[0]), 1e-6))
@@ -142,6 +151,30 @@ class SceneGeometry:
         self.mesh_names = [m.name for m in scene.meshes]
         if progress is not None:
             progress(1.0, "geometry")
+
+    def _copy_mesh(self, i, previous, j, v0, f0):
+        """Mesh ``i`` from mesh ``j`` of ``previous`` (the same Mesh object), placed at vertex ``v0``
+        and triangle ``f0``; returns the next (v0, f0)."""
+        (pf0, pf1), (pv0, pv1) = previous.mesh_ranges[j], previous.vertex_ranges[j]
+        f1, v1 = f0 + pf1 - pf0, v0 + pv1 - pv0
+        self.positions[v0:v1] = previous.positions[pv0:pv1]
+        np.add(previous.triangles[pf0:pf1], v0 - pv0, out=self.triangles[f0:f1])
+        self.face_normal[f0:f1] = previous.face_normal[pf0:pf1]
+        self.corner_normal[f0:f1] = previous.corner_normal[pf0:pf1]
+        if self.corner_uv is not None and previous.corner_uv is not None:
+            self.corner_uv[f0:f1] = previous.corner_uv[pf0:pf1]   # else zeros: no mesh had UVs before
+        self.material_id[f0:f1] = previous.material_id[pf0:pf1]
+        self.mesh_id[f0:f1] = i
+        if self.polygon_id is not None:
+            if previous.polygon_id is not None:
+                np.add(previous.polygon_id[pf0:pf1], f0 - pf0, out=self.polygon_id[f0:f1])
+            else:                          # the mesh has no polygon ids: each triangle its own
+                self.polygon_id[f0:f1] = f0 + np.arange(f1 - f0)
+        self.valid[f0:f1] = previous.valid[pf0:pf1]
+        self.mesh_ranges.append((f0, f1))
+        self.vertex_ranges.append((v0, v1))
+        self.mesh_bounds.append(previous.mesh_bounds[j])
+        return v1, f1
 
     @property
     def triangle_count(self):

@@ -13,6 +13,7 @@ for visibility and shadows once for a whole grid.
 from __future__ import annotations
 
 import time
+from collections import Counter
 
 import numpy as np
 
@@ -22,7 +23,9 @@ from . import shading as shading_modes
 from . import shadows as shadow_techniques
 from .geometry import SceneGeometry
 from .normals import WEIGHTINGS
-from .scene import Scene, SceneError
+from .principled import Principled
+from .scene import AreaLight, Camera, DepthCue, DirectionalLight, Material, PointLight, Scene, SceneError, SpotLight
+from .shadows.state import GeometryBuilds
 from .timings import StageTimes
 from .visibility import camera_pass, camera_ray_directions, screen_barycentrics
 
@@ -115,6 +118,117 @@ class _Progress:
 _GEOMETRY, _VISIBILITY, _SHADOWS, _SHADING, _RESOLVE = (0.0, 0.1), (0.1, 0.3), (0.3, 0.7), (0.7, 0.95), 0.95
 
 
+_KEEP = object()      # update(progress=...) not given
+SCENE_FIELDS = ("meshes", "materials", "lights", "camera", "ambient", "depth_cue", "environment", "ambient_source")
+
+
+class SceneCache:
+    """What renders of one list of meshes share whatever their camera, lights and materials.
+
+    The world-space :class:`~core.geometry.SceneGeometry` per normal
+    weighting and the shadow passes' :class:`~core.shadows.state.GeometryBuilds`
+    (the Embree scene, the meshes' topology) of that geometry.  A
+    :class:`Renderer` makes its own; renderers of other cameras of the same
+    scene (the viewport's reduced preview and its full frame) may share one,
+    and then build these once for both.
+
+    The meshes are compared by identity (``is``): a list in which mesh ``i``
+    is a new object rebuilds the geometry, copying every other mesh from
+    the old one (:class:`~core.geometry.SceneGeometry`'s ``previous``), and
+    drops the builds.
+
+    Attributes
+    ----------
+    builds : collections.Counter
+        How often each part was built: "geometry" (one per weighting and
+        list of meshes), "embree", "topology".
+    """
+
+    def __init__(self):
+        self.meshes = None                  # tuple of the Mesh objects the entries below are of
+        self._geometry = {}                 # normal weighting -> SceneGeometry
+        self._previous = {}                 # normal weighting -> SceneGeometry of the meshes before the last change
+        self._builds = None                 # GeometryBuilds of the first geometry made
+        self.builds = Counter()
+
+    def _use(self, meshes):
+        meshes = tuple(meshes)
+        if self.meshes is not None and len(meshes) == len(self.meshes) and all(
+                a is b for a, b in zip(meshes, self.meshes)):
+            return
+        if self.meshes is not None:
+            self._previous = self._geometry or self._previous
+        self.meshes, self._geometry, self._builds = meshes, {}, None
+
+    def geometry(self, scene, weighting, progress=None):
+        """The SceneGeometry of ``scene.meshes`` with ``weighting``, built once per list of meshes."""
+        self._use(scene.meshes)
+        if weighting not in self._geometry:
+            previous = self._previous.get(weighting)
+            self._geometry[weighting] = SceneGeometry(scene, weighting, progress=progress, previous=previous)
+            self._previous.pop(weighting, None)
+            self.builds["geometry"] += 1
+        return self._geometry[weighting]
+
+    def base_geometry(self, scene, progress=None):
+        """A geometry of ``scene.meshes`` for passes that need no shading normals (any weighting will do)."""
+        self._use(scene.meshes)
+        if self._geometry:
+            return next(iter(self._geometry.values()))
+        return self.geometry(scene, "area", progress)
+
+    def shadow_builds(self, geometry):
+        """The :class:`~core.shadows.state.GeometryBuilds` of ``geometry`` (one of this cache's)."""
+        if self._builds is None or self._builds.geometry is not geometry:
+            self._builds = GeometryBuilds(geometry, self.builds)
+        return self._builds
+
+
+_VALUE_TYPES = (Camera, PointLight, SpotLight, DirectionalLight, AreaLight, Material, Principled, DepthCue)
+
+
+def same_value(a, b, ignore=()):
+    """Whether two scene values are equal: the same object, or the same type with equal fields.
+
+    Arrays compare by shape, dtype and values; cameras, lights, materials
+    (and their Principled parameters) and depth cues field by field
+    (``ignore``: field names left out at the top level, e.g. a light's
+    name, which no pass but the result's labels reads); anything else (a
+    texture, an environment) by identity, so that a texture read again from
+    its file counts as changed.
+    """
+    if a is b:
+        return True
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.shape == b.shape
+                and a.dtype == b.dtype and bool(np.array_equal(a, b)))
+    if isinstance(a, (bool, int, float, complex, str, bytes)) or a is None:
+        return type(a) is type(b) and a == b
+    if isinstance(a, (tuple, list)):
+        return type(a) is type(b) and len(a) == len(b) and all(same_value(x, y) for x, y in zip(a, b))
+    if isinstance(a, dict):
+        return type(b) is dict and a.keys() == b.keys() and all(same_value(a[k], b[k]) for k in a)
+    if isinstance(a, _VALUE_TYPES) and type(a) is type(b):
+        da, db = vars(a), vars(b)
+        keys = da.keys() - set(ignore)
+        return keys == db.keys() - set(ignore) and all(same_value(da[k], db[k]) for k in keys)
+    return False
+
+
+def _replaced(field, old, value):
+    """The new list of ``field``: ``value`` itself (a list), or ``old`` with the entries of a dict
+    ``{index: item}`` replaced."""
+    if not isinstance(value, dict):
+        return value
+    out = list(old)
+    for i, item in value.items():
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < len(out):
+            raise SceneError(f"Renderer.update: {field}={{{i!r}: ...}}: the index must be 0..{len(out) - 1} "
+                             f"(the scene has {len(out)} {field}); give the whole list to add or remove some")
+        out[int(i)] = item
+    return out
+
+
 class Renderer:
     """Shared passes of one scene at one resolution, cached for reuse.
 
@@ -124,68 +238,185 @@ class Renderer:
     supersampling : int, 1..4 samples per pixel axis
     shadow_options : dict or None, parameters of the shadow techniques
     progress : callable(fraction, message) or None; may raise :class:`Cancelled`
+    cache : :class:`SceneCache` or None (a new one): the geometry and its
+        builds, shared with other renderers of the same meshes
+
+    The renderer keeps what it computed across renders and across
+    :meth:`update`, which replaces parts of the scene and drops exactly
+    what they invalidate (docs/architecture.md, "What a change rebuilds").
 
     Attributes
     ----------
     timings : :class:`core.timings.StageTimes`, seconds per stage of the
         passes run so far ("visibility", "shadows: <technique>" and the
-        techniques' own stages, e.g. "shadow_map: render")
+        techniques' own stages, e.g. "shadow_map: render"); each update
+        starts a new one, so a frame's Result carries that frame's stages
+    builds : collections.Counter, how often each pass was built over the
+        renderer's life: "geometry", "embree", "topology" (of its cache),
+        "visibility" (the camera pass), "shadow rows" (S of one light by one
+        technique), "material params"
     """
 
-    def __init__(self, scene, supersampling=1, shadow_options=None, progress=None):
+    def __init__(self, scene, supersampling=1, shadow_options=None, progress=None, cache=None):
         if not isinstance(scene, Scene):
             raise SceneError(f"render: expected a core.Scene, got {type(scene).__name__}")
         if isinstance(supersampling, bool) or supersampling not in (1, 2, 3, 4):
             raise SceneError(f"supersampling: must be 1, 2, 3 or 4 samples per axis; got {supersampling!r}")
+        if cache is not None and not isinstance(cache, SceneCache):
+            raise SceneError(f"Renderer.cache: expected a core.render.SceneCache or None, got {type(cache).__name__}")
         self.scene = scene
         self.s = int(supersampling)
         self.camera = scene.camera.with_resolution(scene.camera.width * self.s, scene.camera.height * self.s)
         self.shadow_options = dict(shadow_options or {})
         self.progress = _Progress(progress)
         self.timings = StageTimes()
-        self._geometry = {}
+        self.cache = SceneCache() if cache is None else cache
+        self._view_builds = Counter()
+        self._shadows = {}          # technique -> (lights, S (L, K)) of the current view
+        self._drop_view()
+
+    @property
+    def builds(self):
+        return self.cache.builds + self._view_builds
+
+    def _drop_view(self):
+        """Forget what depends on the camera pass (a new camera or new geometry)."""
         self._surface = None
         self._shadow_state = None
+        self._view_meshes = tuple(self.scene.meshes)
         self._shadows = {}
         self._bary = {}
         self._normals = {}
         self._params = None
 
+    def update(self, progress=_KEEP, **changes):
+        """Replace parts of the scene; what they invalidate is dropped, the rest kept.
+
+        Parameters
+        ----------
+        meshes, materials, lights : list, or dict {index: item} replacing some entries
+        camera : core.Camera
+        ambient, depth_cue, environment, ambient_source : as :class:`core.Scene`
+        progress : callable(fraction, message) or None: the callback of the
+            renders from now on (not given: the current one)
+
+        What is kept (every image equals a fresh renderer's on the new scene, bit for bit):
+
+        - a new camera: the geometry, the Embree scene and the topology;
+          the camera pass and everything per sample is redone;
+        - new lights: everything but the shadows of lights that changed (a
+          light equal to one before, in any place of the list, keeps its
+          S; only its name may differ) and the reach test;
+        - new materials: everything but the material parameters per sample
+          (textures keep their pyramids: they live on the Texture objects);
+        - new meshes: a mesh that is the same object keeps its part of the
+          geometry; the geometry is assembled again, the Embree scene and
+          the topology rebuilt, and the camera pass redone;
+        - ambient, depth cueing, the environment: only shading reads them.
+
+        Returns the renderer.  Raises SceneError for an unknown field or an invalid scene.
+        """
+        unknown = sorted(set(changes) - set(SCENE_FIELDS))
+        if unknown:
+            raise SceneError(f"Renderer.update: unknown field {unknown[0]!r}; give some of {', '.join(SCENE_FIELDS)}")
+        old = self.scene
+        fields = {f: getattr(old, f) for f in SCENE_FIELDS}
+        for f in ("meshes", "materials", "lights"):
+            if f in changes:
+                changes[f] = _replaced(f, fields[f], changes[f])
+        fields.update(changes)
+        scene = Scene(**fields)        # validates the whole (ids of materials, textures need UVs, ...)
+        self.scene = scene
+        if progress is not _KEEP:
+            self.progress = _Progress(progress)
+        self.timings = StageTimes()
+        camera = scene.camera.with_resolution(scene.camera.width * self.s, scene.camera.height * self.s)
+        meshes_changed = not (len(scene.meshes) == len(self._view_meshes)
+                              and all(a is b for a, b in zip(scene.meshes, self._view_meshes)))
+        if meshes_changed or not same_value(camera, self.camera):
+            self.camera = camera
+            self._drop_view()
+            return self
+        self.camera = camera
+        if not same_value(scene.lights, old.lights):
+            self._shadow_state = None             # its reach test is of the old lights
+        elif self._shadow_state is not None:
+            self._shadow_state.scene, self._shadow_state.timings = scene, self.timings
+        if not same_value(scene.materials, old.materials):
+            self._params = None
+        return self
+
     def geometry(self, weighting):
         _check_choice("normal_weighting", weighting, WEIGHTINGS)
-        if weighting not in self._geometry:
-            self._geometry[weighting] = SceneGeometry(self.scene, weighting, progress=self.progress.sub(*_GEOMETRY))
-        return self._geometry[weighting]
+        return self.cache.geometry(self.scene, weighting, progress=self.progress.sub(*_GEOMETRY))
 
     @property
     def base_geometry(self):
         """Geometry for passes that need no shading normals (any weighting will do)."""
-        return next(iter(self._geometry.values())) if self._geometry else self.geometry("area")
+        return self.cache.base_geometry(self.scene, progress=self.progress.sub(*_GEOMETRY))
 
     def surface(self):
         if self._surface is None:
             geometry = self.base_geometry
             with self.timings.stage("visibility"):
                 self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY))
+            self._view_builds["visibility"] += 1
         return self._surface
 
     def shadow_state(self):
         """The :class:`core.shadows.ShadowState` every shadow pass of this renderer shares."""
         if self._shadow_state is None:
-            self._shadow_state = shadow_techniques.ShadowState(self.scene, self.base_geometry, self.surface(),
-                                                               self.timings)
+            geometry = self.base_geometry
+            self._shadow_state = shadow_techniques.ShadowState(self.scene, geometry, self.surface(), self.timings,
+                                                               builds=self.cache.shadow_builds(geometry))
         return self._shadow_state
 
     def shadow(self, technique, progress=None):
-        """S(p, l) (L, K) float32 of one shadow technique, computed once per renderer."""
+        """S(p, l) (L, K) float32 of one shadow technique, computed once per renderer and light.
+
+        After :meth:`update` with new lights, the rows of lights equal to
+        earlier ones are kept and only the others computed (each light's S
+        depends on that light alone: :func:`core.shadows.compute` is one
+        loop over lights).
+        """
         _check_choice("shadows", technique, shadow_techniques.TECHNIQUES)
-        if technique not in self._shadows:
-            state = self.shadow_state()
-            with self.timings.stage(f"shadows: {technique}"):
-                self._shadows[technique] = shadow_techniques.compute(
-                    technique, self.scene, self.base_geometry, self.surface(), self.shadow_options,
-                    progress=progress, state=state)
-        return self._shadows[technique]
+        lights = list(self.scene.lights)
+        have = self._shadows.get(technique)
+        if have is not None and have[0] == lights:        # the same objects (== on lights is identity)
+            return have[1]
+        old_lights, old = have if have is not None else ([], None)
+        rows, todo, used = [None] * len(lights), [], set()
+        for i, light in enumerate(lights):
+            j = next((j for j, o in enumerate(old_lights)
+                      if j not in used and same_value(light, o, ignore=("name",))), None)
+            if j is None:
+                todo.append(i)
+            else:
+                used.add(j)
+                rows[i] = j
+        state = self.shadow_state()
+        k = self.surface().count
+        with self.timings.stage(f"shadows: {technique}"):
+            if len(todo) == len(lights):
+                out = shadow_techniques.compute(technique, self.scene, self.base_geometry, self.surface(),
+                                                self.shadow_options, progress=progress, state=state)
+            else:
+                out = np.empty((len(lights), k), dtype=np.float32)
+                for i, j in enumerate(rows):
+                    if j is not None:
+                        out[i] = old[j]
+                if todo:
+                    # The lights to compute, as a scene of their own over the same builds.
+                    sub = Scene(**{f: getattr(self.scene, f) for f in SCENE_FIELDS if f != "lights"},
+                                lights=[lights[i] for i in todo])
+                    sub_state = shadow_techniques.ShadowState(sub, state.geometry, state.surface, self.timings,
+                                                              builds=state.builds)
+                    out[todo] = shadow_techniques.compute(technique, sub, self.base_geometry, self.surface(),
+                                                          self.shadow_options, progress=progress, state=sub_state)
+        if technique != "none":
+            self._view_builds["shadow rows"] += len(todo)
+        self._shadows[technique] = (lights, out)
+        return out
 
     def barycentrics(self, interpolation):
         """(3, K) barycentric rows of the covered samples (slide 54's two kinds)."""
@@ -235,6 +466,7 @@ class Renderer:
         (one gather per render, shared by every cell of a comparison grid)."""
         if self._params is None:
             self._params = shading_modes.sample_params(self.scene, self.base_geometry, self.surface())
+            self._view_builds["material params"] += 1
         return self._params
 
     def normals(self, shading, weighting, interpolation):

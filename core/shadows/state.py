@@ -5,15 +5,54 @@ technique and every variant of a comparison grid pays for it once: the
 reach test of the scene's lights, the Embree scene of the geometry, the
 meshes' edge topology (shadow volumes, and which meshes are closed for the
 shadow maps' caster culling), and a whole-map depth buffer for reuse.
+
+What depends on the geometry alone (the Embree scene, the topology, the
+closed orientation, the map buffer) lives in a :class:`GeometryBuilds`
+that every ShadowState of that geometry shares: a new camera or new lights
+make a new ShadowState (a new reach test) over the same builds, and only a
+new geometry (an edited mesh) makes new builds.
 """
 
 from __future__ import annotations
+
+from collections import Counter
 
 from ..timings import StageTimes
 from . import raytrace, volume
 from .reach import reach
 
 MAP_BUFFER_MAX_TEXELS = 4096 * 4096     # largest whole-map buffer kept for reuse between maps (128 MB)
+
+
+class GeometryBuilds:
+    """What every shadow pass of one :class:`~core.geometry.SceneGeometry` shares, whatever the
+    camera and the lights: the Embree scene, the topology, the closed orientation, the map buffer.
+
+    Attributes
+    ----------
+    geometry : the SceneGeometry they are built from
+    counts : collections.Counter, how often each was built ("embree", "topology") over the
+        lives of the builds that shared this counter (a renderer passes its own, so that an edit
+        that makes new builds adds to the same count)
+    """
+
+    def __init__(self, geometry, counts=None):
+        self.geometry = geometry
+        self.embree = self.topology = self.closed = self.map_buffer = None
+        self.counts = Counter() if counts is None else counts
+
+
+def _built(name, counted):
+    """A ShadowState attribute kept in its GeometryBuilds (``counted``: each assignment is a build)."""
+    def get(self):
+        return getattr(self.builds, name)
+
+    def put(self, value):
+        if counted and value is not None:
+            self.builds.counts[name] += 1
+        setattr(self.builds, name, value)
+
+    return property(get, put)
 
 
 class ShadowState:
@@ -25,13 +64,22 @@ class ShadowState:
     geometry : core.geometry.SceneGeometry (the one every shadow pass uses)
     surface : core.visibility.Surface (the camera pass)
     timings : core.timings.StageTimes or None (a new one)
+    builds : :class:`GeometryBuilds` of ``geometry`` or None (new ones): what states of other
+        cameras or lights of the same geometry built already
     """
 
-    def __init__(self, scene, geometry, surface, timings=None):
+    _embree = _built("embree", True)
+    _topology = _built("topology", True)
+    _closed = _built("closed", False)
+    _map_buffer = _built("map_buffer", False)
+
+    def __init__(self, scene, geometry, surface, timings=None, builds=None):
         self.scene, self.geometry, self.surface = scene, geometry, surface
         self.timings = StageTimes() if timings is None else timings
-        self._reach = self._embree = self._topology = self._closed = None
-        self._map_buffer = None
+        if builds is not None and builds.geometry is not geometry:
+            raise ValueError("ShadowState: the builds are of another geometry")
+        self.builds = GeometryBuilds(geometry) if builds is None else builds
+        self._reach = None
 
     def reach(self):
         """:func:`core.shadows.reach` of the scene's lights, (L, K) bool."""
