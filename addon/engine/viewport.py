@@ -17,6 +17,15 @@ The UI must never wait for core.  So the work is split by thread:
   newer job cancels the running one through core's progress callback
   (:class:`core.Cancelled`).
 
+Nothing is rebuilt that did not change: ``view_update`` reads Blender's
+``depsgraph.updates`` and re-reads only the meshes whose geometry changed
+(:class:`MeshCache`; a moved object keeps its arrays with a new transform),
+and the worker keeps its :class:`core.Renderer` objects (one for the
+preview, one for the full frame, sharing one :class:`core.render.SceneCache`)
+and hands them each new scene through :meth:`core.Renderer.update`, which
+keeps the geometry, the Embree scene, the topology and the shadows of
+lights that did not move.
+
 A timer on the main thread asks the viewport to redraw when the worker has
 finished an image, and hands core's warnings (once per object for each
 viewport) and, with Print Timings, each frame's timings to the Info editor;
@@ -31,7 +40,10 @@ import weakref
 import numpy as np
 
 from ... import core
+from ...core.budget import check_render
+from ...core.render import SceneCache
 from .. import export, jobs, preferences
+from ..export.mesh import instance_of, transform_kind
 
 # --------------------------------------------------------------------------
 # the camera of a viewport (pure math, no bpy: tested with plain matrices)
@@ -137,6 +149,99 @@ def view_camera(view_matrix, window_matrix, region_width, region_height, max_pix
 
 
 # --------------------------------------------------------------------------
+# what the depsgraph says changed: meshes kept from the last export
+# --------------------------------------------------------------------------
+
+class MeshCache:
+    """The core meshes of a viewport's last export, kept while their objects' geometry is unchanged.
+
+    :func:`addon.export.export_scene` asks :meth:`get` before reading a
+    mesh object and tells :meth:`put` each mesh it read.  An entry is kept
+    while the depsgraph reports no geometry update of its object (or of its
+    mesh datablock) and its material slots, UV map, normals setting and
+    vertex and face counts are the same; a new world matrix alone (a moved
+    object) gives a mesh sharing the kept arrays with the new transform
+    (:func:`addon.export.mesh.instance_of`), the same matrix the very same
+    core.Mesh, which :meth:`core.Renderer.update` recognises as unchanged.
+
+    Attributes
+    ----------
+    reads : int, meshes read from Blender (not kept) since the cache was made
+    """
+
+    def __init__(self):
+        self._entries = {}          # (original object pointer, core name) -> _Kept
+        self._seen = set()
+        self.reads = 0
+
+    @staticmethod
+    def _key(ob, name):
+        return ob.original.as_pointer(), name
+
+    @staticmethod
+    def _data(ob, slot_ids, uv, normals):
+        data = ob.data
+        return (getattr(ob.original.data, "name", None), len(data.vertices), len(data.polygons), tuple(slot_ids),
+                uv, normals)
+
+    def note_updates(self, depsgraph):
+        """Drop the entries whose object (or mesh datablock) the depsgraph reports with new geometry.
+
+        Call before each export; an update of an instancer's geometry drops
+        every entry (its instances may be other objects now).
+        """
+        objects, datablocks = set(), set()
+        for update in depsgraph.updates:
+            ident = update.id
+            kind = getattr(ident, "id_type", None) or type(ident).__name__.upper()
+            if kind == "OBJECT" and update.is_updated_geometry:
+                if getattr(ident, "is_instancer", False):
+                    self._entries.clear()
+                    return
+                objects.add(ident.original.as_pointer())
+            elif kind == "MESH" and update.is_updated_geometry:
+                datablocks.add(ident.original.name)
+        if objects or datablocks:
+            self._entries = {key: kept for key, kept in self._entries.items()
+                             if key[0] not in objects and kept.data[0] not in datablocks}
+        self._seen = set()
+
+    def get(self, ob, matrix_world, name, slot_ids, uv, normals):
+        """The core.Mesh to use for this object instance, or None (then it is read)."""
+        key = self._key(ob, name)
+        kept = self._entries.get(key)
+        if kept is None or kept.data != self._data(ob, slot_ids, uv, normals):
+            return None
+        self._seen.add(key)
+        if np.array_equal(kept.matrix, matrix_world):
+            return kept.mesh
+        if kept.kind != "plain" or transform_kind(matrix_world) != "plain":
+            return None                      # exported in world space: read again
+        mesh = instance_of(kept.mesh, matrix_world, name)
+        self._entries[key] = _Kept(kept.data, np.array(matrix_world, dtype=np.float64), kept.kind, mesh)
+        return mesh
+
+    def put(self, ob, matrix_world, name, slot_ids, uv, normals, mesh, kind):
+        """Remember a mesh the export read (or made as an instance of one it read)."""
+        key = self._key(ob, name)
+        self._seen.add(key)
+        self.reads += 1
+        self._entries[key] = _Kept(self._data(ob, slot_ids, uv, normals), np.array(matrix_world, dtype=np.float64),
+                                   kind, mesh)
+
+    def forget_unseen(self):
+        """After an export: drop the entries of objects it did not visit (deleted or hidden)."""
+        self._entries = {key: kept for key, kept in self._entries.items() if key in self._seen}
+
+
+class _Kept:
+    __slots__ = ("data", "matrix", "kind", "mesh")
+
+    def __init__(self, data, matrix, kind, mesh):
+        self.data, self.matrix, self.kind, self.mesh = data, matrix, kind, mesh
+
+
+# --------------------------------------------------------------------------
 # the worker: renders queued jobs, newest first, preview then full
 # --------------------------------------------------------------------------
 
@@ -232,6 +337,12 @@ class ViewportSession:
         self._reported = 0
         self._timing_lines = []
         self._on_frame = on_frame
+        # The main thread's export keeps unchanged meshes (MeshCache); the worker keeps
+        # a Renderer per step ("preview", "full") over one SceneCache (the geometry,
+        # the Embree scene, the topology: built once for both).
+        self.mesh_cache = MeshCache()
+        self.renderers = {}
+        self.scene_cache = SceneCache()
         self._thread = threading.Thread(target=self._run, name="Chiaro viewport", daemon=True)
         self._thread.start()
 
@@ -356,11 +467,23 @@ class ViewportSession:
                         self._progress = None
                     self._lock.notify_all()
 
+    def _renderer(self, step, fields, options, progress):
+        """The kept Renderer of ``step`` ("preview" or "full") updated to ``fields`` (core.Scene
+        keyword arguments), or a new one when the render settings it was made with changed."""
+        supersampling, shadow_options = options.get("supersampling", 1), dict(options.get("shadow_options") or {})
+        renderer = self.renderers.get(step)
+        if renderer is not None and renderer.s == supersampling and renderer.shadow_options == shadow_options:
+            return renderer.update(progress=progress, **fields)
+        renderer = core.Renderer(core.Scene(**fields), supersampling, shadow_options, progress, cache=self.scene_cache)
+        self.renderers[step] = renderer
+        return renderer
+
     def _render_job(self, job, progress):
         ((meshes, materials, lights, ambient, depth_cue), options, transparent, view, divisor, policy,
          record, export_seconds) = job
         full = view.camera
         steps = [divisor, 1] if divisor > 1 and full.width * full.height > 64 * 64 else [1]
+        variant = {k: v for k, v in options.items() if k not in ("supersampling", "shadow_options")}
         for step in steps:
             if step == 1:
                 width, height = policy.final_size(full.width, full.height, self._seconds_per_pixel)
@@ -373,9 +496,14 @@ class ViewportSession:
                 if export_seconds is not None:
                     timings.add("export", export_seconds)
                     export_seconds = None
-            scene = core.Scene(meshes, materials, lights, camera, ambient, depth_cue)
+            fields = dict(meshes=meshes, materials=materials, lights=lights, camera=camera, ambient=ambient,
+                          depth_cue=depth_cue)
             start = time.perf_counter()
-            result = core.render(scene, progress=progress, **options)
+            renderer = self._renderer("full" if step == 1 else "preview", fields, options, progress)
+            # What core.render checks before any work (the kept renderer's memory is already in use).
+            check_render(renderer.scene, variant.get("shadows", "none"), renderer.s,
+                                     renderer.shadow_options)
+            result = renderer.render(**variant)
             seconds = time.perf_counter() - start
             if timings is not None:
                 timings.add("render", seconds)
@@ -508,13 +636,19 @@ def _ensure_timer():
         bpy.app.timers.register(_poll_redraw, first_interval=_POLL_SECONDS, persistent=False)
 
 
-def _export_for_view(depsgraph, region, region_data, warnings=None):
+def _export_for_view(depsgraph, region, region_data, warnings=None, mesh_cache=None):
     """The exported scene for a viewport (its camera is replaced by each
     draw's :func:`view_camera`; the view is given so that a scene without a
-    camera exports too)."""
-    return export.export_scene(depsgraph, view=(region_data.view_matrix, region_data.window_matrix,
-                                                max(1, region.width), max(1, region.height)),
-                               warnings=warnings)
+    camera exports too).  With ``mesh_cache`` (a :class:`MeshCache`), the
+    meshes whose geometry the depsgraph reports unchanged are not read again."""
+    if mesh_cache is not None:
+        mesh_cache.note_updates(depsgraph)
+    scene = export.export_scene(depsgraph, view=(region_data.view_matrix, region_data.window_matrix,
+                                                 max(1, region.width), max(1, region.height)),
+                                warnings=warnings, mesh_cache=mesh_cache)
+    if mesh_cache is not None:
+        mesh_cache.forget_unseen()
+    return scene
 
 
 def _policy(prefs):
@@ -533,7 +667,8 @@ def view_update(engine, context, depsgraph):
     messages = []
     start = time.perf_counter()
     try:
-        core_scene = _export_for_view(depsgraph, context.region, context.region_data, warnings=messages)
+        core_scene = _export_for_view(depsgraph, context.region, context.region_data, warnings=messages,
+                                      mesh_cache=session.mesh_cache)
     except Exception as exc:
         session.set_error(jobs.describe(exc))
         return

@@ -61,8 +61,9 @@ def export_light_names(scene, view_layer=None):
 class _Traversal:
     """The state of one export: what has been read, named and left out so far."""
 
-    def __init__(self, depsgraph, *, viewport, normals, warnings):
+    def __init__(self, depsgraph, *, viewport, normals, warnings, mesh_cache=None):
         self.depsgraph = depsgraph
+        self.mesh_cache = mesh_cache  # get/put of the core meshes of an earlier export (the viewport's)
         self.viewport = viewport
         self.hidden = render_hidden_objects(depsgraph.scene) if viewport else set()
         self.normals = normals
@@ -131,17 +132,25 @@ class _Traversal:
         # exported in world space (flat, tiny scale) is neither cached nor shared.
         uv = self._uv(slot_ids)
         key = (data.as_pointer(), len(data.vertices), len(data.polygons), slot_ids, uv)
+        kept = None if self.mesh_cache is None else self.mesh_cache.get(ob, m, name, slot_ids, uv, self.normals)
+        if kept is not None:
+            self.meshes.append(kept)
+            if kind == "plain":
+                self.cache.setdefault(key, kept)
+            return
         base = self.cache.get(key) if kind == "plain" else None
         if base is not None:
-            self.meshes.append(instance_of(base, m, name))
-            return
-        mesh = export_mesh(ob, matrix_world=m, slot_ids=slot_ids, name=name, normals=self.normals, uv=uv,
-                           warnings=self.warn)
-        if mesh is None:
-            self.empty.setdefault(ob.name, name)
-            return
-        if kind == "plain":
-            self.cache[key] = mesh
+            mesh = instance_of(base, m, name)
+        else:
+            mesh = export_mesh(ob, matrix_world=m, slot_ids=slot_ids, name=name, normals=self.normals, uv=uv,
+                               warnings=self.warn)
+            if mesh is None:
+                self.empty.setdefault(ob.name, name)
+                return
+            if kind == "plain":
+                self.cache[key] = mesh
+        if self.mesh_cache is not None:
+            self.mesh_cache.put(ob, m, name, slot_ids, uv, self.normals, mesh, kind)
         self.meshes.append(mesh)
 
     def _uv(self, slot_ids):
@@ -211,7 +220,7 @@ def _scene_camera(depsgraph, scene, camera_object, resolution, view, warnings):
 
 
 def export_scene(depsgraph, *, camera_object=None, resolution=None, view=None, progress=None, warnings=None,
-                 normals="auto", final_visibility=None):
+                 normals="auto", final_visibility=None, mesh_cache=None):
     """The :class:`core.Scene` of an evaluated depsgraph.
 
     Parameters
@@ -237,6 +246,12 @@ def export_scene(depsgraph, *, camera_object=None, resolution=None, view=None, p
         True without ``view`` (Compare, Export), False with it: the
         viewport's Rendered mode shows what the viewport shows, as Blender's
         own engines do.  A render depsgraph has left these out already.
+    mesh_cache : optional
+        The viewport's cache of earlier exports' meshes
+        (:class:`addon.engine.viewport.MeshCache`): ``get(ob, matrix, name,
+        slot_ids, uv, normals)`` returns a core.Mesh to use instead of
+        reading the object, or None; ``put(..., mesh, kind)`` is told each
+        mesh read.
 
     Returns
     -------
@@ -254,7 +269,7 @@ def export_scene(depsgraph, *, camera_object=None, resolution=None, view=None, p
     if final_visibility is None:
         final_visibility = view is None
     traversal = _Traversal(depsgraph, viewport=depsgraph.mode == "VIEWPORT" and final_visibility,
-                           normals=normals, warnings=warn)
+                           normals=normals, warnings=warn, mesh_cache=mesh_cache)
     total = max(1, len(depsgraph.ids))
     for count, inst in enumerate(depsgraph.object_instances):
         if progress is not None and count % 64 == 0:

@@ -336,3 +336,159 @@ def test_viewport_session_newer_job_cancels_the_running_one(bpy, chiaro, simple_
         assert session._done_key == (session._scene_version, last.key)
     finally:
         session.stop()
+
+
+# --------------------------------------------------------------------------
+# viewport updates: nothing re-exported or rebuilt that did not change
+# --------------------------------------------------------------------------
+
+class _ViewportEngine:
+    """What view_update needs of a RenderEngine (the session lives on it)."""
+
+    def __init__(self):
+        self.session = None
+
+    def update_stats(self, *_):
+        pass
+
+
+class _Region:
+    def __init__(self, width, height):
+        self.width, self.height = width, height
+
+
+class _RegionData:
+    def __init__(self, view_matrix, window_matrix):
+        self.view_matrix, self.window_matrix = view_matrix, window_matrix
+
+
+class _ViewContext:
+    """A viewport's context: its region, its view, the preferences."""
+
+    def __init__(self, bpy, scene, width, height):
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        cam = scene.camera
+        self.region = _Region(width, height)
+        self.region_data = _RegionData(cam.matrix_world.inverted(), cam.calc_matrix_camera(depsgraph, x=width,
+                                                                                            y=height))
+        self.preferences = bpy.context.preferences
+
+
+class _Viewport:
+    """Drives the engine's own view_update from Blender's depsgraph updates, as Rendered mode does
+    (the depsgraph_update_post handler hands the same depsgraph, with its ``updates``)."""
+
+    def __init__(self, bpy, chiaro, scene, width, height):
+        self.bpy, self.viewport = bpy, chiaro.addon.engine.viewport
+        self.engine, self.context = _ViewportEngine(), _ViewContext(bpy, scene, width, height)
+        self.width, self.height = width, height
+        bpy.app.handlers.depsgraph_update_post.append(self._handler)
+
+    def _handler(self, scene, depsgraph):
+        self.viewport.view_update(self.engine, self.context, depsgraph)
+
+    def edit(self, change=None):
+        """Apply ``change``, let Blender evaluate (view_update runs), set the view as view_draw does, wait."""
+        if change is None:      # Rendered mode starts: Blender calls view_update with the whole scene
+            self.viewport.view_update(self.engine, self.context, self.bpy.context.evaluated_depsgraph_get())
+        else:
+            change()
+            self.bpy.context.view_layer.update()
+        session = self.engine.session
+        rd = self.context.region_data
+        session.set_view(self.viewport.view_camera(rd.view_matrix, rd.window_matrix, self.width, self.height))
+        assert session.wait_idle(120.0)
+        assert session.error is None, session.error
+        return session
+
+    def close(self):
+        self.bpy.app.handlers.depsgraph_update_post.remove(self._handler)
+        if self.engine.session is not None:
+            self.viewport.free(self.engine)
+            self.engine.session.join(10.0)
+
+
+def _counts(session):
+    full = session.renderers["full"]
+    return dict(exports=session.mesh_cache.reads, geometry=full.builds["geometry"], embree=full.builds["embree"],
+                visibility=full.builds["visibility"], rows=full.builds["shadow rows"])
+
+
+def _fresh_view_render(bpy, chiaro, scene, vp):
+    """core.render of a fresh export of the viewport's view: what the kept renderer must equal."""
+    rd = vp.context.region_data
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    exported = chiaro.addon.export.export_scene(depsgraph, view=(rd.view_matrix, rd.window_matrix, vp.width,
+                                                                 vp.height))
+    view = vp.viewport.view_camera(rd.view_matrix, rd.window_matrix, vp.width, vp.height)
+    fields = dict(meshes=exported.meshes, materials=exported.materials, lights=exported.lights,
+                  camera=view.camera, ambient=exported.ambient, depth_cue=exported.depth_cue)
+    return chiaro.core.render(chiaro.core.Scene(**fields), **scene.chiaro.render_options())
+
+
+def test_viewport_updates_reexport_and_rebuild_only_what_changed(bpy, chiaro, simple_scene):
+    scene = simple_scene
+    technique = "raytraced" if shadow_technique_available(chiaro, "raytraced") else "shadow_volume"
+    scene.chiaro.shadows = technique
+    # A second, denser mesh: the one the edits leave alone.
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=48, ring_count=24, radius=0.6, location=(-1.5, 1.0, 0.6))
+    sphere = bpy.context.active_object
+    vp = _Viewport(bpy, chiaro, scene, 160, 120)
+    try:
+        session = vp.edit()
+        first = _counts(session)
+        assert first["exports"] == 3 and first["geometry"] == 1 and first["visibility"] == 1
+        assert set(session.renderers) == {"preview", "full"}
+        if technique == "raytraced":
+            assert first["embree"] == 1, "the preview and the full frame share one Embree scene"
+        shown = session.frame.rgba.copy()
+
+        def expect_frame(label):
+            want = _fresh_view_render(bpy, chiaro, scene, vp)
+            got = session.frame.rgba[::-1, :, :3]
+            assert np.array_equal(got, want.color), f"{label}: the kept renderer's frame differs from a fresh render"
+
+        lamp = bpy.data.objects["Lamp"]
+        vp.edit(lambda: setattr(lamp, "location", (1.0, -2.0, 3.5)))
+        after = _counts(session)
+        assert after["exports"] == first["exports"], "moving a light re-exported a mesh"
+        assert (after["geometry"], after["embree"], after["visibility"]) == (
+            first["geometry"], first["embree"], first["visibility"]), "moving a light rebuilt the scene"
+        assert after["rows"] == first["rows"] + 1, "one light moved: one shadow row"
+        assert not np.array_equal(session.frame.rgba, shown), "the light moved, the image did not"
+        expect_frame("light moved")
+
+        before = after
+        bsdf = next(n for n in bpy.data.materials["Red"].node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+        vp.edit(lambda: setattr(bsdf.inputs["Base Color"], "default_value", (0.1, 0.7, 0.2, 1.0)))
+        after = _counts(session)
+        assert after == before, "changing a material re-exported or rebuilt something"
+        expect_frame("material changed")
+
+        before = after
+        vp.edit(lambda: setattr(sphere, "location", (-1.4, 1.2, 0.8)))
+        after = _counts(session)
+        assert after["exports"] == before["exports"], "moving an object re-read its mesh"
+        assert after["geometry"] == before["geometry"] + 1 and after["visibility"] == before["visibility"] + 1
+        expect_frame("object moved")
+
+        before = after
+        cube = bpy.data.objects["Cube"]
+
+        def edit_cube():
+            cube.data.vertices[7].co.z += 0.4
+            cube.data.update()
+
+        vp.edit(edit_cube)
+        after = _counts(session)
+        assert after["exports"] == before["exports"] + 1, "editing one mesh re-reads that mesh alone"
+        assert after["geometry"] == before["geometry"] + 1
+        if technique == "raytraced":
+            assert after["embree"] == before["embree"] + 1
+        expect_frame("mesh edited")
+        # The user's scene is read, never changed.
+        assert tuple(cube.data.vertices[7].co) == pytest.approx((0.5, 0.5, 1.4))
+        assert tuple(lamp.location) == pytest.approx((1.0, -2.0, 3.5))
+        assert len(bpy.data.meshes) == 3 and len(bpy.data.objects) == 5
+    finally:
+        vp.close()
