@@ -280,9 +280,12 @@ def main(argv=None):
         sys.path.insert(0, HERE)
         from report import record
 
+        cores = statistics.median(s["cpu"] / s["seconds"] for s in samples["this tree"])
         record("viewport", rows, note="Through the engine's view_update and worker (preview at 1/4, then the full "
-               "frame), 200k triangles, ray-traced shadows; medians; 'before' is the tree given as --base.",
-               script="bench_viewport.py")
+               "frame), 200k triangles, ray-traced shadows, Blinn-Phong, Phong shading; medians of "
+               f"{args.rounds} rounds x {args.updates} edits; 'before' is the tree given as --base, in alternating "
+               f"rounds. The process got {cores:.2f} of a core (median CPU/wall).",
+               script="bench_viewport.py", title="Viewport updates (`bench/bench_viewport.py`)")
     return 0
 
 
