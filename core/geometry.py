@@ -45,6 +45,12 @@ class SceneGeometry:
         Vertex range of each mesh.
     bounds : (2, 3) float64
         World-space bounding box of all vertices (zeros if empty).
+    mesh_bounds : list of ((3,), (3,)) float64 or None
+        World-space (lo, hi) of each mesh (None for a mesh without vertices).
+    meshes : tuple of core.Mesh
+        The meshes it was built from (for a later build's ``previous``).
+    normal_weighting : str
+        The weighting of the vertex normals of meshes without their own.
     scale : float
         Length of the bounding-box diagonal (1 if empty).  No shadow offset
         or bias uses it (they come from each point's own error and each

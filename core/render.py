@@ -7,7 +7,10 @@ scene -> :class:`~core.geometry.SceneGeometry` (world space, normals)
 -> shadows (S(p, l) per light and sample) -> shading (colour per sample)
 -> depth cueing -> box filter -> :class:`Result`.
 :class:`Renderer` keeps the shared passes so that :func:`core.compare` pays
-for visibility and shadows once for a whole grid.
+for visibility and shadows once for a whole grid, and across
+:meth:`Renderer.update` (a moved light, a new material, camera or mesh)
+keeps what the change leaves valid, e.g. for the viewport's frames
+(docs/architecture.md, "What a change rebuilds").
 """
 
 from __future__ import annotations
@@ -230,7 +233,7 @@ def _replaced(field, old, value):
 
 
 class Renderer:
-    """Shared passes of one scene at one resolution, cached for reuse.
+    """Shared passes of one scene, cached for reuse across renders and updates.
 
     Parameters
     ----------
