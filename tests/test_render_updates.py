@@ -248,3 +248,25 @@ def test_a_cancelled_render_keeps_what_it_finished():
     renderer.update(progress=None)
     got = renderer.render(shadows=technique)
     _assert_same(got, Renderer(renderer.scene, shadow_options=OPTIONS).render(shadows=technique))
+
+
+def test_a_material_edit_keeps_the_texture_pyramids():
+    from core.texture import Texture
+
+    rng = np.random.default_rng(3)
+    texture = Texture(rng.random((32, 32, 3)), colorspace="linear")
+    v, t = prim.plane(size=6.0, divisions=4)
+    uv = (np.take(v[:, :2], t, axis=0) + 3.0) / 6.0
+    ground = core.Mesh(v, t, uv=uv, material_ids=3, name="ground")
+    scene = _scene()
+    scene = core.Scene([ground] + list(scene.meshes[1:]),
+                       list(scene.materials) + [core.Material("textured", diffuse_texture=texture)],
+                       scene.lights, scene.camera)
+    renderer = Renderer(scene, shadow_options=OPTIONS)
+    renderer.render(shadows="none")
+    pyramid = texture._cache.get("pyramid")
+    assert pyramid is not None, "the render filtered the texture through its pyramid"
+    renderer.update(materials={3: core.Material("textured", diffuse_texture=texture, shininess=5)})
+    got = renderer.render(shadows="none")
+    assert texture._cache["pyramid"] is pyramid, "the pyramid was built again"
+    _assert_same(got, Renderer(renderer.scene, shadow_options=OPTIONS).render(shadows="none"))
