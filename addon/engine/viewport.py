@@ -13,7 +13,10 @@ The UI must never wait for core.  So the work is split by thread:
   the last queued change, then renders the job first at 1/``divisor`` of the
   region's resolution (fast feedback while dragging), then at its final
   resolution: the region's full size, or fewer pixels when the last frames
-  took longer than the Frame Budget (Preferences > Viewport Resolution).  A
+  took longer than the Frame Budget (Preferences > Viewport Resolution).
+  An edit that keeps the view and the meshes (a light, a material, a
+  setting) skips the preview: the kept camera pass makes the full frame
+  about as fast.  A
   newer job cancels the running one through core's progress callback
   (:class:`core.Cancelled`).
 
@@ -41,7 +44,7 @@ import numpy as np
 
 from ... import core
 from ...core.budget import check_render
-from ...core.render import SceneCache
+from ...core.render import SceneCache, same_value
 from .. import export, jobs, preferences
 from ..export.mesh import instance_of, transform_kind
 
@@ -478,15 +481,28 @@ class ViewportSession:
         self.renderers[step] = renderer
         return renderer
 
+    def _keeps_camera_pass(self, meshes, camera):
+        """Whether the kept full-frame renderer has this camera and these meshes (the same objects):
+        then an edit of lights, materials or settings keeps its geometry and camera pass, and the
+        full frame comes about as fast as a reduced preview would, so the preview is skipped."""
+        kept = self.renderers.get("full")
+        if kept is None or not same_value(kept.scene.camera, camera):
+            return False
+        return len(kept.scene.meshes) == len(meshes) and all(a is b for a, b in zip(kept.scene.meshes, meshes))
+
     def _render_job(self, job, progress):
         ((meshes, materials, lights, ambient, depth_cue), options, transparent, view, divisor, policy,
          record, export_seconds) = job
         full = view.camera
+        final = policy.final_size(full.width, full.height, self._seconds_per_pixel)
         steps = [divisor, 1] if divisor > 1 and full.width * full.height > 64 * 64 else [1]
+        final_camera = full if final == (full.width, full.height) else full.with_resolution(*final)
+        if self._keeps_camera_pass(meshes, final_camera):
+            steps = [1]
         variant = {k: v for k, v in options.items() if k not in ("supersampling", "shadow_options")}
         for step in steps:
             if step == 1:
-                width, height = policy.final_size(full.width, full.height, self._seconds_per_pixel)
+                width, height = final
             else:
                 width, height = max(1, full.width // step), max(1, full.height // step)
             camera = full if (width, height) == (full.width, full.height) else full.with_resolution(width, height)

@@ -449,7 +449,10 @@ def test_viewport_updates_reexport_and_rebuild_only_what_changed(bpy, chiaro, si
             assert np.array_equal(got, want.color), f"{label}: the kept renderer's frame differs from a fresh render"
 
         lamp = bpy.data.objects["Lamp"]
+        version = session.frame.version
         vp.edit(lambda: setattr(lamp, "location", (1.0, -2.0, 3.5)))
+        assert session.frame.version == version + 1 and session.frame.full, \
+            "a light edit keeps the camera pass: the full frame at once, no preview"
         after = _counts(session)
         assert after["exports"] == first["exports"], "moving a light re-exported a mesh"
         assert (after["geometry"], after["embree"], after["visibility"]) == (
@@ -466,7 +469,9 @@ def test_viewport_updates_reexport_and_rebuild_only_what_changed(bpy, chiaro, si
         expect_frame("material changed")
 
         before = after
+        version = session.frame.version
         vp.edit(lambda: setattr(sphere, "location", (-1.4, 1.2, 0.8)))
+        assert session.frame.version == version + 2, "an object moved: the preview, then the full frame"
         after = _counts(session)
         assert after["exports"] == before["exports"], "moving an object re-read its mesh"
         assert after["geometry"] == before["geometry"] + 1 and after["visibility"] == before["visibility"] + 1
