@@ -73,6 +73,7 @@ from .. import raster
 from ..normals import unit_columns
 from ..scene import DirectionalLight
 from ..transforms import infinite_perspective, view_from_world
+from . import pcss
 from . import shadow_map as sm
 from .technique import Option
 
@@ -285,6 +286,7 @@ def light_maps(light, camera, geometry, world_points, world_normals, opts, orien
                           notes + ["directional in post-perspective space (orthographic map)"])
         _set_bias(lm, nudged)
         lm.world_tan = world_tan
+        _set_soft(lm, light, geometry, world_points, m, opts)
         return lm, tris
     q = xyz / w
     reverse = w < 0
@@ -317,7 +319,18 @@ def light_maps(light, camera, geometry, world_points, world_normals, opts, orien
                           notes + ["the light sees the samples over more than 60 degrees: cube map in NDC"])
     _set_bias(lm, nudged)
     lm.world_tan = world_tan
+    _set_soft(lm, light, geometry, world_points, m, opts)
     return lm, tris
+
+
+def _set_soft(lm, light, geometry, world_points, clip_from_world, opts):
+    """The soft filter of a light with a size (:mod:`core.shadows.pcss`), looked up in NDC."""
+    lm.world_points, lm.clip_from_world = world_points, clip_from_world
+    if pcss.is_soft(light, opts["filter"]):
+        lm.soft = pcss.SoftFilter(light, geometry, world_points, opts["filter"], opts["search"], opts["taps"],
+                                  opts["seed"])
+        lm.notes.append(f"{opts['filter']} in post-perspective space: the kernel by the map's Jacobian at each "
+                        "sample, the blockers carried back to world space (no cone test in the search)")
 
 
 def _set_bias(lm, nudged):
@@ -383,4 +396,5 @@ class PerspectiveShadowMaps(sm.ShadowMaps):
             lm, casters = maps_and_casters(light, self.surface.camera, self.geometry, samples.position,
                                            samples.normal, self.map_opts, self.state.closed_orientation(),
                                            lambda f, _: progress(sm.CASTERS_PART * f, message))
+            sm.set_sample_ids(lm, samples, self.surface.count)
         return self.lookup(lm, casters, progress, message)

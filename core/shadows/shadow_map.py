@@ -103,9 +103,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import raster
-from ..scene import DirectionalLight, SpotLight
+from ..scene import AreaLight, DirectionalLight, SpotLight
 from ..transforms import affine, orthographic, perspective, view_from_world
-from . import sparse_maps
+from . import pcss, sparse_maps
 from .technique import Option, Technique
 
 RENDER_MODES = ("where_read", "whole")
@@ -118,7 +118,7 @@ OPTIONS = (
     Option("shadow_bias_slope", 1.0, "float", 0.0, 1000.0, note="slope-scaled depth bias, in texels x tan(theta)"),
     Option("shadow_pcf", 1, "int", 1, 15, odd=True, note="PCF filter size in texels: 1 = one test, 3 = 3x3, ..."),
     Option("shadow_map_render", "where_read", "choice", choices=RENDER_MODES),
-)
+) + pcss.OPTIONS
 
 SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
@@ -135,7 +135,9 @@ CUBE_FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
 
 def read_options(options, resolution_key="shadow_map_resolution"):
     """Shadow-map options with defaults, validated: a dict of resolution,
-    cube_resolution, bias_constant, bias_slope, pcf and render.
+    cube_resolution, bias_constant, bias_slope, pcf, render, and the soft
+    filters' filter, search, taps and seed (``soft_shadow_seed``, the ray
+    tracer's option, read here too).
 
     ``resolution_key`` is read first for the map resolution (PSM passes
     "psm_resolution" and falls back to shadow_map_resolution when it is
@@ -147,9 +149,11 @@ def read_options(options, resolution_key="shadow_map_resolution"):
     if resolution_key != "shadow_map_resolution" and given.get(resolution_key) is not None:
         res = OPTIONS[0]._replace(name=resolution_key).read(given[resolution_key])
     cube = opts["shadow_cube_resolution"]
+    seed = Option("soft_shadow_seed", 0, "int", 0, 2 ** 31 - 1).read(given.get("soft_shadow_seed", 0))
     return dict(resolution=res, cube_resolution=res if cube is None else cube,
                 bias_constant=opts["shadow_bias_constant"], bias_slope=opts["shadow_bias_slope"],
-                pcf=opts["shadow_pcf"], render=opts["shadow_map_render"])
+                pcf=opts["shadow_pcf"], render=opts["shadow_map_render"], filter=opts["shadow_filter"],
+                search=opts["pcss_search_samples"], taps=opts["pcss_filter_samples"], seed=seed)
 
 
 # --------------------------------------------------------------------------
@@ -385,6 +389,32 @@ class DepthMap:
             scale = (2.0 * self.half / self.resolution) / np.maximum(np.abs(nz), 1e-12)
         return np.abs(nx) * scale, np.abs(ny) * scale
 
+    def signed_slopes(self, points, normals):
+        """Signed d depth / du, d depth / dv (K,) of the receivers' planes per texel (points, unit
+        normals (3, K) of the map's space): what ``_slope`` gives, with signs (v runs down).
+        """
+        view = self._view(points)
+        nx, ny, nz = self._rotate(normals)
+        if self.projection == "perspective":
+            vx, vy, vz = view
+            depth = np.maximum(-vz, 1e-300)
+            denom = (nx * vx + ny * vy) / depth - nz
+            denom = np.where(denom < 0, np.minimum(denom, -1e-12), np.maximum(denom, 1e-12))
+            scale = depth / denom * (2.0 * self.tan_half / self.resolution)
+            return -nx * scale, ny * scale
+        nz = np.where(nz < 0, np.minimum(nz, -1e-12), np.maximum(nz, 1e-12))
+        scale = (2.0 * self.half / self.resolution) / nz
+        return nx * scale, -ny * scale
+
+    def image(self, points):
+        """Image-plane coordinates (x, y) (K,) of points (3, K): tan units (perspective), world units
+        (orthographic); independent of the map's field of view and resolution."""
+        vx, vy, vz = self._view(points)
+        if self.projection == "perspective":
+            depth = -vz
+            return vx / depth, vy / depth
+        return vx, vy
+
     def lookup_terms(self, points, normals, axes=None):
         """:class:`LookupTerms` of points and unit normals (3, K) of the map's space.
 
@@ -435,13 +465,15 @@ def pad_for_filter(resolution, pcf):
     return resolution / max(resolution - 2 * r, 1)
 
 
-def cube_maps(centre, near, far, resolution, pcf, reverse=False):
+def cube_maps(centre, near, far, resolution, pcf, reverse=False, widen=1.0):
     """Six perspective maps around ``centre``, one per cube face (order :data:`CUBE_FACES`).
 
     Each face is widened a little beyond 90 degrees (:func:`pad_for_filter`)
-    so that the filter taps of samples on a face's edge stay on that face.
+    so that the filter taps of samples on a face's edge stay on that face;
+    ``widen`` (>= 1) widens its half-width (tan 45 deg = 1) further, for the
+    soft filters' search (:mod:`core.shadows.pcss`).
     """
-    tan_half = pad_for_filter(resolution, pcf)
+    tan_half = widen * pad_for_filter(resolution, pcf)
     maps = []
     for axis in range(3):
         for sign in (1.0, -1.0):
@@ -475,6 +507,13 @@ def tan_theta(normals, to_light):
 def tan_of_cos(cos):
     """tan(theta) from |cos(theta)| (K,); 1e12 at 90 deg."""
     return np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / np.maximum(cos, 1e-12)
+
+
+def homogeneous_divide(matrix, points):
+    """Points (3, K) through the (4, 4) ``matrix`` and divided by w, (3, K)."""
+    h = matrix[:3, :3] @ points + matrix[:3, 3:4]
+    w = matrix[3, :3] @ points + matrix[3, 3]
+    return h / w
 
 
 def _pick(a, sel, axis=0):
@@ -568,6 +607,11 @@ class LightMaps:
     axes : None or (3, K) float64, the samples along an orthographic map's
         axes, when its fit made them (:func:`orthographic_fit`)
     notes : list of str, what was decided for this light (fallbacks, fits)
+    soft : None, or a :class:`core.shadows.pcss.SoftFilter`: the light's
+        penumbra is filtered softly (``shadow_filter`` pcf_sized or pcss)
+    world_points : (3, K) float64, the samples in world space (``points`` for world maps)
+    clip_from_world : None (the maps' space is the world), or (4, 4) float64,
+        the homogeneous transform into the maps' space (PSM's virtual camera)
     """
 
     def __init__(self, light, maps, kind, points, normals, face, bias_constant, notes=None, world_tan=None):
@@ -577,6 +621,9 @@ class LightMaps:
         self.world_tan = world_tan
         self.notes = list(notes or [])
         self.axes = None
+        self.soft = None
+        self.world_points = points
+        self.clip_from_world = None
 
     def __len__(self):
         return self.points.shape[1]
@@ -646,6 +693,8 @@ class LightMaps:
         lookups read, :mod:`core.shadows.sparse_maps`; the same S).
         ``state``: the render's ShadowState (its timings and map buffer), or None.
         """
+        if self.soft is not None:
+            return self.soft_shadow(casters, bias_slope, progress, state)
         if render == "where_read":
             return sparse_maps.shadow(self, casters, pcf, bias_slope, progress, state)
         lit = np.zeros(len(self), dtype=np.float32)
@@ -659,6 +708,70 @@ class LightMaps:
                      else lambda f, _, i=i, message=message: progress((i + 0.9 * f) / len(per_map), message))
             for sel in self.blocks(sel_all):
                 lit[sel] = self.lookup(m, sel, self.lookup_terms(m, sel), pcf, bias_slope)
+            if state is not None:
+                state.give_map_buffer(m.z_ndc)
+            m.release()
+        return lit
+
+    # ---------------------------------------------------------------- soft filters (core.shadows.pcss)
+
+    def to_space(self, world_points):
+        """World points (3, K) in the maps' space."""
+        if self.clip_from_world is None:
+            return world_points
+        return homogeneous_divide(self.clip_from_world, world_points)
+
+    def soft_block(self, m, sel, bias_slope):
+        """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m``."""
+        soft = self.soft
+        points, normals = _pick(self.points, sel, axis=1), _pick(self.normals, sel, axis=1)
+        kernel = pcss.kernel_texels(lambda p: m.project(self.to_space(p))[:2], _pick(self.world_points, sel, axis=1),
+                                    _pick(soft.e1, sel, axis=1), _pick(soft.e2, sel, axis=1))
+        return pcss.Block(m, self.lookup_terms(m, sel), m.signed_slopes(points, normals), self.bias(sel),
+                          bias_slope, kernel)
+
+    def world_scale(self, m, sel):
+        """None for world maps; else (PSM) a callable(found, mean blocker order depth) -> filter scale:
+        the mean blocker put on each sample's ray in the maps' space, carried to world space."""
+        if self.clip_from_world is None:
+            return None
+        points, world = _pick(self.points, sel, axis=1), _pick(self.world_points, sel, axis=1)
+        inverse = np.linalg.inv(self.clip_from_world)
+
+        def scale(found, mean):
+            p = points[:, found]
+            _, _, order, _ = m.project(p)
+            if m.projection == "perspective":
+                eye = m.eye[:, None]
+                x = eye + (mean / order) * (p - eye)
+            else:
+                sign = -1.0 if m.reverse else 1.0
+                x = p + (sign * (mean - order)) * m.forward[:, None]
+            return self.soft.scale_of_world(world[:, found], homogeneous_divide(inverse, x))
+        return scale
+
+    def soft_shadow(self, casters, bias_slope=1.0, progress=None, state=None):
+        """S (K,) float32 of every sample by the soft filter :attr:`soft` (:mod:`core.shadows.pcss`).
+
+        Each map is rendered whole (a search region may span hundreds of
+        texels: rendering only what is read would mark most of the map
+        anyway), its order depths taken once, and looked up block by block.
+        """
+        lit = np.ones(len(self), dtype=np.float32)
+        per_map = list(self.per_map())
+        for i, (m, sel_all) in enumerate(per_map):
+            message = f"shadow map: {self.light.name} {m.name}"
+            if progress is not None:
+                progress(i / len(per_map), message)
+            m.render(casters, None if state is None else state.take_map_buffer(m.resolution ** 2),
+                     None if progress is None
+                     else lambda f, _, i=i, message=message: progress((i + 0.8 * f) / len(per_map), message))
+            stored = m.order_from_ndc(m.z_ndc)
+            for sel in self.blocks(sel_all):
+                ids = _pick(self.soft.sample_ids, sel)
+                lit[sel] = pcss.soft_lookup(self.soft_block(m, sel, bias_slope), self.soft, ids,
+                                            _pick(self.soft.scale, sel), stored, self.world_scale(m, sel))
+            del stored
             if state is not None:
                 state.give_map_buffer(m.z_ndc)
             m.release()
@@ -778,7 +891,7 @@ def constant_bias(light, points, bias_constant, axes=None):
     return bias_constant * np.sqrt(x * x + y * y + z * z)
 
 
-def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directional", axes=None):
+def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directional", axes=None, widen=None):
     """An orthographic map along ``forward`` fitted to the receivers' light-space footprint.
 
     The box is the receivers' (3, K) x/y bounds in the light's frame,
@@ -788,7 +901,10 @@ def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directi
     Casters outside the footprint cannot shade a receiver under parallel
     light, so nothing is lost.  ``axes``: a (3, K) float64 array that
     receives the receivers' coordinates along the light's axes (for
-    :meth:`DepthMap.lookup_terms`).
+    :meth:`DepthMap.lookup_terms`).  ``widen``: None, or a callable(r (3, 3)
+    the light's axes as rows) -> the soft filters' search extent (world
+    units) to widen the half-width by (:mod:`core.shadows.pcss`; at most
+    ``pcss.MAX_WIDEN - 1`` x the half-width).
     """
     r = view_from_world(np.zeros(3), forward)[:3, :3]    # the light's axes (they depend on forward only)
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
@@ -806,7 +922,10 @@ def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directi
     cz = affine(view, casters)[:, 2]
     half = 0.5 * max(hi[0] - lo[0], hi[1] - lo[1])
     extent = max(hi[2] - lo[2], np.ptp(cz), half, 1e-9)
-    half = max(half, 1e-6 * extent) * pad_for_filter(resolution, pcf)
+    half = max(half, 1e-6 * extent)
+    if widen is not None:
+        half += min(float(widen(r)), (pcss.MAX_WIDEN - 1.0) * half)
+    half *= pad_for_filter(resolution, pcf)
     # Receivers' view depth -z runs from centre_z - hi_z to centre_z - lo_z.
     near = float(min((-cz).min(), centre[2] - hi[2]))
     far = float(centre[2] - lo[2])
@@ -815,38 +934,94 @@ def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directi
 
 
 def light_maps(light, geometry, points, normals, opts):
-    """The (not yet rendered) world-space maps of one light for the samples (3, K) ``points``."""
+    """The (not yet rendered) world-space maps of one light for the samples (3, K) ``points``.
+
+    A light with a size under a soft ``shadow_filter`` gets a
+    :class:`core.shadows.pcss.SoftFilter` (``soft``) and maps widened for its
+    search; an area light then gets one perspective map along its normal
+    (its axes the map's) when its samples lie within SPOT_CUBE_CUTOFF_DEG of
+    it, else the cube map around its centre.  A hard light, or ``"pcf"``:
+    the maps as before (an area light: the cube map at its centre).
+    """
     res, pcf = opts["resolution"], opts["pcf"]
     k = points.shape[1]
+    soft = None
+    if pcss.is_soft(light, opts["filter"]):
+        soft = pcss.SoftFilter(light, geometry, points, opts["filter"], opts["search"], opts["taps"], opts["seed"])
     if isinstance(light, DirectionalLight):
         axes = np.empty((3, k))
-        m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf, axes=axes)
+        widen = None
+        if soft is not None:
+            def widen(r):
+                ex, ey = pcss.search_extent(soft, lambda p: (r[0] @ p, r[1] @ p), points)
+                return max(float(ex.max(initial=0.0)), float(ey.max(initial=0.0)))
+        m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf, axes=axes,
+                             widen=widen)
         c = constant_bias(light, points, opts["bias_constant"], axes)
         lm = LightMaps(light, [m], "orthographic", points, normals, np.zeros(k, np.int64), c,
                        [f"orthographic {res}^2 fitted to the visible samples"])
         lm.axes = axes
+        lm.soft = soft
         return lm
     c = constant_bias(light, points, opts["bias_constant"])
     position = np.asarray(light.position, dtype=np.float64)
     near, far = depth_range(position, points, geometry)
     if isinstance(light, SpotLight) and light.cutoff_deg <= SPOT_CUBE_CUTOFF_DEG:
-        tan_half = math.tan(math.radians(light.cutoff_deg)) * pad_for_filter(res, pcf)
-        m = DepthMap(view_from_world(position, light.direction), "perspective", res, near, far, tan_half=tan_half,
-                     name="spot")
-        return LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
-                         [f"perspective {res}^2, field of view {2 * light.cutoff_deg:g} deg (the cone)"])
+        tan_half = math.tan(math.radians(light.cutoff_deg))
+        view = view_from_world(position, light.direction)
+        if soft is not None:
+            probe = DepthMap(view, "perspective", res, near, far, tan_half=tan_half)
+            tan_half *= soft.widen(probe.image, tan_half, points)
+        m = DepthMap(view, "perspective", res, near, far, tan_half=tan_half * pad_for_filter(res, pcf), name="spot")
+        lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
+                       [f"perspective {res}^2, field of view {2 * light.cutoff_deg:g} deg (the cone)"])
+        lm.soft = soft
+        return lm
+    if soft is not None and isinstance(light, AreaLight):
+        view = view_from_world(position, light.direction, light.axis_y)
+        probe = DepthMap(view, "perspective", res, near, far, tan_half=1.0)
+        x, y = probe.image(points)
+        base = float(np.max(np.maximum(np.abs(x), np.abs(y)), initial=0.0))
+        if k and np.isfinite(base) and base <= math.tan(math.radians(SPOT_CUBE_CUTOFF_DEG)):
+            base = max(base, 1e-6)
+            tan_half = base * soft.widen(probe.image, base, points) * pad_for_filter(res, pcf)
+            m = DepthMap(view, "perspective", res, near, far, tan_half=tan_half, name="area")
+            lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
+                           [f"perspective {res}^2 along the area light's normal, half-angle "
+                            f"{math.degrees(math.atan(tan_half)):.1f} deg (fitted to the samples)"])
+            lm.soft = soft
+            return lm
     cres = opts["cube_resolution"]
     notes = [f"cube map 6 x {cres}^2"]
     if isinstance(light, SpotLight):
         notes.append(f"cone of {light.cutoff_deg:g} deg > {SPOT_CUBE_CUTOFF_DEG:g} deg: cube map instead of one map")
-    maps = cube_maps(position, near, far, cres, pcf)
-    return LightMaps(light, maps, "cube", points, normals, cube_face(position, points), c, notes)
+    face = cube_face(position, points)
+    widen = 1.0
+    if soft is not None:
+        for i, probe in enumerate(cube_maps(position, near, far, cres, 1)):
+            sel = np.nonzero(face == i)[0]
+            if len(sel):
+                widen = max(widen, soft.widen(probe.image, 1.0, points[:, sel], sel))
+        if widen > 1.0:
+            notes.append(f"faces widened x {widen:.3g} for the soft filter's search")
+    maps = cube_maps(position, near, far, cres, pcf, widen=widen)
+    lm = LightMaps(light, maps, "cube", points, normals, face, c, notes)
+    lm.soft = soft
+    return lm
 
 
 def prepare_light(light, geometry, points, normals, opts, orientation):
     """Rendered (whole) :class:`LightMaps` of one light for the given world-space samples (3, K)."""
     lm = light_maps(light, geometry, points, normals, opts)
     return lm.render(world_casters(geometry, light, orientation))
+
+
+def set_sample_ids(lm, samples, count):
+    """Give a soft filter the samples' indices among the ``count`` covered ones (its taps' shifts)."""
+    if lm.soft is not None:
+        index = samples.index
+        lm.soft.sample_ids = (np.arange(count, dtype=np.int64)[index] if isinstance(index, slice)
+                              else np.asarray(index, dtype=np.int64))
 
 
 class ShadowMaps(Technique):
@@ -864,7 +1039,9 @@ class ShadowMaps(Technique):
 
     def prepare_light(self, light, samples):
         with self.state.timings.stage("shadow_map: fit and casters"):
-            return light_maps(light, self.geometry, samples.position, samples.normal, self.map_opts)
+            lm = light_maps(light, self.geometry, samples.position, samples.normal, self.map_opts)
+            set_sample_ids(lm, samples, self.surface.count)
+            return lm
 
     def visibility(self, lm, samples, progress):
         # The casters (a pass over every triangle) are picked here, where progress is reported.
