@@ -106,6 +106,7 @@ import math
 
 import numpy as np
 
+from .. import raster
 from ..scene import AreaLight, DirectionalLight
 from . import light_samples
 from .technique import Option
@@ -120,6 +121,7 @@ OPTIONS = (
 )
 MAX_WIDEN = 1.5            # a map is widened for the search by at most this factor of its half-width
 PLANE_T_MAX = 0.5          # the receiver plane's depth at a tap at most doubles (seen edge-on)
+WHOLE_FRACTION = 0.8       # regions reaching more of a map's tiles than this: the map is rendered whole
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
 
@@ -142,13 +144,19 @@ class SoftFilter:
     search, taps : int, the number of search and filter taps
     seed : int, soft_shadow_seed
     sample_ids : (K,) int64, the samples' indices (the taps' per-sample shift), set by the technique
+    rim_only : None, or (K,) bool for an area light: the sample's tangent plane hides the light's
+        centre (only a rim of the light reaches it; see :func:`soft_lookup`)
     """
 
-    def __init__(self, light, geometry, points, mode, search, taps, seed):
+    def __init__(self, light, geometry, points, normals, mode, search, taps, seed):
         self.light, self.mode = light, mode
         self.search, self.taps, self.seed = int(search), int(taps), int(seed)
         k = points.shape[1]
         self.sample_ids = np.arange(k, dtype=np.int64)
+        self.rim_only = None
+        if isinstance(light, AreaLight):
+            to_centre = np.asarray(light.position, dtype=np.float64)[:, None] - points
+            self.rim_only = (normals * to_centre).sum(axis=0) <= 0
         self.shape = "square" if isinstance(light, AreaLight) and light.shape in ("square", "rectangle") \
             else "disk"
         self.e1, self.e2 = half_axes(light, points)
@@ -220,45 +228,56 @@ def nearest_caster_depth(light, geometry):
 
     Sun: the smallest vertex depth along the light (exact: depth is linear
     on a triangle).  Area light: the same along its normal, over the
-    triangles with a vertex in front of it (one wholly behind cannot block).
-    Sphere: per triangle the larger of its plane's distance to the centre
-    and its bounding box's (both lower bounds of the triangle's).
+    triangles with a vertex in front of it (one wholly behind cannot block;
+    one crossing its plane gives 0).  Sphere: per triangle the larger of its
+    plane's distance to the centre and its mesh's bounding box's (both lower
+    bounds of the triangle's).
     """
-    tri = geometry.triangles[geometry.valid]
-    if len(tri) == 0:
+    valid = geometry.valid
+    if not valid.any():
         return math.inf
-    corners = np.take(geometry.positions, tri, axis=0)          # (F, 3, 3)
     if isinstance(light, (DirectionalLight, AreaLight)):
-        origin = 0.0 if isinstance(light, DirectionalLight) else float(np.dot(light.direction, light.position))
-        depth = corners @ np.asarray(light.direction, dtype=np.float64) - origin        # (F, 3)
-        if isinstance(light, AreaLight):
-            depth = depth[(depth > 0).any(axis=1)]
-            if len(depth) == 0:
-                return math.inf
-            return float(max(depth.min(), 0.0))
-        return float(depth.min())
+        direction = np.asarray(light.direction, dtype=np.float64)
+        origin = 0.0 if isinstance(light, DirectionalLight) else float(direction @ light.position)
+        depth = geometry.positions @ direction - origin             # (V,)
+        tri = np.take(depth, geometry.triangles[valid])             # (F, 3)
+        if isinstance(light, DirectionalLight):
+            return float(tri.min())
+        tri = tri[(tri > 0).any(axis=1)]
+        return float(max(tri.min(), 0.0)) if len(tri) else math.inf
     c = np.asarray(light.position, dtype=np.float64)
-    lo, hi = corners.min(axis=1), corners.max(axis=1)
-    box = np.sqrt((np.maximum(np.maximum(lo - c, c - hi), 0.0) ** 2).sum(axis=1))
-    normal = geometry.face_normal[geometry.valid]
-    plane = np.abs(normal @ c - geometry.plane_d[geometry.valid])
-    return float(np.maximum(box, plane).min())
+    box = np.zeros(len(geometry.vertex_ranges))
+    for i, (v0, v1) in enumerate(geometry.vertex_ranges):           # per mesh
+        if v1 > v0:
+            pts = geometry.positions[v0:v1]
+            box[i] = np.sqrt((np.maximum(np.maximum(pts.min(axis=0) - c, c - pts.max(axis=0)), 0.0) ** 2).sum())
+    plane = np.abs(geometry.face_normal[valid] @ c - geometry.plane_d[valid])
+    return float(np.maximum(box[geometry.mesh_id[valid]], plane).min())
 
 
 # --------------------------------------------------------------------------
 # the taps
 # --------------------------------------------------------------------------
 
-def unit_taps(n, shape, sample_ids, light, seed, salt):
-    """The rotated lattice of n taps on the unit shape per sample: (a, b) (K, n) each, and |(a, b)|
-    in the shape's norm (max norm for a square, Euclidean for a disk), (K, n)."""
-    u = light_samples.unit_square_points(light_samples.lattice(n),
-                                         light_samples.rotations(sample_ids, light, int(seed) ^ salt))
+def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
+    """The n taps on the unit shape, and each sample's own placement of them.
+
+    Returns (a, b, norm, rotation): for a square, a, b (k, n) the lattice
+    shifted per sample (Cranley-Patterson) and mapped to [-1, 1]^2, rotation
+    None; for a disk, a, b (n,) the lattice's concentric map, the same for
+    every sample, and rotation = (cos, sin) (k,) of each sample's angle (a
+    rotated disk: two cosines per sample, not per tap).  norm: |(a, b)| in
+    the shape's norm (max for a square, Euclidean for a disk), a's shape.
+    """
+    shift = light_samples.rotations(sample_ids, light, int(seed) ^ salt)
+    pattern = light_samples.lattice(n)
     if shape == "square":
-        a, b = 2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0
-        return a, b, np.maximum(np.abs(a), np.abs(b))
-    a, b = light_samples._concentric(u[0], u[1])
-    return a, b, np.sqrt(a * a + b * b)
+        u = light_samples.unit_square_points(pattern, shift)
+        a, b = (2.0 * u[0] - 1.0).astype(dtype), (2.0 * u[1] - 1.0).astype(dtype)
+        return a, b, np.maximum(np.abs(a), np.abs(b)), None
+    a, b = (x.astype(dtype) for x in light_samples._concentric(pattern[0], pattern[1]))
+    angle = 2.0 * math.pi * shift[0]
+    return a, b, np.sqrt(a * a + b * b), (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
 
 
 def kernel_texels(project, points, e1, e2):
@@ -290,103 +309,278 @@ def accept_depth(projection, d_r, s):
     return d_r - s
 
 
+class DepthPyramid:
+    """The smallest and largest stored order depth over blocks of 2^L x 2^L texels, L = 0, 1, ...
+
+    For the exact shortcuts of :func:`soft_lookup`: a sample none of whose
+    region's texels can fail its test is lit without a tap, one all of
+    whose texels fail it is in the umbra.  Texels beyond the map count as
+    +inf (lit) for the smallest depth; blocks are padded with +inf (min) and
+    -inf (max) where the side is odd.
+    """
+
+    def __init__(self, stored, resolution):
+        lo = hi = stored.reshape(resolution, resolution)
+        self.lo, self.hi = [lo.reshape(-1)], [hi.reshape(-1)]
+        self.sides = [resolution]
+        while lo.shape[0] > 1:
+            if lo.shape[0] % 2:
+                lo = np.pad(lo, ((0, 1), (0, 1)), constant_values=np.inf)
+                hi = np.pad(hi, ((0, 1), (0, 1)), constant_values=-np.inf)
+            # Pairs of rows, then pairs of columns (strided views: no reduction over scattered axes).
+            lo = np.minimum(lo[0::2], lo[1::2])
+            lo = np.minimum(lo[:, 0::2], lo[:, 1::2])
+            hi = np.maximum(hi[0::2], hi[1::2])
+            hi = np.maximum(hi[:, 0::2], hi[:, 1::2])
+            self.lo.append(lo.reshape(-1))
+            self.hi.append(hi.reshape(-1))
+            self.sides.append(lo.shape[0])
+
+    def bounds(self, u, v, ru, rv):
+        """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
+        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region."""
+        span = np.maximum(np.floor(u + ru) - np.floor(u - ru), np.floor(v + rv) - np.floor(v - rv)) + 1.0
+        level = np.minimum(np.ceil(np.log2(np.maximum(span, 1.0))), len(self.sides) - 1).astype(np.int64)
+        lo = np.empty(len(u))
+        hi = np.empty(len(u))
+        for lv in np.unique(level):           # at most log2(res) + 1 levels
+            sel = np.nonzero(level == lv)[0]
+            n, step = self.sides[lv], float(2 ** lv)
+            x0, x1, y0, y1 = (np.clip(np.floor(np.floor(c[sel]) / step), 0, n - 1).astype(np.int64)
+                              for c in (u - ru, u + ru, v - rv, v + rv))
+            a, b = self.lo[lv], self.hi[lv]
+            corners = (y0 * n + x0, y0 * n + x1, y1 * n + x0, y1 * n + x1)
+            lo[sel] = np.minimum(np.minimum(a[corners[0]], a[corners[1]]), np.minimum(a[corners[2]], a[corners[3]]))
+            hi[sel] = np.maximum(np.maximum(b[corners[0]], b[corners[1]]), np.maximum(b[corners[2]], b[corners[3]]))
+        return lo, hi
+
+
 class Block:
     """One block of samples in one map: what every tap of them needs.
 
     u, v : (k,) float64 texel coordinates; depth : (k,) view depth (> 0 in front);
     sign : +1, or -1 in a reversed map (order depth = sign x depth);
     gu, gv : signed depth slopes per texel (clamped at grazing angles);
-    threshold_bias : (k,) c + slope bias of half a texel; front : (k,) bool;
+    bias : (k,) c + slope bias of half a texel; front : (k,) bool;
     k1u, k1v, k2u, k2v : the kernel's texel vectors.
     """
 
-    def __init__(self, m, terms, signed, bias_constant, bias_slope, kernel):
+    FIELDS = ("u", "v", "front", "depth", "gu", "gv", "bias", "lift0", "k1u", "k1v", "k2u", "k2v")
+
+    def __init__(self, m, terms, signed, bias_constant, bias_slope, kernel, dtype=np.float64):
         self.m, self.res = m, m.resolution
-        self.u, self.v, self.front = terms.u, terms.v, terms.front
+        self.front = terms.front
         self.sign = -1.0 if m.reverse else 1.0
-        self.depth = self.sign * terms.order
         clamp = np.minimum(1.0, 10.0 / np.maximum(terms.tan, 1e-300))   # MAX_SLOPE of the hard test
-        self.gu, self.gv = signed[0] * clamp, signed[1] * clamp
-        self.threshold_bias = bias_constant + bias_slope * 0.5 * (np.abs(self.gu) + np.abs(self.gv))
-        self.k1u, self.k1v, self.k2u, self.k2v = kernel
+        gu, gv = signed[0] * clamp, signed[1] * clamp
+        bias = bias_constant + bias_slope * 0.5 * (np.abs(gu) + np.abs(gv))
+        # float32 (world maps): texel coordinates to 2^-10 texel at 16384, depths to 6e-8 relative,
+        # far below the bias; the flat texel index is formed in int64.
+        fields = (terms.u, terms.v, self.sign * terms.order, gu, gv, bias) + tuple(kernel)
+        (self.u, self.v, self.depth, self.gu, self.gv, self.bias,
+         self.k1u, self.k1v, self.k2u, self.k2v) = (np.asarray(f, dtype=dtype) for f in fields)
+        self.lift0 = np.asarray(gu * (0.5 - terms.u) + gv * (0.5 - terms.v), dtype=dtype)
         self.perspective = m.projection == "perspective"
 
-    def tap(self, a, b, s, stored):
-        """Order depths stored at the taps (a, b) (k,) at scale s (k,), and the receiver's order depth
-        there less the bias: (stored (k,) float64, +inf outside the map; threshold (k,))."""
-        tu = self.u + s * (a * self.k1u + b * self.k2u)
-        tv = self.v + s * (a * self.k1v + b * self.k2v)
-        fx, fy = np.floor(tu), np.floor(tv)
+    def subset(self, idx):
+        """The block of the samples ``idx`` (int64) of this one."""
+        sub = object.__new__(Block)
+        sub.m, sub.res, sub.sign, sub.perspective = self.m, self.res, self.sign, self.perspective
+        for name in self.FIELDS:
+            setattr(sub, name, getattr(self, name)[idx])
+        return sub
+
+    def extent(self, scale):
+        """The half-extent (ru, rv) (k,) in texels of the taps at ``scale`` (k,): the patch's box."""
+        return (scale * (np.abs(self.k1u) + np.abs(self.k2u)), scale * (np.abs(self.k1v) + np.abs(self.k2v)))
+
+    def inside(self, ru, rv):
+        """(k,) bool: every tap within (ru, rv) texels of the sample lies in the map."""
         res = self.res
-        inside = self.front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)     # False for NaN
-        flat = np.where(inside, fy * res + fx, 0.0).astype(np.int64)
-        depth = np.where(inside, np.take(stored, flat), np.inf)
-        lift = self.gu * (fx + 0.5 - self.u) + self.gv * (fy + 0.5 - self.v)
+        return (self.front & (self.u - ru >= 0) & (self.u + ru < res - 1) & (self.v - rv >= 0)
+                & (self.v + rv < res - 1))
+
+    def thresholds(self, ru, rv):
+        """The lowest and highest test threshold (k,) of any texel within (ru, rv) of the samples."""
+        lift = np.abs(self.gu) * (ru + 1.0) + np.abs(self.gv) * (rv + 1.0)
         if self.perspective:
-            t = np.minimum(lift / np.maximum(self.depth, 1e-300), PLANE_T_MAX)
-            plane = self.depth / (1.0 - t)
+            t = lift / np.maximum(self.depth, 1e-300)
+            near, far = self.depth / (1.0 + t), self.depth / (1.0 - np.minimum(t, PLANE_T_MAX))
         else:
-            plane = self.depth + lift
-        return depth, self.sign * plane - self.threshold_bias
+            near, far = self.depth - lift, self.depth + lift
+        a, b = self.sign * near - self.bias, self.sign * far - self.bias
+        return np.minimum(a, b), np.maximum(a, b)
+
+    def placed(self, scale, rotation, ru, rv):
+        """The taps' texel vectors at ``scale`` (k,), rotated per sample (``rotation`` (cos, sin) or None):
+        (pu, qu, pv, qv), so that a tap (a, b) reads (u + a pu + b qu, v + a pv + b qv); and whether every
+        tap of every sample lies in the map (``ru``, ``rv``: :meth:`extent`)."""
+        k1u, k1v, k2u, k2v = self.k1u, self.k1v, self.k2u, self.k2v
+        if rotation is not None:
+            c, s = rotation
+            k1u, k2u = c * k1u + s * k2u, c * k2u - s * k1u
+            k1v, k2v = c * k1v + s * k2v, c * k2v - s * k1v
+        res = self.res
+        all_in = bool(len(self.u) and self.front.all() and (self.u - ru).min() >= 0 and (self.u + ru).max() < res
+                      and (self.v - rv).min() >= 0 and (self.v + rv).max() < res)
+        self.lift_max = PLANE_T_MAX * self.depth
+        self.depth2 = self.depth * self.depth
+        return (scale * k1u, scale * k2u, scale * k1v, scale * k2v), all_in
+
+    def tap(self, vectors, all_in, a, b, stored):
+        """Order depths stored at the taps (a, b) (scalars, or (k,) each) placed by ``vectors``
+        (:meth:`placed`), +inf beyond the map, and the test's threshold there (the receiver's plane at
+        the texel's centre less the bias): (stored (k,), threshold (k,)) float64."""
+        pu, qu, pv, qv = vectors
+        fx = np.floor(self.u + a * pu + b * qu)
+        fy = np.floor(self.v + a * pv + b * qv)
+        res = self.res
+        if all_in:
+            flat = fy.astype(np.int64)
+            flat *= res
+            flat += fx.astype(np.int64)
+            depth = np.take(stored, flat)
+        else:
+            inside = self.front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)     # False for NaN
+            flat = np.where(inside, fy, 0).astype(np.int64) * res + np.where(inside, fx, 0).astype(np.int64)
+            depth = np.where(inside, np.take(stored, flat), np.inf)
+        lift = self.gu * fx
+        lift += self.gv * fy
+        lift += self.lift0
+        if self.perspective:       # d / (1 - t), t = lift / d at most PLANE_T_MAX
+            np.minimum(lift, self.lift_max, out=lift)
+            plane = self.depth2 / (self.depth - lift)
+        else:
+            plane = lift
+            plane += self.depth
+        if self.sign < 0:
+            plane = -plane
+        plane -= self.bias
+        return depth, plane
 
 
-def soft_lookup(block, soft, sel_ids, scale, stored, world_scale=None):
+def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None):
     """S (k,) float32 of one block of samples by the soft filter ``soft`` (pcf_sized or pcss).
 
     block : :class:`Block`; sel_ids : (k,) int64 sample ids (the taps' shifts);
     scale : (k,) float64, the search scale (pcss) or the filter scale (pcf_sized);
     stored : (res * res,) order depths of the whole map (+inf = empty);
+    pyramid : its :class:`DepthPyramid` (exact shortcuts: no texel of a
+    sample's region can fail the test, or every one does);
     world_scale : None for a world map from the light's centre (the scales
-    come from stored depths, :func:`scale_of_depth`), or a callable(mean
-    blocker order depth (k,)) -> filter scale (k,) (PSM: through world
+    come from stored depths, :func:`scale_of_depth`), or a callable(indices,
+    mean blocker order depth (k,)) -> filter scale (k,) (PSM: through world
     space), in which case the search counts every nearer texel (no cone test).
     """
     k = len(block.u)
     lit = np.ones(k, dtype=np.float32)
     if k == 0:
         return lit
-    if soft.mode == "pcss":
-        a, b, norm = unit_taps(soft.search, soft.shape, sel_ids, soft.light, soft.seed, SEARCH_SALT)
-        count = np.zeros(k)
-        total = np.zeros(k)
-        for i in range(soft.search):           # the search taps, each vectorized over the block
-            depth, threshold = block.tap(a[:, i], b[:, i], scale, stored)
-            if world_scale is None:            # ... inside the cone at its own depth
-                limit = block.sign * accept_depth(block.m.projection, block.depth, norm[:, i] * scale)
-                threshold = np.minimum(threshold, limit)
-            blocked = depth < threshold
-            count += blocked
-            total += np.where(blocked, depth, 0.0)
-        found = np.nonzero(count > 0)[0]
-        if len(found) == 0:
-            return lit
-        mean = total[found] / count[found]
-        if world_scale is None:
-            d_b = block.sign * mean
-            f_scale = np.maximum(scale_of_depth(block.m.projection, block.depth[found], d_b), 0.0)
-        else:
-            f_scale = np.maximum(world_scale(found, mean), 0.0)
-        sub = _subset(block, found)
-        lit[found] = _filter(sub, soft, sel_ids[found], f_scale, stored)
+    if soft.mode != "pcss":
+        lit[:] = _filter(block, soft, sel_ids, scale, stored, pyramid)
         return lit
-    return _filter(block, soft, sel_ids, scale, stored)
+    ru, rv = block.extent(scale)
+    lo, hi = pyramid.bounds(block.u, block.v, ru, rv)
+    lowest, highest = block.thresholds(ru, rv)
+    # Exact shortcuts: no texel in reach can block (lit), or every one fails the test
+    # (umbra: the filter's region lies inside the search's, so every filter tap fails).
+    umbra = block.inside(ru, rv) & (hi < lowest)
+    lit[umbra] = 0.0
+    ask = np.nonzero((lo < highest) & ~umbra)[0]
+    if len(ask) == 0:
+        return lit
+    sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
+    ru, rv = ru[ask], rv[ask]
+    a, b, norm, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT,
+                                     sub.u.dtype)
+    vectors, all_in = sub.placed(scale, rotation, ru, rv)
+    count = np.zeros(len(ask))
+    total = np.zeros(len(ask))
+    square = rotation is None
+    for i in range(soft.search):              # the search taps, each vectorized over the block
+        ai, bi, ni = (a[:, i], b[:, i], norm[:, i]) if square else (a[i], b[i], norm[i])
+        depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
+        if world_scale is None:               # ... inside the cone at its own depth
+            limit = sub.sign * accept_depth(sub.m.projection, sub.depth, ni * scale)
+            threshold = np.minimum(threshold, limit)
+        blocked = depth < threshold
+        count += blocked
+        total += np.where(blocked, depth, 0.0)
+    found = np.nonzero(count > 0)[0]
+    if len(found) == 0:
+        return lit
+    mean = total[found] / count[found]
+    if world_scale is None:
+        f_scale = scale_of_depth(sub.m.projection, sub.depth[found], sub.sign * mean)
+    else:
+        f_scale = world_scale(ask[found], mean)
+    # The filter's region within the search's (exact for world maps: d_b >= D_min).
+    f_scale = np.clip(np.where(np.isfinite(f_scale), f_scale, 0.0), 0.0, scale[found])
+    lit[ask[found]] = _filter(sub.subset(found), soft, ids[found], f_scale, stored, pyramid)
+    return lit
 
 
-def _filter(block, soft, sel_ids, scale, stored):
-    a, b, _ = unit_taps(soft.taps, soft.shape, sel_ids, soft.light, soft.seed, FILTER_SALT)
-    acc = np.zeros(len(block.u), dtype=np.float32)
-    for i in range(soft.taps):                 # the filter taps, each vectorized over the block
-        depth, threshold = block.tap(a[:, i], b[:, i], scale, stored)
+def _filter(block, soft, sel_ids, scale, stored, pyramid):
+    """S (k,) float32: the fraction of the filter's taps at ``scale`` that pass (with the shortcuts)."""
+    out = np.ones(len(block.u), dtype=np.float32)
+    ru, rv = block.extent(scale)
+    lo, hi = pyramid.bounds(block.u, block.v, ru, rv)
+    lowest, highest = block.thresholds(ru, rv)
+    umbra = block.inside(ru, rv) & (hi < lowest)     # every texel in reach fails the test
+    out[umbra] = 0.0
+    ask = np.nonzero((lo < highest) & ~umbra)[0]
+    if len(ask) == 0:
+        return out
+    sub = block.subset(ask)
+    a, b, _, rotation = unit_taps(soft.taps, soft.shape, sel_ids[ask], soft.light, soft.seed, FILTER_SALT,
+                                  sub.u.dtype)
+    vectors, all_in = sub.placed(scale[ask], rotation, ru[ask], rv[ask])
+    acc = np.zeros(len(ask), dtype=np.float32)
+    square = rotation is None
+    for i in range(soft.taps):                # the filter taps, each vectorized over the block
+        depth, threshold = sub.tap(vectors, all_in, a[:, i] if square else a[i], b[:, i] if square else b[i],
+                                   stored)
         acc += threshold <= depth
-    return acc / np.float32(soft.taps)
+    out[ask] = acc / np.float32(soft.taps)
+    return out
 
 
-def _subset(block, idx):
-    sub = object.__new__(Block)
-    sub.m, sub.res, sub.sign, sub.perspective = block.m, block.res, block.sign, block.perspective
-    for name in ("u", "v", "front", "depth", "gu", "gv", "threshold_bias", "k1u", "k1v", "k2u", "k2v"):
-        setattr(sub, name, getattr(block, name)[idx])
-    return sub
+def order_depths(m, dtype, chunk=1 << 16):
+    """The order depths of the whole rendered map ``m``, (res * res,) ``dtype``, +inf where empty:
+    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks."""
+    z = m.z_ndc
+    out = np.empty(len(z), dtype=dtype)
+    for a in range(0, len(z), chunk):
+        out[a:a + chunk] = m.order_from_ndc(z[a:a + chunk])
+    return out
+
+
+def region_tiles(resolution, blocks, size):
+    """The :class:`core.raster.Tiles` of ``size`` texels that the regions of the samples reach, or None
+    when they reach more than :data:`WHOLE_FRACTION` of the map (render it whole).
+
+    blocks : (Block, scale (k,)) pairs; a sample's region is the box of its
+    taps at that scale (:meth:`Block.extent`, the search's for PCSS) and a
+    texel of margin for rounding.  The boxes are summed into a
+    difference grid of tiles (one bincount per corner) and integrated.
+    """
+    n = -(-resolution // size)
+    grid = np.zeros((n + 1) * (n + 1), dtype=np.int64)
+    for blk, scale in blocks:
+        ru, rv = blk.extent(scale)
+        ok = blk.front & np.isfinite(blk.u) & np.isfinite(blk.v)
+        u, v, ru, rv = (np.asarray(x[ok], dtype=np.float64) for x in (blk.u, blk.v, ru, rv))
+        x0, x1, y0, y1 = (np.clip(np.floor(c + d), 0, resolution - 1).astype(np.int64) // size
+                          for c, d in ((u - ru, -1.0), (u + ru, 1.0), (v - rv, -1.0), (v + rv, 1.0)))
+        keep = (u + ru >= -1) & (u - ru < resolution + 1) & (v + rv >= -1) & (v - rv < resolution + 1)
+        x0, x1, y0, y1 = x0[keep], x1[keep] + 1, y0[keep], y1[keep] + 1
+        side = n + 1
+        for flat, sign in ((y0 * side + x0, 1), (y0 * side + x1, -1), (y1 * side + x0, -1), (y1 * side + x1, 1)):
+            grid += sign * np.bincount(flat, minlength=side * side)
+    mask = grid.reshape(n + 1, n + 1).cumsum(0).cumsum(1)[:n, :n] > 0
+    if mask.mean() > WHOLE_FRACTION:
+        return None
+    return raster.Tiles(mask, size)
 
 
 def search_extent(soft, project, points, sel=None):

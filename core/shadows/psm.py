@@ -286,7 +286,7 @@ def light_maps(light, camera, geometry, world_points, world_normals, opts, orien
                           notes + ["directional in post-perspective space (orthographic map)"])
         _set_bias(lm, nudged)
         lm.world_tan = world_tan
-        _set_soft(lm, light, geometry, world_points, m, opts)
+        _set_soft(lm, light, geometry, world_points, world_normals, m, opts)
         return lm, tris
     q = xyz / w
     reverse = w < 0
@@ -319,15 +319,15 @@ def light_maps(light, camera, geometry, world_points, world_normals, opts, orien
                           notes + ["the light sees the samples over more than 60 degrees: cube map in NDC"])
     _set_bias(lm, nudged)
     lm.world_tan = world_tan
-    _set_soft(lm, light, geometry, world_points, m, opts)
+    _set_soft(lm, light, geometry, world_points, world_normals, m, opts)
     return lm, tris
 
 
-def _set_soft(lm, light, geometry, world_points, clip_from_world, opts):
+def _set_soft(lm, light, geometry, world_points, world_normals, clip_from_world, opts):
     """The soft filter of a light with a size (:mod:`core.shadows.pcss`), looked up in NDC."""
     lm.world_points, lm.clip_from_world = world_points, clip_from_world
     if pcss.is_soft(light, opts["filter"]):
-        lm.soft = pcss.SoftFilter(light, geometry, world_points, opts["filter"], opts["search"], opts["taps"],
+        lm.soft = pcss.SoftFilter(light, geometry, world_points, world_normals, opts["filter"], opts["search"], opts["taps"],
                                   opts["seed"])
         lm.notes.append(f"{opts['filter']} in post-perspective space: the kernel by the map's Jacobian at each "
                         "sample, the blockers carried back to world space (no cone test in the search)")

@@ -406,6 +406,26 @@ class DepthMap:
         scale = (2.0 * self.half / self.resolution) / nz
         return nx * scale, -ny * scale
 
+    def texel_jacobian(self, points, e1, e2):
+        """Texel vectors (d u, d v) of the world vectors e1, e2 (3, K) at points (3, K) of the map's
+        space: the projection's exact derivative, (k1u, k1v, k2u, k2v) (K,) each."""
+        half_res = 0.5 * self.resolution
+        out = []
+        if self.projection == "perspective":
+            vx, vy, vz = self._view(points)
+            depth = np.maximum(-vz, 1e-300)
+            a, b = vx / depth, vy / depth
+            k = half_res / (self.tan_half * depth)
+            for e in (e1, e2):       # d(x / depth) = (dx + (x / depth) dz) / depth, depth = -z
+                dx, dy, dz = self._rotate(e)
+                out += [(dx + a * dz) * k, -(dy + b * dz) * k]
+            return tuple(out)
+        k = half_res / self.half
+        for e in (e1, e2):
+            dx, dy, _ = self._rotate(e)
+            out += [dx * k, -dy * k]
+        return tuple(out)
+
     def image(self, points):
         """Image-plane coordinates (x, y) (K,) of points (3, K): tan units (perspective), world units
         (orthographic); independent of the map's field of view and resolution."""
@@ -694,7 +714,7 @@ class LightMaps:
         ``state``: the render's ShadowState (its timings and map buffer), or None.
         """
         if self.soft is not None:
-            return self.soft_shadow(casters, bias_slope, progress, state)
+            return self.soft_shadow(casters, bias_slope, progress, state, render)
         if render == "where_read":
             return sparse_maps.shadow(self, casters, pcf, bias_slope, progress, state)
         lit = np.zeros(len(self), dtype=np.float32)
@@ -721,14 +741,18 @@ class LightMaps:
             return world_points
         return homogeneous_divide(self.clip_from_world, world_points)
 
-    def soft_block(self, m, sel, bias_slope):
-        """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m``."""
+    def soft_block(self, m, sel, bias_slope, dtype=np.float64):
+        """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m`` (its arrays ``dtype``)."""
         soft = self.soft
         points, normals = _pick(self.points, sel, axis=1), _pick(self.normals, sel, axis=1)
-        kernel = pcss.kernel_texels(lambda p: m.project(self.to_space(p))[:2], _pick(self.world_points, sel, axis=1),
-                                    _pick(soft.e1, sel, axis=1), _pick(soft.e2, sel, axis=1))
+        e1, e2 = _pick(soft.e1, sel, axis=1), _pick(soft.e2, sel, axis=1)
+        if self.clip_from_world is None:
+            kernel = m.texel_jacobian(points, e1, e2)
+        else:        # PSM: through the virtual camera's projection, by central differences
+            kernel = pcss.kernel_texels(lambda p: m.project(self.to_space(p))[:2],
+                                        _pick(self.world_points, sel, axis=1), e1, e2)
         return pcss.Block(m, self.lookup_terms(m, sel), m.signed_slopes(points, normals), self.bias(sel),
-                          bias_slope, kernel)
+                          bias_slope, kernel, dtype)
 
     def world_scale(self, m, sel):
         """None for world maps; else (PSM) a callable(found, mean blocker order depth) -> filter scale:
@@ -750,28 +774,51 @@ class LightMaps:
             return self.soft.scale_of_world(world[:, found], homogeneous_divide(inverse, x))
         return scale
 
-    def soft_shadow(self, casters, bias_slope=1.0, progress=None, state=None):
+    def soft_shadow(self, casters, bias_slope=1.0, progress=None, state=None, render="where_read"):
         """S (K,) float32 of every sample by the soft filter :attr:`soft` (:mod:`core.shadows.pcss`).
 
-        Each map is rendered whole (a search region may span hundreds of
-        texels: rendering only what is read would mark most of the map
-        anyway), its order depths taken once, and looked up block by block.
+        Per map: the samples' blocks (texel coordinates, kernels) first; then
+        the map is rendered in the tiles their regions reach
+        (``render="where_read"``: :func:`core.shadows.pcss.region_tiles`, or
+        whole when they reach most of it) or whole (``"whole"``), the same S
+        either way (every texel a tap reads is rendered, and the shortcuts
+        only ever see more empty texels); its order depths are taken once
+        (float32 for a world map, float64 in PSM's post-perspective space,
+        whose depths crowd together), with their :class:`~core.shadows.pcss.DepthPyramid`.
         """
+        soft = self.soft
         lit = np.ones(len(self), dtype=np.float32)
         per_map = list(self.per_map())
+        dtype = np.float32 if self.clip_from_world is None else np.float64
         for i, (m, sel_all) in enumerate(per_map):
             message = f"shadow map: {self.light.name} {m.name}"
             if progress is not None:
                 progress(i / len(per_map), message)
-            m.render(casters, None if state is None else state.take_map_buffer(m.resolution ** 2),
-                     None if progress is None
-                     else lambda f, _, i=i, message=message: progress((i + 0.8 * f) / len(per_map), message))
-            stored = m.order_from_ndc(m.z_ndc)
-            for sel in self.blocks(sel_all):
-                ids = _pick(self.soft.sample_ids, sel)
-                lit[sel] = pcss.soft_lookup(self.soft_block(m, sel, bias_slope), self.soft, ids,
-                                            _pick(self.soft.scale, sel), stored, self.world_scale(m, sel))
-            del stored
+            blocks = [(sel, self.soft_block(m, sel, bias_slope, dtype)) for sel in self.blocks(sel_all)]
+            tiles = None
+            if render == "where_read":
+                tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
+                                          sparse_maps.TILE)
+            drawn = None if progress is None else (
+                lambda f, _, i=i, message=message: progress((i + 0.1 + 0.7 * f) / len(per_map), message))
+            buffer = None if state is None else state.take_map_buffer(m.resolution ** 2)
+            if tiles is None:
+                m.render(casters, buffer, drawn)
+            else:
+                z = np.full(m.resolution ** 2, np.inf) if buffer is None else buffer
+                z.fill(np.inf)
+                m.z_ndc = z
+                m.draw(casters, z, tiles, drawn)
+            stored = pcss.order_depths(m, dtype)
+            pyramid = pcss.DepthPyramid(stored, m.resolution)
+            for sel, blk in blocks:
+                lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel), _pick(soft.scale, sel).astype(dtype),
+                                            stored, pyramid, self.world_scale(m, sel))
+                if soft.rim_only is not None:
+                    # A map from an area light's centre holds no depth of a surface turned away
+                    # from the centre: the rim that reaches it is taken as unblocked (core.shadows.pcss).
+                    lit[sel] = np.where(_pick(soft.rim_only, sel), np.float32(1.0), lit[sel])
+            del stored, pyramid, blocks
             if state is not None:
                 state.give_map_buffer(m.z_ndc)
             m.release()
@@ -947,7 +994,7 @@ def light_maps(light, geometry, points, normals, opts):
     k = points.shape[1]
     soft = None
     if pcss.is_soft(light, opts["filter"]):
-        soft = pcss.SoftFilter(light, geometry, points, opts["filter"], opts["search"], opts["taps"], opts["seed"])
+        soft = pcss.SoftFilter(light, geometry, points, normals, opts["filter"], opts["search"], opts["taps"], opts["seed"])
     if isinstance(light, DirectionalLight):
         axes = np.empty((3, k))
         widen = None
