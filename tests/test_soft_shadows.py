@@ -218,12 +218,16 @@ def test_other_techniques_treat_a_sized_light_as_hard_at_its_centre(technique):
     with pytest.warns(Warning) if technique == "shadow_volume" else _nothing():
         a = core.Renderer(box_on_ground(hard, cam)).shadow(technique)
     with pytest.warns(Warning) if technique == "shadow_volume" else _nothing():
-        b = core.Renderer(box_on_ground(sized, cam)).shadow(technique)
+        b = core.Renderer(box_on_ground(sized, cam), shadow_options=HARD_MAPS).shadow(technique)
     assert np.array_equal(a, b)
     area = [core.AreaLight((2, -1, 3), (-0.5, 0.3, -1), shape="disk", size=1.0, intensity=20)]
     with pytest.warns(Warning) if technique == "shadow_volume" else _nothing():
-        c = core.Renderer(box_on_ground(area, cam)).shadow(technique)
+        c = core.Renderer(box_on_ground(area, cam), shadow_options=HARD_MAPS).shadow(technique)
     assert np.isfinite(c).all() and c.min() == 0.0 and c.max() == 1.0
+
+
+# Maps filter a sized light softly by default (tests/test_soft_shadow_maps.py); "pcf" is the hard centre.
+HARD_MAPS = {"shadow_filter": "pcf"}
 
 
 class _nothing:

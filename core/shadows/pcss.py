@@ -182,16 +182,32 @@ class SoftFilter:
             return d_r - d_b
         return (d_r - d_b) / np.maximum(d_b, 1e-300)
 
-    def widen(self, image, base, points, sel=None):
-        """The factor (1 .. MAX_WIDEN) by which a map of half-width ``base`` (image units of
-        ``image``: points (3, k) -> (x, y)) must grow to hold the search regions of the samples
-        ``sel`` (None: all), whose world rows are ``points`` (3, k)."""
-        x, y = image(points)
-        ex, ey = search_extent(self, image, points, sel)
+    def widen(self, probe, base, points, sel=None):
+        """The factor (1 .. MAX_WIDEN) by which a perspective map like ``probe`` (a DepthMap; its
+        field of view does not matter) of half-width ``base`` (tan units) must grow to hold the
+        search regions of the samples ``sel`` (None: all), whose world rows are ``points`` (3, k)."""
+        e1, e2, s = self.e1, self.e2, self.scale
+        if sel is not None:
+            e1, e2, s = e1[:, sel], e2[:, sel], s[sel]
+        x, y = probe.image(points)
+        k1u, k1v, k2u, k2v = probe.texel_jacobian(points, e1, e2)
+        per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
+        ex = s * (np.abs(k1u) + np.abs(k2u)) * per_texel
+        ey = s * (np.abs(k1v) + np.abs(k2v)) * per_texel
         need = float(np.max(np.maximum(np.abs(x) + ex, np.abs(y) + ey), initial=0.0))
         if not math.isfinite(need):
             return MAX_WIDEN
         return min(max(need / base, 1.0), MAX_WIDEN)
+
+    def world_extent(self, axes):
+        """The largest half-extent (world units) of the samples' search regions along the rows of
+        ``axes`` (2, 3) (an orthographic map's image axes)."""
+        ext = 0.0
+        for row in axes:
+            r = np.asarray(row, dtype=np.float64)
+            e = self.scale * (np.abs(r @ self.e1) + np.abs(r @ self.e2))
+            ext = max(ext, float(e.max(initial=0.0)))
+        return ext
 
 
 def half_axes(light, points):
@@ -581,13 +597,3 @@ def region_tiles(resolution, blocks, size):
     if mask.mean() > WHOLE_FRACTION:
         return None
     return raster.Tiles(mask, size)
-
-
-def search_extent(soft, project, points, sel=None):
-    """Per sample the search region's half-extent along the two image axes of ``project``
-    (points (3, K) -> (x, y) in any linear image units), (ea, eb) (K,) each: its bounding box."""
-    e1, e2, s = soft.e1, soft.e2, soft.scale
-    if sel is not None:
-        e1, e2, s = e1[:, sel], e2[:, sel], s[sel]
-    k1u, k1v, k2u, k2v = kernel_texels(project, points, e1, e2)
-    return s * (np.abs(k1u) + np.abs(k2u)), s * (np.abs(k1v) + np.abs(k2v))

@@ -997,13 +997,8 @@ def light_maps(light, geometry, points, normals, opts):
         soft = pcss.SoftFilter(light, geometry, points, normals, opts["filter"], opts["search"], opts["taps"], opts["seed"])
     if isinstance(light, DirectionalLight):
         axes = np.empty((3, k))
-        widen = None
-        if soft is not None:
-            def widen(r):
-                ex, ey = pcss.search_extent(soft, lambda p: (r[0] @ p, r[1] @ p), points)
-                return max(float(ex.max(initial=0.0)), float(ey.max(initial=0.0)))
         m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf, axes=axes,
-                             widen=widen)
+                             widen=None if soft is None else lambda r: soft.world_extent(r[:2]))
         c = constant_bias(light, points, opts["bias_constant"], axes)
         lm = LightMaps(light, [m], "orthographic", points, normals, np.zeros(k, np.int64), c,
                        [f"orthographic {res}^2 fitted to the visible samples"])
@@ -1018,7 +1013,7 @@ def light_maps(light, geometry, points, normals, opts):
         view = view_from_world(position, light.direction)
         if soft is not None:
             probe = DepthMap(view, "perspective", res, near, far, tan_half=tan_half)
-            tan_half *= soft.widen(probe.image, tan_half, points)
+            tan_half *= soft.widen(probe, tan_half, points)
         m = DepthMap(view, "perspective", res, near, far, tan_half=tan_half * pad_for_filter(res, pcf), name="spot")
         lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
                        [f"perspective {res}^2, field of view {2 * light.cutoff_deg:g} deg (the cone)"])
@@ -1031,7 +1026,7 @@ def light_maps(light, geometry, points, normals, opts):
         base = float(np.max(np.maximum(np.abs(x), np.abs(y)), initial=0.0))
         if k and np.isfinite(base) and base <= math.tan(math.radians(SPOT_CUBE_CUTOFF_DEG)):
             base = max(base, 1e-6)
-            tan_half = base * soft.widen(probe.image, base, points) * pad_for_filter(res, pcf)
+            tan_half = base * soft.widen(probe, base, points) * pad_for_filter(res, pcf)
             m = DepthMap(view, "perspective", res, near, far, tan_half=tan_half, name="area")
             lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
                            [f"perspective {res}^2 along the area light's normal, half-angle "
@@ -1048,7 +1043,7 @@ def light_maps(light, geometry, points, normals, opts):
         for i, probe in enumerate(cube_maps(position, near, far, cres, 1)):
             sel = np.nonzero(face == i)[0]
             if len(sel):
-                widen = max(widen, soft.widen(probe.image, 1.0, points[:, sel], sel))
+                widen = max(widen, soft.widen(probe, 1.0, points[:, sel], sel))
         if widen > 1.0:
             notes.append(f"faces widened x {widen:.3g} for the soft filter's search")
     maps = cube_maps(position, near, far, cres, pcf, widen=widen)
