@@ -169,11 +169,29 @@ def test_the_pyramid_shortcuts_are_exact(light_name, monkeypatch):
     for technique in ("shadow_map", "psm"):
         a = _s(scene, technique=technique)
         with monkeypatch.context() as mp:
-            mp.setattr(pcss.DepthPyramid, "bounds",
-                       lambda self, u, v, ru, rv: (np.full(len(u), -np.inf), np.full(len(u), np.inf)))
+            mp.setattr(pcss, "SHORTCUTS", False)
             b = _s(scene, technique=technique)
         assert np.array_equal(a, b), technique
         assert np.mean((a > 0) & (a < 1)) > 0.005, "a penumbra to compare"
+
+
+def test_narrowing_the_search_keeps_every_blocker(monkeypatch):
+    """A tilted area light over a large ground: the scene-wide bound D_min is poor (the ground
+    crosses the light's plane), so the unnarrowed search spreads its taps over most of the map and
+    misses blockers; narrowed by the depths the regions hold it finds them (close to the reference)."""
+    cam = camera((1.6, -3.4, 2.4), (0.9, 0.5, 0.1), 120, 90)
+    light = core.AreaLight((-1.4, -0.3, 2.0), (0.6, 0.15, -1), size=0.5, name="tilted")
+    scene = core.Scene([ground(12.0, 2), box((0.12, 0.12, 1.2), (0, 0, 0.6), name="post")], [core.Material()],
+                       [light], cam)
+    r = core.Renderer(scene)
+    ref, _ = core.shadows.soft_shadows(scene, r.base_geometry, r.surface(), REFERENCE)
+    reach = r.shadow_state().reach()[0]
+    pen = (ref[0] > 0.02) & (ref[0] < 0.98) & reach
+    narrowed = np.abs(_s(scene)[0] - ref[0])[pen].mean()
+    with monkeypatch.context() as mp:
+        mp.setattr(pcss, "SEARCH_ROUNDS", 0)
+        wide = np.abs(_s(scene)[0] - ref[0])[pen].mean()
+    assert pen.sum() > 40 and narrowed < 0.08 and narrowed < 0.5 * wide, (narrowed, wide)
 
 
 def test_soft_maps_are_deterministic_and_seedable():

@@ -10,6 +10,9 @@
   a standard map are the perspective aliasing that PSM removes.
 - :func:`mismatch`: pixels wrongly lit and wrongly shadowed against a
   reference (the ray-traced shadows), in two colours.
+- :func:`pcss_regions`: PCSS's blocker search region and filter region
+  drawn at a few penumbra samples, beside the penumbra width it filtered
+  with over the scene (contact hardening at a glance).
 
 All images are linear float32 RGB (H, W, 3) for :func:`core.image.write_image`
 and :func:`core.grid.compose_grid`.
@@ -24,7 +27,7 @@ from ..render import Renderer
 from ..shadows import psm as psm_module
 from ..shadows import shadow_map as sm
 from ..text import draw_text, text_size
-from . import check_light, surface_pixels
+from . import check_light, flip_if_mirrored, surface_pixels
 
 MAP_TECHNIQUES = ("shadow_map", "psm")
 EMPTY_TEXELS = "empty texels"             # NaN in a depth image: nothing in front of the light
@@ -240,5 +243,121 @@ def mismatch(result, reference, light=None):
     return two_colour_mismatch(wrongly_lit, wrongly_shadowed, base=reference.color)
 
 
+# --------------------------------------------------------------------------
+# PCSS: the blocker search region and the filter it leads to
+# --------------------------------------------------------------------------
+
+SEARCH_COLOR = (0.2, 0.85, 1.0)       # the blocker search region's outline
+FILTER_COLOR = (1.0, 0.85, 0.1)       # the filter's outline
+NO_FILTER = "no blocker (lit) or umbra"
+
+
+def _outline(shape, n=96):
+    """Points (a, b) (2, n) on the unit shape's boundary (a square's perimeter or the unit circle)."""
+    t = (np.arange(n) + 0.5) / n
+    if shape == "disk":
+        return np.stack([np.cos(2 * np.pi * t), np.sin(2 * np.pi * t)])
+    side, f = np.floor(4 * t), 2 * (4 * t % 1.0) - 1
+    a = np.select([side == 0, side == 1, side == 2], [f, np.ones_like(f), -f], -np.ones_like(f))
+    b = np.select([side == 0, side == 1, side == 2], [-np.ones_like(f), f, np.ones_like(f)], -f)
+    return np.stack([a, b])
+
+
+def _draw_dots(img, camera, points, color):
+    """Set the pixels of world points (3, n) seen by ``camera`` (the surface's frame) to ``color``."""
+    h = camera.clip_from_world @ np.vstack([points, np.ones(points.shape[1])])
+    ok = h[3] > 0
+    x = np.floor((h[0, ok] / h[3, ok] + 1.0) * 0.5 * camera.width).astype(np.int64)
+    y = np.floor((1.0 - h[1, ok] / h[3, ok]) * 0.5 * camera.height).astype(np.int64)
+    inside = (x >= 0) & (x < camera.width) & (y >= 0) & (y < camera.height)
+    img[y[inside], x[inside]] = color
+
+
+def pcss_regions(scene, light=0, technique="shadow_map", options=None, renderer=None, marks=6, scale=2,
+                 label=True, maps=None):
+    """PCSS explained on the scene: where it searched for blockers, and how wide it filtered.
+
+    Two panels side by side, on the Result's pixels:
+
+    - the scene rendered with the technique's soft shadows, with, at
+      ``marks`` samples of the penumbra (spread from the nearest to the
+      widest filter), the blocker search region (cyan, as narrowed by
+      :func:`core.shadows.pcss.narrowed`) and the filter region (yellow)
+      drawn where they lie: the light's shape laid at the receiver,
+      s_search and s_filter times its half-axes (:mod:`core.shadows.pcss`):
+      filters that shrink towards a contact;
+    - the penumbra width w = 2 s_filter |e1| at each sample (world units:
+      Fernando's (d_r - d_b) w_light / d_b; a sun's (d_r - d_b) 2 tan(angle / 2))
+      as a heat map, grey where no filter ran (no blocker found, or the
+      whole search region blocks: the umbra).
+
+    ``options``: shadow options (``shadow_filter`` must be a soft one; the
+    default is PCSS); ``maps``: what :func:`light_maps` returned for these
+    arguments.  Returns (image (H, W', 3) float32, stats: dict of the
+    fractions of reached samples filtered / lit / in the umbra shortcut and
+    the median search and penumbra widths in world units).
+    """
+    i = check_light(scene, light)
+    lm, idx, r = light_maps(scene, i, technique, options, renderer) if maps is None else maps
+    name = scene.lights[i].name
+    if lm is None:
+        return note_image(f"{name}: reaches no visible point", 256, scale), {}
+    if lm.soft is None:
+        return note_image(f"{name}: a hard light (or shadow_filter='pcf'): no penumbra to search", 256,
+                          scale), {}
+    lm.soft.sample_ids = np.asarray(idx, dtype=np.int64)
+    opts = sm.read_options(r.shadow_options if options is None else options)
+    shadow, search, filt = lm.soft_terms(opts["bias_slope"])
+    soft = lm.soft
+    half = np.sqrt((soft.e1 * soft.e1).sum(axis=0))          # |e1| per sample (world)
+    surf = r.surface()
+    cam = surf.camera
+    width = np.full(surf.width * surf.height, np.nan)
+    filtered = np.isfinite(filt)
+    width[surf.index[idx[filtered]]] = 2.0 * filt[filtered] * half[filtered]
+    heat = surface_pixels(r, width)
+    finite = heat[np.isfinite(heat)]
+    vmax = float(np.percentile(finite, 99)) if len(finite) else 1.0
+    text = f"{name}: penumbra width (world units)" if label else ""
+    right = heatmap(heat, 0.0, max(vmax, 1e-9), "inferno", label=text, scale=scale, nan_label=NO_FILTER)
+
+    base = flip_if_mirrored(r, np.array(r.render(shadows=technique).color, dtype=np.float32))
+    base = base / max(float(np.percentile(base, 99.5)), 1e-6)
+    base = np.clip(base, 0.0, 1.0) * 0.7
+    if r.s == 1:
+        pen = np.nonzero(filtered & (shadow > 0.05) & (shadow < 0.95))[0]
+        if len(pen):
+            order = pen[np.argsort(filt[pen], kind="stable")]
+            picks = order[np.unique(np.linspace(0, len(order) - 1, max(int(marks), 1)).round().astype(int))]
+            ring = _outline(soft.shape)
+            for j in picks:
+                p, e1, e2 = lm.world_points[:, j], soft.e1[:, j], soft.e2[:, j]
+                # The filter's outline on every other dot: where the search has narrowed onto
+                # one blocker the two coincide and alternate in colour.
+                for s_, color, step in ((search[j], SEARCH_COLOR, 1), (filt[j], FILTER_COLOR, 2)):
+                    pts = p[:, None] + s_ * (ring[0, ::step] * e1[:, None] + ring[1, ::step] * e2[:, None])
+                    _draw_dots(base, cam, pts, color)
+                _draw_dots(base, cam, p[:, None], (1.0, 1.0, 1.0))
+    left = flip_if_mirrored(r, base)
+    if label:
+        draw_text(left, "search (cyan), filter (yellow)", scale, scale, (0.9, 0.9, 0.9), scale,
+                  background=(0.0, 0.0, 0.0))
+    height = max(left.shape[0], right.shape[0])
+    gap = np.full((height, 4 * scale, 3), 0.05, dtype=np.float32)
+    panels = []
+    for panel in (left, right):
+        pad = np.full((height - panel.shape[0], panel.shape[1], 3), 0.05, dtype=np.float32)
+        panels.append(np.concatenate([panel.astype(np.float32), pad], axis=0))
+    image = np.concatenate([panels[0], gap, panels[1]], axis=1)
+    reached = len(idx)
+    stats = dict(filtered=float(filtered.mean()) if reached else 0.0,
+                 lit=float(np.isnan(filt).mean()) if reached else 0.0,
+                 umbra=float(np.isneginf(filt).mean()) if reached else 0.0,
+                 median_search_width=float(np.median(2.0 * search * half)) if reached else float("nan"),
+                 median_penumbra_width=float(np.median(2.0 * filt[filtered] * half[filtered]))
+                 if filtered.any() else float("nan"))
+    return image, stats
+
+
 __all__ = ["light_maps", "depth_label", "depth_image", "shadow_map_depth", "note_image", "footprint",
-           "texel_footprint", "footprint_label", "mismatch"]
+           "texel_footprint", "footprint_label", "mismatch", "pcss_regions"]

@@ -122,6 +122,9 @@ OPTIONS = (
 MAX_WIDEN = 1.5            # a map is widened for the search by at most this factor of its half-width
 PLANE_T_MAX = 0.5          # the receiver plane's depth at a tap at most doubles (seen edge-on)
 WHOLE_FRACTION = 0.8       # regions reaching more of a map's tiles than this: the map is rendered whole
+SHORTCUTS = True           # the pyramid's exact lit and umbra shortcuts (off: every sample runs its taps)
+SEARCH_ROUNDS = 3          # rounds of narrowing a search by the depths its region holds (narrowed)
+NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
 
@@ -161,7 +164,7 @@ class SoftFilter:
             else "disk"
         self.e1, self.e2 = half_axes(light, points)
         d_r = light_depth(light, points)
-        d_min = nearest_caster_depth(light, geometry)
+        d_min = nearest_caster_depth(light, geometry, points)
         if isinstance(light, DirectionalLight):
             reach = np.maximum(d_r - d_min, 0.0)
             self.scale = reach if mode == "pcss" else 0.5 * reach
@@ -239,29 +242,52 @@ def light_depth(light, points):
     return np.sqrt((v * v).sum(axis=0))
 
 
-def nearest_caster_depth(light, geometry):
-    """A lower bound of every caster's depth in the light's measure (:func:`light_depth`), float.
+def nearest_caster_depth(light, geometry, points):
+    """A lower bound of the depth (:func:`light_depth`) of every caster that can shade one of the
+    samples ``points`` (3, K), float.
 
     Sun: the smallest vertex depth along the light (exact: depth is linear
-    on a triangle).  Area light: the same along its normal, over the
-    triangles with a vertex in front of it (one wholly behind cannot block;
-    one crossing its plane gives 0).  Sphere: per triangle the larger of its
-    plane's distance to the centre and its mesh's bounding box's (both lower
-    bounds of the triangle's).
+    on a triangle).  Sphere: per triangle the larger of its plane's distance
+    to the centre and its mesh's bounding box's (both lower bounds of the
+    triangle's distance), :func:`nearest_caster_distance`.  Area light: the
+    larger of two bounds.  Along its normal, the smallest vertex depth of
+    the triangles with a vertex in front of it (one wholly behind cannot
+    block; one crossing its plane gives 0, as a large ground under a tilted
+    light does).  And from the distance: a caster x that shades a sample
+    lies in the cone from that sample to the light, so at depth d it is
+    within h + d T of the light's axis (h the light's half-diagonal, T the
+    largest tan of a sample's angle off the axis), hence
+    |x - c| <= d sqrt(1 + T^2) + h and d >= (|x - c| - h) / sqrt(1 + T^2).
     """
     valid = geometry.valid
     if not valid.any():
         return math.inf
-    if isinstance(light, (DirectionalLight, AreaLight)):
-        direction = np.asarray(light.direction, dtype=np.float64)
-        origin = 0.0 if isinstance(light, DirectionalLight) else float(direction @ light.position)
-        depth = geometry.positions @ direction - origin             # (V,)
-        tri = np.take(depth, geometry.triangles[valid])             # (F, 3)
-        if isinstance(light, DirectionalLight):
-            return float(tri.min())
-        tri = tri[(tri > 0).any(axis=1)]
-        return float(max(tri.min(), 0.0)) if len(tri) else math.inf
+    if isinstance(light, DirectionalLight):
+        return float(np.take(geometry.positions @ np.asarray(light.direction, dtype=np.float64),
+                             geometry.triangles[valid]).min())
     c = np.asarray(light.position, dtype=np.float64)
+    distance = nearest_caster_distance(c, geometry)
+    if not isinstance(light, AreaLight):
+        return distance
+    direction = np.asarray(light.direction, dtype=np.float64)
+    tri = np.take(geometry.positions @ direction - float(direction @ c), geometry.triangles[valid])   # (F, 3)
+    tri = tri[(tri > 0).any(axis=1)]
+    if len(tri) == 0:
+        return math.inf
+    plane = float(max(tri.min(), 0.0))
+    v = points - c[:, None]
+    d = direction @ v
+    lateral = np.sqrt(np.maximum((v * v).sum(axis=0) - d * d, 0.0))
+    front = d > 0
+    t = float((lateral[front] / d[front]).max(initial=0.0))
+    h = 0.5 * math.hypot(light.size, light.size_y)
+    return max(plane, (distance - h) / math.sqrt(1.0 + t * t))
+
+
+def nearest_caster_distance(c, geometry):
+    """A lower bound of the distance from the point c (3,) to every valid triangle, float: per
+    triangle the larger of its plane's distance and its mesh's bounding box's."""
+    valid = geometry.valid
     box = np.zeros(len(geometry.vertex_ranges))
     for i, (v0, v1) in enumerate(geometry.vertex_ranges):           # per mesh
         if v1 > v0:
@@ -475,7 +501,7 @@ class Block:
         return depth, plane
 
 
-def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None):
+def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, record=None):
     """S (k,) float32 of one block of samples by the soft filter ``soft`` (pcf_sized or pcss).
 
     block : :class:`Block`; sel_ids : (k,) int64 sample ids (the taps' shifts);
@@ -487,6 +513,11 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None):
     come from stored depths, :func:`scale_of_depth`), or a callable(indices,
     mean blocker order depth (k,)) -> filter scale (k,) (PSM: through world
     space), in which case the search counts every nearer texel (no cone test).
+    record : None, or a dict of two (k,) float64 arrays that receive, for
+        the explain-picture, the search's scale after :func:`narrowed`
+        ("search") and the filter's scale where a filter was placed
+        ("filter"; NaN stays where no blocker was found, -inf marks the
+        umbra shortcut).
     """
     k = len(block.u)
     lit = np.ones(k, dtype=np.float32)
@@ -494,15 +525,22 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None):
         return lit
     if soft.mode != "pcss":
         lit[:] = _filter(block, soft, sel_ids, scale, stored, pyramid)
+        if record is not None:
+            record["filter"][:] = scale
         return lit
+    scale = narrowed(block, scale, pyramid, world_scale)
+    if record is not None:
+        record["search"][:] = scale
     ru, rv = block.extent(scale)
     lo, hi = pyramid.bounds(block.u, block.v, ru, rv)
     lowest, highest = block.thresholds(ru, rv)
     # Exact shortcuts: no texel in reach can block (lit), or every one fails the test
     # (umbra: the filter's region lies inside the search's, so every filter tap fails).
-    umbra = block.inside(ru, rv) & (hi < lowest)
+    umbra = block.inside(ru, rv) & (hi < lowest) & SHORTCUTS
     lit[umbra] = 0.0
-    ask = np.nonzero((lo < highest) & ~umbra)[0]
+    if record is not None:
+        record["filter"][umbra] = -np.inf
+    ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
     if len(ask) == 0:
         return lit
     sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
@@ -533,7 +571,42 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None):
     # The filter's region within the search's (exact for world maps: d_b >= D_min).
     f_scale = np.clip(np.where(np.isfinite(f_scale), f_scale, 0.0), 0.0, scale[found])
     lit[ask[found]] = _filter(sub.subset(found), soft, ids[found], f_scale, stored, pyramid)
+    if record is not None:
+        record["filter"][ask[found]] = f_scale
     return lit
+
+
+def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
+    """The search scales (k,) narrowed by the nearest depth their regions hold.
+
+    A blocker at depth d lies in the region of scale s(d) (the cone at its
+    depth), and d is at least the smallest depth d_lo the region of the
+    current scale holds (:class:`DepthPyramid`), so s(d_lo) still covers
+    every blocker: a few rounds shrink a search that the scene-wide bound
+    D_min made wide (a caster near the light somewhere else) without losing
+    any blocker.  The first region is cut to the map's own size.  PSM
+    (``world_scale``) carries d_lo to world space along the sample's ray,
+    as it does the blockers' mean.  Regions below :data:`NARROW_TEXELS`
+    texels are left as they are.
+    """
+    rounds = SEARCH_ROUNDS if rounds is None else rounds
+    reach = np.maximum(np.abs(block.k1u) + np.abs(block.k2u), np.abs(block.k1v) + np.abs(block.k2v))
+    scale = np.minimum(scale, block.res / np.maximum(reach, 1e-30)).astype(scale.dtype)
+    for _ in range(rounds):
+        wide = np.nonzero(scale * reach > NARROW_TEXELS)[0]
+        if len(wide) == 0:
+            break
+        sub = block.subset(wide)
+        ru, rv = sub.extent(scale[wide])
+        lo, _ = pyramid.bounds(sub.u, sub.v, ru, rv)
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            if world_scale is None:
+                s = scale_of_depth(block.m.projection, sub.depth, sub.sign * lo)
+            else:
+                s = world_scale(wide, lo)
+        s = np.where(np.isfinite(lo) & np.isfinite(s), np.maximum(s, 0.0), 0.0)
+        scale[wide] = np.minimum(scale[wide], s)
+    return scale
 
 
 def _filter(block, soft, sel_ids, scale, stored, pyramid):
@@ -542,9 +615,9 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     ru, rv = block.extent(scale)
     lo, hi = pyramid.bounds(block.u, block.v, ru, rv)
     lowest, highest = block.thresholds(ru, rv)
-    umbra = block.inside(ru, rv) & (hi < lowest)     # every texel in reach fails the test
+    umbra = block.inside(ru, rv) & (hi < lowest) & SHORTCUTS     # every texel in reach fails the test
     out[umbra] = 0.0
-    ask = np.nonzero((lo < highest) & ~umbra)[0]
+    ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
     if len(ask) == 0:
         return out
     sub = block.subset(ask)

@@ -327,8 +327,8 @@ def _set_soft(lm, light, geometry, world_points, world_normals, clip_from_world,
     """The soft filter of a light with a size (:mod:`core.shadows.pcss`), looked up in NDC."""
     lm.world_points, lm.clip_from_world = world_points, clip_from_world
     if pcss.is_soft(light, opts["filter"]):
-        lm.soft = pcss.SoftFilter(light, geometry, world_points, world_normals, opts["filter"], opts["search"], opts["taps"],
-                                  opts["seed"])
+        lm.soft = pcss.SoftFilter(light, geometry, world_points, world_normals, opts["filter"], opts["search"],
+                                  opts["taps"], opts["seed"])
         lm.notes.append(f"{opts['filter']} in post-perspective space: the kernel by the map's Jacobian at each "
                         "sample, the blockers carried back to world space (no cone test in the search)")
 

@@ -812,8 +812,9 @@ class LightMaps:
             stored = pcss.order_depths(m, dtype)
             pyramid = pcss.DepthPyramid(stored, m.resolution)
             for sel, blk in blocks:
-                lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel), _pick(soft.scale, sel).astype(dtype),
-                                            stored, pyramid, self.world_scale(m, sel))
+                lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel),
+                                            _pick(soft.scale, sel).astype(dtype), stored, pyramid,
+                                            self.world_scale(m, sel))
                 if soft.rim_only is not None:
                     # A map from an area light's centre holds no depth of a surface turned away
                     # from the centre: the rim that reaches it is taken as unblocked (core.shadows.pcss).
@@ -823,6 +824,37 @@ class LightMaps:
                 state.give_map_buffer(m.z_ndc)
             m.release()
         return lit
+
+    def soft_terms(self, bias_slope=1.0):
+        """What the soft filter did at each sample, from the rendered whole maps (:meth:`render`).
+
+        Returns (S (K,) float32, search (K,) float64, filter (K,) float64): the
+        search's (narrowed) and the filter's scale s (:mod:`core.shadows.pcss`; the
+        region at the receiver is s times the light's half-axes); ``filter``
+        is NaN where no blocker was found (lit) and -inf where the whole
+        search region blocks (the umbra, no filter run).  For pictures.
+        """
+        soft = self.soft
+        if soft is None:
+            raise ValueError(f"light {self.light.name!r}: not filtered softly (a hard light, or shadow_filter='pcf')")
+        lit = np.ones(len(self), dtype=np.float32)
+        filt = np.full(len(self), np.nan)
+        search = soft.scale.copy()
+        dtype = np.float32 if self.clip_from_world is None else np.float64
+        for m, sel_all in self.per_map():
+            stored = pcss.order_depths(m, dtype)
+            pyramid = pcss.DepthPyramid(stored, m.resolution)
+            for sel in self.blocks(sel_all):
+                k = len(_pick(soft.scale, sel))
+                record = dict(search=_pick(soft.scale, sel).copy(), filter=np.full(k, np.nan))
+                lit[sel] = pcss.soft_lookup(self.soft_block(m, sel, bias_slope, dtype), soft,
+                                            _pick(soft.sample_ids, sel), _pick(soft.scale, sel).astype(dtype),
+                                            stored, pyramid, self.world_scale(m, sel), record)
+                filt[sel], search[sel] = record["filter"], record["search"]
+        if soft.rim_only is not None:
+            lit[soft.rim_only] = 1.0
+            filt[soft.rim_only] = np.nan
+        return lit, search, filt
 
     def texel_index(self):
         """Global texel id (K,) int64 of each sample (map * res^2 + row * res + col), -1 outside."""
@@ -994,7 +1026,8 @@ def light_maps(light, geometry, points, normals, opts):
     k = points.shape[1]
     soft = None
     if pcss.is_soft(light, opts["filter"]):
-        soft = pcss.SoftFilter(light, geometry, points, normals, opts["filter"], opts["search"], opts["taps"], opts["seed"])
+        soft = pcss.SoftFilter(light, geometry, points, normals, opts["filter"], opts["search"], opts["taps"],
+                               opts["seed"])
     if isinstance(light, DirectionalLight):
         axes = np.empty((3, k))
         m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf, axes=axes,
