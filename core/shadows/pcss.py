@@ -363,8 +363,7 @@ class DepthPyramid:
 
     def __init__(self, stored, resolution):
         lo = hi = stored.reshape(resolution, resolution)
-        self.lo, self.hi = [lo.reshape(-1)], [hi.reshape(-1)]
-        self.sides = [resolution]
+        los, his, sides = [lo.reshape(-1)], [hi.reshape(-1)], [resolution]
         while lo.shape[0] > 1:
             if lo.shape[0] % 2:
                 lo = np.pad(lo, ((0, 1), (0, 1)), constant_values=np.inf)
@@ -374,26 +373,32 @@ class DepthPyramid:
             lo = np.minimum(lo[:, 0::2], lo[:, 1::2])
             hi = np.maximum(hi[0::2], hi[1::2])
             hi = np.maximum(hi[:, 0::2], hi[:, 1::2])
-            self.lo.append(lo.reshape(-1))
-            self.hi.append(hi.reshape(-1))
-            self.sides.append(lo.shape[0])
+            los.append(lo.reshape(-1))
+            his.append(hi.reshape(-1))
+            sides.append(lo.shape[0])
+        # Every level in one array (level l starts at offsets[l]): one gather for any mix of levels.
+        self.sides = np.array(sides, dtype=np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
+        self.lo, self.hi = np.concatenate(los), np.concatenate(his)
 
     def bounds(self, u, v, ru, rv):
         """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
         ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region."""
-        span = np.maximum(np.floor(u + ru) - np.floor(u - ru), np.floor(v + rv) - np.floor(v - rv)) + 1.0
-        level = np.minimum(np.ceil(np.log2(np.maximum(span, 1.0))), len(self.sides) - 1).astype(np.int64)
-        lo = np.empty(len(u))
-        hi = np.empty(len(u))
-        for lv in np.unique(level):           # at most log2(res) + 1 levels
-            sel = np.nonzero(level == lv)[0]
-            n, step = self.sides[lv], float(2 ** lv)
-            x0, x1, y0, y1 = (np.clip(np.floor(np.floor(c[sel]) / step), 0, n - 1).astype(np.int64)
-                              for c in (u - ru, u + ru, v - rv, v + rv))
-            a, b = self.lo[lv], self.hi[lv]
-            corners = (y0 * n + x0, y0 * n + x1, y1 * n + x0, y1 * n + x1)
-            lo[sel] = np.minimum(np.minimum(a[corners[0]], a[corners[1]]), np.minimum(a[corners[2]], a[corners[3]]))
-            hi[sel] = np.maximum(np.maximum(b[corners[0]], b[corners[1]]), np.maximum(b[corners[2]], b[corners[3]]))
+        x0, x1 = np.floor(u - ru), np.floor(u + ru)
+        y0, y1 = np.floor(v - rv), np.floor(v + rv)
+        span = np.maximum(x1 - x0, y1 - y0) + 1.0
+        mantissa, exponent = np.frexp(span)                  # span = m 2^e, 0.5 <= m < 1
+        level = np.minimum(exponent - (mantissa == 0.5), len(self.sides) - 1)    # ceil(log2(span))
+        n = self.sides[level]
+        inv = np.ldexp(1.0, -level)                          # 1 / 2^level, exact
+        last = n - 1
+        bx0, bx1, by0, by1 = (np.clip(np.floor(c * inv), 0, last).astype(np.int64) for c in (x0, x1, y0, y1))
+        base = self.offsets[level]
+        r0, r1 = base + by0 * n, base + by1 * n
+        lo = np.minimum(np.minimum(self.lo[r0 + bx0], self.lo[r0 + bx1]),
+                        np.minimum(self.lo[r1 + bx0], self.lo[r1 + bx1]))
+        hi = np.maximum(np.maximum(self.hi[r0 + bx0], self.hi[r0 + bx1]),
+                        np.maximum(self.hi[r1 + bx0], self.hi[r1 + bx1]))
         return lo, hi
 
 

@@ -115,3 +115,43 @@ def test_area_light_spread_is_ignored_with_a_warning(bpy, chiaro):
     light = chiaro.addon.export.export_light(bpy.data.objects["Light"])
     assert light.shape == "rectangle", "a square scaled unevenly is a rectangle"
     assert (light.size, light.size_y) == (pytest.approx(2.0), pytest.approx(1.0))
+
+
+# PCSS (core.shadows.pcss) against the same Cycles renders: measured, and bounded with a margin.
+# PCSS widens the shadow of a tall box under a large area light (the blockers' mean depth over its
+# top face is nearer than the edge that shapes the far shadow: Fernando's estimate), so the bounds
+# under the 1.6 m area lights are wider than the ray tracer's.  Measured (96 x 72): IoU 0.61 / 0.66
+# (square / disk, shadow_map), 0.53 / 0.56 (psm), 0.74 to 0.90 for the other lights; 95th
+# percentiles up to 0.105 (shadow_map) and 0.126 (psm).  The figures are quoted in docs/shadows.md.
+PCSS_P95_TOLERANCE = {"shadow_map": 0.15, "psm": 0.17}
+PCSS_MIN_PENUMBRA_IOU = {"shadow_map": 0.5, "psm": 0.45}
+
+
+@pytest.mark.parametrize("technique", ["shadow_map", "psm"])
+@pytest.mark.parametrize("case", list(CASES))
+def test_pcss_soft_shadows_against_cycles(bpy, chiaro, case, technique, tmp_path):
+    cycles, _, unshadowed, ground, _ = renders(bpy, chiaro, case, str(tmp_path))
+    kind, settings = CASES[case]
+    build_scene(bpy, kind)
+    data = bpy.data.objects["Light"].data
+    for key, value in settings.items():
+        setattr(data, key, value)
+    core_scene = chiaro.addon.export.export_scene(bpy.context.evaluated_depsgraph_get())
+    renderer = chiaro.core.Renderer(core_scene, shadow_options={"shadow_filter": "pcss"})
+    soft = renderer.render(lighting="phong", shading="phong", shadows=technique).color.mean(axis=2)
+    error = np.abs(soft - cycles)[ground] / unshadowed[ground]
+    median, p95 = float(np.median(error)), float(np.percentile(error, 95))
+    fraction_cycles = np.where(ground, cycles / np.maximum(unshadowed, 1e-12), 1.0)
+    fraction_chiaro = np.where(ground, soft / np.maximum(unshadowed, 1e-12), 1.0)
+    pen_cycles = ground & (fraction_cycles > PENUMBRA[0]) & (fraction_cycles < PENUMBRA[1])
+    pen_chiaro = ground & (fraction_chiaro > PENUMBRA[0]) & (fraction_chiaro < PENUMBRA[1])
+    iou = float((pen_cycles & pen_chiaro).sum() / (pen_cycles | pen_chiaro).sum())
+    message = (f"{case}, {technique} PCSS: ground error median {median:.4f}, 95th percentile {p95:.4f}; "
+               f"penumbra IoU {iou:.3f} ({pen_cycles.sum()} px Cycles, {pen_chiaro.sum()} px Chiaro)")
+    print(message)
+    if median > MEDIAN_TOLERANCE or p95 > PCSS_P95_TOLERANCE[technique] or iou < PCSS_MIN_PENUMBRA_IOU[technique]:
+        strip = np.concatenate([cycles, soft, np.abs(cycles - soft) * 4.0,
+                                pen_cycles.astype(np.float32), pen_chiaro.astype(np.float32)], axis=1)
+        path = save_failure(f"pcss_{technique}_{case.replace(' ', '_')}", strip, ".exr")
+        pytest.fail(f"{message}; allowed median {MEDIAN_TOLERANCE}, 95th {PCSS_P95_TOLERANCE[technique]}, "
+                    f"IoU {PCSS_MIN_PENUMBRA_IOU[technique]}; images: {path}")
