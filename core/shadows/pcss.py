@@ -123,7 +123,7 @@ MAX_WIDEN = 1.5            # a map is widened for the search by at most this fac
 PLANE_T_MAX = 0.5          # the receiver plane's depth at a tap at most doubles (seen edge-on)
 WHOLE_FRACTION = 0.8       # regions reaching more of a map's tiles than this: the map is rendered whole
 SHORTCUTS = True           # the pyramid's exact lit and umbra shortcuts (off: every sample runs its taps)
-SEARCH_ROUNDS = 3          # rounds of narrowing a search by the depths its region holds (narrowed)
+SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its region holds (narrowed)
 NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
@@ -354,7 +354,7 @@ def accept_depth(projection, d_r, s):
 class DepthPyramid:
     """The smallest and largest stored order depth over blocks of 2^L x 2^L texels, L = 0, 1, ...
 
-    For the exact shortcuts of :func:`soft_lookup`: a sample none of whose
+    For the exact shortcuts of :func:`soft_lookup` and :func:`narrowed`: a sample none of whose
     region's texels can fail its test is lit without a tap, one all of
     whose texels fail it is in the umbra.  Texels beyond the map count as
     +inf (lit) for the smallest depth; blocks are padded with +inf (min) and
@@ -363,7 +363,7 @@ class DepthPyramid:
 
     def __init__(self, stored, resolution):
         lo = hi = stored.reshape(resolution, resolution)
-        los, his, sides = [lo.reshape(-1)], [hi.reshape(-1)], [resolution]
+        los, his, sides = [], [], []
         while lo.shape[0] > 1:
             if lo.shape[0] % 2:
                 lo = np.pad(lo, ((0, 1), (0, 1)), constant_values=np.inf)
@@ -376,7 +376,11 @@ class DepthPyramid:
             los.append(lo.reshape(-1))
             his.append(hi.reshape(-1))
             sides.append(lo.shape[0])
-        # Every level in one array (level l starts at offsets[l]): one gather for any mix of levels.
+        if not sides:                 # a 1 x 1 map: its one texel is its own block
+            los, his, sides = [lo.reshape(-1)], [hi.reshape(-1)], [1]
+        # Levels 1, 2, ... in one array (level l starts at offsets[l - 1]): one gather for any mix of
+        # levels.  Level 0 (the texels) is left out, not copied: a region of up to 2 texels lies in at
+        # most two blocks of level 1 as well.
         self.sides = np.array(sides, dtype=np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
         self.lo, self.hi = np.concatenate(los), np.concatenate(his)
@@ -388,12 +392,12 @@ class DepthPyramid:
         y0, y1 = np.floor(v - rv), np.floor(v + rv)
         span = np.maximum(x1 - x0, y1 - y0) + 1.0
         mantissa, exponent = np.frexp(span)                  # span = m 2^e, 0.5 <= m < 1
-        level = np.minimum(exponent - (mantissa == 0.5), len(self.sides) - 1)    # ceil(log2(span))
-        n = self.sides[level]
+        level = np.clip(exponent - (mantissa == 0.5), 1, len(self.sides))       # ceil(log2(span)), >= 1
+        n = self.sides[level - 1]
         inv = np.ldexp(1.0, -level)                          # 1 / 2^level, exact
         last = n - 1
         bx0, bx1, by0, by1 = (np.clip(np.floor(c * inv), 0, last).astype(np.int64) for c in (x0, x1, y0, y1))
-        base = self.offsets[level]
+        base = self.offsets[level - 1]
         r0, r1 = base + by0 * n, base + by1 * n
         lo = np.minimum(np.minimum(self.lo[r0 + bx0], self.lo[r0 + bx1]),
                         np.minimum(self.lo[r1 + bx0], self.lo[r1 + bx1]))

@@ -389,12 +389,13 @@ class DepthMap:
             scale = (2.0 * self.half / self.resolution) / np.maximum(np.abs(nz), 1e-12)
         return np.abs(nx) * scale, np.abs(ny) * scale
 
-    def signed_slopes(self, points, normals):
+    def signed_slopes(self, points, normals, view=None, n=None):
         """Signed d depth / du, d depth / dv (K,) of the receivers' planes per texel (points, unit
         normals (3, K) of the map's space): what ``_slope`` gives, with signs (v runs down).
+        ``view``, ``n``: the points' and normals' view coordinates, when the caller has them.
         """
-        view = self._view(points)
-        nx, ny, nz = self._rotate(normals)
+        view = self._view(points) if view is None else view
+        nx, ny, nz = self._rotate(normals) if n is None else n
         if self.projection == "perspective":
             vx, vy, vz = view
             depth = np.maximum(-vz, 1e-300)
@@ -406,13 +407,14 @@ class DepthMap:
         scale = (2.0 * self.half / self.resolution) / nz
         return nx * scale, -ny * scale
 
-    def texel_jacobian(self, points, e1, e2):
+    def texel_jacobian(self, points, e1, e2, view=None):
         """Texel vectors (d u, d v) of the world vectors e1, e2 (3, K) at points (3, K) of the map's
-        space: the projection's exact derivative, (k1u, k1v, k2u, k2v) (K,) each."""
+        space: the projection's exact derivative, (k1u, k1v, k2u, k2v) (K,) each (``view``: the
+        points' view coordinates, when the caller has them)."""
         half_res = 0.5 * self.resolution
         out = []
         if self.projection == "perspective":
-            vx, vy, vz = self._view(points)
+            vx, vy, vz = self._view(points) if view is None else view
             depth = np.maximum(-vz, 1e-300)
             a, b = vx / depth, vy / depth
             k = half_res / (self.tan_half * depth)
@@ -425,6 +427,22 @@ class DepthMap:
             dx, dy, _ = self._rotate(e)
             out += [dx * k, -dy * k]
         return tuple(out)
+
+    def soft_terms(self, points, normals, e1, e2):
+        """What a soft lookup needs of points and unit normals (3, K) of the map's space with the
+        world half-axes e1, e2 (3, K): (LookupTerms without the unsigned slopes, the signed
+        slopes, the texel Jacobian of e1 and e2), the points' view coordinates computed once."""
+        if self.projection != "perspective":
+            terms = self.lookup_terms(points, normals)
+            return terms, self.signed_slopes(points, normals), self.texel_jacobian(points, e1, e2)
+        view = self._view(points)
+        n = self._rotate(normals)
+        u, v, order, front = self._texels(*view)
+        vx, vy, vz = view
+        length = np.sqrt(np.maximum(vx * vx + vy * vy + vz * vz, 1e-300))
+        cos = np.abs(n[0] * vx + n[1] * vy + n[2] * vz) / length
+        terms = LookupTerms(u, v, order, front, None, None, tan_of_cos(cos))
+        return terms, self.signed_slopes(points, normals, view, n), self.texel_jacobian(points, e1, e2, view)
 
     def image(self, points):
         """Image-plane coordinates (x, y) (K,) of points (3, K): tan units (perspective), world units
@@ -747,12 +765,12 @@ class LightMaps:
         points, normals = _pick(self.points, sel, axis=1), _pick(self.normals, sel, axis=1)
         e1, e2 = _pick(soft.e1, sel, axis=1), _pick(soft.e2, sel, axis=1)
         if self.clip_from_world is None:
-            kernel = m.texel_jacobian(points, e1, e2)
-        else:        # PSM: through the virtual camera's projection, by central differences
+            terms, slopes, kernel = m.soft_terms(points, normals, e1, e2)
+        else:        # PSM: the kernel through the virtual camera's projection, by central differences
+            terms, slopes = self.lookup_terms(m, sel), m.signed_slopes(points, normals)
             kernel = pcss.kernel_texels(lambda p: m.project(self.to_space(p))[:2],
                                         _pick(self.world_points, sel, axis=1), e1, e2)
-        return pcss.Block(m, self.lookup_terms(m, sel), m.signed_slopes(points, normals), self.bias(sel),
-                          bias_slope, kernel, dtype)
+        return pcss.Block(m, terms, slopes, self.bias(sel), bias_slope, kernel, dtype)
 
     def world_scale(self, m, sel):
         """None for world maps; else (PSM) a callable(found, mean blocker order depth) -> filter scale:
