@@ -267,3 +267,29 @@ def test_cube_faces_are_widened_so_no_search_crosses_a_face_edge():
     assert (near_edge & pen).sum() > 20
     assert d[near_edge & pen].mean() < max(1.5 * d[~near_edge & pen].mean(), 0.06), (
         d[near_edge & pen].mean(), d[~near_edge & pen].mean())
+
+
+def test_the_explain_picture_shows_the_regions_and_the_penumbra_width():
+    from core.explain import pictures
+    cam = camera((1.6, -3.4, 2.4), (0.9, 0.5, 0.1), 160, 112)
+    light = core.AreaLight((-1.4, -0.3, 2.0), (0.6, 0.15, -1), size=0.5, name="area")
+    scene = core.Scene([ground(6.0, 2), box((0.12, 0.12, 1.2), (0, 0, 0.6), name="post")], [core.Material()],
+                       [light], cam)
+    image, stats = pictures.pcss_regions(scene, marks=4, scale=1)
+    assert image.dtype == np.float32 and image.shape[0] >= cam.height and image.shape[1] > 2 * cam.width
+    left = image[:cam.height, :cam.width]
+    for color in (pictures.SEARCH_COLOR, pictures.FILTER_COLOR):
+        assert np.all(left == np.float32(color), axis=2).sum() > 10, color
+    assert 0.0 < stats["filtered"] < 0.5 and stats["median_penumbra_width"] > 0.0
+    # The penumbra widens away from the post: the filtered width grows with the distance from its foot.
+    lm, idx, r = pictures.light_maps(scene, 0)
+    lm.soft.sample_ids = idx
+    _, _, filt = lm.soft_terms()
+    p = lm.world_points
+    near = np.isfinite(filt) & (np.hypot(p[0], p[1]) < 0.6) & (np.abs(p[2]) < 1e-9)
+    far = np.isfinite(filt) & (np.hypot(p[0], p[1]) > 1.5) & (np.abs(p[2]) < 1e-9)
+    assert near.sum() > 5 and far.sum() > 5
+    assert np.median(filt[far]) > 2.0 * np.median(filt[near])
+    hard = core.Scene(scene.meshes, scene.materials, [core.PointLight((-1.4, -0.3, 2.0))], cam)
+    note, empty = pictures.pcss_regions(hard)
+    assert empty == {} and note.shape[2] == 3

@@ -304,7 +304,7 @@ def nearest_caster_distance(c, geometry):
 def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
     """The n taps on the unit shape, and each sample's own placement of them.
 
-    Returns (a, b, norm, rotation): for a square, a, b (k, n) the lattice
+    Returns (a, b, norm, rotation): for a square, a, b (n, k) the lattice
     shifted per sample (Cranley-Patterson) and mapped to [-1, 1]^2, rotation
     None; for a disk, a, b (n,) the lattice's concentric map, the same for
     every sample, and rotation = (cos, sin) (k,) of each sample's angle (a
@@ -314,8 +314,10 @@ def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
     shift = light_samples.rotations(sample_ids, light, int(seed) ^ salt)
     pattern = light_samples.lattice(n)
     if shape == "square":
-        u = light_samples.unit_square_points(pattern, shift)
-        a, b = (2.0 * u[0] - 1.0).astype(dtype), (2.0 * u[1] - 1.0).astype(dtype)
+        # frac(pattern + shift) (light_samples.unit_square_points), laid out (n, k): tap i's row is contiguous.
+        u = (pattern[:, :, None] + shift[:, None, :]).astype(dtype)
+        u -= np.floor(u)
+        a, b = 2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0
         return a, b, np.maximum(np.abs(a), np.abs(b)), None
     a, b = (x.astype(dtype) for x in light_samples._concentric(pattern[0], pattern[1]))
     angle = 2.0 * math.pi * shift[0]
@@ -559,9 +561,8 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     vectors, all_in = sub.placed(scale, rotation, ru, rv)
     count = np.zeros(len(ask))
     total = np.zeros(len(ask))
-    square = rotation is None
     for i in range(soft.search):              # the search taps, each vectorized over the block
-        ai, bi, ni = (a[:, i], b[:, i], norm[:, i]) if square else (a[i], b[i], norm[i])
+        ai, bi, ni = a[i], b[i], norm[i]      # (k,) rows for a square, scalars for a rotated disk
         depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
         if world_scale is None:               # ... inside the cone at its own depth
             limit = sub.sign * accept_depth(sub.m.projection, sub.depth, ni * scale)
@@ -634,10 +635,8 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
                                   sub.u.dtype)
     vectors, all_in = sub.placed(scale[ask], rotation, ru[ask], rv[ask])
     acc = np.zeros(len(ask), dtype=np.float32)
-    square = rotation is None
     for i in range(soft.taps):                # the filter taps, each vectorized over the block
-        depth, threshold = sub.tap(vectors, all_in, a[:, i] if square else a[i], b[:, i] if square else b[i],
-                                   stored)
+        depth, threshold = sub.tap(vectors, all_in, a[i], b[i], stored)
         acc += threshold <= depth
     out[ask] = acc / np.float32(soft.taps)
     return out
