@@ -126,6 +126,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import raster
+from ..scene import AreaLight, DirectionalLight, PointLight
+from ..timings import StageTimes
+from . import light_samples
 from . import silhouette as sil
 from .silhouette import ShadowVolumeWarning
 from .technique import Option, Technique
@@ -137,11 +140,16 @@ OPTIONS = (
     # Where the count is taken: this times the sample's camera distance off the surface.
     Option("depth_epsilon", 1e-5, "float", 0.0, 0.1, high_open=True,
            note="a fraction of each sample's distance from the camera"),
+    # Lights with a size: hard volumes from this many fixed points on the light, averaged (LightPoints).
+    Option("volume_light_samples", 8, "int", 1, 256,
+           note="hard volumes per light with a size (area, radius, sun angle), averaged; 1 = its centre"),
 )
 DEFAULT_DEPTH_EPSILON = OPTIONS[1].default
+DEFAULT_LIGHT_SAMPLES = OPTIONS[2].default
 SNAP_PIXELS = 2.0 / raster.SUBPIXEL      # the evaluation offset's snapping term, in pixels (evaluation_offset)
 
 __all__ = ["MODES", "OPTIONS", "ShadowVolumeWarning", "Topology", "LightVolume", "StencilCounts", "ShadowVolumes",
+           "LightPoints", "light_points", "sample_weight", "sampled_visibility",
            "stencil_counts", "topology", "closed_orientation", "light_volume", "count_light", "depth_threshold",
            "evaluation_offset",
            "near_rectangle_hits", "surface_cuts_near", "z_pass_region"]
@@ -567,13 +575,11 @@ def light_volume(geometry, light, clip_from_world, camera, mode="auto", topo=Non
     :class:`LightVolume`
         Caps are included only for the meshes counted with z-fail.
     """
-    def report(fraction):
-        if progress is not None:
-            progress(fraction, "shadow volume")
-
+    steps = _Steps(progress)
     topo = topology(geometry) if topo is None else topo
     pos = geometry.positions
     tri = topo.triangles
+    n_faces = len(tri)
     n_mesh = len(geometry.mesh_ranges)
     scale = geometry.scale
     m = np.asarray(clip_from_world, dtype=np.float64)
@@ -583,28 +589,38 @@ def light_volume(geometry, light, clip_from_world, camera, mode="auto", topo=Non
 
     # Casters per mesh: "front" (0), "back" (1) when the light is inside the
     # closed mesh or on it, "two_sided" (2) for meshes that are not closed.
-    report(0.0)
-    side = np.empty(len(tri))
-    for a in range(0, len(tri), TOPOLOGY_TRIANGLES_PER_STEP):    # per face, so in steps with progress between
+    steps.report(0.0)
+    side = np.empty(n_faces)
+    for a in range(0, n_faces, TOPOLOGY_TRIANGLES_PER_STEP):    # per face, so in steps with progress between
         side[a:a + TOPOLOGY_TRIANGLES_PER_STEP] = sil.light_side(pos, tri[a:a + TOPOLOGY_TRIANGLES_PER_STEP], light)
-        report(0.15 * a / len(tri))
-    report(0.15)
+        steps.report(0.15 * a / n_faces)
+    steps.report(0.15)
     casters = np.where(topo.two_sided, 2, np.where(_light_inside(geometry, topo, light, side), 1, 0))
-    report(0.18)
-    orient = sil.caster_orientation(side, casters[topo.face_mesh])
-    report(0.21)
-    mult = sil.edge_multiplicity(topo.adjacency, orient)
-    report(0.25)
-    keep = mult != 0
-    edges = topo.adjacency.edges[keep]
+    steps.report(0.16)
+    orient = np.empty(n_faces, dtype=np.int64)
+    for sl in steps.over(n_faces, 0.16, 0.19):
+        orient[sl] = sil.caster_orientation(side[sl], casters[topo.face_mesh[sl]])
+    # The edges' multiplicities, summed over the faces step by step (sums of small integers: exact).
+    adj = topo.adjacency
+    mult = np.zeros(len(adj.edges), dtype=np.int64)
+    for sl in steps.over(n_faces, 0.19, 0.23):
+        part = sil.EdgeAdjacency(adj.edges, adj.face_edge[sl], adj.face_sign[sl], adj.face_count, adj.winding_sum)
+        mult += sil.edge_multiplicity(part, orient[sl])
+    keep = np.flatnonzero(mult)
+    steps.report(0.24)
+    edges = adj.edges[keep]
     edges = np.where((mult[keep] > 0)[:, None], edges, edges[:, ::-1])
     weight_e = np.abs(mult[keep])
     edge_mesh = topo.edge_mesh[keep]
 
     # Light-oriented casters: (a, b, c) if the face casts as wound, else (a, c, b).
-    cast = np.nonzero(orient)[0]
-    ct = tri[cast]
-    ct = np.where((orient[cast] > 0)[:, None], ct, ct[:, [0, 2, 1]])
+    steps.report(0.25)
+    cast = np.flatnonzero(orient)
+    steps.report(0.26)
+    ct = np.empty((len(cast), 3), dtype=np.int64)
+    for sl in steps.over(len(cast), 0.26, 0.28):
+        c = tri[cast[sl]]
+        ct[sl] = np.where((orient[cast[sl]] > 0)[:, None], c, c[:, [0, 2, 1]])
     cast_mesh = topo.face_mesh[cast]
 
     # Everything is built in homogeneous world coordinates (x, y, z, w) and
@@ -631,68 +647,117 @@ def light_volume(geometry, light, clip_from_world, camera, mode="auto", topo=Non
         def extrude(idx):
             return point(idx) + (reach - pos[idx] @ d)[..., None] * np.append(d, 0.0)
 
-    report(0.35)
-    parallel = lp is None and not finite_extrusion       # u_inf == v_inf: one triangle per quad
-    u, v = edges[:, 0], edges[:, 1]
-    pu, pv, iu = point(u), point(v), extrude(u)
-    quads, q_weight, q_mesh = [np.stack([pv, pu, iu], axis=1)], [weight_e], [edge_mesh]
-    if not parallel:
-        quads.append(np.stack([pv, iu, extrude(v)], axis=1))
-        q_weight.append(weight_e)
-        q_mesh.append(edge_mesh)
-    report(0.42)
-    quad_world = np.concatenate(quads)
-    quad_weight = np.concatenate(q_weight)
-    quad_mesh = np.concatenate(q_mesh)
+    # The silhouette quads, in steps of edges: first triangles (v, u, u_inf) of every
+    # edge, then the second ones (v, u_inf, v_inf) (none where u_inf == v_inf).
+    parallel = lp is None and not finite_extrusion
+    n_edges = len(edges)
+    first, second = [], []
+    for sl in steps.over(n_edges, 0.28, 0.42):
+        u, v = edges[sl, 0], edges[sl, 1]
+        pu, pv, iu = point(u), point(v), extrude(u)
+        first.append(np.stack([pv, pu, iu], axis=1))
+        if not parallel:
+            second.append(np.stack([pv, iu, extrude(v)], axis=1))
+    quad_world = _joined(first + second, (0, 3, 4), np.float64)
+    quad_weight = np.concatenate([weight_e] * (1 if parallel else 2))
+    quad_mesh = np.concatenate([edge_mesh] * (1 if parallel else 2))
+    steps.report(0.45)
 
-    report(0.5)
     # Which meshes are counted with z-fail (slides 73 to 75).
     if mode == "z_fail":
         z_fail = np.ones(n_mesh, dtype=bool)
     elif mode == "z_pass":
         z_fail = np.zeros(n_mesh, dtype=bool)
     else:
-        z_fail = _may_contain(_near_centre(m), light, pos[ct], cast_mesh, n_mesh)
-        report(0.6)
-        z_fail |= np.bincount(quad_mesh[near_rectangle_hits(quad_world @ m.T)], minlength=n_mesh) > 0
+        centre = _near_centre(m)
+        z_fail = np.zeros(n_mesh, dtype=bool)
+        for sl in steps.over(len(ct), 0.45, 0.55):
+            z_fail |= _may_contain(centre, light, pos[ct[sl]], cast_mesh[sl], n_mesh)
+        for sl in steps.over(len(quad_world), 0.55, 0.65):
+            z_fail |= np.bincount(quad_mesh[sl][near_rectangle_hits(quad_world[sl] @ m.T)], minlength=n_mesh) > 0
         z_fail |= surface_cuts_near(geometry, m) if cuts_near is None else cuts_near
 
-    report(0.7)
+    steps.report(0.65)
     # z-pass quads need only their part inside the z-pass region.
     if z_pass_box is not None:
         zp = ~z_fail[quad_mesh]
-        cut, cut_id = quad_world[zp], np.nonzero(zp)[0]
-        for plane in _box_planes(*z_pass_box):
-            if len(cut) == 0:
-                break
-            cut, cut_id = raster.clip_by_plane(cut, cut_id, plane)
-        whole = np.nonzero(~zp)[0]
-        quad_world = np.concatenate([quad_world[whole], cut])
-        src = np.concatenate([whole, cut_id])
+        whole = np.flatnonzero(~zp)
+        cut_ids = np.flatnonzero(zp)
+        steps.report(0.66)
+        planes = _box_planes(*z_pass_box)
+        cuts, ids = [], []
+        for sl in steps.over(len(cut_ids), 0.66, 0.8):
+            cut, cut_id = quad_world[cut_ids[sl]], cut_ids[sl]
+            for plane in planes:
+                if len(cut) == 0:
+                    break
+                cut, cut_id = raster.clip_by_plane(cut, cut_id, plane)
+            cuts.append(cut)
+            ids.append(cut_id)
+        quad_world = _joined([quad_world[whole]] + cuts, (0, 3, 4), np.float64)
+        src = np.concatenate([whole] + ids)
         quad_weight, quad_mesh = quad_weight[src], quad_mesh[src]
 
-    report(0.85)
+    steps.report(0.8)
     parts = [(quad_world, quad_weight, quad_mesh, QUAD)]
     w_inf = np.zeros(n_mesh, dtype=np.int64)
     zc = z_fail[cast_mesh]
     if zc.any():
         cz, cz_mesh = ct[zc], cast_mesh[zc]
         ones = np.ones(len(cz), dtype=np.int64)
-        parts.append((point(cz), ones, cz_mesh, NEAR_CAP))                     # faces the light
+        near = [point(cz[sl]) for sl in steps.over(len(cz), 0.8, 0.84)]
+        parts.append((_joined(near, (0, 3, 4), np.float64), ones, cz_mesh, NEAR_CAP))      # faces the light
         if (lp is not None and not ortho) or finite_extrusion:
-            far = np.ascontiguousarray(extrude(cz[:, [0, 2, 1]]))              # faces away from it
-            parts.append((far, ones, cz_mesh, FAR_CAP))
+            far = [np.ascontiguousarray(extrude(cz[sl][:, [0, 2, 1]])) for sl in steps.over(len(cz), 0.84, 0.88)]
+            parts.append((_joined(far, (0, 3, 4), np.float64), ones, cz_mesh, FAR_CAP))     # faces away from it
         elif lp is not None:
             # Orthographic: the far caps lie where clip w = 0 and cannot be
             # drawn; every camera ray ends at the point at infinity along the
             # view direction, whose count is the casters the light sees there.
             w_inf = np.where(z_fail, _median_count(lp, camera.forward, pos[cz], cz_mesh, n_mesh), 0)
-    world = np.concatenate([p[0] for p in parts])
-    report(0.95)
-    return LightVolume(world @ m.T, np.concatenate([p[1] for p in parts]),
+    steps.report(0.88)
+    n_total = sum(len(p[0]) for p in parts)
+    clip = np.empty((n_total, 3, 4))
+    at = 0
+    for world, *_ in parts:                      # to clip space, in steps
+        for sl in steps.over(len(world), 0.88 + 0.1 * at / max(n_total, 1),
+                             0.88 + 0.1 * (at + len(world)) / max(n_total, 1)):
+            clip[at + sl.start:at + sl.stop] = world[sl] @ m.T
+        at += len(world)
+    steps.report(0.98)
+    return LightVolume(clip, np.concatenate([p[1] for p in parts]),
                        np.concatenate([p[2] for p in parts]),
                        np.concatenate([np.full(len(p[0]), p[3], dtype=np.int8) for p in parts]),
                        edges, edge_mesh, orient, casters, z_fail, w_inf)
+
+
+VOLUME_ITEMS_PER_STEP = 1 << 18     # faces, edges or volume triangles per step of light_volume (progress between)
+
+
+class _Steps:
+    """light_volume's progress: ``report(fraction)``, and ``over(n, a, b)``: slices of
+    VOLUME_ITEMS_PER_STEP items with a report (from a to b) before each one."""
+
+    def __init__(self, progress):
+        self.progress = progress
+
+    def report(self, fraction):
+        if self.progress is not None:
+            self.progress(fraction, "shadow volume")
+
+    def over(self, n, a, b):
+        step = max(int(VOLUME_ITEMS_PER_STEP), 1)
+        for s in range(0, n, step):
+            self.report(a + (b - a) * s / n)
+            yield slice(s, min(s + step, n))
+
+
+def _joined(parts, shape, dtype):
+    """np.concatenate of ``parts``, an empty array of ``shape`` when there are none."""
+    parts = [p for p in parts if len(p)]
+    if not parts:
+        return np.zeros(shape, dtype=dtype)
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
 # --------------------------------------------------------------------------
@@ -859,8 +924,9 @@ class VolumeCounter:
     2-manifold when made.
     """
 
-    def __init__(self, geometry, surface, opts, topo):
+    def __init__(self, geometry, surface, opts, topo, timings=None):
         self.geometry, self.surface, self.topo = geometry, surface, topo
+        self.timings = StageTimes() if timings is None else timings
         for message in topo.warnings:
             warnings.warn(message, ShadowVolumeWarning, stacklevel=4)
         self.mode = opts["volume_mode"]
@@ -878,6 +944,165 @@ class VolumeCounter:
         return count_light(vol, self.surface, self.geometry, light, self.epsilon, progress)
 
 
+# --------------------------------------------------------------------------
+# lights with a size: averaged hard volumes from points on the light
+# --------------------------------------------------------------------------
+
+class LightPoints(NamedTuple):
+    """The K fixed points of a light with a size whose hard volumes are averaged.
+
+    Attributes
+    ----------
+    kind : "area", "sphere", "sun" or "centre" (K = 1: the light's centre or the sun's direction)
+    lights : list of K hard lights, a :class:`core.PointLight` at each point or a
+        :class:`core.DirectionalLight` along each direction
+    points : (3, K) float64 world-space points (None for a sun)
+    normals : (3, K) float64 the light's unit normal at each point: an area
+        light's front (its ``direction``), a sphere's outward normal (None
+        for a sun and for a sphere's centre)
+    directions : (3, K) float64 unit directions towards the sun (None otherwise)
+    used : (K,) bool, filled by :func:`sampled_visibility`: the points some reached sample sees
+    """
+
+    kind: str
+    lights: list
+    points: np.ndarray
+    normals: np.ndarray
+    directions: np.ndarray
+
+
+def light_points(light, k=DEFAULT_LIGHT_SAMPLES):
+    """The ``k`` points of a light with a size whose hard volumes stand for it (:class:`LightPoints`).
+
+    The pattern is :mod:`.light_samples`' lattice, unrotated: the same k
+    points serve every receiver, since one volume is built per point and
+    counted at every camera sample at once (a pattern rotated per receiver,
+    as the ray tracer's is, would need a volume per receiver and point).
+    Where the ray tracer's points carry over, they are its points:
+
+    - area light: :func:`.light_samples.area_points` of the lattice (uniform
+      over the square, rectangle, disk or ellipse);
+    - sun of ``angle_deg`` > 0: :func:`.light_samples.cone_directions` of the
+      lattice around the direction to the sun (its cone is the same for every
+      receiver, so these are exactly the ray tracer's directions, unrotated);
+    - point or spot light of ``radius`` r > 0: the ray tracer samples the cone
+      the sphere subtends *from each receiver*, which has no fixed form; the
+      volumes take the lattice over the whole sphere instead (z = 1 - 2 u0,
+      phi = 2 pi u1: the spherical Fibonacci points, uniform in area), each
+      point weighted like an area light's point (:func:`sample_weight`),
+      which estimates the same visible fraction of the sphere's cap.  About
+      half of them face away from a given receiver and carry no weight there.
+
+    k = 1 is the light's centre (a sun: its direction): the hard volume of
+    the light as if it had no size.
+    """
+    if not light_samples.is_soft(light):
+        raise ValueError(f"light {light.name!r} has no size: it casts one hard volume, not light points")
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= OPTIONS[2].high:
+        raise ValueError(f"k: must be an integer in [1, {OPTIONS[2].high}], got {k!r}")
+    name = light.name
+    if isinstance(light, DirectionalLight):
+        to_sun = -np.asarray(light.direction, dtype=np.float64)
+        if k == 1:
+            dirs = to_sun[:, None]
+        else:
+            u = light_samples.lattice(k)[:, None, :]                                  # (2, 1, K)
+            dirs = light_samples.cone_directions(to_sun[:, None], np.array([light_samples.sun_cos_max(light)]),
+                                                 u)[:, 0, :]
+        lights = [DirectionalLight(-dirs[:, i], name=f"{name} [{i}]") for i in range(dirs.shape[1])]
+        return LightPoints("sun" if k > 1 else "centre", lights, None, None, dirs)
+    centre = np.asarray(light.position, dtype=np.float64)
+    if k == 1:
+        normal = np.asarray(light.direction, dtype=np.float64)[:, None] if isinstance(light, AreaLight) else None
+        return LightPoints("centre", [PointLight(centre, name=f"{name} [0]")], centre[:, None], normal, None)
+    u = light_samples.lattice(k)
+    if isinstance(light, AreaLight):
+        points = light_samples.area_points(light, u)                                   # (3, K)
+        normals = np.repeat(np.asarray(light.direction, dtype=np.float64)[:, None], k, axis=1)
+        kind = "area"
+    else:
+        z = 1.0 - 2.0 * u[0]
+        rho = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+        normals = np.stack([rho * np.cos(2.0 * np.pi * u[1]), rho * np.sin(2.0 * np.pi * u[1]), z])
+        points = centre[:, None] + light.radius * normals
+        kind = "sphere"
+    lights = [PointLight(points[:, i], name=f"{name} [{i}]") for i in range(k)]
+    return LightPoints(kind, lights, points, normals, None)
+
+
+def sample_weight(points, i, position, normal):
+    """The weight (k,) float64 of light point i at receivers ``position``, ``normal`` (3, k) rows.
+
+    The irradiance the point stands for, as the ray tracer weighs its rays
+    (:mod:`.light_samples`, "The weights"): cos(theta_p)+ for a sun's
+    directions; cos(theta_p)+ cos(theta_l)+ / d^2 for points on an area
+    light or a sphere (uniform in area); cos(theta_p)+ / d^2 for a centre.
+    ``normal``: unit normals facing the light (:class:`.technique.Samples`).
+    """
+    if points.directions is not None:
+        d = points.directions[:, i]
+        return np.maximum(normal[0] * d[0] + normal[1] * d[1] + normal[2] * d[2], 0.0)
+    q = points.points[:, i]
+    v = [q[j] - position[j] for j in range(3)]
+    dist2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    safe = np.maximum(dist2, 1e-300)
+    inv = 1.0 / np.sqrt(safe)
+    cos_p = np.maximum((normal[0] * v[0] + normal[1] * v[1] + normal[2] * v[2]) * inv, 0.0)
+    if points.normals is None:
+        return cos_p / safe
+    n = points.normals[:, i]
+    cos_l = np.maximum(-(n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) * inv, 0.0)
+    return cos_p * cos_l / safe
+
+
+def sampled_visibility(counter, light, samples, k=DEFAULT_LIGHT_SAMPLES, progress=None, keep=None):
+    """S (len(samples),) float32 of a light with a size: its K hard volumes, averaged.
+
+    S = sum_i w_i [count_i = 0] / sum_i w_i over the :func:`light_points`
+    with the :func:`sample_weight` of each receiver (1 where no point carries
+    weight, as the ray tracer's S).  A point no receiver sees (all its
+    weights 0: a sphere's far side) builds no volume.  Each point costs only
+    its own volume (silhouette, quads, caps) and stencil count: the topology,
+    the evaluation offsets and the z-pass box are the ``counter``'s, shared.
+
+    counter : :class:`VolumeCounter`; samples : :class:`.technique.Samples`
+    progress : callable(fraction, message) or None, within this light; may raise core.Cancelled
+    keep : None or a list that receives (LightPoints, [(i, count (covered samples,) int64) ...]) for pictures
+    """
+    points = light_points(light, k)
+    n = len(points.lights)
+    lit = np.zeros(len(samples))
+    total = np.zeros(len(samples))
+    counts = []
+    message = f"{ShadowVolumes.label}: {light.name}"
+    for i, point in enumerate(points.lights):       # a loop over the light's points; each volume is vectorized
+        a, b = i / n, (i + 1) / n
+        if progress is not None:
+            progress(a, message)
+        w = sample_weight(points, i, samples.position, samples.normal)
+        if not (w > 0).any():
+            continue
+        timings = counter.timings
+        with timings.stage("shadow_volume: volume"):
+            vol = counter.volume(point, None if progress is None else
+                                 (lambda f, _, a=a, b=b: progress(a + (b - a) * VOLUME_PART * f, message)))
+        if progress is not None:
+            progress(a + (b - a) * VOLUME_PART, message)
+        with timings.stage("shadow_volume: count"):
+            count = counter.count(vol, point, None if progress is None else
+                                  (lambda f, _, a=a, b=b: progress(a + (b - a) * (VOLUME_PART + (1 - VOLUME_PART) * f),
+                                                                   message)))
+        total += w
+        lit += w * (count[samples.index] == 0)
+        if keep is not None:
+            counts.append((i, count))
+    if keep is not None:
+        keep.append((points, counts))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(total > 0, lit / np.where(total > 0, total, 1.0), 1.0)
+    return np.clip(s, 0.0, 1.0).astype(np.float32)
+
+
 class ShadowVolumes(Technique):
     """Stencil shadow volumes: S = 1 where a light's stencil count is 0."""
 
@@ -887,9 +1112,11 @@ class ShadowVolumes(Technique):
 
     def __init__(self, scene, geometry, surface, options, state, progress=None):
         super().__init__(scene, geometry, surface, options, state)
-        self.counter = VolumeCounter(geometry, surface, options, state.topology(progress))
+        self.counter = VolumeCounter(geometry, surface, options, state.topology(progress), state.timings)
 
     def visibility(self, light, samples, progress):
+        if light_samples.is_soft(light):          # a light with a size: K hard volumes, averaged
+            return sampled_visibility(self.counter, light, samples, self.opts["volume_light_samples"], progress)
         # The volume (a pass over every triangle and edge) is built here, where progress
         # is reported.  The stencil buffer counts at every covered sample at once (one
         # pass of the volume's faces); the samples the light reaches are read from it.
