@@ -210,7 +210,8 @@ def _passes(scene):
     return renderer.base_geometry, renderer.surface()
 
 
-@pytest.mark.parametrize("technique", ["shadow_map", "psm", "shadow_volume"])
+# Shadow volumes average K hard volumes of a sized light: tests/test_sampled_volumes.py.
+@pytest.mark.parametrize("technique", ["shadow_map", "psm"])
 def test_other_techniques_treat_a_sized_light_as_hard_at_its_centre(technique):
     cam = camera((0, -6, 5), (0, 0, 0), 48, 36)
     hard = [core.PointLight((2, -1, 3)), core.DirectionalLight((-0.4, 0.3, -1))]
