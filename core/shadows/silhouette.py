@@ -121,11 +121,17 @@ class EdgeAdjacency(NamedTuple):
     winding_sum: np.ndarray
 
 
-def edge_adjacency(triangles):
+def edge_adjacency(triangles, progress=None):
     """Edge adjacency of ``triangles`` (F, 3) int64 by one sort of 3F directed edges.
 
     Returns :class:`EdgeAdjacency`.  Cost O(F log F), memory O(F).
+    ``progress()``: called (without arguments) between the parts (the keys,
+    the sort, the adjacency), which may raise core.Cancelled.
     """
+    def step():
+        if progress is not None:
+            progress()
+
     tri = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
     f = len(tri)
     a = tri
@@ -139,9 +145,19 @@ def edge_adjacency(triangles):
         return EdgeAdjacency(np.zeros((0, 2), dtype=np.int64), face_edge, np.zeros((f, 3), np.int64), z, z)
     base = int(hi[ok].max()) + 1
     # One int64 key per undirected edge (exact while base**2 < 2**63).
-    key = lo[ok] * base + hi[ok]
-    uniq, inverse, count = np.unique(key, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
+    key = (lo[ok] * base + hi[ok]).reshape(-1)
+    step()
+    # np.unique(key, return_inverse=True, return_counts=True), with a progress call after its sort.
+    order = np.argsort(key)
+    step()
+    ordered = key[order]
+    first = np.ones(len(ordered), dtype=bool)
+    first[1:] = ordered[1:] != ordered[:-1]
+    uniq = ordered[first]
+    run = np.cumsum(first) - 1
+    inverse = np.empty(len(key), dtype=np.int64)
+    inverse[order] = run
+    count = np.diff(np.append(np.flatnonzero(first), len(ordered)))
     face_edge[ok] = inverse.reshape(-1, 3)
     winding = np.bincount(inverse, weights=sign[ok].reshape(-1), minlength=len(uniq)).astype(np.int64)
     edges = np.stack([uniq // base, uniq % base], axis=1)

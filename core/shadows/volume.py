@@ -252,9 +252,17 @@ def topology(geometry, progress=None):
             if b > a:
                 bounds[i] = geometry.positions[a:b].min(0), geometry.positions[a:b].max(0)
         tri = sil.weld(positions, geometry.triangles[f0:f1] - v0, vertex_mesh) + v0
-        adj = sil.edge_adjacency(tri)
+        if progress is not None:             # a step may be one large mesh: progress between its parts too
+            progress(0.8 * (f0 + 0.3 * (f1 - f0)) / n_faces, "topology")
+        parts = iter((0.4, 0.6))
+        adj = sil.edge_adjacency(tri, None if progress is None else
+                                 lambda: progress(0.8 * (f0 + next(parts, 0.6) * (f1 - f0)) / n_faces, "topology"))
+        if progress is not None:
+            progress(0.8 * (f0 + 0.7 * (f1 - f0)) / n_faces, "topology")
         mesh_of_edge = vertex_mesh[adj.edges[:, 0] - v0] if len(adj.edges) else np.zeros(0, dtype=np.int64)
         reports += sil.analyze_groups(adj, mesh_of_edge - m0, m1 - m0)
+        if progress is not None:
+            progress(0.8 * (f0 + 0.85 * (f1 - f0)) / n_faces, "topology")
         tris.append(tri)
         edges.append(adj.edges)
         face_edge.append(np.where(adj.face_edge >= 0, adj.face_edge + n_edges, -1))
@@ -269,11 +277,19 @@ def topology(geometry, progress=None):
                                            weights=np.einsum("fi,fi->f", c[:, 0], np.cross(c[:, 1], c[:, 2])))
     done = [0.8]
 
-    def joined(parts, shape):              # each join copies up to a few hundred MB: a step of its own
+    def joined(parts, shape):
+        # Each join copies up to a few hundred MB: part by part (a step of meshes each), progress between.
         if progress is not None:
             progress(done[0], "topology")
-            done[0] += 0.025
-        return np.concatenate(parts) if parts else np.zeros(shape, dtype=np.int64)
+        out = np.zeros((sum(len(p) for p in parts),) + shape[1:], dtype=np.int64)
+        at = 0
+        for i, p in enumerate(parts):
+            out[at:at + len(p)] = p
+            at += len(p)
+            if progress is not None:
+                progress(done[0] + 0.025 * (i + 1) / len(parts), "topology")
+        done[0] += 0.025
+        return out
 
     adj = sil.EdgeAdjacency(joined(edges, (0, 2)), joined(face_edge, (0, 3)), joined(face_sign, (0, 3)),
                             joined(face_count, (0,)), joined(winding, (0,)))
@@ -450,22 +466,31 @@ def _near_centre(clip_from_world):
     return p[:3] / p[3]
 
 
-def surface_cuts_near(geometry, clip_from_world):
+def surface_cuts_near(geometry, clip_from_world, progress=None):
     """(M,) bool: meshes whose own surface crosses the near-plane rectangle.
 
     Their near caps may be cut there, so auto mode counts them with z-fail.
+    ``progress(fraction, message)``: called per step of VOLUME_ITEMS_PER_STEP
+    vertices or triangles (may raise core.Cancelled).
     """
     n_mesh = len(geometry.mesh_ranges)
     if len(geometry.triangles) == 0:
         return np.zeros(n_mesh, dtype=bool)
+    steps = _Steps(progress, "near plane")
     m = np.asarray(clip_from_world, dtype=np.float64)
-    c = geometry.positions @ m[:, :3].T + m[:, 3]
+    pos = geometry.positions
+    c = np.empty((len(pos), 4))
+    for sl in steps.over(len(pos), 0.0, 0.3):
+        c[sl] = pos[sl] @ m[:, :3].T + m[:, 3]
     behind = (c[:, 2] + c[:, 3]) < 0
     t = geometry.triangles
-    b = behind[t]
-    straddle = np.nonzero(b.any(1) & ~b.all(1))[0]
-    hit = near_rectangle_hits(c[t[straddle]])
-    return np.bincount(geometry.mesh_id[straddle[hit]], minlength=n_mesh) > 0
+    out = np.zeros(n_mesh, dtype=bool)
+    for sl in steps.over(len(t), 0.3, 1.0):
+        b = behind[t[sl]]
+        straddle = np.flatnonzero(b.any(1) & ~b.all(1)) + sl.start
+        if len(straddle):
+            out |= np.bincount(geometry.mesh_id[straddle[near_rectangle_hits(c[t[straddle]])]], minlength=n_mesh) > 0
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -600,12 +625,21 @@ def light_volume(geometry, light, clip_from_world, camera, mode="auto", topo=Non
     orient = np.empty(n_faces, dtype=np.int64)
     for sl in steps.over(n_faces, 0.16, 0.19):
         orient[sl] = sil.caster_orientation(side[sl], casters[topo.face_mesh[sl]])
-    # The edges' multiplicities, summed over the faces step by step (sums of small integers: exact).
+    # The edges' multiplicities (silhouette.edge_multiplicity): each face's signed
+    # contributions in steps, then one bincount over them all.
     adj = topo.adjacency
-    mult = np.zeros(len(adj.edges), dtype=np.int64)
-    for sl in steps.over(n_faces, 0.19, 0.23):
-        part = sil.EdgeAdjacency(adj.edges, adj.face_edge[sl], adj.face_sign[sl], adj.face_count, adj.winding_sum)
-        mult += sil.edge_multiplicity(part, orient[sl])
+    index = np.zeros((n_faces, 3), dtype=np.int64)
+    signed = np.zeros((n_faces, 3))
+    for sl in steps.over(n_faces, 0.19, 0.22):
+        fe = adj.face_edge[sl]
+        ok = fe >= 0
+        index[sl] = np.where(ok, fe, 0)
+        signed[sl] = np.where(ok, adj.face_sign[sl] * orient[sl, None], 0)
+    steps.report(0.22)
+    mult = np.rint(np.bincount(index.reshape(-1), weights=signed.reshape(-1),
+                               minlength=len(adj.edges))).astype(np.int64)
+    del index, signed
+    steps.report(0.23)
     keep = np.flatnonzero(mult)
     steps.report(0.24)
     edges = adj.edges[keep]
@@ -738,12 +772,12 @@ class _Steps:
     """light_volume's progress: ``report(fraction)``, and ``over(n, a, b)``: slices of
     VOLUME_ITEMS_PER_STEP items with a report (from a to b) before each one."""
 
-    def __init__(self, progress):
-        self.progress = progress
+    def __init__(self, progress, message="shadow volume"):
+        self.progress, self.message = progress, message
 
     def report(self, fraction):
         if self.progress is not None:
-            self.progress(fraction, "shadow volume")
+            self.progress(fraction, self.message)
 
     def over(self, n, a, b):
         step = max(int(VOLUME_ITEMS_PER_STEP), 1)
@@ -924,14 +958,14 @@ class VolumeCounter:
     2-manifold when made.
     """
 
-    def __init__(self, geometry, surface, opts, topo, timings=None):
+    def __init__(self, geometry, surface, opts, topo, timings=None, progress=None):
         self.geometry, self.surface, self.topo = geometry, surface, topo
         self.timings = StageTimes() if timings is None else timings
         for message in topo.warnings:
             warnings.warn(message, ShadowVolumeWarning, stacklevel=4)
         self.mode = opts["volume_mode"]
         self.epsilon = evaluation_offset(surface, opts["depth_epsilon"])
-        self.cuts = surface_cuts_near(geometry, surface.clip_from_world) if self.mode == "auto" else None
+        self.cuts = surface_cuts_near(geometry, surface.clip_from_world, progress) if self.mode == "auto" else None
         self.box = z_pass_region(geometry, surface.clip_from_world, float(self.epsilon.max(initial=0.0)))
 
     def volume(self, light, progress=None):
@@ -1112,7 +1146,9 @@ class ShadowVolumes(Technique):
 
     def __init__(self, scene, geometry, surface, options, state, progress=None):
         super().__init__(scene, geometry, surface, options, state)
-        self.counter = VolumeCounter(geometry, surface, options, state.topology(progress), state.timings)
+        topo = state.topology(None if progress is None else lambda f, m: progress(0.9 * f, m))
+        self.counter = VolumeCounter(geometry, surface, options, topo, state.timings,
+                                     None if progress is None else lambda f, m: progress(0.9 + 0.1 * f, m))
 
     def visibility(self, light, samples, progress):
         if light_samples.is_soft(light):          # a light with a size: K hard volumes, averaged
