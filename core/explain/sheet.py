@@ -18,6 +18,21 @@ Scores compare, for each light, only the pixels that light reaches
 (:func:`core.shadows.reach`): elsewhere every technique says S = 0 by
 definition, and counting those pixels would only dilute the fraction and
 inflate the IoU.
+
+Soft shadows.  Every technique also gets the scores of its S itself
+(:func:`core.shadows.score.soft_score`): the mean absolute error of S and
+the fraction of (pixel, light) pairs whose S differs by more than 0.1,
+against the *converged* ray-traced S (:func:`core.shadows.soft_shadows`
+with at least :data:`core.shadows.raytrace.CONVERGED_SOFT_SHADOW_RAYS`
+rays per sample; for a scene of hard lights that is the reference column
+itself, one exact ray).  They are in the JSON for every scene; a scene with
+a light that has a size also shows them in the captions, and its
+"against ray traced" row shows S's signed difference from the converged
+reference (:func:`signed_error`: blue too dark, red too light) instead of
+the two-colour mismatch, which only says lit or not.  Hard scenes keep the
+two-colour picture: their S is 0 or 1 (a PCF fraction at most), so the
+signed map would show the same pixels in the same two colours, on a light
+neutral instead of the scene, with a legend that says nothing more.
 """
 
 from __future__ import annotations
@@ -31,10 +46,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import budget
-from ..grid import compose_grid
+from ..grid import compose_grid, heatmap
 from ..image import write_image, write_text
 from ..render import Renderer
-from ..shadows import REGISTRY, TECHNIQUES, ShadowUnavailable, score
+from ..shadows import REGISTRY, TECHNIQUES, ShadowUnavailable, light_samples, raytrace, score, soft_shadows
+from ..shadows.score import SOFT_THRESHOLD, soft_score
 from ..text import ADVANCE, scale_for
 from . import pictures, surface_pixels, volume_pictures
 from .pictures import mismatch
@@ -61,15 +77,28 @@ def reach_image(renderer):
     return surface_pixels(renderer, full)
 
 
+SOFT_KEYS = ("mean_abs_error", "fraction_over_0.1")     # a technique's soft scores in the JSON
+SIGNED_RANGE = 0.5      # the signed error picture's colour scale: -0.5 (blue) .. +0.5 (red)
+
+
+def _soft_text(entry, sep=", "):
+    """'MAE 0.0123, |dS| > 0.1: 1.23%' of an entry with soft scores ('' without)."""
+    if SOFT_KEYS[0] not in entry:
+        return ""
+    return f"MAE {entry[SOFT_KEYS[0]]:.4f}{sep}|dS| > 0.1: {100 * entry[SOFT_KEYS[1]]:.2f}%"
+
+
 def caption(entry):
     """A technique's score in one line (the CLI prints it)."""
     if "unavailable" in entry:
         return "unavailable"
+    soft = _soft_text(entry, "  ") if entry.get("soft") else ""
+    soft = f"  {soft}" if soft else ""
     if entry.get("reference"):
-        return f"reference  {entry['seconds']:.2f} s"
+        return f"reference{soft}  {entry['seconds']:.2f} s"
     if "unscored" in entry:
         return f"not scored  {entry['seconds']:.2f} s"
-    return (f"differ {100 * entry['fraction_differ']:.2f}%  IoU {entry['iou_shadowed']:.3f}  "
+    return (f"differ {100 * entry['fraction_differ']:.2f}%  IoU {entry['iou_shadowed']:.3f}{soft}  "
             f"{entry['seconds']:.2f} s")
 
 
@@ -83,7 +112,57 @@ def _render_caption(entry):
         what = "not scored"
     else:
         what = f"differ {100 * entry['fraction_differ']:.2f}%, IoU {entry['iou_shadowed']:.3f}"
+    if entry.get("soft"):          # a scene with a light that has a size: the scores of S itself
+        what += "\n" + _soft_text(entry)
     return f"{what}\nshadow pass {entry['seconds']:.2f} s"
+
+
+def converged_reference(renderer, options=None):
+    """The converged ray-traced S of every light, (L, H, W) float32 on the Result's pixels, and a summary.
+
+    :func:`core.shadows.soft_shadows` with ``soft_shadow_rays`` at least
+    :data:`core.shadows.raytrace.CONVERGED_SOFT_SHADOW_RAYS` (the user's
+    count if higher); hard lights take their one exact ray.  The summary
+    (for the JSON): the rays, the seed, and the mean and largest standard
+    error of S over the samples inside a penumbra (0 < S < 1).
+    """
+    opts = dict(renderer.shadow_options if options is None else options)
+    rays = max(int(opts.get("soft_shadow_rays", 0) or 0), raytrace.CONVERGED_SOFT_SHADOW_RAYS)
+    opts["soft_shadow_rays"] = rays
+    surf = renderer.surface()
+    shadow, error = soft_shadows(renderer.scene, renderer.base_geometry, surf, opts, renderer.shadow_state())
+    n = surf.width * surf.height
+    full = np.zeros((len(renderer.scene.lights), n), dtype=np.float32)
+    full[:, surf.index] = shadow
+    penumbra = (shadow > 0) & (shadow < 1)
+    summary = {"soft_shadow_rays": rays, "soft_shadow_seed": int(opts.get("soft_shadow_seed", 0) or 0),
+               "mean_standard_error": float(error[penumbra].mean()) if penumbra.any() else 0.0,
+               "max_standard_error": float(error.max(initial=0.0)), "penumbra_samples": int(penumbra.sum())}
+    return surface_pixels(renderer, full), summary
+
+
+def signed_error(shadow, reference, where, legend=True, scale=None):
+    """S's signed difference from a reference as a diverging colour map, (H', W', 3) float32.
+
+    shadow, reference : (L, H, W) float; where : (L, H, W) bool, the compared
+    pairs.  Each pixel shows, of its compared lights, the difference
+    S - S_ref of largest magnitude, on Moreland's "coolwarm" map from
+    -:data:`SIGNED_RANGE` (blue: too dark) through a light grey (0) to
+    +:data:`SIGNED_RANGE` (red: too light), beyond that saturated; pixels
+    no light compares are :data:`core.grid.NAN_COLOR` ("not compared" in the
+    legend).  ``legend``: the colour bar to the right (``scale``: its font).
+    """
+    d = np.asarray(shadow, dtype=np.float64) - np.asarray(reference, dtype=np.float64)
+    where = np.broadcast_to(np.asarray(where, dtype=bool), d.shape)
+    if d.shape[0] == 0:
+        value = np.full(d.shape[1:], np.nan)
+    else:
+        magnitude = np.where(where, np.abs(d), -1.0)
+        pick = np.argmax(magnitude, axis=0)[None]
+        value = np.take_along_axis(d, pick, axis=0)[0]
+        value[~where.any(axis=0)] = np.nan
+    return heatmap(value, vmin=-SIGNED_RANGE, vmax=SIGNED_RANGE, name="coolwarm", label="", legend=legend,
+                   scale=scale, nan_label="not compared")
 
 
 def _shadow_picture(result):
@@ -139,17 +218,22 @@ def explain_pictures(scene, renderer, results, light=0, options=None, scale=2):
                 out[t].append((None, f"not shown: {exc}"))
     if "shadow_volume" in results:
         res = results["shadow_volume"]
+        # A light with a size: these three show the volume of its centre (the last picture, its K points).
+        centre = ", the light's centre" if light_samples.is_soft(scene.lights[light]) else ""
         add("shadow_volume", lambda: (volume_pictures.silhouette_overlay(scene, light, options, renderer, res),
-                                      "Silhouette edges\n(dark: hidden)"))
+                                      f"Silhouette edges\n(dark: hidden){centre}"))
 
         def stencil():
             counts = volume_pictures.stencil_count(scene, light, options, renderer)
             return (volume_pictures.stencil_heatmap(scene, light, options, renderer, legend=True, scale=scale,
                                                     label=False, counts=counts),
-                    volume_pictures.stencil_label(None, counts[1]).capitalize())
+                    volume_pictures.stencil_label(None, counts[1]).capitalize() + centre)
         add("shadow_volume", stencil)
         add("shadow_volume", lambda: (volume_pictures.volume_overlay(scene, light, options, renderer, res),
-                                      "Shadow volumes, translucent"))
+                                      f"Shadow volumes, translucent{centre}"))
+        if light_samples.is_soft(scene.lights[light]):      # a light with a size: its K points and hard shadows
+            add("shadow_volume", lambda: volume_pictures.light_samples_picture(scene, light, options, renderer,
+                                                                               scale=scale))
     return out
 
 
@@ -168,6 +252,8 @@ class Sheet:
     captions : list of rows of str or None, the text under each cell
     boxes : list of rows of (y0, x0, h, w) or None, where each cell sits (core.grid.GridImage.boxes)
     scale : int, the font scale of every text (:func:`core.text.scale_for`)
+    converged : dict or None, the converged ray-traced reference of the soft scores
+        (:func:`converged_reference`'s summary; None for hard scenes, whose reference is exact)
     """
 
     image: np.ndarray
@@ -179,6 +265,7 @@ class Sheet:
     captions: list
     boxes: list
     scale: int
+    converged: dict = None
 
 
 def _wrap(text, chars, lines=3):
@@ -231,6 +318,15 @@ def render_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
             entries[t] = {"unavailable": f"{type(exc).__name__}: {exc}"}
     reference = results.get(REFERENCE)
     where = reach_image(renderer) if reference is not None else None
+    soft = any(light_samples.is_soft(light) for light in scene.lights)
+    converged, converged_summary = None, None
+    if reference is not None:
+        if soft:
+            if progress is not None:
+                progress((n - 0.5) / n, "shadows: converged reference")
+            converged, converged_summary = converged_reference(renderer, options)
+        else:
+            converged = reference.shadow            # hard lights: one exact ray is converged
     for t, res in results.items():
         if t == REFERENCE:
             entries[t]["reference"] = True
@@ -240,6 +336,10 @@ def render_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
             entries[t].update(s)
         else:
             entries[t]["unscored"] = f"no reference: {entries.get(REFERENCE, {}).get('unavailable', 'not run')}"
+        if converged is not None:
+            s = soft_score(res.shadow, converged, where=where & (res.alpha > 0))
+            entries[t].update({SOFT_KEYS[0]: s["mean_abs_error"], SOFT_KEYS[1]: s["fraction_over"],
+                               "mean_signed_error": s["mean_signed_error"], "soft": soft})
     if progress is not None:
         progress(1.0, "shadows: sheet")
 
@@ -254,15 +354,23 @@ def render_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
         for t in techniques:
             if t == REFERENCE:
                 row_mm.append(_shadow_picture(reference))
+            elif t in results and soft:
+                compared = where & (results[t].alpha > 0) & (reference.alpha > 0)
+                row_mm.append(signed_error(results[t].shadow, converged, compared, scale=scale))
             elif t in results:
                 row_mm.append(mismatch(results[t], reference).image)
             else:
                 row_mm.append(blank)
         cells.append(row_mm)
-        captions.append(["Shadow term S,\nmean over lights" if t == REFERENCE else
-                         f"wrongly lit (red) {entries[t]['wrongly_lit']},\n"
-                         f"wrongly shadowed (blue) {entries[t]['wrongly_shadowed']}"
-                         if t in results else None for t in techniques])
+        if soft:
+            captions.append(["Shadow term S,\nmean over lights" if t == REFERENCE else
+                             f"S - converged ray traced ({converged_summary['soft_shadow_rays']} rays),\n"
+                             f"blue: too dark, red: too light" if t in results else None for t in techniques])
+        else:
+            captions.append(["Shadow term S,\nmean over lights" if t == REFERENCE else
+                             f"wrongly lit (red) {entries[t]['wrongly_lit']},\n"
+                             f"wrongly shadowed (blue) {entries[t]['wrongly_shadowed']}"
+                             if t in results else None for t in techniques])
         row_labels.append("Against\nray traced")
     if explain and scene.lights and results:
         pics = explain_pictures(scene, renderer, results, 0, options, scale=scale)
@@ -280,7 +388,8 @@ def render_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
              f"{cam.width}x{cam.height}")
     grid = compose_grid(cells, row_labels=row_labels, col_labels=headers, title=title, captions=captions,
                         scale=scale)
-    return Sheet(grid.image, entries, results, techniques, headers, row_labels, captions, grid.boxes, scale)
+    return Sheet(grid.image, entries, results, techniques, headers, row_labels, captions, grid.boxes, scale,
+                 converged_summary)
 
 
 def shadow_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=None, lighting="phong",
@@ -345,6 +454,10 @@ def write_sheet(scene, output, techniques=None, options=None, progress=None, lig
               "scene": {"triangles": scene.triangle_count, "lights": [light.name for light in scene.lights],
                         "resolution": [cam.width, cam.height]},
               "compared": "pixels that some light reaches (core.shadows.reach), all lights; shadowed = S < 0.5",
+              "soft_scores": {"keys": list(SOFT_KEYS), "threshold": SOFT_THRESHOLD,
+                              "against": ("the converged ray-traced S" if sheet.converged is not None else
+                                          "the ray-traced S (hard lights: one exact ray)"),
+                              "reference": sheet.converged},
               "columns": dict(zip(sheet.techniques, sheet.headers)),
               "techniques": sheet.scores}
     report.update(extra or {})

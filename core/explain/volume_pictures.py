@@ -11,6 +11,10 @@
   enough to extend the shadow volume out of the scene").
 - :func:`silhouette_overlay`: the silhouette edges of one light (slide 65)
   drawn over the scene, visible edges bright and hidden ones dim.
+- :func:`light_samples_picture`: a light with a size as the volumes see it:
+  its K points (an inset drawing of the light, each point in its own colour,
+  and the points themselves where the camera sees them) and the outline of
+  each point's hard shadow in that colour, over the averaged S in grey.
 
 Each takes a core.Scene and optionally a :class:`core.Renderer` (to reuse
 its passes) or a :class:`core.Result` (its colour is the background
@@ -26,7 +30,11 @@ import numpy as np
 from .. import raster
 from ..grid import heatmap
 from ..render import Renderer
+from ..scene import AreaLight, DirectionalLight
+from ..shadows import light_samples
 from ..shadows import volume as vol
+from ..shadows.reach import reached_samples
+from ..text import draw_text, scale_for, text_size
 from . import check_light, flip_if_mirrored, surface_pixels
 
 VOLUME_TINT = (1.0, 0.8, 0.15)        # slide 66's yellowish volumes
@@ -208,3 +216,174 @@ def silhouette_overlay(scene, light=0, options=None, renderer=None, result=None,
                 good = (xx >= 0) & (xx < w) & (yy >= 0) & (yy < h)
                 flat[yy[good] * w + xx[good]] = col
     return flip_if_mirrored(r, image)
+
+
+# --------------------------------------------------------------------------
+# a light with a size: its K points and their hard shadows
+# --------------------------------------------------------------------------
+
+UNUSED_POINT_COLOR = (0.25, 0.25, 0.25)     # a point no visible sample sees (it builds no volume)
+LIGHT_OUTLINE_COLOR = (0.9, 0.9, 0.9)
+
+
+def point_colours(k):
+    """(k, 3) float32 linear RGB: k saturated hues evenly round the colour wheel (HSV, s = v = 1)."""
+    h = np.arange(k, dtype=np.float64) / max(k, 1) * 6.0
+    x = 1.0 - np.abs(np.mod(h, 2.0) - 1.0)
+    sector = np.floor(h).astype(np.int64) % 6
+    one, zero = np.ones(k), np.zeros(k)
+    table = np.stack([np.stack([one, x, zero], 1), np.stack([x, one, zero], 1), np.stack([zero, one, x], 1),
+                      np.stack([zero, x, one], 1), np.stack([x, zero, one], 1), np.stack([one, zero, x], 1)])
+    return table[sector, np.arange(k)].astype(np.float32)
+
+
+def _dot(image, x, y, colour, radius):
+    """A filled square dot of half-width ``radius`` at (x, y), clipped to the image."""
+    h, w = image.shape[:2]
+    x0, x1 = max(int(round(x)) - radius, 0), min(int(round(x)) + radius + 1, w)
+    y0, y1 = max(int(round(y)) - radius, 0), min(int(round(y)) + radius + 1, h)
+    if x0 < x1 and y0 < y1:
+        image[y0:y1, x0:x1] = colour
+
+
+def _light_diagram(light, points, used, size, scale):
+    """The inset: the light's shape seen face on, its K points as coloured dots, (size, size, 3) float32.
+
+    Area lights in their own frame (axis_x right, axis_y up); spheres seen
+    from -z of the world (the points on the far half dimmer); a sun's cone
+    around the direction to the sun, its rim the half-angle.  Unused points
+    are :data:`UNUSED_POINT_COLOR`.
+    """
+    img = np.full((size, size, 3), 0.02, dtype=np.float32)
+    r = 0.42 * size
+    c = 0.5 * size
+    k = len(points.lights)
+    if points.kind == "sun" or (points.kind == "centre" and isinstance(light, DirectionalLight)):
+        to_sun = -np.asarray(light.direction, dtype=np.float64)
+        helper = np.array([0.0, 0.0, 1.0]) if abs(to_sun[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        t = np.cross(helper, to_sun)
+        t /= np.linalg.norm(t)
+        b = np.cross(to_sun, t)
+        half = np.radians(0.5 * light.angle_deg)
+        d = points.directions
+        x, y = (t @ d) / np.sin(half), (b @ d) / np.sin(half)
+        near = np.ones(k, dtype=bool)
+        shape = "disk"
+    elif isinstance(light, AreaLight):
+        rel = points.points - np.asarray(light.position, dtype=np.float64)[:, None]
+        ext = max(light.size, light.size_y)
+        x, y = (light.axis_x @ rel) / (0.5 * ext), (light.axis_y @ rel) / (0.5 * ext)
+        near = np.ones(k, dtype=bool)
+        shape = "square" if light.shape in ("square", "rectangle") else "disk"
+        sx, sy = light.size / ext, light.size_y / ext
+    else:                                                   # a sphere: seen from above
+        rel = points.points - np.asarray(light.position, dtype=np.float64)[:, None]
+        x, y = rel[0] / light.radius, rel[1] / light.radius
+        near = rel[2] >= 0
+        shape = "disk"
+    if shape == "disk":
+        sx, sy = (1.0, 1.0) if not isinstance(light, AreaLight) else (sx, sy)
+        a = np.linspace(0.0, 2.0 * np.pi, 8 * size)
+        ox, oy = c + r * sx * np.cos(a), c - r * sy * np.sin(a)
+    else:
+        s_ = np.linspace(-1.0, 1.0, 4 * size)
+        ones = np.ones_like(s_)
+        ox = c + r * sx * np.concatenate([s_, s_, -ones, ones])
+        oy = c - r * sy * np.concatenate([-ones, ones, s_, s_])
+    inside = (ox >= 0) & (ox < size) & (oy >= 0) & (oy < size)
+    img[oy[inside].astype(np.int64), ox[inside].astype(np.int64)] = LIGHT_OUTLINE_COLOR
+    colours = point_colours(k)
+    dot = max(1, scale)
+    for i in range(k):                  # a loop over the light's few points
+        colour = colours[i] if used[i] else np.asarray(UNUSED_POINT_COLOR, dtype=np.float32)
+        if not near[i]:
+            colour = 0.45 * colour
+        _dot(img, c + r * x[i], c - r * y[i], colour, dot)
+    return img
+
+
+def light_samples_picture(scene, light=0, options=None, renderer=None, scale=None):
+    """The light's K points and their K hard shadows (slides 64 to 78 for a light with a size).
+
+    The shadow volumes replace a light with a size by K hard lights
+    (:func:`core.shadows.volume.light_points`, K = ``volume_light_samples``)
+    and average their stencil tests.  The picture: the averaged S in grey
+    (0.05 + 0.6 S where the light reaches the surface), over it the outline
+    of each point's hard shadow (where its stencil test changes between
+    neighbouring pixels) in the point's colour (:func:`point_colours`); in
+    the top-left corner an inset drawing of the light with its points in the
+    same colours (grey: seen by no visible sample, so no volume is built);
+    and the points themselves, where the camera sees them, as dots.
+
+    Returns (image (H, W, 3) float32 on the Result's pixels, caption).
+    Raises ValueError for a light without a size (it has one hard volume).
+    """
+    i = check_light(scene, light)
+    lt = scene.lights[i]
+    if not light_samples.is_soft(lt):
+        raise ValueError(f"light {lt.name!r} has no size: its shadow is one hard volume")
+    r = _renderer(scene, renderer, None, options)
+    opts = vol._options(dict(r.shadow_options if options is None else options))
+    k = opts["volume_light_samples"]
+    surf = r.surface()
+    state = r.shadow_state()
+    cam = scene.camera
+    w, h = surf.width, surf.height
+    n = w * h
+    reached = state.reach()[i]
+    s_full = np.zeros(n)
+    lit_of = {}
+    points = vol.light_points(lt, k)
+    if reached.any():
+        samples = reached_samples(surf, reached)
+        counter = vol.VolumeCounter(r.base_geometry, surf, opts, state.topology())
+        kept = []
+        s = vol.sampled_visibility(counter, lt, samples, k, keep=kept)
+        s_full[surf.index[samples.index]] = s
+        for j, count in kept[0][1]:
+            lit = np.zeros(n, dtype=bool)
+            lit[surf.index[samples.index]] = count[samples.index] == 0
+            lit_of[j] = lit
+    reach_full = np.zeros(n, dtype=bool)
+    reach_full[surf.index[reached]] = True
+    covered = np.zeros(n, dtype=bool)
+    covered[surf.index] = True
+    grey = np.where(reach_full, 0.05 + 0.6 * s_full, np.where(covered, 0.05, 0.0))
+    image = np.repeat(grey.reshape(h, w)[..., None], 3, axis=2).astype(np.float32)
+    colours = point_colours(len(points.lights))
+    inside = reach_full.reshape(h, w)
+    for j, lit in lit_of.items():           # a loop over the light's points; each outline is vectorized
+        m = lit.reshape(h, w)
+        edge = np.zeros((h, w), dtype=bool)
+        edge[:, 1:] |= (m[:, 1:] != m[:, :-1]) & inside[:, 1:] & inside[:, :-1]
+        edge[1:, :] |= (m[1:, :] != m[:-1, :]) & inside[1:, :] & inside[:-1, :]
+        image[edge] = colours[j]
+    # The points where the camera sees them (area lights and spheres are in the scene; a sun is not).
+    if points.points is not None:
+        m = surf.clip_from_world
+        clip = m @ np.concatenate([points.points, np.ones((1, points.points.shape[1]))])
+        front = clip[3] > 0
+        px = (clip[0] / np.where(front, clip[3], 1.0) + 1.0) * 0.5 * w
+        py = (1.0 - clip[1] / np.where(front, clip[3], 1.0)) * 0.5 * h
+        for j in range(len(points.lights)):
+            if front[j]:
+                _dot(image, px[j], py[j], colours[j] if j in lit_of else UNUSED_POINT_COLOR,
+                     max(1, w // 160))
+    image = flip_if_mirrored(r, image)
+    # Supersampled passes: the sample grid is larger than the Result's pixels; take its pixel grid.
+    if r.s > 1:
+        image = image.reshape(cam.height, r.s, cam.width, r.s, 3)[:, r.s // 2, :, r.s // 2]
+    scale = scale_for(cam.width) if scale is None else scale
+    size = max(32, min(cam.width, cam.height) // 3)
+    used = np.array([j in lit_of for j in range(len(points.lights))])
+    inset = _light_diagram(lt, points, used, size, scale)
+    image = np.ascontiguousarray(image)
+    image[:size, :size] = inset
+    label = f"K = {len(points.lights)}"
+    tw, th = text_size(label, scale)
+    if tw + 2 * scale <= size and th + 2 * scale <= size:
+        draw_text(image, label, scale, size - th - scale, LIGHT_OUTLINE_COLOR, scale)
+    built = int(used.sum())
+    caption = (f"{len(points.lights)} light points ({built} volumes),\n"
+               f"their hard shadows' outlines over S")
+    return image, caption

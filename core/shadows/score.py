@@ -87,3 +87,48 @@ def score(result, reference, where=None):
          if k in ("fraction_differ", "iou_shadowed", "pairs")}
         for i in range(a.shape[0])]
     return out
+
+
+SOFT_THRESHOLD = 0.1      # soft_score: a (pixel, light) pair differs when |S - S_ref| exceeds this
+
+
+def soft_score(result, reference, where=None, threshold=SOFT_THRESHOLD):
+    """Compare soft shadow terms S in [0, 1] with a reference's (normally the converged ray-traced S).
+
+    ``result``, ``reference``, ``where``: as for :func:`score`.  Over the
+    compared (pixel, light) pairs:
+
+    - ``mean_abs_error``: the mean of |S - S_ref|;
+    - ``fraction_over``: the fraction of pairs with |S - S_ref| > ``threshold`` (0.1);
+    - ``mean_signed_error``: the mean of S - S_ref (< 0: too dark on the whole);
+    - ``pairs``; and ``per_light``: the first two per light.
+
+    Every figure is 0 when nothing is compared.
+    """
+    a, cover_a = _shadow_and_cover(result, "result")
+    b, cover_b = _shadow_and_cover(reference, "reference")
+    if a.shape != b.shape:
+        raise ValueError(f"result and reference: shadow shapes differ, {a.shape} vs {b.shape}; "
+                         "render both from the same scene and resolution")
+    mask = np.broadcast_to(cover_a & cover_b, a.shape)
+    if where is not None:
+        w = np.asarray(where, dtype=bool)
+        try:
+            mask = mask & np.broadcast_to(w, a.shape)
+        except ValueError:
+            raise ValueError(f"where: expected shape {a.shape[1:]} or {a.shape}, got {w.shape}") from None
+    diff = a.astype(np.float64) - b.astype(np.float64)
+
+    def numbers(d, m):
+        n = int(m.sum())
+        if n == 0:
+            return dict(mean_abs_error=0.0, fraction_over=0.0, mean_signed_error=0.0, pairs=0)
+        d = d[m]
+        return dict(mean_abs_error=float(np.abs(d).mean()), fraction_over=float((np.abs(d) > threshold).mean()),
+                    mean_signed_error=float(d.mean()), pairs=n)
+
+    out = numbers(diff, mask)
+    out["threshold"] = float(threshold)
+    out["per_light"] = [{k: v for k, v in numbers(diff[i], mask[i]).items() if k in ("mean_abs_error", "fraction_over")}
+                        for i in range(a.shape[0])]
+    return out

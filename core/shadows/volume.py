@@ -254,9 +254,11 @@ def topology(geometry, progress=None):
         tri = sil.weld(positions, geometry.triangles[f0:f1] - v0, vertex_mesh) + v0
         if progress is not None:             # a step may be one large mesh: progress between its parts too
             progress(0.8 * (f0 + 0.3 * (f1 - f0)) / n_faces, "topology")
-        parts = iter((0.4, 0.6))
-        adj = sil.edge_adjacency(tri, None if progress is None else
-                                 lambda: progress(0.8 * (f0 + next(parts, 0.6) * (f1 - f0)) / n_faces, "topology"))
+        calls = [0.4, 0.6]          # after the adjacency's keys and after its sort
+
+        def inside(calls=calls, f0=f0, f1=f1):
+            progress(0.8 * (f0 + (calls.pop(0) if calls else 0.6) * (f1 - f0)) / n_faces, "topology")
+        adj = sil.edge_adjacency(tri, None if progress is None else inside)
         if progress is not None:
             progress(0.8 * (f0 + 0.7 * (f1 - f0)) / n_faces, "topology")
         mesh_of_edge = vertex_mesh[adj.edges[:, 0] - v0] if len(adj.edges) else np.zeros(0, dtype=np.int64)
@@ -625,24 +627,10 @@ def light_volume(geometry, light, clip_from_world, camera, mode="auto", topo=Non
     orient = np.empty(n_faces, dtype=np.int64)
     for sl in steps.over(n_faces, 0.16, 0.19):
         orient[sl] = sil.caster_orientation(side[sl], casters[topo.face_mesh[sl]])
-    # The edges' multiplicities (silhouette.edge_multiplicity): each face's signed
-    # contributions in steps, then one bincount over them all.
-    adj = topo.adjacency
-    index = np.zeros((n_faces, 3), dtype=np.int64)
-    signed = np.zeros((n_faces, 3))
-    for sl in steps.over(n_faces, 0.19, 0.22):
-        fe = adj.face_edge[sl]
-        ok = fe >= 0
-        index[sl] = np.where(ok, fe, 0)
-        signed[sl] = np.where(ok, adj.face_sign[sl] * orient[sl, None], 0)
-    steps.report(0.22)
-    mult = np.rint(np.bincount(index.reshape(-1), weights=signed.reshape(-1),
-                               minlength=len(adj.edges))).astype(np.int64)
-    del index, signed
-    steps.report(0.23)
+    mult = _edge_multiplicity(topo.adjacency, orient, steps, 0.19, 0.23)
     keep = np.flatnonzero(mult)
     steps.report(0.24)
-    edges = adj.edges[keep]
+    edges = topo.adjacency.edges[keep]
     edges = np.where((mult[keep] > 0)[:, None], edges, edges[:, ::-1])
     weight_e = np.abs(mult[keep])
     edge_mesh = topo.edge_mesh[keep]
@@ -766,6 +754,41 @@ def light_volume(geometry, light, clip_from_world, camera, mode="auto", topo=Non
 
 
 VOLUME_ITEMS_PER_STEP = 1 << 18     # faces, edges or volume triangles per step of light_volume (progress between)
+
+
+def _edge_multiplicity(adj, orient, steps, a, b):
+    """:func:`.silhouette.edge_multiplicity` in steps of faces, (E,) int64, the same values.
+
+    A step's faces add their signed contributions into the range of edge
+    indices they touch (one bincount over that range).  Consecutive faces of
+    a mesh use nearby vertices, whose edges are nearby in the sorted edge
+    list, so a range is about as long as the step; the faces of a step whose
+    range is longer than 8 times its entries (a mesh stored in random
+    order) are kept aside and counted in one bincount at the end instead,
+    so the work stays O(F) however the faces are ordered.  The sums are of
+    small integers: exact in any order.
+    """
+    n_edges = len(adj.edges)
+    total = np.zeros(n_edges)
+    aside_index, aside_weight = [], []
+    for sl in steps.over(len(orient), a, b - 0.01):
+        fe = adj.face_edge[sl]
+        ok = fe >= 0
+        index = fe[ok]
+        weight = (adj.face_sign[sl] * orient[sl, None])[ok]
+        if len(index) == 0:
+            continue
+        lo, hi = int(index.min()), int(index.max())
+        if hi - lo + 1 <= 8 * len(index):
+            total[lo:hi + 1] += np.bincount(index - lo, weights=weight, minlength=hi - lo + 1)
+        else:
+            aside_index.append(index)
+            aside_weight.append(weight)
+    steps.report(b - 0.01)
+    if aside_index:
+        total += np.bincount(np.concatenate(aside_index), weights=np.concatenate(aside_weight).astype(np.float64),
+                             minlength=n_edges)
+    return np.rint(total).astype(np.int64)
 
 
 class _Steps:
