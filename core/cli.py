@@ -241,8 +241,12 @@ def _cmd_shadows(args, progress):
                                               extra={"scene_file": os.path.basename(args.scene)})
     progress.close()
     with open(json_path, encoding="utf-8") as f:
-        for t, entry in json.load(f)["techniques"].items():
-            print(f"{t:14s} {sheet.caption(entry)}" + (f"  ({entry['unavailable']})" if "unavailable" in entry else ""))
+        report = json.load(f)
+    if args.json:                  # the report itself on stdout (the same as the file beside the sheet)
+        print(json.dumps(report, indent=2))
+        return
+    for t, entry in report["techniques"].items():
+        print(f"{t:14s} {sheet.caption(entry)}" + (f"  ({entry['unavailable']})" if "unavailable" in entry else ""))
     print(image_path)
     print(json_path)
 
@@ -296,6 +300,9 @@ def build_parser():
     p.add_argument("--lighting", choices=MODELS, default="phong", help="lighting model of every cell")
     p.add_argument("--shading", choices=MODES, default="phong", help="shading mode of every cell")
     p.add_argument("--supersampling", type=int, choices=(1, 2, 3, 4), default=1)
+    p.add_argument("--json", action="store_true",
+                   help="print the JSON report (scores, soft scores, timings) instead of the one-line scores; "
+                        "it is written beside the sheet either way")
     _add_shadow_args(p)
     p.set_defaults(func=_cmd_shadows)
 
