@@ -9,13 +9,22 @@ then the camera inside a volume (auto picks z-fail for that mesh only).
 Scenes: bench_render's 16 spheres on a ground plane, and the demo scene at
 detail 10.
 
-    .venv/bin/python bench/bench_volumes.py [--no-record]
+Lights with a size (issue 11, target: K = 8 at most 8x the hard volumes'
+time): the spheres lit by a point light of radius 0.3 and a sun of angle 5
+degrees, then by a 1 m square area light and the sun, each against the same
+scene with the hard lights at their centres (radius 0, angle 0, a point
+light at the area light's centre), ``volume_light_samples`` = 8; medians of
+3, wall and CPU (process) time, since the machine may be loaded.
+
+    .venv/bin/python bench/bench_volumes.py [--no-record] [--soft-only]
 """
 
 import argparse
 import os
 import platform
+import statistics
 import sys
+import time
 import warnings
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -72,13 +81,66 @@ def report(name, s):
     return rows
 
 
+def timed(fn, repeat=3):
+    """(median wall seconds, median CPU seconds) of ``fn()`` after one warm-up call."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeat):
+        t, c = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def soft_report(k=8):
+    """Sized lights as K averaged hard volumes against the hard volumes of their centres; rows as report()."""
+    base = spheres_scene(200_000, 960, 540)
+    cases = [("point r 0.3 + sun 5 deg",
+              [core.PointLight((3, -3, 5), intensity=30, radius=0.3, name="point"),
+               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, angle_deg=5.0, name="sun")],
+              [core.PointLight((3, -3, 5), intensity=30, name="point"),
+               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, name="sun")]),
+             ("square area 1 m + sun 5 deg",
+              [core.AreaLight((3, -3, 5), (-0.5, 0.5, -0.7), size=1.0, intensity=30, name="area"),
+               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, angle_deg=5.0, name="sun")],
+              [core.PointLight((3, -3, 5), intensity=30, name="area"),
+               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, name="sun")])]
+    rows = []
+    for name, sized, hard in cases:
+        times = {}
+        for what, lights in (("hard", hard), ("sized", sized)):
+            s = core.Scene(base.meshes, base.materials, lights, base.camera)
+            r = Renderer(s, shadow_options={"volume_light_samples": k})
+            surf, g, state = r.surface(), r.base_geometry, r.shadow_state()
+            state.topology()
+            opts = {"volume_light_samples": k}
+            times[what] = timed(lambda s=s, g=g, surf=surf, state=state, opts=opts: shadow_techniques.compute(
+                "shadow_volume", s, g, surf, opts, state=state))
+        (hw, hc), (sw, sc) = times["hard"], times["sized"]
+        print(f"  {name}: hard {hw:.3f} s (CPU {hc:.3f} s), K = {k}: {sw:.3f} s (CPU {sc:.3f} s); "
+              f"ratio {sw / hw:.2f} wall, {sc / hc:.2f} CPU (target <= {k})")
+        rows.append((f"{name}, K = {k} against the hard volumes of the centres",
+                     f"{sw / hw:.2f}x wall ({sw:.3f} s vs {hw:.3f} s), {sc / hc:.2f}x CPU", f"{k}x"))
+    return rows
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-record", action="store_true", help="only print; leave docs/benchmarks.md as it is")
+    parser.add_argument("--soft-only", action="store_true", help="only the lights with a size (K = 8)")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore", volume.ShadowVolumeWarning)   # the open ground planes
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"numpy {np.__version__}")
+    print("16 spheres on a plane, 200k triangles, 960x540: lights with a size, 8 hard volumes each")
+    soft = soft_report()
+    if not args.no_record:
+        record("volumes_soft", soft, title="Shadow volumes of lights with a size",
+               note="The shadow technique alone on a finished camera pass (topology built), 960x540, "
+                    "200k triangles, 2 lights; medians of 3, wall and CPU time.", script="bench_volumes.py")
+    if args.soft_only:
+        return
     rows = report("16 spheres on a plane (bench_render)", spheres_scene(200_000, 960, 540))
     rows += report("demo scene, detail 10", demo_scene(960, 540, detail=10))
     # The camera inside a volume: just behind the corner sphere, in its shadow from a low light.
