@@ -216,6 +216,8 @@ def explain_pictures(scene, renderer, results, light=0, options=None, scale=2):
                 map_pictures(t)
             except (ShadowUnavailable, ValueError) as exc:
                 out[t].append((None, f"not shown: {exc}"))
+    # PCSS's picture of a light with a size (its blocker search radius, from core.explain.pictures)
+    # belongs here, under "shadow_map" and "psm", as the volumes' light samples do below.
     if "shadow_volume" in results:
         res = results["shadow_volume"]
         # A light with a size: these three show the volume of its centre (the last picture, its K points).
