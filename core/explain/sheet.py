@@ -366,7 +366,7 @@ def render_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
         cells.append(row_mm)
         if soft:
             captions.append(["Shadow term S,\nmean over lights" if t == REFERENCE else
-                             f"S - converged ray traced ({converged_summary['soft_shadow_rays']} rays),\n"
+                             f"S - converged rays ({converged_summary['soft_shadow_rays']} per sample),\n"
                              f"blue: too dark, red: too light" if t in results else None for t in techniques])
         else:
             captions.append(["Shadow term S,\nmean over lights" if t == REFERENCE else

@@ -255,8 +255,8 @@ def _light_diagram(light, points, used, size, scale):
     are :data:`UNUSED_POINT_COLOR`.
     """
     img = np.full((size, size, 3), 0.02, dtype=np.float32)
-    r = 0.42 * size
-    c = 0.5 * size
+    r = 0.36 * size                 # the drawing in the upper part, the "K = 8" label below it
+    c = 0.4 * size
     k = len(points.lights)
     if points.kind == "sun" or (points.kind == "centre" and isinstance(light, DirectionalLight)):
         to_sun = -np.asarray(light.direction, dtype=np.float64)
@@ -284,11 +284,11 @@ def _light_diagram(light, points, used, size, scale):
     if shape == "disk":
         sx, sy = (1.0, 1.0) if not isinstance(light, AreaLight) else (sx, sy)
         a = np.linspace(0.0, 2.0 * np.pi, 8 * size)
-        ox, oy = c + r * sx * np.cos(a), c - r * sy * np.sin(a)
+        ox, oy = 0.5 * size + r * sx * np.cos(a), c - r * sy * np.sin(a)
     else:
         s_ = np.linspace(-1.0, 1.0, 4 * size)
         ones = np.ones_like(s_)
-        ox = c + r * sx * np.concatenate([s_, s_, -ones, ones])
+        ox = 0.5 * size + r * sx * np.concatenate([s_, s_, -ones, ones])
         oy = c - r * sy * np.concatenate([-ones, ones, s_, s_])
     inside = (ox >= 0) & (ox < size) & (oy >= 0) & (oy < size)
     img[oy[inside].astype(np.int64), ox[inside].astype(np.int64)] = LIGHT_OUTLINE_COLOR
@@ -298,7 +298,7 @@ def _light_diagram(light, points, used, size, scale):
         colour = colours[i] if used[i] else np.asarray(UNUSED_POINT_COLOR, dtype=np.float32)
         if not near[i]:
             colour = 0.45 * colour
-        _dot(img, c + r * x[i], c - r * y[i], colour, dot)
+        _dot(img, 0.5 * size + r * x[i], c - r * y[i], colour, dot)
     return img
 
 
@@ -381,8 +381,8 @@ def light_samples_picture(scene, light=0, options=None, renderer=None, scale=Non
     image[:size, :size] = inset
     label = f"K = {len(points.lights)}"
     tw, th = text_size(label, scale)
-    if tw + 2 * scale <= size and th + 2 * scale <= size:
-        draw_text(image, label, scale, size - th - scale, LIGHT_OUTLINE_COLOR, scale)
+    if tw + 2 * scale <= size and th + scale <= 0.23 * size:          # below the drawing (to 0.76 size)
+        draw_text(image, label, (size - tw) // 2, size - th - scale, LIGHT_OUTLINE_COLOR, scale)
     built = int(used.sum())
     caption = (f"{len(points.lights)} light points ({built} volumes),\n"
                f"their hard shadows' outlines over S")

@@ -39,4 +39,4 @@ def test_compare_shows_the_soft_scores_of_a_sized_light(bpy, chiaro, simple_scen
         assert entry["soft"] is True and 0.0 <= entry["mean_abs_error"] <= 1.0
         assert "MAE" in s.captions[0][s.techniques.index(t)] and "|dS| > 0.1" in s.captions[0][s.techniques.index(t)]
     # The caption lines of the scores are drawn: the score rows differ between the sized and a hard light.
-    assert s.converged is not None and s.captions[1][1].startswith("S - converged ray traced")
+    assert s.converged is not None and s.captions[1][1].startswith("S - converged rays")
