@@ -157,3 +157,20 @@ def test_cli_json_prints_the_report_with_the_soft_scores(tmp_path, capsys):
     assert main(["shadows", path, "-o", out, "--shadow-map-resolution", "128"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("raytraced") and "MAE" in lines[0] and "|dS| > 0.1" in lines[3]
+
+
+def test_the_converged_reference_reports_progress_and_cancels():
+    scene = _scene(SIZED)
+    calls = []
+    s = sheet.render_sheet(scene, ["raytraced", "shadow_volume"], OPTIONS, explain=False,
+                           progress=lambda f, m: calls.append((f, m)))
+    fractions = [f for f, _ in calls]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    assert sum(m == "shadows: converged reference" for _, m in calls) >= 2        # per light, per chunk of rays
+    assert s.converged is not None
+
+    def cancel(fraction, message):
+        if message == "shadows: converged reference":
+            raise core.Cancelled("stop")
+    with pytest.raises(core.Cancelled):
+        sheet.render_sheet(scene, ["raytraced", "shadow_volume"], OPTIONS, explain=False, progress=cancel)

@@ -117,20 +117,22 @@ def _render_caption(entry):
     return f"{what}\nshadow pass {entry['seconds']:.2f} s"
 
 
-def converged_reference(renderer, options=None):
+def converged_reference(renderer, options=None, progress=None):
     """The converged ray-traced S of every light, (L, H, W) float32 on the Result's pixels, and a summary.
 
     :func:`core.shadows.soft_shadows` with ``soft_shadow_rays`` at least
     :data:`core.shadows.raytrace.CONVERGED_SOFT_SHADOW_RAYS` (the user's
     count if higher); hard lights take their one exact ray.  The summary
     (for the JSON): the rays, the seed, and the mean and largest standard
-    error of S over the samples inside a penumbra (0 < S < 1).
+    error of S over the samples inside a penumbra (0 < S < 1).  ``progress``:
+    per chunk of rays (may raise core.Cancelled).
     """
     opts = dict(renderer.shadow_options if options is None else options)
     rays = max(int(opts.get("soft_shadow_rays", 0) or 0), raytrace.CONVERGED_SOFT_SHADOW_RAYS)
     opts["soft_shadow_rays"] = rays
     surf = renderer.surface()
-    shadow, error = soft_shadows(renderer.scene, renderer.base_geometry, surf, opts, renderer.shadow_state())
+    shadow, error = soft_shadows(renderer.scene, renderer.base_geometry, surf, opts, renderer.shadow_state(),
+                                 progress)
     n = surf.width * surf.height
     full = np.zeros((len(renderer.scene.lights), n), dtype=np.float32)
     full[:, surf.index] = shadow
@@ -307,9 +309,10 @@ def render_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
     budget.check_sheet(scene, techniques, supersampling, options, explain, output=None)
     results, entries = {}, {}
     n = len(techniques)
+    soft = any(light_samples.is_soft(light) for light in scene.lights)
     for i, t in enumerate(techniques):
         if progress is not None:
-            progress(i / n, f"shadows: {header(t)}")
+            progress(i / (n + 0.5 if soft else n), f"shadows: {header(t)}")
         try:
             t0 = time.perf_counter()
             renderer.shadow(t)
@@ -320,13 +323,13 @@ def render_sheet(scene, techniques=DEFAULT_TECHNIQUES, options=None, progress=No
             entries[t] = {"unavailable": f"{type(exc).__name__}: {exc}"}
     reference = results.get(REFERENCE)
     where = reach_image(renderer) if reference is not None else None
-    soft = any(light_samples.is_soft(light) for light in scene.lights)
     converged, converged_summary = None, None
     if reference is not None:
         if soft:
-            if progress is not None:
-                progress((n - 0.5) / n, "shadows: converged reference")
-            converged, converged_summary = converged_reference(renderer, options)
+            # 256 rays per sample: reported per chunk of rays, in the last part of the sheet's progress.
+            part = None if progress is None else (lambda f, m: progress((n + 0.5 * f) / (n + 0.5),
+                                                                        "shadows: converged reference"))
+            converged, converged_summary = converged_reference(renderer, options, part)
         else:
             converged = reference.shadow            # hard lights: one exact ray is converged
     for t, res in results.items():

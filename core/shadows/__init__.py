@@ -109,7 +109,7 @@ def compute(technique, scene, geometry, surface, options=None, progress=None, st
     return out
 
 
-def soft_shadows(scene, geometry, surface, options=None, state=None):
+def soft_shadows(scene, geometry, surface, options=None, state=None, progress=None):
     """Ray-traced S(p, l) and its standard error per light and covered sample, (L, K) float32 each.
 
     The same S as ``compute("raytraced", ...)`` with the same options (hard
@@ -118,6 +118,7 @@ def soft_shadows(scene, geometry, surface, options=None, state=None):
     beside it, for scoring against the reference (e.g. with
     ``soft_shadow_rays`` = :data:`core.shadows.raytrace.CONVERGED_SOFT_SHADOW_RAYS`).
     S and the error are 0 where the light cannot reach a sample.
+    ``progress(fraction, message)``: per chunk of rays (may raise core.Cancelled).
     """
     opts = validated_options(options)
     n_lights, k = len(scene.lights), surface.count
@@ -132,5 +133,6 @@ def soft_shadows(scene, geometry, surface, options=None, state=None):
         if not reached[i].any():
             continue
         samples = reached_samples(surface, reached[i])
-        shadow[i, samples.index], error[i, samples.index] = method.visibility_and_error(light, samples)
+        part = None if progress is None else (lambda f, m, i=i: progress((i + min(max(f, 0.0), 1.0)) / n_lights, m))
+        shadow[i, samples.index], error[i, samples.index] = method.visibility_and_error(light, samples, part)
     return shadow, error
