@@ -103,6 +103,8 @@ def test_a_sized_scene_sheet_scores_every_technique_against_the_converged_refere
     assert "blue: too dark, red: too light" in s.captions[1][col]
     captions = [c[col] for c in s.captions[2:] if c[col]]
     assert captions[-1].startswith("8 light points") and "light's centre" in captions[1].replace("\n", " ")
+    for t in ("shadow_map", "psm"):               # PCSS's picture (core.explain.pictures.pcss_regions) under the maps
+        assert [c[s.techniques.index(t)] for c in s.captions[2:] if c[s.techniques.index(t)]][-1].startswith("PCSS")
     # The JSON: the keys of every technique and what the reference was.
     _, json_path = sheet.write_sheet(scene, str(tmp_path / "soft.png"), options=OPTIONS)
     report = json.loads(open(json_path, encoding="utf-8").read())
@@ -134,6 +136,7 @@ def test_a_hard_scene_keeps_its_pictures_and_captions_and_gains_the_json_keys():
                                   mismatch(s.results["shadow_map"], s.results["raytraced"]).image)
     with pytest.raises(ValueError, match="no size"):
         volume_pictures.light_samples_picture(scene, 0, OPTIONS)
+    assert not any("PCSS" in (c or "") or "light points" in (c or "") for row in s.captions for c in row)
 
 
 def test_the_light_samples_picture_shows_each_points_colour():

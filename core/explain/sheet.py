@@ -211,6 +211,10 @@ def explain_pictures(scene, renderer, results, light=0, options=None, scale=2):
         add(t, lambda: (pictures.texel_footprint(scene, light, t, options, renderer, scale=scale, label=False,
                                                  maps=maps)[0],
                         "Screen pixels per texel"))
+        if light_samples.is_soft(scene.lights[light]):      # a light with a size: PCSS's search and filter
+            add(t, lambda: (pictures.pcss_regions(scene, light, t, options, renderer, scale=scale, label=False,
+                                                  maps=maps)[0],
+                            "PCSS: blocker search (cyan), filter (yellow);\npenumbra width"))
 
     for t in ("shadow_map", "psm"):
         if t in results:
@@ -218,8 +222,6 @@ def explain_pictures(scene, renderer, results, light=0, options=None, scale=2):
                 map_pictures(t)
             except (ShadowUnavailable, ValueError) as exc:
                 out[t].append((None, f"not shown: {exc}"))
-    # PCSS's picture of a light with a size (its blocker search radius, from core.explain.pictures)
-    # belongs here, under "shadow_map" and "psm", as the volumes' light samples do below.
     if "shadow_volume" in results:
         res = results["shadow_volume"]
         # A light with a size: these three show the volume of its centre (the last picture, its K points).
