@@ -249,6 +249,14 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
         items=VOLUME_MODE_ITEMS,
         default="auto",
     )
+    shadow_volume_light_samples: IntProperty(
+        name="Light Samples",
+        description="Lights with a size (area lights, a point or spot Radius, a sun's Angle): the number "
+                    "of points on the light whose hard shadow volumes are averaged into the soft shadow; "
+                    "more is smoother and slower (each point costs one volume). Lights without a size "
+                    "cast one volume",
+        default=8, min=1, max=256, soft_max=64,
+    )
 
     # -- geometry ------------------------------------------------------------
     normal_weighting: EnumProperty(
@@ -382,6 +390,7 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
             "shadow_bias_slope": float(self.shadow_slope_bias),
             "shadow_pcf": 2 * int(self.shadow_pcf_radius) + 1,
             "volume_mode": str(self.shadow_volume_mode),
+            "volume_light_samples": int(self.shadow_volume_light_samples),
         }
 
     def render_options(self):

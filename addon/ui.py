@@ -86,6 +86,7 @@ class CHIARO_PT_shadows(_ChiaroPanel, bpy.types.Panel):
             col.prop(settings, "shadow_pcf_radius")
         elif technique == "shadow_volume":
             col.prop(settings, "shadow_volume_mode")
+            col.prop(settings, "shadow_volume_light_samples")
 
 
 class CHIARO_PT_lighting(_ChiaroPanel, bpy.types.Panel):

@@ -40,3 +40,19 @@ def test_compare_shows_the_soft_scores_of_a_sized_light(bpy, chiaro, simple_scen
         assert "MAE" in s.captions[0][s.techniques.index(t)] and "|dS| > 0.1" in s.captions[0][s.techniques.index(t)]
     # The caption lines of the scores are drawn: the score rows differ between the sized and a hard light.
     assert s.converged is not None and s.captions[1][1].startswith("S - converged rays")
+
+
+def test_the_light_samples_setting_reaches_the_volumes(bpy, chiaro, simple_scene):
+    scene = simple_scene
+    light = next(o for o in scene.objects if o.type == "LIGHT")
+    light.data.shadow_soft_size = 0.4
+    assert scene.chiaro.shadow_volume_light_samples == 8           # core's default
+    core_scene = chiaro.addon.export.export_scene(bpy.context.evaluated_depsgraph_get(), resolution=(64, 48))
+    shadows = {}
+    for k in (1, 8):
+        scene.chiaro.shadow_volume_light_samples = k
+        options = scene.chiaro.render_options()["shadow_options"]
+        assert options["volume_light_samples"] == k
+        shadows[k] = chiaro.core.Renderer(core_scene, shadow_options=options).shadow("shadow_volume")
+    assert set(np.unique(shadows[1])) <= {0.0, 1.0}                   # one point: the hard shadow of the centre
+    assert ((shadows[8] > 0.05) & (shadows[8] < 0.95)).any()          # eight: a penumbra
