@@ -107,6 +107,17 @@ extrusion of some vertex is exactly parallel to an orthographic view axis
 loses that vertex's quads (the point projects to nowhere); this needs an
 exact alignment and is not handled.
 
+Lights with a size (an area light, a point or spot light with a radius, a
+sun with an angle) cast K = ``volume_light_samples`` hard volumes from fixed
+points on the light, averaged with the ray tracer's irradiance weights
+(:func:`light_points`, :func:`sample_weight`, :func:`sampled_visibility`);
+lights without a size take the path above, unchanged.
+
+Progress: every pass of :func:`light_volume` over faces, edges or volume
+triangles runs in steps of :data:`VOLUME_ITEMS_PER_STEP` with a progress call
+(which may raise core.Cancelled) before each, as do :func:`topology` (inside
+a large mesh too) and :func:`surface_cuts_near`.
+
 Cost and memory: the edge adjacency once per render (kept by
 :class:`core.shadows.state.ShadowState`, about 0.1 s for 200k triangles);
 per light, O(F) work to classify faces and find the silhouette, then the
