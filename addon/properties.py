@@ -273,6 +273,14 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
         items=VOLUME_MODE_ITEMS,
         default="auto",
     )
+    shadow_volume_light_samples: IntProperty(
+        name="Light Samples",
+        description="Lights with a size (area lights, a point or spot Radius, a sun's Angle): the number "
+                    "of points on the light whose hard shadow volumes are averaged into the soft shadow; "
+                    "more is smoother and slower (each point costs one volume). Lights without a size "
+                    "cast one volume",
+        default=8, min=1, max=256, soft_max=64,
+    )
 
     # -- geometry ------------------------------------------------------------
     normal_weighting: EnumProperty(
@@ -411,6 +419,7 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
             "soft_shadow_seed": int(self.soft_shadow_seed),
             # Blender stores float32: 0.1 would reach core as 0.10000000149 (not core's default).
             "terminator_offset": round(float(self.terminator_offset), 6),
+            "volume_light_samples": int(self.shadow_volume_light_samples),
         }
 
     def render_options(self):

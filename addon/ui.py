@@ -88,6 +88,7 @@ class CHIARO_PT_shadows(_ChiaroPanel, bpy.types.Panel):
             col.prop(settings, "shadow_pcf_radius")
         elif technique == "shadow_volume":
             col.prop(settings, "shadow_volume_mode")
+            col.prop(settings, "shadow_volume_light_samples")
         elif technique == "raytraced":
             # Lights with a size (area, Radius, sun Angle): rays towards points of the light.
             sub = col.column(align=True)
