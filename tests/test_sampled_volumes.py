@@ -39,7 +39,7 @@ def test_k_volumes_equal_the_rays_towards_the_same_k_points(light):
     scene = closed_scene([light], CAMERA)
     r = core.Renderer(scene)
     surf, g, state = r.surface(), r.base_geometry, r.shadow_state()
-    samples = reached_samples(surf, state.reach()[0])
+    samples = reached_samples(surf, state.reach()[0], state.smooth(), light, 0.1)   # as core.shadows.compute
     counter = volume.VolumeCounter(g, surf, volume._options({}), state.topology())
     kept = []
     s_volume = volume.sampled_visibility(counter, light, samples, k, keep=kept)

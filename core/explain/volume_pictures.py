@@ -31,7 +31,7 @@ from .. import raster
 from ..grid import heatmap
 from ..render import Renderer
 from ..scene import AreaLight, DirectionalLight
-from ..shadows import light_samples
+from ..shadows import light_samples, validated_options
 from ..shadows import volume as vol
 from ..shadows.reach import reached_samples
 from ..text import draw_text, scale_for, text_size
@@ -331,12 +331,14 @@ def light_samples_picture(scene, light=0, options=None, renderer=None, scale=Non
     cam = scene.camera
     w, h = surf.width, surf.height
     n = w * h
-    reached = state.reach()[i]
+    cutoff = validated_options(r.shadow_options if options is None else options)["terminator_offset"]
+    reached = state.reach(cutoff)[i]
     s_full = np.zeros(n)
     lit_of = {}
     points = vol.light_points(lt, k)
     if reached.any():
-        samples = reached_samples(surf, reached)
+        # The samples as the shadow pass gives them (moved by the terminator offset).
+        samples = reached_samples(surf, reached, state.smooth() if cutoff > 0 else None, lt, cutoff)
         counter = vol.VolumeCounter(r.base_geometry, surf, opts, state.topology())
         kept = []
         s = vol.sampled_visibility(counter, lt, samples, k, keep=kept)

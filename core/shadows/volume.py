@@ -1181,6 +1181,7 @@ def sampled_visibility(counter, light, samples, k=DEFAULT_LIGHT_SAMPLES, progres
     lit = np.zeros(len(samples))
     total = np.zeros(len(samples))
     counts = []
+    lift = _lift(samples, counter.surface)          # the terminator offset of the light's samples
     message = f"{ShadowVolumes.label}: {light.name}"
     for i, point in enumerate(points.lights):       # a loop over the light's points; each volume is vectorized
         a, b = i / n, (i + 1) / n
@@ -1198,7 +1199,7 @@ def sampled_visibility(counter, light, samples, k=DEFAULT_LIGHT_SAMPLES, progres
         with timings.stage("shadow_volume: count"):
             count = counter.count(vol, point, None if progress is None else
                                   (lambda f, _, a=a, b=b: progress(a + (b - a) * (VOLUME_PART + (1 - VOLUME_PART) * f),
-                                                                   message)))
+                                                                   message)), lift)
         total += w
         lit += w * (count[samples.index] == 0)
         if keep is not None:
