@@ -50,10 +50,11 @@ def sphere_scene(light, segments=12, rings=8, flat=False, w=320, h=240):
     return Scene([mesh], [DIFFUSE_ONLY], [light], camera((0, -5, 0.6), (0, 0, 0), w, h))
 
 
-def render(scene, technique, cutoff, **kw):
+def render(scene, technique, cutoff, shadow_options_extra=None, **kw):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return core.render(scene, shadows=technique, shadow_options={"terminator_offset": cutoff}, **kw)
+        return core.render(scene, shadows=technique,
+                           shadow_options=dict(shadow_options_extra or {}, terminator_offset=cutoff), **kw)
 
 
 def largest_excess_step(scene, technique, cutoff):
@@ -94,17 +95,20 @@ def test_no_step_on_other_tessellations(segments, rings):
         assert after <= 1e-5 * max(own, 1.0), (technique, after, own)
 
 
-def test_no_step_under_an_area_light():
+# PCSS's taps are noise of their own (up to 3e-4 here, measured); the others are exact.
+AREA_TOLERANCE = {"raytraced": 1e-5, "shadow_map": 2e-3, "psm": 2e-3, "shadow_volume": 1e-5}
+
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
+def test_no_step_under_an_area_light(technique):
     # Part of an area light stays above the smooth horizon beyond its centre's: the offset is
     # faded in there too (core.shadows.terminator.offset_amount's ``lit``).
-    if not raytrace.has_embree():
-        pytest.skip(str(raytrace.embree_unavailable_reason()))
+    _skip_without_embree(technique)
     area = core.AreaLight((3.0, -0.5, 0.8), direction=(-1.0, 0.15, -0.25), size=1.2, intensity=30, name="area")
     scene = sphere_scene(area)
 
     def excess(cutoff):
-        lit = core.render(scene, shadows="raytraced",
-                          shadow_options={"terminator_offset": cutoff, "soft_shadow_rays": 256})
+        lit = render(scene, technique, cutoff, shadow_options_extra={"soft_shadow_rays": 256})
         free = core.render(scene, shadows="none")
         cover = lit.alpha > 0.5
         inner = cover[:, 1:] & cover[:, :-1]
@@ -114,7 +118,7 @@ def test_no_step_under_an_area_light():
         return float((np.abs(np.diff(d, axis=1)) - np.abs(np.diff(d0, axis=1)))[inner].max())
 
     assert excess(0.0) > 0.03
-    assert excess(0.1) <= 1e-5
+    assert excess(0.1) <= AREA_TOLERANCE[technique]
 
 
 def ground_scene(light, flat_box=True):
