@@ -84,6 +84,20 @@ SHADOW_ITEMS = (
 # shadow sheet scores techniques against the ray-traced shadows).
 COMPARE_SHADOW_ITEMS = tuple(item for item in SHADOW_ITEMS if item[0] != "none")
 
+SHADOW_FILTER_ITEMS = (
+    ("pcf", "PCF",
+     "A light with a size casts the hard shadow of its centre, filtered by PCF Radius "
+     "(as before lights had a size)"),
+    ("pcf_sized", "Sized PCF",
+     "Soft shadows of one width: percentage-closer filtering over the penumbra a blocker halfway "
+     "to the light would cast (the light's size seen from the receiver); as wide at a post's foot "
+     "as at its top"),
+    ("pcss", "PCSS",
+     "Soft shadows that harden where the blocker touches the receiver (contact hardening): a "
+     "blocker search finds the blockers' mean depth, then the filter is as wide as the penumbra "
+     "it casts (percentage-closer soft shadows, Fernando 2005; default)"),
+)
+
 VOLUME_MODE_ITEMS = (
     ("z_pass", "Z-Pass",
      "Count the shadow-volume faces in front of each visible point (the depth test "
@@ -265,6 +279,26 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
                     "0 takes every shadow on the flat faces",
         default=0.1, min=0.0, max=1.0,
     )
+    shadow_filter: EnumProperty(
+        name="Soft Filter",
+        description="How shadow maps soften the shadow of a light with a size (an area light, a "
+                    "point or spot light's Radius, a sun's Angle); lights without a size are "
+                    "filtered by PCF Radius whatever this says",
+        items=SHADOW_FILTER_ITEMS,
+        default="pcss",
+    )
+    pcss_search_samples: IntProperty(
+        name="Search Taps",
+        description="Fewer blocker mistakes at higher values, slower: the shadow-map texels PCSS "
+                    "reads per pixel to find the blockers between it and the light",
+        default=16, min=1, soft_max=128, max=1024,
+    )
+    pcss_filter_samples: IntProperty(
+        name="Filter Taps",
+        description="Smoother penumbrae at higher values, slower: the shadow-map texels the soft "
+                    "filters (Sized PCF and PCSS) average per pixel",
+        default=32, min=1, soft_max=256, max=4096,
+    )
     shadow_volume_mode: EnumProperty(
         name="Counting",
         description="Which shadow-volume faces the stencil buffer counts: in front of the "
@@ -420,6 +454,9 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
             # Blender stores float32: 0.1 would reach core as 0.10000000149 (not core's default).
             "terminator_offset": round(float(self.terminator_offset), 6),
             "volume_light_samples": int(self.shadow_volume_light_samples),
+            "shadow_filter": str(self.shadow_filter),
+            "pcss_search_samples": int(self.pcss_search_samples),
+            "pcss_filter_samples": int(self.pcss_filter_samples),
         }
 
     def render_options(self):

@@ -86,6 +86,13 @@ class CHIARO_PT_shadows(_ChiaroPanel, bpy.types.Panel):
             col.prop(settings, "shadow_constant_bias")
             col.prop(settings, "shadow_slope_bias")
             col.prop(settings, "shadow_pcf_radius")
+            # Lights with a size: how the maps soften their shadows (core.shadows.pcss).
+            col.prop(settings, "shadow_filter")
+            if settings.shadow_filter != "pcf":
+                sub = col.column(align=True)
+                if settings.shadow_filter == "pcss":
+                    sub.prop(settings, "pcss_search_samples")
+                sub.prop(settings, "pcss_filter_samples")
         elif technique == "shadow_volume":
             col.prop(settings, "shadow_volume_mode")
             col.prop(settings, "shadow_volume_light_samples")

@@ -148,6 +148,8 @@ def test_render_panels_draw_for_every_setting(bpy, chiaro, simple_scene):
                 assert ("shadow_volume_mode" in shown) == (shadows == "shadow_volume")
                 assert ("soft_shadow_rays" in shown) == ("soft_shadow_seed" in shown) == (shadows == "raytraced")
                 assert ("terminator_offset" in shown) == (shadows != "none")
+                assert ("shadow_filter" in shown) == (shadows in ("shadow_map", "psm"))
+                assert ("pcss_search_samples" in shown) == (shadows in ("shadow_map", "psm"))   # PCSS: the default
                 assert ("compare_shadows" in shown) == (mode == "shadows")
                 # One Compare button in the Render properties' Chiaro panel and its sub-panels.
                 buttons = [item for _w, item in drawn if item.kind == "operator" and item.idname == "chiaro.compare"]
@@ -226,7 +228,11 @@ def test_soft_shadow_settings_reach_cores_shadow_options(bpy, chiaro, simple_sce
     opts = settings.render_options()["shadow_options"]
     # The defaults are core's own.
     defaults = core.shadows.validated_options({})
-    for key in ("soft_shadow_rays", "soft_shadow_seed", "terminator_offset"):
+    soft_keys = {"soft_shadow_rays": "soft_shadow_rays", "soft_shadow_seed": "soft_shadow_seed",
+                 "terminator_offset": "terminator_offset", "shadow_filter": "shadow_filter",
+                 "pcss_search_samples": "pcss_search_samples", "pcss_filter_samples": "pcss_filter_samples",
+                 "shadow_volume_light_samples": "volume_light_samples"}       # setting: core's option
+    for key in soft_keys.values():
         assert opts[key] == defaults[key], key
     settings.soft_shadow_rays, settings.soft_shadow_seed, settings.terminator_offset = 64, 7, 0.0
     opts = settings.render_options()["shadow_options"]
@@ -234,11 +240,24 @@ def test_soft_shadow_settings_reach_cores_shadow_options(bpy, chiaro, simple_sce
     checked = core.shadows.validated_options(opts)         # every key is one core knows, in range
     assert checked["soft_shadow_rays"] == 64 and checked["terminator_offset"] == 0.0
     # The bounds of the settings are core's (a value Blender accepts is one core accepts).
-    for name, option in (("soft_shadow_rays", "soft_shadow_rays"), ("soft_shadow_seed", "soft_shadow_seed"),
-                         ("terminator_offset", "terminator_offset")):
+    for name, option in soft_keys.items():
         rna = settings.bl_rna.properties[name]
-        for value in (rna.hard_min, rna.hard_max):
+        values = [item.identifier for item in rna.enum_items] if rna.type == "ENUM" else [rna.hard_min, rna.hard_max]
+        for value in values:
             core.shadows.validated_options({option: type(opts[option])(value)})
+    # Each filter shows its own taps in the Shadows panel.
+    settings.shadows = "shadow_map"
+    for shadow_filter, rows in (("pcf", set()), ("pcf_sized", {"pcss_filter_samples"}),
+                                ("pcss", {"pcss_search_samples", "pcss_filter_samples"})):
+        settings.shadow_filter = shadow_filter
+        assert settings.render_options()["shadow_options"]["shadow_filter"] == shadow_filter
+        drawn = _draw(chiaro.addon.ui.CHIARO_PT_shadows, _context(bpy, simple_scene))
+        shown = {item.name for item in drawn if item.kind == "prop"}
+        assert shown & {"pcss_search_samples", "pcss_filter_samples"} == rows, shadow_filter
+        for item in drawn:
+            if item.kind == "prop":
+                _check_item(item, f"CHIARO_PT_shadows ({shadow_filter})")
+    settings.shadow_filter = "pcss"
     # And they change the render: one soft-shadow ray per pixel is noisier than 64.
     light = next(o for o in simple_scene.objects if o.type == "LIGHT")
     light.data.shadow_soft_size = 0.8
