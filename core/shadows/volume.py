@@ -162,6 +162,7 @@ SNAP_PIXELS = 2.0 / raster.SUBPIXEL      # the evaluation offset's snapping term
 __all__ = ["MODES", "OPTIONS", "ShadowVolumeWarning", "Topology", "LightVolume", "StencilCounts", "ShadowVolumes",
            "LightPoints", "light_points", "sample_weight", "sampled_visibility",
            "stencil_counts", "topology", "closed_orientation", "light_volume", "count_light", "depth_threshold",
+           "evaluation_depths",
            "evaluation_offset",
            "near_rectangle_hits", "surface_cuts_near", "z_pass_region"]
 
@@ -886,24 +887,39 @@ class StencilCounts(NamedTuple):
     warnings: list
 
 
-def count_light(volume, surface, geometry, light, epsilon, progress=None):
+def evaluation_depths(surface, epsilon, front_side):
+    """Where each covered sample's count is taken, as the z_ndc threshold (W * H,) float64 (inf: background).
+
+    front_side : (K,) bool, :func:`light_on_camera_side` of the light (the
+    point is moved off the surface towards the side the light is on).
+    """
+    # epsilon off the surface along its normal: along the camera ray that is
+    # epsilon / cos(view angle), so grazing views are not left within rounding
+    # of the surface (clamped at cos = _MIN_COSINE).
+    along = epsilon / np.maximum(np.abs(_dot(surface.normal_geo, surface.view_dir)), _MIN_COSINE)
+    threshold = np.full(surface.width * surface.height, np.inf)        # background: z-fail counts nothing there
+    threshold[surface.index] = depth_threshold(surface.zbuffer[surface.index], surface.camera,
+                                               np.where(front_side, along, -along))
+    return threshold
+
+
+def count_light(volume, surface, geometry, light, epsilon, progress=None, depths=None):
     """Stencil counts (K,) int64 of one light's volume at the covered samples.
 
     epsilon : the evaluation offset in world units, (K,) per covered sample or
         a scalar (see the module docstring and :func:`evaluation_offset`).
     progress : callable(fraction, message) or None, called per chunk of the
         volume's faces (:func:`core.raster.fragments`); may raise core.Cancelled.
+    depths : (front_side (K,) bool, :func:`evaluation_depths` of it), or None
+        to derive them from ``light`` (the points of one sized light share them).
     """
     w, h = surface.width, surface.height
     n = w * h
-    front_side = light_on_camera_side(surface, light)
-    # epsilon off the surface along its normal: along the camera ray that is
-    # epsilon / cos(view angle), so grazing views are not left within rounding
-    # of the surface (clamped at cos = _MIN_COSINE).
-    along = epsilon / np.maximum(np.abs(_dot(surface.normal_geo, surface.view_dir)), _MIN_COSINE)
-    threshold = np.full(n, np.inf)        # background: z-fail counts nothing there
-    threshold[surface.index] = depth_threshold(surface.zbuffer[surface.index], surface.camera,
-                                               np.where(front_side, along, -along))
+    if depths is None:
+        front_side = light_on_camera_side(surface, light)
+        threshold = evaluation_depths(surface, epsilon, front_side)
+    else:
+        front_side, threshold = depths
     total = np.zeros(n, dtype=np.float64)
     if len(volume.clip):
         tri_z_fail = volume.z_fail[volume.mesh]
@@ -1007,9 +1023,9 @@ class VolumeCounter:
         return light_volume(self.geometry, light, self.surface.clip_from_world, self.surface.camera, self.mode,
                             self.topo, self.cuts, self.box, progress)
 
-    def count(self, vol, light, progress=None):
-        """Stencil counts (K,) int64 of ``vol`` at every covered sample (``progress``: see count_light)."""
-        return count_light(vol, self.surface, self.geometry, light, self.epsilon, progress)
+    def count(self, vol, light, progress=None, depths=None):
+        """Stencil counts (K,) int64 of ``vol`` at every covered sample (``progress``, ``depths``: see count_light)."""
+        return count_light(vol, self.surface, self.geometry, light, self.epsilon, progress, depths)
 
 
 # --------------------------------------------------------------------------
@@ -1142,6 +1158,12 @@ def sampled_visibility(counter, light, samples, k=DEFAULT_LIGHT_SAMPLES, progres
     lit = np.zeros(len(samples))
     total = np.zeros(len(samples))
     counts = []
+    # Where the counts are taken, once for every point: a point weighs a sample only from
+    # above its tangent plane (w > 0), i.e. from the camera's side of the surface, for
+    # every reached sample; the other samples' counts are not read.
+    front_side = np.zeros(counter.surface.count, dtype=bool)
+    front_side[samples.index] = True
+    depths = (front_side, evaluation_depths(counter.surface, counter.epsilon, front_side))
     message = f"{ShadowVolumes.label}: {light.name}"
     for i, point in enumerate(points.lights):       # a loop over the light's points; each volume is vectorized
         a, b = i / n, (i + 1) / n
@@ -1159,7 +1181,7 @@ def sampled_visibility(counter, light, samples, k=DEFAULT_LIGHT_SAMPLES, progres
         with timings.stage("shadow_volume: count"):
             count = counter.count(vol, point, None if progress is None else
                                   (lambda f, _, a=a, b=b: progress(a + (b - a) * (VOLUME_PART + (1 - VOLUME_PART) * f),
-                                                                   message)))
+                                                                   message)), depths)
         total += w
         lit += w * (count[samples.index] == 0)
         if keep is not None:
