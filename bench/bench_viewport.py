@@ -13,7 +13,8 @@ vertices) the script makes ``--updates`` edits in a row, each as Blender's
 Rendered mode sees it: the edit, ``view_layer.update()`` (Blender evaluates
 and calls the engine's ``view_update`` with ``depsgraph.updates``, here
 from a depsgraph_update_post handler), the view as ``view_draw`` sets it,
-and the worker's preview (1/4 of the resolution) and full frame.  It prints
+and the worker's frames (a preview at 1/4 of the resolution where the edit
+changes the view or a mesh, then the full frame).  It prints
 the median seconds from the edit to the full frame (the export inside it
 apart), and edits per second = 1 / that.  The preferences are the
 defaults but for Update Delay 0 (a wait the user chooses, not work) and
@@ -281,8 +282,9 @@ def main(argv=None):
         from report import record
 
         cores = statistics.median(s["cpu"] / s["seconds"] for s in samples["this tree"])
-        record("viewport", rows, note="Through the engine's view_update and worker (preview at 1/4, then the full "
-               "frame), 200k triangles, ray-traced shadows, Blinn-Phong, Phong shading; medians of "
+        record("viewport", rows, note="Through the engine's view_update and worker (for view and mesh edits a "
+               "preview at 1/4, then the full frame), 200k triangles, ray-traced shadows, Blinn-Phong, Phong "
+               "shading; medians of "
                f"{args.rounds} rounds x {args.updates} edits; 'before' is the tree given as --base, in alternating "
                f"rounds. The process got {cores:.2f} of a core (median CPU/wall).",
                script="bench_viewport.py", title="Viewport updates (`bench/bench_viewport.py`)")
