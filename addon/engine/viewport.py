@@ -169,7 +169,8 @@ class MeshCache:
 
     Attributes
     ----------
-    reads : int, meshes read from Blender (not kept) since the cache was made
+    reads : int, meshes exported anew (read from Blender, or an instance of one read in the
+        same export) rather than kept, since the cache was made
     """
 
     def __init__(self):

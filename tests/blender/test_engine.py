@@ -497,3 +497,34 @@ def test_viewport_updates_reexport_and_rebuild_only_what_changed(bpy, chiaro, si
         assert len(bpy.data.meshes) == 3 and len(bpy.data.objects) == 5
     finally:
         vp.close()
+
+
+def test_viewport_updates_of_shared_meshes_and_deleted_objects(bpy, chiaro, simple_scene):
+    scene = simple_scene
+    scene.chiaro.shadows = "raytraced" if shadow_technique_available(chiaro, "raytraced") else "shadow_volume"
+    cube = bpy.data.objects["Cube"]
+    twin = bpy.data.objects.new("Twin", cube.data)          # a linked duplicate: the same mesh datablock
+    twin.location = (1.6, 1.2, 0.0)
+    scene.collection.objects.link(twin)
+    vp = _Viewport(bpy, chiaro, scene, 160, 120)
+    try:
+        session = vp.edit()
+        assert session.mesh_cache.reads == 3
+
+        def check(label):
+            want = _fresh_view_render(bpy, chiaro, scene, vp)
+            assert np.array_equal(session.frame.rgba[::-1, :, :3], want.color), label
+
+        def edit_shared():
+            cube.data.vertices[7].co.z += 0.5
+            cube.data.update()
+
+        vp.edit(edit_shared)
+        assert session.mesh_cache.reads == 5, "both users of the edited mesh are read again, the ground is not"
+        check("shared mesh edited")
+        vp.edit(lambda: bpy.data.objects.remove(twin))
+        assert session.mesh_cache.reads == 5
+        assert len(session.renderers["full"].scene.meshes) == 2
+        check("object deleted")
+    finally:
+        vp.close()
