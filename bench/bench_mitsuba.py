@@ -246,7 +246,8 @@ def main(argv=None):
         wall = statistics.median(w for w, _ in samples)
         lo, hi = min(w for w, _ in samples), max(w for w, _ in samples)
         cores = statistics.median(c / w for w, c in samples if w > 0)
-        return wall, f"{wall:.3f} s (min {lo:.3f}, max {hi:.3f}; CPU/wall {cores:.2f})"
+        cpu = statistics.median(c for _, c in samples)
+        return wall, f"{wall:.3f} s (min {lo:.3f}, max {hi:.3f}; CPU time {cpu:.3f} s, CPU/wall {cores:.2f})"
 
     print(f"frame, scene already built (median of {args.rounds}, interleaved):")
     frame = {k: summary(s) for k, s in frames.items()}
