@@ -361,7 +361,7 @@ class ViewportSession:
         ``export_seconds`` in the first frame of this export.
         """
         parts = (core_scene.meshes, core_scene.materials, core_scene.lights, core_scene.ambient,
-                 core_scene.depth_cue)
+                 core_scene.depth_cue, core_scene.environment, core_scene.ambient_source)
         with self._lock:
             self._parts, self._options = parts, dict(options)
             self._transparent = bool(film_transparent)
@@ -492,7 +492,7 @@ class ViewportSession:
         return len(kept.scene.meshes) == len(meshes) and all(a is b for a, b in zip(kept.scene.meshes, meshes))
 
     def _render_job(self, job, progress):
-        ((meshes, materials, lights, ambient, depth_cue), options, transparent, view, divisor, policy,
+        ((meshes, materials, lights, ambient, depth_cue, environment, ambient_source), options, transparent, view, divisor, policy,
          record, export_seconds) = job
         full = view.camera
         final = policy.final_size(full.width, full.height, self._seconds_per_pixel)
@@ -514,7 +514,7 @@ class ViewportSession:
                     timings.add("export", export_seconds)
                     export_seconds = None
             fields = dict(meshes=meshes, materials=materials, lights=lights, camera=camera, ambient=ambient,
-                          depth_cue=depth_cue)
+                          depth_cue=depth_cue, environment=environment, ambient_source=ambient_source)
             start = time.perf_counter()
             renderer = self._renderer("full" if step == 1 else "preview", fields, options, progress)
             # What core.render checks before any work (the kept renderer's memory is already in use).

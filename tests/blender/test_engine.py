@@ -310,6 +310,41 @@ def test_viewport_session_preview_then_full_without_blocking(bpy, chiaro, simple
     assert not session._thread.is_alive()
 
 
+def test_viewport_shows_the_world(bpy, chiaro, simple_scene):
+    """The viewport renders the exported world as F12 does: its background and its ambient."""
+    viewport = chiaro.addon.engine.viewport
+    scene = simple_scene
+    scene.chiaro.shadows = "none"
+    scene.chiaro.ambient_source = "world"
+    world = bpy.data.worlds.new("Viewport world")
+    if world.node_tree is None:
+        world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.2, 0.3, 0.5, 1.0)
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 1.5
+    scene.world = world
+    width, height = 80, 60
+    view, window = _camera_view(bpy, scene, width, height)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    core_scene = chiaro.addon.export.export_scene(depsgraph, view=(view, window, width, height))
+    assert core_scene.environment is not None
+    frames = []
+    session = viewport.ViewportSession(on_frame=lambda: frames.append(session.frame))
+    try:
+        session.set_scene(core_scene, scene.chiaro.render_options(), False, divisor=1)
+        session.set_view(viewport.view_camera(view, window, width, height))
+        assert session.wait_idle(60.0) and session.error is None
+    finally:
+        session.stop()
+        session.join(10.0)
+    rgba = frames[-1].rgba[::-1]
+    expected = chiaro.core.render(_export_at(bpy, chiaro, scene, width, height), **scene.chiaro.render_options())
+    np.testing.assert_allclose(rgba[..., :3], expected.color, atol=2e-3)
+    uncovered = expected.triangle < 0
+    assert uncovered.any(), "the test scene should show some background"
+    np.testing.assert_allclose(rgba[uncovered][:, :3], np.broadcast_to((0.3, 0.45, 0.75), (uncovered.sum(), 3)),
+                               rtol=1e-5)
+
+
 def _export_at(bpy, chiaro, scene, width, height):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     return chiaro.addon.export.export_scene(depsgraph, camera_object=scene.camera, resolution=(width, height))
