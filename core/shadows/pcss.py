@@ -41,9 +41,11 @@ rest) the patch is p + s (a e1 + b e2), where
   along the light between receiver and blocker: the penumbra's half-width
   is (d_r - d_b) tan(alpha / 2) in world units.
 
-The patch becomes texels by the map's Jacobian at p (central differences of
-the map's projection, :func:`kernel_texels`): two texel vectors k1, k2 per
-sample, so a tap (a, b) at scale s reads the texel at (u, v) + s (a k1 + b k2).
+The patch becomes texels by the map's Jacobian at p (the exact derivative of
+a world map's projection, :meth:`~core.shadows.shadow_map.DepthMap.texel_jacobian`;
+central differences through PSM's virtual camera, :func:`kernel_texels`): two
+texel vectors k1, k2 per sample, so a tap (a, b) at scale s reads the texel
+at (u, v) + s (a k1 + b k2).
 The same code serves perspective maps, cube faces, orthographic maps and
 PSM's post-perspective maps.  (First order: for a patch as wide as a tenth of
 the distance to the light the rays through it and the linearised region
@@ -59,26 +61,33 @@ The search
 ----------
 The blockers of p lie in the cone from p to the light, nearer than p.  The
 cone is widest (in the map) at the nearest caster, D_min
-(:func:`nearest_caster_depth`: a lower bound over every valid triangle,
-its plane's distance and its bounding box's, or its nearest vertex along
-the light for a sun and an area light): s_search = (D_r - D_min) / D_min.
+(:func:`nearest_caster_depth`: a scene-wide lower bound): s_search =
+s(D_min).  One caster near the light anywhere would make every search wide,
+so each is then narrowed by the depths its own region holds
+(:func:`narrowed`, over a :class:`DepthPyramid`; sound: no blocker is lost).
 A texel of the search region counts as a blocker when it fails the depth
 test *and* lies inside the cone at its own depth d, |(a, b)| s_search <=
 s(d) (Fernando counts every nearer texel of the region; the test keeps
 casters beside the cone out of the mean).  No blocker: S = 1 and no filter
 is run.  Then the filter: ``pcss_filter_samples`` taps at scale s(d_b) for the
-blockers' mean stored depth d_b; S is the fraction that pass.
+blockers' mean stored depth d_b (at most s_search); S is the fraction that
+pass.  The pyramid also gives exact shortcuts: a sample whose region holds
+no texel that can fail its test is lit, one whose every texel fails it is
+in the umbra, without a tap (:data:`SHORTCUTS`; the same S either way).
 
 The taps
 --------
 Both sets of taps are the rank-1 lattice of :mod:`core.shadows.light_samples`
 (the ray tracer's own pattern: stratified along one axis, gaps below 1.7 / N
-along the other), mapped onto the shape (squares linearly, disks by Shirley
-and Chiu's concentric map), and shifted per sample by a hash of the sample,
-the light's name and ``soft_shadow_seed`` (Cranley-Patterson rotation; the
-search and the filter get different shifts).  Deterministic; neighbouring
-pixels get independent patterns, so few taps give fine noise, not bands.
-A tap reads the texel that holds its point (nearest; no bilinear weights).
+along the other).  On a square (square and rectangle lights) it is shifted
+per sample by a hash of the sample, the light's name and
+``soft_shadow_seed`` (Cranley-Patterson rotation) and mapped linearly; on a
+disk (disks, ellipses, spheres, suns) it is Shirley and Chiu's concentric
+map of the lattice, rotated per sample by the hash's angle (a rotated disk:
+the cosines per sample, not per tap).  The search and the filter get
+different shifts.  Deterministic; neighbouring pixels get independent
+patterns, so few taps give fine noise, not bands.  A tap reads the texel
+that holds its point (nearest; no bilinear weights).
 
 The depth test of a tap
 -----------------------
@@ -97,7 +106,11 @@ not shadow itself.
 The maps are widened so that the search stays on the map (and a cube
 face's on its own face: no tap crosses to another face), by the largest
 search region of its samples, at most :data:`MAX_WIDEN` x the map's plain
-half-width; taps beyond a map are lit, as the hard lookup's are.
+half-width; taps beyond a map are lit, as the hard lookup's are.  An area
+light's map from its centre holds no depth of a surface turned away from
+the centre (only the light's rim reaches it): such samples are taken as
+unblocked (``SoftFilter.rim_only``).  PSM: what carries over and what does
+not is in docs/shadows.md and :meth:`core.shadows.shadow_map.LightMaps.world_scale`.
 """
 
 from __future__ import annotations

@@ -75,6 +75,12 @@ the casters.
 shadow edges.  Samples outside a map (outside a spot cone) are lit, like
 OpenGL's border depth 1.
 
+Lights with a size are filtered softly by default (``shadow_filter``:
+"pcss", or "pcf_sized"; "pcf" is the box above for every light), by
+:mod:`core.shadows.pcss`: :meth:`LightMaps.soft_shadow` renders each map
+where the soft regions reach and looks it up with the light's shape laid at
+each receiver.  Hard lights never take that path.
+
 Rendering only what is read
 ---------------------------
 A lookup reads the texels within pcf // 2 of its sample's texel, and no

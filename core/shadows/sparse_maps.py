@@ -15,6 +15,11 @@ texel a lookup reads holds what a whole map holds there, to the bit, so S is
 the same as the plain algorithm's (tested).  Figures of what it saves are in
 the benchmarks (bench/bench_shadows.py).
 
+The soft filters of lights with a size (:mod:`core.shadows.pcss`) do not
+use it: a blocker search reads hundreds of texels around each sample, so
+those maps are rendered in the tiles the search regions reach, or whole
+(:meth:`~core.shadows.shadow_map.LightMaps.soft_shadow`; the same S either way, tested).
+
 It works on the plain module's :class:`~core.shadows.shadow_map.LightMaps`
 and :class:`~core.shadows.shadow_map.DepthMap` through their methods (it
 sits below that module, which calls it for ``shadow_map_render="where_read"``).
