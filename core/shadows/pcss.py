@@ -41,9 +41,11 @@ rest) the patch is p + s (a e1 + b e2), where
   along the light between receiver and blocker: the penumbra's half-width
   is (d_r - d_b) tan(alpha / 2) in world units.
 
-The patch becomes texels by the map's Jacobian at p (central differences of
-the map's projection, :func:`kernel_texels`): two texel vectors k1, k2 per
-sample, so a tap (a, b) at scale s reads the texel at (u, v) + s (a k1 + b k2).
+The patch becomes texels by the map's Jacobian at p (the exact derivative of
+a world map's projection, :meth:`~core.shadows.shadow_map.DepthMap.texel_jacobian`;
+central differences through PSM's virtual camera, :func:`kernel_texels`): two
+texel vectors k1, k2 per sample, so a tap (a, b) at scale s reads the texel
+at (u, v) + s (a k1 + b k2).
 The same code serves perspective maps, cube faces, orthographic maps and
 PSM's post-perspective maps.  (First order: for a patch as wide as a tenth of
 the distance to the light the rays through it and the linearised region
@@ -59,26 +61,33 @@ The search
 ----------
 The blockers of p lie in the cone from p to the light, nearer than p.  The
 cone is widest (in the map) at the nearest caster, D_min
-(:func:`nearest_caster_depth`: a lower bound over every valid triangle,
-its plane's distance and its bounding box's, or its nearest vertex along
-the light for a sun and an area light): s_search = (D_r - D_min) / D_min.
+(:func:`nearest_caster_depth`: a scene-wide lower bound): s_search =
+s(D_min).  One caster near the light anywhere would make every search wide,
+so each is then narrowed by the depths its own region holds
+(:func:`narrowed`, over a :class:`DepthPyramid`; sound: no blocker is lost).
 A texel of the search region counts as a blocker when it fails the depth
 test *and* lies inside the cone at its own depth d, |(a, b)| s_search <=
 s(d) (Fernando counts every nearer texel of the region; the test keeps
 casters beside the cone out of the mean).  No blocker: S = 1 and no filter
 is run.  Then the filter: ``pcss_filter_samples`` taps at scale s(d_b) for the
-blockers' mean stored depth d_b; S is the fraction that pass.
+blockers' mean stored depth d_b (at most s_search); S is the fraction that
+pass.  The pyramid also gives exact shortcuts: a sample whose region holds
+no texel that can fail its test is lit, one whose every texel fails it is
+in the umbra, without a tap (:data:`SHORTCUTS`; the same S either way).
 
 The taps
 --------
 Both sets of taps are the rank-1 lattice of :mod:`core.shadows.light_samples`
 (the ray tracer's own pattern: stratified along one axis, gaps below 1.7 / N
-along the other), mapped onto the shape (squares linearly, disks by Shirley
-and Chiu's concentric map), and shifted per sample by a hash of the sample,
-the light's name and ``soft_shadow_seed`` (Cranley-Patterson rotation; the
-search and the filter get different shifts).  Deterministic; neighbouring
-pixels get independent patterns, so few taps give fine noise, not bands.
-A tap reads the texel that holds its point (nearest; no bilinear weights).
+along the other).  On a square (square and rectangle lights) it is shifted
+per sample by a hash of the sample, the light's name and
+``soft_shadow_seed`` (Cranley-Patterson rotation) and mapped linearly; on a
+disk (disks, ellipses, spheres, suns) it is Shirley and Chiu's concentric
+map of the lattice, rotated per sample by the hash's angle (a rotated disk:
+the cosines per sample, not per tap).  The search and the filter get
+different shifts.  Deterministic; neighbouring pixels get independent
+patterns, so few taps give fine noise, not bands.  A tap reads the texel
+that holds its point (nearest; no bilinear weights).
 
 The depth test of a tap
 -----------------------
@@ -97,7 +106,11 @@ not shadow itself.
 The maps are widened so that the search stays on the map (and a cube
 face's on its own face: no tap crosses to another face), by the largest
 search region of its samples, at most :data:`MAX_WIDEN` x the map's plain
-half-width; taps beyond a map are lit, as the hard lookup's are.
+half-width; taps beyond a map are lit, as the hard lookup's are.  An area
+light's map from its centre holds no depth of a surface turned away from
+the centre (only the light's rim reaches it): such samples are taken as
+unblocked (``SoftFilter.rim_only``).  PSM: what carries over and what does
+not is in docs/shadows.md and :meth:`core.shadows.shadow_map.LightMaps.world_scale`.
 """
 
 from __future__ import annotations
@@ -123,7 +136,7 @@ MAX_WIDEN = 1.5            # a map is widened for the search by at most this fac
 PLANE_T_MAX = 0.5          # the receiver plane's depth at a tap at most doubles (seen edge-on)
 WHOLE_FRACTION = 0.8       # regions reaching more of a map's tiles than this: the map is rendered whole
 SHORTCUTS = True           # the pyramid's exact lit and umbra shortcuts (off: every sample runs its taps)
-SEARCH_ROUNDS = 3          # rounds of narrowing a search by the depths its region holds (narrowed)
+SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its region holds (narrowed)
 NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
@@ -304,7 +317,7 @@ def nearest_caster_distance(c, geometry):
 def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
     """The n taps on the unit shape, and each sample's own placement of them.
 
-    Returns (a, b, norm, rotation): for a square, a, b (k, n) the lattice
+    Returns (a, b, norm, rotation): for a square, a, b (n, k) the lattice
     shifted per sample (Cranley-Patterson) and mapped to [-1, 1]^2, rotation
     None; for a disk, a, b (n,) the lattice's concentric map, the same for
     every sample, and rotation = (cos, sin) (k,) of each sample's angle (a
@@ -314,8 +327,10 @@ def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
     shift = light_samples.rotations(sample_ids, light, int(seed) ^ salt)
     pattern = light_samples.lattice(n)
     if shape == "square":
-        u = light_samples.unit_square_points(pattern, shift)
-        a, b = (2.0 * u[0] - 1.0).astype(dtype), (2.0 * u[1] - 1.0).astype(dtype)
+        # frac(pattern + shift) (light_samples.unit_square_points), laid out (n, k): tap i's row is contiguous.
+        u = (pattern[:, :, None] + shift[:, None, :]).astype(dtype)
+        u -= np.floor(u)
+        a, b = 2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0
         return a, b, np.maximum(np.abs(a), np.abs(b)), None
     a, b = (x.astype(dtype) for x in light_samples._concentric(pattern[0], pattern[1]))
     angle = 2.0 * math.pi * shift[0]
@@ -354,7 +369,7 @@ def accept_depth(projection, d_r, s):
 class DepthPyramid:
     """The smallest and largest stored order depth over blocks of 2^L x 2^L texels, L = 0, 1, ...
 
-    For the exact shortcuts of :func:`soft_lookup`: a sample none of whose
+    For the exact shortcuts of :func:`soft_lookup` and :func:`narrowed`: a sample none of whose
     region's texels can fail its test is lit without a tap, one all of
     whose texels fail it is in the umbra.  Texels beyond the map count as
     +inf (lit) for the smallest depth; blocks are padded with +inf (min) and
@@ -363,7 +378,7 @@ class DepthPyramid:
 
     def __init__(self, stored, resolution):
         lo = hi = stored.reshape(resolution, resolution)
-        los, his, sides = [lo.reshape(-1)], [hi.reshape(-1)], [resolution]
+        los, his, sides = [], [], []
         while lo.shape[0] > 1:
             if lo.shape[0] % 2:
                 lo = np.pad(lo, ((0, 1), (0, 1)), constant_values=np.inf)
@@ -376,7 +391,11 @@ class DepthPyramid:
             los.append(lo.reshape(-1))
             his.append(hi.reshape(-1))
             sides.append(lo.shape[0])
-        # Every level in one array (level l starts at offsets[l]): one gather for any mix of levels.
+        if not sides:                 # a 1 x 1 map: its one texel is its own block
+            los, his, sides = [lo.reshape(-1)], [hi.reshape(-1)], [1]
+        # Levels 1, 2, ... in one array (level l starts at offsets[l - 1]): one gather for any mix of
+        # levels.  Level 0 (the texels) is left out, not copied: a region of up to 2 texels lies in at
+        # most two blocks of level 1 as well.
         self.sides = np.array(sides, dtype=np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
         self.lo, self.hi = np.concatenate(los), np.concatenate(his)
@@ -388,12 +407,12 @@ class DepthPyramid:
         y0, y1 = np.floor(v - rv), np.floor(v + rv)
         span = np.maximum(x1 - x0, y1 - y0) + 1.0
         mantissa, exponent = np.frexp(span)                  # span = m 2^e, 0.5 <= m < 1
-        level = np.minimum(exponent - (mantissa == 0.5), len(self.sides) - 1)    # ceil(log2(span))
-        n = self.sides[level]
+        level = np.clip(exponent - (mantissa == 0.5), 1, len(self.sides))       # ceil(log2(span)), >= 1
+        n = self.sides[level - 1]
         inv = np.ldexp(1.0, -level)                          # 1 / 2^level, exact
         last = n - 1
         bx0, bx1, by0, by1 = (np.clip(np.floor(c * inv), 0, last).astype(np.int64) for c in (x0, x1, y0, y1))
-        base = self.offsets[level]
+        base = self.offsets[level - 1]
         r0, r1 = base + by0 * n, base + by1 * n
         lo = np.minimum(np.minimum(self.lo[r0 + bx0], self.lo[r0 + bx1]),
                         np.minimum(self.lo[r1 + bx0], self.lo[r1 + bx1]))
@@ -555,9 +574,8 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     vectors, all_in = sub.placed(scale, rotation, ru, rv)
     count = np.zeros(len(ask))
     total = np.zeros(len(ask))
-    square = rotation is None
     for i in range(soft.search):              # the search taps, each vectorized over the block
-        ai, bi, ni = (a[:, i], b[:, i], norm[:, i]) if square else (a[i], b[i], norm[i])
+        ai, bi, ni = a[i], b[i], norm[i]      # (k,) rows for a square, scalars for a rotated disk
         depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
         if world_scale is None:               # ... inside the cone at its own depth
             limit = sub.sign * accept_depth(sub.m.projection, sub.depth, ni * scale)
@@ -630,10 +648,8 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
                                   sub.u.dtype)
     vectors, all_in = sub.placed(scale[ask], rotation, ru[ask], rv[ask])
     acc = np.zeros(len(ask), dtype=np.float32)
-    square = rotation is None
     for i in range(soft.taps):                # the filter taps, each vectorized over the block
-        depth, threshold = sub.tap(vectors, all_in, a[:, i] if square else a[i], b[:, i] if square else b[i],
-                                   stored)
+        depth, threshold = sub.tap(vectors, all_in, a[i], b[i], stored)
         acc += threshold <= depth
     out[ask] = acc / np.float32(soft.taps)
     return out
