@@ -492,8 +492,8 @@ class ViewportSession:
         return len(kept.scene.meshes) == len(meshes) and all(a is b for a, b in zip(kept.scene.meshes, meshes))
 
     def _render_job(self, job, progress):
-        ((meshes, materials, lights, ambient, depth_cue, environment, ambient_source), options, transparent, view, divisor, policy,
-         record, export_seconds) = job
+        parts, options, transparent, view, divisor, policy, record, export_seconds = job
+        meshes, materials, lights, ambient, depth_cue, environment, ambient_source = parts
         full = view.camera
         final = policy.final_size(full.width, full.height, self._seconds_per_pixel)
         steps = [divisor, 1] if divisor > 1 and full.width * full.height > 64 * 64 else [1]
