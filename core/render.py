@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from . import budget
+from .alpha import Cutout
 from . import lighting as lighting_models
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
@@ -166,7 +167,8 @@ class Renderer:
         if self._surface is None:
             geometry = self.base_geometry
             with self.timings.stage("visibility"):
-                self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY))
+                self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY),
+                                            cutout=Cutout.of(self.scene, geometry))
         return self._surface
 
     def shadow_state(self):

@@ -304,14 +304,24 @@ class Material:
       ``principled`` (:class:`core.principled.Principled`), the inputs the
       lecture's parameters were made from: Phong shading maps them per
       sample; flat and Gouraud take each texture's mean.
+
+    Alpha testing (cut-outs; :mod:`core.alpha`): the material's coverage a
+    is ``alpha`` (Blender's Principled Alpha value, in [0, 1]) times, with
+    ``alpha_texture``, that texture's alpha per sample (its 4th channel,
+    or its grey value without one).  A sample with a < ``alpha_threshold``
+    (in [0, 1], default 0.5, as GL_ALPHA_TEST with GL_GEQUAL and Blender's
+    Alpha Clip) is not a surface: the camera sees what lies behind it and
+    light passes it in every shadow technique (shadow volumes excepted:
+    docs/shadows.md).  Alpha blending is left out: a sample is either
+    surface or not.
     """
 
-    TEXTURE_SLOTS = ("diffuse_texture", "normal_texture", "roughness_texture", "metallic_texture")
+    TEXTURE_SLOTS = ("diffuse_texture", "normal_texture", "roughness_texture", "metallic_texture", "alpha_texture")
 
     def __init__(self, name="material", ambient=(0.1, 0.1, 0.1), diffuse=(0.8, 0.8, 0.8),
                  specular=(0.5, 0.5, 0.5), shininess=32.0, roughness=0.3, f0=(0.04, 0.04, 0.04),
                  diffuse_texture=None, normal_texture=None, normal_strength=1.0, roughness_texture=None,
-                 metallic_texture=None, principled=None):
+                 metallic_texture=None, principled=None, alpha=1.0, alpha_texture=None, alpha_threshold=0.5):
         self.name = _name("Material.name", name)
         f = f"Material {self.name!r}"
         self.ambient = _rgb(f"{f}.ambient", ambient)
@@ -327,7 +337,8 @@ class Material:
         if np.any(self.f0 > 1):
             raise SceneError(f"{f}.f0: Fresnel reflectance must be in [0, 1], got {self.f0.tolist()}")
         slots = dict(diffuse_texture=diffuse_texture, normal_texture=normal_texture,
-                     roughness_texture=roughness_texture, metallic_texture=metallic_texture)
+                     roughness_texture=roughness_texture, metallic_texture=metallic_texture,
+                     alpha_texture=alpha_texture)
         for slot, value in slots.items():
             if value is not None and not isinstance(value, Texture):
                 raise SceneError(f"{f}.{slot}: expected a core.texture.Texture or None, got {type(value).__name__}")
@@ -348,6 +359,10 @@ class Material:
         self.diffuse_texture = diffuse_texture
         self.normal_texture = normal_texture
         self.normal_strength = _scalar(f"{f}.normal_strength", normal_strength, low=0.0)
+        self.alpha = _unit_scalar(f"{f}.alpha", alpha, "the coverage: 1 opaque, 0 a hole")
+        self.alpha_threshold = _unit_scalar(f"{f}.alpha_threshold", alpha_threshold,
+                                            "samples with alpha below it are cut out; 0.5 is Blender's Alpha Clip")
+        self.alpha_texture = alpha_texture
 
     @classmethod
     def from_principled(cls, name, principled, **textures):
@@ -360,8 +375,25 @@ class Material:
         """True when any texture slot is filled."""
         return any(getattr(self, slot) is not None for slot in self.TEXTURE_SLOTS)
 
+    @property
+    def alpha_tested(self):
+        """True when some sample of this material can be cut out (alpha below the threshold)."""
+        if self.alpha_threshold <= 0.0:
+            return False
+        return self.alpha_texture is not None or self.alpha < self.alpha_threshold
+
     def __repr__(self):
         return f"Material({self.name!r})"
+
+
+def _unit_scalar(field, value, meaning):
+    """A float in [0, 1] (a bool is refused); the message says what the field means."""
+    if _is_bool(value):
+        raise SceneError(f"{field}: must be a number in [0, 1] ({meaning}), got {value!r}")
+    v = _scalar(field, value)
+    if not 0.0 <= v <= 1.0:
+        raise SceneError(f"{field}: must lie in [0, 1] ({meaning}), got {v:g}")
+    return v
 
 
 def _attenuation(field, value):

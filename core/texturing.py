@@ -46,9 +46,14 @@ _DTYPE = np.float32
 _LUMINANCE = np.array([0.2126, 0.7152, 0.0722])   # Rec. 709: Blender's colour-to-float conversion
 
 
+# The slots shading reads; ``alpha_texture`` is the camera pass's and the shadows' (core.alpha).
+SHADED_SLOTS = ("diffuse_texture", "normal_texture", "roughness_texture", "metallic_texture")
+
+
 def textured(scene):
-    """Whether any material of ``scene`` has a texture."""
-    return any(m.textured for m in scene.materials)
+    """Whether any material of ``scene`` has a texture that shading reads (an alpha texture alone
+    changes what is seen, not how it is lit: :mod:`core.alpha`)."""
+    return any(getattr(m, slot) is not None for m in scene.materials for slot in SHADED_SLOTS)
 
 
 def modulates(scene):

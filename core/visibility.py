@@ -167,7 +167,7 @@ def camera_ray_directions(camera, index):
     return d / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
 
 
-def camera_pass(geometry, camera, progress=None):
+def camera_pass(geometry, camera, progress=None, cutout=None):
     """Rasterize the scene from ``camera`` and reconstruct the visible surface.
 
     Per covered sample, the triangle's plane functions (:func:`triangle_planes`)
@@ -181,6 +181,9 @@ def camera_pass(geometry, camera, progress=None):
     ``progress(fraction, message)`` (optional; may raise core.Cancelled) is
     called per chunk of the z-buffer's triangles (:func:`core.raster.fragments`)
     and per block of SAMPLES_PER_CHUNK samples.
+
+    ``cutout``: a :class:`core.alpha.Cutout` (None: no material is alpha-tested),
+    whose z-buffer discards the fragments that are not surface.
     """
     def report(a, b):                      # this pass's part [a, b] of the progress
         return None if progress is None else lambda f, m: progress(a + (b - a) * f, "visibility")
@@ -194,7 +197,8 @@ def camera_pass(geometry, camera, progress=None):
     triangles = geometry.triangles[valid]
     if progress is not None:
         progress(0.05, "visibility")
-    tri_buf, zbuf = raster.zbuffer(clip, w, h, ids=valid, triangles=triangles, progress=report(0.05, 0.8))
+    zbuffer = raster.zbuffer if cutout is None else cutout.zbuffer
+    tri_buf, zbuf = zbuffer(clip, w, h, ids=valid, triangles=triangles, progress=report(0.05, 0.8))
     del triangles
     index = np.nonzero(tri_buf >= 0)[0]
     tri = tri_buf[index]

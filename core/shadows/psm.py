@@ -70,6 +70,7 @@ import warnings
 import numpy as np
 
 from .. import raster
+from .cutout import AlphaCasters
 from ..normals import unit_columns
 from ..scene import DirectionalLight
 from ..transforms import infinite_perspective, view_from_world
@@ -148,7 +149,7 @@ def virtual_camera(camera, light, geometry, points):
     return clip_from_camera @ camera_from_world, shift, near
 
 
-def ndc_casters(geometry, light, clip_from_world, orientation, progress=None):
+def ndc_casters(geometry, light, clip_from_world, orientation, progress=None, cutout=None):
     """:class:`~core.shadows.shadow_map.Casters` in the virtual camera's homogeneous clip space.
 
     Triangles wholly before the near plane cannot cast onto a visible sample
@@ -156,6 +157,7 @@ def ndc_casters(geometry, light, clip_from_world, orientation, progress=None):
     homogeneous coordinates, before anything is divided by w.  ``orientation``:
     see :func:`core.shadows.shadow_map.caster_triangles`.  ``progress(fraction,
     message)``: called between its passes over the vertices and triangles.
+    ``cutout``: the scene's :class:`core.alpha.Cutout` (None: no alpha-tested casters).
     """
     def report(fraction):
         if progress is not None:
@@ -163,16 +165,19 @@ def ndc_casters(geometry, light, clip_from_world, orientation, progress=None):
 
     vertices = raster.clip_coordinates(clip_from_world, geometry.positions)
     report(0.2)
-    tri = geometry.triangles[sm.caster_triangles(geometry, light, orientation)]
+    ids = sm.caster_triangles(geometry, light, orientation)
+    tri = geometry.triangles[ids]
     report(0.6)
     d = (vertices[:, 2] + vertices[:, 3])[tri]          # >= 0 in front of the near plane
     front = np.all(d >= 0, axis=1)
     cross = ~front & np.any(d >= 0, axis=1)
     corners = np.zeros((0, 3, 4))
+    corner_ids = None
     if cross.any():
         c = vertices[tri[cross]]
-        corners, _ = raster.clip_by_plane(c, np.zeros(len(c), dtype=np.int64), np.array([0.0, 0.0, 1.0, 1.0]))
-    return sm.Casters(vertices, tri[front], corners)
+        corners, corner_ids = raster.clip_by_plane(c, ids[cross], np.array([0.0, 0.0, 1.0, 1.0]))
+    alpha = None if cutout is None else AlphaCasters(cutout, ids[front], corner_ids)
+    return sm.Casters(vertices, tri[front], corners, alpha=alpha)
 
 
 def _ndc_vertices(casters):
@@ -239,7 +244,7 @@ def _far_inverted(q, view, tan_half, ndc_corners):
     return 1.0
 
 
-def light_maps(light, camera, geometry, world_points, world_normals, opts, orientation, progress=None):
+def light_maps(light, camera, geometry, world_points, world_normals, opts, orientation, progress=None, cutout=None):
     """The (not yet rendered) NDC maps of one light, and the NDC triangles to render into them.
 
     world_points, world_normals : (3, K) rows of the samples.  Returns
@@ -256,7 +261,7 @@ def light_maps(light, camera, geometry, world_points, world_normals, opts, orien
     notes = [f"virtual camera shifted back by {shift:.4g}, near plane {near:.4g}"]
     report(0.1)
     tris = ndc_casters(geometry, light, m, orientation,
-                       None if progress is None else lambda f, msg: progress(0.1 + 0.6 * f, msg))
+                       None if progress is None else lambda f, msg: progress(0.1 + 0.6 * f, msg), cutout)
     report(0.7)
     points = to_ndc(m, world_points)
     normals = planes_to_ndc(m, world_points, world_normals)
@@ -338,7 +343,7 @@ def _fallback(camera, light):
     return None
 
 
-def maps_and_casters(light, camera, geometry, points, normals, opts, orientation, progress=None):
+def maps_and_casters(light, camera, geometry, points, normals, opts, orientation, progress=None, cutout=None):
     """(not yet rendered LightMaps, Casters) of one light: in NDC, or the standard map's on fallback.
 
     points, normals : (3, K) world-space rows of the samples; ``orientation``:
@@ -349,8 +354,8 @@ def maps_and_casters(light, camera, geometry, points, normals, opts, orientation
         warnings.warn(f"psm: light {light.name!r}: {reason}", PSMWarning, stacklevel=4)
         lm = sm.light_maps(light, geometry, points, normals, opts)
         lm.notes.insert(0, f"fallback: {reason}")
-        return lm, sm.world_casters(geometry, light, orientation)
-    return light_maps(light, camera, geometry, points, normals, opts, orientation, progress)
+        return lm, sm.world_casters(geometry, light, orientation, cutout)
+    return light_maps(light, camera, geometry, points, normals, opts, orientation, progress, cutout)
 
 
 def prepare_light(light, camera, geometry, points, normals, opts, orientation):
@@ -382,5 +387,5 @@ class PerspectiveShadowMaps(sm.ShadowMaps):
         with self.state.timings.stage("psm: fit and casters"):
             lm, casters = maps_and_casters(light, self.surface.camera, self.geometry, samples.position,
                                            samples.normal, self.map_opts, self.state.closed_orientation(),
-                                           lambda f, _: progress(sm.CASTERS_PART * f, message))
+                                           lambda f, _: progress(sm.CASTERS_PART * f, message), self.cutout)
         return self.lookup(lm, casters, progress, message)

@@ -623,7 +623,11 @@ class RayTraced(Technique):
             problem = float32_range_problem(geometry)
             if problem is not None:
                 raise ShadowUnavailable(f"shadows='raytraced': {problem}")
-        self.occluders = state.embree(progress) if backend == "embree" else NumpyOccluders(geometry)
+        alpha = state.cutout_occluders(backend, progress)      # None without alpha-tested triangles
+        if alpha is not None:          # light through their holes (core.shadows.cutout)
+            self.occluders = alpha
+        else:
+            self.occluders = state.embree(progress) if backend == "embree" else NumpyOccluders(geometry)
         self.magnitude = None
 
     def visibility(self, light, samples, progress):

@@ -103,9 +103,11 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import raster
+from ..alpha import Cutout
 from ..scene import DirectionalLight, SpotLight
 from ..transforms import affine, orthographic, perspective, view_from_world
 from . import sparse_maps
+from .cutout import AlphaCasters
 from .technique import Option, Technique
 
 RENDER_MODES = ("where_read", "whole")
@@ -184,9 +186,11 @@ class Casters:
 
     vertices : (V, 4) float64 with triangles (F, 3) int64 indexing them, and
     corners : (F2, 3, 4) float64 of further triangles (e.g. clipped ones).
+    alpha : None, or :class:`core.shadows.cutout.AlphaCasters`: which of them are alpha-tested
     """
 
-    def __init__(self, vertices=None, triangles=None, corners=None):
+    def __init__(self, vertices=None, triangles=None, corners=None, alpha=None):
+        self.alpha = alpha
         self.vertices = vertices
         self.triangles = np.zeros((0, 3), np.int64) if triangles is None else triangles
         self.corners = np.zeros((0, 3, 4)) if corners is None else corners
@@ -296,6 +300,8 @@ class DepthMap:
         ``progress(fraction, message)``: per chunk of the casters' triangles (may raise core.Cancelled).
         """
         m = self.clip_from_space.T
+        if casters.alpha is not None:          # with the alpha test of cut-out casters
+            return casters.alpha.draw(casters, m, self.resolution, depth, at, progress)
         n, n_corners = len(casters.triangles), len(casters.corners)
         split = n / max(n + n_corners, 1)            # the indexed triangles' part of the progress
 
@@ -714,10 +720,12 @@ def caster_triangles(geometry, light, orientation):
     return np.nonzero(keep)[0]
 
 
-def world_casters(geometry, light, orientation):
-    """:class:`Casters` of a standard map: world vertices (w = 1) and the light's caster triangles."""
-    return Casters(geometry.homogeneous, np.take(geometry.triangles, caster_triangles(geometry, light, orientation),
-                                                 axis=0))
+def world_casters(geometry, light, orientation, cutout=None):
+    """:class:`Casters` of a standard map: world vertices (w = 1) and the light's caster triangles
+    (``cutout``: the scene's :class:`core.alpha.Cutout`, or None)."""
+    ids = caster_triangles(geometry, light, orientation)
+    alpha = None if cutout is None else AlphaCasters(cutout, ids)
+    return Casters(geometry.homogeneous, np.take(geometry.triangles, ids, axis=0), alpha=alpha)
 
 
 def _bounds_corners(bounds):
@@ -860,6 +868,7 @@ class ShadowMaps(Technique):
     def __init__(self, scene, geometry, surface, options, state, progress=None):
         super().__init__(scene, geometry, surface, options, state)
         self.map_opts = read_options(options, self.resolution_key)
+        self.cutout = Cutout.of(scene, geometry)     # None without alpha-tested materials
         state.topology(progress)       # built here, where it can report progress (prepare_light reads it)
 
     def prepare_light(self, light, samples):
@@ -871,7 +880,7 @@ class ShadowMaps(Technique):
         message = f"shadow map: {lm.light.name}"
         progress(0.0, message)
         with self.state.timings.stage("shadow_map: fit and casters"):
-            casters = world_casters(self.geometry, lm.light, self.state.closed_orientation())
+            casters = world_casters(self.geometry, lm.light, self.state.closed_orientation(), self.cutout)
         return self.lookup(lm, casters, progress, message)
 
     def lookup(self, lm, casters, progress, message):

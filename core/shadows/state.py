@@ -9,8 +9,9 @@ shadow maps' caster culling), and a whole-map depth buffer for reuse.
 
 from __future__ import annotations
 
+from ..alpha import Cutout
 from ..timings import StageTimes
-from . import raytrace, volume
+from . import cutout, raytrace, volume
 from .reach import reach
 
 MAP_BUFFER_MAX_TEXELS = 4096 * 4096     # largest whole-map buffer kept for reuse between maps (128 MB)
@@ -32,6 +33,7 @@ class ShadowState:
         self.timings = StageTimes() if timings is None else timings
         self._reach = self._embree = self._topology = self._closed = None
         self._map_buffer = None
+        self._cutout = {}
 
     def reach(self):
         """:func:`core.shadows.reach` of the scene's lights, (L, K) bool."""
@@ -51,6 +53,18 @@ class ShadowState:
             with self.timings.stage("raytraced: Embree scene"):
                 self._embree = raytrace.EmbreeScene(self.geometry, progress)
         return self._embree
+
+    def cutout_occluders(self, backend, progress=None):
+        """Shadow-ray occluders that let light through alpha-tested triangles
+        (:class:`core.shadows.cutout.CutoutOccluders`), or None when no triangle is alpha-tested."""
+        if backend not in self._cutout:
+            cut = Cutout.of(self.scene, self.geometry)
+            if cut is None:
+                self._cutout[backend] = None
+            else:
+                with self.timings.stage("raytraced: alpha-tested occluders"):
+                    self._cutout[backend] = cutout.CutoutOccluders(cut, self.geometry, backend, progress)
+        return self._cutout[backend]
 
     def topology(self, progress=None):
         """The meshes' :class:`core.shadows.volume.Topology` (``progress`` as for :meth:`embree`)."""

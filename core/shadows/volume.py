@@ -126,7 +126,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import raster
+from ..alpha import Cutout
 from . import silhouette as sil
+from .cutout import volume_warning
 from .silhouette import ShadowVolumeWarning
 from .technique import Option, Technique
 
@@ -888,6 +890,7 @@ class ShadowVolumes(Technique):
     def __init__(self, scene, geometry, surface, options, state, progress=None):
         super().__init__(scene, geometry, surface, options, state)
         self.counter = VolumeCounter(geometry, surface, options, state.topology(progress))
+        volume_warning(Cutout.of(scene, geometry))     # alpha-tested meshes cast as opaque (core.shadows.cutout)
 
     def visibility(self, light, samples, progress):
         # The volume (a pass over every triangle and edge) is built here, where progress
