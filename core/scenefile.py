@@ -48,6 +48,11 @@ for byte as before.  Its header objects have exactly these keys more
   or the :class:`core.principled.Principled` fields ``base_color``,
   ``metallic``, ``roughness``, ``f0_dielectric``).
 
+Alpha testing (both versions): a material whose ``alpha`` is not 1 or whose
+``alpha_threshold`` is not 0.5 holds both keys; a version-2 material with
+an ``alpha_texture`` holds its index into ``textures``.  The keys are
+optional: files without them (all older ones) load as opaque materials.
+
 Everything read goes through the model's constructors, so a damaged or
 hand-edited file gets the same validation messages as code.
 """
@@ -113,6 +118,10 @@ def save_scene(scene, path):
             meshes[-1]["polygons"] = True
     materials = [dict(name=m.name, ambient=_vec(m.ambient), diffuse=_vec(m.diffuse), specular=_vec(m.specular),
                       shininess=m.shininess, roughness=m.roughness, f0=_vec(m.f0)) for m in scene.materials]
+    for d, m in zip(materials, scene.materials):
+        # Alpha only where it is not the default: files of opaque materials stay as they were.
+        if m.alpha != 1.0 or m.alpha_threshold != _ALPHA_THRESHOLD_DEFAULT:
+            d.update(alpha=m.alpha, alpha_threshold=m.alpha_threshold)
     textured = _has_textures(scene)
     if textured:
         textures = _save_textures(scene, meshes, materials, arrays)
@@ -204,7 +213,9 @@ def _save_textures(scene, meshes, materials, arrays):
         return texture_index[id(tex)]
 
     for d, m in zip(materials, scene.materials):
-        d.update({slot: ref(getattr(m, slot)) for slot in Material.TEXTURE_SLOTS})
+        d.update({slot: ref(getattr(m, slot)) for slot in _V2_SLOTS})
+        if m.alpha_texture is not None:
+            d["alpha_texture"] = ref(m.alpha_texture)
         d["normal_strength"] = m.normal_strength
         pr = m.principled
         d["principled"] = None if pr is None else dict(base_color=_vec(pr.base_color), metallic=pr.metallic,
@@ -383,8 +394,13 @@ _MESH_REQUIRED = ("name", "normals")       # "polygons" may be missing (files wi
 _V2_KEYS = {
     "header": ("textures",),
     "mesh": ("uv",),
-    "material": Material.TEXTURE_SLOTS + ("normal_strength", "principled"),
+    "material": ("diffuse_texture", "normal_texture", "roughness_texture", "metallic_texture", "normal_strength",
+                 "principled"),
 }
+_V2_SLOTS = _V2_KEYS["material"][:4]
+# Keys a material may lack (written only when not the default; files before alpha testing have none).
+_MATERIAL_OPTIONAL = {1: ("alpha", "alpha_threshold"), 2: ("alpha", "alpha_threshold", "alpha_texture")}
+_ALPHA_THRESHOLD_DEFAULT = 0.5
 _TEXTURE_KEYS = ("name", "colorspace", "wrap", "filter", "texels", "uv_transform")
 _PRINCIPLED_KEYS = ("base_color", "metallic", "roughness", "f0_dielectric")
 
@@ -486,8 +502,9 @@ def _build(z, path, header):
             raise _fail(path, f"mesh{i}.normals has the shape of {mesh.normals_kind} normals, the header says {kind}")
         meshes.append(mesh)
     textures = _load_textures(z, path, header) if version >= 2 else []
-    materials = [Material(**_material_fields(path, i, _check_keys(path, f"materials[{i}]", m,
-                                                                  _keys(_MATERIAL_KEYS, version, "material")),
+    required = _keys(_MATERIAL_KEYS, version, "material")
+    allowed = required + _MATERIAL_OPTIONAL[min(version, 2)]
+    materials = [Material(**_material_fields(path, i, _check_keys(path, f"materials[{i}]", m, allowed, required),
                                              textures))
                  for i, m in enumerate(_list(path, header, "materials"))]
     lights = []

@@ -28,7 +28,10 @@ technique apply it.  Scenes without alpha-tested materials never come here.
 * **Shadow volumes** (:func:`volume_warning`): a volume is extruded from a
   mesh's silhouette edges and cannot follow a texture; alpha-tested
   meshes cast as opaque casters (their whole silhouette), with a warning
-  naming the materials.
+  naming the materials.  Z-fail counts that opaque shadow everywhere;
+  z-pass (what ``volume_mode="auto"`` picks where the camera is outside a
+  volume) assumes the near caps lie on opaque surfaces, so a sample seen
+  through a hole of its own caster misses that cap and comes out lit.
 """
 
 from __future__ import annotations
@@ -247,5 +250,6 @@ def volume_warning(cutout):
     warnings.warn(
         f"shadow volumes: material(s) {', '.join(map(repr, names))} are alpha-tested (cut-outs); a shadow volume "
         "is extruded from a mesh's silhouette and cannot follow a texture, so their meshes cast shadows as if "
-        "opaque; use shadows='raytraced', 'shadow_map' or 'psm' for light through the holes",
+        "opaque (with volume_mode='z_fail'; z-pass misses the near cap seen through a hole, so points seen "
+        "through one are lit); use shadows='raytraced', 'shadow_map' or 'psm' for light through the holes",
         ShadowVolumeWarning, stacklevel=4)
