@@ -236,6 +236,29 @@ class Texture:
         texture.colorspace = _choice(f, colorspace, COLORSPACES)
         return texture
 
+    def without_alpha(self):
+        """This texture's colour channels alone (a 4-channel texture's RGB; others as they are),
+        with the same wrap, filter, UV transform and name; the RGB texels are made once per image."""
+        if self.channels != 4:
+            return self
+        base = self._cache.get("without_alpha")
+        if base is None:
+            base = self._cache["without_alpha"] = Texture.from_linear(self.texels[..., :3], colorspace=self.colorspace,
+                                                                      name=self.name)
+        return base.viewed(wrap=self.wrap, filter=self.filter, uv_transform=self.uv_transform, name=self.name)
+
+    def partial_coverage(self):
+        """The fraction of texels whose coverage (the alpha channel; the grey value without one,
+        Rec. 709 luminance of RGB) lies strictly between 0 and 1, beyond one 8-bit step (cached):
+        what an alpha test cuts where a renderer with alpha blending would blend."""
+        frac = self._cache.get("partial_coverage")
+        if frac is None:
+            t = self.texels
+            a = t[..., 3] if self.channels == 4 else (t[..., 0] if self.channels == 1 else
+                                                      t[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32))
+            frac = self._cache["partial_coverage"] = float(np.mean((a > 1.0 / 255) & (a < 1.0 - 1.0 / 255)))
+        return frac
+
     def __repr__(self):
         return (f"Texture({self.name!r}, {self.width}x{self.height}x{self.channels}, {self.colorspace}, "
                 f"{self.wrap}, {self.filter})")

@@ -130,13 +130,15 @@ def export_material(material, warnings=None):
             "Specular Tint": node_value(node, "Specular Tint", (1.0, 1.0, 1.0)),
         }
         _check_finite(name, "Principled BSDF", values)
+        alpha = node_value(node, "Alpha", 1.0)
+        _check_finite(name, "Principled BSDF", {"Alpha": alpha})
         textured = _principled_textures(name, node, values, warnings)
-        if textured is not None:
-            return textured
-        return principled_to_material(name, values["Base Color"], metallic=values["Metallic"],
-                                      roughness=values["Roughness"], ior=values["IOR"],
-                                      specular_level=values["Specular IOR Level"],
-                                      specular_tint=values["Specular Tint"])
+        if textured is None:
+            textured = principled_to_material(name, values["Base Color"], metallic=values["Metallic"],
+                                              roughness=values["Roughness"], ior=values["IOR"],
+                                              specular_level=values["Specular IOR Level"],
+                                              specular_tint=values["Specular Tint"])
+        return _with_alpha(textured, material, node, alpha, warnings)
     if kind == "BSDF_DIFFUSE":
         color = node_value(node, "Color", DEFAULT_BASE_COLOR)
         _check_finite(name, "Diffuse BSDF", {"Color": color})
@@ -313,8 +315,17 @@ def _principled_textures(name, node, values, warnings):
         if tex is not None:
             found[slot] = tex
     src, out = linked_from(node.inputs.get("Alpha"))
+    if (src is not None and src.type == "MATH" and src.operation == "GREATER_THAN"
+            and not src.inputs[1].is_linked and src.inputs[0].is_linked):
+        # Blender 4.2+ has no Alpha Clip mode: a clip is a Math node, alpha > threshold.
+        found["alpha_threshold"] = min(max(float(src.inputs[1].default_value), 0.0), 1.0)
+        src, out = linked_from(src.inputs[0])
     if src is not None and src.type != "VALUE":
-        reader.fallback("Alpha", src, "Chiaro's surfaces are opaque", node_value(node, "Alpha", 1.0))
+        tex = reader.image("Alpha", src, out, node_value(node, "Alpha", 1.0), outputs=("Alpha", "Color"))
+        if tex is not None and out.name == "Color":
+            found["alpha_texture"] = tex.without_alpha()   # the colour's grey, as a Float socket reads it
+        elif tex is not None and tex.channels == 4:
+            found["alpha_texture"] = tex                   # (an image without alpha: its Alpha output is 1)
     strength = 1.0
     src, out = linked_from(node.inputs.get("Normal"))
     if src is not None:
@@ -352,3 +363,48 @@ def _principled_textures(name, node, values, warnings):
     material = core.Material.from_principled(name, principled, normal_strength=strength, **found)
     _UV_MAPS[material] = reader.uv_map
     return material
+
+
+# --------------------------------------------------------------------------
+# alpha: Principled Alpha as an alpha test (docs/export.md, "Alpha")
+# --------------------------------------------------------------------------
+
+DEFAULT_ALPHA_THRESHOLD = 0.5      # Chiaro's threshold where the material does not set Alpha Clip's
+
+
+def alpha_threshold(material):
+    """The alpha test's threshold of a Blender material: its Alpha Clip threshold where the
+    legacy blend mode is Alpha Clip (Blender before 4.2; 4.2 to 5.0 turn it into Hashed and
+    a clip is a Math node "Greater Than", read by the node export), 0.5 otherwise (Hashed,
+    Dithered, Blended, Opaque: Cycles ignores the mode and treats alpha as stochastic
+    transparency, which a 0/1 map's cut at any threshold in (0, 1] reproduces)."""
+    if getattr(material, "blend_method", None) == "CLIP":
+        return min(max(float(material.alpha_threshold), 0.0), 1.0)
+    return DEFAULT_ALPHA_THRESHOLD
+
+
+def _with_alpha(core_material, material, node, alpha, warnings):
+    """``core_material`` with the Principled Alpha value (and its alpha texture) as an alpha test."""
+    a = min(max(float(alpha), 0.0), 1.0)
+    tex = core_material.alpha_texture
+    if tex is not None:
+        a = 1.0                                          # a linked socket's value is not read
+    if a == 1.0 and tex is None:
+        return core_material
+    core_material.alpha = a
+    if core_material.alpha_threshold == DEFAULT_ALPHA_THRESHOLD:      # not a Math node's clip
+        core_material.alpha_threshold = alpha_threshold(material)
+    threshold = core_material.alpha_threshold
+    if warnings is None:
+        return core_material
+    label = f"Material {material.name!r}"
+    if tex is None and 0.0 < a < 1.0:
+        kept = "rendered opaque" if a >= threshold else "left out (a hole everywhere)"
+        warnings.append(f"{label}: Alpha {a:.3g} is partial transparency in Cycles; Chiaro alpha-tests it at "
+                        f"{threshold:g} (cut-outs only), so the surface is {kept}")
+    elif tex is not None:
+        part = tex.partial_coverage()
+        if part > 0.01:
+            warnings.append(f"{label}: {100 * part:.0f}% of the Alpha texture {tex.name!r} lies between 0 and 1; "
+                            f"Cycles blends it, Chiaro cuts it at {threshold:g} (alpha testing: surface or hole)")
+    return core_material
