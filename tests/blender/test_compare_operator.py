@@ -287,3 +287,23 @@ def test_compare_reuses_its_own_image(bpy, chiaro, simple_scene):
     again = bpy.data.images[IMAGE]
     assert again.as_pointer() == pointer and again.size[1] > 0
     assert [i.name for i in bpy.data.images if i.name.startswith(IMAGE)] == [IMAGE]
+
+
+def test_compare_leaves_no_datablocks_behind(bpy, chiaro, simple_scene):
+    """Each Compare adds its one image and nothing else (no screen 'temp', no workspace, no window)."""
+    scene = simple_scene
+    scene.chiaro.shadows = "none"
+    kinds = ("screens", "workspaces", "images", "window_managers", "meshes", "materials", "textures")
+
+    def counts():
+        return {kind: sorted(d.name for d in getattr(bpy.data, kind)) for kind in kinds}
+
+    args = dict(lighting={"phong"}, shading={"flat", "phong"}, resolution_percentage=25)
+    assert bpy.ops.chiaro.compare(**args) == {"FINISHED"}
+    first = counts()
+    for _ in range(3):
+        assert bpy.ops.chiaro.compare(**args) == {"FINISHED"}
+    after = counts()
+    assert after == first, {k: (first[k], after[k]) for k in kinds if first[k] != after[k]}
+    assert not any(s.name.startswith("temp") for s in bpy.data.screens)
+    assert bpy.data.images[IMAGE].users >= 0
