@@ -105,56 +105,29 @@ def _image_editor(screen, image, free_only=True):
     return None
 
 
-# The windows Compare opened: window pointer -> (screen pointer, screen name).  Blender keeps
-# the screen of a closed window made by wm.window_new (a screen "temp") as a datablock of its
-# own, one more after every Compare whose window the user closed; it is removed here.
-_OPENED = {}
-SCREEN_SWEEP_SECONDS = 0.5
-
-
-def remove_closed_screens():
-    """Remove the screens of Compare windows that are closed; returns the timer's next interval."""
-    wm = bpy.context.window_manager
-    if wm is None:
-        return None
-    open_windows = {window.as_pointer() for window in wm.windows}
-    shown = {window.screen.as_pointer() for window in wm.windows if window.screen is not None}
-    gone = []
-    for window, (pointer, name) in list(_OPENED.items()):
-        if window in open_windows:
-            continue
-        del _OPENED[window]
-        screen = bpy.data.screens.get(name)
-        if screen is not None and screen.as_pointer() == pointer and pointer not in shown:
-            gone.append(screen)
-    if gone:
-        bpy.data.batch_remove(gone)
-    return SCREEN_SWEEP_SECONDS if _OPENED else None
-
-
-def _watch(window):
-    """Remember a window Compare opened, so that its screen goes when it is closed."""
-    _OPENED[window.as_pointer()] = (window.screen.as_pointer(), window.screen.name)
-    if not bpy.app.timers.is_registered(remove_closed_screens):
-        bpy.app.timers.register(remove_closed_screens, first_interval=SCREEN_SWEEP_SECONDS)
-
-
 def _open_window(context):
-    """A new window (``wm.window_new``: 95% x 90% of the current one, inside
-    the screen) whose largest area becomes an Image Editor; the user's
-    windows keep their layout.  Returns (window, area) or (None, None)."""
+    """A new temporary window whose one area becomes an Image Editor; the user's windows keep
+    their layout.  Returns (window, area) or (None, None).
+
+    The window is Blender's temporary kind (``screen.info_log_show`` opens one, about 900 x 580
+    at UI scale 1, centred on the current window): Blender frees its screen when it is closed.
+    ``wm.window_new`` would open a larger one, but a window of that kind leaves its screen
+    ("temp") behind in ``bpy.data.screens`` when closed, one more after every Compare, and a
+    screen of a workspace cannot be removed from Python without switching the user's window.
+    """
     wm = context.window_manager
     before = {window.as_pointer() for window in wm.windows}
+    window = context.window
+    area = max(window.screen.areas, key=lambda a: a.width * a.height) if window.screen else None
     try:
-        with context.temp_override(window=context.window):
-            bpy.ops.wm.window_new()
+        with context.temp_override(window=window, area=area):
+            bpy.ops.screen.info_log_show()
     except RuntimeError:
         return None, None
-    new = [window for window in wm.windows if window.as_pointer() not in before]
-    if not new or new[0].screen is None:
+    new = [w for w in wm.windows if w.as_pointer() not in before]
+    if not new or new[0].screen is None or not new[0].screen.areas:
         return None, None
     window = new[0]
-    _watch(window)
     area = max(window.screen.areas, key=lambda a: a.width * a.height)
     area.type = "IMAGE_EDITOR"
     return window, area
@@ -477,10 +450,6 @@ def register():
 
 
 def unregister():
-    if bpy.app.timers.is_registered(remove_closed_screens):
-        bpy.app.timers.unregister(remove_closed_screens)
-    remove_closed_screens()
-    _OPENED.clear()
     bpy.types.TOPBAR_MT_file_export.remove(_menu_export)
     for cls in reversed(_CLASSES):
         bpy.utils.unregister_class(cls)

@@ -315,3 +315,36 @@ def test_alpha_texture_needs_uvs():
     mesh = Mesh(np.eye(3), [[0, 1, 2]], name="tri")
     with pytest.raises(SceneError, match=r"Mesh 'tri'\.uv: .*textured material 'm'"):
         Scene([mesh], [Material(name="m", alpha_texture=tex)], [], top_camera())
+
+
+@pytest.mark.parametrize("backend", ["numpy", "embree"])
+@pytest.mark.parametrize("light", [DirectionalLight(SUN, name="sun", angle_deg=12.0),
+                                   core.AreaLight((1.0, 0.5, 3.0), (0.0, 0.0, -1.0), size=1.5, name="area",
+                                                  intensity=30.0),
+                                   DirectionalLight(SUN, name="sun")])
+def test_a_wholly_transparent_card_casts_nothing(light, backend):
+    """A card whose alpha is 0 everywhere is no surface at all: the camera image, hard and soft
+    ray-traced shadows are those of the scene without it, to the bit."""
+    if backend == "embree" and not raytrace.has_embree():
+        pytest.skip("embreex is not installed")
+    clear = Texture(np.zeros((2, 2)), colorspace="non-color", filter="closest")
+    with_card = card_scene(top_camera(40), light)
+    with_card.materials[1].alpha_texture = clear
+    without = Scene(with_card.meshes[:1], with_card.materials, [light], with_card.camera)
+    opts = {"raytrace_backend": backend, "soft_shadow_rays": 16}
+    a = render(with_card, shadows="raytraced", shadow_options=opts)
+    b = render(without, shadows="raytraced", shadow_options=opts)
+    np.testing.assert_array_equal(a.triangle, b.triangle)
+    np.testing.assert_array_equal(a.shadow, b.shadow)
+    np.testing.assert_array_equal(a.color, b.color)
+    solid = render(card_scene(top_camera(40), light, alpha_texture=None), shadows="raytraced", shadow_options=opts)
+    assert solid.shadow.min() < 0.5               # the control: the same card opaque casts a shadow
+
+
+def test_supersampled_holes_have_fractional_coverage_over_nothing():
+    r = render(card_scene(top_camera(30), ground=False, filt="bilinear"), supersampling=3)
+    x, y = pixel_xy(30)
+    inner = opaque_at(x, y) & ~near_edge(x, y, 0.2)
+    assert np.all(r.alpha[inner] == 1.0)
+    assert np.all(r.alpha[~opaque_at(x, y) & ~near_edge(x, y, 0.2)] == 0.0)
+    assert np.any((r.alpha > 0) & (r.alpha < 1))

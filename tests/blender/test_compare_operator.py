@@ -307,3 +307,4 @@ def test_compare_leaves_no_datablocks_behind(bpy, chiaro, simple_scene):
     assert after == first, {k: (first[k], after[k]) for k in kinds if first[k] != after[k]}
     assert not any(s.name.startswith("temp") for s in bpy.data.screens)
     assert bpy.data.images[IMAGE].users >= 0
+
