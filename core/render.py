@@ -17,10 +17,10 @@ import time
 import numpy as np
 
 from . import budget
-from .alpha import Cutout
 from . import lighting as lighting_models
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
+from .alpha import Cutout
 from .geometry import SceneGeometry
 from .normals import WEIGHTINGS
 from .scene import Scene, SceneError

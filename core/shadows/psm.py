@@ -70,11 +70,11 @@ import warnings
 import numpy as np
 
 from .. import raster
-from .cutout import AlphaCasters
 from ..normals import unit_columns
 from ..scene import DirectionalLight
 from ..transforms import infinite_perspective, view_from_world
 from . import shadow_map as sm
+from .cutout import AlphaCasters
 from .technique import Option
 
 # psm_resolution, and the options of core.shadows.shadow_map (cube resolution, biases, PCF).

@@ -75,7 +75,7 @@ def test_alpha_texture_is_exported(bpy, chiaro, tmp_path, separate):
 
 
 def test_alpha_value_clip_threshold_and_warnings(bpy, chiaro, tmp_path):
-    scene = _base_scene(bpy)
+    _base_scene(bpy)
     mat, bsdf = _material(bpy, "Glass")
     bsdf.inputs["Alpha"].default_value = 0.3
     bpy.ops.mesh.primitive_plane_add(size=2.0)
