@@ -7,8 +7,17 @@ a < ``Material.alpha_threshold`` (0.5 by default, Blender's Alpha Clip) the
 point is *not a surface*: the fragment is discarded before the depth test
 (GL_ALPHA_TEST with GL_GEQUAL), so the camera sees what lies behind it and
 the light passes it.  A binary (0/1) alpha map gives what Cycles' stochastic
-transparency converges to; alpha blending (partial coverage) and hashed
-alpha are left out: a sample is either surface or not.
+transparency converges to.  ``Material.alpha_mode="hashed"`` replaces the
+fixed threshold by one hashed per point, uniform in (0, 1) (Wyman and
+McGuire's hashed alpha testing, 2017, with a plain hash of the point's
+identity instead of their screen-stable one): a point is surface with
+probability a, so partial alpha dithers, and the box filter of
+supersampling, PCF and soft-shadow rays average it towards a, as Cycles'
+stochastic transparency does; a 0/1 map gives exactly what "clip" does.
+The point's identity: a camera or map fragment's sample (texel) and
+triangle, a shadow ray's hit point (its float32 coordinates).  Alpha
+blending (sorted partial coverage) is left out: a sample is either
+surface or not.
 
 Where the test runs (each a pass of its own, sharing :class:`Cutout`):
 
@@ -34,7 +43,7 @@ from . import raster
 from .texture import uv_derivatives
 from .visibility import triangle_planes
 
-__all__ = ["Cutout", "coverage"]
+__all__ = ["Cutout", "coverage", "hash01"]
 
 _LUMINANCE = np.array([0.2126, 0.7152, 0.0722])   # Rec. 709: Blender's colour-to-float conversion
 
@@ -44,6 +53,26 @@ def coverage(value):
     if len(value) == 4:
         return value[3]
     return value[0] if len(value) < 3 else (_LUMINANCE @ value[:3]).astype(np.float32)
+
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1, _MIX2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
+
+
+def _mix(z):
+    """SplitMix64's finalizer on uint64 arrays (wrapping arithmetic)."""
+    z = z + _GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _MIX1
+    z = (z ^ (z >> np.uint64(27))) * _MIX2
+    return z ^ (z >> np.uint64(31))
+
+
+def hash01(*parts):
+    """A hash of the integer arrays ``parts`` (each (n,)) as (n,) float64 uniform in (0, 1)."""
+    z = np.zeros(len(parts[0]), dtype=np.uint64)
+    for part in parts:
+        z = _mix(z ^ np.asarray(part).astype(np.uint64))
+    return ((z >> np.uint64(11)).astype(np.float64) + 0.5) * 2.0 ** -53
 
 
 class _Perspective:
@@ -69,6 +98,7 @@ class Cutout:
         self.tested = np.isin(geometry.material_id, ids) & geometry.valid
         self.triangles = geometry.triangles
         self.corner_uv = geometry.corner_uv
+        self.hashed = any(m.alpha_mode == "hashed" for _, m in self.materials)
         self.trilinear = any(m.alpha_texture is not None and m.alpha_texture.filter == "trilinear"
                              for _, m in self.materials)
 
@@ -85,12 +115,13 @@ class Cutout:
         used = set(np.unique(self.material_id[self.tested]).tolist())
         return [m.name for i, m in self.materials if i in used]
 
-    def passes(self, tri, bary, duv_dx=None, duv_dy=None):
+    def passes(self, tri, bary, duv_dx=None, duv_dy=None, key=None):
         """(n,) bool: the points (triangles ``tri`` (n,), barycentrics (3, n)) that are surface.
 
         True for triangles that are not alpha-tested; ``duv_dx``, ``duv_dy``
         (2, n): the UV change per pixel step, for trilinear textures (None:
-        level 0).
+        level 0); ``key`` (n,) float64 in (0, 1): each point's hashed
+        threshold (:func:`hash01` of its identity), read by "hashed" materials.
         """
         tri = np.asarray(tri, dtype=np.int64)
         keep = np.ones(len(tri), dtype=bool)
@@ -110,7 +141,8 @@ class Cutout:
                 else:
                     value = tex.sample(uv)
                 a = a * coverage(value)
-            keep[idx] = a >= mat.alpha_threshold
+            threshold = mat.alpha_threshold if mat.alpha_mode == "clip" else key[idx]
+            keep[idx] = a >= threshold
         return keep
 
     def view(self, clip, ids, width, height):
@@ -175,5 +207,7 @@ class View:
         if self.corner_uv is not None:
             dx, dy = uv_derivatives(self.corner_uv, s, self.planes, b, ndc, self.width, self.height)
         keep = np.ones(len(tri), dtype=bool)
-        keep[sel] = self.cutout.passes(np.take(tri, sel), b, dx, dy)
+        t = np.take(tri, sel)
+        key = hash01(pixel[sel], t, np.full(len(sel), self.width * 65537 + self.height)) if self.cutout.hashed else None
+        keep[sel] = self.cutout.passes(t, b, dx, dy, key)
         return keep

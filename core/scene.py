@@ -282,6 +282,9 @@ def _uv(field, value, nv, nf):
     raise SceneError(f"{field}: expected shape ({nv}, 2) per vertex or ({nf}, 3, 2) per corner, got {_show(value)}")
 
 
+ALPHA_MODES = ("clip", "hashed")     # Material.alpha_mode: a fixed threshold, or one hashed per point
+
+
 class Material:
     """Material parameters of the lecture's local lighting models.
 
@@ -312,8 +315,13 @@ class Material:
     (in [0, 1], default 0.5, as GL_ALPHA_TEST with GL_GEQUAL and Blender's
     Alpha Clip) is not a surface: the camera sees what lies behind it and
     light passes it in every shadow technique (shadow volumes excepted:
-    docs/shadows.md).  Alpha blending is left out: a sample is either
-    surface or not.
+    docs/shadows.md).  ``alpha_mode``: ``"clip"`` (the default, that fixed
+    threshold) or ``"hashed"`` (the threshold a hash of the point, uniform
+    in (0, 1), per camera sample, map texel and shadow-ray hit: partial
+    alpha dithers, and its coverage converges to a with supersampling, PCF
+    or soft-shadow rays, as Blender's Hashed / Dithered and Cycles'
+    stochastic transparency do; ``alpha_threshold`` is not read).  Alpha
+    blending is left out: a sample is either surface or not.
     """
 
     TEXTURE_SLOTS = ("diffuse_texture", "normal_texture", "roughness_texture", "metallic_texture", "alpha_texture")
@@ -321,7 +329,8 @@ class Material:
     def __init__(self, name="material", ambient=(0.1, 0.1, 0.1), diffuse=(0.8, 0.8, 0.8),
                  specular=(0.5, 0.5, 0.5), shininess=32.0, roughness=0.3, f0=(0.04, 0.04, 0.04),
                  diffuse_texture=None, normal_texture=None, normal_strength=1.0, roughness_texture=None,
-                 metallic_texture=None, principled=None, alpha=1.0, alpha_texture=None, alpha_threshold=0.5):
+                 metallic_texture=None, principled=None, alpha=1.0, alpha_texture=None, alpha_threshold=0.5,
+                 alpha_mode="clip"):
         self.name = _name("Material.name", name)
         f = f"Material {self.name!r}"
         self.ambient = _rgb(f"{f}.ambient", ambient)
@@ -363,6 +372,10 @@ class Material:
         self.alpha_threshold = _unit_scalar(f"{f}.alpha_threshold", alpha_threshold,
                                             "samples with alpha below it are cut out; 0.5 is Blender's Alpha Clip")
         self.alpha_texture = alpha_texture
+        if not isinstance(alpha_mode, str) or alpha_mode not in ALPHA_MODES:
+            raise SceneError(f"{f}.alpha_mode: must be one of {', '.join(map(repr, ALPHA_MODES))} (a fixed "
+                             f"threshold, or a hashed one per point), got {_show(alpha_mode)}")
+        self.alpha_mode = alpha_mode
 
     @classmethod
     def from_principled(cls, name, principled, **textures):
@@ -378,6 +391,8 @@ class Material:
     @property
     def alpha_tested(self):
         """True when some sample of this material can be cut out (alpha below the threshold)."""
+        if self.alpha_mode == "hashed":
+            return self.alpha_texture is not None or self.alpha < 1.0
         if self.alpha_threshold <= 0.0:
             return False
         return self.alpha_texture is not None or self.alpha < self.alpha_threshold

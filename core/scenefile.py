@@ -49,8 +49,9 @@ for byte as before.  Its header objects have exactly these keys more
   ``metallic``, ``roughness``, ``f0_dielectric``).
 
 Alpha testing (both versions): a material whose ``alpha`` is not 1 or whose
-``alpha_threshold`` is not 0.5 holds both keys; a version-2 material with
-an ``alpha_texture`` holds its index into ``textures``.  The keys are
+``alpha_threshold`` is not 0.5 holds both keys, one whose ``alpha_mode`` is
+not "clip" holds that key; a version-2 material with an ``alpha_texture``
+holds its index into ``textures``.  The keys are
 optional: files without them (all older ones) load as opaque materials.
 
 Everything read goes through the model's constructors, so a damaged or
@@ -122,6 +123,8 @@ def save_scene(scene, path):
         # Alpha only where it is not the default: files of opaque materials stay as they were.
         if m.alpha != 1.0 or m.alpha_threshold != _ALPHA_THRESHOLD_DEFAULT:
             d.update(alpha=m.alpha, alpha_threshold=m.alpha_threshold)
+        if m.alpha_mode != "clip":
+            d["alpha_mode"] = m.alpha_mode
     textured = _has_textures(scene)
     if textured:
         textures = _save_textures(scene, meshes, materials, arrays)
@@ -399,7 +402,8 @@ _V2_KEYS = {
 }
 _V2_SLOTS = _V2_KEYS["material"][:4]
 # Keys a material may lack (written only when not the default; files before alpha testing have none).
-_MATERIAL_OPTIONAL = {1: ("alpha", "alpha_threshold"), 2: ("alpha", "alpha_threshold", "alpha_texture")}
+_MATERIAL_OPTIONAL = {1: ("alpha", "alpha_threshold", "alpha_mode"),
+                      2: ("alpha", "alpha_threshold", "alpha_mode", "alpha_texture")}
 _ALPHA_THRESHOLD_DEFAULT = 0.5
 _TEXTURE_KEYS = ("name", "colorspace", "wrap", "filter", "texels", "uv_transform")
 _PRINCIPLED_KEYS = ("base_color", "metallic", "roughness", "f0_dielectric")

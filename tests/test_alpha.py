@@ -348,3 +348,64 @@ def test_supersampled_holes_have_fractional_coverage_over_nothing():
     assert np.all(r.alpha[inner] == 1.0)
     assert np.all(r.alpha[~opaque_at(x, y) & ~near_edge(x, y, 0.2)] == 0.0)
     assert np.any((r.alpha > 0) & (r.alpha < 1))
+
+
+# --------------------------------------------------------------------------
+# hashed alpha
+# --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("technique", ["none", "raytraced", "shadow_map", "psm"])
+def test_hashed_equals_clip_on_a_binary_map(technique):
+    if technique != "none" and not raytrace.has_embree():
+        pytest.skip("embreex is not installed")
+    lamp = _lights()["point"]
+    clip = render(card_scene(_perspective_camera(96), lamp), shadows=technique)
+    hashed = render(card_scene(_perspective_camera(96), lamp, alpha_mode="hashed"), shadows=technique)
+    np.testing.assert_array_equal(hashed.triangle, clip.triangle)
+    np.testing.assert_array_equal(hashed.shadow, clip.shadow)
+
+
+def test_hashed_coverage_converges_to_alpha():
+    """Constant alpha a over nothing, 4 x 4 samples per pixel: the coverage is a, within the binomial spread."""
+    for a in (0.25, 0.6):
+        r = render(card_scene(top_camera(30), ground=False, alpha_texture=None, alpha=a, alpha_mode="hashed"),
+                   supersampling=4)
+        x, y = pixel_xy(30)
+        inner = (np.abs(x) < 0.9) & (np.abs(y) < 0.9)
+        n = inner.sum() * 16
+        assert abs(r.alpha[inner].mean() - a) < 4 * np.sqrt(a * (1 - a) / n), (a, r.alpha[inner].mean())
+        assert 0 < r.alpha[inner].min() or r.alpha[inner].max() < 1          # dithered, not all or nothing
+
+
+@pytest.mark.skipif(not raytrace.has_embree(), reason="the reference needs embreex")
+def test_hashed_soft_shadow_transmits_one_minus_alpha():
+    """A card of constant alpha 0.5 under a sun with an angle: 64 rays per sample let half the light through."""
+    lamp = DirectionalLight((0, 0, -1.0), angle_deg=4.0, name="sun")
+    scene = card_scene(top_camera(30), lamp, alpha_texture=None, alpha=0.5, alpha_mode="hashed")
+    scene.meshes[1] = Mesh(scene.meshes[1].vertices * [1.5, 1.5, 1], scene.meshes[1].triangles,
+                           uv=scene.meshes[1].uv, material_ids=1, name="card")      # wider than the view's ground
+    r = render(scene, shadows="raytraced", shadow_options={"soft_shadow_rays": 64})
+    x, y = pixel_xy(30)
+    under = (np.abs(x) < 1.0) & (np.abs(y) < 1.0) & (r.triangle < 2)
+    assert under.sum() > 50
+    assert abs(r.shadow[0][under].mean() - 0.5) < 0.03, r.shadow[0][under].mean()
+
+
+def test_hashed_shadow_map_with_pcf_transmits_one_minus_alpha():
+    lamp = DirectionalLight((0, 0, -1.0), name="sun")
+    scene = card_scene(top_camera(30), lamp, alpha_texture=None, alpha=0.3, alpha_mode="hashed")
+    scene.meshes[1] = Mesh(scene.meshes[1].vertices * [1.5, 1.5, 1], scene.meshes[1].triangles,
+                           uv=scene.meshes[1].uv, material_ids=1, name="card")
+    r = render(scene, shadows="shadow_map", shadow_options={"shadow_map_resolution": 512, "shadow_pcf": 5})
+    x, y = pixel_xy(30)
+    under = (np.abs(x) < 1.0) & (np.abs(y) < 1.0) & (r.triangle < 2)
+    assert under.sum() > 50
+    assert abs(r.shadow[0][under].mean() - 0.7) < 0.05, r.shadow[0][under].mean()
+
+
+def test_alpha_mode_validation_and_file(tmp_path):
+    with pytest.raises(SceneError, match=r"Material 'm'\.alpha_mode: must be one of 'clip', 'hashed'"):
+        Material(name="m", alpha_mode="blend")
+    scene = card_scene(top_camera(), alpha_mode="hashed")
+    back = load_scene(save_scene(scene, tmp_path / "h.npz"))
+    assert back.materials[1].alpha_mode == "hashed" and back.materials[0].alpha_mode == "clip"

@@ -319,6 +319,7 @@ def _principled_textures(name, node, values, warnings):
             and not src.inputs[1].is_linked and src.inputs[0].is_linked):
         # Blender 4.2+ has no Alpha Clip mode: a clip is a Math node, alpha > threshold.
         found["alpha_threshold"] = min(max(float(src.inputs[1].default_value), 0.0), 1.0)
+        found["alpha_mode"] = "clip"
         src, out = linked_from(src.inputs[0])
     if src is not None and src.type != "VALUE":
         tex = reader.image("Alpha", src, out, node_value(node, "Alpha", 1.0), outputs=("Alpha", "Color"))
@@ -326,6 +327,10 @@ def _principled_textures(name, node, values, warnings):
             found["alpha_texture"] = tex.without_alpha()   # the colour's grey, as a Float socket reads it
         elif tex is not None and tex.channels == 4:
             found["alpha_texture"] = tex                   # (an image without alpha: its Alpha output is 1)
+        found.setdefault("alpha_mode", "hashed")
+    if "alpha_texture" not in found:
+        found.pop("alpha_mode", None)
+        found.pop("alpha_threshold", None)
     strength = 1.0
     src, out = linked_from(node.inputs.get("Normal"))
     if src is not None:
@@ -351,7 +356,7 @@ def _principled_textures(name, node, values, warnings):
                     reader.fallback("Normal", img, "a normal map needs an RGB image", "the surface's normal")
                 else:
                     found["normal_texture"] = tex
-    if not found:
+    if not any(slot in found for slot in core.Material.TEXTURE_SLOTS):
         return None
     ior = max(float(values["IOR"]), 1.0)
     tint = np.maximum(np.asarray(values["Specular Tint"], dtype=np.float64)[:3], 0.0)
@@ -369,18 +374,18 @@ def _principled_textures(name, node, values, warnings):
 # alpha: Principled Alpha as an alpha test (docs/export.md, "Alpha")
 # --------------------------------------------------------------------------
 
-DEFAULT_ALPHA_THRESHOLD = 0.5      # Chiaro's threshold where the material does not set Alpha Clip's
+def alpha_test(material):
+    """(alpha_mode, alpha_threshold) of a Blender material without a Math node clip.
 
-
-def alpha_threshold(material):
-    """The alpha test's threshold of a Blender material: its Alpha Clip threshold where the
-    legacy blend mode is Alpha Clip (Blender before 4.2; 4.2 to 5.0 turn it into Hashed and
-    a clip is a Math node "Greater Than", read by the node export), 0.5 otherwise (Hashed,
-    Dithered, Blended, Opaque: Cycles ignores the mode and treats alpha as stochastic
-    transparency, which a 0/1 map's cut at any threshold in (0, 1] reproduces)."""
+    "clip" at the material's Clip Threshold where the legacy blend mode is Alpha Clip (Blender
+    before 4.2; 4.2 to 5.0 turn it into Hashed, and a clip is a Math node "Greater Than", read
+    by the node export); "hashed" otherwise (Hashed, Dithered, Blended, Opaque: Cycles ignores
+    the mode and treats alpha as stochastic transparency, which hashed alpha testing averages
+    to, and a 0/1 map's cut reproduces exactly either way).
+    """
     if getattr(material, "blend_method", None) == "CLIP":
-        return min(max(float(material.alpha_threshold), 0.0), 1.0)
-    return DEFAULT_ALPHA_THRESHOLD
+        return "clip", min(max(float(material.alpha_threshold), 0.0), 1.0)
+    return "hashed", 0.5
 
 
 def _with_alpha(core_material, material, node, alpha, warnings):
@@ -392,19 +397,24 @@ def _with_alpha(core_material, material, node, alpha, warnings):
     if a == 1.0 and tex is None:
         return core_material
     core_material.alpha = a
-    if core_material.alpha_threshold == DEFAULT_ALPHA_THRESHOLD:      # not a Math node's clip
-        core_material.alpha_threshold = alpha_threshold(material)
-    threshold = core_material.alpha_threshold
+    if tex is None or core_material.alpha_mode != "clip":     # not a Math node's clip
+        core_material.alpha_mode, core_material.alpha_threshold = alpha_test(material)
+    mode, threshold = core_material.alpha_mode, core_material.alpha_threshold
     if warnings is None:
         return core_material
     label = f"Material {material.name!r}"
     if tex is None and 0.0 < a < 1.0:
-        kept = "rendered opaque" if a >= threshold else "left out (a hole everywhere)"
-        warnings.append(f"{label}: Alpha {a:.3g} is partial transparency in Cycles; Chiaro alpha-tests it at "
-                        f"{threshold:g} (cut-outs only), so the surface is {kept}")
+        if mode == "hashed":
+            what = "dithers it (hashed alpha testing); Anti-Aliasing averages the dither towards the blend"
+        else:
+            what = (f"alpha-tests it at {threshold:g} (cut-outs only), so the surface is "
+                    + ("rendered opaque" if a >= threshold else "left out (a hole everywhere)"))
+        warnings.append(f"{label}: Alpha {a:.3g} is partial transparency in Cycles; Chiaro {what}")
     elif tex is not None:
         part = tex.partial_coverage()
         if part > 0.01:
+            what = ("dithers it (hashed alpha testing)" if mode == "hashed"
+                    else f"cuts it at {threshold:g} (alpha testing: surface or hole)")
             warnings.append(f"{label}: {100 * part:.0f}% of the Alpha texture {tex.name!r} lies between 0 and 1; "
-                            f"Cycles blends it, Chiaro cuts it at {threshold:g} (alpha testing: surface or hole)")
+                            f"Cycles blends it, Chiaro {what}")
     return core_material

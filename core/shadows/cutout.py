@@ -42,6 +42,7 @@ import warnings
 import numpy as np
 
 from .. import raster
+from ..alpha import hash01
 from . import raytrace
 from .silhouette import ShadowVolumeWarning
 
@@ -123,6 +124,11 @@ def _depth_only(clip, resolution, triangles, depth, at, progress):
 # --------------------------------------------------------------------------
 # ray-traced shadows
 # --------------------------------------------------------------------------
+
+def hash_point(bits, tri):
+    """Hashed thresholds (n,) of shadow-ray hits: their float32 coordinates' bits (n, 3) and triangles."""
+    return hash01(bits[:, 0], bits[:, 1], bits[:, 2], tri)
+
 
 def _subset(geometry, valid):
     """A view of ``geometry`` whose valid triangles are ``valid`` (what the occluder builders read)."""
@@ -219,7 +225,11 @@ class CutoutOccluders:
             todo, o, d, length, t, prim = todo[sel], o[sel], d[sel], length[sel], t[sel], prim[sel]
             tri = self.ids[prim]
             bary = np.stack([1.0 - u[sel] - v[sel], u[sel], v[sel]])
-            surface = self.cutout.passes(tri, bary)
+            key = None
+            if self.cutout.hashed:             # a hashed threshold per hit point (its float32 coordinates)
+                bits = raytrace.to_float32(o + d * t[:, None]).view(np.uint32)
+                key = hash_point(bits, tri)
+            surface = self.cutout.passes(tri, bary, key=key)
             blocked[todo[surface]] = True
             # Through a hole: on from just beyond the hit (its own float32 error, along the ray).
             through = np.flatnonzero(~surface)

@@ -65,7 +65,7 @@ def test_alpha_texture_is_exported(bpy, chiaro, tmp_path, separate):
     card = next(m for m in core_scene.materials if m.name == "Card")
     tex = card.alpha_texture
     assert tex is not None and tex.filter == "closest"
-    assert (card.alpha, card.alpha_threshold) == (1.0, 0.5)
+    assert (card.alpha, card.alpha_mode) == (1.0, "hashed")
     if separate:
         assert tex.channels == 3 and tex.name == "Mask"
     else:                              # the base colour's image: one set of texels for both slots
@@ -82,12 +82,12 @@ def test_alpha_value_clip_threshold_and_warnings(bpy, chiaro, tmp_path):
     bpy.context.active_object.data.materials.append(mat)
     core_scene, warnings = _export(bpy, chiaro)
     glass = next(m for m in core_scene.materials if m.name == "Glass")
-    assert (glass.alpha, glass.alpha_threshold) == (pytest.approx(0.3), 0.5)
-    assert len(warnings) == 1 and "Material 'Glass'" in warnings[0] and "left out" in warnings[0], warnings
-    bsdf.inputs["Alpha"].default_value = 0.7
-    core_scene, warnings = _export(bpy, chiaro)
-    assert "rendered opaque" in warnings[0]
-    assert chiaro.core.render(core_scene).alpha.max() == 1.0
+    assert (glass.alpha, glass.alpha_mode) == (pytest.approx(0.3), "hashed")
+    assert len(warnings) == 1 and "Material 'Glass'" in warnings[0] and "dithers" in warnings[0], warnings
+    seen = (chiaro.core.render(core_scene).triangle >= 0).sum()
+    glass.alpha = 1.0
+    whole = (chiaro.core.render(core_scene).triangle >= 0).sum()
+    assert whole > 1000 and 0.25 < seen / whole < 0.35          # dithered: about 30% of the plane's pixels
     bsdf.inputs["Alpha"].default_value = 1.0
     core_scene, warnings = _export(bpy, chiaro)
     assert warnings == [] and not next(m for m in core_scene.materials if m.name == "Glass").alpha_tested
@@ -111,7 +111,8 @@ def test_math_node_clip_sets_the_threshold(bpy, chiaro, tmp_path):
     links.new(clip.outputs[0], bsdf.inputs["Alpha"])
     core_scene, warnings = _export(bpy, chiaro)
     card = next(m for m in core_scene.materials if m.name == "Card")
-    assert warnings == [] and card.alpha_threshold == 0.25 and card.alpha_texture is not None
+    assert warnings == [] and card.alpha_texture is not None
+    assert (card.alpha_mode, card.alpha_threshold) == ("clip", 0.25)
 
 
 def _shadow_mask(bpy, scene, card, path):
