@@ -170,3 +170,31 @@ def core_scene_mesh_range(chiaro, core_scene, name):
         start += len(mesh.triangles)
     raise AssertionError(f"no mesh {name!r} among {[m.name for m in core_scene.meshes]}")
 
+
+
+def test_partial_alpha_dithers_towards_cycles(bpy, chiaro, tmp_path):
+    """A card of constant Alpha 0.5: Cycles blends it; Chiaro's hashed alpha test with 4 x 4 samples
+    per pixel comes close, and far closer than a fixed cut (the card whole, or gone)."""
+    scene = _card_scene(bpy, tmp_path)
+    mat = bpy.data.materials["Card"]
+    bsdf = mat.node_tree.nodes["Principled BSDF"]
+    for link in list(bsdf.inputs["Alpha"].links):
+        mat.node_tree.links.remove(link)
+    bsdf.inputs["Alpha"].default_value = 0.5
+    core_scene, warnings = _export(bpy, chiaro)
+    assert any("dithers" in w for w in warnings), warnings
+    cycles = render_cycles_direct(bpy, scene, str(tmp_path / "half.exr"), samples=256)[..., :3]
+    hashed = chiaro.core.render(core_scene, lighting="cook_torrance", shading="phong", shadows="raytraced",
+                                supersampling=4)
+    covered = _erode(hashed.alpha > 0.999)
+    figures = {"hashed": _psnr(cycles, hashed.color, covered)}
+    card = next(m for m in core_scene.materials if m.name == "Card")
+    card.alpha_mode = "clip"
+    for name, threshold in (("card whole", 0.5), ("card gone", 0.6)):
+        card.alpha_threshold = threshold
+        cut = chiaro.core.render(core_scene, lighting="cook_torrance", shading="phong", shadows="raytraced",
+                                 supersampling=4)
+        figures[name] = _psnr(cycles, cut.color, covered)
+    print("alpha 0.5 vs Cycles: " + ", ".join(f"{k} {v:.1f} dB" for k, v in figures.items()))
+    assert figures["hashed"] > max(figures["card whole"], figures["card gone"]) + 5.0, figures
+    assert figures["hashed"] > 22.0, figures           # 16 samples: the dither's noise remains
