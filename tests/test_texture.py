@@ -571,3 +571,27 @@ def test_mapping_node_point_texture_and_rotation():
         uv_transform_from_mapping(vector_type="NORMAL")
     with pytest.raises(SceneError, match=r"Texture 't'.uv_transform: expected shape \(2, 3\)"):
         Texture(np.zeros((2, 2, 3)), name="t", uv_transform=np.eye(3))
+
+
+def test_without_alpha_is_a_view_of_the_colour():
+    rgba = np.random.default_rng(3).random((4, 5, 4))
+    tex = Texture(rgba, colorspace="linear", wrap="clip", filter="closest", name="t").with_uv_transform(
+        [[2.0, 0.0, 0.1], [0.0, 1.0, 0.0]])
+    rgb = tex.without_alpha()
+    assert rgb.channels == 3 and (rgb.wrap, rgb.filter, rgb.name) == ("clip", "closest", "t")
+    np.testing.assert_array_equal(rgb.uv_transform, tex.uv_transform)
+    np.testing.assert_array_equal(rgb.texels, tex.texels[..., :3])
+    assert tex.without_alpha().texels is rgb.texels                 # made once per image
+    uv = np.array([[0.1, 0.3, 0.45], [0.2, 0.5, 0.9]])
+    np.testing.assert_allclose(rgb.sample(uv), Texture(rgba[..., :3], colorspace="linear", wrap="clip",
+                                                       filter="closest").with_uv_transform(tex.uv_transform).sample(uv))
+    grey = Texture(np.zeros((2, 2)), colorspace="non-color")
+    assert grey.without_alpha() is grey
+
+
+def test_partial_coverage_counts_the_texels_between_0_and_1():
+    a = np.array([[0.0, 1.0], [0.5, 1.0 - 0.5 / 255]])
+    rgba = np.concatenate([np.full((2, 2, 3), 0.3), a[..., None]], axis=2)
+    assert Texture(rgba, colorspace="linear").partial_coverage() == 0.25       # 0.5 only; 1 - 0.5/255 is 1
+    assert Texture(a, colorspace="non-color").partial_coverage() == 0.25
+    assert Texture(np.full((2, 2, 3), 0.5), colorspace="linear").partial_coverage() == 1.0   # the grey of RGB

@@ -112,12 +112,13 @@ def export_material(material, warnings=None):
                   "Roughness": settings.roughness, "F0": tuple(settings.f0)}
         _check_finite(name, "Chiaro panel", values)
         try:
-            return core.Material(name=name, ambient=values["Ambient"], diffuse=values["Diffuse"],
-                                 specular=values["Specular"], shininess=values["Shininess"],
-                                 roughness=values["Roughness"], f0=values["F0"])
+            panel = core.Material(name=name, ambient=values["Ambient"], diffuse=values["Diffuse"],
+                                  specular=values["Specular"], shininess=values["Shininess"],
+                                  roughness=values["Roughness"], f0=values["F0"])
         except core.SceneError as exc:
             raise ExportError(f"Material {name!r}: the Chiaro panel's values are refused ({exc}); "
                               "correct them in Material properties > Chiaro") from None
+        return _panel_alpha(panel, material, warnings)
     node = _surface_node(material)
     kind = node.type if node is not None else None
     if kind == "BSDF_PRINCIPLED":
@@ -302,6 +303,29 @@ class _Reader:
         return base.viewed(wrap=wrap, filter=filt, uv_transform=uv[1], name=image.name)
 
 
+def _alpha_slots(reader, node):
+    """The alpha keywords of core.Material read from a Principled BSDF's linked Alpha ({} without a texture)."""
+    found = {}
+    src, out = linked_from(node.inputs.get("Alpha"))
+    if (src is not None and src.type == "MATH" and src.operation == "GREATER_THAN"
+            and not src.inputs[1].is_linked and src.inputs[0].is_linked):
+        # Blender 4.2+ has no Alpha Clip mode: a clip is a Math node, alpha > threshold.
+        found["alpha_threshold"] = min(max(float(src.inputs[1].default_value), 0.0), 1.0)
+        found["alpha_mode"] = "clip"
+        src, out = linked_from(src.inputs[0])
+    if src is None or src.type == "VALUE":
+        return {}
+    tex = reader.image("Alpha", src, out, node_value(node, "Alpha", 1.0), outputs=("Alpha", "Color"))
+    if tex is not None and out.name == "Color":
+        found["alpha_texture"] = tex.without_alpha()   # the colour's grey, as a Float socket reads it
+    elif tex is not None and tex.channels == 4:
+        found["alpha_texture"] = tex                   # (an image without alpha: its Alpha output is 1)
+    else:
+        return {}
+    found.setdefault("alpha_mode", "hashed")
+    return found
+
+
 def _principled_textures(name, node, values, warnings):
     """The textured core.Material of a Principled BSDF, or None when no socket has an Image Texture."""
     reader = _Reader(name, warnings)
@@ -314,23 +338,7 @@ def _principled_textures(name, node, values, warnings):
         tex = reader.image(socket, src, out, values[socket])
         if tex is not None:
             found[slot] = tex
-    src, out = linked_from(node.inputs.get("Alpha"))
-    if (src is not None and src.type == "MATH" and src.operation == "GREATER_THAN"
-            and not src.inputs[1].is_linked and src.inputs[0].is_linked):
-        # Blender 4.2+ has no Alpha Clip mode: a clip is a Math node, alpha > threshold.
-        found["alpha_threshold"] = min(max(float(src.inputs[1].default_value), 0.0), 1.0)
-        found["alpha_mode"] = "clip"
-        src, out = linked_from(src.inputs[0])
-    if src is not None and src.type != "VALUE":
-        tex = reader.image("Alpha", src, out, node_value(node, "Alpha", 1.0), outputs=("Alpha", "Color"))
-        if tex is not None and out.name == "Color":
-            found["alpha_texture"] = tex.without_alpha()   # the colour's grey, as a Float socket reads it
-        elif tex is not None and tex.channels == 4:
-            found["alpha_texture"] = tex                   # (an image without alpha: its Alpha output is 1)
-        found.setdefault("alpha_mode", "hashed")
-    if "alpha_texture" not in found:
-        found.pop("alpha_mode", None)
-        found.pop("alpha_threshold", None)
+    found.update(_alpha_slots(reader, node))
     strength = 1.0
     src, out = linked_from(node.inputs.get("Normal"))
     if src is not None:
@@ -386,6 +394,21 @@ def alpha_test(material):
     if getattr(material, "blend_method", None) == "CLIP":
         return "clip", min(max(float(material.alpha_threshold), 0.0), 1.0)
     return "hashed", 0.5
+
+
+def _panel_alpha(panel, material, warnings):
+    """A Chiaro-panel material keeps the Principled BSDF's Alpha (the panel overrides the lighting only)."""
+    node = _surface_node(material)
+    if node is None or node.type != "BSDF_PRINCIPLED":
+        return panel
+    alpha = node_value(node, "Alpha", 1.0)
+    _check_finite(material.name, "Principled BSDF", {"Alpha": alpha})
+    reader = _Reader(material.name, warnings)
+    for key, value in _alpha_slots(reader, node).items():
+        setattr(panel, key, value)
+    if panel.alpha_texture is not None:
+        _UV_MAPS[panel] = reader.uv_map
+    return _with_alpha(panel, material, node, alpha, warnings)
 
 
 def _with_alpha(core_material, material, node, alpha, warnings):

@@ -74,6 +74,26 @@ def test_alpha_texture_is_exported(bpy, chiaro, tmp_path, separate):
                                _checker()[..., 3].reshape(-1), atol=1e-6)
 
 
+def test_chiaro_panel_override_keeps_the_alpha(bpy, chiaro, tmp_path):
+    """The material panel's override replaces the lighting parameters; the holes stay."""
+    _card_scene(bpy, tmp_path)
+    mat = bpy.data.materials["Card"]
+    mat.chiaro.use_override = True
+    mat.chiaro.diffuse = (0.1, 0.9, 0.1)
+    core_scene, warnings = _export(bpy, chiaro)
+    card = next(m for m in core_scene.materials if m.name == "Card")
+    assert warnings == [] and card.alpha_texture is not None and card.alpha_mode == "hashed"
+    np.testing.assert_allclose(card.diffuse, (0.1, 0.9, 0.1), rtol=1e-6)
+    result = chiaro.core.render(core_scene)
+    card_ids = range(2, 4)                                  # the ground's two triangles come first
+    seen = np.isin(result.triangle, list(card_ids)).sum()
+    mat.chiaro.use_override = False
+    bpy.data.materials["Card"].node_tree.links.remove(bpy.data.materials["Card"].node_tree.nodes[
+        "Principled BSDF"].inputs["Alpha"].links[0])
+    whole = np.isin(chiaro.core.render(_export(bpy, chiaro)[0]).triangle, list(card_ids)).sum()
+    assert whole > 500 and 0.35 < seen / whole < 0.65, (seen, whole)
+
+
 def test_alpha_value_clip_threshold_and_warnings(bpy, chiaro, tmp_path):
     _base_scene(bpy)
     mat, bsdf = _material(bpy, "Glass")
