@@ -19,9 +19,10 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from report import record  # noqa: E402
+
 import core  # noqa: E402
 from core.texture import Texture  # noqa: E402
-from report import record  # noqa: E402
 
 TECHNIQUES = ("none", "raytraced", "shadow_map", "psm")
 
@@ -70,7 +71,7 @@ def main():
         for alpha in (False, True):
             s = scene(alpha)
 
-            def run():
+            def run(s=s, technique=technique):
                 r = core.Renderer(s, shadow_options={"shadow_map_resolution": 2048, "psm_resolution": 2048})
                 r.render(lighting="phong", shading="phong", shadows=technique)
             figures[alpha] = timed(run, args.repeats)
