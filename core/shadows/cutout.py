@@ -103,14 +103,22 @@ class AlphaCasters:
                                             ids=self.corner_ids[self.corner_tested], at=tiles))
         for frags in batches:
             for frag in frags:
-                keep = view.keep(frag.pixel, frag.tri)
-                pixel, z = (frag.pixel, frag.depth) if keep is None else (frag.pixel[keep], frag.depth[keep])
+                pixel, z, tri = frag.pixel, frag.depth, frag.tri
                 if isinstance(at, raster.Texels):          # flat texel -> its rank among the wanted ones
                     row, col = np.divmod(pixel, resolution)
                     rank = at.rank(row, col)
-                    wanted = at.rank(row, col + 1) > rank
-                    pixel, z = rank[wanted], z[wanted]
-                np.minimum.at(depth, pixel, z)
+                    wanted = np.flatnonzero(at.rank(row, col + 1) > rank)
+                    pixel, z, tri, slot = pixel[wanted], z[wanted], tri[wanted], rank[wanted]
+                else:
+                    slot = pixel
+                # Early z: a fragment behind what the texel holds (the opaque casters were drawn
+                # first) changes nothing, so only the others are alpha-tested (the minimum is the same).
+                ahead = np.flatnonzero(z < depth[slot])
+                pixel, z, tri, slot = pixel[ahead], z[ahead], tri[ahead], slot[ahead]
+                keep = view.keep(pixel, tri)
+                if keep is not None:
+                    z, slot = z[keep], slot[keep]
+                np.minimum.at(depth, slot, z)
         return depth
 
 
