@@ -163,6 +163,9 @@ class Cutout:
         view = self.view(clip, ids, width, height)
         for frag in raster.fragments(clip, width, height, ids=ids, triangles=triangles, progress=progress):
             pixel, z, t = frag.pixel, frag.depth, frag.tri
+            # Early z: a fragment behind the nearest so far can never win, so it is not looked up.
+            ahead = np.flatnonzero(z <= depth[pixel])
+            pixel, z, t = pixel[ahead], z[ahead], t[ahead]
             keep = view.keep(pixel, t)
             if keep is not None:
                 pixel, z, t = pixel[keep], z[keep], t[keep]
