@@ -105,25 +105,35 @@ def _image_editor(screen, image, free_only=True):
     return None
 
 
-def _open_window(context):
+INFO_LOG_SHIFT = 480    # screen.info_log_show centres its window this many pixels above the cursor
+
+
+def _open_window(context, cursor=None):
     """A new temporary window whose one area becomes an Image Editor; the user's windows keep
     their layout.  Returns (window, area) or (None, None).
 
     The window is Blender's temporary kind (``screen.info_log_show`` opens one, about 900 x 580
-    at UI scale 1, centred on the current window): Blender frees its screen when it is closed.
-    ``wm.window_new`` would open a larger one, but a window of that kind leaves its screen
-    ("temp") behind in ``bpy.data.screens`` when closed, one more after every Compare, and a
-    screen of a workspace cannot be removed from Python without switching the user's window.
+    at UI scale 1): Blender frees its screen when it is closed.  ``wm.window_new`` would open a
+    larger one, but a window of that kind leaves its screen ("temp") behind in
+    ``bpy.data.screens`` when closed, one more after every Compare, and a screen of a workspace
+    cannot be removed from Python without switching the user's window.  The Info log's window
+    opens centred :data:`INFO_LOG_SHIFT` pixels above the cursor, so the cursor is put where
+    that centres it on the current window first, and back at ``cursor`` ((x, y) in the
+    window, or None: left over the new window) afterwards.
     """
     wm = context.window_manager
     before = {window.as_pointer() for window in wm.windows}
     window = context.window
     area = max(window.screen.areas, key=lambda a: a.width * a.height) if window.screen else None
     try:
+        window.cursor_warp(window.width // 2, max(window.height // 2 - INFO_LOG_SHIFT, 0))
         with context.temp_override(window=window, area=area):
             bpy.ops.screen.info_log_show()
     except RuntimeError:
         return None, None
+    finally:
+        if cursor is not None:
+            window.cursor_warp(*cursor)
     new = [w for w in wm.windows if w.as_pointer() not in before]
     if not new or new[0].screen is None or not new[0].screen.areas:
         return None, None
@@ -160,12 +170,12 @@ def _fit_later(image_name):
         bpy.app.timers.register(fit, first_interval=delay)
 
 
-def show_result(context, image):
+def show_result(context, image, cursor=None):
     """Show ``image`` in an Image Editor zoomed to fit; nothing without a UI.
 
     Uses, in this order: an Image Editor of the current window that shows
     ``image`` or no image; an Image Editor of any window that shows
-    ``image``; a new window.
+    ``image``; a new window (:func:`_open_window`; ``cursor``: the mouse position to restore).
 
     Returns
     -------
@@ -181,7 +191,7 @@ def show_result(context, image):
                 window = other
                 break
     if area is None:
-        window, area = _open_window(context)
+        window, area = _open_window(context, cursor)
     if area is None:
         return None
     space = area.spaces.active
@@ -284,7 +294,7 @@ class CHIARO_OT_compare(bpy.types.Operator):
         self._found = jobs.CoreWarnings()
         self._timings = jobs.Timings("compare")
 
-    def _finish(self, context, rgb):
+    def _finish(self, context, rgb, cursor=None):
         self._found.report(self.report)
         with self._timings.stage("write-back"):
             image = images.show_linear(COMPARISON_IMAGE, rgb)
@@ -296,7 +306,7 @@ class CHIARO_OT_compare(bpy.types.Operator):
                 images.save_linear(image, rgb, path)
                 message += f", saved to {path}"
         self._timings.label = f"compare {image.size[0]}x{image.size[1]}"
-        show_result(context, image)
+        show_result(context, image, cursor)
         self.report({"INFO"}, message)
         if preferences.get(context).show_timings:
             jobs.publish_timings(self._timings, self.report)
@@ -388,7 +398,7 @@ class CHIARO_OT_compare(bpy.types.Operator):
         if error is not None:
             return self._fail(error)
         try:
-            self._finish(context, self._outcome["rgb"])
+            self._finish(context, self._outcome["rgb"], (event.mouse_x, event.mouse_y))
         except Exception as exc:
             return self._fail(exc)
         return {"FINISHED"}
