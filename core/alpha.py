@@ -43,9 +43,25 @@ from . import raster
 from .texture import uv_derivatives
 from .visibility import triangle_planes
 
-__all__ = ["Cutout", "coverage", "hash01"]
+__all__ = ["Cutout", "coverage", "hash01", "alpha_tests"]
 
 _LUMINANCE = np.array([0.2126, 0.7152, 0.0722])   # Rec. 709: Blender's colour-to-float conversion
+
+
+def alpha_tests(materials):
+    """What the alpha tests of ``materials`` depend on, one tuple per material (None where it is not
+    alpha-tested): a renderer whose materials keep these keeps its camera pass and shadows.  A
+    texture counts by its texels (the array object: views of one image share it), wrap, filter
+    and UV transform, so a material exported again with a new view of the same image keeps them."""
+    out = []
+    for m in materials:
+        if not m.alpha_tested:
+            out.append(None)
+            continue
+        t = m.alpha_texture
+        view = None if t is None else (t.texels, t.channels, t.wrap, t.filter, t.uv_transform)
+        out.append((m.alpha_mode, m.alpha, m.alpha_threshold, view))
+    return out
 
 
 def coverage(value):

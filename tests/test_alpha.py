@@ -409,3 +409,46 @@ def test_alpha_mode_validation_and_file(tmp_path):
     scene = card_scene(top_camera(), alpha_mode="hashed")
     back = load_scene(save_scene(scene, tmp_path / "h.npz"))
     assert back.materials[1].alpha_mode == "hashed" and back.materials[0].alpha_mode == "clip"
+
+
+# --------------------------------------------------------------------------
+# Renderer.update: a changed alpha test redoes the camera pass and the shadows
+# --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("technique", ["shadow_map", "raytraced"])
+def test_update_of_an_alpha_test_equals_a_fresh_renderer(technique):
+    if technique == "raytraced" and not raytrace.has_embree():
+        pytest.skip("embreex is not installed")
+    lamp = _lights()["sun"]
+    opts = {"shadow_map_resolution": 512}
+    renderer = core.Renderer(card_scene(top_camera(40), lamp, alpha_texture=None), shadow_options=opts)
+    renderer.render(shadows=technique)
+    cut = card_scene(top_camera(40), lamp).materials[1]
+    for material in (cut, Material(name="card", alpha_texture=cut.alpha_texture, alpha_mode="hashed"),
+                     Material(name="card")):
+        renderer.update(materials={1: material})
+        fresh = render(card_scene(top_camera(40), lamp, alpha_texture=None), shadows=technique,
+                       shadow_options=opts) if material.alpha_texture is None else None
+        got = renderer.render(shadows=technique)
+        if fresh is None:
+            scene = card_scene(top_camera(40), lamp)
+            scene.materials[1] = material
+            fresh = render(scene, shadows=technique, shadow_options=opts)
+        np.testing.assert_array_equal(got.triangle, fresh.triangle)
+        np.testing.assert_array_equal(got.shadow, fresh.shadow)
+        np.testing.assert_array_equal(got.color, fresh.color)
+
+
+def test_update_of_a_colour_keeps_the_alpha_tested_camera_pass():
+    scene = card_scene(top_camera(40))
+    renderer = core.Renderer(scene)
+    renderer.render()
+    visibility = renderer.builds["visibility"]
+    tex = scene.materials[1].alpha_texture
+    same_image = tex.viewed(name="another view")            # a new view of the same texels
+    renderer.update(materials={1: Material(name="card", diffuse=(0.1, 0.9, 0.1), alpha_texture=same_image)})
+    renderer.render()
+    assert renderer.builds["visibility"] == visibility
+    renderer.update(materials={1: Material(name="card", alpha_texture=tex, alpha_threshold=0.7)})
+    renderer.render()
+    assert renderer.builds["visibility"] == visibility + 1
