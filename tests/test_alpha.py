@@ -452,3 +452,16 @@ def test_update_of_a_colour_keeps_the_alpha_tested_camera_pass():
     renderer.update(materials={1: Material(name="card", alpha_texture=tex, alpha_threshold=0.7)})
     renderer.render()
     assert renderer.builds["visibility"] == visibility + 1
+
+
+@pytest.mark.parametrize("technique", ["shadow_map", "psm"])
+def test_hashed_maps_whole_and_where_read_agree(technique):
+    """The hashed threshold of a map fragment is its texel's and triangle's: the texels the lookups
+    read give the S of the whole map, to the bit."""
+    lamp = _lights()["point"]
+    scene = card_scene(_perspective_camera(96), lamp, alpha_texture=None, alpha=0.5, alpha_mode="hashed")
+    opts = {"shadow_map_resolution": 512, "psm_resolution": 512, "shadow_pcf": 3}
+    sparse = render(scene, shadows=technique, shadow_options=opts)
+    whole = render(scene, shadows=technique, shadow_options=dict(opts, shadow_map_render="whole"))
+    np.testing.assert_array_equal(whole.shadow, sparse.shadow)
+    assert 0.0 < sparse.shadow.mean() < 1.0
