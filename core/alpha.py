@@ -43,7 +43,7 @@ from . import raster
 from .texture import uv_derivatives
 from .visibility import triangle_planes
 
-__all__ = ["Cutout", "coverage", "hash01", "alpha_tests"]
+__all__ = ["Cutout", "coverage", "hash01", "alpha_tests", "same_tests"]
 
 _LUMINANCE = np.array([0.2126, 0.7152, 0.0722])   # Rec. 709: Blender's colour-to-float conversion
 
@@ -62,6 +62,26 @@ def alpha_tests(materials):
         view = None if t is None else (t.texels, t.channels, t.wrap, t.filter, t.uv_transform)
         out.append((m.alpha_mode, m.alpha, m.alpha_threshold, view))
     return out
+
+
+def same_tests(a, b):
+    """Whether two :func:`alpha_tests` lists are equal (texels by identity, the rest by value)."""
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b):
+        if x is None or y is None:
+            if x is not y:
+                return False
+            continue
+        if x[:3] != y[:3] or (x[3] is None) != (y[3] is None):
+            return False
+        if x[3] is not None:
+            (tx, *rest_x, ux), (ty, *rest_y, uy) = x[3], y[3]
+            if tx is not ty or rest_x != rest_y or (ux is None) != (uy is None):
+                return False
+            if ux is not None and not np.array_equal(ux, uy):
+                return False
+    return True
 
 
 def coverage(value):

@@ -24,7 +24,7 @@ from . import budget
 from . import lighting as lighting_models
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
-from .alpha import Cutout, alpha_tests
+from .alpha import Cutout, alpha_tests, same_tests
 from .geometry import SceneGeometry
 from .normals import WEIGHTINGS
 from .principled import Principled
@@ -340,7 +340,7 @@ class Renderer:
         meshes_changed = not (len(scene.meshes) == len(self._view_meshes)
                               and all(a is b for a, b in zip(scene.meshes, self._view_meshes)))
         # An alpha test changed (core.alpha): the camera pass and every shadow see through cut-outs.
-        alpha_changed = not same_value(alpha_tests(scene.materials), alpha_tests(old.materials))
+        alpha_changed = not same_tests(alpha_tests(scene.materials), alpha_tests(old.materials))
         if meshes_changed or alpha_changed or not same_value(camera, self.camera):
             self.camera = camera
             self._drop_view()

@@ -465,3 +465,20 @@ def test_hashed_maps_whole_and_where_read_agree(technique):
     whole = render(scene, shadows=technique, shadow_options=dict(opts, shadow_map_render="whole"))
     np.testing.assert_array_equal(whole.shadow, sparse.shadow)
     assert 0.0 < sparse.shadow.mean() < 1.0
+
+
+@pytest.mark.skipif(not raytrace.has_embree(), reason="the reference needs embreex")
+def test_a_light_edit_reuses_the_alpha_tested_occluders():
+    scene = card_scene(top_camera(40), _lights()["sun"])
+    renderer = core.Renderer(scene)
+    renderer.render(shadows="raytraced")
+    assert renderer.builds["alpha occluders"] == 1
+    moved = DirectionalLight((1.0, 0.4, -1.0), name="sun")
+    renderer.update(lights=[moved])
+    got = renderer.render(shadows="raytraced")
+    assert renderer.builds["alpha occluders"] == 1            # the same geometry and alpha tests
+    np.testing.assert_array_equal(got.shadow, render(card_scene(top_camera(40), moved), shadows="raytraced").shadow)
+    renderer.update(materials={1: Material(name="card", alpha_texture=scene.materials[1].alpha_texture,
+                                           alpha_threshold=0.3)})
+    renderer.render(shadows="raytraced")
+    assert renderer.builds["alpha occluders"] == 2

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from ..alpha import Cutout
+from ..alpha import Cutout, alpha_tests, same_tests
 from ..timings import StageTimes
 from . import cutout, raytrace, volume
 from .reach import reach
@@ -41,6 +41,7 @@ class GeometryBuilds:
         self.geometry = geometry
         self.embree = self.topology = self.closed = self.map_buffer = None
         self.counts = Counter() if counts is None else counts
+        self.cutout = {}        # backend -> (alpha_tests of the materials, CutoutOccluders or None)
 
 
 def _built(name, counted):
@@ -81,7 +82,6 @@ class ShadowState:
             raise ValueError("ShadowState: the builds are of another geometry")
         self.builds = GeometryBuilds(geometry) if builds is None else builds
         self._reach = None
-        self._cutout = {}           # backend -> CutoutOccluders or None (of this state's materials)
 
     def reach(self):
         """:func:`core.shadows.reach` of the scene's lights, (L, K) bool."""
@@ -104,15 +104,23 @@ class ShadowState:
 
     def cutout_occluders(self, backend, progress=None):
         """Shadow-ray occluders that let light through alpha-tested triangles
-        (:class:`core.shadows.cutout.CutoutOccluders`), or None when no triangle is alpha-tested."""
-        if backend not in self._cutout:
+        (:class:`core.shadows.cutout.CutoutOccluders`), or None when no triangle is alpha-tested.
+
+        Kept in the builds for the materials' alpha tests (:func:`core.alpha.alpha_tests`), so
+        that another camera or a light edit of the same geometry and alpha tests reuses them.
+        """
+        tests = alpha_tests(self.scene.materials)
+        have = self.builds.cutout.get(backend)
+        if have is None or not same_tests(have[0], tests):
             cut = Cutout.of(self.scene, self.geometry)
             if cut is None:
-                self._cutout[backend] = None
+                occluders = None
             else:
                 with self.timings.stage("raytraced: alpha-tested occluders"):
-                    self._cutout[backend] = cutout.CutoutOccluders(cut, self.geometry, backend, progress)
-        return self._cutout[backend]
+                    occluders = cutout.CutoutOccluders(cut, self.geometry, backend, progress)
+                self.builds.counts["alpha occluders"] += 1
+            have = self.builds.cutout[backend] = (tests, occluders)
+        return have[1]
 
     def topology(self, progress=None):
         """The meshes' :class:`core.shadows.volume.Topology` (``progress`` as for :meth:`embree`)."""
