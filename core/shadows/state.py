@@ -17,8 +17,9 @@ from __future__ import annotations
 
 from collections import Counter
 
+from ..alpha import Cutout, alpha_tests, same_tests
 from ..timings import StageTimes
-from . import raytrace, volume
+from . import cutout, raytrace, volume
 from .reach import reach
 
 MAP_BUFFER_MAX_TEXELS = 4096 * 4096     # largest whole-map buffer kept for reuse between maps (128 MB)
@@ -40,6 +41,7 @@ class GeometryBuilds:
         self.geometry = geometry
         self.embree = self.topology = self.closed = self.map_buffer = None
         self.counts = Counter() if counts is None else counts
+        self.cutout = {}        # backend -> (alpha_tests of the materials, CutoutOccluders or None)
 
 
 def _built(name, counted):
@@ -99,6 +101,26 @@ class ShadowState:
             with self.timings.stage("raytraced: Embree scene"):
                 self._embree = raytrace.EmbreeScene(self.geometry, progress)
         return self._embree
+
+    def cutout_occluders(self, backend, progress=None):
+        """Shadow-ray occluders that let light through alpha-tested triangles
+        (:class:`core.shadows.cutout.CutoutOccluders`), or None when no triangle is alpha-tested.
+
+        Kept in the builds for the materials' alpha tests (:func:`core.alpha.alpha_tests`), so
+        that another camera or a light edit of the same geometry and alpha tests reuses them.
+        """
+        tests = alpha_tests(self.scene.materials)
+        have = self.builds.cutout.get(backend)
+        if have is None or not same_tests(have[0], tests):
+            cut = Cutout.of(self.scene, self.geometry)
+            if cut is None:
+                occluders = None
+            else:
+                with self.timings.stage("raytraced: alpha-tested occluders"):
+                    occluders = cutout.CutoutOccluders(cut, self.geometry, backend, progress)
+                self.builds.counts["alpha occluders"] += 1
+            have = self.builds.cutout[backend] = (tests, occluders)
+        return have[1]
 
     def topology(self, progress=None):
         """The meshes' :class:`core.shadows.volume.Topology` (``progress`` as for :meth:`embree`)."""
