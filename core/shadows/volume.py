@@ -137,10 +137,12 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import raster
+from ..alpha import Cutout
 from ..scene import AreaLight, DirectionalLight, PointLight
 from ..timings import StageTimes
 from . import light_samples
 from . import silhouette as sil
+from .cutout import volume_warning
 from .silhouette import ShadowVolumeWarning
 from .technique import Option, Technique
 
@@ -1205,6 +1207,7 @@ class ShadowVolumes(Technique):
         topo = state.topology(None if progress is None else lambda f, m: progress(0.9 * f, m))
         self.counter = VolumeCounter(geometry, surface, options, topo, state.timings,
                                      None if progress is None else lambda f, m: progress(0.9 + 0.1 * f, m))
+        volume_warning(Cutout.of(scene, geometry))     # alpha-tested meshes cast as opaque (core.shadows.cutout)
 
     def visibility(self, light, samples, progress):
         if light_samples.is_soft(light):          # a light with a size: K hard volumes, averaged
