@@ -137,10 +137,12 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import raster
+from ..alpha import Cutout
 from ..scene import AreaLight, DirectionalLight, PointLight
 from ..timings import StageTimes
 from . import light_samples
 from . import silhouette as sil
+from .cutout import volume_warning
 from .reach import reach, reached_samples
 from .silhouette import ShadowVolumeWarning
 from .technique import TERMINATOR_OFFSET, Option, Technique
@@ -164,6 +166,7 @@ SNAP_PIXELS = 2.0 / raster.SUBPIXEL      # the evaluation offset's snapping term
 __all__ = ["MODES", "OPTIONS", "ShadowVolumeWarning", "Topology", "LightVolume", "StencilCounts", "ShadowVolumes",
            "LightPoints", "light_points", "sample_weight", "sampled_visibility",
            "stencil_counts", "topology", "closed_orientation", "light_volume", "count_light", "depth_threshold",
+           "evaluation_depths",
            "evaluation_offset",
            "near_rectangle_hits", "surface_cuts_near", "z_pass_region"]
 
@@ -888,33 +891,51 @@ class StencilCounts(NamedTuple):
     warnings: list
 
 
-def count_light(volume, surface, geometry, light, epsilon, progress=None, lift=None):
+def evaluation_depths(surface, epsilon, front_side, lift=None):
+    """Where each covered sample's count is taken, as the z_ndc threshold (W * H,) float64 (inf: background).
+
+    front_side : (K,) bool, :func:`light_on_camera_side` of the light (the
+    point is moved off the surface towards the side the light is on).
+    lift : (K,) float64 or None, the terminator offset per covered sample
+        (:mod:`core.shadows.terminator`): a moved sample is counted that much
+        farther along the camera ray, towards the camera, and off it on the
+        same side (the ray-traced reference starts its ray there too); give
+        ``front_side`` True there.
+    """
+    # epsilon off the surface along its normal: along the camera ray that is
+    # epsilon / cos(view angle), so grazing views are not left within rounding
+    # of the surface (clamped at cos = _MIN_COSINE).
+    along = epsilon / np.maximum(np.abs(_dot(surface.normal_geo, surface.view_dir)), _MIN_COSINE)
+    if lift is not None:
+        along = np.where(lift > 0, lift + along, along)
+    threshold = np.full(surface.width * surface.height, np.inf)        # background: z-fail counts nothing there
+    threshold[surface.index] = depth_threshold(surface.zbuffer[surface.index], surface.camera,
+                                               np.where(front_side, along, -along))
+    return threshold
+
+
+def count_light(volume, surface, geometry, light, epsilon, progress=None, depths=None, lift=None):
     """Stencil counts (K,) int64 of one light's volume at the covered samples.
 
     epsilon : the evaluation offset in world units, (K,) per covered sample or
         a scalar (see the module docstring and :func:`evaluation_offset`).
-    lift : (K,) float64 or None, the terminator offset per covered sample
-        (:mod:`core.shadows.terminator`): the count is taken that much
-        farther along the camera ray, towards the camera.
     progress : callable(fraction, message) or None, called per chunk of the
         volume's faces (:func:`core.raster.fragments`); may raise core.Cancelled.
+    depths : (front_side (K,) bool, :func:`evaluation_depths` of it), or None
+        to derive them from ``light`` (the points of one sized light share them).
+    lift : (K,) float64 or None, the terminator offset per covered sample
+        (:mod:`core.shadows.terminator`), when ``depths`` is None: the count
+        is taken that much farther along the camera ray, towards the camera.
     """
     w, h = surface.width, surface.height
     n = w * h
-    front_side = light_on_camera_side(surface, light)
-    # epsilon off the surface along its normal: along the camera ray that is
-    # epsilon / cos(view angle), so grazing views are not left within rounding
-    # of the surface (clamped at cos = _MIN_COSINE).
-    cos = np.maximum(np.abs(_dot(surface.normal_geo, surface.view_dir)), _MIN_COSINE)
-    along = epsilon / cos
-    if lift is not None:
-        # A moved sample is counted at its moved point, and off it on the same side
-        # (the ray-traced reference starts its ray there too).
-        front_side = front_side | (lift > 0)
-        along = np.where(lift > 0, lift + along, along)
-    along = np.where(front_side, along, -along)
-    threshold = np.full(n, np.inf)        # background: z-fail counts nothing there
-    threshold[surface.index] = depth_threshold(surface.zbuffer[surface.index], surface.camera, along)
+    if depths is None:
+        front_side = light_on_camera_side(surface, light)
+        if lift is not None:
+            front_side = front_side | (lift > 0)
+        threshold = evaluation_depths(surface, epsilon, front_side, lift)
+    else:
+        front_side, threshold = depths
     total = np.zeros(n, dtype=np.float64)
     if len(volume.clip):
         tri_z_fail = volume.z_fail[volume.mesh]
@@ -1037,9 +1058,10 @@ class VolumeCounter:
         return light_volume(self.geometry, light, self.surface.clip_from_world, self.surface.camera, self.mode,
                             self.topo, self.cuts, self.box, progress)
 
-    def count(self, vol, light, progress=None, lift=None):
-        """Stencil counts (K,) int64 of ``vol`` at every covered sample (``progress``, ``lift``: see count_light)."""
-        return count_light(vol, self.surface, self.geometry, light, self.epsilon, progress, lift)
+    def count(self, vol, light, progress=None, depths=None, lift=None):
+        """Stencil counts (K,) int64 of ``vol`` at every covered sample (``progress``, ``depths``, ``lift``:
+        see count_light)."""
+        return count_light(vol, self.surface, self.geometry, light, self.epsilon, progress, depths, lift)
 
 
 def _lift(samples, surface):
@@ -1181,7 +1203,14 @@ def sampled_visibility(counter, light, samples, k=DEFAULT_LIGHT_SAMPLES, progres
     lit = np.zeros(len(samples))
     total = np.zeros(len(samples))
     counts = []
-    lift = _lift(samples, counter.surface)          # the terminator offset of the light's samples
+    # Where the counts are taken, once for every point: a point weighs a sample only from
+    # above its tangent plane (w > 0), i.e. from the camera's side of the surface, for
+    # every reached sample; the other samples' counts are not read.
+    front_side = np.zeros(counter.surface.count, dtype=bool)
+    front_side[samples.index] = True
+    # The terminator offset of the light's samples (core.shadows.terminator), the same for every point.
+    depths = (front_side, evaluation_depths(counter.surface, counter.epsilon, front_side,
+                                            _lift(samples, counter.surface)))
     message = f"{ShadowVolumes.label}: {light.name}"
     for i, point in enumerate(points.lights):       # a loop over the light's points; each volume is vectorized
         a, b = i / n, (i + 1) / n
@@ -1199,7 +1228,7 @@ def sampled_visibility(counter, light, samples, k=DEFAULT_LIGHT_SAMPLES, progres
         with timings.stage("shadow_volume: count"):
             count = counter.count(vol, point, None if progress is None else
                                   (lambda f, _, a=a, b=b: progress(a + (b - a) * (VOLUME_PART + (1 - VOLUME_PART) * f),
-                                                                   message)), lift)
+                                                                   message)), depths)
         total += w
         lit += w * (count[samples.index] == 0)
         if keep is not None:
@@ -1223,6 +1252,7 @@ class ShadowVolumes(Technique):
         topo = state.topology(None if progress is None else lambda f, m: progress(0.9 * f, m))
         self.counter = VolumeCounter(geometry, surface, options, topo, state.timings,
                                      None if progress is None else lambda f, m: progress(0.9 + 0.1 * f, m))
+        volume_warning(Cutout.of(scene, geometry))     # alpha-tested meshes cast as opaque (core.shadows.cutout)
 
     def visibility(self, light, samples, progress):
         if light_samples.is_soft(light):          # a light with a size: K hard volumes, averaged
@@ -1238,5 +1268,5 @@ class ShadowVolumes(Technique):
         with self.state.timings.stage("shadow_volume: count"):
             count = self.counter.count(vol, light,
                                        lambda f, _: progress(VOLUME_PART + (1.0 - VOLUME_PART) * f, message),
-                                       _lift(samples, self.surface))
+                                       lift=_lift(samples, self.surface))
         return (count[samples.index] == 0).astype(np.float32)

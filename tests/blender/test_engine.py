@@ -310,6 +310,41 @@ def test_viewport_session_preview_then_full_without_blocking(bpy, chiaro, simple
     assert not session._thread.is_alive()
 
 
+def test_viewport_shows_the_world(bpy, chiaro, simple_scene):
+    """The viewport renders the exported world as F12 does: its background and its ambient."""
+    viewport = chiaro.addon.engine.viewport
+    scene = simple_scene
+    scene.chiaro.shadows = "none"
+    scene.chiaro.ambient_source = "world"
+    world = bpy.data.worlds.new("Viewport world")
+    if world.node_tree is None:
+        world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.2, 0.3, 0.5, 1.0)
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 1.5
+    scene.world = world
+    width, height = 80, 60
+    view, window = _camera_view(bpy, scene, width, height)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    core_scene = chiaro.addon.export.export_scene(depsgraph, view=(view, window, width, height))
+    assert core_scene.environment is not None
+    frames = []
+    session = viewport.ViewportSession(on_frame=lambda: frames.append(session.frame))
+    try:
+        session.set_scene(core_scene, scene.chiaro.render_options(), False, divisor=1)
+        session.set_view(viewport.view_camera(view, window, width, height))
+        assert session.wait_idle(60.0) and session.error is None
+    finally:
+        session.stop()
+        session.join(10.0)
+    rgba = frames[-1].rgba[::-1]
+    expected = chiaro.core.render(_export_at(bpy, chiaro, scene, width, height), **scene.chiaro.render_options())
+    np.testing.assert_allclose(rgba[..., :3], expected.color, atol=2e-3)
+    uncovered = expected.triangle < 0
+    assert uncovered.any(), "the test scene should show some background"
+    np.testing.assert_allclose(rgba[uncovered][:, :3], np.broadcast_to((0.3, 0.45, 0.75), (uncovered.sum(), 3)),
+                               rtol=1e-5)
+
+
 def _export_at(bpy, chiaro, scene, width, height):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     return chiaro.addon.export.export_scene(depsgraph, camera_object=scene.camera, resolution=(width, height))
@@ -495,5 +530,36 @@ def test_viewport_updates_reexport_and_rebuild_only_what_changed(bpy, chiaro, si
         assert tuple(cube.data.vertices[7].co) == pytest.approx((0.5, 0.5, 1.4))
         assert tuple(lamp.location) == pytest.approx((1.0, -2.0, 3.5))
         assert len(bpy.data.meshes) == 3 and len(bpy.data.objects) == 5
+    finally:
+        vp.close()
+
+
+def test_viewport_updates_of_shared_meshes_and_deleted_objects(bpy, chiaro, simple_scene):
+    scene = simple_scene
+    scene.chiaro.shadows = "raytraced" if shadow_technique_available(chiaro, "raytraced") else "shadow_volume"
+    cube = bpy.data.objects["Cube"]
+    twin = bpy.data.objects.new("Twin", cube.data)          # a linked duplicate: the same mesh datablock
+    twin.location = (1.6, 1.2, 0.0)
+    scene.collection.objects.link(twin)
+    vp = _Viewport(bpy, chiaro, scene, 160, 120)
+    try:
+        session = vp.edit()
+        assert session.mesh_cache.reads == 3
+
+        def check(label):
+            want = _fresh_view_render(bpy, chiaro, scene, vp)
+            assert np.array_equal(session.frame.rgba[::-1, :, :3], want.color), label
+
+        def edit_shared():
+            cube.data.vertices[7].co.z += 0.5
+            cube.data.update()
+
+        vp.edit(edit_shared)
+        assert session.mesh_cache.reads == 5, "both users of the edited mesh are read again, the ground is not"
+        check("shared mesh edited")
+        vp.edit(lambda: bpy.data.objects.remove(twin))
+        assert session.mesh_cache.reads == 5
+        assert len(session.renderers["full"].scene.meshes) == 2
+        check("object deleted")
     finally:
         vp.close()
