@@ -79,6 +79,7 @@ import numpy as np
 from . import raster
 from .scene import DirectionalLight, Scene, SceneError, SpotLight
 from .shadows import TECHNIQUES
+from .shadows.pcss import is_soft
 from .shadows.shadow_map import SPOT_CUBE_CUTOFF_DEG, read_options
 from .text import scale_for, text_size
 from .texture import SAMPLES_PER_CHUNK as TEXTURE_SAMPLES_PER_CHUNK
@@ -411,6 +412,10 @@ def _shadow_pass(z, technique, scene, options):
         # The read mask and its packed bits and prefix counts (core.raster.Texels, 2.5 bytes a
         # texel); the texels read (sparse: depth, order and position, 40 bytes each) or the whole map.
         total += 5 * texels // 2 + min(40 * z.K * pcf * pcf, 8 * texels)
+        if any(is_soft(light, read_options(options, key)["filter"]) for light in scene.lights):
+            # Soft filters (core.shadows.pcss): the whole map, its float32 order depths and
+            # pyramid, and the blocks' terms (measured: 5 bytes a texel and 24 a sample more).
+            total += 5 * texels + 24 * z.K
     return total
 
 
