@@ -293,3 +293,33 @@ def test_the_explain_picture_shows_the_regions_and_the_penumbra_width():
     hard = core.Scene(scene.meshes, scene.materials, [core.PointLight((-1.4, -0.3, 2.0))], cam)
     note, empty = pictures.pcss_regions(hard)
     assert empty == {} and note.shape[2] == 3
+
+
+@pytest.mark.parametrize("technique", ["shadow_map", "psm"])
+def test_soft_maps_report_progress_per_block_and_a_cancel_leaves_the_renderer_as_good_as_new(technique,
+                                                                                              monkeypatch):
+    render = __import__("importlib").import_module("core.render")
+    monkeypatch.setattr(render, "PROGRESS_INTERVAL", 0.0)
+    monkeypatch.setattr(sm, "LOOKUPS_PER_CHUNK", 512)             # blocks of 512 samples
+    scene = box_on_ground([LIGHTS["point"](), LIGHTS["area"]()], camera((0, -6, 5), (0, 0, 0), 64, 48))
+    options = {"shadow_map_resolution": 256}
+    reference = core.Renderer(scene, shadow_options=options).render(shadows=technique)
+    calls = []
+    core.Renderer(scene, shadow_options=options, progress=lambda f, m: calls.append((f, m))).render(
+        shadows=technique)
+    fractions = [f for f, _ in calls]
+    assert all(0.0 <= f <= 1.0 for f in fractions) and fractions == sorted(fractions)
+    maps = [m for _, m in calls if m.startswith("shadow map: ")]
+    assert len(maps) > len(set(maps)) + 4, "more than one call per map: one per block of lookups"
+    for n in (len(calls) // 3, len(calls) // 2, len(calls) - 3):
+        count = [0]
+
+        def cancel_at_n(fraction, message, count=count, n=n):
+            count[0] += 1
+            if count[0] == n:
+                raise core.Cancelled(f"call {n}")
+
+        r = core.Renderer(scene, shadow_options=options, progress=cancel_at_n)
+        with pytest.raises(core.Cancelled, match=f"call {n}$"):
+            r.render(shadows=technique)
+        np.testing.assert_array_equal(r.render(shadows=technique).shadow, reference.shadow)

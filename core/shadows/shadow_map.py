@@ -835,7 +835,9 @@ class LightMaps:
                 m.draw(casters, z, tiles, drawn)
             stored = pcss.order_depths(m, dtype)
             pyramid = pcss.DepthPyramid(stored, m.resolution)
-            for sel, blk in blocks:
+            for b, (sel, blk) in enumerate(blocks):
+                if progress is not None:       # per block of lookups (may cancel)
+                    progress((i + 0.8 + 0.2 * b / len(blocks)) / len(per_map), message)
                 lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel),
                                             _pick(soft.scale, sel).astype(dtype), stored, pyramid,
                                             self.world_scale(m, sel))
