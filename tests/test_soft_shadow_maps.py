@@ -323,3 +323,22 @@ def test_soft_maps_report_progress_per_block_and_a_cancel_leaves_the_renderer_as
         with pytest.raises(core.Cancelled, match=f"call {n}$"):
             r.render(shadows=technique)
         np.testing.assert_array_equal(r.render(shadows=technique).shadow, reference.shadow)
+
+
+@pytest.mark.parametrize("technique", ["shadow_map", "psm"])
+def test_soft_maps_pass_the_holes_of_alpha_tested_casters(technique):
+    """A checker card (half its cells holes) under a sized point light: PCSS's penumbrae follow the
+    ray-traced ones through the holes, and the card's opaque twin casts a much darker shadow."""
+    from tests.test_alpha import _perspective_camera, card_scene
+    lamp = core.PointLight((2.5, 2.0, 3.0), intensity=20.0, radius=0.15, name="point")
+    scene = card_scene(_perspective_camera(120), lamp)
+    r = core.Renderer(scene)
+    ref, _ = core.shadows.soft_shadows(scene, r.base_geometry, r.surface(), REFERENCE)
+    reach = r.shadow_state().reach()[0]
+    s = _s(scene, technique=technique)[0]
+    d = np.abs(s - ref[0])[reach]
+    solid = _s(card_scene(_perspective_camera(120), lamp, alpha_texture=None), technique=technique)[0]
+    assert d.mean() < 0.01 and np.mean(d > 0.1) < 0.02, (d.mean(), np.mean(d > 0.1))     # measured 0.0034, 0.2 %
+    assert (1 - s[reach]).sum() < 0.7 * (1 - solid[reach]).sum()
+    whole = _s(scene, {"shadow_map_render": "whole"}, technique)[0]
+    assert np.array_equal(whole, s)
