@@ -58,7 +58,7 @@ def test_k_volumes_equal_the_rays_towards_the_same_k_points(light):
             assert not built, f"point {i} is seen by no sample and builds no volume"
             continue
         # The depths shared by the light's points give each point's own counts where it weighs.
-        own = counter.count(counter.volume(hard), hard)
+        own = counter.count(counter.volume(hard), hard, lift=volume._lift(samples, surf))   # the terminator offset
         np.testing.assert_array_equal(own[samples.index][w > 0], built[0][samples.index][w > 0])
         # Each point's hard volume against its hard rays, where the point counts.
         agree = ((built[0][samples.index] == 0) == (v > 0.5))[w > 0].mean()
