@@ -12,11 +12,12 @@ for visibility and shadows once for a whole grid.
 
 from __future__ import annotations
 
+import copy
 import time
 
 import numpy as np
 
-from . import budget
+from . import budget, reflections
 from . import lighting as lighting_models
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
@@ -124,6 +125,8 @@ class Renderer:
     supersampling : int, 1..4 samples per pixel axis
     shadow_options : dict or None, parameters of the shadow techniques
     progress : callable(fraction, message) or None; may raise :class:`Cancelled`
+    reflection_options : dict or None, ``cube_map_resolution`` (texels a face side, default 256) of the
+        reflection cube maps (:mod:`core.reflections`)
 
     Attributes
     ----------
@@ -132,7 +135,7 @@ class Renderer:
         techniques' own stages, e.g. "shadow_map: render")
     """
 
-    def __init__(self, scene, supersampling=1, shadow_options=None, progress=None):
+    def __init__(self, scene, supersampling=1, shadow_options=None, progress=None, reflection_options=None):
         if not isinstance(scene, Scene):
             raise SceneError(f"render: expected a core.Scene, got {type(scene).__name__}")
         if isinstance(supersampling, bool) or supersampling not in (1, 2, 3, 4):
@@ -150,6 +153,10 @@ class Renderer:
         self._bary = {}
         self._normals = {}
         self._params = None
+        self.reflection_options = reflections.read_options(reflection_options)
+        self._cube_maps = {}        # (mesh, variant) -> core.reflections.CubeMap, made once per renderer
+        self._hidden = ()           # meshes left out of the camera pass (a cube map's own object)
+        self._parent = None         # the renderer a view was made from (view())
 
     def geometry(self, weighting):
         _check_choice("normal_weighting", weighting, WEIGHTINGS)
@@ -165,6 +172,8 @@ class Renderer:
     def surface(self):
         if self._surface is None:
             geometry = self.base_geometry
+            if self._hidden:
+                geometry = reflections.without_hidden(geometry, self._hidden)
             with self.timings.stage("visibility"):
                 self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY))
         return self._surface
@@ -174,6 +183,8 @@ class Renderer:
         if self._shadow_state is None:
             self._shadow_state = shadow_techniques.ShadowState(self.scene, self.base_geometry, self.surface(),
                                                                self.timings)
+            if self._parent is not None:     # a view shares its parent's Embree scene, if built
+                self._shadow_state._embree = self._parent.shadow_state()._embree
         return self._shadow_state
 
     def shadow(self, technique, progress=None):
@@ -216,6 +227,9 @@ class Renderer:
             color = shading_modes.shade(shading, lighting, self.scene, geometry, surf, bary, shadow,
                                         distribution=distribution, normals=normals, params=self.material_params(),
                                         progress=prog.sub(*_SHADING))
+            if self._parent is None:        # cube maps and mirrors (a view reflects the environment: one bounce)
+                color = reflections.add_reflections(self, color, normals, lighting, shading, shadows, interpolation,
+                                                    normal_weighting, distribution)
             if self.scene.depth_cue is not None:
                 color = lighting_models.apply_depth_cue(color, self.scene.depth_cue,
                                                         surf.distance).astype(np.float32)
@@ -229,6 +243,33 @@ class Renderer:
         result.timings = dict(self.timings.seconds)
         prog(1.0, "done")
         return mirror_result(result) if self.scene.camera.mirrored else result
+
+    def view(self, camera, hidden=()):
+        """A renderer of this scene seen by ``camera`` (a reflection cube map's face).
+
+        It shares this renderer's geometry and (once built) its Embree scene;
+        its camera pass leaves out the meshes ``hidden`` (indices), which still
+        cast shadows; reflective materials there reflect the environment
+        (one bounce, :mod:`core.reflections`).
+        """
+        scene = copy.copy(self.scene)
+        scene.camera = camera
+        r = Renderer(scene, 1, self.shadow_options)
+        r._geometry = self._geometry
+        r._hidden, r._parent = tuple(int(i) for i in hidden), self
+        return r
+
+    def cube_map(self, mesh, lighting="phong", shading="phong", shadows="none", interpolation="perspective",
+                 normal_weighting="area", distribution="beckmann"):
+        """The reflection :class:`core.reflections.CubeMap` of mesh ``mesh`` (its index) for one variant,
+        rendered once per renderer (:func:`core.reflections.render_cube_map`)."""
+        key = (mesh, lighting, shading, shadows, interpolation, normal_weighting, distribution)
+        if key not in self._cube_maps:
+            with self.timings.stage("reflections: cube map"):
+                self._cube_maps[key] = reflections.render_cube_map(
+                    self, [mesh], self.reflection_options["cube_map_resolution"], lighting, shading, shadows,
+                    interpolation, normal_weighting, distribution)
+        return self._cube_maps[key]
 
     def material_params(self):
         """Material parameters of every covered sample, float32 :class:`core.lighting.SurfaceParams`
@@ -347,7 +388,7 @@ def scatter_rows(out, index, rows):
 
 def render(scene, lighting="phong", shading="phong", shadows="none", interpolation="perspective",
            normal_weighting="area", supersampling=1, distribution="beckmann", shadow_options=None,
-           progress=None, memory_limit=None):
+           progress=None, memory_limit=None, reflection_options=None):
     """Render ``scene`` with one lighting model, shading mode and shadow technique.
 
     Parameters
@@ -367,12 +408,13 @@ def render(scene, lighting="phong", shading="phong", shadows="none", interpolati
         CHIARO_MEMORY_LIMIT environment variable, else the available memory.
         A render whose estimated peak (:mod:`core.budget`) exceeds it is
         refused before any work, with :class:`core.budget.MemoryBudgetError`.
+    reflection_options : dict or None, as for :class:`Renderer` (the cube maps' resolution)
 
     Returns
     -------
     Result
     """
-    renderer = Renderer(scene, supersampling, shadow_options, progress)   # validates; allocates nothing
+    renderer = Renderer(scene, supersampling, shadow_options, progress, reflection_options)   # validates
     _check_choice("shadows", shadows, shadow_techniques.TECHNIQUES)
     budget.check_render(scene, shadows, supersampling, shadow_options, limit=memory_limit)
     return renderer.render(lighting, shading, shadows, interpolation, normal_weighting, distribution)

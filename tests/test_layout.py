@@ -20,7 +20,7 @@ FLOORS = [
     {"core.scene", "core.geometry", "core.image", "core.lighting", "core.visibility", "core.grid",
      "core.scenefile", "core.demo", "core.texture", "core.principled"},
     {"core.shadows"},          # the techniques and their shared machinery
-    {"core.texturing", "core.shading", "core.render", "core.budget"},
+    {"core.texturing", "core.shading", "core.reflections", "core.render", "core.budget"},
     {"core.compare", "core.explain"},
     {"core.cli", "core.__main__", "core"},
 ]

@@ -1,0 +1,548 @@
+"""``core.reflections``: reflection mapping (slide 98) and ray-traced mirrors (slide 15).
+
+Where a reflective material's specular light from its surroundings comes
+from is its ``Material.reflection``:
+
+* ``"environment"`` (the default): the scene's environment, looked up with
+  the reflection vector (environment mapping, slide 98's first half); the
+  world is infinitely far away, so nothing of the scene shows in it.
+* ``"cube_map"``: *reflection mapping* (slide 98: "view environment from
+  within the object, use image as textures, e.g. cube").  Chiaro's own
+  :class:`core.Renderer` renders the rest of the scene from the object's
+  centre (the centre of its world-space bounding box) into six 90 degree
+  faces (:func:`face_cameras`), lit, shadowed and shaded as in the main
+  view, with the environment where nothing is hit; the object itself is
+  left out of its own camera passes (it still casts shadows).  The
+  :class:`CubeMap` is then the object's environment, looked up with the
+  reflection vector.  It is exact only for points at the centre: a point
+  of the surface at distance d from it sees a neighbour at distance D
+  displaced by an angle of about d / D (the *parallax* error the sheet
+  ``python -m core reflections`` shows).
+* ``"mirror"``: the reference, slide 15's E S D L path.  One Embree
+  INTERSECT ray per reflective sample along the reflection vector
+  (:func:`first_hit`); the hit is shaded by local lighting
+  (:func:`shade_hits`), the environment where the ray escapes.
+
+Both reflections are one bounce: a reflective object seen in a cube map or
+a mirror reflects the environment there ("environment"), so nothing recurses.
+
+The reflection vector r = 2 (n.v) n - v (slide 35's, for the viewer) is
+taken with the sample's shading normal n.  Where an interpolated normal
+makes r dip below the geometric surface (r.n_geo < 0 near a smooth
+silhouette), r is bent back into the tangent plane of n_geo
+(:func:`reflection_vectors`): a ray there would otherwise run into its own
+object, and a cube map lookup there would see the floor under a ball
+through the ball.  The same r serves the three kinds, so that their
+differences in the sheet are the kinds' own.
+
+Shadows at a mirror's hits use the main view's technique where it is
+defined for arbitrary points: ray-traced shadows and shadow maps (light
+space: the maps are fitted to the hit points) are computed at the hits as
+they are for the camera's samples.  Perspective shadow maps and shadow
+volumes are camera-space techniques (PSM warps the camera's frustum, the
+volumes count in the camera's stencil buffer): the hits of those renders
+get ray-traced shadows (:func:`hit_technique`).
+
+Every per-sample vector is a (3, K) row array, as everywhere in ``core``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+from . import shading as shading_modes
+from . import shadows as shadow_techniques
+from .lighting import apply_depth_cue, schlick_fresnel
+from .scene import Camera, SceneError
+from .shadows import raytrace
+from .visibility import Surface
+
+__all__ = ["KINDS", "REFLECTING", "CubeMap", "face_cameras", "object_centre", "render_cube_map",
+           "reflection_vectors", "first_hit", "shade_hits", "trace_mirror", "hit_technique",
+           "read_options", "reflection_kind", "DEFAULT_CUBE_MAP_RESOLUTION"]
+
+KINDS = ("environment", "none", "cube_map", "mirror")     # the values of Material.reflection
+REFLECTING = ("cube_map", "mirror")                        # the kinds this module computes
+DEFAULT_CUBE_MAP_RESOLUTION = 256
+CUBE_MAP_RESOLUTION_RANGE = (4, 4096)
+RAYS_PER_CHUNK = 1 << 18                                   # mirror rays alive at once (bounded memory)
+BELOW_SURFACE = 1e-4                                       # r.n_geo below this is bent to it (see module doc)
+
+# The six faces: (forward, up hint).  The frame of each face is read back from the
+# camera core.Camera.look_at builds, so the lookup uses exactly the renders' axes.
+FACES = (("+x", (1, 0, 0), (0, 0, 1)), ("-x", (-1, 0, 0), (0, 0, 1)),
+         ("+y", (0, 1, 0), (0, 0, 1)), ("-y", (0, -1, 0), (0, 0, 1)),
+         ("+z", (0, 0, 1), (0, 1, 0)), ("-z", (0, 0, -1), (0, 1, 0)))
+
+
+def reflection_kind(material):
+    """A material's ``reflection`` ("environment" when the material has no such field)."""
+    return getattr(material, "reflection", "environment")
+
+
+def read_options(options):
+    """The reflection options, validated, defaults filled in: ``cube_map_resolution`` (int, texels a side).
+
+    Raises SceneError naming an unknown key or a bad value.
+    """
+    out = {"cube_map_resolution": DEFAULT_CUBE_MAP_RESOLUTION}
+    for key, value in dict(options or {}).items():
+        if key not in out:
+            raise SceneError(f"reflection_options: unknown option {key!r}; the options are {', '.join(out)}")
+        lo, hi = CUBE_MAP_RESOLUTION_RANGE
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+            raise SceneError(f"reflection_options: cube_map_resolution must be an integer in [{lo}, {hi}] "
+                             f"(texels per face side), got {value!r}")
+        out[key] = int(value)
+    return out
+
+
+# --------------------------------------------------------------------------
+# the cube map
+# --------------------------------------------------------------------------
+
+def face_cameras(centre, resolution, near, far):
+    """The six cameras of a cube map at ``centre``: (R + 2)^2 pixels each, one texel of border.
+
+    A face proper covers 90 degrees with R x R texels; its camera sees one
+    texel further on every side (tan(fov / 2) = (R + 2) / R), so that the
+    interior R x R pixels are exactly the face's texels and the border
+    holds the neighbouring faces' directions: a bilinear lookup never
+    leaves its face, and across a seam both faces interpolate rendered
+    samples of the same neighbourhood (:meth:`CubeMap.radiance`).
+    """
+    r = int(resolution)
+    fov = 2.0 * math.degrees(math.atan((r + 2) / r))
+    return [Camera.look_at(centre, np.asarray(centre, dtype=np.float64) + np.asarray(f, dtype=np.float64), up=u,
+                           fov_deg=fov, width=r + 2, height=r + 2, near=near, far=far)
+            for _, f, u in FACES]
+
+
+class CubeMap:
+    """A cube map: the radiance seen from ``centre`` on six faces (slide 98).
+
+    Parameters
+    ----------
+    faces : (6, R + 2, R + 2, 3) float32, linear RGB, each face with a border
+        of one texel (:func:`face_cameras`), row 0 at the top of the face's
+        image, in the order of :data:`FACES` (+x, -x, +y, -y, +z, -z)
+    frames : (6, 3, 3) float64, per face its camera's right, up and forward
+        unit vectors (rows)
+    centre : (3,) float64, where the faces were rendered from
+
+    A direction d picks the face of its largest |component| (the sign says
+    which of the two); on it, x = d.right / d.forward and
+    y = d.up / d.forward in [-1, 1] are the coordinates of the image plane
+    at distance 1, texel centres at x_j = (2 j + 1 - R) / R.
+    """
+
+    def __init__(self, faces, frames, centre):
+        faces = np.asarray(faces, dtype=np.float32)
+        if faces.ndim != 4 or faces.shape[0] != 6 or faces.shape[1] != faces.shape[2] or faces.shape[3] != 3 \
+                or faces.shape[1] < 3:
+            raise ValueError(f"CubeMap.faces: expected (6, R + 2, R + 2, 3) with R >= 1, got {faces.shape}")
+        self.faces = faces
+        self.frames = np.asarray(frames, dtype=np.float64)
+        self.centre = np.asarray(centre, dtype=np.float64)
+        self.resolution = faces.shape[1] - 2
+
+    @classmethod
+    def from_cameras(cls, faces, cameras, centre):
+        """A cube map of rendered ``faces`` (6, R + 2, R + 2, 3) and the ``cameras`` they were rendered with."""
+        frames = np.stack([np.stack([c.world_from_camera[:3, 0], c.world_from_camera[:3, 1],
+                                     -c.world_from_camera[:3, 2]]) for c in cameras])
+        return cls(faces, frames, centre)
+
+    def face_of(self, directions):
+        """(face (K,) int64, x (K,), y (K,)): the face each direction (3, K) hits and where on it."""
+        d = np.asarray(directions, dtype=np.float64)
+        a = np.abs(d)
+        major = np.argmax(a, axis=0)                               # 0, 1, 2: x, y, z
+        sign = np.take_along_axis(d, major[None], axis=0)[0]
+        face = 2 * major + (sign < 0)
+        fr = np.take(self.frames.reshape(6, 9), face, axis=0).T    # (9, K): right, up, forward rows
+        fwd = fr[6] * d[0] + fr[7] * d[1] + fr[8] * d[2]           # = |d_major| > 0
+        inv = 1.0 / np.maximum(fwd, 1e-300)
+        x = (fr[0] * d[0] + fr[1] * d[1] + fr[2] * d[2]) * inv
+        y = (fr[3] * d[0] + fr[4] * d[1] + fr[5] * d[2]) * inv
+        return face, x, y
+
+    def radiance(self, directions):
+        """The radiance (3, K) float64 seen from the centre along unit ``directions`` (3, K).
+
+        Bilinear within the face the direction hits.  Seams: the texel
+        coordinates of a direction on its face lie in [0.5, R + 0.5] of the
+        bordered face (the border texels at 0 and R + 1 were rendered in the
+        neighbours' directions), so the four texels of every lookup exist on
+        that face and the interpolation runs continuously over the edge into
+        the border.  Two faces meeting at a seam agree there up to the
+        difference of their own rendered samples (a fraction of a texel's
+        detail), with no clamp-to-edge step; at the corners, where three
+        faces meet, the same holds.
+        """
+        face, x, y = self.face_of(directions)
+        n = self.resolution
+        size = n + 2
+        col = (x + 1.0) * (0.5 * n) + 0.5              # bordered texel coordinates: centres at j + 0.5 - 0.5
+        row = (1.0 - y) * (0.5 * n) + 0.5
+        c0 = np.clip(np.floor(col), 0, n).astype(np.int64)
+        r0 = np.clip(np.floor(row), 0, n).astype(np.int64)
+        fx = np.clip(col - c0, 0.0, 1.0)
+        fy = np.clip(row - r0, 0.0, 1.0)
+        flat = self.faces.reshape(-1, 3)
+        base = face * (size * size) + r0 * size + c0
+        out = (np.take(flat, base, axis=0).T * ((1.0 - fx) * (1.0 - fy))
+               + np.take(flat, base + 1, axis=0).T * (fx * (1.0 - fy))
+               + np.take(flat, base + size, axis=0).T * ((1.0 - fx) * fy)
+               + np.take(flat, base + size + 1, axis=0).T * (fx * fy))
+        return out
+
+    def __repr__(self):
+        return f"CubeMap(6 x {self.resolution}^2 at {np.round(self.centre, 4).tolist()})"
+
+
+def object_centre(geometry, meshes):
+    """The centre of the world-space bounding box of the meshes ``meshes`` (indices), (3,) float64."""
+    parts = [geometry.positions[a:b] for i in meshes for a, b in [geometry.vertex_ranges[i]] if b > a]
+    if not parts:
+        raise SceneError(f"reflection: mesh(es) {list(meshes)} have no vertices; a cube map needs a centre")
+    pts = np.concatenate(parts)
+    return 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+
+
+def _near_far(geometry, centre):
+    """A near and far plane for faces at ``centre`` that hold the whole scene."""
+    lo, hi = geometry.bounds
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    reach = float(np.max(np.linalg.norm(corners - centre, axis=1)))
+    far = 1.01 * max(reach, 1e-9) * math.sqrt(3.0) + 1e-9     # a face's corner ray is sqrt(3) x its depth
+    return max(1e-6 * geometry.scale, 1e-9 * far), far
+
+
+def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="phong", shadows="none",
+                    interpolation="perspective", normal_weighting="area", distribution="beckmann"):
+    """The reflection cube map of the meshes ``meshes`` (indices into ``Scene.meshes``), a :class:`CubeMap`.
+
+    ``renderer`` is the main view's :class:`core.Renderer`; each face is a
+    render of :meth:`core.Renderer.view` (same geometry and Embree scene,
+    the meshes hidden from its camera but casting shadows) with the main
+    view's lighting model, shading mode and shadow technique.  Where a
+    face sees nothing it shows the environment (also when the environment
+    is hidden from the camera, Film > Transparent: reflections still see
+    the world, as in Blender), else black.
+    """
+    geometry = renderer.base_geometry
+    centre = object_centre(geometry, meshes)
+    near, far = _near_far(geometry, centre)
+    cameras = face_cameras(centre, resolution, near, far)
+    env = renderer.scene.environment
+    if shadows == "raytraced" and raytrace.resolve_backend(
+            geometry, renderer.shadow_options.get("raytrace_backend", "auto")) == "embree":
+        renderer.shadow_state().embree()        # built once here; every face's view shares it
+    faces = np.empty((6, resolution + 2, resolution + 2, 3), dtype=np.float32)
+    for i, cam in enumerate(cameras):      # six renders, each vectorized
+        view = renderer.view(cam, hidden=meshes)
+        res = view.render(lighting, shading, shadows, interpolation, normal_weighting, distribution)
+        color = res.color
+        if env is not None and not env.visible_to_camera:
+            empty = np.flatnonzero(res.alpha.reshape(-1) < 1.0)
+            if len(empty):
+                from_env = env.radiance(_pixel_directions(cam, empty)).T * (1.0 - res.alpha.reshape(-1)[empty, None])
+                color = color.reshape(-1, 3).copy()
+                color[empty] += from_env.astype(np.float32)
+                color = color.reshape(res.color.shape)
+        faces[i] = color
+    return CubeMap.from_cameras(faces, cameras, centre)
+
+
+def _pixel_directions(camera, index):
+    from_camera = camera.world_from_camera[:3, :3]
+    t = math.tan(math.radians(camera.fov_deg) / 2.0)
+    row, col = np.divmod(np.asarray(index, dtype=np.int64), camera.width)
+    x = ((col + 0.5) * (2.0 / camera.width) - 1.0) * t * camera.aspect
+    y = (1.0 - (row + 0.5) * (2.0 / camera.height)) * t
+    d = from_camera[:, 0:1] * x + from_camera[:, 1:2] * y - from_camera[:, 2:3]
+    return d / np.linalg.norm(d, axis=0)
+
+
+# --------------------------------------------------------------------------
+# reflection vectors and the weight of the reflected light
+# --------------------------------------------------------------------------
+
+def reflection_vectors(normals, view_dirs, normal_geo=None):
+    """r = 2 (n.v) n - v (3, K) float64 of unit shading normals and view directions (3, K).
+
+    With ``normal_geo`` (3, K) (unit, facing the viewer): where r.n_geo <
+    :data:`BELOW_SURFACE`, r is moved along n_geo up to that and normalized
+    (module docstring: a reflected ray never enters its own surface).
+    """
+    n = np.asarray(normals, dtype=np.float64)
+    v = np.asarray(view_dirs, dtype=np.float64)
+    nv = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
+    r = 2.0 * nv * n - v
+    if normal_geo is not None:
+        g = np.asarray(normal_geo, dtype=np.float64)
+        rg = r[0] * g[0] + r[1] * g[1] + r[2] * g[2]
+        low = rg < BELOW_SURFACE
+        if np.any(low):
+            r[:, low] += (BELOW_SURFACE - rg[low]) * g[:, low]
+            r[:, low] /= np.linalg.norm(r[:, low], axis=0)
+    return r
+
+
+def mirror_weight(model, normals, view_dirs, params):
+    """The reflectance (3, K) float64 of the reflected radiance along r for a mirror-like lookup.
+
+    Phong and Blinn-Phong: alpha_sp (the lecture's environment mapping
+    multiplies the map by the specular reflectance).  Cook-Torrance: alpha_sp
+    F(n.v), Schlick's Fresnel at the viewer's angle: the limit of the
+    BRDF's integral over a lobe of vanishing roughness (D -> delta, G -> 1).
+    """
+    alpha = np.asarray(params.specular, dtype=np.float64)
+    if model != "cook_torrance":
+        return np.broadcast_to(alpha, (3, normals.shape[1])).copy()
+    nv = np.clip(normals[0] * view_dirs[0] + normals[1] * view_dirs[1] + normals[2] * view_dirs[2], 0.0, 1.0)
+    return alpha * schlick_fresnel(np.asarray(params.f0, dtype=np.float64), nv)
+
+
+# --------------------------------------------------------------------------
+# ray-traced mirrors
+# --------------------------------------------------------------------------
+
+def hit_technique(technique):
+    """The shadow technique of a mirror's hits for the main view's ``technique`` (module docstring)."""
+    return technique if technique in ("none", "raytraced", "shadow_map") else "raytraced"
+
+
+def _first_hit_numpy(corners, origins, directions, pairs=raytrace.NUMPY_PAIRS_PER_CHUNK):
+    """The slow twin of Embree's INTERSECT: (index (K,) int64, -1 for none; t (K,); u, v (K,)).
+
+    corners : (F, 3, 3) float64; origins, directions : (K, 3) float64.
+    Moeller-Trumbore, every ray against every triangle in chunks; both sides count.
+    """
+    k = len(origins)
+    best = np.full(k, -1, dtype=np.int64)
+    tb, ub, vb = np.full(k, np.inf), np.zeros(k), np.zeros(k)
+    if k == 0 or len(corners) == 0:
+        return best, tb, ub, vb
+    a = corners[:, 0]
+    e1, e2 = corners[:, 1] - a, corners[:, 2] - a
+    step = max(1, pairs // len(corners))
+    for s in range(0, k, step):           # chunks of rays, each against all triangles at once
+        o = origins[s:s + step, None, :]
+        d = directions[s:s + step, None, :]
+        p = np.cross(d, e2[None])
+        det = np.einsum("ij,kij->ki", e1, p)
+        ok = np.abs(det) > 1e-300
+        inv = 1.0 / np.where(ok, det, 1.0)
+        sv = o - a[None]
+        u = np.einsum("kij,kij->ki", sv, p) * inv
+        q = np.cross(sv, e1[None])
+        v = np.einsum("kij,kij->ki", np.broadcast_to(d, q.shape), q) * inv
+        t = np.einsum("ij,kij->ki", e2, q) * inv
+        inside = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+        t = np.where(inside, t, np.inf)
+        j = np.argmin(t, axis=1)
+        rows = np.arange(len(j))
+        hit = np.isfinite(t[rows, j])
+        sl = np.arange(s, s + len(j))
+        best[sl[hit]] = j[hit]
+        tb[sl[hit]], ub[sl[hit]], vb[sl[hit]] = t[rows, j][hit], u[rows, j][hit], v[rows, j][hit]
+    return best, tb, ub, vb
+
+
+def first_hit(occluders, geometry, origins, directions):
+    """The nearest triangle each ray hits: (tri (K,) int64 global, -1 where it escapes; bary (3, K) float64).
+
+    ``occluders``: the render's :class:`core.shadows.raytrace.EmbreeScene`
+    (its parts are consecutive runs of the valid triangles; each part is
+    asked and the nearest hit kept) or a :class:`~core.shadows.raytrace.NumpyOccluders`
+    (the slow twin, :func:`_first_hit_numpy`).  origins, directions : (3, K)
+    float64 rows (unit directions, origins already offset).
+    """
+    k = origins.shape[1]
+    valid = np.flatnonzero(geometry.valid)
+    tri = np.full(k, -1, dtype=np.int64)
+    bary = np.zeros((3, k))
+    if k == 0 or len(valid) == 0:
+        return tri, bary
+    if isinstance(occluders, raytrace.EmbreeScene):
+        o, d = raytrace.to_float32(origins.T), raytrace.to_float32(directions.T)
+        best = np.full(k, np.inf, dtype=np.float32)
+        u = np.zeros(k, dtype=np.float32)
+        v = np.zeros(k, dtype=np.float32)
+        for part, (scene, _mesh) in enumerate(occluders.parts):
+            out = scene.run(o, d, query="INTERSECT", output=1)
+            prim = np.asarray(out["primID"], dtype=np.int64)
+            t = np.asarray(out["tfar"], dtype=np.float32)
+            closer = (prim >= 0) & (t < best)
+            best[closer] = t[closer]
+            tri[closer] = valid[part * raytrace.EMBREE_TRIANGLES_PER_SCENE + prim[closer]]
+            u[closer], v[closer] = np.asarray(out["u"])[closer], np.asarray(out["v"])[closer]
+    else:
+        j, _, u, v = _first_hit_numpy(occluders.corners, raytrace._rounded(origins.T),
+                                      raytrace._rounded(directions.T))
+        tri[j >= 0] = valid[j[j >= 0]]
+    hit = tri >= 0
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    bary[:, hit] = np.stack([1.0 - u[hit] - v[hit], u[hit], v[hit]])
+    return tri, np.clip(bary, 0.0, 1.0)
+
+
+def hit_surface(geometry, tri, bary, origins, directions):
+    """A :class:`core.visibility.Surface` of ray hits (what the shading and shadow passes read).
+
+    tri : (K,) int64 hit triangles; bary : (3, K); origins, directions :
+    (3, K).  The position is the barycentric point of the triangle (on it,
+    in float64), the view direction -d, ``back`` where the ray meets the
+    triangle's back side.
+    """
+    corners = np.take(geometry.positions, geometry.triangles[tri], axis=0)        # (K, 3 corners, 3)
+    position = np.einsum("kcj,ck->jk", corners, bary)
+    k = len(tri)
+    fn = np.take(geometry.face_normal, tri, axis=0).T
+    back = fn[0] * directions[0] + fn[1] * directions[1] + fn[2] * directions[2] > 0
+    dist = np.linalg.norm(position - origins, axis=0)
+    return Surface(width=max(k, 1), height=1, index=np.arange(k), tri=tri, bary=bary, position=position,
+                   distance=dist, view_dir=-np.asarray(directions, dtype=np.float64), back=back,
+                   face_normal=geometry.face_normal, zbuffer=None, tri_buffer=None, clip_from_world=None, camera=None)
+
+
+def shade_hits(renderer, surface, lighting, shadows, normal_weighting="area", distribution="beckmann"):
+    """Local lighting (3, K) float32 at the hits ``surface`` (:func:`hit_surface`): per-sample (Phong)
+    shading with the shadow technique :func:`hit_technique` of ``shadows`` (one bounce: reflective
+    materials there reflect the environment)."""
+    scene = renderer.scene
+    geometry = renderer.geometry(normal_weighting)
+    k = surface.count
+    technique = hit_technique(shadows)
+    if technique == "none" or not scene.lights:
+        shadow = np.ones((len(scene.lights), k), dtype=np.float32)
+    else:
+        state = shadow_techniques.ShadowState(scene, renderer.base_geometry, surface, renderer.timings)
+        if technique == "raytraced":
+            state._embree = renderer.shadow_state()._embree      # the render's Embree scene (None: built)
+        shadow = shadow_techniques.compute(technique, scene, renderer.base_geometry, surface,
+                                           renderer.shadow_options, state=state)
+    normals = shading_modes.sample_normals("phong", geometry, surface, surface.bary)
+    params = shading_modes.sample_params(scene, geometry, surface)
+    color = shading_modes.shade("phong", lighting, scene, geometry, surface, surface.bary, shadow,
+                                distribution=distribution, normals=normals, params=params)
+    if scene.depth_cue is not None:      # fogged by the ray's length, as a camera sees at that distance
+        color = apply_depth_cue(color, scene.depth_cue, surface.distance).astype(np.float32)
+    return color
+
+
+def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong", shadows="none",
+                 normal_weighting="area", distribution="beckmann"):
+    """The radiance (3, K) float64 arriving at ``points`` along ``directions`` (slide 15's E S D L).
+
+    points, normal_geo, directions : (3, K) float64 rows (the reflective
+    samples, their geometric normals facing the viewer and their reflection
+    vectors); tri : (K,) int64, their triangles (for the origin offset).
+    The origin is pushed off the surface along n_geo by the hit point's own
+    floating-point error bound, as the shadow rays' (:func:`core.shadows.raytrace.ray_offset`);
+    hits are shaded by :func:`shade_hits`, escaping rays see the environment
+    (black without one).  Rays run in chunks of :data:`RAYS_PER_CHUNK`.
+    """
+    scene = renderer.scene
+    geometry = renderer.base_geometry
+    backend = raytrace.resolve_backend(geometry, renderer.shadow_options.get("raytrace_backend", "auto"))
+    occluders = renderer.shadow_state().embree() if backend == "embree" else raytrace.NumpyOccluders(geometry)
+    k = points.shape[1]
+    out = np.zeros((3, k))
+    magnitude = raytrace.triangle_magnitude(geometry, tri)
+    for a in range(0, k, RAYS_PER_CHUNK):
+        sl = slice(a, min(a + RAYS_PER_CHUNK, k))
+        eps = raytrace.ray_offset(points[:, sl], normal_geo[:, sl], magnitude[sl])
+        origins = points[:, sl] + normal_geo[:, sl] * eps
+        d = directions[:, sl]
+        hit_tri, bary = first_hit(occluders, geometry, origins, d)
+        hit = np.flatnonzero(hit_tri >= 0)
+        miss = np.flatnonzero(hit_tri < 0)
+        block = out[:, sl]
+        if len(hit):
+            surf = hit_surface(geometry, hit_tri[hit], bary[:, hit], origins[:, hit], d[:, hit])
+            block[:, hit] = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
+        if len(miss) and scene.environment is not None:
+            block[:, miss] = scene.environment.radiance(d[:, miss])
+    return out
+
+
+# --------------------------------------------------------------------------
+# the pass the renderer calls
+# --------------------------------------------------------------------------
+
+def reflective_meshes(scene, kinds=REFLECTING):
+    """Indices of the meshes that use a material whose ``reflection`` is one of ``kinds``."""
+    wanted = {i for i, m in enumerate(scene.materials) if reflection_kind(m) in kinds}
+    return [i for i, mesh in enumerate(scene.meshes)
+            if len(mesh.triangles) and wanted.intersection(np.unique(mesh.material_ids).tolist())]
+
+
+def reflected_light(renderer, normals, lighting, shading, shadows, interpolation="perspective",
+                    normal_weighting="area", distribution="beckmann"):
+    """The samples of "cube_map" and "mirror" materials and the light they reflect.
+
+    Returns None when no covered sample has such a material, else
+    (samples (M,) int64 indices among the covered samples, radiance (3, M)
+    float64 arriving along r, r (3, M)).  Cube maps are made once per
+    object and variant by the renderer (:meth:`core.Renderer.cube_map`).
+    """
+    scene = renderer.scene
+    kinds = np.array([reflection_kind(m) for m in scene.materials] or ["environment"])
+    if not np.isin(kinds, REFLECTING).any():
+        return None
+    surf = renderer.surface()
+    geometry = renderer.base_geometry
+    kind = kinds[np.take(geometry.material_id, surf.tri)]
+    samples = np.flatnonzero(np.isin(kind, REFLECTING))
+    if len(samples) == 0:
+        return None
+    n = np.take(normals, samples, axis=1).astype(np.float64)
+    v = np.take(surf.view_dir, samples, axis=1)
+    n_geo = np.take(surf.normal_geo, samples, axis=1)
+    r = reflection_vectors(n, v, n_geo)
+    radiance = np.zeros((3, len(samples)))
+    kind = kind[samples]
+    mirror = np.flatnonzero(kind == "mirror")
+    if len(mirror):
+        radiance[:, mirror] = trace_mirror(renderer, np.take(surf.position, samples[mirror], axis=1),
+                                           n_geo[:, mirror], surf.tri[samples[mirror]], r[:, mirror], lighting,
+                                           shadows, normal_weighting, distribution)
+    cube = np.flatnonzero(kind == "cube_map")
+    if len(cube):
+        mesh = np.take(geometry.mesh_id, surf.tri[samples[cube]])
+        for m in np.unique(mesh):           # a loop over reflective objects, each lookup vectorized
+            sel = cube[mesh == m]
+            cube_map = renderer.cube_map(int(m), lighting, shading, shadows, interpolation, normal_weighting,
+                                         distribution)
+            radiance[:, sel] = cube_map.radiance(r[:, sel])
+    return samples, radiance, r
+
+
+def add_reflections(renderer, color, normals, lighting, shading, shadows, interpolation="perspective",
+                    normal_weighting="area", distribution="beckmann"):
+    """``color`` (3, K) float32 with the cube-map and mirror reflections added (the same array when none)."""
+    found = reflected_light(renderer, normals, lighting, shading, shadows, interpolation, normal_weighting,
+                            distribution)
+    if found is None:
+        return color
+    samples, radiance, _ = found
+    params = renderer.material_params().take(samples)
+    n = np.take(normals, samples, axis=1).astype(np.float64)
+    v = np.take(renderer.surface().view_dir, samples, axis=1)
+    color = np.array(color, dtype=np.float32, copy=True)
+    color[:, samples] += (mirror_weight(lighting, n, v, params) * radiance).astype(np.float32)
+    return color
+
+
+def without_hidden(geometry, hidden):
+    """A shallow copy of ``geometry`` whose meshes ``hidden`` are invalid (left out of a camera pass)."""
+    g = copy.copy(geometry)
+    g.valid = geometry.valid & ~np.isin(geometry.mesh_id, np.asarray(list(hidden), dtype=np.int64))
+    return g
