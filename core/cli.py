@@ -1,4 +1,4 @@
-"""``python -m core``: render, compare, shadows and demo from the command line.
+"""``python -m core``: render, compare, shadows, reflections and demo from the command line.
 
 Every subcommand has ``--help``; bad input exits with status 2 and one line
 on stderr (no traceback), and is found before any rendering: the output
@@ -197,7 +197,7 @@ def _load(args):
     if args.resolution:
         from .scene import Scene
         scene = Scene(scene.meshes, scene.materials, scene.lights, scene.camera.with_resolution(*args.resolution),
-                      scene.ambient, scene.depth_cue)
+                      scene.ambient, scene.depth_cue, scene.environment, scene.ambient_source)
     return scene
 
 
@@ -243,6 +243,27 @@ def _cmd_shadows(args, progress):
     with open(json_path, encoding="utf-8") as f:
         for t, entry in json.load(f)["techniques"].items():
             print(f"{t:14s} {sheet.caption(entry)}" + (f"  ({entry['unavailable']})" if "unavailable" in entry else ""))
+    print(image_path)
+    print(json_path)
+
+
+def _cmd_reflections(args, progress):
+    from .explain import reflections as sheet
+    from .image import check_output
+    check_output(args.output)
+    json_path = args.json or os.path.splitext(args.output)[0] + ".json"
+    check_output(json_path, extensions=(".json",))
+    _refuse_ignored(args, [args.shadows], [args.shading])
+    scene = _load(args)
+    image_path, json_path = sheet.write_sheet(scene, args.output, json_path, lighting=args.lighting,
+                                              shading=args.shading, shadows=args.shadows,
+                                              supersampling=args.supersampling, shadow_options=_shadow_options(args),
+                                              cube_map_resolution=args.cube_map_resolution, progress=progress,
+                                              extra={"scene_file": os.path.basename(args.scene)})
+    progress.close()
+    with open(json_path, encoding="utf-8") as f:
+        for kind, entry in json.load(f)["kinds"].items():
+            print(f"{kind:12s} {sheet.caption(kind, entry)}")
     print(image_path)
     print(json_path)
 
@@ -298,6 +319,22 @@ def build_parser():
     p.add_argument("--supersampling", type=int, choices=(1, 2, 3, 4), default=1)
     _add_shadow_args(p)
     p.set_defaults(func=_cmd_shadows)
+
+    p = sub.add_parser("reflections", help="environment map, reflection cube map and ray-traced mirror side by "
+                                          "side, scored against the mirror")
+    p.add_argument("scene", help="scene file (.npz)")
+    p.add_argument("-o", "--output", required=True, help="output sheet image (.png or .exr)")
+    p.add_argument("--json", default=None, help="scores file (.json; default: the sheet's name with .json)")
+    p.add_argument("--resolution", type=_resolution, default=None, metavar="WxH")
+    p.add_argument("--lighting", choices=MODELS, default="phong", help="lighting model of every cell")
+    p.add_argument("--shading", choices=MODES, default="phong", help="shading mode of every cell")
+    p.add_argument("--shadows", choices=TECHNIQUES, default="raytraced",
+                   help="shadow technique of the view, the cube maps and the mirrors' hits (default raytraced)")
+    p.add_argument("--supersampling", type=int, choices=(1, 2, 3, 4), default=1)
+    p.add_argument("--cube-map-resolution", type=_integer_in(4, 4096), default=256,
+                   help="texels per cube-map face side, 4..4096 (default 256)")
+    _add_shadow_args(p)
+    p.set_defaults(func=_cmd_reflections)
 
     p = sub.add_parser("demo", help="render the built-in demo scene's comparison grid (PNG and EXR)")
     p.add_argument("-o", "--output", default="out", help="output folder (default: out)")

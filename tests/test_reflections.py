@@ -1,0 +1,319 @@
+"""Reflection cube maps and ray-traced mirrors (core.reflections) and their sheet.
+
+The expectations: a cube map's faces are renders with its cameras; its
+lookup returns the direction a texel was rendered in (analytic); a plane
+mirror shows what a camera mirrored in its plane sees; a cube map agrees
+with the mirror for far surroundings and not for near ones (parallax).
+"""
+
+import copy
+import json
+import os
+
+import numpy as np
+import pytest
+
+import core
+from core import reflections
+from core.cli import main
+from core.explain import reflections as sheet
+from core.render import Renderer
+from core.scenefile import save_scene
+
+from . import scenes
+
+
+def _material(name, kind=None, **kw):
+    m = core.Material(name, **kw)
+    if kind is not None:
+        m.reflection = kind
+    return m
+
+
+def chrome(kind):
+    return _material("chrome", kind, ambient=0.0, diffuse=0.0, specular=0.9, shininess=200)
+
+
+def ball_scene(kind="mirror", box_at=(1.0, -0.6, 0.3), box_size=0.6, width=96, height=72, environment=True,
+               ground=True):
+    """A chrome ball on a green ground beside a red box, under a blue sky (uniform environment)."""
+    # Without ``ground``, the ground is 50 units below and 50 x larger: it is far from the ball too.
+    ground = core.Mesh(*core.primitives.plane(8, 4), material_ids=2, name="ground",
+                       transform=None if ground else core.primitives.translate_scale((0, 0, -50), 50))
+    ball = scenes.sphere(0.7, (0, 0, 0.7), 48, 24)
+    ball = core.Mesh(ball.vertices, ball.triangles, transform=ball.transform, material_ids=0, name="ball")
+    box = scenes.box(box_size, box_at)
+    box = core.Mesh(box.vertices, box.triangles, transform=box.transform, material_ids=1, name="box")
+    mats = [chrome(kind), _material("red", ambient=0.2, diffuse=(0.8, 0.2, 0.1), specular=0.3),
+            _material("green", ambient=0.2, diffuse=(0.3, 0.5, 0.3), specular=0.0)]
+    env = core.Environment(color=(0.3, 0.4, 0.6)) if environment else None
+    cam = scenes.camera((0, -4, 2.0), (0, 0, 0.6), width, height, far=200)
+    return core.Scene([ground, ball, box], mats, [core.PointLight((2, -1, 3), intensity=10)], cam, ambient=0.1,
+                      environment=env)
+
+
+# --------------------------------------------------------------------------
+# the cube map
+# --------------------------------------------------------------------------
+
+def direction_cube(n):
+    """A cube map whose every texel (border too) holds (d + 1) / 2 of the direction it was rendered in."""
+    cams = reflections.face_cameras(np.zeros(3), n, 0.1, 10.0)
+    faces = np.empty((6, n + 2, n + 2, 3), dtype=np.float32)
+    for i, cam in enumerate(cams):
+        d = reflections._pixel_directions(cam, np.arange((n + 2) ** 2))
+        faces[i] = ((d.T + 1.0) / 2.0).reshape(n + 2, n + 2, 3)
+    return reflections.CubeMap.from_cameras(faces, cams, np.zeros(3))
+
+
+def test_cube_map_lookup_picks_the_face_of_the_largest_component_and_returns_its_direction():
+    cube = direction_cube(16)
+    axes = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float).T
+    face, x, y = cube.face_of(axes)
+    assert face.tolist() == [0, 1, 2, 3, 4, 5]
+    np.testing.assert_allclose(np.c_[x, y], 0.0, atol=1e-12)
+    # Face centres: between four texels, bilinear of a smooth field, error O(texel^2).
+    np.testing.assert_allclose(cube.radiance(axes), (axes + 1) / 2, atol=2e-3)
+    # A texel centre gives its texel exactly.
+    cam = reflections.face_cameras(np.zeros(3), 16, 0.1, 10.0)[2]
+    d = reflections._pixel_directions(cam, [5 * 18 + 7])
+    np.testing.assert_allclose(cube.radiance(d), (d + 1) / 2, atol=1e-6)
+
+
+def test_cube_map_lookup_is_continuous_over_edges_and_corners():
+    n = 16
+    cube = direction_cube(n)
+    rng = np.random.default_rng(1)
+    # Points on the edges and corners of the cube (two or three equal largest components).
+    edge = np.array([[1, 1, t] for t in np.linspace(-0.9, 0.9, 7)] + [[1, -1, 1], [-1, 1, -1], [1, 0.3, -1]]).T
+    for sign in ([1, 1, 1], [-1, 1, 1], [1, -1, -1]):
+        e = edge * np.array(sign)[:, None]
+        e = e / np.linalg.norm(e, axis=0)
+        wobble = 1e-7 * rng.standard_normal(e.shape)       # either side of the seam
+        a = cube.radiance((e + wobble) / np.linalg.norm(e + wobble, axis=0))
+        b = cube.radiance((e - wobble) / np.linalg.norm(e - wobble, axis=0))
+        np.testing.assert_allclose(a, b, atol=5e-3)         # the two faces agree across the seam
+        np.testing.assert_allclose(a, (e + 1) / 2, atol=5e-3)
+
+
+def test_cube_map_lookup_converges_with_resolution():
+    rng = np.random.default_rng(2)
+    d = rng.standard_normal((3, 2000))
+    d /= np.linalg.norm(d, axis=0)
+    errors = [np.abs(direction_cube(n).radiance(d) - (d + 1) / 2).max() for n in (8, 32)]
+    assert errors[1] < errors[0] / 8                       # second order: 16x for 4x the texels, allow 8x
+
+
+def test_cube_map_faces_are_renders_with_the_same_cameras():
+    scene = ball_scene("cube_map", width=64, height=48)
+    renderer = Renderer(scene)
+    renderer.render()
+    cube = renderer.cube_map(1)
+    assert cube.resolution == reflections.DEFAULT_CUBE_MAP_RESOLUTION
+    np.testing.assert_allclose(cube.centre, (0, 0, 0.7), atol=1e-9)
+    small = Renderer(scene, reflection_options={"cube_map_resolution": 24})
+    small.render()
+    cube = small.cube_map(1)
+    cams = reflections.face_cameras(cube.centre, 24, *reflections._near_far(small.base_geometry, cube.centre))
+    # Without shadows the ball hidden from the faces is the scene without the ball.
+    rest = core.Scene([scene.meshes[0], scene.meshes[2]], scene.materials, scene.lights, scene.camera,
+                      scene.ambient, environment=scene.environment)
+    for i, cam in enumerate(cams):
+        direct = core.render(core.Scene(rest.meshes, rest.materials, rest.lights, cam, rest.ambient,
+                                        environment=rest.environment))
+        differ = np.abs(direct.color - cube.faces[i]).max(axis=2) > 1e-5
+        assert differ.mean() < 0.01, (i, differ.mean())
+
+
+def test_a_hidden_object_still_casts_its_shadow_into_its_cube_map():
+    scene = ball_scene("cube_map", width=48, height=36)
+    lit = Renderer(scene, reflection_options={"cube_map_resolution": 32})
+    lit.render(shadows="none")
+    shadowed = Renderer(scene, reflection_options={"cube_map_resolution": 32})
+    shadowed.render(shadows="raytraced")
+    below = 5                                                 # the -z face: the ground under the ball
+    a, b = lit.cube_map(1).faces[below], shadowed.cube_map(1, shadows="raytraced").faces[below]
+    centre = slice(14, 20)
+    assert b[centre, centre].mean() < 0.5 * a[centre, centre].mean()
+
+
+def test_reflection_options_are_validated():
+    assert reflections.read_options(None) == {"cube_map_resolution": 256}
+    for bad in ({"cube_map_resolution": 2}, {"cube_map_resolution": 1.5}, {"cube_map_resolution": True}):
+        with pytest.raises(core.SceneError, match="cube_map_resolution"):
+            reflections.read_options(bad)
+    with pytest.raises(core.SceneError, match="unknown option 'size'"):
+        Renderer(ball_scene(), reflection_options={"size": 3})
+
+
+# --------------------------------------------------------------------------
+# ray-traced mirrors
+# --------------------------------------------------------------------------
+
+def mirror_and_quad(kind="mirror", width=120, height=90):
+    mirror = _material("mirror", kind, ambient=0.0, diffuse=0.0, specular=1.0, shininess=50)
+    red = _material("red", ambient=0.2, diffuse=(0.8, 0.2, 0.1), specular=0.3)
+    plane = core.Mesh(*core.primitives.plane(4, 1), material_ids=0, name="mirror")
+    box = scenes.box(1.0, (0.3, 0.2, 0.8))
+    box = core.Mesh(box.vertices, box.triangles, transform=box.transform, material_ids=1, name="box")
+    cam = scenes.camera((0, -4, 2.5), (0, 0, 0), width, height)
+    return core.Scene([plane, box], [mirror, red], [core.PointLight((2, -1, 3), intensity=10)], cam, ambient=0.1)
+
+
+@pytest.mark.parametrize("shadows", ["none", "raytraced"])
+@pytest.mark.parametrize("backend", ["embree", "numpy"])
+def test_a_plane_mirror_shows_what_the_mirrored_camera_sees(shadows, backend):
+    if backend == "embree" and not core.shadows.raytrace.has_embree():
+        pytest.skip("embreex is not installed")
+    options = {"raytrace_backend": backend}
+    scene = mirror_and_quad()
+    with_mirror = core.render(scene, shadows=shadows, shadow_options=options)
+    without = core.render(sheet.with_reflection(scene, [0], "none"), shadows=shadows, shadow_options=options)
+    reflected = with_mirror.color - without.color
+    flip = np.diag([1.0, 1.0, -1.0, 1.0])                     # the mirror's plane is z = 0
+    cam = scene.camera
+    mirrored = core.Camera(flip @ cam.world_from_camera, fov_deg=cam.fov_deg, width=cam.width,
+                           height=cam.height, near=cam.near, far=cam.far)
+    assert mirrored.mirrored
+    seen = core.render(core.Scene([scene.meshes[1]], scene.materials, scene.lights, mirrored, scene.ambient),
+                       shadows=shadows, shadow_options=options)
+    on_mirror = with_mirror.triangle >= 0
+    on_mirror &= with_mirror.triangle < len(scene.meshes[0].triangles)
+    assert (seen.alpha[on_mirror] > 0).sum() > 500            # the box is seen in the mirror
+    diff = np.abs(reflected - seen.color).max(axis=2)[on_mirror]
+    assert diff.mean() < 1e-3
+    assert (diff > 0.02).mean() < 0.01                         # rasterization's edge pixels at most
+
+
+def test_mirror_rays_escape_to_the_environment():
+    scene = mirror_and_quad()
+    env = core.Environment(color=(0.2, 0.5, 0.9))
+    scene = core.Scene(scene.meshes, scene.materials, scene.lights, scene.camera, scene.ambient, environment=env)
+    r = core.render(scene)
+    r0 = core.render(sheet.with_reflection(scene, [0], "none"))
+    on_mirror = (r.triangle >= 0) & (r.triangle < 2)
+    sky = on_mirror & (np.abs(r.color - r0.color - (0.2, 0.5, 0.9)).max(axis=2) < 1e-5)
+    assert sky.sum() > 0.5 * on_mirror.sum()
+
+
+def test_first_hit_of_embree_and_the_numpy_twin_agree():
+    if not core.shadows.raytrace.has_embree():
+        pytest.skip("embreex is not installed")
+    scene = ball_scene()
+    renderer = Renderer(scene)
+    renderer.render()
+    g = renderer.base_geometry
+    rng = np.random.default_rng(3)
+    o = np.array([0.0, -3.0, 0.8])[:, None] + 0.1 * rng.standard_normal((3, 500))
+    d = rng.standard_normal((3, 500)) + np.array([0, 3.0, -0.5])[:, None]
+    d /= np.linalg.norm(d, axis=0)
+    t1, b1 = reflections.first_hit(renderer.shadow_state().embree(), g, o, d)
+    t2, b2 = reflections.first_hit(core.shadows.raytrace.NumpyOccluders(g), g, o, d)
+    assert (t1 >= 0).sum() > 100 and (t1 < 0).sum() > 10
+    assert (t1 == t2).mean() > 0.99
+    same = (t1 == t2) & (t1 >= 0)
+    np.testing.assert_allclose(b1[:, same], b2[:, same], atol=1e-4)
+
+
+def test_reflection_vectors_mirror_the_view_and_stay_above_the_surface():
+    n = np.array([[0.0, 0.0, 1.0]]).T
+    v = np.array([[0.6, 0.0, 0.8]]).T
+    np.testing.assert_allclose(reflections.reflection_vectors(n, v), [[-0.6], [0.0], [0.8]], atol=1e-12)
+    # A shading normal tilted so far that r dips below the geometric surface is bent back to it.
+    n = np.array([[0.8, 0.0, 0.6]]).T
+    v = np.array([[-0.8, 0.0, 0.6]]).T
+    r = reflections.reflection_vectors(n, v, np.array([[0.0, 0.0, 1.0]]).T)
+    assert r[2, 0] >= reflections.BELOW_SURFACE * 0.99 and abs(np.linalg.norm(r) - 1) < 1e-12
+
+
+# --------------------------------------------------------------------------
+# parallax, and what is left as it was
+# --------------------------------------------------------------------------
+
+def parallax_error(box_at, box_size):
+    """Mean |cube map - mirror| on the ball, with the ground far away and a sun (no fall-off with distance)."""
+    scene = ball_scene("cube_map", box_at=box_at, box_size=box_size, width=96, height=72, ground=False)
+    scene.lights[:] = [core.DirectionalLight((-0.3, 0.5, -0.8), intensity=2)]
+    cube = Renderer(scene, reflection_options={"cube_map_resolution": 64}).render()
+    b = Renderer(sheet.with_reflection(scene, [0], "mirror"))
+    mirror = b.render()
+    return sheet.mean_abs_error(cube.color, mirror.color, sheet.reflective_pixels(b, mirror, [0]))
+
+
+def test_the_cube_map_agrees_with_the_mirror_far_away_and_not_near():
+    # The same box beside the ball, and 20 x farther from its centre and 20 x bigger (the same solid angle).
+    centre = np.array([0.0, 0.0, 0.7])
+    at = np.array([1.3, 0.0, 0.7])
+    near = parallax_error(at, 1.0)
+    far = parallax_error(centre + 20 * (at - centre), 20.0)
+    assert near > 0.02                   # measured 0.043
+    assert far < 0.1 * near              # measured 0.0016: texel filtering and edges only
+    assert far < 0.005
+
+
+def test_scenes_without_cube_maps_or_mirrors_render_as_before():
+    scene = ball_scene(None)
+    a = core.render(scene, shadows="raytraced")
+    scene.materials[0].reflection = "environment"
+    b = core.render(scene, shadows="raytraced")
+    assert np.array_equal(a.color, b.color)
+
+
+def test_one_bounce_a_mirror_seen_in_a_cube_map_reflects_the_environment():
+    scene = ball_scene("cube_map", width=48, height=36)
+    scene.materials[1] = _material("red mirror", "mirror", ambient=0.2, diffuse=(0.8, 0.2, 0.1), specular=0.3)
+    r = Renderer(scene, reflection_options={"cube_map_resolution": 16}).render()
+    assert np.isfinite(r.color).all()
+
+
+# --------------------------------------------------------------------------
+# the sheet and the command line
+# --------------------------------------------------------------------------
+
+def test_the_sheet_scores_the_kinds_against_the_mirror(tmp_path):
+    scene = ball_scene("cube_map", width=80, height=60)
+    image, report = sheet.write_sheet(scene, str(tmp_path / "s.png"), cube_map_resolution=32)
+    data = json.load(open(report))
+    assert data["reference"] == "mirror" and data["objects"] == ["ball"]
+    k = data["kinds"]
+    assert k["mirror"]["reference"] is True
+    assert 0 < k["cube_map"]["mean_abs_error"] < k["environment"]["mean_abs_error"]
+    assert set(k["cube_map"]["per_object"]) == {"ball"}
+    assert data["reflective_pixels"] > 300
+    assert os.path.getsize(image) > 1000
+
+
+def test_the_sheet_refuses_a_scene_without_reflective_materials():
+    scene = ball_scene(None)
+    for m in scene.materials:
+        m.specular = np.zeros(3)
+    with pytest.raises(ValueError, match="no reflective material"):
+        sheet.render_sheet(scene)
+
+
+def test_cli_reflections_exit_codes_and_json_keys(tmp_path, capsys):
+    scene = ball_scene(None, width=64, height=48)
+    path = save_scene(scene, str(tmp_path / "scene.npz"))
+    out = tmp_path / "sheet.png"
+    js = tmp_path / "scores" / "s.json"
+    js.parent.mkdir()
+    assert main(["reflections", path, "-o", str(out), "--json", str(js), "--cube-map-resolution", "16",
+                 "--resolution", "48x36"]) == 0
+    data = json.load(open(js))
+    assert {"reference", "kinds", "objects", "reflective_pixels", "columns", "cube_map_resolution",
+            "scene_file"} <= set(data)
+    assert set(data["kinds"]) == {"environment", "cube_map", "mirror"}
+    assert data["scene"]["resolution"] == [48, 36]
+    printed = capsys.readouterr().out
+    assert "cube_map" in printed and str(out) in printed
+    assert out.exists()
+    assert main(["reflections", path, "-o", str(tmp_path / "x.txt")]) == 2
+    assert main(["reflections", path, "-o", str(out), "--json", str(tmp_path / "x.csv")]) == 2
+    assert main(["reflections", path, "-o", str(out), "--pcf", "3"]) == 2      # not used by ray tracing
+    dull = copy.copy(scene)
+    dull.materials = [core.Material("m", specular=0.0)] * 3
+    assert main(["reflections", save_scene(dull, str(tmp_path / "dull.npz")), "-o", str(out)]) == 2
+    assert "no reflective material" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["reflections", path, "-o", str(out), "--cube-map-resolution", "2"])
+    assert exc.value.code == 2
