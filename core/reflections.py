@@ -371,26 +371,29 @@ def first_hit(occluders, geometry, origins, directions):
         return tri, bary
     if isinstance(occluders, raytrace.EmbreeScene):
         o, d = raytrace.to_float32(origins.T), raytrace.to_float32(directions.T)
-        best = np.full(k, np.inf, dtype=np.float32)
-        u = np.zeros(k, dtype=np.float32)
-        v = np.zeros(k, dtype=np.float32)
+        best = None
         for part, (scene, _mesh) in enumerate(occluders.parts):
             out = scene.run(o, d, query="INTERSECT", output=1)
             prim = np.asarray(out["primID"], dtype=np.int64)
             t = np.asarray(out["tfar"], dtype=np.float32)
-            closer = (prim >= 0) & (t < best)
-            best[closer] = t[closer]
-            tri[closer] = valid[part * raytrace.EMBREE_TRIANGLES_PER_SCENE + prim[closer]]
-            u[closer], v[closer] = np.asarray(out["u"])[closer], np.asarray(out["v"])[closer]
+            if best is None:                      # the first (below 2^18 triangles: the only) part
+                closer = np.flatnonzero(prim >= 0)
+                best, u, v = t, np.asarray(out["u"]), np.asarray(out["v"])
+            else:
+                closer = np.flatnonzero((prim >= 0) & (t < best))
+                best[closer] = t[closer]
+                u[closer], v[closer] = np.asarray(out["u"])[closer], np.asarray(out["v"])[closer]
+            tri[closer] = np.take(valid, part * raytrace.EMBREE_TRIANGLES_PER_SCENE + np.take(prim, closer))
     else:
         j, _, u, v = _first_hit_numpy(occluders.corners, raytrace._rounded(origins.T),
                                       raytrace._rounded(directions.T))
         tri[j >= 0] = valid[j[j >= 0]]
-    hit = tri >= 0
-    u = np.asarray(u, dtype=np.float64)
-    v = np.asarray(v, dtype=np.float64)
-    bary[:, hit] = np.stack([1.0 - u[hit] - v[hit], u[hit], v[hit]])
-    return tri, np.clip(bary, 0.0, 1.0)
+    hit = tri < 0
+    bary[1] = u
+    bary[2] = v
+    bary[0] = 1.0 - bary[1] - bary[2]
+    bary[:, hit] = 0.0
+    return tri, np.clip(bary, 0.0, 1.0, out=bary)
 
 
 def hit_surface(geometry, tri, bary, origins, directions):
@@ -503,17 +506,23 @@ def reflected_light(renderer, normals, lighting, shading, shadows, interpolation
     samples = np.flatnonzero(np.isin(kind, REFLECTING))
     if len(samples) == 0:
         return None
-    n = np.take(normals, samples, axis=1).astype(np.float64)
-    v = np.take(surf.view_dir, samples, axis=1)
-    n_geo = np.take(surf.normal_geo, samples, axis=1)
-    r = reflection_vectors(n, v, n_geo)
+    every = len(samples) == surf.count           # all covered samples reflect: views, no gathers
+
+    def pick(a):
+        return a if every else np.take(a, samples, axis=1)
+    n_geo = pick(surf.normal_geo)
+    r = reflection_vectors(pick(normals), pick(surf.view_dir), n_geo)
     radiance = np.zeros((3, len(samples)))
     kind = kind[samples]
     mirror = np.flatnonzero(kind == "mirror")
     if len(mirror):
-        radiance[:, mirror] = trace_mirror(renderer, np.take(surf.position, samples[mirror], axis=1),
-                                           n_geo[:, mirror], surf.tri[samples[mirror]], r[:, mirror], lighting,
-                                           shadows, normal_weighting, distribution)
+        if len(mirror) == len(samples):
+            radiance = trace_mirror(renderer, pick(surf.position), n_geo, surf.tri[samples], r, lighting, shadows,
+                                    normal_weighting, distribution)
+        else:
+            radiance[:, mirror] = trace_mirror(renderer, np.take(surf.position, samples[mirror], axis=1),
+                                               n_geo[:, mirror], surf.tri[samples[mirror]], r[:, mirror],
+                                               lighting, shadows, normal_weighting, distribution)
     cube = np.flatnonzero(kind == "cube_map")
     if len(cube):
         mesh = np.take(geometry.mesh_id, surf.tri[samples[cube]])
@@ -533,10 +542,15 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
     if found is None:
         return color
     samples, radiance, _ = found
-    params = renderer.material_params().take(samples)
-    n = np.take(normals, samples, axis=1).astype(np.float64)
-    v = np.take(renderer.surface().view_dir, samples, axis=1)
+    surf = renderer.surface()
     color = np.array(color, dtype=np.float32, copy=True)
+    if len(samples) == surf.count:
+        color += (mirror_weight(lighting, normals, surf.view_dir, renderer.material_params()) * radiance
+                  ).astype(np.float32)
+        return color
+    params = renderer.material_params().take(samples)
+    n = np.take(normals, samples, axis=1)
+    v = np.take(surf.view_dir, samples, axis=1)
     color[:, samples] += (mirror_weight(lighting, n, v, params) * radiance).astype(np.float32)
     return color
 

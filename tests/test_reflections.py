@@ -20,7 +20,7 @@ from core.explain import reflections as sheet
 from core.render import Renderer
 from core.scenefile import save_scene
 
-from . import scenes
+import scenes
 
 
 def _material(name, kind=None, **kw):

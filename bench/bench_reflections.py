@@ -1,0 +1,143 @@
+"""Reflection speed: a reflection cube map and ray-traced mirrors (not a timed test).
+
+Targets (issue 10, item 7), on the scene of bench_render.py (16 spheres on
+a ground plane, 196k triangles, a point light and a spotlight, no shadows):
+
+- a reflection cube map of 6 x 256^2 at most 0.4 s: one sphere's material
+  is "cube_map"; the figure is the renderer's "reflections: cube map"
+  stage (six face renders from its centre, the sphere hidden), measured on
+  a new renderer each time (the cube map is cached per renderer);
+- ray-traced mirrors at most 0.15 s at 960x540 when a mirror fills the
+  view: every mesh (the spheres and the ground) is a "mirror"; the
+  figure is a render's time less the same render with the ground's
+  reflection "none", both on renderers that keep their camera pass (the
+  mirror rays, their hits' shading and the environment lookups).  The
+  Embree scene is built once per geometry and shared with the ray-traced
+  shadows: printed apart, as bench_shadows.py does.
+
+Wall-clock medians and the process's CPU time per run are printed (on a
+loaded machine the CPU time is the steadier figure).
+
+    .venv/bin/python bench/bench_reflections.py [--repeat 5] [--no-record]
+"""
+
+import argparse
+import copy
+import os
+import statistics
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+import numpy as np  # noqa: E402
+from bench_render import scene as render_scene  # noqa: E402
+from report import record  # noqa: E402
+
+import core  # noqa: E402
+
+
+def with_kind(scene, material, kind):
+    out = copy.copy(scene)
+    out.materials = list(scene.materials)
+    m = copy.copy(out.materials[material])
+    m.reflection = kind
+    out.materials[material] = m
+    return out
+
+
+def timed(fn, repeat):
+    fn()                                          # warm up
+    wall, cpu = [], []
+    for _ in range(repeat):
+        t, c = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def cube_map_scene():
+    s = render_scene(200_000, 960, 540)
+    # A fourth material for sphere 5 only: a chrome with a reflection cube map.
+    chrome = core.Material("chrome", ambient=0.0, diffuse=0.0, specular=0.9, shininess=400)
+    chrome.reflection = "cube_map"
+    meshes = list(s.meshes)
+    m = meshes[5]
+    meshes[5] = core.Mesh(m.vertices, m.triangles, transform=m.transform, material_ids=3, name=m.name)
+    return core.Scene(meshes, list(s.materials) + [chrome], s.lights, s.camera, s.ambient), 5
+
+
+def mirror_scene():
+    """Every mesh of the benchmark scene a mirror (the spheres and the ground), under a uniform sky."""
+    s = render_scene(200_000, 960, 540)
+    mirror = core.Material("mirror", ambient=0.0, diffuse=0.0, specular=0.9, shininess=400)
+    meshes = [core.Mesh(m.vertices, m.triangles, transform=m.transform, material_ids=m.material_ids, name=m.name)
+              for m in s.meshes]
+    env = core.Environment(color=(0.3, 0.4, 0.6))
+    return core.Scene(meshes, list(s.materials) + [mirror], s.lights, s.camera, s.ambient, environment=env)
+
+
+def every_mesh(scene, kind):
+    """``scene`` with every material reflecting by ``kind``."""
+    out = scene
+    for i in range(len(scene.materials)):
+        out = with_kind(out, i, kind)
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--no-record", action="store_true", help="only print; leave docs/benchmarks.md as it is")
+    args = parser.parse_args(argv)
+    rows = []
+
+    scene, mesh = cube_map_scene()
+    scene = with_kind(scene, 3, "cube_map")
+
+    def cube():
+        r = core.Renderer(scene)
+        r.render(lighting="blinn_phong")
+        return r.cube_map(mesh, "blinn_phong")
+
+    def cube_only():
+        r = core.Renderer(scene)
+        r.surface()
+        t, c = time.perf_counter(), time.process_time()
+        r.cube_map(mesh, "blinn_phong")
+        return time.perf_counter() - t, time.process_time() - c
+
+    cube()
+    runs = [cube_only() for _ in range(args.repeat)]
+    wall, cpu = statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
+    print(f"reflection cube map, 6 x 256^2, {scene.triangle_count} triangles: {wall:.3f} s wall "
+          f"(CPU {cpu:.3f} s; target 0.4 s: {'met' if wall <= 0.4 else 'MISSED'})")
+    rows.append((f"reflection cube map, 6 x 256^2, {scene.triangle_count / 1000:.0f}k triangles",
+                 f"{wall:.3f} s (CPU {cpu:.3f} s)", "0.4 s"))
+
+    mirror = mirror_scene()
+    plain = core.Renderer(every_mesh(mirror, "none"))
+    traced = core.Renderer(every_mesh(mirror, "mirror"))
+    r = traced.render(lighting="blinn_phong")       # builds the Embree scene, once per renderer
+    embree = traced.timings.seconds.get("raytraced: Embree scene", 0.0)
+    share = float(np.mean(r.triangle >= 0))
+    # Both renderers keep their camera pass: a render is then the shading, the mirrors and the resolve.
+    base_wall, base_cpu = timed(lambda: plain.render(lighting="blinn_phong"), args.repeat)
+    full_wall, full_cpu = timed(lambda: traced.render(lighting="blinn_phong"), args.repeat)
+    added, added_cpu = full_wall - base_wall, full_cpu - base_cpu
+    print(f"ray-traced mirrors at 960x540 ({100 * share:.0f}% of the pixels mirror): +{added:.3f} s wall "
+          f"(CPU +{added_cpu:.3f} s) over the shading's {base_wall:.3f} s; target 0.15 s: "
+          f"{'met' if added <= 0.15 else 'MISSED'}; the Embree scene, built once per renderer: {embree:.3f} s")
+    rows.append((f"ray-traced mirrors added at 960x540, {100 * share:.0f}% of the pixels mirror",
+                 f"{added:.3f} s (CPU {added_cpu:.3f} s); + {embree:.2f} s to build the Embree scene once "
+                 "per geometry", "0.15 s"))
+    if not args.no_record:
+        record("reflections", rows, note=f"Medians of {args.repeat}; the first call of each is a warm-up.",
+               script="bench_reflections.py", title="Reflections (`bench/bench_reflections.py`)")
+
+
+if __name__ == "__main__":
+    main()
