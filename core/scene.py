@@ -72,6 +72,11 @@ RESOLUTION_LIMIT = 64_000_000  # pixels of one image
 # Scene.ambient_source: the lecture's constant C_A, or the environment's irradiance E(n) / pi.
 AMBIENT_SOURCES = ("constant", "environment")
 
+# Material.reflection: where the specular term's light from the surroundings comes from
+# (core.envmap): the scene's environment map, none, a cube map rendered from the object's
+# centre, or ray-traced mirror reflections (slide 98).
+REFLECTIONS = ("environment", "none", "cube_map", "mirror")
+
 # SpotLight.falloff: the lecture's (cos theta)^f (slide 41) or Blender's smooth-step blend.
 SPOT_FALLOFFS = ("exponent", "blend")
 
@@ -304,6 +309,14 @@ class Material:
       ``principled`` (:class:`core.principled.Principled`), the inputs the
       lecture's parameters were made from: Phong shading maps them per
       sample; flat and Gouraud take each texture's mean.
+
+    ``reflection`` (slide 98): what the specular term reflects besides the
+    lights, one of :data:`REFLECTIONS`: "environment" (the default) the
+    scene's environment, pre-filtered by the lighting model's lobe
+    (:mod:`core.envmap`; nothing without a ``Scene.environment``); "none"
+    the lights only; "cube_map" a cube map rendered from the object's
+    centre and "mirror" ray-traced mirror reflections, where the renderer
+    supplies them (the environment otherwise).
     """
 
     TEXTURE_SLOTS = ("diffuse_texture", "normal_texture", "roughness_texture", "metallic_texture")
@@ -311,9 +324,13 @@ class Material:
     def __init__(self, name="material", ambient=(0.1, 0.1, 0.1), diffuse=(0.8, 0.8, 0.8),
                  specular=(0.5, 0.5, 0.5), shininess=32.0, roughness=0.3, f0=(0.04, 0.04, 0.04),
                  diffuse_texture=None, normal_texture=None, normal_strength=1.0, roughness_texture=None,
-                 metallic_texture=None, principled=None):
+                 metallic_texture=None, principled=None, reflection="environment"):
         self.name = _name("Material.name", name)
         f = f"Material {self.name!r}"
+        if not isinstance(reflection, str) or reflection not in REFLECTIONS:
+            raise SceneError(f"{f}.reflection: must be one of {', '.join(map(repr, REFLECTIONS))}, "
+                             f"got {_show(reflection)}")
+        self.reflection = reflection
         self.ambient = _rgb(f"{f}.ambient", ambient)
         self.diffuse = _rgb(f"{f}.diffuse", diffuse)
         self.specular = _rgb(f"{f}.specular", specular)

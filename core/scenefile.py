@@ -48,6 +48,10 @@ for byte as before.  Its header objects have exactly these keys more
   or the :class:`core.principled.Principled` fields ``base_color``,
   ``metallic``, ``roughness``, ``f0_dielectric``).
 
+In files of every version a material may hold ``"reflection"`` (one of
+:data:`core.scene.REFLECTIONS`); it is written only when not the default
+"environment", so files of scenes that do not set it stay as they were.
+
 Everything read goes through the model's constructors, so a damaged or
 hand-edited file gets the same validation messages as code.
 """
@@ -113,6 +117,9 @@ def save_scene(scene, path):
             meshes[-1]["polygons"] = True
     materials = [dict(name=m.name, ambient=_vec(m.ambient), diffuse=_vec(m.diffuse), specular=_vec(m.specular),
                       shininess=m.shininess, roughness=m.roughness, f0=_vec(m.f0)) for m in scene.materials]
+    for d, m in zip(materials, scene.materials):
+        if m.reflection != "environment":        # the default is not written: older files stay what they were
+            d["reflection"] = m.reflection
     textured = _has_textures(scene)
     if textured:
         textures = _save_textures(scene, meshes, materials, arrays)
@@ -356,6 +363,8 @@ def _list(path, header, key):
 
 
 _MATERIAL_KEYS = ("name", "ambient", "diffuse", "specular", "shininess", "roughness", "f0")
+# Written only when not the default ("environment"): files of every version may hold it or not.
+_MATERIAL_OPTIONAL_KEYS = ("reflection",)
 _LIGHT_KEYS = {
     "point": ("type", "name", "color", "intensity", "position", "attenuation", "radius"),
     "spot": ("type", "name", "color", "intensity", "position", "direction", "exponent", "cutoff_deg", "attenuation",
@@ -487,6 +496,8 @@ def _build(z, path, header):
         meshes.append(mesh)
     textures = _load_textures(z, path, header) if version >= 2 else []
     materials = [Material(**_material_fields(path, i, _check_keys(path, f"materials[{i}]", m,
+                                                                  _keys(_MATERIAL_KEYS, version, "material")
+                                                                  + _MATERIAL_OPTIONAL_KEYS,
                                                                   _keys(_MATERIAL_KEYS, version, "material")),
                                              textures))
                  for i, m in enumerate(_list(path, header, "materials"))]

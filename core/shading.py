@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import lighting, texturing
+from . import envmap, lighting, texturing
 from .normals import normalize, unit_columns
 
 MODES = ("flat", "gouraud", "phong")
@@ -73,6 +73,96 @@ def environment_ambient(scene, normals):
     if scene.ambient_source != "environment":
         return None
     return (scene.environment.irradiance(normals) / np.pi).astype(_DTYPE)
+
+
+def reflecting_materials(scene, reflection_sources=None):
+    """(M,) bool per material: does its specular term reflect its surroundings?  None for no material.
+
+    A material reflects when ``Material.reflection`` is not "none" and it has
+    something to reflect: the scene's environment, or (for "cube_map" and
+    "mirror") a source in ``reflection_sources``.  None keeps every image of
+    a scene without an environment (or without reflecting materials) what it
+    was: shading then never reaches :func:`environment_light`.
+    """
+    sources = reflection_sources or {}
+    mask = np.array([m.reflection != "none" and (scene.environment is not None or
+                                                 (m.reflection in ("cube_map", "mirror") and i in sources))
+                     for i, m in enumerate(scene.materials)], dtype=bool)
+    return mask if mask.any() else None
+
+
+def _ambient_off(params, off):
+    """``params`` with alpha_a = 0 where ``off`` (K,) bool: those samples get the environment's diffuse
+    light through :func:`environment_light` instead of the ambient term."""
+    ambient = np.where(off[None, :], 0.0, np.broadcast_to(params.ambient, (3, len(off)))).astype(_DTYPE)
+    return lighting.SurfaceParams(ambient, params.diffuse, params.specular, params.shininess, params.roughness,
+                                  params.f0, count=params.count)
+
+
+def environment_light(model, scene, normals, view_dirs, params, material_ids, reflect, distribution="beckmann",
+                      reflection_sources=None, points=None):
+    """The surroundings' light in the model's two terms, (3, N) float32; 0 for non-reflecting materials.
+
+    For the points of the materials ``reflect`` marks (:func:`reflecting_materials`):
+
+        C_env = alpha_d E(n) / pi   [when Scene.ambient_source is "environment"]
+              + alpha_sp A(n.v) P(r)   (:func:`core.envmap.environment_specular`)
+
+    The environment is then a light like the lamps, reflected by both terms
+    of the lighting model (the Lambert term integrated over the sphere is
+    alpha_d E(n) / pi); the ambient term, the lecture's stand-in for light
+    from everywhere, is left out for these points (:func:`shade` sets their
+    alpha_a to 0), so nothing is counted twice.  With the lecture's constant
+    C_A (``ambient_source="constant"``) the ambient term stays C_A alpha_a
+    and the environment lights the specular term only.
+
+    The specular term's source per material: ``reflection_sources[i]`` for a
+    "cube_map" or "mirror" material i that has one (its contract is
+    :func:`core.envmap.environment_specular`'s ``source``), the scene's
+    environment otherwise.
+
+    Parameters
+    ----------
+    normals, view_dirs : (3, N) float32, unit; params : SurfaceParams of N points
+    material_ids : (N,) int; reflect : (M,) bool
+    points : (3, N) float, optional, the positions (handed to sources that take them)
+    """
+    n = normals.shape[1]
+    out = np.zeros((3, n), dtype=_DTYPE)
+    on = reflect[material_ids]
+    if not np.any(on):
+        return out
+    sources = reflection_sources or {}
+    env = scene.environment
+    groups = {}                       # id(source) -> (source, material indices)
+    for i in np.flatnonzero(reflect):
+        mat = scene.materials[i]
+        source = sources.get(int(i)) if mat.reflection in ("cube_map", "mirror") else None
+        source = env if source is None else source
+        groups.setdefault(id(source), (source, []))[1].append(int(i))
+    for source, mats in groups.values():   # a loop over sources (the environment and a few objects)
+        idx = np.flatnonzero(np.isin(material_ids, mats))
+        if len(idx) == 0:
+            continue
+        whole = len(idx) == n
+        nn, vv, pts = (a if a is None or whole else np.take(a, idx, axis=1) for a in (normals, view_dirs, points))
+        sub = params if whole else params.take(idx)
+        spec = envmap.environment_specular(model, sub, nn, vv, source, distribution, pts)
+        if whole:
+            out += spec
+        else:
+            out[:, idx] += spec
+    if scene.ambient_source == "environment":
+        idx = np.flatnonzero(on)
+        nn = normals if len(idx) == n else np.take(normals, idx, axis=1)
+        diffuse = params.diffuse if len(idx) == n or params.diffuse.shape[1] == 1 else \
+            np.take(params.diffuse, idx, axis=1)
+        e = (diffuse * (env.irradiance(nn) / np.pi)).astype(_DTYPE)
+        if len(idx) == n:
+            out += e
+        else:
+            out[:, idx] += e
+    return out
 
 
 def interpolate(bary, corner_values, tri):
@@ -197,6 +287,29 @@ def flat_frames(geometry, surface):
     return faces, inverse, points, normals
 
 
+def _unit_environment(model, scene, points, normals, view_dirs, params, material_ids, reflection_sources,
+                      distribution):
+    """:func:`environment_light` at flat shading's polygons or Gouraud's corners, (3, U) float32, or None.
+
+    points, normals : (U, 3) rows of the units; view_dirs (3, U); params : SurfaceParams of U units.
+    """
+    reflect = reflecting_materials(scene, reflection_sources)
+    if reflect is None:
+        return None
+    return environment_light(model, scene, _internal(normals), view_dirs, params, material_ids, reflect,
+                             distribution, reflection_sources, _internal(points))
+
+
+def _shade_with(reflection_sources):
+    """:func:`shade` with ``reflection_sources`` bound (what the textured split calls back)."""
+    if not reflection_sources:
+        return shade
+
+    def bound(*args, **kwargs):
+        return shade(*args, reflection_sources=reflection_sources, **kwargs)
+    return bound
+
+
 def sample_normals(mode, geometry, surface, bary):
     """Unit shading normal per covered sample, turned towards the viewer, (3, K) float32.
 
@@ -218,7 +331,7 @@ def sample_normals(mode, geometry, surface, bary):
 
 
 def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="beckmann", normals=None, params=None,
-          progress=None):
+          progress=None, reflection_sources=None):
     """Colour C_orig (3, K) float32 of every covered sample, before depth cueing.
 
     Parameters
@@ -236,6 +349,14 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
         if already computed
     progress : callable(fraction, message), optional, called per block of
         samples (may raise core.Cancelled)
+    reflection_sources : dict, optional
+        Material index -> the source of a "cube_map" or "mirror" material's
+        reflections (:func:`environment_light`); the environment otherwise.
+
+    Materials that reflect the environment (``Material.reflection``, a
+    ``Scene.environment``) add :func:`environment_light`, evaluated where
+    the model is: per sample (phong), per vertex and interpolated (gouraud,
+    as the fixed-function pipeline's per-vertex lighting), per polygon (flat).
 
     Per-face work is done once per visible polygon (flat) or face (Gouraud);
     per-sample work runs in blocks of SAMPLES_PER_CHUNK samples.
@@ -246,8 +367,8 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     lighting.check_distribution(distribution)
     textured = texturing.textured(scene)
     if textured and mode != "phong":    # T x primary + specular, each lit per face or corner
-        return texturing.modulated_shade(shade, mode, model, scene, geometry, surface, bary, shadow, distribution,
-                                         normals, params)
+        return texturing.modulated_shade(_shade_with(reflection_sources), mode, model, scene, geometry, surface,
+                                         bary, shadow, distribution, normals, params)
     tri = surface.tri
     k = len(tri)
     lights = scene.lights
@@ -266,6 +387,8 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
         per_face = _per_light(model, lights, _internal(p), _internal(n), _view_dirs(camera, p),
                               params_face, distribution)                       # (L, 3, U)
         ambient_unit = environment_ambient(scene, _internal(n))                 # (3, U) or None
+        env_unit = _unit_environment(model, scene, p, n, _view_dirs(camera, p), params_face,
+                                     np.take(geometry.material_id, faces), reflection_sources, distribution)
     else:
         faces, inverse = surface.visible_faces()
         u = len(faces)
@@ -284,7 +407,18 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
         ambient_unit = environment_ambient(scene, _internal(n))                 # (3, 3 U) or None
         if ambient_unit is not None:
             ambient_unit = ambient_unit.reshape(3, 3, u)                         # (rgb, corner, face)
+        env_unit = _unit_environment(model, scene, p, n, _view_dirs(camera, p), params_corner,
+                                     np.tile(np.take(geometry.material_id, faces), 3), reflection_sources,
+                                     distribution)
+        if env_unit is not None:
+            env_unit = env_unit.reshape(3, 3, u)                                 # (rgb, corner, face)
     params_all = params if params is not None else sample_params(scene, geometry, surface)
+    reflect = reflecting_materials(scene, reflection_sources)
+    ids = None
+    if reflect is not None:
+        ids = np.take(geometry.material_id, tri)
+        if scene.ambient_source == "environment":
+            params_all = _ambient_off(params_all, reflect[ids])
     ambient = np.asarray(scene.ambient, dtype=_DTYPE)[:, None]
     for sl in _chunks(k):
         if progress is not None:
@@ -313,6 +447,9 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
                 color[:, sl] = lighting.c_orig(model, lights, np.zeros(3), p, n_sl, v, params, shadow[:, sl],
                                                distribution)
                 color[:, sl] += params.ambient * env_ambient
+            if reflect is not None:
+                color[:, sl] += environment_light(model, scene, n_sl, v, params, ids[sl], reflect, distribution,
+                                                  reflection_sources, p)
             continue
         inv = inverse[sl]
         if mode == "gouraud":
@@ -331,5 +468,11 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
                 pc = np.take(per_corner[i], inv, axis=2)                      # (3 rgb, 3 corners, n)
                 contrib = pc[:, 0] * b[0] + pc[:, 1] * b[1] + pc[:, 2] * b[2]
             c += contrib * shadow[i, sl]
+        if env_unit is not None:
+            if mode == "flat":
+                c += np.take(env_unit, inv, axis=1)
+            else:
+                ec = np.take(env_unit, inv, axis=2)
+                c += ec[:, 0] * b[0] + ec[:, 1] * b[1] + ec[:, 2] * b[2]
         color[:, sl] = c
     return color

@@ -139,8 +139,11 @@ def test_constant_and_uniform_map_environments_agree():
 # --------------------------------------------------------------------------
 
 def ball_scene(environment, ambient_source="constant", ambient=(0.0, 0.0, 0.0), lights=(), w=48, h=36,
-               projection="perspective"):
-    mat = core.Material(ambient=(0.8, 0.6, 0.4), diffuse=(0.5, 0.5, 0.5), specular=(0.2, 0.2, 0.2))
+               projection="perspective", reflection="none"):
+    # reflection="none": these tests look at the background and the ambient term alone
+    # (environment mapping, tests/test_environment_mapping.py, adds the specular term).
+    mat = core.Material(ambient=(0.8, 0.6, 0.4), diffuse=(0.5, 0.5, 0.5), specular=(0.2, 0.2, 0.2),
+                        reflection=reflection)
     cam = camera((0, -5, 1), (0, 0, 0), w, h, projection=projection, ortho_height=3.0)
     return core.Scene([sphere(1.0, (0, 0, 0))], [mat], list(lights), cam, ambient=ambient,
                       environment=environment, ambient_source=ambient_source)
@@ -217,7 +220,7 @@ def test_environment_ambient_follows_the_normal(shading):
     """A sky above and a dark ground below: the top of a ball is lit by E(up) / pi, the bottom by E(down) / pi."""
     image = band_map(64, 128)
     env = core.Environment(image=image)
-    mat = core.Material(ambient=(1, 1, 1), diffuse=(0, 0, 0), specular=(0, 0, 0))
+    mat = core.Material(ambient=(1, 1, 1), diffuse=(0, 0, 0), specular=(0, 0, 0), reflection="none")
     cam = camera((0, -6, 0), (0, 0, 0), 64, 64)
     scene = core.Scene([sphere(1.0, (0, 0, 0), segments=48, rings=24)], [mat], [], cam, environment=env,
                        ambient_source="environment")

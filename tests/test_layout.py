@@ -18,7 +18,7 @@ FLOORS = [
     {"core.transforms", "core.timings", "core.normals", "core.text", "core.primitives", "core.raster",
      "core.validate", "core.environment"},
     {"core.scene", "core.geometry", "core.image", "core.lighting", "core.visibility", "core.grid",
-     "core.scenefile", "core.demo", "core.texture", "core.principled"},
+     "core.scenefile", "core.demo", "core.texture", "core.principled", "core.envmap"},
     {"core.shadows"},          # the techniques and their shared machinery
     {"core.texturing", "core.shading", "core.render", "core.budget"},
     {"core.compare", "core.explain"},

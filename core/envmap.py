@@ -1,0 +1,579 @@
+"""Environment mapping (slide 98): the specular term lit by the environment.
+
+"Precompute reflected environment, use reflected vector to access texture":
+the light the environment sends into the specular term of each lighting
+model, as the integral of exactly that model's term over the sphere.
+
+Units.  A light of colour C_l adds C_l [C_d + C_sp] (slide 45), C_d =
+alpha_d max(n.l, 0): the light carries Lambert's 1/pi (C_l = E_perp / pi,
+:mod:`core.lighting`), so a term t(l) of unit light colour is pi times the
+BRDF times n.l.  The environment's radiance L(l) reflected by a term t is
+therefore
+
+    C_env = (1 / pi) int_sphere t(n, l, v) L(l) dl,
+
+which for the Lambert term is alpha_d E(n) / pi (the ambient's E, slide 29)
+and for the specular terms
+
+    Phong          (alpha_sp / pi) int max(r_l . v, 0)^s [n.l > 0] L dl
+    Blinn-Phong    (alpha_sp / pi) int max(n . h, 0)^s [n.l > 0] L dl
+    Cook-Torrance  (alpha_sp / pi) int f(n, l, v) (n.l) L dl,  f = F D G / (pi (n.l)(n.v))
+
+with the functions of :mod:`core.lighting` as they are (the lecture's
+un-normalised Phong lobes; Cook and Torrance's D without 1/pi).  A uniform
+environment of radiance L gives alpha_sp A(v) L, A the term's directional
+albedo: 2 / (s + 1) for Phong seen along the normal, 8 (1 - 2^-(s/2 + 1))
+/ (s + 2) for Blinn-Phong (:func:`directional_albedo`).
+
+The split sum (Karis 2013, "Real Shading in Unreal Engine 4").  The integral
+is split into the term's directional albedo and the environment pre-filtered
+by the term's lobe:
+
+    C_env ~ alpha_sp A(param, n.v) P(param, r),   r = 2 (n.v) n - v,
+
+    P(param, r) = int K(r . l) L(l) dl / int K(r . l) dl,
+
+K the term at n = v = r (the lobe as it is seen head-on, a function of the
+angle between r and l alone): Phong cos^s, Blinn-Phong cos^s(theta / 2)
+(its half vector is half-way to r: the lobe of Phong with about s / 4),
+Cook-Torrance D(cos(theta / 2)) G / pi (F aside), all 0 beyond 90 degrees.
+For Cook-Torrance A is Karis' scale and bias of F0: A = F0 a + b, with a =
+int (1 - w) t / pi and b = int w t / pi of the term with F = 1, w = (1 -
+v.h)^5 (Schlick's weight), so Fresnel acts on environment light as on
+lamps.  Exact for a uniform environment (P = L) and where the lobe is narrow;
+elsewhere the lobe's change of shape with the view (stretched at grazing
+angles) is what the split sum leaves out (tests/test_environment_mapping.py
+measures it against a quadrature of the full integral).
+
+Levels.  P and A are computed on a ladder of lobe widths, as a mip chain:
+level t of Phong and Blinn-Phong has s = 2^(t/4) - 1 (t = 0, 1, ...: s from 0
+to 10^6 in steps of 2^(1/4) in s + 1), of Cook-Torrance m = 1000 2^(-t/8)
+(m from 1000 down to 10^-3, steps of 2^(1/8) in m, about 2^(1/4) in the
+shininess of the same width); a parameter between two levels blends the two
+(A in log, exact for the power laws above; P linearly).  Each level is
+computed when it is first needed, once per environment image, model and
+distribution, and kept in a module-level cache (:data:`CACHE_BYTES`).
+
+Pre-filtering one level is an exact convolution of the map's texels (taken as
+constant over their patch of the sphere, as :func:`core.environment.sh_project`
+does): on a latitude-longitude grid the kernel between an output row and an
+input row depends only on the difference of longitude, so each pair of rows
+is one circular convolution along the row (an FFT; the seam at u = 0 is no
+seam for it), summed over the input rows within the kernel's reach of each
+output row.  The map is first averaged onto a grid of about three texels per
+lobe width (area-weighted, so the flux of every patch is kept), at most
+:data:`MAX_ROWS` rows; a lobe narrower than 1.5 texels of that grid is the
+map itself (a mirror, looked up bilinearly).  The normalisation is the same
+discrete sum of the kernel, so a uniform map gives exactly its value.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+import threading
+import time
+import weakref
+from collections import OrderedDict
+
+import numpy as np
+
+from . import environment as lat_long
+from . import lighting
+from .scene import Environment
+
+__all__ = [
+    "CACHE_BYTES",
+    "MAX_ROWS",
+    "level_of",
+    "level_parameter",
+    "lobe_kernel",
+    "directional_albedo",
+    "prefiltered_radiance",
+    "environment_specular",
+    "cache_info",
+    "clear_cache",
+]
+
+#: The module cache's bound: pre-filtered levels (float32 maps) and averaged
+#: source maps, least recently used dropped first.  A 256 x 512 level is
+#: 1.5 MB; a render needs two levels per distinct material parameter.
+CACHE_BYTES = 64 << 20
+
+#: The finest grid a level is computed on (rows; twice as many columns).
+MAX_ROWS = 256
+MIN_ROWS = 32
+
+_TEXELS_PER_WIDTH = 3.0       # grid texels per RMS lobe angle
+_MIRROR_TEXELS = 1.5          # a lobe narrower than this many texels is the map itself
+_KERNEL_FLOOR = 1e-9          # the kernel's reach: where it falls below this fraction of its peak
+_VIEW_ANGLES = 33             # nodes of the albedo tables in theta_v over [0, THETA_V_MAX]
+_THETA_V_MAX = math.radians(89.5)
+_QUAD_THETA, _QUAD_PHI = 48, 64
+
+_LEVELS_PER_OCTAVE = {"phong": 4.0, "blinn_phong": 4.0, "cook_torrance": 8.0}
+_M_TOP = 1000.0               # the widest Cook-Torrance level (the largest m a Material takes)
+_MAX_LEVEL = {"phong": 80, "blinn_phong": 80, "cook_torrance": 160}
+
+
+# --------------------------------------------------------------------------
+# the ladder of lobe widths
+# --------------------------------------------------------------------------
+
+def level_of(model, params):
+    """The (fractional) level t of each point's lobe, (N,) or (1,) float64 (module docstring)."""
+    if model == "cook_torrance":
+        m = np.asarray(params.roughness, dtype=np.float64)
+        t = _LEVELS_PER_OCTAVE[model] * np.log2(_M_TOP / m)
+    else:
+        s = np.asarray(params.shininess, dtype=np.float64)
+        t = _LEVELS_PER_OCTAVE[model] * np.log2(s + 1.0)
+    return np.clip(t, 0.0, _MAX_LEVEL[model])
+
+
+def level_parameter(model, level):
+    """The shininess s (Phong, Blinn-Phong) or roughness m (Cook-Torrance) of integer ``level``."""
+    if model == "cook_torrance":
+        return _M_TOP * 2.0 ** (-level / _LEVELS_PER_OCTAVE[model])
+    return 2.0 ** (level / _LEVELS_PER_OCTAVE[model]) - 1.0
+
+
+def lobe_kernel(model, parameter, cos_theta, distribution="beckmann"):
+    """K(cos theta): the model's specular term at n = v = r for a light at angle theta from r.
+
+    alpha_sp = 1, F = 1; 0 beyond 90 degrees (the light below the surface).
+    Phong cos^s, Blinn-Phong cos^s(theta / 2), Cook-Torrance D(cos(theta / 2)) G / pi
+    with this project's D and G (:mod:`core.lighting`), n.v = 1.
+    """
+    c = np.asarray(cos_theta, dtype=np.float64)
+    up = c > 0.0
+    cp = np.where(up, c, 0.0)
+    if model == "phong":
+        out = cp ** parameter
+    elif model == "blinn_phong":
+        out = (0.5 * (1.0 + cp)) ** (0.5 * parameter)
+    else:
+        n_h = np.sqrt(0.5 * (1.0 + cp))
+        facets = lighting.beckmann_distribution if distribution == "beckmann" else lighting.gaussian_distribution
+        geom = lighting.geometric_attenuation(n_h, np.ones_like(n_h), cp, n_h)
+        out = facets(n_h, parameter) * geom / np.pi
+    return np.where(up, out, 0.0)
+
+
+@functools.lru_cache(maxsize=1024)
+def _polar_reach(model, parameter, distribution):
+    """Where the lobe in its own polar angle (around r for Phong, of h around n otherwise) falls
+    below _KERNEL_FLOOR of its peak, at most 90 degrees."""
+    a = np.linspace(0.0, 0.5 * np.pi, 4097)
+    c = np.cos(a)
+    if model == "phong":
+        lobe = c ** parameter
+    elif model == "blinn_phong":
+        lobe = c ** parameter
+    else:
+        facets = lighting.beckmann_distribution if distribution == "beckmann" else lighting.gaussian_distribution
+        lobe = facets(c, parameter) * c               # D (n.h): the facets' projected area
+    peak = lobe.max()
+    if not peak > 0:
+        return 0.5 * np.pi
+    above = np.flatnonzero(lobe > _KERNEL_FLOOR * peak)
+    return float(a[min(above[-1] + 1, len(a) - 1)])
+
+
+@functools.lru_cache(maxsize=1024)
+def _kernel_shape(model, parameter, distribution):
+    """(RMS angle, reach) of the lobe in radians, from the kernel on a fine grid."""
+    theta = np.linspace(0.0, 0.5 * np.pi, 4097)
+    k = lobe_kernel(model, parameter, np.cos(theta), distribution)
+    w = k * np.sin(theta)
+    total = w.sum()
+    rms = math.sqrt(float((theta * theta * w).sum() / total)) if total > 0 else 0.5 * np.pi
+    above = np.flatnonzero(k > _KERNEL_FLOOR * k.max()) if k.max() > 0 else np.array([len(theta) - 1])
+    reach = float(theta[min(above[-1] + 1, len(theta) - 1)])
+    return max(rms, 1e-6), reach
+
+
+# --------------------------------------------------------------------------
+# directional albedo: the tables A(level, theta_v)
+# --------------------------------------------------------------------------
+
+_TABLES = {}                 # (model, distribution, level) -> (scale, bias), each (_VIEW_ANGLES,) float64
+_LOCK = threading.RLock()
+
+
+def _view_nodes():
+    theta_v = np.linspace(0.0, _THETA_V_MAX, _VIEW_ANGLES)
+    return theta_v
+
+
+def _gauss(nodes, a, b):
+    x, w = np.polynomial.legendre.leggauss(nodes)
+    return a + (b - a) * 0.5 * (x + 1.0), w * 0.5 * (b - a)
+
+
+def directional_albedo(model, parameter, cos_view, f0=None, distribution="beckmann"):
+    """(1 / pi) int t(n, l, v) dl of the term of unit alpha_sp: a uniform environment's reflection.
+
+    Computed by quadrature of :func:`core.lighting.terms` itself (the lobe's
+    own coordinates: around r for Phong, over the half vector around n, with
+    the Jacobian 4 (v.h), for Blinn-Phong and Cook-Torrance; Gauss-Legendre
+    in the polar angle up to the lobe's reach, uniform in azimuth).
+
+    Parameters
+    ----------
+    model : a lighting model; parameter : s or m
+    cos_view : (N,) float, n.v
+    f0 : (3,) float, Cook-Torrance's F0 (None: F = 1)
+
+    Returns
+    -------
+    (N,) float64, or (3, N) with ``f0`` for Cook-Torrance
+    """
+    mu = np.clip(np.asarray(cos_view, dtype=np.float64).reshape(-1), 0.0, 1.0)
+    theta_v = np.arccos(mu)
+    if model == "cook_torrance" and f0 is not None:
+        one = _albedo_quadrature(model, parameter, theta_v, np.ones(3), distribution)
+        zero = _albedo_quadrature(model, parameter, theta_v, np.zeros(3), distribution)
+        return np.asarray(f0, dtype=np.float64)[:, None] * (one - zero)[None] + zero[None]
+    return _albedo_quadrature(model, parameter, theta_v, np.ones(3), distribution)
+
+
+def _albedo_quadrature(model, parameter, theta_v, f0, distribution):
+    """(1 / pi) int t dl at the view angles ``theta_v`` (V,), F0 = f0, (V,) float64.
+
+    Polar coordinates (a, b) around the lobe's axis: r for Phong (l = cos a r
+    + sin a (cos b t1 + sin b t2)), n for the half vector of the others (h =
+    (sin a cos b, sin a sin b, cos a), l = 2 (v.h) h - v, dl = 4 (v.h) dh).
+    For each azimuth b the polar angle runs from 0 to where the light sets
+    below the horizon n.l = 0 (in closed form: a = beta + 90 deg for Phong,
+    a = (beta + 90 deg) / 2 for h, tan beta = tan(theta_v) cos b) or the
+    lobe's reach, whichever comes first, so the quadrature never straddles
+    the cut: Gauss-Legendre in a, the midpoint rule in b.
+    """
+    reach = _polar_reach(model, parameter, distribution)
+    x, wx = _gauss(_QUAD_THETA, 0.0, 1.0)
+    b = (np.arange(_QUAD_PHI) + 0.5) * (2.0 * np.pi / _QUAD_PHI)
+    wb = 2.0 * np.pi / _QUAD_PHI
+    cb, sb = np.cos(b), np.sin(b)
+    q = len(x) * len(b)
+    out = np.empty(len(theta_v))
+    n = np.zeros((3, q))
+    n[2] = 1.0
+    p = float(parameter)
+    params = lighting.SurfaceParams(np.zeros((3, 1)), np.zeros((3, 1)), np.ones((3, 1)), np.array([p]),
+                                    np.array([p]), np.asarray(f0, dtype=np.float64).reshape(3, 1), count=q)
+    for j, tv in enumerate(theta_v):       # a loop over the table's view angles, vectorized over nodes
+        st, ct = math.sin(tv), math.cos(tv)
+        beta = np.arctan2(st * cb, ct)
+        cut = beta + 0.5 * np.pi if model == "phong" else 0.5 * (beta + 0.5 * np.pi)
+        top = np.minimum(np.minimum(cut, reach), 0.5 * np.pi)                 # (B,)
+        a = x[:, None] * top[None, :]                                         # (A, B)
+        w = (wx[:, None] * top[None, :]) * np.sin(a) * wb
+        sa, ca = np.sin(a), np.cos(a)
+        e1, e2, e3 = (sa * cb).ravel(), (sa * sb).ravel(), ca.ravel()
+        v = np.array([st, 0.0, ct])
+        if model == "phong":
+            # r = (-sin, 0, cos), t1 = (cos, 0, sin), t2 = (0, 1, 0)
+            l = np.stack([-st * e3 + ct * e1, e2, ct * e3 + st * e1])
+            jac = w.ravel()
+        else:
+            h = np.stack([e1, e2, e3])
+            v_h = st * e1 + ct * e3
+            l = 2.0 * v_h * h - v[:, None]
+            jac = w.ravel() * 4.0 * np.maximum(v_h, 0.0)
+        vv = np.broadcast_to(v[:, None], (3, q))
+        _, spec = lighting.terms(model, n, l, vv, params, distribution)
+        out[j] = float((spec[0] * jac).sum()) / np.pi
+    return out
+
+
+def _table(model, distribution, level):
+    """(scale, bias) (V,) of integer ``level``: A = scale (Phong, Blinn-Phong), F0 scale + bias (Cook-Torrance)."""
+    key = (model, distribution if model == "cook_torrance" else None, int(level))
+    with _LOCK:
+        found = _TABLES.get(key)
+    if found is None:
+        p = level_parameter(model, level)
+        theta_v = _view_nodes()
+        total = _albedo_quadrature(model, p, theta_v, np.ones(3), distribution)
+        if model == "cook_torrance":
+            bias = _albedo_quadrature(model, p, theta_v, np.zeros(3), distribution)
+            found = (total - bias, bias)
+        else:
+            found = (total, np.zeros_like(total))
+        with _LOCK:
+            _TABLES[key] = found
+    return found
+
+
+def _log_blend(a, b, frac):
+    """exp((1 - frac) log a + frac log b), 0 where either is 0: exact for a power law between levels."""
+    tiny = 1e-300
+    with np.errstate(divide="ignore"):
+        out = np.exp((1.0 - frac) * np.log(np.maximum(a, tiny)) + frac * np.log(np.maximum(b, tiny)))
+    return np.where((a > 0) & (b > 0), out, (1.0 - frac) * a + frac * b)
+
+
+def _albedo(model, distribution, level, cos_view, f0):
+    """alpha_sp-free A per point, (3, N) float64: the tables at (level, n.v), log-blended in level."""
+    t = np.broadcast_to(level, cos_view.shape)
+    lo = np.floor(t).astype(np.int64)
+    frac = t - lo
+    theta_v = np.arccos(np.clip(cos_view, math.cos(_THETA_V_MAX), 1.0))
+    x = theta_v / _THETA_V_MAX * (_VIEW_ANGLES - 1)
+    i0 = np.minimum(np.floor(x).astype(np.int64), _VIEW_ANGLES - 2)
+    fx = x - i0
+    scale = np.empty(cos_view.shape)
+    bias = np.empty(cos_view.shape)
+    for level_lo in np.unique(lo):          # a loop over the (few) levels in use
+        at = lo == level_lo
+        pair = []
+        for lv in (int(level_lo), int(min(level_lo + 1, _MAX_LEVEL[model]))):
+            sc, bi = _table(model, distribution, lv)
+            pair.append(((1.0 - fx[at]) * sc[i0[at]] + fx[at] * sc[i0[at] + 1],
+                         (1.0 - fx[at]) * bi[i0[at]] + fx[at] * bi[i0[at] + 1]))
+        scale[at] = _log_blend(pair[0][0], pair[1][0], frac[at])
+        bias[at] = _log_blend(pair[0][1], pair[1][1], frac[at])
+    if model == "cook_torrance":
+        return f0 * scale + bias
+    return np.broadcast_to(scale, (3,) + scale.shape)
+
+
+# --------------------------------------------------------------------------
+# the pre-filtered maps
+# --------------------------------------------------------------------------
+
+_CACHE = OrderedDict()       # key -> array; bounded by CACHE_BYTES
+_CACHE_STATS = {"hits": 0, "misses": 0, "bytes": 0, "prefilter_seconds": 0.0}
+_CONTENT_KEYS = weakref.WeakKeyDictionary()     # core.Environment -> its image's content hash
+
+
+def cache_info():
+    """A copy of the cache's counters: hits, misses (levels computed), bytes held, entries."""
+    with _LOCK:
+        return dict(_CACHE_STATS, entries=len(_CACHE))
+
+
+def clear_cache():
+    """Drop every pre-filtered map (the albedo tables, which depend on no environment, stay)."""
+    with _LOCK:
+        _CACHE.clear()
+        _CACHE_STATS.update(hits=0, misses=0, bytes=0, prefilter_seconds=0.0)
+
+
+def _content_key(env):
+    """A hash of the environment's image (shape and bytes), computed once per Environment object."""
+    with _LOCK:
+        key = _CONTENT_KEYS.get(env)
+    if key is None:
+        img = np.ascontiguousarray(env.image)
+        digest = hashlib.blake2b(img.view(np.uint8).reshape(-1), digest_size=16)
+        digest.update(repr((img.shape, str(img.dtype))).encode())
+        key = digest.hexdigest()
+        with _LOCK:
+            _CONTENT_KEYS[env] = key
+    return key
+
+
+def _cached(key, make):
+    with _LOCK:
+        if key in _CACHE:
+            _CACHE.move_to_end(key)
+            _CACHE_STATS["hits"] += 1
+            return _CACHE[key]
+    value = make()
+    size = 0 if value is None else value.nbytes
+    with _LOCK:
+        if key not in _CACHE:
+            _CACHE[key] = value
+            _CACHE_STATS["bytes"] += size
+            _CACHE_STATS["misses"] += 1
+            while _CACHE_STATS["bytes"] > CACHE_BYTES and len(_CACHE) > 1:
+                _, old = _CACHE.popitem(last=False)
+                _CACHE_STATS["bytes"] -= 0 if old is None else old.nbytes
+        return _CACHE[key]
+
+
+def _row_edges(h):
+    """-cos(theta) at the row edges of an h-row map (increasing: the solid angle is d(-cos theta) dphi)."""
+    e = -np.cos(np.arange(h + 1) * (np.pi / h))
+    e[0], e[-1] = -1.0, 1.0
+    return e
+
+
+def _overlap(out_edges, in_edges):
+    """M[a, i]: the fraction of output cell a covered by input cell i (both edge lists increasing)."""
+    lo = np.maximum(out_edges[:-1, None], in_edges[None, :-1])
+    hi = np.minimum(out_edges[1:, None], in_edges[None, 1:])
+    return np.maximum(hi - lo, 0.0) / (out_edges[1:] - out_edges[:-1])[:, None]
+
+
+def _averaged(image, rows):
+    """``image`` (H, W, 3) averaged onto rows x 2 rows texels by solid angle (float64): every patch keeps its flux."""
+    h, w = image.shape[:2]
+    cols = 2 * rows
+    if (h, w) == (rows, cols):
+        return np.asarray(image, dtype=np.float64)
+    r = _overlap(_row_edges(rows), _row_edges(h))
+    c = _overlap(np.linspace(0.0, 1.0, cols + 1), np.linspace(0.0, 1.0, w + 1))
+    img = np.asarray(image, dtype=np.float64)
+    tmp = np.einsum("ai,ijc->ajc", r, img, optimize=True)
+    return np.einsum("bj,ajc->abc", c, tmp, optimize=True)
+
+
+def _grid_rows(env_rows, model, parameter, distribution):
+    """The grid of a level, or None where the lobe is narrower than the map's texels (a mirror)."""
+    rms, reach = _kernel_shape(model, parameter, distribution)
+    cap = min(MAX_ROWS, env_rows)
+    want = int(math.ceil(_TEXELS_PER_WIDTH * np.pi / rms / 8.0)) * 8
+    rows = max(MIN_ROWS, min(want, cap)) if cap >= MIN_ROWS else cap
+    if rms < _MIRROR_TEXELS * np.pi / rows:
+        return None, reach
+    return rows, reach
+
+
+def _convolve(image, model, parameter, distribution, reach):
+    """The normalised convolution P (H, W, 3) float32 of ``image`` (H, W, 3) float64 with the lobe."""
+    h, w = image.shape[:2]
+    theta = (np.arange(h) + 0.5) * (np.pi / h)
+    edges = _row_edges(h)
+    solid = (edges[1:] - edges[:-1]) * (2.0 * np.pi / w)                   # texel solid angle per row
+    spectrum = np.fft.rfft(image * solid[:, None, None], axis=1)            # (H, F, 3)
+    dphi = np.cos(np.arange(w) * (2.0 * np.pi / w))
+    band = min(h - 1, int(math.ceil((reach + np.pi / h) / (np.pi / h))))
+    out = np.zeros_like(spectrum)
+    norm = np.zeros(h)
+    ct, st = np.cos(theta), np.sin(theta)
+    for d in range(-band, band + 1):        # a loop over row offsets within the kernel's reach
+        a = np.arange(max(0, -d), min(h, h - d))
+        i = a + d
+        cos_g = (ct[a] * ct[i])[:, None] + (st[a] * st[i])[:, None] * dphi[None, :]
+        k = lobe_kernel(model, parameter, np.clip(cos_g, -1.0, 1.0), distribution)      # (n, W)
+        kf = np.fft.rfft(k, axis=1)
+        out[a] += kf[:, :, None] * spectrum[i]
+        norm[a] += kf[:, 0].real * solid[i]
+    p = np.fft.irfft(out, n=w, axis=1)
+    return (p / np.maximum(norm, 1e-300)[:, None, None]).astype(np.float32)
+
+
+def _level_map(env, model, distribution, level):
+    """The pre-filtered map of ``level`` (rows, 2 rows, 3) float32, or None (the map itself), cached."""
+    key_env = _content_key(env)
+    parameter = level_parameter(model, level)
+    h = env.image.shape[0]
+    rows, reach = _grid_rows(h, model, parameter, distribution)
+    if rows is None:
+        return None
+    dist = distribution if model == "cook_torrance" else None
+
+    def make():
+        start = time.perf_counter()
+        base_rows = min(MAX_ROWS, h)
+        base = _cached((key_env, "averaged", base_rows), lambda: _averaged(env.image, base_rows))
+        source = base if rows == base_rows else _averaged(base, rows)
+        result = _convolve(source, model, parameter, distribution, reach)
+        with _LOCK:
+            _CACHE_STATS["prefilter_seconds"] += time.perf_counter() - start
+        return result
+    return _cached((key_env, model, dist, int(level)), make)
+
+
+def prefiltered_radiance(env, model, level, directions, distribution="beckmann"):
+    """P(level, r) x strength of world-space unit ``directions`` (3, N), (3, N) float64.
+
+    ``level`` (N,) or (1,) fractional: the two levels around it blended
+    linearly.  A uniform environment is its colour at every level.
+    """
+    n = directions.shape[1]
+    if env.is_uniform:
+        return np.broadcast_to((env.color * env.strength)[:, None], (3, n)).copy()
+    d = lat_long.rotate_z(np.asarray(directions, dtype=np.float64), env.rotation_deg)
+    u, v = lat_long.direction_to_equirectangular(d)
+    t = np.broadcast_to(np.asarray(level, dtype=np.float64), (n,))
+    lo = np.floor(t).astype(np.int64)
+    frac = t - lo
+    out = np.empty((3, n))
+    top = _MAX_LEVEL[model]
+    for level_lo in np.unique(lo):          # a loop over the (few) levels in use
+        at = np.flatnonzero(lo == level_lo) if len(np.unique(lo)) > 1 else slice(None)
+        f = frac[at]
+        acc = None
+        for lv, weight in ((int(level_lo), 1.0 - f), (int(min(level_lo + 1, top)), f)):
+            if np.all(weight == 0):
+                continue
+            m = _level_map(env, model, distribution, lv)
+            look = lat_long.bilinear(env.image if m is None else m, u[at], v[at])
+            acc = look * weight if acc is None else acc + look * weight
+        out[:, at] = acc
+    return out * env.strength
+
+
+# --------------------------------------------------------------------------
+# the hook
+# --------------------------------------------------------------------------
+
+def environment_specular(model, params, normals, view_dirs, source, distribution="beckmann", points=None):
+    """The specular term's light from ``source``: alpha_sp A(n.v) P(r), (3, K) float32.
+
+    The one hook environment mapping and reflection mapping share: the
+    renderer calls it for every material whose ``Material.reflection`` is
+    not "none", with the sample's (or vertex's, or polygon's) shading normal
+    and view direction, in every shading mode.
+
+    Parameters
+    ----------
+    model : a lighting model of :data:`core.lighting.MODELS`
+    params : :class:`core.lighting.SurfaceParams` of K points (alpha_sp,
+        shininess or roughness and F0 are read)
+    normals, view_dirs : (3, K) float, unit shading normals and unit
+        directions to the viewer
+    source : what lights the term, one of
+        * a :class:`core.Environment`: pre-filtered by the model's lobe at
+          the lobe's level (:func:`prefiltered_radiance`, cached);
+        * an object with ``prefiltered_radiance(model, level, directions,
+          distribution, points)`` -> (3, K): its own pre-filtered lookup
+          (``level`` as :func:`level_of` gives it, ``points`` the (3, K)
+          positions or None);
+        * an object with ``radiance(directions)`` -> (3, K) float (and
+          optionally ``radiance(directions, points=points)``, if it takes
+          a ``points`` keyword): the radiance arriving along each reflected
+          direction, used unfiltered (the lobe's energy A still applies: a
+          mirror-like lookup, the cube map's or a traced ray's);
+        * a (3, K) array: that radiance, already looked up along r.
+    distribution : Cook-Torrance's D, "beckmann" or "gaussian"
+    points : (3, K) float, optional, the positions (for sources that need them)
+
+    Returns
+    -------
+    (3, K) float32: alpha_sp A(param, n.v) P(param, r), r = 2 (n.v) n - v;
+    0 where n.v <= 0 for Cook-Torrance (its term's own rule).  Not shadowed:
+    the environment is infinitely far and the scene does not occlude it
+    here (ambient occlusion is out of scope, as for the ambient term).
+    """
+    nn = np.asarray(normals, dtype=np.float64)
+    vv = np.asarray(view_dirs, dtype=np.float64)
+    k = nn.shape[1]
+    if k == 0:
+        return np.zeros((3, 0), dtype=np.float32)
+    n_v = nn[0] * vv[0] + nn[1] * vv[1] + nn[2] * vv[2]
+    r = 2.0 * n_v * nn - vv
+    level = level_of(model, params)
+    if isinstance(source, Environment):
+        light = prefiltered_radiance(source, model, level, r, distribution)
+    elif isinstance(source, np.ndarray):
+        light = np.asarray(source, dtype=np.float64)
+    elif hasattr(source, "prefiltered_radiance"):
+        light = np.asarray(source.prefiltered_radiance(model, level, r, distribution, points), dtype=np.float64)
+    else:
+        try:
+            light = source.radiance(r, points=points) if points is not None else source.radiance(r)
+        except TypeError:
+            light = source.radiance(r)
+        light = np.asarray(light, dtype=np.float64)
+    f0 = np.asarray(params.f0, dtype=np.float64)
+    albedo = _albedo(model, distribution, level, n_v, f0)
+    out = np.asarray(params.specular, dtype=np.float64) * albedo * light
+    if model == "cook_torrance":
+        out = np.where(n_v > 0, out, 0.0)
+    return out.astype(np.float32)
