@@ -53,15 +53,18 @@ import math
 
 import numpy as np
 
+from . import envmap
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
-from .lighting import apply_depth_cue, schlick_fresnel
-from .scene import Camera, SceneError
+from .environment import texel_directions
+from .lighting import apply_depth_cue
+from .scene import Camera, Environment, SceneError
 from .shadows import raytrace
 from .visibility import Surface
 
 __all__ = ["KINDS", "REFLECTING", "CubeMap", "face_cameras", "object_centre", "render_cube_map",
-           "reflection_vectors", "first_hit", "shade_hits", "trace_mirror", "hit_technique",
+           "reflection_vectors", "first_hit", "shade_hits", "trace_mirror", "hit_technique", "mirror_light",
+           "add_reflections", "reflection_sources", "NO_LIGHT",
            "read_options", "reflection_kind", "DEFAULT_CUBE_MAP_RESOLUTION"]
 
 KINDS = ("environment", "none", "cube_map", "mirror")     # the values of Material.reflection
@@ -200,6 +203,49 @@ class CubeMap:
                + np.take(flat, base + size + 1, axis=0).T * (fx * fy))
         return out
 
+    def lobe_width(self, model, level):
+        """A lobe's angular width (radians, about its RMS angle) at ``level`` (:func:`core.envmap.level_of`)."""
+        p = envmap.level_parameter(model, np.asarray(level, dtype=np.float64))
+        if model == "phong":
+            return 1.0 / np.sqrt(p + 1.0)
+        if model == "blinn_phong":
+            return 2.0 / np.sqrt(p + 1.0)           # its half vector halves the angle: Phong with s / 4
+        return 2.0 * p                              # Beckmann's m is the facets' RMS slope; r turns twice
+
+    def as_environment(self):
+        """The cube map resampled onto a 2R x R latitude-longitude :class:`core.Environment` (made once)."""
+        if getattr(self, "_environment", None) is None:
+            h = max(8, self.resolution)
+            d = texel_directions(h, 2 * h).reshape(3, -1)
+            image = self.radiance(d).T.reshape(h, 2 * h, 3)
+            self._environment = Environment(image=np.maximum(image, 0.0), name="cube map")
+        return self._environment
+
+    def prefiltered_radiance(self, model, level, directions, distribution="beckmann", points=None):
+        """The cube map pre-filtered by the model's lobe at ``level`` along ``directions`` (3, K), (3, K).
+
+        The source contract of :func:`core.envmap.environment_specular`.  A
+        lobe narrower than 1.5 texels of a face (2 / R radians each at a
+        face's centre) is the cube map itself (:meth:`radiance`); a wider
+        one is the environment module's exact pre-filtering of the cube map
+        resampled to latitude-longitude (:meth:`as_environment`; cached by
+        its content there, so once per cube map and level).
+        """
+        d = np.asarray(directions, dtype=np.float64)
+        k = d.shape[1]
+        level = np.broadcast_to(np.asarray(level, dtype=np.float64), (k,))
+        sharp = self.lobe_width(model, level) < 1.5 * (2.0 / self.resolution)
+        if sharp.all():
+            return self.radiance(d)
+        out = np.empty((3, k))
+        wide = np.flatnonzero(~sharp)
+        out[:, wide] = envmap.prefiltered_radiance(self.as_environment(), model, level[wide], d[:, wide],
+                                                   distribution)
+        narrow = np.flatnonzero(sharp)
+        if len(narrow):
+            out[:, narrow] = self.radiance(d[:, narrow])
+        return out
+
     def __repr__(self):
         return f"CubeMap(6 x {self.resolution}^2 at {np.round(self.centre, 4).tolist()})"
 
@@ -291,21 +337,6 @@ def reflection_vectors(normals, view_dirs, normal_geo=None):
             r[:, low] += (BELOW_SURFACE - rg[low]) * g[:, low]
             r[:, low] /= np.linalg.norm(r[:, low], axis=0)
     return r
-
-
-def mirror_weight(model, normals, view_dirs, params):
-    """The reflectance (3, K) float64 of the reflected radiance along r for a mirror-like lookup.
-
-    Phong and Blinn-Phong: alpha_sp (the lecture's environment mapping
-    multiplies the map by the specular reflectance).  Cook-Torrance: alpha_sp
-    F(n.v), Schlick's Fresnel at the viewer's angle: the limit of the
-    BRDF's integral over a lobe of vanishing roughness (D -> delta, G -> 1).
-    """
-    alpha = np.asarray(params.specular, dtype=np.float64)
-    if model != "cook_torrance":
-        return np.broadcast_to(alpha, (3, normals.shape[1])).copy()
-    nv = np.clip(normals[0] * view_dirs[0] + normals[1] * view_dirs[1] + normals[2] * view_dirs[2], 0.0, 1.0)
-    return alpha * schlick_fresnel(np.asarray(params.f0, dtype=np.float64), nv)
 
 
 # --------------------------------------------------------------------------
@@ -480,6 +511,17 @@ def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong"
 # the pass the renderer calls
 # --------------------------------------------------------------------------
 
+class _NoLight:
+    """A source that sends nothing: shading leaves a cube-map or mirror material's specular term to
+    :func:`add_reflections` (its diffuse light from the environment stays in shading)."""
+
+    def radiance(self, directions):
+        return np.zeros((3, np.shape(directions)[1]))
+
+
+NO_LIGHT = _NoLight()
+
+
 def reflective_meshes(scene, kinds=REFLECTING):
     """Indices of the meshes that use a material whose ``reflection`` is one of ``kinds``."""
     wanted = {i for i, m in enumerate(scene.materials) if reflection_kind(m) in kinds}
@@ -487,71 +529,88 @@ def reflective_meshes(scene, kinds=REFLECTING):
             if len(mesh.triangles) and wanted.intersection(np.unique(mesh.material_ids).tolist())]
 
 
-def reflected_light(renderer, normals, lighting, shading, shadows, interpolation="perspective",
-                    normal_weighting="area", distribution="beckmann"):
-    """The samples of "cube_map" and "mirror" materials and the light they reflect.
+def reflection_sources(scene):
+    """The ``reflection_sources`` of :func:`core.shading.shade` for the main view: :data:`NO_LIGHT` for
+    every "cube_map" and "mirror" material (their specular light is :func:`add_reflections`'), or None."""
+    out = {i: NO_LIGHT for i, m in enumerate(scene.materials) if reflection_kind(m) in REFLECTING}
+    return out or None
 
-    Returns None when no covered sample has such a material, else
-    (samples (M,) int64 indices among the covered samples, radiance (3, M)
-    float64 arriving along r, r (3, M)).  Cube maps are made once per
-    object and variant by the renderer (:meth:`core.Renderer.cube_map`).
-    """
+
+def _reflective_samples(renderer):
+    """(samples (M,) int64 among the covered samples, kind (M,) str) of "cube_map" and "mirror"
+    materials, or None when there are none."""
     scene = renderer.scene
     kinds = np.array([reflection_kind(m) for m in scene.materials] or ["environment"])
     if not np.isin(kinds, REFLECTING).any():
         return None
     surf = renderer.surface()
-    geometry = renderer.base_geometry
-    kind = kinds[np.take(geometry.material_id, surf.tri)]
+    kind = kinds[np.take(renderer.base_geometry.material_id, surf.tri)]
     samples = np.flatnonzero(np.isin(kind, REFLECTING))
-    if len(samples) == 0:
-        return None
+    return (samples, kind[samples]) if len(samples) else None
+
+
+def mirror_light(renderer, samples, normals, lighting="phong", shadows="none", normal_weighting="area",
+                 distribution="beckmann"):
+    """The radiance (3, M) float64 arriving along r at the covered samples ``samples`` (M,) (traced).
+
+    r from the shading ``normals`` (3, K) of all covered samples, bent above
+    the geometric surface (:func:`reflection_vectors`).
+    """
+    surf = renderer.surface()
     every = len(samples) == surf.count           # all covered samples reflect: views, no gathers
 
     def pick(a):
         return a if every else np.take(a, samples, axis=1)
     n_geo = pick(surf.normal_geo)
     r = reflection_vectors(pick(normals), pick(surf.view_dir), n_geo)
-    radiance = np.zeros((3, len(samples)))
-    kind = kind[samples]
-    mirror = np.flatnonzero(kind == "mirror")
-    if len(mirror):
-        if len(mirror) == len(samples):
-            radiance = trace_mirror(renderer, pick(surf.position), n_geo, surf.tri[samples], r, lighting, shadows,
-                                    normal_weighting, distribution)
-        else:
-            radiance[:, mirror] = trace_mirror(renderer, np.take(surf.position, samples[mirror], axis=1),
-                                               n_geo[:, mirror], surf.tri[samples[mirror]], r[:, mirror],
-                                               lighting, shadows, normal_weighting, distribution)
-    cube = np.flatnonzero(kind == "cube_map")
-    if len(cube):
-        mesh = np.take(geometry.mesh_id, surf.tri[samples[cube]])
-        for m in np.unique(mesh):           # a loop over reflective objects, each lookup vectorized
-            sel = cube[mesh == m]
-            cube_map = renderer.cube_map(int(m), lighting, shading, shadows, interpolation, normal_weighting,
-                                         distribution)
-            radiance[:, sel] = cube_map.radiance(r[:, sel])
-    return samples, radiance, r
+    return trace_mirror(renderer, pick(surf.position), n_geo, surf.tri[samples], r, lighting, shadows,
+                        normal_weighting, distribution)
 
 
 def add_reflections(renderer, color, normals, lighting, shading, shadows, interpolation="perspective",
                     normal_weighting="area", distribution="beckmann"):
-    """``color`` (3, K) float32 with the cube-map and mirror reflections added (the same array when none)."""
-    found = reflected_light(renderer, normals, lighting, shading, shadows, interpolation, normal_weighting,
-                            distribution)
+    """``color`` (3, K) float32 with the specular light of "cube_map" and "mirror" materials added.
+
+    The light is the shared hook's (:func:`core.envmap.environment_specular`:
+    alpha_sp A(n.v) P(r), the lobe's energy A as for environment mapping),
+    with P the traced radiance for a mirror and the object's cube map for a
+    cube map (pre-filtered by the lobe, :meth:`CubeMap.prefiltered_radiance`),
+    per covered sample in every shading mode: a traced ray or a cube map of
+    the neighbourhood looked up per vertex and interpolated would blur what
+    it reflects beyond recognition (the fixed-function pipeline's cube-map
+    texture coordinates are per vertex, its lookups per fragment).  The
+    same array when there is nothing to add.
+    """
+    found = _reflective_samples(renderer)
     if found is None:
         return color
-    samples, radiance, _ = found
+    samples, kind = found
     surf = renderer.surface()
+    geometry = renderer.base_geometry
+    params = renderer.material_params()
     color = np.array(color, dtype=np.float32, copy=True)
-    if len(samples) == surf.count:
-        color += (mirror_weight(lighting, normals, surf.view_dir, renderer.material_params()) * radiance
-                  ).astype(np.float32)
-        return color
-    params = renderer.material_params().take(samples)
-    n = np.take(normals, samples, axis=1)
-    v = np.take(surf.view_dir, samples, axis=1)
-    color[:, samples] += (mirror_weight(lighting, n, v, params) * radiance).astype(np.float32)
+
+    def add(idx, source):
+        whole = len(idx) == surf.count
+        sub = params if whole else params.take(idx)
+        n = normals if whole else np.take(normals, idx, axis=1)
+        v = surf.view_dir if whole else np.take(surf.view_dir, idx, axis=1)
+        p = surf.position if whole else np.take(surf.position, idx, axis=1)
+        light = envmap.environment_specular(lighting, sub, n, v, source, distribution, p)
+        if whole:
+            color[...] += light
+        else:
+            color[:, idx] += light
+
+    mirror = samples[kind == "mirror"]
+    if len(mirror):
+        add(mirror, mirror_light(renderer, mirror, normals, lighting, shadows, normal_weighting, distribution))
+    cube = samples[kind == "cube_map"]
+    if len(cube):
+        mesh = np.take(geometry.mesh_id, surf.tri[cube])
+        for m in np.unique(mesh):           # a loop over reflective objects, each lookup vectorized
+            add(cube[mesh == m], renderer.cube_map(int(m), lighting, shading, shadows, interpolation,
+                                                   normal_weighting, distribution))
     return color
 
 

@@ -226,7 +226,9 @@ class Renderer:
             normals = self.normals(shading, normal_weighting, interpolation)
             color = shading_modes.shade(shading, lighting, self.scene, geometry, surf, bary, shadow,
                                         distribution=distribution, normals=normals, params=self.material_params(),
-                                        progress=prog.sub(*_SHADING))
+                                        progress=prog.sub(*_SHADING),
+                                        reflection_sources=(None if self._parent is not None else
+                                                            reflections.reflection_sources(self.scene)))
             if self._parent is None:        # cube maps and mirrors (a view reflects the environment: one bounce)
                 color = reflections.add_reflections(self, color, normals, lighting, shading, shadows, interpolation,
                                                     normal_weighting, distribution)

@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 import pytest
+import scenes
 
 import core
 from core import reflections
@@ -19,8 +20,6 @@ from core.cli import main
 from core.explain import reflections as sheet
 from core.render import Renderer
 from core.scenefile import save_scene
-
-import scenes
 
 
 def _material(name, kind=None, **kw):
@@ -31,7 +30,12 @@ def _material(name, kind=None, **kw):
 
 
 def chrome(kind):
-    return _material("chrome", kind, ambient=0.0, diffuse=0.0, specular=0.9, shininess=200)
+    """A near-mirror for Cook-Torrance (the model these tests render with): m = 0.01, F0 = 0.9."""
+    return _material("chrome", kind, ambient=0.0, diffuse=0.0, specular=1.0, shininess=200, roughness=0.01,
+                     f0=0.9)
+
+
+CT = "cook_torrance"
 
 
 def ball_scene(kind="mirror", box_at=(1.0, -0.6, 0.3), box_size=0.6, width=96, height=72, environment=True,
@@ -151,13 +155,25 @@ def test_reflection_options_are_validated():
 # --------------------------------------------------------------------------
 
 def mirror_and_quad(kind="mirror", width=120, height=90):
-    mirror = _material("mirror", kind, ambient=0.0, diffuse=0.0, specular=1.0, shininess=50)
+    mirror = _material("mirror", kind, ambient=0.0, diffuse=0.0, specular=1.0, shininess=50, roughness=0.01, f0=0.9)
     red = _material("red", ambient=0.2, diffuse=(0.8, 0.2, 0.1), specular=0.3)
     plane = core.Mesh(*core.primitives.plane(4, 1), material_ids=0, name="mirror")
     box = scenes.box(1.0, (0.3, 0.2, 0.8))
     box = core.Mesh(box.vertices, box.triangles, transform=box.transform, material_ids=1, name="box")
     cam = scenes.camera((0, -4, 2.5), (0, 0, 0), width, height)
     return core.Scene([plane, box], [mirror, red], [core.PointLight((2, -1, 3), intensity=10)], cam, ambient=0.1)
+
+
+def traced_image(renderer, shadows="none"):
+    """The radiance the mirror rays bring, as an (H, W, 3) image (0 off the mirrors); supersampling 1."""
+    renderer.render(CT, shadows=shadows)
+    samples, _ = reflections._reflective_samples(renderer)
+    normals = renderer.normals("phong", "area", "perspective")
+    light = reflections.mirror_light(renderer, samples, normals, CT, shadows)
+    surf = renderer.surface()
+    out = np.zeros((surf.height * surf.width, 3))
+    out[surf.index[samples]] = light.T
+    return out.reshape(surf.height, surf.width, 3), light, samples, normals
 
 
 @pytest.mark.parametrize("shadows", ["none", "raytraced"])
@@ -167,33 +183,43 @@ def test_a_plane_mirror_shows_what_the_mirrored_camera_sees(shadows, backend):
         pytest.skip("embreex is not installed")
     options = {"raytrace_backend": backend}
     scene = mirror_and_quad()
-    with_mirror = core.render(scene, shadows=shadows, shadow_options=options)
-    without = core.render(sheet.with_reflection(scene, [0], "none"), shadows=shadows, shadow_options=options)
-    reflected = with_mirror.color - without.color
+    reflected, _, _, _ = traced_image(Renderer(scene, shadow_options=options), shadows)
     flip = np.diag([1.0, 1.0, -1.0, 1.0])                     # the mirror's plane is z = 0
     cam = scene.camera
     mirrored = core.Camera(flip @ cam.world_from_camera, fov_deg=cam.fov_deg, width=cam.width,
                            height=cam.height, near=cam.near, far=cam.far)
     assert mirrored.mirrored
     seen = core.render(core.Scene([scene.meshes[1]], scene.materials, scene.lights, mirrored, scene.ambient),
-                       shadows=shadows, shadow_options=options)
-    on_mirror = with_mirror.triangle >= 0
-    on_mirror &= with_mirror.triangle < len(scene.meshes[0].triangles)
+                       CT, shadows=shadows, shadow_options=options)
+    with_mirror = core.render(scene, CT)
+    on_mirror = (with_mirror.triangle >= 0) & (with_mirror.triangle < len(scene.meshes[0].triangles))
     assert (seen.alpha[on_mirror] > 0).sum() > 500            # the box is seen in the mirror
     diff = np.abs(reflected - seen.color).max(axis=2)[on_mirror]
     assert diff.mean() < 1e-3
     assert (diff > 0.02).mean() < 0.01                         # rasterization's edge pixels at most
 
 
+def test_the_mirror_light_enters_the_specular_term_through_the_shared_hook():
+    scene = mirror_and_quad()
+    renderer = Renderer(scene)
+    _, light, samples, normals = traced_image(renderer)
+    with_mirror = renderer.render(CT)
+    without = core.render(sheet.with_reflection(scene, [0], "none"), CT)
+    surf = renderer.surface()
+    params = renderer.material_params().take(samples)
+    expect = core.envmap.environment_specular(CT, params, normals[:, samples], surf.view_dir[:, samples], light)
+    got = (with_mirror.color - without.color).reshape(-1, 3)[surf.index[samples]].T
+    np.testing.assert_allclose(got, expect, atol=2e-5)
+    assert expect.max() > 0.1
+
+
 def test_mirror_rays_escape_to_the_environment():
     scene = mirror_and_quad()
     env = core.Environment(color=(0.2, 0.5, 0.9))
     scene = core.Scene(scene.meshes, scene.materials, scene.lights, scene.camera, scene.ambient, environment=env)
-    r = core.render(scene)
-    r0 = core.render(sheet.with_reflection(scene, [0], "none"))
-    on_mirror = (r.triangle >= 0) & (r.triangle < 2)
-    sky = on_mirror & (np.abs(r.color - r0.color - (0.2, 0.5, 0.9)).max(axis=2) < 1e-5)
-    assert sky.sum() > 0.5 * on_mirror.sum()
+    _, light, _, _ = traced_image(Renderer(scene))
+    sky = np.abs(light.T - (0.2, 0.5, 0.9)).max(axis=1) < 1e-12
+    assert sky.sum() > 0.5 * light.shape[1]
 
 
 def test_first_hit_of_embree_and_the_numpy_twin_agree():
@@ -234,9 +260,9 @@ def parallax_error(box_at, box_size):
     """Mean |cube map - mirror| on the ball, with the ground far away and a sun (no fall-off with distance)."""
     scene = ball_scene("cube_map", box_at=box_at, box_size=box_size, width=96, height=72, ground=False)
     scene.lights[:] = [core.DirectionalLight((-0.3, 0.5, -0.8), intensity=2)]
-    cube = Renderer(scene, reflection_options={"cube_map_resolution": 64}).render()
+    cube = Renderer(scene, reflection_options={"cube_map_resolution": 64}).render(CT)
     b = Renderer(sheet.with_reflection(scene, [0], "mirror"))
-    mirror = b.render()
+    mirror = b.render(CT)
     return sheet.mean_abs_error(cube.color, mirror.color, sheet.reflective_pixels(b, mirror, [0]))
 
 
@@ -317,3 +343,29 @@ def test_cli_reflections_exit_codes_and_json_keys(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["reflections", path, "-o", str(out), "--cube-map-resolution", "2"])
     assert exc.value.code == 2
+
+
+@pytest.mark.parametrize("model, material", [
+    ("cook_torrance", dict(roughness=0.01, f0=0.9)),            # a mirror: the cube map's own lookup
+    ("cook_torrance", dict(roughness=0.3, f0=0.9)),             # glossy: pre-filtered by the lobe
+    ("phong", dict(shininess=5)),                               # a wide lobe (2 / (s + 1) of the light)
+])
+def test_a_cube_map_of_nothing_but_the_environment_is_environment_mapping(model, material):
+    # Sky above, a warm horizon band and dark ground below, in a 64 x 32 map: no scene to see but the ball.
+    h, w = 32, 64
+    theta = (np.arange(h) + 0.5) / h * np.pi
+    phi = (np.arange(w) + 0.5) / w * 2 * np.pi
+    image = np.empty((h, w, 3))
+    image[...] = (0.2 + 0.8 * np.cos(theta / 2) ** 2)[:, None, None] * np.array([0.4, 0.6, 1.0])
+    image[..., 0] += (1.5 * np.exp(-((theta - np.pi / 2) / 0.2) ** 2))[:, None] * (1 + np.cos(phi))[None, :]
+    env = core.Environment(image=image)
+    ball = scenes.sphere(0.7, (0, 0, 0), 48, 24)
+    mat = _material("ball", "cube_map", ambient=0.0, diffuse=0.0, specular=1.0, **material)
+    cam = scenes.camera((0, -3, 0.5), (0, 0, 0), 64, 48)
+    scene = core.Scene([ball], [mat], [], cam, environment=env)
+    cube = core.render(scene, model, reflection_options={"cube_map_resolution": 48})
+    mapped = core.render(sheet.with_reflection(scene, [0], "environment"), model)
+    on = cube.triangle >= 0
+    err = np.abs(cube.color - mapped.color)[on].mean()
+    assert mapped.color[on].mean() > 0.04
+    assert err < 0.03 * mapped.color[on].mean()

@@ -176,7 +176,7 @@ def check_sheet(scene, supersampling=1, shadows="raytraced", shadow_options=None
                         "lower the resolution (--resolution), supersampling or --cube-map-resolution")
 
 
-def render_sheet(scene, lighting="phong", shading="phong", shadows="raytraced", supersampling=1,
+def render_sheet(scene, lighting="cook_torrance", shading="phong", shadows="raytraced", supersampling=1,
                  shadow_options=None, cube_map_resolution=kinds_module.DEFAULT_CUBE_MAP_RESOLUTION, progress=None):
     """Render the three kinds side by side, score them and compose the sheet; a :class:`ReflectionSheet`."""
     if shadows not in TECHNIQUES:
@@ -268,7 +268,7 @@ def caption(kind, entry):
     return f"mean |error| {entry['mean_abs_error']:.4f}  {entry['seconds']:.2f} s"
 
 
-def write_sheet(scene, output, json_path=None, lighting="phong", shading="phong", shadows="raytraced",
+def write_sheet(scene, output, json_path=None, lighting="cook_torrance", shading="phong", shadows="raytraced",
                 supersampling=1, shadow_options=None, cube_map_resolution=kinds_module.DEFAULT_CUBE_MAP_RESOLUTION,
                 progress=None, extra=None):
     """Render :func:`render_sheet`, write the image to ``output`` and the scores to ``json_path``
