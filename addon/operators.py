@@ -9,7 +9,11 @@ left alone and Chiaro's gets the next free name):
   modes (columns), with the scene's shadow technique (:func:`core.compare`);
 - mode ``shadows``: core's shadow sheet, one column per shadow technique,
   each captioned with its score against ray-traced shadows, and below it
-  where it differs from them.
+  where it differs from them;
+- mode ``reflections``: core's reflections sheet (``python -m core
+  reflections``): the reflective materials as environment map, reflection
+  cube map and ray-traced mirror, with the scene's lighting model, shading
+  mode and shadow technique, the errors against the mirror below.
 
 From the UI (button, F3 search) it runs modal: the work happens in a
 background thread, the progress shows in the cursor and the status bar, and
@@ -82,6 +86,13 @@ def compute(scene, mode, lighting, shading, shadows, options, progress=None, fou
                                                 lighting=options["lighting"], shading=options["shading"],
                                                 supersampling=options["supersampling"])
         return image
+    if mode == "reflections":
+        # core's reflections sheet: environment map, cube map and mirror, scored against the mirror.
+        from ..core.explain.reflections import render_sheet
+
+        return render_sheet(scene, lighting=options["lighting"], shading=options["shading"],
+                            shadows=options["shadows"], supersampling=options["supersampling"],
+                            shadow_options=options["shadow_options"], progress=progress).image
     kwargs = dict(options)
     kwargs.pop("lighting", None)
     kwargs.pop("shading", None)

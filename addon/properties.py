@@ -134,6 +134,9 @@ COMPARE_MODE_ITEMS = (
     ("shadows", "Shadow Techniques",
      "One image per shadow technique, each with its score against ray-traced shadows "
      "and where it differs from them"),
+    ("reflections", "Reflections",
+     "The reflective materials as environment map, reflection cube map and ray-traced mirror, "
+     "each with its error against the mirror"),
 )
 
 ATTENUATION_ITEMS = (

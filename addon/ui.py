@@ -173,8 +173,10 @@ class CHIARO_PT_compare(_ChiaroPanel, bpy.types.Panel):
         row.prop(settings, "compare_mode", text="")
         if settings.compare_mode == "lighting_shading":
             choices = (("compare_lighting", "Lighting"), ("compare_shading", "Shading"))
-        else:
+        elif settings.compare_mode == "shadows":
             choices = (("compare_shadows", "Techniques"),)
+        else:                     # reflections: the scene's lighting, shading and shadows
+            choices = ()
         for name, label in choices:
             # One toggle per variant (an ENUM_FLAG expands to toggles), across
             # the whole width under a label, so that long names fit.
