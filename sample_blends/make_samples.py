@@ -50,6 +50,13 @@ The scenes (issue 4):
     Three spotlights with spot exponents 1, 8 and 64 (slide 41), a point
     light with the lecture's linear attenuation (slide 40) and a row of
     posts fading into the depth-cue colour (slide 44).
+``reflections``
+    Metals and glossy plastics in an HDR world the script makes with numpy
+    (:func:`hdr_sky`, packed into the file): a chrome ball and a gold torus
+    (environment mapping), a glossy plastic, a chrome ball whose material
+    reflects by a reflection cube map and a standing mirror traced by rays
+    (slides 15, 98); ``python -m core reflections`` puts the three kinds
+    side by side.
 """
 
 from __future__ import annotations
@@ -442,12 +449,105 @@ def build_lights():
     return scene
 
 
+def hdr_sky(width=256, height=128):
+    """An HDR latitude-longitude sky made with numpy (nothing downloaded), (height, width, 3) float32, row 0 up.
+
+    A blue sky brightening to a pale horizon, a small sun (radiance 40) at
+    azimuth 60 degrees and 35 degrees up, a ring of coloured "buildings"
+    (blocks of warm and cool colour of varying height) on the horizon and a
+    dark brown ground below it: structure for a mirror to show, and an HDR
+    peak for the lobes to spread.
+    """
+    import numpy as np
+
+    theta = (np.arange(height) + 0.5) / height * np.pi                  # from the zenith
+    phi = np.pi - (np.arange(width) + 0.5) / width * 2.0 * np.pi         # atan2(y, x), Blender's map
+    elevation = (0.5 * np.pi - theta)[:, None] * np.ones((1, width))
+    up = np.clip(np.sin(elevation), 0.0, 1.0)
+    sky = np.stack([0.25 + 0.55 * (1 - up) ** 3, 0.45 + 0.45 * (1 - up) ** 3, 0.95 + 0.1 * (1 - up)], axis=2)
+    image = sky * 0.8
+    block = np.floor((phi + np.pi) / (2 * np.pi) * 24).astype(int) % 24     # 24 blocks around the horizon
+    tops = np.radians(4.0 + 10.0 * ((block * 7) % 5) / 4.0)                 # their heights, 4 to 14 degrees
+    colours = np.array([(0.9, 0.45, 0.2), (0.25, 0.3, 0.45), (0.85, 0.8, 0.7), (0.35, 0.55, 0.3)])
+    building = (elevation >= 0.0) & (elevation < tops[None, :])
+    image = np.where(building[..., None], colours[block % 4][None, :, :] * np.ones((height, 1, 1)), image)
+    image = np.where((elevation < 0.0)[..., None], np.array([0.12, 0.09, 0.06]), image)
+    sun_dir = np.array([math.cos(math.radians(35)) * math.cos(math.radians(60)),
+                        math.cos(math.radians(35)) * math.sin(math.radians(60)), math.sin(math.radians(35))])
+    d = np.stack([np.sin(theta)[:, None] * np.cos(phi)[None, :], np.sin(theta)[:, None] * np.sin(phi)[None, :],
+                  np.cos(theta)[:, None] * np.ones((1, width))], axis=2)
+    sun = np.clip((d @ sun_dir - math.cos(math.radians(3.0))) / (1 - math.cos(math.radians(3.0))), 0.0, 1.0)
+    image = image + 40.0 * (sun > 0)[..., None] * np.array([1.0, 0.95, 0.85])
+    return image.astype(np.float32)
+
+
+def hdr_world(scene, pixels, strength=1.0):
+    """The scene's world: an Environment Texture of ``pixels`` (packed into the .blend) -> Background."""
+    import numpy as np
+
+    h, w = pixels.shape[:2]
+    image = bpy.data.images.new("Sky HDR", w, h, float_buffer=True, alpha=False)
+    rgba = np.concatenate([pixels[::-1], np.ones((h, w, 1), dtype=np.float32)], axis=2)   # rows from below
+    image.pixels.foreach_set(rgba.reshape(-1))
+    image.file_format = "OPEN_EXR"
+    image.pack()
+    world = scene.world
+    nodes, links = node_tree(world).nodes, world.node_tree.links
+    background = nodes["Background"]
+    background.inputs["Strength"].default_value = strength
+    tex = nodes.new("ShaderNodeTexEnvironment")
+    tex.image = image
+    tex.interpolation = "Linear"
+    links.new(tex.outputs["Color"], background.inputs["Color"])
+    world.color = (0.3, 0.4, 0.6)
+    return world
+
+
+def material_reflection(material, kind):
+    """Set the material's Chiaro reflection ("environment", "none", "cube_map", "mirror") where the
+    add-on has that setting."""
+    settings = getattr(material, "chiaro", None)
+    if settings is not None and hasattr(settings, "reflection"):
+        settings.reflection = kind
+
+
+def build_reflections():
+    """Metals and glossy plastics in a generated HDR world (issue 10): environment mapping, a
+    reflection cube map and a ray-traced mirror, side by side with ``python -m core reflections``."""
+    scene = new_scene("reflections")
+    floor = principled("Floor", (0.35, 0.35, 0.33), roughness=0.8, specular=0.3)
+    chrome_material = principled("Chrome", (0.92, 0.92, 0.94), metallic=1.0, roughness=0.05)
+    gold = principled("Gold", (1.0, 0.71, 0.29), metallic=1.0, roughness=0.25)
+    plastic = principled("Glossy Plastic", (0.05, 0.25, 0.7), roughness=0.15)
+    cube_chrome = principled("Cube-Map Chrome", (0.92, 0.92, 0.94), metallic=1.0, roughness=0.05)
+    material_reflection(cube_chrome, "cube_map")
+    mirror = principled("Mirror", (0.95, 0.95, 0.95), metallic=1.0, roughness=0.02)
+    material_reflection(mirror, "mirror")
+    ground(scene, "Ground", 20.0, floor, subdivisions=8)
+    uv_sphere(scene, "Chrome Ball", chrome_material, 48, 24, 0.7, (-1.6, 0.0, 0.7))
+    gold_torus = torus(scene, "Gold Torus", gold, 64, 24, 0.6, 0.24, (0.3, 0.9, 0.24))
+    gold_torus.rotation_euler = (0.0, 0.0, math.radians(25))
+    uv_sphere(scene, "Glossy Plastic", plastic, 48, 24, 0.5, (1.9, 0.4, 0.5))
+    # The cube-map ball stands near the gold torus and the plastic: its parallax shows.
+    uv_sphere(scene, "Cube-Map Ball", cube_chrome, 48, 24, 0.55, (0.9, -0.6, 0.55))
+    # A standing mirror behind the objects: the ray-traced reference shows the scene in it.
+    panel = box(scene, "Mirror", (0.0, 2.6, 1.1), (4.4, 0.08, 2.2), mirror)
+    panel.rotation_euler = (0.0, 0.0, math.radians(-8))
+    light(scene, "Sun", "SUN", (3.0, -2.0, 6.0), energy=2.5, target=(0.0, 0.0, 0.0), angle=0.0)
+    camera(scene, (0.6, -6.2, 2.6), (0.2, 0.5, 0.6), lens=34.0)
+    hdr_world(scene, hdr_sky(), strength=0.6)
+    # Blinn-Phong: the export's alpha_sp = F0 (s + 8) / 8 makes its lobe reflect F0 of the surroundings.
+    chiaro_settings(scene, lighting="blinn_phong", shading="phong", shadows="raytraced")
+    return scene
+
+
 SAMPLES = {
     "showcase": build_showcase,
     "shadow_volumes": build_shadow_volumes,
     "psm_checkerboard": build_psm_checkerboard,
     "shading": build_shading,
     "lights": build_lights,
+    "reflections": build_reflections,
 }
 
 

@@ -21,9 +21,10 @@ and writes
   reflective pixels, per object too), timings and the columns.
 
 The reflective materials are those whose ``reflection`` is "cube_map" or
-"mirror"; when the scene has none, every material with a specular
-reflectance whose ``reflection`` is "environment" (so the sheet shows what
-each kind would do to the scene as it is).  The reflective pixels are the
+"mirror"; when the scene has none, its metals whose ``reflection`` is
+"environment" (a specular reflectance and no diffuse colour, or F0 of at
+least :data:`METAL_F0`), so that the sheet shows what each kind would do
+to the scene as it is.  The reflective pixels are the
 pixels whose visible triangle has one of those materials.
 """
 
@@ -50,6 +51,7 @@ KINDS = ("environment", "cube_map", "mirror")
 REFERENCE = "mirror"
 HEADERS = {"environment": "Environment map", "cube_map": "Reflection cube map", "mirror": "Ray-traced mirror"}
 BLANK = 0.05
+METAL_F0 = 0.25         # F0 from which a material counts as a metal (dielectrics have 0.02 to 0.08)
 
 
 def reflective_materials(scene):
@@ -57,10 +59,11 @@ def reflective_materials(scene):
     chosen = [i for i, m in enumerate(scene.materials) if kinds_module.reflection_kind(m) in kinds_module.REFLECTING]
     if not chosen:
         chosen = [i for i, m in enumerate(scene.materials)
-                  if kinds_module.reflection_kind(m) == "environment" and float(np.max(m.specular)) > 0]
+                  if kinds_module.reflection_kind(m) == "environment" and float(np.max(m.specular)) > 0
+                  and (float(np.max(m.f0)) >= METAL_F0 or float(np.max(m.diffuse)) == 0.0)]
     if not chosen:
         raise ValueError("reflections: the scene has no reflective material; set a material's reflection to "
-                         "'cube_map' or 'mirror' (or give it a specular reflectance)")
+                         "'cube_map' or 'mirror' (or make one a metal: no diffuse colour, or F0 of 0.25 or more)")
     return chosen
 
 
@@ -176,7 +179,7 @@ def check_sheet(scene, supersampling=1, shadows="raytraced", shadow_options=None
                         "lower the resolution (--resolution), supersampling or --cube-map-resolution")
 
 
-def render_sheet(scene, lighting="cook_torrance", shading="phong", shadows="raytraced", supersampling=1,
+def render_sheet(scene, lighting="blinn_phong", shading="phong", shadows="raytraced", supersampling=1,
                  shadow_options=None, cube_map_resolution=kinds_module.DEFAULT_CUBE_MAP_RESOLUTION, progress=None):
     """Render the three kinds side by side, score them and compose the sheet; a :class:`ReflectionSheet`."""
     if shadows not in TECHNIQUES:
@@ -268,7 +271,7 @@ def caption(kind, entry):
     return f"mean |error| {entry['mean_abs_error']:.4f}  {entry['seconds']:.2f} s"
 
 
-def write_sheet(scene, output, json_path=None, lighting="cook_torrance", shading="phong", shadows="raytraced",
+def write_sheet(scene, output, json_path=None, lighting="blinn_phong", shading="phong", shadows="raytraced",
                 supersampling=1, shadow_options=None, cube_map_resolution=kinds_module.DEFAULT_CUBE_MAP_RESOLUTION,
                 progress=None, extra=None):
     """Render :func:`render_sheet`, write the image to ``output`` and the scores to ``json_path``

@@ -35,6 +35,7 @@ EXPECTED = {
     "psm_checkerboard": (7, 1, 4220),
     "shading": (3, 1, 272),
     "lights": (10, 4, 4716),
+    "reflections": (6, 1, 9836),
 }
 
 
@@ -198,7 +199,7 @@ def test_sample_f12_through_the_engine(bpy, chiaro, name, tmp_path):
 
 # The ground of each sample: the surface that the exposure test measures.
 GROUND = {"showcase": "Ground", "shadow_volumes": "Floor", "psm_checkerboard": "Checkerboard",
-          "shading": "Floor", "lights": "Floor"}
+          "shading": "Floor", "lights": "Floor", "reflections": "Ground"}
 
 
 @pytest.mark.parametrize("name", list(EXPECTED))
@@ -311,3 +312,20 @@ def test_showcase_has_plastic_metal_and_matte(bpy, chiaro):
     assert used["Red Plastic"].f0.max() == pytest.approx(0.04)                         # dielectric
     assert np.all(used["Blue Matte"].specular == 0)                                    # matte
     assert sorted(light.kind for light in core_scene.lights) == ["point", "spot"]
+
+
+def test_reflections_sample_has_metals_plastic_a_cube_map_and_a_mirror_in_an_hdr_world(bpy, chiaro):
+    core_scene, options, *_ = sample_export(bpy, chiaro, "reflections")
+    env = core_scene.environment
+    assert env is not None and env.image is not None and env.image.max() > 10.0     # an HDR sun in the map
+    names = {m.name: m for m in core_scene.materials}
+    for metal in ("Chrome", "Gold", "Cube-Map Chrome", "Mirror"):
+        assert np.all(names[metal].diffuse == 0.0) and names[metal].f0.min() > 0.25, metal
+    assert names["Glossy Plastic"].diffuse.max() > 0.5 and names["Glossy Plastic"].f0.max() < 0.1
+    assert options["lighting"] == "blinn_phong" and options["shadows"] == "raytraced"
+    # The mirror stands behind the objects and faces the camera.
+    mirror = next(m for m in core_scene.meshes if m.name == "Mirror")
+    assert mirror.transform[1, 3] > 2.0
+    reflective = getattr(bpy.data.materials["Cube-Map Chrome"].chiaro, "reflection", None)
+    if reflective is not None:                # the add-on's per-material switch
+        assert names["Cube-Map Chrome"].reflection == "cube_map" and names["Mirror"].reflection == "mirror"
