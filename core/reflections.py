@@ -269,7 +269,7 @@ def _near_far(geometry, centre):
 
 
 def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="phong", shadows="none",
-                    interpolation="perspective", normal_weighting="area", distribution="beckmann"):
+                    interpolation="perspective", normal_weighting="area", distribution="beckmann", progress=None):
     """The reflection cube map of the meshes ``meshes`` (indices into ``Scene.meshes``), a :class:`CubeMap`.
 
     ``renderer`` is the main view's :class:`core.Renderer`; each face is a
@@ -278,7 +278,8 @@ def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="pho
     view's lighting model, shading mode and shadow technique.  Where a
     face sees nothing it shows the environment (also when the environment
     is hidden from the camera, Film > Transparent: reflections still see
-    the world, as in Blender), else black.
+    the world, as in Blender), else black.  ``progress(fraction, message)``
+    (optional; may raise core.Cancelled) is called within each face's render.
     """
     geometry = renderer.base_geometry
     centre = object_centre(geometry, meshes)
@@ -290,7 +291,9 @@ def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="pho
         renderer.shadow_state().embree()        # built once here; every face's view shares it
     faces = np.empty((6, resolution + 2, resolution + 2, 3), dtype=np.float32)
     for i, cam in enumerate(cameras):      # six renders, each vectorized
-        view = renderer.view(cam, hidden=meshes)
+        face = None if progress is None else \
+            (lambda f, m, i=i: progress((i + f) / 6.0, f"reflections: cube map face {FACES[i][0]}"))
+        view = renderer.view(cam, hidden=meshes, progress=face)
         res = view.render(lighting, shading, shadows, interpolation, normal_weighting, distribution)
         color = res.color
         if env is not None and not env.visible_to_camera:
@@ -472,7 +475,7 @@ def shade_hits(renderer, surface, lighting, shadows, normal_weighting="area", di
 
 
 def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong", shadows="none",
-                 normal_weighting="area", distribution="beckmann"):
+                 normal_weighting="area", distribution="beckmann", progress=None):
     """The radiance (3, K) float64 arriving at ``points`` along ``directions`` (slide 15's E S D L).
 
     points, normal_geo, directions : (3, K) float64 rows (the reflective
@@ -481,7 +484,9 @@ def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong"
     The origin is pushed off the surface along n_geo by the hit point's own
     floating-point error bound, as the shadow rays' (:func:`core.shadows.raytrace.ray_offset`);
     hits are shaded by :func:`shade_hits`, escaping rays see the environment
-    (black without one).  Rays run in chunks of :data:`RAYS_PER_CHUNK`.
+    (black without one).  Rays run in chunks of :data:`RAYS_PER_CHUNK`;
+    ``progress(fraction, message)`` (optional; may raise core.Cancelled) is
+    called before each.
     """
     scene = renderer.scene
     geometry = renderer.base_geometry
@@ -491,6 +496,8 @@ def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong"
     out = np.zeros((3, k))
     magnitude = raytrace.triangle_magnitude(geometry, tri)
     for a in range(0, k, RAYS_PER_CHUNK):
+        if progress is not None:
+            progress(a / k, "reflections: mirror rays")
         sl = slice(a, min(a + RAYS_PER_CHUNK, k))
         eps = raytrace.ray_offset(points[:, sl], normal_geo[:, sl], magnitude[sl])
         origins = points[:, sl] + normal_geo[:, sl] * eps
@@ -550,7 +557,7 @@ def _reflective_samples(renderer):
 
 
 def mirror_light(renderer, samples, normals, lighting="phong", shadows="none", normal_weighting="area",
-                 distribution="beckmann"):
+                 distribution="beckmann", progress=None):
     """The radiance (3, M) float64 arriving along r at the covered samples ``samples`` (M,) (traced).
 
     r from the shading ``normals`` (3, K) of all covered samples, bent above
@@ -564,11 +571,11 @@ def mirror_light(renderer, samples, normals, lighting="phong", shadows="none", n
     n_geo = pick(surf.normal_geo)
     r = reflection_vectors(pick(normals), pick(surf.view_dir), n_geo)
     return trace_mirror(renderer, pick(surf.position), n_geo, surf.tri[samples], r, lighting, shadows,
-                        normal_weighting, distribution)
+                        normal_weighting, distribution, progress)
 
 
 def add_reflections(renderer, color, normals, lighting, shading, shadows, interpolation="perspective",
-                    normal_weighting="area", distribution="beckmann"):
+                    normal_weighting="area", distribution="beckmann", progress=None):
     """``color`` (3, K) float32 with the specular light of "cube_map" and "mirror" materials added.
 
     The light is the shared hook's (:func:`core.envmap.environment_specular`:
@@ -579,7 +586,9 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
     the neighbourhood looked up per vertex and interpolated would blur what
     it reflects beyond recognition (the fixed-function pipeline's cube-map
     texture coordinates are per vertex, its lookups per fragment).  The
-    same array when there is nothing to add.
+    same array when there is nothing to add.  ``progress(fraction, message)``
+    (optional; may raise core.Cancelled): called per chunk of mirror rays
+    (the cube maps' faces report through the renderer's own progress).
     """
     found = _reflective_samples(renderer)
     if found is None:
@@ -604,7 +613,9 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
 
     mirror = samples[kind == "mirror"]
     if len(mirror):
-        add(mirror, mirror_light(renderer, mirror, normals, lighting, shadows, normal_weighting, distribution))
+        with renderer.timings.stage("reflections: mirror"):
+            add(mirror, mirror_light(renderer, mirror, normals, lighting, shadows, normal_weighting, distribution,
+                                     progress))
     cube = samples[kind == "cube_map"]
     if len(cube):
         mesh = np.take(geometry.mesh_id, surf.tri[cube])

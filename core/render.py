@@ -231,7 +231,7 @@ class Renderer:
                                                             reflections.reflection_sources(self.scene)))
             if self._parent is None:        # cube maps and mirrors (a view reflects the environment: one bounce)
                 color = reflections.add_reflections(self, color, normals, lighting, shading, shadows, interpolation,
-                                                    normal_weighting, distribution)
+                                                    normal_weighting, distribution, progress=prog.sub(*_SHADING))
             if self.scene.depth_cue is not None:
                 color = lighting_models.apply_depth_cue(color, self.scene.depth_cue,
                                                         surf.distance).astype(np.float32)
@@ -246,17 +246,18 @@ class Renderer:
         prog(1.0, "done")
         return mirror_result(result) if self.scene.camera.mirrored else result
 
-    def view(self, camera, hidden=()):
+    def view(self, camera, hidden=(), progress=None):
         """A renderer of this scene seen by ``camera`` (a reflection cube map's face).
 
         It shares this renderer's geometry and (once built) its Embree scene;
         its camera pass leaves out the meshes ``hidden`` (indices), which still
         cast shadows; reflective materials there reflect the environment
-        (one bounce, :mod:`core.reflections`).
+        (one bounce, :mod:`core.reflections`).  ``progress`` as for the
+        constructor (may raise :class:`Cancelled`).
         """
         scene = copy.copy(self.scene)
         scene.camera = camera
-        r = Renderer(scene, 1, self.shadow_options)
+        r = Renderer(scene, 1, self.shadow_options, progress)
         r._geometry = self._geometry
         r._hidden, r._parent = tuple(int(i) for i in hidden), self
         return r
@@ -270,7 +271,7 @@ class Renderer:
             with self.timings.stage("reflections: cube map"):
                 self._cube_maps[key] = reflections.render_cube_map(
                     self, [mesh], self.reflection_options["cube_map_resolution"], lighting, shading, shadows,
-                    interpolation, normal_weighting, distribution)
+                    interpolation, normal_weighting, distribution, progress=self.progress.sub(*_SHADING))
         return self._cube_maps[key]
 
     def material_params(self):

@@ -369,3 +369,31 @@ def test_a_cube_map_of_nothing_but_the_environment_is_environment_mapping(model,
     err = np.abs(cube.color - mapped.color)[on].mean()
     assert mapped.color[on].mean() > 0.04
     assert err < 0.03 * mapped.color[on].mean()
+
+
+def test_cube_maps_and_mirrors_report_progress_and_can_be_cancelled():
+    messages = []
+
+    def record(fraction, message):
+        messages.append((fraction, message))
+
+    scene = ball_scene("cube_map", width=48, height=36)
+    core.render(scene, progress=record, reflection_options={"cube_map_resolution": 16})
+    faces = [m for _, m in messages if m.startswith("reflections: cube map face")]
+    assert {m.rsplit(" ", 1)[1] for m in faces} == {"+x", "-x", "+y", "-y", "+z", "-z"}
+    fractions = [f for f, _ in messages]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+
+    def cancel_in_the_cube_map(fraction, message):
+        if message.startswith("reflections: cube map face -y"):
+            raise core.Cancelled("stop")
+
+    with pytest.raises(core.Cancelled):
+        core.render(scene, progress=cancel_in_the_cube_map, reflection_options={"cube_map_resolution": 16})
+
+    def cancel_in_the_mirror(fraction, message):
+        if message == "reflections: mirror rays":
+            raise core.Cancelled("stop")
+
+    with pytest.raises(core.Cancelled):
+        core.render(ball_scene("mirror", width=48, height=36), progress=cancel_in_the_mirror)
