@@ -105,10 +105,10 @@ CACHE_BYTES = 64 << 20
 MAX_ROWS = 256
 MIN_ROWS = 32
 
-_TEXELS_PER_WIDTH = 3.0       # grid texels per RMS lobe angle
+_TEXELS_PER_WIDTH = 5.0       # grid texels per RMS lobe angle
 _MIRROR_TEXELS = 1.5          # a lobe narrower than this many texels is the map itself
-_KERNEL_FLOOR = 1e-9          # the kernel's reach: where it falls below this fraction of its peak
-_VIEW_ANGLES = 33             # nodes of the albedo tables in theta_v over [0, THETA_V_MAX]
+_KERNEL_FLOOR = 1e-6          # the kernel's reach: where it falls below this fraction of its peak
+_VIEW_ANGLES = 65             # nodes of the albedo tables in theta_v over [0, THETA_V_MAX]
 _THETA_V_MAX = math.radians(89.5)
 _QUAD_THETA, _QUAD_PHI = 48, 64
 
@@ -434,27 +434,63 @@ def _grid_rows(env_rows, model, parameter, distribution):
 
 
 def _convolve(image, model, parameter, distribution, reach):
-    """The normalised convolution P (H, W, 3) float32 of ``image`` (H, W, 3) float64 with the lobe."""
+    """The normalised convolution P (H + 1, W, 3) float32 of ``image`` (H, W, 3) float64 with the lobe.
+
+    The output rows are at theta = a pi / H, a = 0 .. H (the poles included,
+    so that a lookup near a pole interpolates towards the pole's own value,
+    not the ring of the first texel centres); the columns at the texel
+    centres' longitudes.  :func:`_node_lookup` reads it.
+    """
     h, w = image.shape[:2]
-    theta = (np.arange(h) + 0.5) * (np.pi / h)
+    theta_in = (np.arange(h) + 0.5) * (np.pi / h)
+    theta_out = np.arange(h + 1) * (np.pi / h)
     edges = _row_edges(h)
     solid = (edges[1:] - edges[:-1]) * (2.0 * np.pi / w)                   # texel solid angle per row
     spectrum = np.fft.rfft(image * solid[:, None, None], axis=1)            # (H, F, 3)
     dphi = np.cos(np.arange(w) * (2.0 * np.pi / w))
-    band = min(h - 1, int(math.ceil((reach + np.pi / h) / (np.pi / h))))
-    out = np.zeros_like(spectrum)
-    norm = np.zeros(h)
-    ct, st = np.cos(theta), np.sin(theta)
-    for d in range(-band, band + 1):        # a loop over row offsets within the kernel's reach
-        a = np.arange(max(0, -d), min(h, h - d))
+    band = int(math.ceil(reach / (np.pi / h))) + 1
+    out = np.zeros((h + 1,) + spectrum.shape[1:], dtype=spectrum.dtype)
+    norm = np.zeros(h + 1)
+    co, so = np.cos(theta_out), np.sin(theta_out)
+    ci, si = np.cos(theta_in), np.sin(theta_in)
+    # Input row i = a + d for output row a; d from -band - 1 to band (output nodes sit on texel edges).
+    for d in range(-band - 1, band + 1):    # a loop over row offsets within the kernel's reach
+        a = np.arange(max(0, -d), min(h + 1, h - d))
+        if len(a) == 0:
+            continue
         i = a + d
-        cos_g = (ct[a] * ct[i])[:, None] + (st[a] * st[i])[:, None] * dphi[None, :]
+        cos_g = (co[a] * ci[i])[:, None] + (so[a] * si[i])[:, None] * dphi[None, :]
         k = lobe_kernel(model, parameter, np.clip(cos_g, -1.0, 1.0), distribution)      # (n, W)
         kf = np.fft.rfft(k, axis=1)
         out[a] += kf[:, :, None] * spectrum[i]
         norm[a] += kf[:, 0].real * solid[i]
     p = np.fft.irfft(out, n=w, axis=1)
     return (p / np.maximum(norm, 1e-300)[:, None, None]).astype(np.float32)
+
+
+def _node_lookup(level_map, u, v):
+    """Bilinear lookup (C, N) of a pre-filtered map whose rows are at theta = a pi / H (:func:`_convolve`).
+
+    Columns wrap across the seam (the map is periodic in longitude); rows
+    run from the zenith (row 0) to the nadir (row H), so no clamp is needed
+    short of rounding.
+    """
+    rows, w = level_map.shape[:2]
+    x = u * w - 0.5
+    y = np.clip((1.0 - v) * (rows - 1), 0.0, rows - 1)
+    x0 = np.floor(x)
+    y0 = np.minimum(np.floor(y), rows - 2)
+    fx, fy = x - x0, y - y0
+    x0 = x0.astype(np.int64) % w
+    x1 = (x0 + 1) % w
+    r0 = y0.astype(np.int64)
+    r1 = r0 + 1
+    flat = level_map.reshape(rows * w, -1)
+    out = (np.take(flat, r0 * w + x0, axis=0) * ((1.0 - fx) * (1.0 - fy))[:, None]
+           + np.take(flat, r0 * w + x1, axis=0) * (fx * (1.0 - fy))[:, None]
+           + np.take(flat, r1 * w + x0, axis=0) * ((1.0 - fx) * fy)[:, None]
+           + np.take(flat, r1 * w + x1, axis=0) * (fx * fy)[:, None])
+    return np.ascontiguousarray(out.T)
 
 
 def _level_map(env, model, distribution, level):
@@ -503,10 +539,25 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
             if np.all(weight == 0):
                 continue
             m = _level_map(env, model, distribution, lv)
-            look = lat_long.bilinear(env.image if m is None else m, u[at], v[at])
+            look = lat_long.bilinear(env.image, u[at], v[at]) if m is None else _node_lookup(m, u[at], v[at])
             acc = look * weight if acc is None else acc + look * weight
         out[:, at] = acc
     return out * env.strength
+
+
+def view_narrowing(cos_view):
+    """The level shift -4 log2(n.v) of a half-vector lobe seen at an angle, (N,) float64.
+
+    A lobe symmetric about n in h (Blinn-Phong's (n.h)^s, Cook-Torrance's D)
+    reflects into a lobe about r as wide as before in the plane of incidence
+    and narrower by n.v across it (a mirror tilted about an axis in the
+    plane of incidence turns the reflected ray by 2 delta cos(theta_v)):
+    its solid angle shrinks by n.v.  The lookup takes the level of the
+    head-on lobe of that solid angle, width x sqrt(n.v): for both ladders
+    (s + 1 ~ 1 / width^2 in steps of 2^(1/4), m ~ width in steps of 2^(1/8))
+    that is 4 log2(1 / n.v) levels up.  n.v is taken as at least 1/16.
+    """
+    return -4.0 * np.log2(np.clip(cos_view, 1.0 / 16.0, 1.0))
 
 
 # --------------------------------------------------------------------------
@@ -559,12 +610,13 @@ def environment_specular(model, params, normals, view_dirs, source, distribution
     n_v = nn[0] * vv[0] + nn[1] * vv[1] + nn[2] * vv[2]
     r = 2.0 * n_v * nn - vv
     level = level_of(model, params)
+    lookup = level if model == "phong" else np.clip(level + view_narrowing(n_v), 0.0, _MAX_LEVEL[model])
     if isinstance(source, Environment):
-        light = prefiltered_radiance(source, model, level, r, distribution)
+        light = prefiltered_radiance(source, model, lookup, r, distribution)
     elif isinstance(source, np.ndarray):
         light = np.asarray(source, dtype=np.float64)
     elif hasattr(source, "prefiltered_radiance"):
-        light = np.asarray(source.prefiltered_radiance(model, level, r, distribution, points), dtype=np.float64)
+        light = np.asarray(source.prefiltered_radiance(model, lookup, r, distribution, points), dtype=np.float64)
     else:
         try:
             light = source.radiance(r, points=points) if points is not None else source.radiance(r)
