@@ -8,7 +8,8 @@ a ground plane, 196k triangles, a point light and a spotlight, no shadows):
   stage (six face renders from its centre, the sphere hidden), measured on
   a new renderer each time (the cube map is cached per renderer);
 - ray-traced mirrors at most 0.15 s at 960x540 when a mirror fills the
-  view: every mesh (the spheres and the ground) is a "mirror"; the
+  view: every mesh (the spheres and the ground) is a "mirror", seen from
+  above so that every pixel is a mirror sample; the
   figure is a render's time less the same render with the ground's
   reflection "none", both on renderers that keep their camera pass (the
   mirror rays, their hits' shading and the environment lookups).  The
@@ -71,13 +72,16 @@ def cube_map_scene():
 
 
 def mirror_scene():
-    """Every mesh of the benchmark scene a mirror (the spheres and the ground), under a uniform sky."""
+    """Every mesh of the benchmark scene a mirror (the spheres and the ground) under a uniform sky, seen
+    from above: mirrors fill the view (every pixel a mirror ray)."""
     s = render_scene(200_000, 960, 540)
+    cam = core.Camera.look_at((0.5, -0.8, 5.5), (0.0, 0.0, 0.0), up=(0, 1, 0), fov_deg=40, width=960, height=540,
+                              near=0.1, far=100)
     mirror = core.Material("mirror", ambient=0.0, diffuse=0.0, specular=0.9, shininess=400)
     meshes = [core.Mesh(m.vertices, m.triangles, transform=m.transform, material_ids=m.material_ids, name=m.name)
               for m in s.meshes]
     env = core.Environment(color=(0.3, 0.4, 0.6))
-    return core.Scene(meshes, list(s.materials) + [mirror], s.lights, s.camera, s.ambient, environment=env)
+    return core.Scene(meshes, list(s.materials) + [mirror], s.lights, cam, s.ambient, environment=env)
 
 
 def every_mesh(scene, kind):

@@ -494,7 +494,7 @@ def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong"
     occluders = renderer.shadow_state().embree() if backend == "embree" else raytrace.NumpyOccluders(geometry)
     k = points.shape[1]
     out = np.zeros((3, k))
-    magnitude = raytrace.triangle_magnitude(geometry, tri)
+    magnitude = np.take(renderer.triangle_magnitude(), tri)
     for a in range(0, k, RAYS_PER_CHUNK):
         if progress is not None:
             progress(a / k, "reflections: mirror rays")
@@ -520,7 +520,10 @@ def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong"
 
 class _NoLight:
     """A source that sends nothing: shading leaves a cube-map or mirror material's specular term to
-    :func:`add_reflections` (its diffuse light from the environment stays in shading)."""
+    :func:`add_reflections` (its diffuse light from the environment stays in shading).
+    ``added_elsewhere`` lets shading skip the hook for it altogether."""
+
+    added_elsewhere = True
 
     def radiance(self, directions):
         return np.zeros((3, np.shape(directions)[1]))

@@ -274,6 +274,14 @@ class Renderer:
                     interpolation, normal_weighting, distribution, progress=self.progress.sub(*_SHADING))
         return self._cube_maps[key]
 
+    def triangle_magnitude(self):
+        """V (F,) float64 per triangle, the largest |coordinate| of its corners (the ray offsets' scale,
+        :func:`core.shadows.raytrace.triangle_magnitude`), computed once per renderer."""
+        if getattr(self, "_magnitude", None) is None:
+            g = self.base_geometry
+            self._magnitude = shadow_techniques.raytrace.triangle_magnitude(g, np.arange(len(g.triangles)))
+        return self._magnitude
+
     def material_params(self):
         """Material parameters of every covered sample, float32 :class:`core.lighting.SurfaceParams`
         (one gather per render, shared by every cell of a comparison grid)."""

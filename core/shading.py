@@ -141,6 +141,8 @@ def environment_light(model, scene, normals, view_dirs, params, material_ids, re
         source = env if source is None else source
         groups.setdefault(id(source), (source, []))[1].append(int(i))
     for source, mats in groups.values():   # a loop over sources (the environment and a few objects)
+        if getattr(source, "added_elsewhere", False):    # its light comes from another pass (core.reflections)
+            continue
         idx = np.flatnonzero(np.isin(material_ids, mats))
         if len(idx) == 0:
             continue
