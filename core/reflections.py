@@ -203,6 +203,16 @@ class CubeMap:
                + np.take(flat, base + size + 1, axis=0).T * (fx * fy))
         return out
 
+    @property
+    def uniform(self):
+        """The radiance (3,) float64 when every texel holds it (a cube map that sees nothing but a
+        uniform environment, or nothing at all), else None."""
+        if not hasattr(self, "_uniform"):
+            flat = self.faces.reshape(-1, 3)
+            lo, hi = flat.min(axis=0), flat.max(axis=0)
+            self._uniform = lo.astype(np.float64) if np.array_equal(lo, hi) else None
+        return self._uniform
+
     def lobe_width(self, model, level):
         """A lobe's angular width (radians, about its RMS angle) at ``level`` (:func:`core.envmap.level_of`)."""
         p = envmap.level_parameter(model, np.asarray(level, dtype=np.float64))
@@ -233,6 +243,8 @@ class CubeMap:
         """
         d = np.asarray(directions, dtype=np.float64)
         k = d.shape[1]
+        if self.uniform is not None:           # every lobe of a uniform map gives its value (e.g. black)
+            return np.repeat(self.uniform[:, None], k, axis=1)
         level = np.broadcast_to(np.asarray(level, dtype=np.float64), (k,))
         sharp = self.lobe_width(model, level) < 1.5 * (2.0 / self.resolution)
         if sharp.all():
