@@ -456,9 +456,14 @@ def hit_surface(geometry, tri, bary, origins, directions):
     fn = np.take(geometry.face_normal, tri, axis=0).T
     back = fn[0] * directions[0] + fn[1] * directions[1] + fn[2] * directions[2] > 0
     dist = np.linalg.norm(position - origins, axis=0)
-    return Surface(width=max(k, 1), height=1, index=np.arange(k), tri=tri, bary=bary, position=position,
-                   distance=dist, view_dir=-np.asarray(directions, dtype=np.float64), back=back,
-                   face_normal=geometry.face_normal, zbuffer=None, tri_buffer=None, clip_from_world=None, camera=None)
+    surface = Surface(width=max(k, 1), height=1, index=np.arange(k), tri=tri, bary=bary, position=position,
+                      distance=dist, view_dir=-np.asarray(directions, dtype=np.float64), back=back,
+                      face_normal=geometry.face_normal, zbuffer=None, tri_buffer=None, clip_from_world=None,
+                      camera=None)
+    # A ray's hit has no screen footprint (no ray differentials here): textures are read at their
+    # finest level (the UV derivatives the texture lookups would take from the camera pass are 0).
+    surface._uv_derivatives = (np.zeros((2, k)), np.zeros((2, k)))
+    return surface
 
 
 def shade_hits(renderer, surface, lighting, shadows, normal_weighting="area", distribution="beckmann"):

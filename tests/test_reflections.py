@@ -397,3 +397,48 @@ def test_cube_maps_and_mirrors_report_progress_and_can_be_cancelled():
 
     with pytest.raises(core.Cancelled):
         core.render(ball_scene("mirror", width=48, height=36), progress=cancel_in_the_mirror)
+
+
+def test_the_sheet_is_refused_before_any_work_when_it_would_not_fit(tmp_path, capsys, monkeypatch):
+    scene = ball_scene("cube_map", width=64, height=48)
+    path = save_scene(scene, str(tmp_path / "scene.npz"))
+    estimate = sheet.sheet_bytes(scene, cube_map_resolution=64)
+    # The estimate grows with what the sheet holds: the cube maps' faces and the renders.
+    assert sheet.sheet_bytes(scene, cube_map_resolution=512) > estimate + 6 * 12 * 500 ** 2
+    big = copy.copy(scene)
+    big.camera = scene.camera.with_resolution(640, 480)
+    assert sheet.sheet_bytes(big, cube_map_resolution=64) > 50 * estimate // 10
+    monkeypatch.setenv("CHIARO_MEMORY_LIMIT", "1M")
+    out = tmp_path / "sheet.png"
+    assert main(["reflections", path, "-o", str(out), "--cube-map-resolution", "64"]) == 2
+    err = capsys.readouterr().err
+    assert "reflections sheet" in err and "--cube-map-resolution" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("filter", ["bilinear", "trilinear"])
+def test_a_textured_quad_in_the_plane_mirror(filter):
+    # A checkerboard on the box: the mirror shows it as the mirrored camera does (finest mip level).
+    checker = np.kron((np.indices((4, 4)).sum(axis=0) % 2)[..., None] * np.ones(3), np.ones((8, 8, 1)))
+    tex = core.texture.Texture(0.1 + 0.8 * checker, colorspace="linear", filter=filter, name="checker")
+    scene = mirror_and_quad(width=160, height=120)
+    box = scene.meshes[1]
+    uv = np.stack([box.vertices[:, 0] + 0.5, box.vertices[:, 2] + box.vertices[:, 1] + 0.5], axis=1)
+    box = core.Mesh(box.vertices, box.triangles, transform=box.transform, material_ids=1, name="box", uv=uv)
+    mats = [scene.materials[0], core.Material("checker", ambient=0.2, diffuse=(1, 1, 1), specular=0.0,
+                                              diffuse_texture=tex)]
+    scene = core.Scene([core.Mesh(scene.meshes[0].vertices, scene.meshes[0].triangles, name="mirror"), box], mats,
+                       scene.lights, scene.camera, scene.ambient)
+    reflected, light, _, _ = traced_image(Renderer(scene))
+    flip = np.diag([1.0, 1.0, -1.0, 1.0])
+    cam = scene.camera
+    mirrored = core.Camera(flip @ cam.world_from_camera, fov_deg=cam.fov_deg, width=cam.width,
+                           height=cam.height, near=cam.near, far=cam.far)
+    seen = core.render(core.Scene([box], mats, scene.lights, mirrored, scene.ambient), CT)
+    on = (reflected.max(axis=2) > 0) & (seen.alpha > 0)
+    assert on.sum() > 500 and np.isfinite(light).all()
+    values = reflected[on].max(axis=1)
+    assert values.max() > 3 * values.min()                    # the checkerboard shows in the mirror
+    diff = np.abs(reflected - seen.color).max(axis=2)[on]
+    assert np.median(diff) < 1e-3
+    assert (diff > 0.05).mean() < (0.05 if filter == "trilinear" else 0.02)   # mip levels differ at most
