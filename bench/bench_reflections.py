@@ -139,7 +139,10 @@ def main(argv=None):
                  f"{added:.3f} s (CPU {added_cpu:.3f} s); + {embree:.2f} s to build the Embree scene once "
                  "per geometry", "0.15 s"))
     if not args.no_record:
-        record("reflections", rows, note=f"Medians of {args.repeat}; the first call of each is a warm-up.",
+        load = os.getloadavg()[0]
+        record("reflections", rows, note=f"Medians of {args.repeat}; the first call of each is a warm-up; load "
+                                         f"average {load:.1f} on {os.cpu_count()} cores while measured (wall "
+                                         "times above 1 x the CPU times are other processes' share).",
                script="bench_reflections.py", title="Reflections (`bench/bench_reflections.py`)")
 
 
