@@ -442,3 +442,32 @@ def test_a_textured_quad_in_the_plane_mirror(filter):
     diff = np.abs(reflected - seen.color).max(axis=2)[on]
     assert np.median(diff) < 1e-3
     assert (diff > 0.05).mean() < (0.05 if filter == "trilinear" else 0.02)   # mip levels differ at most
+
+
+def wall_mirror_scene(width=96, height=72):
+    """A mirror floor; a grey wall behind a floating box, whose shadow falls on the wall; the camera looks
+    at the floor, which shows the wall and the shadow."""
+    floor = core.Mesh(*core.primitives.plane(8, 2), material_ids=0, name="mirror")
+    box = scenes.box(0.6, (0.0, 1.5, 1.0))
+    box = core.Mesh(box.vertices, box.triangles, transform=box.transform, material_ids=1, name="box")
+    wall = core.Mesh([[-3, 3, 0], [3, 3, 0], [3, 3, 3], [-3, 3, 3]], [[0, 1, 2], [0, 2, 3]], material_ids=1,
+                     name="wall")
+    mats = [_material("mirror", "mirror", ambient=0.0, diffuse=0.0, specular=1.0, roughness=0.01, f0=0.9),
+            _material("grey", ambient=0.1, diffuse=0.7, specular=0.0)]
+    light = core.PointLight((0.0, -2.0, 1.5), intensity=20)
+    cam = scenes.camera((0.0, -3.0, 1.0), (0.0, 1.5, 0.0), width, height)
+    return core.Scene([floor, box, wall], mats, [light], cam, ambient=0.1)
+
+
+@pytest.mark.filterwarnings("ignore:shadow volumes")       # the open floor and wall cast two-sided
+def test_the_mirrors_hits_are_shadowed_by_the_views_technique():
+    assert [reflections.hit_technique(t) for t in ("none", "raytraced", "shadow_map", "psm", "shadow_volume")] == \
+        ["none", "raytraced", "shadow_map", "raytraced", "raytraced"]
+    scene = wall_mirror_scene()
+    light = {t: traced_image(Renderer(scene), t)[1] for t in ("none", "raytraced", "shadow_map", "shadow_volume")}
+    darker = light["none"].max(axis=0) - light["raytraced"].max(axis=0) > 0.05
+    assert darker.sum() > 50                                    # the box's shadow, seen in the mirror
+    np.testing.assert_array_equal(light["shadow_volume"], light["raytraced"])    # ray-traced at the hits
+    differ = np.abs(light["shadow_map"] - light["raytraced"]).max(axis=0) > 0.05
+    assert differ.mean() < 0.02                                 # a shadow map, not ray tracing: edges differ
+    assert (np.abs(light["shadow_map"] - light["none"]).max(axis=0) > 0.05).sum() > 0.8 * darker.sum()
