@@ -145,6 +145,7 @@ def test_render_panels_draw_for_every_setting(bpy, chiaro, simple_scene):
                 assert ("shadow_map_resolution" in shown) == (shadows in ("shadow_map", "psm"))
                 assert ("shadow_volume_mode" in shown) == (shadows == "shadow_volume")
                 assert ("compare_shadows" in shown) == (mode == "shadows")
+                assert ("compare_lighting" in shown) == (mode == "lighting_shading")   # reflections: the scene's
                 # One Compare button in the Render properties' Chiaro panel and its sub-panels.
                 buttons = [item for _w, item in drawn if item.kind == "operator" and item.idname == "chiaro.compare"]
                 assert len(buttons) == 1, f"{len(buttons)} Compare buttons in the Chiaro render panels"
@@ -156,7 +157,7 @@ def test_render_panels_draw_for_every_setting(bpy, chiaro, simple_scene):
                     ambient = [item.text for _w, item in drawn if item.kind == "label" and item.text == "Ambient (C_A)"]
                 assert ambient == ["Ambient (C_A)"]
                 combos += 1
-    assert combos == 3 * 5 * 2
+    assert combos == 3 * 5 * 3          # lighting models x shadow techniques x Compare's three modes
 
 
 def test_material_and_light_panels_draw_for_every_setting(bpy, chiaro, simple_scene):
