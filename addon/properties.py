@@ -410,6 +410,23 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
 # material and light (read by addon/export.py)
 # --------------------------------------------------------------------------
 
+# Material.reflection (core.scene.REFLECTIONS): what the specular term mirrors.
+REFLECTION_ITEMS = (
+    ("environment", "Environment Map",
+     "Mirror the World through the lighting model's own highlight: the world's image pre-filtered by "
+     "the specular lobe and looked up along the reflected view direction (environment mapping, slide 98)"),
+    ("cube_map", "Cube Map",
+     "Mirror the rest of the scene as seen from the object's centre: a cube map rendered by Chiaro, "
+     "used as the object's environment (reflection mapping, slide 98); the World where none is rendered"),
+    ("mirror", "Ray-Traced Mirror",
+     "Mirror the scene exactly: one ray per pixel along the reflected view direction, shaded by local "
+     "lighting where it hits (the reference for the cube map); the World where none is traced"),
+    ("none", "None",
+     "Mirror nothing: the highlight shows the lamps only, and the world lights the surface through "
+     "the ambient term (the lecture's local lighting)"),
+)
+
+
 class ChiaroMaterialSettings(bpy.types.PropertyGroup):
     """Explicit lecture material parameters; used when ``use_override`` is on,
     otherwise export.py maps the Principled BSDF to them."""
@@ -460,6 +477,13 @@ class ChiaroMaterialSettings(bpy.types.PropertyGroup):
                     "F = F0 + (1 - F0)(1 - cos theta)^5 (slide 39)",
         subtype="COLOR", size=3, min=0.0, max=1.0,
         default=(0.04, 0.04, 0.04),
+    )
+    reflection: EnumProperty(
+        name="Reflection",
+        description="What the specular highlight mirrors besides the lamps (slide 98); used with or "
+                    "without the override",
+        items=REFLECTION_ITEMS,
+        default="environment",
     )
 
 

@@ -216,6 +216,7 @@ class CHIARO_PT_material(_ChiaroPanel, bpy.types.Panel):
         col.prop(settings, "shininess")
         col.prop(settings, "roughness")
         col.prop(settings, "f0")
+        layout.prop(settings, "reflection")         # with or without the override
 
 
 class CHIARO_PT_light(_ChiaroPanel, bpy.types.Panel):

@@ -307,37 +307,69 @@ def _table(model, distribution, level):
     return found
 
 
-def _log_blend(a, b, frac):
-    """exp((1 - frac) log a + frac log b), 0 where either is 0: exact for a power law between levels."""
-    tiny = 1e-300
-    with np.errstate(divide="ignore"):
-        out = np.exp((1.0 - frac) * np.log(np.maximum(a, tiny)) + frac * np.log(np.maximum(b, tiny)))
-    return np.where((a > 0) & (b > 0), out, (1.0 - frac) * a + frac * b)
+def _groups(lo):
+    """(level, where) for each integer level in ``lo`` (N,) int: a slice when there is one level, else indices.
+
+    A loop over the few levels in use (one per material, a few more where
+    :func:`view_narrowing` spreads them), each vectorized over its points;
+    the range of levels is scanned instead of sorted (np.unique sorts).
+    """
+    first, last = int(lo.min()), int(lo.max())
+    if first == last:
+        yield first, slice(None)
+        return
+    for level in range(first, last + 1):
+        where = np.flatnonzero(lo == level)
+        if len(where):
+            yield level, where
+
+
+def _log_table(model, distribution, level):
+    """log(scale), log(bias) (V,) of :func:`_table` (bias None where it is 0: Phong, Blinn-Phong)."""
+    key = ("log", model, distribution if model == "cook_torrance" else None, int(level))
+    with _LOCK:
+        found = _TABLES.get(key)
+    if found is None:
+        scale, bias = _table(model, distribution, level)
+        found = (np.log(np.maximum(scale, 1e-300)), None if not np.any(bias) else np.log(np.maximum(bias, 1e-300)))
+        with _LOCK:
+            _TABLES[key] = found
+    return found
 
 
 def _albedo(model, distribution, level, cos_view, f0):
-    """alpha_sp-free A per point, (3, N) float64: the tables at (level, n.v), log-blended in level."""
-    t = np.broadcast_to(level, cos_view.shape)
+    """alpha_sp-free A per point, (3, N) or (1, N) in the dtype of ``cos_view``.
+
+    The tables at (level, n.v), interpolated in log A (bilinear in level and
+    theta_v): exact for the power laws A ~ 2 / (s + 1) between levels.
+    """
+    dt = cos_view.dtype
+    n = cos_view.shape[0]
+    t = np.broadcast_to(level, (n,))
     lo = np.floor(t).astype(np.int64)
-    frac = t - lo
-    theta_v = np.arccos(np.clip(cos_view, math.cos(_THETA_V_MAX), 1.0))
-    x = theta_v / _THETA_V_MAX * (_VIEW_ANGLES - 1)
-    i0 = np.minimum(np.floor(x).astype(np.int64), _VIEW_ANGLES - 2)
+    frac = (t - lo).astype(dt)
+    theta_v = np.arccos(np.clip(cos_view, dt.type(math.cos(_THETA_V_MAX)), 1))
+    x = theta_v * dt.type((_VIEW_ANGLES - 1) / _THETA_V_MAX)
+    i0 = np.minimum(x.astype(np.int64), _VIEW_ANGLES - 2)
     fx = x - i0
-    scale = np.empty(cos_view.shape)
-    bias = np.empty(cos_view.shape)
-    for level_lo in np.unique(lo):          # a loop over the (few) levels in use
-        at = lo == level_lo
-        pair = []
-        for lv in (int(level_lo), int(min(level_lo + 1, _MAX_LEVEL[model]))):
-            sc, bi = _table(model, distribution, lv)
-            pair.append(((1.0 - fx[at]) * sc[i0[at]] + fx[at] * sc[i0[at] + 1],
-                         (1.0 - fx[at]) * bi[i0[at]] + fx[at] * bi[i0[at] + 1]))
-        scale[at] = _log_blend(pair[0][0], pair[1][0], frac[at])
-        bias[at] = _log_blend(pair[0][1], pair[1][1], frac[at])
+    log_scale = np.empty(n, dtype=dt)
+    log_bias = np.empty(n, dtype=dt) if model == "cook_torrance" else None
+    top = _MAX_LEVEL[model]
+    for lv, at in _groups(lo):             # a loop over the (few) levels in use
+        f, g, i = frac[at], fx[at], i0[at]
+        (s0, b0), (s1, b1) = _log_table(model, distribution, lv), _log_table(model, distribution, min(lv + 1, top))
+
+        def lerp(table0, table1):
+            t0 = table0[i] * (1 - g) + table0[i + 1] * g
+            t1 = table1[i] * (1 - g) + table1[i + 1] * g
+            return t0 * (1 - f) + t1 * f
+        log_scale[at] = lerp(s0, s1)
+        if log_bias is not None:
+            log_bias[at] = lerp(b0, b1) if b0 is not None and b1 is not None else -np.inf
+    scale = np.exp(log_scale)
     if model == "cook_torrance":
-        return f0 * scale + bias
-    return np.broadcast_to(scale, (3,) + scale.shape)
+        return f0.astype(dt, copy=False) * scale + np.exp(log_bias)
+    return scale[None, :]
 
 
 # --------------------------------------------------------------------------
@@ -465,7 +497,8 @@ def _convolve(image, model, parameter, distribution, reach):
         out[a] += kf[:, :, None] * spectrum[i]
         norm[a] += kf[:, 0].real * solid[i]
     p = np.fft.irfft(out, n=w, axis=1)
-    return (p / np.maximum(norm, 1e-300)[:, None, None]).astype(np.float32)
+    # C order: the lookups gather rows of its (rows x W, 3) view (a reshape that must not copy)
+    return np.ascontiguousarray(p / np.maximum(norm, 1e-300)[:, None, None], dtype=np.float32)
 
 
 def _node_lookup(level_map, u, v):
@@ -473,24 +506,24 @@ def _node_lookup(level_map, u, v):
 
     Columns wrap across the seam (the map is periodic in longitude); rows
     run from the zenith (row 0) to the nadir (row H), so no clamp is needed
-    short of rounding.
+    short of rounding.  One gather of the four corners (a (4, N) index).
     """
     rows, w = level_map.shape[:2]
-    x = u * w - 0.5
-    y = np.clip((1.0 - v) * (rows - 1), 0.0, rows - 1)
+    dt = u.dtype
+    x = u * dt.type(w) - dt.type(0.5)
+    y = np.clip((1 - v) * dt.type(rows - 1), 0, rows - 1)
     x0 = np.floor(x)
     y0 = np.minimum(np.floor(y), rows - 2)
     fx, fy = x - x0, y - y0
-    x0 = x0.astype(np.int64) % w
-    x1 = (x0 + 1) % w
-    r0 = y0.astype(np.int64)
-    r1 = r0 + 1
-    flat = level_map.reshape(rows * w, -1)
-    out = (np.take(flat, r0 * w + x0, axis=0) * ((1.0 - fx) * (1.0 - fy))[:, None]
-           + np.take(flat, r0 * w + x1, axis=0) * (fx * (1.0 - fy))[:, None]
-           + np.take(flat, r1 * w + x0, axis=0) * ((1.0 - fx) * fy)[:, None]
-           + np.take(flat, r1 * w + x1, axis=0) * (fx * fy)[:, None])
-    return np.ascontiguousarray(out.T)
+    c0 = x0.astype(np.int64) % w
+    c1 = c0 + 1
+    c1[c1 == w] = 0
+    base = y0.astype(np.int64) * w
+    index = np.stack([base + c0, base + c1, base + (w + c0), base + (w + c1)])
+    corners = np.take(level_map.reshape(rows * w, -1), index, axis=0)          # (4, N, C)
+    gx = 1 - fx
+    weights = np.stack([gx * (1 - fy), fx * (1 - fy), gx * fy, fx * fy])        # (4, N)
+    return np.einsum("kn,knc->cn", weights, corners)
 
 
 def _level_map(env, model, distribution, level):
@@ -516,33 +549,35 @@ def _level_map(env, model, distribution, level):
 
 
 def prefiltered_radiance(env, model, level, directions, distribution="beckmann"):
-    """P(level, r) x strength of world-space unit ``directions`` (3, N), (3, N) float64.
+    """P(level, r) x strength of world-space unit ``directions`` (3, N), (3, N) in their dtype.
 
     ``level`` (N,) or (1,) fractional: the two levels around it blended
     linearly.  A uniform environment is its colour at every level.
     """
+    directions = np.asarray(directions)
+    dt = directions.dtype if directions.dtype in (np.float32, np.float64) else np.dtype(np.float64)
     n = directions.shape[1]
     if env.is_uniform:
-        return np.broadcast_to((env.color * env.strength)[:, None], (3, n)).copy()
-    d = lat_long.rotate_z(np.asarray(directions, dtype=np.float64), env.rotation_deg)
+        return np.broadcast_to((env.color * env.strength).astype(dt)[:, None], (3, n)).copy()
+    d = lat_long.rotate_z(directions.astype(dt, copy=False), env.rotation_deg)
     u, v = lat_long.direction_to_equirectangular(d)
-    t = np.broadcast_to(np.asarray(level, dtype=np.float64), (n,))
+    t = np.broadcast_to(np.asarray(level), (n,))
     lo = np.floor(t).astype(np.int64)
-    frac = t - lo
-    out = np.empty((3, n))
+    frac = (t - lo).astype(dt)
+    out = np.empty((3, n), dtype=dt)
     top = _MAX_LEVEL[model]
-    for level_lo in np.unique(lo):          # a loop over the (few) levels in use
-        at = np.flatnonzero(lo == level_lo) if len(np.unique(lo)) > 1 else slice(None)
+    for lv, at in _groups(lo):             # a loop over the (few) levels in use
         f = frac[at]
+        uu, vv = u[at], v[at]
         acc = None
-        for lv, weight in ((int(level_lo), 1.0 - f), (int(min(level_lo + 1, top)), f)):
-            if np.all(weight == 0):
+        for level_map_index, weight in ((lv, 1 - f), (min(lv + 1, top), f)):
+            if not np.any(weight):
                 continue
-            m = _level_map(env, model, distribution, lv)
-            look = lat_long.bilinear(env.image, u[at], v[at]) if m is None else _node_lookup(m, u[at], v[at])
+            m = _level_map(env, model, distribution, level_map_index)
+            look = lat_long.bilinear(env.image, uu, vv) if m is None else _node_lookup(m, uu, vv)
             acc = look * weight if acc is None else acc + look * weight
         out[:, at] = acc
-    return out * env.strength
+    return out * dt.type(env.strength)
 
 
 def view_narrowing(cos_view):
@@ -602,30 +637,31 @@ def environment_specular(model, params, normals, view_dirs, source, distribution
     the environment is infinitely far and the scene does not occlude it
     here (ambient occlusion is out of scope, as for the ambient term).
     """
-    nn = np.asarray(normals, dtype=np.float64)
-    vv = np.asarray(view_dirs, dtype=np.float64)
+    nn = np.asarray(normals)
+    dt = nn.dtype if nn.dtype in (np.float32, np.float64) else np.dtype(np.float64)
+    nn = nn.astype(dt, copy=False)
+    vv = np.asarray(view_dirs).astype(dt, copy=False)
     k = nn.shape[1]
     if k == 0:
         return np.zeros((3, 0), dtype=np.float32)
     n_v = nn[0] * vv[0] + nn[1] * vv[1] + nn[2] * vv[2]
-    r = 2.0 * n_v * nn - vv
+    r = 2 * n_v * nn - vv
     level = level_of(model, params)
     lookup = level if model == "phong" else np.clip(level + view_narrowing(n_v), 0.0, _MAX_LEVEL[model])
     if isinstance(source, Environment):
         light = prefiltered_radiance(source, model, lookup, r, distribution)
     elif isinstance(source, np.ndarray):
-        light = np.asarray(source, dtype=np.float64)
+        light = source
     elif hasattr(source, "prefiltered_radiance"):
-        light = np.asarray(source.prefiltered_radiance(model, lookup, r, distribution, points), dtype=np.float64)
+        light = source.prefiltered_radiance(model, lookup, r, distribution, points)
     else:
         try:
             light = source.radiance(r, points=points) if points is not None else source.radiance(r)
         except TypeError:
             light = source.radiance(r)
-        light = np.asarray(light, dtype=np.float64)
-    f0 = np.asarray(params.f0, dtype=np.float64)
-    albedo = _albedo(model, distribution, level, n_v, f0)
-    out = np.asarray(params.specular, dtype=np.float64) * albedo * light
+    light = np.asarray(light).astype(dt, copy=False)
+    albedo = _albedo(model, distribution, level, n_v, np.asarray(params.f0))
+    out = np.asarray(params.specular).astype(dt, copy=False) * albedo * light
     if model == "cook_torrance":
-        out = np.where(n_v > 0, out, 0.0)
-    return out.astype(np.float32)
+        out = np.where(n_v > 0, out, 0)
+    return out.astype(np.float32, copy=False)

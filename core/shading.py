@@ -197,6 +197,7 @@ def _internal(rows):
 
 
 SAMPLES_PER_CHUNK = 1 << 15   # per-sample work in cache-sized blocks (~0.4 MB per (3, n) float32 array)
+ENVIRONMENT_BLOCK = 1 << 18   # environment lookups per call (~13 MB of gathered corners at most)
 
 
 def _chunks(n):
@@ -419,6 +420,17 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
         ids = np.take(geometry.material_id, tri)
         if scene.ambient_source == "environment":
             params_all = _ambient_off(params_all, reflect[ids])
+    ambient_off_everywhere = reflect is not None and scene.ambient_source == "environment" and bool(reflect.all())
+    env_all = None
+    if reflect is not None and mode == "phong" and exact and not textured:
+        # Per sample, at the camera pass's own normals and view directions: in large blocks, as the
+        # lookups' cost is mostly per call and per level in use.
+        env_all = np.empty((3, k), dtype=_DTYPE)
+        for a in range(0, k, ENVIRONMENT_BLOCK):
+            bl = slice(a, min(a + ENVIRONMENT_BLOCK, k))
+            env_all[:, bl] = environment_light(model, scene, n_all[:, bl], surface.view_dir[:, bl].astype(_DTYPE),
+                                               params_all.take(bl), ids[bl], reflect, distribution,
+                                               reflection_sources, surface.position[:, bl])
     ambient = np.asarray(scene.ambient, dtype=_DTYPE)[:, None]
     for sl in _chunks(k):
         if progress is not None:
@@ -437,8 +449,13 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
             n_sl = n_all[:, sl]
             if textured:                 # normal maps, GL_MODULATE, roughness and metallic per sample
                 n_sl, params = texturing.phong_inputs(scene, geometry, surface, bary, sl, n_sl, params)
-            env_ambient = environment_ambient(scene, n_sl)
-            if env_ambient is None:
+            # Every material reflecting the environment: their alpha_a is 0 (the environment's diffuse
+            # light is in environment_light), so the ambient's irradiance is not needed.
+            env_ambient = None if ambient_off_everywhere else environment_ambient(scene, n_sl)
+            if ambient_off_everywhere:
+                color[:, sl] = lighting.c_orig(model, lights, np.zeros(3), p, n_sl, v, params, shadow[:, sl],
+                                               distribution)
+            elif env_ambient is None:
                 # C_A alpha_a + sum_l S spot att C_l [C_d + C_sp] (slide 45) in one call.
                 color[:, sl] = lighting.c_orig(model, lights, scene.ambient, p, n_sl, v, params, shadow[:, sl],
                                                distribution)
@@ -447,7 +464,9 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
                 color[:, sl] = lighting.c_orig(model, lights, np.zeros(3), p, n_sl, v, params, shadow[:, sl],
                                                distribution)
                 color[:, sl] += params.ambient * env_ambient
-            if reflect is not None:
+            if env_all is not None:
+                color[:, sl] += env_all[:, sl]
+            elif reflect is not None:
                 color[:, sl] += environment_light(model, scene, n_sl, v, params, ids[sl], reflect, distribution,
                                                   reflection_sources, p)
             continue

@@ -188,8 +188,16 @@ class MaterialTable:
         idx = self._index.get(key)
         if idx is None:
             idx = self._index[key] = len(self.materials)
-            self.materials.append(export_material(material, self.warnings))
+            self.materials.append(_with_reflection(export_material(material, self.warnings), material))
         return idx
+
+
+def _with_reflection(core_material, material):
+    """``core_material`` with the Chiaro panel's Reflection (Material.reflection; "environment" without it)."""
+    settings = chiaro_settings(material)
+    if settings is not None:
+        core_material.reflection = settings.reflection      # one of core.scene.REFLECTIONS (the enum's items)
+    return core_material
 
 
 # --------------------------------------------------------------------------

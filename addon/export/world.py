@@ -103,10 +103,13 @@ def scene_environment(scene, warnings=None):
     world still lights) under Film > Transparent or when the world's Ray
     Visibility leaves out Camera.  The ambient source follows
     the Chiaro setting Ambient: "World" (the default) gives
-    ``"environment"``, the environment's nine-coefficient irradiance E(n) / pi,
-    when the world shows an image, and ``"constant"`` otherwise (C_A = L of a
-    uniform world, :func:`scene_ambient`, which is E / pi exactly);
-    "Constant C_A" always gives ``"constant"``.
+    ``"environment"`` whenever there is a world: the environment's
+    nine-coefficient irradiance E(n) / pi (for a uniform world E / pi = L,
+    the C_A of :func:`scene_ambient`).  Materials that reflect the
+    environment (``Material.reflection``, by default) take its diffuse light
+    as alpha_d E(n) / pi beside its specular reflection, instead of the
+    ambient term (core.shading.environment_light), so that a metal does not
+    see the world twice.  "Constant C_A" always gives ``"constant"``.
     """
     environment = world_environment(scene.world, warnings)
     if environment is not None and not _camera_sees_world(scene):
@@ -115,7 +118,7 @@ def scene_environment(scene, warnings=None):
                                        name=environment.name, visible_to_camera=False)
     settings = chiaro_settings(scene)
     constant = settings is not None and settings.ambient_source == "constant"
-    if environment is not None and not environment.is_uniform and not constant:
+    if environment is not None and not constant:
         return environment, "environment"
     return environment, "constant"
 

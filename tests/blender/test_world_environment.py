@@ -117,8 +117,8 @@ def image_world(bpy, scene, pixels, strength, rotation_deg):
     return world
 
 
-def cycles_rgb(bpy, scene, path):
-    return render_cycles_direct(bpy, scene, path)[..., :3]
+def cycles_rgb(bpy, scene, path, samples=16):
+    return render_cycles_direct(bpy, scene, path, samples=samples)[..., :3]
 
 
 def export(bpy, chiaro, warnings=None):
@@ -141,7 +141,7 @@ def test_uniform_world_is_a_uniform_environment(bpy, chiaro, empty_file):
     env = core_scene.environment
     assert env.is_uniform and env.name == "Uniform"
     np.testing.assert_allclose(env.color * env.strength, (0.3, 0.45, 0.75), rtol=1e-6)
-    assert core_scene.ambient_source == "constant"          # C_A = L: the lecture's term, E / pi exactly
+    assert core_scene.ambient_source == "environment"       # E / pi = L (and the scene's C_A = L as well)
     np.testing.assert_allclose(core_scene.ambient, (0.3, 0.45, 0.75), rtol=1e-6)
     scene.world = None
     assert export(bpy, chiaro).environment is None          # no world: black, alpha 0, as before
@@ -256,3 +256,89 @@ def test_lambert_ball_in_an_hdr_world(bpy, chiaro, empty_file, tmp_path):
     print(message)
     if abs(ratio - 1.0) > 0.05:
         pytest.fail(f"{message}; images: {fail_images('ball_hdr', cycles, chiaro_image)}")
+
+
+# --------------------------------------------------------------------------
+# environment mapping against Cycles: an HDR sky with a sun disc, no lamps
+# --------------------------------------------------------------------------
+
+def sun_sky_map(h=128, w=256, sun=(0.45, -0.55, 0.7), sun_deg=8.0, sun_radiance=40.0):
+    """A generated HDR world: a sky gradient over a dark ground and a bright sun disc (8 degrees, 40 x the sky)."""
+    theta = (np.arange(h) + 0.5) / h * np.pi
+    phi = np.pi - (np.arange(w) + 0.5) / w * 2 * np.pi
+    z = np.cos(theta)[:, None] * np.ones(w)
+    x = np.sin(theta)[:, None] * np.cos(phi)
+    y = np.sin(theta)[:, None] * np.sin(phi)
+    up = np.clip(z, 0.0, 1.0)
+    sky = np.where(z[..., None] > 0, np.stack([0.25 + 0.3 * (1 - up), 0.35 + 0.3 * (1 - up), 0.6 + 0.2 * up], 2),
+                   np.array([0.05, 0.045, 0.04]))
+    s = np.asarray(sun) / np.linalg.norm(sun)
+    disc = s[0] * x + s[1] * y + s[2] * z > np.cos(np.radians(sun_deg / 2))
+    sky[disc] = sun_radiance * np.array([1.0, 0.92, 0.8])
+    return sky
+
+
+# The ball's Principled inputs: (metallic, roughness, base colour).  The Lambert ball goes through the
+# Principled mapping; the metals through the Chiaro panel's override with alpha_sp = pi / 4, which makes
+# Cook-Torrance as the lecture writes it (4 alpha_sp / pi times the microfacet BRDF, docs/export.md)
+# the physically based one Cycles renders: m = R^2, F0 = the base colour, no diffuse term.
+BALLS = {
+    "lambert": (0.0, 1.0, (0.8, 0.6, 0.4), 0.05),
+    "rough_metal": (1.0, 0.5, (0.95, 0.7, 0.4), 0.10),
+    "near_mirror": (1.0, 0.22, (0.9, 0.9, 0.9), 0.10),
+}
+
+
+@pytest.mark.parametrize("kind", list(BALLS))
+def test_balls_in_an_hdr_sky_without_lamps(bpy, chiaro, empty_file, tmp_path, kind):
+    metallic, roughness, base, tolerance = BALLS[kind]
+    scene = base_scene(bpy)
+    image_world(bpy, scene, sun_sky_map(), strength=1.0, rotation_deg=25.0)
+    material = bpy.data.materials["Lambert"]
+    bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf.inputs["Base Color"].default_value = (*base, 1.0)
+    bsdf.inputs["Metallic"].default_value = metallic
+    bsdf.inputs["Roughness"].default_value = roughness
+    if metallic:
+        settings = material.chiaro
+        settings.use_override = True
+        settings.ambient, settings.diffuse = base, (0.0, 0.0, 0.0)
+        settings.specular = (math.pi / 4,) * 3
+        settings.roughness = max(roughness ** 2, 0.05)
+        settings.f0 = base
+        lighting = "cook_torrance"
+    else:
+        lighting = "phong"
+    core_scene = export(bpy, chiaro)
+    assert core_scene.ambient_source == "environment" and not core_scene.lights
+    assert core_scene.materials[-1].reflection == "environment"
+    result = chiaro.core.render(core_scene, lighting=lighting, shading="phong", shadows="none")
+    cycles = cycles_rgb(bpy, scene, str(tmp_path / f"hdr_{kind}.exr"), samples=64).mean(axis=2)
+    chiaro_image = result.color.mean(axis=2)
+    ball = erode(result.triangle >= 0)
+    assert ball.sum() > 500
+    ratio = cycles[ball].mean() / chiaro_image[ball].mean()
+    rim = ball & (np.abs(result.normal[..., :] @ np.array([0.0, 1.0, 0.0])) < 0.5)     # n.v below about 0.5
+    centre = ball & ~rim
+    parts = [cycles[m].mean() / chiaro_image[m].mean() for m in (centre, rim)]
+    message = (f"{kind} ball (metallic {metallic}, roughness {roughness}), HDR sky + sun, no lamp, {lighting}: "
+               f"Cycles / Chiaro mean = {ratio:.4f} (centre {parts[0]:.4f}, rim {parts[1]:.4f}) over {ball.sum()} px")
+    print(message)
+    if metallic:
+        # For the record (docs/blender.md): the Principled mapping as it is for lamps, with Blinn-Phong,
+        # the add-on's default model, whose (n.h)^s lobe loses solid angle towards grazing views.
+        material.chiaro.use_override = False
+        plain = chiaro.core.render(export(bpy, chiaro), lighting="blinn_phong", shading="phong", shadows="none")
+        print(f"{kind} ball, the Principled mapping with Blinn-Phong: Cycles / Chiaro mean = "
+              f"{cycles[ball].mean() / plain.color.mean(axis=2)[ball].mean():.4f}")
+    if abs(ratio - 1.0) > tolerance:
+        pytest.fail(f"{message}; images: {fail_images('hdr_' + kind, cycles, chiaro_image)}")
+
+
+def test_reflection_switch_is_exported(bpy, chiaro, empty_file):
+    scene = base_scene(bpy)
+    image_world(bpy, scene, sun_sky_map(32, 64), strength=1.0, rotation_deg=0.0)
+    material = bpy.data.materials["Lambert"]
+    for value in ("none", "cube_map", "mirror", "environment"):
+        material.chiaro.reflection = value
+        assert export(bpy, chiaro).materials[-1].reflection == value

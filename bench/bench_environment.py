@@ -1,0 +1,209 @@
+"""Environment mapping: the lobes' energy, the pre-filtering time, the frame's overhead (not a timed test).
+
+Prints and records in docs/benchmarks.md:
+
+* the directional albedo A(n.v) of each specular term, (1 / pi) int t dl of
+  unit alpha_sp (what a uniform white environment reflects), for a range of
+  s and m, and the same with the Blender exporter's alpha_sp = F0 (s + 8) / 8
+  (docs/export.md) for a metal of F0 = 1; the plot docs/images/lobe_energy.png;
+* pre-filtering a 1024 x 512 HDR (a sky gradient and a sun disc, made here)
+  for one material of each model: cold (the map's average onto the working
+  grid and the two levels of its parameter), and cached (0 s: nothing is
+  computed again); and every level of each model's ladder;
+* the 960 x 540 frame of bench_render.py with the HDR as the world (ambient
+  from the environment, environment mapping on every material) against the
+  same frame without an environment (targets: <= 15 % more, <= 1 s, 0 s).
+
+Wall-clock and CPU seconds (time.process_time) both: on a loaded machine
+the CPU time is the steadier figure.
+
+    .venv/bin/python bench/bench_environment.py [--no-record] [--no-plot]
+"""
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np  # noqa: E402
+from bench_render import median_time, scene  # noqa: E402
+from report import record  # noqa: E402
+
+import core  # noqa: E402
+from core import envmap, lighting  # noqa: E402
+from core import environment as lat_long  # noqa: E402
+from core import text as font  # noqa: E402
+
+SHININESS = (1, 4, 16, 64, 256, 1024)
+ROUGHNESS = (0.8, 0.4, 0.2, 0.1, 0.05)
+VIEWS = (1.0, 0.5, 0.2)
+
+
+def hdr_sky(height=512, width=1024, sun=(0.4, -0.3, 0.55), sun_deg=2.0, sun_radiance=2000.0):
+    """A latitude-longitude HDR: a blue sky gradient above a grey ground and a sun disc (radiance units)."""
+    d = lat_long.texel_directions(height, width)
+    z = d[2]
+    sky = np.where(z[..., None] > 0,
+                   np.array([0.35, 0.55, 1.0]) * (0.4 + 0.6 * (1 - np.clip(z, 0, 1)))[..., None] + 0.1,
+                   np.array([0.18, 0.16, 0.14]) * np.ones_like(z)[..., None])
+    s = np.asarray(sun, dtype=np.float64)
+    s /= np.linalg.norm(s)
+    disc = np.tensordot(s, d, axes=1) > np.cos(np.radians(sun_deg / 2))
+    sky[disc] = sun_radiance * np.array([1.0, 0.95, 0.85])
+    return sky
+
+
+def energies():
+    rows = []
+    print("directional albedo A(n.v) = (1/pi) int t dl, unit alpha_sp; n.v =", ", ".join(map(str, VIEWS)))
+    for model in ("phong", "blinn_phong"):
+        for s in SHININESS:
+            a = envmap.directional_albedo(model, s, VIEWS)
+            principled = a * (s + 8) / 8
+            print(f"  {model:12s} s = {s:5d}: A = {', '.join(f'{x:.4f}' for x in a)};"
+                  f"  x (s + 8) / 8 = {', '.join(f'{x:.3f}' for x in principled)}")
+            rows.append((f"{model} s = {s}: A, n.v = 1 / 0.5 / 0.2",
+                         " / ".join(f"{x:.4f}" for x in a), None))
+    for m in ROUGHNESS:
+        a = envmap.directional_albedo("cook_torrance", m, VIEWS, f0=(1.0, 1.0, 1.0))[0]
+        a4 = envmap.directional_albedo("cook_torrance", m, VIEWS, f0=(0.04, 0.04, 0.04))[0]
+        print(f"  cook_torrance m = {m:4.2f}: A(F0=1) = {', '.join(f'{x:.4f}' for x in a)};"
+              f"  A(F0=0.04) = {', '.join(f'{x:.4f}' for x in a4)}")
+        rows.append((f"cook_torrance m = {m}: A (F0 = 1), n.v = 1 / 0.5 / 0.2", " / ".join(f"{x:.4f}" for x in a),
+                     None))
+    return rows
+
+
+def plot(path):
+    """Three panels, A against the view angle (log10 of A up), one curve per s or m."""
+    w, h, pad = 300, 220, 36
+    image = np.full((h + 2 * pad, 3 * (w + pad) + pad, 3), 0.92)
+    theta = np.linspace(0.0, np.radians(89.0), 400)
+    mu = np.cos(theta)
+    colours = [(0.8, 0.1, 0.1), (0.9, 0.45, 0.0), (0.6, 0.6, 0.0), (0.1, 0.6, 0.1), (0.1, 0.3, 0.9),
+               (0.5, 0.1, 0.7)]
+    lo, hi = -3.5, 0.5                                         # log10 A range shown
+    panels = [("PHONG", "phong", SHININESS, "s"), ("BLINN-PHONG", "blinn_phong", SHININESS, "s"),
+              ("COOK-TORRANCE F0=1", "cook_torrance", ROUGHNESS, "m")]
+    for k, (title, model, values, name) in enumerate(panels):
+        x0, y0 = pad + k * (w + pad), pad
+        image[y0:y0 + h, x0:x0 + w] = 1.0
+        for decade in range(int(np.ceil(lo)), int(np.floor(hi)) + 1):      # grid lines at 10^-3 .. 10^0
+            y = y0 + int((hi - decade) / (hi - lo) * (h - 1))
+            image[y, x0:x0 + w] = 0.8
+            font.draw_text(image, f"1E{decade}" if decade else "1", x0 - 34, y - 4, color=(0.2, 0.2, 0.2))
+        for j, value in enumerate(values):
+            f0 = (1.0, 1.0, 1.0) if model == "cook_torrance" else None
+            a = envmap.directional_albedo(model, value, mu, f0=f0)
+            a = a[0] if a.ndim == 2 else a
+            ya = (hi - np.log10(np.maximum(a, 10 ** lo))) / (hi - lo) * (h - 1)
+            xa = theta / theta[-1] * (w - 1)
+            for t in np.linspace(0, 1, 4):                             # a thick polyline, densely sampled
+                xs = np.interp(np.linspace(0, len(xa) - 1, 2000) + t, np.arange(len(xa)), xa)
+                ys = np.interp(np.linspace(0, len(xa) - 1, 2000) + t, np.arange(len(xa)), ya)
+                for dx in (0, 1):
+                    for dy in (0, 1):
+                        xi = np.clip(xs.astype(int) + dx, 0, w - 1) + x0
+                        yi = np.clip(ys.astype(int) + dy, 0, h - 1) + y0
+                        image[yi, xi] = colours[j]
+            label = f"{name}={value:g}"
+            font.draw_text(image, label, x0 + w - 8 * len(label) - 4, y0 + 4 + 10 * j, color=colours[j])
+        font.draw_text(image, title, x0, 8, color=(0.1, 0.1, 0.1))
+        font.draw_text(image, "VIEW ANGLE 0 .. 89 DEG", x0 + 40, y0 + h + 8, color=(0.2, 0.2, 0.2))
+    core.image.write_image(path, image)
+    print(f"wrote {path}")
+
+
+def timed(fn):
+    t, c = time.perf_counter(), time.process_time()
+    out = fn()
+    return time.perf_counter() - t, time.process_time() - c, out
+
+
+def prefiltering(sky):
+    rows = []
+    cases = [("phong", core.Material(shininess=30.0)), ("blinn_phong", core.Material(shininess=30.0)),
+             ("cook_torrance", core.Material(roughness=0.25))]
+    direction = np.array([[0.0], [0.0], [1.0]])
+    for model, mat in cases:
+        envmap.clear_cache()
+        env = core.Environment(image=sky)
+        params = lighting.SurfaceParams.from_material(mat, 1)
+        level = envmap.level_of(model, params)
+
+        def lookup():
+            return envmap.prefiltered_radiance(env, model, level, direction)
+        wall, cpu, _ = timed(lookup)
+        info = envmap.cache_info()
+        wall2, cpu2, _ = timed(lookup)
+        again = envmap.cache_info()["misses"] - info["misses"]
+        what = f"s = {mat.shininess:g}" if model != "cook_torrance" else f"m = {mat.roughness:g}"
+        print(f"pre-filter 1024x512 for {model} ({what}, levels {int(level[0])}, {int(level[0]) + 1}): "
+              f"{wall:.3f} s wall, {cpu:.3f} s CPU, {info['misses']} maps computed; cached: {wall2 * 1e3:.2f} ms "
+              f"wall, {again} computed")
+        rows.append((f"pre-filter a 1024x512 HDR for one {model} material (cold)", f"{wall:.3f} s ({cpu:.3f} s CPU)",
+                     "1 s"))
+        rows.append((f"the same, cached", f"{wall2 * 1e3:.2f} ms, {again} maps computed", "0 s"))
+    for model in ("phong", "blinn_phong", "cook_torrance"):
+        envmap.clear_cache()
+        env = core.Environment(image=sky)
+        top = envmap._MAX_LEVEL[model]
+
+        def ladder():
+            for lv in range(top + 1):
+                envmap._level_map(env, model, "beckmann", lv)
+        wall, cpu, _ = timed(ladder)
+        info = envmap.cache_info()
+        print(f"every level of {model} ({top + 1} levels, {info['entries']} maps, {info['bytes'] / 2**20:.1f} MiB "
+              f"held): {wall:.2f} s wall, {cpu:.2f} s CPU")
+        rows.append((f"every level of the {model} ladder ({top + 1})", f"{wall:.2f} s ({cpu:.2f} s CPU)", None))
+    envmap.clear_cache()
+    return rows
+
+
+def frame(sky):
+    plain = scene(200_000, 960, 540)
+    env = core.Environment(image=sky)
+    lit = core.Scene(plain.meshes, plain.materials, plain.lights, plain.camera, ambient=plain.ambient,
+                     environment=env, ambient_source="environment")
+    none = [core.Material(m.name, ambient=m.ambient, diffuse=m.diffuse, specular=m.specular, shininess=m.shininess,
+                          roughness=m.roughness, f0=m.f0, reflection="none") for m in plain.materials]
+    ambient_only = core.Scene(plain.meshes, none, plain.lights, plain.camera, ambient=plain.ambient,
+                              environment=env, ambient_source="environment")
+    rows = []
+    base = None
+    for label, s in (("no environment", plain), ("HDR world, SH ambient only", ambient_only),
+                     ("HDR world, SH ambient + environment mapping", lit)):
+        c0 = time.process_time()
+        t = median_time(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong"))
+        cpu = (time.process_time() - c0) / 6
+        base = t if base is None else base
+        print(f"960x540 frame, {label}: {t:.3f} s (median of 5; {cpu:.3f} s CPU per render), "
+              f"{100 * (t / base - 1):+.1f} %")
+        rows.append((f"960x540 frame of bench_render, {label}", f"{t:.3f} s ({100 * (t / base - 1):+.1f} %)",
+                     "+15 %" if base is not t else None))
+    return rows
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--no-record", action="store_true", help="only print; leave docs/benchmarks.md as it is")
+    parser.add_argument("--no-plot", action="store_true", help="do not write docs/images/lobe_energy.png")
+    args = parser.parse_args(argv)
+    rows = energies()
+    if not args.no_plot:
+        plot(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "images",
+                          "lobe_energy.png"))
+    sky = hdr_sky()
+    rows += prefiltering(sky)
+    rows += frame(sky)
+    if not args.no_record:
+        record("environment", rows, note="Wall-clock seconds (CPU seconds in brackets); the albedo A is "
+               "(1/pi) int t dl of unit alpha_sp (core.envmap).", script="bench_environment.py",
+               title="Environment mapping")
+
+
+if __name__ == "__main__":
+    main()
