@@ -32,8 +32,8 @@ from bench_render import median_time, scene  # noqa: E402
 from report import record  # noqa: E402
 
 import core  # noqa: E402
-from core import envmap, lighting  # noqa: E402
 from core import environment as lat_long  # noqa: E402
+from core import envmap, lighting  # noqa: E402
 from core import text as font  # noqa: E402
 
 SHININESS = (1, 4, 16, 64, 256, 1024)
@@ -77,41 +77,45 @@ def energies():
 
 
 def plot(path):
-    """Three panels, A against the view angle (log10 of A up), one curve per s or m."""
-    w, h, pad = 300, 220, 36
-    image = np.full((h + 2 * pad, 3 * (w + pad) + pad, 3), 0.92)
+    """Three panels of A against the view angle, one curve per s or m: log10 A for Phong and Blinn-Phong,
+    linear A for Cook-Torrance (F0 = 1: its D carries no 1/pi, so A is 4 / pi times the microfacet albedo)."""
+    w, h, pad, legend = 300, 220, 48, 44
+    image = np.full((h + 2 * pad + legend, 3 * (w + pad) + pad, 3), 0.92)
     theta = np.linspace(0.0, np.radians(89.0), 400)
     mu = np.cos(theta)
     colours = [(0.8, 0.1, 0.1), (0.9, 0.45, 0.0), (0.6, 0.6, 0.0), (0.1, 0.6, 0.1), (0.1, 0.3, 0.9),
                (0.5, 0.1, 0.7)]
-    lo, hi = -3.5, 0.5                                         # log10 A range shown
-    panels = [("PHONG", "phong", SHININESS, "s"), ("BLINN-PHONG", "blinn_phong", SHININESS, "s"),
-              ("COOK-TORRANCE F0=1", "cook_torrance", ROUGHNESS, "m")]
-    for k, (title, model, values, name) in enumerate(panels):
+    panels = [("PHONG: LOG A", "phong", SHININESS, "s", True), ("BLINN-PHONG: LOG A", "blinn_phong", SHININESS, "s",
+                                                                True),
+              ("COOK-TORRANCE F0=1: A", "cook_torrance", ROUGHNESS, "m", False)]
+    for k, (title, model, values, name, log) in enumerate(panels):
         x0, y0 = pad + k * (w + pad), pad
+        lo, hi = (-3.5, 0.5) if log else (0.0, 1.5)
         image[y0:y0 + h, x0:x0 + w] = 1.0
-        for decade in range(int(np.ceil(lo)), int(np.floor(hi)) + 1):      # grid lines at 10^-3 .. 10^0
-            y = y0 + int((hi - decade) / (hi - lo) * (h - 1))
+        ticks = range(int(np.ceil(lo)), int(np.floor(hi)) + 1) if log else (0.0, 0.5, 1.0, 1.5)
+        for tick in ticks:
+            y = y0 + int(round((hi - tick) / (hi - lo) * (h - 1)))
             image[y, x0:x0 + w] = 0.8
-            font.draw_text(image, f"1E{decade}" if decade else "1", x0 - 34, y - 4, color=(0.2, 0.2, 0.2))
+            label = (f"1E{tick}" if tick else "1") if log else f"{tick:.1f}"
+            font.draw_text(image, label, x0 - 8 * len(label) - 4, y - 4, color=(0.2, 0.2, 0.2))
         for j, value in enumerate(values):
             f0 = (1.0, 1.0, 1.0) if model == "cook_torrance" else None
             a = envmap.directional_albedo(model, value, mu, f0=f0)
             a = a[0] if a.ndim == 2 else a
-            ya = (hi - np.log10(np.maximum(a, 10 ** lo))) / (hi - lo) * (h - 1)
+            shown = np.log10(np.maximum(a, 10 ** lo)) if log else a
+            ya = np.clip((hi - shown) / (hi - lo) * (h - 1), 0, h - 1)
             xa = theta / theta[-1] * (w - 1)
-            for t in np.linspace(0, 1, 4):                             # a thick polyline, densely sampled
-                xs = np.interp(np.linspace(0, len(xa) - 1, 2000) + t, np.arange(len(xa)), xa)
-                ys = np.interp(np.linspace(0, len(xa) - 1, 2000) + t, np.arange(len(xa)), ya)
-                for dx in (0, 1):
-                    for dy in (0, 1):
-                        xi = np.clip(xs.astype(int) + dx, 0, w - 1) + x0
-                        yi = np.clip(ys.astype(int) + dy, 0, h - 1) + y0
-                        image[yi, xi] = colours[j]
+            fine = np.linspace(0, len(xa) - 1, 3000)
+            xs = np.interp(fine, np.arange(len(xa)), xa)
+            ys = np.interp(fine, np.arange(len(xa)), ya)
+            for dx in (0, 1):                                       # a two-pixel line, densely sampled
+                for dy in (0, 1):
+                    image[np.clip(ys.astype(int) + dy, 0, h - 1) + y0, np.clip(xs.astype(int) + dx, 0, w - 1) + x0] = \
+                        colours[j]
             label = f"{name}={value:g}"
-            font.draw_text(image, label, x0 + w - 8 * len(label) - 4, y0 + 4 + 10 * j, color=colours[j])
-        font.draw_text(image, title, x0, 8, color=(0.1, 0.1, 0.1))
-        font.draw_text(image, "VIEW ANGLE 0 .. 89 DEG", x0 + 40, y0 + h + 8, color=(0.2, 0.2, 0.2))
+            font.draw_text(image, label, x0 + (j % 3) * 100, y0 + h + 24 + 12 * (j // 3), color=colours[j])
+        font.draw_text(image, title, x0, 12, color=(0.1, 0.1, 0.1))
+        font.draw_text(image, "VIEW ANGLE 0 .. 89 DEG", x0 + 60, y0 + h + 6, color=(0.2, 0.2, 0.2))
     core.image.write_image(path, image)
     print(f"wrote {path}")
 
@@ -133,7 +137,7 @@ def prefiltering(sky):
         params = lighting.SurfaceParams.from_material(mat, 1)
         level = envmap.level_of(model, params)
 
-        def lookup():
+        def lookup(env=env, model=model, level=level):
             return envmap.prefiltered_radiance(env, model, level, direction)
         wall, cpu, _ = timed(lookup)
         info = envmap.cache_info()
@@ -145,13 +149,13 @@ def prefiltering(sky):
               f"wall, {again} computed")
         rows.append((f"pre-filter a 1024x512 HDR for one {model} material (cold)", f"{wall:.3f} s ({cpu:.3f} s CPU)",
                      "1 s"))
-        rows.append((f"the same, cached", f"{wall2 * 1e3:.2f} ms, {again} maps computed", "0 s"))
+        rows.append(("the same, cached", f"{wall2 * 1e3:.2f} ms, {again} maps computed", "0 s"))
     for model in ("phong", "blinn_phong", "cook_torrance"):
         envmap.clear_cache()
         env = core.Environment(image=sky)
         top = envmap._MAX_LEVEL[model]
 
-        def ladder():
+        def ladder(env=env, model=model, top=top):
             for lv in range(top + 1):
                 envmap._level_map(env, model, "beckmann", lv)
         wall, cpu, _ = timed(ladder)

@@ -337,6 +337,13 @@ def _log_table(model, distribution, level):
     return found
 
 
+def _bilerp(table0, table1, i, g, f):
+    """Two (V,) tables at node i + g, blended by f: (1 - f) table0 + f table1, each linear in the nodes."""
+    t0 = table0[i] * (1 - g) + table0[i + 1] * g
+    t1 = table1[i] * (1 - g) + table1[i + 1] * g
+    return t0 * (1 - f) + t1 * f
+
+
 def _albedo(model, distribution, level, cos_view, f0):
     """alpha_sp-free A per point, (3, N) or (1, N) in the dtype of ``cos_view``.
 
@@ -359,13 +366,9 @@ def _albedo(model, distribution, level, cos_view, f0):
         f, g, i = frac[at], fx[at], i0[at]
         (s0, b0), (s1, b1) = _log_table(model, distribution, lv), _log_table(model, distribution, min(lv + 1, top))
 
-        def lerp(table0, table1):
-            t0 = table0[i] * (1 - g) + table0[i + 1] * g
-            t1 = table1[i] * (1 - g) + table1[i + 1] * g
-            return t0 * (1 - f) + t1 * f
-        log_scale[at] = lerp(s0, s1)
+        log_scale[at] = _bilerp(s0, s1, i, g, f)
         if log_bias is not None:
-            log_bias[at] = lerp(b0, b1) if b0 is not None and b1 is not None else -np.inf
+            log_bias[at] = _bilerp(b0, b1, i, g, f) if b0 is not None and b1 is not None else -np.inf
     scale = np.exp(log_scale)
     if model == "cook_torrance":
         return f0.astype(dt, copy=False) * scale + np.exp(log_bias)

@@ -365,3 +365,19 @@ def test_material_reflection_is_validated_and_saved(tmp_path):
     assert core.load_scene(tmp_path / "s.npz").materials[0].reflection == "mirror"
     core.save_scene(ball(env), tmp_path / "d.npz")
     assert core.load_scene(tmp_path / "d.npz").materials[0].reflection == "environment"
+
+
+def test_a_comparison_grid_prefilters_each_level_once():
+    """The nine cells of a lighting x shading grid share the levels (three shading modes, one model each)."""
+    image = blob_map(64, 128) * 0.75            # content no other test has
+    scene = ball(core.Environment(image=image))
+    before = envmap.cache_info()["misses"]
+    core.compare(scene)
+    grid = envmap.cache_info()["misses"] - before
+    # the averaged map once, then at most the levels each model's lookups span (its parameter's two levels,
+    # more where view_narrowing moves a half-vector lobe up the ladder)
+    assert 1 + 2 * 3 <= grid
+    for model in MODELS:
+        for mode in MODES:
+            core.render(scene, lighting=model, shading=mode)
+    assert envmap.cache_info()["misses"] - before == grid
