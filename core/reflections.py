@@ -477,9 +477,9 @@ def shade_hits(renderer, surface, lighting, shadows, normal_weighting="area", di
     if technique == "none" or not scene.lights:
         shadow = np.ones((len(scene.lights), k), dtype=np.float32)
     else:
-        state = shadow_techniques.ShadowState(scene, renderer.base_geometry, surface, renderer.timings)
-        if technique == "raytraced":
-            state._embree = renderer.shadow_state()._embree      # the render's Embree scene (None: built)
+        # A state of its own (the hits' reach test) over the render's builds (its Embree scene, topology).
+        state = shadow_techniques.ShadowState(scene, renderer.base_geometry, surface, renderer.timings,
+                                              builds=renderer.shadow_state().builds)
         shadow = shadow_techniques.compute(technique, scene, renderer.base_geometry, surface,
                                            renderer.shadow_options, state=state)
     normals = shading_modes.sample_normals("phong", geometry, surface, surface.bary)
