@@ -471,3 +471,18 @@ def test_the_mirrors_hits_are_shadowed_by_the_views_technique():
     differ = np.abs(light["shadow_map"] - light["raytraced"]).max(axis=0) > 0.05
     assert differ.mean() < 0.02                                 # a shadow map, not ray tracing: edges differ
     assert (np.abs(light["shadow_map"] - light["none"]).max(axis=0) > 0.05).sum() > 0.8 * darker.sum()
+
+
+def test_an_update_keeps_the_cube_maps_for_a_new_camera_and_drops_them_for_new_lights():
+    scene = ball_scene("cube_map", width=48, height=36)
+    renderer = Renderer(scene, reflection_options={"cube_map_resolution": 16})
+    first = renderer.render()
+    assert "reflections: cube map" in first.timings
+    cam = scenes.camera((0.5, -4, 2.2), (0, 0, 0.6), 48, 36, far=200)
+    moved = renderer.update(camera=cam).render()
+    assert "reflections: cube map" not in moved.timings          # the same cube map: it sees all but the camera
+    fresh = core.render(core.Scene(scene.meshes, scene.materials, scene.lights, cam, scene.ambient,
+                                   environment=scene.environment), reflection_options={"cube_map_resolution": 16})
+    np.testing.assert_array_equal(moved.color, fresh.color)
+    lit = renderer.update(lights=[core.PointLight((-2, -1, 3), intensity=10)]).render()
+    assert "reflections: cube map" in lit.timings

@@ -42,7 +42,7 @@ from .. import budget
 from .. import reflections as kinds_module
 from ..grid import compose_grid, heatmap
 from ..image import write_image, write_text
-from ..render import Renderer
+from ..render import Renderer, SceneCache
 from ..shadows import TECHNIQUES
 from ..text import ADVANCE, scale_for
 from .sheet import _wrap
@@ -189,10 +189,12 @@ def render_sheet(scene, lighting="blinn_phong", shading="phong", shadows="raytra
     kinds_module.read_options(options)
     check_sheet(scene, supersampling, shadows, shadow_options, cube_map_resolution, output=None)
     results, entries, renderers = {}, {}, {}
+    cache = SceneCache()          # the three share the geometry, the Embree scene and the topology
     for i, kind in enumerate(KINDS):
         if progress is not None:
             progress(i / len(KINDS), f"reflections: {HEADERS[kind]}")
-        renderer = Renderer(with_reflection(scene, materials, kind), supersampling, shadow_options, None, options)
+        renderer = Renderer(with_reflection(scene, materials, kind), supersampling, shadow_options, None, cache=cache,
+                            reflection_options=options)
         t0 = time.perf_counter()
         results[kind] = renderer.render(lighting, shading, shadows)
         entries[kind] = {"seconds": time.perf_counter() - t0}
