@@ -8,7 +8,9 @@ explains (:mod:`core.shadows`) sit below it.
   mismatches against a reference (slides 79 to 94);
 - :mod:`.volume_pictures`: silhouette edges, stencil counts and shadow
   volumes (slides 64 to 78);
-- :mod:`.sheet`: every technique on one scene, side by side, scored.
+- :mod:`.sheet`: every technique on one scene, side by side, scored;
+- :mod:`.reflections`: environment map, reflection cube map and ray-traced
+  mirror side by side, scored against the mirror (slides 15, 98).
 """
 
 from __future__ import annotations
