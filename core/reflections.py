@@ -26,14 +26,20 @@ from is its ``Material.reflection``:
 Both reflections are one bounce: a reflective object seen in a cube map or
 a mirror reflects the environment there ("environment"), so nothing recurses.
 
+The light of both kinds enters the specular term through the hook that
+environment mapping uses (:func:`core.envmap.environment_specular`,
+alpha_sp A(n.v) P(r)): P is the traced radiance for a mirror, the object's
+cube map for a cube map (:meth:`CubeMap.prefiltered_radiance`, filtered by
+the lobe), so that the three kinds differ by where their light comes from
+alone (:func:`add_reflections`, per sample in every shading mode).
+
 The reflection vector r = 2 (n.v) n - v (slide 35's, for the viewer) is
-taken with the sample's shading normal n.  Where an interpolated normal
-makes r dip below the geometric surface (r.n_geo < 0 near a smooth
-silhouette), r is bent back into the tangent plane of n_geo
-(:func:`reflection_vectors`): a ray there would otherwise run into its own
-object, and a cube map lookup there would see the floor under a ball
-through the ball.  The same r serves the three kinds, so that their
-differences in the sheet are the kinds' own.
+taken with the sample's shading normal n.  For a mirror's ray, where an
+interpolated normal makes r dip below the geometric surface (r.n_geo < 0
+near a smooth silhouette), r is bent back into the tangent plane of n_geo
+(:func:`reflection_vectors`): the ray would otherwise run into its own
+object.  The lookups of the environment and the cube map take r as it is
+(only those silhouette samples see the difference).
 
 Shadows at a mirror's hits use the main view's technique where it is
 defined for arbitrary points: ray-traced shadows and shadow maps (light
