@@ -68,7 +68,7 @@ from .scene import Camera, Environment, SceneError
 from .shadows import raytrace
 from .visibility import Surface
 
-__all__ = ["KINDS", "REFLECTING", "CubeMap", "face_cameras", "object_centre", "render_cube_map",
+__all__ = ["KINDS", "REFLECTING", "CubeMap", "face_cameras", "object_centre", "render_cube_map", "cube_views",
            "reflection_vectors", "first_hit", "shade_hits", "trace_mirror", "hit_technique", "mirror_light",
            "add_reflections", "reflection_sources", "NO_LIGHT",
            "read_options", "reflection_kind", "DEFAULT_CUBE_MAP_RESOLUTION"]
@@ -286,32 +286,51 @@ def _near_far(geometry, centre):
     return max(1e-6 * geometry.scale, 1e-9 * far), far
 
 
-def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="phong", shadows="none",
-                    interpolation="perspective", normal_weighting="area", distribution="beckmann", progress=None):
-    """The reflection cube map of the meshes ``meshes`` (indices into ``Scene.meshes``), a :class:`CubeMap`.
+def cube_views(renderer, meshes, resolution, progress=None):
+    """The six face renderers of the meshes' cube map (:meth:`core.Renderer.view`), in :data:`FACES` order.
 
-    ``renderer`` is the main view's :class:`core.Renderer`; each face is a
-    render of :meth:`core.Renderer.view` (same geometry and Embree scene,
-    the meshes hidden from its camera but casting shadows) with the main
-    view's lighting model, shading mode and shadow technique.  Where a
-    face sees nothing it shows the environment (also when the environment
-    is hidden from the camera, Film > Transparent: reflections still see
-    the world, as in Blender), else black.  ``progress(fraction, message)``
-    (optional; may raise core.Cancelled) is called within each face's render.
+    A renderer keeps them (:meth:`core.Renderer.cube_map`), so that the
+    variants of a comparison grid share each face's camera pass and
+    shadows and differ only in shading.  ``progress(fraction, message)``
+    (optional; may raise core.Cancelled) is called within each face's
+    renders, the fraction over the six faces.
     """
     geometry = renderer.base_geometry
     centre = object_centre(geometry, meshes)
     near, far = _near_far(geometry, centre)
-    cameras = face_cameras(centre, resolution, near, far)
+    views = []
+    for i, cam in enumerate(face_cameras(centre, resolution, near, far)):
+        face = None if progress is None else \
+            (lambda f, m, i=i: progress((i + f) / 6.0, f"reflections: cube map face {FACES[i][0]}"))
+        view = renderer.view(cam, hidden=meshes, progress=face)
+        view.cube_centre = centre
+        views.append(view)
+    return views
+
+
+def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="phong", shadows="none",
+                    interpolation="perspective", normal_weighting="area", distribution="beckmann", progress=None,
+                    views=None):
+    """The reflection cube map of the meshes ``meshes`` (indices into ``Scene.meshes``), a :class:`CubeMap`.
+
+    ``renderer`` is the main view's :class:`core.Renderer`; each face is a
+    render of a :meth:`core.Renderer.view` (:func:`cube_views`, or
+    ``views``, six of them: the same geometry and Embree scene, the meshes
+    hidden from its camera but casting shadows) with the main view's
+    lighting model, shading mode and shadow technique.  Where a face sees
+    nothing it shows the environment (also when the environment is hidden
+    from the camera, Film > Transparent: reflections still see the world,
+    as in Blender), else black.  ``progress`` as for :func:`cube_views`.
+    """
+    geometry = renderer.base_geometry
+    views = cube_views(renderer, meshes, resolution, progress) if views is None else views
     env = renderer.scene.environment
     if shadows == "raytraced" and raytrace.resolve_backend(
             geometry, renderer.shadow_options.get("raytrace_backend", "auto")) == "embree":
         renderer.shadow_state().embree()        # built once here; every face's view shares it
     faces = np.empty((6, resolution + 2, resolution + 2, 3), dtype=np.float32)
-    for i, cam in enumerate(cameras):      # six renders, each vectorized
-        face = None if progress is None else \
-            (lambda f, m, i=i: progress((i + f) / 6.0, f"reflections: cube map face {FACES[i][0]}"))
-        view = renderer.view(cam, hidden=meshes, progress=face)
+    for i, view in enumerate(views):       # six renders, each vectorized
+        cam = view.camera
         res = view.render(lighting, shading, shadows, interpolation, normal_weighting, distribution)
         color = res.color
         if env is not None and not env.visible_to_camera:
@@ -322,7 +341,7 @@ def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="pho
                 color[empty] += from_env.astype(np.float32)
                 color = color.reshape(res.color.shape)
         faces[i] = color
-    return CubeMap.from_cameras(faces, cameras, centre)
+    return CubeMap.from_cameras(faces, [v.camera for v in views], views[0].cube_centre)
 
 
 def _pixel_directions(camera, index):

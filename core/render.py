@@ -282,6 +282,7 @@ class Renderer:
         self._shadows = {}          # technique -> (lights, S (L, K)) of the current view
         self.reflection_options = reflections.read_options(reflection_options)
         self._cube_maps = {}        # (mesh, variant) -> core.reflections.CubeMap, made once per renderer
+        self._cube_views = {}       # mesh -> its six face renderers (Renderer.view), shared by the variants
         self._hidden = ()           # meshes left out of the camera pass (a cube map's own object)
         self._parent = None         # the renderer a view was made from (view())
         self._drop_view()
@@ -343,7 +344,7 @@ class Renderer:
             self.progress = _Progress(progress)
         self.timings = StageTimes()
         if set(changes) - {"camera"}:
-            self._cube_maps = {}                  # they see everything but the camera
+            self._cube_maps, self._cube_views = {}, {}     # they see everything but the camera
         camera = scene.camera.with_resolution(scene.camera.width * self.s, scene.camera.height * self.s)
         meshes_changed = not (len(scene.meshes) == len(self._view_meshes)
                               and all(a is b for a, b in zip(scene.meshes, self._view_meshes)))
@@ -504,10 +505,14 @@ class Renderer:
         (:func:`core.reflections.render_cube_map`)."""
         key = (mesh, lighting, shading, shadows, interpolation, normal_weighting, distribution)
         if key not in self._cube_maps:
+            resolution = self.reflection_options["cube_map_resolution"]
             with self.timings.stage("reflections: cube map"):
+                if mesh not in self._cube_views:       # the faces' passes, shared by every variant
+                    self._cube_views[mesh] = reflections.cube_views(
+                        self, [mesh], resolution, progress=lambda f, m: self.progress.sub(*_SHADING)(f, m))
                 self._cube_maps[key] = reflections.render_cube_map(
-                    self, [mesh], self.reflection_options["cube_map_resolution"], lighting, shading, shadows,
-                    interpolation, normal_weighting, distribution, progress=self.progress.sub(*_SHADING))
+                    self, [mesh], resolution, lighting, shading, shadows, interpolation, normal_weighting,
+                    distribution, views=self._cube_views[mesh])
         return self._cube_maps[key]
 
     def triangle_magnitude(self):

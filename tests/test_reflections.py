@@ -486,3 +486,17 @@ def test_an_update_keeps_the_cube_maps_for_a_new_camera_and_drops_them_for_new_l
     np.testing.assert_array_equal(moved.color, fresh.color)
     lit = renderer.update(lights=[core.PointLight((-2, -1, 3), intensity=10)]).render()
     assert "reflections: cube map" in lit.timings
+
+
+def test_the_variants_of_one_renderer_share_the_faces_passes_and_equal_single_renders():
+    # As core.compare does: one renderer, each variant's cube map re-shades the same six face passes.
+    scene = ball_scene("cube_map", width=40, height=30)
+    options = {"cube_map_resolution": 24}
+    shared = Renderer(scene, reflection_options=options)
+    for model in ("phong", "cook_torrance"):
+        for mode in ("flat", "phong"):
+            cell = shared.render(model, mode, shadows="raytraced")
+            alone = core.render(scene, model, mode, shadows="raytraced", reflection_options=options)
+            np.testing.assert_array_equal(cell.color, alone.color)
+    views = shared._cube_views[1]
+    assert len(views) == 6 and all(v.builds["visibility"] == 1 for v in views)     # one camera pass per face
