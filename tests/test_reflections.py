@@ -500,3 +500,19 @@ def test_the_variants_of_one_renderer_share_the_faces_passes_and_equal_single_re
             np.testing.assert_array_equal(cell.color, alone.color)
     views = shared._cube_views[1]
     assert len(views) == 6 and all(v.builds["visibility"] == 1 for v in views)     # one camera pass per face
+
+
+def test_the_sheet_reports_progress_within_each_render_and_can_be_cancelled():
+    scene = ball_scene("cube_map", width=40, height=30)
+    seen = []
+    sheet.render_sheet(scene, cube_map_resolution=16, progress=lambda f, m: seen.append((f, m)))
+    fractions = [f for f, _ in seen]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    assert any("Reflection cube map: reflections: cube map face" in m for _, m in seen)
+
+    def cancel(fraction, message):
+        if "Ray-traced mirror: reflections: mirror rays" in message:
+            raise core.Cancelled("stop")
+
+    with pytest.raises(core.Cancelled):
+        sheet.render_sheet(scene, cube_map_resolution=16, progress=cancel)

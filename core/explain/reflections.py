@@ -193,8 +193,10 @@ def render_sheet(scene, lighting="blinn_phong", shading="phong", shadows="raytra
     for i, kind in enumerate(KINDS):
         if progress is not None:
             progress(i / len(KINDS), f"reflections: {HEADERS[kind]}")
-        renderer = Renderer(with_reflection(scene, materials, kind), supersampling, shadow_options, None, cache=cache,
-                            reflection_options=options)
+        within = None if progress is None else \
+            (lambda f, m, i=i, kind=kind: progress((i + f) / len(KINDS), f"reflections: {HEADERS[kind]}: {m}"))
+        renderer = Renderer(with_reflection(scene, materials, kind), supersampling, shadow_options, within,
+                            cache=cache, reflection_options=options)
         t0 = time.perf_counter()
         results[kind] = renderer.render(lighting, shading, shadows)
         entries[kind] = {"seconds": time.perf_counter() - t0}
