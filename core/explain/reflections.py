@@ -40,6 +40,7 @@ import numpy as np
 
 from .. import budget
 from .. import reflections as kinds_module
+from ..compare import label
 from ..grid import compose_grid, heatmap
 from ..image import write_image, write_text
 from ..render import Renderer, SceneCache
@@ -248,7 +249,7 @@ def render_sheet(scene, lighting="blinn_phong", shading="phong", shadows="raytra
     headers = [HEADERS[k] for k in KINDS]
     names = [scene.meshes[m].name for m in meshes]
     title = (f"Reflections of {', '.join(names[:4])}{' ...' if len(names) > 4 else ''}: "
-             f"{lighting}, shadows {shadows}, {cam.width}x{cam.height}")
+             f"{label(lighting)}, {label(shading)} shading, {label(shadows)}, {cam.width}x{cam.height}")
     grid = compose_grid(cells, row_labels=row_labels, col_labels=headers, title=title, captions=captions,
                         scale=scale)
     return ReflectionSheet(grid.image, entries, results, headers, row_labels, captions, grid.boxes, scale, mask,
