@@ -324,14 +324,16 @@ def _groups(lo):
             yield level, where
 
 
-def _log_table(model, distribution, level):
-    """log(scale), log(bias) (V,) of :func:`_table` (bias None where it is 0: Phong, Blinn-Phong)."""
-    key = ("log", model, distribution if model == "cook_torrance" else None, int(level))
+def _log_table(model, distribution, level, dtype=np.float64):
+    """log(scale), log(bias) (V,) of :func:`_table` in ``dtype`` (bias None where it is 0: Phong, Blinn-Phong)."""
+    key = ("log", model, distribution if model == "cook_torrance" else None, int(level), np.dtype(dtype).str)
     with _LOCK:
         found = _TABLES.get(key)
     if found is None:
         scale, bias = _table(model, distribution, level)
-        found = (np.log(np.maximum(scale, 1e-300)), None if not np.any(bias) else np.log(np.maximum(bias, 1e-300)))
+        floor = np.finfo(dtype).tiny
+        found = (np.log(np.maximum(scale, floor)).astype(dtype),
+                 None if not np.any(bias) else np.log(np.maximum(bias, floor)).astype(dtype))
         with _LOCK:
             _TABLES[key] = found
     return found
@@ -364,7 +366,8 @@ def _albedo(model, distribution, level, cos_view, f0):
     top = _MAX_LEVEL[model]
     for lv, at in _groups(lo):             # a loop over the (few) levels in use
         f, g, i = frac[at], fx[at], i0[at]
-        (s0, b0), (s1, b1) = _log_table(model, distribution, lv), _log_table(model, distribution, min(lv + 1, top))
+        (s0, b0), (s1, b1) = (_log_table(model, distribution, lv, dt),
+                              _log_table(model, distribution, min(lv + 1, top), dt))
 
         log_scale[at] = _bilerp(s0, s1, i, g, f)
         if log_bias is not None:
@@ -508,24 +511,33 @@ def _node_lookup(level_map, u, v):
     """Bilinear lookup (C, N) of a pre-filtered map whose rows are at theta = a pi / H (:func:`_convolve`).
 
     Columns wrap across the seam (the map is periodic in longitude); rows
-    run from the zenith (row 0) to the nadir (row H), so no clamp is needed
-    short of rounding.  One gather of the four corners (a (4, N) index).
+    run from the zenith (row 0) to the nadir (row H).  One gather of the
+    four corners (a (4, N) index); u, v in [0, 1].
     """
     rows, w = level_map.shape[:2]
     dt = u.dtype
-    x = u * dt.type(w) - dt.type(0.5)
-    y = np.clip((1 - v) * dt.type(rows - 1), 0, rows - 1)
+    x = u * dt.type(w) - dt.type(0.5)                          # in [-0.5, w - 0.5]
+    y = (1 - v) * dt.type(rows - 1)                             # in [0, rows - 1]
     x0 = np.floor(x)
-    y0 = np.minimum(np.floor(y), rows - 2)
+    y0 = np.minimum(np.floor(y), dt.type(rows - 2))
     fx, fy = x - x0, y - y0
-    c0 = x0.astype(np.int64) % w
+    c0 = x0.astype(np.int32)
+    c0 += np.int32(w) * (c0 < 0)                                # -1 is the last column
     c1 = c0 + 1
-    c1[c1 == w] = 0
-    base = y0.astype(np.int64) * w
-    index = np.stack([base + c0, base + c1, base + (w + c0), base + (w + c1)])
+    c1 -= np.int32(w) * (c1 == w)
+    base = y0.astype(np.int32) * np.int32(w)
+    index = np.empty((4,) + u.shape, dtype=np.int32)
+    np.add(base, c0, out=index[0])
+    np.add(base, c1, out=index[1])
+    np.add(index[0], np.int32(w), out=index[2])
+    np.add(index[1], np.int32(w), out=index[3])
     corners = np.take(level_map.reshape(rows * w, -1), index, axis=0)          # (4, N, C)
-    gx = 1 - fx
-    weights = np.stack([gx * (1 - fy), fx * (1 - fy), gx * fy, fx * fy])        # (4, N)
+    gx, gy = 1 - fx, 1 - fy
+    weights = np.empty((4,) + u.shape, dtype=dt)
+    np.multiply(gx, gy, out=weights[0])
+    np.multiply(fx, gy, out=weights[1])
+    np.multiply(gx, fy, out=weights[2])
+    np.multiply(fx, fy, out=weights[3])
     return np.einsum("kn,knc->cn", weights, corners)
 
 
@@ -551,6 +563,13 @@ def _level_map(env, model, distribution, level):
     return _cached((key_env, model, dist, int(level)), make)
 
 
+def _mirror_map(env, dtype):
+    """The map itself for the mirror levels: in float32 for float32 lookups (a cached copy), else as it is."""
+    if dtype != np.float32:
+        return env.image
+    return _cached((_content_key(env), "float32"), lambda: env.image.astype(np.float32))
+
+
 def prefiltered_radiance(env, model, level, directions, distribution="beckmann"):
     """P(level, r) x strength of world-space unit ``directions`` (3, N), (3, N) in their dtype.
 
@@ -565,11 +584,22 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
     d = lat_long.rotate_z(directions.astype(dt, copy=False), env.rotation_deg)
     u, v = lat_long.direction_to_equirectangular(d)
     t = np.broadcast_to(np.asarray(level), (n,))
-    lo = np.floor(t).astype(np.int64)
+    lo = np.floor(t).astype(np.int16)
     frac = (t - lo).astype(dt)
     out = np.empty((3, n), dtype=dt)
     top = _MAX_LEVEL[model]
-    for lv, at in _groups(lo):             # a loop over the (few) levels in use
+    order = None
+    if lo.min() != lo.max():
+        # Several levels: the points sorted by level (a radix sort of 16-bit integers), so that each
+        # level reads a contiguous run, and the result is put back in one scatter.
+        order = np.argsort(lo, kind="stable")
+        lo, frac, u, v = lo[order], frac[order], u[order], v[order]
+    bounds = np.flatnonzero(np.diff(lo)) + 1
+    starts = np.concatenate([[0], bounds])
+    stops = np.concatenate([bounds, [n]])
+    for start, stop in zip(starts, stops):  # a loop over the (few) levels in use
+        at = slice(int(start), int(stop))
+        lv = int(lo[start])
         f = frac[at]
         uu, vv = u[at], v[at]
         acc = None
@@ -577,9 +607,13 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
             if not np.any(weight):
                 continue
             m = _level_map(env, model, distribution, level_map_index)
-            look = lat_long.bilinear(env.image, uu, vv) if m is None else _node_lookup(m, uu, vv)
+            look = lat_long.bilinear(_mirror_map(env, dt), uu, vv) if m is None else _node_lookup(m, uu, vv)
             acc = look * weight if acc is None else acc + look * weight
         out[:, at] = acc
+    if order is not None:
+        unsorted = np.empty_like(out)
+        unsorted[:, order] = out
+        out = unsorted
     return out * dt.type(env.strength)
 
 
