@@ -22,13 +22,14 @@ the CPU time is the steadier figure.
 
 import argparse
 import os
+import statistics
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
-from bench_render import median_time, scene  # noqa: E402
+from bench_render import scene  # noqa: E402
 from report import record  # noqa: E402
 
 import core  # noqa: E402
@@ -180,14 +181,19 @@ def frame(sky):
     base = None
     for label, s in (("no environment", plain), ("HDR world, SH ambient only", ambient_only),
                      ("HDR world, SH ambient + environment mapping", lit)):
-        c0 = time.process_time()
-        t = median_time(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong"))
-        cpu = (time.process_time() - c0) / 6
-        base = t if base is None else base
-        print(f"960x540 frame, {label}: {t:.3f} s (median of 5; {cpu:.3f} s CPU per render), "
-              f"{100 * (t / base - 1):+.1f} %")
-        rows.append((f"960x540 frame of bench_render, {label}", f"{t:.3f} s ({100 * (t / base - 1):+.1f} %)",
-                     "+15 %" if base is not t else None))
+        core.render(s, lighting="blinn_phong", shading="phong")        # warm up: the levels are pre-filtered here
+        walls, cpus = [], []
+        for _ in range(5):
+            wall, cpu, _ = timed(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong"))
+            walls.append(wall)
+            cpus.append(cpu)
+        t, c = statistics.median(walls), statistics.median(cpus)
+        base = (t, c) if base is None else base
+        print(f"960x540 frame, {label}: {t:.3f} s wall, {c:.3f} s CPU (medians of 5): "
+              f"{100 * (t / base[0] - 1):+.1f} % wall, {100 * (c / base[1] - 1):+.1f} % CPU")
+        rows.append((f"960x540 frame of bench_render, {label}",
+                     f"{t:.3f} s ({c:.3f} s CPU; {100 * (c / base[1] - 1):+.1f} % CPU)",
+                     "+15 %" if base != (t, c) else None))
     return rows
 
 

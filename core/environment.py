@@ -38,6 +38,7 @@ __all__ = [
     "sh_project_constant",
     "sh_irradiance",
     "SH_BAND_FACTORS",
+    "SH_NORMALISATION",
 ]
 
 # Normalisation constants of the real spherical harmonics of bands 0..2, in the
@@ -46,6 +47,8 @@ _K = np.array([0.5 * np.sqrt(1.0 / np.pi),
                np.sqrt(3.0 / (4.0 * np.pi)), np.sqrt(3.0 / (4.0 * np.pi)), np.sqrt(3.0 / (4.0 * np.pi)),
                0.5 * np.sqrt(15.0 / np.pi), 0.5 * np.sqrt(15.0 / np.pi), 0.25 * np.sqrt(5.0 / np.pi),
                0.5 * np.sqrt(15.0 / np.pi), 0.25 * np.sqrt(15.0 / np.pi)])
+#: K_lm per coefficient: Y_lm = K_lm (1, y, z, x, xy, yz, 3 z^2 - 1, xz, x^2 - y^2).
+SH_NORMALISATION = _K
 # A_l per coefficient: the convolution of the radiance with max(cos, 0).
 SH_BAND_FACTORS = np.array([np.pi] + [2.0 * np.pi / 3.0] * 3 + [np.pi / 4.0] * 5)
 

@@ -632,6 +632,33 @@ def view_narrowing(cos_view):
     return -4.0 * np.log2(np.clip(cos_view, 1.0 / 16.0, 1.0))
 
 
+def irradiance(env, normals):
+    """E(n) (3, N) of unit ``normals`` (3, N) in their dtype: :meth:`core.Environment.irradiance` for float32.
+
+    The same nine-coefficient sum, written out as the polynomial it is (the
+    coefficients A_l K_lm L_lm folded once), so a float32 render does not
+    convert its normals to float64; clamped at 0 the same way.
+    """
+    normals = np.asarray(normals)
+    if normals.dtype != np.float32:
+        return env.irradiance(normals)
+    n = normals.shape[1]
+    if env.is_uniform:
+        return np.broadcast_to((np.pi * env.color * env.strength).astype(np.float32)[:, None], (3, n)).copy()
+    folded = (env.sh_coefficients() * (lat_long.SH_BAND_FACTORS * lat_long.SH_NORMALISATION)[:, None]
+              ).astype(np.float32)                                                                 # (9, 3)
+    x, y, z = lat_long.rotate_z(normals, env.rotation_deg)
+    out = np.empty((3, n), dtype=np.float32)
+    xy, yz, xz = x * y, y * z, x * z
+    z2 = 3 * z * z - 1
+    x2 = x * x - y * y
+    for ch in range(3):                    # a loop over colour channels, vectorized over points
+        f = folded[:, ch]
+        out[ch] = (f[0] + f[1] * y + f[2] * z + f[3] * x + f[4] * xy + f[5] * yz + f[6] * z2 + f[7] * xz
+                   + f[8] * x2)
+    return np.maximum(out, 0, out=out)
+
+
 # --------------------------------------------------------------------------
 # the hook
 # --------------------------------------------------------------------------

@@ -157,7 +157,7 @@ def environment_light(model, scene, normals, view_dirs, params, material_ids, re
         nn = normals if len(idx) == n else np.take(normals, idx, axis=1)
         diffuse = params.diffuse if len(idx) == n or params.diffuse.shape[1] == 1 else \
             np.take(params.diffuse, idx, axis=1)
-        e = (diffuse * (env.irradiance(nn) / np.pi)).astype(_DTYPE)
+        e = (diffuse * (envmap.irradiance(env, nn.astype(_DTYPE, copy=False)) / np.float32(np.pi))).astype(_DTYPE)
         if len(idx) == n:
             out += e
         else:

@@ -381,3 +381,15 @@ def test_a_comparison_grid_prefilters_each_level_once():
         for mode in MODES:
             core.render(scene, lighting=model, shading=mode)
     assert envmap.cache_info()["misses"] - before == grid
+
+
+def test_float32_irradiance_is_the_environments():
+    env = core.Environment(image=blob_map(64, 128), rotation_deg=33.0, strength=1.7)
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=(3, 1000))
+    n /= np.linalg.norm(n, axis=0)
+    got = envmap.irradiance(env, n.astype(np.float32))
+    assert got.dtype == np.float32
+    np.testing.assert_allclose(got, env.irradiance(n), rtol=1e-5, atol=1e-6 * env.irradiance(n).max())
+    uniform = core.Environment(color=(0.2, 0.4, 0.6), strength=2.0)
+    np.testing.assert_allclose(envmap.irradiance(uniform, n.astype(np.float32)), uniform.irradiance(n), rtol=1e-6)
