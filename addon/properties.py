@@ -418,8 +418,8 @@ REFLECTION_ITEMS = (
     ("cube_map", "Cube Map",
      "Mirror the rest of the scene as seen from the object's centre: a cube map rendered by Chiaro, "
      "used as the object's environment (reflection mapping, slide 98); the World where none is rendered"),
-    ("mirror", "Ray-Traced Mirror",
-     "Mirror the scene exactly: one ray per pixel along the reflected view direction, shaded by local "
+    ("mirror", "Traced Mirror",
+     "Mirror the scene exactly, ray-traced: one ray per pixel along the reflected view direction, shaded by local "
      "lighting where it hits (the reference for the cube map); the World where none is traced"),
     ("none", "None",
      "Mirror nothing: the highlight shows the lamps only, and the world lights the surface through "
