@@ -121,6 +121,29 @@ def plot(path):
     print(f"wrote {path}")
 
 
+def picture(path, sky):
+    """Three balls in the HDR sky (a polished and a rough gold, a glossy red plastic), the three lighting
+    models x the three shading modes, no lamps: the environment mapping of each model's own lobe."""
+    from core import primitives
+    from core.principled import Principled
+    v, t = primitives.uv_sphere(0.9, 48, 24)
+    balls = [core.Mesh(v, t, transform=primitives.translate_scale((x, 0.0, 0.9)), material_ids=i, name=f"b{i}")
+             for i, x in enumerate((-2.0, 0.0, 2.0))]
+    gv, gt = primitives.plane(12, 4)
+    ground = core.Mesh(gv, gt, material_ids=3, name="ground")
+    mats = [core.Material.from_principled("gold", Principled((1.0, 0.78, 0.34), 1.0, 0.15, (0.04,) * 3)),
+            core.Material.from_principled("rough gold", Principled((1.0, 0.78, 0.34), 1.0, 0.45, (0.04,) * 3)),
+            core.Material.from_principled("red plastic", Principled((0.6, 0.05, 0.04), 0.0, 0.25, (0.04,) * 3)),
+            core.Material.from_principled("ground", Principled((0.3, 0.3, 0.3), 0.0, 0.8, (0.04,) * 3))]
+    cam = core.Camera.look_at((0.0, -7.0, 2.2), (0.0, 0.0, 0.8), fov_deg=40, width=280, height=120, near=0.1,
+                              far=100)
+    scene = core.Scene(balls + [ground], mats, [], cam, environment=core.Environment(image=sky, strength=0.6),
+                       ambient_source="environment")
+    grid = core.compare(scene, title="ENVIRONMENT MAPPING: HDR SKY, NO LAMPS")
+    core.image.write_image(path, np.clip(grid.image, 0.0, 1.0))
+    print(f"wrote {path}")
+
+
 def timed(fn):
     t, c = time.perf_counter(), time.process_time()
     out = fn()
@@ -207,6 +230,9 @@ def main(argv=None):
         plot(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "images",
                           "lobe_energy.png"))
     sky = hdr_sky()
+    if not args.no_plot:
+        picture(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "images",
+                             "environment_mapping.png"), sky)
     rows += prefiltering(sky)
     rows += frame(sky)
     if not args.no_record:
