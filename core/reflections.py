@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import copy
 import math
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -64,7 +65,7 @@ from . import shading as shading_modes
 from . import shadows as shadow_techniques
 from .environment import texel_directions
 from .lighting import apply_depth_cue
-from .scene import Camera, Environment, SceneError
+from .scene import EXPONENT_LIMIT, ROUGHNESS_RANGE, Camera, Environment, SceneError
 from .shadows import raytrace
 from .visibility import Surface
 
@@ -128,6 +129,13 @@ def face_cameras(centre, resolution, near, far):
     return [Camera.look_at(centre, np.asarray(centre, dtype=np.float64) + np.asarray(f, dtype=np.float64), up=u,
                            fov_deg=fov, width=r + 2, height=r + 2, near=near, far=far)
             for _, f, u in FACES]
+
+
+CUBE_LEVEL_STEP = 8        # a cube map's pre-filtered levels: every 8th of core.envmap's ladder (see below)
+
+
+# Parameters of the narrowest lobe a Material takes: core.envmap.level_of gives the ladder's top level.
+_NARROWEST = SimpleNamespace(shininess=np.array([EXPONENT_LIMIT]), roughness=np.array([ROUGHNESS_RANGE[0]]))
 
 
 class CubeMap:
@@ -229,9 +237,11 @@ class CubeMap:
         return 2.0 * p                              # Beckmann's m is the facets' RMS slope; r turns twice
 
     def as_environment(self):
-        """The cube map resampled onto a 2R x R latitude-longitude :class:`core.Environment` (made once)."""
+        """The cube map resampled onto an R x R / 2 latitude-longitude :class:`core.Environment` (made
+        once): about a cube texel's angle per texel at the faces' edges, two at their centres; the
+        lobes it is pre-filtered for are wider than 1.5 cube texels."""
         if getattr(self, "_environment", None) is None:
-            h = max(8, self.resolution)
+            h = max(8, self.resolution // 2)
             d = texel_directions(h, 2 * h).reshape(3, -1)
             image = self.radiance(d).T.reshape(h, 2 * h, 3)
             self._environment = Environment(image=np.maximum(image, 0.0), name="cube map")
@@ -245,7 +255,9 @@ class CubeMap:
         face's centre) is the cube map itself (:meth:`radiance`); a wider
         one is the environment module's exact pre-filtering of the cube map
         resampled to latitude-longitude (:meth:`as_environment`; cached by
-        its content there, so once per cube map and level).
+        its content there, so once per cube map and level), on every
+        :data:`CUBE_LEVEL_STEP`-th level of its ladder, blended linearly
+        between them (a new cube map's levels are computed cold).
         """
         d = np.asarray(directions, dtype=np.float64)
         k = d.shape[1]
@@ -257,8 +269,19 @@ class CubeMap:
             return self.radiance(d)
         out = np.empty((3, k))
         wide = np.flatnonzero(~sharp)
-        out[:, wide] = envmap.prefiltered_radiance(self.as_environment(), model, level[wide], d[:, wide],
-                                                   distribution)
+        # A cube map is new with every render, so its levels are computed cold: the levels asked
+        # for (spread by the view, core.envmap.view_narrowing) are blended from a coarser ladder,
+        # every CUBE_LEVEL_STEP-th level, to compute a few maps instead of dozens.
+        t = level[wide] / CUBE_LEVEL_STEP
+        lo = np.floor(t)
+        frac = (t - lo)[None, :]
+        env = self.as_environment()
+        top = float(envmap.level_of(model, _NARROWEST)[0])
+        below = envmap.prefiltered_radiance(env, model, np.minimum(lo * CUBE_LEVEL_STEP, top), d[:, wide],
+                                            distribution)
+        above = envmap.prefiltered_radiance(env, model, np.minimum((lo + 1) * CUBE_LEVEL_STEP, top), d[:, wide],
+                                            distribution)
+        out[:, wide] = below * (1.0 - frac) + above * frac
         narrow = np.flatnonzero(sharp)
         if len(narrow):
             out[:, narrow] = self.radiance(d[:, narrow])
@@ -657,16 +680,20 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
             color[:, idx] += light
 
     mirror = samples[kind == "mirror"]
+    cube = samples[kind == "cube_map"]
+    mesh = np.take(geometry.mesh_id, surf.tri[cube])
+    objects = np.unique(mesh)
+    parts = int(len(mirror) > 0) + len(objects)         # equal parts of the progress: the mirrors, each cube map
     if len(mirror):
         with renderer.timings.stage("reflections: mirror"):
+            within = None if progress is None else (lambda f, m: progress(f / parts, m))
             add(mirror, mirror_light(renderer, mirror, normals, lighting, shadows, normal_weighting, distribution,
-                                     progress))
-    cube = samples[kind == "cube_map"]
-    if len(cube):
-        mesh = np.take(geometry.mesh_id, surf.tri[cube])
-        for m in np.unique(mesh):           # a loop over reflective objects, each lookup vectorized
-            add(cube[mesh == m], renderer.cube_map(int(m), lighting, shading, shadows, interpolation,
-                                                   normal_weighting, distribution))
+                                     within))
+    first = int(len(mirror) > 0)
+    for j, m in enumerate(objects):         # a loop over reflective objects, each lookup vectorized
+        part = ((first + j) / parts, (first + j + 1) / parts)
+        add(cube[mesh == m], renderer.cube_map(int(m), lighting, shading, shadows, interpolation, normal_weighting,
+                                               distribution, part=part))
     return color
 
 

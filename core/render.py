@@ -283,6 +283,7 @@ class Renderer:
         self.reflection_options = reflections.read_options(reflection_options)
         self._cube_maps = {}        # (mesh, variant) -> core.reflections.CubeMap, made once per renderer
         self._cube_views = {}       # mesh -> its six face renderers (Renderer.view), shared by the variants
+        self._cube_part = (0.0, 1.0)    # the part of the shading stage the cube map being made reports in
         self._hidden = ()           # meshes left out of the camera pass (a cube map's own object)
         self._parent = None         # the renderer a view was made from (view())
         self._drop_view()
@@ -499,21 +500,28 @@ class Renderer:
         return r
 
     def cube_map(self, mesh, lighting="phong", shading="phong", shadows="none", interpolation="perspective",
-                 normal_weighting="area", distribution="beckmann"):
+                 normal_weighting="area", distribution="beckmann", part=(0.0, 1.0)):
         """The reflection :class:`core.reflections.CubeMap` of mesh ``mesh`` (its index) for one variant,
         rendered once per renderer until an update changes more than the camera
-        (:func:`core.reflections.render_cube_map`)."""
+        (:func:`core.reflections.render_cube_map`).  ``part`` (a, b): the part of the
+        shading stage's progress its faces report in."""
         key = (mesh, lighting, shading, shadows, interpolation, normal_weighting, distribution)
         if key not in self._cube_maps:
             resolution = self.reflection_options["cube_map_resolution"]
+            self._cube_part = part
             with self.timings.stage("reflections: cube map"):
                 if mesh not in self._cube_views:       # the faces' passes, shared by every variant
-                    self._cube_views[mesh] = reflections.cube_views(
-                        self, [mesh], resolution, progress=lambda f, m: self.progress.sub(*_SHADING)(f, m))
+                    self._cube_views[mesh] = reflections.cube_views(self, [mesh], resolution,
+                                                                    progress=self._cube_progress)
                 self._cube_maps[key] = reflections.render_cube_map(
                     self, [mesh], resolution, lighting, shading, shadows, interpolation, normal_weighting,
                     distribution, views=self._cube_views[mesh])
         return self._cube_maps[key]
+
+    def _cube_progress(self, fraction, message):
+        """A cube-map face's progress, in the part of the shading stage its cube map reports in."""
+        a, b = self._cube_part
+        self.progress.sub(*_SHADING)(a + (b - a) * fraction, message)
 
     def triangle_magnitude(self):
         """V (F,) float64 per triangle, the largest |coordinate| of its corners (the ray offsets' scale,

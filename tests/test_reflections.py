@@ -397,6 +397,15 @@ def test_cube_maps_and_mirrors_report_progress_and_can_be_cancelled():
 
     with pytest.raises(core.Cancelled):
         core.render(ball_scene("mirror", width=48, height=36), progress=cancel_in_the_mirror)
+    # Two cube maps and a mirror: the progress still only moves forward.
+    scene = ball_scene("cube_map", width=48, height=36)
+    scene.materials[1] = _material("red chrome", "cube_map", ambient=0.0, diffuse=0.0, specular=1.0)
+    scene.materials[2] = _material("mirror ground", "mirror", ambient=0.0, diffuse=0.0, specular=1.0)
+    messages.clear()
+    core.render(scene, progress=record, reflection_options={"cube_map_resolution": 16})
+    fractions = [f for f, _ in messages]
+    assert fractions == sorted(fractions)
+    assert sum(m == "reflections: cube map face +x" for _, m in messages) >= 2
 
 
 def test_the_sheet_is_refused_before_any_work_when_it_would_not_fit(tmp_path, capsys, monkeypatch):

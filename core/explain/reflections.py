@@ -195,7 +195,7 @@ def render_sheet(scene, lighting="blinn_phong", shading="phong", shadows="raytra
         if progress is not None:
             progress(i / len(KINDS), f"reflections: {HEADERS[kind]}")
         within = None if progress is None else \
-            (lambda f, m, i=i, kind=kind: progress((i + f) / len(KINDS), f"reflections: {HEADERS[kind]}: {m}"))
+            (lambda f, m, i=i, kind=kind: progress((i + f) / len(KINDS), f"{HEADERS[kind]}: {m}"))
         renderer = Renderer(with_reflection(scene, materials, kind), supersampling, shadow_options, within,
                             cache=cache, reflection_options=options)
         t0 = time.perf_counter()
