@@ -91,6 +91,8 @@ __all__ = [
     "lobe_kernel",
     "directional_albedo",
     "prefiltered_radiance",
+    "view_narrowing",
+    "irradiance",
     "environment_specular",
     "cache_info",
     "clear_cache",
@@ -198,7 +200,9 @@ def _kernel_shape(model, parameter, distribution):
 # directional albedo: the tables A(level, theta_v)
 # --------------------------------------------------------------------------
 
-_TABLES = {}                 # (model, distribution, level) -> (scale, bias), each (_VIEW_ANGLES,) float64
+# (model, distribution, level[, dtype]) -> the albedo tables of a level, (_VIEW_ANGLES,) each: a few kB per
+# level, at most 2 x 3 x 161 levels in a process (no environment in the key, so no bound is needed).
+_TABLES = {}
 _LOCK = threading.RLock()
 
 
