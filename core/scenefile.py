@@ -48,6 +48,10 @@ for byte as before.  Its header objects have exactly these keys more
   or the :class:`core.principled.Principled` fields ``base_color``,
   ``metallic``, ``roughness``, ``f0_dielectric``).
 
+In files of every version a material may hold ``"reflection"`` (one of
+:data:`core.scene.REFLECTIONS`); it is written only when not the default
+"environment", so files of scenes that do not set it stay as they were.
+
 Alpha testing (both versions): a material whose ``alpha`` is not 1 or whose
 ``alpha_threshold`` is not 0.5 holds both keys, one whose ``alpha_mode`` is
 not "clip" holds that key; a version-2 material with an ``alpha_texture``
@@ -120,6 +124,8 @@ def save_scene(scene, path):
     materials = [dict(name=m.name, ambient=_vec(m.ambient), diffuse=_vec(m.diffuse), specular=_vec(m.specular),
                       shininess=m.shininess, roughness=m.roughness, f0=_vec(m.f0)) for m in scene.materials]
     for d, m in zip(materials, scene.materials):
+        if m.reflection != "environment":        # the default is not written: older files stay what they were
+            d["reflection"] = m.reflection
         # Alpha only where it is not the default: files of opaque materials stay as they were.
         if m.alpha != 1.0 or m.alpha_threshold != _ALPHA_THRESHOLD_DEFAULT:
             d.update(alpha=m.alpha, alpha_threshold=m.alpha_threshold)
@@ -370,6 +376,8 @@ def _list(path, header, key):
 
 
 _MATERIAL_KEYS = ("name", "ambient", "diffuse", "specular", "shininess", "roughness", "f0")
+# Written only when not the default ("environment"): files of every version may hold it or not.
+_MATERIAL_OPTIONAL_KEYS = ("reflection",)
 _LIGHT_KEYS = {
     "point": ("type", "name", "color", "intensity", "position", "attenuation", "radius"),
     "spot": ("type", "name", "color", "intensity", "position", "direction", "exponent", "cutoff_deg", "attenuation",
@@ -507,7 +515,7 @@ def _build(z, path, header):
         meshes.append(mesh)
     textures = _load_textures(z, path, header) if version >= 2 else []
     required = _keys(_MATERIAL_KEYS, version, "material")
-    allowed = required + _MATERIAL_OPTIONAL[min(version, 2)]
+    allowed = required + _MATERIAL_OPTIONAL[min(version, 2)] + _MATERIAL_OPTIONAL_KEYS
     materials = [Material(**_material_fields(path, i, _check_keys(path, f"materials[{i}]", m, allowed, required),
                                              textures))
                  for i, m in enumerate(_list(path, header, "materials"))]

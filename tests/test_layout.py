@@ -18,9 +18,9 @@ FLOORS = [
     {"core.transforms", "core.timings", "core.normals", "core.text", "core.primitives", "core.raster",
      "core.validate", "core.environment"},
     {"core.scene", "core.geometry", "core.image", "core.lighting", "core.visibility", "core.grid",
-     "core.scenefile", "core.demo", "core.texture", "core.principled", "core.alpha"},
+     "core.scenefile", "core.demo", "core.texture", "core.principled", "core.envmap", "core.alpha"},
     {"core.shadows"},          # the techniques and their shared machinery
-    {"core.texturing", "core.shading", "core.render", "core.budget"},
+    {"core.texturing", "core.shading", "core.reflections", "core.render", "core.budget"},
     {"core.compare", "core.explain"},
     {"core.cli", "core.__main__", "core"},
 ]
