@@ -15,12 +15,13 @@ keeps what the change leaves valid, e.g. for the viewport's frames
 
 from __future__ import annotations
 
+import copy
 import time
 from collections import Counter
 
 import numpy as np
 
-from . import budget
+from . import budget, reflections
 from . import lighting as lighting_models
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
@@ -244,6 +245,8 @@ class Renderer:
     progress : callable(fraction, message) or None; may raise :class:`Cancelled`
     cache : :class:`SceneCache` or None (a new one): the geometry and its
         builds, shared with other renderers of the same meshes
+    reflection_options : dict or None, ``cube_map_resolution`` (texels a face side, default 256) of the
+        reflection cube maps (:mod:`core.reflections`)
 
     The renderer keeps what it computed across renders and across
     :meth:`update`, which replaces parts of the scene and drops exactly
@@ -261,7 +264,8 @@ class Renderer:
         technique), "material params"
     """
 
-    def __init__(self, scene, supersampling=1, shadow_options=None, progress=None, cache=None):
+    def __init__(self, scene, supersampling=1, shadow_options=None, progress=None, cache=None,
+                 reflection_options=None):
         if not isinstance(scene, Scene):
             raise SceneError(f"render: expected a core.Scene, got {type(scene).__name__}")
         if isinstance(supersampling, bool) or supersampling not in (1, 2, 3, 4):
@@ -277,6 +281,12 @@ class Renderer:
         self.cache = SceneCache() if cache is None else cache
         self._view_builds = Counter()
         self._shadows = {}          # technique -> (lights, S (L, K)) of the current view
+        self.reflection_options = reflections.read_options(reflection_options)
+        self._cube_maps = {}        # (mesh, variant) -> core.reflections.CubeMap, made once per renderer
+        self._cube_views = {}       # mesh -> its six face renderers (Renderer.view), shared by the variants
+        self._cube_part = (0.0, 1.0)    # the part of the shading stage the cube map being made reports in
+        self._hidden = ()           # meshes left out of the camera pass (a cube map's own object)
+        self._parent = None         # the renderer a view was made from (view())
         self._drop_view()
 
     @property
@@ -292,6 +302,7 @@ class Renderer:
         self._bary = {}
         self._normals = {}
         self._params = None
+        self._magnitude = None
 
     def update(self, progress=_KEEP, **changes):
         """Replace parts of the scene; what they invalidate is dropped, the rest kept.
@@ -336,6 +347,8 @@ class Renderer:
         if progress is not _KEEP:
             self.progress = _Progress(progress)
         self.timings = StageTimes()
+        if set(changes) - {"camera"}:
+            self._cube_maps, self._cube_views = {}, {}     # they see everything but the camera
         camera = scene.camera.with_resolution(scene.camera.width * self.s, scene.camera.height * self.s)
         meshes_changed = not (len(scene.meshes) == len(self._view_meshes)
                               and all(a is b for a, b in zip(scene.meshes, self._view_meshes)))
@@ -366,6 +379,8 @@ class Renderer:
     def surface(self):
         if self._surface is None:
             geometry = self.base_geometry
+            if self._hidden:
+                geometry = reflections.without_hidden(geometry, self._hidden)
             with self.timings.stage("visibility"):
                 self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY),
                                             cutout=Cutout.of(self.scene, geometry))
@@ -455,7 +470,12 @@ class Renderer:
             normals = self.normals(shading, normal_weighting, interpolation)
             color = shading_modes.shade(shading, lighting, self.scene, geometry, surf, bary, shadow,
                                         distribution=distribution, normals=normals, params=self.material_params(),
-                                        progress=prog.sub(*_SHADING))
+                                        progress=prog.sub(*_SHADING),
+                                        reflection_sources=(None if self._parent is not None else
+                                                            reflections.reflection_sources(self.scene)))
+            if self._parent is None:        # cube maps and mirrors (a view reflects the environment: one bounce)
+                color = reflections.add_reflections(self, color, normals, lighting, shading, shadows, interpolation,
+                                                    normal_weighting, distribution, progress=prog.sub(*_SHADING))
             if self.scene.depth_cue is not None:
                 color = lighting_models.apply_depth_cue(color, self.scene.depth_cue,
                                                         surf.distance).astype(np.float32)
@@ -469,6 +489,53 @@ class Renderer:
         result.timings = dict(self.timings.seconds)
         prog(1.0, "done")
         return mirror_result(result) if self.scene.camera.mirrored else result
+
+    def view(self, camera, hidden=(), progress=None):
+        """A renderer of this scene seen by ``camera`` (a reflection cube map's face).
+
+        It shares this renderer's :class:`SceneCache` (the geometry, the
+        Embree scene, the topology); its camera pass leaves out the meshes
+        ``hidden`` (indices), which still cast shadows; reflective materials
+        there reflect the environment (one bounce, :mod:`core.reflections`).
+        ``progress`` as for the constructor (may raise :class:`Cancelled`).
+        """
+        scene = copy.copy(self.scene)
+        scene.camera = camera
+        r = Renderer(scene, 1, self.shadow_options, progress, cache=self.cache)
+        r._hidden, r._parent = tuple(int(i) for i in hidden), self
+        return r
+
+    def cube_map(self, mesh, lighting="phong", shading="phong", shadows="none", interpolation="perspective",
+                 normal_weighting="area", distribution="beckmann", part=(0.0, 1.0)):
+        """The reflection :class:`core.reflections.CubeMap` of mesh ``mesh`` (its index) for one variant,
+        rendered once per renderer until an update changes more than the camera
+        (:func:`core.reflections.render_cube_map`).  ``part`` (a, b): the part of the
+        shading stage's progress its faces report in."""
+        key = (mesh, lighting, shading, shadows, interpolation, normal_weighting, distribution)
+        if key not in self._cube_maps:
+            resolution = self.reflection_options["cube_map_resolution"]
+            self._cube_part = part
+            with self.timings.stage("reflections: cube map"):
+                if mesh not in self._cube_views:       # the faces' passes, shared by every variant
+                    self._cube_views[mesh] = reflections.cube_views(self, [mesh], resolution,
+                                                                    progress=self._cube_progress)
+                self._cube_maps[key] = reflections.render_cube_map(
+                    self, [mesh], resolution, lighting, shading, shadows, interpolation, normal_weighting,
+                    distribution, views=self._cube_views[mesh])
+        return self._cube_maps[key]
+
+    def _cube_progress(self, fraction, message):
+        """A cube-map face's progress, in the part of the shading stage its cube map reports in."""
+        a, b = self._cube_part
+        self.progress.sub(*_SHADING)(a + (b - a) * fraction, message)
+
+    def triangle_magnitude(self):
+        """V (F,) float64 per triangle, the largest |coordinate| of its corners (the ray offsets' scale,
+        :func:`core.shadows.raytrace.triangle_magnitude`), computed once per geometry."""
+        if self._magnitude is None:
+            g = self.base_geometry
+            self._magnitude = shadow_techniques.raytrace.triangle_magnitude(g, np.arange(len(g.triangles)))
+        return self._magnitude
 
     def material_params(self):
         """Material parameters of every covered sample, float32 :class:`core.lighting.SurfaceParams`
@@ -588,7 +655,7 @@ def scatter_rows(out, index, rows):
 
 def render(scene, lighting="phong", shading="phong", shadows="none", interpolation="perspective",
            normal_weighting="area", supersampling=1, distribution="beckmann", shadow_options=None,
-           progress=None, memory_limit=None):
+           progress=None, memory_limit=None, reflection_options=None):
     """Render ``scene`` with one lighting model, shading mode and shadow technique.
 
     Parameters
@@ -608,12 +675,14 @@ def render(scene, lighting="phong", shading="phong", shadows="none", interpolati
         CHIARO_MEMORY_LIMIT environment variable, else the available memory.
         A render whose estimated peak (:mod:`core.budget`) exceeds it is
         refused before any work, with :class:`core.budget.MemoryBudgetError`.
+    reflection_options : dict or None, as for :class:`Renderer` (the cube maps' resolution)
 
     Returns
     -------
     Result
     """
-    renderer = Renderer(scene, supersampling, shadow_options, progress)   # validates; allocates nothing
+    renderer = Renderer(scene, supersampling, shadow_options, progress,    # validates; allocates nothing
+                        reflection_options=reflection_options)
     _check_choice("shadows", shadows, shadow_techniques.TECHNIQUES)
     budget.check_render(scene, shadows, supersampling, shadow_options, limit=memory_limit)
     return renderer.render(lighting, shading, shadows, interpolation, normal_weighting, distribution)
