@@ -56,8 +56,8 @@ class SceneGeometry:
     several passes read them.
 
     ``progress(fraction, message)`` (optional; may raise core.Cancelled) is
-    called before each mesh, with the fraction of the triangles done: one
-    mesh is one step (its vertex normals are one sum over the whole mesh,
+    called before each mesh and between its passes, with the fraction of the
+    triangles done (a mesh's vertex normals are one sum over the whole mesh,
     whose order of additions a cut would change).
     """
 
@@ -93,6 +93,8 @@ class SceneGeometry:
             if len(verts):
                 lo.append(world.min(axis=1))
                 hi.append(world.max(axis=1))
+            if progress is not None:     # a mesh's passes are steps too (a 625k-triangle mesh: 0.5 s)
+                progress((f0 + 0.2 * (f1 - f0)) / max(n_faces, 1), "geometry")
             nm = normal_matrix(m)
             # Normals in object space, carried by the normal matrix (slide 48).
             n_obj, dbl = unit_columns(face_cross(vt, t))
@@ -102,6 +104,8 @@ class SceneGeometry:
                     unit_columns(nm @ vertex_normal_sums(verts, t, normal_weighting, n_obj, dbl)[0])[0].T)
             else:
                 source = transform_normals(m, mesh.normals.reshape(-1, 3))
+            if progress is not None:
+                progress((f0 + 0.5 * (f1 - f0)) / max(n_faces, 1), "geometry")
             # A zero shading normal (a vertex of only degenerate faces, or a zero
             # normal given by the user) falls back to the face normal.
             zero = np.einsum("ij,ij->i", source, source) < 0.25
@@ -113,6 +117,8 @@ class SceneGeometry:
                 zero = zero[t]
             if np.any(zero):
                 n_corner = np.where(zero[..., None], n_face[:, None, :], n_corner)
+            if progress is not None:
+                progress((f0 + 0.75 * (f1 - f0)) / max(n_faces, 1), "geometry")
             uv = mesh.corner_uv()
             if mirrored:
                 # A mirror flips the winding; swap two corners so that the

@@ -36,6 +36,7 @@ GUARD_BAND = 8.0          # clip x and y at |ndc| <= GUARD_BAND: keeps snapped
 TRIANGLES_PER_CHUNK = 1 << 13
 MAX_ROWS_PER_CHUNK = 1 << 16
 MAX_FRAGMENTS_PER_CHUNK = 1 << 17
+VERTICES_PER_CHUNK = 1 << 20     # the passes over every vertex, in steps (progress between them)
 
 
 class Fragments:
@@ -439,20 +440,24 @@ def _spans(bounds, rows, width):
     return x_lo, np.maximum(hi.astype(np.int64) - x_lo, 0)
 
 
-_RANGE_I = np.arange(0, dtype=np.int64)
-_RANGE_F = np.arange(0, dtype=np.float64)
+_RANGES = (np.arange(0, dtype=np.int64), np.arange(0, dtype=np.float64))
 
 
 def _ranges(n):
-    """arange(n) as int64 and as float64: read-only views of cached arrays, grown when needed."""
-    global _RANGE_I, _RANGE_F
-    if len(_RANGE_I) < n:
+    """arange(n) as int64 and as float64: read-only views of cached arrays, grown when needed.
+
+    The pair is replaced as one tuple, so a thread never sees one grown and the other not.
+    """
+    global _RANGES
+    ranges = _RANGES
+    if len(ranges[0]) < n:
         size = max(n, 2 * MAX_FRAGMENTS_PER_CHUNK)
-        _RANGE_I = np.arange(size, dtype=np.int64)
-        _RANGE_F = _RANGE_I.astype(np.float64)
-        _RANGE_I.setflags(write=False)
-        _RANGE_F.setflags(write=False)
-    return _RANGE_I[:n], _RANGE_F[:n]
+        i = np.arange(size, dtype=np.int64)
+        f = i.astype(np.float64)
+        i.setflags(write=False)
+        f.setflags(write=False)
+        _RANGES = ranges = (i, f)
+    return ranges[0][:n], ranges[1][:n]
 
 
 def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
@@ -563,6 +568,37 @@ def _outcodes(v, clip_far):
     return c
 
 
+def project_vertices(clip, width, height, clip_far=True, progress=None):
+    """Outcodes and snapped projections of clip-space vertices (V, 4): (codes, X, Y, z), each (V,).
+
+    What :func:`fragments` computes once per vertex before its triangles;
+    pass it as ``projected=`` to rasterize several sets of triangles of the
+    same vertices (the parts of a z-buffer on several threads) without
+    repeating it.  In chunks of VERTICES_PER_CHUNK vertices with
+    ``progress(0.0, "rasterize")`` between them (each value depends on its
+    own vertex only, so the chunks join to the one-pass arrays).
+    """
+    return _vertex_pass(np.asarray(clip, dtype=np.float64), width, height, clip_far, progress)
+
+
+def _vertex_pass(clip, width, height, clip_far, progress=None):
+    """:func:`project_vertices` of float64 ``clip``."""
+    n = len(clip)
+    if progress is None or n <= VERTICES_PER_CHUNK:
+        if progress is not None:
+            progress(0.0, "rasterize")
+        return (_outcodes(clip, clip_far),) + _project(clip, width, height)
+    codes = np.empty(n, dtype=np.uint8)
+    X, Y = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    z = np.empty(n)
+    for a in range(0, n, VERTICES_PER_CHUNK):
+        progress(0.0, "rasterize")
+        sl = slice(a, min(a + VERTICES_PER_CHUNK, n))
+        codes[sl] = _outcodes(clip[sl], clip_far)
+        X[sl], Y[sl], z[sl] = _project(clip[sl], width, height)
+    return codes, X, Y, z
+
+
 def _reporting(batches, progress, fraction):
     """Yield ``batches``, calling ``progress(fraction, "rasterize")`` after each (None: no calls)."""
     if progress is None:
@@ -574,7 +610,7 @@ def _reporting(batches, progress, fraction):
 
 
 def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_far=True, depth_only=False,
-              at=None, progress=None):
+              at=None, progress=None, projected=None):
     """Yield :class:`Fragments` batches of triangles.
 
     Parameters
@@ -611,6 +647,10 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         e.g. core.Cancelled, which ends the iteration): a bounded piece of
         work lies between two calls.
 
+    projected : (codes, X, Y, z), optional
+        :func:`project_vertices` of ``clip`` (with ``triangles`` only), when
+        the caller has it already.
+
     Memory is bounded: at most MAX_ROWS_PER_CHUNK spans and about
     MAX_FRAGMENTS_PER_CHUNK fragments are alive at once (a few tens of MB).
     """
@@ -625,10 +665,8 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         return
     if triangles is not None:
         triangles = np.asarray(triangles, dtype=np.int64)
-        codes = _outcodes(clip, clip_far)
-        if progress is not None:                     # the passes over every vertex are steps too
-            progress(0.0, "rasterize")
-        X, Y, z = _project(clip, width, height)
+        codes, X, Y, z = (_vertex_pass(clip, width, height, clip_far, progress) if projected is None
+                          else projected)
         for c0 in range(0, n_tri, TRIANGLES_PER_CHUNK):
             done = c0 / n_tri
             if progress is not None:
@@ -673,20 +711,40 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
         progress(1.0, "rasterize")
 
 
-def zbuffer(clip, width, height, *, ids=None, triangles=None, cull=None, progress=None):
-    """Nearest triangle and depth per pixel (``progress`` as for :func:`fragments`).
+def zbuffer(clip, width, height, *, ids=None, triangles=None, cull=None, progress=None, projected=None):
+    """Nearest triangle and depth per pixel (``progress``, ``projected`` as for :func:`fragments`).
 
     Returns (tri (H*W,) int64 with -1 where empty, depth (H*W,) float64 z_ndc
     with +inf where empty).  Ties in depth go to the fragment drawn last in
-    the batch order (deterministic).
+    the batch order (deterministic): each pixel's triangle is that of the
+    last fragment, in drawing order, of the least depth.  So the z-buffers
+    of consecutive parts of the triangles, joined in order by
+    :func:`join_zbuffers`, are this one's to the bit.
     """
     n = width * height
     depth = np.full(n, np.inf)
     tri = np.full(n, -1, dtype=np.int64)
-    for frag in fragments(clip, width, height, ids=ids, triangles=triangles, cull=cull, progress=progress):
+    for frag in fragments(clip, width, height, ids=ids, triangles=triangles, cull=cull, progress=progress,
+                          projected=projected):
         np.minimum.at(depth, frag.pixel, frag.depth)
         win = frag.depth <= depth[frag.pixel]
         tri[frag.pixel[win]] = frag.tri[win]
+    return tri, depth
+
+
+def join_zbuffers(first, later):
+    """The z-buffer (tri, depth) of two parts drawn one after the other, ``first`` then ``later``.
+
+    The later part's fragment wins where its depth is at most the first's
+    (as when drawn in one pass: the last fragment of the least depth), so
+    joining the parts' buffers in drawing order gives the one-pass buffer.
+    ``first`` is updated in place and returned.
+    """
+    tri, depth = first
+    tri2, depth2 = later
+    win = np.flatnonzero(depth2 <= depth)
+    tri[win] = np.take(tri2, win)
+    depth[win] = np.take(depth2, win)
     return tri, depth
 
 

@@ -20,6 +20,7 @@ from . import budget
 from . import lighting as lighting_models
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
+from . import threads as thread_pool
 from .geometry import SceneGeometry
 from .normals import WEIGHTINGS
 from .scene import Scene, SceneError
@@ -75,6 +76,14 @@ def _check_choice(field, value, allowed):
         raise SceneError(f"{field}: must be one of {', '.join(allowed)}; got {value!r}")
 
 
+def check_threads(threads):
+    """The thread count of a ``threads`` setting (None or 0: every core this process may use)."""
+    try:
+        return thread_pool.resolve(threads)
+    except ValueError:
+        raise SceneError(f"threads: must be None or 0 (all cores) or a whole number >= 1; got {threads!r}") from None
+
+
 PROGRESS_INTERVAL = 0.05    # seconds: calls within one stage closer than this are not passed on
 
 
@@ -124,6 +133,9 @@ class Renderer:
     supersampling : int, 1..4 samples per pixel axis
     shadow_options : dict or None, parameters of the shadow techniques
     progress : callable(fraction, message) or None; may raise :class:`Cancelled`
+    threads : None or 0 (all the cores this process may use), or the number of
+        threads the passes spread their work over; 1 runs everything in the
+        caller's thread.  The images are the same to the bit for any count.
 
     Attributes
     ----------
@@ -132,11 +144,12 @@ class Renderer:
         techniques' own stages, e.g. "shadow_map: render")
     """
 
-    def __init__(self, scene, supersampling=1, shadow_options=None, progress=None):
+    def __init__(self, scene, supersampling=1, shadow_options=None, progress=None, threads=None):
         if not isinstance(scene, Scene):
             raise SceneError(f"render: expected a core.Scene, got {type(scene).__name__}")
         if isinstance(supersampling, bool) or supersampling not in (1, 2, 3, 4):
             raise SceneError(f"supersampling: must be 1, 2, 3 or 4 samples per axis; got {supersampling!r}")
+        self.threads = check_threads(threads)
         self.scene = scene
         self.s = int(supersampling)
         self.camera = scene.camera.with_resolution(scene.camera.width * self.s, scene.camera.height * self.s)
@@ -166,14 +179,15 @@ class Renderer:
         if self._surface is None:
             geometry = self.base_geometry
             with self.timings.stage("visibility"):
-                self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY))
+                self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY),
+                                            n_threads=self.threads)
         return self._surface
 
     def shadow_state(self):
         """The :class:`core.shadows.ShadowState` every shadow pass of this renderer shares."""
         if self._shadow_state is None:
             self._shadow_state = shadow_techniques.ShadowState(self.scene, self.base_geometry, self.surface(),
-                                                               self.timings)
+                                                               self.timings, self.threads)
         return self._shadow_state
 
     def shadow(self, technique, progress=None):
@@ -215,7 +229,7 @@ class Renderer:
             normals = self.normals(shading, normal_weighting, interpolation)
             color = shading_modes.shade(shading, lighting, self.scene, geometry, surf, bary, shadow,
                                         distribution=distribution, normals=normals, params=self.material_params(),
-                                        progress=prog.sub(*_SHADING))
+                                        progress=prog.sub(*_SHADING), n_threads=self.threads)
             if self.scene.depth_cue is not None:
                 color = lighting_models.apply_depth_cue(color, self.scene.depth_cue,
                                                         surf.distance).astype(np.float32)
@@ -347,7 +361,7 @@ def scatter_rows(out, index, rows):
 
 def render(scene, lighting="phong", shading="phong", shadows="none", interpolation="perspective",
            normal_weighting="area", supersampling=1, distribution="beckmann", shadow_options=None,
-           progress=None, memory_limit=None):
+           progress=None, memory_limit=None, threads=None):
     """Render ``scene`` with one lighting model, shading mode and shadow technique.
 
     Parameters
@@ -367,12 +381,14 @@ def render(scene, lighting="phong", shading="phong", shadows="none", interpolati
         CHIARO_MEMORY_LIMIT environment variable, else the available memory.
         A render whose estimated peak (:mod:`core.budget`) exceeds it is
         refused before any work, with :class:`core.budget.MemoryBudgetError`.
+    threads : None or 0 (all cores), or the number of threads (1: the
+        caller's thread only); the same image for any count
 
     Returns
     -------
     Result
     """
-    renderer = Renderer(scene, supersampling, shadow_options, progress)   # validates; allocates nothing
+    renderer = Renderer(scene, supersampling, shadow_options, progress, threads)   # validates; allocates nothing
     _check_choice("shadows", shadows, shadow_techniques.TECHNIQUES)
     budget.check_render(scene, shadows, supersampling, shadow_options, limit=memory_limit)
     return renderer.render(lighting, shading, shadows, interpolation, normal_weighting, distribution)

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import lighting, texturing
+from . import lighting, texturing, threads
 from .normals import normalize, unit_columns
 
 MODES = ("flat", "gouraud", "phong")
@@ -218,7 +218,7 @@ def sample_normals(mode, geometry, surface, bary):
 
 
 def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="beckmann", normals=None, params=None,
-          progress=None):
+          progress=None, n_threads=1):
     """Colour C_orig (3, K) float32 of every covered sample, before depth cueing.
 
     Parameters
@@ -236,6 +236,8 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
         if already computed
     progress : callable(fraction, message), optional, called per block of
         samples (may raise core.Cancelled)
+    n_threads : int >= 1, the blocks run on that many threads (each sample's
+        colour depends on its own inputs only: the same colours for any count)
 
     Per-face work is done once per visible polygon (flat) or face (Gouraud);
     per-sample work runs in blocks of SAMPLES_PER_CHUNK samples.
@@ -286,9 +288,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
             ambient_unit = ambient_unit.reshape(3, 3, u)                         # (rgb, corner, face)
     params_all = params if params is not None else sample_params(scene, geometry, surface)
     ambient = np.asarray(scene.ambient, dtype=_DTYPE)[:, None]
-    for sl in _chunks(k):
-        if progress is not None:
-            progress(sl.start / k, "shading")
+    def block(sl):                       # one block of samples; blocks are independent
         t = tri[sl]
         params = params_all.take(sl)
         if mode == "phong":
@@ -313,7 +313,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
                 color[:, sl] = lighting.c_orig(model, lights, np.zeros(3), p, n_sl, v, params, shadow[:, sl],
                                                distribution)
                 color[:, sl] += params.ambient * env_ambient
-            continue
+            return
         inv = inverse[sl]
         if mode == "gouraud":
             b = bary[:, sl].astype(_DTYPE)
@@ -332,4 +332,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
                 contrib = pc[:, 0] * b[0] + pc[:, 1] * b[1] + pc[:, 2] * b[2]
             c += contrib * shadow[i, sl]
         color[:, sl] = c
+
+    threads.parallel_map(block, list(_chunks(k)), n_threads,
+                         None if progress is None else lambda f, _: progress(f, "shading"))
     return color

@@ -17,7 +17,7 @@ import functools
 
 import numpy as np
 
-from . import raster
+from . import raster, threads
 
 SAMPLES_PER_CHUNK = 1 << 15   # per-sample reconstruction in cache-sized blocks
 
@@ -87,7 +87,7 @@ class Surface:
 TRIANGLES_PER_CHUNK = 1 << 14  # per-triangle plane setup in cache-sized blocks
 
 
-def triangle_planes(camera, clip, triangles, positions):
+def triangle_planes(camera, clip, triangles, positions, progress=None, n_threads=1):
     """Per-triangle linear functions of the normalized device coordinates (x, y).
 
     With the clip-space corners c_i = (X_i, Y_i, W_i) as the columns of A, a
@@ -102,15 +102,17 @@ def triangle_planes(camera, clip, triangles, positions):
     Returns (planes (12, F) float64, front (F,) bool): rows 0:4, 4:8 and 8:12
     are the x, y and constant coefficients of (e_0, e_1, e_2, depth function),
     and ``front`` is det A > 0: the viewer sees the side the winding (and the
-    face normal) points to.
+    face normal) points to.  ``progress(fraction, message)``, optional, is
+    called per block of TRIANGLES_PER_CHUNK triangles; the blocks run on
+    ``n_threads`` threads (:func:`core.threads.parallel_map`).
     """
     n = len(triangles)
     planes = np.empty((12, n))
     front = np.empty(n, dtype=bool)
     cx, cy, cw = (np.ascontiguousarray(clip[:, k]) for k in (0, 1, 3))
     depth = None if camera.projection == "perspective" else (positions - camera.eye) @ camera.forward
-    for a in range(0, n, TRIANGLES_PER_CHUNK):   # cache-sized blocks of triangles
-        sl = slice(a, min(a + TRIANGLES_PER_CHUNK, n))
+    def block(span):                             # a cache-sized block of triangles; blocks are independent
+        sl = slice(*span)
         corner = [triangles[sl, i] for i in range(3)]
         X = [np.take(cx, c) for c in corner]
         Y = [np.take(cy, c) for c in corner]
@@ -129,7 +131,84 @@ def triangle_planes(camera, clip, triangles, positions):
                 planes[4 * axis + i, sl] = rows[i][axis] * inv
             planes[4 * axis + 3, sl] = (weight[0] * rows[0][axis] + weight[1] * rows[1][axis]
                                         + weight[2] * rows[2][axis]) * inv
+
+    threads.parallel_map(block, [(a, min(a + TRIANGLES_PER_CHUNK, n)) for a in range(0, n, TRIANGLES_PER_CHUNK)],
+                         n_threads,
+                         None if progress is None else lambda f, _: progress(f, "visibility"))
     return planes, front
+
+
+VERTICES_PER_CHUNK = 1 << 20   # the camera pass's passes over every vertex or triangle, in steps
+
+
+def _clip_coordinates(clip_from_world, positions, progress=None):
+    """:func:`core.raster.clip_coordinates` of (V, 3) ``positions``, in steps of VERTICES_PER_CHUNK vertices.
+
+    ``progress(fraction, message)`` (or None) is called before each step; a
+    row's value depends on its own vertex only, so the steps join to the
+    one-pass array.
+    """
+    n = len(positions)
+    if progress is None or n <= VERTICES_PER_CHUNK:
+        return raster.clip_coordinates(clip_from_world, positions)
+    clip = np.empty((n, 4))
+    for a, b in threads.ranges(n, VERTICES_PER_CHUNK):     # (never a piece of one row: see ranges)
+        progress(a / n, "visibility")
+        clip[a:b] = raster.clip_coordinates(clip_from_world, positions[a:b])
+    return clip
+
+
+def _valid_triangles(triangles, valid, progress=None):
+    """``triangles[valid]`` (the rows of the valid triangles), gathered in steps of VERTICES_PER_CHUNK rows.
+
+    Every triangle valid (the usual case): the array itself, not a copy.
+    """
+    n = len(valid)
+    if n == len(triangles):
+        return triangles
+    if progress is None or n <= VERTICES_PER_CHUNK:
+        return triangles[valid]
+    out = np.empty((n, 3), dtype=triangles.dtype)
+    for a in range(0, n, VERTICES_PER_CHUNK):
+        progress(a / n, "visibility")
+        np.take(triangles, valid[a:a + VERTICES_PER_CHUNK], axis=0, out=out[a:a + VERTICES_PER_CHUNK])
+    return out
+
+
+ZBUFFER_PARTS_BYTES = 1 << 28   # at most this much for the extra z-buffers of a threaded camera pass
+
+
+def _zbuffer(clip, width, height, valid, triangles, progress, n_threads):
+    """:func:`core.raster.zbuffer` of the valid triangles, drawn in up to ``n_threads`` parts side by side.
+
+    Each part is a run of consecutive triangles starting at a multiple of
+    :data:`core.raster.TRIANGLES_PER_CHUNK` (so it draws its fragments in
+    the one-pass order) into a z-buffer of its own; the parts' buffers are
+    joined in order (:func:`core.raster.join_zbuffers`), which gives the
+    one-pass buffer to the bit.  The extra buffers (16 bytes per sample
+    each) stay within :data:`ZBUFFER_PARTS_BYTES`; the vertices are
+    projected once for all parts.
+    """
+    n = len(triangles)
+    chunks = -(-n // raster.TRIANGLES_PER_CHUNK)
+    parts = min(n_threads, chunks, 1 + ZBUFFER_PARTS_BYTES // max(16 * width * height, 1))
+    if parts <= 1:
+        return raster.zbuffer(clip, width, height, ids=valid, triangles=triangles, progress=progress)
+    projected = raster.project_vertices(clip, width, height,
+                                        progress=None if progress is None else lambda f, m: progress(0.0, m))
+    per = -(-chunks // parts) * raster.TRIANGLES_PER_CHUNK
+    spans = [(a, min(a + per, n)) for a in range(0, n, per)]
+
+    def part(span, tick):
+        a, b = span
+        return raster.zbuffer(clip, width, height, ids=valid[a:b], triangles=triangles[a:b],
+                              progress=lambda f, _: tick(f), projected=projected)
+
+    buffers = threads.polled_map(part, spans, len(spans), progress)
+    out = buffers[0]
+    for later in buffers[1:]:
+        out = raster.join_zbuffers(out, later)
+    return out
 
 
 def camera_steps(camera):
@@ -167,7 +246,7 @@ def camera_ray_directions(camera, index):
     return d / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
 
 
-def camera_pass(geometry, camera, progress=None):
+def camera_pass(geometry, camera, progress=None, n_threads=1):
     """Rasterize the scene from ``camera`` and reconstruct the visible surface.
 
     Per covered sample, the triangle's plane functions (:func:`triangle_planes`)
@@ -180,7 +259,11 @@ def camera_pass(geometry, camera, progress=None):
 
     ``progress(fraction, message)`` (optional; may raise core.Cancelled) is
     called per chunk of the z-buffer's triangles (:func:`core.raster.fragments`)
-    and per block of SAMPLES_PER_CHUNK samples.
+    and per block of SAMPLES_PER_CHUNK samples.  ``n_threads`` (resolved,
+    :func:`core.threads.resolve`): the z-buffer is drawn in that many parts
+    of the triangles side by side (:func:`_zbuffer`), the planes and the
+    blocks of samples are spread over as many threads; the result is the
+    same to the bit for any count.
     """
     def report(a, b):                      # this pass's part [a, b] of the progress
         return None if progress is None else lambda f, m: progress(a + (b - a) * f, "visibility")
@@ -188,13 +271,9 @@ def camera_pass(geometry, camera, progress=None):
     w, h = camera.width, camera.height
     clip_from_world = camera.clip_from_world
     valid = np.nonzero(geometry.valid)[0]
-    clip = raster.clip_coordinates(clip_from_world, geometry.positions)          # (V, 4)
-    if progress is not None:
-        progress(0.02, "visibility")
-    triangles = geometry.triangles[valid]
-    if progress is not None:
-        progress(0.05, "visibility")
-    tri_buf, zbuf = raster.zbuffer(clip, w, h, ids=valid, triangles=triangles, progress=report(0.05, 0.8))
+    clip = _clip_coordinates(clip_from_world, geometry.positions, report(0.0, 0.02))     # (V, 4)
+    triangles = _valid_triangles(geometry.triangles, valid, report(0.02, 0.05))
+    tri_buf, zbuf = _zbuffer(clip, w, h, valid, triangles, report(0.05, 0.8), n_threads)
     del triangles
     index = np.nonzero(tri_buf >= 0)[0]
     tri = tri_buf[index]
@@ -214,11 +293,12 @@ def camera_pass(geometry, camera, progress=None):
     slot[visible] = np.arange(len(visible))
     if progress is not None:
         progress(0.8, "visibility")
-    planes, front = triangle_planes(camera, clip, geometry.triangles[visible], geometry.positions)
+    planes, front = triangle_planes(camera, clip, geometry.triangles[visible], geometry.positions,
+                                    progress=report(0.8, 0.85), n_threads=n_threads)
     eye = camera.eye[:, None]
     perspective = camera.projection == "perspective"
     ax, ay, az = camera_steps(camera)
-    samples_done = report(0.85, 1.0)
+    near = float(camera.near)
     # A triangle the near plane cut is drawn with its cut corners snapped to the
     # subpixel grid, so a sample up to 1/512 pixel past the cut is covered and its
     # plane, extrapolated, puts it a hair in front of the near plane (negative
@@ -226,11 +306,9 @@ def camera_pass(geometry, camera, progress=None):
     # near plane: the depth is clamped to it (as the shadow volumes' thresholds
     # are, :func:`core.shadows.volume.depth_threshold`); the sample stays covered,
     # since the z-buffer every pass shares covers it.
-    near = float(camera.near)
-    for a0 in range(0, k, SAMPLES_PER_CHUNK):     # cache-sized blocks of samples
-        if samples_done is not None:
-            samples_done(a0 / k, "visibility")
-        sl = slice(a0, min(a0 + SAMPLES_PER_CHUNK, k))
+
+    def reconstruct(span):                 # one cache-sized block of samples; blocks are independent
+        sl = slice(*span)
         s_ = np.take(slot, tri[sl])
         row, col = np.divmod(index[sl], w)
         x = (col + 0.5) * (2.0 / w) - 1.0
@@ -260,6 +338,9 @@ def camera_pass(geometry, camera, progress=None):
             b[:, outside] = c / np.maximum(c.sum(0), 1e-300)
         bary[:, sl] = b
         back[sl] = ~np.take(front, s_)
+
+    threads.parallel_map(reconstruct, [(a, min(a + SAMPLES_PER_CHUNK, k)) for a in range(0, k, SAMPLES_PER_CHUNK)],
+                         n_threads, report(0.85, 1.0))
     return Surface(width=w, height=h, index=index, tri=tri, bary=bary, position=position,
                    distance=distance, view_dir=view_dir, back=back, face_normal=geometry.face_normal,
                    zbuffer=zbuf, tri_buffer=tri_buf, clip_from_world=clip_from_world, camera=camera)

@@ -15,7 +15,7 @@ CORE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 # Floors from the bottom up: a module may import only modules of its own floor or
 # of floors below it (the package's __init__ belongs to the floor of its package).
 FLOORS = [
-    {"core.transforms", "core.timings", "core.normals", "core.text", "core.primitives", "core.raster",
+    {"core.transforms", "core.timings", "core.threads", "core.normals", "core.text", "core.primitives", "core.raster",
      "core.validate", "core.environment"},
     {"core.scene", "core.geometry", "core.image", "core.lighting", "core.visibility", "core.grid",
      "core.scenefile", "core.demo", "core.texture", "core.principled"},

@@ -51,11 +51,13 @@ def tiny_chunks(monkeypatch):
     monkeypatch.setattr(shading, "SAMPLES_PER_CHUNK", 256)
     monkeypatch.setattr(raytrace, "RAYS_PER_CHUNK", 200)
     monkeypatch.setattr(raytrace, "EMBREE_TRIANGLES_PER_SCENE", 100)
+    monkeypatch.setattr(raytrace, "EMBREE_TRIANGLES_PER_GEOMETRY", 40)
 
 
-def calls_of(technique, **kw):
+def calls_of(technique, threads=1, **kw):
+    """The progress calls of one render (one thread: a call per chunk; more report per beat as well)."""
     calls = []
-    core.Renderer(SCENE, shadow_options=OPTIONS, progress=lambda f, m: calls.append((f, m))).render(
+    core.Renderer(SCENE, shadow_options=OPTIONS, progress=lambda f, m: calls.append((f, m)), threads=threads).render(
         shadows=technique, **kw)
     return calls
 
@@ -90,20 +92,22 @@ def test_smaller_chunks_report_more_often(monkeypatch, technique):
 def test_each_stage_reports_per_mesh_or_chunk(tiny_chunks):
     calls = calls_of("raytraced")
     messages = [m for _, m in calls]
-    assert messages.count("geometry") == len(SCENE.meshes) + 1          # before each mesh, and at the end
+    assert messages.count("geometry") == 4 * len(SCENE.meshes) + 1      # before each mesh's 4 steps, and at the end
     k = core.Renderer(SCENE).surface().count
     assert messages.count("shading") >= k // 256
     geometry = core.Renderer(SCENE).base_geometry
     parts = -(-int(geometry.valid.sum()) // 100)
     assert parts > 1
-    assert messages.count("Ray traced: preparing") >= parts       # per Embree scene part
+    assert messages.count("Ray traced: preparing") >= 2 * parts   # per Embree scene part and its copy steps
     assert messages.count("ray-traced shadows") >= 2                      # per chunk of rays, both lights
 
 
+@pytest.mark.parametrize("threads", (1, 2))
 @pytest.mark.parametrize("technique", TECHNIQUES)
-def test_a_cancel_at_any_call_leaves_the_renderer_as_good_as_new(tiny_chunks, technique):
-    reference = core.Renderer(SCENE, shadow_options=OPTIONS).render(shadows=technique)
-    n_calls = len(calls_of(technique))
+def test_a_cancel_at_any_call_leaves_the_renderer_as_good_as_new(tiny_chunks, technique, threads):
+    reference = core.Renderer(SCENE, shadow_options=OPTIONS, threads=1).render(shadows=technique)
+    n_calls = len(calls_of(technique, threads=threads))
+    cancelled = 0
     for n in range(1, n_calls + 1):
         count = [0]
 
@@ -112,12 +116,20 @@ def test_a_cancel_at_any_call_leaves_the_renderer_as_good_as_new(tiny_chunks, te
             if count[0] == n:
                 raise core.Cancelled(f"call {n}")
 
-        r = core.Renderer(SCENE, shadow_options=OPTIONS, progress=cancel_at_n)
-        with pytest.raises(core.Cancelled, match=f"call {n}$"):
+        r = core.Renderer(SCENE, shadow_options=OPTIONS, progress=cancel_at_n, threads=threads)
+        try:
             r.render(shadows=technique)
+        except core.Cancelled as exc:
+            assert str(exc) == f"call {n}"
+            assert count[0] == n                       # no call after the one that cancelled
+            cancelled += 1
+        else:
+            # Threads report per beat as well as per chunk: a render may make fewer calls than the count.
+            assert threads > 1 and count[0] < n
         again = r.render(shadows=technique)            # the same Renderer, its caches as the cancel left them
         for a, b in zip(images(again), images(reference)):
             np.testing.assert_array_equal(a, b, err_msg=f"{technique}, cancelled at call {n} of {n_calls}")
+    assert cancelled >= (n_calls if threads == 1 else n_calls // 2)
 
 
 @pytest.mark.skipif(not raytrace.has_embree(), reason="embreex not installed")
@@ -130,9 +142,13 @@ def test_an_embree_scene_in_parts_blocks_the_same_rays_as_one_scene(monkeypatch)
     one = raytrace.EmbreeScene(geometry)
     assert len(one.parts) == 1
     monkeypatch.setattr(raytrace, "EMBREE_TRIANGLES_PER_SCENE", 37)
+    monkeypatch.setattr(raytrace, "EMBREE_TRIANGLES_PER_GEOMETRY", 10)
     seen = []
     split = raytrace.EmbreeScene(geometry, lambda f, m: seen.append(f))
-    assert len(split.parts) == -(-int(geometry.valid.sum()) // 37) and len(seen) == len(split.parts) + 1
+    n = int(geometry.valid.sum())
+    assert len(split.parts) == -(-n // 37)
+    assert [len(meshes) for _, meshes in split.parts] == [4] * (n // 37) + ([-(-(n % 37) // 10)] if n % 37 else [])
+    assert len(seen) == sum(len(meshes) + 1 for _, meshes in split.parts) + 1 and seen == sorted(seen)
     reached = core.shadows.reach(scene, surface)
     magnitude = raytrace.triangle_magnitude(geometry, surface.tri)         # each sample's own triangle's size
     for i, light in enumerate(scene.lights):

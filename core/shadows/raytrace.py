@@ -105,6 +105,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import threads
 from ..scene import AreaLight, DirectionalLight
 from . import light_samples
 from .technique import Option, ShadowUnavailable, Technique
@@ -131,7 +132,8 @@ FLOAT32_ERROR = 2.0 ** -20         # 16 x float32's unit roundoff: 7 roundings (
 EMBREE_MAX_COORDINATE = 1e12       # triple products of coordinates stay 300x below float32's 3.4e38
 EMBREE_MIN_EXTENT = 1e-16          # cross products of edges of 1e-3 x this stay 1e6x above float32's 1.2e-38
 RAYS_PER_CHUNK = 1 << 18           # bounds memory (~25 MB of ray arrays); progress (and cancel) per chunk
-EMBREE_TRIANGLES_PER_SCENE = 1 << 18   # a bigger geometry is cut into several Embree scenes (see EmbreeScene)
+EMBREE_TRIANGLES_PER_SCENE = 1 << 20   # a bigger geometry is cut into several Embree scenes (see EmbreeScene)
+EMBREE_TRIANGLES_PER_GEOMETRY = 1 << 17   # copied into Embree in steps of this many triangles (see EmbreeScene)
 RAY_BLOCK = 1 << 15                # rays per block of the ray arithmetic (keeps its rows in cache)
 NUMPY_PAIRS_PER_CHUNK = 1 << 21    # ray-triangle pairs alive at once in the NumPy twin (~200 MB)
 
@@ -182,18 +184,24 @@ class EmbreeScene:
     Built by :class:`core.shadows.state.ShadowState` once per render.
     Raises :class:`core.shadows.ShadowUnavailable` when embreex is missing.
 
-    The BVH build is one C call that cannot report progress or stop
-    (embreex commits a scene in its first ``run``, without Embree's
-    progress monitor), about 1.2 s per million triangles.  So a geometry of
-    more than :data:`EMBREE_TRIANGLES_PER_SCENE` valid triangles is cut into
-    parts of that many consecutive triangles (meshes in scene order: nearby
-    triangles stay together), each its own scene, committed here in turn
-    with ``progress(fraction, message)`` called between them (it may raise
-    core.Cancelled).  A ray is blocked when any part blocks it (an occlusion
-    query is any-hit, so the answers are the same as one scene's); each
-    part is asked only about the rays the earlier parts left unblocked and
-    whose segment meets the part's bounding box (padded well beyond float32
-    rounding, so no ray that could hit is left out).
+    The build has two steps that cannot report progress or stop: embreex's
+    copy of the triangles into Embree's buffers (Python-level indexing in
+    embreex, about 0.8 us per triangle even indexed: :func:`_part_mesh`)
+    and the BVH build (one C call: embreex commits a scene in its first
+    ``run``, without Embree's progress monitor; about 0.2 us per triangle,
+    on Embree's own threads).  So the valid triangles are copied in
+    geometries of :data:`EMBREE_TRIANGLES_PER_GEOMETRY` consecutive ones
+    (meshes in scene order: nearby triangles stay together), several to a
+    scene of up to :data:`EMBREE_TRIANGLES_PER_SCENE`, which is then
+    committed, with ``progress(fraction, message)`` called between every
+    two steps (it may raise core.Cancelled).  Geometries of one scene share
+    its BVH, so they cost a query nothing (measured: 1M triangles as 1, 8
+    or 31 geometries, the same commit and query times); scenes (*parts*) do:
+    a ray is blocked when any part blocks it (an occlusion query is any-hit,
+    so the answers are the same as one scene's), and each part is asked
+    only about the rays the earlier parts left unblocked and whose segment
+    meets the part's bounding box (padded well beyond float32 rounding, so
+    no ray that could hit is left out).
     """
 
     def __init__(self, geometry, progress=None):
@@ -207,18 +215,24 @@ class EmbreeScene:
         # Each mesh object must stay alive as long as its scene: keep both.
         self.parts, self.boxes = [], []
         no_rays = np.zeros((0, 3), dtype=np.float32)
-        for a in range(0, n, EMBREE_TRIANGLES_PER_SCENE):
-            if progress is not None:
-                progress(a / n, "Embree scene")
-            part = geometry.triangles[valid[a:a + EMBREE_TRIANGLES_PER_SCENE]]
-            corners = to_float32(np.take(geometry.positions, part, axis=0))
+        per_scene = max(EMBREE_TRIANGLES_PER_SCENE, 1)
+        per_geometry = max(min(EMBREE_TRIANGLES_PER_GEOMETRY, per_scene), 1)
+        for a in range(0, n, per_scene):
             scene = rtcore_scene.EmbreeScene()
-            mesh = mesh_construction.TriangleMesh(scene, corners)
+            meshes, lo, hi = [], [], []
+            for g in range(a, min(a + per_scene, n), per_geometry):
+                if progress is not None:
+                    progress(g / n, "Embree scene")
+                vertices, indices = _part_mesh(geometry, valid[g:min(g + per_geometry, a + per_scene)])
+                meshes.append(mesh_construction.TriangleMesh(scene, vertices, indices))
+                lo.append(vertices.min(axis=0))       # (a slice may hold a few vertices no triangle uses)
+                hi.append(vertices.max(axis=0))
+            if progress is not None:
+                progress(min(a + per_scene, n) / n, "Embree scene")
             scene.run(no_rays, no_rays, query="OCCLUDED")      # commits: the BVH is built now, not in a query
-            self.parts.append((scene, mesh))
-            flat = corners.reshape(-1, 3).astype(np.float64)
-            lo, hi = flat.min(axis=0), flat.max(axis=0)
-            pad = 1e-4 * float((hi - lo).max()) + 1e-5 * float(np.abs(flat).max()) + 1e-30
+            self.parts.append((scene, meshes))
+            lo, hi = np.min(lo, axis=0).astype(np.float64), np.max(hi, axis=0).astype(np.float64)
+            pad = 1e-4 * float((hi - lo).max()) + 1e-5 * float(max(np.abs(lo).max(), np.abs(hi).max())) + 1e-30
             self.boxes.append((lo - pad, hi + pad))
         # The first (below EMBREE_TRIANGLES_PER_SCENE triangles: the only) part's scene, for bare queries.
         self.scene = self.parts[0][0] if self.parts else None
@@ -260,6 +274,28 @@ class EmbreeScene:
                                            dists=np.take(lengths, ask), query="OCCLUDED")) >= 0
                 blocked[ask[hit]] = True
         return blocked
+
+
+def _part_mesh(geometry, tri):
+    """(vertices (N, 3) float32, indices (F, 3) int32) of the triangles ``tri`` (F,), for one Embree scene part.
+
+    embreex copies its input into Embree's buffers element by element in
+    Python-level indexing (about 0.3 us per element): indexed vertices cost
+    three elements per vertex and three per triangle corner, a third of the
+    nine per triangle of the (F, 3, 3) corner layout (measured 0.19 s
+    against 0.65 s for 262k triangles; Embree's BVH build itself is 0.05 s).
+    The vertices are the slice of the geometry's the part's triangles index
+    (meshes' vertices are consecutive), or, where that slice is more than
+    three times the corners (a few triangles of a huge mesh), only the
+    vertices they use.  The float32 values are the ones :func:`to_float32`
+    gives the corners, so Embree sees the same triangles either way.
+    """
+    corners = geometry.triangles[tri]
+    v0, v1 = (int(corners.min()), int(corners.max()) + 1) if len(corners) else (0, 0)
+    if v1 - v0 <= 3 * len(corners):
+        return to_float32(geometry.positions[v0:v1]), (corners - v0).astype(np.int32)
+    used, local = np.unique(corners, return_inverse=True)
+    return to_float32(geometry.positions[used]), local.reshape(-1, 3).astype(np.int32)
 
 
 def _meets_box(o, inv, length, box):
@@ -478,8 +514,20 @@ def shadow_rays(light, points, normals, eps, geometry, facing=False, dtype=np.fl
     return origins, directions, lengths
 
 
+def ray_chunks(k, per_chunk, n_threads):
+    """(a, b) ranges of the k rays of one light: at most ``per_chunk`` each, and at least 4 per thread.
+
+    Each ray's answer depends on that ray alone, so any cut gives the same
+    S to the bit; several chunks per thread keep the threads busy to the
+    end and the progress calls frequent.
+    """
+    if n_threads <= 1:
+        return threads.ranges(k, per_chunk)
+    return threads.ranges(k, min(per_chunk, max(RAY_BLOCK, -(-k // (4 * n_threads)))))
+
+
 def visibility(light, geometry, points, normals, magnitude, occluders, offset=DEFAULT_RAY_OFFSET, facing=False,
-               progress=None):
+               progress=None, n_threads=1):
     """S(p, l) (K,) float32 of one light at the given surface points (1 lit, 0 blocked).
 
     points, normals : (3, K) float64 rows; magnitude : (K,), V of each
@@ -487,15 +535,16 @@ def visibility(light, geometry, points, normals, magnitude, occluders, offset=DE
     :class:`EmbreeScene` or :class:`NumpyOccluders`; ``offset``: the
     ``ray_offset`` option (a multiple of the error bound); ``facing``: the
     normals face the light (see :func:`shadow_rays`); ``progress(fraction,
-    message)``: called per chunk of RAYS_PER_CHUNK rays (may raise core.Cancelled).
+    message)``: called per chunk of RAYS_PER_CHUNK rays (may raise core.Cancelled);
+    ``n_threads``: the chunks run on that many threads (:func:`ray_chunks`;
+    Embree's queries release the GIL).
     """
     k = points.shape[1]
     embree = isinstance(occluders, EmbreeScene)
     out = np.ones(k, dtype=np.float32)
-    for s in range(0, k, RAYS_PER_CHUNK):
-        if progress is not None:
-            progress(s / k, "ray-traced shadows")
-        sl = slice(s, s + RAYS_PER_CHUNK)
+
+    def chunk(span):
+        sl = slice(*span)
         eps = ray_offset(points[:, sl], normals[:, sl], magnitude[sl], offset)
         # Embree's rays are float32: written so at once (the same values to_float32 would give).
         o, d, length = shadow_rays(light, points[:, sl], normals[:, sl], eps, geometry, facing,
@@ -506,6 +555,9 @@ def visibility(light, geometry, points, normals, magnitude, occluders, offset=DE
         length[free] = 0.0
         blocked = occluders.occluded(o, d, length)
         out[sl] = np.where(blocked & ~free, 0.0, 1.0)
+
+    threads.parallel_map(chunk, ray_chunks(k, RAYS_PER_CHUNK, n_threads), n_threads,
+                         None if progress is None else lambda f, _: progress(f, "ray-traced shadows"))
     return out
 
 
@@ -555,7 +607,7 @@ def _soft_rays(light, origins, normals, u, geometry):
 
 
 def soft_visibility(light, geometry, points, normals, magnitude, occluders, sample_ids, rays, seed=0,
-                    offset=DEFAULT_RAY_OFFSET, progress=None):
+                    offset=DEFAULT_RAY_OFFSET, progress=None, n_threads=1):
     """S(p, l) of a light with a size and its standard error, (K,) float32 each.
 
     S = sum_i w_i V_i / sum_i w_i over ``rays`` shadow rays per point (module
@@ -574,6 +626,8 @@ def soft_visibility(light, geometry, points, normals, magnitude, occluders, samp
     rays : int >= 1, N; seed : int, the pattern's seed
     offset : the ``ray_offset`` option
     progress : callable(fraction, message) or None, called per chunk
+    n_threads : the chunks run on that many threads (each sample's S
+        depends on its own rays only: the same S for any count)
     """
     k = points.shape[1]
     visible = np.ones(k, dtype=np.float32)
@@ -581,10 +635,10 @@ def soft_visibility(light, geometry, points, normals, magnitude, occluders, samp
     pattern = light_samples.lattice(rays)
     embree = isinstance(occluders, EmbreeScene)
     step = max(1, SOFT_RAYS_PER_CHUNK // rays)
-    for s in range(0, k, step):
-        if progress is not None:
-            progress(s / max(k, 1), f"soft shadow rays of {light.name}")
-        sl = slice(s, min(s + step, k))
+    message = f"soft shadow rays of {light.name}"
+
+    def chunk(span):
+        sl = slice(*span)
         p, nrm = points[:, sl], normals[:, sl]
         eps = ray_offset(p, nrm, magnitude[sl], offset)
         origins = p + nrm * eps
@@ -606,6 +660,9 @@ def soft_visibility(light, geometry, points, normals, magnitude, occluders, samp
         s_hat = np.clip(s_hat, 0.0, 1.0)
         visible[sl] = s_hat
         error[sl] = np.sqrt(s_hat * (1.0 - s_hat) / n_eff)
+
+    threads.parallel_map(chunk, ray_chunks(k, step, n_threads), n_threads,
+                         None if progress is None else lambda f, _: progress(f, message))
     return visible, error
 
 
@@ -634,7 +691,7 @@ class RayTraced(Technique):
                 self.magnitude = triangle_magnitude(self.geometry, self.surface.tri)
             return visibility(light, self.geometry, samples.position, samples.normal,
                               self.magnitude[samples.index], self.occluders, self.opts["ray_offset"], facing=True,
-                              progress=progress)
+                              progress=progress, n_threads=self.state.threads)
 
     def visibility_and_error(self, light, samples, progress=None):
         """S and its standard error (k,) float32 each: :func:`soft_visibility`, or one hard ray (error 0)."""
@@ -647,4 +704,4 @@ class RayTraced(Technique):
             return soft_visibility(light, self.geometry, samples.position, samples.normal,
                                    self.magnitude[samples.index], self.occluders, ids,
                                    self.opts["soft_shadow_rays"], self.opts["soft_shadow_seed"],
-                                   self.opts["ray_offset"], progress)
+                                   self.opts["ray_offset"], progress, self.state.threads)

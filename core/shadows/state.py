@@ -9,6 +9,7 @@ shadow maps' caster culling), and a whole-map depth buffer for reuse.
 
 from __future__ import annotations
 
+from .. import threads
 from ..timings import StageTimes
 from . import raytrace, volume
 from .reach import reach
@@ -25,11 +26,14 @@ class ShadowState:
     geometry : core.geometry.SceneGeometry (the one every shadow pass uses)
     surface : core.visibility.Surface (the camera pass)
     timings : core.timings.StageTimes or None (a new one)
+    threads : int >= 1, the threads the shadow passes may spread their chunks
+        over (resolved: :func:`core.threads.resolve`; results do not depend on it)
     """
 
-    def __init__(self, scene, geometry, surface, timings=None):
+    def __init__(self, scene, geometry, surface, timings=None, threads=1):
         self.scene, self.geometry, self.surface = scene, geometry, surface
         self.timings = StageTimes() if timings is None else timings
+        self.threads = int(threads)
         self._reach = self._embree = self._topology = self._closed = None
         self._map_buffer = None
 
@@ -53,10 +57,16 @@ class ShadowState:
         return self._embree
 
     def topology(self, progress=None):
-        """The meshes' :class:`core.shadows.volume.Topology` (``progress`` as for :meth:`embree`)."""
+        """The meshes' :class:`core.shadows.volume.Topology` (``progress`` as for :meth:`embree`).
+
+        Its steps are whole meshes (a mesh's weld and edge sort cannot be
+        cut: about 1 us per triangle, 0.7 s for a mesh of 625k), so it runs
+        on a worker while this thread keeps reporting (:func:`core.threads.beating`):
+        a cancel is noticed within :data:`core.threads.BEAT` seconds.
+        """
         if self._topology is None:
             with self.timings.stage("topology"):
-                self._topology = volume.topology(self.geometry, progress)
+                self._topology = threads.beating(lambda p: volume.topology(self.geometry, p), progress, "topology")
         return self._topology
 
     def closed_orientation(self, progress=None):
