@@ -2,7 +2,8 @@
 
 Every preference here is read: ``viewport_*`` by :mod:`.engine.viewport`,
 ``show_timings`` by the final render, the viewport and Chiaro: Compare
-(through :class:`.jobs.Timings`).
+(through :class:`.jobs.Timings`), ``threads`` by the final render and the
+viewport (``core.render(threads=...)``).
 """
 
 import bpy
@@ -59,6 +60,12 @@ class ChiaroPreferences(bpy.types.AddonPreferences):
                     "renders, so that dragging an object does not start one render per mouse move",
         default=0.05, min=0.0, max=2.0, unit="TIME_ABSOLUTE",
     )
+    threads: IntProperty(
+        name="Threads",
+        description="Threads a render spreads its work over (0 = every core); the image is the same "
+                    "for any number",
+        default=0, min=0, soft_max=64, max=1024,
+    )
     show_timings: BoolProperty(
         name="Print Timings",
         description="Print how long each stage of every render took (export, render, write-back) "
@@ -80,6 +87,7 @@ class ChiaroPreferences(bpy.types.AddonPreferences):
         sub.prop(self, "viewport_max_pixels")
         col.prop(self, "viewport_preview_divisor")
         col.prop(self, "viewport_delay")
+        layout.prop(self, "threads")
         layout.prop(self, "show_timings")
 
 
@@ -92,6 +100,7 @@ class _Defaults:
     viewport_frame_budget = 0.5
     viewport_max_pixels = 640 * 480
     viewport_delay = 0.05
+    threads = 0
     show_timings = False
 
 

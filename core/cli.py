@@ -210,7 +210,8 @@ def _cmd_render(args, progress):
     # The render and the writing of its image, before any work (core.budget).
     budget.check_render(scene, args.shadows, args.supersampling, _shadow_options(args), output=args.output)
     r = render(scene, lighting=args.lighting, shading=args.shading, shadows=args.shadows, **_variant(args),
-               supersampling=args.supersampling, shadow_options=_shadow_options(args), progress=progress)
+               supersampling=args.supersampling, shadow_options=_shadow_options(args), progress=progress,
+               threads=args.threads)
     print(write_image(args.output, r.color, r.alpha))
 
 
@@ -279,6 +280,8 @@ def build_parser():
     p.add_argument("scene", help="scene file (.npz) written by core.save_scene or Blender's Export")
     p.add_argument("-o", "--output", required=True, help="output image, .png (sRGB 8-bit) or .exr (linear float)")
     _add_variant_args(p, many=False)
+    p.add_argument("--threads", type=_integer_in(0, 4096), default=0, metavar="N",
+                   help="threads to spread the render over; 0 (default) = every core; the image is the same for any N")
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("compare", help="render lighting models x shading modes into one labelled grid")

@@ -133,7 +133,8 @@ def render(engine, depsgraph):
             for message in messages:
                 found.add_export(message)
             with timings.stage("render"):
-                result = core.render(core_scene, progress=progress.stage(0.1, 0.98), **settings.render_options())
+                result = core.render(core_scene, progress=progress.stage(0.1, 0.98), **settings.render_options(),
+                                     threads=preferences.get().threads or None)
             timings.add_core(result)
     except core.Cancelled:
         return

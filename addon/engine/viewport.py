@@ -540,7 +540,8 @@ def view_update(engine, context, depsgraph):
     export_seconds = time.perf_counter() - start
     for message in messages:
         session.warnings.add_export(message)
-    session.set_scene(core_scene, scene.chiaro.render_options(), scene.render.film_transparent,
+    session.set_scene(core_scene, dict(scene.chiaro.render_options(), threads=prefs.threads or None),
+                      scene.render.film_transparent,
                       prefs.viewport_preview_divisor, delay=prefs.viewport_delay, policy=_policy(prefs),
                       timings=prefs.show_timings, export_seconds=export_seconds)
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import threads
 from ..scene import SceneError
 from .psm import PerspectiveShadowMaps
 from .raytrace import RayTraced
@@ -103,7 +104,10 @@ def compute(technique, scene, geometry, surface, options=None, progress=None, st
         if not reached[i].any():
             continue
         samples = reached_samples(surface, reached[i])
-        prepared = method.prepare_light(light, samples)
+        # A light's preparation (a technique's fit and caster pick: passes over every
+        # triangle) reports nothing itself: the caller's thread keeps reporting meanwhile.
+        prepared = threads.beating(lambda _, light=light, samples=samples: method.prepare_light(light, samples),
+                                   part(a, a), f"{cls.label}: {light.name}")
         out[i, samples.index] = method.visibility(prepared, samples, part(a, b))
     report(1.0, cls.label)
     return out

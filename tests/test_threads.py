@@ -1,0 +1,204 @@
+"""Threads: every thread count gives the same arrays to the bit, and the pool behaves.
+
+The passes split their work by the data only (chunks of triangles, samples
+or rays) and join the results in order; the z-buffer is drawn in parts that
+are joined by depth, ties to the later part.  The chunks are made tiny here
+(monkeypatched constants), so that a small scene is cut into many parts, as
+a large one is.
+"""
+
+import importlib
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import core
+from core import primitives, raster, shading, threads, visibility
+from core.shadows import raytrace
+
+render = importlib.import_module("core.render")     # the module (core.render is the function)
+
+TECHNIQUES = ("none", "raytraced", "shadow_map", "psm", "shadow_volume")
+OPTIONS = {"shadow_map_resolution": 128, "psm_resolution": 128, "soft_shadow_rays": 4}
+
+
+def scene():
+    """Closed meshes on a ground plane (triangles in several z-buffer parts), a soft lamp, a sun, a spot."""
+    sv, st = primitives.uv_sphere(0.5, 16, 10)
+    bv, bt = primitives.box((0.7, 0.7, 0.7))
+    gv, gt = primitives.plane(6, 8)
+    meshes = [core.Mesh(sv, st, transform=primitives.translate_scale((-0.8, 0.0, 0.5)), name="sphere"),
+              core.Mesh(bv, bt, transform=primitives.translate_scale((0.8, 0.3, 0.35)), name="box"),
+              core.Mesh(sv, st, transform=primitives.translate_scale((0.1, 1.0, 0.4), (0.6, 0.6, 0.6)),
+                        name="small sphere"),
+              # Two coplanar overlapping quads: equal depths, where the later triangle must win.
+              core.Mesh(gv, gt, name="ground"), core.Mesh(gv, gt, name="ground again")]
+    lights = [core.PointLight((2.0, -1.5, 3.0), intensity=8, name="lamp", radius=0.3),
+              core.DirectionalLight((-0.4, 0.3, -0.85), name="sun"),
+              core.SpotLight((-2, -2, 3), (0.5, 0.5, -0.7), intensity=10, name="spot")]
+    cam = core.Camera.look_at((3.0, -3.5, 2.5), (0, 0, 0.3), fov_deg=45, width=96, height=72, near=0.1, far=50)
+    return core.Scene(meshes, [core.Material(), core.Material("shiny", shininess=60)], lights, cam,
+                      ambient=(0.05, 0.05, 0.05))
+
+
+SCENE = scene()
+
+
+@pytest.fixture
+def tiny_chunks(monkeypatch):
+    monkeypatch.setattr(raster, "TRIANGLES_PER_CHUNK", 64)
+    monkeypatch.setattr(visibility, "SAMPLES_PER_CHUNK", 500)
+    monkeypatch.setattr(visibility, "TRIANGLES_PER_CHUNK", 50)
+    monkeypatch.setattr(shading, "SAMPLES_PER_CHUNK", 700)
+    monkeypatch.setattr(raytrace, "RAYS_PER_CHUNK", 300)
+    monkeypatch.setattr(raytrace, "RAY_BLOCK", 64)
+    monkeypatch.setattr(raytrace, "SOFT_RAYS_PER_CHUNK", 400)
+
+
+def arrays(result):
+    return {name: getattr(result, name) for name in ("color", "alpha", "depth", "triangle", "normal", "shadow")}
+
+
+def assert_bits_equal(a, b, what):
+    assert a.dtype == b.dtype and a.shape == b.shape, what
+    assert np.array_equal(np.ascontiguousarray(a).view(np.uint8), np.ascontiguousarray(b).view(np.uint8)), \
+        f"{what}: {int((a != b).sum())} values differ"
+
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
+def test_every_thread_count_gives_the_same_bits(tiny_chunks, technique):
+    images = {}
+    for n in (1, 2, 3):
+        r = core.Renderer(SCENE, shadow_options=OPTIONS, threads=n)
+        images[n] = arrays(r.render(lighting="blinn_phong", shading="phong", shadows=technique))
+        if n == 1:
+            gouraud = arrays(r.render(lighting="phong", shading="gouraud", shadows=technique))
+        else:
+            for name, a in arrays(r.render(lighting="phong", shading="gouraud", shadows=technique)).items():
+                assert_bits_equal(a, gouraud[name], f"{technique}, gouraud, {n} threads: {name}")
+    assert (images[1]["triangle"] >= 0).sum() > 3000
+    if technique != "none":
+        assert ((images[1]["shadow"] > 0) & (images[1]["shadow"] < 1)).any() or technique != "raytraced"
+        assert (images[1]["shadow"] == 0).any()
+    for n in (2, 3):
+        for name, a in images[n].items():
+            assert_bits_equal(a, images[1][name], f"{technique}, {n} threads: {name}")
+
+
+def test_the_camera_pass_in_parts_is_the_one_pass(tiny_chunks):
+    r = core.Renderer(SCENE, threads=1)
+    geometry = r.base_geometry
+    one = visibility.camera_pass(geometry, r.camera, n_threads=1)
+    for n in (2, 3, 5):
+        parts = visibility.camera_pass(geometry, r.camera, n_threads=n)
+        for name in ("index", "tri", "bary", "position", "distance", "view_dir", "back", "zbuffer"):
+            assert_bits_equal(getattr(parts, name), getattr(one, name), f"{n} threads: {name}")
+    # The coplanar copy of the ground is drawn later, so it wins every tie.
+    first, second = geometry.mesh_ranges[3], geometry.mesh_ranges[4]
+    ground = (one.tri >= first[0]) & (one.tri < second[1])
+    assert ground.sum() > 1000 and (one.tri[ground] >= second[0]).all()
+
+
+def test_joined_zbuffers_are_the_one_pass_zbuffer():
+    rng = np.random.default_rng(3)
+    clip = np.concatenate([rng.uniform(-1.5, 1.5, (300, 2)), rng.uniform(-0.9, 0.9, (300, 1)),
+                           np.ones((300, 1))], axis=1)
+    clip[150:, 2] = np.round(clip[150:, 2], 1)                 # many equal depths: ties between parts
+    tris = rng.integers(0, 300, (400, 3))
+    whole = raster.zbuffer(clip, 50, 40, triangles=tris)
+    for cut in (1, 64, 200, 399):
+        a = raster.zbuffer(clip, 50, 40, triangles=tris[:cut], ids=np.arange(cut))
+        b = raster.zbuffer(clip, 50, 40, triangles=tris[cut:], ids=np.arange(cut, 400))
+        tri, depth = raster.join_zbuffers(a, b)
+        np.testing.assert_array_equal(tri, whole[0])
+        np.testing.assert_array_equal(depth, whole[1])
+
+
+def test_resolve_and_ranges():
+    assert threads.resolve(None) == threads.resolve(0) == threads.available() >= 1
+    assert threads.resolve(3) == 3
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="threads"):
+            threads.resolve(bad)
+        with pytest.raises(core.SceneError, match="threads: must be"):
+            core.Renderer(SCENE, threads=bad)
+    assert threads.ranges(10, 4) == [(0, 4), (4, 8), (8, 10)]
+    assert threads.ranges(9, 4) == [(0, 4), (4, 9)]             # never a last piece of one row
+    assert threads.ranges(1, 4) == [(0, 1)] and threads.ranges(0, 4) == []
+
+
+def test_parallel_map_keeps_the_order_and_reports_in_the_callers_thread():
+    caller = threading.get_ident()
+    seen = []
+
+    def slow_square(x):
+        time.sleep(0.01 * (5 - x % 5))                    # later items finish first
+        return x * x, threading.get_ident()
+
+    out = threads.parallel_map(slow_square, range(12), 3, lambda f, m: seen.append((f, threading.get_ident())))
+    assert [v for v, _ in out] == [x * x for x in range(12)]
+    assert len({t for _, t in out}) > 1 and caller not in {t for _, t in out}
+    assert [f for f, _ in seen] == [i / 12 for i in range(12)] and {t for _, t in seen} == {caller}
+    assert [v for v, _ in threads.parallel_map(slow_square, range(4), 1)] == [0, 1, 4, 9]
+
+
+def test_a_cancel_in_parallel_map_stops_the_items_not_started():
+    started = []
+
+    def item(x):
+        started.append(x)
+        time.sleep(0.02)
+        return x
+
+    def cancel_at_3(fraction, message):
+        if fraction >= 3 / 40:
+            raise core.Cancelled("stop")
+
+    with pytest.raises(core.Cancelled):
+        threads.parallel_map(item, range(40), 2, cancel_at_3)
+    count = len(started)
+    time.sleep(0.1)
+    assert len(started) == count and count <= 3 + 2 + 1          # the window: no item starts after the cancel
+
+
+def test_polled_map_beats_and_a_cancel_ends_the_items_at_their_next_tick():
+    ticks = [0, 0]
+
+    def long_item(i, tick):
+        for _ in range(200):                               # 2 s if nobody stops it
+            time.sleep(0.01)
+            ticks[i] += 1
+            tick(ticks[i] / 200)
+        return i
+
+    beats = []
+
+    def cancel_after_2_beats(fraction, message):
+        beats.append(fraction)
+        if len(beats) == 2:
+            raise core.Cancelled("stop")
+
+    start = time.perf_counter()
+    with pytest.raises(core.Cancelled):
+        threads.polled_map(long_item, [0, 1], 2, cancel_after_2_beats)
+    assert time.perf_counter() - start < 2 * threads.BEAT + 0.5
+    assert 0 < beats[0] <= beats[1] < 1
+    stopped = list(ticks)
+    time.sleep(0.1)
+    assert ticks == stopped                                 # both items have ended
+
+
+def test_a_beating_step_reports_while_it_runs_and_a_cancel_returns_at_once():
+    seen = []
+    assert threads.beating(lambda p: (time.sleep(0.35), p(0.5), 7)[2], lambda f, m: seen.append(m), "step") == 7
+    assert len(seen) >= 2 and set(seen) == {"step"}
+
+    def cancel(fraction, message):
+        raise core.Cancelled("stop")
+
+    start = time.perf_counter()
+    with pytest.raises(core.Cancelled):
+        threads.beating(lambda p: time.sleep(1.0), cancel, "step")
+    assert time.perf_counter() - start < threads.BEAT + 0.3
