@@ -1,0 +1,124 @@
+"""Threads: wall and CPU time per stage with 1 and 2 threads, and what more cores would give (Amdahl).
+
+The render benchmark's scene (bench_render.py: 200k triangles of spheres on a
+ground plane, 960x540, a point light and a spot) is rendered by a fresh
+:class:`core.Renderer` per run, one stage at a time, each timed in wall time
+(``time.perf_counter``) and in CPU time of the process (``time.process_time``,
+every thread's): the scene's geometry, the camera pass, the shadows of each
+technique (with its own preparation: the Embree scene, the topology, the
+maps), and shading with resolve (Blinn-Phong, Phong shading).  The thread
+counts alternate run by run (``--repeat`` runs each, medians).  Printed per
+stage: wall and CPU seconds per thread count, CPU / wall (the cores kept
+busy) and the speed-up; then the parallel fraction p of each stage and of
+the frame from the measured speed-up S with 2 threads (Amdahl: S = 1 / ((1
+- p) + p / 2), so p = 2 (1 - 1 / S)), and the speed-up 1 / ((1 - p) + p / N)
+that p gives on N = 8, 16 and 32 cores.  The images are checked to be the
+same to the bit for both counts before any timing.
+
+On a loaded machine the figures mean little (other processes take the
+second core); the CPU times still show the work each stage does.
+
+    .venv/bin/python bench/bench_threads.py [--repeat 5] [--no-record]
+"""
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+import numpy as np  # noqa: E402
+from bench_render import scene as render_scene  # noqa: E402
+from report import record  # noqa: E402
+
+import core  # noqa: E402
+
+TECHNIQUES = ("raytraced", "shadow_map", "psm")
+COUNTS = (1, 2)
+
+
+def stages(scene, threads):
+    """{stage: (wall, cpu)} of one cold render per technique with ``threads`` threads."""
+    out = {}
+
+    def timed(name, fn):
+        w, c = time.perf_counter(), time.process_time()
+        value = fn()
+        out[name] = (time.perf_counter() - w, time.process_time() - c)
+        return value
+
+    r = core.Renderer(scene, threads=threads)
+    timed("geometry", lambda: r.geometry("area"))
+    timed("camera pass", r.surface)
+    timed("shading + resolve", lambda: r.render(lighting="blinn_phong", shading="phong", shadows="none"))
+    for technique in TECHNIQUES:
+        timed(f"shadows: {technique}", lambda t=technique: r.shadow(t))
+    return out
+
+
+def amdahl(speedup, n):
+    """The speed-up on n cores of a stage that runs ``speedup`` times faster on 2 (Amdahl's law)."""
+    p = min(max(2.0 * (1.0 - 1.0 / speedup), 0.0), 1.0)
+    return p, 1.0 / ((1.0 - p) + p / n)
+
+
+def same_images(scene):
+    for technique in ("none",) + TECHNIQUES:
+        a, b = (core.Renderer(scene, threads=n).render(lighting="blinn_phong", shading="phong", shadows=technique)
+                for n in COUNTS)
+        for name in ("color", "alpha", "depth", "triangle", "normal", "shadow"):
+            x, y = getattr(a, name), getattr(b, name)
+            if not np.array_equal(x.view(np.uint8), y.view(np.uint8)):
+                raise SystemExit(f"bench_threads: {technique}: {name} differs between 1 and 2 threads")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--triangles", type=int, default=200_000)
+    parser.add_argument("--no-record", action="store_true", help="only print; leave docs/benchmarks.md as it is")
+    args = parser.parse_args(argv)
+    s = render_scene(args.triangles, 960, 540)
+    same_images(s)
+    print(f"{s.triangle_count / 1000:.0f}k triangles, 960x540, 2 lights; cores available: "
+          f"{core.threads.available()}; medians of {args.repeat}; the images are the same to the bit")
+    runs = {n: [] for n in COUNTS}
+    stages(s, 1)                                            # warm-up (imports, the pool)
+    for _ in range(args.repeat):
+        for n in COUNTS:
+            runs[n].append(stages(s, n))
+    names = list(runs[1][0])
+    med = {n: {k: tuple(statistics.median(run[k][j] for run in runs[n]) for j in (0, 1)) for k in names}
+           for n in COUNTS}
+    frame = {n: tuple(sum(med[n][k][j] for k in names if k != "shadows: shadow_map" and k != "shadows: psm")
+                      for j in (0, 1)) for n in COUNTS}
+    rows = []
+    print(f"  {'stage':<20s} {'1 thread: wall, cpu':>22s} {'2 threads: wall, cpu':>22s} {'cpu/wall':>9s} "
+          f"{'speed-up':>9s} {'p':>5s} {'8':>5s} {'16':>5s} {'32':>5s}")
+    for name, m1, m2 in [(k, med[1][k], med[2][k]) for k in names] + [
+            ("frame, raytraced", frame[1], frame[2])]:
+        speedup = m1[0] / m2[0]
+        p = amdahl(speedup, 2)[0]
+        more = [amdahl(speedup, n)[1] for n in (8, 16, 32)]
+        print(f"  {name:<20s} {m1[0]:9.3f} s {m1[1]:8.3f} s  {m2[0]:9.3f} s {m2[1]:8.3f} s  {m2[1] / m2[0]:8.2f} "
+              f"{speedup:8.2f}x {p:5.2f} " + " ".join(f"{x:4.1f}x" for x in more))
+        rows.append((f"{name}: wall / CPU, 1 thread -> 2 threads",
+                     f"{m1[0]:.3f} / {m1[1]:.3f} s -> {m2[0]:.3f} / {m2[1]:.3f} s ({speedup:.2f}x; "
+                     f"{m2[1] / m2[0]:.2f} cores busy; parallel part p = {p:.2f}: "
+                     + ", ".join(f"{x:.1f}x on {n}" for x, n in zip(more, (8, 16, 32))) + ")", None))
+    if not args.no_record:
+        record("threads", rows, title="Threads",
+               note=f"{s.triangle_count / 1000:.0f}k triangles (bench_render's scene), 960x540, a point light "
+                    f"and a spot, Blinn-Phong with Phong shading; a fresh Renderer per run, stage by stage; "
+                    f"medians of {args.repeat}, the thread counts alternating. The frame is geometry + camera "
+                    f"pass + ray-traced shadows (Embree scene included) + shading. p is the parallel part from "
+                    f"Amdahl's law, S2 = 1 / ((1 - p) + p / 2); the speed-ups on 8 to 32 cores are what p "
+                    f"gives, an upper bound (memory bandwidth is shared).", script="bench_threads.py")
+
+
+if __name__ == "__main__":
+    main()
