@@ -88,8 +88,9 @@ class Tiles:
             # Per tile row: the nearest wanted tile column at or after / at or before each column.
             col = np.arange(tw)
             nxt = np.where(self.mask, col, tw)[:, ::-1]
+            prev = np.maximum.accumulate(np.where(self.mask, col, -1), axis=1).reshape(-1)
+            self._prev = prev        # before _next: a thread that sees _next set finds _prev too
             self._next = np.minimum.accumulate(nxt, axis=1)[:, ::-1].reshape(-1)
-            self._prev = np.maximum.accumulate(np.where(self.mask, col, -1), axis=1).reshape(-1)
         base = (rows // p) * tw
         first = np.take(self._next, base + np.minimum(x_lo // p, tw - 1))
         last = np.take(self._prev, base + np.clip((x_lo + length - 1) // p, 0, tw - 1))

@@ -27,6 +27,8 @@ next progress call (or runs out in the background, its result dropped).
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
+import contextvars
 import os
 import threading
 
@@ -36,6 +38,28 @@ _POOL = None        # the process's ThreadPoolExecutor, grown when more threads 
 _POOL_SIZE = 0
 _POOL_LOCK = threading.Lock()
 _WORKER = threading.local()      # .active: this thread is one of the pool's (nested maps run inline)
+
+
+_CURRENT = contextvars.ContextVar("chiaro_threads", default=1)
+
+
+@contextlib.contextmanager
+def using(threads):
+    """Within the block, :func:`current` is ``threads`` (in this thread; resolved, >= 1).
+
+    For the passes reached through other modules' classes (the shadow maps'
+    rendering), which read the count instead of passing it down every layer.
+    """
+    token = _CURRENT.set(max(int(threads), 1))
+    try:
+        yield
+    finally:
+        _CURRENT.reset(token)
+
+
+def current():
+    """The thread count a :func:`using` block set in this thread (1 outside any)."""
+    return 1 if in_worker() else _CURRENT.get()
 
 
 def available():

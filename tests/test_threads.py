@@ -202,3 +202,25 @@ def test_a_beating_step_reports_while_it_runs_and_a_cancel_returns_at_once():
     with pytest.raises(core.Cancelled):
         threads.beating(lambda p: time.sleep(1.0), cancel, "step")
     assert time.perf_counter() - start < threads.BEAT + 0.3
+
+
+def test_a_depth_map_drawn_in_parts_is_the_one_pass_map(monkeypatch):
+    from core.shadows import shadow_map
+    monkeypatch.setattr(raster, "TRIANGLES_PER_CHUNK", 32)
+    rng = np.random.default_rng(5)
+    clip = np.concatenate([rng.uniform(-1.2, 1.2, (400, 3)), np.ones((400, 1))], axis=1)
+    tris = rng.integers(0, 400, (500, 3))
+    corners = clip[tris]
+    wanted = raster.Texels(rng.random(64 * 64) < 0.2, 64, 64)
+    one = {}
+    for n in (1, 2, 3):
+        with threads.using(n):
+            assert threads.current() == n
+            maps = (shadow_map.rasterize_depth(clip, 64, tris), shadow_map.rasterize_depth(corners, 64),
+                    shadow_map.rasterize_depth(clip, 64, tris, at=wanted))
+        if n == 1:
+            one = maps
+            assert np.isfinite(maps[0]).sum() > 2000 and np.isfinite(maps[2]).sum() > 400
+        for a, b in zip(maps, one):
+            np.testing.assert_array_equal(a, b)
+    assert threads.current() == 1

@@ -97,18 +97,19 @@ def compute(technique, scene, geometry, surface, options=None, progress=None, st
     reached = state.reach()
     method = cls(scene, geometry, surface, opts, state, progress=part(0.0, SETUP_PART, f"{cls.label}: preparing"))
     out = np.zeros((n_lights, k), dtype=np.float32)
-    for i, light in enumerate(scene.lights):      # a loop over lights; the work inside is vectorized
-        a = SETUP_PART + (1.0 - SETUP_PART) * i / n_lights
-        b = SETUP_PART + (1.0 - SETUP_PART) * (i + 1) / n_lights
-        report(a, f"{cls.label}: {light.name}")
-        if not reached[i].any():
-            continue
-        samples = reached_samples(surface, reached[i])
-        # A light's preparation (a technique's fit and caster pick: passes over every
-        # triangle) reports nothing itself: the caller's thread keeps reporting meanwhile.
-        prepared = threads.beating(lambda _, light=light, samples=samples: method.prepare_light(light, samples),
-                                   part(a, a), f"{cls.label}: {light.name}")
-        out[i, samples.index] = method.visibility(prepared, samples, part(a, b))
+    with threads.using(state.threads):            # the maps' rendering reads the count (threads.current)
+        for i, light in enumerate(scene.lights):  # a loop over lights; the work inside is vectorized
+            a = SETUP_PART + (1.0 - SETUP_PART) * i / n_lights
+            b = SETUP_PART + (1.0 - SETUP_PART) * (i + 1) / n_lights
+            report(a, f"{cls.label}: {light.name}")
+            if not reached[i].any():
+                continue
+            samples = reached_samples(surface, reached[i])
+            # A light's preparation (a technique's fit: passes over every triangle) reports
+            # nothing itself: the caller's thread keeps reporting meanwhile.
+            prepared = threads.beating(lambda _, light=light, samples=samples: method.prepare_light(light, samples),
+                                       part(a, a), f"{cls.label}: {light.name}")
+            out[i, samples.index] = method.visibility(prepared, samples, part(a, b))
     report(1.0, cls.label)
     return out
 

@@ -102,7 +102,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .. import raster
+from .. import raster, threads
 from ..scene import DirectionalLight, SpotLight
 from ..transforms import affine, orthographic, perspective, view_from_world
 from . import sparse_maps
@@ -156,6 +156,9 @@ def read_options(options, resolution_key="shadow_map_resolution"):
 # one depth map
 # --------------------------------------------------------------------------
 
+MAP_PARTS_BYTES = 1 << 28   # at most this much for the extra buffers of a map drawn on several threads
+
+
 def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progress=None):
     """Nearest z_ndc per texel, (res * res,) float64, +inf where empty.
 
@@ -173,9 +176,35 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
         depth = np.full(len(at) if isinstance(at, raster.Texels) else resolution * resolution, np.inf)
     if triangles is not None and len(triangles) == 0:
         return depth
-    for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True, at=at,
-                                 progress=progress):
-        np.minimum.at(depth, frag.pixel, frag.depth)
+    n = len(clip) if triangles is None else len(triangles)
+    chunks = -(-n // raster.TRIANGLES_PER_CHUNK)
+    parts = min(threads.current(), chunks, 1 + MAP_PARTS_BYTES // max(8 * len(depth), 1))
+    if parts <= 1:
+        for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True, at=at,
+                                     progress=progress):
+            np.minimum.at(depth, frag.pixel, frag.depth)
+        return depth
+    # In parts of the triangles side by side (:func:`core.threads.polled_map`), each into a buffer
+    # of its own (the first into ``depth``), joined by their minimum: the least depth of every
+    # texel, as one pass gives it (whatever the order, up to the sign of a zero depth).
+    clip = np.asarray(clip, dtype=np.float64)
+    projected = None if triangles is None else raster.project_vertices(clip, resolution, resolution, progress=progress)
+    per = -(-chunks // parts) * raster.TRIANGLES_PER_CHUNK
+
+    def part(a, tick):
+        z = depth if a == 0 else np.full(len(depth), np.inf)
+        sl = slice(a, min(a + per, n))
+        source = clip[sl] if triangles is None else clip
+        for frag in raster.fragments(source, resolution, resolution,
+                                     triangles=None if triangles is None else triangles[sl], depth_only=True, at=at,
+                                     progress=lambda f, _: tick(f), projected=projected):
+            np.minimum.at(z, frag.pixel, frag.depth)
+        return z
+
+    buffers = threads.polled_map(part, range(0, n, per), parts,
+                                 None if progress is None else lambda f, _: progress(f, "rasterize"))
+    for z in buffers[1:]:
+        np.minimum(depth, z, out=depth)
     return depth
 
 
@@ -871,7 +900,9 @@ class ShadowMaps(Technique):
         message = f"shadow map: {lm.light.name}"
         progress(0.0, message)
         with self.state.timings.stage("shadow_map: fit and casters"):
-            casters = world_casters(self.geometry, lm.light, self.state.closed_orientation())
+            orientation = self.state.closed_orientation()
+            # One pass over every triangle that reports nothing: beside a reporting thread.
+            casters = threads.beating(lambda _: world_casters(self.geometry, lm.light, orientation), progress, message)
         return self.lookup(lm, casters, progress, message)
 
     def lookup(self, lm, casters, progress, message):
