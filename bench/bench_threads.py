@@ -4,9 +4,10 @@ The render benchmark's scene (bench_render.py: 200k triangles of spheres on a
 ground plane, 960x540, a point light and a spot) is rendered by a fresh
 :class:`core.Renderer` per run, one stage at a time, each timed in wall time
 (``time.perf_counter``) and in CPU time of the process (``time.process_time``,
-every thread's): the scene's geometry, the camera pass, the shadows of each
-technique (with its own preparation: the Embree scene, the topology, the
-maps), and shading with resolve (Blinn-Phong, Phong shading).  The thread
+every thread's): the scene's geometry, the camera pass, shading with
+resolve (Blinn-Phong, Phong shading), the shared preparations of the shadow
+passes (the Embree scene, the meshes' topology) and the shadows of each
+technique (for the maps: picking casters, rendering, looking up).  The thread
 counts alternate run by run (``--repeat`` runs each, medians).  Printed per
 stage: wall and CPU seconds per thread count, CPU / wall (the cores kept
 busy) and the speed-up; then the parallel fraction p of each stage and of
@@ -55,6 +56,9 @@ def stages(scene, threads):
     timed("geometry", lambda: r.geometry("area"))
     timed("camera pass", r.surface)
     timed("shading + resolve", lambda: r.render(lighting="blinn_phong", shading="phong", shadows="none"))
+    state = r.shadow_state()
+    timed("Embree scene", state.embree)         # the shared preparations, apart from the techniques' work
+    timed("topology", state.topology)
     for technique in TECHNIQUES:
         timed(f"shadows: {technique}", lambda t=technique: r.shadow(t))
     return out
@@ -94,8 +98,8 @@ def main(argv=None):
     names = list(runs[1][0])
     med = {n: {k: tuple(statistics.median(run[k][j] for run in runs[n]) for j in (0, 1)) for k in names}
            for n in COUNTS}
-    frame = {n: tuple(sum(med[n][k][j] for k in names if k != "shadows: shadow_map" and k != "shadows: psm")
-                      for j in (0, 1)) for n in COUNTS}
+    in_frame = ("geometry", "camera pass", "shading + resolve", "Embree scene", "shadows: raytraced")
+    frame = {n: tuple(sum(med[n][k][j] for k in in_frame) for j in (0, 1)) for n in COUNTS}
     rows = []
     print(f"  {'stage':<20s} {'1 thread: wall, cpu':>22s} {'2 threads: wall, cpu':>22s} {'cpu/wall':>9s} "
           f"{'speed-up':>9s} {'p':>5s} {'8':>5s} {'16':>5s} {'32':>5s}")

@@ -9,6 +9,8 @@ next render of the same Renderer gives the uninterrupted image.
 """
 
 import importlib
+import re
+import time
 
 import numpy as np
 import pytest
@@ -210,3 +212,40 @@ def test_a_light_volume_built_in_steps_is_the_one_pass_volume(monkeypatch):
         assert len(seen) > len(geometry.triangles) // 50 and seen == sorted(seen)
         for name, a, b in zip(whole._fields, steps, whole):
             np.testing.assert_array_equal(a, b, err_msg=f"{light.name}: {name}")
+
+
+def bigger_scene():
+    """About 60k triangles (spheres on a ground plane), 160 x 120: steps of the real chunk sizes."""
+    sv, st = primitives.uv_sphere(0.5, 140, 70)
+    gv, gt = primitives.plane(6, 4)
+    meshes = [core.Mesh(sv, st, transform=primitives.translate_scale((x, 0.0, 0.5)), name=f"sphere {x}")
+              for x in (-1.2, 0.0, 1.2)] + [core.Mesh(gv, gt, name="ground")]
+    cam = core.Camera.look_at((3.0, -3.5, 2.5), (0, 0, 0.3), fov_deg=45, width=160, height=120, near=0.1, far=50)
+    return core.Scene(meshes, [core.Material()], SCENE.lights, cam)
+
+
+@pytest.mark.parametrize("threads", (1, 2))
+@pytest.mark.parametrize("technique", ("raytraced", "shadow_map"))
+def test_a_cancel_at_the_first_call_of_each_stage_returns_at_once(technique, threads):
+    scene = bigger_scene()
+    stages = []
+    core.Renderer(scene, shadow_options=OPTIONS, threads=threads,
+                  progress=lambda f, m: stages.append(m) if m not in stages else None).render(shadows=technique)
+    assert {"geometry", "visibility", "shading"} <= set(stages) and len(stages) >= 6
+    for stage in stages:
+        raised = []
+
+        def cancel_at_stage(fraction, message, stage=stage):
+            if message == stage:
+                raised.append((time.perf_counter(), time.thread_time()))
+                raise core.Cancelled(stage)
+
+        r = core.Renderer(scene, shadow_options=OPTIONS, threads=threads, progress=cancel_at_stage)
+        with pytest.raises(core.Cancelled, match=re.escape(stage)):
+            r.render(shadows=technique)
+        wall, cpu = time.perf_counter() - raised[0][0], time.thread_time() - raised[0][1]
+        # One thread: nothing runs after the raise.  Two: the running chunks end first (one each).
+        assert cpu < 0.05, (stage, cpu)
+        assert wall < (0.5 if threads == 1 else 3.0), (stage, wall)       # (a loaded machine may stall us)
+        if stage == "visibility":
+            assert r._surface is None                     # the camera pass did not go on

@@ -69,7 +69,7 @@ import warnings
 
 import numpy as np
 
-from .. import raster
+from .. import raster, threads
 from ..normals import unit_columns
 from ..scene import DirectionalLight
 from ..transforms import infinite_perspective, view_from_world
@@ -379,8 +379,11 @@ class PerspectiveShadowMaps(sm.ShadowMaps):
         # where progress is reported, not in prepare_light.
         message = f"{self.label}: {light.name}"
         progress(0.0, message)
+        orientation = self.state.closed_orientation()
         with self.state.timings.stage("psm: fit and casters"):
-            lm, casters = maps_and_casters(light, self.surface.camera, self.geometry, samples.position,
-                                           samples.normal, self.map_opts, self.state.closed_orientation(),
-                                           lambda f, _: progress(sm.CASTERS_PART * f, message))
+            # Its passes over every triangle report between them, beside a thread that reports meanwhile.
+            lm, casters = threads.beating(
+                lambda step: maps_and_casters(light, self.surface.camera, self.geometry, samples.position,
+                                              samples.normal, self.map_opts, orientation, lambda f, _: step(f)),
+                lambda f, _: progress(sm.CASTERS_PART * f, message), message)
         return self.lookup(lm, casters, progress, message)
