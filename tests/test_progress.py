@@ -235,7 +235,7 @@ def test_a_cancel_at_the_first_call_of_each_stage_returns_at_once(technique, thr
     for stage in stages:
         raised = []
 
-        def cancel_at_stage(fraction, message, stage=stage):
+        def cancel_at_stage(fraction, message, stage=stage, raised=raised):
             if message == stage:
                 raised.append((time.perf_counter(), time.thread_time()))
                 raise core.Cancelled(stage)
