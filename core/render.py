@@ -256,7 +256,7 @@ class Renderer:
         key = ("flat",) if shading == "flat" else ("smooth", weighting, interpolation)
         if key not in self._normals:
             self._normals[key] = shading_modes.sample_normals(
-                shading, self.geometry(weighting), self.surface(), self.barycentrics(interpolation))
+                shading, self.geometry(weighting), self.surface(), self.barycentrics(interpolation), self.threads)
         return self._normals[key]
 
     def _resolve(self, color, shadow, normals, surf, settings, progress):

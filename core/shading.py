@@ -197,13 +197,14 @@ def flat_frames(geometry, surface):
     return faces, inverse, points, normals
 
 
-def sample_normals(mode, geometry, surface, bary):
+def sample_normals(mode, geometry, surface, bary, n_threads=1):
     """Unit shading normal per covered sample, turned towards the viewer, (3, K) float32.
 
     flat: the normal the sample's polygon is lit with (:func:`flat_frames`;
     the geometric face normal where every triangle is its own polygon);
     gouraud and phong: the corner normals interpolated with ``bary`` (what a
-    fragment shader would receive).
+    fragment shader would receive).  ``n_threads``: the blocks of samples run
+    on that many threads.
     """
     if mode == "flat":
         if geometry.polygon_id is None:
@@ -211,9 +212,12 @@ def sample_normals(mode, geometry, surface, bary):
         _, unit, _, normals = flat_frames(geometry, surface)
         return _internal(normals)[:, unit]
     out = np.empty((3, len(surface.tri)), dtype=_DTYPE)
-    for sl in _chunks(out.shape[1]):
+
+    def block(sl):                       # blocks are independent: any thread count, the same bits
         b = bary[:, sl] * np.where(surface.back[sl], -1.0, 1.0)             # faces seen from behind
         out[:, sl] = unit_columns(interpolate(b, geometry.corner_normal, surface.tri[sl]))[0]
+
+    threads.parallel_map(block, list(_chunks(out.shape[1])), n_threads)
     return out
 
 
@@ -258,7 +262,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     if k == 0:
         return color
     if mode == "phong":
-        n_all = normals if normals is not None else sample_normals(mode, geometry, surface, bary)
+        n_all = normals if normals is not None else sample_normals(mode, geometry, surface, bary, n_threads)
         exact = bary is surface.bary
     elif mode == "flat":
         # One evaluation per polygon (a triangle, or a Blender quad or n-gon).
