@@ -219,8 +219,9 @@ class _Stopped(Exception):
 def beating(fn, progress, message, interval=None):
     """fn(step_progress): a step run on a worker while the caller's thread reports every ``interval`` s.
 
-    ``fn`` gets a progress callable of its own (fraction, message), which
-    records the fraction the caller's beats then report (with ``message``)
+    ``progress(0.0, message)`` is called first, then ``fn`` gets a progress
+    callable of its own (fraction, message), which records the fraction the
+    caller's beats then report (with ``message``)
     and, once the caller has stopped (its progress raised), raises in the
     worker to end the step at its next call.  ``progress`` None (or a call
     already in a pool thread) runs ``fn`` here, with ``progress`` passed on.
@@ -228,6 +229,7 @@ def beating(fn, progress, message, interval=None):
     if progress is None or in_worker():
         return fn(progress)
     interval = BEAT if interval is None else interval
+    progress(0.0, message)                   # a call at the step's start, however short the step
     state = {"fraction": 0.0, "stopped": False}
 
     def step_progress(fraction, _message=None):

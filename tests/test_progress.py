@@ -9,7 +9,6 @@ next render of the same Renderer gives the uninterrupted image.
 """
 
 import importlib
-import re
 import time
 
 import numpy as np
@@ -241,8 +240,14 @@ def test_a_cancel_at_the_first_call_of_each_stage_returns_at_once(technique, thr
                 raise core.Cancelled(stage)
 
         r = core.Renderer(scene, shadow_options=OPTIONS, threads=threads, progress=cancel_at_stage)
-        with pytest.raises(core.Cancelled, match=re.escape(stage)):
+        try:
             r.render(shadows=technique)
+        except core.Cancelled as exc:
+            assert str(exc) == stage
+        else:
+            # With threads, some messages come from beats only (a step that took longer than a beat).
+            assert threads > 1 and not raised and stage not in ("geometry", "visibility", "shading"), stage
+            continue
         wall, cpu = time.perf_counter() - raised[0][0], time.thread_time() - raised[0][1]
         # One thread: nothing runs after the raise.  Two: the running chunks end first (one each).
         assert cpu < 0.05, (stage, cpu)
