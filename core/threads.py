@@ -216,10 +216,11 @@ class _Stopped(Exception):
     """Raised in an abandoned step's thread at its next progress call."""
 
 
-def beating(fn, progress, message, interval=None):
+def beating(fn, progress, message, interval=None, first=True):
     """fn(step_progress): a step run on a worker while the caller's thread reports every ``interval`` s.
 
-    ``progress(0.0, message)`` is called first, then ``fn`` gets a progress
+    ``progress(0.0, message)`` is called first (unless ``first`` is False:
+    the caller has just reported that message), then ``fn`` gets a progress
     callable of its own (fraction, message), which records the fraction the
     caller's beats then report (with ``message``)
     and, once the caller has stopped (its progress raised), raises in the
@@ -229,7 +230,8 @@ def beating(fn, progress, message, interval=None):
     if progress is None or in_worker():
         return fn(progress)
     interval = BEAT if interval is None else interval
-    progress(0.0, message)                   # a call at the step's start, however short the step
+    if first:
+        progress(0.0, message)               # a call at the step's start, however short the step
     state = {"fraction": 0.0, "stopped": False}
 
     def step_progress(fraction, _message=None):

@@ -224,3 +224,18 @@ def test_a_depth_map_drawn_in_parts_is_the_one_pass_map(monkeypatch):
         for a, b in zip(maps, one):
             np.testing.assert_array_equal(a, b)
     assert threads.current() == 1
+
+
+def test_the_command_line_takes_threads(tmp_path, capsys):
+    from core import cli
+    path = str(tmp_path / "scene.npz")
+    core.save_scene(SCENE, path)
+    images = []
+    for n in ("1", "2", "0"):
+        out = tmp_path / f"render{n}.png"
+        assert cli.main(["render", path, "-o", str(out), "--shadows", "raytraced", "--threads", n]) == 0
+        images.append(out.read_bytes())
+    assert len(images[0]) > 1000 and images[1] == images[0] and images[2] == images[0]
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["render", path, "-o", str(tmp_path / "x.png"), "--threads", "-1"])
+    assert exit_.value.code == 2 and "--threads: must be in [0, 4096], got -1" in capsys.readouterr().err

@@ -108,7 +108,7 @@ def compute(technique, scene, geometry, surface, options=None, progress=None, st
             # A light's preparation (a technique's fit: passes over every triangle) reports
             # nothing itself: the caller's thread keeps reporting meanwhile.
             prepared = threads.beating(lambda _, light=light, samples=samples: method.prepare_light(light, samples),
-                                       part(a, a), f"{cls.label}: {light.name}")
+                                       part(a, a), f"{cls.label}: {light.name}", first=False)
             out[i, samples.index] = method.visibility(prepared, samples, part(a, b))
     report(1.0, cls.label)
     return out

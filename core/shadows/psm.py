@@ -385,5 +385,5 @@ class PerspectiveShadowMaps(sm.ShadowMaps):
             lm, casters = threads.beating(
                 lambda step: maps_and_casters(light, self.surface.camera, self.geometry, samples.position,
                                               samples.normal, self.map_opts, orientation, lambda f, _: step(f)),
-                lambda f, _: progress(sm.CASTERS_PART * f, message), message)
+                lambda f, _: progress(sm.CASTERS_PART * f, message), message, first=False)
         return self.lookup(lm, casters, progress, message)

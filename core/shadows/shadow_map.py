@@ -902,7 +902,8 @@ class ShadowMaps(Technique):
         with self.state.timings.stage("shadow_map: fit and casters"):
             orientation = self.state.closed_orientation()
             # One pass over every triangle that reports nothing: beside a reporting thread.
-            casters = threads.beating(lambda _: world_casters(self.geometry, lm.light, orientation), progress, message)
+            casters = threads.beating(lambda _: world_casters(self.geometry, lm.light, orientation), progress, message,
+                                      first=False)
         return self.lookup(lm, casters, progress, message)
 
     def lookup(self, lm, casters, progress, message):
