@@ -25,6 +25,7 @@ from . import lighting as lighting_models
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
 from . import threads as thread_pool
+from .alpha import Cutout, alpha_tests, same_tests
 from .geometry import SceneGeometry
 from .normals import WEIGHTINGS
 from .principled import Principled
@@ -325,6 +326,8 @@ class Renderer:
           S; only its name may differ) and the reach test;
         - new materials: everything but the material parameters per sample
           (textures keep their pyramids: they live on the Texture objects);
+          where an alpha test changed (:func:`core.alpha.alpha_tests`), as
+          for a new camera: the camera pass and the shadows see through it;
         - new meshes: a mesh that is the same object keeps its part of the
           geometry; the geometry is assembled again, the Embree scene and
           the topology rebuilt, and the camera pass redone;
@@ -349,7 +352,9 @@ class Renderer:
         camera = scene.camera.with_resolution(scene.camera.width * self.s, scene.camera.height * self.s)
         meshes_changed = not (len(scene.meshes) == len(self._view_meshes)
                               and all(a is b for a, b in zip(scene.meshes, self._view_meshes)))
-        if meshes_changed or not same_value(camera, self.camera):
+        # An alpha test changed (core.alpha): the camera pass and every shadow see through cut-outs.
+        alpha_changed = not same_tests(alpha_tests(scene.materials), alpha_tests(old.materials))
+        if meshes_changed or alpha_changed or not same_value(camera, self.camera):
             self.camera = camera
             self._drop_view()
             return self
@@ -376,7 +381,7 @@ class Renderer:
             geometry = self.base_geometry
             with self.timings.stage("visibility"):
                 self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY),
-                                            n_threads=self.threads)
+                                            n_threads=self.threads, cutout=Cutout.of(self.scene, geometry))
             self._view_builds["visibility"] += 1
         return self._surface
 

@@ -246,7 +246,7 @@ def camera_ray_directions(camera, index):
     return d / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
 
 
-def camera_pass(geometry, camera, progress=None, n_threads=1):
+def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1):
     """Rasterize the scene from ``camera`` and reconstruct the visible surface.
 
     Per covered sample, the triangle's plane functions (:func:`triangle_planes`)
@@ -264,6 +264,10 @@ def camera_pass(geometry, camera, progress=None, n_threads=1):
     of the triangles side by side (:func:`_zbuffer`), the planes and the
     blocks of samples are spread over as many threads; the result is the
     same to the bit for any count.
+
+    ``cutout``: a :class:`core.alpha.Cutout` (None: no material is alpha-tested),
+    whose z-buffer discards the fragments that are not surface (drawn in one
+    part: its alpha test projects the vertices of its own).
     """
     def report(a, b):                      # this pass's part [a, b] of the progress
         return None if progress is None else lambda f, m: progress(a + (b - a) * f, "visibility")
@@ -273,7 +277,10 @@ def camera_pass(geometry, camera, progress=None, n_threads=1):
     valid = np.nonzero(geometry.valid)[0]
     clip = _clip_coordinates(clip_from_world, geometry.positions, report(0.0, 0.02))     # (V, 4)
     triangles = _valid_triangles(geometry.triangles, valid, report(0.02, 0.05))
-    tri_buf, zbuf = _zbuffer(clip, w, h, valid, triangles, report(0.05, 0.8), n_threads)
+    if cutout is None:
+        tri_buf, zbuf = _zbuffer(clip, w, h, valid, triangles, report(0.05, 0.8), n_threads)
+    else:
+        tri_buf, zbuf = cutout.zbuffer(clip, w, h, ids=valid, triangles=triangles, progress=report(0.05, 0.8))
     del triangles
     index = np.nonzero(tri_buf >= 0)[0]
     tri = tri_buf[index]

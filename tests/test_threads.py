@@ -239,3 +239,14 @@ def test_the_command_line_takes_threads(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         cli.main(["render", path, "-o", str(tmp_path / "x.png"), "--threads", "-1"])
     assert exit_.value.code == 2 and "--threads: must be in [0, 4096], got -1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("technique", ("raytraced", "shadow_map", "psm"))
+def test_cut_out_casters_give_the_same_bits_on_any_thread_count(tiny_chunks, technique):
+    from test_alpha import _perspective_camera, card_scene
+    scene = card_scene(_perspective_camera(120), core.PointLight((2.5, 2.0, 3.0), intensity=20.0, name="point"))
+    one = arrays(core.Renderer(scene, threads=1).render(shadows=technique))
+    assert (one["shadow"] == 0).sum() > 200 and (one["shadow"] == 1).sum() > 200
+    for n in (2, 3):
+        for name, a in arrays(core.Renderer(scene, threads=n).render(shadows=technique)).items():
+            assert_bits_equal(a, one[name], f"{technique}, cut-outs, {n} threads: {name}")

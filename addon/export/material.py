@@ -112,12 +112,13 @@ def export_material(material, warnings=None):
                   "Roughness": settings.roughness, "F0": tuple(settings.f0)}
         _check_finite(name, "Chiaro panel", values)
         try:
-            return core.Material(name=name, ambient=values["Ambient"], diffuse=values["Diffuse"],
-                                 specular=values["Specular"], shininess=values["Shininess"],
-                                 roughness=values["Roughness"], f0=values["F0"])
+            panel = core.Material(name=name, ambient=values["Ambient"], diffuse=values["Diffuse"],
+                                  specular=values["Specular"], shininess=values["Shininess"],
+                                  roughness=values["Roughness"], f0=values["F0"])
         except core.SceneError as exc:
             raise ExportError(f"Material {name!r}: the Chiaro panel's values are refused ({exc}); "
                               "correct them in Material properties > Chiaro") from None
+        return _panel_alpha(panel, material, warnings)
     node = _surface_node(material)
     kind = node.type if node is not None else None
     if kind == "BSDF_PRINCIPLED":
@@ -130,13 +131,15 @@ def export_material(material, warnings=None):
             "Specular Tint": node_value(node, "Specular Tint", (1.0, 1.0, 1.0)),
         }
         _check_finite(name, "Principled BSDF", values)
+        alpha = node_value(node, "Alpha", 1.0)
+        _check_finite(name, "Principled BSDF", {"Alpha": alpha})
         textured = _principled_textures(name, node, values, warnings)
-        if textured is not None:
-            return textured
-        return principled_to_material(name, values["Base Color"], metallic=values["Metallic"],
-                                      roughness=values["Roughness"], ior=values["IOR"],
-                                      specular_level=values["Specular IOR Level"],
-                                      specular_tint=values["Specular Tint"])
+        if textured is None:
+            textured = principled_to_material(name, values["Base Color"], metallic=values["Metallic"],
+                                              roughness=values["Roughness"], ior=values["IOR"],
+                                              specular_level=values["Specular IOR Level"],
+                                              specular_tint=values["Specular Tint"])
+        return _with_alpha(textured, material, node, alpha, warnings)
     if kind == "BSDF_DIFFUSE":
         color = node_value(node, "Color", DEFAULT_BASE_COLOR)
         _check_finite(name, "Diffuse BSDF", {"Color": color})
@@ -300,6 +303,29 @@ class _Reader:
         return base.viewed(wrap=wrap, filter=filt, uv_transform=uv[1], name=image.name)
 
 
+def _alpha_slots(reader, node):
+    """The alpha keywords of core.Material read from a Principled BSDF's linked Alpha ({} without a texture)."""
+    found = {}
+    src, out = linked_from(node.inputs.get("Alpha"))
+    if (src is not None and src.type == "MATH" and src.operation == "GREATER_THAN"
+            and not src.inputs[1].is_linked and src.inputs[0].is_linked):
+        # Blender 4.2+ has no Alpha Clip mode: a clip is a Math node, alpha > threshold.
+        found["alpha_threshold"] = min(max(float(src.inputs[1].default_value), 0.0), 1.0)
+        found["alpha_mode"] = "clip"
+        src, out = linked_from(src.inputs[0])
+    if src is None or src.type == "VALUE":
+        return {}
+    tex = reader.image("Alpha", src, out, node_value(node, "Alpha", 1.0), outputs=("Alpha", "Color"))
+    if tex is not None and out.name == "Color":
+        found["alpha_texture"] = tex.without_alpha()   # the colour's grey, as a Float socket reads it
+    elif tex is not None and tex.channels == 4:
+        found["alpha_texture"] = tex                   # (an image without alpha: its Alpha output is 1)
+    else:
+        return {}
+    found.setdefault("alpha_mode", "hashed")
+    return found
+
+
 def _principled_textures(name, node, values, warnings):
     """The textured core.Material of a Principled BSDF, or None when no socket has an Image Texture."""
     reader = _Reader(name, warnings)
@@ -312,9 +338,7 @@ def _principled_textures(name, node, values, warnings):
         tex = reader.image(socket, src, out, values[socket])
         if tex is not None:
             found[slot] = tex
-    src, out = linked_from(node.inputs.get("Alpha"))
-    if src is not None and src.type != "VALUE":
-        reader.fallback("Alpha", src, "Chiaro's surfaces are opaque", node_value(node, "Alpha", 1.0))
+    found.update(_alpha_slots(reader, node))
     strength = 1.0
     src, out = linked_from(node.inputs.get("Normal"))
     if src is not None:
@@ -340,7 +364,7 @@ def _principled_textures(name, node, values, warnings):
                     reader.fallback("Normal", img, "a normal map needs an RGB image", "the surface's normal")
                 else:
                     found["normal_texture"] = tex
-    if not found:
+    if not any(slot in found for slot in core.Material.TEXTURE_SLOTS):
         return None
     ior = max(float(values["IOR"]), 1.0)
     tint = np.maximum(np.asarray(values["Specular Tint"], dtype=np.float64)[:3], 0.0)
@@ -352,3 +376,68 @@ def _principled_textures(name, node, values, warnings):
     material = core.Material.from_principled(name, principled, normal_strength=strength, **found)
     _UV_MAPS[material] = reader.uv_map
     return material
+
+
+# --------------------------------------------------------------------------
+# alpha: Principled Alpha as an alpha test (docs/export.md, "Alpha")
+# --------------------------------------------------------------------------
+
+def alpha_test(material):
+    """(alpha_mode, alpha_threshold) of a Blender material without a Math node clip.
+
+    "clip" at the material's Clip Threshold where the legacy blend mode is Alpha Clip (Blender
+    before 4.2; 4.2 to 5.0 turn it into Hashed, and a clip is a Math node "Greater Than", read
+    by the node export); "hashed" otherwise (Hashed, Dithered, Blended, Opaque: Cycles ignores
+    the mode and treats alpha as stochastic transparency, which hashed alpha testing averages
+    to, and a 0/1 map's cut reproduces exactly either way).
+    """
+    if getattr(material, "blend_method", None) == "CLIP":
+        return "clip", min(max(float(material.alpha_threshold), 0.0), 1.0)
+    return "hashed", 0.5
+
+
+def _panel_alpha(panel, material, warnings):
+    """A Chiaro-panel material keeps the Principled BSDF's Alpha (the panel overrides the lighting only)."""
+    node = _surface_node(material)
+    if node is None or node.type != "BSDF_PRINCIPLED":
+        return panel
+    alpha = node_value(node, "Alpha", 1.0)
+    _check_finite(material.name, "Principled BSDF", {"Alpha": alpha})
+    reader = _Reader(material.name, warnings)
+    for key, value in _alpha_slots(reader, node).items():
+        setattr(panel, key, value)
+    if panel.alpha_texture is not None:
+        _UV_MAPS[panel] = reader.uv_map
+    return _with_alpha(panel, material, node, alpha, warnings)
+
+
+def _with_alpha(core_material, material, node, alpha, warnings):
+    """``core_material`` with the Principled Alpha value (and its alpha texture) as an alpha test."""
+    a = min(max(float(alpha), 0.0), 1.0)
+    tex = core_material.alpha_texture
+    if tex is not None:
+        a = 1.0                                          # a linked socket's value is not read
+    if a == 1.0 and tex is None:
+        return core_material
+    core_material.alpha = a
+    if tex is None or core_material.alpha_mode != "clip":     # not a Math node's clip
+        core_material.alpha_mode, core_material.alpha_threshold = alpha_test(material)
+    mode, threshold = core_material.alpha_mode, core_material.alpha_threshold
+    if warnings is None:
+        return core_material
+    label = f"Material {material.name!r}"
+    if tex is None and 0.0 < a < 1.0:
+        if mode == "hashed":
+            what = "dithers it (hashed alpha testing); Anti-Aliasing averages the dither towards the blend"
+        else:
+            what = (f"alpha-tests it at {threshold:g} (cut-outs only), so the surface is "
+                    + ("rendered opaque" if a >= threshold else "left out (a hole everywhere)"))
+        warnings.append(f"{label}: Alpha {a:.3g} is partial transparency in Cycles; Chiaro {what}")
+    elif tex is not None:
+        part = tex.partial_coverage()
+        if part > 0.01:
+            what = ("dithers it (hashed alpha testing)" if mode == "hashed"
+                    else f"cuts it at {threshold:g} (alpha testing: surface or hole)")
+            warnings.append(f"{label}: {100 * part:.0f}% of the Alpha texture {tex.name!r} lies between 0 and 1; "
+                            f"Cycles blends it, Chiaro {what}")
+    return core_material
