@@ -250,3 +250,15 @@ def test_cut_out_casters_give_the_same_bits_on_any_thread_count(tiny_chunks, tec
     for n in (2, 3):
         for name, a in arrays(core.Renderer(scene, threads=n).render(shadows=technique)).items():
             assert_bits_equal(a, one[name], f"{technique}, cut-outs, {n} threads: {name}")
+
+
+@pytest.mark.parametrize("kind", ("mirror", "cube_map"))
+def test_reflections_give_the_same_bits_on_any_thread_count(tiny_chunks, kind):
+    from test_reflections import ball_scene
+    scene = ball_scene(kind)
+    options = {"cube_map_resolution": 32}
+    one = arrays(core.Renderer(scene, reflection_options=options, threads=1).render(shadows="raytraced"))
+    for n in (2, 3):
+        r = core.Renderer(scene, reflection_options=options, threads=n)
+        for name, a in arrays(r.render(shadows="raytraced")).items():
+            assert_bits_equal(a, one[name], f"{kind} reflections, {n} threads: {name}")
