@@ -693,6 +693,8 @@ class RayTraced(Technique):
         with self.state.timings.stage("raytraced: rays"):
             if self.magnitude is None:     # V of every covered sample's triangle, once for all lights
                 self.magnitude = triangle_magnitude(self.geometry, self.surface.tri)
+                if progress is not None:                    # (a pass over every vertex: a step of its own)
+                    progress(0.0, "ray-traced shadows")
             return visibility(light, self.geometry, samples.position, samples.normal,
                               self.magnitude[samples.index], self.occluders, self.opts["ray_offset"], facing=True,
                               progress=progress, n_threads=self.state.threads)
