@@ -25,6 +25,7 @@ from . import budget, reflections
 from . import lighting as lighting_models
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
+from . import threads as thread_pool
 from .alpha import Cutout, alpha_tests, same_tests
 from .geometry import SceneGeometry
 from .normals import WEIGHTINGS
@@ -81,6 +82,14 @@ class Result:
 def _check_choice(field, value, allowed):
     if value not in allowed:
         raise SceneError(f"{field}: must be one of {', '.join(allowed)}; got {value!r}")
+
+
+def check_threads(threads):
+    """The thread count of a ``threads`` setting (None or 0: every core this process may use)."""
+    try:
+        return thread_pool.resolve(threads)
+    except ValueError:
+        raise SceneError(f"threads: must be None or 0 (all cores) or a whole number >= 1; got {threads!r}") from None
 
 
 PROGRESS_INTERVAL = 0.05    # seconds: calls within one stage closer than this are not passed on
@@ -247,6 +256,9 @@ class Renderer:
         builds, shared with other renderers of the same meshes
     reflection_options : dict or None, ``cube_map_resolution`` (texels a face side, default 256) of the
         reflection cube maps (:mod:`core.reflections`)
+    threads : None or 0 (all the cores this process may use), or the number of
+        threads the passes spread their work over; 1 runs everything in the
+        caller's thread.  The images are the same to the bit for any count.
 
     The renderer keeps what it computed across renders and across
     :meth:`update`, which replaces parts of the scene and drops exactly
@@ -265,13 +277,14 @@ class Renderer:
     """
 
     def __init__(self, scene, supersampling=1, shadow_options=None, progress=None, cache=None,
-                 reflection_options=None):
+                 reflection_options=None, threads=None):
         if not isinstance(scene, Scene):
             raise SceneError(f"render: expected a core.Scene, got {type(scene).__name__}")
         if isinstance(supersampling, bool) or supersampling not in (1, 2, 3, 4):
             raise SceneError(f"supersampling: must be 1, 2, 3 or 4 samples per axis; got {supersampling!r}")
         if cache is not None and not isinstance(cache, SceneCache):
             raise SceneError(f"Renderer.cache: expected a core.render.SceneCache or None, got {type(cache).__name__}")
+        self.threads = check_threads(threads)
         self.scene = scene
         self.s = int(supersampling)
         self.camera = scene.camera.with_resolution(scene.camera.width * self.s, scene.camera.height * self.s)
@@ -383,7 +396,7 @@ class Renderer:
                 geometry = reflections.without_hidden(geometry, self._hidden)
             with self.timings.stage("visibility"):
                 self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY),
-                                            cutout=Cutout.of(self.scene, geometry))
+                                            n_threads=self.threads, cutout=Cutout.of(self.scene, geometry))
             self._view_builds["visibility"] += 1
         return self._surface
 
@@ -392,7 +405,8 @@ class Renderer:
         if self._shadow_state is None:
             geometry = self.base_geometry
             self._shadow_state = shadow_techniques.ShadowState(self.scene, geometry, self.surface(), self.timings,
-                                                               builds=self.cache.shadow_builds(geometry))
+                                                               builds=self.cache.shadow_builds(geometry),
+                                                               threads=self.threads)
         return self._shadow_state
 
     def shadow(self, technique, progress=None):
@@ -434,7 +448,7 @@ class Renderer:
                     sub = Scene(**{f: getattr(self.scene, f) for f in SCENE_FIELDS if f != "lights"},
                                 lights=[lights[i] for i in todo])
                     sub_state = shadow_techniques.ShadowState(sub, state.geometry, state.surface, self.timings,
-                                                              builds=state.builds)
+                                                              builds=state.builds, threads=state.threads)
                     out[todo] = shadow_techniques.compute(technique, sub, self.base_geometry, self.surface(),
                                                           self.shadow_options, progress=progress, state=sub_state)
         if technique != "none":
@@ -472,7 +486,8 @@ class Renderer:
                                         distribution=distribution, normals=normals, params=self.material_params(),
                                         progress=prog.sub(*_SHADING),
                                         reflection_sources=(None if self._parent is not None else
-                                                            reflections.reflection_sources(self.scene)))
+                                                            reflections.reflection_sources(self.scene)),
+                                        n_threads=self.threads)
             if self._parent is None:        # cube maps and mirrors (a view reflects the environment: one bounce)
                 color = reflections.add_reflections(self, color, normals, lighting, shading, shadows, interpolation,
                                                     normal_weighting, distribution, progress=prog.sub(*_SHADING))
@@ -501,7 +516,7 @@ class Renderer:
         """
         scene = copy.copy(self.scene)
         scene.camera = camera
-        r = Renderer(scene, 1, self.shadow_options, progress, cache=self.cache)
+        r = Renderer(scene, 1, self.shadow_options, progress, cache=self.cache, threads=self.threads)
         r._hidden, r._parent = tuple(int(i) for i in hidden), self
         return r
 
@@ -550,7 +565,7 @@ class Renderer:
         key = ("flat",) if shading == "flat" else ("smooth", weighting, interpolation)
         if key not in self._normals:
             self._normals[key] = shading_modes.sample_normals(
-                shading, self.geometry(weighting), self.surface(), self.barycentrics(interpolation))
+                shading, self.geometry(weighting), self.surface(), self.barycentrics(interpolation), self.threads)
         return self._normals[key]
 
     def _resolve(self, color, shadow, normals, surf, settings, progress):
@@ -655,7 +670,7 @@ def scatter_rows(out, index, rows):
 
 def render(scene, lighting="phong", shading="phong", shadows="none", interpolation="perspective",
            normal_weighting="area", supersampling=1, distribution="beckmann", shadow_options=None,
-           progress=None, memory_limit=None, reflection_options=None):
+           progress=None, memory_limit=None, reflection_options=None, threads=None):
     """Render ``scene`` with one lighting model, shading mode and shadow technique.
 
     Parameters
@@ -676,13 +691,15 @@ def render(scene, lighting="phong", shading="phong", shadows="none", interpolati
         A render whose estimated peak (:mod:`core.budget`) exceeds it is
         refused before any work, with :class:`core.budget.MemoryBudgetError`.
     reflection_options : dict or None, as for :class:`Renderer` (the cube maps' resolution)
+    threads : None or 0 (all cores), or the number of threads (1: the
+        caller's thread only); the same image for any count
 
     Returns
     -------
     Result
     """
     renderer = Renderer(scene, supersampling, shadow_options, progress,    # validates; allocates nothing
-                        reflection_options=reflection_options)
+                        reflection_options=reflection_options, threads=threads)
     _check_choice("shadows", shadows, shadow_techniques.TECHNIQUES)
     budget.check_render(scene, shadows, supersampling, shadow_options, limit=memory_limit)
     return renderer.render(lighting, shading, shadows, interpolation, normal_weighting, distribution)
