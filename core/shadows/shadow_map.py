@@ -75,6 +75,12 @@ the casters.
 shadow edges.  Samples outside a map (outside a spot cone) are lit, like
 OpenGL's border depth 1.
 
+Lights with a size are filtered softly by default (``shadow_filter``:
+"pcss", or "pcf_sized"; "pcf" is the box above for every light), by
+:mod:`core.shadows.pcss`: :meth:`LightMaps.soft_shadow` renders each map
+where the soft regions reach and looks it up with the light's shape laid at
+each receiver.  Hard lights never take that path.
+
 Rendering only what is read
 ---------------------------
 A lookup reads the texels within pcf // 2 of its sample's texel, and no
@@ -104,9 +110,9 @@ import numpy as np
 
 from .. import raster, threads
 from ..alpha import Cutout
-from ..scene import DirectionalLight, SpotLight
+from ..scene import AreaLight, DirectionalLight, SpotLight
 from ..transforms import affine, orthographic, perspective, view_from_world
-from . import sparse_maps
+from . import pcss, sparse_maps
 from .cutout import AlphaCasters
 from .technique import Option, Technique
 
@@ -120,7 +126,7 @@ OPTIONS = (
     Option("shadow_bias_slope", 1.0, "float", 0.0, 1000.0, note="slope-scaled depth bias, in texels x tan(theta)"),
     Option("shadow_pcf", 1, "int", 1, 15, odd=True, note="PCF filter size in texels: 1 = one test, 3 = 3x3, ..."),
     Option("shadow_map_render", "where_read", "choice", choices=RENDER_MODES),
-)
+) + pcss.OPTIONS
 
 SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
@@ -137,7 +143,9 @@ CUBE_FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
 
 def read_options(options, resolution_key="shadow_map_resolution"):
     """Shadow-map options with defaults, validated: a dict of resolution,
-    cube_resolution, bias_constant, bias_slope, pcf and render.
+    cube_resolution, bias_constant, bias_slope, pcf, render, and the soft
+    filters' filter, search, taps and seed (``soft_shadow_seed``, the ray
+    tracer's option, read here too).
 
     ``resolution_key`` is read first for the map resolution (PSM passes
     "psm_resolution" and falls back to shadow_map_resolution when it is
@@ -149,9 +157,11 @@ def read_options(options, resolution_key="shadow_map_resolution"):
     if resolution_key != "shadow_map_resolution" and given.get(resolution_key) is not None:
         res = OPTIONS[0]._replace(name=resolution_key).read(given[resolution_key])
     cube = opts["shadow_cube_resolution"]
+    seed = Option("soft_shadow_seed", 0, "int", 0, 2 ** 31 - 1).read(given.get("soft_shadow_seed", 0))
     return dict(resolution=res, cube_resolution=res if cube is None else cube,
                 bias_constant=opts["shadow_bias_constant"], bias_slope=opts["shadow_bias_slope"],
-                pcf=opts["shadow_pcf"], render=opts["shadow_map_render"])
+                pcf=opts["shadow_pcf"], render=opts["shadow_map_render"], filter=opts["shadow_filter"],
+                search=opts["pcss_search_samples"], taps=opts["pcss_filter_samples"], seed=seed)
 
 
 # --------------------------------------------------------------------------
@@ -420,6 +430,70 @@ class DepthMap:
             scale = (2.0 * self.half / self.resolution) / np.maximum(np.abs(nz), 1e-12)
         return np.abs(nx) * scale, np.abs(ny) * scale
 
+    def signed_slopes(self, points, normals, view=None, n=None):
+        """Signed d depth / du, d depth / dv (K,) of the receivers' planes per texel (points, unit
+        normals (3, K) of the map's space): what ``_slope`` gives, with signs (v runs down).
+        ``view``, ``n``: the points' and normals' view coordinates, when the caller has them.
+        """
+        view = self._view(points) if view is None else view
+        nx, ny, nz = self._rotate(normals) if n is None else n
+        if self.projection == "perspective":
+            vx, vy, vz = view
+            depth = np.maximum(-vz, 1e-300)
+            denom = (nx * vx + ny * vy) / depth - nz
+            denom = np.where(denom < 0, np.minimum(denom, -1e-12), np.maximum(denom, 1e-12))
+            scale = depth / denom * (2.0 * self.tan_half / self.resolution)
+            return -nx * scale, ny * scale
+        nz = np.where(nz < 0, np.minimum(nz, -1e-12), np.maximum(nz, 1e-12))
+        scale = (2.0 * self.half / self.resolution) / nz
+        return nx * scale, -ny * scale
+
+    def texel_jacobian(self, points, e1, e2, view=None):
+        """Texel vectors (d u, d v) of the world vectors e1, e2 (3, K) at points (3, K) of the map's
+        space: the projection's exact derivative, (k1u, k1v, k2u, k2v) (K,) each (``view``: the
+        points' view coordinates, when the caller has them)."""
+        half_res = 0.5 * self.resolution
+        out = []
+        if self.projection == "perspective":
+            vx, vy, vz = self._view(points) if view is None else view
+            depth = np.maximum(-vz, 1e-300)
+            a, b = vx / depth, vy / depth
+            k = half_res / (self.tan_half * depth)
+            for e in (e1, e2):       # d(x / depth) = (dx + (x / depth) dz) / depth, depth = -z
+                dx, dy, dz = self._rotate(e)
+                out += [(dx + a * dz) * k, -(dy + b * dz) * k]
+            return tuple(out)
+        k = half_res / self.half
+        for e in (e1, e2):
+            dx, dy, _ = self._rotate(e)
+            out += [dx * k, -dy * k]
+        return tuple(out)
+
+    def soft_terms(self, points, normals, e1, e2):
+        """What a soft lookup needs of points and unit normals (3, K) of the map's space with the
+        world half-axes e1, e2 (3, K): (LookupTerms without the unsigned slopes, the signed
+        slopes, the texel Jacobian of e1 and e2), the points' view coordinates computed once."""
+        if self.projection != "perspective":
+            terms = self.lookup_terms(points, normals)
+            return terms, self.signed_slopes(points, normals), self.texel_jacobian(points, e1, e2)
+        view = self._view(points)
+        n = self._rotate(normals)
+        u, v, order, front = self._texels(*view)
+        vx, vy, vz = view
+        length = np.sqrt(np.maximum(vx * vx + vy * vy + vz * vz, 1e-300))
+        cos = np.abs(n[0] * vx + n[1] * vy + n[2] * vz) / length
+        terms = LookupTerms(u, v, order, front, None, None, tan_of_cos(cos))
+        return terms, self.signed_slopes(points, normals, view, n), self.texel_jacobian(points, e1, e2, view)
+
+    def image(self, points):
+        """Image-plane coordinates (x, y) (K,) of points (3, K): tan units (perspective), world units
+        (orthographic); independent of the map's field of view and resolution."""
+        vx, vy, vz = self._view(points)
+        if self.projection == "perspective":
+            depth = -vz
+            return vx / depth, vy / depth
+        return vx, vy
+
     def lookup_terms(self, points, normals, axes=None):
         """:class:`LookupTerms` of points and unit normals (3, K) of the map's space.
 
@@ -470,13 +544,15 @@ def pad_for_filter(resolution, pcf):
     return resolution / max(resolution - 2 * r, 1)
 
 
-def cube_maps(centre, near, far, resolution, pcf, reverse=False):
+def cube_maps(centre, near, far, resolution, pcf, reverse=False, widen=1.0):
     """Six perspective maps around ``centre``, one per cube face (order :data:`CUBE_FACES`).
 
     Each face is widened a little beyond 90 degrees (:func:`pad_for_filter`)
-    so that the filter taps of samples on a face's edge stay on that face.
+    so that the filter taps of samples on a face's edge stay on that face;
+    ``widen`` (>= 1) widens its half-width (tan 45 deg = 1) further, for the
+    soft filters' search (:mod:`core.shadows.pcss`).
     """
-    tan_half = pad_for_filter(resolution, pcf)
+    tan_half = widen * pad_for_filter(resolution, pcf)
     maps = []
     for axis in range(3):
         for sign in (1.0, -1.0):
@@ -510,6 +586,13 @@ def tan_theta(normals, to_light):
 def tan_of_cos(cos):
     """tan(theta) from |cos(theta)| (K,); 1e12 at 90 deg."""
     return np.sqrt(np.maximum(1.0 - cos * cos, 0.0)) / np.maximum(cos, 1e-12)
+
+
+def homogeneous_divide(matrix, points):
+    """Points (3, K) through the (4, 4) ``matrix`` and divided by w, (3, K)."""
+    h = matrix[:3, :3] @ points + matrix[:3, 3:4]
+    w = matrix[3, :3] @ points + matrix[3, 3]
+    return h / w
 
 
 def _pick(a, sel, axis=0):
@@ -603,6 +686,11 @@ class LightMaps:
     axes : None or (3, K) float64, the samples along an orthographic map's
         axes, when its fit made them (:func:`orthographic_fit`)
     notes : list of str, what was decided for this light (fallbacks, fits)
+    soft : None, or a :class:`core.shadows.pcss.SoftFilter`: the light's
+        penumbra is filtered softly (``shadow_filter`` pcf_sized or pcss)
+    world_points : (3, K) float64, the samples in world space (``points`` for world maps)
+    clip_from_world : None (the maps' space is the world), or (4, 4) float64,
+        the homogeneous transform into the maps' space (PSM's virtual camera)
     """
 
     def __init__(self, light, maps, kind, points, normals, face, bias_constant, notes=None, world_tan=None):
@@ -612,6 +700,9 @@ class LightMaps:
         self.world_tan = world_tan
         self.notes = list(notes or [])
         self.axes = None
+        self.soft = None
+        self.world_points = points
+        self.clip_from_world = None
 
     def __len__(self):
         return self.points.shape[1]
@@ -681,6 +772,8 @@ class LightMaps:
         lookups read, :mod:`core.shadows.sparse_maps`; the same S).
         ``state``: the render's ShadowState (its timings and map buffer), or None.
         """
+        if self.soft is not None:
+            return self.soft_shadow(casters, bias_slope, progress, state, render)
         if render == "where_read":
             return sparse_maps.shadow(self, casters, pcf, bias_slope, progress, state)
         lit = np.zeros(len(self), dtype=np.float32)
@@ -698,6 +791,131 @@ class LightMaps:
                 state.give_map_buffer(m.z_ndc)
             m.release()
         return lit
+
+    # ---------------------------------------------------------------- soft filters (core.shadows.pcss)
+
+    def to_space(self, world_points):
+        """World points (3, K) in the maps' space."""
+        if self.clip_from_world is None:
+            return world_points
+        return homogeneous_divide(self.clip_from_world, world_points)
+
+    def soft_block(self, m, sel, bias_slope, dtype=np.float64):
+        """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m`` (its arrays ``dtype``)."""
+        soft = self.soft
+        points, normals = _pick(self.points, sel, axis=1), _pick(self.normals, sel, axis=1)
+        e1, e2 = _pick(soft.e1, sel, axis=1), _pick(soft.e2, sel, axis=1)
+        if self.clip_from_world is None:
+            terms, slopes, kernel = m.soft_terms(points, normals, e1, e2)
+        else:        # PSM: the kernel through the virtual camera's projection, by central differences
+            terms, slopes = self.lookup_terms(m, sel), m.signed_slopes(points, normals)
+            kernel = pcss.kernel_texels(lambda p: m.project(self.to_space(p))[:2],
+                                        _pick(self.world_points, sel, axis=1), e1, e2)
+        return pcss.Block(m, terms, slopes, self.bias(sel), bias_slope, kernel, dtype)
+
+    def world_scale(self, m, sel):
+        """None for world maps; else (PSM) a callable(found, mean blocker order depth) -> filter scale:
+        the mean blocker put on each sample's ray in the maps' space, carried to world space."""
+        if self.clip_from_world is None:
+            return None
+        points, world = _pick(self.points, sel, axis=1), _pick(self.world_points, sel, axis=1)
+        inverse = np.linalg.inv(self.clip_from_world)
+
+        def scale(found, mean):
+            p = points[:, found]
+            _, _, order, _ = m.project(p)
+            if m.projection == "perspective":
+                eye = m.eye[:, None]
+                x = eye + (mean / order) * (p - eye)
+            else:
+                sign = -1.0 if m.reverse else 1.0
+                x = p + (sign * (mean - order)) * m.forward[:, None]
+            return self.soft.scale_of_world(world[:, found], homogeneous_divide(inverse, x))
+        return scale
+
+    def soft_shadow(self, casters, bias_slope=1.0, progress=None, state=None, render="where_read"):
+        """S (K,) float32 of every sample by the soft filter :attr:`soft` (:mod:`core.shadows.pcss`).
+
+        Per map: the samples' blocks (texel coordinates, kernels) first; then
+        the map is rendered in the tiles their regions reach
+        (``render="where_read"``: :func:`core.shadows.pcss.region_tiles`, or
+        whole when they reach most of it) or whole (``"whole"``), the same S
+        either way (every texel a tap reads is rendered, and the shortcuts
+        only ever see more empty texels); its order depths are taken once
+        (float32 for a world map, float64 in PSM's post-perspective space,
+        whose depths crowd together), with their :class:`~core.shadows.pcss.DepthPyramid`.
+        """
+        soft = self.soft
+        lit = np.ones(len(self), dtype=np.float32)
+        per_map = list(self.per_map())
+        dtype = np.float32 if self.clip_from_world is None else np.float64
+        for i, (m, sel_all) in enumerate(per_map):
+            message = f"shadow map: {self.light.name} {m.name}"
+            if progress is not None:
+                progress(i / len(per_map), message)
+            blocks = [(sel, self.soft_block(m, sel, bias_slope, dtype)) for sel in self.blocks(sel_all)]
+            tiles = None
+            if render == "where_read":
+                tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
+                                          sparse_maps.TILE)
+            drawn = None if progress is None else (
+                lambda f, _, i=i, message=message: progress((i + 0.1 + 0.7 * f) / len(per_map), message))
+            buffer = None if state is None else state.take_map_buffer(m.resolution ** 2)
+            if tiles is None:
+                m.render(casters, buffer, drawn)
+            else:
+                z = np.full(m.resolution ** 2, np.inf) if buffer is None else buffer
+                z.fill(np.inf)
+                m.z_ndc = z
+                m.draw(casters, z, tiles, drawn)
+            stored = pcss.order_depths(m, dtype)
+            pyramid = pcss.DepthPyramid(stored, m.resolution)
+            for b, (sel, blk) in enumerate(blocks):
+                if progress is not None:       # per block of lookups (may cancel)
+                    progress((i + 0.8 + 0.2 * b / len(blocks)) / len(per_map), message)
+                lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel),
+                                            _pick(soft.scale, sel).astype(dtype), stored, pyramid,
+                                            self.world_scale(m, sel))
+                if soft.rim_only is not None:
+                    # A map from an area light's centre holds no depth of a surface turned away
+                    # from the centre: the rim that reaches it is taken as unblocked (core.shadows.pcss).
+                    lit[sel] = np.where(_pick(soft.rim_only, sel), np.float32(1.0), lit[sel])
+            del stored, pyramid, blocks
+            if state is not None:
+                state.give_map_buffer(m.z_ndc)
+            m.release()
+        return lit
+
+    def soft_terms(self, bias_slope=1.0):
+        """What the soft filter did at each sample, from the rendered whole maps (:meth:`render`).
+
+        Returns (S (K,) float32, search (K,) float64, filter (K,) float64): the
+        search's (narrowed) and the filter's scale s (:mod:`core.shadows.pcss`; the
+        region at the receiver is s times the light's half-axes); ``filter``
+        is NaN where no blocker was found (lit) and -inf where the whole
+        search region blocks (the umbra, no filter run).  For pictures.
+        """
+        soft = self.soft
+        if soft is None:
+            raise ValueError(f"light {self.light.name!r}: not filtered softly (a hard light, or shadow_filter='pcf')")
+        lit = np.ones(len(self), dtype=np.float32)
+        filt = np.full(len(self), np.nan)
+        search = soft.scale.copy()
+        dtype = np.float32 if self.clip_from_world is None else np.float64
+        for m, sel_all in self.per_map():
+            stored = pcss.order_depths(m, dtype)
+            pyramid = pcss.DepthPyramid(stored, m.resolution)
+            for sel in self.blocks(sel_all):
+                k = len(_pick(soft.scale, sel))
+                record = dict(search=_pick(soft.scale, sel).copy(), filter=np.full(k, np.nan))
+                lit[sel] = pcss.soft_lookup(self.soft_block(m, sel, bias_slope, dtype), soft,
+                                            _pick(soft.sample_ids, sel), _pick(soft.scale, sel).astype(dtype),
+                                            stored, pyramid, self.world_scale(m, sel), record)
+                filt[sel], search[sel] = record["filter"], record["search"]
+        if soft.rim_only is not None:
+            lit[soft.rim_only] = 1.0
+            filt[soft.rim_only] = np.nan
+        return lit, search, filt
 
     def texel_index(self):
         """Global texel id (K,) int64 of each sample (map * res^2 + row * res + col), -1 outside."""
@@ -815,7 +1033,7 @@ def constant_bias(light, points, bias_constant, axes=None):
     return bias_constant * np.sqrt(x * x + y * y + z * z)
 
 
-def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directional", axes=None):
+def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directional", axes=None, widen=None):
     """An orthographic map along ``forward`` fitted to the receivers' light-space footprint.
 
     The box is the receivers' (3, K) x/y bounds in the light's frame,
@@ -825,7 +1043,10 @@ def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directi
     Casters outside the footprint cannot shade a receiver under parallel
     light, so nothing is lost.  ``axes``: a (3, K) float64 array that
     receives the receivers' coordinates along the light's axes (for
-    :meth:`DepthMap.lookup_terms`).
+    :meth:`DepthMap.lookup_terms`).  ``widen``: None, or a callable(r (3, 3)
+    the light's axes as rows) -> the soft filters' search extent (world
+    units) to widen the half-width by (:mod:`core.shadows.pcss`; at most
+    ``pcss.MAX_WIDEN - 1`` x the half-width).
     """
     r = view_from_world(np.zeros(3), forward)[:3, :3]    # the light's axes (they depend on forward only)
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
@@ -843,7 +1064,10 @@ def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directi
     cz = affine(view, casters)[:, 2]
     half = 0.5 * max(hi[0] - lo[0], hi[1] - lo[1])
     extent = max(hi[2] - lo[2], np.ptp(cz), half, 1e-9)
-    half = max(half, 1e-6 * extent) * pad_for_filter(resolution, pcf)
+    half = max(half, 1e-6 * extent)
+    if widen is not None:
+        half += min(float(widen(r)), (pcss.MAX_WIDEN - 1.0) * half)
+    half *= pad_for_filter(resolution, pcf)
     # Receivers' view depth -z runs from centre_z - hi_z to centre_z - lo_z.
     near = float(min((-cz).min(), centre[2] - hi[2]))
     far = float(centre[2] - lo[2])
@@ -852,38 +1076,90 @@ def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directi
 
 
 def light_maps(light, geometry, points, normals, opts):
-    """The (not yet rendered) world-space maps of one light for the samples (3, K) ``points``."""
+    """The (not yet rendered) world-space maps of one light for the samples (3, K) ``points``.
+
+    A light with a size under a soft ``shadow_filter`` gets a
+    :class:`core.shadows.pcss.SoftFilter` (``soft``) and maps widened for its
+    search; an area light then gets one perspective map along its normal
+    (its axes the map's) when its samples lie within SPOT_CUBE_CUTOFF_DEG of
+    it, else the cube map around its centre.  A hard light, or ``"pcf"``:
+    the maps as before (an area light: the cube map at its centre).
+    """
     res, pcf = opts["resolution"], opts["pcf"]
     k = points.shape[1]
+    soft = None
+    if pcss.is_soft(light, opts["filter"]):
+        soft = pcss.SoftFilter(light, geometry, points, normals, opts["filter"], opts["search"], opts["taps"],
+                               opts["seed"])
     if isinstance(light, DirectionalLight):
         axes = np.empty((3, k))
-        m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf, axes=axes)
+        m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf, axes=axes,
+                             widen=None if soft is None else lambda r: soft.world_extent(r[:2]))
         c = constant_bias(light, points, opts["bias_constant"], axes)
         lm = LightMaps(light, [m], "orthographic", points, normals, np.zeros(k, np.int64), c,
                        [f"orthographic {res}^2 fitted to the visible samples"])
         lm.axes = axes
+        lm.soft = soft
         return lm
     c = constant_bias(light, points, opts["bias_constant"])
     position = np.asarray(light.position, dtype=np.float64)
     near, far = depth_range(position, points, geometry)
     if isinstance(light, SpotLight) and light.cutoff_deg <= SPOT_CUBE_CUTOFF_DEG:
-        tan_half = math.tan(math.radians(light.cutoff_deg)) * pad_for_filter(res, pcf)
-        m = DepthMap(view_from_world(position, light.direction), "perspective", res, near, far, tan_half=tan_half,
-                     name="spot")
-        return LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
-                         [f"perspective {res}^2, field of view {2 * light.cutoff_deg:g} deg (the cone)"])
+        tan_half = math.tan(math.radians(light.cutoff_deg))
+        view = view_from_world(position, light.direction)
+        if soft is not None:
+            probe = DepthMap(view, "perspective", res, near, far, tan_half=tan_half)
+            tan_half *= soft.widen(probe, tan_half, points)
+        m = DepthMap(view, "perspective", res, near, far, tan_half=tan_half * pad_for_filter(res, pcf), name="spot")
+        lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
+                       [f"perspective {res}^2, field of view {2 * light.cutoff_deg:g} deg (the cone)"])
+        lm.soft = soft
+        return lm
+    if soft is not None and isinstance(light, AreaLight):
+        view = view_from_world(position, light.direction, light.axis_y)
+        probe = DepthMap(view, "perspective", res, near, far, tan_half=1.0)
+        x, y = probe.image(points)
+        base = float(np.max(np.maximum(np.abs(x), np.abs(y)), initial=0.0))
+        if k and np.isfinite(base) and base <= math.tan(math.radians(SPOT_CUBE_CUTOFF_DEG)):
+            base = max(base, 1e-6)
+            tan_half = base * soft.widen(probe, base, points) * pad_for_filter(res, pcf)
+            m = DepthMap(view, "perspective", res, near, far, tan_half=tan_half, name="area")
+            lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
+                           [f"perspective {res}^2 along the area light's normal, half-angle "
+                            f"{math.degrees(math.atan(tan_half)):.1f} deg (fitted to the samples)"])
+            lm.soft = soft
+            return lm
     cres = opts["cube_resolution"]
     notes = [f"cube map 6 x {cres}^2"]
     if isinstance(light, SpotLight):
         notes.append(f"cone of {light.cutoff_deg:g} deg > {SPOT_CUBE_CUTOFF_DEG:g} deg: cube map instead of one map")
-    maps = cube_maps(position, near, far, cres, pcf)
-    return LightMaps(light, maps, "cube", points, normals, cube_face(position, points), c, notes)
+    face = cube_face(position, points)
+    widen = 1.0
+    if soft is not None:
+        for i, probe in enumerate(cube_maps(position, near, far, cres, 1)):
+            sel = np.nonzero(face == i)[0]
+            if len(sel):
+                widen = max(widen, soft.widen(probe, 1.0, points[:, sel], sel))
+        if widen > 1.0:
+            notes.append(f"faces widened x {widen:.3g} for the soft filter's search")
+    maps = cube_maps(position, near, far, cres, pcf, widen=widen)
+    lm = LightMaps(light, maps, "cube", points, normals, face, c, notes)
+    lm.soft = soft
+    return lm
 
 
 def prepare_light(light, geometry, points, normals, opts, orientation):
     """Rendered (whole) :class:`LightMaps` of one light for the given world-space samples (3, K)."""
     lm = light_maps(light, geometry, points, normals, opts)
     return lm.render(world_casters(geometry, light, orientation))
+
+
+def set_sample_ids(lm, samples, count):
+    """Give a soft filter the samples' indices among the ``count`` covered ones (its taps' shifts)."""
+    if lm.soft is not None:
+        index = samples.index
+        lm.soft.sample_ids = (np.arange(count, dtype=np.int64)[index] if isinstance(index, slice)
+                              else np.asarray(index, dtype=np.int64))
 
 
 class ShadowMaps(Technique):
@@ -902,7 +1178,9 @@ class ShadowMaps(Technique):
 
     def prepare_light(self, light, samples):
         with self.state.timings.stage("shadow_map: fit and casters"):
-            return light_maps(light, self.geometry, samples.position, samples.normal, self.map_opts)
+            lm = light_maps(light, self.geometry, samples.position, samples.normal, self.map_opts)
+            set_sample_ids(lm, samples, self.surface.count)
+            return lm
 
     def visibility(self, lm, samples, progress):
         # The casters (a pass over every triangle) are picked here, where progress is reported.

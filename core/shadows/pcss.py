@@ -1,0 +1,693 @@
+"""Soft shadows from shadow maps: PCF scaled by the light's size, and PCSS.
+
+A light with a size (a :class:`core.AreaLight`, a point or spot light of
+``radius`` > 0, a sun of ``angle_deg`` > 0) casts a penumbra.  The shadow
+maps of :mod:`core.shadows.shadow_map` estimate it by filtering the depth
+test over a region of the map, chosen by ``shadow_filter``:
+
+- ``"pcf"``: today's fixed ``shadow_pcf`` box, the light as a point at its
+  centre (a hard shadow);
+- ``"pcf_sized"``: percentage-closer filtering over the penumbra of a blocker
+  *halfway* between the receiver and the light: a filter as wide as the
+  light at the receiver (the sun: halfway to the nearest caster depth);
+  soft, but as wide at a post's foot as at its top;
+- ``"pcss"`` (the default): percentage-closer soft shadows (Fernando, "PCSS",
+  SIGGRAPH sketch 2005): a blocker search estimates the blockers' mean depth
+  d_b, then the filter is as wide as the penumbra that blocker casts: the
+  shadow hardens where the blocker touches the receiver.
+
+A light without a size has no penumbra: every filter is today's PCF for it,
+to the bit.
+
+The geometry, in one frame for every light
+------------------------------------------
+Every region is a patch of the light's *shape* laid at the receiver p and
+seen from the light's centre: the rays through it are the rays from the
+centre through the region of the map.  With a unit shape point (a, b)
+(a square [-1, 1]^2 for square and rectangle lights, the unit disk for the
+rest) the patch is p + s (a e1 + b e2), where
+
+- a sphere (point and spot radius r): e1, e2 are r times two unit vectors
+  perpendicular to the ray from the centre to p, and s = (D_r - D) / D for a
+  blocker at distance D from the centre, D_r the receiver's: by similar
+  triangles, the part of the plane at p that a blocker point at D can shade
+  p through (Fernando's w_penumbra = (d_r - d_b) w_light / d_b, half of it);
+- an area light: e1, e2 are its half-axes (size / 2 along axis_x, size_y / 2
+  along axis_y), the patch lies parallel to the light and D, D_r are
+  distances to the light's plane (exact for a planar light: the region is the
+  light's shape, scaled, for every receiver);
+- a sun of angle alpha: e1, e2 are tan(alpha / 2) times unit vectors
+  perpendicular to the light's direction, and s = d_r - d_b, the distance
+  along the light between receiver and blocker: the penumbra's half-width
+  is (d_r - d_b) tan(alpha / 2) in world units.
+
+The patch becomes texels by the map's Jacobian at p (the exact derivative of
+a world map's projection, :meth:`~core.shadows.shadow_map.DepthMap.texel_jacobian`;
+central differences through PSM's virtual camera, :func:`kernel_texels`): two
+texel vectors k1, k2 per sample, so a tap (a, b) at scale s reads the texel
+at (u, v) + s (a k1 + b k2).
+The same code serves perspective maps, cube faces, orthographic maps and
+PSM's post-perspective maps.  (First order: for a patch as wide as a tenth of
+the distance to the light the rays through it and the linearised region
+differ by about 1 %.)
+
+Ratios along one ray from the light's centre are the same in any depth
+that grows linearly along it: in a world map from the centre
+(D_r - D) / D = (d_r - d) / d of the stored view depths (perspective), and
+d_r - d in the sun's orthographic map.  So the search and the filter read
+world scales straight from the map (:func:`scale_of_depth`).
+
+The search
+----------
+The blockers of p lie in the cone from p to the light, nearer than p.  The
+cone is widest (in the map) at the nearest caster, D_min
+(:func:`nearest_caster_depth`: a scene-wide lower bound): s_search =
+s(D_min).  One caster near the light anywhere would make every search wide,
+so each is then narrowed by the depths its own region holds
+(:func:`narrowed`, over a :class:`DepthPyramid`; sound: no blocker is lost).
+A texel of the search region counts as a blocker when it fails the depth
+test *and* lies inside the cone at its own depth d, |(a, b)| s_search <=
+s(d) (Fernando counts every nearer texel of the region; the test keeps
+casters beside the cone out of the mean).  No blocker: S = 1 and no filter
+is run.  Then the filter: ``pcss_filter_samples`` taps at scale s(d_b) for the
+blockers' mean stored depth d_b (at most s_search); S is the fraction that
+pass.  The pyramid also gives exact shortcuts: a sample whose region holds
+no texel that can fail its test is lit, one whose every texel fails it is
+in the umbra, without a tap (:data:`SHORTCUTS`; the same S either way).
+
+The taps
+--------
+Both sets of taps are the rank-1 lattice of :mod:`core.shadows.light_samples`
+(the ray tracer's own pattern: stratified along one axis, gaps below 1.7 / N
+along the other).  On a square (square and rectangle lights) it is shifted
+per sample by a hash of the sample, the light's name and
+``soft_shadow_seed`` (Cranley-Patterson rotation) and mapped linearly; on a
+disk (disks, ellipses, spheres, suns) it is Shirley and Chiu's concentric
+map of the lattice, rotated per sample by the hash's angle (a rotated disk:
+the cosines per sample, not per tap).  The search and the filter get
+different shifts.  Deterministic; neighbouring pixels get independent
+patterns, so few taps give fine noise, not bands.  A tap reads the texel
+that holds its point (nearest; no bilinear weights).
+
+The depth test of a tap
+-----------------------
+A wide filter reaches far from the sample, so the tap compares the stored
+depth with the receiver's *plane* at the tapped texel's centre (the
+receiver-plane depth of Isidoro 2006), exact for a plane: in a perspective
+map d(texel) = d / (1 - t), t = (g_u du + g_v dv) / d, with the signed
+depth slopes g per texel (:meth:`core.shadows.shadow_map.DepthMap.signed_slopes`,
+scaled down at grazing angles as the hard test's slope bias is) and t at
+most :data:`PLANE_T_MAX` (the plane seen edge-on); in an orthographic map
+d + g_u du + g_v dv.  Less the constant bias c and half a texel of slope
+(``shadow_bias_slope`` x (|g_u| + |g_v|) / 2: the receiver's spread within
+the texel).  A convex receiver lies behind its tangent plane, so it does
+not shadow itself.
+
+The maps are widened so that the search stays on the map (and a cube
+face's on its own face: no tap crosses to another face), by the largest
+search region of its samples, at most :data:`MAX_WIDEN` x the map's plain
+half-width; taps beyond a map are lit, as the hard lookup's are.  An area
+light's map from its centre holds no depth of a surface turned away from
+the centre (only the light's rim reaches it): such samples are taken as
+unblocked (``SoftFilter.rim_only``).  PSM: what carries over and what does
+not is in docs/shadows.md and :meth:`core.shadows.shadow_map.LightMaps.world_scale`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import raster
+from ..scene import AreaLight, DirectionalLight
+from . import light_samples
+from .technique import Option
+
+FILTERS = ("pcf", "pcf_sized", "pcss")
+OPTIONS = (
+    Option("shadow_filter", "pcss", "choice", choices=FILTERS),
+    Option("pcss_search_samples", 16, "int", 1, 1024,
+           note="taps of PCSS's blocker search per sample"),
+    Option("pcss_filter_samples", 32, "int", 1, 4096,
+           note="taps of the soft filters (pcf_sized, pcss) per sample"),
+)
+MAX_WIDEN = 1.5            # a map is widened for the search by at most this factor of its half-width
+PLANE_T_MAX = 0.5          # the receiver plane's depth at a tap at most doubles (seen edge-on)
+WHOLE_FRACTION = 0.8       # regions reaching more of a map's tiles than this: the map is rendered whole
+SHORTCUTS = True           # the pyramid's exact lit and umbra shortcuts (off: every sample runs its taps)
+SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its region holds (narrowed)
+NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
+FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
+SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
+
+
+def is_soft(light, filter_name):
+    """True when ``light`` (with a size) is filtered softly by ``filter_name``."""
+    return filter_name != "pcf" and light_samples.is_soft(light)
+
+
+class SoftFilter:
+    """What a light's soft lookups need, for its K samples (world space).
+
+    Attributes
+    ----------
+    light : the light
+    mode : "pcf_sized" or "pcss"
+    shape : "square" or "disk", the unit shape of the taps
+    e1, e2 : (3, K) float64, the shape's half-axes at each sample (world vectors)
+    scale : (K,) float64, s_search (pcss) or the fixed filter scale (pcf_sized)
+    search, taps : int, the number of search and filter taps
+    seed : int, soft_shadow_seed
+    sample_ids : (K,) int64, the samples' indices (the taps' per-sample shift), set by the technique
+    rim_only : None, or (K,) bool for an area light: the sample's tangent plane hides the light's
+        centre (only a rim of the light reaches it; see :func:`soft_lookup`)
+    """
+
+    def __init__(self, light, geometry, points, normals, mode, search, taps, seed):
+        self.light, self.mode = light, mode
+        self.search, self.taps, self.seed = int(search), int(taps), int(seed)
+        k = points.shape[1]
+        self.sample_ids = np.arange(k, dtype=np.int64)
+        self.rim_only = None
+        if isinstance(light, AreaLight):
+            to_centre = np.asarray(light.position, dtype=np.float64)[:, None] - points
+            self.rim_only = (normals * to_centre).sum(axis=0) <= 0
+        self.shape = "square" if isinstance(light, AreaLight) and light.shape in ("square", "rectangle") \
+            else "disk"
+        self.e1, self.e2 = half_axes(light, points)
+        d_r = light_depth(light, points)
+        d_min = nearest_caster_depth(light, geometry, points)
+        if isinstance(light, DirectionalLight):
+            reach = np.maximum(d_r - d_min, 0.0)
+            self.scale = reach if mode == "pcss" else 0.5 * reach
+        else:
+            if not isinstance(light, AreaLight):      # a blocker is never inside the sphere
+                d_min = max(d_min, light.radius)
+            d_min = max(d_min, 1e-9 * float(d_r.max(initial=1.0)))
+            self.scale = np.maximum(d_r - d_min, 0.0) / d_min if mode == "pcss" else np.ones(k)
+
+    def __len__(self):
+        return self.e1.shape[1]
+
+    def scale_of_world(self, receivers, blockers):
+        """The patch scale s (k,) of blocker points for receivers, both (3, k) world rows:
+        (D_r - D) / D in the light's measure (:func:`light_depth`), d_r - d_b for a sun."""
+        d_r, d_b = light_depth(self.light, receivers), light_depth(self.light, blockers)
+        if isinstance(self.light, DirectionalLight):
+            return d_r - d_b
+        return (d_r - d_b) / np.maximum(d_b, 1e-300)
+
+    def widen(self, probe, base, points, sel=None):
+        """The factor (1 .. MAX_WIDEN) by which a perspective map like ``probe`` (a DepthMap; its
+        field of view does not matter) of half-width ``base`` (tan units) must grow to hold the
+        search regions of the samples ``sel`` (None: all), whose world rows are ``points`` (3, k)."""
+        e1, e2, s = self.e1, self.e2, self.scale
+        if sel is not None:
+            e1, e2, s = e1[:, sel], e2[:, sel], s[sel]
+        x, y = probe.image(points)
+        k1u, k1v, k2u, k2v = probe.texel_jacobian(points, e1, e2)
+        per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
+        ex = s * (np.abs(k1u) + np.abs(k2u)) * per_texel
+        ey = s * (np.abs(k1v) + np.abs(k2v)) * per_texel
+        need = float(np.max(np.maximum(np.abs(x) + ex, np.abs(y) + ey), initial=0.0))
+        if not math.isfinite(need):
+            return MAX_WIDEN
+        return min(max(need / base, 1.0), MAX_WIDEN)
+
+    def world_extent(self, axes):
+        """The largest half-extent (world units) of the samples' search regions along the rows of
+        ``axes`` (2, 3) (an orthographic map's image axes)."""
+        ext = 0.0
+        for row in axes:
+            r = np.asarray(row, dtype=np.float64)
+            e = self.scale * (np.abs(r @ self.e1) + np.abs(r @ self.e2))
+            ext = max(ext, float(e.max(initial=0.0)))
+        return ext
+
+
+def half_axes(light, points):
+    """The shape's half-axes e1, e2 (3, K) at the samples ``points`` (3, K) (module docstring)."""
+    k = points.shape[1]
+    if isinstance(light, AreaLight):
+        e1 = np.repeat((0.5 * light.size * np.asarray(light.axis_x))[:, None], k, axis=1)
+        e2 = np.repeat((0.5 * light.size_y * np.asarray(light.axis_y))[:, None], k, axis=1)
+        return e1, e2
+    if isinstance(light, DirectionalLight):
+        w = np.repeat(np.asarray(light.direction, dtype=np.float64)[:, None], k, axis=1)
+        size = math.tan(math.radians(0.5 * light.angle_deg))
+    else:
+        v = points - np.asarray(light.position, dtype=np.float64)[:, None]
+        w = v / np.maximum(np.sqrt((v * v).sum(axis=0)), 1e-300)
+        size = light.radius
+    t, b = light_samples._frame(w)
+    return size * t, size * b
+
+
+def light_depth(light, points):
+    """The samples' depth (K,) in the light's own measure: distance to the centre (sphere), to the
+    light's plane (area), or along the light's direction (sun)."""
+    if isinstance(light, DirectionalLight):
+        return np.asarray(light.direction) @ points
+    v = points - np.asarray(light.position, dtype=np.float64)[:, None]
+    if isinstance(light, AreaLight):
+        return np.asarray(light.direction) @ v
+    return np.sqrt((v * v).sum(axis=0))
+
+
+def nearest_caster_depth(light, geometry, points):
+    """A lower bound of the depth (:func:`light_depth`) of every caster that can shade one of the
+    samples ``points`` (3, K), float.
+
+    Sun: the smallest vertex depth along the light (exact: depth is linear
+    on a triangle).  Sphere: per triangle the larger of its plane's distance
+    to the centre and its mesh's bounding box's (both lower bounds of the
+    triangle's distance), :func:`nearest_caster_distance`.  Area light: the
+    larger of two bounds.  Along its normal, the smallest vertex depth of
+    the triangles with a vertex in front of it (one wholly behind cannot
+    block; one crossing its plane gives 0, as a large ground under a tilted
+    light does).  And from the distance: a caster x that shades a sample
+    lies in the cone from that sample to the light, so at depth d it is
+    within h + d T of the light's axis (h the light's half-diagonal, T the
+    largest tan of a sample's angle off the axis), hence
+    |x - c| <= d sqrt(1 + T^2) + h and d >= (|x - c| - h) / sqrt(1 + T^2).
+    """
+    valid = geometry.valid
+    if not valid.any():
+        return math.inf
+    if isinstance(light, DirectionalLight):
+        return float(np.take(geometry.positions @ np.asarray(light.direction, dtype=np.float64),
+                             geometry.triangles[valid]).min())
+    c = np.asarray(light.position, dtype=np.float64)
+    distance = nearest_caster_distance(c, geometry)
+    if not isinstance(light, AreaLight):
+        return distance
+    direction = np.asarray(light.direction, dtype=np.float64)
+    tri = np.take(geometry.positions @ direction - float(direction @ c), geometry.triangles[valid])   # (F, 3)
+    tri = tri[(tri > 0).any(axis=1)]
+    if len(tri) == 0:
+        return math.inf
+    plane = float(max(tri.min(), 0.0))
+    v = points - c[:, None]
+    d = direction @ v
+    lateral = np.sqrt(np.maximum((v * v).sum(axis=0) - d * d, 0.0))
+    front = d > 0
+    t = float((lateral[front] / d[front]).max(initial=0.0))
+    h = 0.5 * math.hypot(light.size, light.size_y)
+    return max(plane, (distance - h) / math.sqrt(1.0 + t * t))
+
+
+def nearest_caster_distance(c, geometry):
+    """A lower bound of the distance from the point c (3,) to every valid triangle, float: per
+    triangle the larger of its plane's distance and its mesh's bounding box's."""
+    valid = geometry.valid
+    box = np.zeros(len(geometry.vertex_ranges))
+    for i, (v0, v1) in enumerate(geometry.vertex_ranges):           # per mesh
+        if v1 > v0:
+            pts = geometry.positions[v0:v1]
+            box[i] = np.sqrt((np.maximum(np.maximum(pts.min(axis=0) - c, c - pts.max(axis=0)), 0.0) ** 2).sum())
+    plane = np.abs(geometry.face_normal[valid] @ c - geometry.plane_d[valid])
+    return float(np.maximum(box[geometry.mesh_id[valid]], plane).min())
+
+
+# --------------------------------------------------------------------------
+# the taps
+# --------------------------------------------------------------------------
+
+def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
+    """The n taps on the unit shape, and each sample's own placement of them.
+
+    Returns (a, b, norm, rotation): for a square, a, b (n, k) the lattice
+    shifted per sample (Cranley-Patterson) and mapped to [-1, 1]^2, rotation
+    None; for a disk, a, b (n,) the lattice's concentric map, the same for
+    every sample, and rotation = (cos, sin) (k,) of each sample's angle (a
+    rotated disk: two cosines per sample, not per tap).  norm: |(a, b)| in
+    the shape's norm (max for a square, Euclidean for a disk), a's shape.
+    """
+    shift = light_samples.rotations(sample_ids, light, int(seed) ^ salt)
+    pattern = light_samples.lattice(n)
+    if shape == "square":
+        # frac(pattern + shift) (light_samples.unit_square_points), laid out (n, k): tap i's row is contiguous.
+        u = (pattern[:, :, None] + shift[:, None, :]).astype(dtype)
+        u -= np.floor(u)
+        a, b = 2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0
+        return a, b, np.maximum(np.abs(a), np.abs(b)), None
+    a, b = (x.astype(dtype) for x in light_samples._concentric(pattern[0], pattern[1]))
+    angle = 2.0 * math.pi * shift[0]
+    return a, b, np.sqrt(a * a + b * b), (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
+
+
+def kernel_texels(project, points, e1, e2):
+    """The texel vectors k1, k2 of the half-axes e1, e2 (3, K) at points (3, K): the map's Jacobian.
+
+    ``project(points (3, K))`` -> (u, v) texel coordinates.  Central
+    differences with a step of FD_STEP x the axes.  Returns (k1u, k1v, k2u, k2v), (K,) each.
+    """
+    out = []
+    for e in (e1, e2):
+        up, vp = project(points + FD_STEP * e)
+        um, vm = project(points - FD_STEP * e)
+        out += [(up - um) / (2 * FD_STEP), (vp - vm) / (2 * FD_STEP)]
+    return tuple(np.where(np.isfinite(x), x, 0.0) for x in out)
+
+
+def scale_of_depth(projection, d_r, d):
+    """The patch scale s(d) of a blocker at stored depth d for a receiver at d_r, in a world map
+    from the light's centre: (d_r - d) / d (perspective), d_r - d (orthographic)."""
+    if projection == "perspective":
+        return (d_r - d) / d
+    return d_r - d
+
+
+def accept_depth(projection, d_r, s):
+    """The largest stored depth whose cone at p is at least s wide (the inverse of scale_of_depth)."""
+    if projection == "perspective":
+        return d_r / (1.0 + s)
+    return d_r - s
+
+
+class DepthPyramid:
+    """The smallest and largest stored order depth over blocks of 2^L x 2^L texels, L = 0, 1, ...
+
+    For the exact shortcuts of :func:`soft_lookup` and :func:`narrowed`: a sample none of whose
+    region's texels can fail its test is lit without a tap, one all of
+    whose texels fail it is in the umbra.  Texels beyond the map count as
+    +inf (lit) for the smallest depth; blocks are padded with +inf (min) and
+    -inf (max) where the side is odd.
+    """
+
+    def __init__(self, stored, resolution):
+        lo = hi = stored.reshape(resolution, resolution)
+        los, his, sides = [], [], []
+        while lo.shape[0] > 1:
+            if lo.shape[0] % 2:
+                lo = np.pad(lo, ((0, 1), (0, 1)), constant_values=np.inf)
+                hi = np.pad(hi, ((0, 1), (0, 1)), constant_values=-np.inf)
+            # Pairs of rows, then pairs of columns (strided views: no reduction over scattered axes).
+            lo = np.minimum(lo[0::2], lo[1::2])
+            lo = np.minimum(lo[:, 0::2], lo[:, 1::2])
+            hi = np.maximum(hi[0::2], hi[1::2])
+            hi = np.maximum(hi[:, 0::2], hi[:, 1::2])
+            los.append(lo.reshape(-1))
+            his.append(hi.reshape(-1))
+            sides.append(lo.shape[0])
+        if not sides:                 # a 1 x 1 map: its one texel is its own block
+            los, his, sides = [lo.reshape(-1)], [hi.reshape(-1)], [1]
+        # Levels 1, 2, ... in one array (level l starts at offsets[l - 1]): one gather for any mix of
+        # levels.  Level 0 (the texels) is left out, not copied: a region of up to 2 texels lies in at
+        # most two blocks of level 1 as well.
+        self.sides = np.array(sides, dtype=np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
+        self.lo, self.hi = np.concatenate(los), np.concatenate(his)
+
+    def bounds(self, u, v, ru, rv):
+        """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
+        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region."""
+        x0, x1 = np.floor(u - ru), np.floor(u + ru)
+        y0, y1 = np.floor(v - rv), np.floor(v + rv)
+        span = np.maximum(x1 - x0, y1 - y0) + 1.0
+        mantissa, exponent = np.frexp(span)                  # span = m 2^e, 0.5 <= m < 1
+        level = np.clip(exponent - (mantissa == 0.5), 1, len(self.sides))       # ceil(log2(span)), >= 1
+        n = self.sides[level - 1]
+        inv = np.ldexp(1.0, -level)                          # 1 / 2^level, exact
+        last = n - 1
+        bx0, bx1, by0, by1 = (np.clip(np.floor(c * inv), 0, last).astype(np.int64) for c in (x0, x1, y0, y1))
+        base = self.offsets[level - 1]
+        r0, r1 = base + by0 * n, base + by1 * n
+        lo = np.minimum(np.minimum(self.lo[r0 + bx0], self.lo[r0 + bx1]),
+                        np.minimum(self.lo[r1 + bx0], self.lo[r1 + bx1]))
+        hi = np.maximum(np.maximum(self.hi[r0 + bx0], self.hi[r0 + bx1]),
+                        np.maximum(self.hi[r1 + bx0], self.hi[r1 + bx1]))
+        return lo, hi
+
+
+class Block:
+    """One block of samples in one map: what every tap of them needs.
+
+    u, v : (k,) float64 texel coordinates; depth : (k,) view depth (> 0 in front);
+    sign : +1, or -1 in a reversed map (order depth = sign x depth);
+    gu, gv : signed depth slopes per texel (clamped at grazing angles);
+    bias : (k,) c + slope bias of half a texel; front : (k,) bool;
+    k1u, k1v, k2u, k2v : the kernel's texel vectors.
+    """
+
+    FIELDS = ("u", "v", "front", "depth", "gu", "gv", "bias", "lift0", "k1u", "k1v", "k2u", "k2v")
+
+    def __init__(self, m, terms, signed, bias_constant, bias_slope, kernel, dtype=np.float64):
+        self.m, self.res = m, m.resolution
+        self.front = terms.front
+        self.sign = -1.0 if m.reverse else 1.0
+        clamp = np.minimum(1.0, 10.0 / np.maximum(terms.tan, 1e-300))   # MAX_SLOPE of the hard test
+        gu, gv = signed[0] * clamp, signed[1] * clamp
+        bias = bias_constant + bias_slope * 0.5 * (np.abs(gu) + np.abs(gv))
+        # float32 (world maps): texel coordinates to 2^-10 texel at 16384, depths to 6e-8 relative,
+        # far below the bias; the flat texel index is formed in int64.
+        fields = (terms.u, terms.v, self.sign * terms.order, gu, gv, bias) + tuple(kernel)
+        (self.u, self.v, self.depth, self.gu, self.gv, self.bias,
+         self.k1u, self.k1v, self.k2u, self.k2v) = (np.asarray(f, dtype=dtype) for f in fields)
+        self.lift0 = np.asarray(gu * (0.5 - terms.u) + gv * (0.5 - terms.v), dtype=dtype)
+        self.perspective = m.projection == "perspective"
+
+    def subset(self, idx):
+        """The block of the samples ``idx`` (int64) of this one."""
+        sub = object.__new__(Block)
+        sub.m, sub.res, sub.sign, sub.perspective = self.m, self.res, self.sign, self.perspective
+        for name in self.FIELDS:
+            setattr(sub, name, getattr(self, name)[idx])
+        return sub
+
+    def extent(self, scale):
+        """The half-extent (ru, rv) (k,) in texels of the taps at ``scale`` (k,): the patch's box."""
+        return (scale * (np.abs(self.k1u) + np.abs(self.k2u)), scale * (np.abs(self.k1v) + np.abs(self.k2v)))
+
+    def inside(self, ru, rv):
+        """(k,) bool: every tap within (ru, rv) texels of the sample lies in the map."""
+        res = self.res
+        return (self.front & (self.u - ru >= 0) & (self.u + ru < res - 1) & (self.v - rv >= 0)
+                & (self.v + rv < res - 1))
+
+    def thresholds(self, ru, rv):
+        """The lowest and highest test threshold (k,) of any texel within (ru, rv) of the samples."""
+        lift = np.abs(self.gu) * (ru + 1.0) + np.abs(self.gv) * (rv + 1.0)
+        if self.perspective:
+            t = lift / np.maximum(self.depth, 1e-300)
+            near, far = self.depth / (1.0 + t), self.depth / (1.0 - np.minimum(t, PLANE_T_MAX))
+        else:
+            near, far = self.depth - lift, self.depth + lift
+        a, b = self.sign * near - self.bias, self.sign * far - self.bias
+        return np.minimum(a, b), np.maximum(a, b)
+
+    def placed(self, scale, rotation, ru, rv):
+        """The taps' texel vectors at ``scale`` (k,), rotated per sample (``rotation`` (cos, sin) or None):
+        (pu, qu, pv, qv), so that a tap (a, b) reads (u + a pu + b qu, v + a pv + b qv); and whether every
+        tap of every sample lies in the map (``ru``, ``rv``: :meth:`extent`)."""
+        k1u, k1v, k2u, k2v = self.k1u, self.k1v, self.k2u, self.k2v
+        if rotation is not None:
+            c, s = rotation
+            k1u, k2u = c * k1u + s * k2u, c * k2u - s * k1u
+            k1v, k2v = c * k1v + s * k2v, c * k2v - s * k1v
+        res = self.res
+        all_in = bool(len(self.u) and self.front.all() and (self.u - ru).min() >= 0 and (self.u + ru).max() < res
+                      and (self.v - rv).min() >= 0 and (self.v + rv).max() < res)
+        self.lift_max = PLANE_T_MAX * self.depth
+        self.depth2 = self.depth * self.depth
+        return (scale * k1u, scale * k2u, scale * k1v, scale * k2v), all_in
+
+    def tap(self, vectors, all_in, a, b, stored):
+        """Order depths stored at the taps (a, b) (scalars, or (k,) each) placed by ``vectors``
+        (:meth:`placed`), +inf beyond the map, and the test's threshold there (the receiver's plane at
+        the texel's centre less the bias): (stored (k,), threshold (k,)) float64."""
+        pu, qu, pv, qv = vectors
+        fx = np.floor(self.u + a * pu + b * qu)
+        fy = np.floor(self.v + a * pv + b * qv)
+        res = self.res
+        if all_in:
+            flat = fy.astype(np.int64)
+            flat *= res
+            flat += fx.astype(np.int64)
+            depth = np.take(stored, flat)
+        else:
+            inside = self.front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)     # False for NaN
+            flat = np.where(inside, fy, 0).astype(np.int64) * res + np.where(inside, fx, 0).astype(np.int64)
+            depth = np.where(inside, np.take(stored, flat), np.inf)
+        lift = self.gu * fx
+        lift += self.gv * fy
+        lift += self.lift0
+        if self.perspective:       # d / (1 - t), t = lift / d at most PLANE_T_MAX
+            np.minimum(lift, self.lift_max, out=lift)
+            plane = self.depth2 / (self.depth - lift)
+        else:
+            plane = lift
+            plane += self.depth
+        if self.sign < 0:
+            plane = -plane
+        plane -= self.bias
+        return depth, plane
+
+
+def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, record=None):
+    """S (k,) float32 of one block of samples by the soft filter ``soft`` (pcf_sized or pcss).
+
+    block : :class:`Block`; sel_ids : (k,) int64 sample ids (the taps' shifts);
+    scale : (k,) float64, the search scale (pcss) or the filter scale (pcf_sized);
+    stored : (res * res,) order depths of the whole map (+inf = empty);
+    pyramid : its :class:`DepthPyramid` (exact shortcuts: no texel of a
+    sample's region can fail the test, or every one does);
+    world_scale : None for a world map from the light's centre (the scales
+    come from stored depths, :func:`scale_of_depth`), or a callable(indices,
+    mean blocker order depth (k,)) -> filter scale (k,) (PSM: through world
+    space), in which case the search counts every nearer texel (no cone test).
+    record : None, or a dict of two (k,) float64 arrays that receive, for
+        the explain-picture, the search's scale after :func:`narrowed`
+        ("search") and the filter's scale where a filter was placed
+        ("filter"; NaN stays where no blocker was found, -inf marks the
+        umbra shortcut).
+    """
+    k = len(block.u)
+    lit = np.ones(k, dtype=np.float32)
+    if k == 0:
+        return lit
+    if soft.mode != "pcss":
+        lit[:] = _filter(block, soft, sel_ids, scale, stored, pyramid)
+        if record is not None:
+            record["filter"][:] = scale
+        return lit
+    scale = narrowed(block, scale, pyramid, world_scale)
+    if record is not None:
+        record["search"][:] = scale
+    ru, rv = block.extent(scale)
+    lo, hi = pyramid.bounds(block.u, block.v, ru, rv)
+    lowest, highest = block.thresholds(ru, rv)
+    # Exact shortcuts: no texel in reach can block (lit), or every one fails the test
+    # (umbra: the filter's region lies inside the search's, so every filter tap fails).
+    umbra = block.inside(ru, rv) & (hi < lowest) & SHORTCUTS
+    lit[umbra] = 0.0
+    if record is not None:
+        record["filter"][umbra] = -np.inf
+    ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
+    if len(ask) == 0:
+        return lit
+    sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
+    ru, rv = ru[ask], rv[ask]
+    a, b, norm, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT,
+                                     sub.u.dtype)
+    vectors, all_in = sub.placed(scale, rotation, ru, rv)
+    count = np.zeros(len(ask))
+    total = np.zeros(len(ask))
+    for i in range(soft.search):              # the search taps, each vectorized over the block
+        ai, bi, ni = a[i], b[i], norm[i]      # (k,) rows for a square, scalars for a rotated disk
+        depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
+        if world_scale is None:               # ... inside the cone at its own depth
+            limit = sub.sign * accept_depth(sub.m.projection, sub.depth, ni * scale)
+            threshold = np.minimum(threshold, limit)
+        blocked = depth < threshold
+        count += blocked
+        total += np.where(blocked, depth, 0.0)
+    found = np.nonzero(count > 0)[0]
+    if len(found) == 0:
+        return lit
+    mean = total[found] / count[found]
+    if world_scale is None:
+        f_scale = scale_of_depth(sub.m.projection, sub.depth[found], sub.sign * mean)
+    else:
+        f_scale = world_scale(ask[found], mean)
+    # The filter's region within the search's (exact for world maps: d_b >= D_min).
+    f_scale = np.clip(np.where(np.isfinite(f_scale), f_scale, 0.0), 0.0, scale[found])
+    lit[ask[found]] = _filter(sub.subset(found), soft, ids[found], f_scale, stored, pyramid)
+    if record is not None:
+        record["filter"][ask[found]] = f_scale
+    return lit
+
+
+def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
+    """The search scales (k,) narrowed by the nearest depth their regions hold.
+
+    A blocker at depth d lies in the region of scale s(d) (the cone at its
+    depth), and d is at least the smallest depth d_lo the region of the
+    current scale holds (:class:`DepthPyramid`), so s(d_lo) still covers
+    every blocker: a few rounds shrink a search that the scene-wide bound
+    D_min made wide (a caster near the light somewhere else) without losing
+    any blocker.  The first region is cut to the map's own size.  PSM
+    (``world_scale``) carries d_lo to world space along the sample's ray,
+    as it does the blockers' mean.  Regions below :data:`NARROW_TEXELS`
+    texels are left as they are.
+    """
+    rounds = SEARCH_ROUNDS if rounds is None else rounds
+    reach = np.maximum(np.abs(block.k1u) + np.abs(block.k2u), np.abs(block.k1v) + np.abs(block.k2v))
+    scale = np.minimum(scale, block.res / np.maximum(reach, 1e-30)).astype(scale.dtype)
+    for _ in range(rounds):
+        wide = np.nonzero(scale * reach > NARROW_TEXELS)[0]
+        if len(wide) == 0:
+            break
+        sub = block.subset(wide)
+        ru, rv = sub.extent(scale[wide])
+        lo, _ = pyramid.bounds(sub.u, sub.v, ru, rv)
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            if world_scale is None:
+                s = scale_of_depth(block.m.projection, sub.depth, sub.sign * lo)
+            else:
+                s = world_scale(wide, lo)
+        s = np.where(np.isfinite(lo) & np.isfinite(s), np.maximum(s, 0.0), 0.0)
+        scale[wide] = np.minimum(scale[wide], s)
+    return scale
+
+
+def _filter(block, soft, sel_ids, scale, stored, pyramid):
+    """S (k,) float32: the fraction of the filter's taps at ``scale`` that pass (with the shortcuts)."""
+    out = np.ones(len(block.u), dtype=np.float32)
+    ru, rv = block.extent(scale)
+    lo, hi = pyramid.bounds(block.u, block.v, ru, rv)
+    lowest, highest = block.thresholds(ru, rv)
+    umbra = block.inside(ru, rv) & (hi < lowest) & SHORTCUTS     # every texel in reach fails the test
+    out[umbra] = 0.0
+    ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
+    if len(ask) == 0:
+        return out
+    sub = block.subset(ask)
+    a, b, _, rotation = unit_taps(soft.taps, soft.shape, sel_ids[ask], soft.light, soft.seed, FILTER_SALT,
+                                  sub.u.dtype)
+    vectors, all_in = sub.placed(scale[ask], rotation, ru[ask], rv[ask])
+    acc = np.zeros(len(ask), dtype=np.float32)
+    for i in range(soft.taps):                # the filter taps, each vectorized over the block
+        depth, threshold = sub.tap(vectors, all_in, a[i], b[i], stored)
+        acc += threshold <= depth
+    out[ask] = acc / np.float32(soft.taps)
+    return out
+
+
+def order_depths(m, dtype, chunk=1 << 16):
+    """The order depths of the whole rendered map ``m``, (res * res,) ``dtype``, +inf where empty:
+    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks."""
+    z = m.z_ndc
+    out = np.empty(len(z), dtype=dtype)
+    for a in range(0, len(z), chunk):
+        out[a:a + chunk] = m.order_from_ndc(z[a:a + chunk])
+    return out
+
+
+def region_tiles(resolution, blocks, size):
+    """The :class:`core.raster.Tiles` of ``size`` texels that the regions of the samples reach, or None
+    when they reach more than :data:`WHOLE_FRACTION` of the map (render it whole).
+
+    blocks : (Block, scale (k,)) pairs; a sample's region is the box of its
+    taps at that scale (:meth:`Block.extent`, the search's for PCSS) and a
+    texel of margin for rounding.  The boxes are summed into a
+    difference grid of tiles (one bincount per corner) and integrated.
+    """
+    n = -(-resolution // size)
+    grid = np.zeros((n + 1) * (n + 1), dtype=np.int64)
+    for blk, scale in blocks:
+        ru, rv = blk.extent(scale)
+        ok = blk.front & np.isfinite(blk.u) & np.isfinite(blk.v)
+        u, v, ru, rv = (np.asarray(x[ok], dtype=np.float64) for x in (blk.u, blk.v, ru, rv))
+        x0, x1, y0, y1 = (np.clip(np.floor(c + d), 0, resolution - 1).astype(np.int64) // size
+                          for c, d in ((u - ru, -1.0), (u + ru, 1.0), (v - rv, -1.0), (v + rv, 1.0)))
+        keep = (u + ru >= -1) & (u - ru < resolution + 1) & (v + rv >= -1) & (v - rv < resolution + 1)
+        x0, x1, y0, y1 = x0[keep], x1[keep] + 1, y0[keep], y1[keep] + 1
+        side = n + 1
+        for flat, sign in ((y0 * side + x0, 1), (y0 * side + x1, -1), (y1 * side + x0, -1), (y1 * side + x1, 1)):
+            grid += sign * np.bincount(flat, minlength=side * side)
+    mask = grid.reshape(n + 1, n + 1).cumsum(0).cumsum(1)[:n, :n] > 0
+    if mask.mean() > WHOLE_FRACTION:
+        return None
+    return raster.Tiles(mask, size)
