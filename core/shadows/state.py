@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections import Counter
 
+from .. import threads
 from ..alpha import Cutout, alpha_tests, same_tests
 from ..timings import StageTimes
 from . import cutout, raytrace, volume
@@ -69,6 +70,8 @@ class ShadowState:
     timings : core.timings.StageTimes or None (a new one)
     builds : :class:`GeometryBuilds` of ``geometry`` or None (new ones): what states of other
         cameras or lights of the same geometry built already
+    threads : int >= 1, the threads the shadow passes may spread their chunks
+        over (resolved: :func:`core.threads.resolve`; results do not depend on it)
     """
 
     _embree = _built("embree", True)
@@ -76,12 +79,13 @@ class ShadowState:
     _closed = _built("closed", False)
     _map_buffer = _built("map_buffer", False)
 
-    def __init__(self, scene, geometry, surface, timings=None, builds=None):
+    def __init__(self, scene, geometry, surface, timings=None, builds=None, threads=1):
         self.scene, self.geometry, self.surface = scene, geometry, surface
         self.timings = StageTimes() if timings is None else timings
         if builds is not None and builds.geometry is not geometry:
             raise ValueError("ShadowState: the builds are of another geometry")
         self.builds = GeometryBuilds(geometry) if builds is None else builds
+        self.threads = int(threads)
         self._reach = None
         # The smooth surface depends on the camera pass (its samples): the state's own.
         self._smooth, self._reach_smooth = False, None
@@ -140,10 +144,16 @@ class ShadowState:
         return have[1]
 
     def topology(self, progress=None):
-        """The meshes' :class:`core.shadows.volume.Topology` (``progress`` as for :meth:`embree`)."""
+        """The meshes' :class:`core.shadows.volume.Topology` (``progress`` as for :meth:`embree`).
+
+        Its steps are whole meshes (a mesh's weld and edge sort cannot be
+        cut: about 1 us per triangle, 0.7 s for a mesh of 625k), so it runs
+        on a worker while this thread keeps reporting (:func:`core.threads.beating`):
+        a cancel is noticed within :data:`core.threads.BEAT` seconds.
+        """
         if self._topology is None:
             with self.timings.stage("topology"):
-                self._topology = volume.topology(self.geometry, progress)
+                self._topology = threads.beating(lambda p: volume.topology(self.geometry, p), progress, "topology")
         return self._topology
 
     def closed_orientation(self, progress=None):
