@@ -201,18 +201,22 @@ def frame(sky):
     ambient_only = core.Scene(plain.meshes, none, plain.lights, plain.camera, ambient=plain.ambient,
                               environment=env, ambient_source="environment")
     rows = []
-    base = None
-    for label, s in (("no environment", plain), ("HDR world, SH ambient only", ambient_only),
-                     ("HDR world, SH ambient + environment mapping", lit)):
+    cases = (("no environment", plain), ("HDR world, SH ambient only", ambient_only),
+             ("HDR world, SH ambient + environment mapping", lit))
+    for _, s in cases:
         core.render(s, lighting="blinn_phong", shading="phong")        # warm up: the levels are pre-filtered here
-        walls, cpus = [], []
-        for _ in range(5):
+    walls = {label: [] for label, _ in cases}
+    cpus = {label: [] for label, _ in cases}
+    for _ in range(5):                     # interleaved, so that a change of the machine's load hits all three
+        for label, s in cases:
             wall, cpu, _ = timed(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong"))
-            walls.append(wall)
-            cpus.append(cpu)
-        t, c = statistics.median(walls), statistics.median(cpus)
+            walls[label].append(wall)
+            cpus[label].append(cpu)
+    base = None
+    for label, _ in cases:
+        t, c = statistics.median(walls[label]), statistics.median(cpus[label])
         base = (t, c) if base is None else base
-        print(f"960x540 frame, {label}: {t:.3f} s wall, {c:.3f} s CPU (medians of 5): "
+        print(f"960x540 frame, {label}: {t:.3f} s wall, {c:.3f} s CPU (medians of 5, interleaved): "
               f"{100 * (t / base[0] - 1):+.1f} % wall, {100 * (c / base[1] - 1):+.1f} % CPU")
         rows.append((f"960x540 frame of bench_render, {label}",
                      f"{t:.3f} s ({c:.3f} s CPU; {100 * (c / base[1] - 1):+.1f} % CPU)",

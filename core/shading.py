@@ -72,7 +72,8 @@ def environment_ambient(scene, normals):
     """
     if scene.ambient_source != "environment":
         return None
-    return (scene.environment.irradiance(normals) / np.pi).astype(_DTYPE)
+    # float32 normals stay float32 (core.envmap.irradiance: the same nine-coefficient sum)
+    return (envmap.irradiance(scene.environment, normals) / np.float32(np.pi)).astype(_DTYPE)
 
 
 def reflecting_materials(scene, reflection_sources=None):
