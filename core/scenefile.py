@@ -52,6 +52,12 @@ In files of every version a material may hold ``"reflection"`` (one of
 :data:`core.scene.REFLECTIONS`); it is written only when not the default
 "environment", so files of scenes that do not set it stay as they were.
 
+Alpha testing (both versions): a material whose ``alpha`` is not 1 or whose
+``alpha_threshold`` is not 0.5 holds both keys, one whose ``alpha_mode`` is
+not "clip" holds that key; a version-2 material with an ``alpha_texture``
+holds its index into ``textures``.  The keys are
+optional: files without them (all older ones) load as opaque materials.
+
 Everything read goes through the model's constructors, so a damaged or
 hand-edited file gets the same validation messages as code.
 """
@@ -120,6 +126,11 @@ def save_scene(scene, path):
     for d, m in zip(materials, scene.materials):
         if m.reflection != "environment":        # the default is not written: older files stay what they were
             d["reflection"] = m.reflection
+        # Alpha only where it is not the default: files of opaque materials stay as they were.
+        if m.alpha != 1.0 or m.alpha_threshold != _ALPHA_THRESHOLD_DEFAULT:
+            d.update(alpha=m.alpha, alpha_threshold=m.alpha_threshold)
+        if m.alpha_mode != "clip":
+            d["alpha_mode"] = m.alpha_mode
     textured = _has_textures(scene)
     if textured:
         textures = _save_textures(scene, meshes, materials, arrays)
@@ -211,7 +222,9 @@ def _save_textures(scene, meshes, materials, arrays):
         return texture_index[id(tex)]
 
     for d, m in zip(materials, scene.materials):
-        d.update({slot: ref(getattr(m, slot)) for slot in Material.TEXTURE_SLOTS})
+        d.update({slot: ref(getattr(m, slot)) for slot in _V2_SLOTS})
+        if m.alpha_texture is not None:
+            d["alpha_texture"] = ref(m.alpha_texture)
         d["normal_strength"] = m.normal_strength
         pr = m.principled
         d["principled"] = None if pr is None else dict(base_color=_vec(pr.base_color), metallic=pr.metallic,
@@ -392,8 +405,14 @@ _MESH_REQUIRED = ("name", "normals")       # "polygons" may be missing (files wi
 _V2_KEYS = {
     "header": ("textures",),
     "mesh": ("uv",),
-    "material": Material.TEXTURE_SLOTS + ("normal_strength", "principled"),
+    "material": ("diffuse_texture", "normal_texture", "roughness_texture", "metallic_texture", "normal_strength",
+                 "principled"),
 }
+_V2_SLOTS = _V2_KEYS["material"][:4]
+# Keys a material may lack (written only when not the default; files before alpha testing have none).
+_MATERIAL_OPTIONAL = {1: ("alpha", "alpha_threshold", "alpha_mode"),
+                      2: ("alpha", "alpha_threshold", "alpha_mode", "alpha_texture")}
+_ALPHA_THRESHOLD_DEFAULT = 0.5
 _TEXTURE_KEYS = ("name", "colorspace", "wrap", "filter", "texels", "uv_transform")
 _PRINCIPLED_KEYS = ("base_color", "metallic", "roughness", "f0_dielectric")
 
@@ -495,10 +514,9 @@ def _build(z, path, header):
             raise _fail(path, f"mesh{i}.normals has the shape of {mesh.normals_kind} normals, the header says {kind}")
         meshes.append(mesh)
     textures = _load_textures(z, path, header) if version >= 2 else []
-    materials = [Material(**_material_fields(path, i, _check_keys(path, f"materials[{i}]", m,
-                                                                  _keys(_MATERIAL_KEYS, version, "material")
-                                                                  + _MATERIAL_OPTIONAL_KEYS,
-                                                                  _keys(_MATERIAL_KEYS, version, "material")),
+    required = _keys(_MATERIAL_KEYS, version, "material")
+    allowed = required + _MATERIAL_OPTIONAL[min(version, 2)] + _MATERIAL_OPTIONAL_KEYS
+    materials = [Material(**_material_fields(path, i, _check_keys(path, f"materials[{i}]", m, allowed, required),
                                              textures))
                  for i, m in enumerate(_list(path, header, "materials"))]
     lights = []

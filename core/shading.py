@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import envmap, lighting, texturing
+from . import envmap, lighting, texturing, threads
 from .normals import normalize, unit_columns
 
 MODES = ("flat", "gouraud", "phong")
@@ -142,6 +142,8 @@ def environment_light(model, scene, normals, view_dirs, params, material_ids, re
         source = env if source is None else source
         groups.setdefault(id(source), (source, []))[1].append(int(i))
     for source, mats in groups.values():   # a loop over sources (the environment and a few objects)
+        if getattr(source, "added_elsewhere", False):    # its light comes from another pass (core.reflections)
+            continue
         idx = np.flatnonzero(np.isin(material_ids, mats))
         if len(idx) == 0:
             continue
@@ -312,13 +314,14 @@ def _shade_with(reflection_sources):
     return bound
 
 
-def sample_normals(mode, geometry, surface, bary):
+def sample_normals(mode, geometry, surface, bary, n_threads=1):
     """Unit shading normal per covered sample, turned towards the viewer, (3, K) float32.
 
     flat: the normal the sample's polygon is lit with (:func:`flat_frames`;
     the geometric face normal where every triangle is its own polygon);
     gouraud and phong: the corner normals interpolated with ``bary`` (what a
-    fragment shader would receive).
+    fragment shader would receive).  ``n_threads``: the blocks of samples run
+    on that many threads.
     """
     if mode == "flat":
         if geometry.polygon_id is None:
@@ -326,14 +329,17 @@ def sample_normals(mode, geometry, surface, bary):
         _, unit, _, normals = flat_frames(geometry, surface)
         return _internal(normals)[:, unit]
     out = np.empty((3, len(surface.tri)), dtype=_DTYPE)
-    for sl in _chunks(out.shape[1]):
+
+    def block(sl):                       # blocks are independent: any thread count, the same bits
         b = bary[:, sl] * np.where(surface.back[sl], -1.0, 1.0)             # faces seen from behind
         out[:, sl] = unit_columns(interpolate(b, geometry.corner_normal, surface.tri[sl]))[0]
+
+    threads.parallel_map(block, list(_chunks(out.shape[1])), n_threads)
     return out
 
 
 def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="beckmann", normals=None, params=None,
-          progress=None, reflection_sources=None):
+          progress=None, reflection_sources=None, n_threads=1):
     """Colour C_orig (3, K) float32 of every covered sample, before depth cueing.
 
     Parameters
@@ -354,6 +360,8 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     reflection_sources : dict, optional
         Material index -> the source of a "cube_map" or "mirror" material's
         reflections (:func:`environment_light`); the environment otherwise.
+    n_threads : int >= 1, the blocks run on that many threads (each sample's
+        colour depends on its own inputs only: the same colours for any count)
 
     Materials that reflect the environment (``Material.reflection``, a
     ``Scene.environment``) add :func:`environment_light`, evaluated where
@@ -379,7 +387,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
     if k == 0:
         return color
     if mode == "phong":
-        n_all = normals if normals is not None else sample_normals(mode, geometry, surface, bary)
+        n_all = normals if normals is not None else sample_normals(mode, geometry, surface, bary, n_threads)
         exact = bary is surface.bary
     elif mode == "flat":
         # One evaluation per polygon (a triangle, or a Blender quad or n-gon).
@@ -433,9 +441,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
                                                params_all.take(bl), ids[bl], reflect, distribution,
                                                reflection_sources, surface.position[:, bl])
     ambient = np.asarray(scene.ambient, dtype=_DTYPE)[:, None]
-    for sl in _chunks(k):
-        if progress is not None:
-            progress(sl.start / k, "shading")
+    def block(sl):                       # one block of samples; blocks are independent
         t = tri[sl]
         params = params_all.take(sl)
         if mode == "phong":
@@ -470,7 +476,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
             elif reflect is not None:
                 color[:, sl] += environment_light(model, scene, n_sl, v, params, ids[sl], reflect, distribution,
                                                   reflection_sources, p)
-            continue
+            return
         inv = inverse[sl]
         if mode == "gouraud":
             b = bary[:, sl].astype(_DTYPE)
@@ -495,4 +501,7 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
                 ec = np.take(env_unit, inv, axis=2)
                 c += ec[:, 0] * b[0] + ec[:, 1] * b[1] + ec[:, 2] * b[2]
         color[:, sl] = c
+
+    threads.parallel_map(block, list(_chunks(k)), n_threads,
+                         None if progress is None else lambda f, _: progress(f, "shading"))
     return color

@@ -44,7 +44,7 @@ import numpy as np
 
 from ... import core
 from ...core.budget import check_render
-from ...core.render import SceneCache, same_value
+from ...core.render import SceneCache, check_threads, same_value
 from .. import export, jobs, preferences
 from ..export.mesh import instance_of, transform_kind
 
@@ -475,10 +475,13 @@ class ViewportSession:
         """The kept Renderer of ``step`` ("preview" or "full") updated to ``fields`` (core.Scene
         keyword arguments), or a new one when the render settings it was made with changed."""
         supersampling, shadow_options = options.get("supersampling", 1), dict(options.get("shadow_options") or {})
+        threads = check_threads(options.get("threads"))
         renderer = self.renderers.get(step)
-        if renderer is not None and renderer.s == supersampling and renderer.shadow_options == shadow_options:
+        if (renderer is not None and renderer.s == supersampling and renderer.shadow_options == shadow_options
+                and renderer.threads == threads):
             return renderer.update(progress=progress, **fields)
-        renderer = core.Renderer(core.Scene(**fields), supersampling, shadow_options, progress, cache=self.scene_cache)
+        renderer = core.Renderer(core.Scene(**fields), supersampling, shadow_options, progress, cache=self.scene_cache,
+                                 threads=threads)
         self.renderers[step] = renderer
         return renderer
 
@@ -492,15 +495,15 @@ class ViewportSession:
         return len(kept.scene.meshes) == len(meshes) and all(a is b for a, b in zip(kept.scene.meshes, meshes))
 
     def _render_job(self, job, progress):
-        ((meshes, materials, lights, ambient, depth_cue, environment, ambient_source), options, transparent, view, divisor, policy,
-         record, export_seconds) = job
+        parts, options, transparent, view, divisor, policy, record, export_seconds = job
+        meshes, materials, lights, ambient, depth_cue, environment, ambient_source = parts
         full = view.camera
         final = policy.final_size(full.width, full.height, self._seconds_per_pixel)
         steps = [divisor, 1] if divisor > 1 and full.width * full.height > 64 * 64 else [1]
         final_camera = full if final == (full.width, full.height) else full.with_resolution(*final)
         if self._keeps_camera_pass(meshes, final_camera):
             steps = [1]
-        variant = {k: v for k, v in options.items() if k not in ("supersampling", "shadow_options")}
+        variant = {k: v for k, v in options.items() if k not in ("supersampling", "shadow_options", "threads")}
         for step in steps:
             if step == 1:
                 width, height = final
@@ -692,7 +695,8 @@ def view_update(engine, context, depsgraph):
     export_seconds = time.perf_counter() - start
     for message in messages:
         session.warnings.add_export(message)
-    session.set_scene(core_scene, scene.chiaro.render_options(), scene.render.film_transparent,
+    session.set_scene(core_scene, dict(scene.chiaro.render_options(), threads=prefs.threads or None),
+                      scene.render.film_transparent,
                       prefs.viewport_preview_divisor, delay=prefs.viewport_delay, policy=_policy(prefs),
                       timings=prefs.show_timings, export_seconds=export_seconds)
 

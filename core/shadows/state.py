@@ -17,8 +17,10 @@ from __future__ import annotations
 
 from collections import Counter
 
+from .. import threads
+from ..alpha import Cutout, alpha_tests, same_tests
 from ..timings import StageTimes
-from . import raytrace, volume
+from . import cutout, raytrace, volume
 from .reach import reach
 
 MAP_BUFFER_MAX_TEXELS = 4096 * 4096     # largest whole-map buffer kept for reuse between maps (128 MB)
@@ -40,6 +42,7 @@ class GeometryBuilds:
         self.geometry = geometry
         self.embree = self.topology = self.closed = self.map_buffer = None
         self.counts = Counter() if counts is None else counts
+        self.cutout = {}        # backend -> (alpha_tests of the materials, CutoutOccluders or None)
 
 
 def _built(name, counted):
@@ -66,6 +69,8 @@ class ShadowState:
     timings : core.timings.StageTimes or None (a new one)
     builds : :class:`GeometryBuilds` of ``geometry`` or None (new ones): what states of other
         cameras or lights of the same geometry built already
+    threads : int >= 1, the threads the shadow passes may spread their chunks
+        over (resolved: :func:`core.threads.resolve`; results do not depend on it)
     """
 
     _embree = _built("embree", True)
@@ -73,12 +78,13 @@ class ShadowState:
     _closed = _built("closed", False)
     _map_buffer = _built("map_buffer", False)
 
-    def __init__(self, scene, geometry, surface, timings=None, builds=None):
+    def __init__(self, scene, geometry, surface, timings=None, builds=None, threads=1):
         self.scene, self.geometry, self.surface = scene, geometry, surface
         self.timings = StageTimes() if timings is None else timings
         if builds is not None and builds.geometry is not geometry:
             raise ValueError("ShadowState: the builds are of another geometry")
         self.builds = GeometryBuilds(geometry) if builds is None else builds
+        self.threads = int(threads)
         self._reach = None
 
     def reach(self):
@@ -100,11 +106,37 @@ class ShadowState:
                 self._embree = raytrace.EmbreeScene(self.geometry, progress)
         return self._embree
 
+    def cutout_occluders(self, backend, progress=None):
+        """Shadow-ray occluders that let light through alpha-tested triangles
+        (:class:`core.shadows.cutout.CutoutOccluders`), or None when no triangle is alpha-tested.
+
+        Kept in the builds for the materials' alpha tests (:func:`core.alpha.alpha_tests`), so
+        that another camera or a light edit of the same geometry and alpha tests reuses them.
+        """
+        tests = alpha_tests(self.scene.materials)
+        have = self.builds.cutout.get(backend)
+        if have is None or not same_tests(have[0], tests):
+            cut = Cutout.of(self.scene, self.geometry)
+            if cut is None:
+                occluders = None
+            else:
+                with self.timings.stage("raytraced: alpha-tested occluders"):
+                    occluders = cutout.CutoutOccluders(cut, self.geometry, backend, progress)
+                self.builds.counts["alpha occluders"] += 1
+            have = self.builds.cutout[backend] = (tests, occluders)
+        return have[1]
+
     def topology(self, progress=None):
-        """The meshes' :class:`core.shadows.volume.Topology` (``progress`` as for :meth:`embree`)."""
+        """The meshes' :class:`core.shadows.volume.Topology` (``progress`` as for :meth:`embree`).
+
+        Its steps are whole meshes (a mesh's weld and edge sort cannot be
+        cut: about 1 us per triangle, 0.7 s for a mesh of 625k), so it runs
+        on a worker while this thread keeps reporting (:func:`core.threads.beating`):
+        a cancel is noticed within :data:`core.threads.BEAT` seconds.
+        """
         if self._topology is None:
             with self.timings.stage("topology"):
-                self._topology = volume.topology(self.geometry, progress)
+                self._topology = threads.beating(lambda p: volume.topology(self.geometry, p), progress, "topology")
         return self._topology
 
     def closed_orientation(self, progress=None):
