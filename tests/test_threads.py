@@ -8,6 +8,8 @@ a large one is.
 """
 
 import importlib
+import importlib.util
+import os
 import threading
 import time
 
@@ -241,10 +243,22 @@ def test_the_command_line_takes_threads(tmp_path, capsys):
     assert exit_.value.code == 2 and "--threads: must be in [0, 4096], got -1" in capsys.readouterr().err
 
 
+def _core_test_module(name):
+    """The core test module ``name`` beside this file, by path: tests/blender has modules of
+    the same names (test_alpha, test_reflections), and which one a plain import finds depends
+    on which tests ran first."""
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), name + ".py")
+    spec = importlib.util.spec_from_file_location("chiaro_core_tests." + name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.mark.parametrize("technique", ("raytraced", "shadow_map", "psm"))
 def test_cut_out_casters_give_the_same_bits_on_any_thread_count(tiny_chunks, technique):
-    from test_alpha import _perspective_camera, card_scene
-    scene = card_scene(_perspective_camera(120), core.PointLight((2.5, 2.0, 3.0), intensity=20.0, name="point"))
+    alpha = _core_test_module("test_alpha")
+    light = core.PointLight((2.5, 2.0, 3.0), intensity=20.0, name="point")
+    scene = alpha.card_scene(alpha._perspective_camera(120), light)
     one = arrays(core.Renderer(scene, threads=1).render(shadows=technique))
     assert (one["shadow"] == 0).sum() > 200 and (one["shadow"] == 1).sum() > 200
     for n in (2, 3):
@@ -254,8 +268,7 @@ def test_cut_out_casters_give_the_same_bits_on_any_thread_count(tiny_chunks, tec
 
 @pytest.mark.parametrize("kind", ("mirror", "cube_map"))
 def test_reflections_give_the_same_bits_on_any_thread_count(tiny_chunks, kind):
-    from test_reflections import ball_scene
-    scene = ball_scene(kind)
+    scene = _core_test_module("test_reflections").ball_scene(kind)
     options = {"cube_map_resolution": 32}
     one = arrays(core.Renderer(scene, reflection_options=options, threads=1).render(shadows="raytraced"))
     for n in (2, 3):
