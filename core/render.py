@@ -315,7 +315,6 @@ class Renderer:
         self._bary = {}
         self._normals = {}
         self._params = None
-        self._magnitude = None
 
     def update(self, progress=_KEEP, **changes):
         """Replace parts of the scene; what they invalidate is dropped, the rest kept.
@@ -546,11 +545,9 @@ class Renderer:
 
     def triangle_magnitude(self):
         """V (F,) float64 per triangle, the largest |coordinate| of its corners (the ray offsets' scale,
-        :func:`core.shadows.raytrace.triangle_magnitude`), computed once per geometry."""
-        if self._magnitude is None:
-            g = self.base_geometry
-            self._magnitude = shadow_techniques.raytrace.triangle_magnitude(g, np.arange(len(g.triangles)))
-        return self._magnitude
+        :func:`core.shadows.raytrace.triangle_magnitude`), computed once per geometry and kept
+        in its shadow builds across renderers and cameras."""
+        return self.cache.shadow_builds(self.base_geometry).triangle_magnitude()
 
     def material_params(self):
         """Material parameters of every covered sample, float32 :class:`core.lighting.SurfaceParams`

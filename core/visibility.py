@@ -67,9 +67,12 @@ class Surface:
 
     @functools.cached_property
     def normal_geo(self):
-        n = np.take(self.face_normal, self.tri, axis=0)
-        n[self.back] *= -1.0
-        return np.ascontiguousarray(n.T)
+        # Gathered straight into (3, K) rows, one coordinate at a time (no (K, 3) copy to transpose).
+        n = np.empty((3, len(self.tri)), dtype=self.face_normal.dtype)
+        for c in range(3):
+            np.take(self.face_normal[:, c], self.tri, out=n[c])
+        np.multiply(n, -1.0, out=n, where=self.back)
+        return n
 
     @property
     def count(self):

@@ -692,7 +692,7 @@ class RayTraced(Technique):
             return self.visibility_and_error(light, samples, progress)[0]
         with self.state.timings.stage("raytraced: rays"):
             if self.magnitude is None:     # V of every covered sample's triangle, once for all lights
-                self.magnitude = triangle_magnitude(self.geometry, self.surface.tri)
+                self.magnitude = np.take(self.state.builds.triangle_magnitude(), self.surface.tri)
                 if progress is not None:                    # (a pass over every vertex: a step of its own)
                     progress(0.0, "ray-traced shadows")
             return visibility(light, self.geometry, samples.position, samples.normal,
@@ -705,7 +705,7 @@ class RayTraced(Technique):
             return self.visibility(light, samples, progress), np.zeros(len(samples), dtype=np.float32)
         with self.state.timings.stage("raytraced: soft shadow rays"):
             if self.magnitude is None:
-                self.magnitude = triangle_magnitude(self.geometry, self.surface.tri)
+                self.magnitude = np.take(self.state.builds.triangle_magnitude(), self.surface.tri)
             ids = np.arange(self.surface.count)[samples.index]
             return soft_visibility(light, self.geometry, samples.position, samples.normal,
                                    self.magnitude[samples.index], self.occluders, ids,

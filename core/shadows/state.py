@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from collections import Counter
 
+import numpy as np
+
 from .. import threads
 from ..alpha import Cutout, alpha_tests, same_tests
 from ..timings import StageTimes
@@ -28,7 +30,8 @@ MAP_BUFFER_MAX_TEXELS = 4096 * 4096     # largest whole-map buffer kept for reus
 
 class GeometryBuilds:
     """What every shadow pass of one :class:`~core.geometry.SceneGeometry` shares, whatever the
-    camera and the lights: the Embree scene, the topology, the closed orientation, the map buffer.
+    camera and the lights: the Embree scene, the topology, the closed orientation, the map buffer,
+    the triangles' magnitudes (the ray offsets' scale).
 
     Attributes
     ----------
@@ -43,6 +46,16 @@ class GeometryBuilds:
         self.embree = self.topology = self.closed = self.map_buffer = None
         self.counts = Counter() if counts is None else counts
         self.cutout = {}        # backend -> (alpha_tests of the materials, CutoutOccluders or None)
+        self.magnitude = None
+
+    def triangle_magnitude(self):
+        """V (F,) float64 per triangle of the geometry, the largest |coordinate| of its corners
+        (:func:`core.shadows.raytrace.triangle_magnitude`), computed once per geometry: a new camera
+        then only gathers it at its samples' triangles (the same values to the bit: a max is exact)."""
+        if self.magnitude is None:
+            g = self.geometry
+            self.magnitude = raytrace.triangle_magnitude(g, np.arange(len(g.triangles)))
+        return self.magnitude
 
 
 def _built(name, counted):
