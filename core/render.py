@@ -580,16 +580,19 @@ class Renderer:
         cam = self.scene.camera
         W, H = cam.width, cam.height
         n = surf.width * surf.height
+        # surf.index is sorted and distinct (np.nonzero): covering every sample, it is arange(n),
+        # and each scatter by it a plain copy.
+        every = slice(None) if surf.count == n else surf.index
         full = np.zeros((n, 3), dtype=np.float32)
-        scatter_rows(full, surf.index, color)
+        scatter_rows(full, every, color)
         cover = np.zeros(n, dtype=np.float32)
-        cover[surf.index] = 1.0
+        cover[every] = 1.0
         progress(0.3, "resolve")
         if self.scene.environment is not None and self.scene.environment.visible_to_camera:
             self._background(full, cover, surf)
         if s == 1:
             img, alpha = full.reshape(H, W, 3), cover.reshape(H, W)
-            pix, kk = surf.index, None          # every sample is a pixel
+            pix, kk = every, None               # every sample is a pixel
         else:
             img = full.reshape(H, s, W, s, 3).mean(axis=(1, 3))
             alpha = cover.reshape(H, s, W, s).mean(axis=(1, 3))
@@ -654,9 +657,22 @@ def mirror_result(result):
 def scatter_rows(out, index, rows):
     """out[index] = rows for (N, C) ``out`` and (K, C) ``rows`` of the same dtype.
 
-    Each row is moved as one opaque element (a void view): 2 to 3 times faster
-    than NumPy's row-wise fancy assignment for the (K, 3) float32 images here.
+    ``index``: (K,) int64 rows of ``out``, or ``slice(None)`` for all of them
+    in order.  Each contiguous row is moved as one opaque element (a void
+    view): 2 to 3 times faster than NumPy's row-wise fancy assignment for the
+    (K, 3) float32 images here; rows that are a transposed (C, K) array's
+    (the passes' coordinate rows) are scattered column by column instead.
     """
+    if isinstance(index, slice):            # every row (a full image): plain copies
+        out[index] = rows
+        return
+    if (out.flags.c_contiguous and out.ndim == 2 and np.ndim(rows) == 2 and rows.shape[1:] == out.shape[1:]
+            and not rows.flags.c_contiguous):
+        # Coordinate rows seen as (K, C) (a transposed (C, K) array): one strided scatter per
+        # column, twice as fast as copying them to (K, C) first and moving whole rows.
+        for c in range(out.shape[1]):
+            out[:, c][index] = rows[:, c]
+        return
     rows = np.ascontiguousarray(rows, dtype=out.dtype)
     if not (out.flags.c_contiguous and out.ndim == 2 and rows.shape[1:] == out.shape[1:]):
         out[index] = rows
