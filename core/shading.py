@@ -174,9 +174,12 @@ def interpolate(bary, corner_values, tri):
     """
     b = bary.astype(_DTYPE)
     # A row gather (np.take is several times faster than fancy indexing), then
-    # corner-major coordinate rows, which NumPy streams fast.
-    c = np.ascontiguousarray(np.take(corner_values.reshape(-1, 9), tri, axis=0).T.astype(_DTYPE, copy=False))
-    return c[0:3] * b[0] + c[3:6] * b[1] + c[6:9] * b[2]
+    # corner-major coordinate rows, which NumPy streams fast (converted and transposed in one copy).
+    c = np.take(corner_values.reshape(-1, 9), tri, axis=0).T.astype(_DTYPE, order="C")
+    out = c[0:3] * b[0]
+    out += c[3:6] * b[1]
+    out += c[6:9] * b[2]
+    return out
 
 
 def _view_dirs(camera, points):

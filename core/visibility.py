@@ -329,13 +329,22 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1):
         e += g[8:12]
         if perspective:
             inv = 1.0 / e[3]                                       # W = camera-space depth
-            b = e[:3] * inv
-            depth = np.maximum(inv, near)
-            d = ax * x + ay * y + az                               # ray direction at depth 1
-            length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            position[:, sl] = eye + depth * d
-            distance[sl] = depth * length
-            view_dir[:, sl] = d / -length
+            b = e[:3]
+            b *= inv
+            depth = np.maximum(inv, near, out=inv)
+            d = ax * x                                             # ray direction at depth 1
+            d += ay * y
+            d += az
+            length = d[0] * d[0]
+            length += d[1] * d[1]
+            length += d[2] * d[2]
+            np.sqrt(length, out=length)
+            # Written in place, in the order of eye + depth d, depth |d| and d / -|d| (the same bits).
+            np.multiply(d, depth, out=position[:, sl])
+            position[:, sl] += eye
+            np.multiply(depth, length, out=distance[sl])
+            np.negative(length, out=length)
+            np.divide(d, length, out=view_dir[:, sl])
         else:
             depth = np.maximum(e[3], near)
             b = e[:3]
