@@ -317,12 +317,16 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1):
     # are, :func:`core.shadows.volume.depth_threshold`); the sample stays covered,
     # since the z-buffer every pass shares covers it.
 
+    # The NDC x of each pixel column and y of each row (what every sample of that column or row has).
+    x_ndc = (np.arange(w) + 0.5) * (2.0 / w) - 1.0
+    y_ndc = 1.0 - (np.arange(h) + 0.5) * (2.0 / h)
+
     def reconstruct(span):                 # one cache-sized block of samples; blocks are independent
         sl = slice(*span)
         s_ = np.take(slot, tri[sl])
         row, col = np.divmod(index[sl], w)
-        x = (col + 0.5) * (2.0 / w) - 1.0
-        y = 1.0 - (row + 0.5) * (2.0 / h)
+        x = np.take(x_ndc, col)
+        y = np.take(y_ndc, row)
         g = np.take(planes, s_, axis=1)                            # (12, n)
         e = g[0:4] * x
         e += g[4:8] * y
