@@ -674,15 +674,15 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
                 progress(done, "rasterize")
             tri = triangles[c0:c0 + TRIANGLES_PER_CHUNK]
             tid = ids[c0:c0 + TRIANGLES_PER_CHUNK]
-            c = codes[tri]
+            c = np.take(codes, tri)
             both = c[:, 0] & c[:, 1] & c[:, 2]
             either = c[:, 0] | c[:, 1] | c[:, 2]
             visible = (both & (_RIGHT | _LEFT | _TOP | _BOTTOM | _NEAR | _FAR)) == 0
             needs_clip = (either & (_NEAR | _FAR | _GUARD)) != 0
             easy = np.nonzero(visible & ~needs_clip)[0]
             hard = np.nonzero(visible & needs_clip)[0]
-            t_easy = tri[easy].T                        # (3, F): corner-major for _setup
-            yield from _reporting(_emit(_setup(X[t_easy], Y[t_easy], z[t_easy], tid[easy], width, height, cull,
+            t_easy = np.take(tri, easy, axis=0).T       # (3, F): corner-major for _setup (np.take: 4x a fancy index)
+            yield from _reporting(_emit(_setup(X[t_easy], Y[t_easy], z[t_easy], np.take(tid, easy), width, height, cull,
                                                tiles), width, depth_only, at), progress, done)
             if len(hard):
                 hc, hi = clip_triangles(clip[tri[hard]], tid[hard], clip_far=clip_far)
