@@ -67,9 +67,12 @@ class Surface:
 
     @functools.cached_property
     def normal_geo(self):
-        n = np.take(self.face_normal, self.tri, axis=0)
-        n[self.back] *= -1.0
-        return np.ascontiguousarray(n.T)
+        # Gathered straight into (3, K) rows, one coordinate at a time (no (K, 3) copy to transpose).
+        n = np.empty((3, len(self.tri)), dtype=self.face_normal.dtype)
+        for c in range(3):
+            np.take(self.face_normal[:, c], self.tri, out=n[c])
+        np.multiply(n, -1.0, out=n, where=self.back)
+        return n
 
     @property
     def count(self):
@@ -314,25 +317,38 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1):
     # are, :func:`core.shadows.volume.depth_threshold`); the sample stays covered,
     # since the z-buffer every pass shares covers it.
 
+    # The NDC x of each pixel column and y of each row (what every sample of that column or row has).
+    x_ndc = (np.arange(w) + 0.5) * (2.0 / w) - 1.0
+    y_ndc = 1.0 - (np.arange(h) + 0.5) * (2.0 / h)
+
     def reconstruct(span):                 # one cache-sized block of samples; blocks are independent
         sl = slice(*span)
         s_ = np.take(slot, tri[sl])
         row, col = np.divmod(index[sl], w)
-        x = (col + 0.5) * (2.0 / w) - 1.0
-        y = 1.0 - (row + 0.5) * (2.0 / h)
+        x = np.take(x_ndc, col)
+        y = np.take(y_ndc, row)
         g = np.take(planes, s_, axis=1)                            # (12, n)
         e = g[0:4] * x
         e += g[4:8] * y
         e += g[8:12]
         if perspective:
             inv = 1.0 / e[3]                                       # W = camera-space depth
-            b = e[:3] * inv
-            depth = np.maximum(inv, near)
-            d = ax * x + ay * y + az                               # ray direction at depth 1
-            length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            position[:, sl] = eye + depth * d
-            distance[sl] = depth * length
-            view_dir[:, sl] = d / -length
+            b = e[:3]
+            b *= inv
+            depth = np.maximum(inv, near, out=inv)
+            d = ax * x                                             # ray direction at depth 1
+            d += ay * y
+            d += az
+            length = d[0] * d[0]
+            length += d[1] * d[1]
+            length += d[2] * d[2]
+            np.sqrt(length, out=length)
+            # Written in place, in the order of eye + depth d, depth |d| and d / -|d| (the same bits).
+            np.multiply(d, depth, out=position[:, sl])
+            position[:, sl] += eye
+            np.multiply(depth, length, out=distance[sl])
+            np.negative(length, out=length)
+            np.divide(d, length, out=view_dir[:, sl])
         else:
             depth = np.maximum(e[3], near)
             b = e[:3]
