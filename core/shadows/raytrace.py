@@ -692,8 +692,8 @@ class RayTraced(Technique):
             return self.visibility_and_error(light, samples, progress)[0]
         with self.state.timings.stage("raytraced: rays"):
             if self.magnitude is None:     # V of every covered sample's triangle, once for all lights
-                self.magnitude = np.take(self.state.builds.triangle_magnitude(), self.surface.tri)
-                if progress is not None:                    # (a pass over every vertex: a step of its own)
+                self.magnitude = np.take(self.state.builds.triangle_magnitude(progress), self.surface.tri)
+                if progress is not None:
                     progress(0.0, "ray-traced shadows")
             return visibility(light, self.geometry, samples.position, samples.normal,
                               self.magnitude[samples.index], self.occluders, self.opts["ray_offset"], facing=True,
@@ -705,7 +705,7 @@ class RayTraced(Technique):
             return self.visibility(light, samples, progress), np.zeros(len(samples), dtype=np.float32)
         with self.state.timings.stage("raytraced: soft shadow rays"):
             if self.magnitude is None:
-                self.magnitude = np.take(self.state.builds.triangle_magnitude(), self.surface.tri)
+                self.magnitude = np.take(self.state.builds.triangle_magnitude(progress), self.surface.tri)
             ids = np.arange(self.surface.count)[samples.index]
             return soft_visibility(light, self.geometry, samples.position, samples.normal,
                                    self.magnitude[samples.index], self.occluders, ids,

@@ -27,6 +27,7 @@ from .reach import reach
 from .terminator import DEFAULT_TERMINATOR_OFFSET, smooth_surface
 
 MAP_BUFFER_MAX_TEXELS = 4096 * 4096     # largest whole-map buffer kept for reuse between maps (128 MB)
+MAGNITUDE_STEP = 1 << 20              # vertices or triangles per step of the triangle magnitudes (about 0.05 s)
 
 
 class GeometryBuilds:
@@ -49,13 +50,27 @@ class GeometryBuilds:
         self.cutout = {}        # backend -> (alpha_tests of the materials, CutoutOccluders or None)
         self.magnitude = None
 
-    def triangle_magnitude(self):
+    def triangle_magnitude(self, progress=None):
         """V (F,) float64 per triangle of the geometry, the largest |coordinate| of its corners
         (:func:`core.shadows.raytrace.triangle_magnitude`), computed once per geometry: a new camera
         then only gathers it at its samples' triangles (the same values to the bit: a max is exact)."""
         if self.magnitude is None:
+            # The same values as raytrace.triangle_magnitude(g, all triangles), in steps of
+            # MAGNITUDE_STEP vertices or triangles with ``progress`` between them (a scene of
+            # 10M triangles took 1.9 s in one step).
             g = self.geometry
-            self.magnitude = raytrace.triangle_magnitude(g, np.arange(len(g.triangles)))
+            vertex = np.empty(len(g.positions))
+            for a in range(0, len(g.positions), MAGNITUDE_STEP):
+                vertex[a:a + MAGNITUDE_STEP] = np.abs(g.positions[a:a + MAGNITUDE_STEP]).max(axis=1, initial=0.0)
+                if progress is not None:
+                    progress(0.0, "ray-traced shadows")
+            magnitude = np.empty(len(g.triangles))
+            for a in range(0, len(g.triangles), MAGNITUDE_STEP):
+                magnitude[a:a + MAGNITUDE_STEP] = np.take(vertex, g.triangles[a:a + MAGNITUDE_STEP]).max(
+                    axis=1, initial=0.0)
+                if progress is not None:
+                    progress(0.0, "ray-traced shadows")
+            self.magnitude = magnitude
         return self.magnitude
 
 

@@ -113,17 +113,22 @@ class SmoothSurface:
         return len(self.index)
 
 
-def curved_triangles(geometry):
-    """(F,) bool: the smooth-shaded triangles the offset treats.
+def curved_triangles(geometry, triangles=None):
+    """(F,) bool, or (len(triangles),) bool for the given triangle ids: the smooth-shaded triangles the offset treats.
 
     A corner normal differs from the face normal (by more than
     CURVED_TOLERANCE in a component), and none stands more than
     MAX_CORNER_DEVIATION_DEG from it (see the module docstring).
     """
-    n_face = geometry.face_normal[:, None, :].astype(np.float32)
-    diff = np.abs(geometry.corner_normal - n_face).max(axis=(1, 2), initial=0.0)
-    cos = (geometry.corner_normal * n_face).sum(axis=2).min(axis=1, initial=1.0)
-    return geometry.valid & (diff > CURVED_TOLERANCE) & (cos >= np.cos(np.radians(MAX_CORNER_DEVIATION_DEG)))
+    if triangles is None:
+        corner, face, valid = geometry.corner_normal, geometry.face_normal, geometry.valid
+    else:
+        corner, face, valid = geometry.corner_normal[triangles], geometry.face_normal[triangles], \
+            geometry.valid[triangles]
+    n_face = face[:, None, :].astype(np.float32)
+    diff = np.abs(corner - n_face).max(axis=(1, 2), initial=0.0)
+    cos = (corner * n_face).sum(axis=2).min(axis=1, initial=1.0)
+    return valid & (diff > CURVED_TOLERANCE) & (cos >= np.cos(np.radians(MAX_CORNER_DEVIATION_DEG)))
 
 
 def smooth_surface(geometry, surface):
@@ -133,10 +138,13 @@ def smooth_surface(geometry, surface):
     The per-sample work runs in blocks of SAMPLES_PER_CHUNK samples; the result
     holds 40 bytes per sample on a curved triangle.
     """
-    curved = curved_triangles(geometry)
+    # Only the triangles the camera sees are tested: the work is bounded by the samples,
+    # not by the scene's triangles (a pass over 10M triangles took 3 s without progress).
+    seen, seen_of_sample = np.unique(surface.tri, return_inverse=True)
+    curved = curved_triangles(geometry, seen)
     if not curved.any():
         return None
-    index = np.flatnonzero(curved[surface.tri])
+    index = np.flatnonzero(curved[seen_of_sample])
     if len(index) == 0:
         return None
     m = len(index)

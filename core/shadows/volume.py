@@ -769,7 +769,7 @@ def light_volume(geometry, light, clip_from_world, camera, mode="auto", topo=Non
                        edges, edge_mesh, orient, casters, z_fail, w_inf)
 
 
-VOLUME_ITEMS_PER_STEP = 1 << 18     # faces, edges or volume triangles per step of light_volume (progress between)
+VOLUME_ITEMS_PER_STEP = 1 << 17     # faces, edges or volume triangles per step of light_volume (progress between)
 
 
 def _edge_multiplicity(adj, orient, steps, a, b):
