@@ -30,6 +30,24 @@ def _shadow_and_cover(x, field):
     return arr, np.ones(arr.shape[1:], dtype=bool)
 
 
+def _compared(result, reference, where):
+    """The shadow terms (L, H, W) of ``result`` and ``reference`` and the (L, H, W) bool mask of
+    the pairs both cover (and ``where`` selects); ValueError naming what does not fit."""
+    a, cover_a = _shadow_and_cover(result, "result")
+    b, cover_b = _shadow_and_cover(reference, "reference")
+    if a.shape != b.shape:
+        raise ValueError(f"result and reference: shadow shapes differ, {a.shape} vs {b.shape}; "
+                         "render both from the same scene and resolution")
+    mask = np.broadcast_to(cover_a & cover_b, a.shape)
+    if where is not None:
+        w = np.asarray(where, dtype=bool)
+        try:
+            mask = mask & np.broadcast_to(w, a.shape)
+        except ValueError:
+            raise ValueError(f"where: expected shape {a.shape[1:]} or {a.shape}, got {w.shape}") from None
+    return a, b, mask
+
+
 def score(result, reference, where=None):
     """Compare the shadows of ``result`` with those of ``reference``.
 
@@ -55,18 +73,7 @@ def score(result, reference, where=None):
         wrongly_shadowed : int, pairs shadowed in ``result`` but lit in ``reference``
         per_light : list of dicts with fraction_differ and iou_shadowed per light
     """
-    a, cover_a = _shadow_and_cover(result, "result")
-    b, cover_b = _shadow_and_cover(reference, "reference")
-    if a.shape != b.shape:
-        raise ValueError(f"result and reference: shadow shapes differ, {a.shape} vs {b.shape}; "
-                         "render both from the same scene and resolution")
-    mask = np.broadcast_to(cover_a & cover_b, a.shape)
-    if where is not None:
-        w = np.asarray(where, dtype=bool)
-        try:
-            mask = mask & np.broadcast_to(w, a.shape)
-        except ValueError:
-            raise ValueError(f"where: expected shape {a.shape[1:]} or {a.shape}, got {w.shape}") from None
+    a, b, mask = _compared(result, reference, where)
     shadow_a = (a < THRESHOLD) & mask
     shadow_b = (b < THRESHOLD) & mask
 
@@ -105,18 +112,7 @@ def soft_score(result, reference, where=None, threshold=SOFT_THRESHOLD):
 
     Every figure is 0 when nothing is compared.
     """
-    a, cover_a = _shadow_and_cover(result, "result")
-    b, cover_b = _shadow_and_cover(reference, "reference")
-    if a.shape != b.shape:
-        raise ValueError(f"result and reference: shadow shapes differ, {a.shape} vs {b.shape}; "
-                         "render both from the same scene and resolution")
-    mask = np.broadcast_to(cover_a & cover_b, a.shape)
-    if where is not None:
-        w = np.asarray(where, dtype=bool)
-        try:
-            mask = mask & np.broadcast_to(w, a.shape)
-        except ValueError:
-            raise ValueError(f"where: expected shape {a.shape[1:]} or {a.shape}, got {w.shape}") from None
+    a, b, mask = _compared(result, reference, where)
     diff = a.astype(np.float64) - b.astype(np.float64)
 
     def numbers(d, m):
