@@ -8,10 +8,9 @@ and quoted in docs/shadows.md and the README; the bounds asserted are the issue'
 tracer (median 5 %, 95th percentile 15 %, penumbra IoU 0.6), for both K.
 """
 
-import numpy as np
 import pytest
 from test_cycles_units import build_scene
-from test_soft_shadows import CASES, PENUMBRA, renders
+from test_soft_shadows import CASES, ground_figures, renders
 
 
 def _volumes(bpy, chiaro, case, k):
@@ -31,12 +30,6 @@ def _volumes(bpy, chiaro, case, k):
 def test_sampled_volumes_against_cycles(bpy, chiaro, case, k, tmp_path):
     cycles, _, unshadowed, ground, _ = renders(bpy, chiaro, case, str(tmp_path))
     volumes = _volumes(bpy, chiaro, case, k)
-    error = np.abs(volumes - cycles)[ground] / unshadowed[ground]
-    median, p95 = float(np.median(error)), float(np.percentile(error, 95))
-    fraction_cycles = np.where(ground, cycles / np.maximum(unshadowed, 1e-12), 1.0)
-    fraction_volumes = np.where(ground, volumes / np.maximum(unshadowed, 1e-12), 1.0)
-    pen_cycles = ground & (fraction_cycles > PENUMBRA[0]) & (fraction_cycles < PENUMBRA[1])
-    pen_volumes = ground & (fraction_volumes > PENUMBRA[0]) & (fraction_volumes < PENUMBRA[1])
-    iou = float((pen_cycles & pen_volumes).sum() / (pen_cycles | pen_volumes).sum())
+    median, p95, _, _, iou = ground_figures(volumes, cycles, unshadowed, ground)
     print(f"{case}, K = {k}: ground error median {median:.4f}, 95th percentile {p95:.4f}; penumbra IoU {iou:.3f}")
     assert median < 0.05 and p95 < 0.15 and iou > 0.6, (median, p95, iou)

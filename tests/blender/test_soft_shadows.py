@@ -83,18 +83,25 @@ def renders(bpy, chiaro, case, directory):
     return _RENDERS[case]
 
 
+def ground_figures(chiaro_image, cycles, unshadowed, ground):
+    """The ground's error against Cycles relative to the unshadowed light (median, 95th
+    percentile) and the penumbrae (15 % to 85 % of it) of Cycles and of Chiaro, with their IoU."""
+    error = np.abs(chiaro_image - cycles)[ground] / unshadowed[ground]
+    median, p95 = float(np.median(error)), float(np.percentile(error, 95))
+    fraction_cycles = np.where(ground, cycles / np.maximum(unshadowed, 1e-12), 1.0)
+    fraction_chiaro = np.where(ground, chiaro_image / np.maximum(unshadowed, 1e-12), 1.0)
+    pen_cycles = ground & (fraction_cycles > PENUMBRA[0]) & (fraction_cycles < PENUMBRA[1])
+    pen_chiaro = ground & (fraction_chiaro > PENUMBRA[0]) & (fraction_chiaro < PENUMBRA[1])
+    iou = float((pen_cycles & pen_chiaro).sum() / (pen_cycles | pen_chiaro).sum())
+    return median, p95, pen_cycles, pen_chiaro, iou
+
+
 @pytest.mark.parametrize("case", list(CASES))
 def test_soft_shadows_match_cycles(bpy, chiaro, case, tmp_path):
     cycles, soft, unshadowed, ground, light = renders(bpy, chiaro, case, str(tmp_path))
     assert not light.is_hard, f"{case}: the exported light should have a size ({light!r})"
-    error = np.abs(soft - cycles)[ground] / unshadowed[ground]
-    median, p95 = float(np.median(error)), float(np.percentile(error, 95))
-    fraction_cycles = np.where(ground, cycles / np.maximum(unshadowed, 1e-12), 1.0)
-    fraction_chiaro = np.where(ground, soft / np.maximum(unshadowed, 1e-12), 1.0)
-    pen_cycles = ground & (fraction_cycles > PENUMBRA[0]) & (fraction_cycles < PENUMBRA[1])
-    pen_chiaro = ground & (fraction_chiaro > PENUMBRA[0]) & (fraction_chiaro < PENUMBRA[1])
+    median, p95, pen_cycles, pen_chiaro, iou = ground_figures(soft, cycles, unshadowed, ground)
     assert pen_cycles.sum() > 50, f"{case}: Cycles should show a penumbra ({pen_cycles.sum()} px)"
-    iou = float((pen_cycles & pen_chiaro).sum() / (pen_cycles | pen_chiaro).sum())
     message = (f"{case}: ground error median {median:.4f}, 95th percentile {p95:.4f}; penumbra IoU {iou:.3f} "
                f"({pen_cycles.sum()} px Cycles, {pen_chiaro.sum()} px Chiaro)")
     print(message)
@@ -145,13 +152,7 @@ def test_pcss_soft_shadows_against_cycles(bpy, chiaro, case, technique, tmp_path
     core_scene = chiaro.addon.export.export_scene(bpy.context.evaluated_depsgraph_get())
     renderer = chiaro.core.Renderer(core_scene, shadow_options={"shadow_filter": "pcss"})
     soft = renderer.render(lighting="phong", shading="phong", shadows=technique).color.mean(axis=2)
-    error = np.abs(soft - cycles)[ground] / unshadowed[ground]
-    median, p95 = float(np.median(error)), float(np.percentile(error, 95))
-    fraction_cycles = np.where(ground, cycles / np.maximum(unshadowed, 1e-12), 1.0)
-    fraction_chiaro = np.where(ground, soft / np.maximum(unshadowed, 1e-12), 1.0)
-    pen_cycles = ground & (fraction_cycles > PENUMBRA[0]) & (fraction_cycles < PENUMBRA[1])
-    pen_chiaro = ground & (fraction_chiaro > PENUMBRA[0]) & (fraction_chiaro < PENUMBRA[1])
-    iou = float((pen_cycles & pen_chiaro).sum() / (pen_cycles | pen_chiaro).sum())
+    median, p95, pen_cycles, pen_chiaro, iou = ground_figures(soft, cycles, unshadowed, ground)
     message = (f"{case}, {technique} PCSS: ground error median {median:.4f}, 95th percentile {p95:.4f}; "
                f"penumbra IoU {iou:.3f} ({pen_cycles.sum()} px Cycles, {pen_chiaro.sum()} px Chiaro)")
     print(message)
