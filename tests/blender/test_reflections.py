@@ -3,16 +3,7 @@
 from importlib import import_module
 
 import numpy as np
-
-IMAGE = "Chiaro Comparison"
-
-
-def _image_pixels(image):
-    """(H, W, 4) float32 of an Image datablock, row 0 at the top."""
-    w, h = image.size
-    flat = np.empty(w * h * 4, dtype=np.float32)
-    image.pixels.foreach_get(flat)
-    return flat.reshape(h, w, 4)[::-1]
+from test_compare_operator import IMAGE, _image_pixels
 
 
 def _core_sheet(bpy, chiaro, scene, size=(64, 48)):
