@@ -16,6 +16,21 @@ def install_extension(bpy, zip_path):
     return importlib.import_module(PACKAGE)
 
 
+def empty_linear_scene(bpy, width, height):
+    """An empty file's scene at ``width`` x ``height`` (100 %) whose view transform leaves
+    linear values alone (Standard, no look, exposure 0, gamma 1): the pixels Cycles and
+    Chiaro are compared by."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    scene.view_settings.exposure = 0.0
+    scene.view_settings.gamma = 1.0
+    return scene
+
+
 def build_simple_scene(bpy, width=64, height=48, light=True, camera=True):
     """A ground plane, a cube, a point light and a camera; the engine is Chiaro.
 

@@ -25,7 +25,7 @@ import os
 
 import numpy as np
 import pytest
-from blender_support import render_cycles_direct
+from blender_support import empty_linear_scene, render_cycles_direct
 from failures import save_failure
 
 WIDTH, HEIGHT = 96, 72
@@ -44,14 +44,7 @@ LIGHTS = {
 def build_scene(bpy, kind):
     from mathutils import Vector
 
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    scene.render.resolution_x, scene.render.resolution_y = WIDTH, HEIGHT
-    scene.render.resolution_percentage = 100
-    scene.view_settings.view_transform = "Standard"
-    scene.view_settings.look = "None"
-    scene.view_settings.exposure = 0.0
-    scene.view_settings.gamma = 1.0
+    scene = empty_linear_scene(bpy, WIDTH, HEIGHT)
     world = bpy.data.worlds.new("Black")
     world.color = (0.0, 0.0, 0.0)
     world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 import pytest
-from blender_support import render_cycles_direct
+from blender_support import empty_linear_scene, render_cycles_direct
 from failures import save_failure
 from test_cycles_units import erode
 
@@ -28,14 +28,7 @@ WIDTH, HEIGHT = 96, 72
 
 
 def base_scene(bpy, ball=True):
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    scene.render.resolution_x, scene.render.resolution_y = WIDTH, HEIGHT
-    scene.render.resolution_percentage = 100
-    scene.view_settings.view_transform = "Standard"
-    scene.view_settings.look = "None"
-    scene.view_settings.exposure = 0.0
-    scene.view_settings.gamma = 1.0
+    scene = empty_linear_scene(bpy, WIDTH, HEIGHT)
     scene.chiaro.ambient_source = "world"
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     cam.location = (0.0, -6.0, 1.5)
