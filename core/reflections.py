@@ -470,14 +470,15 @@ def first_hit(occluders, geometry, origins, directions):
             out = scene.run(o, d, query="INTERSECT", output=1)
             prim = np.asarray(out["primID"], dtype=np.int64)
             t = np.asarray(out["tfar"], dtype=np.float32)
-            if best is None:                      # the first (below 2^18 triangles: the only) part
+            if best is None:                      # the first (up to EMBREE_TRIANGLES_PER_SCENE: the only) part
                 closer = np.flatnonzero(prim >= 0)
                 best, u, v = t, np.asarray(out["u"]), np.asarray(out["v"])
             else:
                 closer = np.flatnonzero((prim >= 0) & (t < best))
                 best[closer] = t[closer]
                 u[closer], v[closer] = np.asarray(out["u"])[closer], np.asarray(out["v"])[closer]
-            tri[closer] = np.take(valid, part * raytrace.EMBREE_TRIANGLES_PER_SCENE + np.take(prim, closer))
+            tri[closer] = np.take(valid, occluders.valid_index(part, np.take(out["geomID"], closer),
+                                                               np.take(prim, closer)))
     else:
         j, _, u, v = _first_hit_numpy(occluders.corners, raytrace._rounded(origins.T),
                                       raytrace._rounded(directions.T))

@@ -222,9 +222,13 @@ def test_mirror_rays_escape_to_the_environment():
     assert sky.sum() > 0.5 * light.shape[1]
 
 
-def test_first_hit_of_embree_and_the_numpy_twin_agree():
+@pytest.mark.parametrize("split", [None, (40, 100)], ids=["one geometry", "scenes of several geometries"])
+def test_first_hit_of_embree_and_the_numpy_twin_agree(monkeypatch, split):
     if not core.shadows.raytrace.has_embree():
         pytest.skip("embreex is not installed")
+    if split is not None:   # Embree's primID counts within a geometry: the hit must be mapped through it
+        monkeypatch.setattr(core.shadows.raytrace, "EMBREE_TRIANGLES_PER_GEOMETRY", split[0])
+        monkeypatch.setattr(core.shadows.raytrace, "EMBREE_TRIANGLES_PER_SCENE", split[1])
     scene = ball_scene()
     renderer = Renderer(scene)
     renderer.render()

@@ -214,12 +214,14 @@ class EmbreeScene:
         self.empty = n == 0
         # Each mesh object must stay alive as long as its scene: keep both.
         self.parts, self.boxes = [], []
+        self.starts = []      # per part: (geometries,) int64, the index into the valid triangles of each one's first
         no_rays = np.zeros((0, 3), dtype=np.float32)
         per_scene = max(EMBREE_TRIANGLES_PER_SCENE, 1)
         per_geometry = max(min(EMBREE_TRIANGLES_PER_GEOMETRY, per_scene), 1)
         for a in range(0, n, per_scene):
             scene = rtcore_scene.EmbreeScene()
             meshes, lo, hi = [], [], []
+            self.starts.append(np.arange(a, min(a + per_scene, n), per_geometry, dtype=np.int64))
             for g in range(a, min(a + per_scene, n), per_geometry):
                 if progress is not None:
                     progress(g / n, "Embree scene")
@@ -238,6 +240,11 @@ class EmbreeScene:
         self.scene = self.parts[0][0] if self.parts else None
         if progress is not None:
             progress(1.0, "Embree scene")
+
+    def valid_index(self, part, geom_id, prim_id):
+        """(K,) int64: the index into the geometry's valid triangles of Embree hits in ``part``,
+        from their ``geomID`` and ``primID`` (K,) (Embree counts triangles within a geometry)."""
+        return self.starts[part][np.asarray(geom_id, dtype=np.int64)] + np.asarray(prim_id, dtype=np.int64)
 
     def occluded(self, origins, directions, lengths):
         """Embree occlusion query.
