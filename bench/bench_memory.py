@@ -98,13 +98,62 @@ def peak_rss():
     return r if sys.platform == "darwin" else r * 1024
 
 
+def profile(run, top=15, frames=6, step=16 * MIB):
+    """Run ``run`` under tracemalloc and return (peak bytes, a table of the largest
+    blocks alive at the peak, by allocating line).
+
+    A watcher thread polls the traced memory every millisecond and takes a
+    snapshot whenever the current total exceeds the last snapshot's by
+    ``step``: the last snapshot is the one nearest the peak (at most ``step``
+    below it)."""
+    import threading
+    import tracemalloc
+    tracemalloc.start(frames)
+    state = {"snap": None, "at": 0, "done": False}
+
+    def watch():
+        while not state["done"]:
+            current, _ = tracemalloc.get_traced_memory()
+            if current > state["at"] + step:
+                snap = tracemalloc.take_snapshot()
+                state["snap"], state["at"] = snap, current
+            time.sleep(0.001)
+
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    run()
+    state["done"] = True
+    t.join()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    snap = state["snap"]
+    here = os.path.dirname(ROOT)
+    lines = [f"peak traced {peak / MIB:.0f} MiB; snapshot at {state['at'] / MIB:.0f} MiB",
+             f"{'MiB':>7s} {'blocks':>7s}  allocated at (innermost first)"]
+    if snap is None:
+        return peak, "\n".join(lines)
+    stats = snap.statistics("traceback")
+    for st in stats[:top]:
+        where = " < ".join(f"{os.path.relpath(f.filename, ROOT) if f.filename.startswith(ROOT) else os.path.basename(f.filename)}:{f.lineno}"
+                           for f in reversed(st.traceback))
+        lines.append(f"{st.size / MIB:7.1f} {st.count:7d}  {where}")
+    rest = sum(st.size for st in stats[top:])
+    lines.append(f"{rest / MIB:7.1f} {'':7s}  everything else ({len(stats) - top} places)")
+    del here
+    return peak, "\n".join(lines)
+
+
 def child(args):
     """One case in this (fresh) process: prints one JSON line."""
     s = scene(args.triangles, *args.resolution)
     with tempfile.TemporaryDirectory() as out_dir:
         run, estimate = operation(args.case, s, out_dir)
         gc.collect()
-        if args.mode == "traced":
+        if args.mode == "profile":
+            measured, table = profile(run, args.top, args.frames)
+            print(table)
+            seconds = 0.0
+        elif args.mode == "traced":
             import tracemalloc
             tracemalloc.start()
             t0 = time.perf_counter()
@@ -124,12 +173,16 @@ def child(args):
 
 def run_case(case, mode, args):
     cmd = [sys.executable, os.path.abspath(__file__), "--child", "--case", case, "--mode", mode,
-           "--triangles", str(args.triangles), "--resolution", "x".join(map(str, args.resolution))]
+           "--triangles", str(args.triangles), "--resolution", "x".join(map(str, args.resolution)),
+           "--top", str(args.top), "--frames", str(args.frames)]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         tail = (p.stderr.strip().splitlines() or ["(no output)"])[-1]
         return {"case": case, "mode": mode, "error": tail}
-    return json.loads(p.stdout.strip().splitlines()[-1])
+    out = p.stdout.strip().splitlines()
+    row = json.loads(out[-1])
+    row["text"] = "\n".join(out[:-1])
+    return row
 
 
 def machine():
@@ -179,6 +232,10 @@ def main():
     p.add_argument("--no-trace", action="store_true", help="skip the tracemalloc runs (half the time)")
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
     p.add_argument("--markdown", action="store_true", help="also print the table as Markdown (docs/memory.md)")
+    p.add_argument("--profile", action="store_true",
+                   help="print the largest arrays alive at each case's traced peak (instead of the table)")
+    p.add_argument("--top", type=int, default=15, help="--profile: how many allocating places to list")
+    p.add_argument("--frames", type=int, default=6, help="--profile: frames of each allocation's traceback")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--case", help=argparse.SUPPRESS)
     p.add_argument("--mode", default="rss", help=argparse.SUPPRESS)
@@ -191,6 +248,11 @@ def main():
     print(f"machine: {machine()}")
     print(f"scene: {scene(args.triangles, w, h).triangle_count} triangles, 2 lights (point, spot), {w}x{h}")
     print(f"{'case':26s} {'RSS MiB':>9s} {'traced MiB':>10s} {'estimate MiB':>12s} {'est/RSS':>8s} {'s':>6s}")
+    if args.profile:
+        for case in cases:
+            r = run_case(case, "profile", args)
+            print(f"\n{case}: " + (r.get("error") or r["text"]), flush=True)
+        return
     rows = []
     for case in cases:
         r = run_case(case, "rss", args)
