@@ -51,6 +51,22 @@ def scene(triangles, width, height):
     return bench_render.scene(triangles, width, height)
 
 
+def cube_map_scene(s):
+    """The scene with its third material reflecting a cube map (core.reflections, 256^2 faces)."""
+    mats = list(s.materials)
+    m = mats[2]
+    mats[2] = core.Material(m.name, diffuse=m.diffuse, specular=(0.6, 0.6, 0.6), shininess=m.shininess,
+                            reflection="cube_map")
+    return core.Scene(s.meshes, mats, s.lights, s.camera, ambient=s.ambient)
+
+
+def soft_scene(s):
+    """The scene with its spotlight a 1 x 1 area light (soft shadows; the sheet scores them against
+    the converged ray-traced reference)."""
+    lights = [s.lights[0], core.AreaLight((-3, -2, 4), direction=(0.5, 0.3, -0.8), size=1.0, intensity=20)]
+    return core.Scene(s.meshes, s.materials, lights, s.camera, ambient=s.ambient)
+
+
 def sheet_module():
     """The module of the shadow sheet (``python -m core shadows``), wherever it lives now."""
     try:
@@ -68,6 +84,15 @@ def operation(case, s, out_dir):
         ss = int(ss)
         return (lambda: core.render(s, shadows=technique, supersampling=ss),
                 budget.render_bytes(s, technique, ss))
+    if case.startswith("cube:"):          # cube:<technique>: a render with a cube-map reflection
+        technique = case.split(":")[1]
+        c = cube_map_scene(s)
+        return lambda: core.render(c, shadows=technique), budget.render_bytes(c, technique)
+    if case == "sheet:soft":              # the sheet of a scene with an area light (soft scores)
+        sheet = sheet_module()
+        path = os.path.join(out_dir, "sheet.png")
+        c = soft_scene(s)
+        return lambda: sheet.write_sheet(c, path), budget.sheet_bytes(c)
     if case == "grid":
         return lambda: core.compare(s), budget.grid_bytes(s)
     if case == "grid+png":                 # python -m core compare: the grid (its cells kept), then its PNG
@@ -81,7 +106,8 @@ def operation(case, s, out_dir):
         sheet = sheet_module()
         path = os.path.join(out_dir, "sheet.png")
         return lambda: sheet.write_sheet(s, path), budget.sheet_bytes(s)
-    raise SystemExit(f"bench_memory: unknown case {case!r}; use render:<technique>:<1-4>, grid, grid+png or sheet")
+    raise SystemExit(f"bench_memory: unknown case {case!r}; use render:<technique>:<1-4>, cube:<technique>, grid, "
+                     f"grid+png, sheet or sheet:soft")
 
 
 def current_rss():
@@ -198,13 +224,16 @@ def machine():
 
 
 LABELS = {"grid": "3x3 grid (core.compare)", "grid+png": "3x3 grid and its PNG (python -m core compare)",
-          "sheet": "shadow sheet, 4 techniques, PNG (python -m core shadows)"}
+          "sheet": "shadow sheet, 4 techniques, PNG (python -m core shadows)",
+          "sheet:soft": "shadow sheet with an area light (soft scores), PNG"}
 
 
 def label(case):
     if case.startswith("render:"):
         _, technique, ss = case.split(":")
         return f"render, shadows={technique}, supersampling {ss}"
+    if case.startswith("cube:"):
+        return f"render with a cube-map reflection, shadows={case.split(':')[1]}"
     return LABELS.get(case, case)
 
 

@@ -71,14 +71,15 @@ within 25% of the measured peak.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 
 import numpy as np
 
-from . import raster
+from . import raster, threads
 from .scene import DirectionalLight, Scene, SceneError, SpotLight
-from .shadows import TECHNIQUES
+from .shadows import TECHNIQUES, validated_options
 from .shadows.pcss import is_soft
 from .shadows.shadow_map import SPOT_CUBE_CUTOFF_DEG, read_options
 from .text import scale_for, text_size
@@ -104,10 +105,10 @@ TEXTURE_CHUNK_BYTES = 30 * 8 * TEXTURE_SAMPLES_PER_CHUNK
 # edges, silhouettes and extruded quads of the shadow volumes.
 SHADOW_PASS = {
     "none": (0, 0, 0),
-    "raytraced": (4 * MIB, 110, 80),
-    "shadow_map": (16 * MIB, 100, 200),
-    "psm": (0, 270, 210),      # its fit and casters live only while its light is looked up
-    "shadow_volume": (8 * MIB, 80, 240),
+    "raytraced": (4 * MIB, 86, 30),
+    "shadow_map": (16 * MIB, 100, 0),
+    "psm": (2 * MIB, 187, 20),   # its fit and casters live only while its light is looked up
+    "shadow_volume": (0, 114, 0),
 }
 
 ENVIRONMENT = "CHIARO_MEMORY_LIMIT"
@@ -282,7 +283,8 @@ def coverage(scene, samples=COVERAGE_SAMPLES):
 class Sizes:
     """The counts the model uses (see the module docstring); ``coverage`` None = measured."""
 
-    def __init__(self, scene, supersampling=1, coverage_=None):
+    def __init__(self, scene, supersampling=1, coverage_=None, threads_=None, shadow_options=None,
+                 reflection_options=None):
         if not isinstance(scene, Scene):
             raise SceneError(f"memory estimate: expected a core.Scene, got {type(scene).__name__}")
         if isinstance(supersampling, bool) or supersampling not in (1, 2, 3, 4):
@@ -308,6 +310,12 @@ class Sizes:
         self.visible = min(self.F // 2 + 1, self.K)          # triangles facing the camera, at most
         self.params = _param_bytes(scene.materials)
         self.textures = _texture_sizes(scene)
+        self.threads = threads.resolve(threads_)
+        # The terminator offset's smooth surface and per-light copies (core.shadows.terminator):
+        # counted for every covered sample (which lie on curved triangles is known only after the
+        # camera pass; the copies are of every sample a light reaches once any of them moves).
+        self.terminator = validated_options(shadow_options)["terminator_offset"] > 0
+        self.cube = _cube_resolution(scene, reflection_options)
 
 
 def _param_bytes(materials):
@@ -359,6 +367,14 @@ def _texture_sizes(scene):
                          per_triangle=48 + (96 if normal_map else 0), per_sample=32 + 12)
 
 
+def _cube_resolution(scene, reflection_options):
+    """The reflection cube maps' resolution R, or 0 when no material reflects a cube map."""
+    if not any(getattr(m, "reflection", None) == "cube_map" for m in scene.materials):
+        return 0
+    from .reflections import read_options as reflection_read
+    return reflection_read(reflection_options)["cube_map_resolution"]
+
+
 def _map_resolution(options, key):
     opts = read_options(options, key)
     return opts["resolution"], opts["cube_resolution"], opts["pcf"]
@@ -384,19 +400,50 @@ def _surface(z):
     return 16 * z.N + 121 * z.K
 
 
+def zbuffer_parts(z):
+    """Bytes of the extra z-buffers of a threaded camera pass (core.visibility._zbuffer): up to
+    ``threads`` parts drawn side by side, each with its own z-buffer and triangle buffer (16
+    bytes a sample; the first is the Surface's, the extra ones within
+    core.visibility.ZBUFFER_PARTS_BYTES), and the join's indices of the samples a later part
+    wins (8 bytes a sample at most; the first part's buffers are updated in place)."""
+    from .visibility import ZBUFFER_PARTS_BYTES
+    chunks = -(-z.F // raster.TRIANGLES_PER_CHUNK)
+    parts = min(z.threads, chunks, 1 + ZBUFFER_PARTS_BYTES // max(16 * z.N, 1))
+    return 0 if parts <= 1 else (parts - 1) * 16 * z.N + 8 * z.N
+
+
 def _camera_pass(z):
-    """The camera pass's transient arrays beyond the Surface it returns."""
-    return 57 * z.V + 9 * z.F + 97 * z.visible + RASTER_CHUNK_BYTES
+    """The camera pass's transient arrays beyond the Surface it returns (the rasterizer's chunks,
+    or with threads its parts' z-buffers, whichever is larger: measured, they do not add up)."""
+    return 57 * z.V + 9 * z.F + 97 * z.visible + max(RASTER_CHUNK_BYTES, zbuffer_parts(z))
+
+
+def _topology(technique):
+    """The meshes' edge topology (core.shadows.volume.Topology, int64 rows: 140 bytes a triangle),
+    kept by the techniques that read it (the volumes; the maps' closed orientation)."""
+    return 140 if technique in ("shadow_map", "psm", "shadow_volume") else 0
+
+
+def _smooth(z, technique):
+    """The terminator's smooth surface (40 bytes a curved sample), kept through the shadow pass."""
+    return 40 * z.K if z.terminator and technique != "none" else 0
 
 
 def _shadow_kept(z, technique):
-    """S (and the reach mask, and Embree's scene) kept after the shadow pass."""
+    """S (and the reach mask, Embree's scene, the topology) kept after the shadow pass."""
     if technique == "none":
         return 4 * z.L * z.K
-    kept = 5 * z.L * z.K
+    kept = 5 * z.L * z.K + _topology(technique) * z.F + _smooth(z, technique)
     if technique == "raytraced":
         kept += EMBREE_BYTES_PER_TRIANGLE * z.F
     return kept
+
+
+# A light's samples moved by the terminator offset (core.shadows.reach.reached_samples): their
+# index, position, normal, distance and offset (88 bytes a reached sample), alive while the
+# light is processed.  (While they are made, the gathered rows of the curved samples take
+# about 100 bytes more each, less than every technique's own per-sample working set after.)
+TERMINATOR_LIGHT = 88
 
 
 def _shadow_pass(z, technique, scene, options):
@@ -405,6 +452,8 @@ def _shadow_pass(z, technique, scene, options):
         return 0
     constant, per_sample, per_triangle = SHADOW_PASS[technique]
     total = constant + per_sample * z.K + per_triangle * z.F
+    if z.terminator:
+        total += TERMINATOR_LIGHT * z.K
     if technique in ("shadow_map", "psm"):
         key = "psm_resolution" if technique == "psm" else "shadow_map_resolution"
         res, cube, pcf = _map_resolution(options, key)
@@ -444,19 +493,55 @@ def _technique(technique):
 # estimates
 # --------------------------------------------------------------------------
 
-def render_bytes(scene, shadows="none", supersampling=1, shadow_options=None, output=None, coverage=None):
+def _reflections(z, scene, technique, options):
+    """The reflection pass of "cube_map" materials (core.reflections): each cube map's six
+    faces rendered in turn (one face's render, (R + 2)^2 samples, all covered at worst), the
+    faces kept (float32) and resampled onto an R x R/2 environment with its pre-filtered
+    levels (float64, a third more for the levels), and the lookups of every reflecting sample
+    (normals, view directions, positions, the lobe's terms: about 200 bytes each, at most K)."""
+    if not z.cube:
+        return 0
+    f = copy.copy(z)                       # one face: (R + 2)^2 samples, all covered
+    f.width = f.height = z.cube + 2
+    f.P = f.N = f.K = (z.cube + 2) ** 2
+    f.visible = min(z.F // 2 + 1, f.K)
+    one_face = (_surface(f) + 5 * f.L * f.K
+                + max(_camera_pass(f), _shadow_pass(f, technique, scene, options), _shading(f) + _resolve(f)))
+    env = z.cube * (z.cube // 2)
+    return max(one_face, 6 * 12 * (z.cube + 2) ** 2 + 3 * 8 * env * 4 // 3 + 200 * z.K)
+
+
+def render_parts(scene, shadows="none", supersampling=1, shadow_options=None, coverage=None, threads=None,
+                 reflection_options=None):
+    """The parts of :func:`render_bytes`: {"kept": {name: bytes}, "stages": {name: bytes}}.
+
+    "kept" holds what stays alive from its pass to the end of the render
+    (geometry, surface, the shadow term and what the shadow pass keeps),
+    "stages" the working sets of the passes that follow one another (each
+    alive beside the kept parts, not beside the others).  The estimate is
+    the sum of the kept parts and the largest stage."""
+    z = Sizes(scene, supersampling, coverage, threads, shadow_options, reflection_options)
+    t = _technique(shadows)
+    kept = {"geometry": _geometry(z), "surface": _surface(z), "shadow": _shadow_kept(z, t)}
+    stages = {"camera pass": _camera_pass(z), "shadow pass": _shadow_pass(z, t, scene, shadow_options),
+              "shading and resolve": _shading(z) + _resolve(z),
+              "reflections": _reflections(z, scene, t, shadow_options)}
+    return {"kept": kept, "stages": stages, "sizes": z}
+
+
+def render_bytes(scene, shadows="none", supersampling=1, shadow_options=None, output=None, coverage=None,
+                 threads=None, reflection_options=None):
     """Estimated peak bytes of ``core.render(scene, shadows=..., supersampling=...)``,
     and with ``output`` (a path or ".png" / ".exr") of writing its colour and
     alpha (``python -m core render``).
 
     ``coverage``: the fraction of the image the scene covers (None: measured
-    by :func:`coverage`; 1.0: the worst case).
+    by :func:`coverage`; 1.0: the worst case).  ``threads``: as
+    ``core.render``'s (None: every core), for the camera pass's parts.
     """
-    z = Sizes(scene, supersampling, coverage)
-    t = _technique(shadows)
-    base = _geometry(z) + _surface(z) + _shadow_kept(z, t)
-    stages = (_camera_pass(z), _shadow_pass(z, t, scene, shadow_options), _shading(z) + _resolve(z))
-    peak = base + max(stages)
+    parts = render_parts(scene, shadows, supersampling, shadow_options, coverage, threads, reflection_options)
+    z = parts["sizes"]
+    peak = sum(parts["kept"].values()) + max(parts["stages"].values())
     if output is not None:                 # render() has returned: its Result, and the encoding
         peak = max(peak, _result(z) + write_bytes(z.width, z.height, output, alpha=True))
     return int(peak)
