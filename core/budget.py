@@ -413,9 +413,13 @@ def zbuffer_parts(z):
 
 
 def _camera_pass(z):
-    """The camera pass's transient arrays beyond the Surface it returns (the rasterizer's chunks,
-    or with threads its parts' z-buffers, whichever is larger: measured, they do not add up)."""
-    return 57 * z.V + 9 * z.F + 97 * z.visible + max(RASTER_CHUNK_BYTES, zbuffer_parts(z))
+    """The camera pass's transient arrays beyond the Surface it returns: the clip coordinates
+    and snapped corners, and either the planes of the visible triangles while the samples are
+    reconstructed (the Surface alive), or before that, while the z-buffer is drawn, the
+    threads' extra parts (when only the Surface's z-buffer exists of it); the rasterizer's
+    chunks in both."""
+    drawing = zbuffer_parts(z) - 121 * z.K
+    return 57 * z.V + 9 * z.F + max(97 * z.visible, drawing) + RASTER_CHUNK_BYTES
 
 
 def _topology(technique):
@@ -494,35 +498,41 @@ def _technique(technique):
 # --------------------------------------------------------------------------
 
 def _reflections(z, scene, technique, options):
-    """The reflection pass of "cube_map" materials (core.reflections): each cube map's six
-    faces rendered in turn (one face's render, (R + 2)^2 samples, all covered at worst), the
-    faces kept (float32) and resampled onto an R x R/2 environment with its pre-filtered
-    levels (float64, a third more for the levels), and the lookups of every reflecting sample
-    (normals, view directions, positions, the lobe's terms: about 200 bytes each, at most K)."""
+    """The reflection pass of "cube_map" materials (core.reflections), during shading (the
+    main view's shading arrays alive): the cube map's six face views (R + 2)^2 samples each, all
+    covered at worst, kept by the renderer for every variant (their surfaces, shadow terms,
+    smooth surfaces and shading normals), one face's render while it runs, the faces (float32)
+    and the lookups of every reflecting sample (normals, view directions, positions, the
+    lobe's terms: about 200 bytes each, at most K)."""
     if not z.cube:
         return 0
     f = copy.copy(z)                       # one face: (R + 2)^2 samples, all covered
     f.width = f.height = z.cube + 2
     f.P = f.N = f.K = (z.cube + 2) ** 2
     f.visible = min(z.F // 2 + 1, f.K)
-    one_face = (_surface(f) + 5 * f.L * f.K
-                + max(_camera_pass(f), _shadow_pass(f, technique, scene, options), _shading(f) + _resolve(f)))
-    env = z.cube * (z.cube // 2)
-    return max(one_face, 6 * 12 * (z.cube + 2) ** 2 + 3 * 8 * env * 4 // 3 + 200 * z.K)
+    view = _surface(f) + 5 * f.L * f.K + _smooth(f, technique) + (12 + z.params) * f.K
+    one_face = max(_camera_pass(f), _shadow_pass(f, technique, scene, options), _shading(f) + _resolve(f))
+    return _shading(z) + 6 * view + one_face + 6 * 12 * f.N + 200 * z.K
 
 
 def render_parts(scene, shadows="none", supersampling=1, shadow_options=None, coverage=None, threads=None,
                  reflection_options=None):
-    """The parts of :func:`render_bytes`: {"kept": {name: bytes}, "stages": {name: bytes}}.
+    """The parts of :func:`render_bytes`: {"kept": {name: bytes}, "stages": {name: bytes},
+    "sizes": :class:`Sizes`}.
 
     "kept" holds what stays alive from its pass to the end of the render
-    (geometry, surface, the shadow term and what the shadow pass keeps),
+    (geometry, surface, the shadow term S and the reach mask, the topology,
+    the terminator's smooth surface, Embree's scene),
     "stages" the working sets of the passes that follow one another (each
     alive beside the kept parts, not beside the others).  The estimate is
     the sum of the kept parts and the largest stage."""
     z = Sizes(scene, supersampling, coverage, threads, shadow_options, reflection_options)
     t = _technique(shadows)
-    kept = {"geometry": _geometry(z), "surface": _surface(z), "shadow": _shadow_kept(z, t)}
+    reach = 0 if t == "none" else z.L * z.K
+    kept = {"geometry": _geometry(z), "surface": _surface(z), "shadow term": 4 * z.L * z.K + reach,
+            "topology": _topology(t) * z.F, "smooth surface": _smooth(z, t),
+            "embree": EMBREE_BYTES_PER_TRIANGLE * z.F if t == "raytraced" else 0}
+    assert sum(kept.values()) == _shadow_kept(z, t) + kept["geometry"] + kept["surface"]
     stages = {"camera pass": _camera_pass(z), "shadow pass": _shadow_pass(z, t, scene, shadow_options),
               "shading and resolve": _shading(z) + _resolve(z),
               "reflections": _reflections(z, scene, t, shadow_options)}
@@ -650,6 +660,12 @@ def sheet_size(width, height, techniques=SHEET_TECHNIQUES, maps=(2048, 1), expla
     return gw, gh
 
 
+def soft_lights(scene):
+    """The scene has a light with a size (the sheet scores soft shadows against a converged reference)."""
+    from .shadows.light_samples import is_soft as has_size
+    return any(has_size(light) for light in scene.lights)
+
+
 def sheet_bytes(scene, techniques=SHEET_TECHNIQUES, supersampling=1, shadow_options=None, explain=True,
                 output=".png", coverage=None):
     """Estimated peak bytes of the shadow sheet (``python -m core shadows``:
@@ -665,7 +681,15 @@ def sheet_bytes(scene, techniques=SHEET_TECHNIQUES, supersampling=1, shadow_opti
     z = Sizes(scene, supersampling, coverage)
     techniques = [_technique(t) for t in techniques]
     n = len(techniques)
-    base = _geometry(z) + _surface(z) + sum(_shadow_kept(z, t) for t in techniques) - (n - 1) * z.L * z.K
+    # Every technique's S; the reach mask, the topology, the smooth surface and Embree's scene once.
+    shared = max(_shadow_kept(z, t) - 4 * z.L * z.K - (EMBREE_BYTES_PER_TRIANGLE * z.F if t == "raytraced" else 0)
+                 for t in techniques)
+    embree = EMBREE_BYTES_PER_TRIANGLE * z.F if "raytraced" in techniques else 0
+    base = _geometry(z) + _surface(z) + 4 * n * z.L * z.K + shared + embree
+    if soft_lights(scene):
+        # The converged ray-traced reference of the soft scores (core.explain.sheet): its S and
+        # standard error (8 L K), and while it is traced the soft rays' blocks.
+        base += 8 * z.L * z.K
     passes = max([_shadow_pass(z, t, scene, shadow_options) for t in techniques] + [_camera_pass(z)])
     results = n * _result(z)
     kept = results + n * 12 * z.P + (24 + z.params) * z.K          # Results, mismatch pictures, shading caches

@@ -44,6 +44,7 @@ SMALL_MAPS = {"shadow_map_resolution": 512}
 
 @pytest.mark.parametrize("technique, supersampling, size, triangles, options", [
     ("none", 1, (640, 360), 60_000, None),
+    ("raytraced", 1, (640, 360), 60_000, None),
     ("none", 2, (320, 180), 60_000, None),
     ("shadow_map", 1, (640, 360), 60_000, SMALL_MAPS),
     ("shadow_map", 1, (320, 180), 20_000, {"shadow_map_resolution": 8192}),     # the map's masks dominate
@@ -53,9 +54,124 @@ SMALL_MAPS = {"shadow_map_resolution": 512}
 def test_render_estimate_within_25_percent(technique, supersampling, size, triangles, options):
     scene = spheres(triangles, *size)
     estimate = budget.render_bytes(scene, technique, supersampling, options)
+    estimate -= budget.render_parts(scene, technique, supersampling, options)["kept"]["embree"]   # not NumPy's
     measured = traced_peak(lambda: core.render(scene, shadows=technique, supersampling=supersampling,
                                                shadow_options=options))
     assert 0.75 <= estimate / measured <= 1.25, (technique, supersampling, estimate, measured)
+
+
+def reflecting(scene):
+    """``scene`` with its second material reflecting a cube map (core.reflections)."""
+    mats = list(scene.materials)
+    mats[1] = core.Material("b", diffuse=(0.2, 0.2, 0.7), specular=(0.6, 0.6, 0.6), shininess=80,
+                            reflection="cube_map")
+    return core.Scene(scene.meshes, mats, scene.lights, scene.camera)
+
+
+def test_cube_map_reflection_within_25_percent():
+    scene = reflecting(spheres(30_000, 320, 180))
+    options = {"cube_map_resolution": 512}               # the faces' renders are the largest stage
+    parts = budget.render_parts(scene, reflection_options=options)
+    assert parts["stages"]["reflections"] == max(parts["stages"].values())
+    estimate = budget.render_bytes(scene, reflection_options=options)
+    measured = traced_peak(lambda: core.render(scene, reflection_options=options))
+    assert 0.75 <= estimate / measured <= 1.25, (estimate, measured)
+    assert budget.render_parts(spheres(30_000, 320, 180))["stages"]["reflections"] == 0
+
+
+def nbytes(*arrays):
+    return sum(a.nbytes for a in arrays if a is not None)
+
+
+@pytest.mark.parametrize("technique", ["raytraced", "shadow_map", "shadow_volume"])
+def test_kept_parts_are_the_arrays_a_render_keeps(technique):
+    """Each part the estimate keeps against the arrays a real render holds at its end: dropping a
+    part (or miscounting its bytes per item) fails here."""
+    scene = spheres(30_000, 480, 270)
+    r = core.Renderer(scene, threads=1)
+    r.render(shadows=technique)
+    parts = budget.render_parts(scene, technique)["kept"]
+    g, surf, state = r.base_geometry, r.surface(), r.shadow_state()
+    geometry = nbytes(g.positions, g.triangles, g.face_normal, g.corner_normal, g.material_id, g.mesh_id, g.valid)
+    assert parts["geometry"] == pytest.approx(geometry, rel=0.05)
+    surface = nbytes(surf.index, surf.tri, surf.bary, surf.position, surf.distance, surf.view_dir, surf.back,
+                     surf.normal_geo, surf.zbuffer, surf.tri_buffer)
+    assert parts["surface"] == pytest.approx(surface, rel=0.1)                      # the coverage is estimated
+    assert parts["shadow term"] == pytest.approx(nbytes(r.shadow(technique), state.reach()), rel=0.1)
+    topology = state.builds.topology
+    if technique == "raytraced":
+        assert topology is None and parts["topology"] == 0
+    else:
+        # Every array of the Topology and of its EdgeAdjacency (NamedTuples).
+        held = sum(a.nbytes for a in (*topology, *topology.adjacency) if isinstance(a, np.ndarray))
+        assert parts["topology"] == pytest.approx(held, rel=0.05)
+    smooth = state.smooth()
+    # The smooth surface is counted for every covered sample (an upper bound: which samples lie on
+    # curved triangles is known after the camera pass), at its 40 bytes a sample.
+    assert nbytes(smooth.index, smooth.height, smooth.normal) == 40 * len(smooth)
+    assert parts["smooth surface"] >= 40 * len(smooth)
+    assert parts["smooth surface"] == pytest.approx(40 * surf.count, rel=0.1)
+    assert (parts["embree"] > 0) == (technique == "raytraced")
+
+
+def test_a_lights_moved_samples_are_counted():
+    """The terminator's per-light copies (index, position, normal, distance, offset) against
+    budget.TERMINATOR_LIGHT per reached sample."""
+    from core.shadows.reach import reached_samples
+    scene = spheres(30_000, 480, 270)
+    r = core.Renderer(scene, threads=1)
+    surf, state = r.surface(), r.shadow_state()
+    reached = state.reach()
+    for i, light in enumerate(scene.lights):
+        samples = reached_samples(surf, reached[i], state.smooth(), light, 0.1)
+        held = nbytes(np.asarray(samples.index) if not isinstance(samples.index, slice) else None,
+                      samples.position, samples.normal, samples.distance, samples.offset)
+        assert held == pytest.approx(budget.TERMINATOR_LIGHT * np.count_nonzero(reached[i]), rel=0.02)
+    plain = budget.render_parts(scene, "raytraced", shadow_options={"terminator_offset": 0})
+    moved = budget.render_parts(scene, "raytraced")
+    k = moved["sizes"].K
+    assert moved["stages"]["shadow pass"] - plain["stages"]["shadow pass"] == budget.TERMINATOR_LIGHT * k
+    assert plain["kept"]["smooth surface"] == 0
+
+
+def test_the_threads_z_buffer_parts_are_counted():
+    """The camera pass's parts (a z-buffer and triangle buffer each, drawn side by side): the
+    traced peak of core.visibility's z-buffer with two threads against one, and the estimate's
+    camera pass where they are its largest part (few triangles, seen small, at 1080p)."""
+    from core import raster, visibility
+    scene = spheres(16_000, 1920, 1080, n_spheres=2)
+    g = core.Renderer(scene).base_geometry
+    clip = raster.clip_coordinates(scene.camera.clip_from_world, g.positions)
+    valid = np.flatnonzero(g.valid)
+    peak = {}
+    for n in (1, 2):
+        gc.collect()
+        tracemalloc.start()
+        try:
+            visibility._zbuffer(clip, 1920, 1080, valid, g.triangles[valid], None, n)
+            peak[n] = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    z = budget.render_parts(scene, threads=2)["sizes"]
+    assert budget.zbuffer_parts(budget.render_parts(scene, threads=1)["sizes"]) == 0
+    assert budget.zbuffer_parts(z) == 16 * z.N + 8 * z.N
+    assert 0.75 <= budget.zbuffer_parts(z) / (peak[2] - peak[1]) <= 1.25, (peak, budget.zbuffer_parts(z))
+    far = core.Camera.look_at((12, -16, 12), (0, 0, 0.3), fov_deg=40, width=1920, height=1080, near=0.1, far=100)
+    small = core.Scene(scene.meshes[:2], scene.materials, scene.lights, far)   # the spheres, about 2% of the image
+    r = core.Renderer(small, threads=2)
+    r.base_geometry
+    gc.collect()
+    tracemalloc.start()
+    try:
+        r.surface()
+        current, top = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    parts = budget.render_parts(small, threads=2)
+    estimate = parts["kept"]["surface"] + parts["stages"]["camera pass"]
+    assert 0.75 <= estimate / top <= 1.25, (estimate, top, current)
+    huge = budget.Sizes(spheres(16_000, 7680, 4320, n_spheres=2), 2, 1.0, 8)
+    assert budget.zbuffer_parts(huge) == 0                          # 530 MB a buffer: one part
 
 
 def test_grid_estimate_within_25_percent():
