@@ -18,6 +18,13 @@ bench_render.py's scene, with more subdivisions).
     .venv/bin/python bench/bench_memory.py               # every case
     .venv/bin/python bench/bench_memory.py --triangles 200000 --resolution 960x540
     .venv/bin/python bench/bench_memory.py --only render:psm:1 grid grid+png sheet
+    .venv/bin/python bench/bench_memory.py --triangles 200000 --resolution 480x270 --only sheet:soft
+    .venv/bin/python bench/bench_memory.py --profile --only render:psm:1   # the largest arrays at the peak
+
+Cases: render:<technique>:<supersampling>, cube:<technique> (a material
+reflecting a cube map), grid, grid+png, sheet, sheet:soft (an area light:
+the sheet's soft scores against the converged ray-traced reference; slow
+at 1080p, so measured smaller).
 """
 
 import argparse
@@ -272,7 +279,8 @@ def main():
     if args.child:
         child(args)
         return
-    cases = args.only or ([f"render:{t}:{ss}" for ss in (1, 2) for t in TECHNIQUES] + ["grid", "grid+png", "sheet"])
+    cases = args.only or ([f"render:{t}:{ss}" for ss in (1, 2) for t in TECHNIQUES]
+                          + ["cube:none", "cube:shadow_map", "grid", "grid+png", "sheet"])
     w, h = args.resolution
     print(f"machine: {machine()}")
     print(f"scene: {scene(args.triangles, w, h).triangle_count} triangles, 2 lights (point, spot), {w}x{h}")

@@ -422,10 +422,13 @@ def _camera_pass(z):
     return 57 * z.V + 9 * z.F + max(97 * z.visible, drawing) + RASTER_CHUNK_BYTES
 
 
+TOPOLOGY_BYTES_PER_TRIANGLE = 140   # core.shadows.volume.Topology: int64 edges, faces' edges and signs
+
+
 def _topology(technique):
-    """The meshes' edge topology (core.shadows.volume.Topology, int64 rows: 140 bytes a triangle),
-    kept by the techniques that read it (the volumes; the maps' closed orientation)."""
-    return 140 if technique in ("shadow_map", "psm", "shadow_volume") else 0
+    """The meshes' edge topology, kept by the shadow volumes (the maps build one for their
+    closed orientation before the lights' passes and let it go)."""
+    return TOPOLOGY_BYTES_PER_TRIANGLE if technique == "shadow_volume" else 0
 
 
 def _smooth(z, technique):

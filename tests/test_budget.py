@@ -99,7 +99,7 @@ def test_kept_parts_are_the_arrays_a_render_keeps(technique):
     assert parts["surface"] == pytest.approx(surface, rel=0.1)                      # the coverage is estimated
     assert parts["shadow term"] == pytest.approx(nbytes(r.shadow(technique), state.reach()), rel=0.1)
     topology = state.builds.topology
-    if technique == "raytraced":
+    if technique != "shadow_volume":               # the maps let theirs go after the closed orientation
         assert topology is None and parts["topology"] == 0
     else:
         # Every array of the Topology and of its EdgeAdjacency (NamedTuples).

@@ -185,9 +185,20 @@ class ShadowState:
         return self._topology
 
     def closed_orientation(self, progress=None):
-        """Per mesh (M,) int64: :func:`core.shadows.volume.closed_orientation` (``progress``: of the topology)."""
+        """Per mesh (M,) int64: :func:`core.shadows.volume.closed_orientation` (``progress``: of the topology).
+
+        Made from the kept topology when there is one; otherwise from a
+        topology built for it and let go (not kept, not counted): the maps
+        need only these M numbers, and the topology (140 bytes a triangle,
+        125 MiB at 1M triangles) would stay alive through every light's
+        pass.  A later shadow-volume pass builds (and keeps) its own.
+        """
         if self._closed is None:
-            self._closed = volume.closed_orientation(self.geometry, self.topology(progress))
+            topo = self._topology
+            if topo is None:
+                with self.timings.stage("topology"):
+                    topo = threads.beating(lambda p: volume.topology(self.geometry, p), progress, "topology")
+            self._closed = volume.closed_orientation(self.geometry, topo)
         return self._closed
 
     def take_map_buffer(self, n):
