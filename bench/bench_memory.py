@@ -131,6 +131,11 @@ def peak_rss():
     return r if sys.platform == "darwin" else r * 1024
 
 
+def _short(filename):
+    """A traceback's file name: relative to the repository, else its base name."""
+    return os.path.relpath(filename, ROOT) if filename.startswith(ROOT) else os.path.basename(filename)
+
+
 def profile(run, top=15, frames=6, step=16 * MIB):
     """Run ``run`` under tracemalloc and return (peak bytes, a table of the largest
     blocks alive at the peak, by allocating line).
@@ -160,19 +165,16 @@ def profile(run, top=15, frames=6, step=16 * MIB):
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     snap = state["snap"]
-    here = os.path.dirname(ROOT)
     lines = [f"peak traced {peak / MIB:.0f} MiB; snapshot at {state['at'] / MIB:.0f} MiB",
              f"{'MiB':>7s} {'blocks':>7s}  allocated at (innermost first)"]
     if snap is None:
         return peak, "\n".join(lines)
     stats = snap.statistics("traceback")
     for st in stats[:top]:
-        where = " < ".join(f"{os.path.relpath(f.filename, ROOT) if f.filename.startswith(ROOT) else os.path.basename(f.filename)}:{f.lineno}"
-                           for f in reversed(st.traceback))
+        where = " < ".join(f"{_short(f.filename)}:{f.lineno}" for f in reversed(st.traceback))
         lines.append(f"{st.size / MIB:7.1f} {st.count:7d}  {where}")
     rest = sum(st.size for st in stats[top:])
     lines.append(f"{rest / MIB:7.1f} {'':7s}  everything else ({len(stats) - top} places)")
-    del here
     return peak, "\n".join(lines)
 
 

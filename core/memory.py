@@ -33,7 +33,6 @@ import ctypes.util
 import os
 import sys
 
-
 M_ARENA_MAX = -8      # glibc's malloc.h
 
 

@@ -159,7 +159,7 @@ def test_the_threads_z_buffer_parts_are_counted():
     far = core.Camera.look_at((12, -16, 12), (0, 0, 0.3), fov_deg=40, width=1920, height=1080, near=0.1, far=100)
     small = core.Scene(scene.meshes[:2], scene.materials, scene.lights, far)   # the spheres, about 2% of the image
     r = core.Renderer(small, threads=2)
-    r.base_geometry
+    assert r.base_geometry is not None                  # built before the traced camera pass
     gc.collect()
     tracemalloc.start()
     try:
