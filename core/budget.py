@@ -78,12 +78,15 @@ import os
 import numpy as np
 
 from . import raster, threads
+from .reflections import read_options as read_reflection_options
 from .scene import DirectionalLight, Scene, SceneError, SpotLight
 from .shadows import TECHNIQUES, validated_options
+from .shadows.light_samples import is_soft as has_size
 from .shadows.pcss import is_soft
 from .shadows.shadow_map import SPOT_CUBE_CUTOFF_DEG, read_options
 from .text import scale_for, text_size
 from .texture import SAMPLES_PER_CHUNK as TEXTURE_SAMPLES_PER_CHUNK
+from .visibility import ZBUFFER_PARTS_BYTES
 
 MIB = 1 << 20
 GIB = 1 << 30
@@ -371,8 +374,7 @@ def _cube_resolution(scene, reflection_options):
     """The reflection cube maps' resolution R, or 0 when no material reflects a cube map."""
     if not any(getattr(m, "reflection", None) == "cube_map" for m in scene.materials):
         return 0
-    from .reflections import read_options as reflection_read
-    return reflection_read(reflection_options)["cube_map_resolution"]
+    return read_reflection_options(reflection_options)["cube_map_resolution"]
 
 
 def _map_resolution(options, key):
@@ -406,7 +408,6 @@ def zbuffer_parts(z):
     bytes a sample; the first is the Surface's, the extra ones within
     core.visibility.ZBUFFER_PARTS_BYTES), and the join's indices of the samples a later part
     wins (8 bytes a sample at most; the first part's buffers are updated in place)."""
-    from .visibility import ZBUFFER_PARTS_BYTES
     chunks = -(-z.F // raster.TRIANGLES_PER_CHUNK)
     parts = min(z.threads, chunks, 1 + ZBUFFER_PARTS_BYTES // max(16 * z.N, 1))
     return 0 if parts <= 1 else (parts - 1) * 16 * z.N + 8 * z.N
@@ -665,7 +666,6 @@ def sheet_size(width, height, techniques=SHEET_TECHNIQUES, maps=(2048, 1), expla
 
 def soft_lights(scene):
     """The scene has a light with a size (the sheet scores soft shadows against a converged reference)."""
-    from .shadows.light_samples import is_soft as has_size
     return any(has_size(light) for light in scene.lights)
 
 

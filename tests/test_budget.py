@@ -310,3 +310,17 @@ def test_bad_arguments_are_refused():
         budget.render_bytes(scene.meshes[0])
     with pytest.raises(ValueError, match="output: the format follows the extension"):
         budget.grid_bytes(scene, output="grid.jpg")
+
+
+def test_the_allocator_is_tuned_on_glibc_and_left_alone_elsewhere(monkeypatch):
+    """core.memory: on Linux with glibc, malloc_trim and mallopt are found and trim() returns
+    nothing; without them (another C library), trim() does nothing."""
+    import platform
+    import sys
+
+    from core import memory
+    if sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc":
+        assert memory._LIBC is not None and memory._TRIM is not None
+    assert memory.trim() is None
+    monkeypatch.setattr(memory, "_TRIM", None)
+    assert memory.trim() is None

@@ -16,7 +16,7 @@ CORE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 # of floors below it (the package's __init__ belongs to the floor of its package).
 FLOORS = [
     {"core.transforms", "core.timings", "core.threads", "core.normals", "core.text", "core.primitives", "core.raster",
-     "core.validate", "core.environment"},
+     "core.validate", "core.environment", "core.memory"},
     {"core.scene", "core.geometry", "core.image", "core.lighting", "core.visibility", "core.grid",
      "core.scenefile", "core.demo", "core.texture", "core.principled", "core.envmap", "core.alpha"},
     {"core.shadows"},          # the techniques and their shared machinery
