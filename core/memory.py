@@ -1,29 +1,28 @@
 """Keeping the memory a render holds close to the arrays it has alive.
 
-NumPy's arrays come from the C allocator.  glibc's malloc serves blocks
-below its mmap threshold from heaps, and raises that threshold up to 32 MiB
-each time a larger mapped block is freed; after that, the passes' blocks
-and the parts drawn by the threads are carved from heaps, and freed ones
-stay resident until the heap is trimmed.  Worse, every thread that
-allocates gets a heap (an "arena") of its own: what the camera pass's
-parts, a light's preparation (on a worker, :func:`core.threads.beating`)
-and the shadow maps' parts free on one thread is not reused by the next
-allocation on another.  At 1M triangles and 1920x1080 this kept 100-290
-MiB resident above the arrays alive (docs/memory.md).
+NumPy's arrays come from the C allocator.  glibc's malloc gives every
+thread that allocates a heap (an "arena") of its own, serves blocks below
+its mmap threshold from it (a threshold it raises up to 32 MiB each time a
+larger mapped block is freed), and reuses a freed block only for the
+allocations of the threads of that arena.  What the camera pass's parts, a
+light's preparation (on a worker, :func:`core.threads.beating`) and the
+shadow maps' parts free on one thread then stays resident while the next
+allocation on another thread takes new pages: at 1M triangles and
+1920x1080 this kept 100-290 MiB resident above the arrays alive
+(docs/memory.md).
 
-Two remedies, both of glibc only (elsewhere nothing is done), neither
-changing an array:
-
-- on import, the process's arenas are limited to one
-  (``mallopt(M_ARENA_MAX, 1)``), unless the environment sets
-  ``MALLOC_ARENA_MAX`` itself: the threads then reuse each other's freed
-  blocks.  NumPy allocates few, large blocks, so the shared lock costs
-  nothing measurable (the render's CPU time and page faults went down).
-  A process that has already made more than eight arenas keeps its own
-  limit (glibc fixes it then).
-- :func:`trim` (``malloc_trim``) returns the free pages of every heap; it
-  is called where a pass has dropped its temporaries and the next
-  allocates its own.
+:func:`limit_arenas` (called when :mod:`core.render` is imported, before
+any of the passes' threads) limits the process to one arena with glibc's
+``mallopt(M_ARENA_MAX, 1)``, unless the environment sets
+``MALLOC_ARENA_MAX`` itself: the threads then reuse each other's freed
+blocks.  NumPy allocates few, large blocks, so the shared lock costs
+nothing measurable (the renders' CPU time was unchanged and their page
+faults fewer).  A process that has already made more than eight arenas
+(a host application with many threads) keeps glibc's own limit, which is
+fixed by then; other C libraries and systems are left alone.  No array
+changes.  (Trimming the heaps between passes, ``malloc_trim``, lowered the
+peak no further once the arenas were one, and cost page faults; a fixed
+mmap threshold cost 50-80% more CPU time.)
 """
 
 from __future__ import annotations
@@ -37,28 +36,29 @@ M_ARENA_MAX = -8      # glibc's malloc.h
 
 
 def _glibc():
-    """The C library when it is glibc (it has malloc_trim and mallopt), else None."""
+    """The C library when it is glibc (it has mallopt and gnu_get_libc_version), else None."""
     if not sys.platform.startswith("linux"):
         return None
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        libc.malloc_trim.argtypes, libc.malloc_trim.restype = [ctypes.c_size_t], ctypes.c_int
+        if not hasattr(libc, "gnu_get_libc_version"):   # glibc's own: musl's mallopt does nothing
+            return None
         libc.mallopt.argtypes, libc.mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    except (OSError, AttributeError):   # not glibc (musl has neither)
+    except (OSError, AttributeError):
         return None
     return libc
 
 
 _LIBC = _glibc()
-_TRIM = None if _LIBC is None else _LIBC.malloc_trim
-if _LIBC is not None and "MALLOC_ARENA_MAX" not in os.environ:
-    _LIBC.mallopt(M_ARENA_MAX, 1)
+_LIMITED = []
 
 
-def trim():
-    """Return the free memory of the C allocator's heaps to the operating system (glibc; else nothing).
+def limit_arenas():
+    """Limit the C allocator to one arena (glibc, unless MALLOC_ARENA_MAX is set); once per process.
 
-    Costs a walk of the free blocks (well under a millisecond for a render's
-    heaps); no array changes."""
-    if _TRIM is not None:
-        _TRIM(0)
+    Returns True when the limit was set now or before, False when it was left to the environment
+    or the C library is not glibc."""
+    if not _LIMITED:
+        _LIMITED.append(_LIBC is not None and "MALLOC_ARENA_MAX" not in os.environ
+                        and _LIBC.mallopt(M_ARENA_MAX, 1) == 1)
+    return _LIMITED[0]

@@ -35,6 +35,8 @@ from .shadows.state import GeometryBuilds
 from .timings import StageTimes
 from .visibility import camera_pass, camera_ray_directions, screen_barycentrics
 
+memory.limit_arenas()       # one malloc arena for every thread of the passes (core/memory.py)
+
 INTERPOLATIONS = ("perspective", "screen")
 
 
@@ -397,7 +399,6 @@ class Renderer:
                 self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY),
                                             n_threads=self.threads, cutout=Cutout.of(self.scene, geometry))
             self._view_builds["visibility"] += 1
-            memory.trim()                  # the camera pass's parts and chunks, before the shadow pass
         return self._surface
 
     def shadow_state(self):
@@ -451,7 +452,6 @@ class Renderer:
                                                               builds=state.builds, threads=state.threads)
                     out[todo] = shadow_techniques.compute(technique, sub, self.base_geometry, self.surface(),
                                                           self.shadow_options, progress=progress, state=sub_state)
-        memory.trim()                      # the shadow pass's working set, before shading
         if technique != "none":
             self._view_builds["shadow rows"] += len(todo)
         self._shadows[technique] = (lights, out)
@@ -496,7 +496,6 @@ class Renderer:
                 color = lighting_models.apply_depth_cue(color, self.scene.depth_cue,
                                                         surf.distance).astype(np.float32)
         prog(_RESOLVE, "resolve")
-        memory.trim()                      # shading's blocks, before the resolve's images
         with self.timings.stage("resolve"):
             result = self._resolve(color, shadow, normals, surf,
                                    dict(lighting=lighting, shading=shading, shadows=shadows,

@@ -312,15 +312,15 @@ def test_bad_arguments_are_refused():
         budget.grid_bytes(scene, output="grid.jpg")
 
 
-def test_the_allocator_is_tuned_on_glibc_and_left_alone_elsewhere(monkeypatch):
-    """core.memory: on Linux with glibc, malloc_trim and mallopt are found and trim() returns
-    nothing; without them (another C library), trim() does nothing."""
+def test_the_allocator_is_limited_to_one_arena_on_glibc():
+    """core.memory: on Linux with glibc (and no MALLOC_ARENA_MAX of the user's) importing core
+    limited malloc to one arena; the call is idempotent."""
+    import os
     import platform
     import sys
 
     from core import memory
-    if sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc":
-        assert memory._LIBC is not None and memory._TRIM is not None
-    assert memory.trim() is None
-    monkeypatch.setattr(memory, "_TRIM", None)
-    assert memory.trim() is None
+    glibc = sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
+    assert (memory._LIBC is not None) == glibc
+    assert memory.limit_arenas() == (glibc and "MALLOC_ARENA_MAX" not in os.environ)
+    assert memory.limit_arenas() == memory.limit_arenas()

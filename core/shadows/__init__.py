@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import memory, threads
+from .. import threads
 from ..scene import SceneError
 from .psm import PerspectiveShadowMaps
 from .raytrace import RayTraced
@@ -114,10 +114,8 @@ def compute(technique, scene, geometry, surface, options=None, progress=None, st
             # nothing itself: the caller's thread keeps reporting meanwhile.
             prepared = threads.beating(lambda _, light=light, samples=samples: method.prepare_light(light, samples),
                                        part(a, a), f"{cls.label}: {light.name}", first=False)
-            memory.trim()                         # the preparation's temporaries (on a worker's heap)
             out[i, samples.index] = method.visibility(prepared, samples, part(a, b))
             del samples, prepared                 # this light's copies and maps, before the next light's
-            memory.trim()
     report(1.0, cls.label)
     return out
 

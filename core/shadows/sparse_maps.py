@@ -31,7 +31,7 @@ from contextlib import nullcontext
 
 import numpy as np
 
-from .. import memory, raster
+from .. import raster
 
 TILE = 8                     # texels per side of the tiles of a densely read map
 SPARSE_FRACTION = 0.2        # a map read at up to this fraction of its texels is rendered at those only
@@ -202,5 +202,4 @@ def shadow(lm, casters, pcf=1, bias_slope=1.0, progress=None, state=None, keep=N
             if state is not None:
                 state.give_map_buffer(m.z_ndc)
             m.release()
-        memory.trim()                     # this map's temporaries (drawn by the threads), before the next map's
     return lit
