@@ -211,7 +211,7 @@ def _cmd_render(args, progress):
     budget.check_render(scene, args.shadows, args.supersampling, _shadow_options(args), output=args.output)
     r = render(scene, lighting=args.lighting, shading=args.shading, shadows=args.shadows, **_variant(args),
                supersampling=args.supersampling, shadow_options=_shadow_options(args), progress=progress,
-               threads=args.threads)
+               threads=args.threads, visibility=args.visibility)
     print(write_image(args.output, r.color, r.alpha))
 
 
@@ -307,6 +307,10 @@ def build_parser():
     _add_variant_args(p, many=False)
     p.add_argument("--threads", type=_integer_in(0, 4096), default=0, metavar="N",
                    help="threads to spread the render over; 0 (default) = every core; the image is the same for any N")
+    p.add_argument("--visibility", choices=("auto", "raster", "embree"), default="auto",
+                   help="the camera pass: the rasterizer's z-buffer, one Embree ray per pixel sample, or auto "
+                        "(default: rays where the render traces shadow rays anyway); the images differ only on "
+                        "edges and depth ties")
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("compare", help="render lighting models x shading modes into one labelled grid")

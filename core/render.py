@@ -31,11 +31,13 @@ from .geometry import SceneGeometry
 from .normals import WEIGHTINGS
 from .principled import Principled
 from .scene import AreaLight, Camera, DepthCue, DirectionalLight, Material, PointLight, Scene, SceneError, SpotLight
+from .shadows import raytrace
 from .shadows.state import GeometryBuilds
 from .timings import StageTimes
 from .visibility import camera_pass, camera_ray_directions, screen_barycentrics
 
 INTERPOLATIONS = ("perspective", "screen")
+VISIBILITY = ("auto", "raster", "embree")     # how the camera pass finds each sample's triangle
 
 
 class Cancelled(Exception):
@@ -259,6 +261,14 @@ class Renderer:
     threads : None or 0 (all the cores this process may use), or the number of
         threads the passes spread their work over; 1 runs everything in the
         caller's thread.  The images are the same to the bit for any count.
+    visibility : "auto" (default), "raster" or "embree": how the camera pass
+        finds each sample's triangle, the rasterizer's z-buffer (the
+        lecture's pipeline) or one Embree ray per sample
+        (:func:`core.visibility.camera_pass`; the images differ only on
+        edges and depth ties).  "auto" casts rays where the render builds
+        the Embree scene anyway (its first render has ray-traced shadows)
+        and embreex can hold the scene; cut-outs (alpha-tested materials)
+        and the faces of reflection cube maps are always rasterized.
 
     The renderer keeps what it computed across renders and across
     :meth:`update`, which replaces parts of the scene and drops exactly
@@ -277,7 +287,7 @@ class Renderer:
     """
 
     def __init__(self, scene, supersampling=1, shadow_options=None, progress=None, cache=None,
-                 reflection_options=None, threads=None):
+                 reflection_options=None, threads=None, visibility="auto"):
         if not isinstance(scene, Scene):
             raise SceneError(f"render: expected a core.Scene, got {type(scene).__name__}")
         if isinstance(supersampling, bool) or supersampling not in (1, 2, 3, 4):
@@ -285,6 +295,9 @@ class Renderer:
         if cache is not None and not isinstance(cache, SceneCache):
             raise SceneError(f"Renderer.cache: expected a core.render.SceneCache or None, got {type(cache).__name__}")
         self.threads = check_threads(threads)
+        _check_choice("visibility", visibility, VISIBILITY)
+        self.visibility = visibility
+        self._rays_wanted = False   # the render in progress traces shadow rays (visibility="auto")
         self.scene = scene
         self.s = int(supersampling)
         self.camera = scene.camera.with_resolution(scene.camera.width * self.s, scene.camera.height * self.s)
@@ -393,11 +406,52 @@ class Renderer:
             geometry = self.base_geometry
             if self._hidden:
                 geometry = reflections.without_hidden(geometry, self._hidden)
-            with self.timings.stage("visibility"):
-                self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY),
-                                            n_threads=self.threads, cutout=Cutout.of(self.scene, geometry))
+            cutout = Cutout.of(self.scene, geometry)
+            a, b = _VISIBILITY
+            rays, built = self._camera_rays(cutout, self.progress.sub(a, (a + b) / 2))
+            with self.timings.stage("visibility"):     # (after an Embree build, in the second half of the part)
+                self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub((a + b) / 2 if built
+                                                                                              else a, b),
+                                            n_threads=self.threads, cutout=cutout, rays=rays)
             self._view_builds["visibility"] += 1
         return self._surface
+
+    def _camera_rays(self, cutout, progress):
+        """(the Embree scene the camera pass casts its rays into, or None to rasterize; whether it was
+        built now, reporting to ``progress``), by ``visibility``.
+
+        "auto" casts rays when this render traces shadow rays with Embree
+        anyway (so the scene is built once for both) and embreex holds the
+        scene's coordinates; "embree" always (a SceneError without embreex or
+        for coordinates beyond float32's reach).  Never for cut-outs or a
+        cube map's face (a geometry without its hidden meshes), which the
+        rasterizer draws.
+        """
+        if self.visibility == "raster" or cutout is not None or self._hidden:
+            return None, False
+        geometry = self.base_geometry
+        if self.visibility == "auto":
+            if (not self._rays_wanted or not raytrace.has_embree()
+                    or self.shadow_options.get("raytrace_backend", "auto") == "numpy"
+                    or raytrace.float32_range_problem(geometry) is not None):
+                return None, False
+        else:
+            if not raytrace.has_embree():
+                raise SceneError(f"visibility='embree': {raytrace.embree_unavailable_reason()}; install embreex "
+                                 "(pip install embreex) or use visibility='raster'")
+            problem = raytrace.float32_range_problem(geometry)
+            if problem is not None:
+                raise SceneError(f"visibility='embree': {problem.split('; ')[0]}; use visibility='raster'")
+        if not geometry.valid.any():
+            return None, False
+        builds = self.cache.shadow_builds(geometry)
+        if builds.embree is not None:
+            return builds.embree, False
+        with self.timings.stage("raytraced: Embree scene"):
+            scene = raytrace.EmbreeScene(geometry, progress)
+        builds.embree = scene                # assigned once complete (a cancel leaves it unset)
+        builds.counts["embree"] += 1
+        return scene, True
 
     def shadow_state(self):
         """The :class:`core.shadows.ShadowState` every shadow pass of this renderer shares."""
@@ -474,6 +528,7 @@ class Renderer:
         _check_choice("distribution", distribution, lighting_models.DISTRIBUTIONS)
         prog = self.progress
         geometry = self.geometry(normal_weighting)
+        self._rays_wanted = shadows == "raytraced"
         surf = self.surface()
         prog(_SHADOWS[0], "shadows")
         shadow = self.shadow(shadows, progress=prog.sub(*_SHADOWS))
@@ -515,7 +570,8 @@ class Renderer:
         """
         scene = copy.copy(self.scene)
         scene.camera = camera
-        r = Renderer(scene, 1, self.shadow_options, progress, cache=self.cache, threads=self.threads)
+        r = Renderer(scene, 1, self.shadow_options, progress, cache=self.cache, threads=self.threads,
+                     visibility=self.visibility)
         r._hidden, r._parent = tuple(int(i) for i in hidden), self
         return r
 
@@ -683,7 +739,7 @@ def scatter_rows(out, index, rows):
 
 def render(scene, lighting="phong", shading="phong", shadows="none", interpolation="perspective",
            normal_weighting="area", supersampling=1, distribution="beckmann", shadow_options=None,
-           progress=None, memory_limit=None, reflection_options=None, threads=None):
+           progress=None, memory_limit=None, reflection_options=None, threads=None, visibility="auto"):
     """Render ``scene`` with one lighting model, shading mode and shadow technique.
 
     Parameters
@@ -706,13 +762,14 @@ def render(scene, lighting="phong", shading="phong", shadows="none", interpolati
     reflection_options : dict or None, as for :class:`Renderer` (the cube maps' resolution)
     threads : None or 0 (all cores), or the number of threads (1: the
         caller's thread only); the same image for any count
+    visibility : "auto", "raster" or "embree", the camera pass (as for :class:`Renderer`)
 
     Returns
     -------
     Result
     """
     renderer = Renderer(scene, supersampling, shadow_options, progress,    # validates; allocates nothing
-                        reflection_options=reflection_options, threads=threads)
+                        reflection_options=reflection_options, threads=threads, visibility=visibility)
     _check_choice("shadows", shadows, shadow_techniques.TECHNIQUES)
     budget.check_render(scene, shadows, supersampling, shadow_options, limit=memory_limit)
     return renderer.render(lighting, shading, shadows, interpolation, normal_weighting, distribution)

@@ -78,13 +78,28 @@ class Surface:
     def count(self):
         return len(self.index)
 
-    def visible_faces(self):
-        """(faces, inverse): the distinct visible triangles and each sample's
-        position among them (cached; flat and Gouraud shading work per face)."""
+    def visible_faces(self, inverse=True):
+        """(faces, inverse): the distinct visible triangles (ascending) and each sample's
+        position among them (cached; flat and Gouraud shading work per face).
+
+        ``np.unique(tri, return_inverse=True)``, without its sort where the
+        camera pass kept the visible triangles (``_visible``: what it made the
+        triangle planes of).  ``inverse=False``: (faces, None), and the
+        inverse is neither made nor kept.
+        """
+        faces = getattr(self, "_visible", None)
+        if faces is None:
+            if not inverse:
+                return np.unique(self.tri), None
+            faces, inv = np.unique(self.tri, return_inverse=True)
+            self._visible, self._faces = faces, inv.reshape(-1)
+        if not inverse:
+            return faces, None
         if getattr(self, "_faces", None) is None:
-            faces, inverse = np.unique(self.tri, return_inverse=True)
-            self._faces = (faces, inverse.reshape(-1))
-        return self._faces
+            slot = np.zeros(int(faces[-1]) + 1 if len(faces) else 0, dtype=np.int64)
+            slot[faces] = np.arange(len(faces))
+            self._faces = np.take(slot, self.tri)
+        return faces, self._faces
 
 
 TRIANGLES_PER_CHUNK = 1 << 14  # per-triangle plane setup in cache-sized blocks
@@ -214,6 +229,67 @@ def _zbuffer(clip, width, height, valid, triangles, progress, n_threads):
     return out
 
 
+RAYS_PER_CHUNK = 1 << 17   # camera rays per chunk (whole rows): ~3 MB of float32 rays; progress (and cancel) per chunk
+
+
+def _cast_rays(rays, camera, valid, progress, n_threads):
+    """The triangle buffer (W * H,) int64 (global triangle index, -1 on background) by one ray per sample.
+
+    Each ray runs from the near plane to the far plane through the sample's
+    centre (the rasterizer's view volume): a perspective ray starts at
+    eye + near d, with d = :func:`camera_steps`'s direction at camera depth 1
+    (so its parameter t is the depth past the near plane), and ends at
+    t = far - near; an orthographic one starts on the near plane at the
+    sample's place on the image plane.  ``rays`` is the geometry's
+    :class:`core.shadows.raytrace.EmbreeScene` (its ``first_hit``, whose
+    index into the valid triangles ``valid`` (F_valid,) maps to the global one).
+    The rays are made per image row as a column part plus a row part,
+    written straight into Embree's float32 (n, 3) layout.  Chunks of whole
+    rows (about RAYS_PER_CHUNK rays) run on ``n_threads`` threads (Embree's
+    queries release the GIL); each ray's answer is its own, so the buffer
+    is the same for any count.  ``progress(fraction, message)`` per chunk.
+    """
+    w, h = camera.width, camera.height
+    out = np.empty(w * h, dtype=np.int64)
+    ax, ay, az = (step[:, 0] for step in camera_steps(camera))
+    eye = camera.eye
+    near, far = float(camera.near), float(camera.far)
+    perspective = camera.projection == "perspective"
+    x_ndc = (np.arange(w) + 0.5) * (2.0 / w) - 1.0
+    y_ndc = 1.0 - (np.arange(h) + 0.5) * (2.0 / h)
+    # Per column (w, 3) and per row (h, 3) parts of the directions and origins.
+    if perspective:
+        d_col, d_row = x_ndc[:, None] * ax + az, y_ndc[:, None] * ay
+        o_col, o_row = eye + near * d_col, near * d_row
+        direction = None
+    else:
+        o_col, o_row = eye + near * az + x_ndc[:, None] * ax, y_ndc[:, None] * ay
+        direction = np.ascontiguousarray(az[None, :], dtype=np.float32)           # (1, 3): every ray's
+    every_valid = len(valid) == 0 or valid[-1] == len(valid) - 1                # valid is arange: no mapping
+    lengths = np.full(max(RAYS_PER_CHUNK // w, 1) * w, far - near, dtype=np.float32)
+
+    def chunk(span):
+        r0, r1 = span
+        m = (r1 - r0) * w
+        origins = np.empty((r1 - r0, w, 3), dtype=np.float32)
+        dirs = np.empty((r1 - r0, w, 3), dtype=np.float32) if perspective else direction
+        for j in range(3):             # per coordinate: 5x faster than broadcasting over rows of three
+            np.add(o_col[None, :, j], o_row[r0:r1, j, None], out=origins[:, :, j], casting="same_kind")
+            if perspective:
+                np.add(d_col[None, :, j], d_row[r0:r1, j, None], out=dirs[:, :, j], casting="same_kind")
+        if perspective:
+            dirs = dirs.reshape(m, 3)
+        hit = rays.first_hit(origins.reshape(m, 3), dirs,
+                             lengths[:m] if m <= len(lengths) else np.full(m, far - near, dtype=np.float32))
+        if not every_valid:
+            hit = np.where(hit >= 0, np.take(valid, np.maximum(hit, 0)), -1)
+        out[r0 * w:r1 * w] = hit
+
+    threads.parallel_map(chunk, threads.ranges(h, max(RAYS_PER_CHUNK // w, 1)), n_threads,
+                         None if progress is None else lambda f, _: progress(f, "visibility"))
+    return out
+
+
 def camera_steps(camera):
     """World-space steps of a camera ray per unit of x_ndc, y_ndc and depth, three (3, 1) columns.
 
@@ -249,7 +325,7 @@ def camera_ray_directions(camera, index):
     return d / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
 
 
-def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1):
+def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1, rays=None):
     """Rasterize the scene from ``camera`` and reconstruct the visible surface.
 
     Per covered sample, the triangle's plane functions (:func:`triangle_planes`)
@@ -271,6 +347,20 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1):
     ``cutout``: a :class:`core.alpha.Cutout` (None: no material is alpha-tested),
     whose z-buffer discards the fragments that are not surface (drawn in one
     part: its alpha test projects the vertices of its own).
+
+    ``rays``: the geometry's :class:`core.shadows.raytrace.EmbreeScene`, or
+    None (rasterize).  With it, each sample's triangle is the nearest hit of
+    one ray through the sample's centre between the near and the far plane
+    (:func:`_cast_rays`) instead of the z-buffer's; everything after that
+    (the planes, the reconstruction) is the same, so the two paths differ
+    only where they pick another triangle: on shared edges (the rasterizer's
+    fill rule against Embree's watertight float32 test), at silhouettes,
+    where two surfaces tie in depth, and within float32 rounding of the near
+    and the far plane.  ``zbuffer`` is then made from the reconstructed
+    depth (z_ndc of the hit point, which the rasterizer's depth plane gives
+    to within its vertex snapping; the shadow volumes' evaluation offset
+    covers that, :func:`core.shadows.volume.evaluation_offset`).  Not with
+    ``cutout`` (the alpha test needs the rasterizer's fragments).
     """
     def report(a, b):                      # this pass's part [a, b] of the progress
         return None if progress is None else lambda f, m: progress(a + (b - a) * f, "visibility")
@@ -280,7 +370,9 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1):
     valid = np.nonzero(geometry.valid)[0]
     clip = _clip_coordinates(clip_from_world, geometry.positions, report(0.0, 0.02))     # (V, 4)
     triangles = _valid_triangles(geometry.triangles, valid, report(0.02, 0.05))
-    if cutout is None:
+    if rays is not None and cutout is None:
+        tri_buf, zbuf = _cast_rays(rays, camera, valid, report(0.05, 0.8), n_threads), None
+    elif cutout is None:
         tri_buf, zbuf = _zbuffer(clip, w, h, valid, triangles, report(0.05, 0.8), n_threads)
     else:
         tri_buf, zbuf = cutout.zbuffer(clip, w, h, ids=valid, triangles=triangles, progress=report(0.05, 0.8))
@@ -320,6 +412,12 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1):
     # The NDC x of each pixel column and y of each row (what every sample of that column or row has).
     x_ndc = (np.arange(w) + 0.5) * (2.0 / w) - 1.0
     y_ndc = 1.0 - (np.arange(h) + 0.5) * (2.0 / h)
+    if zbuf is None:               # cast rays: z_ndc = clip z / clip w of the reconstructed depth d
+        zbuf = np.full(w * h, np.inf)
+        p = camera.clip_from_camera
+        z_scale, z_shift = float(p[2, 3]), float(p[2, 2])   # perspective -P22 + P23 / d, orthographic -P22 d + P23
+    else:
+        z_scale = None
 
     def reconstruct(span):                 # one cache-sized block of samples; blocks are independent
         sl = slice(*span)
@@ -349,12 +447,16 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1):
             np.multiply(depth, length, out=distance[sl])
             np.negative(length, out=length)
             np.divide(d, length, out=view_dir[:, sl])
+            if z_scale is not None:
+                zbuf[index[sl]] = z_scale / depth - z_shift
         else:
             depth = np.maximum(e[3], near)
             b = e[:3]
             position[:, sl] = eye + ax * x + ay * y + az * depth
             distance[sl] = depth
             view_dir[:, sl] = -az
+            if z_scale is not None:
+                zbuf[index[sl]] = z_scale - z_shift * depth
         outside = np.flatnonzero((b[0] < 0.0) | (b[1] < 0.0) | (b[2] < 0.0))
         if len(outside):
             c = np.maximum(b[:, outside], 0.0)
@@ -366,7 +468,8 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1):
                          n_threads, report(0.85, 1.0))
     return Surface(width=w, height=h, index=index, tri=tri, bary=bary, position=position,
                    distance=distance, view_dir=view_dir, back=back, face_normal=geometry.face_normal,
-                   zbuffer=zbuf, tri_buffer=tri_buf, clip_from_world=clip_from_world, camera=camera)
+                   zbuffer=zbuf, tri_buffer=tri_buf, clip_from_world=clip_from_world, camera=camera,
+                   _visible=visible)
 
 
 def screen_barycentrics(surface, geometry):

@@ -99,7 +99,9 @@ def test_each_stage_reports_per_mesh_or_chunk(tiny_chunks):
     geometry = core.Renderer(SCENE).base_geometry
     parts = -(-int(geometry.valid.sum()) // 100)
     assert parts > 1
-    assert messages.count("Ray traced: preparing") >= 2 * parts   # per Embree scene part and its copy steps
+    # Per Embree scene part and its copy steps; built before the camera pass, which casts its rays into it
+    # (visibility="auto" with ray-traced shadows), so under the Embree build's own message.
+    assert messages.count("Embree scene") >= 2 * parts
     assert messages.count("ray-traced shadows") >= 2                      # per chunk of rays, both lights
 
 

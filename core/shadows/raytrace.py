@@ -282,6 +282,23 @@ class EmbreeScene:
                 blocked[ask[hit]] = True
         return blocked
 
+    def first_hit(self, origins, directions, lengths):
+        """Embree's INTERSECT query: (K,) int64, the index into the geometry's valid triangles of each
+        ray's nearest hit at 0 <= t <= length, -1 where none (the camera pass's rays,
+        :func:`core.visibility.camera_pass`).  origins (K, 3), directions (K, 3) or (1, 3) (one
+        for every ray), lengths (K,), float32 as Embree reads them.  Parts are asked in turn, each
+        only for hits nearer than the nearest so far (embreex shortens the lengths in place)."""
+        hit = np.full(len(origins), -1, dtype=np.int64)
+        if len(origins) == 0 or self.empty:
+            return hit
+        origins, directions = to_float32(origins), to_float32(directions)
+        tfar = np.array(lengths, dtype=np.float32)          # a copy: embreex writes each hit's t into it
+        for part, (scene, _) in enumerate(self.parts):
+            out = scene.run(origins, directions, dists=tfar, query="INTERSECT", output=1)
+            got = np.flatnonzero(out["geomID"] >= 0)
+            hit[got] = self.valid_index(part, out["geomID"][got], out["primID"][got])
+        return hit
+
 
 def _part_mesh(geometry, tri):
     """(vertices (N, 3) float32, indices (F, 3) int32) of the triangles ``tri`` (F,), for one Embree scene part.

@@ -49,12 +49,14 @@ def reach(scene, surface, smooth=None):
     for i, light in enumerate(scene.lights):      # a loop over lights, vectorized over samples
         out[i] = _reach_light(light, surface.position, surface.normal_geo)
         if smooth is not None:
-            sel = smooth.index
-            extra = ~out[i, sel] & (smooth.height > 0)
-            if extra.any():
-                pick = np.flatnonzero(extra)
-                out[i, sel[pick]] = _reach_light(light, np.take(surface.position, sel[pick], axis=1),
-                                                 np.take(smooth.normal, pick, axis=1))
+            # The smooth surface is made only where the facet test left a curved sample out.
+            pos = np.flatnonzero(~np.take(out[i], smooth.index))
+            if len(pos):
+                height, normal = smooth.at(pos)
+                pick = np.flatnonzero(height > 0)
+                sel = np.take(smooth.index, np.take(pos, pick))
+                out[i, sel] = _reach_light(light, np.take(surface.position, sel, axis=1),
+                                           np.take(normal, pick, axis=1))
     return out
 
 
@@ -114,21 +116,36 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
                           np.take(surface.distance, idx))
     if smooth is None or cutoff <= 0 or len(samples) == 0:
         return samples
-    # The curved samples among the reached ones: where in smooth, and where in samples.
+    # The curved samples among the reached ones: where in smooth (mine), and where in samples (at).
     if idx is None:
         mine, at = np.arange(len(smooth)), smooth.index
     else:
-        pos = np.searchsorted(idx, smooth.index)
-        pos_c = np.minimum(pos, len(idx) - 1)
-        mine = np.flatnonzero(idx[pos_c] == smooth.index)
-        at = pos_c[mine]
+        mine = np.flatnonzero(np.take(reached, smooth.index))
+        rank = np.cumsum(reached, dtype=np.int64)            # 1 + a reached sample's place among them
+        at = np.take(rank, np.take(smooth.index, mine))
+        at -= 1
+        del rank
     if len(mine) == 0:
         return samples
+    # Only samples whose facet turns less than 2 c towards the light can move: elsewhere
+    # n_geo . l >= 2 c, and with 0 < n_s . l the fade is 0 (2 - (n_geo . l + n_s . l) / c < 0 below
+    # c, 1 - n_geo . l / c < 0 above it).  They are found over all reached samples' rows (a
+    # stream, cheaper than gathering the curved ones), unnormalized, with a margin above any
+    # rounding; the fade itself is then computed as before.  An area light lights a smooth
+    # surface that turns away from its centre (n_s . l < 0), where the fade can be 1: all
+    # are asked there.
+    if not isinstance(light, AreaLight):
+        near = np.flatnonzero(np.take(_facing_less_than(light, samples.position, samples.normal,
+                                                        2.0 * cutoff + 1e-6), at))
+        if len(near) == 0:
+            return samples
+        if len(near) < len(mine):
+            mine, at = np.take(mine, near), np.take(at, near)
     p = np.take(samples.position, at, axis=1)
     ng = np.take(samples.normal, at, axis=1)
-    ns = np.take(smooth.normal, mine, axis=1)
     to_light = _to_light(light, p)
     ng_l = ng[0] * to_light[0] + ng[1] * to_light[1] + ng[2] * to_light[2]
+    height, ns = smooth.at(mine)
     ns_l = ns[0] * to_light[0] + ns[1] * to_light[1] + ns[2] * to_light[2]
     # An area light lights the smooth surface while any of it is above the smooth tangent
     # plane (its clipped polygon), beyond the horizon of its centre.
@@ -137,16 +154,40 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
     moved = amount > 0
     if not moved.any():
         return samples
-    view = surface.view_dir[:, smooth.index[mine]]
-    t = along_view(np.take(smooth.height, mine), amount, ng, view)
-    position, normal = samples.position.copy(), samples.normal.copy()      # never the surface's own rows
+    view = np.take(surface.view_dir, np.take(smooth.index, mine), axis=1)
+    t = along_view(height, amount, ng, view)
+    if idx is None:                     # the surface's own rows: never changed
+        position, normal = samples.position.copy(), samples.normal.copy()
+    else:                               # gathered for these samples: changed in place
+        position, normal = samples.position, samples.normal
     offset = np.zeros_like(position)
-    offset[:, at] = view * t
-    position[:, at] += offset[:, at]
+    view *= t
+    offset[:, at] = view
+    position[:, at] += view
     # The samples the facet turns away from the light face it with their smooth normal.
     away = ng_l <= 0
     normal[:, at[away]] = ns[:, away]
     return Samples(samples.index, position, normal, samples.distance, offset)
+
+
+def _facing_less_than(light, p, n, c):
+    """(k,) bool: n . l < c for the unit direction l from the points p (3, k) to the light (point,
+    spot or directional), tested as n . (L - p) < c |L - p| (no division)."""
+    if isinstance(light, DirectionalLight):
+        d = -np.asarray(light.direction, dtype=np.float64)
+        return n[0] * d[0] + n[1] * d[1] + n[2] * d[2] < c
+    q = np.asarray(light.position, dtype=np.float64)
+    v = q[0] - p[0]
+    dot = n[0] * v
+    length = v * v
+    for j in (1, 2):
+        v = q[j] - p[j]
+        dot += n[j] * v
+        v *= v
+        length += v
+    np.sqrt(length, out=length)
+    length *= c
+    return dot < length
 
 
 def _to_light(light, p):

@@ -96,21 +96,86 @@ MIN_VIEW_COSINE = 0.25
 
 
 class SmoothSurface:
-    """The smooth surface at the covered samples that lie on curved triangles.
+    """The smooth surface at the covered samples that lie on curved triangles, made where it is read.
 
     index : (m,) int64, the samples' indices among the covered samples (ascending)
+
+    :meth:`at` gives the height and the interpolated normal of some of them;
+    the passes ask only where a light can need them (:func:`core.shadows.reach`:
+    the samples near the terminator), so that a frame does not pay for the
+    lit caps.  ``height`` and ``normal`` are those of all ``index`` (made on
+    first use and kept):
+
     height : (m,) float64, (p' - p) . n_geo: how far the smooth surface lies above the facet
         (> 0 where it bulges out; <= 0 on concave parts and where the normals point inwards)
     normal : (3, m) float64, the unit interpolated normal n_s (turned to the seen side)
+
+    Held: 12 bytes per sample on a curved triangle (its index and the row
+    of its triangle) and 192 bytes per visible curved triangle (its corners,
+    corner normals, face normal and the corner normals' cosines to it).
     """
 
-    __slots__ = ("index", "height", "normal")
-
-    def __init__(self, index, height, normal):
-        self.index, self.height, self.normal = index, height, normal
+    def __init__(self, surface, index, row, table):
+        self.surface, self.index, self._row, self._table = surface, index, row, table
+        self._all = None
 
     def __len__(self):
         return len(self.index)
+
+    def at(self, pos):
+        """(height (n,) float64, normal (3, n) float64) at ``pos`` (n,) int, positions in ``index``.
+
+        Hanika's height and the interpolated normal of the module docstring, in
+        blocks of SAMPLES_PER_CHUNK samples.  Computed with the unsigned corner
+        normals u_i and the face normal f of the triangle's table column and
+        turned to the seen side (the sign s = -1 on back faces) at the end:
+        (V_i - p) . (s u_i) = s ((V_i - p) . u_i), (s u_i) . (s f) = u_i . f,
+        sum_i b_i s u_i = s sum_i b_i u_i, all exact in floating point (a
+        negation is), so the values are those of the signed formula to the bit.
+        """
+        pos = np.asarray(pos, dtype=np.int64)
+        n = len(pos)
+        surf = self.surface
+        height = np.empty(n)
+        normal = np.empty((3, n))
+        for a in range(0, n, SAMPLES_PER_CHUNK):
+            sl = slice(a, min(a + SAMPLES_PER_CHUNK, n))
+            s_ = np.take(self.index, pos[sl])
+            t = np.take(self._table, np.take(self._row, pos[sl]), axis=1)       # (24, k)
+            b = np.take(surf.bary, s_, axis=1)                                   # (3, k)
+            p = np.take(surf.position, s_, axis=1)
+            sign = np.where(np.take(surf.back, s_), -1.0, 1.0)
+            h = np.zeros(len(s_))
+            n_s = np.zeros((3, len(s_)))
+            for i in range(3):                                         # the three corners
+                v, u = t[3 * i:3 * i + 3], t[9 + 3 * i:12 + 3 * i]
+                # How far p lies below corner i's tangent plane (0 above it), along n_i.
+                below = (v[0] - p[0]) * u[0]
+                below += (v[1] - p[1]) * u[1]
+                below += (v[2] - p[2]) * u[2]
+                below *= sign
+                np.maximum(below, 0.0, out=below)
+                h += b[i] * below * t[21 + i]
+                n_s += b[i] * u
+            length = np.sqrt(n_s[0] * n_s[0] + n_s[1] * n_s[1] + n_s[2] * n_s[2])
+            # Interpolated normals that cancel (opposite corner normals) fall back to the facet's.
+            n_s /= np.maximum(length, 1e-300)
+            normal[:, sl] = np.where(length > 1e-12, n_s, t[18:21]) * sign
+            height[sl] = h
+        return height, normal
+
+    def _every(self):
+        if self._all is None:
+            self._all = self.at(np.arange(len(self.index)))
+        return self._all
+
+    @property
+    def height(self):
+        return self._every()[0]
+
+    @property
+    def normal(self):
+        return self._every()[1]
 
 
 def curved_triangles(geometry, triangles=None):
@@ -134,45 +199,38 @@ def curved_triangles(geometry, triangles=None):
 def smooth_surface(geometry, surface):
     """:class:`SmoothSurface` of the covered samples on curved triangles, or None if there are none.
 
-    Light-independent: computed once per camera pass (the shadow state keeps it).
-    The per-sample work runs in blocks of SAMPLES_PER_CHUNK samples; the result
-    holds 40 bytes per sample on a curved triangle.
+    Light-independent: made once per camera pass (the shadow state keeps it).
+    Only the triangles the camera sees are tested (the work is bounded by the
+    samples, not by the scene's triangles: a pass over 10M triangles took 3 s
+    without progress), and each visible curved triangle's corners and normals
+    are gathered once into a table its samples share; heights and normals are
+    made where they are read (:meth:`SmoothSurface.at`).
     """
-    # Only the triangles the camera sees are tested: the work is bounded by the samples,
-    # not by the scene's triangles (a pass over 10M triangles took 3 s without progress).
-    seen, seen_of_sample = np.unique(surface.tri, return_inverse=True)
-    curved = curved_triangles(geometry, seen)
-    if not curved.any():
+    faces, _ = surface.visible_faces(inverse=False)
+    curved = np.flatnonzero(curved_triangles(geometry, faces))
+    if len(curved) == 0:
         return None
-    index = np.flatnonzero(curved[seen_of_sample])
+    column = np.full(len(geometry.triangles), -1, dtype=np.int32)    # triangle -> its table column
+    column[faces[curved]] = np.arange(len(curved), dtype=np.int32)
+    row = np.take(column, surface.tri)
+    del column
+    index = np.flatnonzero(row >= 0)
     if len(index) == 0:
         return None
-    m = len(index)
-    normal = np.empty((3, m))
-    height = np.empty(m)
-    for a in range(0, m, SAMPLES_PER_CHUNK):
-        idx = index[a:a + SAMPLES_PER_CHUNK]
-        tri = surface.tri[idx]
-        sign = np.where(surface.back[idx], -1.0, 1.0)               # the side the camera sees
-        corners = np.take(geometry.positions, geometry.triangles[tri], axis=0)              # (n, 3, 3)
-        n_c = geometry.corner_normal[tri].astype(np.float64) * sign[:, None, None]          # (n, 3, 3)
-        b = surface.bary[:, idx]                                                            # (3, n)
-        p = surface.position[:, idx]
-        ng = surface.normal_geo[:, idx]
-        h = np.zeros(len(idx))
-        n_s = np.zeros((3, len(idx)))
-        for i in range(3):                                         # the three corners
-            v, n = corners[:, i].T, n_c[:, i].T                    # (3, n) rows
-            # How far p lies below corner i's tangent plane (0 above it), along n_i.
-            below = np.maximum((v[0] - p[0]) * n[0] + (v[1] - p[1]) * n[1] + (v[2] - p[2]) * n[2], 0.0)
-            h += b[i] * below * (n[0] * ng[0] + n[1] * ng[1] + n[2] * ng[2])
-            n_s += b[i] * n
-        length = np.sqrt(n_s[0] * n_s[0] + n_s[1] * n_s[1] + n_s[2] * n_s[2])
-        # Interpolated normals that cancel (opposite corner normals) fall back to the facet's.
-        sl = slice(a, a + len(idx))
-        normal[:, sl] = np.where(length > 1e-12, n_s / np.maximum(length, 1e-300), ng)
-        height[sl] = h
-    return SmoothSurface(index, height, normal)
+    row = np.take(row, index)
+    tri = faces[curved]
+    corners = geometry.triangles[tri]
+    table = np.empty((24, len(tri)))
+    normals = geometry.corner_normal[tri]                                # (T, 3, 3) float32
+    for i in range(3):
+        table[3 * i:3 * i + 3] = np.take(geometry.positions, corners[:, i], axis=0).T
+        table[9 + 3 * i:12 + 3 * i] = normals[:, i].T
+    face = geometry.face_normal[tri]
+    table[18:21] = face.T
+    u = table[9:18]
+    for i in range(3):            # u_i . f: the cosine n_i . n_geo of the signed formula (the signs cancel)
+        table[21 + i] = u[3 * i] * table[18] + u[3 * i + 1] * table[19] + u[3 * i + 2] * table[20]
+    return SmoothSurface(surface, index, row, table)
 
 
 def offset_amount(n_dot_l, ng_dot_l, cutoff, lit=None):
