@@ -232,8 +232,11 @@ def main(argv=None):
         check_agreement(reference, mits[v].render(loaded[v]), v)
 
     frames = {name: [] for name in ["chiaro", *variants]}
+    stages = []                               # Chiaro's Result.timings of each timed frame
     for _ in range(args.rounds):              # interleaved: one of each per round
-        frames["chiaro"].append(timed(lambda: chiaro_frame(scene, cache))[1:])
+        result, wall, cpu = timed(lambda: chiaro_frame(scene, cache))
+        frames["chiaro"].append((wall, cpu))
+        stages.append(result.timings)
         for v in variants:
             frames[v].append(timed(lambda v=v: mits[v].render(loaded[v]))[1:])
     colds = {name: [] for name in ["chiaro", *variants]}
@@ -253,6 +256,9 @@ def main(argv=None):
     frame = {k: summary(s) for k, s in frames.items()}
     for k, (_, text) in frame.items():
         print(f"  {k:>12}: {text}")
+    names = sorted({k for t in stages for k in t}, key=lambda k: -statistics.median(t.get(k, 0.0) for t in stages))
+    print("  Chiaro's stages (Result.timings, wall seconds, median): " +
+          ", ".join(f"{k} {statistics.median(t.get(k, 0.0) for t in stages):.3f}" for k in names))
     print(f"cold, set-up + frame (median of {args.cold_rounds}):")
     cold = {k: summary(s) for k, s in colds.items()}
     for k, (_, text) in cold.items():

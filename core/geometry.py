@@ -217,3 +217,23 @@ class SceneGeometry:
         """World-space corner positions (F, 3, 3) of all or the given triangles."""
         t = self.triangles if tri is None else self.triangles[tri]
         return self.positions[t]
+
+    def triangle_flags(self, name, triangles, test):
+        """Per-triangle flags a pass derives from this geometry alone, (len(triangles),) bool.
+
+        ``test(triangles)`` -> (n,) bool is asked only for the ``triangles``
+        (int, distinct) not asked before under ``name``; the answers are kept
+        (1 byte per triangle of the geometry, made on first use), so that a
+        new camera of the same geometry tests only the triangles it newly sees.
+        """
+        memo = self.__dict__.setdefault("_flags", {})
+        known = memo.get(name)
+        if known is None:
+            known = memo[name] = np.full(len(self.triangles), -1, dtype=np.int8)
+        triangles = np.asarray(triangles, dtype=np.int64)
+        flags = np.take(known, triangles)
+        todo = np.flatnonzero(flags < 0)
+        if len(todo):
+            flags[todo] = test(np.take(triangles, todo))
+            known[np.take(triangles, todo)] = flags[todo]
+        return flags.astype(bool)

@@ -202,12 +202,13 @@ def smooth_surface(geometry, surface):
     Light-independent: made once per camera pass (the shadow state keeps it).
     Only the triangles the camera sees are tested (the work is bounded by the
     samples, not by the scene's triangles: a pass over 10M triangles took 3 s
-    without progress), and each visible curved triangle's corners and normals
+    without progress), each once per geometry (``SceneGeometry.triangle_flags``:
+    a new camera tests only the triangles it newly sees), and each visible curved triangle's corners and normals
     are gathered once into a table its samples share; heights and normals are
     made where they are read (:meth:`SmoothSurface.at`).
     """
     faces, _ = surface.visible_faces(inverse=False)
-    curved = np.flatnonzero(curved_triangles(geometry, faces))
+    curved = np.flatnonzero(geometry.triangle_flags("curved", faces, lambda t: curved_triangles(geometry, t)))
     if len(curved) == 0:
         return None
     column = np.full(len(geometry.triangles), -1, dtype=np.int32)    # triangle -> its table column
