@@ -7,6 +7,16 @@ pixels per second; scaling from 50k to 1M triangles and 0.25 to 2 megapixels.
 Peak memory (ru_maxrss) is printed for 1920x1080 with 1M triangles.
 
     .venv/bin/python bench/bench_render.py [--no-record]
+    .venv/bin/python bench/bench_render.py --stages [--threads N] [--tree DIR]   # CPU per stage of a kept frame
+
+``--stages`` prints, for the 200k-triangle scene at 960x540 (records
+nothing): CPU seconds (process time, so a loaded machine distorts them
+less than wall time) of the camera pass by the z-buffer and by Embree rays,
+of the terminator's smooth surface with the reach test and the reached
+samples of both lights, and of whole frames over a kept SceneCache
+(ray-traced shadows, the Mitsuba bench's kind of frame), medians of 7.
+``--tree DIR`` times the ``core`` of another checkout instead (an older one
+has no Embree camera pass: that row says so).
 """
 
 import argparse
@@ -18,6 +28,8 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+if "--tree" in sys.argv[:-1]:     # --stages of another checkout's core (read before core is imported)
+    sys.path.insert(0, os.path.abspath(sys.argv[sys.argv.index("--tree") + 1]))
 
 import numpy as np  # noqa: E402
 from report import record  # noqa: E402
@@ -59,12 +71,66 @@ def median_time(fn, repeat=5):
     return statistics.median(times)
 
 
+def cpu_median(fn, repeat=7):
+    """Median process CPU seconds of ``fn()`` over ``repeat`` runs, after one warm-up."""
+    fn()
+    times = []
+    for _ in range(repeat):
+        t = time.process_time()
+        fn()
+        times.append(time.process_time() - t)
+    return statistics.median(times)
+
+
+def stages(threads):
+    """CPU per stage of a kept frame (see the module docstring)."""
+    from core import visibility
+    from core.render import Renderer, SceneCache
+    from core.shadows import reach, reached_samples, terminator
+
+    s = scene(200_000, 960, 540)
+    cache = SceneCache()
+    Renderer(s, cache=cache, threads=threads).render(shadows="raytraced")       # builds geometry and Embree
+    geometry = cache.base_geometry(s)
+    rays = cache.shadow_builds(geometry).embree
+    print(f"{s.triangle_count} triangles, 960x540, {threads} thread(s), CPU seconds (median of 7):")
+    for label, r in (("z-buffer", None), ("Embree rays", rays)):
+        kw = {} if r is None else {"rays": r}
+        try:
+            t = cpu_median(lambda kw=kw: visibility.camera_pass(geometry, s.camera, n_threads=threads, **kw))
+        except TypeError:                       # a tree before the camera pass had rays
+            print(f"  camera pass, {label}: not in this tree")
+            continue
+        print(f"  camera pass, {label}: {t:.3f} s")
+    surface = visibility.camera_pass(geometry, s.camera, n_threads=threads)
+    assert surface.normal_geo is not None        # made once here, not in the timed calls
+
+    def smooth_and_reach():
+        geometry.__dict__.pop("_flags", None)           # the curved-triangle test as for a new geometry
+        smooth = terminator.smooth_surface(geometry, surface)
+        reached = reach(s, surface, smooth)
+        for i, light in enumerate(s.lights):
+            reached_samples(surface, reached[i], smooth, light, terminator.DEFAULT_TERMINATOR_OFFSET)
+
+    print(f"  terminator surface, reach and reached samples of {len(s.lights)} lights: "
+          f"{cpu_median(smooth_and_reach):.3f} s")
+    for shadows in ("raytraced", "shadow_map"):
+        t = cpu_median(lambda shadows=shadows: Renderer(s, cache=cache, threads=threads).render(shadows=shadows))
+        print(f"  frame over a kept SceneCache (Phong), shadows={shadows}: {t:.3f} s")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-record", action="store_true", help="only print; leave docs/benchmarks.md as it is")
+    parser.add_argument("--stages", action="store_true", help="only CPU per stage of a kept frame (records nothing)")
+    parser.add_argument("--threads", type=int, default=1, help="threads of --stages (default 1)")
+    parser.add_argument("--tree", default=None, help="--stages of the core of this checkout (default: this one)")
     args = parser.parse_args(argv)
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"numpy {np.__version__}")
+    if args.stages:
+        stages(args.threads)
+        return
     rows = []
     s = scene(200_000, 960, 540)
     t = median_time(lambda: core.render(s, lighting="blinn_phong", shading="phong"))
