@@ -171,7 +171,7 @@ def test_an_embree_scene_in_parts_finds_the_same_nearest_triangles(monkeypatch):
     assert len(r.cache.shadow_builds(r.base_geometry).embree.parts) > 3
     # Ties between parts (a shared edge hit at the same t) may go either way: the samples must be
     # few, and each sees a triangle at the same depth.
-    assert (whole == parts).mean() > 0.995
+    assert (whole == parts).mean() > 0.999
 
 
 def test_auto_casts_rays_only_where_the_render_traces_them():
