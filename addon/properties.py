@@ -21,6 +21,8 @@ the scene settings into keyword arguments of :func:`core.render`, in one
 place for the final render, the viewport and the Compare operator.
 """
 
+import math
+
 import bpy
 from bpy.props import (
     BoolProperty,
@@ -532,9 +534,33 @@ class ChiaroMaterialSettings(bpy.types.PropertyGroup):
     specular: FloatVectorProperty(
         name="Specular",
         description="The colour and strength of the highlight: the specular reflectance "
-                    "alpha_sp of Phong and Blinn-Phong and Cook-Torrance's specular factor (slides 33-39)",
+                    "alpha_sp of Phong and Blinn-Phong, and Cook-Torrance's specular factor unless it "
+                    "has its own (slides 33-39)",
         subtype="COLOR", size=3, min=0.0, soft_max=1.0,
         default=(0.5, 0.5, 0.5),
+    )
+    use_specular_ct: BoolProperty(
+        name="Own Cook-Torrance Specular",
+        description="Give Cook-Torrance its own specular factor (below) instead of Specular. Its f "
+                    "already holds F0 (in F) and a normalized D, so the peak that suits Phong and "
+                    "Blinn-Phong makes it far too bright; the Principled BSDF export uses pi/4",
+        default=False,
+    )
+    specular_ct: FloatVectorProperty(
+        name="Cook-Torrance Specular",
+        description="Cook-Torrance's specular factor alpha_sp in C_sp = C_l alpha_sp f (n.l) (slide 38). "
+                    "pi/4 (0.785) makes it the microfacet BRDF Cycles renders, with light units as "
+                    "Chiaro's (the light carries Lambert's 1/pi)",
+        subtype="COLOR", size=3, min=0.0, soft_max=1.0,
+        default=(math.pi / 4.0,) * 3,
+    )
+    environment_fresnel: BoolProperty(
+        name="Fresnel on Environment",
+        description="Phong and Blinn-Phong reflect the world with Schlick's Fresnel of F0 (from F0 "
+                    "head-on to white at grazing angles), their lobe only blurring it, as the "
+                    "Principled BSDF export does; off: with their own Specular and lobe (lamps are lit "
+                    "the lecture's way either way)",
+        default=False,
     )
     shininess: FloatProperty(
         name="Shininess",

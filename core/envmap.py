@@ -243,8 +243,11 @@ def directional_albedo(model, parameter, cos_view, f0=None, distribution="beckma
     return _albedo_quadrature(model, parameter, theta_v, np.ones(3), distribution)
 
 
-def _albedo_quadrature(model, parameter, theta_v, f0, distribution):
+def _albedo_quadrature(model, parameter, theta_v, f0, distribution, schlick=False):
     """(1 / pi) int t dl at the view angles ``theta_v`` (V,), F0 = f0, (V,) float64.
+
+    ``schlick``: of t times Schlick's weight w = (1 - v.h)^5 (for Phong and
+    Blinn-Phong, whose terms have no F; :func:`_fresnel_table`).
 
     Polar coordinates (a, b) around the lobe's axis: r for Phong (l = cos a r
     + sin a (cos b t1 + sin b t2)), n for the half vector of the others (h =
@@ -281,6 +284,9 @@ def _albedo_quadrature(model, parameter, theta_v, f0, distribution):
             # r = (-sin, 0, cos), t1 = (cos, 0, sin), t2 = (0, 1, 0)
             l = np.stack([-st * e3 + ct * e1, e2, ct * e3 + st * e1])
             jac = w.ravel()
+            if schlick:
+                half = l + v[:, None]
+                v_h = (v @ half) / np.maximum(np.linalg.norm(half, axis=0), 1e-300)
         else:
             h = np.stack([e1, e2, e3])
             v_h = st * e1 + ct * e3
@@ -288,6 +294,8 @@ def _albedo_quadrature(model, parameter, theta_v, f0, distribution):
             jac = w.ravel() * 4.0 * np.maximum(v_h, 0.0)
         vv = np.broadcast_to(v[:, None], (3, q))
         _, spec = lighting.terms(model, n, l, vv, params, distribution)
+        if schlick:
+            jac = jac * (1.0 - np.clip(v_h, 0.0, 1.0)) ** 5
         out[j] = float((spec[0] * jac).sum()) / np.pi
     return out
 
@@ -311,6 +319,28 @@ def _table(model, distribution, level):
     return found
 
 
+def _fresnel_table(model, level):
+    """(1 - w_bar, w_bar) (V,): Phong's or Blinn-Phong's environment light with Fresnel (``Material.specular_grazing``).
+
+    w_bar(n.v) = int w t dl / int t dl, Schlick's weight w = (1 - v.h)^5
+    averaged over the model's own term at that view: the reflectance is
+    F0 (1 - w_bar) + specular_grazing w_bar (docs/choices.md, "Fresnel on
+    environment light").
+    """
+    key = ("fresnel", model, int(level))
+    with _LOCK:
+        found = _TABLES.get(key)
+    if found is None:
+        total = _table(model, None, level)[0]
+        p = level_parameter(model, level)
+        weighted = _albedo_quadrature(model, p, _view_nodes(), np.ones(3), None, schlick=True)
+        w_bar = np.clip(weighted / np.maximum(total, 1e-300), 0.0, 1.0)
+        found = (1.0 - w_bar, w_bar)
+        with _LOCK:
+            _TABLES[key] = found
+    return found
+
+
 def _groups(lo):
     """(level, where) for each integer level in ``lo`` (N,) int: a slice when there is one level, else indices.
 
@@ -328,13 +358,15 @@ def _groups(lo):
             yield level, where
 
 
-def _log_table(model, distribution, level, dtype=np.float64):
-    """log(scale), log(bias) (V,) of :func:`_table` in ``dtype`` (bias None where it is 0: Phong, Blinn-Phong)."""
-    key = ("log", model, distribution if model == "cook_torrance" else None, int(level), np.dtype(dtype).str)
+def _log_table(model, distribution, level, dtype=np.float64, fresnel=False):
+    """log(scale), log(bias) (V,) of :func:`_table` (``fresnel``: of :func:`_fresnel_table`) in ``dtype``
+    (bias None where it is 0: Phong, Blinn-Phong without Fresnel)."""
+    key = ("log", model, distribution if model == "cook_torrance" else None, int(level), np.dtype(dtype).str,
+           fresnel)
     with _LOCK:
         found = _TABLES.get(key)
     if found is None:
-        scale, bias = _table(model, distribution, level)
+        scale, bias = _fresnel_table(model, level) if fresnel else _table(model, distribution, level)
         floor = np.finfo(dtype).tiny
         found = (np.log(np.maximum(scale, floor)).astype(dtype),
                  None if not np.any(bias) else np.log(np.maximum(bias, floor)).astype(dtype))
@@ -350,11 +382,13 @@ def _bilerp(table0, table1, i, g, f):
     return t0 * (1 - f) + t1 * f
 
 
-def _albedo(model, distribution, level, cos_view, f0):
+def _albedo(model, distribution, level, cos_view, f0, fresnel=False):
     """alpha_sp-free A per point, (3, N) or (1, N) in the dtype of ``cos_view``.
 
     The tables at (level, n.v), interpolated in log A (bilinear in level and
     theta_v): exact for the power laws A ~ 2 / (s + 1) between levels.
+    ``fresnel`` (Phong, Blinn-Phong): (scale, bias) (1, N) each of
+    :func:`_fresnel_table` instead.
     """
     dt = cos_view.dtype
     n = cos_view.shape[0]
@@ -366,17 +400,19 @@ def _albedo(model, distribution, level, cos_view, f0):
     i0 = np.minimum(x.astype(np.int64), _VIEW_ANGLES - 2)
     fx = x - i0
     log_scale = np.empty(n, dtype=dt)
-    log_bias = np.empty(n, dtype=dt) if model == "cook_torrance" else None
+    log_bias = np.empty(n, dtype=dt) if model == "cook_torrance" or fresnel else None
     top = _MAX_LEVEL[model]
     for lv, at in _groups(lo):             # a loop over the (few) levels in use
         f, g, i = frac[at], fx[at], i0[at]
-        (s0, b0), (s1, b1) = (_log_table(model, distribution, lv, dt),
-                              _log_table(model, distribution, min(lv + 1, top), dt))
+        (s0, b0), (s1, b1) = (_log_table(model, distribution, lv, dt, fresnel),
+                              _log_table(model, distribution, min(lv + 1, top), dt, fresnel))
 
         log_scale[at] = _bilerp(s0, s1, i, g, f)
         if log_bias is not None:
             log_bias[at] = _bilerp(b0, b1, i, g, f) if b0 is not None and b1 is not None else -np.inf
     scale = np.exp(log_scale)
+    if fresnel:
+        return scale[None, :], np.exp(log_bias)[None, :]
     if model == "cook_torrance":
         return f0.astype(dt, copy=False) * scale + np.exp(log_bias)
     return scale[None, :]
@@ -728,8 +764,20 @@ def environment_specular(model, params, normals, view_dirs, source, distribution
         except TypeError:
             light = source.radiance(r)
     light = np.asarray(light).astype(dt, copy=False)
-    albedo = _albedo(model, distribution, level, n_v, np.asarray(params.f0))
-    out = np.asarray(params.specular).astype(dt, copy=False) * albedo * light
+    alpha_sp = np.asarray(params.specular_for(model)).astype(dt, copy=False)
+    grazing = None if model == "cook_torrance" else params.specular_grazing
+    if grazing is None:
+        albedo = _albedo(model, distribution, level, n_v, np.asarray(params.f0))
+        out = alpha_sp * albedo * light
+    else:                                  # Fresnel on environment light (Material.specular_grazing)
+        grazing = np.asarray(grazing).astype(dt, copy=False)
+        scale, bias = _albedo(model, distribution, level, n_v, None, fresnel=True)
+        weight = np.asarray(params.f0).astype(dt, copy=False) * scale + np.nan_to_num(grazing) * bias
+        unset = np.isnan(grazing)
+        if np.any(unset):                  # materials without it: the model's own term
+            own = alpha_sp * _albedo(model, distribution, level, n_v, None)
+            weight = np.where(unset, own, weight)
+        out = weight * light
     if model == "cook_torrance":
         out = np.where(n_v > 0, out, 0)
     return out.astype(np.float32, copy=False)

@@ -190,6 +190,13 @@ class SurfaceParams:
         Schlick's F_lambda, reflectance at normal incidence (slide 39).
     count : int, optional
         N; needed only when every field is shared ((3, 1) or (1,)).
+    specular_ct : (3, N) or (3, 1) float, optional
+        Cook-Torrance's own alpha_sp (``Material.specular_ct``); None:
+        ``specular`` for all three models.  :meth:`specular_for` picks.
+    specular_grazing : (3, N) or (3, 1) float, optional
+        ``Material.specular_grazing`` (Phong's and Blinn-Phong's environment
+        light, :mod:`core.envmap`); NaN where a material has none, None
+        where no material has one.
 
     A field that is the same for every point is held once, as (3, 1) or (1,):
     the formulas broadcast it, and :meth:`take` keeps it.  The arrays keep the
@@ -200,18 +207,23 @@ class SurfaceParams:
     """
 
     FIELDS = ("ambient", "diffuse", "specular", "shininess", "roughness", "f0")
-    __slots__ = FIELDS + ("count",)
+    #: RGB fields a material may leave unset (None here when no point has one).
+    OPTIONAL_FIELDS = ("specular_ct", "specular_grazing")
+    __slots__ = FIELDS + OPTIONAL_FIELDS + ("count",)
 
-    def __init__(self, ambient, diffuse, specular, shininess, roughness, f0, count=None):
+    def __init__(self, ambient, diffuse, specular, shininess, roughness, f0, count=None, specular_ct=None,
+                 specular_grazing=None):
         self.ambient, self.diffuse, self.specular = ambient, diffuse, specular
         self.shininess, self.roughness, self.f0 = shininess, roughness, f0
+        self.specular_ct, self.specular_grazing = specular_ct, specular_grazing
+        given = self.FIELDS + tuple(name for name in self.OPTIONAL_FIELDS if getattr(self, name) is not None)
         if count is None:
-            sizes = {np.shape(getattr(self, name))[-1] for name in self.FIELDS if np.ndim(getattr(self, name))}
+            sizes = {np.shape(getattr(self, name))[-1] for name in given if np.ndim(getattr(self, name))}
             count = max(sizes - {1}, default=1)
         self.count = int(count)
-        for name in self.FIELDS:
+        for name in given:
             a = getattr(self, name)
-            rgb = name in _RGB_FIELDS
+            rgb = name not in _SCALAR_FIELDS
             if not isinstance(a, np.ndarray) or a.ndim != (2 if rgb else 1) or (rgb and a.shape[0] != 3) or \
                     a.shape[-1] not in (1, self.count):
                 want = f"(3, {self.count}) or (3, 1)" if rgb else f"({self.count},) or (1,)"
@@ -223,6 +235,18 @@ class SurfaceParams:
 
     def __len__(self):
         return self.count
+
+    def specular_for(self, model):
+        """alpha_sp of the lighting ``model``: ``specular_ct`` for Cook-Torrance where it is set, else ``specular``."""
+        if model == "cook_torrance" and self.specular_ct is not None:
+            return self.specular_ct
+        return self.specular
+
+    def optional(self, convert=None):
+        """The optional fields as keywords of this class, each through ``convert`` (None stays None)."""
+        return {name: None if getattr(self, name) is None else
+                (getattr(self, name) if convert is None else convert(getattr(self, name)))
+                for name in self.OPTIONAL_FIELDS}
 
     @classmethod
     def from_material(cls, material: Material, n: int, dtype=np.float64):
@@ -237,8 +261,10 @@ class SurfaceParams:
             dtype of the arrays (float64 by default).
         """
         dt = np.dtype(dtype)
+        optional = {name: None if getattr(material, name) is None else
+                    np.asarray(getattr(material, name), dtype=dt).reshape(3, 1) for name in cls.OPTIONAL_FIELDS}
         return cls(*(np.asarray(getattr(material, name), dtype=dt).reshape((3, 1) if name in _RGB_FIELDS else (1,))
-                     for name in cls.FIELDS), count=int(n))
+                     for name in cls.FIELDS), count=int(n), **optional)
 
     @classmethod
     def from_materials(cls, materials, material_ids, dtype=np.float64, *, validate=True):
@@ -274,15 +300,18 @@ class SurfaceParams:
                 f"SurfaceParams.from_materials material_ids: id {bad} is out of range for {m} materials "
                 f"(valid ids 0..{m - 1})"
             )
-        out = []
-        for name in cls.FIELDS:
-            table = _material_table(materials, name, dtype)
+        def gathered(table):
             if len(table) and np.all(table == table[0]):
-                out.append(table[0][:, None] if table.ndim == 2 else table[:1])
-            else:
-                # One gather per field (np.take gathers several times faster than fancy indexing).
-                out.append(np.take(table.T, ids, axis=-1) if table.ndim == 2 else np.take(table, ids))
-        return cls(*out, count=len(ids))
+                return table[0][:, None] if table.ndim == 2 else table[:1]
+            # One gather per field (np.take gathers several times faster than fancy indexing).
+            return np.take(table.T, ids, axis=-1) if table.ndim == 2 else np.take(table, ids)
+
+        out = [gathered(_material_table(materials, name, dtype)) for name in cls.FIELDS]
+        optional = {}
+        for name in cls.OPTIONAL_FIELDS:      # not gathered at all where no material sets them
+            if any(getattr(mat, name) is not None for mat in materials):
+                optional[name] = gathered(_optional_table(materials, name, dtype))
+        return cls(*out, count=len(ids), **optional)
 
     @classmethod
     def from_rows(cls, ambient, diffuse, specular, shininess, roughness, f0):
@@ -311,12 +340,13 @@ class SurfaceParams:
             if a.shape[-1] == 1 and self.count != 1:      # one value for every point
                 return a
             return a[..., index] if is_slice else np.take(a, index, axis=-1)
-        return SurfaceParams(*(pick(getattr(self, name)) for name in self.FIELDS), count=count)
+        return SurfaceParams(*(pick(getattr(self, name)) for name in self.FIELDS), count=count,
+                             **self.optional(pick))
 
     def astype(self, dtype):
         """These parameters in ``dtype`` (no copy of a field already in that dtype)."""
         return SurfaceParams(*(getattr(self, name).astype(dtype, copy=False) for name in self.FIELDS),
-                             count=self.count)
+                             count=self.count, **self.optional(lambda a: a.astype(dtype, copy=False)))
 
     def __repr__(self):
         return f"SurfaceParams({self.count} points, {self.shininess.dtype})"
@@ -327,6 +357,15 @@ def _material_table(materials, name, dtype):
     dt = np.dtype(dtype)
     shape = (len(materials),) if name in _SCALAR_FIELDS else (len(materials), 3)
     return np.array([np.asarray(getattr(mat, name), dtype=dt) for mat in materials], dtype=dt).reshape(shape)
+
+
+def _optional_table(materials, name, dtype):
+    """An optional RGB field of every material, (M, 3): where a material leaves it unset, its ``specular``
+    for ``specular_ct`` (the one alpha_sp of all models) and NaN for ``specular_grazing`` (the model's term)."""
+    dt = np.dtype(dtype)
+    unset = (lambda mat: mat.specular) if name == "specular_ct" else (lambda mat: np.full(3, np.nan))
+    return np.array([np.asarray(unset(mat) if getattr(mat, name) is None else getattr(mat, name), dtype=dt)
+                     for mat in materials], dtype=dt).reshape(len(materials), 3)
 
 
 def _params(material, n, dtype):
@@ -664,7 +703,8 @@ def terms(model, n, l, v, params, distribution="beckmann", n_l=None):
     elif model == "blinn_phong":
         specular = blinn_phong_specular(n, l, v, params.specular, params.shininess, n_l)
     else:
-        specular = cook_torrance_specular(n, l, v, params.specular, params.roughness, params.f0, distribution, n_l)
+        specular = cook_torrance_specular(n, l, v, params.specular_for(model), params.roughness, params.f0,
+                                          distribution, n_l)
     return diffuse, specular
 
 

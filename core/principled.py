@@ -7,9 +7,11 @@ The mapping (the Blender exporter's, see ``addon/export.py``) is::
     F0                 = (1 - M) F0_d + M B       F0_d: the dielectric's F0 (IOR, level, tint)
     roughness m        = max(R^2, MIN_BECKMANN_M)
     shininess s        = 2 / m^2 - 2
-    specular  alpha_sp = F0 (s + 8) / 8
+    specular  alpha_sp = F0 (s + 8) / 8          Phong, Blinn-Phong
+    specular_ct        = pi / 4                  Cook-Torrance (its F holds F0)
+    specular_grazing   = 1 (0 where F0 = 0)      Phong, Blinn-Phong: environment light at grazing
 
-for base colour B, metallic M and roughness R.  A material that keeps its
+for base colour B, metallic M and roughness R (docs/export.md, "Materials").  A material that keeps its
 Principled inputs (:class:`Principled`) can have M and R from textures:
 shading evaluates this mapping per sample with the looked-up values.
 """
@@ -21,6 +23,10 @@ import numpy as np
 from .validate import SceneError, _array, _scalar
 
 MIN_BECKMANN_M = 0.05   # a local model cannot draw a mirror's zero-width highlight of a point light
+
+# Cook-Torrance's alpha_sp that makes the lecture's f = F D G / (pi (n.l)(n.v)) (D without 1/pi), lit by
+# C_l = E / pi, the microfacet BRDF F D G / (4 (n.l)(n.v)) of Cycles: alpha_sp f E / pi = f_pbr E.
+CT_SPECULAR = np.pi / 4.0
 
 
 class Principled:
@@ -64,7 +70,8 @@ def principled_columns(base_color, metallic, roughness, f0_dielectric, dtype):
 
     Returns
     -------
-    dict with "ambient", "diffuse", "specular", "f0" (3, n) and "shininess", "roughness" (n,)
+    dict with "ambient", "diffuse", "specular", "specular_ct", "specular_grazing", "f0" (3, n) and
+    "shininess", "roughness" (n,)
     """
     b = np.maximum(np.asarray(base_color, dtype=np.float64), 0.0)
     m = np.clip(np.asarray(metallic, dtype=np.float64), 0.0, 1.0)
@@ -74,5 +81,6 @@ def principled_columns(base_color, metallic, roughness, f0_dielectric, dtype):
     beckmann = np.maximum(r * r, MIN_BECKMANN_M)
     shininess = 2.0 / beckmann ** 2 - 2.0
     out = dict(ambient=b, diffuse=(1.0 - m) * b, specular=f0 * (shininess + 8.0) / 8.0, shininess=shininess,
-               roughness=beckmann, f0=f0)
+               roughness=beckmann, f0=f0, specular_ct=np.full_like(f0, CT_SPECULAR),
+               specular_grazing=np.broadcast_to(np.any(f0 > 0.0, axis=0), f0.shape))
     return {k: v.astype(dtype) for k, v in out.items()}

@@ -313,6 +313,24 @@ class Material:
       lecture's parameters were made from: Phong shading maps them per
       sample; flat and Gouraud take each texture's mean.
 
+    ``specular_ct`` (RGB, or None = ``specular``): alpha_sp of the
+    Cook-Torrance term alone (lamps and environment light).  Cook-Torrance's
+    f already holds F0 in its Fresnel term F and a normalised D, so a
+    material made to match a physically based one (Blender's Principled
+    BSDF: pi / 4, docs/export.md) needs another weight there than the
+    peak of Phong's and Blinn-Phong's lobes; None keeps the lecture's one
+    alpha_sp for all three models.
+
+    ``specular_grazing`` (RGB in [0, 1], or None): Fresnel on environment
+    light for Phong and Blinn-Phong (docs/choices.md).  None: the
+    environment is reflected by the model's own term, alpha_sp A(s, n.v)
+    (the lecture's lobes as they are).  Set: by Schlick's reflectance from
+    ``f0`` at normal incidence to ``specular_grazing`` at grazing incidence,
+    f0 + (specular_grazing - f0) w, w = (1 - v.h)^5 averaged over the
+    model's lobe, which still filters the map (Blender's Principled BSDF:
+    1; 0 for a surface without a specular layer).  Lamps keep the lecture's
+    term either way; Cook-Torrance, whose F is Schlick's, does not read it.
+
     ``reflection`` (slide 98): what the specular term reflects besides the
     lights, one of :data:`REFLECTIONS`: "environment" (the default) the
     scene's environment, pre-filtered by the lighting model's lobe
@@ -343,7 +361,7 @@ class Material:
                  specular=(0.5, 0.5, 0.5), shininess=32.0, roughness=0.3, f0=(0.04, 0.04, 0.04),
                  diffuse_texture=None, normal_texture=None, normal_strength=1.0, roughness_texture=None,
                  metallic_texture=None, principled=None, alpha=1.0, alpha_texture=None, alpha_threshold=0.5,
-                 alpha_mode="clip", reflection="environment"):
+                 alpha_mode="clip", reflection="environment", specular_ct=None, specular_grazing=None):
         self.name = _name("Material.name", name)
         f = f"Material {self.name!r}"
         if not isinstance(reflection, str) or reflection not in REFLECTIONS:
@@ -353,6 +371,9 @@ class Material:
         self.ambient = _rgb(f"{f}.ambient", ambient)
         self.diffuse = _rgb(f"{f}.diffuse", diffuse)
         self.specular = _rgb(f"{f}.specular", specular)
+        self.specular_ct = None if specular_ct is None else _rgb(f"{f}.specular_ct", specular_ct)
+        self.specular_grazing = None if specular_grazing is None else _rgb(f"{f}.specular_grazing", specular_grazing,
+                                                                            limit=1.0)
         self.shininess = _scalar(f"{f}.shininess", shininess, low=0.0, high=EXPONENT_LIMIT)
         lo, hi = ROUGHNESS_RANGE
         self.roughness = _scalar(f"{f}.roughness", roughness, low=0.0, low_open=True, high=hi)

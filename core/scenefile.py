@@ -51,6 +51,8 @@ for byte as before.  Its header objects have exactly these keys more
 In files of every version a material may hold ``"reflection"`` (one of
 :data:`core.scene.REFLECTIONS`); it is written only when not the default
 "environment", so files of scenes that do not set it stay as they were.
+Likewise ``"specular_ct"`` and ``"specular_grazing"`` (RGB lists), written
+only when the material sets them (not None).
 
 Alpha testing (both versions): a material whose ``alpha`` is not 1 or whose
 ``alpha_threshold`` is not 0.5 holds both keys, one whose ``alpha_mode`` is
@@ -126,6 +128,9 @@ def save_scene(scene, path):
     for d, m in zip(materials, scene.materials):
         if m.reflection != "environment":        # the default is not written: older files stay what they were
             d["reflection"] = m.reflection
+        for key in ("specular_ct", "specular_grazing"):       # likewise None, the default
+            if getattr(m, key) is not None:
+                d[key] = _vec(getattr(m, key))
         # Alpha only where it is not the default: files of opaque materials stay as they were.
         if m.alpha != 1.0 or m.alpha_threshold != _ALPHA_THRESHOLD_DEFAULT:
             d.update(alpha=m.alpha, alpha_threshold=m.alpha_threshold)
@@ -376,8 +381,8 @@ def _list(path, header, key):
 
 
 _MATERIAL_KEYS = ("name", "ambient", "diffuse", "specular", "shininess", "roughness", "f0")
-# Written only when not the default ("environment"): files of every version may hold it or not.
-_MATERIAL_OPTIONAL_KEYS = ("reflection",)
+# Written only when not the default ("environment", None): files of every version may hold them or not.
+_MATERIAL_OPTIONAL_KEYS = ("reflection", "specular_ct", "specular_grazing")
 _LIGHT_KEYS = {
     "point": ("type", "name", "color", "intensity", "position", "attenuation", "radius"),
     "spot": ("type", "name", "color", "intensity", "position", "direction", "exponent", "cutoff_deg", "attenuation",

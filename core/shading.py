@@ -97,7 +97,7 @@ def _ambient_off(params, off):
     light through :func:`environment_light` instead of the ambient term."""
     ambient = np.where(off[None, :], 0.0, np.broadcast_to(params.ambient, (3, len(off)))).astype(_DTYPE)
     return lighting.SurfaceParams(ambient, params.diffuse, params.specular, params.shininess, params.roughness,
-                                  params.f0, count=params.count)
+                                  params.f0, count=params.count, **params.optional())
 
 
 def environment_light(model, scene, normals, view_dirs, params, material_ids, reflect, distribution="beckmann",

@@ -151,11 +151,20 @@ def _normal_mapped(scene, geometry, surface, bary, sl, ids, normals):
     return out
 
 
-def _columns(params):
-    """Every field of ``params`` as its own writable per-sample array (shared fields broadcast)."""
+def _columns(params, optional=False):
+    """Every field of ``params`` as its own writable per-sample array (shared fields broadcast).
+
+    ``optional``: the optional fields too, where unset as the materials without them read them
+    (``specular_ct`` = ``specular``, ``specular_grazing`` NaN); the Principled mapping sets both."""
     n = params.count
-    return {name: np.array(np.broadcast_to(getattr(params, name), getattr(params, name).shape[:-1] + (n,)))
-            for name in lighting.SurfaceParams.FIELDS}
+    fields = {name: getattr(params, name) for name in lighting.SurfaceParams.FIELDS}
+    if optional:
+        fields["specular_ct"] = params.specular_for("cook_torrance")
+        fields["specular_grazing"] = (np.full((3, 1), np.nan, dtype=params.specular.dtype)
+                                      if params.specular_grazing is None else params.specular_grazing)
+    else:
+        fields.update((name, a) for name, a in params.optional().items() if a is not None)
+    return {name: np.array(np.broadcast_to(a, a.shape[:-1] + (n,))) for name, a in fields.items()}
 
 
 def _mapped(material):
@@ -178,7 +187,7 @@ def phong_inputs(scene, geometry, surface, bary, sl, normals, params):
     mats = [i for i, m in enumerate(scene.materials) if _mapped(m)]
     if tint is None and not mats:
         return normals, params
-    fields = _columns(params)
+    fields = _columns(params, optional=bool(mats))
     if tint is not None:                 # GL_MODULATE of the primary colour: alpha_a and alpha_d
         fields["ambient"] = (fields["ambient"] * tint).astype(_DTYPE)
         fields["diffuse"] = (fields["diffuse"] * tint).astype(_DTYPE)
@@ -225,6 +234,7 @@ def face_materials(scene):
         face = _untextured(mat)
         face.ambient, face.diffuse = plain["ambient"][:, 0], plain["diffuse"][:, 0]
         face.specular, face.f0 = cols["specular"][:, 0], cols["f0"][:, 0]
+        face.specular_ct, face.specular_grazing = cols["specular_ct"][:, 0], cols["specular_grazing"][:, 0]
         face.shininess, face.roughness = float(cols["shininess"][0]), float(cols["roughness"][0])
         out.append(face)
     return out
@@ -262,6 +272,11 @@ def _zeroed(materials, fields):
         m = copy.copy(mat)
         for name in fields:
             setattr(m, name, np.zeros(3))
+            if name == "specular":           # every model's specular light (an unset field stays unset)
+                if m.specular_ct is not None:
+                    m.specular_ct = np.zeros(3)
+                if m.specular_grazing is not None:     # Fresnel on environment light reads F0
+                    m.specular_grazing, m.f0 = np.zeros(3), np.zeros(3)
         out.append(m)
     return out
 
@@ -289,7 +304,8 @@ def modulated_shade(shade, mode, model, scene, geometry, surface, bary, shadow, 
     spec_params = None
     if params is not None:
         spec_params = lighting.SurfaceParams(np.zeros((3, 1), dtype=_DTYPE), params.diffuse, params.specular,
-                                             params.shininess, params.roughness, params.f0, count=params.count)
+                                             params.shininess, params.roughness, params.f0, count=params.count,
+                                             **params.optional())
     c = shade(mode, model, primary, geometry, surface, bary, shadow, distribution, normals, params)
     c_sp = shade(mode, model, specular, geometry, surface, bary, shadow, distribution, normals, spec_params)
     ids = np.take(geometry.material_id, surface.tri)

@@ -10,7 +10,7 @@ import weakref
 import numpy as np
 
 from ... import core
-from ...core.principled import Principled
+from ...core.principled import CT_SPECULAR, Principled
 from ...core.texture import uv_transform_from_mapping
 from . import textures
 from .common import ExportError, chiaro_settings, vector_text
@@ -59,7 +59,9 @@ def principled_to_material(name, base_color, metallic=0.0, roughness=DEFAULT_ROU
         name=name,
         ambient=b,
         diffuse=(1.0 - m) * b,
-        specular=f0 * (shininess + 8.0) / 8.0,
+        specular=f0 * (shininess + 8.0) / 8.0,       # Phong, Blinn-Phong: the normalized lobe's peak
+        specular_ct=(CT_SPECULAR,) * 3,              # Cook-Torrance: its F and D already carry F0 and the norm
+        specular_grazing=(float(np.any(f0 > 0.0)),) * 3,   # Schlick's 1 at grazing (none without a specular layer)
         shininess=shininess,
         roughness=beckmann_m,
         f0=f0,
@@ -110,11 +112,15 @@ def export_material(material, warnings=None):
         values = {"Ambient": tuple(settings.ambient), "Diffuse": tuple(settings.diffuse),
                   "Specular": tuple(settings.specular), "Shininess": settings.shininess,
                   "Roughness": settings.roughness, "F0": tuple(settings.f0)}
+        if settings.use_specular_ct:
+            values["Cook-Torrance Specular"] = tuple(settings.specular_ct)
         _check_finite(name, "Chiaro panel", values)
         try:
             panel = core.Material(name=name, ambient=values["Ambient"], diffuse=values["Diffuse"],
                                   specular=values["Specular"], shininess=values["Shininess"],
-                                  roughness=values["Roughness"], f0=values["F0"])
+                                  roughness=values["Roughness"], f0=values["F0"],
+                                  specular_ct=values.get("Cook-Torrance Specular"),
+                                  specular_grazing=(1.0, 1.0, 1.0) if settings.environment_fresnel else None)
         except core.SceneError as exc:
             raise ExportError(f"Material {name!r}: the Chiaro panel's values are refused ({exc}); "
                               "correct them in Material properties > Chiaro") from None
