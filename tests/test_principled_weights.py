@@ -17,7 +17,6 @@ from scenes import camera, sphere
 import core
 from core import envmap, lighting, scenefile
 from core.principled import CT_SPECULAR, Principled
-from core.render import Renderer
 
 MODELS = ("phong", "blinn_phong", "cook_torrance")
 
