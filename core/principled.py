@@ -8,7 +8,7 @@ The mapping (the Blender exporter's, see ``addon/export.py``) is::
     roughness m        = max(R^2, MIN_BECKMANN_M)
     shininess s        = 2 / m^2 - 2
     specular  alpha_sp = F0 (s + 8) / 8          Phong, Blinn-Phong
-    specular_ct        = pi / 4                  Cook-Torrance (its F holds F0)
+    specular_ct        = pi / 4 (0 where F0 = 0) Cook-Torrance (its F holds F0)
     specular_grazing   = 1 (0 where F0 = 0)      Phong, Blinn-Phong: environment light at grazing
 
 for base colour B, metallic M and roughness R (docs/export.md, "Materials").  A material that keeps its
@@ -80,7 +80,8 @@ def principled_columns(base_color, metallic, roughness, f0_dielectric, dtype):
     f0 = np.clip((1.0 - m) * f0d + m * b, 0.0, 1.0)
     beckmann = np.maximum(r * r, MIN_BECKMANN_M)
     shininess = 2.0 / beckmann ** 2 - 2.0
+    # 0 without a specular layer (F0 = 0: Specular IOR Level 0), where Schlick's F would still rise to 1
+    layer = np.broadcast_to(np.any(f0 > 0.0, axis=0), f0.shape).astype(np.float64)
     out = dict(ambient=b, diffuse=(1.0 - m) * b, specular=f0 * (shininess + 8.0) / 8.0, shininess=shininess,
-               roughness=beckmann, f0=f0, specular_ct=np.full_like(f0, CT_SPECULAR),
-               specular_grazing=np.broadcast_to(np.any(f0 > 0.0, axis=0), f0.shape))
+               roughness=beckmann, f0=f0, specular_ct=CT_SPECULAR * layer, specular_grazing=layer)
     return {k: v.astype(dtype) for k, v in out.items()}

@@ -47,6 +47,7 @@ def test_principled_mapping_sets_the_cook_torrance_weight_and_fresnel():
     np.testing.assert_allclose(mat.specular, mat.f0 * (mat.shininess + 8) / 8)    # Phong, Blinn-Phong as before
     lambert = core.Material.from_principled("matte", Principled((0.8, 0.8, 0.8), 0.0, 1.0, (0.0, 0.0, 0.0)))
     np.testing.assert_array_equal(lambert.specular_grazing, [0.0, 0.0, 0.0])        # no specular layer, no rim
+    np.testing.assert_array_equal(lambert.specular_ct, [0.0, 0.0, 0.0])
 
 
 @pytest.mark.parametrize("roughness", [0.22, 0.5, 0.8])

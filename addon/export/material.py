@@ -55,13 +55,16 @@ def principled_to_material(name, base_color, metallic=0.0, roughness=DEFAULT_ROU
     f0 = np.clip((1.0 - m) * f0_dielectric * tint + m * b, 0.0, 1.0)
     beckmann_m = max(r * r, MIN_BECKMANN_M)
     shininess = 2.0 / beckmann_m ** 2 - 2.0
+    layer = float(np.any(f0 > 0.0))
     return core.Material(
         name=name,
         ambient=b,
         diffuse=(1.0 - m) * b,
         specular=f0 * (shininess + 8.0) / 8.0,       # Phong, Blinn-Phong: the normalized lobe's peak
-        specular_ct=(CT_SPECULAR,) * 3,              # Cook-Torrance: its F and D already carry F0 and the norm
-        specular_grazing=(float(np.any(f0 > 0.0)),) * 3,   # Schlick's 1 at grazing (none without a specular layer)
+        # Cook-Torrance: its F and D already carry F0 and the norm; without a specular layer (F0 = 0)
+        # none, where Schlick's F would still rise to 1 at grazing angles
+        specular_ct=(CT_SPECULAR * layer,) * 3,
+        specular_grazing=(layer,) * 3,               # Phong, Blinn-Phong: Schlick's 1 at grazing, for the world
         shininess=shininess,
         roughness=beckmann_m,
         f0=f0,

@@ -349,6 +349,31 @@ def test_principled_mapping_values(bpy, chiaro):
     no_specular = export_mod.principled_to_material("l", (0.5, 0.5, 0.5), specular_level=0.0, roughness=0.0)
     np.testing.assert_allclose(no_specular.specular, 0.0)
     assert no_specular.roughness == pytest.approx(0.05)              # the clamp of a mirror
+    # Cook-Torrance's own weight: pi / 4 (its F and D carry F0 and the norm), not F0 (s + 8) / 8
+    np.testing.assert_allclose(gold.specular_ct, np.pi / 4)
+    np.testing.assert_allclose(plastic.specular_ct, np.pi / 4)
+    # Fresnel on environment light for Phong and Blinn-Phong: white at grazing, none without a specular layer
+    np.testing.assert_allclose(gold.specular_grazing, 1.0)
+    np.testing.assert_allclose(no_specular.specular_grazing, 0.0)
+    np.testing.assert_allclose(no_specular.specular_ct, 0.0)         # Schlick's F would still rise at grazing
+
+
+def test_panel_override_of_the_cook_torrance_weight_and_fresnel(bpy, chiaro, empty_file):
+    export_material = chiaro.addon.export.export_material
+    mat = bpy.data.materials.new("Panel")
+    mat.chiaro.use_override = True
+    m = export_material(mat)
+    assert m.specular_ct is None and m.specular_grazing is None      # the lecture's one alpha_sp, as before
+    mat.chiaro.use_specular_ct = True
+    np.testing.assert_allclose(export_material(mat).specular_ct, np.pi / 4, rtol=1e-6)   # the default
+    mat.chiaro.specular_ct = (0.1, 0.2, 0.3)
+    mat.chiaro.environment_fresnel = True
+    m = export_material(mat)
+    np.testing.assert_allclose(m.specular_ct, (0.1, 0.2, 0.3), rtol=1e-6)
+    np.testing.assert_allclose(m.specular_grazing, 1.0)
+    mat.chiaro.specular_ct = (float("nan"), 0.2, 0.3)
+    with pytest.raises(chiaro.addon.export.ExportError, match="Cook-Torrance Specular"):
+        export_material(mat)
 
 
 def test_material_nodes_override_and_defaults(bpy, chiaro, empty_file):

@@ -271,15 +271,16 @@ def sun_sky_map(h=128, w=256, sun=(0.45, -0.55, 0.7), sun_deg=8.0, sun_radiance=
     return sky
 
 
-# The ball's Principled inputs: (metallic, roughness, base colour).  The Lambert ball goes through the
-# Principled mapping; the metals through the Chiaro panel's override with alpha_sp = pi / 4, which makes
-# Cook-Torrance as the lecture writes it (4 alpha_sp / pi times the microfacet BRDF, docs/export.md)
-# the physically based one Cycles renders: m = R^2, F0 = the base colour, no diffuse term.
+# The ball's Principled inputs: (metallic, roughness, base colour, tolerance), all through the Principled
+# mapping (docs/export.md): Cook-Torrance with its own alpha_sp = pi / 4 (the microfacet BRDF Cycles
+# renders: m = R^2, F0 = the base colour, no diffuse term), Phong and Blinn-Phong with Fresnel on
+# environment light (Schlick's F of F0, their lobes filtering the map; docs/choices.md).
 BALLS = {
     "lambert": (0.0, 1.0, (0.8, 0.6, 0.4), 0.05),
     "rough_metal": (1.0, 0.5, (0.95, 0.7, 0.4), 0.10),
     "near_mirror": (1.0, 0.22, (0.9, 0.9, 0.9), 0.10),
 }
+MODELS = ("phong", "blinn_phong", "cook_torrance")
 
 
 @pytest.mark.parametrize("kind", list(BALLS))
@@ -292,40 +293,37 @@ def test_balls_in_an_hdr_sky_without_lamps(bpy, chiaro, empty_file, tmp_path, ki
     bsdf.inputs["Base Color"].default_value = (*base, 1.0)
     bsdf.inputs["Metallic"].default_value = metallic
     bsdf.inputs["Roughness"].default_value = roughness
-    if metallic:
-        settings = material.chiaro
-        settings.use_override = True
-        settings.ambient, settings.diffuse = base, (0.0, 0.0, 0.0)
-        settings.specular = (math.pi / 4,) * 3
-        settings.roughness = max(roughness ** 2, 0.05)
-        settings.f0 = base
-        lighting = "cook_torrance"
-    else:
-        lighting = "phong"
     core_scene = export(bpy, chiaro)
     assert core_scene.ambient_source == "environment" and not core_scene.lights
     assert core_scene.materials[-1].reflection == "environment"
-    result = chiaro.core.render(core_scene, lighting=lighting, shading="phong", shadows="none")
     cycles = cycles_rgb(bpy, scene, str(tmp_path / f"hdr_{kind}.exr"), samples=64).mean(axis=2)
-    chiaro_image = result.color.mean(axis=2)
-    ball = erode(result.triangle >= 0)
-    assert ball.sum() > 500
-    ratio = cycles[ball].mean() / chiaro_image[ball].mean()
-    rim = ball & (np.abs(result.normal[..., :] @ np.array([0.0, 1.0, 0.0])) < 0.5)     # n.v below about 0.5
-    centre = ball & ~rim
-    parts = [cycles[m].mean() / chiaro_image[m].mean() for m in (centre, rim)]
-    message = (f"{kind} ball (metallic {metallic}, roughness {roughness}), HDR sky + sun, no lamp, {lighting}: "
-               f"Cycles / Chiaro mean = {ratio:.4f} (centre {parts[0]:.4f}, rim {parts[1]:.4f}) over {ball.sum()} px")
-    print(message)
+    failed = []
+    for lighting in MODELS if metallic else ("phong",):      # the Lambert ball: no specular term
+        result = chiaro.core.render(core_scene, lighting=lighting, shading="phong", shadows="none")
+        chiaro_image = result.color.mean(axis=2)
+        ball = erode(result.triangle >= 0)
+        assert ball.sum() > 500
+        ratio = cycles[ball].mean() / chiaro_image[ball].mean()
+        rim = ball & (np.abs(result.normal[..., :] @ np.array([0.0, 1.0, 0.0])) < 0.5)     # n.v below about 0.5
+        centre = ball & ~rim
+        parts = [cycles[m].mean() / chiaro_image[m].mean() for m in (centre, rim)]
+        message = (f"{kind} ball (metallic {metallic}, roughness {roughness}), HDR sky + sun, no lamp, {lighting}: "
+                   f"Cycles / Chiaro mean = {ratio:.4f} (centre {parts[0]:.4f}, rim {parts[1]:.4f}) "
+                   f"over {ball.sum()} px")
+        print(message)
+        if abs(ratio - 1.0) > tolerance:
+            failed.append(f"{message}; images: {fail_images(f'hdr_{kind}_{lighting}', cycles, chiaro_image)}")
     if metallic:
-        # For the record (docs/blender.md): the Principled mapping as it is for lamps, with Blinn-Phong,
-        # the add-on's default model, whose (n.h)^s lobe loses solid angle towards grazing views.
-        material.chiaro.use_override = False
-        plain = chiaro.core.render(export(bpy, chiaro), lighting="blinn_phong", shading="phong", shadows="none")
-        print(f"{kind} ball, the Principled mapping with Blinn-Phong: Cycles / Chiaro mean = "
-              f"{cycles[ball].mean() / plain.color.mean(axis=2)[ball].mean():.4f}")
-    if abs(ratio - 1.0) > tolerance:
-        pytest.fail(f"{message}; images: {fail_images('hdr_' + kind, cycles, chiaro_image)}")
+        # For the record (docs/blender.md): Phong and Blinn-Phong with their own terms (no Fresnel on
+        # environment light), the lecture's lobes as they are.
+        for mat in core_scene.materials:
+            mat.specular_grazing = None
+        for lighting in ("phong", "blinn_phong"):
+            plain = chiaro.core.render(core_scene, lighting=lighting, shading="phong", shadows="none")
+            print(f"{kind} ball, {lighting} without Fresnel on environment light: Cycles / Chiaro mean = "
+                  f"{cycles[ball].mean() / plain.color.mean(axis=2)[ball].mean():.4f}")
+    if failed:
+        pytest.fail("\n".join(failed))
 
 
 def test_reflection_switch_is_exported(bpy, chiaro, empty_file):
