@@ -40,8 +40,12 @@ Cook-Torrance D(cos(theta / 2)) G / pi (F aside), all 0 beyond 90 degrees.
 For Cook-Torrance A is Karis' scale and bias of F0: A = F0 a + b, with a =
 int (1 - w) t / pi and b = int w t / pi of the term with F = 1, w = (1 -
 v.h)^5 (Schlick's weight), so Fresnel acts on environment light as on
-lamps.  Exact for a uniform environment (P = L) and where the lobe is narrow;
-elsewhere the lobe's change of shape with the view (stretched at grazing
+lamps; its alpha_sp is ``Material.specular_ct`` where set.  Fresnel on
+environment light for Phong and Blinn-Phong (``Material.specular_grazing``
+set, docs/choices.md): A = F0 (1 - w_bar) + specular_grazing w_bar without
+alpha_sp, w_bar(n.v) Schlick's weight averaged over the model's own term
+(:func:`_fresnel_table`).  Exact for a uniform environment (P = L) and
+where the lobe is narrow; elsewhere the lobe's change of shape with the view (stretched at grazing
 angles) is what the split sum leaves out (tests/test_environment_mapping.py
 measures it against a quadrature of the full integral).
 

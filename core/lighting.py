@@ -676,7 +676,8 @@ def terms(model, n, l, v, params, distribution="beckmann", n_l=None):
            Cook-Torrance alpha_sp f (n.l) (slides 38-39)
 
     See :func:`phong_specular`, :func:`blinn_phong_specular` and
-    :func:`cook_torrance_specular` for each formula.  For every model
+    :func:`cook_torrance_specular` for each formula.  Cook-Torrance's
+    alpha_sp is ``params.specular_ct`` where set (:meth:`SurfaceParams.specular_for`).  For every model
     C_sp = 0 where n.l <= 0: a light below the surface does not light it
     (Chiaro's choice; the slides only clamp each cosine at 0).
 
