@@ -34,7 +34,8 @@ WRONG = [None, "red", "", [1, 2], [[1, 2, 3], [4, 5, 6]], [[[1]]], np.nan, np.in
 TYPES = {
     core.Mesh: (dict(vertices=V, triangles=T), {"transform": [None], "normals": [None], "triangles": [WRONG[4]],
                                                 "polygons": [None], "uv": [None]}),
-    core.Material: ({}, {slot: [None] for slot in core.Material.TEXTURE_SLOTS + ("principled",)}),
+    core.Material: ({}, {slot: [None] for slot in core.Material.TEXTURE_SLOTS + ("principled", "specular_ct",
+                                                                                 "specular_grazing")}),
     core.PointLight: (dict(position=(0, 0, 3)), {}),
     core.SpotLight: (dict(position=(0, 0, 3), direction=(0, 0, -1)), {}),
     core.DirectionalLight: (dict(direction=(0, 0, -1)), {}),
