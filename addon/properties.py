@@ -540,22 +540,22 @@ class ChiaroMaterialSettings(bpy.types.PropertyGroup):
         default=(0.5, 0.5, 0.5),
     )
     use_specular_ct: BoolProperty(
-        name="Own Cook-Torrance Specular",
+        name="CT Specular",
         description="Give Cook-Torrance its own specular factor (below) instead of Specular. Its f "
                     "already holds F0 (in F) and a normalized D, so the peak that suits Phong and "
                     "Blinn-Phong makes it far too bright; the Principled BSDF export uses pi/4",
         default=False,
     )
     specular_ct: FloatVectorProperty(
-        name="Cook-Torrance Specular",
-        description="Cook-Torrance's specular factor alpha_sp in C_sp = C_l alpha_sp f (n.l) (slide 38). "
+        name="CT Specular",
+        description="Cook-Torrance's own specular factor alpha_sp in C_sp = C_l alpha_sp f (n.l) (slide 38). "
                     "pi/4 (0.785) makes it the microfacet BRDF Cycles renders, with light units as "
                     "Chiaro's (the light carries Lambert's 1/pi)",
         subtype="COLOR", size=3, min=0.0, soft_max=1.0,
         default=(math.pi / 4.0,) * 3,
     )
     environment_fresnel: BoolProperty(
-        name="Fresnel on Environment",
+        name="Env. Fresnel",
         description="Phong and Blinn-Phong reflect the world with Schlick's Fresnel of F0 (from F0 "
                     "head-on to white at grazing angles), their lobe only blurring it, as the "
                     "Principled BSDF export does; off: with their own Specular and lobe (lamps are lit "

@@ -235,10 +235,11 @@ class CHIARO_PT_material(_ChiaroPanel, bpy.types.Panel):
         col.prop(settings, "shininess")
         col.prop(settings, "roughness")
         col.prop(settings, "f0")
-        col.prop(settings, "use_specular_ct")
-        sub = col.column()
+        row = col.row(align=True, heading="CT Specular")     # Cook-Torrance's own alpha_sp: a tick, its colour
+        row.prop(settings, "use_specular_ct", text="")
+        sub = row.row()
         sub.active = settings.use_override and settings.use_specular_ct
-        sub.prop(settings, "specular_ct")
+        sub.prop(settings, "specular_ct", text="")
         col.prop(settings, "environment_fresnel")
         layout.prop(settings, "reflection")         # with or without the override
 

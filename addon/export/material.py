@@ -116,13 +116,13 @@ def export_material(material, warnings=None):
                   "Specular": tuple(settings.specular), "Shininess": settings.shininess,
                   "Roughness": settings.roughness, "F0": tuple(settings.f0)}
         if settings.use_specular_ct:
-            values["Cook-Torrance Specular"] = tuple(settings.specular_ct)
+            values["CT Specular"] = tuple(settings.specular_ct)
         _check_finite(name, "Chiaro panel", values)
         try:
             panel = core.Material(name=name, ambient=values["Ambient"], diffuse=values["Diffuse"],
                                   specular=values["Specular"], shininess=values["Shininess"],
                                   roughness=values["Roughness"], f0=values["F0"],
-                                  specular_ct=values.get("Cook-Torrance Specular"),
+                                  specular_ct=values.get("CT Specular"),
                                   specular_grazing=(1.0, 1.0, 1.0) if settings.environment_fresnel else None)
         except core.SceneError as exc:
             raise ExportError(f"Material {name!r}: the Chiaro panel's values are refused ({exc}); "

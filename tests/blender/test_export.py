@@ -372,7 +372,7 @@ def test_panel_override_of_the_cook_torrance_weight_and_fresnel(bpy, chiaro, emp
     np.testing.assert_allclose(m.specular_ct, (0.1, 0.2, 0.3), rtol=1e-6)
     np.testing.assert_allclose(m.specular_grazing, 1.0)
     mat.chiaro.specular_ct = (float("nan"), 0.2, 0.3)
-    with pytest.raises(chiaro.addon.export.ExportError, match="Cook-Torrance Specular"):
+    with pytest.raises(chiaro.addon.export.ExportError, match="CT Specular"):
         export_material(mat)
 
 

@@ -313,8 +313,9 @@ def test_roughness_texture_against_cycles(bpy, chiaro, shape, view, tmp_path):
     """Blinn-Phong (whose highlight has about Cycles' peak, docs/export.md): at least
     ROUGHNESS_MIN_PSNR, and ROUGHNESS_GAIN dB closer to Cycles than the socket's constant
     roughness.  30 dB is not reached: the lecture's lobes are not Cycles' GGX (27.9 / 26.5 dB
-    with the highlight aside, 27.3 / 31.4 dB in view, plane / sphere; the lecture's
-    Cook-Torrance: 31.7 / 34.3 dB aside, but 17.8 dB on the plane with the highlight in view)."""
+    with the highlight aside, 27.3 / 31.4 dB in view, plane / sphere; Cook-Torrance with its own
+    alpha_sp = pi / 4: 29.9 / 32.0 dB aside, 27.9 / 36.5 dB in view, where the one alpha_sp
+    F0 (s + 8) / 8 of all models gave it 17.8 dB on the plane)."""
     rotation = (30.0, 15.0, 0.0) if view == "highlight aside" else (-40.0, 8.0, 0.0)
     scene = _base_scene(bpy, sun_rotation=rotation)
     y, x = np.mgrid[0:32, 0:32] / 32
@@ -328,7 +329,12 @@ def test_roughness_texture_against_cycles(bpy, chiaro, shape, view, tmp_path):
                                                     lighting="blinn_phong")
     constant = _without(chiaro, core_scene, cycles, covered, "Rough", "roughness_texture", "blinn_phong")
     print(f"roughness, {shape}, {view}: the socket's constant roughness instead: {constant:.1f} dB")
+    core_scene = chiaro.addon.export.export_scene(bpy.context.evaluated_depsgraph_get())
+    ct = _psnr(cycles[..., :3], chiaro.core.render(core_scene, lighting="cook_torrance", shading="phong",
+                                                    shadows="none").color, covered)
+    print(f"roughness, {shape}, {view}: Cook-Torrance (its own alpha_sp = pi / 4): {ct:.1f} dB")
     assert value >= ROUGHNESS_MIN_PSNR
+    assert ct >= ROUGHNESS_MIN_PSNR          # 17.8 dB on the plane in view with the one alpha_sp of all models
     assert value >= constant + ROUGHNESS_GAIN
 
 
