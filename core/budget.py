@@ -317,6 +317,10 @@ def _param_bytes(materials):
                         ("f0", 3)):
         values = {tuple(np.atleast_1d(np.asarray(getattr(m, name), dtype=np.float32)).tolist()) for m in materials}
         total += 4 * width if len(values) > 1 else 0
+    for name in ("specular_ct", "specular_grazing"):     # optional: gathered where some material sets one
+        values = {None if getattr(m, name) is None else tuple(np.asarray(getattr(m, name), np.float32).tolist())
+                  for m in materials}
+        total += 12 if len(values) > 1 and values != {None} else 0
     return total
 
 

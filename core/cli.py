@@ -337,9 +337,9 @@ def build_parser():
     p.add_argument("--json", default=None, help="scores file (.json; default: the sheet's name with .json)")
     p.add_argument("--resolution", type=_resolution, default=None, metavar="WxH")
     p.add_argument("--lighting", choices=MODELS, default="blinn_phong",
-                   help="lighting model of every cell (default blinn_phong: Blender's Principled materials are "
-                        "exported with alpha_sp = F0 (s + 8) / 8, which makes its lobe reflect F0 of the "
-                        "surroundings)")
+                   help="lighting model of every cell (default blinn_phong, the add-on's default; Blender's "
+                        "Principled materials reflect their surroundings by Schlick's Fresnel of F0 in every "
+                        "model)")
     p.add_argument("--shading", choices=MODES, default="phong", help="shading mode of every cell")
     p.add_argument("--shadows", choices=TECHNIQUES, default="raytraced",
                    help="shadow technique of the view, the cube maps and the mirrors' hits (default raytraced)")
