@@ -5,7 +5,8 @@ Prints and records in docs/benchmarks.md:
 * the directional albedo A(n.v) of each specular term, (1 / pi) int t dl of
   unit alpha_sp (what a uniform white environment reflects), for a range of
   s and m, and the same with the Blender exporter's alpha_sp = F0 (s + 8) / 8
-  (docs/export.md) for a metal of F0 = 1; the plot docs/images/lobe_energy.png;
+  (docs/export.md: Phong's and Blinn-Phong's for lamps) for a metal of F0 = 1; the plot
+  docs/images/lobe_energy.png;
 * pre-filtering a 1024 x 512 HDR (a sky gradient and a sun disc, made here)
   for one material of each model: cold (the map's average onto the working
   grid and the two levels of its parameter), and cached (0 s: nothing is
@@ -123,7 +124,8 @@ def plot(path):
 
 def picture(path, sky):
     """Three balls in the HDR sky (a polished and a rough gold, a glossy red plastic), the three lighting
-    models x the three shading modes, no lamps: the environment mapping of each model's own lobe."""
+    models x the three shading modes, no lamps: each model's lobe filtering the sky, the Principled weights
+    of docs/export.md (Cook-Torrance pi / 4, Fresnel on environment light for Phong and Blinn-Phong)."""
     from core import primitives
     from core.principled import Principled
     v, t = primitives.uv_sphere(0.9, 48, 24)

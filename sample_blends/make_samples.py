@@ -566,7 +566,7 @@ def build_reflections():
     light(scene, "Sun", "SUN", (3.0, -2.0, 6.0), energy=2.5, target=(0.0, 0.0, 0.0), angle=0.0)
     camera(scene, (0.6, -6.2, 2.6), (0.2, 0.5, 0.6), lens=34.0)
     hdr_world(scene, hdr_sky(), strength=0.6)
-    # Blinn-Phong: the export's alpha_sp = F0 (s + 8) / 8 makes its lobe reflect F0 of the surroundings.
+    # Blinn-Phong, the add-on's default: the export reflects the surroundings by Schlick's F of F0 in every model.
     chiaro_settings(scene, lighting="blinn_phong", shading="phong", shadows="raytraced")
     return scene
 
