@@ -159,7 +159,8 @@ def _fit(window, area):
     region = next((r for r in area.regions if r.type == "WINDOW"), None)
     if region is None or region.width < 2 or region.height < 2:
         return False
-    with bpy.context.temp_override(window=window, screen=window.screen, area=area, region=region):
+    # No screen=: Blender 4.3 refuses to override with a new window's temporary screen (the window implies it).
+    with bpy.context.temp_override(window=window, area=area, region=region):
         bpy.ops.image.view_all(fit_view=True)
     return True
 
