@@ -243,3 +243,26 @@ def test_the_fields_are_validated_by_name(field, value, words):
     with pytest.raises(core.SceneError, match=rf"Material 'm'\.{field}.*") as info:
         core.Material(name="m", **{field: value})
     assert words in str(info.value)
+
+
+@pytest.mark.parametrize("mode", ["flat", "gouraud", "phong"])
+def test_a_constant_base_colour_texture_changes_nothing_in_any_mode(mode):
+    """A Principled metal whose base colour comes from a constant texture renders as the untextured one under
+    every model: flat and Gouraud split it into the primary colour (every specular weight zeroed, F0 too under
+    environment Fresnel) and the specular part, which must add up to the untextured image."""
+    from core.texture import Texture
+    base = (0.95, 0.7, 0.4)
+    texture = Texture.from_linear(np.broadcast_to(base, (4, 4, 3)).copy(), colorspace="linear")
+    materials = (core.Material.from_principled("plain", Principled(base, 0.6, 0.3, (0.04,) * 3)),
+                 core.Material.from_principled("textured", Principled((1.0, 1.0, 1.0), 0.6, 0.3, (0.04,) * 3),
+                                               diffuse_texture=texture))
+    cam = camera((0, -5, 0), (0, 0, 0), 32, 24)
+    lights = [core.PointLight((2, -3, 3), intensity=20.0)]
+    env = core.Environment(image=np.random.default_rng(4).uniform(0.1, 3.0, (16, 32, 3)))
+    m = sphere(1.0, (0, 0, 0))
+    mesh = core.Mesh(m.vertices, m.triangles, transform=m.transform, uv=np.zeros((len(m.vertices), 2)))
+    for model in MODELS:
+        plain, textured = (core.render(core.Scene([mesh], [mat], lights, cam, environment=env,
+                                                  ambient_source="environment"), lighting=model, shading=mode).color
+                           for mat in materials)
+        np.testing.assert_allclose(textured, plain, rtol=1e-4, atol=1e-5)
