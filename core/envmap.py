@@ -45,9 +45,10 @@ environment light for Phong and Blinn-Phong (``Material.specular_grazing``
 set, docs/choices.md): A = F0 (1 - w_bar) + specular_grazing w_bar without
 alpha_sp, w_bar(n.v) Schlick's weight averaged over the model's own term
 (:func:`_fresnel_table`).  Exact for a uniform environment (P = L) and
-where the lobe is narrow; elsewhere the lobe's change of shape with the view (stretched at grazing
-angles) is what the split sum leaves out (tests/test_environment_mapping.py
-measures it against a quadrature of the full integral).
+where the lobe is narrow; elsewhere the lobe's change of shape with the
+view (stretched at grazing angles) is what the split sum leaves out
+(tests/test_environment_mapping.py measures it against a quadrature of the
+full integral).
 
 Levels.  P and A are computed on a ladder of lobe widths, as a mip chain:
 level t of Phong and Blinn-Phong has s = 2^(t/4) - 1 (t = 0, 1, ...: s from 0
@@ -740,7 +741,9 @@ def environment_specular(model, params, normals, view_dirs, source, distribution
 
     Returns
     -------
-    (3, K) float32: alpha_sp A(param, n.v) P(param, r), r = 2 (n.v) n - v;
+    (3, K) float32: alpha_sp A(param, n.v) P(param, r), r = 2 (n.v) n - v
+    (Phong and Blinn-Phong with ``params.specular_grazing``: [F0 (1 - w_bar)
+    + specular_grazing w_bar] P, the module docstring);
     0 where n.v <= 0 for Cook-Torrance (its term's own rule).  Not shadowed:
     the environment is infinitely far and the scene does not occlude it
     here (ambient occlusion is out of scope, as for the ambient term).
