@@ -10,7 +10,7 @@ import weakref
 import numpy as np
 
 from ... import core
-from ...core.principled import Principled
+from ...core.principled import CT_SPECULAR, Principled
 from ...core.texture import uv_transform_from_mapping
 from . import textures
 from .common import ExportError, chiaro_settings, vector_text
@@ -55,11 +55,16 @@ def principled_to_material(name, base_color, metallic=0.0, roughness=DEFAULT_ROU
     f0 = np.clip((1.0 - m) * f0_dielectric * tint + m * b, 0.0, 1.0)
     beckmann_m = max(r * r, MIN_BECKMANN_M)
     shininess = 2.0 / beckmann_m ** 2 - 2.0
+    layer = float(np.any(f0 > 0.0))
     return core.Material(
         name=name,
         ambient=b,
         diffuse=(1.0 - m) * b,
-        specular=f0 * (shininess + 8.0) / 8.0,
+        specular=f0 * (shininess + 8.0) / 8.0,       # Phong, Blinn-Phong: the normalized lobe's peak
+        # Cook-Torrance: its F and D already carry F0 and the norm; without a specular layer (F0 = 0)
+        # none, where Schlick's F would still rise to 1 at grazing angles
+        specular_ct=(CT_SPECULAR * layer,) * 3,
+        specular_grazing=(layer,) * 3,               # Phong, Blinn-Phong: Schlick's 1 at grazing, for the world
         shininess=shininess,
         roughness=beckmann_m,
         f0=f0,
@@ -110,11 +115,15 @@ def export_material(material, warnings=None):
         values = {"Ambient": tuple(settings.ambient), "Diffuse": tuple(settings.diffuse),
                   "Specular": tuple(settings.specular), "Shininess": settings.shininess,
                   "Roughness": settings.roughness, "F0": tuple(settings.f0)}
+        if settings.use_specular_ct:
+            values["CT Specular"] = tuple(settings.specular_ct)
         _check_finite(name, "Chiaro panel", values)
         try:
             panel = core.Material(name=name, ambient=values["Ambient"], diffuse=values["Diffuse"],
                                   specular=values["Specular"], shininess=values["Shininess"],
-                                  roughness=values["Roughness"], f0=values["F0"])
+                                  roughness=values["Roughness"], f0=values["F0"],
+                                  specular_ct=values.get("CT Specular"),
+                                  specular_grazing=(1.0, 1.0, 1.0) if settings.environment_fresnel else None)
         except core.SceneError as exc:
             raise ExportError(f"Material {name!r}: the Chiaro panel's values are refused ({exc}); "
                               "correct them in Material properties > Chiaro") from None
