@@ -211,7 +211,7 @@ def _cmd_render(args, progress):
     budget.check_render(scene, args.shadows, args.supersampling, _shadow_options(args), output=args.output)
     r = render(scene, lighting=args.lighting, shading=args.shading, shadows=args.shadows, **_variant(args),
                supersampling=args.supersampling, shadow_options=_shadow_options(args), progress=progress,
-               threads=args.threads)
+               threads=args.threads, visibility=args.visibility)
     print(write_image(args.output, r.color, r.alpha))
 
 
@@ -307,6 +307,10 @@ def build_parser():
     _add_variant_args(p, many=False)
     p.add_argument("--threads", type=_integer_in(0, 4096), default=0, metavar="N",
                    help="threads to spread the render over; 0 (default) = every core; the image is the same for any N")
+    p.add_argument("--visibility", choices=("auto", "raster", "embree"), default="auto",
+                   help="the camera pass: the rasterizer's z-buffer, one Embree ray per pixel sample, or auto "
+                        "(default: rays where the render traces shadow rays anyway); the images differ only on "
+                        "edges and depth ties")
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("compare", help="render lighting models x shading modes into one labelled grid")
@@ -337,9 +341,9 @@ def build_parser():
     p.add_argument("--json", default=None, help="scores file (.json; default: the sheet's name with .json)")
     p.add_argument("--resolution", type=_resolution, default=None, metavar="WxH")
     p.add_argument("--lighting", choices=MODELS, default="blinn_phong",
-                   help="lighting model of every cell (default blinn_phong: Blender's Principled materials are "
-                        "exported with alpha_sp = F0 (s + 8) / 8, which makes its lobe reflect F0 of the "
-                        "surroundings)")
+                   help="lighting model of every cell (default blinn_phong, the add-on's default; Blender's "
+                        "Principled materials reflect their surroundings by Schlick's Fresnel of F0 in every "
+                        "model)")
     p.add_argument("--shading", choices=MODES, default="phong", help="shading mode of every cell")
     p.add_argument("--shadows", choices=TECHNIQUES, default="raytraced",
                    help="shadow technique of the view, the cube maps and the mirrors' hits (default raytraced)")
