@@ -1174,7 +1174,7 @@ class ShadowMaps(Technique):
         super().__init__(scene, geometry, surface, options, state)
         self.map_opts = read_options(options, self.resolution_key)
         self.cutout = Cutout.of(scene, geometry)     # None without alpha-tested materials
-        state.closed_orientation(progress)   # made here, where it can report progress (visibility reads it)
+        state.build_closed_orientation(progress)   # made here, where it can report progress (visibility reads it)
 
     def prepare_light(self, light, samples):
         with self.state.timings.stage("shadow_map: fit and casters"):

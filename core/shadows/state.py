@@ -193,6 +193,10 @@ class ShadowState:
         125 MiB at 1M triangles) would stay alive through every light's
         pass.  A later shadow-volume pass builds (and keeps) its own.
         """
+        return self.build_closed_orientation(progress)
+
+    def build_closed_orientation(self, progress=None):
+        """:meth:`closed_orientation`, made now if it is not yet (where ``progress`` can be reported)."""
         if self._closed is None:
             topo = self._topology
             if topo is None:
