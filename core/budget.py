@@ -108,10 +108,10 @@ TEXTURE_CHUNK_BYTES = 30 * 8 * TEXTURE_SAMPLES_PER_CHUNK
 # edges, silhouettes and extruded quads of the shadow volumes.
 SHADOW_PASS = {
     "none": (0, 0, 0),
-    "raytraced": (4 * MIB, 86, 30),
-    "shadow_map": (16 * MIB, 100, 0),
-    "psm": (2 * MIB, 187, 20),   # its fit and casters live only while its light is looked up
-    "shadow_volume": (0, 114, 0),
+    "raytraced": (4 * MIB, 11, 30),
+    "shadow_map": (16 * MIB, 70, 0),
+    "psm": (0, 205, 0),          # its fit and casters live only while its light is looked up
+    "shadow_volume": (0, 77, 0),
 }
 
 ENVIRONMENT = "CHIARO_MEMORY_LIMIT"
@@ -437,8 +437,10 @@ def _topology(technique):
 
 
 def _smooth(z, technique):
-    """The terminator's smooth surface (40 bytes a curved sample), kept through the shadow pass."""
-    return 40 * z.K if z.terminator and technique != "none" else 0
+    """The terminator's smooth surface (core.shadows.terminator.SmoothSurface: 12 bytes a curved
+    sample and 192 a visible curved triangle; every covered sample and visible triangle counted),
+    kept through the shadow pass."""
+    return 12 * z.K + 192 * z.visible if z.terminator and technique != "none" else 0
 
 
 def _shadow_kept(z, technique):

@@ -79,6 +79,10 @@ def test_cube_map_reflection_within_25_percent():
     assert budget.render_parts(spheres(30_000, 320, 180))["stages"]["reflections"] == 0
 
 
+def parts_visible(scene):
+    return budget.Sizes(scene).visible
+
+
 def nbytes(*arrays):
     return sum(a.nbytes for a in arrays if a is not None)
 
@@ -106,11 +110,13 @@ def test_kept_parts_are_the_arrays_a_render_keeps(technique):
         held = sum(a.nbytes for a in (*topology, *topology.adjacency) if isinstance(a, np.ndarray))
         assert parts["topology"] == pytest.approx(held, rel=0.05)
     smooth = state.smooth()
-    # The smooth surface is counted for every covered sample (an upper bound: which samples lie on
-    # curved triangles is known after the camera pass), at its 40 bytes a sample.
-    assert nbytes(smooth.index, smooth.height, smooth.normal) == 40 * len(smooth)
-    assert parts["smooth surface"] >= 40 * len(smooth)
-    assert parts["smooth surface"] == pytest.approx(40 * surf.count, rel=0.1)
+    # The smooth surface is counted for every covered sample and visible triangle (an upper bound:
+    # which samples lie on curved triangles is known after the camera pass), at 12 and 192 bytes.
+    held = sum(a.nbytes for a in vars(smooth).values() if isinstance(a, np.ndarray))
+    curved = smooth._table.shape[1]
+    assert held == 12 * len(smooth) + 192 * curved
+    assert parts["smooth surface"] >= held
+    assert parts["smooth surface"] == pytest.approx(12 * surf.count + 192 * parts_visible(scene), rel=0.1)
     assert (parts["embree"] > 0) == (technique == "raytraced")
 
 
