@@ -28,7 +28,15 @@ What is alive at once, in bytes, from the arrays each pass allocates:
   (:data:`RASTER_CHUNK_BYTES`, bounded by ``core.raster``'s chunk sizes);
 - the shadow term S: 4 L K (float32), and the reach mask L K (bool) for
   every technique but "none"; ray tracing adds Embree's BVH
-  (:data:`EMBREE_BYTES_PER_TRIANGLE`, not seen by NumPy);
+  (:data:`EMBREE_BYTES_PER_TRIANGLE`, not seen by NumPy), shadow volumes
+  the edge topology (:data:`TOPOLOGY_BYTES_PER_TRIANGLE`), and with the
+  terminator offset every technique its smooth surface (12 bytes a curved
+  sample, 192 a visible curved triangle) and, while a light is processed,
+  its moved samples (:data:`TERMINATOR_LIGHT` per reached sample);
+- with threads, the camera pass's extra z-buffer parts
+  (:func:`zbuffer_parts`), while the z-buffer is drawn;
+- with "cube_map" reflections, the six face views the renderer keeps and
+  one face's render (:func:`_reflections`);
 - while the shadow pass runs, its own working set (:data:`SHADOW_PASS`):
   a constant, bytes per reached sample (the (k, 3) float64 copies of points
   and normals, ray or lookup terms of every sample) and per triangle (the
@@ -63,10 +71,10 @@ costs 148 bytes a pixel as PNG (float64 sRGB and row filters), 40 as EXR:
 the shadow sheet's PNG is its peak (about 20 times one render's pixels).
 
 The per-sample and per-triangle constants of the shadow passes were fitted
-to measured peaks (tracemalloc, one fresh process per case) of scenes of
-50k and 250k triangles at 480x270 and 960x540, and checked at 1M triangles
-and 1920x1080 (bench/bench_memory.py, docs/memory.md): every estimate is
-within 25% of the measured peak.
+to the peak resident sets of renders at 1M triangles and 1920x1080 with
+supersampling 1 and 2 (bench/bench_memory.py, docs/memory.md) and checked
+on the traced peaks of small scenes (tests/test_budget.py): every estimate
+is within 25% of the measured peak.
 """
 
 from __future__ import annotations
