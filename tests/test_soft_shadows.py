@@ -96,14 +96,15 @@ def _ground_points(xs=XS):
     return points, normals
 
 
-def _soft(light, rays, seed=0, backend="embree", xs=XS, ids=None):
+def _soft(light, rays, seed=0, backend="embree", xs=XS, ids=None, adaptive=True):
     scene = _occluder_scene([light])
     geometry = SceneGeometry(scene)
     occluders = raytrace.EmbreeScene(geometry) if backend == "embree" else raytrace.NumpyOccluders(geometry)
     points, normals = _ground_points(xs)
     magnitude = np.full(len(xs), 20.0)
     ids = np.arange(len(xs)) if ids is None else ids
-    return raytrace.soft_visibility(light, geometry, points, normals, magnitude, occluders, ids, rays, seed)
+    return raytrace.soft_visibility(light, geometry, points, normals, magnitude, occluders, ids, rays, seed,
+                                    adaptive=adaptive)
 
 
 @pytest.mark.parametrize("kind", list(LIGHTS))
@@ -132,10 +133,11 @@ def test_the_numpy_twin_gives_the_same_soft_shadow():
 
 @pytest.mark.parametrize("kind", ["square", "sphere", "sun"])
 def test_reported_standard_error_bounds_the_spread_over_seeds(kind):
-    """Over 24 seeds the spread of S at each penumbra point is at most the reported (binomial) error."""
+    """Over 24 seeds the spread of S at each penumbra point is at most the reported (binomial) error
+    (the plain estimator, every ray traced)."""
     light = LIGHTS[kind]()
     xs = np.linspace(-0.4, 0.4, 9)
-    runs = [_soft(light, 16, seed, backend="numpy", xs=xs) for seed in range(24)]
+    runs = [_soft(light, 16, seed, backend="numpy", xs=xs, adaptive=False) for seed in range(24)]
     s = np.stack([r[0] for r in runs])
     reported = np.stack([r[1] for r in runs]).mean(axis=0)
     spread = s.std(axis=0)
@@ -237,3 +239,52 @@ class _nothing:
 
     def __exit__(self, *exc):
         return False
+
+
+@pytest.mark.parametrize("kind", ["square", "disk", "sphere", "sun"])
+def test_the_first_pass_decides_only_where_its_rays_agree(kind):
+    """16 rays with the adaptive first pass (8 rays first): S of the full pattern wherever the first
+    pass saw a partly visible light, 0 or 1 only where all 8 agreed; the error against the
+    quadrature barely above the plain estimator's."""
+    light = LIGHTS[kind]()
+    xs = np.linspace(-2.5, 2.5, 401)       # umbra, penumbra and lit ground
+    plain, plain_error = _soft(light, 16, xs=xs, adaptive=False)
+    fast, fast_error = _soft(light, 16, xs=xs)
+    refined = (fast > 0) & (fast < 1)
+    assert refined.any() and (~refined).any()
+    # the same rays (NumPy's float32 sine may differ in the last place between array lengths)
+    assert np.abs(fast[refined] - plain[refined]).max() <= 2e-6
+    assert np.abs(fast_error[refined] - plain_error[refined]).max() <= 2e-6
+    decided = ~refined
+    assert np.all(fast_error[decided] == 0)
+    # where the first pass decided, the full pattern agrees but for a sliver of the light
+    assert np.abs(fast[decided] - plain[decided]).max() <= 0.25
+    assert np.mean(fast != plain) < 0.1
+    exact = np.array([reference_fraction(light, x, m=300) for x in xs])
+    assert np.abs(fast - exact).mean() <= 1.35 * np.abs(plain - exact).mean() + 1e-3
+
+
+def test_the_first_pass_traces_fewer_rays(monkeypatch):
+    """The rest of the pattern is traced only for the samples the first pass left open."""
+    counted = []
+    real = raytrace.EmbreeScene.occluded if raytrace.has_embree() else raytrace.NumpyOccluders.occluded
+
+    def counting(self, origins, directions, lengths):
+        counted.append(len(origins))
+        return real(self, origins, directions, lengths)
+
+    backend = "embree" if raytrace.has_embree() else "numpy"
+    cls = raytrace.EmbreeScene if backend == "embree" else raytrace.NumpyOccluders
+    monkeypatch.setattr(cls, "occluded", counting)
+    xs = np.linspace(-2.5, 2.5, 201)
+    _soft(LIGHTS["square"](), 16, xs=xs, backend=backend, adaptive=False)
+    plain, counted[:] = sum(counted), []
+    fast, _ = _soft(LIGHTS["square"](), 16, xs=xs, backend=backend)
+    refined = int(((fast > 0) & (fast < 1)).sum())
+    assert plain == 16 * len(xs)
+    assert sum(counted) == 8 * len(xs) + 8 * refined < 0.8 * plain
+    # no first pass below 8 rays, nor in the converged mode (a reference traces every ray)
+    assert raytrace.first_pass_rays(4) == (None, None)
+    assert raytrace.first_pass_rays(raytrace.CONVERGED_SOFT_SHADOW_RAYS) == (None, None)
+    first, rest = raytrace.first_pass_rays(16)
+    assert first.tolist() == list(range(0, 16, 2)) and rest.tolist() == list(range(1, 16, 2))

@@ -46,7 +46,7 @@ import numpy as np
 
 from ..scene import AreaLight, DirectionalLight
 
-__all__ = ["lattice", "rotations", "unit_square_points", "area_points", "cone_directions", "is_soft"]
+__all__ = ["lattice", "rotations", "unit_square_points", "area_points", "cone_directions", "cone_rays32", "is_soft"]
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0     # 1 / phi
 
@@ -142,6 +142,37 @@ def cone_directions(axis, cos_max, u):
     t, b = _frame(axis)
     x, y = sin * np.cos(phi), sin * np.sin(phi)
     return x * t[:, :, None] + y * b[:, :, None] + cos * axis[:, :, None]
+
+
+def cone_rays32(axis, one_minus_cos_max, u):
+    """:func:`cone_directions` in float32, for rays that go to Embree as float32 anyway.
+
+    axis : (3, K) float64 unit rows; one_minus_cos_max : (K,) float64, 1 - cos of
+    each cone's half-angle (computed without cancellation by the caller);
+    u : (2, K, N) float64 unit-square points.  Returns (directions (3, K, N),
+    cos theta (K, N), sin^2 theta (K, N)) float32.  With a = u0 (1 - cos_max),
+    cos = 1 - a and sin^2 = a (2 - a), which keeps narrow cones (a small sun, a
+    small sphere far away) exact to float32 where 1 - cos^2 would cancel.  The
+    directions differ from the float64 ones rounded to float32 by a few units
+    of float32's last place.
+    """
+    f32 = np.float32
+    a = u[0].astype(f32) * one_minus_cos_max.astype(f32)[:, None]
+    cos = 1.0 - a
+    sin2 = a * (2.0 - a)
+    sin = np.sqrt(sin2)
+    phi = u[1].astype(f32)
+    phi *= f32(2.0 * math.pi)
+    x, y = np.cos(phi), np.sin(phi)
+    x *= sin
+    y *= sin
+    t, b = _frame(axis)
+    d = np.empty((3,) + cos.shape, dtype=f32)
+    for j in range(3):
+        np.multiply(x, t[j].astype(f32)[:, None], out=d[j])
+        d[j] += y * b[j].astype(f32)[:, None]
+        d[j] += cos * axis[j].astype(f32)[:, None]
+    return d, cos, sin2
 
 
 def sun_cos_max(light: DirectionalLight):

@@ -122,10 +122,14 @@ OPTIONS = (
            note="shadow rays per sample towards a light with a size (area, radius, sun angle); 256 converges"),
     Option("soft_shadow_seed", 0, "int", 0, 2 ** 31 - 1,
            note="the seed of the soft shadows' per-pixel pattern rotation"),
+    # A first pass of a quarter of the rays; the rest only where the light may be partly visible.
+    Option("soft_shadow_adaptive", True, "choice", choices=(True, False)),
 )
 DEFAULT_RAY_OFFSET = OPTIONS[0].default
 CONVERGED_SOFT_SHADOW_RAYS = 256   # the soft-shadow reference's rays per sample (scores)
 SOFT_RAYS_PER_CHUNK = 1 << 18      # soft-shadow rays alive at once (<= 265 bytes each: 66 MB)
+FIRST_PASS_STRIDE = 2              # the adaptive first pass traces every 4th ray of the pattern ...
+FIRST_PASS_MIN_RAYS = 8            # ... when there are at least this many
 
 NUMPY_FALLBACK_MAX_TRIANGLES = 2000
 FLOAT32_ERROR = 2.0 ** -20         # 16 x float32's unit roundoff: 7 roundings (pbrt's gamma(7)) x 2, relative
@@ -568,13 +572,15 @@ def visibility(light, geometry, points, normals, magnitude, occluders, offset=DE
     return out
 
 
-def _soft_rays(light, origins, normals, u, geometry):
+def _soft_rays(light, origins, normals, u, geometry, dtype=np.float64):
     """The soft-shadow rays of one chunk: directions (3, K, N), lengths (K, N), weights (K, N).
 
     origins, normals : (3, K) float64 (offset origins, unit normals facing
     the light); u : (2, K, N) the rotated pattern.  The weights are the
     irradiance each ray stands for (:mod:`.light_samples`), 0 below the
-    tangent plane.
+    tangent plane.  ``dtype`` float32 (Embree's rays): a sphere's and a sun's
+    directions and weights are made in float32 (:func:`.light_samples.cone_rays32`),
+    the lengths in float64; float64: every array float64 (the NumPy twin).
     """
     k, n = u.shape[1], u.shape[2]
     if isinstance(light, AreaLight):
@@ -589,10 +595,15 @@ def _soft_rays(light, origins, normals, u, geometry):
         cos_p = normals[0][:, None] * d[0] + normals[1][:, None] * d[1] + normals[2][:, None] * d[2]
         weights = np.maximum(cos_p, 0.0) * np.maximum(cos_l, 0.0) / (safe * safe)
         return d, lengths, weights
+    fast = dtype == np.float32
     if isinstance(light, DirectionalLight):
         axis = np.repeat(-np.asarray(light.direction, dtype=np.float64)[:, None], k, axis=1)
-        cos_max = np.full(k, light_samples.sun_cos_max(light))
-        d = light_samples.cone_directions(axis, cos_max, u)
+        cos_max = light_samples.sun_cos_max(light)
+        if fast:
+            half = 0.5 * np.radians(0.5 * light.angle_deg)     # 1 - cos x = 2 sin^2 (x / 2)
+            d, _, _ = light_samples.cone_rays32(axis, np.full(k, 2.0 * np.sin(half) ** 2), u)
+        else:
+            d = light_samples.cone_directions(axis, np.full(k, cos_max), u)
         lo, hi = np.asarray(geometry.bounds, dtype=np.float64)
         far = [np.maximum(np.abs(lo[j] - origins[j]), np.abs(hi[j] - origins[j])) for j in range(3)]
         lengths = np.repeat((1.01 * np.sqrt(far[0] ** 2 + far[1] ** 2 + far[2] ** 2))[:, None], n, axis=1)
@@ -602,19 +613,46 @@ def _soft_rays(light, origins, normals, u, geometry):
         dist = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         axis = v / np.maximum(dist, 1e-300)
         sin_max = np.minimum(light.radius / np.maximum(dist, 1e-300), 1.0)
-        d = light_samples.cone_directions(axis, np.sqrt(1.0 - sin_max * sin_max), u)
-        cos = axis[0][:, None] * d[0] + axis[1][:, None] * d[1] + axis[2][:, None] * d[2]
         dd = dist[:, None]
-        # The near hit of the sphere: t = d cos - sqrt(r^2 - d^2 sin^2); the light's error off its end.
-        t = dd * cos - np.sqrt(np.maximum(light.radius ** 2 - dd * dd * (1.0 - cos * cos), 0.0))
         light_mag = float(np.abs(light.position).max()) + light.radius
+        if fast:
+            cos_c = np.sqrt(1.0 - sin_max * sin_max)
+            d, cos, sin2 = light_samples.cone_rays32(axis, sin_max * sin_max / (1.0 + cos_c), u)
+            cos, sin2 = cos.astype(np.float64), sin2.astype(np.float64)
+            t = dd * cos - np.sqrt(np.maximum(light.radius ** 2 - dd * dd * sin2, 0.0))
+        else:
+            d = light_samples.cone_directions(axis, np.sqrt(1.0 - sin_max * sin_max), u)
+            cos = axis[0][:, None] * d[0] + axis[1][:, None] * d[1] + axis[2][:, None] * d[2]
+            # The near hit of the sphere: t = d cos - sqrt(r^2 - d^2 sin^2); the light's error off its end.
+            t = dd * cos - np.sqrt(np.maximum(light.radius ** 2 - dd * dd * (1.0 - cos * cos), 0.0))
         lengths = t - FLOAT32_ERROR * (light_mag + dd)
+    if fast:
+        n32 = normals.astype(np.float32)
+        cos_p = n32[0][:, None] * d[0]
+        cos_p += n32[1][:, None] * d[1]
+        cos_p += n32[2][:, None] * d[2]
+        return d, lengths, np.maximum(cos_p, np.float32(0.0))
     cos_p = normals[0][:, None] * d[0] + normals[1][:, None] * d[1] + normals[2][:, None] * d[2]
     return d, lengths, np.maximum(cos_p, 0.0)
 
 
+def first_pass_rays(rays, adaptive=True):
+    """The columns of the pattern's first pass and of the rest, (first, rest) int64 arrays; (None, None)
+    without a first pass: ``adaptive`` False, fewer than :data:`FIRST_PASS_MIN_RAYS` rays, or the
+    converged mode (at least :data:`CONVERGED_SOFT_SHADOW_RAYS` rays: a reference traces every ray).
+
+    The first pass is every :data:`FIRST_PASS_STRIDE`-th point of the lattice, (i + 1/2) / N
+    in steps of 4 / N along its stratified axis: itself a stratified lattice of N / 4 points.
+    """
+    if not adaptive or rays < FIRST_PASS_MIN_RAYS or rays >= CONVERGED_SOFT_SHADOW_RAYS:
+        return None, None
+    cols = np.arange(rays)
+    on = cols % FIRST_PASS_STRIDE == 0
+    return cols[on], cols[~on]
+
+
 def soft_visibility(light, geometry, points, normals, magnitude, occluders, sample_ids, rays, seed=0,
-                    offset=DEFAULT_RAY_OFFSET, progress=None, n_threads=1):
+                    offset=DEFAULT_RAY_OFFSET, progress=None, n_threads=1, adaptive=True):
     """S(p, l) of a light with a size and its standard error, (K,) float32 each.
 
     S = sum_i w_i V_i / sum_i w_i over ``rays`` shadow rays per point (module
@@ -635,38 +673,71 @@ def soft_visibility(light, geometry, points, normals, magnitude, occluders, samp
     progress : callable(fraction, message) or None, called per chunk
     n_threads : the chunks run on that many threads (each sample's S
         depends on its own rays only: the same S for any count)
+    adaptive : the first pass (``soft_shadow_adaptive``, :func:`first_pass_rays`): a quarter
+        of the rays first; where they all carry weight and agree, S is 1 or 0 without the rest
     """
     k = points.shape[1]
     visible = np.ones(k, dtype=np.float32)
     error = np.zeros(k, dtype=np.float32)
     pattern = light_samples.lattice(rays)
+    first, rest = first_pass_rays(rays, adaptive)
     embree = isinstance(occluders, EmbreeScene)
+    dtype = np.float32 if embree else np.float64
     step = max(1, SOFT_RAYS_PER_CHUNK // rays)
     message = f"soft shadow rays of {light.name}"
+
+    def trace(cols, origins, nrm, offsets):
+        """(w, traced, free) (k', n') of the pattern's rays ``cols`` from the given samples."""
+        u = light_samples.unit_square_points(pattern[:, cols], offsets)
+        d, lengths, w = _soft_rays(light, origins, nrm, u, geometry, dtype)
+        traced = (w > 0) & (lengths > 0)
+        free = np.ones(w.shape, dtype=bool)
+        flat = np.flatnonzero(traced)
+        m = len(flat)
+        if m:
+            # The rays as (M, 3) rows of Embree's dtype, written in place (no stack, no second copy).
+            o, dirs = np.empty((m, 3), dtype=dtype), np.empty((m, 3), dtype=dtype)
+            row = flat // w.shape[1]
+            for j in range(3):
+                o[:, j] = np.take(origins[j], row)
+                dirs[:, j] = np.take(d[j].reshape(-1), flat)
+            free.reshape(-1)[flat] = ~occluders.occluded(o, dirs, np.take(lengths.reshape(-1), flat).astype(dtype))
+        return w, traced, free
 
     def chunk(span):
         sl = slice(*span)
         p, nrm = points[:, sl], normals[:, sl]
         eps = ray_offset(p, nrm, magnitude[sl], offset)
         origins = p + nrm * eps
-        u = light_samples.unit_square_points(pattern, light_samples.rotations(sample_ids[sl], light, seed))
-        d, lengths, w = _soft_rays(light, origins, nrm, u, geometry)
-        traced = (w > 0) & (lengths > 0)
-        free = np.ones(w.shape, dtype=bool)
-        where = np.nonzero(traced)
-        if len(where[0]):
-            o = np.stack([origins[j][where[0]] for j in range(3)], axis=1)
-            dirs = np.stack([d[j][where] for j in range(3)], axis=1)
-            dtype = np.float32 if embree else np.float64
-            free[where] = ~occluders.occluded(o.astype(dtype), dirs.astype(dtype), lengths[where].astype(dtype))
+        offsets = light_samples.rotations(sample_ids[sl], light, seed)
+        if rest is None:
+            w, _, free = trace(slice(None), origins, nrm, offsets)
+            rows = slice(None)
+        else:
+            # The first pass: where its rays all carry weight and agree, the light is taken as wholly
+            # visible or wholly hidden (S 1 or 0, error 0); elsewhere the rest of the pattern follows
+            # and S is the full pattern's, as without the first pass.
+            w_a, traced_a, free_a = trace(first, origins, nrm, offsets)
+            decided = traced_a.all(axis=1) & (free_a.all(axis=1) | ~free_a.any(axis=1))
+            visible[sl] = np.where(decided, free_a[:, 0], visible[sl])
+            rows = np.nonzero(~decided)[0]
+            if len(rows) == 0:
+                return
+            w_b, _, free_b = trace(rest, origins[:, rows], nrm[:, rows], offsets[:, rows])
+            w = np.empty((len(rows), rays))
+            free = np.empty((len(rows), rays), dtype=bool)
+            w[:, first], w[:, rest] = w_a[rows], w_b
+            free[:, first], free[:, rest] = free_a[rows], free_b
+            rows = np.arange(*span)[rows]
         total = w.sum(axis=1)
         lit = (w * free).sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             s_hat = np.where(total > 0, lit / total, 1.0)
             n_eff = np.where(total > 0, total * total / (w * w).sum(axis=1), 1.0)
         s_hat = np.clip(s_hat, 0.0, 1.0)
-        visible[sl] = s_hat
-        error[sl] = np.sqrt(s_hat * (1.0 - s_hat) / n_eff)
+        where = sl if rest is None else rows
+        visible[where] = s_hat
+        error[where] = np.sqrt(s_hat * (1.0 - s_hat) / n_eff)
 
     threads.parallel_map(chunk, ray_chunks(k, step, n_threads), n_threads,
                          None if progress is None else lambda f, _: progress(f, message))
@@ -717,4 +788,5 @@ class RayTraced(Technique):
             return soft_visibility(light, self.geometry, samples.position, samples.normal,
                                    self.magnitude[samples.index], self.occluders, ids,
                                    self.opts["soft_shadow_rays"], self.opts["soft_shadow_seed"],
-                                   self.opts["ray_offset"], progress, self.state.threads)
+                                   self.opts["ray_offset"], progress, self.state.threads,
+                                   self.opts["soft_shadow_adaptive"])

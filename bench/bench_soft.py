@@ -1,0 +1,160 @@
+"""Soft-shadow speed: the three figures of issue 11 beside their targets (prints; not a timed test).
+
+On the benchmark scene of bench_render.py (16 spheres on a ground, 200k
+triangles, 960x540), the shadow technique alone on a finished camera pass
+(``core.shadows.compute`` with the state a Renderer keeps: reach, topology,
+closed meshes and the Embree scene built), median of ``--repeat`` calls after
+one warm-up, wall time and the process's CPU time (all threads):
+
+1. ray-traced soft shadows, 16 rays per sample, two sized lights (the
+   scene's point and spot light given a radius of 0.3): at most 1.0 s;
+2. PCSS with a 2048^2 map, per light (a spot of radius 0.3, a sun of 10
+   degrees, a 1.6 m square area light, a point light of radius 0.3 in a
+   cube map of 6 x 2048^2): at most 0.4 s per light;
+3. shadow volumes with K = 8 light points against the hard volumes of the
+   lights' centres (a point light of radius 0.3 and a sun of 5 degrees; a
+   1 m square area light and the sun): at most 8x the hard volumes' time.
+
+``--threads`` is the Renderer's thread count (default 0: every core, as a
+Renderer runs); S does not depend on it.  On a loaded machine the CPU time is
+the steadier figure; on a quiet one the wall time is the one the targets mean.
+
+    .venv/bin/python bench/bench_soft.py [--repeat 3] [--threads 0] [--only rays,pcss,volumes]
+"""
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+import warnings
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+import numpy as np  # noqa: E402
+from bench_render import scene as render_scene  # noqa: E402
+
+import core  # noqa: E402
+from core import threads as thread_pool  # noqa: E402
+from core.shadows import ShadowState, raytrace, volume  # noqa: E402
+
+
+def timed(fn, repeat):
+    """(median wall seconds, median CPU seconds) of ``fn()`` over ``repeat`` calls after one warm-up."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeat):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - w)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def line(label, wall, cpu, target, unit="s"):
+    ok = "ok" if wall <= target else "MISSED"
+    ok_cpu = "ok" if cpu <= target else "over"
+    print(f"  {label:<44s} wall {wall:7.3f} {unit}  CPU {cpu:7.3f} {unit}   target <= {target:g} {unit}: "
+          f"wall {ok}, CPU {ok_cpu}")
+
+
+class Bench:
+    def __init__(self, base, n_threads):
+        self.base, self.threads = base, n_threads
+        self.renderer = core.Renderer(base, threads=n_threads)
+        self.geometry, self.surface = self.renderer.base_geometry, self.renderer.surface()
+
+    def state(self, lights, embree=False):
+        one = core.Scene(self.base.meshes, self.base.materials, lights, self.base.camera)
+        state = ShadowState(one, self.geometry, self.surface, threads=self.threads)
+        state.reach()
+        state.closed_orientation()
+        state.topology()
+        if embree:
+            state.embree()
+        return one, state
+
+    def run(self, technique, lights, options, repeat, embree=False):
+        one, state = self.state(lights, embree)
+        return timed(lambda: core.shadows.compute(technique, one, self.geometry, self.surface, options,
+                                                  state=state), repeat)
+
+
+def rays(b, repeat):
+    point, spot = b.base.lights
+    lights = [core.PointLight(point.position, intensity=point.intensity, radius=0.3, name="point"),
+              core.SpotLight(spot.position, spot.direction, intensity=spot.intensity, exponent=spot.exponent,
+                             cutoff_deg=spot.cutoff_deg, radius=0.3, name="spot")]
+    print("1. ray-traced soft shadows, 16 rays per sample, point r 0.3 + spot r 0.3")
+    if not raytrace.has_embree():
+        print(f"  skipped: {raytrace.embree_unavailable_reason()}")
+        return
+    hard = b.run("raytraced", [core.PointLight(point.position, name="point"), spot], {}, repeat, embree=True)
+    wall, cpu = b.run("raytraced", lights, {"soft_shadow_rays": 16}, repeat, embree=True)
+    line("both lights, 16 rays per sample", wall, cpu, 1.0)
+    print(f"  (hard rays, the same lights of radius 0: wall {hard[0]:.3f} s, CPU {hard[1]:.3f} s)")
+
+
+def pcss(b, repeat):
+    point, spot = b.base.lights
+    lights = [
+        ("spot r 0.3 (perspective)", core.SpotLight(spot.position, spot.direction, cutoff_deg=spot.cutoff_deg,
+                                                    radius=0.3, name="spot")),
+        ("sun 10 deg (orthographic)", core.DirectionalLight((0.4, 0.5, -1.0), angle_deg=10.0, name="sun")),
+        ("area 1.6 m square (perspective)", core.AreaLight((0.0, 0.0, 4.0), (0.0, 0.0, -1.0), size=1.6,
+                                                           name="area")),
+        ("point r 0.3 (cube map, 6 faces)", core.PointLight(point.position, radius=0.3, name="point")),
+    ]
+    print("2. PCSS, 2048^2 maps, one light at a time")
+    for label, light in lights:
+        wall, cpu = b.run("shadow_map", [light], {"shadow_filter": "pcss"}, repeat)
+        line(label, wall, cpu, 0.4)
+
+
+def volumes(b, repeat, k=8):
+    print(f"3. shadow volumes, K = {k} points per sized light, against the hard volumes of the centres")
+    cases = [("point r 0.3 + sun 5 deg",
+              [core.PointLight((3, -3, 5), intensity=30, radius=0.3, name="point"),
+               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, angle_deg=5.0, name="sun")],
+              [core.PointLight((3, -3, 5), intensity=30, name="point"),
+               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, name="sun")]),
+             ("square area 1 m + sun 5 deg",
+              [core.AreaLight((3, -3, 5), (-0.5, 0.5, -0.7), size=1.0, intensity=30, name="area"),
+               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, angle_deg=5.0, name="sun")],
+              [core.PointLight((3, -3, 5), intensity=30, name="area"),
+               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, name="sun")])]
+    opts = {"volume_light_samples": k}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", volume.ShadowVolumeWarning)      # the open ground plane
+        for name, sized, hard in cases:
+            hw, hc = b.run("shadow_volume", hard, opts, repeat)
+            sw, sc = b.run("shadow_volume", sized, opts, repeat)
+            print(f"  {name:<44s} hard: wall {hw:.3f} s, CPU {hc:.3f} s; K = {k}: wall {sw:.3f} s, CPU {sc:.3f} s")
+            ratio_w, ratio_c = sw / hw, sc / hc
+            print(f"  {'':<44s} ratio: wall {ratio_w:.2f}x, CPU {ratio_c:.2f}x   target <= {k}x: "
+                  f"wall {'ok' if ratio_w <= k else 'MISSED'}, CPU {'ok' if ratio_c <= k else 'over'}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=0, help="the Renderer's threads (0: every core)")
+    ap.add_argument("--only", default="rays,pcss,volumes", help="comma-separated: rays, pcss, volumes")
+    args = ap.parse_args(argv)
+    n_threads = thread_pool.resolve(args.threads)
+    print(f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}; "
+          f"{n_threads} thread(s); load average {', '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    base = render_scene(200_000, 960, 540)
+    b = Bench(base, n_threads)
+    print(f"scene: {base.triangle_count} triangles, 960x540, {b.surface.count} covered samples; "
+          f"the shadow technique alone, median of {args.repeat}")
+    parts = {"rays": rays, "pcss": pcss, "volumes": volumes}
+    for name in args.only.split(","):
+        parts[name.strip()](b, args.repeat)
+
+
+if __name__ == "__main__":
+    main()
