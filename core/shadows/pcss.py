@@ -400,9 +400,10 @@ class DepthPyramid:
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
         self.lo, self.hi = np.concatenate(los), np.concatenate(his)
 
-    def bounds(self, u, v, ru, rv):
+    def bounds(self, u, v, ru, rv, highest=True):
         """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
-        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region."""
+        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region.
+        ``highest`` False: the largest is not gathered (None in its place)."""
         x0, x1 = np.floor(u - ru), np.floor(u + ru)
         y0, y1 = np.floor(v - rv), np.floor(v + rv)
         span = np.maximum(x1 - x0, y1 - y0) + 1.0
@@ -414,10 +415,14 @@ class DepthPyramid:
         bx0, bx1, by0, by1 = (np.clip(np.floor(c * inv), 0, last).astype(np.int64) for c in (x0, x1, y0, y1))
         base = self.offsets[level - 1]
         r0, r1 = base + by0 * n, base + by1 * n
-        lo = np.minimum(np.minimum(self.lo[r0 + bx0], self.lo[r0 + bx1]),
-                        np.minimum(self.lo[r1 + bx0], self.lo[r1 + bx1]))
-        hi = np.maximum(np.maximum(self.hi[r0 + bx0], self.hi[r0 + bx1]),
-                        np.maximum(self.hi[r1 + bx0], self.hi[r1 + bx1]))
+        corners = (r0 + bx0, r0 + bx1, r1 + bx0, r1 + bx1)     # the four blocks, one index each
+        take = np.take
+        lo = np.minimum(np.minimum(take(self.lo, corners[0]), take(self.lo, corners[1])),
+                        np.minimum(take(self.lo, corners[2]), take(self.lo, corners[3])))
+        if not highest:
+            return lo, None
+        hi = np.maximum(np.maximum(take(self.hi, corners[0]), take(self.hi, corners[1])),
+                        np.maximum(take(self.hi, corners[2]), take(self.hi, corners[3])))
         return lo, hi
 
 
@@ -613,22 +618,24 @@ def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
     texels are left as they are.
     """
     rounds = SEARCH_ROUNDS if rounds is None else rounds
-    reach = np.maximum(np.abs(block.k1u) + np.abs(block.k2u), np.abs(block.k1v) + np.abs(block.k2v))
+    ax = np.abs(block.k1u) + np.abs(block.k2u)          # the region's half-extent per unit of scale
+    ay = np.abs(block.k1v) + np.abs(block.k2v)
+    reach = np.maximum(ax, ay)
     scale = np.minimum(scale, block.res / np.maximum(reach, 1e-30)).astype(scale.dtype)
     for _ in range(rounds):
         wide = np.nonzero(scale * reach > NARROW_TEXELS)[0]
         if len(wide) == 0:
             break
-        sub = block.subset(wide)
-        ru, rv = sub.extent(scale[wide])
-        lo, _ = pyramid.bounds(sub.u, sub.v, ru, rv)
+        s_wide = scale[wide]
+        lo, _ = pyramid.bounds(np.take(block.u, wide), np.take(block.v, wide), s_wide * np.take(ax, wide),
+                               s_wide * np.take(ay, wide), highest=False)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             if world_scale is None:
-                s = scale_of_depth(block.m.projection, sub.depth, sub.sign * lo)
+                s = scale_of_depth(block.m.projection, np.take(block.depth, wide), block.sign * lo)
             else:
                 s = world_scale(wide, lo)
         s = np.where(np.isfinite(lo) & np.isfinite(s), np.maximum(s, 0.0), 0.0)
-        scale[wide] = np.minimum(scale[wide], s)
+        scale[wide] = np.minimum(s_wide, s)
     return scale
 
 

@@ -853,7 +853,11 @@ class LightMaps:
             message = f"shadow map: {self.light.name} {m.name}"
             if progress is not None:
                 progress(i / len(per_map), message)
-            blocks = [(sel, self.soft_block(m, sel, bias_slope, dtype)) for sel in self.blocks(sel_all)]
+            n_threads = threads.current()
+            # Blocks of samples are independent: built and looked up on the render's threads
+            # (each block's S depends on its own samples only, so any thread count gives the same S).
+            blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
+                                          self.blocks(sel_all), n_threads)
             tiles = None
             if render == "where_read":
                 tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
@@ -870,9 +874,8 @@ class LightMaps:
                 m.draw(casters, z, tiles, drawn)
             stored = pcss.order_depths(m, dtype)
             pyramid = pcss.DepthPyramid(stored, m.resolution)
-            for b, (sel, blk) in enumerate(blocks):
-                if progress is not None:       # per block of lookups (may cancel)
-                    progress((i + 0.8 + 0.2 * b / len(blocks)) / len(per_map), message)
+            def look(item, m=m, stored=stored, pyramid=pyramid):
+                sel, blk = item
                 lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel),
                                             _pick(soft.scale, sel).astype(dtype), stored, pyramid,
                                             self.world_scale(m, sel))
@@ -880,6 +883,9 @@ class LightMaps:
                     # A map from an area light's centre holds no depth of a surface turned away
                     # from the centre: the rim that reaches it is taken as unblocked (core.shadows.pcss).
                     lit[sel] = np.where(_pick(soft.rim_only, sel), np.float32(1.0), lit[sel])
+
+            threads.parallel_map(look, blocks, n_threads, None if progress is None else (   # per block (may cancel)
+                lambda f, _, i=i, message=message: progress((i + 0.8 + 0.2 * f) / len(per_map), message)))
             del stored, pyramid, blocks
             if state is not None:
                 state.give_map_buffer(m.z_ndc)
