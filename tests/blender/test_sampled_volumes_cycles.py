@@ -1,7 +1,7 @@
 """Shadow volumes of sized lights (K averaged hard volumes) against Cycles, direct light only.
 
 The scenes, the Cycles renders and the figures of test_soft_shadows.py (a ground with a box,
-a square and a disk area light, a sized point and spot light and a sun with an angle, 512
+a sphere and a thin post, a square and a disk area light, a sized point and spot light and a sun with an angle, 512
 samples per pixel): Chiaro's shadow volumes with ``volume_light_samples`` = 8 (the default)
 and 32 in place of the converged ray-traced soft shadows.  The figures are printed (pytest -s)
 and quoted in docs/shadows.md and the README; the bounds asserted are the issue's for the ray
@@ -9,8 +9,7 @@ tracer (median 5 %, 95th percentile 15 %, penumbra IoU 0.6), for both K.
 """
 
 import pytest
-from test_cycles_units import build_scene
-from test_soft_shadows import CASES, ground_figures, renders
+from test_soft_shadows import CASES, build_scene, ground_figures, renders
 
 
 def _volumes(bpy, chiaro, case, k):

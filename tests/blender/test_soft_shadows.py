@@ -1,10 +1,11 @@
-"""Soft shadows against Cycles: sized lights over a ground with a box, direct light only.
+"""Soft shadows against Cycles: sized lights over a ground with a box, a sphere and a thin post.
 
 The scene of test_cycles_units.py (a Lambert ground and a box, a black world, the Standard view
-transform, each pixel sampled at its centre), lit in turn by a square and a disk area light of
-1.6 m, a point light of radius 0.5 m, a spot of radius 0.3 m and a sun of angle 8 degrees, rendered by Cycles with 512
-samples per pixel (direct light only) and by Chiaro with converged ray-traced soft shadows (256
-rays per sample), in this process, at 96 x 72.
+transform, each pixel sampled at its centre) with a sphere and a thin post added (the issue's
+scene: the post's shadow hardens towards its foot), lit in turn by a square and a disk area light
+of 1.6 m, a point light of radius 0.5 m, a spot of radius 0.3 m and a sun of angle 8 degrees,
+rendered by Cycles with 512 samples per pixel (direct light only) and by Chiaro with converged
+ray-traced soft shadows (256 rays per sample), in this process, at 96 x 72.
 
 On the ground (the pixels whose unshadowed Chiaro value is above 2 % of its largest):
 
@@ -23,6 +24,7 @@ normals are interpolated over triangles, Blender's over quads), so the test meas
 shadow adds to that difference: |Chiaro - Cycles| - |Chiaro unshadowed - Cycles| per pixel.
 """
 
+import importlib.util
 import math
 import os
 
@@ -30,7 +32,7 @@ import numpy as np
 import pytest
 from blender_support import render_cycles_direct
 from failures import save_failure
-from test_cycles_units import build_scene
+from test_cycles_units import build_scene as build_box_scene
 
 SAMPLES = 512
 MEDIAN_TOLERANCE = 0.05
@@ -48,6 +50,36 @@ CASES = {
     "spot radius 0.3 m": ("SPOT", dict(shadow_soft_size=0.3, spot_size=math.radians(150))),
     "sun angle 8 deg": ("SUN", dict(angle=math.radians(8.0))),
 }
+
+
+def make_samples():
+    """sample_blends/make_samples.py as a module (its explicit UV sphere and mesh helpers)."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    spec = importlib.util.spec_from_file_location("make_samples", os.path.join(root, "sample_blends",
+                                                                               "make_samples.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+SPHERE = (0.35, (1.2, -2.2, 0.35))                  # radius, centre: its shadow falls beside it
+POST = (0.08, 1.0, (-0.6, -1.8))                    # width, height, foot: its shadow runs away from it
+
+
+def build_scene(bpy, kind):
+    """test_cycles_units' ground and box, with a sphere (24 x 12 faces, flat) and a thin post added."""
+    scene = build_box_scene(bpy, kind)
+    samples = make_samples()
+    lambert = bpy.data.materials["Lambert"]
+    radius, centre = SPHERE
+    samples.uv_sphere(scene, "Sphere", lambert, 24, 12, radius, centre, smooth=False)
+    width, height, (x, y) = POST
+    h = 0.5 * width
+    verts = [(sx * h, sy * h, z * height) for sx in (-1, 1) for sy in (-1, 1) for z in (0, 1)]
+    faces = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
+    samples.mesh_object(scene, "Post", verts, faces, lambert, location=(x, y, 0.0))
+    bpy.context.view_layer.update()
+    return scene
 
 
 def render_cycles(bpy, scene, path):
@@ -133,9 +165,10 @@ def test_area_light_spread_is_ignored_with_a_warning(bpy, chiaro):
 # PCSS (core.shadows.pcss) against the same Cycles renders: measured, and bounded with a margin.
 # PCSS widens the shadow of a tall box under a large area light (the blockers' mean depth over its
 # top face is nearer than the edge that shapes the far shadow: Fernando's estimate), so the bounds
-# under the 1.6 m area lights are wider than the ray tracer's.  Measured (96 x 72): IoU 0.61 / 0.66
-# (square / disk, shadow_map), 0.53 / 0.56 (psm), 0.74 to 0.90 for the other lights; 95th
-# percentiles up to 0.105 (shadow_map) and 0.126 (psm).  The figures are quoted in docs/shadows.md.
+# under the 1.6 m area lights are wider than the ray tracer's.  Measured (96 x 72, the box, sphere
+# and post): IoU 0.58 / 0.62 (square / disk, shadow_map), 0.50 / 0.53 (psm), 0.72 to 0.88 for the
+# other lights; 95th percentiles up to 0.132 (shadow_map) and 0.156 (psm).  The figures are quoted
+# in docs/shadows.md.
 PCSS_P95_TOLERANCE = {"shadow_map": 0.15, "psm": 0.17}
 PCSS_MIN_PENUMBRA_IOU = {"shadow_map": 0.5, "psm": 0.45}
 
@@ -169,16 +202,9 @@ MAX_TERMINATOR_EXCESS = 0.02      # of the sphere's brightest unshadowed value
 
 def build_terminator_scene(bpy):
     """A smooth 12 x 8 UV sphere (Lambert, black world) seen from the front, a hard sun from its side."""
-    import importlib.util
-
     from mathutils import Vector
 
-    # The samples' UV sphere (explicit vertex and face lists, poles on +-Z).
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    path = os.path.join(root, "sample_blends", "make_samples.py")
-    spec = importlib.util.spec_from_file_location("make_samples", path)
-    make_samples = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(make_samples)
+    samples = make_samples()        # the samples' UV sphere (explicit vertex and face lists, poles on +-Z)
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = TERMINATOR_SIZE
@@ -193,7 +219,7 @@ def build_terminator_scene(bpy):
     bsdf.inputs["Base Color"].default_value = (0.8, 0.8, 0.8, 1.0)
     bsdf.inputs["Roughness"].default_value = 1.0
     bsdf.inputs["Specular IOR Level"].default_value = 0.0
-    sphere = make_samples.uv_sphere(scene, "Sphere", lambert, 12, 8, 1.0, (0.0, 0.0, 0.0), smooth=True)
+    sphere = samples.uv_sphere(scene, "Sphere", lambert, 12, 8, 1.0, (0.0, 0.0, 0.0), smooth=True)
     assert sphere.shadow_terminator_geometry_offset == pytest.approx(0.1)    # Cycles' default
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     cam.data.lens = 50.0
