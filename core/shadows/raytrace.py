@@ -87,6 +87,14 @@ box.  The rays of one chunk of samples are at most
 bytes of NumPy arrays per ray, 66 MB per chunk, whatever the number of
 samples).
 
+With ``soft_shadow_adaptive`` (the default) and 8 to 255 rays, every
+other ray of the pattern goes first (:func:`first_pass_rays`); where all of
+them carry weight and agree, S is 1 or 0 and the rest is not traced;
+elsewhere S is the full pattern's.  A sliver of the light that all first
+rays miss is lost (measured in docs/shadows.md: the mean |dS| against the
+converged reference grows by about a tenth); the converged mode traces
+every ray.
+
 The standard error of S per sample is reported by :func:`soft_visibility`
 and :func:`core.shadows.soft_shadows`: the binomial sqrt(S (1 - S) / N_eff)
 with N_eff = (sum w)^2 / sum w^2 the weights' effective number of rays.  It is an upper
