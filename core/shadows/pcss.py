@@ -205,8 +205,8 @@ class SoftFilter:
         e1, e2, s = self.e1, self.e2, self.scale
         if sel is not None:
             e1, e2, s = e1[:, sel], e2[:, sel], s[sel]
-        x, y = probe.image(points)
-        k1u, k1v, k2u, k2v = probe.texel_jacobian(points, e1, e2)
+        x, y, view = probe.image(points, with_view=True)
+        k1u, k1v, k2u, k2v = probe.texel_jacobian(points, e1, e2, view)
         per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
         ex = s * (np.abs(k1u) + np.abs(k2u)) * per_texel
         ey = s * (np.abs(k1v) + np.abs(k2v)) * per_texel
@@ -238,10 +238,16 @@ def half_axes(light, points):
         size = math.tan(math.radians(0.5 * light.angle_deg))
     else:
         v = points - np.asarray(light.position, dtype=np.float64)[:, None]
-        w = v / np.maximum(np.sqrt((v * v).sum(axis=0)), 1e-300)
+        w = v / np.maximum(np.sqrt(_norm2(v)), 1e-300)
         size = light.radius
     t, b = light_samples._frame(w)
     return size * t, size * b
+
+
+def _norm2(v):
+    """|v|^2 (K,) of (3, K) rows: the rows added in order, as (v * v).sum(axis=0) does, without its
+    strided reduction."""
+    return v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
 
 
 def light_depth(light, points):
@@ -252,7 +258,7 @@ def light_depth(light, points):
     v = points - np.asarray(light.position, dtype=np.float64)[:, None]
     if isinstance(light, AreaLight):
         return np.asarray(light.direction) @ v
-    return np.sqrt((v * v).sum(axis=0))
+    return np.sqrt(_norm2(v))
 
 
 def nearest_caster_depth(light, geometry, points):
@@ -290,7 +296,7 @@ def nearest_caster_depth(light, geometry, points):
     plane = float(max(tri.min(), 0.0))
     v = points - c[:, None]
     d = direction @ v
-    lateral = np.sqrt(np.maximum((v * v).sum(axis=0) - d * d, 0.0))
+    lateral = np.sqrt(np.maximum(_norm2(v) - d * d, 0.0))
     front = d > 0
     t = float((lateral[front] / d[front]).max(initial=0.0))
     h = 0.5 * math.hypot(light.size, light.size_y)
@@ -306,8 +312,11 @@ def nearest_caster_distance(c, geometry):
         if v1 > v0:
             pts = geometry.positions[v0:v1]
             box[i] = np.sqrt((np.maximum(np.maximum(pts.min(axis=0) - c, c - pts.max(axis=0)), 0.0) ** 2).sum())
-    plane = np.abs(geometry.face_normal[valid] @ c - geometry.plane_d[valid])
-    return float(np.maximum(box[geometry.mesh_id[valid]], plane).min())
+    every = bool(valid.all())             # the common case: no copies of the (F, 3) normals
+    normal, plane_d, mesh = ((a if every else a[valid]) for a in (geometry.face_normal, geometry.plane_d,
+                                                                   geometry.mesh_id))
+    plane = np.abs(normal @ c - plane_d)
+    return float(np.maximum(box[mesh], plane).min())
 
 
 # --------------------------------------------------------------------------
@@ -664,11 +673,14 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
 
 def order_depths(m, dtype, chunk=1 << 16):
     """The order depths of the whole rendered map ``m``, (res * res,) ``dtype``, +inf where empty:
-    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks."""
+    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` of the texels that hold a depth, in
+    cache-sized chunks (a map rendered in tiles, or a cube face, is mostly empty)."""
     z = m.z_ndc
-    out = np.empty(len(z), dtype=dtype)
-    for a in range(0, len(z), chunk):
-        out[a:a + chunk] = m.order_from_ndc(z[a:a + chunk])
+    out = np.full(len(z), np.inf, dtype=dtype)
+    held = np.flatnonzero(z < np.inf)
+    for a in range(0, len(held), chunk):
+        at = held[a:a + chunk]
+        out[at] = m.order_from_ndc(np.take(z, at))
     return out
 
 

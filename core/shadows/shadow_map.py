@@ -485,14 +485,15 @@ class DepthMap:
         terms = LookupTerms(u, v, order, front, None, None, tan_of_cos(cos))
         return terms, self.signed_slopes(points, normals, view, n), self.texel_jacobian(points, e1, e2, view)
 
-    def image(self, points):
+    def image(self, points, with_view=False):
         """Image-plane coordinates (x, y) (K,) of points (3, K): tan units (perspective), world units
-        (orthographic); independent of the map's field of view and resolution."""
-        vx, vy, vz = self._view(points)
+        (orthographic); independent of the map's field of view and resolution.  ``with_view``: the
+        points' view coordinates (three (K,) arrays) as a third item."""
+        view = vx, vy, vz = self._view(points)
         if self.projection == "perspective":
             depth = -vz
-            return vx / depth, vy / depth
-        return vx, vy
+            vx, vy = vx / depth, vy / depth
+        return (vx, vy, view) if with_view else (vx, vy)
 
     def lookup_terms(self, points, normals, axes=None):
         """:class:`LookupTerms` of points and unit normals (3, K) of the map's space.
