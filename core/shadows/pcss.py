@@ -463,7 +463,9 @@ class Block:
         self.perspective = m.projection == "perspective"
 
     def subset(self, idx):
-        """The block of the samples ``idx`` (int64) of this one."""
+        """The block of the samples ``idx`` (int64, increasing) of this one (itself when that is all)."""
+        if len(idx) == len(self.u):
+            return self
         sub = object.__new__(Block)
         sub.m, sub.res, sub.sign, sub.perspective = self.m, self.res, self.sign, self.perspective
         for name in self.FIELDS:
@@ -596,7 +598,7 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
             threshold = np.minimum(threshold, limit)
         blocked = depth < threshold
         count += blocked
-        total += np.where(blocked, depth, 0.0)
+        np.add(total, depth, out=total, where=blocked)
     found = np.nonzero(count > 0)[0]
     if len(found) == 0:
         return lit
