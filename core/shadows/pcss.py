@@ -385,18 +385,34 @@ class DepthPyramid:
     -inf (max) where the side is odd.
     """
 
-    def __init__(self, stored, resolution):
+    def __init__(self, stored, resolution, window=None):
+        """``window``: None, or (y0, y1, x0, x1), the texels outside which every stored depth is +inf
+        (a map rendered in tiles): the levels are reduced inside it only, +inf elsewhere."""
         lo = hi = stored.reshape(resolution, resolution)
+        y0, y1, x0, x1 = (0, resolution, 0, resolution) if window is None else window
         los, his, sides = [], [], []
         while lo.shape[0] > 1:
             if lo.shape[0] % 2:
                 lo = np.pad(lo, ((0, 1), (0, 1)), constant_values=np.inf)
                 hi = np.pad(hi, ((0, 1), (0, 1)), constant_values=-np.inf)
-            # Pairs of rows, then pairs of columns (strided views: no reduction over scattered axes).
-            lo = np.minimum(lo[0::2], lo[1::2])
-            lo = np.minimum(lo[:, 0::2], lo[:, 1::2])
-            hi = np.maximum(hi[0::2], hi[1::2])
-            hi = np.maximum(hi[:, 0::2], hi[:, 1::2])
+            half = lo.shape[0] // 2
+            y0, y1, x0, x1 = y0 // 2, -(-y1 // 2), x0 // 2, -(-x1 // 2)       # the window one level up
+            if (y0, y1, x0, x1) == (0, half, 0, half):
+                # Pairs of rows, then pairs of columns (strided views: no reduction over scattered axes).
+                lo = np.minimum(lo[0::2], lo[1::2])
+                lo = np.minimum(lo[:, 0::2], lo[:, 1::2])
+                hi = np.maximum(hi[0::2], hi[1::2])
+                hi = np.maximum(hi[:, 0::2], hi[:, 1::2])
+            else:     # blocks beyond the window hold +inf texels only: +inf both ways
+                rows, cols = slice(2 * y0, 2 * y1), slice(2 * x0, 2 * x1)
+                new_lo, new_hi = np.full((half, half), np.inf, lo.dtype), np.full((half, half), np.inf, hi.dtype)
+                if y1 > y0 and x1 > x0:
+                    a, b = lo[rows, cols], hi[rows, cols]
+                    a = np.minimum(a[0::2], a[1::2])
+                    new_lo[y0:y1, x0:x1] = np.minimum(a[:, 0::2], a[:, 1::2])
+                    b = np.maximum(b[0::2], b[1::2])
+                    new_hi[y0:y1, x0:x1] = np.maximum(b[:, 0::2], b[:, 1::2])
+                lo, hi = new_lo, new_hi
             los.append(lo.reshape(-1))
             his.append(hi.reshape(-1))
             sides.append(lo.shape[0])
@@ -673,17 +689,33 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     return out
 
 
-def order_depths(m, dtype, chunk=1 << 16):
+def order_depths(m, dtype, chunk=1 << 16, window=None):
     """The order depths of the whole rendered map ``m``, (res * res,) ``dtype``, +inf where empty:
     :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` of the texels that hold a depth, in
-    cache-sized chunks (a map rendered in tiles, or a cube face, is mostly empty)."""
+    cache-sized chunks (a map rendered in tiles, or a cube face, is mostly empty).  ``window``:
+    None, or (y0, y1, x0, x1) outside which the map holds no depth (:func:`tiles_window`)."""
     z = m.z_ndc
     out = np.full(len(z), np.inf, dtype=dtype)
-    held = np.flatnonzero(z < np.inf)
+    res = m.resolution
+    y0, y1 = (0, res) if window is None else window[:2]
+    held = np.flatnonzero(z[y0 * res:y1 * res] < np.inf) + y0 * res
     for a in range(0, len(held), chunk):
         at = held[a:a + chunk]
         out[at] = m.order_from_ndc(np.take(z, at))
     return out
+
+
+def tiles_window(tiles, resolution):
+    """(y0, y1, x0, x1): the texels of the bounding box of the wanted tiles of a
+    :class:`core.raster.Tiles`, clipped to the map; (0, 0, 0, 0) when none is wanted."""
+    rows, cols = tiles.mask.any(axis=1), tiles.mask.any(axis=0)
+    if not rows.any():
+        return 0, 0, 0, 0
+    size = tiles.size
+    y = np.flatnonzero(rows)
+    x = np.flatnonzero(cols)
+    return (int(y[0]) * size, min(int(y[-1] + 1) * size, resolution),
+            int(x[0]) * size, min(int(x[-1] + 1) * size, resolution))
 
 
 def region_tiles(resolution, blocks, size):

@@ -873,8 +873,13 @@ class LightMaps:
                 z.fill(np.inf)
                 m.z_ndc = z
                 m.draw(casters, z, tiles, drawn)
-            stored = pcss.order_depths(m, dtype)
-            pyramid = pcss.DepthPyramid(stored, m.resolution)
+            # Drawn in tiles, the map holds depths only inside their bounding box (depth-only
+            # drawing cuts every span to the wanted tiles it crosses; the alpha test's fragments
+            # are not cut, so cut-out casters keep the whole map): +inf elsewhere.
+            window = None if tiles is None or casters.alpha is not None else pcss.tiles_window(tiles, m.resolution)
+            stored = pcss.order_depths(m, dtype, window=window)
+            pyramid = pcss.DepthPyramid(stored, m.resolution, window)
+
             def look(item, m=m, stored=stored, pyramid=pyramid):
                 sel, blk = item
                 lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel),
