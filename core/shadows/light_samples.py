@@ -89,7 +89,7 @@ def rotations(sample_ids, light, seed):
 
 
 def unit_square_points(pattern, offsets):
-    """The rotated pattern of every sample, (2, K, N) float64 in [0, 1): frac(pattern + offset)."""
+    """The rotated pattern of every sample, (2, K, N) in [0, 1) (the inputs' dtype): frac(pattern + offset)."""
     u = pattern[:, None, :] + offsets[:, :, None]
     return u - np.floor(u)
 
@@ -149,7 +149,7 @@ def cone_rays32(axis, one_minus_cos_max, u):
 
     axis : (3, K) float64 unit rows; one_minus_cos_max : (K,) float64, 1 - cos of
     each cone's half-angle (computed without cancellation by the caller);
-    u : (2, K, N) float64 unit-square points.  Returns (directions (3, K, N),
+    u : (2, K, N) unit-square points (float32 or float64).  Returns (directions (3, K, N),
     cos theta (K, N), sin^2 theta (K, N)) float32.  With a = u0 (1 - cos_max),
     cos = 1 - a and sin^2 = a (2 - a), which keeps narrow cones (a small sun, a
     small sphere far away) exact to float32 where 1 - cos^2 would cancel.  The
@@ -157,11 +157,11 @@ def cone_rays32(axis, one_minus_cos_max, u):
     of float32's last place.
     """
     f32 = np.float32
-    a = u[0].astype(f32) * one_minus_cos_max.astype(f32)[:, None]
+    a = np.asarray(u[0], dtype=f32) * one_minus_cos_max.astype(f32)[:, None]
     cos = 1.0 - a
     sin2 = a * (2.0 - a)
     sin = np.sqrt(sin2)
-    phi = u[1].astype(f32)
+    phi = u[1].astype(f32)                  # a copy, scaled in place
     phi *= f32(2.0 * math.pi)
     x, y = np.cos(phi), np.sin(phi)
     x *= sin

@@ -691,12 +691,17 @@ def soft_visibility(light, geometry, points, normals, magnitude, occluders, samp
     first, rest = first_pass_rays(rays, adaptive)
     embree = isinstance(occluders, EmbreeScene)
     dtype = np.float32 if embree else np.float64
+    cone32 = embree and not isinstance(light, AreaLight)
+    pattern32 = pattern.astype(np.float32)
     step = max(1, SOFT_RAYS_PER_CHUNK // rays)
     message = f"soft shadow rays of {light.name}"
 
     def trace(cols, origins, nrm, offsets):
         """(w, traced, free) (k', n') of the pattern's rays ``cols`` from the given samples."""
-        u = light_samples.unit_square_points(pattern[:, cols], offsets)
+        if cone32:       # a sphere's or a sun's rays in float32 from the start (_soft_rays)
+            u = light_samples.unit_square_points(pattern32[:, cols], offsets.astype(np.float32))
+        else:
+            u = light_samples.unit_square_points(pattern[:, cols], offsets)
         d, lengths, w = _soft_rays(light, origins, nrm, u, geometry, dtype)
         traced = (w > 0) & (lengths > 0)
         free = np.ones(w.shape, dtype=bool)
