@@ -174,6 +174,12 @@ class RecordingLayout:
         return self.rows
 
 
+# Cycles renders kept for the session, keyed by their test module's own names: pytest imports a
+# test module under a name of its own (--import-mode=importlib), so a second module that imports
+# it gets another copy, and a cache kept in the test module would render everything twice.
+CYCLES_RENDERS = {}
+
+
 def render_cycles_direct(bpy, scene, path, samples=16, transparent=False):
     """Cycles' direct light only: the reference of Chiaro's local lighting, written to ``path``
     (EXR) and read back as (H, W, C) float32 pixels, row 0 at the top.

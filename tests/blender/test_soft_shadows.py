@@ -30,7 +30,7 @@ import os
 
 import numpy as np
 import pytest
-from blender_support import render_cycles_direct
+from blender_support import CYCLES_RENDERS, render_cycles_direct
 from failures import save_failure
 from test_cycles_units import build_scene as build_box_scene
 
@@ -87,13 +87,12 @@ def render_cycles(bpy, scene, path):
     return render_cycles_direct(bpy, scene, path, samples=SAMPLES)[..., :3].mean(axis=2)
 
 
-_RENDERS = {}
-
-
 def renders(bpy, chiaro, case, directory):
-    """(cycles, chiaro soft, chiaro unshadowed, ground mask, exported light) of one case, once."""
-    if case in _RENDERS:
-        return _RENDERS[case]
+    """(cycles, chiaro soft, chiaro unshadowed, ground mask, exported light) of one case, once per
+    session (test_sampled_volumes_cycles.py reads the same renders)."""
+    key = ("soft shadows", case)
+    if key in CYCLES_RENDERS:
+        return CYCLES_RENDERS[key]
     kind, settings = CASES[case]
     scene = build_scene(bpy, kind)
     data = bpy.data.objects["Light"].data
@@ -111,8 +110,8 @@ def renders(bpy, chiaro, case, directory):
     unshadowed = plain.color.mean(axis=2)
     ground &= unshadowed > 0.02 * unshadowed[ground].max()
     cycles = render_cycles(bpy, scene, os.path.join(directory, "cycles.exr"))
-    _RENDERS[case] = (cycles, soft, unshadowed, ground, core_scene.lights[0])
-    return _RENDERS[case]
+    CYCLES_RENDERS[key] = (cycles, soft, unshadowed, ground, core_scene.lights[0])
+    return CYCLES_RENDERS[key]
 
 
 def ground_figures(chiaro_image, cycles, unshadowed, ground):
