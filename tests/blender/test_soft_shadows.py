@@ -90,9 +90,9 @@ def render_cycles(bpy, scene, path):
 def renders(bpy, chiaro, case, directory):
     """(cycles, chiaro soft, chiaro unshadowed, ground mask, exported light) of one case, once per
     session (test_sampled_volumes_cycles.py reads the same renders)."""
-    key = ("soft shadows", case)
-    if key in CYCLES_RENDERS:
-        return CYCLES_RENDERS[key]
+    cached = ("soft shadows", case)
+    if cached in CYCLES_RENDERS:
+        return CYCLES_RENDERS[cached]
     kind, settings = CASES[case]
     scene = build_scene(bpy, kind)
     data = bpy.data.objects["Light"].data
@@ -110,8 +110,8 @@ def renders(bpy, chiaro, case, directory):
     unshadowed = plain.color.mean(axis=2)
     ground &= unshadowed > 0.02 * unshadowed[ground].max()
     cycles = render_cycles(bpy, scene, os.path.join(directory, "cycles.exr"))
-    CYCLES_RENDERS[key] = (cycles, soft, unshadowed, ground, core_scene.lights[0])
-    return CYCLES_RENDERS[key]
+    CYCLES_RENDERS[cached] = (cycles, soft, unshadowed, ground, core_scene.lights[0])
+    return CYCLES_RENDERS[cached]
 
 
 def ground_figures(chiaro_image, cycles, unshadowed, ground):
