@@ -614,7 +614,7 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
             threshold = np.minimum(threshold, limit)
         blocked = depth < threshold
         count += blocked
-        np.add(total, depth, out=total, where=blocked)
+        total += np.where(blocked, depth, 0.0)
     found = np.nonzero(count > 0)[0]
     if len(found) == 0:
         return lit
@@ -691,17 +691,18 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
 
 def order_depths(m, dtype, chunk=1 << 16, window=None):
     """The order depths of the whole rendered map ``m``, (res * res,) ``dtype``, +inf where empty:
-    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` of the texels that hold a depth, in
-    cache-sized chunks (a map rendered in tiles, or a cube face, is mostly empty).  ``window``:
-    None, or (y0, y1, x0, x1) outside which the map holds no depth (:func:`tiles_window`)."""
+    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks.  ``window``:
+    None, or (y0, y1, x0, x1) outside which the map holds no depth (:func:`tiles_window`): only its
+    rows are converted (a cube face drawn in tiles is mostly empty)."""
     z = m.z_ndc
-    out = np.full(len(z), np.inf, dtype=dtype)
     res = m.resolution
-    y0, y1 = (0, res) if window is None else window[:2]
-    held = np.flatnonzero(z[y0 * res:y1 * res] < np.inf) + y0 * res
-    for a in range(0, len(held), chunk):
-        at = held[a:a + chunk]
-        out[at] = m.order_from_ndc(np.take(z, at))
+    lo, hi = (0, len(z)) if window is None else (window[0] * res, window[1] * res)
+    out = np.empty(len(z), dtype=dtype)
+    out[:lo] = np.inf
+    out[hi:] = np.inf
+    for a in range(lo, hi, chunk):
+        b = min(a + chunk, hi)
+        out[a:b] = m.order_from_ndc(z[a:b])
     return out
 
 
