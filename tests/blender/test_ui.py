@@ -459,8 +459,9 @@ def test_print_timings_prints_each_stage_of_a_render(bpy, chiaro, simple_scene, 
     out = capfd.readouterr().out
     lines = [line for line in out.splitlines() if "Chiaro: render 64x48:" in line]
     assert len(lines) == 1, out
-    # core's own stages (Result.timings) in parentheses after the render's total
-    assert re.search(r"export \d+\.\d{3} s, render \d+\.\d{3} s \(visibility \d+\.\d{3} s, .*shading \d+\.\d{3} s, "
+    # core's own stages (Result.timings) in parentheses after the render's total; a ray-traced
+    # render builds its Embree scene before the camera pass (visibility="auto" casts camera rays)
+    assert re.search(r"export \d+\.\d{3} s, render \d+\.\d{3} s \((?:[^()]*, )?visibility \d+\.\d{3} s, .*shading \d+\.\d{3} s, "
                      r"resolve \d+\.\d{3} s\), write-back \d+\.\d{3} s; total \d+\.\d{3} s", lines[0]), lines[0]
     assert bpy.ops.chiaro.compare(resolution_percentage=50) == {"FINISHED"}
     out = capfd.readouterr().out
