@@ -268,6 +268,14 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
                     "lights always take one ray. 256 rays are Compare's converged reference",
         default=16, min=1, soft_max=256, max=4096,
     )
+    soft_shadow_adaptive: BoolProperty(
+        name="Adaptive Rays",
+        description="Faster soft shadows: every other soft-shadow ray goes first, and where all of "
+                    "them agree (fully lit or fully shadowed) the rest are not traced; only the "
+                    "penumbra takes every ray. A sliver of the light that all first rays miss is "
+                    "lost. Compare's converged reference always traces every ray",
+        default=True,
+    )
     soft_shadow_seed: IntProperty(
         name="Seed",
         description="Changes the pattern of the soft-shadow rays (their rotation per pixel), "
@@ -456,6 +464,7 @@ class ChiaroSceneSettings(bpy.types.PropertyGroup):
             "volume_mode": str(self.shadow_volume_mode),
             "soft_shadow_rays": int(self.soft_shadow_rays),
             "soft_shadow_seed": int(self.soft_shadow_seed),
+            "soft_shadow_adaptive": bool(self.soft_shadow_adaptive),
             # Blender stores float32: 0.1 would reach core as 0.10000000149 (not core's default).
             "terminator_offset": round(float(self.terminator_offset), 6),
             "volume_light_samples": int(self.shadow_volume_light_samples),

@@ -101,6 +101,7 @@ class CHIARO_PT_shadows(_ChiaroPanel, bpy.types.Panel):
             sub = col.column(align=True)
             sub.prop(settings, "soft_shadow_rays")
             sub.prop(settings, "soft_shadow_seed")
+            sub.prop(settings, "soft_shadow_adaptive")
         if technique != "none":
             col.prop(settings, "terminator_offset")
 

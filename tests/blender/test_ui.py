@@ -146,7 +146,7 @@ def test_render_panels_draw_for_every_setting(bpy, chiaro, simple_scene):
                 assert ("distribution" in shown) == (lighting == "cook_torrance")
                 assert ("shadow_map_resolution" in shown) == (shadows in ("shadow_map", "psm"))
                 assert ("shadow_volume_mode" in shown) == (shadows == "shadow_volume")
-                assert ("soft_shadow_rays" in shown) == ("soft_shadow_seed" in shown) == (shadows == "raytraced")
+                assert ("soft_shadow_rays" in shown) == ("soft_shadow_seed" in shown) == ("soft_shadow_adaptive" in shown) == (shadows == "raytraced")
                 assert ("terminator_offset" in shown) == (shadows != "none")
                 assert ("shadow_filter" in shown) == (shadows in ("shadow_map", "psm"))
                 assert ("pcss_search_samples" in shown) == (shadows in ("shadow_map", "psm"))   # PCSS: the default
@@ -235,9 +235,12 @@ def test_soft_shadow_settings_reach_cores_shadow_options(bpy, chiaro, simple_sce
                  "shadow_volume_light_samples": "volume_light_samples"}       # setting: core's option
     for key in soft_keys.values():
         assert opts[key] == defaults[key], key
+    assert opts["soft_shadow_adaptive"] is defaults["soft_shadow_adaptive"] is True
     settings.soft_shadow_rays, settings.soft_shadow_seed, settings.terminator_offset = 64, 7, 0.0
+    settings.soft_shadow_adaptive = False
     opts = settings.render_options()["shadow_options"]
     assert (opts["soft_shadow_rays"], opts["soft_shadow_seed"], opts["terminator_offset"]) == (64, 7, 0.0)
+    assert opts["soft_shadow_adaptive"] is False
     checked = core.shadows.validated_options(opts)         # every key is one core knows, in range
     assert checked["soft_shadow_rays"] == 64 and checked["terminator_offset"] == 0.0
     # The bounds of the settings are core's (a value Blender accepts is one core accepts).
