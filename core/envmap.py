@@ -311,23 +311,6 @@ def _table(model, distribution, level):
     return found
 
 
-def _groups(lo):
-    """(level, where) for each integer level in ``lo`` (N,) int: a slice when there is one level, else indices.
-
-    A loop over the few levels in use (one per material, a few more where
-    :func:`view_narrowing` spreads them), each vectorized over its points;
-    the range of levels is scanned instead of sorted (np.unique sorts).
-    """
-    first, last = int(lo.min()), int(lo.max())
-    if first == last:
-        yield first, slice(None)
-        return
-    for level in range(first, last + 1):
-        where = np.flatnonzero(lo == level)
-        if len(where):
-            yield level, where
-
-
 def _log_table(model, distribution, level, dtype=np.float64):
     """log(scale), log(bias) (V,) of :func:`_table` in ``dtype`` (bias None where it is 0: Phong, Blinn-Phong)."""
     key = ("log", model, distribution if model == "cook_torrance" else None, int(level), np.dtype(dtype).str)
@@ -343,11 +326,43 @@ def _log_table(model, distribution, level, dtype=np.float64):
     return found
 
 
-def _bilerp(table0, table1, i, g, f):
-    """Two (V,) tables at node i + g, blended by f: (1 - f) table0 + f table1, each linear in the nodes."""
-    t0 = table0[i] * (1 - g) + table0[i + 1] * g
-    t1 = table1[i] * (1 - g) + table1[i + 1] * g
-    return t0 * (1 - f) + t1 * f
+def _bilerp_flat(table, at0, at1, g, f):
+    """Two levels' (V,) tables at node i + g, blended by f: (1 - f) table0 + f table1, each linear in the
+    nodes; the rows of a stacked table (levels x V, flattened, float64), at0 and at1 the flat indices of
+    node i of each point's two levels, g (N,) float64, f (N,) in the points' dtype.
+
+    The arithmetic of the tables' own dtype promoted to float64 (1 - f taken in f's dtype, as a mix of
+    dtypes would), with every operand already float64: no casting loop per operation.
+    """
+    one_g = 1 - g
+    t0 = np.take(table, at0)
+    t0 *= one_g
+    t0 += np.take(table, at0 + 1) * g
+    t1 = np.take(table, at1)
+    t1 *= one_g
+    t1 += np.take(table, at1 + 1) * g
+    t0 *= (1 - f).astype(np.float64)
+    t1 *= f.astype(np.float64)
+    t0 += t1
+    return t0
+
+
+def _stacked_tables(model, distribution, first, last, dtype):
+    """The log tables of levels ``first`` .. ``last`` (:func:`_log_table` in ``dtype``) stacked, flattened
+    and held as float64 (exactly): (log scale, log bias, no_bias (levels,) bool: the levels whose bias is
+    0), cached."""
+    key = ("stack", model, distribution if model == "cook_torrance" else None, first, last, np.dtype(dtype).str)
+    with _LOCK:
+        found = _TABLES.get(key)
+    if found is None:
+        rows = [_log_table(model, distribution, lv, dtype) for lv in range(first, last + 1)]
+        scales = np.concatenate([s for s, _ in rows]).astype(np.float64)
+        no_bias = np.array([b is None for _, b in rows], dtype=bool)
+        biases = np.concatenate([np.zeros_like(s) if b is None else b for s, b in rows]).astype(np.float64)
+        found = (scales, biases, no_bias)
+        with _LOCK:
+            _TABLES[key] = found
+    return found
 
 
 def _albedo(model, distribution, level, cos_view, f0):
@@ -365,17 +380,20 @@ def _albedo(model, distribution, level, cos_view, f0):
     x = theta_v * dt.type((_VIEW_ANGLES - 1) / _THETA_V_MAX)
     i0 = np.minimum(x.astype(np.int64), _VIEW_ANGLES - 2)
     fx = x - i0
-    log_scale = np.empty(n, dtype=dt)
-    log_bias = np.empty(n, dtype=dt) if model == "cook_torrance" else None
     top = _MAX_LEVEL[model]
-    for lv, at in _groups(lo):             # a loop over the (few) levels in use
-        f, g, i = frac[at], fx[at], i0[at]
-        (s0, b0), (s1, b1) = (_log_table(model, distribution, lv, dt),
-                              _log_table(model, distribution, min(lv + 1, top), dt))
-
-        log_scale[at] = _bilerp(s0, s1, i, g, f)
-        if log_bias is not None:
-            log_bias[at] = _bilerp(b0, b1, i, g, f) if b0 is not None and b1 is not None else -np.inf
+    first = int(lo.min()) if n else 0
+    last = min(int(lo.max()) + 1, top) if n else 0
+    scales, biases, no_bias = _stacked_tables(model, distribution, first, last, dt)
+    # One gather per table corner: rows (level - first) of the stacked tables, the same arithmetic as a
+    # loop over the levels in use would do, vectorized over all points at once.
+    at0 = (lo - first) * _VIEW_ANGLES + i0
+    at1 = (np.minimum(lo + 1, top) - first) * _VIEW_ANGLES + i0
+    log_scale = _bilerp_flat(scales, at0, at1, fx, frac).astype(dt, copy=False)
+    log_bias = None
+    if model == "cook_torrance":
+        log_bias = _bilerp_flat(biases, at0, at1, fx, frac).astype(dt, copy=False)
+        if no_bias.any():
+            log_bias[no_bias[lo - first] | no_bias[np.minimum(lo + 1, top) - first]] = -np.inf
     scale = np.exp(log_scale)
     if model == "cook_torrance":
         return f0.astype(dt, copy=False) * scale + np.exp(log_bias)
@@ -481,7 +499,7 @@ def _convolve(image, model, parameter, distribution, reach):
     The output rows are at theta = a pi / H, a = 0 .. H (the poles included,
     so that a lookup near a pole interpolates towards the pole's own value,
     not the ring of the first texel centres); the columns at the texel
-    centres' longitudes.  :func:`_node_lookup` reads it.
+    centres' longitudes.  :func:`_corners` reads it.
     """
     h, w = image.shape[:2]
     theta_in = (np.arange(h) + 0.5) * (np.pi / h)
@@ -511,114 +529,278 @@ def _convolve(image, model, parameter, distribution, reach):
     return np.ascontiguousarray(p / np.maximum(norm, 1e-300)[:, None, None], dtype=np.float32)
 
 
-def _node_lookup(level_map, u, v):
-    """Bilinear lookup (C, N) of a pre-filtered map whose rows are at theta = a pi / H (:func:`_convolve`).
+#: Points per block of a lookup: the block's temporaries (a few dozen arrays of its points) stay in
+#: the processor's cache and in the allocator's free lists (arrays of 10^5 points and more are
+#: mapped from the system afresh each time, and their page faults cost more than the lookup).
+LOOKUP_BLOCK = 1 << 14
 
-    Columns wrap across the seam (the map is periodic in longitude); rows
-    run from the zenith (row 0) to the nadir (row H).  One gather of the
-    four corners (a (4, N) index); u, v in [0, 1].
+
+class _Arena:
+    """Every pre-filtered level of one environment (all models), and the map itself, in one buffer.
+
+    Each map is held as padded RGBA records: float32 (R, G, B, 0), one
+    16-byte record per texel, so that a corner of a bilinear lookup is one
+    complex128 gather.  A level's nodes (:func:`_convolve`) get one more row
+    at the bottom (a copy of the nadir's) and a column on either side (the
+    other edge's, so the seam at u = 0 needs no wrap); the map itself gets a
+    copy of its first and last rows above and below (the clamp towards the
+    poles of :func:`core.environment.bilinear`) and the same columns.  Then
+    every lookup is the same four records of a 2 x 2 block at
+
+        x = u W + 1/2,  y = (1 - v) a + b    (record (floor y, floor x) of the padded map)
+
+    a = H, b = 0 for the nodes (H + 1 rows at theta = a pi / H); a = H,
+    b = 1/2 for the map itself (rows at the texel centres), the same
+    arithmetic, to the bit, as the unpadded lookups with their wraps and
+    clamps.  Because all levels live in one buffer, a lookup reads the two
+    levels of every point with one index, whatever the levels of its
+    neighbours: no sort by level, no loop over the levels in use.
+
+    Bounded: when adding levels would take it over :data:`CACHE_BYTES`, the
+    arena starts afresh with the levels asked for (the others are computed
+    again when next needed).
     """
-    rows, w = level_map.shape[:2]
-    dt = u.dtype
-    x = u * dt.type(w) - dt.type(0.5)                          # in [-0.5, w - 0.5]
-    y = (1 - v) * dt.type(rows - 1)                             # in [0, rows - 1]
-    x0 = np.floor(x)
-    y0 = np.minimum(np.floor(y), dt.type(rows - 2))
-    fx, fy = x - x0, y - y0
-    c0 = x0.astype(np.int32)
-    c0 += np.int32(w) * (c0 < 0)                                # -1 is the last column
-    c1 = c0 + 1
-    c1 -= np.int32(w) * (c1 == w)
-    base = y0.astype(np.int32) * np.int32(w)
-    index = np.empty((4,) + u.shape, dtype=np.int32)
-    np.add(base, c0, out=index[0])
-    np.add(base, c1, out=index[1])
-    np.add(index[0], np.int32(w), out=index[2])
-    np.add(index[1], np.int32(w), out=index[3])
-    corners = np.take(level_map.reshape(rows * w, -1), index, axis=0)          # (4, N, C)
-    gx, gy = 1 - fx, 1 - fy
-    weights = np.empty((4,) + u.shape, dtype=dt)
-    np.multiply(gx, gy, out=weights[0])
-    np.multiply(fx, gy, out=weights[1])
-    np.multiply(gx, fy, out=weights[2])
-    np.multiply(fx, fy, out=weights[3])
-    return np.einsum("kn,knc->cn", weights, corners)
+
+    def __init__(self):
+        self.records = np.empty(0, dtype=np.complex128)
+        self.used = 0
+        self.where = {}         # map key -> (offset, rows, cols of the padded map, a, b)
+        self.tables = {}        # (model, distribution) -> per-level lookup tables (see table())
+
+    @property
+    def nbytes(self):
+        return self.used * 16
+
+    def add(self, key, padded, a, b):
+        """Append the padded records (R, C, 4) float32 of map ``key``; returns the bytes added."""
+        n = padded.shape[0] * padded.shape[1]
+        if self.used + n > len(self.records):
+            grown = np.empty(max(2 * len(self.records), self.used + n, 1 << 12), dtype=np.complex128)
+            grown[:self.used] = self.records[:self.used]
+            self.records = grown        # lookups running on the old buffer keep it (their levels are in it)
+        self.records[self.used:self.used + n] = _flat(padded)
+        self.where[key] = (self.used, padded.shape[0], padded.shape[1], a, b)
+        self.used += n
+        self.tables.clear()
+        return n * 16
+
+    def view(self, key):
+        """The padded records (R, C, 4) float32 of map ``key`` (a view of the buffer)."""
+        offset, rows, cols = self.where[key][:3]
+        return self.records[offset:offset + rows * cols].view(np.float32).reshape(rows, cols, 4)
+
+    def table(self, model, distribution, levels, dtype):
+        """Per level of the model's ladder (index = level): offset (intp), row stride (intp), W, a, b
+        (``dtype``), read by the lookups with one small gather each."""
+        key = (model, distribution, np.dtype(dtype).str)
+        found = self.tables.get(key)
+        if found is None:
+            top = _MAX_LEVEL[model]
+            offset = np.zeros(top + 1, dtype=np.intp)
+            stride = np.zeros(top + 1, dtype=np.intp)
+            width, a, b = (np.zeros(top + 1, dtype=dtype) for _ in range(3))
+            for level, mkey in levels.items():
+                off, _rows, cols, aa, bb = self.where[mkey]
+                offset[level], stride[level] = off, cols
+                width[level], a[level], b[level] = cols - 2, aa, bb
+            found = self.tables[key] = (offset, stride, width, a, b)
+        return found
+
+
+def _padded(records, nodes):
+    """Records (R, W, 4) padded as :class:`_Arena` holds them: (R + 1, W + 2, 4) for a level's nodes,
+    (R + 2, W + 2, 4) for the map itself."""
+    rows, w = records.shape[:2]
+    top = 0 if nodes else 1
+    out = np.empty((rows + 1 + top, w + 2, 4), dtype=np.float32)
+    out[top:top + rows, 1:w + 1] = records
+    if top:
+        out[0, 1:w + 1] = records[0]
+    out[top + rows, 1:w + 1] = records[-1]
+    out[:, 0] = out[:, w]
+    out[:, w + 1] = out[:, 1]
+    return out
+
+
+def _records(rgb):
+    """``rgb`` (..., 3) as float32 RGBA records (..., 4), alpha 0."""
+    out = np.zeros(rgb.shape[:-1] + (4,), dtype=np.float32)
+    out[..., :3] = rgb
+    return out
+
+
+def _flat(records):
+    """The (rows, W, 4) float32 records as one (rows W,) complex128 array (a view)."""
+    return records.reshape(-1, 4).view(np.complex128).reshape(-1)
+
+
+def _arena(env):
+    """The :class:`_Arena` of ``env``'s image content (an entry of the module cache)."""
+    key = (_content_key(env), "arena")
+    with _LOCK:
+        arena = _CACHE.get(key)
+        if arena is None:
+            arena = _CACHE[key] = _Arena()
+        _CACHE.move_to_end(key)
+    return key, arena
+
+
+def _grow(key, added):
+    """Count ``added`` bytes of cache entry ``key`` and drop the least recently used others past the bound."""
+    _CACHE_STATS["bytes"] += added
+    _CACHE.move_to_end(key)
+    while _CACHE_STATS["bytes"] > CACHE_BYTES and len(_CACHE) > 1:
+        _, old = _CACHE.popitem(last=False)
+        _CACHE_STATS["bytes"] -= 0 if old is None else old.nbytes
+
+
+def _level_key(env, model, distribution, level):
+    """The arena key of a level's map: (model, distribution, level), or "mirror" (the map itself)."""
+    rows, _ = _grid_rows(env.image.shape[0], model, level_parameter(model, level), distribution)
+    return "mirror" if rows is None else (model, distribution if model == "cook_torrance" else None, int(level))
+
+
+def _compute(env, key):
+    """The padded records and (a, b) of map ``key`` (:func:`_level_key`), computed (a cache miss)."""
+    h = env.image.shape[0]
+    if key == "mirror":
+        return _padded(_records(env.image), nodes=False), float(h), 0.5
+    model, distribution, level = key
+    distribution = distribution or "beckmann"
+    start = time.perf_counter()
+    parameter = level_parameter(model, level)
+    rows, reach = _grid_rows(h, model, parameter, distribution)
+    base_rows = min(MAX_ROWS, h)
+    base = _cached((_content_key(env), "averaged", base_rows), lambda: _averaged(env.image, base_rows))
+    source = base if rows == base_rows else _averaged(base, rows)
+    padded = _padded(_records(_convolve(source, model, parameter, distribution, reach)), nodes=True)
+    with _LOCK:
+        _CACHE_STATS["prefilter_seconds"] += time.perf_counter() - start
+    return padded, float(rows), 0.0
+
+
+def _ladder(env, model, distribution, first, last, dtype):
+    """(records (M,) complex128, the lookup tables of :meth:`_Arena.table`) with levels ``first`` ..
+    ``last`` of the model's ladder in them, computing the missing ones (each a cache miss)."""
+    levels = {lv: _level_key(env, model, distribution, lv) for lv in range(first, last + 1)}
+    while True:
+        key, arena = _arena(env)
+        with _LOCK:
+            missing = [k for k in dict.fromkeys(levels.values()) if k not in arena.where]
+            if not missing:
+                _CACHE_STATS["hits"] += 1
+                known = {lv: k for lv, k in levels.items()}
+                return arena.records, arena.table(model, distribution, known, dtype)
+        made = [(k,) + _compute(env, k) for k in missing]          # outside the lock: the FFTs
+        with _LOCK:
+            if _CACHE.get(key) is not arena:
+                continue                                          # dropped meanwhile: start again
+            need = sum(p.shape[0] * p.shape[1] * 16 for _, p, _, _ in made)
+            if arena.nbytes and arena.nbytes + need > CACHE_BYTES:
+                # Over the bound: a fresh arena with the levels asked for (the others computed again later).
+                fresh = _Arena()
+                for k in dict.fromkeys(levels.values()):
+                    if k in arena.where:
+                        fresh.add(k, arena.view(k), *arena.where[k][3:])
+                _CACHE_STATS["bytes"] -= arena.nbytes
+                _CACHE[key] = arena = fresh
+                _grow(key, arena.nbytes)
+            for k, padded, a, b in made:
+                if k not in arena.where:
+                    _grow(key, arena.add(k, padded, a, b))
+                    _CACHE_STATS["misses"] += 1
 
 
 def _level_map(env, model, distribution, level):
-    """The pre-filtered map of ``level`` (rows, 2 rows, 3) float32, or None (the map itself), cached."""
-    key_env = _content_key(env)
-    parameter = level_parameter(model, level)
-    h = env.image.shape[0]
-    rows, reach = _grid_rows(h, model, parameter, distribution)
-    if rows is None:
+    """The pre-filtered map of ``level`` as padded RGBA records (rows + 2, 2 rows + 2, 4) float32
+    (:class:`_Arena`), or None (the level is the map itself), computed once and cached."""
+    _ladder(env, model, distribution, int(level), int(level), np.float32)
+    key = _level_key(env, model, distribution, level)
+    if key == "mirror":
         return None
-    dist = distribution if model == "cook_torrance" else None
-
-    def make():
-        start = time.perf_counter()
-        base_rows = min(MAX_ROWS, h)
-        base = _cached((key_env, "averaged", base_rows), lambda: _averaged(env.image, base_rows))
-        source = base if rows == base_rows else _averaged(base, rows)
-        result = _convolve(source, model, parameter, distribution, reach)
-        with _LOCK:
-            _CACHE_STATS["prefilter_seconds"] += time.perf_counter() - start
-        return result
-    return _cached((key_env, model, dist, int(level)), make)
+    with _LOCK:
+        return _arena(env)[1].view(key)
 
 
-def _mirror_map(env, dtype):
-    """The map itself for the mirror levels: in float32 for float32 lookups (a cached copy), else as it is."""
-    if dtype != np.float32:
-        return env.image
-    return _cached((_content_key(env), "float32"), lambda: env.image.astype(np.float32))
+def _lookup_block(records, table, lo, hi, frac, u, v, out):
+    """out (3, n) = the two levels ``lo``, ``hi`` (n,) of every point blended by ``frac``: eight weighted
+    records (the four corners of each level's bilinear lookup, times 1 - f and f), gathered from the
+    arena, summed per channel."""
+    offset, stride, width, a, b = table
+    tmp = np.empty(out.shape[1], dtype=out.dtype)
+    first = True
+    for level, weight in ((lo, 1 - frac), (hi, frac)):
+        constant = level.shape == (1,)
+        o, s, w, aa, bb = (t[level[0]] if constant else np.take(t, level) for t in (offset, stride, width, a, b))
+        x = u * w
+        x += 0.5
+        c0 = np.floor(x)
+        fx = x - c0
+        y = (1 - v) * aa
+        y += bb
+        r0 = np.floor(y)
+        fy = y - r0
+        index = np.empty((4,) + u.shape, dtype=np.intp)
+        np.multiply(r0.astype(np.intp), s, out=index[0])
+        index[0] += c0.astype(np.intp)
+        index[0] += o
+        np.add(index[0], 1, out=index[1])
+        np.add(index[0], s, out=index[2])
+        np.add(index[2], 1, out=index[3])
+        gx, gy = 1 - fx, 1 - fy
+        weights = np.empty((4,) + u.shape, dtype=out.dtype)
+        np.multiply(gx, gy, out=weights[0])
+        np.multiply(fx, gy, out=weights[1])
+        np.multiply(gx, fy, out=weights[2])
+        np.multiply(fx, fy, out=weights[3])
+        weights *= weight
+        corners = np.take(records, index).view(np.float32).reshape(4, -1, 4)      # (4, n, RGBA)
+        for k in range(4):                 # corners, then channels: a fixed 4 x 3, vectorized over points
+            for ch in range(3):
+                if first:
+                    np.multiply(corners[k, :, ch], weights[k], out=out[ch])
+                else:
+                    np.multiply(corners[k, :, ch], weights[k], out=tmp)
+                    out[ch] += tmp
+            first = False
+    return out
 
 
 def prefiltered_radiance(env, model, level, directions, distribution="beckmann"):
     """P(level, r) x strength of world-space unit ``directions`` (3, N), (3, N) in their dtype.
 
     ``level`` (N,) or (1,) fractional: the two levels around it blended
-    linearly.  A uniform environment is its colour at every level.
+    linearly, folded into the corners' weights (eight weighted records per
+    point: the four of each level's bilinear lookup, times 1 - f and f;
+    :class:`_Arena`).  A uniform environment is its colour at every level.
+    Blocks of :data:`LOOKUP_BLOCK` points.
     """
     directions = np.asarray(directions)
     dt = directions.dtype if directions.dtype in (np.float32, np.float64) else np.dtype(np.float64)
     n = directions.shape[1]
     if env.is_uniform:
         return np.broadcast_to((env.color * env.strength).astype(dt)[:, None], (3, n)).copy()
-    d = lat_long.rotate_z(directions.astype(dt, copy=False), env.rotation_deg)
-    u, v = lat_long.direction_to_equirectangular(d)
-    t = np.broadcast_to(np.asarray(level), (n,))
-    lo = np.floor(t).astype(np.int16)
-    frac = (t - lo).astype(dt)
     out = np.empty((3, n), dtype=dt)
+    if n == 0:
+        return out
     top = _MAX_LEVEL[model]
-    order = None
-    if lo.min() != lo.max():
-        # Several levels: the points sorted by level (a radix sort of 16-bit integers), so that each
-        # level reads a contiguous run, and the result is put back in one scatter.
-        order = np.argsort(lo, kind="stable")
-        lo, frac, u, v = lo[order], frac[order], u[order], v[order]
-    bounds = np.flatnonzero(np.diff(lo)) + 1
-    starts = np.concatenate([[0], bounds])
-    stops = np.concatenate([bounds, [n]])
-    for start, stop in zip(starts, stops):  # a loop over the (few) levels in use
-        at = slice(int(start), int(stop))
-        lv = int(lo[start])
-        f = frac[at]
-        uu, vv = u[at], v[at]
-        acc = None
-        for level_map_index, weight in ((lv, 1 - f), (min(lv + 1, top), f)):
-            if not np.any(weight):
-                continue
-            m = _level_map(env, model, distribution, level_map_index)
-            look = lat_long.bilinear(_mirror_map(env, dt), uu, vv) if m is None else _node_lookup(m, uu, vv)
-            acc = look * weight if acc is None else acc + look * weight
-        out[:, at] = acc
-    if order is not None:
-        unsorted = np.empty_like(out)
-        unsorted[:, order] = out
-        out = unsorted
-    return out * dt.type(env.strength)
+    level = np.asarray(level)
+    t_all = level.reshape(-1) if level.size == 1 else np.broadcast_to(level, (n,))
+    first = int(np.floor(t_all.min()))
+    last = min(int(np.floor(t_all.max())) + 1, top)
+    records, table = _ladder(env, model, distribution, first, last, dt)
+    strength = dt.type(env.strength)
+    for a in range(0, n, LOOKUP_BLOCK):     # blocks of points, each vectorized
+        at = slice(a, min(a + LOOKUP_BLOCK, n))
+        d = lat_long.rotate_z(directions[:, at].astype(dt, copy=False), env.rotation_deg)
+        u, v = lat_long.direction_to_equirectangular(d)
+        t = t_all if t_all.shape == (1,) else t_all[at]
+        lo = np.floor(t).astype(np.intp)
+        frac = (t - lo).astype(dt)
+        hi = np.minimum(lo + 1, top)
+        block = _lookup_block(records, table, lo, hi, frac, u, v, out[:, at])
+        block *= strength
+    return out
 
 
 def view_narrowing(cos_view):
@@ -710,8 +892,21 @@ def environment_specular(model, params, normals, view_dirs, source, distribution
     nn = nn.astype(dt, copy=False)
     vv = np.asarray(view_dirs).astype(dt, copy=False)
     k = nn.shape[1]
-    if k == 0:
-        return np.zeros((3, 0), dtype=np.float32)
+    out = np.empty((3, k), dtype=np.float32)
+    if isinstance(source, np.ndarray) or k <= LOOKUP_BLOCK:
+        return _specular_block(model, params, nn, vv, source, distribution, points, out)
+    for a in range(0, k, LOOKUP_BLOCK):     # blocks of points: their temporaries stay small (LOOKUP_BLOCK)
+        at = slice(a, min(a + LOOKUP_BLOCK, k))
+        _specular_block(model, params.take(at), nn[:, at], vv[:, at], source, distribution,
+                        None if points is None else points[:, at], out[:, at])
+    return out
+
+
+def _specular_block(model, params, nn, vv, source, distribution, points, out):
+    """:func:`environment_specular` of one block of points, written into ``out`` (3, K) float32."""
+    if nn.shape[1] == 0:
+        return out
+    dt = nn.dtype
     n_v = nn[0] * vv[0] + nn[1] * vv[1] + nn[2] * vv[2]
     r = 2 * n_v * nn - vv
     level = level_of(model, params)
@@ -729,7 +924,8 @@ def environment_specular(model, params, normals, view_dirs, source, distribution
             light = source.radiance(r)
     light = np.asarray(light).astype(dt, copy=False)
     albedo = _albedo(model, distribution, level, n_v, np.asarray(params.f0))
-    out = np.asarray(params.specular).astype(dt, copy=False) * albedo * light
+    spec = np.asarray(params.specular).astype(dt, copy=False) * albedo * light
     if model == "cook_torrance":
-        out = np.where(n_v > 0, out, 0)
-    return out.astype(np.float32, copy=False)
+        spec = np.where(n_v > 0, spec, 0)
+    out[...] = spec
+    return out

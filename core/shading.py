@@ -144,10 +144,16 @@ def environment_light(model, scene, normals, view_dirs, params, material_ids, re
     for source, mats in groups.values():   # a loop over sources (the environment and a few objects)
         if getattr(source, "added_elsewhere", False):    # its light comes from another pass (core.reflections)
             continue
-        idx = np.flatnonzero(np.isin(material_ids, mats))
-        if len(idx) == 0:
+        if len(groups) == 1:
+            member = on                   # every reflecting material takes its light from this source
+        else:
+            table = np.zeros(len(reflect), dtype=bool)
+            table[mats] = True
+            member = table[material_ids]
+        whole = bool(member.all())
+        idx = None if whole else np.flatnonzero(member)
+        if idx is not None and len(idx) == 0:
             continue
-        whole = len(idx) == n
         nn, vv, pts = (a if a is None or whole else np.take(a, idx, axis=1) for a in (normals, view_dirs, points))
         sub = params if whole else params.take(idx)
         spec = envmap.environment_specular(model, sub, nn, vv, source, distribution, pts)
@@ -156,12 +162,12 @@ def environment_light(model, scene, normals, view_dirs, params, material_ids, re
         else:
             out[:, idx] += spec
     if scene.ambient_source == "environment":
-        idx = np.flatnonzero(on)
-        nn = normals if len(idx) == n else np.take(normals, idx, axis=1)
-        diffuse = params.diffuse if len(idx) == n or params.diffuse.shape[1] == 1 else \
-            np.take(params.diffuse, idx, axis=1)
+        whole = bool(on.all())
+        idx = None if whole else np.flatnonzero(on)
+        nn = normals if whole else np.take(normals, idx, axis=1)
+        diffuse = params.diffuse if whole or params.diffuse.shape[1] == 1 else np.take(params.diffuse, idx, axis=1)
         e = (diffuse * (envmap.irradiance(env, nn.astype(_DTYPE, copy=False)) / np.float32(np.pi))).astype(_DTYPE)
-        if len(idx) == n:
+        if whole:
             out += e
         else:
             out[:, idx] += e
@@ -203,7 +209,6 @@ def _internal(rows):
 
 
 SAMPLES_PER_CHUNK = 1 << 15   # per-sample work in cache-sized blocks (~0.4 MB per (3, n) float32 array)
-ENVIRONMENT_BLOCK = 1 << 18   # environment lookups per call (~13 MB of gathered corners at most)
 
 
 def _chunks(n):
@@ -427,26 +432,18 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
             env_unit = env_unit.reshape(3, 3, u)                                 # (rgb, corner, face)
     params_all = params if params is not None else sample_params(scene, geometry, surface)
     reflect = reflecting_materials(scene, reflection_sources)
-    ids = None
-    if reflect is not None:
-        ids = np.take(geometry.material_id, tri)
-        if scene.ambient_source == "environment":
-            params_all = _ambient_off(params_all, reflect[ids])
     ambient_off_everywhere = reflect is not None and scene.ambient_source == "environment" and bool(reflect.all())
-    env_all = None
-    if reflect is not None and mode == "phong" and exact and not textured:
-        # Per sample, at the camera pass's own normals and view directions: in large blocks, as the
-        # lookups' cost is mostly per call and per level in use.
-        env_all = np.empty((3, k), dtype=_DTYPE)
-        for a in range(0, k, ENVIRONMENT_BLOCK):
-            bl = slice(a, min(a + ENVIRONMENT_BLOCK, k))
-            env_all[:, bl] = environment_light(model, scene, n_all[:, bl], surface.view_dir[:, bl].astype(_DTYPE),
-                                               params_all.take(bl), ids[bl], reflect, distribution,
-                                               reflection_sources, surface.position[:, bl])
+    # Where the environment's diffuse light replaces the ambient term (environment_light), alpha_a is 0;
+    # per sample, where every material reflects, the ambient term is left out altogether (C_A = 0 below).
+    ambient_off = reflect is not None and scene.ambient_source == "environment" and \
+        not (ambient_off_everywhere and mode == "phong")
     ambient = np.asarray(scene.ambient, dtype=_DTYPE)[:, None]
     def block(sl):                       # one block of samples; blocks are independent
         t = tri[sl]
         params = params_all.take(sl)
+        ids = None if reflect is None else np.take(geometry.material_id, t)
+        if ambient_off:
+            params = _ambient_off(params, reflect[ids])
         if mode == "phong":
             if exact:
                 # Perspective-correct interpolation of the corners is the ray's hit point,
@@ -474,11 +471,10 @@ def shade(mode, model, scene, geometry, surface, bary, shadow, distribution="bec
                 color[:, sl] = lighting.c_orig(model, lights, np.zeros(3), p, n_sl, v, params, shadow[:, sl],
                                                distribution)
                 color[:, sl] += params.ambient * env_ambient
-            if env_all is not None:
-                color[:, sl] += env_all[:, sl]
-            elif reflect is not None:
-                color[:, sl] += environment_light(model, scene, n_sl, v, params, ids[sl], reflect, distribution,
-                                                  reflection_sources, p)
+            if reflect is not None:
+                # Per sample, at the camera pass's own normals and view directions where they are exact.
+                color[:, sl] += environment_light(model, scene, n_sl, v, params, ids, reflect, distribution,
+                                                  reflection_sources, surface.position[:, sl] if exact else p)
             return
         inv = inverse[sl]
         if mode == "gouraud":
