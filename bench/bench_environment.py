@@ -14,10 +14,12 @@ Prints and records in docs/benchmarks.md:
   from the environment, environment mapping on every material) against the
   same frame without an environment (targets: <= 15 % more, <= 1 s, 0 s).
 
-Wall-clock and CPU seconds (time.process_time) both: on a loaded machine
-the CPU time is the steadier figure.
+Wall-clock and CPU seconds (time.process_time, all threads) both, the
+target beside each figure: on a loaded machine the CPU time is the steadier
+figure.  The frame's renders use the renderer's default thread count (all
+cores), as bench_render.py's do.
 
-    .venv/bin/python bench/bench_environment.py [--no-record] [--no-plot]
+    .venv/bin/python bench/bench_environment.py [--no-record] [--no-plot] [--only prefilter|frame]
 """
 
 import argparse
@@ -169,8 +171,9 @@ def prefiltering(sky):
         again = envmap.cache_info()["misses"] - info["misses"]
         what = f"s = {mat.shininess:g}" if model != "cook_torrance" else f"m = {mat.roughness:g}"
         print(f"pre-filter 1024x512 for {model} ({what}, levels {int(level[0])}, {int(level[0]) + 1}): "
-              f"{wall:.3f} s wall, {cpu:.3f} s CPU, {info['misses']} maps computed; cached: {wall2 * 1e3:.2f} ms "
-              f"wall, {again} computed")
+              f"{wall:.3f} s wall, {cpu:.3f} s CPU, {info['misses']} maps computed (target 1 s: "
+              f"{'met' if max(wall, cpu) <= 1.0 else 'MISSED'}); cached: {wall2 * 1e3:.2f} ms wall, "
+              f"{cpu2 * 1e3:.2f} ms CPU, {again} computed (target 0 s: {'met' if again == 0 else 'MISSED'})")
         rows.append((f"pre-filter a 1024x512 HDR for one {model} material (cold)", f"{wall:.3f} s ({cpu:.3f} s CPU)",
                      "1 s"))
         rows.append(("the same, cached", f"{wall2 * 1e3:.2f} ms, {again} maps computed", "0 s"))
@@ -216,10 +219,12 @@ def frame(sky):
     for label, _ in cases:
         t, c = statistics.median(walls[label]), statistics.median(cpus[label])
         base = (t, c) if base is None else base
+        added = "" if base == (t, c) else \
+            f"; target +15 %: {'met' if max(t / base[0], c / base[1]) <= 1.15 else 'MISSED'}"
         print(f"960x540 frame, {label}: {t:.3f} s wall, {c:.3f} s CPU (medians of 5, interleaved): "
-              f"{100 * (t / base[0] - 1):+.1f} % wall, {100 * (c / base[1] - 1):+.1f} % CPU")
+              f"{100 * (t / base[0] - 1):+.1f} % wall, {100 * (c / base[1] - 1):+.1f} % CPU{added}")
         rows.append((f"960x540 frame of bench_render, {label}",
-                     f"{t:.3f} s ({c:.3f} s CPU; {100 * (c / base[1] - 1):+.1f} % CPU)",
+                     f"{t:.3f} s ({100 * (t / base[0] - 1):+.1f} %; {c:.3f} s CPU, {100 * (c / base[1] - 1):+.1f} %)",
                      "+15 %" if base != (t, c) else None))
     return rows
 
@@ -228,7 +233,13 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-record", action="store_true", help="only print; leave docs/benchmarks.md as it is")
     parser.add_argument("--no-plot", action="store_true", help="do not write docs/images/lobe_energy.png")
+    parser.add_argument("--only", choices=("prefilter", "frame"),
+                        help="only the pre-filtering or only the frame's figures (implies --no-record --no-plot)")
     args = parser.parse_args(argv)
+    if args.only:
+        sky = hdr_sky()
+        (prefiltering if args.only == "prefilter" else frame)(sky)
+        return
     rows = energies()
     if not args.no_plot:
         plot(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "images",

@@ -63,6 +63,7 @@ import numpy as np
 from . import envmap
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
+from . import threads as thread_pool
 from .environment import texel_directions
 from .lighting import apply_depth_cue
 from .scene import EXPONENT_LIMIT, ROUGHNESS_RANGE, Camera, Environment, SceneError
@@ -79,6 +80,7 @@ REFLECTING = ("cube_map", "mirror")                        # the kinds this modu
 DEFAULT_CUBE_MAP_RESOLUTION = 256
 CUBE_MAP_RESOLUTION_RANGE = (4, 4096)
 RAYS_PER_CHUNK = 1 << 18                                   # mirror rays alive at once (bounded memory)
+MIRROR_RAYS_PER_BLOCK = 1 << 15                            # ... where the hits' light is per hit (_rays_per_block)
 BELOW_SURFACE = 1e-4                                       # r.n_geo below this is bent to it (see module doc)
 
 # The six faces: (forward, up hint).  The frame of each face is read back from the
@@ -322,11 +324,16 @@ def cube_views(renderer, meshes, resolution, progress=None):
     centre = object_centre(geometry, meshes)
     near, far = _near_far(geometry, centre)
     views = []
+    hidden = without_hidden(geometry, meshes)       # one copy for the six faces (Renderer.surface reads it)
     for i, cam in enumerate(face_cameras(centre, resolution, near, far)):
-        face = None if progress is None else \
-            (lambda f, m, i=i: progress((i + f) / 6.0, f"reflections: cube map face {FACES[i][0]}"))
+        def face(f, m, i=i):
+            # Faces rendered side by side (render_cube_map) report from the caller's thread only.
+            if progress is not None and not thread_pool.in_worker():
+                progress((i + f) / 6.0, f"reflections: cube map face {FACES[i][0]}")
         view = renderer.view(cam, hidden=meshes, progress=face)
         view.cube_centre = centre
+        view.face_progress = face
+        view.hidden_geometry = (geometry, hidden)
         views.append(view)
     return views
 
@@ -351,8 +358,12 @@ def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="pho
     if shadows == "raytraced" and raytrace.resolve_backend(
             geometry, renderer.shadow_options.get("raytrace_backend", "auto")) == "embree":
         renderer.shadow_state().embree()        # built once here; every face's view shares it
+    if shadows == "raytraced":
+        renderer.triangle_magnitude()           # the shadow rays' offsets: built once here, before the threads
     faces = np.empty((6, resolution + 2, resolution + 2, 3), dtype=np.float32)
-    for i, view in enumerate(views):       # six renders, each vectorized
+
+    def render_face(i):
+        view = views[i]
         cam = view.camera
         res = view.render(lighting, shading, shadows, interpolation, normal_weighting, distribution)
         color = res.color
@@ -364,6 +375,19 @@ def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="pho
                 color[empty] += from_env.astype(np.float32)
                 color = color.reshape(res.color.shape)
         faces[i] = color
+
+    # The six faces side by side on the renderer's threads where a face's work is its own (its camera
+    # pass, its shading; the ray-traced shadows' Embree scene built above): each face then runs one
+    # thread's worth of NumPy from end to end, which keeps both cores busy where a single face's own
+    # threads leave them idle (its clip set-up, its resolve).  Shadow maps and the camera-space
+    # techniques build shared state lazily, so their faces run one after the other.
+    parallel = shadows in ("none", "raytraced") and renderer.threads > 1
+    if parallel:
+        thread_pool.parallel_map(render_face, range(6), renderer.threads,
+                                 lambda f, _: views[int(round(f * 6))].face_progress(0.0, None))
+    else:
+        for i in range(6):                 # six renders, each vectorized
+            render_face(i)
     return CubeMap.from_cameras(faces, [v.camera for v in views], views[0].cube_centre)
 
 
@@ -540,6 +564,48 @@ def shade_hits(renderer, surface, lighting, shadows, normal_weighting="area", di
     return color
 
 
+def _occluders(renderer):
+    """What the mirror rays are traced against: the render's Embree scene (built here, once, before any
+    thread asks for it) or the NumPy twin."""
+    geometry = renderer.base_geometry
+    backend = raytrace.resolve_backend(geometry, renderer.shadow_options.get("raytrace_backend", "auto"))
+    return renderer.shadow_state().embree() if backend == "embree" else raytrace.NumpyOccluders(geometry)
+
+
+def _rays_per_block(shadows):
+    """Mirror rays per block: small blocks (their temporaries stay in the cache, the blocks run on the
+    renderer's threads) where every hit's light depends on that hit alone; :data:`RAYS_PER_CHUNK` where
+    the hits' shadow maps are fitted to the hits of a block (the same maps as ever)."""
+    return RAYS_PER_CHUNK if hit_technique(shadows) == "shadow_map" else MIRROR_RAYS_PER_BLOCK
+
+
+def _trace_block(renderer, occluders, points, normal_geo, magnitude, directions, lighting, shadows,
+                 normal_weighting, distribution):
+    """:func:`trace_mirror` of one block of rays: (3, K) float64."""
+    scene = renderer.scene
+    geometry = renderer.base_geometry
+    eps = raytrace.ray_offset(points, normal_geo, magnitude)
+    origins = points + normal_geo * eps
+    hit_tri, bary = first_hit(occluders, geometry, origins, directions)
+    hit = np.flatnonzero(hit_tri >= 0)
+    out = np.zeros(points.shape)
+    if len(hit) == len(hit_tri):         # every ray hits: no gathers
+        surf = hit_surface(geometry, hit_tri, bary, origins, directions)
+        out[...] = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
+        return out
+    if len(hit):
+        surf = hit_surface(geometry, hit_tri[hit], bary[:, hit], origins[:, hit], directions[:, hit])
+        out[:, hit] = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
+    miss = np.flatnonzero(hit_tri < 0)
+    if len(miss) and scene.environment is not None:
+        out[:, miss] = scene.environment.radiance(directions[:, miss])
+    return out
+
+
+def _blocks(k, size):
+    return [slice(a, min(a + size, k)) for a in range(0, k, size)]
+
+
 def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong", shadows="none",
                  normal_weighting="area", distribution="beckmann", progress=None):
     """The radiance (3, K) float64 arriving at ``points`` along ``directions`` (slide 15's E S D L).
@@ -550,33 +616,23 @@ def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong"
     The origin is pushed off the surface along n_geo by the hit point's own
     floating-point error bound, as the shadow rays' (:func:`core.shadows.raytrace.ray_offset`);
     hits are shaded by :func:`shade_hits`, escaping rays see the environment
-    (black without one).  Rays run in chunks of :data:`RAYS_PER_CHUNK`;
-    ``progress(fraction, message)`` (optional; may raise core.Cancelled) is
-    called before each.
+    (black without one).  Rays run in blocks (:func:`_rays_per_block`) on the
+    renderer's threads; ``progress(fraction, message)`` (optional; may raise
+    core.Cancelled) is called before each.
     """
-    scene = renderer.scene
-    geometry = renderer.base_geometry
-    backend = raytrace.resolve_backend(geometry, renderer.shadow_options.get("raytrace_backend", "auto"))
-    occluders = renderer.shadow_state().embree() if backend == "embree" else raytrace.NumpyOccluders(geometry)
     k = points.shape[1]
     out = np.zeros((3, k))
+    occluders = _occluders(renderer)
     magnitude = np.take(renderer.triangle_magnitude(), tri)
-    for a in range(0, k, RAYS_PER_CHUNK):
-        if progress is not None:
-            progress(a / k, "reflections: mirror rays")
-        sl = slice(a, min(a + RAYS_PER_CHUNK, k))
-        eps = raytrace.ray_offset(points[:, sl], normal_geo[:, sl], magnitude[sl])
-        origins = points[:, sl] + normal_geo[:, sl] * eps
-        d = directions[:, sl]
-        hit_tri, bary = first_hit(occluders, geometry, origins, d)
-        hit = np.flatnonzero(hit_tri >= 0)
-        miss = np.flatnonzero(hit_tri < 0)
-        block = out[:, sl]
-        if len(hit):
-            surf = hit_surface(geometry, hit_tri[hit], bary[:, hit], origins[:, hit], d[:, hit])
-            block[:, hit] = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
-        if len(miss) and scene.environment is not None:
-            block[:, miss] = scene.environment.radiance(d[:, miss])
+
+    def block(sl):
+        out[:, sl] = _trace_block(renderer, occluders, points[:, sl], normal_geo[:, sl], magnitude[sl],
+                                  directions[:, sl], lighting, shadows, normal_weighting, distribution)
+
+    blocks = _blocks(k, _rays_per_block(shadows))
+    threads = 1 if hit_technique(shadows) == "shadow_map" else renderer.threads
+    thread_pool.parallel_map(block, blocks, threads,
+                             None if progress is None else lambda f, _: progress(f, "reflections: mirror rays"))
     return out
 
 
@@ -643,6 +699,35 @@ def mirror_light(renderer, samples, normals, lighting="phong", shadows="none", n
                         normal_weighting, distribution, progress)
 
 
+def _add_mirrors(renderer, color, samples, normals, lighting, shadows, normal_weighting, distribution, progress):
+    """``color`` (3, K) += the mirror light of the covered ``samples`` (M,) (:func:`mirror_light`, through
+    the shared hook :func:`core.envmap.environment_specular`), a block of rays at a time on the
+    renderer's threads: r, the traced radiance and the specular term of each block together, so that
+    no (3, M) array of them is ever held (each block writes its own samples of ``color``)."""
+    surf = renderer.surface()
+    params = renderer.material_params()
+    occluders = _occluders(renderer)
+    magnitude = renderer.triangle_magnitude()
+    every = len(samples) == surf.count           # all covered samples reflect: slices, no gathers
+    m = len(samples)
+
+    def block(sl):
+        at = sl if every else samples[sl]
+
+        def pick(a):
+            return a[:, at] if every else np.take(a, at, axis=1)
+        n_geo, p, v, n = pick(surf.normal_geo), pick(surf.position), pick(surf.view_dir), pick(normals)
+        r = reflection_vectors(n, v, n_geo)
+        light = _trace_block(renderer, occluders, p, n_geo, np.take(magnitude, surf.tri[at]), r, lighting, shadows,
+                             normal_weighting, distribution)
+        sub = params.take(at)
+        color[:, at] += envmap.environment_specular(lighting, sub, n, v, light, distribution, p)
+
+    threads = 1 if hit_technique(shadows) == "shadow_map" else renderer.threads
+    thread_pool.parallel_map(block, _blocks(m, _rays_per_block(shadows)), threads,
+                             None if progress is None else lambda f, _: progress(f, "reflections: mirror rays"))
+
+
 def add_reflections(renderer, color, normals, lighting, shading, shadows, interpolation="perspective",
                     normal_weighting="area", distribution="beckmann", progress=None):
     """``color`` (3, K) float32 with the specular light of "cube_map" and "mirror" materials added.
@@ -688,8 +773,8 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
     if len(mirror):
         with renderer.timings.stage("reflections: mirror"):
             within = None if progress is None else (lambda f, m: progress(f / parts, m))
-            add(mirror, mirror_light(renderer, mirror, normals, lighting, shadows, normal_weighting, distribution,
-                                     within))
+            _add_mirrors(renderer, color, mirror, normals, lighting, shadows, normal_weighting, distribution,
+                         within)
     first = int(len(mirror) > 0)
     for j, m in enumerate(objects):         # a loop over reflective objects, each lookup vectorized
         part = ((first + j) / parts, (first + j + 1) / parts)

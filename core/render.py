@@ -392,7 +392,9 @@ class Renderer:
         if self._surface is None:
             geometry = self.base_geometry
             if self._hidden:
-                geometry = reflections.without_hidden(geometry, self._hidden)
+                shared = getattr(self, "hidden_geometry", None)       # a cube map's six faces share one
+                geometry = shared[1] if shared is not None and shared[0] is geometry else \
+                    reflections.without_hidden(geometry, self._hidden)
             with self.timings.stage("visibility"):
                 self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub(*_VISIBILITY),
                                             n_threads=self.threads, cutout=Cutout.of(self.scene, geometry))
