@@ -101,11 +101,16 @@ def bilinear(image, u, v):
     r0 = np.clip(y0i, 0, h - 1)
     r1 = np.clip(y0i + 1, 0, h - 1)
     flat = image.reshape(h * w, -1)
-    out = (np.take(flat, r0 * w + x0, axis=0) * ((1.0 - fx) * (1.0 - fy))[:, None]
-           + np.take(flat, r0 * w + x1, axis=0) * (fx * (1.0 - fy))[:, None]
-           + np.take(flat, r1 * w + x0, axis=0) * ((1.0 - fx) * fy)[:, None]
-           + np.take(flat, r1 * w + x1, axis=0) * (fx * fy)[:, None])
-    return np.ascontiguousarray(out.T)
+    # The corners' rows taken as (C, N) views, so each product and sum runs along the points (the
+    # same operations in the same order as on (N, C) rows, without their three-wide inner loops).
+    first = np.take(flat, r0 * w + x0, axis=0).T
+    weight = (1.0 - fx) * (1.0 - fy)
+    out = np.empty(first.shape, dtype=np.result_type(first, weight))
+    np.multiply(first, weight, out=out)
+    out += np.take(flat, r0 * w + x1, axis=0).T * (fx * (1.0 - fy))
+    out += np.take(flat, r1 * w + x0, axis=0).T * ((1.0 - fx) * fy)
+    out += np.take(flat, r1 * w + x1, axis=0).T * (fx * fy)
+    return out
 
 
 def sh_basis(directions):

@@ -722,12 +722,33 @@ def _level_map(env, model, distribution, level):
         return _arena(env)[1].view(key)
 
 
+_SCRATCH = threading.local()      # per thread: the lookups' largest temporaries, reused block after block
+
+
+def _scratch(name, shape, dtype):
+    """A per-thread buffer of ``shape`` and ``dtype`` for :func:`_lookup_block` (reused: arrays of a
+    megabyte, freshly allocated per block, would be mapped from the system, page faults and all)."""
+    buffers = getattr(_SCRATCH, "buffers", None)
+    if buffers is None:
+        buffers = _SCRATCH.buffers = {}
+    key = (name, np.dtype(dtype).str)
+    found = buffers.get(key)
+    size = int(np.prod(shape))
+    if found is None or found.size < size:
+        found = buffers[key] = np.empty(max(size, 4 * LOOKUP_BLOCK), dtype=dtype)
+    return found[:size].reshape(shape)
+
+
 def _lookup_block(records, table, lo, hi, frac, u, v, out):
     """out (3, n) = the two levels ``lo``, ``hi`` (n,) of every point blended by ``frac``: eight weighted
     records (the four corners of each level's bilinear lookup, times 1 - f and f), gathered from the
     arena, summed per channel."""
     offset, stride, width, a, b = table
-    tmp = np.empty(out.shape[1], dtype=out.dtype)
+    n = out.shape[1]
+    tmp = _scratch("tmp", (n,), out.dtype)
+    index = _scratch("index", (4, n), np.intp)
+    weights = _scratch("weights", (4, n), out.dtype)
+    gathered = _scratch("corners", (4, n), np.complex128)
     first = True
     for level, weight in ((lo, 1 - frac), (hi, frac)):
         constant = level.shape == (1,)
@@ -740,7 +761,6 @@ def _lookup_block(records, table, lo, hi, frac, u, v, out):
         y += bb
         r0 = np.floor(y)
         fy = y - r0
-        index = np.empty((4,) + u.shape, dtype=np.intp)
         np.multiply(r0.astype(np.intp), s, out=index[0])
         index[0] += c0.astype(np.intp)
         index[0] += o
@@ -748,13 +768,13 @@ def _lookup_block(records, table, lo, hi, frac, u, v, out):
         np.add(index[0], s, out=index[2])
         np.add(index[2], 1, out=index[3])
         gx, gy = 1 - fx, 1 - fy
-        weights = np.empty((4,) + u.shape, dtype=out.dtype)
         np.multiply(gx, gy, out=weights[0])
         np.multiply(fx, gy, out=weights[1])
         np.multiply(gx, fy, out=weights[2])
         np.multiply(fx, fy, out=weights[3])
         weights *= weight
-        corners = np.take(records, index).view(np.float32).reshape(4, -1, 4)      # (4, n, RGBA)
+        np.take(records, index, out=gathered)
+        corners = gathered.view(np.float32).reshape(4, n, 4)                  # (4, n, RGBA)
         for k in range(4):                 # corners, then channels: a fixed 4 x 3, vectorized over points
             for ch in range(3):
                 if first:
@@ -797,8 +817,7 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
         t = t_all if t_all.shape == (1,) else t_all[at]
         lo = np.floor(t).astype(np.intp)
         frac = (t - lo).astype(dt)
-        hi = np.minimum(lo + 1, top)
-        block = _lookup_block(records, table, lo, hi, frac, u, v, out[:, at])
+        block = _lookup_block(records, table, lo, np.minimum(lo + 1, top), frac, u, v, out[:, at])
         block *= strength
     return out
 
@@ -906,15 +925,17 @@ def _specular_block(model, params, nn, vv, source, distribution, points, out):
     """:func:`environment_specular` of one block of points, written into ``out`` (3, K) float32."""
     if nn.shape[1] == 0:
         return out
-    dt = nn.dtype
     n_v = nn[0] * vv[0] + nn[1] * vv[1] + nn[2] * vv[2]
-    r = 2 * n_v * nn - vv
     level = level_of(model, params)
+    if isinstance(source, np.ndarray) or (isinstance(source, Environment) and source.is_uniform):
+        # The light is already there, or the same along every r at every level: no lookup to make.
+        light = source if isinstance(source, np.ndarray) else \
+            prefiltered_radiance(source, model, level, nn, distribution)
+        return _weighted(model, params, level, n_v, light, distribution, out)
+    r = 2 * n_v * nn - vv
     lookup = level if model == "phong" else np.clip(level + view_narrowing(n_v), 0.0, _MAX_LEVEL[model])
     if isinstance(source, Environment):
         light = prefiltered_radiance(source, model, lookup, r, distribution)
-    elif isinstance(source, np.ndarray):
-        light = source
     elif hasattr(source, "prefiltered_radiance"):
         light = source.prefiltered_radiance(model, lookup, r, distribution, points)
     else:
@@ -922,6 +943,12 @@ def _specular_block(model, params, nn, vv, source, distribution, points, out):
             light = source.radiance(r, points=points) if points is not None else source.radiance(r)
         except TypeError:
             light = source.radiance(r)
+    return _weighted(model, params, level, n_v, light, distribution, out)
+
+
+def _weighted(model, params, level, n_v, light, distribution, out):
+    """out (3, K) float32 = alpha_sp A(level, n.v) ``light`` (0 where n.v <= 0 for Cook-Torrance)."""
+    dt = n_v.dtype
     light = np.asarray(light).astype(dt, copy=False)
     albedo = _albedo(model, distribution, level, n_v, np.asarray(params.f0))
     spec = np.asarray(params.specular).astype(dt, copy=False) * albedo * light

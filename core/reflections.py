@@ -670,15 +670,19 @@ def reflection_sources(scene):
 
 def _reflective_samples(renderer):
     """(samples (M,) int64 among the covered samples, kind (M,) str) of "cube_map" and "mirror"
-    materials, or None when there are none."""
+    materials, or None when there are none (small integer codes per sample, the strings per material)."""
     scene = renderer.scene
     kinds = np.array([reflection_kind(m) for m in scene.materials] or ["environment"])
-    if not np.isin(kinds, REFLECTING).any():
+    code = np.array([REFLECTING.index(k) + 1 if k in REFLECTING else 0 for k in kinds], dtype=np.int8)
+    if not code.any():
         return None
     surf = renderer.surface()
-    kind = kinds[np.take(renderer.base_geometry.material_id, surf.tri)]
-    samples = np.flatnonzero(np.isin(kind, REFLECTING))
-    return (samples, kind[samples]) if len(samples) else None
+    per_sample = code[np.take(renderer.base_geometry.material_id, surf.tri)]
+    samples = np.flatnonzero(per_sample)
+    if not len(samples):
+        return None
+    names = np.array(("",) + REFLECTING)
+    return samples, names[per_sample[samples]]
 
 
 def mirror_light(renderer, samples, normals, lighting="phong", shadows="none", normal_weighting="area",
