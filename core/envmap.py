@@ -773,7 +773,7 @@ def _lookup_block(records, table, lo, hi, frac, u, v, out):
         np.multiply(gx, fy, out=weights[2])
         np.multiply(fx, fy, out=weights[3])
         weights *= weight
-        np.take(records, index, out=gathered)
+        np.take(records, index, out=gathered, mode="clip")     # valid by construction; "raise" would buffer
         corners = gathered.view(np.float32).reshape(4, n, 4)                  # (4, n, RGBA)
         for k in range(4):                 # corners, then channels: a fixed 4 x 3, vectorized over points
             for ch in range(3):
