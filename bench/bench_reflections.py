@@ -16,8 +16,10 @@ a ground plane, 196k triangles, a point light and a spotlight, no shadows):
   Embree scene is built once per geometry and shared with the ray-traced
   shadows: printed apart, as bench_shadows.py does.
 
-Wall-clock medians and the process's CPU time per run are printed (on a
-loaded machine the CPU time is the steadier figure).
+Wall-clock medians and the process's CPU time per run (time.process_time,
+all threads: the renders use every core, so CPU time can exceed the wall
+time) are printed, each with the target beside it (on a loaded machine the
+CPU time is the steadier figure).
 
     .venv/bin/python bench/bench_reflections.py [--repeat 5] [--no-record]
 """
@@ -58,6 +60,10 @@ def timed(fn, repeat):
         wall.append(time.perf_counter() - t)
         cpu.append(time.process_time() - c)
     return statistics.median(wall), statistics.median(cpu)
+
+
+def verdict(seconds, target):
+    return "met" if seconds <= target else "MISSED"
 
 
 def cube_map_scene():
@@ -118,7 +124,7 @@ def main(argv=None):
     runs = [cube_only() for _ in range(args.repeat)]
     wall, cpu = statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
     print(f"reflection cube map, 6 x 256^2, {scene.triangle_count} triangles: {wall:.3f} s wall "
-          f"(CPU {cpu:.3f} s; target 0.4 s: {'met' if wall <= 0.4 else 'MISSED'})")
+          f"({verdict(wall, 0.4)}), {cpu:.3f} s CPU ({verdict(cpu, 0.4)}); target 0.4 s")
     rows.append((f"reflection cube map, 6 x 256^2, {scene.triangle_count / 1000:.0f}k triangles",
                  f"{wall:.3f} s (CPU {cpu:.3f} s)", "0.4 s"))
 
@@ -133,8 +139,9 @@ def main(argv=None):
     full_wall, full_cpu = timed(lambda: traced.render(lighting="blinn_phong"), args.repeat)
     added, added_cpu = full_wall - base_wall, full_cpu - base_cpu
     print(f"ray-traced mirrors at 960x540 ({100 * share:.0f}% of the pixels mirror): +{added:.3f} s wall "
-          f"(CPU +{added_cpu:.3f} s) over the shading's {base_wall:.3f} s; target 0.15 s: "
-          f"{'met' if added <= 0.15 else 'MISSED'}; the Embree scene, built once per renderer: {embree:.3f} s")
+          f"({verdict(added, 0.15)}), +{added_cpu:.3f} s CPU ({verdict(added_cpu, 0.15)}) over the shading's "
+          f"{base_wall:.3f} s wall, {base_cpu:.3f} s CPU; target 0.15 s; the Embree scene, built once per "
+          f"renderer: {embree:.3f} s")
     rows.append((f"ray-traced mirrors added at 960x540, {100 * share:.0f}% of the pixels mirror",
                  f"{added:.3f} s (CPU {added_cpu:.3f} s); + {embree:.2f} s to build the Embree scene once "
                  "per geometry", "0.15 s"))

@@ -524,7 +524,10 @@ def hit_surface(geometry, tri, bary, origins, directions):
     triangle's back side.
     """
     corners = np.take(geometry.positions, geometry.triangles[tri], axis=0)        # (K, 3 corners, 3)
-    position = np.einsum("kcj,ck->jk", corners, bary)
+    # (3, K) in C order: einsum would hand back the transpose of a (K, 3) array, and every row operation of
+    # the shading (its light vectors, per coordinate) would then stride through memory, several times slower.
+    position = np.empty((3, len(tri)))
+    np.einsum("kcj,ck->jk", corners, bary, out=position)
     k = len(tri)
     fn = np.take(geometry.face_normal, tri, axis=0).T
     back = fn[0] * directions[0] + fn[1] * directions[1] + fn[2] * directions[2] > 0
