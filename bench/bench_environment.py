@@ -176,7 +176,8 @@ def prefiltering(sky):
               f"{cpu2 * 1e3:.2f} ms CPU, {again} computed (target 0 s: {'met' if again == 0 else 'MISSED'})")
         rows.append((f"pre-filter a 1024x512 HDR for one {model} material (cold)", f"{wall:.3f} s ({cpu:.3f} s CPU)",
                      "1 s"))
-        rows.append(("the same, cached", f"{wall2 * 1e3:.2f} ms, {again} maps computed", "0 s"))
+        rows.append(("the same, cached", f"{wall2 * 1e3:.2f} ms ({cpu2 * 1e3:.2f} ms CPU), {again} maps computed",
+                     "0 s"))
     for model in ("phong", "blinn_phong", "cook_torrance"):
         envmap.clear_cache()
         env = core.Environment(image=sky)
@@ -187,8 +188,8 @@ def prefiltering(sky):
                 envmap._level_map(env, model, "beckmann", lv)
         wall, cpu, _ = timed(ladder)
         info = envmap.cache_info()
-        print(f"every level of {model} ({top + 1} levels, {info['entries']} maps, {info['bytes'] / 2**20:.1f} MiB "
-              f"held): {wall:.2f} s wall, {cpu:.2f} s CPU")
+        print(f"every level of {model} ({top + 1} levels, {info['misses']} maps computed, {info['entries']} cache "
+              f"entries, {info['bytes'] / 2**20:.1f} MiB held): {wall:.2f} s wall, {cpu:.2f} s CPU")
         rows.append((f"every level of the {model} ladder ({top + 1})", f"{wall:.2f} s ({cpu:.2f} s CPU)", None))
     envmap.clear_cache()
     return rows
@@ -251,8 +252,10 @@ def main(argv=None):
     rows += prefiltering(sky)
     rows += frame(sky)
     if not args.no_record:
-        record("environment", rows, note="Wall-clock seconds (CPU seconds in brackets); the albedo A is "
-               "(1/pi) int t dl of unit alpha_sp (core.envmap).", script="bench_environment.py",
+        record("environment", rows, note="Wall-clock seconds and CPU seconds (all threads); the albedo A is "
+               f"(1/pi) int t dl of unit alpha_sp (core.envmap). Load average {os.getloadavg()[0]:.1f} on "
+               f"{os.cpu_count()} cores while measured (wall times above the CPU times are other processes' "
+               "share).", script="bench_environment.py",
                title="Environment mapping")
 
 
