@@ -591,20 +591,23 @@ class _Arena:
 
     def table(self, model, distribution, levels, dtype):
         """Per level of the model's ladder (index = level): offset (intp), row stride (intp), W, a, b
-        (``dtype``), read by the lookups with one small gather each."""
+        (``dtype``), read by the lookups with one small gather each.  ``levels``: level -> map key of
+        the levels a lookup reads (filled in where an earlier lookup's table lacks them; call under
+        the module's lock)."""
         key = (model, distribution, np.dtype(dtype).str)
         found = self.tables.get(key)
         if found is None:
             top = _MAX_LEVEL[model]
-            offset = np.zeros(top + 1, dtype=np.intp)
-            stride = np.zeros(top + 1, dtype=np.intp)
-            width, a, b = (np.zeros(top + 1, dtype=dtype) for _ in range(3))
-            for level, mkey in levels.items():
+            found = self.tables[key] = (np.zeros(top + 1, dtype=np.intp), np.zeros(top + 1, dtype=np.intp),
+                                        *(np.zeros(top + 1, dtype=dtype) for _ in range(3)), set())
+        offset, stride, width, a, b, filled = found
+        for level, mkey in levels.items():
+            if level not in filled:
                 off, _rows, cols, aa, bb = self.where[mkey]
                 offset[level], stride[level] = off, cols
                 width[level], a[level], b[level] = cols - 2, aa, bb
-            found = self.tables[key] = (offset, stride, width, a, b)
-        return found
+                filled.add(level)
+        return found[:5]
 
 
 def _padded(records, nodes):

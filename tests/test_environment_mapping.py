@@ -393,3 +393,23 @@ def test_float32_irradiance_is_the_environments():
     np.testing.assert_allclose(got, env.irradiance(n), rtol=1e-5, atol=1e-6 * env.irradiance(n).max())
     uniform = core.Environment(color=(0.2, 0.4, 0.6), strength=2.0)
     np.testing.assert_allclose(envmap.irradiance(uniform, n.astype(np.float32)), uniform.irradiance(n), rtol=1e-6)
+
+
+def test_lookups_do_not_depend_on_what_was_looked_up_before():
+    """The levels of a map share one buffer and one table of where each level lies: whatever earlier
+    lookups computed and in whichever dtype, a lookup reads its own levels (a table filled by an earlier
+    lookup of other levels once read zeros there)."""
+    env = core.Environment(image=blob_map(64, 128) * 1.75)      # content no other test has
+    rng = np.random.default_rng(11)
+    d = rng.normal(size=(3, 400))
+    d /= np.linalg.norm(d, axis=0)
+    wide, low, high = rng.uniform(10, 31, 400), rng.uniform(10, 12, 400), rng.uniform(29, 31, 400)
+    envmap.clear_cache()
+    fresh_low = envmap.prefiltered_radiance(env, "phong", low, d)
+    envmap.clear_cache()
+    fresh_high = envmap.prefiltered_radiance(env, "phong", high, d)
+    envmap.clear_cache()
+    envmap.prefiltered_radiance(env, "phong", wide, d.astype(np.float32))    # every level, float32 tables
+    np.testing.assert_array_equal(envmap.prefiltered_radiance(env, "phong", high, d), fresh_high)
+    np.testing.assert_array_equal(envmap.prefiltered_radiance(env, "phong", low, d), fresh_low)
+    envmap.clear_cache()
