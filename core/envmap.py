@@ -40,10 +40,15 @@ Cook-Torrance D(cos(theta / 2)) G / pi (F aside), all 0 beyond 90 degrees.
 For Cook-Torrance A is Karis' scale and bias of F0: A = F0 a + b, with a =
 int (1 - w) t / pi and b = int w t / pi of the term with F = 1, w = (1 -
 v.h)^5 (Schlick's weight), so Fresnel acts on environment light as on
-lamps.  Exact for a uniform environment (P = L) and where the lobe is narrow;
-elsewhere the lobe's change of shape with the view (stretched at grazing
-angles) is what the split sum leaves out (tests/test_environment_mapping.py
-measures it against a quadrature of the full integral).
+lamps; its alpha_sp is ``Material.specular_ct`` where set.  Fresnel on
+environment light for Phong and Blinn-Phong (``Material.specular_grazing``
+set, docs/choices.md): A = F0 (1 - w_bar) + specular_grazing w_bar without
+alpha_sp, w_bar(n.v) Schlick's weight averaged over the model's own term
+(:func:`_fresnel_table`).  Exact for a uniform environment (P = L) and
+where the lobe is narrow; elsewhere the lobe's change of shape with the
+view (stretched at grazing angles) is what the split sum leaves out
+(tests/test_environment_mapping.py measures it against a quadrature of the
+full integral).
 
 Levels.  P and A are computed on a ladder of lobe widths, as a mip chain:
 level t of Phong and Blinn-Phong has s = 2^(t/4) - 1 (t = 0, 1, ...: s from 0
@@ -243,8 +248,11 @@ def directional_albedo(model, parameter, cos_view, f0=None, distribution="beckma
     return _albedo_quadrature(model, parameter, theta_v, np.ones(3), distribution)
 
 
-def _albedo_quadrature(model, parameter, theta_v, f0, distribution):
+def _albedo_quadrature(model, parameter, theta_v, f0, distribution, schlick=False):
     """(1 / pi) int t dl at the view angles ``theta_v`` (V,), F0 = f0, (V,) float64.
+
+    ``schlick``: of t times Schlick's weight w = (1 - v.h)^5 (for Phong and
+    Blinn-Phong, whose terms have no F; :func:`_fresnel_table`).
 
     Polar coordinates (a, b) around the lobe's axis: r for Phong (l = cos a r
     + sin a (cos b t1 + sin b t2)), n for the half vector of the others (h =
@@ -281,6 +289,9 @@ def _albedo_quadrature(model, parameter, theta_v, f0, distribution):
             # r = (-sin, 0, cos), t1 = (cos, 0, sin), t2 = (0, 1, 0)
             l = np.stack([-st * e3 + ct * e1, e2, ct * e3 + st * e1])
             jac = w.ravel()
+            if schlick:
+                half = l + v[:, None]
+                v_h = (v @ half) / np.maximum(np.linalg.norm(half, axis=0), 1e-300)
         else:
             h = np.stack([e1, e2, e3])
             v_h = st * e1 + ct * e3
@@ -288,6 +299,8 @@ def _albedo_quadrature(model, parameter, theta_v, f0, distribution):
             jac = w.ravel() * 4.0 * np.maximum(v_h, 0.0)
         vv = np.broadcast_to(v[:, None], (3, q))
         _, spec = lighting.terms(model, n, l, vv, params, distribution)
+        if schlick:
+            jac = jac * (1.0 - np.clip(v_h, 0.0, 1.0)) ** 5
         out[j] = float((spec[0] * jac).sum()) / np.pi
     return out
 
@@ -311,13 +324,37 @@ def _table(model, distribution, level):
     return found
 
 
-def _log_table(model, distribution, level, dtype=np.float64):
-    """log(scale), log(bias) (V,) of :func:`_table` in ``dtype`` (bias None where it is 0: Phong, Blinn-Phong)."""
-    key = ("log", model, distribution if model == "cook_torrance" else None, int(level), np.dtype(dtype).str)
+def _fresnel_table(model, level):
+    """(1 - w_bar, w_bar) (V,): Phong's or Blinn-Phong's environment light with Fresnel (``Material.specular_grazing``).
+
+    w_bar(n.v) = int w t dl / int t dl, Schlick's weight w = (1 - v.h)^5
+    averaged over the model's own term at that view: the reflectance is
+    F0 (1 - w_bar) + specular_grazing w_bar (docs/choices.md, "Fresnel on
+    environment light").
+    """
+    key = ("fresnel", model, int(level))
     with _LOCK:
         found = _TABLES.get(key)
     if found is None:
-        scale, bias = _table(model, distribution, level)
+        total = _table(model, None, level)[0]
+        p = level_parameter(model, level)
+        weighted = _albedo_quadrature(model, p, _view_nodes(), np.ones(3), None, schlick=True)
+        w_bar = np.clip(weighted / np.maximum(total, 1e-300), 0.0, 1.0)
+        found = (1.0 - w_bar, w_bar)
+        with _LOCK:
+            _TABLES[key] = found
+    return found
+
+
+def _log_table(model, distribution, level, dtype=np.float64, fresnel=False):
+    """log(scale), log(bias) (V,) of :func:`_table` (``fresnel``: of :func:`_fresnel_table`) in ``dtype``
+    (bias None where it is 0: Phong, Blinn-Phong without Fresnel)."""
+    key = ("log", model, distribution if model == "cook_torrance" else None, int(level), np.dtype(dtype).str,
+           fresnel)
+    with _LOCK:
+        found = _TABLES.get(key)
+    if found is None:
+        scale, bias = _fresnel_table(model, level) if fresnel else _table(model, distribution, level)
         floor = np.finfo(dtype).tiny
         found = (np.log(np.maximum(scale, floor)).astype(dtype),
                  None if not np.any(bias) else np.log(np.maximum(bias, floor)).astype(dtype))
@@ -347,15 +384,16 @@ def _bilerp_flat(table, at0, at1, g, f):
     return t0
 
 
-def _stacked_tables(model, distribution, first, last, dtype):
-    """The log tables of levels ``first`` .. ``last`` (:func:`_log_table` in ``dtype``) stacked, flattened
-    and held as float64 (exactly): (log scale, log bias, no_bias (levels,) bool: the levels whose bias is
-    0), cached."""
-    key = ("stack", model, distribution if model == "cook_torrance" else None, first, last, np.dtype(dtype).str)
+def _stacked_tables(model, distribution, first, last, dtype, fresnel=False):
+    """The log tables of levels ``first`` .. ``last`` (:func:`_log_table` in ``dtype``, ``fresnel`` as
+    there) stacked, flattened and held as float64 (exactly): (log scale, log bias, no_bias (levels,)
+    bool: the levels whose bias is 0), cached."""
+    key = ("stack", model, distribution if model == "cook_torrance" else None, first, last, np.dtype(dtype).str,
+           fresnel)
     with _LOCK:
         found = _TABLES.get(key)
     if found is None:
-        rows = [_log_table(model, distribution, lv, dtype) for lv in range(first, last + 1)]
+        rows = [_log_table(model, distribution, lv, dtype, fresnel) for lv in range(first, last + 1)]
         scales = np.concatenate([s for s, _ in rows]).astype(np.float64)
         no_bias = np.array([b is None for _, b in rows], dtype=bool)
         biases = np.concatenate([np.zeros_like(s) if b is None else b for s, b in rows]).astype(np.float64)
@@ -365,11 +403,13 @@ def _stacked_tables(model, distribution, first, last, dtype):
     return found
 
 
-def _albedo(model, distribution, level, cos_view, f0):
+def _albedo(model, distribution, level, cos_view, f0, fresnel=False):
     """alpha_sp-free A per point, (3, N) or (1, N) in the dtype of ``cos_view``.
 
     The tables at (level, n.v), interpolated in log A (bilinear in level and
     theta_v): exact for the power laws A ~ 2 / (s + 1) between levels.
+    ``fresnel`` (Phong, Blinn-Phong): (scale, bias) (1, N) each of
+    :func:`_fresnel_table` instead.
     """
     dt = cos_view.dtype
     n = cos_view.shape[0]
@@ -383,18 +423,20 @@ def _albedo(model, distribution, level, cos_view, f0):
     top = _MAX_LEVEL[model]
     first = int(lo.min()) if n else 0
     last = min(int(lo.max()) + 1, top) if n else 0
-    scales, biases, no_bias = _stacked_tables(model, distribution, first, last, dt)
+    scales, biases, no_bias = _stacked_tables(model, distribution, first, last, dt, fresnel)
     # One gather per table corner: rows (level - first) of the stacked tables, the same arithmetic as a
     # loop over the levels in use would do, vectorized over all points at once.
     at0 = (lo - first) * _VIEW_ANGLES + i0
     at1 = (np.minimum(lo + 1, top) - first) * _VIEW_ANGLES + i0
     log_scale = _bilerp_flat(scales, at0, at1, fx, frac).astype(dt, copy=False)
     log_bias = None
-    if model == "cook_torrance":
+    if model == "cook_torrance" or fresnel:
         log_bias = _bilerp_flat(biases, at0, at1, fx, frac).astype(dt, copy=False)
         if no_bias.any():
             log_bias[no_bias[lo - first] | no_bias[np.minimum(lo + 1, top) - first]] = -np.inf
     scale = np.exp(log_scale)
+    if fresnel:
+        return scale[None, :], np.exp(log_bias)[None, :]
     if model == "cook_torrance":
         return f0.astype(dt, copy=False) * scale + np.exp(log_bias)
     return scale[None, :]
@@ -904,7 +946,9 @@ def environment_specular(model, params, normals, view_dirs, source, distribution
 
     Returns
     -------
-    (3, K) float32: alpha_sp A(param, n.v) P(param, r), r = 2 (n.v) n - v;
+    (3, K) float32: alpha_sp A(param, n.v) P(param, r), r = 2 (n.v) n - v
+    (Phong and Blinn-Phong with ``params.specular_grazing``: [F0 (1 - w_bar)
+    + specular_grazing w_bar] P, the module docstring);
     0 where n.v <= 0 for Cook-Torrance (its term's own rule).  Not shadowed:
     the environment is infinitely far and the scene does not occlude it
     here (ambient occlusion is out of scope, as for the ambient term).
@@ -953,8 +997,20 @@ def _weighted(model, params, level, n_v, light, distribution, out):
     """out (3, K) float32 = alpha_sp A(level, n.v) ``light`` (0 where n.v <= 0 for Cook-Torrance)."""
     dt = n_v.dtype
     light = np.asarray(light).astype(dt, copy=False)
-    albedo = _albedo(model, distribution, level, n_v, np.asarray(params.f0))
-    spec = np.asarray(params.specular).astype(dt, copy=False) * albedo * light
+    alpha_sp = np.asarray(params.specular_for(model)).astype(dt, copy=False)
+    grazing = None if model == "cook_torrance" else params.specular_grazing
+    if grazing is None:
+        albedo = _albedo(model, distribution, level, n_v, np.asarray(params.f0))
+        spec = alpha_sp * albedo * light
+    else:                                  # Fresnel on environment light (Material.specular_grazing)
+        grazing = np.asarray(grazing).astype(dt, copy=False)
+        scale, bias = _albedo(model, distribution, level, n_v, None, fresnel=True)
+        weight = np.asarray(params.f0).astype(dt, copy=False) * scale + np.nan_to_num(grazing) * bias
+        unset = np.isnan(grazing)
+        if np.any(unset):                  # materials without it: the model's own term
+            own = alpha_sp * _albedo(model, distribution, level, n_v, None)
+            weight = np.where(unset, own, weight)
+        spec = weight * light
     if model == "cook_torrance":
         spec = np.where(n_v > 0, spec, 0)
     out[...] = spec
