@@ -146,7 +146,8 @@ def test_render_panels_draw_for_every_setting(bpy, chiaro, simple_scene):
                 assert ("distribution" in shown) == (lighting == "cook_torrance")
                 assert ("shadow_map_resolution" in shown) == (shadows in ("shadow_map", "psm"))
                 assert ("shadow_volume_mode" in shown) == (shadows == "shadow_volume")
-                assert ("soft_shadow_rays" in shown) == ("soft_shadow_seed" in shown) == ("soft_shadow_adaptive" in shown) == (shadows == "raytraced")
+                for soft in ("soft_shadow_rays", "soft_shadow_seed", "soft_shadow_adaptive"):
+                    assert (soft in shown) == (shadows == "raytraced"), soft
                 assert ("terminator_offset" in shown) == (shadows != "none")
                 assert ("shadow_filter" in shown) == (shadows in ("shadow_map", "psm"))
                 assert ("pcss_search_samples" in shown) == (shadows in ("shadow_map", "psm"))   # PCSS: the default
@@ -464,8 +465,9 @@ def test_print_timings_prints_each_stage_of_a_render(bpy, chiaro, simple_scene, 
     assert len(lines) == 1, out
     # core's own stages (Result.timings) in parentheses after the render's total; a ray-traced
     # render builds its Embree scene before the camera pass (visibility="auto" casts camera rays)
-    assert re.search(r"export \d+\.\d{3} s, render \d+\.\d{3} s \((?:[^()]*, )?visibility \d+\.\d{3} s, .*shading \d+\.\d{3} s, "
-                     r"resolve \d+\.\d{3} s\), write-back \d+\.\d{3} s; total \d+\.\d{3} s", lines[0]), lines[0]
+    assert re.search(r"export \d+\.\d{3} s, render \d+\.\d{3} s \((?:[^()]*, )?visibility \d+\.\d{3} s, "
+                     r".*shading \d+\.\d{3} s, resolve \d+\.\d{3} s\), write-back \d+\.\d{3} s; total \d+\.\d{3} s",
+                     lines[0]), lines[0]
     assert bpy.ops.chiaro.compare(resolution_percentage=50) == {"FINISHED"}
     out = capfd.readouterr().out
     assert len([line for line in out.splitlines() if re.search(r"Chiaro: compare \d+x\d+: export", line)]) == 1, out
