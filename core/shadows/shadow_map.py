@@ -485,14 +485,15 @@ class DepthMap:
         terms = LookupTerms(u, v, order, front, None, None, tan_of_cos(cos))
         return terms, self.signed_slopes(points, normals, view, n), self.texel_jacobian(points, e1, e2, view)
 
-    def image(self, points):
+    def image(self, points, with_view=False):
         """Image-plane coordinates (x, y) (K,) of points (3, K): tan units (perspective), world units
-        (orthographic); independent of the map's field of view and resolution."""
-        vx, vy, vz = self._view(points)
+        (orthographic); independent of the map's field of view and resolution.  ``with_view``: the
+        points' view coordinates (three (K,) arrays) as a third item."""
+        view = vx, vy, vz = self._view(points)
         if self.projection == "perspective":
             depth = -vz
-            return vx / depth, vy / depth
-        return vx, vy
+            vx, vy = vx / depth, vy / depth
+        return (vx, vy, view) if with_view else (vx, vy)
 
     def lookup_terms(self, points, normals, axes=None):
         """:class:`LookupTerms` of points and unit normals (3, K) of the map's space.
@@ -853,7 +854,11 @@ class LightMaps:
             message = f"shadow map: {self.light.name} {m.name}"
             if progress is not None:
                 progress(i / len(per_map), message)
-            blocks = [(sel, self.soft_block(m, sel, bias_slope, dtype)) for sel in self.blocks(sel_all)]
+            n_threads = threads.current()
+            # Blocks of samples are independent: built and looked up on the render's threads
+            # (each block's S depends on its own samples only, so any thread count gives the same S).
+            blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
+                                          self.blocks(sel_all), n_threads)
             tiles = None
             if render == "where_read":
                 tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
@@ -868,11 +873,15 @@ class LightMaps:
                 z.fill(np.inf)
                 m.z_ndc = z
                 m.draw(casters, z, tiles, drawn)
-            stored = pcss.order_depths(m, dtype)
-            pyramid = pcss.DepthPyramid(stored, m.resolution)
-            for b, (sel, blk) in enumerate(blocks):
-                if progress is not None:       # per block of lookups (may cancel)
-                    progress((i + 0.8 + 0.2 * b / len(blocks)) / len(per_map), message)
+            # Drawn in tiles, the map holds depths only inside their bounding box (depth-only
+            # drawing cuts every span to the wanted tiles it crosses; the alpha test's fragments
+            # are not cut, so cut-out casters keep the whole map): +inf elsewhere.
+            window = None if tiles is None or casters.alpha is not None else pcss.tiles_window(tiles, m.resolution)
+            stored = pcss.order_depths(m, dtype, window=window)
+            pyramid = pcss.DepthPyramid(stored, m.resolution, window)
+
+            def look(item, m=m, stored=stored, pyramid=pyramid):
+                sel, blk = item
                 lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel),
                                             _pick(soft.scale, sel).astype(dtype), stored, pyramid,
                                             self.world_scale(m, sel))
@@ -880,6 +889,9 @@ class LightMaps:
                     # A map from an area light's centre holds no depth of a surface turned away
                     # from the centre: the rim that reaches it is taken as unblocked (core.shadows.pcss).
                     lit[sel] = np.where(_pick(soft.rim_only, sel), np.float32(1.0), lit[sel])
+
+            threads.parallel_map(look, blocks, n_threads, None if progress is None else (   # per block (may cancel)
+                lambda f, _, i=i, message=message: progress((i + 0.8 + 0.2 * f) / len(per_map), message)))
             del stored, pyramid, blocks
             if state is not None:
                 state.give_map_buffer(m.z_ndc)
