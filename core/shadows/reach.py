@@ -160,14 +160,12 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
         position, normal = samples.position.copy(), samples.normal.copy()
     else:                               # gathered for these samples: changed in place
         position, normal = samples.position, samples.normal
-    offset = np.zeros_like(position)
     view *= t
-    offset[:, at] = view
     position[:, at] += view
     # The samples the facet turns away from the light face it with their smooth normal.
     away = ng_l <= 0
     normal[:, at[away]] = ns[:, away]
-    return Samples(samples.index, position, normal, samples.distance, offset)
+    return Samples(samples.index, position, normal, samples.distance, moved=(at, view))
 
 
 def _facing_less_than(light, p, n, c):

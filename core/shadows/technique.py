@@ -127,14 +127,26 @@ class Samples:
     offset : (3, k) float64 or None, the terminator offset added to
         ``position`` (zero rows where none; None where no sample moved):
         what a technique that cannot take S at an arbitrary point (the
-        stencil test of the shadow volumes) reads instead
+        stencil test of the shadow volumes) reads instead.  Made on first
+        read from ``moved`` = (at (m,) int64, rows (3, m)): the offsets of
+        the samples at ``at`` (most techniques never read it, and a (3, k)
+        array per light is not made for them)
     """
 
-    __slots__ = ("index", "position", "normal", "distance", "offset")
+    __slots__ = ("index", "position", "normal", "distance", "_offset", "_moved")
 
-    def __init__(self, index, position, normal, distance, offset=None):
+    def __init__(self, index, position, normal, distance, offset=None, moved=None):
         self.index, self.position, self.normal, self.distance = index, position, normal, distance
-        self.offset = offset
+        self._offset, self._moved = offset, moved
+
+    @property
+    def offset(self):
+        if self._offset is None and self._moved is not None:
+            at, rows = self._moved
+            offset = np.zeros_like(self.position)
+            offset[:, at] = rows
+            self._offset, self._moved = offset, None
+        return self._offset
 
     def __len__(self):
         return self.position.shape[1]
