@@ -25,13 +25,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import threads
 from ..lighting import spot_factor
 from ..scene import AreaLight, DirectionalLight, SpotLight
 from .technique import Samples
 from .terminator import along_view, offset_amount
 
 
-def reach(scene, surface, smooth=None):
+SAMPLES_PER_CHUNK = 1 << 16   # the facet test's blocks of samples, spread over the threads
+
+
+def reach(scene, surface, smooth=None, n_threads=1):
     """Where each light can reach the visible side of each covered sample, (L, K) bool.
 
     False where the light is behind the visible side (n_geo . l <= 0, with
@@ -43,11 +47,19 @@ def reach(scene, surface, smooth=None):
     samples on curved triangles, or None (the terminator offset is off):
     those of its samples the geometric test leaves out are reached by the
     same tests with their interpolated normal, where they are lifted
-    (height > 0).
+    (height > 0).  ``n_threads``: the facet test runs in blocks of
+    SAMPLES_PER_CHUNK samples on that many threads (each sample's answer
+    is its own: the same for any count).
     """
-    out = np.zeros((len(scene.lights), surface.count), dtype=bool)
+    out = np.empty((len(scene.lights), surface.count), dtype=bool)
+    normal_geo = surface.normal_geo                 # made here, not in the threads
+    spans = threads.ranges(surface.count, SAMPLES_PER_CHUNK)
     for i, light in enumerate(scene.lights):      # a loop over lights, vectorized over samples
-        out[i] = _reach_light(light, surface.position, surface.normal_geo)
+        def facet(span, i=i, light=light):
+            sl = slice(*span)
+            out[i, sl] = _reach_light(light, surface.position[:, sl], normal_geo[:, sl])
+
+        threads.parallel_map(facet, spans, n_threads)
         if smooth is not None:
             # The smooth surface is made only where the facet test left a curved sample out.
             pos = np.flatnonzero(~np.take(out[i], smooth.index))

@@ -126,10 +126,10 @@ class ShadowState:
         """
         if terminator_offset > 0 and self.smooth() is not None:
             if self._reach_smooth is None:
-                self._reach_smooth = reach(self.scene, self.surface, self.smooth())
+                self._reach_smooth = reach(self.scene, self.surface, self.smooth(), self.threads)
             return self._reach_smooth
         if self._reach is None:
-            self._reach = reach(self.scene, self.surface)
+            self._reach = reach(self.scene, self.surface, n_threads=self.threads)
         return self._reach
 
     def smooth(self):
