@@ -247,7 +247,8 @@ def _cast_rays(rays, camera, valid, progress, n_threads):
     written straight into Embree's float32 (n, 3) layout.  Chunks of whole
     rows (about RAYS_PER_CHUNK rays) run on ``n_threads`` threads (Embree's
     queries release the GIL); each ray's answer is its own, so the buffer
-    is the same for any count.  ``progress(fraction, message)`` per chunk.
+    is the same for any count (with several threads, chunks of fewer rows:
+    at least four per thread).  ``progress(fraction, message)`` per chunk.
     """
     w, h = camera.width, camera.height
     out = np.empty(w * h, dtype=np.int64)
@@ -285,7 +286,11 @@ def _cast_rays(rays, camera, valid, progress, n_threads):
             hit = np.where(hit >= 0, np.take(valid, np.maximum(hit, 0)), -1)
         out[r0 * w:r1 * w] = hit
 
-    threads.parallel_map(chunk, threads.ranges(h, max(RAYS_PER_CHUNK // w, 1)), n_threads,
+    # Rows per chunk: at most RAYS_PER_CHUNK rays, and at least 4 chunks per thread (the rows cost
+    # unlike amounts, the sky's least: small chunks keep every thread busy to the end).
+    rows = max(RAYS_PER_CHUNK // w, 1) if n_threads <= 1 else \
+        max(min(RAYS_PER_CHUNK // w, -(-h // (4 * n_threads))), 1)
+    threads.parallel_map(chunk, threads.ranges(h, rows), n_threads,
                          None if progress is None else lambda f, _: progress(f, "visibility"))
     return out
 
