@@ -565,7 +565,7 @@ def visibility(light, geometry, points, normals, magnitude, occluders, offset=DE
     """
     k = points.shape[1]
     embree = isinstance(occluders, EmbreeScene)
-    out = np.ones(k, dtype=np.float32)
+    out = np.empty(k, dtype=np.float32)              # every chunk writes its own slice
 
     def chunk(span):
         sl = slice(*span)
@@ -578,7 +578,7 @@ def visibility(light, geometry, points, normals, magnitude, occluders, offset=DE
         free = length <= 0
         length[free] = 0.0
         blocked = occluders.occluded(o, d, length)
-        out[sl] = np.where(blocked & ~free, 0.0, 1.0)
+        np.logical_or(~blocked, free, out=out[sl], casting="unsafe")    # lit (or free) 1.0, blocked 0.0
 
     threads.parallel_map(chunk, ray_chunks(k, RAYS_PER_CHUNK, n_threads), n_threads,
                          None if progress is None else lambda f, _: progress(f, "ray-traced shadows"))
