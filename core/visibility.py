@@ -74,6 +74,22 @@ class Surface:
         np.multiply(n, -1.0, out=n, where=self.back)
         return n
 
+    def geometric_normals(self, n_threads=1):
+        """:attr:`normal_geo`, made (on first use) in blocks of SAMPLES_PER_CHUNK samples on
+        ``n_threads`` threads: the same rows, gathered side by side."""
+        if "normal_geo" not in self.__dict__ and n_threads > 1 and len(self.tri) > SAMPLES_PER_CHUNK:
+            n = np.empty((3, len(self.tri)), dtype=self.face_normal.dtype)
+
+            def block(span):
+                sl = slice(*span)
+                for c in range(3):
+                    np.take(self.face_normal[:, c], self.tri[sl], out=n[c, sl])
+                np.multiply(n[:, sl], -1.0, out=n[:, sl], where=self.back[sl])
+
+            threads.parallel_map(block, threads.ranges(len(self.tri), SAMPLES_PER_CHUNK), n_threads)
+            self.__dict__["normal_geo"] = n
+        return self.normal_geo
+
     @property
     def count(self):
         return len(self.index)

@@ -109,7 +109,7 @@ def compute(technique, scene, geometry, surface, options=None, progress=None, st
             report(a, f"{cls.label}: {light.name}")
             if not reached[i].any():
                 continue
-            samples = reached_samples(surface, reached[i], smooth, light, cutoff)
+            samples = reached_samples(surface, reached[i], smooth, light, cutoff, state.threads)
             # A light's preparation (a technique's fit: passes over every triangle) reports
             # nothing itself: the caller's thread keeps reporting meanwhile.
             prepared = threads.beating(lambda _, light=light, samples=samples: method.prepare_light(light, samples),

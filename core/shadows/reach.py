@@ -31,7 +31,6 @@ from ..scene import AreaLight, DirectionalLight, SpotLight
 from .technique import Samples
 from .terminator import along_view, offset_amount
 
-
 SAMPLES_PER_CHUNK = 1 << 16   # the facet test's blocks of samples, spread over the threads
 
 
@@ -52,7 +51,7 @@ def reach(scene, surface, smooth=None, n_threads=1):
     is its own: the same for any count).
     """
     out = np.empty((len(scene.lights), surface.count), dtype=bool)
-    normal_geo = surface.normal_geo                 # made here, not in the threads
+    normal_geo = surface.geometric_normals(n_threads)      # made here, not in the blocks
     spans = threads.ranges(surface.count, SAMPLES_PER_CHUNK)
     for i, light in enumerate(scene.lights):      # a loop over lights, vectorized over samples
         def facet(span, i=i, light=light):
@@ -104,7 +103,23 @@ def _area_reach(light, position, n):
     return front & (n[0] * v[0] + n[1] * v[1] + n[2] * v[2] + support > 1e-9 * dist)
 
 
-def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
+def _columns(a, idx, n_threads):
+    """``np.take(a, idx, axis=-1)`` of (C, K) rows or a (K,) row, in blocks of SAMPLES_PER_CHUNK over the threads."""
+    if n_threads <= 1 or len(idx) <= SAMPLES_PER_CHUNK:
+        return np.take(a, idx, axis=-1)
+    out = np.empty(a.shape[:-1] + (len(idx),), dtype=a.dtype)
+    rows = [(a, out)] if a.ndim == 1 else list(zip(a, out))
+
+    def block(span):
+        sl = slice(*span)
+        for source, target in rows:
+            np.take(source, idx[sl], out=target[sl])
+
+    threads.parallel_map(block, threads.ranges(len(idx), SAMPLES_PER_CHUNK), n_threads)
+    return out
+
+
+def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0, n_threads=1):
     """:class:`~core.shadows.technique.Samples` of the samples one light reaches.
 
     ``reached`` : (K,) bool, a row of :func:`reach`.  The index is a slice of
@@ -118,14 +133,17 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
     for ``light``; their normal is the interpolated one where the facet
     faces away from the light (the samples only the smooth shading reaches).
     Samples on flat triangles keep the surface's rows to the bit.
+    ``n_threads``: the gathers and the facing test over every reached
+    sample run in blocks on that many threads (the same rows for any count).
     """
+    normal_geo = surface.geometric_normals(n_threads)
     if reached.all():
-        samples = Samples(slice(None), surface.position, surface.normal_geo, surface.distance)
+        samples = Samples(slice(None), surface.position, normal_geo, surface.distance)
         idx = None
     else:
         idx = np.flatnonzero(reached)
-        samples = Samples(idx, np.take(surface.position, idx, axis=1), np.take(surface.normal_geo, idx, axis=1),
-                          np.take(surface.distance, idx))
+        samples = Samples(idx, _columns(surface.position, idx, n_threads), _columns(normal_geo, idx, n_threads),
+                          _columns(surface.distance, idx, n_threads))
     if smooth is None or cutoff <= 0 or len(samples) == 0:
         return samples
     # The curved samples among the reached ones: where in smooth (mine), and where in samples (at).
@@ -148,7 +166,7 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
     # are asked there.
     if not isinstance(light, AreaLight):
         near = np.flatnonzero(np.take(_facing_less_than(light, samples.position, samples.normal,
-                                                        2.0 * cutoff + 1e-6), at))
+                                                        2.0 * cutoff + 1e-6, n_threads), at))
         if len(near) == 0:
             return samples
         if len(near) < len(mine):
@@ -180,9 +198,20 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
     return Samples(samples.index, position, normal, samples.distance, moved=(at, view))
 
 
-def _facing_less_than(light, p, n, c):
+def _facing_less_than(light, p, n, c, n_threads=1):
     """(k,) bool: n . l < c for the unit direction l from the points p (3, k) to the light (point,
-    spot or directional), tested as n . (L - p) < c |L - p| (no division)."""
+    spot or directional), tested as n . (L - p) < c |L - p| (no division); in blocks of
+    SAMPLES_PER_CHUNK points on ``n_threads`` threads (each point's answer is its own)."""
+    k = p.shape[1]
+    if n_threads > 1 and k > SAMPLES_PER_CHUNK:
+        out = np.empty(k, dtype=bool)
+
+        def block(span):
+            sl = slice(*span)
+            out[sl] = _facing_less_than(light, p[:, sl], n[:, sl], c)
+
+        threads.parallel_map(block, threads.ranges(k, SAMPLES_PER_CHUNK), n_threads)
+        return out
     if isinstance(light, DirectionalLight):
         d = -np.asarray(light.direction, dtype=np.float64)
         return n[0] * d[0] + n[1] * d[1] + n[2] * d[2] < c
