@@ -639,19 +639,9 @@ class Renderer:
         # surf.index is sorted and distinct (np.nonzero): covering every sample, it is arange(n),
         # and each scatter by it a plain copy.
         every = slice(None) if surf.count == n else surf.index
-        full = np.zeros((n, 3), dtype=np.float32)
-        scatter_rows(full, every, color)
-        cover = np.zeros(n, dtype=np.float32)
-        cover[every] = 1.0
-        progress(0.3, "resolve")
-        if self.scene.environment is not None and self.scene.environment.visible_to_camera:
-            self._background(full, cover, surf)
         if s == 1:
-            img, alpha = full.reshape(H, W, 3), cover.reshape(H, W)
             pix, kk = every, None               # every sample is a pixel
         else:
-            img = full.reshape(H, s, W, s, 3).mean(axis=(1, 3))
-            alpha = cover.reshape(H, s, W, s).mean(axis=(1, 3))
             # AOVs from the sample at sub-position (s // 2, s // 2) of each pixel:
             # the pixel centre for odd s; a filtered depth or triangle id would be meaningless.
             ys = np.arange(H) * s + s // 2
@@ -663,20 +653,49 @@ class Renderer:
             pix = np.nonzero(k >= 0)[0]
             kk = k[pix]
 
-        progress(0.6, "resolve: AOVs")
-
         def picked(a, axis=0):
             return a if kk is None else np.take(a, kk, axis=axis)
 
-        depth = np.full(W * H, np.inf, dtype=np.float32)
-        depth[pix] = picked(surf.distance)
-        tri = np.full(W * H, -1, dtype=np.int32)
-        tri[pix] = picked(surf.tri)
-        normal = np.zeros((W * H, 3), dtype=np.float32)
-        scatter_rows(normal, pix, picked(normals))
-        sh = np.ones((len(self.scene.lights), W * H), dtype=np.float32)
-        for i in range(len(self.scene.lights)):
-            sh[i][pix] = picked(shadow[i])
+        # The images are independent copies: made side by side on the threads, each allocated in its own.
+        def colors():
+            full = np.zeros((n, 3), dtype=np.float32)
+            scatter_rows(full, every, color)
+            return full
+
+        def depths():
+            depth = np.full(W * H, np.inf, dtype=np.float32)
+            depth[pix] = picked(surf.distance)
+            return depth
+
+        def triangles():
+            tri = np.full(W * H, -1, dtype=np.int32)
+            tri[pix] = picked(surf.tri)
+            return tri
+
+        def normal_image():
+            normal = np.zeros((W * H, 3), dtype=np.float32)
+            scatter_rows(normal, pix, picked(normals))
+            return normal
+
+        def shadow_images():
+            sh = np.ones((len(self.scene.lights), W * H), dtype=np.float32)
+            for i in range(len(self.scene.lights)):
+                sh[i][pix] = picked(shadow[i])
+            return sh
+
+        full, depth, tri, normal, sh = thread_pool.parallel_map(
+            lambda make: make(), [colors, depths, triangles, normal_image, shadow_images], self.threads)
+        cover = np.zeros(n, dtype=np.float32)
+        cover[every] = 1.0
+        progress(0.3, "resolve")
+        if self.scene.environment is not None and self.scene.environment.visible_to_camera:
+            self._background(full, cover, surf)
+        if s == 1:
+            img, alpha = full.reshape(H, W, 3), cover.reshape(H, W)
+        else:
+            img = full.reshape(H, s, W, s, 3).mean(axis=(1, 3))
+            alpha = cover.reshape(H, s, W, s).mean(axis=(1, 3))
+        progress(0.6, "resolve: AOVs")
         return Result(img.astype(np.float32, copy=False), alpha.astype(np.float32, copy=False),
                       depth.reshape(H, W), tri.reshape(H, W), normal.reshape(H, W, 3), sh.reshape(-1, H, W),
                       [light.name for light in self.scene.lights], settings)
