@@ -719,8 +719,10 @@ class RayTraced(Technique):
                 self.magnitude = np.take(self.state.builds.triangle_magnitude(progress), self.surface.tri)
                 if progress is not None:
                     progress(0.0, "ray-traced shadows")
+            magnitude = self.magnitude if isinstance(samples.index, slice) else \
+                np.take(self.magnitude, samples.index)         # a gather: faster than fancy indexing
             return visibility(light, self.geometry, samples.position, samples.normal,
-                              self.magnitude[samples.index], self.occluders, self.opts["ray_offset"], facing=True,
+                              magnitude, self.occluders, self.opts["ray_offset"], facing=True,
                               progress=progress, n_threads=self.state.threads)
 
     def visibility_and_error(self, light, samples, progress=None):
