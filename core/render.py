@@ -405,7 +405,9 @@ class Renderer:
         if self._surface is None:
             geometry = self.base_geometry
             if self._hidden:
-                geometry = reflections.without_hidden(geometry, self._hidden)
+                shared = getattr(self, "hidden_geometry", None)       # a cube map's six faces share one
+                geometry = shared[1] if shared is not None and shared[0] is geometry else \
+                    reflections.without_hidden(geometry, self._hidden)
             cutout = Cutout.of(self.scene, geometry)
             a, b = _VISIBILITY
             rays, built = self._camera_rays(cutout, self.progress.sub(a, (a + b) / 2))

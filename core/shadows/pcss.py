@@ -205,8 +205,8 @@ class SoftFilter:
         e1, e2, s = self.e1, self.e2, self.scale
         if sel is not None:
             e1, e2, s = e1[:, sel], e2[:, sel], s[sel]
-        x, y = probe.image(points)
-        k1u, k1v, k2u, k2v = probe.texel_jacobian(points, e1, e2)
+        x, y, view = probe.image(points, with_view=True)
+        k1u, k1v, k2u, k2v = probe.texel_jacobian(points, e1, e2, view)
         per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
         ex = s * (np.abs(k1u) + np.abs(k2u)) * per_texel
         ey = s * (np.abs(k1v) + np.abs(k2v)) * per_texel
@@ -238,10 +238,16 @@ def half_axes(light, points):
         size = math.tan(math.radians(0.5 * light.angle_deg))
     else:
         v = points - np.asarray(light.position, dtype=np.float64)[:, None]
-        w = v / np.maximum(np.sqrt((v * v).sum(axis=0)), 1e-300)
+        w = v / np.maximum(np.sqrt(_norm2(v)), 1e-300)
         size = light.radius
     t, b = light_samples._frame(w)
     return size * t, size * b
+
+
+def _norm2(v):
+    """|v|^2 (K,) of (3, K) rows: the rows added in order, as (v * v).sum(axis=0) does, without its
+    strided reduction."""
+    return v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
 
 
 def light_depth(light, points):
@@ -252,7 +258,7 @@ def light_depth(light, points):
     v = points - np.asarray(light.position, dtype=np.float64)[:, None]
     if isinstance(light, AreaLight):
         return np.asarray(light.direction) @ v
-    return np.sqrt((v * v).sum(axis=0))
+    return np.sqrt(_norm2(v))
 
 
 def nearest_caster_depth(light, geometry, points):
@@ -290,7 +296,7 @@ def nearest_caster_depth(light, geometry, points):
     plane = float(max(tri.min(), 0.0))
     v = points - c[:, None]
     d = direction @ v
-    lateral = np.sqrt(np.maximum((v * v).sum(axis=0) - d * d, 0.0))
+    lateral = np.sqrt(np.maximum(_norm2(v) - d * d, 0.0))
     front = d > 0
     t = float((lateral[front] / d[front]).max(initial=0.0))
     h = 0.5 * math.hypot(light.size, light.size_y)
@@ -306,8 +312,11 @@ def nearest_caster_distance(c, geometry):
         if v1 > v0:
             pts = geometry.positions[v0:v1]
             box[i] = np.sqrt((np.maximum(np.maximum(pts.min(axis=0) - c, c - pts.max(axis=0)), 0.0) ** 2).sum())
-    plane = np.abs(geometry.face_normal[valid] @ c - geometry.plane_d[valid])
-    return float(np.maximum(box[geometry.mesh_id[valid]], plane).min())
+    every = bool(valid.all())             # the common case: no copies of the (F, 3) normals
+    normal, plane_d, mesh = ((a if every else a[valid]) for a in (geometry.face_normal, geometry.plane_d,
+                                                                   geometry.mesh_id))
+    plane = np.abs(normal @ c - plane_d)
+    return float(np.maximum(box[mesh], plane).min())
 
 
 # --------------------------------------------------------------------------
@@ -376,18 +385,34 @@ class DepthPyramid:
     -inf (max) where the side is odd.
     """
 
-    def __init__(self, stored, resolution):
+    def __init__(self, stored, resolution, window=None):
+        """``window``: None, or (y0, y1, x0, x1), the texels outside which every stored depth is +inf
+        (a map rendered in tiles): the levels are reduced inside it only, +inf elsewhere."""
         lo = hi = stored.reshape(resolution, resolution)
+        y0, y1, x0, x1 = (0, resolution, 0, resolution) if window is None else window
         los, his, sides = [], [], []
         while lo.shape[0] > 1:
             if lo.shape[0] % 2:
                 lo = np.pad(lo, ((0, 1), (0, 1)), constant_values=np.inf)
                 hi = np.pad(hi, ((0, 1), (0, 1)), constant_values=-np.inf)
-            # Pairs of rows, then pairs of columns (strided views: no reduction over scattered axes).
-            lo = np.minimum(lo[0::2], lo[1::2])
-            lo = np.minimum(lo[:, 0::2], lo[:, 1::2])
-            hi = np.maximum(hi[0::2], hi[1::2])
-            hi = np.maximum(hi[:, 0::2], hi[:, 1::2])
+            half = lo.shape[0] // 2
+            y0, y1, x0, x1 = y0 // 2, -(-y1 // 2), x0 // 2, -(-x1 // 2)       # the window one level up
+            if (y0, y1, x0, x1) == (0, half, 0, half):
+                # Pairs of rows, then pairs of columns (strided views: no reduction over scattered axes).
+                lo = np.minimum(lo[0::2], lo[1::2])
+                lo = np.minimum(lo[:, 0::2], lo[:, 1::2])
+                hi = np.maximum(hi[0::2], hi[1::2])
+                hi = np.maximum(hi[:, 0::2], hi[:, 1::2])
+            else:     # blocks beyond the window hold +inf texels only: +inf both ways
+                rows, cols = slice(2 * y0, 2 * y1), slice(2 * x0, 2 * x1)
+                new_lo, new_hi = np.full((half, half), np.inf, lo.dtype), np.full((half, half), np.inf, hi.dtype)
+                if y1 > y0 and x1 > x0:
+                    a, b = lo[rows, cols], hi[rows, cols]
+                    a = np.minimum(a[0::2], a[1::2])
+                    new_lo[y0:y1, x0:x1] = np.minimum(a[:, 0::2], a[:, 1::2])
+                    b = np.maximum(b[0::2], b[1::2])
+                    new_hi[y0:y1, x0:x1] = np.maximum(b[:, 0::2], b[:, 1::2])
+                lo, hi = new_lo, new_hi
             los.append(lo.reshape(-1))
             his.append(hi.reshape(-1))
             sides.append(lo.shape[0])
@@ -400,9 +425,10 @@ class DepthPyramid:
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
         self.lo, self.hi = np.concatenate(los), np.concatenate(his)
 
-    def bounds(self, u, v, ru, rv):
+    def bounds(self, u, v, ru, rv, highest=True):
         """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
-        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region."""
+        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region.
+        ``highest`` False: the largest is not gathered (None in its place)."""
         x0, x1 = np.floor(u - ru), np.floor(u + ru)
         y0, y1 = np.floor(v - rv), np.floor(v + rv)
         span = np.maximum(x1 - x0, y1 - y0) + 1.0
@@ -414,10 +440,14 @@ class DepthPyramid:
         bx0, bx1, by0, by1 = (np.clip(np.floor(c * inv), 0, last).astype(np.int64) for c in (x0, x1, y0, y1))
         base = self.offsets[level - 1]
         r0, r1 = base + by0 * n, base + by1 * n
-        lo = np.minimum(np.minimum(self.lo[r0 + bx0], self.lo[r0 + bx1]),
-                        np.minimum(self.lo[r1 + bx0], self.lo[r1 + bx1]))
-        hi = np.maximum(np.maximum(self.hi[r0 + bx0], self.hi[r0 + bx1]),
-                        np.maximum(self.hi[r1 + bx0], self.hi[r1 + bx1]))
+        corners = (r0 + bx0, r0 + bx1, r1 + bx0, r1 + bx1)     # the four blocks, one index each
+        take = np.take
+        lo = np.minimum(np.minimum(take(self.lo, corners[0]), take(self.lo, corners[1])),
+                        np.minimum(take(self.lo, corners[2]), take(self.lo, corners[3])))
+        if not highest:
+            return lo, None
+        hi = np.maximum(np.maximum(take(self.hi, corners[0]), take(self.hi, corners[1])),
+                        np.maximum(take(self.hi, corners[2]), take(self.hi, corners[3])))
         return lo, hi
 
 
@@ -449,7 +479,9 @@ class Block:
         self.perspective = m.projection == "perspective"
 
     def subset(self, idx):
-        """The block of the samples ``idx`` (int64) of this one."""
+        """The block of the samples ``idx`` (int64, increasing) of this one (itself when that is all)."""
+        if len(idx) == len(self.u):
+            return self
         sub = object.__new__(Block)
         sub.m, sub.res, sub.sign, sub.perspective = self.m, self.res, self.sign, self.perspective
         for name in self.FIELDS:
@@ -613,22 +645,24 @@ def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
     texels are left as they are.
     """
     rounds = SEARCH_ROUNDS if rounds is None else rounds
-    reach = np.maximum(np.abs(block.k1u) + np.abs(block.k2u), np.abs(block.k1v) + np.abs(block.k2v))
+    ax = np.abs(block.k1u) + np.abs(block.k2u)          # the region's half-extent per unit of scale
+    ay = np.abs(block.k1v) + np.abs(block.k2v)
+    reach = np.maximum(ax, ay)
     scale = np.minimum(scale, block.res / np.maximum(reach, 1e-30)).astype(scale.dtype)
     for _ in range(rounds):
         wide = np.nonzero(scale * reach > NARROW_TEXELS)[0]
         if len(wide) == 0:
             break
-        sub = block.subset(wide)
-        ru, rv = sub.extent(scale[wide])
-        lo, _ = pyramid.bounds(sub.u, sub.v, ru, rv)
+        s_wide = scale[wide]
+        lo, _ = pyramid.bounds(np.take(block.u, wide), np.take(block.v, wide), s_wide * np.take(ax, wide),
+                               s_wide * np.take(ay, wide), highest=False)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             if world_scale is None:
-                s = scale_of_depth(block.m.projection, sub.depth, sub.sign * lo)
+                s = scale_of_depth(block.m.projection, np.take(block.depth, wide), block.sign * lo)
             else:
                 s = world_scale(wide, lo)
         s = np.where(np.isfinite(lo) & np.isfinite(s), np.maximum(s, 0.0), 0.0)
-        scale[wide] = np.minimum(scale[wide], s)
+        scale[wide] = np.minimum(s_wide, s)
     return scale
 
 
@@ -655,14 +689,34 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     return out
 
 
-def order_depths(m, dtype, chunk=1 << 16):
+def order_depths(m, dtype, chunk=1 << 16, window=None):
     """The order depths of the whole rendered map ``m``, (res * res,) ``dtype``, +inf where empty:
-    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks."""
+    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks.  ``window``:
+    None, or (y0, y1, x0, x1) outside which the map holds no depth (:func:`tiles_window`): only its
+    rows are converted (a cube face drawn in tiles is mostly empty)."""
     z = m.z_ndc
+    res = m.resolution
+    lo, hi = (0, len(z)) if window is None else (window[0] * res, window[1] * res)
     out = np.empty(len(z), dtype=dtype)
-    for a in range(0, len(z), chunk):
-        out[a:a + chunk] = m.order_from_ndc(z[a:a + chunk])
+    out[:lo] = np.inf
+    out[hi:] = np.inf
+    for a in range(lo, hi, chunk):
+        b = min(a + chunk, hi)
+        out[a:b] = m.order_from_ndc(z[a:b])
     return out
+
+
+def tiles_window(tiles, resolution):
+    """(y0, y1, x0, x1): the texels of the bounding box of the wanted tiles of a
+    :class:`core.raster.Tiles`, clipped to the map; (0, 0, 0, 0) when none is wanted."""
+    rows, cols = tiles.mask.any(axis=1), tiles.mask.any(axis=0)
+    if not rows.any():
+        return 0, 0, 0, 0
+    size = tiles.size
+    y = np.flatnonzero(rows)
+    x = np.flatnonzero(cols)
+    return (int(y[0]) * size, min(int(y[-1] + 1) * size, resolution),
+            int(x[0]) * size, min(int(x[-1] + 1) * size, resolution))
 
 
 def region_tiles(resolution, blocks, size):
