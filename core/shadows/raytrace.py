@@ -577,7 +577,7 @@ def visibility(light, geometry, points, normals, magnitude, occluders, offset=DE
     """
     k = points.shape[1]
     embree = isinstance(occluders, EmbreeScene)
-    out = np.ones(k, dtype=np.float32)
+    out = np.empty(k, dtype=np.float32)              # every chunk writes its own slice
 
     def chunk(span):
         sl = slice(*span)
@@ -590,7 +590,7 @@ def visibility(light, geometry, points, normals, magnitude, occluders, offset=DE
         free = length <= 0
         length[free] = 0.0
         blocked = occluders.occluded(o, d, length)
-        out[sl] = np.where(blocked & ~free, 0.0, 1.0)
+        np.logical_or(~blocked, free, out=out[sl], casting="unsafe")    # lit (or free) 1.0, blocked 0.0
 
     threads.parallel_map(chunk, ray_chunks(k, RAYS_PER_CHUNK, n_threads), n_threads,
                          None if progress is None else lambda f, _: progress(f, "ray-traced shadows"))
@@ -803,8 +803,10 @@ class RayTraced(Technique):
                 self.magnitude = np.take(self.state.builds.triangle_magnitude(progress), self.surface.tri)
                 if progress is not None:
                     progress(0.0, "ray-traced shadows")
+            magnitude = self.magnitude if isinstance(samples.index, slice) else \
+                np.take(self.magnitude, samples.index)         # a gather: faster than fancy indexing
             return visibility(light, self.geometry, samples.position, samples.normal,
-                              self.magnitude[samples.index], self.occluders, self.opts["ray_offset"], facing=True,
+                              magnitude, self.occluders, self.opts["ray_offset"], facing=True,
                               progress=progress, n_threads=self.state.threads)
 
     def visibility_and_error(self, light, samples, progress=None):

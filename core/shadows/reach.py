@@ -25,13 +25,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import threads
 from ..lighting import spot_factor
 from ..scene import AreaLight, DirectionalLight, SpotLight
 from .technique import Samples
 from .terminator import along_view, offset_amount
 
+SAMPLES_PER_CHUNK = 1 << 16   # the facet test's blocks of samples, spread over the threads
 
-def reach(scene, surface, smooth=None):
+
+def reach(scene, surface, smooth=None, n_threads=1):
     """Where each light can reach the visible side of each covered sample, (L, K) bool.
 
     False where the light is behind the visible side (n_geo . l <= 0, with
@@ -43,11 +46,19 @@ def reach(scene, surface, smooth=None):
     samples on curved triangles, or None (the terminator offset is off):
     those of its samples the geometric test leaves out are reached by the
     same tests with their interpolated normal, where they are lifted
-    (height > 0).
+    (height > 0).  ``n_threads``: the facet test runs in blocks of
+    SAMPLES_PER_CHUNK samples on that many threads (each sample's answer
+    is its own: the same for any count).
     """
-    out = np.zeros((len(scene.lights), surface.count), dtype=bool)
+    out = np.empty((len(scene.lights), surface.count), dtype=bool)
+    normal_geo = surface.geometric_normals(n_threads)      # made here, not in the blocks
+    spans = threads.ranges(surface.count, SAMPLES_PER_CHUNK)
     for i, light in enumerate(scene.lights):      # a loop over lights, vectorized over samples
-        out[i] = _reach_light(light, surface.position, surface.normal_geo)
+        def facet(span, i=i, light=light):
+            sl = slice(*span)
+            out[i, sl] = _reach_light(light, surface.position[:, sl], normal_geo[:, sl])
+
+        threads.parallel_map(facet, spans, n_threads)
         if smooth is not None:
             # The smooth surface is made only where the facet test left a curved sample out.
             pos = np.flatnonzero(~np.take(out[i], smooth.index))
@@ -92,7 +103,23 @@ def _area_reach(light, position, n):
     return front & (n[0] * v[0] + n[1] * v[1] + n[2] * v[2] + support > 1e-9 * dist)
 
 
-def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
+def _columns(a, idx, n_threads):
+    """``np.take(a, idx, axis=-1)`` of (C, K) rows or a (K,) row, in blocks of SAMPLES_PER_CHUNK over the threads."""
+    if n_threads <= 1 or len(idx) <= SAMPLES_PER_CHUNK:
+        return np.take(a, idx, axis=-1)
+    out = np.empty(a.shape[:-1] + (len(idx),), dtype=a.dtype)
+    rows = [(a, out)] if a.ndim == 1 else list(zip(a, out))
+
+    def block(span):
+        sl = slice(*span)
+        for source, target in rows:
+            np.take(source, idx[sl], out=target[sl])
+
+    threads.parallel_map(block, threads.ranges(len(idx), SAMPLES_PER_CHUNK), n_threads)
+    return out
+
+
+def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0, n_threads=1):
     """:class:`~core.shadows.technique.Samples` of the samples one light reaches.
 
     ``reached`` : (K,) bool, a row of :func:`reach`.  The index is a slice of
@@ -106,14 +133,17 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
     for ``light``; their normal is the interpolated one where the facet
     faces away from the light (the samples only the smooth shading reaches).
     Samples on flat triangles keep the surface's rows to the bit.
+    ``n_threads``: the gathers and the facing test over every reached
+    sample run in blocks on that many threads (the same rows for any count).
     """
+    normal_geo = surface.geometric_normals(n_threads)
     if reached.all():
-        samples = Samples(slice(None), surface.position, surface.normal_geo, surface.distance)
+        samples = Samples(slice(None), surface.position, normal_geo, surface.distance)
         idx = None
     else:
         idx = np.flatnonzero(reached)
-        samples = Samples(idx, np.take(surface.position, idx, axis=1), np.take(surface.normal_geo, idx, axis=1),
-                          np.take(surface.distance, idx))
+        samples = Samples(idx, _columns(surface.position, idx, n_threads), _columns(normal_geo, idx, n_threads),
+                          _columns(surface.distance, idx, n_threads))
     if smooth is None or cutoff <= 0 or len(samples) == 0:
         return samples
     # The curved samples among the reached ones: where in smooth (mine), and where in samples (at).
@@ -136,7 +166,7 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
     # are asked there.
     if not isinstance(light, AreaLight):
         near = np.flatnonzero(np.take(_facing_less_than(light, samples.position, samples.normal,
-                                                        2.0 * cutoff + 1e-6), at))
+                                                        2.0 * cutoff + 1e-6, n_threads), at))
         if len(near) == 0:
             return samples
         if len(near) < len(mine):
@@ -160,19 +190,28 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0):
         position, normal = samples.position.copy(), samples.normal.copy()
     else:                               # gathered for these samples: changed in place
         position, normal = samples.position, samples.normal
-    offset = np.zeros_like(position)
     view *= t
-    offset[:, at] = view
     position[:, at] += view
     # The samples the facet turns away from the light face it with their smooth normal.
     away = ng_l <= 0
     normal[:, at[away]] = ns[:, away]
-    return Samples(samples.index, position, normal, samples.distance, offset)
+    return Samples(samples.index, position, normal, samples.distance, moved=(at, view))
 
 
-def _facing_less_than(light, p, n, c):
+def _facing_less_than(light, p, n, c, n_threads=1):
     """(k,) bool: n . l < c for the unit direction l from the points p (3, k) to the light (point,
-    spot or directional), tested as n . (L - p) < c |L - p| (no division)."""
+    spot or directional), tested as n . (L - p) < c |L - p| (no division); in blocks of
+    SAMPLES_PER_CHUNK points on ``n_threads`` threads (each point's answer is its own)."""
+    k = p.shape[1]
+    if n_threads > 1 and k > SAMPLES_PER_CHUNK:
+        out = np.empty(k, dtype=bool)
+
+        def block(span):
+            sl = slice(*span)
+            out[sl] = _facing_less_than(light, p[:, sl], n[:, sl], c)
+
+        threads.parallel_map(block, threads.ranges(k, SAMPLES_PER_CHUNK), n_threads)
+        return out
     if isinstance(light, DirectionalLight):
         d = -np.asarray(light.direction, dtype=np.float64)
         return n[0] * d[0] + n[1] * d[1] + n[2] * d[2] < c
