@@ -67,6 +67,7 @@ class _Prefs:
     viewport_max_pixels = 640 * 480
     viewport_delay = 0.0
     show_timings = False
+    threads = 0                          # all cores (the preference's default)
 
 
 class _Addon:
