@@ -36,6 +36,7 @@ sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
 from bench_render import scene as render_scene  # noqa: E402
+from bench_volumes import soft_cases  # noqa: E402
 
 import core  # noqa: E402
 from core import threads as thread_pool  # noqa: E402
@@ -116,16 +117,7 @@ def pcss(b, repeat):
 
 def volumes(b, repeat, k=8):
     print(f"3. shadow volumes, K = {k} points per sized light, against the hard volumes of the centres")
-    cases = [("point r 0.3 + sun 5 deg",
-              [core.PointLight((3, -3, 5), intensity=30, radius=0.3, name="point"),
-               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, angle_deg=5.0, name="sun")],
-              [core.PointLight((3, -3, 5), intensity=30, name="point"),
-               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, name="sun")]),
-             ("square area 1 m + sun 5 deg",
-              [core.AreaLight((3, -3, 5), (-0.5, 0.5, -0.7), size=1.0, intensity=30, name="area"),
-               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, angle_deg=5.0, name="sun")],
-              [core.PointLight((3, -3, 5), intensity=30, name="area"),
-               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, name="sun")])]
+    cases = soft_cases()                     # the same lights as bench_volumes.py's figures
     opts = {"volume_light_samples": k}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", volume.ShadowVolumeWarning)      # the open ground plane

@@ -93,19 +93,24 @@ def timed(fn, repeat=3):
     return statistics.median(wall), statistics.median(cpu)
 
 
+def soft_cases():
+    """(label, sized lights, the hard lights of their centres) of the sized-light volume figures."""
+    return [("point r 0.3 + sun 5 deg",
+             [core.PointLight((3, -3, 5), intensity=30, radius=0.3, name="point"),
+              core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, angle_deg=5.0, name="sun")],
+             [core.PointLight((3, -3, 5), intensity=30, name="point"),
+              core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, name="sun")]),
+            ("square area 1 m + sun 5 deg",
+             [core.AreaLight((3, -3, 5), (-0.5, 0.5, -0.7), size=1.0, intensity=30, name="area"),
+              core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, angle_deg=5.0, name="sun")],
+             [core.PointLight((3, -3, 5), intensity=30, name="area"),
+              core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, name="sun")])]
+
+
 def soft_report(k=8):
     """Sized lights as K averaged hard volumes against the hard volumes of their centres; rows as report()."""
     base = spheres_scene(200_000, 960, 540)
-    cases = [("point r 0.3 + sun 5 deg",
-              [core.PointLight((3, -3, 5), intensity=30, radius=0.3, name="point"),
-               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, angle_deg=5.0, name="sun")],
-              [core.PointLight((3, -3, 5), intensity=30, name="point"),
-               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, name="sun")]),
-             ("square area 1 m + sun 5 deg",
-              [core.AreaLight((3, -3, 5), (-0.5, 0.5, -0.7), size=1.0, intensity=30, name="area"),
-               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, angle_deg=5.0, name="sun")],
-              [core.PointLight((3, -3, 5), intensity=30, name="area"),
-               core.DirectionalLight((-0.4, 0.3, -0.85), intensity=2, name="sun")])]
+    cases = soft_cases()
     rows = []
     for name, sized, hard in cases:
         times = {}

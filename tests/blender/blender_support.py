@@ -31,6 +31,24 @@ def empty_linear_scene(bpy, width, height):
     return scene
 
 
+def principled_ball(bpy, name, **inputs):
+    """A smooth-shaded UV sphere (96 x 48, radius 1, centre (0, 0, 1)) with a new Principled
+    material ``name`` whose inputs are ``inputs`` (socket name -> value, with "_" for " ":
+    Base_Color=(r, g, b, 1)); returns the object."""
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=96, ring_count=48, radius=1.0, location=(0.0, 0.0, 1.0))
+    ob = bpy.context.active_object
+    for poly in ob.data.polygons:
+        poly.use_smooth = True
+    material = bpy.data.materials.new(name)
+    if material.node_tree is None:
+        material.use_nodes = True
+    bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    for socket, value in inputs.items():
+        bsdf.inputs[socket.replace("_", " ")].default_value = value
+    ob.data.materials.append(material)
+    return ob
+
+
 def build_simple_scene(bpy, width=64, height=48, light=True, camera=True):
     """A ground plane, a cube, a point light and a camera; the engine is Chiaro.
 

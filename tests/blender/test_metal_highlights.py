@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 import pytest
-from blender_support import empty_linear_scene, render_cycles_direct
+from blender_support import empty_linear_scene, principled_ball, render_cycles_direct
 from failures import save_failure
 from test_cycles_units import erode
 
@@ -34,18 +34,7 @@ def metal_ball_under_a_sun(bpy, roughness):
     world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
     scene.world = world
     scene.chiaro.ambient_source = "world"
-    bpy.ops.mesh.primitive_uv_sphere_add(segments=96, ring_count=48, radius=1.0, location=(0.0, 0.0, 1.0))
-    ob = bpy.context.active_object
-    for poly in ob.data.polygons:
-        poly.use_smooth = True
-    metal = bpy.data.materials.new("Metal")
-    if metal.node_tree is None:
-        metal.use_nodes = True
-    bsdf = next(n for n in metal.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
-    bsdf.inputs["Base Color"].default_value = (0.95, 0.7, 0.4, 1.0)
-    bsdf.inputs["Metallic"].default_value = 1.0
-    bsdf.inputs["Roughness"].default_value = roughness
-    ob.data.materials.append(metal)
+    principled_ball(bpy, "Metal", Base_Color=(0.95, 0.7, 0.4, 1.0), Metallic=1.0, Roughness=roughness)
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     cam.location = (0.0, -6.0, 1.5)
     cam.rotation_euler = (math.radians(80), 0.0, 0.0)

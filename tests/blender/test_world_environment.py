@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 import pytest
-from blender_support import empty_linear_scene, render_cycles_direct
+from blender_support import empty_linear_scene, principled_ball, render_cycles_direct
 from failures import save_failure
 from test_cycles_units import erode
 
@@ -37,18 +37,7 @@ def base_scene(bpy, ball=True):
     scene.collection.objects.link(cam)
     scene.camera = cam
     if ball:
-        bpy.ops.mesh.primitive_uv_sphere_add(segments=96, ring_count=48, radius=1.0, location=(0.0, 0.0, 1.0))
-        ob = bpy.context.active_object
-        for poly in ob.data.polygons:
-            poly.use_smooth = True
-        lambert = bpy.data.materials.new("Lambert")
-        if lambert.node_tree is None:
-            lambert.use_nodes = True
-        bsdf = next(n for n in lambert.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
-        bsdf.inputs["Base Color"].default_value = (0.8, 0.6, 0.4, 1.0)
-        bsdf.inputs["Roughness"].default_value = 1.0
-        bsdf.inputs["Specular IOR Level"].default_value = 0.0
-        ob.data.materials.append(lambert)
+        principled_ball(bpy, "Lambert", Base_Color=(0.8, 0.6, 0.4, 1.0), Roughness=1.0, Specular_IOR_Level=0.0)
     return scene
 
 
