@@ -148,6 +148,15 @@ class Samples:
             self._offset, self._moved = offset, None
         return self._offset
 
+    def moved_rows(self):
+        """(at, rows): the positions among these samples that the terminator moved and their
+        (3, n) offsets, or None (none moved), without making the full (3, K) ``offset``."""
+        if self._moved is not None:
+            return self._moved
+        if self._offset is None:
+            return None
+        return np.arange(self._offset.shape[1]), self._offset
+
     def __len__(self):
         return self.position.shape[1]
 

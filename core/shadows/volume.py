@@ -1066,10 +1066,17 @@ class VolumeCounter:
 
 def _lift(samples, surface):
     """(K,) the samples' terminator offsets along their camera rays, or None (no sample moved)."""
-    if samples.offset is None:
+    moved = samples.moved_rows()
+    if moved is None:
         return None
-    lift = np.zeros(surface.count)
-    lift[samples.index] = _dot(samples.offset, surface.view_dir[:, samples.index])
+    at, rows = moved
+    if isinstance(samples.index, slice):            # the surface's own samples, in order
+        start, _stop, step = samples.index.indices(surface.count)
+        at = start + step * at
+    else:
+        at = samples.index[at]
+    lift = np.zeros(surface.count)                  # samples that did not move: no lift
+    lift[at] = _dot(rows, surface.view_dir[:, at])
     return lift
 
 
