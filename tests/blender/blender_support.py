@@ -1,6 +1,7 @@
 """Helpers of the Blender tests (imported by conftest.py and the tests)."""
 
 import importlib
+import math
 
 import numpy as np
 
@@ -29,6 +30,17 @@ def empty_linear_scene(bpy, width, height):
     scene.view_settings.exposure = 0.0
     scene.view_settings.gamma = 1.0
     return scene
+
+
+def ball_camera(bpy, scene):
+    """The camera of the ball tests: 6 m in front of :func:`principled_ball`, 1.5 m up, 35 mm."""
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    cam.location = (0.0, -6.0, 1.5)
+    cam.rotation_euler = (math.radians(80), 0.0, 0.0)
+    cam.data.lens = 35.0
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    return cam
 
 
 def principled_ball(bpy, name, **inputs):

@@ -13,11 +13,9 @@ record (the lecture's lobes: Blinn-Phong 1.03 to 1.11, Phong 3.7 to 4.0, its
 (r.v)^s a quarter of the solid angle at the exported s).
 """
 
-import math
-
 import numpy as np
 import pytest
-from blender_support import empty_linear_scene, principled_ball, render_cycles_direct
+from blender_support import ball_camera, empty_linear_scene, principled_ball, render_cycles_direct
 from failures import save_failure
 from test_cycles_units import erode
 
@@ -35,12 +33,7 @@ def metal_ball_under_a_sun(bpy, roughness):
     scene.world = world
     scene.chiaro.ambient_source = "world"
     principled_ball(bpy, "Metal", Base_Color=(0.95, 0.7, 0.4, 1.0), Metallic=1.0, Roughness=roughness)
-    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    cam.location = (0.0, -6.0, 1.5)
-    cam.rotation_euler = (math.radians(80), 0.0, 0.0)
-    cam.data.lens = 35.0
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    ball_camera(bpy, scene)
     sun = bpy.data.lights.new("Sun", "SUN")
     sun.energy = 3.0
     sun.angle = 0.0

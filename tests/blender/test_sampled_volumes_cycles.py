@@ -9,16 +9,11 @@ tracer (median 5 %, 95th percentile 15 %, penumbra IoU 0.6), for both K.
 """
 
 import pytest
-from test_soft_shadows import CASES, build_scene, ground_figures, renders
+from test_soft_shadows import CASES, case_scene, ground_figures, renders
 
 
 def _volumes(bpy, chiaro, case, k):
-    kind, settings = CASES[case]
-    build_scene(bpy, kind)
-    data = bpy.data.objects["Light"].data
-    for key, value in settings.items():
-        setattr(data, key, value)
-    core_scene = chiaro.addon.export.export_scene(bpy.context.evaluated_depsgraph_get())
+    _, core_scene = case_scene(bpy, chiaro, case)
     renderer = chiaro.core.Renderer(core_scene, shadow_options={"volume_light_samples": k})
     return renderer.render(lighting="phong", shading="phong", shadows="shadow_volume").color.mean(axis=2)
 

@@ -87,18 +87,23 @@ def render_cycles(bpy, scene, path):
     return render_cycles_direct(bpy, scene, path, samples=SAMPLES)[..., :3].mean(axis=2)
 
 
+def case_scene(bpy, chiaro, case):
+    """(Blender scene, exported core scene) of one case: build_scene with the case's light settings."""
+    kind, settings = CASES[case]
+    scene = build_scene(bpy, kind)
+    data = bpy.data.objects["Light"].data
+    for key, value in settings.items():
+        setattr(data, key, value)
+    return scene, chiaro.addon.export.export_scene(bpy.context.evaluated_depsgraph_get())
+
+
 def renders(bpy, chiaro, case, directory):
     """(cycles, chiaro soft, chiaro unshadowed, ground mask, exported light) of one case, once per
     session (test_sampled_volumes_cycles.py reads the same renders)."""
     cached = ("soft shadows", case)
     if cached in CYCLES_RENDERS:
         return CYCLES_RENDERS[cached]
-    kind, settings = CASES[case]
-    scene = build_scene(bpy, kind)
-    data = bpy.data.objects["Light"].data
-    for key, value in settings.items():
-        setattr(data, key, value)
-    core_scene = chiaro.addon.export.export_scene(bpy.context.evaluated_depsgraph_get())
+    scene, core_scene = case_scene(bpy, chiaro, case)
     core = chiaro.core
     renderer = core.Renderer(core_scene, shadow_options={"soft_shadow_rays": 256})
     soft = renderer.render(lighting="phong", shading="phong", shadows="raytraced").color.mean(axis=2)
@@ -176,12 +181,7 @@ PCSS_MIN_PENUMBRA_IOU = {"shadow_map": 0.5, "psm": 0.45}
 @pytest.mark.parametrize("case", list(CASES))
 def test_pcss_soft_shadows_against_cycles(bpy, chiaro, case, technique, tmp_path):
     cycles, _, unshadowed, ground, _ = renders(bpy, chiaro, case, str(tmp_path))
-    kind, settings = CASES[case]
-    build_scene(bpy, kind)
-    data = bpy.data.objects["Light"].data
-    for key, value in settings.items():
-        setattr(data, key, value)
-    core_scene = chiaro.addon.export.export_scene(bpy.context.evaluated_depsgraph_get())
+    _, core_scene = case_scene(bpy, chiaro, case)
     renderer = chiaro.core.Renderer(core_scene, shadow_options={"shadow_filter": "pcss"})
     soft = renderer.render(lighting="phong", shading="phong", shadows=technique).color.mean(axis=2)
     median, p95, pen_cycles, pen_chiaro, iou = ground_figures(soft, cycles, unshadowed, ground)

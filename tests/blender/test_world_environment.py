@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 import pytest
-from blender_support import empty_linear_scene, principled_ball, render_cycles_direct
+from blender_support import ball_camera, empty_linear_scene, principled_ball, render_cycles_direct
 from failures import save_failure
 from test_cycles_units import erode
 
@@ -30,12 +30,7 @@ WIDTH, HEIGHT = 96, 72
 def base_scene(bpy, ball=True):
     scene = empty_linear_scene(bpy, WIDTH, HEIGHT)
     scene.chiaro.ambient_source = "world"
-    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    cam.location = (0.0, -6.0, 1.5)
-    cam.rotation_euler = (math.radians(80), 0.0, 0.0)
-    cam.data.lens = 35.0
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    ball_camera(bpy, scene)
     if ball:
         principled_ball(bpy, "Lambert", Base_Color=(0.8, 0.6, 0.4, 1.0), Roughness=1.0, Specular_IOR_Level=0.0)
     return scene
