@@ -147,9 +147,7 @@ class _EmbreeHits:
     """Nearest hits of rays on a set of triangles (Embree's closest-hit query)."""
 
     def __init__(self, corners):
-        rtcore_scene, mesh_construction = raytrace._load_embree()
-        self.scene = rtcore_scene.EmbreeScene()
-        self.mesh = mesh_construction.TriangleMesh(self.scene, raytrace.to_float32(corners))   # kept alive
+        self.scene, self.mesh = raytrace.triangle_scene(corners)   # the mesh (None or embreex's) kept alive
 
     def nearest(self, origins, directions, lengths):
         """(hit (K,) bool, t, prim, u, v): the nearest hit at 0 <= t <= length, Embree's (u, v)."""

@@ -115,7 +115,7 @@ import numpy as np
 
 from .. import threads
 from ..scene import AreaLight, DirectionalLight
-from . import light_samples
+from . import embree_build, light_samples
 from .technique import Option, ShadowUnavailable, Technique
 
 BACKENDS = ("auto", "embree", "numpy")
@@ -155,18 +155,55 @@ NUMPY_PAIRS_PER_CHUNK = 1 << 21    # ray-triangle pairs alive at once in the Num
 # --------------------------------------------------------------------------
 
 _EMBREE = None          # (rtcore_scene, mesh_construction) once imported
+_EMBREEX = None         # (the embreex package, rtcore) once imported, for embree_build
 _EMBREE_ERROR = None    # why it could not be imported
+FILLS = ("auto", "numpy", "embreex")    # how EmbreeScene fills Embree's buffers (see EmbreeScene)
 
 
 def _load_embree():
-    global _EMBREE, _EMBREE_ERROR
+    global _EMBREE, _EMBREEX, _EMBREE_ERROR
     if _EMBREE is None and _EMBREE_ERROR is None:
         try:
-            from embreex import mesh_construction, rtcore_scene
+            import embreex
+            from embreex import mesh_construction, rtcore, rtcore_scene
             _EMBREE = (rtcore_scene, mesh_construction)
+            _EMBREEX = (embreex, rtcore)
         except Exception as exc:  # ImportError, or a broken binary (OSError)
             _EMBREE_ERROR = f"embreex cannot be imported ({type(exc).__name__}: {exc})"
     return _EMBREE
+
+
+def _new_scene(fill):
+    """(a :class:`core.shadows.embree_build.DirectScene` or None, the embreex ``EmbreeScene``): a new
+    empty scene, filled by NumPy when ``fill`` allows and the direct path works (embree_build)."""
+    rtcore_scene, _ = _load_embree()
+    if fill == "embreex":
+        return None, rtcore_scene.EmbreeScene()
+    embreex, rtcore = _EMBREEX
+    direct, scene = embree_build.new_scene(rtcore, rtcore_scene, embreex)
+    if direct is None and fill == "numpy":
+        raise RuntimeError(f"Embree scene: the NumPy fill is unavailable: {embree_build.unavailable_reason()}")
+    return direct, scene
+
+
+def triangle_scene(corners, fill="auto"):
+    """(the embreex ``EmbreeScene``, what must stay alive with it) of the triangles ``corners`` (F, 3, 3),
+    committed; geomID 0, primIDs in the order given.
+
+    The buffers embreex's ``TriangleMesh(scene, corners)`` fills (three
+    vertices per triangle, from :func:`to_float32`), written by NumPy where
+    the direct path works (:mod:`core.shadows.embree_build`).
+    """
+    if fill not in FILLS:
+        raise ValueError(f"fill: must be one of {', '.join(FILLS)}; got {fill!r}")
+    rtcore_scene, mesh_construction = _load_embree()
+    vertices = to_float32(corners).reshape(-1, 3)
+    direct, scene = _new_scene(fill)
+    if direct is None:
+        return scene, mesh_construction.TriangleMesh(scene, vertices.reshape(-1, 3, 3))
+    direct.add(vertices, np.arange(len(vertices), dtype=np.int32).reshape(-1, 3))
+    direct.commit()
+    return scene, None
 
 
 def has_embree():
@@ -216,35 +253,47 @@ class EmbreeScene:
     no ray that could hit is left out).
     """
 
-    def __init__(self, geometry, progress=None):
+    def __init__(self, geometry, progress=None, fill="auto"):
         embree = _load_embree()
         if embree is None:
             raise ShadowUnavailable(f"shadows='raytraced': {_EMBREE_ERROR}; install embreex (pip install embreex)")
-        rtcore_scene, mesh_construction = embree
+        if fill not in FILLS:
+            raise ValueError(f"fill: must be one of {', '.join(FILLS)}; got {fill!r}")
+        _, mesh_construction = embree
         valid = np.flatnonzero(geometry.valid)
         n = len(valid)
         self.empty = n == 0
-        # Each mesh object must stay alive as long as its scene: keep both.
+        # Per part (the scene, its geometries: embreex's mesh objects, which must stay alive as long as
+        # the scene, or the geomIDs of the NumPy fill).
         self.parts, self.boxes = [], []
         self.starts = []      # per part: (geometries,) int64, the index into the valid triangles of each one's first
+        self.filled_by = []   # per part: "numpy" (embree_build) or "embreex" (its TriangleMesh)
         no_rays = np.zeros((0, 3), dtype=np.float32)
         per_scene = max(EMBREE_TRIANGLES_PER_SCENE, 1)
         per_geometry = max(min(EMBREE_TRIANGLES_PER_GEOMETRY, per_scene), 1)
         for a in range(0, n, per_scene):
-            scene = rtcore_scene.EmbreeScene()
+            direct, scene = _new_scene(fill)
             meshes, lo, hi = [], [], []
             self.starts.append(np.arange(a, min(a + per_scene, n), per_geometry, dtype=np.int64))
             for g in range(a, min(a + per_scene, n), per_geometry):
                 if progress is not None:
                     progress(g / n, "Embree scene")
                 vertices, indices = _part_mesh(geometry, valid[g:min(g + per_geometry, a + per_scene)])
-                meshes.append(mesh_construction.TriangleMesh(scene, vertices, indices))
+                if direct is not None:
+                    meshes.append(direct.add(vertices, indices))      # its geomID
+                else:
+                    meshes.append(mesh_construction.TriangleMesh(scene, vertices, indices))
                 lo.append(vertices.min(axis=0))       # (a slice may hold a few vertices no triangle uses)
                 hi.append(vertices.max(axis=0))
             if progress is not None:
                 progress(min(a + per_scene, n) / n, "Embree scene")
-            scene.run(no_rays, no_rays, query="OCCLUDED")      # commits: the BVH is built now, not in a query
+            # The BVH is built now, not in the first query.
+            if direct is not None:
+                direct.commit()
+            else:
+                scene.run(no_rays, no_rays, query="OCCLUDED")      # embreex commits in its first run
             self.parts.append((scene, meshes))
+            self.filled_by.append("embreex" if direct is None else "numpy")
             lo, hi = np.min(lo, axis=0).astype(np.float64), np.max(hi, axis=0).astype(np.float64)
             pad = 1e-4 * float((hi - lo).max()) + 1e-5 * float(max(np.abs(lo).max(), np.abs(hi).max())) + 1e-30
             self.boxes.append((lo - pad, hi + pad))
