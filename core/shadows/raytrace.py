@@ -283,8 +283,8 @@ class EmbreeScene:
                     meshes.append(direct.add(vertices, indices))      # its geomID
                 else:
                     meshes.append(mesh_construction.TriangleMesh(scene, vertices, indices))
-                lo.append(vertices.min(axis=0))       # (a slice may hold a few vertices no triangle uses)
-                hi.append(vertices.max(axis=0))
+                lo.append(_column_extreme(vertices, np.min))   # (a slice may hold a few vertices no triangle uses)
+                hi.append(_column_extreme(vertices, np.max))
             if progress is not None:
                 progress(min(a + per_scene, n) / n, "Embree scene")
             # The BVH is built now, not in the first query.
@@ -364,23 +364,33 @@ class EmbreeScene:
 def _part_mesh(geometry, tri):
     """(vertices (N, 3) float32, indices (F, 3) int32) of the triangles ``tri`` (F,), for one Embree scene part.
 
-    embreex copies its input into Embree's buffers element by element in
-    Python-level indexing (about 0.3 us per element): indexed vertices cost
-    three elements per vertex and three per triangle corner, a third of the
-    nine per triangle of the (F, 3, 3) corner layout (measured 0.19 s
-    against 0.65 s for 262k triangles; Embree's BVH build itself is 0.05 s).
-    The vertices are the slice of the geometry's the part's triangles index
-    (meshes' vertices are consecutive), or, where that slice is more than
-    three times the corners (a few triangles of a huge mesh), only the
-    vertices they use.  The float32 values are the ones :func:`to_float32`
-    gives the corners, so Embree sees the same triangles either way.
+    Indexed vertices, the layout both fills write (:mod:`core.shadows.embree_build`,
+    or embreex's ``TriangleMesh``, which copies element by element in
+    Python-level indexing, about 0.3 us per element: there the indexed
+    layout costs a third of the nine elements per triangle of the (F, 3, 3)
+    corner layout).  The vertices are the slice of the geometry's the part's
+    triangles index (meshes' vertices are consecutive), or, where that slice
+    is more than three times the corners (a few triangles of a huge mesh),
+    only the vertices they use.  The float32 values are the ones
+    :func:`to_float32` gives the corners, so Embree sees the same triangles
+    either way.
     """
-    corners = geometry.triangles[tri]
+    if len(tri) and tri[-1] - tri[0] == len(tri) - 1:     # consecutive triangles (sorted, distinct): a view
+        corners = geometry.triangles[tri[0]:tri[-1] + 1]
+    else:
+        corners = geometry.triangles[tri]
     v0, v1 = (int(corners.min()), int(corners.max()) + 1) if len(corners) else (0, 0)
     if v1 - v0 <= 3 * len(corners):
-        return to_float32(geometry.positions[v0:v1]), (corners - v0).astype(np.int32)
+        return (to_float32(geometry.positions[v0:v1]),
+                np.subtract(corners, v0, out=np.empty(corners.shape, np.int32), casting="unsafe"))
     used, local = np.unique(corners, return_inverse=True)
     return to_float32(geometry.positions[used]), local.reshape(-1, 3).astype(np.int32)
+
+
+def _column_extreme(rows, reduce):
+    """(3,) the ``reduce`` (np.min or np.max) of each column of (N, 3) rows, N >= 1: the same values
+    as ``reduce(rows, axis=0)``, ten times faster (NumPy's axis-0 reduction of three columns is slow)."""
+    return np.array([reduce(rows[:, j]) for j in range(rows.shape[1])], dtype=rows.dtype)
 
 
 def _meets_box(o, inv, length, box):
