@@ -7,7 +7,9 @@ from functools import cached_property
 
 import numpy as np
 
-from .normals import face_cross, normal_matrix, transform_normals, unit_columns, vertex_normal_sums
+from .normals import face_cross, normal_matrices, normalize, unit_columns, vertex_normal_sums
+
+SAME_MESH_CANDIDATES = 4   # distinct meshes of one shape and sampled rows compared against (_SameMeshes)
 
 
 class SceneGeometry:
@@ -89,6 +91,9 @@ class SceneGeometry:
         kept = {}
         if previous is not None and previous.normal_weighting == normal_weighting:
             kept = {id(m): j for j, m in enumerate(previous.meshes)}
+        # One batched LAPACK call for every mesh's normal matrix and determinant (the same bits).
+        normal_mats, dets = normal_matrices([mesh.transform for mesh in scene.meshes])
+        same = _SameMeshes(normal_weighting)
         v0 = f0 = 0
         for i, mesh in enumerate(scene.meshes):
             if progress is not None:
@@ -101,22 +106,21 @@ class SceneGeometry:
             verts = mesh.vertices
             t = mesh.triangles
             f1, v1 = f0 + len(t), v0 + len(verts)
-            mirrored = np.linalg.det(m[:3, :3]) < 0
+            mirrored = dets[i] < 0
             vt = np.ascontiguousarray(verts.T)                          # (3, V): coordinate rows
             world = m[:3, :3] @ vt + m[:3, 3:4]
             self.positions[v0:v1] = world.T
             self.mesh_bounds.append((world.min(axis=1), world.max(axis=1)) if len(verts) else None)
             if progress is not None:     # a mesh's passes are steps too (a 625k-triangle mesh: 0.5 s)
                 progress((f0 + 0.2 * (f1 - f0)) / max(n_faces, 1), "geometry")
-            nm = normal_matrix(m)
-            # Normals in object space, carried by the normal matrix (slide 48).
-            n_obj, dbl = unit_columns(face_cross(vt, t))
+            nm = normal_mats[i]
+            # Normals in object space (shared by instances: _SameMeshes), carried by the normal matrix (slide 48).
+            n_obj, dbl, sums = same.normals(mesh, vt, mesh.normals is None)
             n_face = unit_columns(nm @ n_obj)[0].T                      # (F, 3)
             if mesh.normals is None:
-                source = np.ascontiguousarray(
-                    unit_columns(nm @ vertex_normal_sums(verts, t, normal_weighting, n_obj, dbl)[0])[0].T)
+                source = np.ascontiguousarray(unit_columns(nm @ sums)[0].T)
             else:
-                source = transform_normals(m, mesh.normals.reshape(-1, 3))
+                source = normalize(mesh.normals.reshape(-1, 3) @ nm.T)   # normals.transform_normals
             if progress is not None:
                 progress((f0 + 0.5 * (f1 - f0)) / max(n_faces, 1), "geometry")
             # A zero shading normal (a vertex of only degenerate faces, or a zero
@@ -237,3 +241,53 @@ class SceneGeometry:
             flags[todo] = test(np.take(triangles, todo))
             known[np.take(triangles, todo)] = flags[todo]
         return flags.astype(bool)
+
+
+class _SameMeshes:
+    """Object-space normals of the meshes of one build, computed once per distinct mesh.
+
+    Instances (linked duplicates, the same mesh placed several times) have
+    the same vertices and triangles; their object-space face normals, doubled
+    areas and vertex normal sums are the same arrays, which then only the
+    normal matrix of each instance carries to world space.  A mesh is the
+    same as an earlier one when its vertices and triangles are the same
+    bytes (so -0.0 and 0.0 differ: the sums would keep the sign); candidates
+    are found by shape and a few sampled rows, and at most
+    :data:`SAME_MESH_CANDIDATES` per key are kept, so that many meshes of one
+    shape cost a bounded number of comparisons each.
+    """
+
+    def __init__(self, weighting):
+        self.weighting = weighting
+        self.known = {}          # key -> [[vertices, triangles, [n_obj, dbl, sums or None]], ...]
+
+    @staticmethod
+    def _key(v, t):
+        def rows(a):
+            return a[[0, len(a) // 2, -1]].tobytes() if len(a) else b""
+        return v.shape, v.dtype, t.shape, t.dtype, rows(v), rows(t)
+
+    @staticmethod
+    def _same(a, b):
+        """The same bytes (dtype and shape already equal by the key): compared as unsigned integers."""
+        if a is b:
+            return True
+        if not (a.flags.c_contiguous and b.flags.c_contiguous):
+            return False
+        bits = np.dtype(f"u{a.dtype.itemsize}")
+        return bool(np.array_equal(a.view(bits), b.view(bits)))
+
+    def normals(self, mesh, vt, need_sums):
+        """(n_obj (3, F) unit face normals, dbl (F,) twice the areas, the (3, V) vertex normal sums of
+        :func:`core.normals.vertex_normal_sums` or None unless ``need_sums``), in object space.
+        ``vt``: the mesh's (3, V) vertex rows.  The arrays may be shared: read them only."""
+        v, t = mesh.vertices, mesh.triangles
+        entries = self.known.setdefault(self._key(v, t), [])
+        got = next((e[2] for e in entries if self._same(e[0], v) and self._same(e[1], t)), None)
+        if got is None:
+            got = list(unit_columns(face_cross(vt, t))) + [None]
+            if len(entries) < SAME_MESH_CANDIDATES:
+                entries.append((v, t, got))
+        if need_sums and got[2] is None:
+            got[2] = vertex_normal_sums(v, t, self.weighting, got[0], got[1])[0]
+        return got[0], got[1], got[2]

@@ -24,6 +24,21 @@ def normal_matrix(world_from_object):
     return np.linalg.inv(m).T
 
 
+def normal_matrices(transforms):
+    """The normal matrices (M, 3, 3) of M affine (4, 4) transforms, and their 3x3 parts'
+    determinants (M,): :func:`normal_matrix` and ``np.linalg.det`` of each, to the bit.
+
+    One batched LAPACK call each instead of one per matrix (NumPy's stacked
+    ``inv`` and ``det`` run the very routine of a single matrix on each
+    one); each call costs microseconds, or milliseconds when it wakes
+    OpenBLAS's threads among others busy.
+    """
+    if not len(transforms):
+        return np.zeros((0, 3, 3)), np.zeros(0)
+    m = np.asarray(transforms, dtype=np.float64)[:, :3, :3]
+    return np.linalg.inv(m).transpose(0, 2, 1), np.linalg.det(m)
+
+
 def normalize(v, eps=1e-30):
     """Rows of ``v`` scaled to unit length; zero rows stay zero.
 

@@ -319,3 +319,40 @@ def test_fill_is_checked():
         raytrace.EmbreeScene(geometry, fill="fast")
     with pytest.raises(ValueError, match="fill"):
         raytrace.triangle_scene(np.zeros((1, 3, 3)), fill="fast")
+
+
+# --------------------------------------------------------------------------
+# the rest of the cold set-up: geometry
+# --------------------------------------------------------------------------
+
+def _instanced_scene():
+    from core import primitives as prim
+    v, t = prim.torus()
+    normals = np.random.default_rng(0).normal(size=v.shape)
+    meshes = [core.Mesh(v, t, name="a"),
+              core.Mesh(v.copy(), t.copy(), transform=prim.translate_scale((1, 2, 3), (1, -2, 0.5)), name="mirrored"),
+              core.Mesh(v, t, normals=normals, transform=prim.translate_scale((0, 0, 1), (2, 2, 2)), name="normals"),
+              core.Mesh(np.where(v == 0, -0.0, v), t, name="negative zeros"),
+              core.Mesh(v[::-1].copy(), t, name="other vertices"),
+              core.Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), name="empty"),
+              core.Mesh(v, t, transform=prim.translate_scale((3, 0, 0), (0.5, 0.5, 0.5)), name="again")]
+    return core.Scene(meshes, [core.Material()], [], core.Camera.look_at((0, -5, 0), (0, 0, 0), width=8, height=8))
+
+
+@pytest.mark.parametrize("weighting", ["area", "angle", "uniform", "inverse_area"])
+def test_instances_share_object_space_normals_to_the_bit(weighting, monkeypatch):
+    from core import geometry as geometry_module
+    calls = []
+    real = geometry_module.face_cross
+    monkeypatch.setattr(geometry_module, "face_cross", lambda vt, t: calls.append(len(t)) or real(vt, t))
+    scene = _instanced_scene()
+    shared = SceneGeometry(scene, weighting)
+    # a, mirrored, normals, again: one mesh's bytes; negative zeros, other vertices and empty differ.
+    assert len(calls) == 4, calls
+    monkeypatch.setattr(geometry_module, "SAME_MESH_CANDIDATES", 0)       # nothing kept: each mesh its own
+    calls.clear()
+    alone = SceneGeometry(scene, weighting)
+    assert len(calls) == 7
+    for name in ("positions", "triangles", "face_normal", "corner_normal", "valid", "bounds"):
+        a, b = getattr(shared, name), getattr(alone, name)
+        assert a.dtype == b.dtype and np.array_equal(a.view(np.uint8), b.view(np.uint8)), name

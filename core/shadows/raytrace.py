@@ -496,8 +496,15 @@ def triangle_magnitude(geometry, tri):
     From each vertex's largest |coordinate| (one pass over the vertices), then
     the largest of each sample triangle's three (no sort of the samples).
     """
-    vertex = np.abs(geometry.positions).max(axis=1, initial=0.0)                  # (V,)
-    return np.take(vertex, np.take(geometry.triangles, tri, axis=0)).max(axis=1, initial=0.0)
+    vertex = row_max(np.abs(geometry.positions))                                   # (V,)
+    return row_max(np.take(vertex, np.take(geometry.triangles, tri, axis=0)))
+
+
+def row_max(rows):
+    """(N,) the largest of each row of (N, 3) non-negative values: ``rows.max(axis=1, initial=0.0)``
+    to the bit (a max is exact), by two element-wise maxima, 10x faster than NumPy's reduction over
+    an axis of three."""
+    return np.maximum(np.maximum(rows[:, 0], rows[:, 1]), rows[:, 2])
 
 
 def point_error(points, magnitude):

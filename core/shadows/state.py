@@ -61,13 +61,12 @@ class GeometryBuilds:
             g = self.geometry
             vertex = np.empty(len(g.positions))
             for a in range(0, len(g.positions), MAGNITUDE_STEP):
-                vertex[a:a + MAGNITUDE_STEP] = np.abs(g.positions[a:a + MAGNITUDE_STEP]).max(axis=1, initial=0.0)
+                vertex[a:a + MAGNITUDE_STEP] = raytrace.row_max(np.abs(g.positions[a:a + MAGNITUDE_STEP]))
                 if progress is not None:
                     progress(0.0, "ray-traced shadows")
             magnitude = np.empty(len(g.triangles))
             for a in range(0, len(g.triangles), MAGNITUDE_STEP):
-                magnitude[a:a + MAGNITUDE_STEP] = np.take(vertex, g.triangles[a:a + MAGNITUDE_STEP]).max(
-                    axis=1, initial=0.0)
+                magnitude[a:a + MAGNITUDE_STEP] = raytrace.row_max(np.take(vertex, g.triangles[a:a + MAGNITUDE_STEP]))
                 if progress is not None:
                     progress(0.0, "ray-traced shadows")
             self.magnitude = magnitude
