@@ -59,6 +59,10 @@ class SceneGeometry:
         light's view, see docs/shadows.md); the pictures and a few far-plane
         choices do.
 
+    Instances (meshes of the same vertex and triangle bytes, placed by
+    different transforms) share their object-space face normals and vertex
+    normal sums (:class:`_SameMeshes`); only the normal matrix differs.
+
     Derived arrays (:attr:`corner_positions`, :attr:`homogeneous`,
     :attr:`plane_d`) are computed on first use and kept (cached properties):
     several passes read them.
