@@ -97,14 +97,15 @@ class SceneGeometry:
             kept = {id(m): j for j, m in enumerate(previous.meshes)}
         # One batched LAPACK call for every mesh's normal matrix and determinant (the same bits).
         normal_mats, dets = normal_matrices([mesh.transform for mesh in scene.meshes])
-        same = _SameMeshes(normal_weighting)
+        copied = {i for i, mesh in enumerate(scene.meshes)
+                  if kept.get(id(mesh)) is not None and previous.meshes[kept[id(mesh)]] is mesh}
+        same = _SameMeshes(normal_weighting, [mesh for i, mesh in enumerate(scene.meshes) if i not in copied])
         v0 = f0 = 0
         for i, mesh in enumerate(scene.meshes):
             if progress is not None:
                 progress(f0 / max(n_faces, 1), "geometry")
-            j = kept.get(id(mesh))
-            if j is not None and previous.meshes[j] is mesh:
-                v0, f0 = self._copy_mesh(i, previous, j, v0, f0)
+            if i in copied:
+                v0, f0 = self._copy_mesh(i, previous, kept[id(mesh)], v0, f0)
                 continue
             m = mesh.transform
             verts = mesh.vertices
@@ -255,15 +256,23 @@ class _SameMeshes:
     areas and vertex normal sums are the same arrays, which then only the
     normal matrix of each instance carries to world space.  A mesh is the
     same as an earlier one when its vertices and triangles are the same
-    bytes (so -0.0 and 0.0 differ: the sums would keep the sign); candidates
-    are found by shape and a few sampled rows, and at most
-    :data:`SAME_MESH_CANDIDATES` per key are kept, so that many meshes of one
-    shape cost a bounded number of comparisons each.
+    bytes (so -0.0 and 0.0 differ: the sums would keep the sign).
+    Candidates are found by shape and a few sampled rows (a key).  A mesh's
+    arrays are kept only while a mesh of the same key is still to come, and
+    at most :data:`SAME_MESH_CANDIDATES` per key, so that a scene without
+    instances holds nothing more than before and many meshes of one key cost
+    a bounded number of comparisons each.
+
+    ``meshes``: the meshes the build will ask about, in order.
     """
 
-    def __init__(self, weighting):
+    def __init__(self, weighting, meshes):
         self.weighting = weighting
-        self.known = {}          # key -> [[vertices, triangles, [n_obj, dbl, sums or None]], ...]
+        self.known = {}          # key -> [(vertices, triangles, [n_obj, dbl, sums or None]), ...]
+        self.to_come = {}        # key -> meshes of that key not yet asked about
+        for mesh in meshes:
+            key = self._key(mesh.vertices, mesh.triangles)
+            self.to_come[key] = self.to_come.get(key, 0) + 1
 
     @staticmethod
     def _key(v, t):
@@ -286,12 +295,16 @@ class _SameMeshes:
         :func:`core.normals.vertex_normal_sums` or None unless ``need_sums``), in object space.
         ``vt``: the mesh's (3, V) vertex rows.  The arrays may be shared: read them only."""
         v, t = mesh.vertices, mesh.triangles
-        entries = self.known.setdefault(self._key(v, t), [])
+        key = self._key(v, t)
+        self.to_come[key] = left = self.to_come.get(key, 1) - 1
+        entries = self.known.get(key, [])
         got = next((e[2] for e in entries if self._same(e[0], v) and self._same(e[1], t)), None)
         if got is None:
             got = list(unit_columns(face_cross(vt, t))) + [None]
-            if len(entries) < SAME_MESH_CANDIDATES:
-                entries.append((v, t, got))
+            if left > 0 and len(entries) < SAME_MESH_CANDIDATES:
+                self.known.setdefault(key, []).append((v, t, got))
         if need_sums and got[2] is None:
             got[2] = vertex_normal_sums(v, t, self.weighting, got[0], got[1])[0]
+        if left <= 0:
+            self.known.pop(key, None)      # no mesh of this key to come: let its arrays go
         return got[0], got[1], got[2]

@@ -356,3 +356,35 @@ def test_instances_share_object_space_normals_to_the_bit(weighting, monkeypatch)
     for name in ("positions", "triangles", "face_normal", "corner_normal", "valid", "bounds"):
         a, b = getattr(shared, name), getattr(alone, name)
         assert a.dtype == b.dtype and np.array_equal(a.view(np.uint8), b.view(np.uint8)), name
+
+
+def test_meshes_without_instances_keep_nothing_more():
+    # The shared arrays live only while an instance is still to come: no extra peak without instances.
+    import tracemalloc
+
+    from core import geometry as geometry_module
+    from core import primitives as prim
+    meshes = [core.Mesh(*prim.uv_sphere(1.0, 40 + 8 * i, 20 + 4 * i), name=f"s{i}") for i in range(4)]
+    scene = core.Scene(meshes, [core.Material()], [], core.Camera.look_at((0, -5, 0), (0, 0, 0), width=8, height=8))
+
+    def peak():
+        gc.collect()
+        tracemalloc.start()
+        try:
+            SceneGeometry(scene)
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+
+    with_sharing = peak()
+    old = geometry_module.SAME_MESH_CANDIDATES
+    try:
+        geometry_module.SAME_MESH_CANDIDATES = 0
+        without = peak()
+    finally:
+        geometry_module.SAME_MESH_CANDIDATES = old
+    assert with_sharing <= without * 1.01 + 4096, (with_sharing, without)
+    same = geometry_module._SameMeshes("area", meshes)
+    for m in meshes:
+        same.normals(m, np.ascontiguousarray(m.vertices.T), True)
+        assert same.known == {}
