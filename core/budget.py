@@ -462,10 +462,14 @@ def _shadow_kept(z, technique):
 
 
 # A light's samples moved by the terminator offset (core.shadows.reach.reached_samples): their
-# index, position, normal, distance and offset (88 bytes a reached sample), alive while the
-# light is processed.  (While they are made, the gathered rows of the curved samples take
-# about 100 bytes more each, less than every technique's own per-sample working set after.)
-TERMINATOR_LIGHT = 88
+# index, position, normal and distance (64 bytes a reached sample), alive while the light is
+# processed.  The moved ones' places and offsets (32 bytes each) lie in the band where a facet
+# turns less than twice the offset's cutoff towards the light, well under 1 byte a reached
+# sample on the test scenes, and are not counted; the full (3, k) offset (Samples.offset) is
+# made only when a technique reads it, and none does in a render.  (While the samples are made,
+# the gathered rows of the curved samples take about 100 bytes more each, less than every
+# technique's own per-sample working set after.)
+TERMINATOR_LIGHT = 64
 
 
 def _shadow_pass(z, technique, scene, options):

@@ -121,8 +121,8 @@ def test_kept_parts_are_the_arrays_a_render_keeps(technique):
 
 
 def test_a_lights_moved_samples_are_counted():
-    """The terminator's per-light copies (index, position, normal, distance, offset) against
-    budget.TERMINATOR_LIGHT per reached sample."""
+    """The terminator's per-light copies (index, position, normal, distance, and the moved
+    samples' places and offsets) against budget.TERMINATOR_LIGHT per reached sample."""
     from core.shadows.reach import reached_samples
     scene = spheres(30_000, 480, 270)
     r = core.Renderer(scene, threads=1)
@@ -130,8 +130,10 @@ def test_a_lights_moved_samples_are_counted():
     reached = state.reach()
     for i, light in enumerate(scene.lights):
         samples = reached_samples(surf, reached[i], state.smooth(), light, 0.1)
+        at, rows = samples.moved_rows()
         held = nbytes(np.asarray(samples.index) if not isinstance(samples.index, slice) else None,
-                      samples.position, samples.normal, samples.distance, samples.offset)
+                      samples.position, samples.normal, samples.distance, at, rows)
+        assert samples._offset is None          # the full (3, k) offset is made only when read
         assert held == pytest.approx(budget.TERMINATOR_LIGHT * np.count_nonzero(reached[i]), rel=0.02)
     plain = budget.render_parts(scene, "raytraced", shadow_options={"terminator_offset": 0})
     moved = budget.render_parts(scene, "raytraced")
