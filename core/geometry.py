@@ -131,28 +131,33 @@ class SceneGeometry:
             # A zero shading normal (a vertex of only degenerate faces, or a zero
             # normal given by the user) falls back to the face normal.
             zero = np.einsum("ij,ij->i", source, source) < 0.25
+            # A mirror flips the winding; two corners are swapped so that the
+            # world-space winding matches the (correct) transformed normal.
+            swap = [0, 2, 1] if mirrored else slice(None)
             if mesh.normals is not None and mesh.normals.ndim == 3:
                 n_corner = source.reshape(-1, 3, 3)
                 zero = zero.reshape(-1, 3)
+                if np.any(zero):
+                    n_corner = np.where(zero[..., None], n_face[:, None, :], n_corner)
+                self.corner_normal[f0:f1] = n_corner[:, swap]
             else:
-                n_corner = np.take(source, t, axis=0)
-                zero = zero[t]
-            if np.any(zero):
-                n_corner = np.where(zero[..., None], n_face[:, None, :], n_corner)
+                # Gathered in float32 straight into place: the float32 of each
+                # gathered value, as casting the float64 gather would give.
+                out = self.corner_normal[f0:f1]
+                np.take(source.astype(np.float32), t[:, swap], axis=0, out=out, mode="clip")  # t in range
+                zero = zero[t[:, swap]]
+                if np.any(zero):
+                    np.copyto(out, n_face[:, None, :].astype(np.float32), where=zero[..., None])
             if progress is not None:
                 progress((f0 + 0.75 * (f1 - f0)) / max(n_faces, 1), "geometry")
             uv = mesh.corner_uv()
             if mirrored:
-                # A mirror flips the winding; swap two corners so that the
-                # world-space winding matches the (correct) transformed normal.
                 t = t[:, [0, 2, 1]]
-                n_corner = n_corner[:, [0, 2, 1]]
                 uv = None if uv is None else uv[:, [0, 2, 1]]
             if uv is not None:
                 self.corner_uv[f0:f1] = uv
-            self.triangles[f0:f1] = t + v0
+            np.add(t, v0, out=self.triangles[f0:f1])
             self.face_normal[f0:f1] = n_face
-            self.corner_normal[f0:f1] = n_corner
             self.material_id[f0:f1] = mesh.material_ids
             self.mesh_id[f0:f1] = i
             if self.polygon_id is not None:
