@@ -233,12 +233,18 @@ class EmbreeScene:
     Built by :class:`core.shadows.state.ShadowState` once per render.
     Raises :class:`core.shadows.ShadowUnavailable` when embreex is missing.
 
-    The build has two steps that cannot report progress or stop: embreex's
-    copy of the triangles into Embree's buffers (Python-level indexing in
-    embreex, about 0.8 us per triangle even indexed: :func:`_part_mesh`)
-    and the BVH build (one C call: embreex commits a scene in its first
-    ``run``, without Embree's progress monitor; about 0.2 us per triangle,
-    on Embree's own threads).  So the valid triangles are copied in
+    The build has two steps that cannot report progress or stop: the copy
+    of the triangles into Embree's buffers and the BVH build (one C call,
+    ``rtcCommitScene``, without Embree's progress monitor; about 0.2 us per
+    triangle, on Embree's own threads).  ``fill`` chooses the copy:
+    "numpy" writes the buffers by NumPy through Embree's C API
+    (:mod:`core.shadows.embree_build`: a few ns per triangle, the GIL
+    released in the commit), "embreex" by embreex's ``TriangleMesh``
+    (Python-level indexing, about 0.8 us per triangle), "auto" (the default)
+    the first where it works, else the second, with the same buffers and so
+    the same answers (``filled_by`` records which, per part).  Raises
+    RuntimeError for "numpy" where the direct path is off (the reason:
+    ``embree_build.unavailable_reason()``).  The valid triangles are copied in
     geometries of :data:`EMBREE_TRIANGLES_PER_GEOMETRY` consecutive ones
     (meshes in scene order: nearby triangles stay together), several to a
     scene of up to :data:`EMBREE_TRIANGLES_PER_SCENE`, which is then
