@@ -365,38 +365,51 @@ def _log_table(model, distribution, level, dtype=np.float64, fresnel=False):
 
 def _bilerp_flat(table, at0, at1, g, f):
     """Two levels' (V,) tables at node i + g, blended by f: (1 - f) table0 + f table1, each linear in the
-    nodes; the rows of a stacked table (levels x V, flattened, float64), at0 and at1 the flat indices of
-    node i of each point's two levels, g (N,) float64, f (N,) in the points' dtype.
+    nodes; ``table`` the rows of a stacked table (levels x V, flattened) as node pairs, complex128
+    (node j + i node j + 1: :func:`_stacked_tables`), at0 and at1 the flat indices of node i of each
+    point's two levels, g (N,) float64, f (N,) in the points' dtype.
 
     The arithmetic of the tables' own dtype promoted to float64 (1 - f taken in f's dtype, as a mix of
-    dtypes would), with every operand already float64: no casting loop per operation.
+    dtypes would), with every operand already float64: no casting loop per operation; one gather per
+    level fetches both nodes.
     """
     one_g = 1 - g
-    t0 = np.take(table, at0)
-    t0 *= one_g
-    t0 += np.take(table, at0 + 1) * g
-    t1 = np.take(table, at1)
-    t1 *= one_g
-    t1 += np.take(table, at1 + 1) * g
+    p0 = np.take(table, at0)
+    t0 = p0.real * one_g
+    t0 += p0.imag * g
+    p1 = np.take(table, at1)
+    t1 = p1.real * one_g
+    t1 += p1.imag * g
     t0 *= (1 - f).astype(np.float64)
     t1 *= f.astype(np.float64)
     t0 += t1
     return t0
 
 
+def _node_pairs(flat):
+    """(M,) float64 as (M,) complex128: entry j holds node j and node j + 1 (the last one's own value
+    twice), so that one gather reads both nodes of a linear interpolation."""
+    out = np.empty(len(flat), dtype=np.complex128)
+    out.real = flat
+    out.imag[:-1] = flat[1:]
+    out.imag[-1:] = flat[-1:]
+    return out
+
+
 def _stacked_tables(model, distribution, first, last, dtype, fresnel=False):
     """The log tables of levels ``first`` .. ``last`` (:func:`_log_table` in ``dtype``, ``fresnel`` as
-    there) stacked, flattened and held as float64 (exactly): (log scale, log bias, no_bias (levels,)
-    bool: the levels whose bias is 0), cached."""
+    there) stacked, flattened and held as float64 (exactly) node pairs (:func:`_node_pairs`): (log
+    scale, log bias, no_bias (levels,) bool: the levels whose bias is 0), cached."""
     key = ("stack", model, distribution if model == "cook_torrance" else None, first, last, np.dtype(dtype).str,
            fresnel)
     with _LOCK:
         found = _TABLES.get(key)
     if found is None:
         rows = [_log_table(model, distribution, lv, dtype, fresnel) for lv in range(first, last + 1)]
-        scales = np.concatenate([s for s, _ in rows]).astype(np.float64)
+        scales = _node_pairs(np.concatenate([s for s, _ in rows]).astype(np.float64))
         no_bias = np.array([b is None for _, b in rows], dtype=bool)
-        biases = np.concatenate([np.zeros_like(s) if b is None else b for s, b in rows]).astype(np.float64)
+        biases = _node_pairs(np.concatenate([np.zeros_like(s) if b is None else b for s, b in rows]
+                                            ).astype(np.float64))
         found = (scales, biases, no_bias)
         with _LOCK:
             _TABLES[key] = found

@@ -68,6 +68,7 @@ from .environment import texel_directions
 from .lighting import apply_depth_cue
 from .scene import EXPONENT_LIMIT, ROUGHNESS_RANGE, Camera, Environment, SceneError
 from .shadows import raytrace
+from .shadows.cutout import nearest_hits
 from .visibility import Surface
 
 __all__ = ["KINDS", "REFLECTING", "CubeMap", "face_cameras", "object_centre", "render_cube_map", "cube_views",
@@ -435,50 +436,13 @@ def hit_technique(technique):
     return technique if technique in ("none", "raytraced", "shadow_map") else "raytraced"
 
 
-def _first_hit_numpy(corners, origins, directions, pairs=raytrace.NUMPY_PAIRS_PER_CHUNK):
-    """The slow twin of Embree's INTERSECT: (index (K,) int64, -1 for none; t (K,); u, v (K,)).
-
-    corners : (F, 3, 3) float64; origins, directions : (K, 3) float64.
-    Moeller-Trumbore, every ray against every triangle in chunks; both sides count.
-    """
-    k = len(origins)
-    best = np.full(k, -1, dtype=np.int64)
-    tb, ub, vb = np.full(k, np.inf), np.zeros(k), np.zeros(k)
-    if k == 0 or len(corners) == 0:
-        return best, tb, ub, vb
-    a = corners[:, 0]
-    e1, e2 = corners[:, 1] - a, corners[:, 2] - a
-    step = max(1, pairs // len(corners))
-    for s in range(0, k, step):           # chunks of rays, each against all triangles at once
-        o = origins[s:s + step, None, :]
-        d = directions[s:s + step, None, :]
-        p = np.cross(d, e2[None])
-        det = np.einsum("ij,kij->ki", e1, p)
-        ok = np.abs(det) > 1e-300
-        inv = 1.0 / np.where(ok, det, 1.0)
-        sv = o - a[None]
-        u = np.einsum("kij,kij->ki", sv, p) * inv
-        q = np.cross(sv, e1[None])
-        v = np.einsum("kij,kij->ki", np.broadcast_to(d, q.shape), q) * inv
-        t = np.einsum("ij,kij->ki", e2, q) * inv
-        inside = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
-        t = np.where(inside, t, np.inf)
-        j = np.argmin(t, axis=1)
-        rows = np.arange(len(j))
-        hit = np.isfinite(t[rows, j])
-        sl = np.arange(s, s + len(j))
-        best[sl[hit]] = j[hit]
-        tb[sl[hit]], ub[sl[hit]], vb[sl[hit]] = t[rows, j][hit], u[rows, j][hit], v[rows, j][hit]
-    return best, tb, ub, vb
-
-
 def first_hit(occluders, geometry, origins, directions):
     """The nearest triangle each ray hits: (tri (K,) int64 global, -1 where it escapes; bary (3, K) float64).
 
     ``occluders``: the render's :class:`core.shadows.raytrace.EmbreeScene`
     (its parts are consecutive runs of the valid triangles; each part is
     asked and the nearest hit kept) or a :class:`~core.shadows.raytrace.NumpyOccluders`
-    (the slow twin, :func:`_first_hit_numpy`).  origins, directions : (3, K)
+    (the slow twin, :func:`core.shadows.cutout.nearest_hits`).  origins, directions : (3, K)
     float64 rows (unit directions, origins already offset).
     """
     k = origins.shape[1]
@@ -504,8 +468,8 @@ def first_hit(occluders, geometry, origins, directions):
             tri[closer] = np.take(valid, occluders.valid_index(part, np.take(out["geomID"], closer),
                                                                np.take(prim, closer)))
     else:
-        j, _, u, v = _first_hit_numpy(occluders.corners, raytrace._rounded(origins.T),
-                                      raytrace._rounded(directions.T))
+        _, _, j, u, v = nearest_hits(occluders.corners, raytrace._rounded(origins.T),
+                                     raytrace._rounded(directions.T))
         tri[j >= 0] = valid[j[j >= 0]]
     hit = tri < 0
     bary[1] = u

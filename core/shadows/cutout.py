@@ -160,43 +160,63 @@ class _EmbreeHits:
                 np.asarray(out["v"], np.float64))
 
 
+def nearest_hits(corners, origins, directions, lengths=None, pairs=raytrace.NUMPY_PAIRS_PER_CHUNK):
+    """The NumPy twin of Embree's closest-hit query: (hit (K,) bool, t, prim (K,) int64, -1 for none, u, v).
+
+    corners : (F, 3, 3) float64; origins, directions : (K, 3) float64 (already rounded as Embree sees
+    them, :func:`core.shadows.raytrace._rounded`); lengths : (K,) float64, or None (no far end).
+    Moeller-Trumbore, every ray against every triangle in chunks of about ``pairs`` ray-triangle pairs
+    (bounded memory); both sides of a triangle count; the nearest hit at 0 <= t <= length.  u, v are
+    Embree's barycentrics of the hit (of the nearest candidate, meaningless where ``hit`` is False).
+    The one NumPy nearest-hit kernel: the cut-outs' casters (:class:`_NumpyHits`) and the mirrors'
+    rays (:func:`core.reflections.first_hit`) both use it.
+    """
+    o, d = origins, directions
+    k = len(o)
+    t_best = np.full(k, np.inf)
+    prim = np.full(k, -1, dtype=np.int64)
+    u_best, v_best = np.zeros(k), np.zeros(k)
+    if k == 0 or len(corners) == 0:
+        return prim >= 0, t_best, prim, u_best, v_best
+    a = corners[:, 0]
+    e1, e2 = corners[:, 1] - a, corners[:, 2] - a
+    step = max(1, pairs // max(len(a), 1))
+    for s in range(0, k, step):           # chunks of rays, each against all triangles at once
+        sl = slice(s, s + step)
+        dd, oo = d[sl, None, :], o[sl, None, :]
+        p = np.cross(dd, e2)
+        det = np.einsum("kfi,fi->kf", p, e1)
+        ok = det != 0
+        inv = 1.0 / np.where(ok, det, 1.0)
+        sv = oo - a
+        u = np.einsum("kfi,kfi->kf", sv, p) * inv
+        q = np.cross(sv, e1)
+        v = np.einsum("kfi,kfi->kf", np.broadcast_to(dd, q.shape), q) * inv
+        t = np.einsum("fi,kfi->kf", e2, q) * inv
+        inside = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0)
+        if lengths is not None:
+            inside &= t <= lengths[sl, None]
+        t = np.where(inside, t, np.inf)
+        j = np.argmin(t, axis=1)
+        r = np.arange(len(j))
+        tj = t[r, j]
+        hit = np.isfinite(tj)
+        t_best[sl] = tj
+        prim[sl] = np.where(hit, j, -1)
+        u_best[sl], v_best[sl] = u[r, j], v[r, j]
+    return prim >= 0, t_best, prim, u_best, v_best
+
+
 class _NumpyHits:
-    """The NumPy twin of :class:`_EmbreeHits`: Moeller-Trumbore over all the triangles, in chunks."""
+    """The NumPy twin of :class:`_EmbreeHits` (:func:`nearest_hits` over all the triangles)."""
 
     def __init__(self, corners):
         self.corners = raytrace._rounded(corners)
 
     def nearest(self, origins, directions, lengths, pairs=raytrace.NUMPY_PAIRS_PER_CHUNK):
-        o, d, length = raytrace._rounded(origins), raytrace._rounded(directions), raytrace._rounded(lengths)
-        k = len(o)
-        t_best = np.full(k, np.inf)
-        prim = np.full(k, -1, dtype=np.int64)
-        u_best, v_best = np.zeros(k), np.zeros(k)
-        a = self.corners[:, 0]
-        e1, e2 = self.corners[:, 1] - a, self.corners[:, 2] - a
-        step = max(1, pairs // max(len(a), 1))
-        for s in range(0, k, step):
-            sl = slice(s, s + step)
-            dd, oo = d[sl, None, :], o[sl, None, :]
-            p = np.cross(dd, e2)
-            det = np.einsum("kfi,fi->kf", p, e1)
-            ok = det != 0
-            inv = 1.0 / np.where(ok, det, 1.0)
-            sv = oo - a
-            u = np.einsum("kfi,kfi->kf", sv, p) * inv
-            q = np.cross(sv, e1)
-            v = np.einsum("kfi,kfi->kf", np.broadcast_to(dd, q.shape), q) * inv
-            t = np.einsum("fi,kfi->kf", e2, q) * inv
-            inside = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= length[sl, None])
-            t = np.where(inside, t, np.inf)
-            j = np.argmin(t, axis=1)
-            r = np.arange(len(j))
-            tj = t[r, j]
-            hit = np.isfinite(tj)
-            t_best[sl] = tj
-            prim[sl] = np.where(hit, j, -1)
-            u_best[sl], v_best[sl] = u[r, j], v[r, j]
-        return prim >= 0, t_best, prim, u_best, v_best
+        """As :meth:`_EmbreeHits.nearest`."""
+        return nearest_hits(self.corners, raytrace._rounded(origins), raytrace._rounded(directions),
+                            raytrace._rounded(lengths), pairs)
 
 
 class CutoutOccluders:
