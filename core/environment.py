@@ -95,21 +95,29 @@ def bilinear(image, u, v):
     x0 = np.floor(x)
     y0 = np.floor(y)
     fx, fy = x - x0, y - y0
-    x0 = x0.astype(np.int64) % w
-    x1 = (x0 + 1) % w
+    c0 = x0.astype(np.int64)
+    c0 %= w
+    c1 = c0 + 1                                  # (x0 + 1) % w of x0 in [0, w): the one wrap at w
+    c1[c1 == w] = 0
     y0i = y0.astype(np.int64)
-    r0 = np.clip(y0i, 0, h - 1)
-    r1 = np.clip(y0i + 1, 0, h - 1)
+    r0 = np.clip(y0i, 0, h - 1) * w
+    y0i += 1
+    r1 = np.clip(y0i, 0, h - 1, out=y0i) * w
     flat = image.reshape(h * w, -1)
-    # The corners' rows taken as (C, N) views, so each product and sum runs along the points (the
-    # same operations in the same order as on (N, C) rows, without their three-wide inner loops).
-    first = np.take(flat, r0 * w + x0, axis=0).T
-    weight = (1.0 - fx) * (1.0 - fy)
-    out = np.empty(first.shape, dtype=np.result_type(first, weight))
-    np.multiply(first, weight, out=out)
-    out += np.take(flat, r0 * w + x1, axis=0).T * (fx * (1.0 - fy))
-    out += np.take(flat, r1 * w + x0, axis=0).T * ((1.0 - fx) * fy)
-    out += np.take(flat, r1 * w + x1, axis=0).T * (fx * fy)
+    gx, gy = 1.0 - fx, 1.0 - fy
+    out = np.empty((flat.shape[1], len(x)), dtype=np.result_type(flat, fx))
+    tmp = np.empty(len(x), dtype=out.dtype)
+    # Each corner's rows gathered once, then each channel multiplied and summed along the points into
+    # the (C, N) output, in place: w00 c00 + w10 c10 + w01 c01 + w11 c11 in this order, as ever.
+    corners = ((r0, c0, gx * gy), (r0, c1, fx * gy), (r1, c0, gx * fy), (r1, c1, fx * fy))
+    for k, (rows, cols, weight) in enumerate(corners):      # four corners x C channels, each over the points
+        g = np.take(flat, rows + cols, axis=0)
+        for ch in range(flat.shape[1]):
+            if k == 0:
+                np.multiply(g[:, ch], weight, out=out[ch])
+            else:
+                np.multiply(g[:, ch], weight, out=tmp)
+                out[ch] += tmp
     return out
 
 

@@ -709,10 +709,13 @@ class Renderer:
         """Samples no surface covers show the environment: ``full`` rows get its radiance along their
         camera rays, and ``cover`` 1 (the environment is opaque), before the box filter."""
         empty = np.flatnonzero(cover == 0.0)
-        for a in range(0, len(empty), shading_modes.SAMPLES_PER_CHUNK):    # bounded blocks of rays
-            block = empty[a:a + shading_modes.SAMPLES_PER_CHUNK]
-            rays = camera_ray_directions(surf.camera, block)
-            scatter_rows(full, block, self.scene.environment.radiance(rays).T.astype(np.float32))
+
+        def block(a):                      # bounded blocks of rays, each writing its own rows, on the threads
+            rows = empty[a:a + shading_modes.SAMPLES_PER_CHUNK]
+            rays = camera_ray_directions(surf.camera, rows)
+            scatter_rows(full, rows, self.scene.environment.radiance(rays).T.astype(np.float32))
+
+        thread_pool.parallel_map(block, range(0, len(empty), shading_modes.SAMPLES_PER_CHUNK), self.threads)
         cover[empty] = 1.0
 
 
