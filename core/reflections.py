@@ -471,11 +471,12 @@ def first_hit(occluders, geometry, origins, directions):
         _, _, j, u, v = nearest_hits(occluders.corners, raytrace._rounded(origins.T),
                                      raytrace._rounded(directions.T))
         tri[j >= 0] = valid[j[j >= 0]]
-    hit = tri < 0
+    miss = tri < 0
     bary[1] = u
     bary[2] = v
     bary[0] = 1.0 - bary[1] - bary[2]
-    bary[:, hit] = 0.0
+    for row in bary:                     # per row: a boolean scatter along the second axis is slower
+        row[miss] = 0.0
     return tri, np.clip(bary, 0.0, 1.0, out=bary)
 
 
@@ -560,12 +561,25 @@ def _trace_block(renderer, occluders, points, normal_geo, magnitude, directions,
         surf = hit_surface(geometry, hit_tri, bary, origins, directions)
         out[...] = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
         return out
+    # Gathers and scatters of the (3, K) rows per row or with np.take: NumPy's fancy indexing along
+    # the second axis is several times slower (the same values either way).
     if len(hit):
-        surf = hit_surface(geometry, hit_tri[hit], bary[:, hit], origins[:, hit], directions[:, hit])
-        out[:, hit] = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
-    miss = np.flatnonzero(hit_tri < 0)
-    if len(miss) and scene.environment is not None:
-        out[:, miss] = scene.environment.radiance(directions[:, miss])
+        surf = hit_surface(geometry, np.take(hit_tri, hit), np.take(bary, hit, axis=1),
+                           np.take(origins, hit, axis=1), np.take(directions, hit, axis=1))
+        shaded = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
+        for c in range(3):
+            out[c][hit] = shaded[c]
+    env = scene.environment
+    if env is not None and len(hit) < len(hit_tri):
+        miss = np.flatnonzero(hit_tri < 0)
+        if env.is_uniform:                # the same radiance along every ray (core.Environment.radiance)
+            light = env.color * env.strength
+            for c in range(3):
+                out[c][miss] = light[c]
+        else:
+            light = env.radiance(np.take(directions, miss, axis=1))
+            for c in range(3):
+                out[c][miss] = light[c]
     return out
 
 
@@ -636,20 +650,21 @@ def reflection_sources(scene):
 
 
 def _reflective_samples(renderer):
-    """(samples (M,) int64 among the covered samples, kind (M,) str) of "cube_map" and "mirror"
-    materials, or None when there are none (small integer codes per sample, the strings per material)."""
+    """(samples (M,) int64 among the covered samples, kind (M,) int8: the index into :data:`REFLECTING`
+    of each one's material's kind) of "cube_map" and "mirror" materials, or None when there are none
+    (small integer codes per sample, the kinds' names per material)."""
     scene = renderer.scene
-    kinds = np.array([reflection_kind(m) for m in scene.materials] or ["environment"])
-    code = np.array([REFLECTING.index(k) + 1 if k in REFLECTING else 0 for k in kinds], dtype=np.int8)
+    code = np.array([REFLECTING.index(reflection_kind(m)) + 1 if reflection_kind(m) in REFLECTING else 0
+                     for m in scene.materials] or [0], dtype=np.int8)
     if not code.any():
         return None
     surf = renderer.surface()
-    per_sample = code[np.take(renderer.base_geometry.material_id, surf.tri)]
+    per_sample = np.take(code, np.take(renderer.base_geometry.material_id, surf.tri))
     samples = np.flatnonzero(per_sample)
     if not len(samples):
         return None
-    names = np.array(("",) + REFLECTING)
-    return samples, names[per_sample[samples]]
+    kind = per_sample if len(samples) == len(per_sample) else np.take(per_sample, samples)
+    return samples, kind - 1
 
 
 def mirror_light(renderer, samples, normals, lighting="phong", shadows="none", normal_weighting="area",
@@ -701,7 +716,8 @@ def _add_mirrors(renderer, color, samples, normals, lighting, shadows, normal_we
 
 def add_reflections(renderer, color, normals, lighting, shading, shadows, interpolation="perspective",
                     normal_weighting="area", distribution="beckmann", progress=None):
-    """``color`` (3, K) float32 with the specular light of "cube_map" and "mirror" materials added.
+    """``color`` (3, K) float32 with the specular light of "cube_map" and "mirror" materials added, in place
+    (the renderer hands its own shading result; another dtype is converted first).
 
     The light is the shared hook's (:func:`core.envmap.environment_specular`:
     alpha_sp A(n.v) P(r), the lobe's energy A as for environment mapping),
@@ -711,7 +727,7 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
     the neighbourhood looked up per vertex and interpolated would blur what
     it reflects beyond recognition (the fixed-function pipeline's cube-map
     texture coordinates are per vertex, its lookups per fragment).  The
-    same array when there is nothing to add.  ``progress(fraction, message)``
+    same array, unchanged, when there is nothing to add.  ``progress(fraction, message)``
     (optional; may raise core.Cancelled): called per chunk of mirror rays
     (the cube maps' faces report through the renderer's own progress).
     """
@@ -722,7 +738,7 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
     surf = renderer.surface()
     geometry = renderer.base_geometry
     params = renderer.material_params()
-    color = np.array(color, dtype=np.float32, copy=True)
+    color = np.asarray(color, dtype=np.float32)        # added to in place (the renderer's own shading result)
 
     def add(idx, source):
         whole = len(idx) == surf.count
@@ -736,8 +752,11 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
         else:
             color[:, idx] += light
 
-    mirror = samples[kind == "mirror"]
-    cube = samples[kind == "cube_map"]
+    is_mirror = kind == REFLECTING.index("mirror")
+    if is_mirror.all() or not is_mirror.any():     # one kind for all the samples: no gathers
+        mirror, cube = (samples, samples[:0]) if is_mirror[0] else (samples[:0], samples)
+    else:
+        mirror, cube = samples[is_mirror], samples[~is_mirror]
     mesh = np.take(geometry.mesh_id, surf.tri[cube])
     objects = np.unique(mesh)
     parts = int(len(mirror) > 0) + len(objects)         # equal parts of the progress: the mirrors, each cube map
