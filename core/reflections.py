@@ -413,7 +413,8 @@ def reflection_vectors(normals, view_dirs, normal_geo=None):
     :data:`BELOW_SURFACE`, r is moved along n_geo up to that and normalized
     (module docstring: a reflected ray never enters its own surface).
     """
-    n = np.asarray(normals, dtype=np.float64)
+    # float32 normals promote to float64 in each product (exactly, as a conversion would): no copy.
+    n = normals if np.asarray(normals).dtype in (np.float32, np.float64) else np.asarray(normals, dtype=np.float64)
     v = np.asarray(view_dirs, dtype=np.float64)
     nv = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
     r = 2.0 * nv * n - v
@@ -446,10 +447,11 @@ def first_hit(occluders, geometry, origins, directions):
     float64 rows (unit directions, origins already offset).
     """
     k = origins.shape[1]
-    valid = np.flatnonzero(geometry.valid)
     tri = np.full(k, -1, dtype=np.int64)
     bary = np.zeros((3, k))
-    if k == 0 or len(valid) == 0:
+    every = bool(geometry.valid.all())          # every triangle is an occluder: its index is its own
+    valid = None if every else np.flatnonzero(geometry.valid)
+    if k == 0 or (valid is not None and len(valid) == 0) or len(geometry.valid) == 0:
         return tri, bary
     if isinstance(occluders, raytrace.EmbreeScene):
         o, d = raytrace.to_float32(origins.T), raytrace.to_float32(directions.T)
@@ -465,12 +467,12 @@ def first_hit(occluders, geometry, origins, directions):
                 closer = np.flatnonzero((prim >= 0) & (t < best))
                 best[closer] = t[closer]
                 u[closer], v[closer] = np.asarray(out["u"])[closer], np.asarray(out["v"])[closer]
-            tri[closer] = np.take(valid, occluders.valid_index(part, np.take(out["geomID"], closer),
-                                                               np.take(prim, closer)))
+            index = occluders.valid_index(part, np.take(out["geomID"], closer), np.take(prim, closer))
+            tri[closer] = index if every else np.take(valid, index)
     else:
         _, _, j, u, v = nearest_hits(occluders.corners, raytrace._rounded(origins.T),
                                      raytrace._rounded(directions.T))
-        tri[j >= 0] = valid[j[j >= 0]]
+        tri[j >= 0] = j[j >= 0] if every else valid[j[j >= 0]]
     miss = tri < 0
     bary[1] = u
     bary[2] = v
