@@ -100,6 +100,22 @@ def _ambient_off(params, off):
                                   params.f0, count=params.count, **params.optional())
 
 
+def _no_specular_light(model, material):
+    """Whether the material's environment specular term is 0 for every point (its weight is 0 and no
+    texture can change it): Cook-Torrance's alpha_sp (``specular_ct`` or ``specular``) 0; Phong's and
+    Blinn-Phong's alpha_sp 0 without ``specular_grazing``, or F0 and ``specular_grazing`` both 0 with
+    it (:func:`core.envmap.environment_specular`).  The light is finite (validated radiance, rendered
+    or traced), so the term it leaves out is exactly 0."""
+    if material.metallic_texture is not None or material.roughness_texture is not None:
+        return False                  # a texture's metallic sets alpha_sp and F0 per point
+    if model == "cook_torrance":
+        weight = material.specular if material.specular_ct is None else material.specular_ct
+        return not np.any(weight)
+    if material.specular_grazing is None:
+        return not np.any(material.specular)
+    return not np.any(material.f0) and not np.any(material.specular_grazing)
+
+
 def environment_light(model, scene, normals, view_dirs, params, material_ids, reflect, distribution="beckmann",
                       reflection_sources=None, points=None):
     """The surroundings' light in the model's two terms, (3, N) float32; 0 for non-reflecting materials.
@@ -136,15 +152,19 @@ def environment_light(model, scene, normals, view_dirs, params, material_ids, re
     sources = reflection_sources or {}
     env = scene.environment
     groups = {}                       # id(source) -> (source, material indices)
+    skipped = False
     for i in np.flatnonzero(reflect):
         mat = scene.materials[i]
+        if _no_specular_light(model, mat):    # alpha_sp A P = 0 exactly: no lookup for its points
+            skipped = True
+            continue
         source = sources.get(int(i)) if mat.reflection in ("cube_map", "mirror") else None
         source = env if source is None else source
         groups.setdefault(id(source), (source, []))[1].append(int(i))
     for source, mats in groups.values():   # a loop over sources (the environment and a few objects)
         if getattr(source, "added_elsewhere", False):    # its light comes from another pass (core.reflections)
             continue
-        if len(groups) == 1:
+        if len(groups) == 1 and not skipped:
             member = on                   # every reflecting material takes its light from this source
         else:
             table = np.zeros(len(reflect), dtype=bool)
