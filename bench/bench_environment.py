@@ -20,7 +20,7 @@ target beside each figure: on a loaded machine the CPU time is the steadier
 figure.  The frame's renders use the renderer's default thread count (all
 cores), as bench_render.py's do.
 
-    .venv/bin/python bench/bench_environment.py [--no-record] [--no-plot] [--only prefilter|frame]
+    .venv/bin/python bench/bench_environment.py [--no-record] [--no-plot] [--only prefilter|frame] [--threads N]
 """
 
 import argparse
@@ -197,7 +197,7 @@ def prefiltering(sky):
     return rows
 
 
-def frame(sky):
+def frame(sky, threads=None):
     plain = scene(200_000, 960, 540)
     env = core.Environment(image=sky)
     lit = core.Scene(plain.meshes, plain.materials, plain.lights, plain.camera, ambient=plain.ambient,
@@ -210,12 +210,12 @@ def frame(sky):
     cases = (("no environment", plain), ("HDR world, SH ambient only", ambient_only),
              ("HDR world, SH ambient + environment mapping", lit))
     for _, s in cases:
-        core.render(s, lighting="blinn_phong", shading="phong")        # warm up: the levels are pre-filtered here
+        core.render(s, lighting="blinn_phong", shading="phong", threads=threads)   # warm up: levels pre-filtered
     walls = {label: [] for label, _ in cases}
     cpus = {label: [] for label, _ in cases}
     for _ in range(5):                     # interleaved, so that a change of the machine's load hits all three
         for label, s in cases:
-            wall, cpu, _ = timed(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong"))
+            wall, cpu, _ = timed(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong", threads=threads))
             walls[label].append(wall)
             cpus[label].append(cpu)
     base = None
@@ -238,11 +238,16 @@ def main(argv=None):
     parser.add_argument("--no-plot", action="store_true", help="do not write docs/images/lobe_energy.png")
     parser.add_argument("--only", choices=("prefilter", "frame"),
                         help="only the pre-filtering or only the frame's figures (implies --no-record --no-plot)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="the frame's render threads (default: all cores, as bench_render.py); 1 gives the "
+                             "steadier CPU figures on a loaded machine (implies --no-record)")
     args = parser.parse_args(argv)
     if args.only:
         sky = hdr_sky()
-        (prefiltering if args.only == "prefilter" else frame)(sky)
+        prefiltering(sky) if args.only == "prefilter" else frame(sky, args.threads)
         return
+    if args.threads is not None:
+        args.no_record = True
     rows = energies()
     if not args.no_plot:
         plot(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "images",
@@ -252,7 +257,7 @@ def main(argv=None):
         picture(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "images",
                              "environment_mapping.png"), sky)
     rows += prefiltering(sky)
-    rows += frame(sky)
+    rows += frame(sky, args.threads)
     if not args.no_record:
         record("environment", rows, note="Wall-clock seconds and CPU seconds (all threads); the albedo A is "
                f"(1/pi) int t dl of unit alpha_sp (core.envmap). Load average {os.getloadavg()[0]:.1f} on "

@@ -21,7 +21,7 @@ all threads: the renders use every core, so CPU time can exceed the wall
 time) are printed, each with the target beside it (on a loaded machine the
 CPU time is the steadier figure).
 
-    .venv/bin/python bench/bench_reflections.py [--repeat 5] [--no-record]
+    .venv/bin/python bench/bench_reflections.py [--repeat 5] [--no-record] [--threads N]
 """
 
 import argparse
@@ -102,19 +102,25 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--no-record", action="store_true", help="only print; leave docs/benchmarks.md as it is")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="the renderers' threads (default: all cores); 1 gives the steadier CPU figures on a "
+                             "loaded machine (implies --no-record)")
     args = parser.parse_args(argv)
+    threads = args.threads
+    if threads is not None:
+        args.no_record = True
     rows = []
 
     scene, mesh = cube_map_scene()
     scene = with_kind(scene, 3, "cube_map")
 
     def cube():
-        r = core.Renderer(scene)
+        r = core.Renderer(scene, threads=threads)
         r.render(lighting="blinn_phong")
         return r.cube_map(mesh, "blinn_phong")
 
     def cube_only():
-        r = core.Renderer(scene)
+        r = core.Renderer(scene, threads=threads)
         r.surface()
         t, c = time.perf_counter(), time.process_time()
         r.cube_map(mesh, "blinn_phong")
@@ -129,8 +135,8 @@ def main(argv=None):
                  f"{wall:.3f} s (CPU {cpu:.3f} s)", "0.4 s"))
 
     mirror = mirror_scene()
-    plain = core.Renderer(every_mesh(mirror, "none"))
-    traced = core.Renderer(every_mesh(mirror, "mirror"))
+    plain = core.Renderer(every_mesh(mirror, "none"), threads=threads)
+    traced = core.Renderer(every_mesh(mirror, "mirror"), threads=threads)
     r = traced.render(lighting="blinn_phong")       # builds the Embree scene, once per renderer
     embree = traced.timings.seconds.get("raytraced: Embree scene", 0.0)
     share = float(np.mean(r.triangle >= 0))

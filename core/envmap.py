@@ -714,8 +714,15 @@ def _grow(key, added):
 
 def _level_key(env, model, distribution, level):
     """The arena key of a level's map: (model, distribution, level), or "mirror" (the map itself)."""
-    rows, _ = _grid_rows(env.image.shape[0], model, level_parameter(model, level), distribution)
-    return "mirror" if rows is None else (model, distribution if model == "cook_torrance" else None, int(level))
+    return _level_key_of(env.image.shape[0], model, distribution, int(level))
+
+
+@functools.lru_cache(maxsize=4096)
+def _level_key_of(env_rows, model, distribution, level):
+    """:func:`_level_key` of a map of ``env_rows`` rows (a function of the map's size alone: every
+    lookup block asks it for each level it reads, so it is remembered)."""
+    rows, _ = _grid_rows(env_rows, model, level_parameter(model, level), distribution)
+    return "mirror" if rows is None else (model, distribution if model == "cook_torrance" else None, level)
 
 
 def _compute(env, key):

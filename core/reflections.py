@@ -490,7 +490,7 @@ def hit_surface(geometry, tri, bary, origins, directions):
     in float64), the view direction -d, ``back`` where the ray meets the
     triangle's back side.
     """
-    corners = np.take(geometry.positions, geometry.triangles[tri], axis=0)        # (K, 3 corners, 3)
+    corners = np.take(geometry.positions, np.take(geometry.triangles, tri, axis=0), axis=0)   # (K, 3 corners, 3)
     # (3, K) in C order: einsum would hand back the transpose of a (K, 3) array, and every row operation of
     # the shading (its light vectors, per coordinate) would then stride through memory, several times slower.
     position = np.empty((3, len(tri)))
