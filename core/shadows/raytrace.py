@@ -238,7 +238,7 @@ class EmbreeScene:
     ``rtcCommitScene``, without Embree's progress monitor; about 0.2 us per
     triangle, on Embree's own threads).  ``fill`` chooses the copy:
     "numpy" writes the buffers by NumPy through Embree's C API
-    (:mod:`core.shadows.embree_build`: a few ns per triangle, the GIL
+    (:mod:`core.shadows.embree_build`: about 20 ns per triangle, the GIL
     released in the commit), "embreex" by embreex's ``TriangleMesh``
     (Python-level indexing, about 0.8 us per triangle), "auto" (the default)
     the first where it works, else the second, with the same buffers and so
