@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import threads
+
 SUBPIXEL = 256            # snapping grid: 1/256 pixel (8 bits), as GPUs do
 GUARD_BAND = 8.0          # clip x and y at |ndc| <= GUARD_BAND: keeps snapped
                           # coordinates well inside int64-exact range
@@ -749,7 +751,33 @@ def join_zbuffers(first, later):
     return tri, depth
 
 
-def clip_coordinates(clip_from_world, positions):
-    """(N, 3) world positions to (N, 4) homogeneous clip coordinates."""
+BLAS_ROWS = 1 << 14     # rows per matrix product of clip_coordinates (see there)
+
+
+def clip_coordinates(clip_from_world, positions, n_threads=1):
+    """(N, 3) world positions to (N, 4) homogeneous clip coordinates.
+
+    The product runs in blocks of at most :data:`BLAS_ROWS` rows (on
+    ``n_threads`` threads, :func:`core.threads.parallel_map`).  OpenBLAS,
+    NumPy's usual matrix library, splits a larger product (above 21845 x 4
+    x 3 here) over threads of its own, which then busy-wait for new work:
+    measured, 0.1 s of CPU time on another core after one product of 100k
+    vertices, the core the passes' own threads would use.  A block this
+    small runs in the caller's thread, and no thread of OpenBLAS wakes.
+    Each row's value is its own (the kernel computes an element alike in
+    any block of two rows or more, and :func:`core.threads.ranges` never
+    cuts a block of one: measured for every block size from 2 to 16385),
+    so the blocks join to the one-product array to the bit.
+    """
     m = np.asarray(clip_from_world, dtype=np.float64)
-    return positions @ m[:, :3].T + m[:, 3]
+    n = len(positions)
+    if n <= BLAS_ROWS:
+        return positions @ m[:, :3].T + m[:, 3]
+    out = np.empty((n, 4), dtype=np.result_type(positions.dtype, m.dtype))
+
+    def block(span):
+        a, b = span
+        out[a:b] = positions[a:b] @ m[:, :3].T + m[:, 3]
+
+    threads.parallel_map(block, threads.ranges(n, BLAS_ROWS), n_threads)
+    return out

@@ -175,20 +175,20 @@ def triangle_planes(camera, clip, triangles, positions, progress=None, n_threads
 VERTICES_PER_CHUNK = 1 << 20   # the camera pass's passes over every vertex or triangle, in steps
 
 
-def _clip_coordinates(clip_from_world, positions, progress=None):
+def _clip_coordinates(clip_from_world, positions, progress=None, n_threads=1):
     """:func:`core.raster.clip_coordinates` of (V, 3) ``positions``, in steps of VERTICES_PER_CHUNK vertices.
 
     ``progress(fraction, message)`` (or None) is called before each step; a
     row's value depends on its own vertex only, so the steps join to the
-    one-pass array.
+    one-pass array.  Each step's blocks run on ``n_threads`` threads.
     """
     n = len(positions)
     if progress is None or n <= VERTICES_PER_CHUNK:
-        return raster.clip_coordinates(clip_from_world, positions)
+        return raster.clip_coordinates(clip_from_world, positions, n_threads)
     clip = np.empty((n, 4))
     for a, b in threads.ranges(n, VERTICES_PER_CHUNK):     # (never a piece of one row: see ranges)
         progress(a / n, "visibility")
-        clip[a:b] = raster.clip_coordinates(clip_from_world, positions[a:b])
+        clip[a:b] = raster.clip_coordinates(clip_from_world, positions[a:b], n_threads)
     return clip
 
 
@@ -389,7 +389,7 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1, rays=
     w, h = camera.width, camera.height
     clip_from_world = camera.clip_from_world
     valid = np.nonzero(geometry.valid)[0]
-    clip = _clip_coordinates(clip_from_world, geometry.positions, report(0.0, 0.02))     # (V, 4)
+    clip = _clip_coordinates(clip_from_world, geometry.positions, report(0.0, 0.02), n_threads)  # (V, 4)
     triangles = _valid_triangles(geometry.triangles, valid, report(0.02, 0.05))
     if rays is not None and cutout is None:
         tri_buf, zbuf = _cast_rays(rays, camera, valid, report(0.05, 0.8), n_threads), None
