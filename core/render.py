@@ -227,9 +227,12 @@ def same_value(a, b, ignore=()):
     if isinstance(a, dict):
         return type(b) is dict and a.keys() == b.keys() and all(same_value(a[k], b[k]) for k in a)
     if isinstance(a, _VALUE_TYPES) and type(a) is type(b):
+        # Fields named with a leading underscore are what a value keeps of its own fields
+        # (a camera's inverse), never a field itself.
         da, db = vars(a), vars(b)
-        keys = da.keys() - set(ignore)
-        return keys == db.keys() - set(ignore) and all(same_value(da[k], db[k]) for k in keys)
+        keys = {k for k in da if not k.startswith("_")} - set(ignore)
+        return keys == {k for k in db if not k.startswith("_")} - set(ignore) and \
+            all(same_value(da[k], db[k]) for k in keys)
     return False
 
 

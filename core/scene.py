@@ -799,7 +799,15 @@ class Camera:
 
     @property
     def camera_from_world(self):
-        return np.linalg.inv(self.world_from_camera)
+        # Inverted once per placement and kept (read-only): NumPy's inverse is LAPACK's, and
+        # with OpenBLAS 0.3.23 (NumPy 1.26) even a 4x4 one wakes its threads, which then
+        # busy-wait for 0.1 s on the core the render's own threads want.
+        kept = self.__dict__.get("_camera_from_world")
+        if kept is None or kept[0] is not self.world_from_camera:
+            inverse = np.linalg.inv(self.world_from_camera)
+            inverse.setflags(write=False)
+            kept = self._camera_from_world = (self.world_from_camera, inverse)
+        return kept[1]
 
     @property
     def aspect(self):
@@ -829,8 +837,11 @@ class Camera:
 
     def with_resolution(self, width, height):
         """The same camera with another resolution (for supersampling, previews)."""
-        return Camera(self.placement, self.projection, self.fov_deg, self.ortho_height,
-                      width, height, self.near, self.far)
+        camera = Camera(self.placement, self.projection, self.fov_deg, self.ortho_height,
+                        width, height, self.near, self.far)
+        if np.array_equal(camera.world_from_camera, self.world_from_camera):     # the same frame: its inverse too
+            camera._camera_from_world = (camera.world_from_camera, self.camera_from_world)
+        return camera
 
     def __repr__(self):
         return f"Camera({self.projection}, {self.width}x{self.height})"

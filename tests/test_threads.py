@@ -275,3 +275,43 @@ def test_reflections_give_the_same_bits_on_any_thread_count(tiny_chunks, kind):
         r = core.Renderer(scene, reflection_options=options, threads=n)
         for name, a in arrays(r.render(shadows="raytraced")).items():
             assert_bits_equal(a, one[name], f"{kind} reflections, {n} threads: {name}")
+
+
+def _cpu_while_asleep(seconds=0.25):
+    """The process's CPU seconds while this thread sleeps: what other threads (a BLAS's own) burn."""
+    start = time.process_time()
+    time.sleep(seconds)
+    return time.process_time() - start
+
+
+def test_clip_coordinates_in_blocks_are_the_one_product_and_wake_no_blas_thread():
+    rng = np.random.default_rng(3)
+    positions = rng.normal(size=(100_003, 3)) * 40.0         # several blocks, and one large product
+    m = rng.normal(size=(4, 4))
+    one = positions @ m[:, :3].T + m[:, 3]            # the one product the blocks replace
+    assert np.array_equal(raster.clip_coordinates(m, positions).view(np.uint8), one.view(np.uint8))
+    assert np.array_equal(raster.clip_coordinates(m, positions, 2).view(np.uint8), one.view(np.uint8))
+    # A BLAS that splits the one product over threads of its own lets them busy-wait
+    # afterwards (OpenBLAS: about 0.1 s of CPU); the blocks are small enough to run here.
+    _cpu_while_asleep(0.15)
+    positions @ m[:, :3].T
+    spun = _cpu_while_asleep()
+    if spun < 0.01:
+        pytest.skip(f"this NumPy's BLAS does not busy-wait after a large product ({spun:.3f} s of CPU)")
+    raster.clip_coordinates(m, positions)
+    assert _cpu_while_asleep() < spun / 3
+
+
+def test_a_camera_inverts_its_placement_once_and_shares_it_with_its_resolutions():
+    cam = core.Camera.look_at((1.0, -4.0, 2.0), (0.0, 0.0, 0.5), width=64, height=48)
+    inverse = cam.camera_from_world
+    assert inverse is cam.camera_from_world and not inverse.flags.writeable
+    assert np.array_equal(inverse, np.linalg.inv(cam.world_from_camera))
+    bigger = cam.with_resolution(128, 96)
+    assert bigger.camera_from_world is inverse
+    assert np.array_equal(bigger.clip_from_world, bigger.clip_from_camera @ np.linalg.inv(bigger.world_from_camera))
+    # A cached inverse is no field: the cameras compare as values, and a moved frame is inverted anew.
+    assert render.same_value(cam, core.Camera.look_at((1.0, -4.0, 2.0), (0.0, 0.0, 0.5), width=64, height=48))
+    moved = core.Camera.look_at((2.0, -4.0, 2.0), (0.0, 0.0, 0.5), width=64, height=48)
+    cam.world_from_camera = moved.world_from_camera
+    assert np.array_equal(cam.camera_from_world, np.linalg.inv(moved.world_from_camera))
