@@ -297,10 +297,10 @@ def _cast_rays(rays, camera, valid, progress, n_threads):
         if perspective:
             dirs = dirs.reshape(m, 3)
         hit = rays.first_hit(origins.reshape(m, 3), dirs,
-                             lengths[:m] if m <= len(lengths) else np.full(m, far - near, dtype=np.float32))
+                             lengths[:m] if m <= len(lengths) else np.full(m, far - near, dtype=np.float32),
+                             out=out[r0 * w:r1 * w])
         if not every_valid:
-            hit = np.where(hit >= 0, np.take(valid, np.maximum(hit, 0)), -1)
-        out[r0 * w:r1 * w] = hit
+            hit[...] = np.where(hit >= 0, np.take(valid, np.maximum(hit, 0)), -1)
 
     # Rows per chunk: at most RAYS_PER_CHUNK rays, and at least 4 chunks per thread (the rows cost
     # unlike amounts, the sky's least: small chunks keep every thread busy to the end).

@@ -294,21 +294,33 @@ class EmbreeScene:
                 blocked[ask[hit]] = True
         return blocked
 
-    def first_hit(self, origins, directions, lengths):
+    def first_hit(self, origins, directions, lengths, out=None):
         """Embree's INTERSECT query: (K,) int64, the index into the geometry's valid triangles of each
         ray's nearest hit at 0 <= t <= length, -1 where none (the camera pass's rays,
         :func:`core.visibility.camera_pass`).  origins (K, 3), directions (K, 3) or (1, 3) (one
-        for every ray), lengths (K,), float32 as Embree reads them.  Parts are asked in turn, each
-        only for hits nearer than the nearest so far (embreex shortens the lengths in place)."""
-        hit = np.full(len(origins), -1, dtype=np.int64)
+        for every ray), lengths (K,), float32 as Embree reads them; ``out``: a (K,) int64 array
+        to write into (returned), or None.  Parts are asked in turn, each only for hits nearer
+        than the nearest so far (embreex shortens the lengths in place).  A part of one geometry
+        is asked for the triangle alone (embreex then writes no hit record)."""
+        hit = np.empty(len(origins), dtype=np.int64) if out is None else out
+        hit.fill(-1)
         if len(origins) == 0 or self.empty:
             return hit
         origins, directions = to_float32(origins), to_float32(directions)
         tfar = np.array(lengths, dtype=np.float32)          # a copy: embreex writes each hit's t into it
         for part, (scene, _) in enumerate(self.parts):
-            out = scene.run(origins, directions, dists=tfar, query="INTERSECT", output=1)
-            got = np.flatnonzero(out["geomID"] >= 0)
-            hit[got] = self.valid_index(part, out["geomID"][got], out["primID"][got])
+            starts = self.starts[part]
+            if len(starts) == 1:
+                prim = scene.run(origins, directions, dists=tfar, query="INTERSECT")
+                geom = prim
+            else:
+                record = scene.run(origins, directions, dists=tfar, query="INTERSECT", output=1)
+                prim, geom = record["primID"], record["geomID"]
+            # starts[geomID] + primID where a ray hit (geomID -1 elsewhere: clipped to any start, then
+            # left out), as int64 in one pass each.
+            index = np.take(starts, geom, mode="clip") if len(starts) > 1 else np.full(len(prim), starts[0])
+            index += prim
+            np.copyto(hit, index, where=geom >= 0)
         return hit
 
 
