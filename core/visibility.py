@@ -58,12 +58,25 @@ class Surface:
     face_normal : (F, 3) float64
         The geometry's unit face normals, from which ``normal_geo`` is made.
     zbuffer : (height * width,) float64
-        z_ndc of the nearest surface, +inf on background.
+        z_ndc of the nearest surface, +inf on background (where the camera
+        pass cast rays, made on first read from the depths it kept).
     clip_from_world : (4, 4) float64
     """
 
     def __init__(self, **kw):
         self.__dict__.update(kw)
+
+    @functools.cached_property
+    def zbuffer(self):
+        # Made on first read where the camera pass cast rays (it kept each sample's camera-space
+        # depth d instead): z_ndc = clip z / clip w of d, +inf on background.  The rasterizer's
+        # own buffer is given at construction.  Only the shadow volumes read it.
+        d = self.__dict__.pop("_camera_depth")
+        p = self.camera.clip_from_camera
+        z_scale, z_shift = float(p[2, 3]), float(p[2, 2])   # perspective -P22 + P23 / d, orthographic -P22 d + P23
+        z = np.full(self.width * self.height, np.inf)
+        z[self.index] = z_scale / d - z_shift if self.camera.projection == "perspective" else z_scale - z_shift * d
+        return z
 
     @functools.cached_property
     def normal_geo(self):
@@ -433,28 +446,35 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1, rays=
     # The NDC x of each pixel column and y of each row (what every sample of that column or row has).
     x_ndc = (np.arange(w) + 0.5) * (2.0 / w) - 1.0
     y_ndc = 1.0 - (np.arange(h) + 0.5) * (2.0 / h)
-    if zbuf is None:               # cast rays: z_ndc = clip z / clip w of the reconstructed depth d
-        zbuf = np.full(w * h, np.inf)
-        p = camera.clip_from_camera
-        z_scale, z_shift = float(p[2, 3]), float(p[2, 2])   # perspective -P22 + P23 / d, orthographic -P22 d + P23
+    if zbuf is None:               # cast rays: z_ndc from the reconstructed depth, made when read
+        camera_depth = np.empty(k)
+        kept = dict(_camera_depth=camera_depth)
     else:
-        z_scale = None
+        camera_depth = None
+        kept = dict(zbuffer=zbuf)
 
     def reconstruct(span):                 # one cache-sized block of samples; blocks are independent
         sl = slice(*span)
+        idx = index[sl]
         s_ = np.take(slot, tri[sl])
-        row, col = np.divmod(index[sl], w)
+        # Each sample's image row and column.  The samples are in image order, so a block spans
+        # a few whole rows: each row's samples are one run (its start found by a search), which
+        # gives the rows with one repeat (an int64 division per sample costs 17 ns).
+        r0, r1 = int(idx[0]) // w, int(idx[-1]) // w + 1
+        starts = np.searchsorted(idx, np.arange(r0, r1 + 1) * w)
+        row = np.repeat(np.arange(r0, r1), np.diff(starts))
+        col = idx - row * w
         x = np.take(x_ndc, col)
         y = np.take(y_ndc, row)
         g = np.take(planes, s_, axis=1)                            # (12, n)
         e = g[0:4] * x
         e += g[4:8] * y
         e += g[8:12]
+        b = bary[:, sl]
         if perspective:
             inv = 1.0 / e[3]                                       # W = camera-space depth
-            b = e[:3]
-            b *= inv
-            depth = np.maximum(inv, near, out=inv)
+            np.multiply(e[:3], inv, out=b)
+            depth = np.maximum(inv, near, out=inv if camera_depth is None else camera_depth[sl])
             d = ax * x                                             # ray direction at depth 1
             d += ay * y
             d += az
@@ -468,29 +488,24 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1, rays=
             np.multiply(depth, length, out=distance[sl])
             np.negative(length, out=length)
             np.divide(d, length, out=view_dir[:, sl])
-            if z_scale is not None:
-                zbuf[index[sl]] = z_scale / depth - z_shift
         else:
-            depth = np.maximum(e[3], near)
-            b = e[:3]
+            depth = np.maximum(e[3], near, out=None if camera_depth is None else camera_depth[sl])
+            b[...] = e[:3]
             position[:, sl] = eye + ax * x + ay * y + az * depth
             distance[sl] = depth
             view_dir[:, sl] = -az
-            if z_scale is not None:
-                zbuf[index[sl]] = z_scale - z_shift * depth
         outside = np.flatnonzero((b[0] < 0.0) | (b[1] < 0.0) | (b[2] < 0.0))
         if len(outside):
             c = np.maximum(b[:, outside], 0.0)
             b[:, outside] = c / np.maximum(c.sum(0), 1e-300)
-        bary[:, sl] = b
-        back[sl] = ~np.take(front, s_)
+        np.logical_not(np.take(front, s_), out=back[sl])
 
     threads.parallel_map(reconstruct, [(a, min(a + SAMPLES_PER_CHUNK, k)) for a in range(0, k, SAMPLES_PER_CHUNK)],
                          n_threads, report(0.85, 1.0))
     return Surface(width=w, height=h, index=index, tri=tri, bary=bary, position=position,
                    distance=distance, view_dir=view_dir, back=back, face_normal=geometry.face_normal,
-                   zbuffer=zbuf, tri_buffer=tri_buf, clip_from_world=clip_from_world, camera=camera,
-                   _visible=visible)
+                   tri_buffer=tri_buf, clip_from_world=clip_from_world, camera=camera,
+                   _visible=visible, **kept)
 
 
 def screen_barycentrics(surface, geometry):
