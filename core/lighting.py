@@ -1188,6 +1188,12 @@ def c_orig(model, lights, ambient, points, normals, view_dirs, params, shadow=No
     dt = normals.dtype
     n = normals.shape[1]
     color = np.broadcast_to(np.asarray(ambient, dtype=dt)[:, None] * params.ambient, (3, n)).astype(dt)
+    # alpha_sp = 0 for every point (one shared value): Phong's and Blinn-Phong's specular terms
+    # are 0 x a bounded lobe (cos^s <= 1 + rounding, s <= 1e6) = +0, and adding +0 to the
+    # diffuse term changes no colour (it only turns a -0 into +0, and the sum is then added
+    # to colours >= +0), so they are not computed.  Cook-Torrance's f can be infinite at
+    # grazing angles (0 x inf): it is always computed.
+    no_specular = model in ("phong", "blinn_phong") and _shared_zero(params.specular)
     for i, light in enumerate(lights):
         if isinstance(light, AreaLight):
             # A light with an area: its own terms (a separate path point lights never enter).
@@ -1211,13 +1217,24 @@ def c_orig(model, lights, ambient, points, normals, view_dirs, params, shadow=No
         if len(active) > 0.7 * n:
             # Most points are lit: gathering the subset would cost more than it saves
             # (the terms are 0 where n.l <= 0, and factor is 0 where no light arrives).
+            if no_specular:
+                color += radiance * (factor * diffuse_term(n_l, params.diffuse))
+                continue
             diffuse, specular = terms(model, normals, l, view_dirs, params, distribution, n_l)
             color += radiance * (factor * (diffuse + specular))
+        elif no_specular:
+            diffuse = diffuse_term(np.take(n_l, active), params.take(active).diffuse)
+            color[:, active] += radiance * (np.take(factor, active) * diffuse)
         else:
             nn, ll, vv = (np.take(a, active, axis=1) for a in (normals, l, view_dirs))
             diffuse, specular = terms(model, nn, ll, vv, params.take(active), distribution, np.take(n_l, active))
             color[:, active] += radiance * (np.take(factor, active) * (diffuse + specular))
     return color
+
+
+def _shared_zero(a):
+    """Whether ``a`` is one value held for every point ((3, 1) or (1,), :class:`SurfaceParams`) that is 0."""
+    return isinstance(a, np.ndarray) and a.shape[-1] == 1 and not np.any(a)
 
 
 def shade(model, lights, ambient, points, normals, view_dirs, params, shadow=None, distribution="beckmann"):

@@ -1,0 +1,46 @@
+"""The frame's shortcuts compute the same bits as the work they skip.
+
+A frame of a built scene skips what its case does not need: the specular
+term where every point's alpha_sp is 0 (core.lighting.c_orig).  Each
+shortcut is checked here against the work done in full.
+"""
+
+import numpy as np
+import pytest
+
+import core
+from core import lighting
+
+
+def _unit(rows):
+    return (rows / np.linalg.norm(rows, axis=0)).astype(np.float32)
+
+
+@pytest.mark.parametrize("model", ["phong", "blinn_phong"])
+@pytest.mark.parametrize("lit_share", [0.95, 0.3])      # both of c_orig's branches (most lit, a subset)
+def test_no_specular_term_is_the_computed_one_to_the_bit(monkeypatch, model, lit_share):
+    rng = np.random.default_rng(7)
+    n = 20_000
+    points = rng.normal(size=(3, n)).astype(np.float32)
+    normals = _unit(rng.normal(size=(3, n)))
+    normals[:, :50] = -0.0                                # -0 cosines: the one place +0 could differ
+    normals[0, :50] = 1.0
+    view = _unit(rng.normal(size=(3, n)))
+    lights = [core.PointLight((0.5, 0.2, 3.0), intensity=3.0), core.SpotLight((1.0, -2.0, 2.0), (0.0, 0.5, -1.0))]
+    shadow = (rng.random((2, n)) < lit_share).astype(np.float32) * rng.random((2, n)).astype(np.float32)
+    mats = [core.Material("a", diffuse=(0.7, 0.2, 0.1), specular=(0, 0, 0), shininess=1e6),
+            core.Material("b", diffuse=(0.1, 0.5, 0.9), specular=(0, 0, 0), shininess=3.0)]
+    params = lighting.SurfaceParams.from_materials(mats, rng.integers(0, 2, n), np.float32)
+    assert params.specular.shape == (3, 1)                 # shared: the shortcut applies
+    fast = lighting.c_orig(model, lights, (0.05, 0.05, 0.05), points, normals, view, params, shadow)
+    monkeypatch.setattr(lighting, "_shared_zero", lambda a: False)
+    full = lighting.c_orig(model, lights, (0.05, 0.05, 0.05), points, normals, view, params, shadow)
+    assert np.array_equal(fast.view(np.uint32), full.view(np.uint32))
+    assert np.any(fast > 0.05)
+
+
+def test_the_specular_term_is_kept_where_any_point_has_one():
+    params = lighting.SurfaceParams.from_materials(
+        [core.Material("a", specular=(0, 0, 0)), core.Material("b", specular=(0.0, 0.1, 0.0))], np.array([0, 1]))
+    assert not lighting._shared_zero(params.specular)
+    assert lighting._shared_zero(np.zeros((3, 1))) and not lighting._shared_zero(np.zeros((3, 4)))
