@@ -538,7 +538,17 @@ class Renderer:
         self._rays_wanted = shadows == "raytraced"
         surf = self.surface()
         prog(_SHADOWS[0], "shadows")
-        shadow = self.shadow(shadows, progress=prog.sub(*_SHADOWS))
+        early = self._shading_inputs(geometry, shading, normal_weighting, interpolation)
+        try:
+            shadow = self.shadow(shadows, progress=prog.sub(*_SHADOWS))
+        finally:
+            made = None if early is None else early.result()       # (raises what the worker raised)
+        if made is not None:
+            key, normals, params = made
+            self._normals[key] = normals
+            if params is not None:
+                self._params = params
+                self._view_builds["material params"] += 1
         prog(_SHADING[0], "shading")
         with self.timings.stage("shading"):
             bary = self.barycentrics(interpolation)
@@ -619,6 +629,26 @@ class Renderer:
             self._params = shading_modes.sample_params(self.scene, self.base_geometry, self.surface())
             self._view_builds["material params"] += 1
         return self._params
+
+    def _shading_inputs(self, geometry, shading, weighting, interpolation):
+        """The shading's normals and material parameters, started on a pool thread while the
+        shadows are traced (:func:`core.threads.started`; neither pass reads the other's), or
+        None (one thread, flat shading, or both made already).  The future's result is
+        (normals key, normals, params or None), for the caller's thread to keep: the very
+        arrays :meth:`normals` and :meth:`material_params` would make."""
+        key = ("smooth", weighting, interpolation)
+        if shading == "flat" or key in self._normals:      # (flat: the normals the shadows' reach makes)
+            return None
+        surf = self.surface()
+        bary = self.barycentrics(interpolation)
+        base = self.base_geometry if self._params is None else None
+
+        def make():
+            normals = shading_modes.sample_normals(shading, geometry, surf, bary, 1)
+            params = None if base is None else shading_modes.sample_params(self.scene, base, surf)
+            return key, normals, params
+
+        return thread_pool.started(make, self.threads)
 
     def normals(self, shading, weighting, interpolation):
         """Per-sample shading normals (3, K) float32, shared by shading and the Normal AOV."""

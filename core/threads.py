@@ -166,6 +166,22 @@ def parallel_map(fn, items, threads=1, progress=None):
         raise
 
 
+def started(fn, threads):
+    """``fn()`` started on a pool thread, beside what the caller does next; its
+    :class:`concurrent.futures.Future`, or None where it would not run beside anything
+    (``threads`` <= 1, or already in a pool thread): the caller then does the work itself.
+
+    For work a later stage needs and an earlier one does not touch (the shading's
+    normals while the shadows are traced).  ``fn`` must not call a progress
+    callback (those are the caller's thread's); the caller takes ``result()``
+    before it uses what ``fn`` makes, and also before it returns or raises, so
+    that no worker writes after the call has ended.
+    """
+    if threads <= 1 or in_worker():
+        return None
+    return _pool(threads).submit(fn)
+
+
 def polled_map(fn, items, threads=1, progress=None):
     """[fn(item, tick) for item in items] with all items running at once, results in item order.
 

@@ -44,3 +44,45 @@ def test_the_specular_term_is_kept_where_any_point_has_one():
         [core.Material("a", specular=(0, 0, 0)), core.Material("b", specular=(0.0, 0.1, 0.0))], np.array([0, 1]))
     assert not lighting._shared_zero(params.specular)
     assert lighting._shared_zero(np.zeros((3, 1))) and not lighting._shared_zero(np.zeros((3, 4)))
+
+
+def _small_scene():
+    from core import primitives
+    sv, st = primitives.uv_sphere(0.5, 24, 12)
+    gv, gt = primitives.plane(4, 4)
+    meshes = [core.Mesh(sv, st, transform=primitives.translate_scale((0.0, 0.0, 0.5)), name="ball"),
+              core.Mesh(gv, gt, name="ground", material_ids=1)]
+    mats = [core.Material("ball", diffuse=(0.8, 0.3, 0.2)), core.Material("ground", diffuse=(0.5, 0.5, 0.5))]
+    cam = core.Camera.look_at((2.5, -3.0, 2.0), (0.0, 0.0, 0.4), width=96, height=72)
+    return core.Scene(meshes, mats, [core.PointLight((1.5, -1.0, 3.0), intensity=6.0)], cam)
+
+
+@pytest.mark.parametrize("shading", ["phong", "gouraud", "flat"])
+def test_shading_inputs_made_beside_the_shadows_are_the_same_and_made_once(shading):
+    scene = _small_scene()
+    one = core.Renderer(scene, threads=1).render(shading=shading, shadows="raytraced")
+    r = core.Renderer(scene, threads=2)
+    two = r.render(shading=shading, shadows="raytraced")
+    for name in ("color", "normal", "shadow", "depth"):
+        assert np.array_equal(getattr(one, name).view(np.uint8), getattr(two, name).view(np.uint8)), name
+    assert r._view_builds["material params"] == 1
+    r.render(shading=shading, shadows="shadow_map")             # the kept inputs serve another technique
+    assert r._view_builds["material params"] == 1
+
+
+def test_a_cancel_in_the_shadows_waits_for_the_shading_inputs_and_the_next_render_works():
+    scene = _small_scene()
+    calls = []
+
+    def progress(fraction, message):
+        calls.append(message)
+        if message and message.startswith("Ray traced"):
+            raise core.Cancelled()
+
+    r = core.Renderer(scene, threads=2, progress=progress)
+    with pytest.raises(core.Cancelled):
+        r.render(shadows="raytraced")
+    assert any(m and m.startswith("Ray traced") for m in calls)
+    expected = core.Renderer(scene, threads=1).render(shadows="raytraced")
+    again = core.Renderer(scene, threads=2, cache=r.cache).render(shadows="raytraced")
+    assert np.array_equal(expected.color.view(np.uint8), again.color.view(np.uint8))
