@@ -29,6 +29,11 @@ Timed, interleaved, ``--rounds`` times (median, and CPU time / wall time):
   normals, Embree scene, frame), Mitsuba the meshes from the same arrays,
   ``load_dict`` (which builds the BVH) and ``mi.render``.
 
+Chiaro's stages of the built-scene frame are printed too, wall and CPU
+seconds each (``Renderer.timings``; CPU over wall is the cores a stage kept
+busy).  Chiaro's AOV images are made when read (:class:`core.Result`), and
+this benchmark reads none, as Mitsuba's film makes none.
+
 Set-up (a separate environment: mitsuba is a benchmark-only dependency,
 never installed with the extension or the test environment)::
 
@@ -114,8 +119,13 @@ def bench_scene(width=960, height=540):
     return core.Scene(s.meshes, mats, [light], s.camera, ambient=(0.0, 0.0, 0.0))
 
 
-def chiaro_frame(scene, cache):
-    return Renderer(scene, cache=cache).render(lighting="phong", shading="phong", shadows="raytraced")
+def chiaro_frame(scene, cache, cpu=None):
+    """A frame of the built scene; ``cpu`` (a list, optional) gets the renderer's CPU seconds per stage."""
+    renderer = Renderer(scene, cache=cache)
+    result = renderer.render(lighting="phong", shading="phong", shadows="raytraced")
+    if cpu is not None:
+        cpu.append(dict(renderer.timings.cpu_seconds))
+    return result
 
 
 def chiaro_cold(scene):
@@ -232,9 +242,9 @@ def main(argv=None):
         check_agreement(reference, mits[v].render(loaded[v]), v)
 
     frames = {name: [] for name in ["chiaro", *variants]}
-    stages = []                               # Chiaro's Result.timings of each timed frame
+    stages, stage_cpu = [], []                # Chiaro's Result.timings (and CPU seconds) of each timed frame
     for _ in range(args.rounds):              # interleaved: one of each per round
-        result, wall, cpu = timed(lambda: chiaro_frame(scene, cache))
+        result, wall, cpu = timed(lambda: chiaro_frame(scene, cache, stage_cpu))
         frames["chiaro"].append((wall, cpu))
         stages.append(result.timings)
         for v in variants:
@@ -257,8 +267,9 @@ def main(argv=None):
     for k, (_, text) in frame.items():
         print(f"  {k:>12}: {text}")
     names = sorted({k for t in stages for k in t}, key=lambda k: -statistics.median(t.get(k, 0.0) for t in stages))
-    print("  Chiaro's stages (Result.timings, wall seconds, median): " +
-          ", ".join(f"{k} {statistics.median(t.get(k, 0.0) for t in stages):.3f}" for k in names))
+    print("  Chiaro's stages (Result.timings, median wall / CPU seconds): " +
+          ", ".join(f"{k} {statistics.median(t.get(k, 0.0) for t in stages):.3f} / "
+                    f"{statistics.median(t.get(k, 0.0) for t in stage_cpu):.3f}" for k in names))
     print(f"cold, set-up + frame (median of {args.cold_rounds}):")
     cold = {k: summary(s) for k, s in colds.items()}
     for k, (_, text) in cold.items():
