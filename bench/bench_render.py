@@ -14,7 +14,9 @@ nothing): CPU seconds (process time, so a loaded machine distorts them
 less than wall time) of the camera pass by the z-buffer and by Embree rays,
 of the terminator's smooth surface with the reach test and the reached
 samples of both lights, and of whole frames over a kept SceneCache
-(ray-traced shadows, the Mitsuba bench's kind of frame), medians of 7.
+(ray-traced shadows, the Mitsuba bench's kind of frame), medians of 7;
+then bench_mitsuba.py's own frame (its scene, Chiaro's side alone), whole
+and per stage (``Renderer.timings.cpu_seconds``: every thread's CPU).
 ``--tree DIR`` times the ``core`` of another checkout instead (an older one
 has no Embree camera pass: that row says so).
 """
@@ -117,6 +119,33 @@ def stages(threads):
     for shadows in ("raytraced", "shadow_map"):
         t = cpu_median(lambda shadows=shadows: Renderer(s, cache=cache, threads=threads).render(shadows=shadows))
         print(f"  frame over a kept SceneCache (Phong), shadows={shadows}: {t:.3f} s")
+    mitsuba_frame(threads)
+
+
+def mitsuba_frame(threads, repeat=7):
+    """CPU seconds of bench_mitsuba.py's built-scene frame, whole and per stage (Renderer.timings)."""
+    from bench_mitsuba import bench_scene
+
+    from core.render import Renderer, SceneCache
+
+    m, cache = bench_scene(), SceneCache()
+    runs = []
+
+    def frame():
+        r = Renderer(m, cache=cache, threads=threads)
+        start = time.process_time()
+        r.render(lighting="phong", shading="phong", shadows="raytraced")
+        runs.append((time.process_time() - start, dict(getattr(r.timings, "cpu_seconds", {}))))
+
+    frame()
+    runs.clear()
+    for _ in range(repeat):
+        frame()
+    whole = statistics.median(t for t, _ in runs)
+    names = list(runs[0][1])
+    split = ", ".join(f"{k} {statistics.median(st.get(k, 0.0) for _, st in runs):.3f}" for k in names)
+    print(f"  bench_mitsuba's frame (one point light, diffuse, ray-traced, a kept SceneCache): {whole:.3f} s"
+          + (f"; per stage: {split}" if split else " (this tree times no CPU per stage)"))
 
 
 def main(argv=None):
