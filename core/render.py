@@ -63,35 +63,13 @@ class Result:
     settings : dict, the variant that produced the image
     timings : dict or None, seconds per stage of the renderer that made it
         (:class:`core.timings.StageTimes`; Blender's Print Timings shows them)
-
-    The AOVs (``depth``, ``triangle``, ``normal``, ``shadow``) are made from
-    the passes' arrays when first read (each given to the constructor as an
-    array or as a function that makes it): a caller that wants the picture
-    alone (the viewport, a benchmark) does not pay for four more images.
-    Their values do not depend on when they are read.
     """
 
-    AOVS = ("depth", "triangle", "normal", "shadow")
-
     def __init__(self, color, alpha, depth, triangle, normal, shadow, light_names, settings, timings=None):
-        self.color, self.alpha = color, alpha
-        self._aovs = dict(depth=depth, triangle=triangle, normal=normal, shadow=shadow)
+        self.color, self.alpha, self.depth = color, alpha, depth
+        self.triangle, self.normal, self.shadow = triangle, normal, shadow
         self.light_names, self.settings = light_names, settings
         self.timings = timings
-
-    def _aov(self, name):
-        value = self._aovs[name]
-        if callable(value):                 # made now, once; its sources are let go
-            value = self._aovs[name] = value()
-        return value
-
-    def _set_aov(self, name, value):
-        self._aovs[name] = value
-
-    depth = property(lambda self: self._aov("depth"), lambda self, v: self._set_aov("depth", v))
-    triangle = property(lambda self: self._aov("triangle"), lambda self, v: self._set_aov("triangle", v))
-    normal = property(lambda self: self._aov("normal"), lambda self, v: self._set_aov("normal", v))
-    shadow = property(lambda self: self._aov("shadow"), lambda self, v: self._set_aov("shadow", v))
 
     @property
     def width(self):
@@ -712,36 +690,38 @@ class Renderer:
             pix = np.nonzero(k >= 0)[0]
             kk = k[pix]
 
-        # The colour image now; the AOVs when first read (Result), each from the arrays it needs
-        # alone (not the whole surface), so that an unread AOV holds no more than its sources.
-        full = np.zeros((n, 3), dtype=np.float32)
-        scatter_rows(full, every, color)
-        distance, tri_ids, n_lights = surf.distance, surf.tri, len(self.scene.lights)
-
         def picked(a, axis=0):
             return a if kk is None else np.take(a, kk, axis=axis)
 
+        # The images are independent copies: made side by side on the threads, each allocated in its own.
+        def colors():
+            full = np.zeros((n, 3), dtype=np.float32)
+            scatter_rows(full, every, color)
+            return full
+
         def depths():
             depth = np.full(W * H, np.inf, dtype=np.float32)
-            depth[pix] = picked(distance)
-            return depth.reshape(H, W)
+            depth[pix] = picked(surf.distance)
+            return depth
 
         def triangles():
             tri = np.full(W * H, -1, dtype=np.int32)
-            tri[pix] = picked(tri_ids)
-            return tri.reshape(H, W)
+            tri[pix] = picked(surf.tri)
+            return tri
 
         def normal_image():
             normal = np.zeros((W * H, 3), dtype=np.float32)
             scatter_rows(normal, pix, picked(normals))
-            return normal.reshape(H, W, 3)
+            return normal
 
         def shadow_images():
-            sh = np.ones((n_lights, W * H), dtype=np.float32)
-            for i in range(n_lights):
+            sh = np.ones((len(self.scene.lights), W * H), dtype=np.float32)
+            for i in range(len(self.scene.lights)):
                 sh[i][pix] = picked(shadow[i])
-            return sh.reshape(-1, H, W)
+            return sh
 
+        full, depth, tri, normal, sh = thread_pool.parallel_map(
+            lambda make: make(), [colors, depths, triangles, normal_image, shadow_images], self.threads)
         cover = np.zeros(n, dtype=np.float32)
         cover[every] = 1.0
         progress(0.3, "resolve")
@@ -754,7 +734,7 @@ class Renderer:
             alpha = cover.reshape(H, s, W, s).mean(axis=(1, 3))
         progress(0.6, "resolve: AOVs")
         return Result(img.astype(np.float32, copy=False), alpha.astype(np.float32, copy=False),
-                      depths, triangles, normal_image, shadow_images,
+                      depth.reshape(H, W), tri.reshape(H, W), normal.reshape(H, W, 3), sh.reshape(-1, H, W),
                       [light.name for light in self.scene.lights], settings)
 
 
@@ -781,8 +761,8 @@ def mirror_result(result):
     def flip(a, axis=1):               # axis: the W axis of (H, W), (H, W, 3) and (L, H, W)
         return np.ascontiguousarray(np.flip(a, axis))
 
-    return Result(flip(result.color), flip(result.alpha), lambda: flip(result.depth), lambda: flip(result.triangle),
-                  lambda: flip(result.normal), lambda: flip(result.shadow, 2), result.light_names, result.settings,
+    return Result(flip(result.color), flip(result.alpha), flip(result.depth), flip(result.triangle),
+                  flip(result.normal), flip(result.shadow, 2), result.light_names, result.settings,
                   result.timings)
 
 

@@ -86,20 +86,3 @@ def test_a_cancel_in_the_shadows_waits_for_the_shading_inputs_and_the_next_rende
     expected = core.Renderer(scene, threads=1).render(shadows="raytraced")
     again = core.Renderer(scene, threads=2, cache=r.cache).render(shadows="raytraced")
     assert np.array_equal(expected.color.view(np.uint8), again.color.view(np.uint8))
-
-
-def test_aovs_are_made_when_read_and_do_not_depend_on_when():
-    scene = _small_scene()
-    fresh = core.Renderer(scene, threads=1).render(shadows="raytraced")
-    fresh_aovs = {name: getattr(fresh, name).copy() for name in core.Result.AOVS}
-    r = core.Renderer(scene, threads=2)
-    late = r.render(shadows="raytraced")
-    assert all(callable(late._aovs[name]) for name in core.Result.AOVS)      # nothing made yet
-    moved = core.PointLight((-1.0, -2.0, 2.5), intensity=4.0)
-    r.update(lights=[moved])
-    r.render(lighting="blinn_phong", shading="gouraud", shadows="raytraced")  # the renderer works on
-    for name in core.Result.AOVS:
-        a = getattr(late, name)
-        assert a is getattr(late, name)                                       # made once
-        assert np.array_equal(a.view(np.uint8), fresh_aovs[name].view(np.uint8)), name
-    assert late.shadow.shape == (1, 72, 96) and np.isinf(late.depth[late.triangle < 0]).all()
