@@ -31,8 +31,7 @@ Timed, interleaved, ``--rounds`` times (median, and CPU time / wall time):
 
 Chiaro's stages of the built-scene frame are printed too, wall and CPU
 seconds each (``Renderer.timings``; CPU over wall is the cores a stage kept
-busy).  Chiaro's AOV images are made when read (:class:`core.Result`), and
-this benchmark reads none, as Mitsuba's film makes none.
+busy).
 
 Set-up (a separate environment: mitsuba is a benchmark-only dependency,
 never installed with the extension or the test environment)::
