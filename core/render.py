@@ -541,8 +541,11 @@ class Renderer:
         early = self._shading_inputs(geometry, shading, normal_weighting, interpolation)
         try:
             shadow = self.shadow(shadows, progress=prog.sub(*_SHADOWS))
-        finally:
-            made = None if early is None else early.result()       # (raises what the worker raised)
+        except BaseException:
+            if early is not None:
+                early.exception()            # waits for the worker (what it raised yields to this)
+            raise
+        made = None if early is None else early.result()           # (raises what the worker raised)
         if made is not None:
             key, normals, params = made
             self._normals[key] = normals
