@@ -19,7 +19,11 @@ median difference 0.  The few pixels left are on shadow edges, where a
 shadow ray's offset decides (Chiaro offsets by each point's own error,
 Mitsuba by its own).
 
-Timed, interleaved, ``--rounds`` times (median, and CPU time / wall time):
+Timed, interleaved, ``--rounds`` times (median, and CPU time / wall time),
+one Mitsuba variant at a time (each round: a Chiaro frame, then the
+variant's): switching the variant between two ``llvm_ad_rgb`` renders made
+the second 2.5x slower (0.10 against 0.25 s, measured), so rounds of every
+renderer, as this script ran before, charged the switch to Mitsuba:
 
 - frame, scene already built: Chiaro a new :class:`core.Renderer` over the
   kept :class:`core.render.SceneCache` (geometry, normals, Embree scene
@@ -240,18 +244,23 @@ def main(argv=None):
     for v in variants:
         check_agreement(reference, mits[v].render(loaded[v]), v)
 
-    frames = {name: [] for name in ["chiaro", *variants]}
+    # One variant at a time, interleaved with Chiaro: switching Mitsuba's variant between two
+    # llvm renders makes the second 2.5x slower (measured: 0.10 -> 0.25 s, mi.set_variant of
+    # scalar_rgb alone between them), which a round of every renderer would charge to Mitsuba.
+    frames = {name: [] for name in variants}
+    chiaro_frames = {name: [] for name in variants}   # Chiaro's frames of each variant's pass
     stages, stage_cpu = [], []                # Chiaro's Result.timings (and CPU seconds) of each timed frame
-    for _ in range(args.rounds):              # interleaved: one of each per round
-        result, wall, cpu = timed(lambda: chiaro_frame(scene, cache, stage_cpu))
-        frames["chiaro"].append((wall, cpu))
-        stages.append(result.timings)
-        for v in variants:
+    for v in variants:
+        for _ in range(args.rounds):          # interleaved: Chiaro, then Mitsuba, per round
+            result, wall, cpu = timed(lambda: chiaro_frame(scene, cache, stage_cpu))
+            chiaro_frames[v].append((wall, cpu))
+            stages.append(result.timings)
             frames[v].append(timed(lambda v=v: mits[v].render(loaded[v]))[1:])
-    colds = {name: [] for name in ["chiaro", *variants]}
-    for _ in range(args.cold_rounds):
-        colds["chiaro"].append(timed(lambda: chiaro_cold(scene))[1:])
-        for v in variants:
+    colds = {name: [] for name in variants}
+    chiaro_colds = {name: [] for name in variants}
+    for v in variants:
+        for _ in range(args.cold_rounds):
+            chiaro_colds[v].append(timed(lambda: chiaro_cold(scene))[1:])
             colds[v].append(timed(lambda v=v: mits[v].render(mits[v].load()))[1:])
 
     def summary(samples):
@@ -261,9 +270,11 @@ def main(argv=None):
         cpu = statistics.median(c for _, c in samples)
         return wall, f"{wall:.3f} s (min {lo:.3f}, max {hi:.3f}; CPU time {cpu:.3f} s, CPU/wall {cores:.2f})"
 
-    print(f"frame, scene already built (median of {args.rounds}, interleaved):")
+    print(f"frame, scene already built (median of {args.rounds}, interleaved with one variant at a time):")
     frame = {k: summary(s) for k, s in frames.items()}
+    chiaro_frame_of = {k: summary(s) for k, s in chiaro_frames.items()}
     for k, (_, text) in frame.items():
+        print(f"  {'chiaro':>12}: {chiaro_frame_of[k][1]}  (beside {k})")
         print(f"  {k:>12}: {text}")
     names = sorted({k for t in stages for k in t}, key=lambda k: -statistics.median(t.get(k, 0.0) for t in stages))
     print("  Chiaro's stages (Result.timings, median wall / CPU seconds): " +
@@ -271,11 +282,14 @@ def main(argv=None):
                     f"{statistics.median(t.get(k, 0.0) for t in stage_cpu):.3f}" for k in names))
     print(f"cold, set-up + frame (median of {args.cold_rounds}):")
     cold = {k: summary(s) for k, s in colds.items()}
+    chiaro_cold_of = {k: summary(s) for k, s in chiaro_colds.items()}
     for k, (_, text) in cold.items():
+        print(f"  {'chiaro':>12}: {chiaro_cold_of[k][1]}  (beside {k})")
         print(f"  {k:>12}: {text}")
-    print("ratios (Chiaro / Mitsuba; below 1 is faster):")
+    print("ratios (Chiaro / Mitsuba, each against the Chiaro runs beside it; below 1 is faster):")
     for v in variants:
-        print(f"  {v:>12}: frame {frame['chiaro'][0] / frame[v][0]:.2f}x, cold {cold['chiaro'][0] / cold[v][0]:.2f}x")
+        print(f"  {v:>12}: frame {chiaro_frame_of[v][0] / frame[v][0]:.2f}x, "
+              f"cold {chiaro_cold_of[v][0] / cold[v][0]:.2f}x")
     return 0
 
 
