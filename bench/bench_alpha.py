@@ -10,16 +10,14 @@ figures in docs/benchmarks.md (section "alpha").
 
 import argparse
 import os
-import statistics
 import sys
-import time
 
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from report import record  # noqa: E402
+from report import median_timed, record  # noqa: E402
 
 import core  # noqa: E402
 from core.texture import Texture  # noqa: E402
@@ -50,16 +48,6 @@ def scene(alpha, n=160, cards=24, width=960, height=540):
     return core.Scene(meshes, mats, [core.DirectionalLight((0.4, 0.6, -1.0))], cam)
 
 
-def timed(fn, repeats):
-    wall, cpu = [], []
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return statistics.median(wall), statistics.median(cpu)
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -74,7 +62,7 @@ def main():
             def run(s=s, technique=technique):
                 r = core.Renderer(s, shadow_options={"shadow_map_resolution": 2048, "psm_resolution": 2048})
                 r.render(lighting="phong", shading="phong", shadows=technique)
-            figures[alpha] = timed(run, args.repeats)
+            figures[alpha] = median_timed(run, args.repeats, warm_up=False)
         (w0, c0), (w1, c1) = figures[False], figures[True]
         label = "camera pass + shading" if technique == "none" else technique
         print(f"{label}: opaque {w0:.3f} s (cpu {c0:.3f}), alpha-tested {w1:.3f} s (cpu {c1:.3f}), "

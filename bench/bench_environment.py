@@ -27,13 +27,12 @@ import argparse
 import os
 import statistics
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 from bench_render import scene  # noqa: E402
-from report import record  # noqa: E402
+from report import record, run_timed  # noqa: E402
 
 import core  # noqa: E402
 from core import environment as lat_long  # noqa: E402
@@ -148,12 +147,6 @@ def picture(path, sky):
     print(f"wrote {path}")
 
 
-def timed(fn):
-    t, c = time.perf_counter(), time.process_time()
-    out = fn()
-    return time.perf_counter() - t, time.process_time() - c, out
-
-
 def prefiltering(sky):
     rows = []
     cases = [("phong", core.Material(shininess=30.0)), ("blinn_phong", core.Material(shininess=30.0)),
@@ -167,9 +160,9 @@ def prefiltering(sky):
 
         def lookup(env=env, model=model, level=level):
             return envmap.prefiltered_radiance(env, model, level, direction)
-        wall, cpu, _ = timed(lookup)
+        _, wall, cpu = run_timed(lookup)
         info = envmap.cache_info()
-        wall2, cpu2, _ = timed(lookup)
+        _, wall2, cpu2 = run_timed(lookup)
         again = envmap.cache_info()["misses"] - info["misses"]
         what = f"s = {mat.shininess:g}" if model != "cook_torrance" else f"m = {mat.roughness:g}"
         print(f"pre-filter 1024x512 for {model} ({what}, levels {int(level[0])}, {int(level[0]) + 1}): "
@@ -188,7 +181,7 @@ def prefiltering(sky):
         def ladder(env=env, model=model, top=top):
             for lv in range(top + 1):
                 envmap._level_map(env, model, "beckmann", lv)
-        wall, cpu, _ = timed(ladder)
+        _, wall, cpu = run_timed(ladder)
         info = envmap.cache_info()
         print(f"every level of {model} ({top + 1} levels, {info['misses']} maps computed, {info['entries']} cache "
               f"entries, {info['bytes'] / 2**20:.1f} MiB held): {wall:.2f} s wall, {cpu:.2f} s CPU")
@@ -215,7 +208,8 @@ def frame(sky, threads=None):
     cpus = {label: [] for label, _ in cases}
     for _ in range(5):                     # interleaved, so that a change of the machine's load hits all three
         for label, s in cases:
-            wall, cpu, _ = timed(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong", threads=threads))
+            _, wall, cpu = run_timed(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong",
+                                                             threads=threads))
             walls[label].append(wall)
             cpus[label].append(cpu)
     base = None

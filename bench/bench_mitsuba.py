@@ -57,13 +57,13 @@ import os
 import platform
 import statistics
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
+from report import run_timed  # noqa: E402
 
 import core  # noqa: E402
 from core.normals import vertex_normals  # noqa: E402
@@ -193,12 +193,6 @@ class MitsubaScene:
         return np.array(self.mi.render(loaded, spp=1))        # np.array: the llvm kernels run here
 
 
-def timed(fn):
-    wall, cpu = time.perf_counter(), time.process_time()
-    out = fn()
-    return out, time.perf_counter() - wall, time.process_time() - cpu
-
-
 def check_agreement(chiaro, rgba, label):
     """Coverage and lit values of a Chiaro Result and a Mitsuba (H, W, 4) image; raises if they differ."""
     cover_c, cover_m = chiaro.alpha > 0.5, rgba[..., 3] > 0.5
@@ -252,16 +246,16 @@ def main(argv=None):
     stages, stage_cpu = [], []                # Chiaro's Result.timings (and CPU seconds) of each timed frame
     for v in variants:
         for _ in range(args.rounds):          # interleaved: Chiaro, then Mitsuba, per round
-            result, wall, cpu = timed(lambda: chiaro_frame(scene, cache, stage_cpu))
+            result, wall, cpu = run_timed(lambda: chiaro_frame(scene, cache, stage_cpu))
             chiaro_frames[v].append((wall, cpu))
             stages.append(result.timings)
-            frames[v].append(timed(lambda v=v: mits[v].render(loaded[v]))[1:])
+            frames[v].append(run_timed(lambda v=v: mits[v].render(loaded[v]))[1:])
     colds = {name: [] for name in variants}
     chiaro_colds = {name: [] for name in variants}
     for v in variants:
         for _ in range(args.cold_rounds):
-            chiaro_colds[v].append(timed(lambda: chiaro_cold(scene))[1:])
-            colds[v].append(timed(lambda v=v: mits[v].render(mits[v].load()))[1:])
+            chiaro_colds[v].append(run_timed(lambda: chiaro_cold(scene))[1:])
+            colds[v].append(run_timed(lambda v=v: mits[v].render(mits[v].load()))[1:])
 
     def summary(samples):
         wall = statistics.median(w for w, _ in samples)

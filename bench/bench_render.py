@@ -34,7 +34,7 @@ if "--tree" in sys.argv[:-1]:     # --stages of another checkout's core (read be
     sys.path.insert(0, os.path.abspath(sys.argv[sys.argv.index("--tree") + 1]))
 
 import numpy as np  # noqa: E402
-from report import record  # noqa: E402
+from report import median_timed, record  # noqa: E402
 
 import core  # noqa: E402
 from core import primitives  # noqa: E402
@@ -64,24 +64,14 @@ def scene(triangles, width, height):
 
 
 def median_time(fn, repeat=5):
-    fn()  # warm up (and build caches such as the Embree scene or the edge adjacency)
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+    """Median wall seconds of ``repeat`` calls of ``fn()``, after one warm-up (which builds caches
+    such as the Embree scene or the edge adjacency)."""
+    return median_timed(fn, repeat)[0]
 
 
 def cpu_median(fn, repeat=7):
     """Median process CPU seconds of ``fn()`` over ``repeat`` runs, after one warm-up."""
-    fn()
-    times = []
-    for _ in range(repeat):
-        t = time.process_time()
-        fn()
-        times.append(time.process_time() - t)
-    return statistics.median(times)
+    return median_timed(fn, repeat)[1]
 
 
 def stages(threads):

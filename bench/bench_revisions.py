@@ -34,10 +34,12 @@ import os
 import platform
 import statistics
 import sys
-import time
 import warnings
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from report import run_timed  # noqa: E402
 
 SHADOWS = ("none", "raytraced", "shadow_map", "psm", "shadow_volume")
 
@@ -162,10 +164,10 @@ def cases(core, scenes):
 
 
 def timed(fn):
+    """Wall seconds of one call of ``fn()``, after a garbage collection (so the trees' garbage
+    is not collected in the other tree's time)."""
     gc.collect()
-    t = time.perf_counter()
-    fn()
-    return time.perf_counter() - t
+    return run_timed(fn)[1]
 
 
 def run(tree_a, tree_b, rounds, quick=False, only=None, stream=sys.stdout):

@@ -36,7 +36,7 @@ sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
 from bench_render import scene as render_scene  # noqa: E402
-from report import record  # noqa: E402
+from report import record, run_timed  # noqa: E402
 
 import core  # noqa: E402
 from core import raster, threads  # noqa: E402
@@ -51,9 +51,8 @@ def stages(scene, threads):
     out = {}
 
     def timed(name, fn):
-        w, c = time.perf_counter(), time.process_time()
-        value = fn()
-        out[name] = (time.perf_counter() - w, time.process_time() - c)
+        value, wall, cpu = run_timed(fn)
+        out[name] = (wall, cpu)
         return value
 
     r = core.Renderer(scene, threads=threads)

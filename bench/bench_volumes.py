@@ -22,9 +22,7 @@ light at the area light's centre), ``volume_light_samples`` = 8; medians of
 import argparse
 import os
 import platform
-import statistics
 import sys
-import time
 import warnings
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -34,7 +32,7 @@ sys.path.insert(0, HERE)
 import numpy as np  # noqa: E402
 from bench_render import median_time  # noqa: E402
 from bench_render import scene as spheres_scene  # noqa: E402
-from report import record  # noqa: E402
+from report import median_timed, record  # noqa: E402
 
 import core  # noqa: E402
 from core import raster  # noqa: E402
@@ -81,18 +79,6 @@ def report(name, s):
     return rows
 
 
-def timed(fn, repeat=3):
-    """(median wall seconds, median CPU seconds) of ``fn()`` after one warm-up call."""
-    fn()
-    wall, cpu = [], []
-    for _ in range(repeat):
-        t, c = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - t)
-        cpu.append(time.process_time() - c)
-    return statistics.median(wall), statistics.median(cpu)
-
-
 def soft_cases():
     """(label, sized lights, the hard lights of their centres) of the sized-light volume figures."""
     return [("point r 0.3 + sun 5 deg",
@@ -120,8 +106,8 @@ def soft_report(k=8):
             surf, g, state = r.surface(), r.base_geometry, r.shadow_state()
             state.topology()
             opts = {"volume_light_samples": k}
-            times[what] = timed(lambda s=s, g=g, surf=surf, state=state, opts=opts: shadow_techniques.compute(
-                "shadow_volume", s, g, surf, opts, state=state))
+            times[what] = median_timed(lambda s=s, g=g, surf=surf, state=state, opts=opts: shadow_techniques.compute(
+                "shadow_volume", s, g, surf, opts, state=state), 3)
         (hw, hc), (sw, sc) = times["hard"], times["sized"]
         print(f"  {name}: hard {hw:.3f} s (CPU {hc:.3f} s), K = {k}: {sw:.3f} s (CPU {sc:.3f} s); "
               f"ratio {sw / hw:.2f} wall, {sc / hc:.2f} CPU (target <= {k})")

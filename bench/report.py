@@ -45,6 +45,15 @@ API
     Python and numpy versions, e.g. "AMD EPYC, 2 cores, 23.5 GiB,
     Linux (Debian GNU/Linux 12 (bookworm)), Python 3.11.7, numpy 1.26.4".
 
+``run_timed(fn)`` -> (result, wall seconds, CPU seconds)
+    One call of ``fn()``: its result, its ``time.perf_counter`` seconds
+    and its process CPU seconds (``time.process_time``: every thread's).
+
+``median_timed(fn, repeat, warm_up=True)`` -> (wall, CPU)
+    The median wall and CPU seconds of ``repeat`` calls of ``fn()``, after
+    one uncounted call unless ``warm_up`` is False (caches built, pages
+    faulted in).
+
 Each bench script takes ``--no-record`` to print only and leave the page as
 it is (for a quick look, or a run on a loaded machine).  ``python
 bench/report.py`` prints the machine line.
@@ -56,7 +65,9 @@ import datetime
 import os
 import platform
 import re
+import statistics
 import sys
+import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BENCHMARKS = os.path.join(ROOT, "docs", "benchmarks.md")
@@ -188,6 +199,22 @@ def record(section, rows, note=None, *, script=None, title=None, path=BENCHMARKS
         f.write(text)
     os.replace(tmp, path)
     return path
+
+
+
+def run_timed(fn):
+    """(``fn()``, wall seconds, process CPU seconds) of one call (module docstring)."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def median_timed(fn, repeat, warm_up=True):
+    """(median wall seconds, median CPU seconds) of ``repeat`` calls of ``fn()`` (module docstring)."""
+    if warm_up:
+        fn()
+    runs = [run_timed(fn)[1:] for _ in range(repeat)]
+    return statistics.median(w for w, _ in runs), statistics.median(c for _, c in runs)
 
 
 if __name__ == "__main__":
