@@ -101,7 +101,9 @@ GIB = 1 << 30
 
 COVERAGE_SAMPLES = 1 << 14     # cells of the low-resolution coverage pass
 SPLAT_DENSITY = 8              # vertices per cell above which a mesh's vertices stand for its triangles
-RASTER_CHUNK_BYTES = 16 * MIB  # a batch of rows and fragments of core.raster (MAX_ROWS/FRAGMENTS_PER_CHUNK)
+# A batch of rows and fragments of core.raster (MAX_ROWS/FRAGMENTS_PER_CHUNK), measured: the camera
+# pass of a quad filling 1920x1080 (every chunk full) peaks 7.5 MB above what it returns.
+RASTER_CHUNK_BYTES = 8 * MIB
 EMBREE_BYTES_PER_TRIANGLE = 80  # Embree's scene and BVH (float32 vertices, its own allocations)
 # A block of texture lookups: about 30 float64 temporaries per sample of a block
 # (core.texture.SAMPLES_PER_CHUNK samples), for the UVs, taps, weights and levels.
