@@ -136,6 +136,8 @@ MAX_WIDEN = 1.5            # a map is widened for the search by at most this fac
 PLANE_T_MAX = 0.5          # the receiver plane's depth at a tap at most doubles (seen edge-on)
 WHOLE_FRACTION = 0.8       # regions reaching more of a map's tiles than this: the map is rendered whole
 SHORTCUTS = True           # the pyramid's exact lit and umbra shortcuts (off: every sample runs its taps)
+BOX_GROW, BOX_PAD = 1.001, 0.0625   # the boxes of the shortcuts: a margin for the taps' rounding (box)
+THRESHOLD_SLACK = 2.0 ** -20        # the shortcuts' threshold bounds: a margin for a tap's rounding
 SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its region holds (narrowed)
 NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
@@ -341,9 +343,17 @@ def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
         u -= np.floor(u)
         a, b = 2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0
         return a, b, np.maximum(np.abs(a), np.abs(b)), None
-    a, b = (x.astype(dtype) for x in light_samples._concentric(pattern[0], pattern[1]))
+    a, b, norm = disk_taps(n, dtype)
     angle = 2.0 * math.pi * shift[0]
-    return a, b, np.sqrt(a * a + b * b), (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
+    return a, b, norm, (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
+
+
+def disk_taps(n, dtype=np.float64):
+    """The n taps on the unit disk before each sample's rotation: (a, b, norm), (n,) ``dtype`` each
+    (the lattice's concentric map; :func:`unit_taps`)."""
+    pattern = light_samples.lattice(n)
+    a, b = (x.astype(dtype) for x in light_samples._concentric(pattern[0], pattern[1]))
+    return a, b, np.sqrt(a * a + b * b)
 
 
 def kernel_texels(project, points, e1, e2):
@@ -423,6 +433,8 @@ class DepthPyramid:
         # most two blocks of level 1 as well.
         self.sides = np.array(sides, dtype=np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
+        self.offsets_f = self.offsets.astype(np.float64)
+        self.inv = np.ldexp(1.0, -np.arange(1, len(sides) + 1))          # 1 / 2^level, exact
         self.lo, self.hi = np.concatenate(los), np.concatenate(his)
 
     def bounds(self, u, v, ru, rv, highest=True):
@@ -431,23 +443,31 @@ class DepthPyramid:
         ``highest`` False: the largest is not gathered (None in its place)."""
         x0, x1 = np.floor(u - ru), np.floor(u + ru)
         y0, y1 = np.floor(v - rv), np.floor(v + rv)
-        span = np.maximum(x1 - x0, y1 - y0) + 1.0
+        span = np.maximum(x1 - x0, y1 - y0)
+        span += 1.0
         mantissa, exponent = np.frexp(span)                  # span = m 2^e, 0.5 <= m < 1
-        level = np.clip(exponent - (mantissa == 0.5), 1, len(self.sides))       # ceil(log2(span)), >= 1
-        n = self.sides[level - 1]
-        inv = np.ldexp(1.0, -level)                          # 1 / 2^level, exact
-        last = n - 1
-        bx0, bx1, by0, by1 = (np.clip(np.floor(c * inv), 0, last).astype(np.int64) for c in (x0, x1, y0, y1))
-        base = self.offsets[level - 1]
-        r0, r1 = base + by0 * n, base + by1 * n
-        corners = (r0 + bx0, r0 + bx1, r1 + bx0, r1 + bx1)     # the four blocks, one index each
-        take = np.take
-        lo = np.minimum(np.minimum(take(self.lo, corners[0]), take(self.lo, corners[1])),
-                        np.minimum(take(self.lo, corners[2]), take(self.lo, corners[3])))
+        exponent -= mantissa == 0.5                          # ceil(log2(span))
+        level = np.minimum(np.maximum(exponent, 1, out=exponent), len(self.sides), out=exponent)  # >= 1
+        level -= 1
+        # In the inputs' dtype: 2^-level scales exactly, and block indices (< 2^24 per side) are exact.
+        dt = span.dtype
+        inv, last, side = (np.take(t.astype(dt, copy=False), level) for t in (self.inv, self.sides - 1, self.sides))
+        bx0, bx1, by0, by1 = (np.minimum(np.maximum(np.floor(c * inv, out=c), 0.0, out=c), last, out=c)
+                              for c in (x0, x1, y0, y1))
+        # Flat indices: level offset + row * side + column, exact in float64 (at most ~res^2 / 3 blocks).
+        base = np.take(self.offsets_f, level)
+        r0, r1 = base + by0 * side.astype(np.float64), base + by1 * side.astype(np.float64)
+        c00, c01, c10, c11 = ((r + c).astype(np.int64) for r, c in ((r0, bx0), (r0, bx1), (r1, bx0), (r1, bx1)))
+        take, lo_t = np.take, self.lo
+        lo = np.minimum(take(lo_t, c00), take(lo_t, c01))
+        np.minimum(lo, take(lo_t, c10), out=lo)
+        np.minimum(lo, take(lo_t, c11), out=lo)
         if not highest:
             return lo, None
-        hi = np.maximum(np.maximum(take(self.hi, corners[0]), take(self.hi, corners[1])),
-                        np.maximum(take(self.hi, corners[2]), take(self.hi, corners[3])))
+        hi_t = self.hi
+        hi = np.maximum(take(hi_t, c00), take(hi_t, c01))
+        np.maximum(hi, take(hi_t, c10), out=hi)
+        np.maximum(hi, take(hi_t, c11), out=hi)
         return lo, hi
 
 
@@ -506,6 +526,9 @@ class Block:
             near, far = self.depth / (1.0 + t), self.depth / (1.0 - np.minimum(t, PLANE_T_MAX))
         else:
             near, far = self.depth - lift, self.depth + lift
+        # A margin of 2^-20 of the depths for the rounding of a tap's own plane (d^2 / (d - lift)).
+        slack = (np.abs(near) + np.abs(far)) * THRESHOLD_SLACK
+        near, far = near - slack, far + slack
         a, b = self.sign * near - self.bias, self.sign * far - self.bias
         return np.minimum(a, b), np.maximum(a, b)
 
@@ -588,11 +611,16 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     if record is not None:
         record["search"][:] = scale
     ru, rv = block.extent(scale)
-    lo, hi = pyramid.bounds(block.u, block.v, ru, rv)
+    bx, by = box(ru), box(rv)
+    lo, hi = pyramid.bounds(block.u, block.v, bx, by)
     lowest, highest = block.thresholds(ru, rv)
-    # Exact shortcuts: no texel in reach can block (lit), or every one fails the test
-    # (umbra: the filter's region lies inside the search's, so every filter tap fails).
-    umbra = block.inside(ru, rv) & (hi < lowest) & SHORTCUTS
+    # Exact shortcuts: no texel in reach can block (lit), or every one fails the test (umbra:
+    # some tap counts, so the filter runs, and its region lies inside the search's, so every
+    # filter tap fails).  With the cone test, the tap of the smallest norm counts when the
+    # deepest texel lies below its cone's depth.
+    umbra = block.inside(bx, by) & (hi < lowest) & SHORTCUTS
+    if world_scale is None and SHORTCUTS:
+        umbra &= hi < block.sign * accept_depth(block.m.projection, block.depth, nearest_norm(soft, block.u.dtype) * scale)
     lit[umbra] = 0.0
     if record is not None:
         record["filter"][umbra] = -np.inf
@@ -601,6 +629,14 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
         return lit
     sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
     ru, rv = ru[ask], rv[ask]
+    if world_scale is None and SHORTCUTS and sub.sign > 0 and soft.shape == "disk":
+        # Exact: a sample none of whose taps can pass the cone test is lit (no tap counts).  (A
+        # square's shifted taps often hold one near its centre, which this cannot rule out.)
+        rest = np.nonzero(~outside_cone(sub, scale, disk_taps(soft.search, sub.u.dtype)[2], lo[ask]))[0]
+        if len(rest) < len(ask):
+            if len(rest) == 0:
+                return lit
+            ask, sub, scale, ids, ru, rv = ask[rest], sub.subset(rest), scale[rest], ids[rest], ru[rest], rv[rest]
     a, b, norm, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT,
                                      sub.u.dtype)
     vectors, all_in = sub.placed(scale, rotation, ru, rv)
@@ -629,6 +665,62 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     if record is not None:
         record["filter"][ask[found]] = f_scale
     return lit
+
+
+def box(r):
+    """The half-extent (k,) of a box of texels that surely holds every tap within r (k,) texels of a
+    sample: r with a margin (:data:`BOX_GROW`, :data:`BOX_PAD`) for the rounding of the taps' positions."""
+    return r * BOX_GROW + BOX_PAD
+
+
+def nearest_norm(soft, dtype):
+    """A norm (``dtype`` scalar) at least that of the search tap nearest the centre, for every
+    sample: a rotated disk's smallest norm, or a bound for the shifted squares
+    (:func:`square_nearest_norm`)."""
+    if soft.shape == "disk":
+        return disk_taps(soft.search, dtype)[2].min()
+    return np.asarray(square_nearest_norm(soft.search), dtype=dtype)[()]
+
+
+_SQUARE_NEAREST = {}
+
+
+def square_nearest_norm(n, grid=256):
+    """An upper bound (float) of the smallest norm max(|a|, |b|) among the n square taps of
+    :func:`unit_taps`, over every Cranley-Patterson shift.
+
+    The smallest norm moves by at most 2 |shift change| (max norm; |2 frac(x) - 1| is continuous
+    across the wrap), so its largest value on a grid of ``grid`` x ``grid`` cell centres plus
+    2 x half a cell (and a little for float32 rounding) bounds it everywhere.  Cached per n.
+    """
+    if n not in _SQUARE_NEAREST:
+        pattern = light_samples.lattice(n)
+        shifts = (np.arange(grid) + 0.5) / grid
+        u1 = np.abs(2.0 * np.mod(pattern[1][:, None] + shifts[None, :], 1.0) - 1.0)       # (n, grid)
+        worst = 0.0
+        for s0 in shifts:                       # one row of shifts at a time: (n, grid) arrays
+            a = np.abs(2.0 * np.mod(pattern[0] + s0, 1.0) - 1.0)
+            worst = max(worst, float(np.maximum(a[:, None], u1).min(axis=0).max()))
+        _SQUARE_NEAREST[n] = min(worst + 1.0 / grid + 2.0 ** -12, 1.0)      # and float32 rounding
+    return _SQUARE_NEAREST[n]
+
+
+def outside_cone(block, scale, norm, lo):
+    """(k,) bool: no search tap (norms ``norm`` (n,), a rotated disk's) of the samples can pass the cone test (world maps from the light's
+    centre, order depth = view depth), so none counts as a blocker and S = 1 without a tap.
+
+    A tap of norm n (|(a, b)|, :func:`unit_taps`) counts only where the
+    stored depth is below L(n) = accept_depth(d_r, n s), which falls as n
+    grows, so L of the smallest norm bounds every tap's; ``lo`` (k,) is the
+    smallest depth of a box holding every tap's texel (the region's, with a
+    margin, :meth:`DepthPyramid.bounds`).  lo >= L rules every tap out.  L
+    is formed by the very operations of the tap loop and rounding is
+    monotone, so the bound holds to the bit.  A receiver's own surface
+    lies outside the cone unless the light grazes it, so this decides
+    most lit samples around casters, which the depth test's bounds cannot
+    (a tilted receiver's own depths span more than its bias).
+    """
+    return lo >= accept_depth(block.m.projection, block.depth, norm.min() * scale)      # as the tap loop forms it
 
 
 def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
@@ -670,9 +762,10 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     """S (k,) float32: the fraction of the filter's taps at ``scale`` that pass (with the shortcuts)."""
     out = np.ones(len(block.u), dtype=np.float32)
     ru, rv = block.extent(scale)
-    lo, hi = pyramid.bounds(block.u, block.v, ru, rv)
+    bx, by = box(ru), box(rv)
+    lo, hi = pyramid.bounds(block.u, block.v, bx, by)
     lowest, highest = block.thresholds(ru, rv)
-    umbra = block.inside(ru, rv) & (hi < lowest) & SHORTCUTS     # every texel in reach fails the test
+    umbra = block.inside(bx, by) & (hi < lowest) & SHORTCUTS     # every texel in reach fails the test
     out[umbra] = 0.0
     ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
     if len(ask) == 0:
