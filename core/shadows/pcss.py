@@ -433,7 +433,6 @@ class DepthPyramid:
         # most two blocks of level 1 as well.
         self.sides = np.array(sides, dtype=np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
-        self.offsets_f = self.offsets.astype(np.float64)
         self.inv = np.ldexp(1.0, -np.arange(1, len(sides) + 1))          # 1 / 2^level, exact
         self.lo, self.hi = np.concatenate(los), np.concatenate(his)
 
@@ -449,15 +448,21 @@ class DepthPyramid:
         exponent -= mantissa == 0.5                          # ceil(log2(span))
         level = np.minimum(np.maximum(exponent, 1, out=exponent), len(self.sides), out=exponent)  # >= 1
         level -= 1
-        # In the inputs' dtype: 2^-level scales exactly, and block indices (< 2^24 per side) are exact.
-        dt = span.dtype
-        inv, last, side = (np.take(t.astype(dt, copy=False), level) for t in (self.inv, self.sides - 1, self.sides))
-        bx0, bx1, by0, by1 = (np.minimum(np.maximum(np.floor(c * inv, out=c), 0.0, out=c), last, out=c)
-                              for c in (x0, x1, y0, y1))
-        # Flat indices: level offset + row * side + column, exact in float64 (at most ~res^2 / 3 blocks).
-        base = np.take(self.offsets_f, level)
-        r0, r1 = base + by0 * side.astype(np.float64), base + by1 * side.astype(np.float64)
-        c00, c01, c10, c11 = ((r + c).astype(np.int64) for r, c in ((r0, bx0), (r0, bx1), (r1, bx0), (r1, bx1)))
+        # In the inputs' dtype: 2^-level scales exactly, and block indices are whole numbers, exact
+        # while the flat index (level offset + row x side + column) stays below 2^24 (float32), else
+        # in float64.
+        dt = span.dtype if len(self.lo) <= 2 ** (np.finfo(span.dtype).nmant + 1) else np.float64
+        level = level.astype(np.intp)
+        inv, side = (np.take(t.astype(dt, copy=False), level) for t in (self.inv, self.sides))
+        last = side - 1.0
+        bx0, bx1, by0, by1 = (np.minimum(np.maximum(np.floor(np.multiply(c, inv, dtype=dt), out=c), 0.0, out=c),
+                                         last, out=c) for c in (x0.astype(dt, copy=False), x1.astype(dt, copy=False),
+                                                                y0.astype(dt, copy=False), y1.astype(dt, copy=False)))
+        base = np.take(self.offsets.astype(dt), level)
+        r0, r1 = by0 * side, by1 * side
+        r0 += base
+        r1 += base
+        c00, c01, c10, c11 = ((r + c).astype(np.intp) for r, c in ((r0, bx0), (r0, bx1), (r1, bx0), (r1, bx1)))
         take, lo_t = np.take, self.lo
         lo = np.minimum(take(lo_t, c00), take(lo_t, c01))
         np.minimum(lo, take(lo_t, c10), out=lo)
@@ -546,6 +551,7 @@ class Block:
                       and (self.v - rv).min() >= 0 and (self.v + rv).max() < res)
         self.lift_max = PLANE_T_MAX * self.depth
         self.depth2 = self.depth * self.depth
+        self.exact_index = 2 ** (np.finfo(self.u.dtype).nmant + 1)      # whole numbers below this are exact
         return (scale * k1u, scale * k2u, scale * k1v, scale * k2v), all_in
 
     def tap(self, vectors, all_in, a, b, stored):
@@ -553,10 +559,19 @@ class Block:
         (:meth:`placed`), +inf beyond the map, and the test's threshold there (the receiver's plane at
         the texel's centre less the bias): (stored (k,), threshold (k,)) float64."""
         pu, qu, pv, qv = vectors
-        fx = np.floor(self.u + a * pu + b * qu)
-        fy = np.floor(self.v + a * pv + b * qv)
+        fx, fy = a * pu, a * pv                  # u + a pu + b qu, summed in that order, in place
+        fx += self.u
+        fx += b * qu
+        np.floor(fx, out=fx)
+        fy += self.v
+        fy += b * qv
+        np.floor(fy, out=fy)
         res = self.res
-        if all_in:
+        if all_in and res * res <= self.exact_index:
+            flat = fy * res                      # row * res + column: whole numbers, exact in the dtype
+            flat += fx
+            depth = np.take(stored, flat.astype(np.intp))
+        elif all_in:
             flat = fy.astype(np.int64)
             flat *= res
             flat += fx.astype(np.int64)
@@ -565,12 +580,12 @@ class Block:
             inside = self.front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)     # False for NaN
             flat = np.where(inside, fy, 0).astype(np.int64) * res + np.where(inside, fx, 0).astype(np.int64)
             depth = np.where(inside, np.take(stored, flat), np.inf)
-        lift = self.gu * fx
-        lift += self.gv * fy
+        lift = np.multiply(self.gu, fx, out=fx)
+        lift += np.multiply(self.gv, fy, out=fy)
         lift += self.lift0
         if self.perspective:       # d / (1 - t), t = lift / d at most PLANE_T_MAX
             np.minimum(lift, self.lift_max, out=lift)
-            plane = self.depth2 / (self.depth - lift)
+            plane = np.divide(self.depth2, np.subtract(self.depth, lift, out=lift), out=lift)
         else:
             plane = lift
             plane += self.depth
@@ -640,21 +655,24 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     a, b, norm, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT,
                                      sub.u.dtype)
     vectors, all_in = sub.placed(scale, rotation, ru, rv)
-    count = np.zeros(len(ask))
+    count = np.zeros(len(ask), dtype=np.int32)
     total = np.zeros(len(ask))
+    blocked = np.empty(len(ask), dtype=bool)
     for i in range(soft.search):              # the search taps, each vectorized over the block
         ai, bi, ni = a[i], b[i], norm[i]      # (k,) rows for a square, scalars for a rotated disk
         depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
         if world_scale is None:               # ... inside the cone at its own depth
-            limit = sub.sign * accept_depth(sub.m.projection, sub.depth, ni * scale)
-            threshold = np.minimum(threshold, limit)
-        blocked = depth < threshold
+            limit = accept_depth(sub.m.projection, sub.depth, ni * scale)
+            if sub.sign < 0:
+                limit = -limit
+            np.minimum(threshold, limit, out=threshold)
+        np.less(depth, threshold, out=blocked)
         count += blocked
-        total += np.where(blocked, depth, 0.0)
+        np.add(total, depth, out=total, where=blocked)      # the blockers' depths, summed in tap order
     found = np.nonzero(count > 0)[0]
     if len(found) == 0:
         return lit
-    mean = total[found] / count[found]
+    mean = total[found] / count[found].astype(np.float64)
     if world_scale is None:
         f_scale = scale_of_depth(sub.m.projection, sub.depth[found], sub.sign * mean)
     else:
