@@ -206,7 +206,7 @@ class SoftFilter:
         search regions of the samples ``sel`` (None: all), whose world rows are ``points`` (3, k)."""
         e1, e2, s = self.e1, self.e2, self.scale
         if sel is not None:
-            e1, e2, s = e1[:, sel], e2[:, sel], s[sel]
+            e1, e2, s = np.take(e1, sel, axis=1), np.take(e2, sel, axis=1), s[sel]    # contiguous rows
         x, y, view = probe.image(points, with_view=True)
         k1u, k1v, k2u, k2v = probe.texel_jacobian(points, e1, e2, view)
         per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
@@ -291,11 +291,13 @@ def nearest_caster_depth(light, geometry, points):
     if not isinstance(light, AreaLight):
         return distance
     direction = np.asarray(light.direction, dtype=np.float64)
-    tri = np.take(geometry.positions @ direction - float(direction @ c), geometry.triangles[valid])   # (F, 3)
-    tri = tri[(tri > 0).any(axis=1)]
-    if len(tri) == 0:
+    depth = geometry.positions @ direction - float(direction @ c)                # per vertex
+    tris = geometry.triangles if valid.all() else geometry.triangles[valid]
+    d0, d1, d2 = (np.take(depth, tris[:, j]) for j in range(3))                  # per corner, (F,) each
+    front = np.maximum(np.maximum(d0, d1), d2) > 0                               # a vertex in front
+    if not front.any():
         return math.inf
-    plane = float(max(tri.min(), 0.0))
+    plane = float(max(np.minimum(np.minimum(d0, d1), d2)[front].min(), 0.0))
     v = points - c[:, None]
     d = direction @ v
     lateral = np.sqrt(np.maximum(_norm2(v) - d * d, 0.0))

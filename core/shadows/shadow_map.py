@@ -568,8 +568,12 @@ def cube_maps(centre, near, far, resolution, pcf, reverse=False, widen=1.0):
 def cube_face(centre, points):
     """Index (K,) of the cube face whose frustum holds each of the points (3, K) (the major axis)."""
     d = points - np.asarray(centre, dtype=np.float64)[:, None]
-    axis = np.argmax(np.abs(d), axis=0)
-    negative = d[axis, np.arange(d.shape[1])] < 0
+    ax, ay, az = np.abs(d)
+    # argmax over the rows (the first of equal ones), written per row: no strided reduction.
+    x_major = (ax >= ay) & (ax >= az)
+    y_major = ~x_major & (ay >= az)
+    axis = np.where(x_major, 0, np.where(y_major, 1, 2))
+    negative = np.where(x_major, d[0], np.where(y_major, d[1], d[2])) < 0
     return axis * 2 + negative
 
 
@@ -823,7 +827,7 @@ class LightMaps:
         inverse = np.linalg.inv(self.clip_from_world)
 
         def scale(found, mean):
-            p = points[:, found]
+            p = np.take(points, found, axis=1)
             _, _, order, _ = m.project(p)
             if m.projection == "perspective":
                 eye = m.eye[:, None]
@@ -831,7 +835,7 @@ class LightMaps:
             else:
                 sign = -1.0 if m.reverse else 1.0
                 x = p + (sign * (mean - order)) * m.forward[:, None]
-            return self.soft.scale_of_world(world[:, found], homogeneous_divide(inverse, x))
+            return self.soft.scale_of_world(np.take(world, found, axis=1), homogeneous_divide(inverse, x))
         return scale
 
     def soft_shadow(self, casters, bias_slope=1.0, progress=None, state=None, render="where_read"):
@@ -1151,7 +1155,7 @@ def light_maps(light, geometry, points, normals, opts):
         for i, probe in enumerate(cube_maps(position, near, far, cres, 1)):
             sel = np.nonzero(face == i)[0]
             if len(sel):
-                widen = max(widen, soft.widen(probe, 1.0, points[:, sel], sel))
+                widen = max(widen, soft.widen(probe, 1.0, np.take(points, sel, axis=1), sel))
         if widen > 1.0:
             notes.append(f"faces widened x {widen:.3g} for the soft filter's search")
     maps = cube_maps(position, near, far, cres, pcf, widen=widen)
