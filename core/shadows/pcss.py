@@ -327,7 +327,7 @@ def nearest_caster_distance(c, geometry):
 # the taps
 # --------------------------------------------------------------------------
 
-def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
+def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64, with_norm=True):
     """The n taps on the unit shape, and each sample's own placement of them.
 
     Returns (a, b, norm, rotation): for a square, a, b (n, k) the lattice
@@ -335,16 +335,23 @@ def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
     None; for a disk, a, b (n,) the lattice's concentric map, the same for
     every sample, and rotation = (cos, sin) (k,) of each sample's angle (a
     rotated disk: two cosines per sample, not per tap).  norm: |(a, b)| in
-    the shape's norm (max for a square, Euclidean for a disk), a's shape.
+    the shape's norm (max for a square, Euclidean for a disk), a's shape
+    (None for a square when not ``with_norm``).
     """
     shift = light_samples.rotations(sample_ids, light, int(seed) ^ salt)
     pattern = light_samples.lattice(n)
     if shape == "square":
-        # frac(pattern + shift) (light_samples.unit_square_points), laid out (n, k): tap i's row is contiguous.
-        u = (pattern[:, :, None] + shift[:, None, :]).astype(dtype)
-        u -= np.floor(u)
-        a, b = 2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0
-        return a, b, np.maximum(np.abs(a), np.abs(b)), None
+        # frac(pattern + shift) (light_samples.unit_square_points), laid out (n, k): tap i's row is
+        # contiguous; made a row at a time (no (2, n, k) float64 temporary).
+        k = shift.shape[1]
+        a, b = np.empty((n, k), dtype=dtype), np.empty((n, k), dtype=dtype)
+        for i in range(n):
+            for out, p, sh in ((a[i], pattern[0, i], shift[0]), (b[i], pattern[1, i], shift[1])):
+                u = (p + sh).astype(dtype)
+                u -= np.floor(u)
+                np.multiply(u, 2.0, out=out)
+                out -= 1.0
+        return a, b, (np.maximum(np.abs(a), np.abs(b)) if with_norm else None), None
     a, b, norm = disk_taps(n, dtype)
     angle = 2.0 * math.pi * shift[0]
     return a, b, norm, (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
@@ -644,16 +651,16 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
     if len(ask) == 0:
         return lit
-    sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
-    ru, rv = ru[ask], rv[ask]
-    if world_scale is None and SHORTCUTS and sub.sign > 0 and soft.shape == "disk":
+    if world_scale is None and SHORTCUTS and block.sign > 0 and soft.shape == "disk":
         # Exact: a sample none of whose taps can pass the cone test is lit (no tap counts).  (A
         # square's shifted taps often hold one near its centre, which this cannot rule out.)
-        rest = np.nonzero(~outside_cone(sub, scale, disk_taps(soft.search, sub.u.dtype)[2], lo[ask]))[0]
-        if len(rest) < len(ask):
-            if len(rest) == 0:
-                return lit
-            ask, sub, scale, ids, ru, rv = ask[rest], sub.subset(rest), scale[rest], ids[rest], ru[rest], rv[rest]
+        near = outside_cone(block.m.projection, np.take(block.depth, ask), np.take(scale, ask),
+                            disk_taps(soft.search, block.u.dtype)[2], np.take(lo, ask))
+        ask = ask[~near]
+        if len(ask) == 0:
+            return lit
+    sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
+    ru, rv = ru[ask], rv[ask]
     a, b, norm, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT,
                                      sub.u.dtype)
     vectors, all_in = sub.placed(scale, rotation, ru, rv)
@@ -725,9 +732,10 @@ def square_nearest_norm(n, grid=256):
     return _SQUARE_NEAREST[n]
 
 
-def outside_cone(block, scale, norm, lo):
-    """(k,) bool: no search tap (norms ``norm`` (n,), a rotated disk's) of the samples can pass the cone test (world maps from the light's
-    centre, order depth = view depth), so none counts as a blocker and S = 1 without a tap.
+def outside_cone(projection, depth, scale, norm, lo):
+    """(k,) bool: no search tap of the samples can pass the cone test, so none counts as a blocker
+    and S = 1 without a tap (world maps from the light's centre: ``depth`` (k,) the receivers' view
+    depths; ``scale`` (k,) the search's; ``norm`` (n,) a rotated disk's tap norms).
 
     A tap of norm n (|(a, b)|, :func:`unit_taps`) counts only where the
     stored depth is below L(n) = accept_depth(d_r, n s), which falls as n
@@ -737,10 +745,10 @@ def outside_cone(block, scale, norm, lo):
     is formed by the very operations of the tap loop and rounding is
     monotone, so the bound holds to the bit.  A receiver's own surface
     lies outside the cone unless the light grazes it, so this decides
-    most lit samples around casters, which the depth test's bounds cannot
-    (a tilted receiver's own depths span more than its bias).
+    lit samples around casters, which the depth test's bounds cannot (a
+    tilted receiver's own depths span more than its bias).
     """
-    return lo >= accept_depth(block.m.projection, block.depth, norm.min() * scale)      # as the tap loop forms it
+    return lo >= accept_depth(projection, depth, norm.min() * scale)      # as the tap loop forms it
 
 
 def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
@@ -792,13 +800,14 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
         return out
     sub = block.subset(ask)
     a, b, _, rotation = unit_taps(soft.taps, soft.shape, sel_ids[ask], soft.light, soft.seed, FILTER_SALT,
-                                  sub.u.dtype)
+                                  sub.u.dtype, with_norm=False)
     vectors, all_in = sub.placed(scale[ask], rotation, ru[ask], rv[ask])
-    acc = np.zeros(len(ask), dtype=np.float32)
+    acc = np.zeros(len(ask), dtype=np.int32)
+    passed = np.empty(len(ask), dtype=bool)
     for i in range(soft.taps):                # the filter taps, each vectorized over the block
         depth, threshold = sub.tap(vectors, all_in, a[i], b[i], stored)
-        acc += threshold <= depth
-    out[ask] = acc / np.float32(soft.taps)
+        acc += np.less_equal(threshold, depth, out=passed)
+    out[ask] = acc.astype(np.float32) / np.float32(soft.taps)
     return out
 
 
