@@ -119,7 +119,7 @@ import math
 
 import numpy as np
 
-from .. import raster
+from .. import raster, threads
 from ..scene import AreaLight, DirectionalLight
 from . import light_samples
 from .technique import Option
@@ -417,20 +417,13 @@ class DepthPyramid:
             half = lo.shape[0] // 2
             y0, y1, x0, x1 = y0 // 2, -(-y1 // 2), x0 // 2, -(-x1 // 2)       # the window one level up
             if (y0, y1, x0, x1) == (0, half, 0, half):
-                # Pairs of rows, then pairs of columns (strided views: no reduction over scattered axes).
-                lo = np.minimum(lo[0::2], lo[1::2])
-                lo = np.minimum(lo[:, 0::2], lo[:, 1::2])
-                hi = np.maximum(hi[0::2], hi[1::2])
-                hi = np.maximum(hi[:, 0::2], hi[:, 1::2])
+                lo, hi = _halved(lo, np.minimum), _halved(hi, np.maximum)
             else:     # blocks beyond the window hold +inf texels only: +inf both ways
                 rows, cols = slice(2 * y0, 2 * y1), slice(2 * x0, 2 * x1)
                 new_lo, new_hi = np.full((half, half), np.inf, lo.dtype), np.full((half, half), np.inf, hi.dtype)
                 if y1 > y0 and x1 > x0:
-                    a, b = lo[rows, cols], hi[rows, cols]
-                    a = np.minimum(a[0::2], a[1::2])
-                    new_lo[y0:y1, x0:x1] = np.minimum(a[:, 0::2], a[:, 1::2])
-                    b = np.maximum(b[0::2], b[1::2])
-                    new_hi[y0:y1, x0:x1] = np.maximum(b[:, 0::2], b[:, 1::2])
+                    new_lo[y0:y1, x0:x1] = _halved(lo[rows, cols], np.minimum)
+                    new_hi[y0:y1, x0:x1] = _halved(hi[rows, cols], np.maximum)
                 lo, hi = new_lo, new_hi
             los.append(lo.reshape(-1))
             his.append(hi.reshape(-1))
@@ -483,6 +476,20 @@ class DepthPyramid:
         np.maximum(hi, take(hi_t, c10), out=hi)
         np.maximum(hi, take(hi_t, c11), out=hi)
         return lo, hi
+
+
+def _halved(a, op, band=128):
+    """op (np.minimum or np.maximum) over the 2 x 2 blocks of ``a`` (2R, 2C): (R, C).  Pairs of rows,
+    then pairs of columns (strided views: no reduction over scattered axes), in bands of ``band``
+    output rows on the render's threads (each band on its own: the same values on any thread)."""
+    out = np.empty((a.shape[0] // 2, a.shape[1] // 2), dtype=a.dtype)
+
+    def rows(r0):
+        r1 = min(r0 + band, len(out))
+        pairs = op(a[2 * r0:2 * r1:2], a[2 * r0 + 1:2 * r1:2])
+        op(pairs[:, 0::2], pairs[:, 1::2], out=out[r0:r1])
+    threads.parallel_map(rows, range(0, len(out), band), threads.current())
+    return out
 
 
 class Block:
@@ -822,9 +829,11 @@ def order_depths(m, dtype, chunk=1 << 16, window=None):
     out = np.empty(len(z), dtype=dtype)
     out[:lo] = np.inf
     out[hi:] = np.inf
-    for a in range(lo, hi, chunk):
+
+    def convert(a):                  # each chunk on its own: the same values on any thread
         b = min(a + chunk, hi)
         out[a:b] = m.order_from_ndc(z[a:b])
+    threads.parallel_map(convert, range(lo, hi, chunk), threads.current())
     return out
 
 
@@ -851,8 +860,11 @@ def region_tiles(resolution, blocks, size):
     difference grid of tiles (one bincount per corner) and integrated.
     """
     n = -(-resolution // size)
-    grid = np.zeros((n + 1) * (n + 1), dtype=np.int64)
-    for blk, scale in blocks:
+    side = n + 1
+
+    def corners(item):               # one block's boxes as +-1 counts at their corners (integers)
+        blk, scale = item
+        grid = np.zeros(side * side, dtype=np.int64)
         ru, rv = blk.extent(scale)
         ok = blk.front & np.isfinite(blk.u) & np.isfinite(blk.v)
         u, v, ru, rv = (np.asarray(x[ok], dtype=np.float64) for x in (blk.u, blk.v, ru, rv))
@@ -860,9 +872,12 @@ def region_tiles(resolution, blocks, size):
                           for c, d in ((u - ru, -1.0), (u + ru, 1.0), (v - rv, -1.0), (v + rv, 1.0)))
         keep = (u + ru >= -1) & (u - ru < resolution + 1) & (v + rv >= -1) & (v - rv < resolution + 1)
         x0, x1, y0, y1 = x0[keep], x1[keep] + 1, y0[keep], y1[keep] + 1
-        side = n + 1
         for flat, sign in ((y0 * side + x0, 1), (y0 * side + x1, -1), (y1 * side + x0, -1), (y1 * side + x1, 1)):
             grid += sign * np.bincount(flat, minlength=side * side)
+        return grid
+    grid = np.zeros(side * side, dtype=np.int64)
+    for g in threads.parallel_map(corners, blocks, threads.current()):
+        grid += g
     mask = grid.reshape(n + 1, n + 1).cumsum(0).cumsum(1)[:n, :n] > 0
     if mask.mean() > WHOLE_FRACTION:
         return None
