@@ -208,11 +208,33 @@ class SoftFilter:
         if sel is not None:
             e1, e2, s = np.take(e1, sel, axis=1), np.take(e2, sel, axis=1), s[sel]    # contiguous rows
         x, y, view = probe.image(points, with_view=True)
-        k1u, k1v, k2u, k2v = probe.texel_jacobian(points, e1, e2, view)
         per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
-        ex = s * (np.abs(k1u) + np.abs(k2u)) * per_texel
-        ey = s * (np.abs(k1v) + np.abs(k2v)) * per_texel
-        need = float(np.max(np.maximum(np.abs(x) + ex, np.abs(y) + ey), initial=0.0))
+
+        def reach(idx):               # the samples idx's exact extent in tan units (elementwise: the same values)
+            p, v = np.take(points, idx, axis=1), tuple(np.take(c, idx) for c in view)
+            k1u, k1v, k2u, k2v = probe.texel_jacobian(p, np.take(e1, idx, axis=1), np.take(e2, idx, axis=1), v)
+            si = np.take(s, idx)
+            ex = si * (np.abs(k1u) + np.abs(k2u)) * per_texel
+            ey = si * (np.abs(k1v) + np.abs(k2v)) * per_texel
+            return float(np.max(np.maximum(np.abs(np.take(x, idx)) + ex, np.abs(np.take(y, idx)) + ey),
+                                initial=0.0))
+
+        # Only the samples that can hold the largest extent are measured: per texel a world vector e
+        # at view depth d moves the image by at most |e| (1 + |x|) / d (texel_jacobian), so with
+        # m = max(|x|, |y|) the extent is at most m + s (|e1| + |e2|) (1 + m) / d (|e1| + |e2| from
+        # the light, with a margin for rounding).  The largest exact extent of the samples of the
+        # top bounds rules out every sample bounded below it.
+        depth = -view[2]
+        m = np.maximum(np.abs(x), np.abs(y))
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            bound = (s * (axes_length(self.light) * (1.0 + 1e-6))) / depth
+            bound *= 1.0 + m
+            bound += m
+        bound[~((depth > 0) & np.isfinite(bound))] = np.inf
+        top = np.argpartition(bound, len(bound) - 64)[-64:] if len(bound) > 64 else np.arange(len(bound))
+        need = reach(np.sort(top))
+        if math.isfinite(need):
+            need = max(need, reach(np.nonzero(bound >= need)[0]))
         if not math.isfinite(need):
             return MAX_WIDEN
         return min(max(need / base, 1.0), MAX_WIDEN)
@@ -226,6 +248,15 @@ class SoftFilter:
             e = self.scale * (np.abs(r @ self.e1) + np.abs(r @ self.e2))
             ext = max(ext, float(e.max(initial=0.0)))
         return ext
+
+
+def axes_length(light):
+    """|e1| + |e2| of :func:`half_axes` (the same for every sample), float."""
+    if isinstance(light, AreaLight):
+        return 0.5 * (light.size * float(np.linalg.norm(light.axis_x)) + light.size_y * float(np.linalg.norm(light.axis_y)))
+    if isinstance(light, DirectionalLight):
+        return 2.0 * math.tan(math.radians(0.5 * light.angle_deg))
+    return 2.0 * light.radius
 
 
 def half_axes(light, points):
