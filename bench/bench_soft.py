@@ -19,7 +19,11 @@ one warm-up, wall time and the process's CPU time (all threads):
 Renderer runs); S does not depend on it.  On a loaded machine the CPU time is
 the steadier figure; on a quiet one the wall time is the one the targets mean.
 
-    .venv/bin/python bench/bench_soft.py [--repeat 3] [--threads 0] [--only rays,pcss,volumes]
+``--steps`` prints, under each PCSS light, the wall time of its steps (the
+fit and casters, the samples' blocks, the tiles, the map's drawing, its
+depths and pyramid, the lookups; the rest is the reach and the samples).
+
+    .venv/bin/python bench/bench_soft.py [--repeat 3] [--threads 0] [--only rays,pcss,volumes] [--steps]
 """
 
 import argparse
@@ -78,10 +82,21 @@ class Bench:
             state.embree()
         return one, state
 
-    def run(self, technique, lights, options, repeat, embree=False):
+    def run(self, technique, lights, options, repeat, embree=False, steps=False):
         one, state = self.state(lights, embree)
-        return timed(lambda: core.shadows.compute(technique, one, self.geometry, self.surface, options,
-                                                  state=state), repeat)
+
+        def call():
+            return core.shadows.compute(technique, one, self.geometry, self.surface, options, state=state)
+        figures = timed(call, repeat)
+        if steps:                 # one more call, its steps' wall times (the technique's StageTimes)
+            state.timings.clear()
+            w = time.perf_counter()
+            call()
+            w = time.perf_counter() - w
+            split = dict(state.timings.seconds)
+            split["other (reach, samples, set-up)"] = w - sum(split.values())
+            print("    steps, wall: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in split.items()))
+        return figures
 
 
 def rays(b, repeat):
@@ -99,7 +114,7 @@ def rays(b, repeat):
     print(f"  (hard rays, the same lights of radius 0: wall {hard[0]:.3f} s, CPU {hard[1]:.3f} s)")
 
 
-def pcss(b, repeat):
+def pcss(b, repeat, steps=False):
     point, spot = b.base.lights
     lights = [
         ("spot r 0.3 (perspective)", core.SpotLight(spot.position, spot.direction, cutoff_deg=spot.cutoff_deg,
@@ -111,7 +126,7 @@ def pcss(b, repeat):
     ]
     print("2. PCSS, 2048^2 maps, one light at a time")
     for label, light in lights:
-        wall, cpu = b.run("shadow_map", [light], {"shadow_filter": "pcss"}, repeat)
+        wall, cpu = b.run("shadow_map", [light], {"shadow_filter": "pcss"}, repeat, steps=steps)
         line(label, wall, cpu, 0.4)
 
 
@@ -135,6 +150,7 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--threads", type=int, default=0, help="the Renderer's threads (0: every core)")
     ap.add_argument("--only", default="rays,pcss,volumes", help="comma-separated: rays, pcss, volumes")
+    ap.add_argument("--steps", action="store_true", help="PCSS: print each light's split into steps (wall)")
     args = ap.parse_args(argv)
     n_threads = thread_pool.resolve(args.threads)
     print(f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}; "
@@ -143,7 +159,7 @@ def main(argv=None):
     b = Bench(base, n_threads)
     print(f"scene: {base.triangle_count} triangles, 960x540, {b.surface.count} covered samples; "
           f"the shadow technique alone, median of {args.repeat}")
-    parts = {"rays": rays, "pcss": pcss, "volumes": volumes}
+    parts = {"rays": rays, "pcss": lambda b, repeat: pcss(b, repeat, args.steps), "volumes": volumes}
     for name in args.only.split(","):
         parts[name.strip()](b, args.repeat)
 

@@ -104,6 +104,7 @@ post-perspective space.  Samples come as (3, K) coordinate rows.
 from __future__ import annotations
 
 import math
+from contextlib import nullcontext
 from typing import NamedTuple
 
 import numpy as np
@@ -854,6 +855,9 @@ class LightMaps:
         lit = np.ones(len(self), dtype=np.float32)
         per_map = list(self.per_map())
         dtype = np.float32 if self.clip_from_world is None else np.float64
+
+        def stage(name):            # the steps' wall times (state.timings), for the benchmarks
+            return nullcontext() if state is None else state.timings.stage(f"soft maps: {name}")
         for i, (m, sel_all) in enumerate(per_map):
             message = f"shadow map: {self.light.name} {m.name}"
             if progress is not None:
@@ -861,28 +865,33 @@ class LightMaps:
             n_threads = threads.current()
             # Blocks of samples are independent: built and looked up on the render's threads
             # (each block's S depends on its own samples only, so any thread count gives the same S).
-            blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
-                                          self.blocks(sel_all), n_threads)
+            with stage("blocks"):
+                blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
+                                              self.blocks(sel_all), n_threads)
             tiles = None
             if render == "where_read":
-                tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
-                                          sparse_maps.TILE)
+                with stage("tiles"):
+                    tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
+                                              sparse_maps.TILE)
             drawn = None if progress is None else (
                 lambda f, _, i=i, message=message: progress((i + 0.1 + 0.7 * f) / len(per_map), message))
             buffer = None if state is None else state.take_map_buffer(m.resolution ** 2)
-            if tiles is None:
-                m.render(casters, buffer, drawn)
-            else:
-                z = np.full(m.resolution ** 2, np.inf) if buffer is None else buffer
-                z.fill(np.inf)
-                m.z_ndc = z
-                m.draw(casters, z, tiles, drawn)
+            with stage("draw"):
+                if tiles is None:
+                    m.render(casters, buffer, drawn)
+                else:
+                    z = np.full(m.resolution ** 2, np.inf) if buffer is None else buffer
+                    z.fill(np.inf)
+                    m.z_ndc = z
+                    m.draw(casters, z, tiles, drawn)
             # Drawn in tiles, the map holds depths only inside their bounding box (depth-only
             # drawing cuts every span to the wanted tiles it crosses; the alpha test's fragments
             # are not cut, so cut-out casters keep the whole map): +inf elsewhere.
-            window = None if tiles is None or casters.alpha is not None else pcss.tiles_window(tiles, m.resolution)
-            stored = pcss.order_depths(m, dtype, window=window)
-            pyramid = pcss.DepthPyramid(stored, m.resolution, window)
+            with stage("depths and pyramid"):
+                window = None if tiles is None or casters.alpha is not None else pcss.tiles_window(tiles,
+                                                                                                  m.resolution)
+                stored = pcss.order_depths(m, dtype, window=window)
+                pyramid = pcss.DepthPyramid(stored, m.resolution, window)
 
             def look(item, m=m, stored=stored, pyramid=pyramid):
                 sel, blk = item
@@ -894,8 +903,9 @@ class LightMaps:
                     # from the centre: the rim that reaches it is taken as unblocked (core.shadows.pcss).
                     lit[sel] = np.where(_pick(soft.rim_only, sel), np.float32(1.0), lit[sel])
 
-            threads.parallel_map(look, blocks, n_threads, None if progress is None else (   # per block (may cancel)
-                lambda f, _, i=i, message=message: progress((i + 0.8 + 0.2 * f) / len(per_map), message)))
+            with stage("lookups"):
+                threads.parallel_map(look, blocks, n_threads, None if progress is None else (   # per block (may cancel)
+                    lambda f, _, i=i, message=message: progress((i + 0.8 + 0.2 * f) / len(per_map), message)))
             del stored, pyramid, blocks
             if state is not None:
                 state.give_map_buffer(m.z_ndc)
