@@ -137,6 +137,7 @@ PLANE_T_MAX = 0.5          # the receiver plane's depth at a tap at most doubles
 WHOLE_FRACTION = 0.8       # regions reaching more of a map's tiles than this: the map is rendered whole
 SHORTCUTS = True           # the pyramid's exact lit and umbra shortcuts (off: every sample runs its taps)
 BOX_GROW, BOX_PAD = 1.001, 0.0625   # the boxes of the shortcuts: a margin for the taps' rounding (box)
+FINE_BOUNDS = True          # the cone shortcut's search reads nine finer blocks of the pyramid, not four
 THRESHOLD_SLACK = 2.0 ** -20        # the shortcuts' threshold bounds: a margin for a tap's rounding
 SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its region holds (narrowed)
 NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
@@ -469,16 +470,20 @@ class DepthPyramid:
         self.inv = np.ldexp(1.0, -np.arange(1, len(sides) + 1))          # 1 / 2^level, exact
         self.lo, self.hi = np.concatenate(los), np.concatenate(his)
 
-    def bounds(self, u, v, ru, rv, highest=True):
+    def bounds(self, u, v, ru, rv, highest=True, fine=False):
         """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
         ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region.
-        ``highest`` False: the largest is not gathered (None in its place)."""
+        ``highest`` False: the largest is not gathered (None in its place).  ``fine``: nine blocks of
+        the level below (at most three span the region per axis): a tighter superset for twice the
+        gathers."""
         x0, x1 = np.floor(u - ru), np.floor(u + ru)
         y0, y1 = np.floor(v - rv), np.floor(v + rv)
         span = np.maximum(x1 - x0, y1 - y0)
         span += 1.0
         mantissa, exponent = np.frexp(span)                  # span = m 2^e, 0.5 <= m < 1
         exponent -= mantissa == 0.5                          # ceil(log2(span))
+        if fine:
+            exponent -= 1
         level = np.minimum(np.maximum(exponent, 1, out=exponent), len(self.sides), out=exponent)  # >= 1
         level -= 1
         # In the inputs' dtype: 2^-level scales exactly, and block indices are whole numbers, exact
@@ -492,20 +497,24 @@ class DepthPyramid:
                                          last, out=c) for c in (x0.astype(dt, copy=False), x1.astype(dt, copy=False),
                                                                 y0.astype(dt, copy=False), y1.astype(dt, copy=False)))
         base = np.take(self.offsets.astype(dt), level)
-        r0, r1 = by0 * side, by1 * side
-        r0 += base
-        r1 += base
-        c00, c01, c10, c11 = ((r + c).astype(np.intp) for r, c in ((r0, bx0), (r0, bx1), (r1, bx0), (r1, bx1)))
+        cols, rows = (bx0, bx1), (by0, by1)
+        if fine:                     # the middle block of three (or the last again)
+            cols, rows = (bx0, np.minimum(bx0 + 1.0, bx1), bx1), (by0, np.minimum(by0 + 1.0, by1), by1)
+        flat = []
+        for r in rows:
+            r = r * side
+            r += base
+            flat += [(r + c).astype(np.intp) for c in cols]
         take, lo_t = np.take, self.lo
-        lo = np.minimum(take(lo_t, c00), take(lo_t, c01))
-        np.minimum(lo, take(lo_t, c10), out=lo)
-        np.minimum(lo, take(lo_t, c11), out=lo)
+        lo = take(lo_t, flat[0])
+        for f in flat[1:]:
+            np.minimum(lo, take(lo_t, f), out=lo)
         if not highest:
             return lo, None
         hi_t = self.hi
-        hi = np.maximum(take(hi_t, c00), take(hi_t, c01))
-        np.maximum(hi, take(hi_t, c10), out=hi)
-        np.maximum(hi, take(hi_t, c11), out=hi)
+        hi = take(hi_t, flat[0])
+        for f in flat[1:]:
+            np.maximum(hi, take(hi_t, f), out=hi)
         return lo, hi
 
 
@@ -674,7 +683,9 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
         record["search"][:] = scale
     ru, rv = block.extent(scale)
     bx, by = box(ru), box(rv)
-    lo, hi = pyramid.bounds(block.u, block.v, bx, by)
+    # The cone shortcut (disks' taps in world maps) gains from the finer bounds; the others do not.
+    cone = world_scale is None and SHORTCUTS and block.sign > 0 and soft.shape == "disk"
+    lo, hi = pyramid.bounds(block.u, block.v, bx, by, fine=cone and FINE_BOUNDS)
     lowest, highest = block.thresholds(ru, rv)
     # Exact shortcuts: no texel in reach can block (lit), or every one fails the test (umbra:
     # some tap counts, so the filter runs, and its region lies inside the search's, so every
@@ -689,7 +700,7 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
     if len(ask) == 0:
         return lit
-    if world_scale is None and SHORTCUTS and block.sign > 0 and soft.shape == "disk":
+    if cone:
         # Exact: a sample none of whose taps can pass the cone test is lit (no tap counts).  (A
         # square's shifted taps often hold one near its centre, which this cannot rule out.)
         near = outside_cone(block.m.projection, np.take(block.depth, ask), np.take(scale, ask),
