@@ -71,9 +71,15 @@ s(d) (Fernando counts every nearer texel of the region; the test keeps
 casters beside the cone out of the mean).  No blocker: S = 1 and no filter
 is run.  Then the filter: ``pcss_filter_samples`` taps at scale s(d_b) for the
 blockers' mean stored depth d_b (at most s_search); S is the fraction that
-pass.  The pyramid also gives exact shortcuts: a sample whose region holds
-no texel that can fail its test is lit, one whose every texel fails it is
-in the umbra, without a tap (:data:`SHORTCUTS`; the same S either way).
+pass.  The pyramid also gives exact shortcuts (:data:`SHORTCUTS`; the same
+S either way, tested against the plain tap loop): a sample whose region
+holds no texel that can fail its test is lit; one whose every texel fails
+it, and whose deepest texel lies inside the cone of its nearest tap (so
+that some tap counts), is in the umbra; and a sample whose region's
+nearest depth lies beyond the cone depth of its nearest tap is lit
+(:func:`outside_cone`: a tilted receiver's own depths span more than its
+bias, so the depth test's bounds cannot decide it, but they lie outside
+the cone).
 
 The taps
 --------
@@ -862,20 +868,20 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
 
 def order_depths(m, dtype, chunk=1 << 16, window=None):
     """The order depths of the whole rendered map ``m``, (res * res,) ``dtype``, +inf where empty:
-    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks.  ``window``:
-    None, or (y0, y1, x0, x1) outside which the map holds no depth (:func:`tiles_window`): only its
-    rows are converted (a cube face drawn in tiles is mostly empty)."""
+    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks of rows.
+    ``window``: None, or (y0, y1, x0, x1) outside which the map holds no depth
+    (:func:`tiles_window`): only it is converted (a cube face drawn in tiles is mostly empty)."""
     z = m.z_ndc
     res = m.resolution
-    lo, hi = (0, len(z)) if window is None else (window[0] * res, window[1] * res)
-    out = np.empty(len(z), dtype=dtype)
-    out[:lo] = np.inf
-    out[hi:] = np.inf
+    y0, y1, x0, x1 = (0, res, 0, res) if window is None else window
+    out = np.full(len(z), np.inf, dtype=dtype) if (y0, y1, x0, x1) != (0, res, 0, res) else np.empty(len(z), dtype)
+    zz, oo = z.reshape(res, res), out.reshape(res, res)
+    rows = max(chunk // max(x1 - x0, 1), 1)
 
-    def convert(a):                  # each chunk on its own: the same values on any thread
-        b = min(a + chunk, hi)
-        out[a:b] = m.order_from_ndc(z[a:b])
-    threads.parallel_map(convert, range(lo, hi, chunk), threads.current())
+    def convert(a):                  # each band of rows on its own: the same values on any thread
+        b = min(a + rows, y1)
+        oo[a:b, x0:x1] = m.order_from_ndc(zz[a:b, x0:x1])
+    threads.parallel_map(convert, range(y0, y1, rows), threads.current())
     return out
 
 
