@@ -19,11 +19,16 @@ one warm-up, wall time and the process's CPU time (all threads):
 Renderer runs); S does not depend on it.  On a loaded machine the CPU time is
 the steadier figure; on a quiet one the wall time is the one the targets mean.
 
+``--against OLD_TREE`` times PCSS alone, this tree's ``core`` against
+``OLD_TREE``'s loaded beside it, interleaved (the steadier comparison on a
+loaded machine), and says whether S is the same.
+
 ``--steps`` prints, under each PCSS light, the wall time of its steps (the
 fit and casters, the samples' blocks, the tiles, the map's drawing, its
 depths and pyramid, the lookups; the rest is the reach and the samples).
 
     .venv/bin/python bench/bench_soft.py [--repeat 3] [--threads 0] [--only rays,pcss,volumes] [--steps]
+    .venv/bin/python bench/bench_soft.py --against OLD_TREE [--repeat 5] [--threads 1]
 """
 
 import argparse
@@ -38,6 +43,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
+import bench_render  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_render import scene as render_scene  # noqa: E402
 from bench_volumes import soft_cases  # noqa: E402
@@ -115,19 +121,69 @@ def rays(b, repeat):
 
 
 def pcss(b, repeat, steps=False):
-    point, spot = b.base.lights
-    lights = [
-        ("spot r 0.3 (perspective)", core.SpotLight(spot.position, spot.direction, cutoff_deg=spot.cutoff_deg,
-                                                    radius=0.3, name="spot")),
-        ("sun 10 deg (orthographic)", core.DirectionalLight((0.4, 0.5, -1.0), angle_deg=10.0, name="sun")),
-        ("area 1.6 m square (perspective)", core.AreaLight((0.0, 0.0, 4.0), (0.0, 0.0, -1.0), size=1.6,
-                                                           name="area")),
-        ("point r 0.3 (cube map, 6 faces)", core.PointLight(point.position, radius=0.3, name="point")),
-    ]
+    labels = {"spot": "spot r 0.3 (perspective)", "sun": "sun 10 deg (orthographic)",
+              "area": "area 1.6 m square (perspective)", "point": "point r 0.3 (cube map, 6 faces)"}
     print("2. PCSS, 2048^2 maps, one light at a time")
-    for label, light in lights:
+    for name, light in pcss_lights(core, b.base).items():
         wall, cpu = b.run("shadow_map", [light], {"shadow_filter": "pcss"}, repeat, steps=steps)
-        line(label, wall, cpu, 0.4)
+        line(labels[name], wall, cpu, 0.4)
+
+
+PCSS_LIGHTS = ("spot", "sun", "area", "point")
+
+
+def pcss_lights(pkg, base):
+    """The four PCSS lights of :func:`pcss` made by the package ``pkg`` (a ``core``), by name."""
+    point, spot = base.lights
+    return {"spot": pkg.SpotLight(spot.position, spot.direction, cutoff_deg=spot.cutoff_deg, radius=0.3, name="spot"),
+            "sun": pkg.DirectionalLight((0.4, 0.5, -1.0), angle_deg=10.0, name="sun"),
+            "area": pkg.AreaLight((0.0, 0.0, 4.0), (0.0, 0.0, -1.0), size=1.6, name="area"),
+            "point": pkg.PointLight(point.position, radius=0.3, name="point")}
+
+
+def pcss_against(old_tree, repeat, n_threads):
+    """PCSS per light, this tree against ``old_tree``'s ``core`` loaded beside it (bench_revisions'
+    loader), interleaved old, new, old, new in one process so both see the same load; the same S
+    is asserted; best and median wall and CPU of each."""
+    import importlib
+
+    from bench_revisions import load_core
+    old = load_core(old_tree, "core_against")
+    importlib.import_module("core_against.primitives")
+    runs = {}
+    for name, pkg in (("old", old), ("new", core)):
+        saved = bench_render.core, bench_render.primitives
+        bench_render.core, bench_render.primitives = pkg, pkg.primitives      # the same scene, its classes
+        try:
+            base = bench_render.scene(200_000, 960, 540)
+        finally:
+            bench_render.core, bench_render.primitives = saved
+        r = pkg.Renderer(base, threads=n_threads)
+        geometry, surface = r.base_geometry, r.surface()
+        for ln, light in pcss_lights(pkg, base).items():
+            one = pkg.Scene(base.meshes, base.materials, [light], base.camera)
+            state = pkg.shadows.ShadowState(one, geometry, surface, threads=n_threads)
+            state.reach()
+            state.closed_orientation()
+            state.topology()
+            runs[name, ln] = (lambda pkg=pkg, one=one, g=geometry, sf=surface, st=state:
+                              pkg.shadows.compute("shadow_map", one, g, sf, {"shadow_filter": "pcss"}, state=st))
+    print(f"2. PCSS, 2048^2 maps, against {old_tree}: interleaved, {repeat} rounds after one warm-up each")
+    for ln in PCSS_LIGHTS:
+        a, b = runs["old", ln](), runs["new", ln]()
+        same = np.array_equal(a, b)
+        times = {"old": ([], []), "new": ([], [])}
+        for _ in range(repeat):
+            for name in ("old", "new"):
+                w, c = time.perf_counter(), time.process_time()
+                runs[name, ln]()
+                times[name][0].append(time.perf_counter() - w)
+                times[name][1].append(time.process_time() - c)
+        (ow, oc), (nw, nc) = times["old"], times["new"]
+        print(f"  {ln:<6s} old: wall {min(ow):.3f} / {statistics.median(ow):.3f} s, CPU {min(oc):.3f} / "
+              f"{statistics.median(oc):.3f} s;  new: wall {min(nw):.3f} / {statistics.median(nw):.3f} s, "
+              f"CPU {min(nc):.3f} / {statistics.median(nc):.3f} s (best / median);  CPU new / old "
+              f"{min(nc) / min(oc):.2f};  S {'the same' if same else 'DIFFERS'}")
 
 
 def volumes(b, repeat, k=8):
@@ -151,10 +207,15 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=0, help="the Renderer's threads (0: every core)")
     ap.add_argument("--only", default="rays,pcss,volumes", help="comma-separated: rays, pcss, volumes")
     ap.add_argument("--steps", action="store_true", help="PCSS: print each light's split into steps (wall)")
+    ap.add_argument("--against", metavar="OLD_TREE", help="PCSS only: this tree against another tree's core, "
+                    "interleaved in one process")
     args = ap.parse_args(argv)
     n_threads = thread_pool.resolve(args.threads)
     print(f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}; "
           f"{n_threads} thread(s); load average {', '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    if args.against:
+        pcss_against(args.against, args.repeat, n_threads)
+        return
     base = render_scene(200_000, 960, 540)
     b = Bench(base, n_threads)
     print(f"scene: {base.triangle_count} triangles, 960x540, {b.surface.count} covered samples; "

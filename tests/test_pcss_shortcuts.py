@@ -16,8 +16,7 @@ import pytest
 
 import core
 from core.shadows import pcss
-from core.shadows import shadow_map as sm
-from tests.scenes import box, box_on_ground, camera, ground, sphere
+from tests.scenes import box, camera, ground, sphere
 
 CAM = camera((0, -6, 5), (0, 0, 0), 160, 120)
 

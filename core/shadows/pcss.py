@@ -260,7 +260,8 @@ class SoftFilter:
 def axes_length(light):
     """|e1| + |e2| of :func:`half_axes` (the same for every sample), float."""
     if isinstance(light, AreaLight):
-        return 0.5 * (light.size * float(np.linalg.norm(light.axis_x)) + light.size_y * float(np.linalg.norm(light.axis_y)))
+        return 0.5 * (light.size * float(np.linalg.norm(light.axis_x))
+                      + light.size_y * float(np.linalg.norm(light.axis_y)))
     if isinstance(light, DirectionalLight):
         return 2.0 * math.tan(math.radians(0.5 * light.angle_deg))
     return 2.0 * light.radius
@@ -699,7 +700,8 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     # deepest texel lies below its cone's depth.
     umbra = block.inside(bx, by) & (hi < lowest) & SHORTCUTS
     if world_scale is None and SHORTCUTS:
-        umbra &= hi < block.sign * accept_depth(block.m.projection, block.depth, nearest_norm(soft, block.u.dtype) * scale)
+        nearest = nearest_norm(soft, block.u.dtype)
+        umbra &= hi < block.sign * accept_depth(block.m.projection, block.depth, nearest * scale)
     lit[umbra] = 0.0
     if record is not None:
         record["filter"][umbra] = -np.inf
