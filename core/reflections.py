@@ -68,6 +68,7 @@ from .environment import texel_directions
 from .lighting import apply_depth_cue
 from .scene import EXPONENT_LIMIT, ROUGHNESS_RANGE, Camera, Environment, SceneError
 from .shadows import raytrace
+from .shadows.cutout import nearest_hits
 from .visibility import Surface
 
 __all__ = ["KINDS", "REFLECTING", "CubeMap", "face_cameras", "object_centre", "render_cube_map", "cube_views",
@@ -412,7 +413,8 @@ def reflection_vectors(normals, view_dirs, normal_geo=None):
     :data:`BELOW_SURFACE`, r is moved along n_geo up to that and normalized
     (module docstring: a reflected ray never enters its own surface).
     """
-    n = np.asarray(normals, dtype=np.float64)
+    # float32 normals promote to float64 in each product (exactly, as a conversion would): no copy.
+    n = normals if np.asarray(normals).dtype in (np.float32, np.float64) else np.asarray(normals, dtype=np.float64)
     v = np.asarray(view_dirs, dtype=np.float64)
     nv = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
     r = 2.0 * nv * n - v
@@ -435,57 +437,21 @@ def hit_technique(technique):
     return technique if technique in ("none", "raytraced", "shadow_map") else "raytraced"
 
 
-def _first_hit_numpy(corners, origins, directions, pairs=raytrace.NUMPY_PAIRS_PER_CHUNK):
-    """The slow twin of Embree's INTERSECT: (index (K,) int64, -1 for none; t (K,); u, v (K,)).
-
-    corners : (F, 3, 3) float64; origins, directions : (K, 3) float64.
-    Moeller-Trumbore, every ray against every triangle in chunks; both sides count.
-    """
-    k = len(origins)
-    best = np.full(k, -1, dtype=np.int64)
-    tb, ub, vb = np.full(k, np.inf), np.zeros(k), np.zeros(k)
-    if k == 0 or len(corners) == 0:
-        return best, tb, ub, vb
-    a = corners[:, 0]
-    e1, e2 = corners[:, 1] - a, corners[:, 2] - a
-    step = max(1, pairs // len(corners))
-    for s in range(0, k, step):           # chunks of rays, each against all triangles at once
-        o = origins[s:s + step, None, :]
-        d = directions[s:s + step, None, :]
-        p = np.cross(d, e2[None])
-        det = np.einsum("ij,kij->ki", e1, p)
-        ok = np.abs(det) > 1e-300
-        inv = 1.0 / np.where(ok, det, 1.0)
-        sv = o - a[None]
-        u = np.einsum("kij,kij->ki", sv, p) * inv
-        q = np.cross(sv, e1[None])
-        v = np.einsum("kij,kij->ki", np.broadcast_to(d, q.shape), q) * inv
-        t = np.einsum("ij,kij->ki", e2, q) * inv
-        inside = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
-        t = np.where(inside, t, np.inf)
-        j = np.argmin(t, axis=1)
-        rows = np.arange(len(j))
-        hit = np.isfinite(t[rows, j])
-        sl = np.arange(s, s + len(j))
-        best[sl[hit]] = j[hit]
-        tb[sl[hit]], ub[sl[hit]], vb[sl[hit]] = t[rows, j][hit], u[rows, j][hit], v[rows, j][hit]
-    return best, tb, ub, vb
-
-
 def first_hit(occluders, geometry, origins, directions):
     """The nearest triangle each ray hits: (tri (K,) int64 global, -1 where it escapes; bary (3, K) float64).
 
     ``occluders``: the render's :class:`core.shadows.raytrace.EmbreeScene`
     (its parts are consecutive runs of the valid triangles; each part is
     asked and the nearest hit kept) or a :class:`~core.shadows.raytrace.NumpyOccluders`
-    (the slow twin, :func:`_first_hit_numpy`).  origins, directions : (3, K)
+    (the slow twin, :func:`core.shadows.cutout.nearest_hits`).  origins, directions : (3, K)
     float64 rows (unit directions, origins already offset).
     """
     k = origins.shape[1]
-    valid = np.flatnonzero(geometry.valid)
     tri = np.full(k, -1, dtype=np.int64)
     bary = np.zeros((3, k))
-    if k == 0 or len(valid) == 0:
+    every = bool(geometry.valid.all())          # every triangle is an occluder: its index is its own
+    valid = None if every else np.flatnonzero(geometry.valid)
+    if k == 0 or (valid is not None and len(valid) == 0) or len(geometry.valid) == 0:
         return tri, bary
     if isinstance(occluders, raytrace.EmbreeScene):
         o, d = raytrace.to_float32(origins.T), raytrace.to_float32(directions.T)
@@ -501,17 +467,18 @@ def first_hit(occluders, geometry, origins, directions):
                 closer = np.flatnonzero((prim >= 0) & (t < best))
                 best[closer] = t[closer]
                 u[closer], v[closer] = np.asarray(out["u"])[closer], np.asarray(out["v"])[closer]
-            tri[closer] = np.take(valid, occluders.valid_index(part, np.take(out["geomID"], closer),
-                                                               np.take(prim, closer)))
+            index = occluders.valid_index(part, np.take(out["geomID"], closer), np.take(prim, closer))
+            tri[closer] = index if every else np.take(valid, index)
     else:
-        j, _, u, v = _first_hit_numpy(occluders.corners, raytrace._rounded(origins.T),
-                                      raytrace._rounded(directions.T))
-        tri[j >= 0] = valid[j[j >= 0]]
-    hit = tri < 0
+        _, _, j, u, v = nearest_hits(occluders.corners, raytrace._rounded(origins.T),
+                                     raytrace._rounded(directions.T))
+        tri[j >= 0] = j[j >= 0] if every else valid[j[j >= 0]]
+    miss = tri < 0
     bary[1] = u
     bary[2] = v
     bary[0] = 1.0 - bary[1] - bary[2]
-    bary[:, hit] = 0.0
+    for row in bary:                     # per row: a boolean scatter along the second axis is slower
+        row[miss] = 0.0
     return tri, np.clip(bary, 0.0, 1.0, out=bary)
 
 
@@ -523,7 +490,7 @@ def hit_surface(geometry, tri, bary, origins, directions):
     in float64), the view direction -d, ``back`` where the ray meets the
     triangle's back side.
     """
-    corners = np.take(geometry.positions, geometry.triangles[tri], axis=0)        # (K, 3 corners, 3)
+    corners = np.take(geometry.positions, np.take(geometry.triangles, tri, axis=0), axis=0)   # (K, 3 corners, 3)
     # (3, K) in C order: einsum would hand back the transpose of a (K, 3) array, and every row operation of
     # the shading (its light vectors, per coordinate) would then stride through memory, several times slower.
     position = np.empty((3, len(tri)))
@@ -596,12 +563,25 @@ def _trace_block(renderer, occluders, points, normal_geo, magnitude, directions,
         surf = hit_surface(geometry, hit_tri, bary, origins, directions)
         out[...] = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
         return out
+    # Gathers and scatters of the (3, K) rows per row or with np.take: NumPy's fancy indexing along
+    # the second axis is several times slower (the same values either way).
     if len(hit):
-        surf = hit_surface(geometry, hit_tri[hit], bary[:, hit], origins[:, hit], directions[:, hit])
-        out[:, hit] = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
-    miss = np.flatnonzero(hit_tri < 0)
-    if len(miss) and scene.environment is not None:
-        out[:, miss] = scene.environment.radiance(directions[:, miss])
+        surf = hit_surface(geometry, np.take(hit_tri, hit), np.take(bary, hit, axis=1),
+                           np.take(origins, hit, axis=1), np.take(directions, hit, axis=1))
+        shaded = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
+        for c in range(3):
+            out[c][hit] = shaded[c]
+    env = scene.environment
+    if env is not None and len(hit) < len(hit_tri):
+        miss = np.flatnonzero(hit_tri < 0)
+        if env.is_uniform:                # the same radiance along every ray (core.Environment.radiance)
+            light = env.color * env.strength
+            for c in range(3):
+                out[c][miss] = light[c]
+        else:
+            light = env.radiance(np.take(directions, miss, axis=1))
+            for c in range(3):
+                out[c][miss] = light[c]
     return out
 
 
@@ -672,20 +652,21 @@ def reflection_sources(scene):
 
 
 def _reflective_samples(renderer):
-    """(samples (M,) int64 among the covered samples, kind (M,) str) of "cube_map" and "mirror"
-    materials, or None when there are none (small integer codes per sample, the strings per material)."""
+    """(samples (M,) int64 among the covered samples, kind (M,) int8: the index into :data:`REFLECTING`
+    of each one's material's kind) of "cube_map" and "mirror" materials, or None when there are none
+    (small integer codes per sample, the kinds' names per material)."""
     scene = renderer.scene
-    kinds = np.array([reflection_kind(m) for m in scene.materials] or ["environment"])
-    code = np.array([REFLECTING.index(k) + 1 if k in REFLECTING else 0 for k in kinds], dtype=np.int8)
+    code = np.array([REFLECTING.index(reflection_kind(m)) + 1 if reflection_kind(m) in REFLECTING else 0
+                     for m in scene.materials] or [0], dtype=np.int8)
     if not code.any():
         return None
     surf = renderer.surface()
-    per_sample = code[np.take(renderer.base_geometry.material_id, surf.tri)]
+    per_sample = np.take(code, np.take(renderer.base_geometry.material_id, surf.tri))
     samples = np.flatnonzero(per_sample)
     if not len(samples):
         return None
-    names = np.array(("",) + REFLECTING)
-    return samples, names[per_sample[samples]]
+    kind = per_sample if len(samples) == len(per_sample) else np.take(per_sample, samples)
+    return samples, kind - 1
 
 
 def mirror_light(renderer, samples, normals, lighting="phong", shadows="none", normal_weighting="area",
@@ -737,7 +718,8 @@ def _add_mirrors(renderer, color, samples, normals, lighting, shadows, normal_we
 
 def add_reflections(renderer, color, normals, lighting, shading, shadows, interpolation="perspective",
                     normal_weighting="area", distribution="beckmann", progress=None):
-    """``color`` (3, K) float32 with the specular light of "cube_map" and "mirror" materials added.
+    """``color`` (3, K) float32 with the specular light of "cube_map" and "mirror" materials added, in place
+    (the renderer hands its own shading result; another dtype is converted first).
 
     The light is the shared hook's (:func:`core.envmap.environment_specular`:
     alpha_sp A(n.v) P(r), the lobe's energy A as for environment mapping),
@@ -747,7 +729,7 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
     the neighbourhood looked up per vertex and interpolated would blur what
     it reflects beyond recognition (the fixed-function pipeline's cube-map
     texture coordinates are per vertex, its lookups per fragment).  The
-    same array when there is nothing to add.  ``progress(fraction, message)``
+    same array, unchanged, when there is nothing to add.  ``progress(fraction, message)``
     (optional; may raise core.Cancelled): called per chunk of mirror rays
     (the cube maps' faces report through the renderer's own progress).
     """
@@ -758,7 +740,7 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
     surf = renderer.surface()
     geometry = renderer.base_geometry
     params = renderer.material_params()
-    color = np.array(color, dtype=np.float32, copy=True)
+    color = np.asarray(color, dtype=np.float32)        # added to in place (the renderer's own shading result)
 
     def add(idx, source):
         whole = len(idx) == surf.count
@@ -772,8 +754,11 @@ def add_reflections(renderer, color, normals, lighting, shading, shadows, interp
         else:
             color[:, idx] += light
 
-    mirror = samples[kind == "mirror"]
-    cube = samples[kind == "cube_map"]
+    is_mirror = kind == REFLECTING.index("mirror")
+    if is_mirror.all() or not is_mirror.any():     # one kind for all the samples: no gathers
+        mirror, cube = (samples, samples[:0]) if is_mirror[0] else (samples[:0], samples)
+    else:
+        mirror, cube = samples[is_mirror], samples[~is_mirror]
     mesh = np.take(geometry.mesh_id, surf.tri[cube])
     objects = np.unique(mesh)
     parts = int(len(mirror) > 0) + len(objects)         # equal parts of the progress: the mirrors, each cube map
