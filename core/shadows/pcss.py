@@ -240,8 +240,8 @@ class SoftFilter:
         bound[~((depth > 0) & np.isfinite(bound))] = np.inf
         top = np.argpartition(bound, len(bound) - 64)[-64:] if len(bound) > 64 else np.arange(len(bound))
         need = reach(np.sort(top))
-        if math.isfinite(need):
-            need = max(need, reach(np.nonzero(bound >= need)[0]))
+        if math.isfinite(need):       # every sample that can reach it (the top's largest among them), NaN kept
+            need = reach(np.nonzero(bound >= need)[0])
         if not math.isfinite(need):
             return MAX_WIDEN
         return min(max(need / base, 1.0), MAX_WIDEN)
