@@ -181,3 +181,29 @@ def test_soft_maps_give_the_same_s_on_one_and_two_threads():
     one = np.asarray(core.Renderer(scene, threads=1).shadow("shadow_map"))
     two = np.asarray(core.Renderer(scene, threads=2).shadow("shadow_map"))
     assert np.array_equal(one, two)
+
+
+@pytest.mark.parametrize("case", ["spot_edge", "area_square", "point_seams"])
+def test_the_search_fit_measuring_few_samples_gives_the_factor_of_all(case):
+    """SoftFilter.widen bounds each sample's region and measures only those that can hold the largest
+    extent: the factor is the one measured over every sample (module docstring: the fit)."""
+    from core.shadows import shadow_map as sm
+    make, light = CASES[case]
+    scene = make([light()])
+    r = core.Renderer(scene)
+    p, n = r.surface().position, r.surface().normal_geo
+    lt = scene.lights[0]
+    soft = pcss.SoftFilter(lt, r.base_geometry, p, n, "pcss", 16, 32, 0)
+    near, far = sm.depth_range(np.asarray(lt.position, dtype=np.float64), p, r.base_geometry)
+    forward = getattr(lt, "direction", (0.3, -0.2, -1.0))
+    for tan_half in (0.3, 1.0, 2.5):
+        probe = sm.DepthMap(sm.view_from_world(np.asarray(lt.position, dtype=np.float64), forward), "perspective",
+                            512, near, far, tan_half=tan_half)
+        x, y, view = probe.image(p, with_view=True)
+        k1u, k1v, k2u, k2v = probe.texel_jacobian(p, soft.e1, soft.e2, view)
+        per_texel = 2.0 * tan_half / 512
+        ex = soft.scale * (np.abs(k1u) + np.abs(k2u)) * per_texel
+        ey = soft.scale * (np.abs(k1v) + np.abs(k2v)) * per_texel
+        need = float(np.max(np.maximum(np.abs(x) + ex, np.abs(y) + ey), initial=0.0))
+        every = pcss.MAX_WIDEN if not np.isfinite(need) else min(max(need / tan_half, 1.0), pcss.MAX_WIDEN)
+        assert soft.widen(probe, tan_half, p) == every, tan_half
