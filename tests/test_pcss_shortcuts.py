@@ -207,3 +207,14 @@ def test_the_search_fit_measuring_few_samples_gives_the_factor_of_all(case):
         need = float(np.max(np.maximum(np.abs(x) + ex, np.abs(y) + ey), initial=0.0))
         every = pcss.MAX_WIDEN if not np.isfinite(need) else min(max(need / tan_half, 1.0), pcss.MAX_WIDEN)
         assert soft.widen(probe, tan_half, p) == every, tan_half
+
+
+def test_the_blocked_products_join_to_the_one_products_array_to_the_bit():
+    """pcss.product cuts long matrix products into blocks (so that OpenBLAS's own threads never wake
+    and spin beside the maps' threads); every element must be the one product's."""
+    rng = np.random.default_rng(5)
+    for shape_a, shape_b in [((98153, 4), (4, 4)), ((196160, 3), (3,)), ((3,), (3, 330166)), ((2, 3), (3, 70001)),
+                             ((3, 3), (3, 40000)), ((16385, 3), (3,)), ((100, 4), (4, 4))]:
+        a = rng.normal(size=shape_a) * 10.0 ** rng.uniform(-3, 3, size=shape_a)
+        b = rng.normal(size=shape_b)
+        assert np.array_equal(pcss.product(a, b), a @ b), (shape_a, shape_b)

@@ -349,9 +349,10 @@ class DepthMap:
             return None if progress is None else lambda f, msg: progress(a + (b - a) * f, msg)
 
         if len(depth) and n:
-            rasterize_depth(casters.vertices @ m, self.resolution, casters.triangles, depth, at, part(0.0, split))
+            rasterize_depth(pcss.product(casters.vertices, m), self.resolution, casters.triangles, depth, at,
+                            part(0.0, split))
         if len(depth) and n_corners:
-            rasterize_depth(casters.corners @ m, self.resolution, None, depth, at, part(split, 1.0))
+            rasterize_depth(pcss.product(casters.corners, m), self.resolution, None, depth, at, part(split, 1.0))
         return depth
 
     def release(self):
@@ -986,9 +987,9 @@ def caster_triangles(geometry, light, orientation):
     if not sign.any():
         return np.nonzero(geometry.valid)[0]
     if isinstance(light, DirectionalLight):
-        facing = geometry.face_normal @ -np.asarray(light.direction)
+        facing = pcss.product(geometry.face_normal, -np.asarray(light.direction))
     else:
-        facing = geometry.face_normal @ np.asarray(light.position) - geometry.plane_d
+        facing = pcss.product(geometry.face_normal, np.asarray(light.position)) - geometry.plane_d
     keep = geometry.valid & ((sign == 0) | (facing * sign > 0))
     return np.nonzero(keep)[0]
 
@@ -1019,7 +1020,7 @@ def depth_range(position, points, geometry):
     near = NEAR_FRACTION * far
     if geometry.valid.any():
         n = geometry.face_normal[geometry.valid]
-        gap = np.abs(n @ position - geometry.plane_d[geometry.valid])
+        gap = np.abs(pcss.product(n, position) - geometry.plane_d[geometry.valid])
         near = min(near, 0.25 * float(gap.min()))
     return max(near, NEAR_MIN_FRACTION * far), far
 
@@ -1051,7 +1052,7 @@ def constant_bias(light, points, bias_constant, axes=None):
     if isinstance(light, DirectionalLight):
         if axes is None:
             r = view_from_world(np.zeros(3), light.direction)[:3, :3]
-            axes = r @ points
+            axes = pcss.product(r, points)
         extent = max((float(np.ptp(axes[i])) for i in range(3)), default=0.0) if axes.shape[1] else 0.0
         return bias_constant * extent
     position = np.asarray(light.position, dtype=np.float64)
