@@ -597,8 +597,8 @@ def tan_of_cos(cos):
 
 def homogeneous_divide(matrix, points):
     """Points (3, K) through the (4, 4) ``matrix`` and divided by w, (3, K)."""
-    h = matrix[:3, :3] @ points + matrix[:3, 3:4]
-    w = matrix[3, :3] @ points + matrix[3, 3]
+    h = pcss.product(matrix[:3, :3], points) + matrix[:3, 3:4]     # in blocks: no OpenBLAS threads
+    w = pcss.product(matrix[3, :3], points) + matrix[3, 3]
     return h / w
 
 
