@@ -7,7 +7,9 @@ from functools import cached_property
 
 import numpy as np
 
-from .normals import face_cross, normal_matrix, transform_normals, unit_columns, vertex_normal_sums
+from .normals import face_cross, normal_matrices, normalize, unit_columns, vertex_normal_sums
+
+SAME_MESH_CANDIDATES = 4   # distinct meshes of one shape and sampled rows compared against (_SameMeshes)
 
 
 class SceneGeometry:
@@ -57,6 +59,10 @@ class SceneGeometry:
         light's view, see docs/shadows.md); the pictures and a few far-plane
         choices do.
 
+    Instances (meshes of the same vertex and triangle bytes, placed by
+    different transforms) share their object-space face normals and vertex
+    normal sums (:class:`_SameMeshes`); only the normal matrix differs.
+
     Derived arrays (:attr:`corner_positions`, :attr:`homogeneous`,
     :attr:`plane_d`) are computed on first use and kept (cached properties):
     several passes read them.
@@ -89,61 +95,69 @@ class SceneGeometry:
         kept = {}
         if previous is not None and previous.normal_weighting == normal_weighting:
             kept = {id(m): j for j, m in enumerate(previous.meshes)}
+        # One batched LAPACK call for every mesh's normal matrix and determinant (the same bits).
+        normal_mats, dets = normal_matrices([mesh.transform for mesh in scene.meshes])
+        copied = {i for i, mesh in enumerate(scene.meshes)
+                  if kept.get(id(mesh)) is not None and previous.meshes[kept[id(mesh)]] is mesh}
+        same = _SameMeshes(normal_weighting, [mesh for i, mesh in enumerate(scene.meshes) if i not in copied])
         v0 = f0 = 0
         for i, mesh in enumerate(scene.meshes):
             if progress is not None:
                 progress(f0 / max(n_faces, 1), "geometry")
-            j = kept.get(id(mesh))
-            if j is not None and previous.meshes[j] is mesh:
-                v0, f0 = self._copy_mesh(i, previous, j, v0, f0)
+            if i in copied:
+                v0, f0 = self._copy_mesh(i, previous, kept[id(mesh)], v0, f0)
                 continue
             m = mesh.transform
             verts = mesh.vertices
             t = mesh.triangles
             f1, v1 = f0 + len(t), v0 + len(verts)
-            mirrored = np.linalg.det(m[:3, :3]) < 0
+            mirrored = dets[i] < 0
             vt = np.ascontiguousarray(verts.T)                          # (3, V): coordinate rows
             world = m[:3, :3] @ vt + m[:3, 3:4]
             self.positions[v0:v1] = world.T
             self.mesh_bounds.append((world.min(axis=1), world.max(axis=1)) if len(verts) else None)
             if progress is not None:     # a mesh's passes are steps too (a 625k-triangle mesh: 0.5 s)
                 progress((f0 + 0.2 * (f1 - f0)) / max(n_faces, 1), "geometry")
-            nm = normal_matrix(m)
-            # Normals in object space, carried by the normal matrix (slide 48).
-            n_obj, dbl = unit_columns(face_cross(vt, t))
+            nm = normal_mats[i]
+            # Normals in object space (shared by instances: _SameMeshes), carried by the normal matrix (slide 48).
+            n_obj, dbl, sums = same.normals(mesh, vt, mesh.normals is None)
             n_face = unit_columns(nm @ n_obj)[0].T                      # (F, 3)
             if mesh.normals is None:
-                source = np.ascontiguousarray(
-                    unit_columns(nm @ vertex_normal_sums(verts, t, normal_weighting, n_obj, dbl)[0])[0].T)
+                source = np.ascontiguousarray(unit_columns(nm @ sums)[0].T)
             else:
-                source = transform_normals(m, mesh.normals.reshape(-1, 3))
+                source = normalize(mesh.normals.reshape(-1, 3) @ nm.T)   # normals.transform_normals
             if progress is not None:
                 progress((f0 + 0.5 * (f1 - f0)) / max(n_faces, 1), "geometry")
             # A zero shading normal (a vertex of only degenerate faces, or a zero
             # normal given by the user) falls back to the face normal.
             zero = np.einsum("ij,ij->i", source, source) < 0.25
+            # A mirror flips the winding; two corners are swapped so that the
+            # world-space winding matches the (correct) transformed normal.
+            swap = [0, 2, 1] if mirrored else slice(None)
             if mesh.normals is not None and mesh.normals.ndim == 3:
                 n_corner = source.reshape(-1, 3, 3)
                 zero = zero.reshape(-1, 3)
+                if np.any(zero):
+                    n_corner = np.where(zero[..., None], n_face[:, None, :], n_corner)
+                self.corner_normal[f0:f1] = n_corner[:, swap]
             else:
-                n_corner = np.take(source, t, axis=0)
-                zero = zero[t]
-            if np.any(zero):
-                n_corner = np.where(zero[..., None], n_face[:, None, :], n_corner)
+                # Gathered in float32 straight into place: the float32 of each
+                # gathered value, as casting the float64 gather would give.
+                out = self.corner_normal[f0:f1]
+                np.take(source.astype(np.float32), t[:, swap], axis=0, out=out, mode="clip")  # t in range
+                zero = zero[t[:, swap]]
+                if np.any(zero):
+                    np.copyto(out, n_face[:, None, :].astype(np.float32), where=zero[..., None])
             if progress is not None:
                 progress((f0 + 0.75 * (f1 - f0)) / max(n_faces, 1), "geometry")
             uv = mesh.corner_uv()
             if mirrored:
-                # A mirror flips the winding; swap two corners so that the
-                # world-space winding matches the (correct) transformed normal.
                 t = t[:, [0, 2, 1]]
-                n_corner = n_corner[:, [0, 2, 1]]
                 uv = None if uv is None else uv[:, [0, 2, 1]]
             if uv is not None:
                 self.corner_uv[f0:f1] = uv
-            self.triangles[f0:f1] = t + v0
+            np.add(t, v0, out=self.triangles[f0:f1])
             self.face_normal[f0:f1] = n_face
-            self.corner_normal[f0:f1] = n_corner
             self.material_id[f0:f1] = mesh.material_ids
             self.mesh_id[f0:f1] = i
             if self.polygon_id is not None:
@@ -237,3 +251,65 @@ class SceneGeometry:
             flags[todo] = test(np.take(triangles, todo))
             known[np.take(triangles, todo)] = flags[todo]
         return flags.astype(bool)
+
+
+class _SameMeshes:
+    """Object-space normals of the meshes of one build, computed once per distinct mesh.
+
+    Instances (linked duplicates, the same mesh placed several times) have
+    the same vertices and triangles; their object-space face normals, doubled
+    areas and vertex normal sums are the same arrays, which then only the
+    normal matrix of each instance carries to world space.  A mesh is the
+    same as an earlier one when its vertices and triangles are the same
+    bytes (so -0.0 and 0.0 differ: the sums would keep the sign).
+    Candidates are found by shape and a few sampled rows (a key).  A mesh's
+    arrays are kept only while a mesh of the same key is still to come, and
+    at most :data:`SAME_MESH_CANDIDATES` per key, so that a scene without
+    instances holds nothing more than before and many meshes of one key cost
+    a bounded number of comparisons each.
+
+    ``meshes``: the meshes the build will ask about, in order.
+    """
+
+    def __init__(self, weighting, meshes):
+        self.weighting = weighting
+        self.known = {}          # key -> [(vertices, triangles, [n_obj, dbl, sums or None]), ...]
+        self.to_come = {}        # key -> meshes of that key not yet asked about
+        for mesh in meshes:
+            key = self._key(mesh.vertices, mesh.triangles)
+            self.to_come[key] = self.to_come.get(key, 0) + 1
+
+    @staticmethod
+    def _key(v, t):
+        def rows(a):
+            return a[[0, len(a) // 2, -1]].tobytes() if len(a) else b""
+        return v.shape, v.dtype, t.shape, t.dtype, rows(v), rows(t)
+
+    @staticmethod
+    def _same(a, b):
+        """The same bytes (dtype and shape already equal by the key): compared as unsigned integers."""
+        if a is b:
+            return True
+        if not (a.flags.c_contiguous and b.flags.c_contiguous):
+            return False
+        bits = np.dtype(f"u{a.dtype.itemsize}")
+        return bool(np.array_equal(a.view(bits), b.view(bits)))
+
+    def normals(self, mesh, vt, need_sums):
+        """(n_obj (3, F) unit face normals, dbl (F,) twice the areas, the (3, V) vertex normal sums of
+        :func:`core.normals.vertex_normal_sums` or None unless ``need_sums``), in object space.
+        ``vt``: the mesh's (3, V) vertex rows.  The arrays may be shared: read them only."""
+        v, t = mesh.vertices, mesh.triangles
+        key = self._key(v, t)
+        self.to_come[key] = left = self.to_come.get(key, 1) - 1
+        entries = self.known.get(key, [])
+        got = next((e[2] for e in entries if self._same(e[0], v) and self._same(e[1], t)), None)
+        if got is None:
+            got = list(unit_columns(face_cross(vt, t))) + [None]
+            if left > 0 and len(entries) < SAME_MESH_CANDIDATES:
+                self.known.setdefault(key, []).append((v, t, got))
+        if need_sums and got[2] is None:
+            got[2] = vertex_normal_sums(v, t, self.weighting, got[0], got[1])[0]
+        if left <= 0:
+            self.known.pop(key, None)      # no mesh of this key to come: let its arrays go
+        return got[0], got[1], got[2]

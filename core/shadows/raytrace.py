@@ -115,7 +115,7 @@ import numpy as np
 
 from .. import threads
 from ..scene import AreaLight, DirectionalLight
-from . import light_samples
+from . import embree_build, light_samples
 from .technique import Option, ShadowUnavailable, Technique
 
 BACKENDS = ("auto", "embree", "numpy")
@@ -155,18 +155,55 @@ NUMPY_PAIRS_PER_CHUNK = 1 << 21    # ray-triangle pairs alive at once in the Num
 # --------------------------------------------------------------------------
 
 _EMBREE = None          # (rtcore_scene, mesh_construction) once imported
+_EMBREEX = None         # (the embreex package, rtcore) once imported, for embree_build
 _EMBREE_ERROR = None    # why it could not be imported
+FILLS = ("auto", "numpy", "embreex")    # how EmbreeScene fills Embree's buffers (see EmbreeScene)
 
 
 def _load_embree():
-    global _EMBREE, _EMBREE_ERROR
+    global _EMBREE, _EMBREEX, _EMBREE_ERROR
     if _EMBREE is None and _EMBREE_ERROR is None:
         try:
-            from embreex import mesh_construction, rtcore_scene
+            import embreex
+            from embreex import mesh_construction, rtcore, rtcore_scene
             _EMBREE = (rtcore_scene, mesh_construction)
+            _EMBREEX = (embreex, rtcore)
         except Exception as exc:  # ImportError, or a broken binary (OSError)
             _EMBREE_ERROR = f"embreex cannot be imported ({type(exc).__name__}: {exc})"
     return _EMBREE
+
+
+def _new_scene(fill):
+    """(a :class:`core.shadows.embree_build.DirectScene` or None, the embreex ``EmbreeScene``): a new
+    empty scene, filled by NumPy when ``fill`` allows and the direct path works (embree_build)."""
+    rtcore_scene, _ = _load_embree()
+    if fill == "embreex":
+        return None, rtcore_scene.EmbreeScene()
+    embreex, rtcore = _EMBREEX
+    direct, scene = embree_build.new_scene(rtcore, rtcore_scene, embreex)
+    if direct is None and fill == "numpy":
+        raise RuntimeError(f"Embree scene: the NumPy fill is unavailable: {embree_build.unavailable_reason()}")
+    return direct, scene
+
+
+def triangle_scene(corners, fill="auto"):
+    """(the embreex ``EmbreeScene``, what must stay alive with it) of the triangles ``corners`` (F, 3, 3),
+    committed; geomID 0, primIDs in the order given.
+
+    The buffers embreex's ``TriangleMesh(scene, corners)`` fills (three
+    vertices per triangle, from :func:`to_float32`), written by NumPy where
+    the direct path works (:mod:`core.shadows.embree_build`).
+    """
+    if fill not in FILLS:
+        raise ValueError(f"fill: must be one of {', '.join(FILLS)}; got {fill!r}")
+    rtcore_scene, mesh_construction = _load_embree()
+    vertices = to_float32(corners).reshape(-1, 3)
+    direct, scene = _new_scene(fill)
+    if direct is None:
+        return scene, mesh_construction.TriangleMesh(scene, vertices.reshape(-1, 3, 3))
+    direct.add(vertices, np.arange(len(vertices), dtype=np.int32).reshape(-1, 3))
+    direct.commit()
+    return scene, None
 
 
 def has_embree():
@@ -196,12 +233,18 @@ class EmbreeScene:
     Built by :class:`core.shadows.state.ShadowState` once per render.
     Raises :class:`core.shadows.ShadowUnavailable` when embreex is missing.
 
-    The build has two steps that cannot report progress or stop: embreex's
-    copy of the triangles into Embree's buffers (Python-level indexing in
-    embreex, about 0.8 us per triangle even indexed: :func:`_part_mesh`)
-    and the BVH build (one C call: embreex commits a scene in its first
-    ``run``, without Embree's progress monitor; about 0.2 us per triangle,
-    on Embree's own threads).  So the valid triangles are copied in
+    The build has two steps that cannot report progress or stop: the copy
+    of the triangles into Embree's buffers and the BVH build (one C call,
+    ``rtcCommitScene``, without Embree's progress monitor; about 0.2 us per
+    triangle, on Embree's own threads).  ``fill`` chooses the copy:
+    "numpy" writes the buffers by NumPy through Embree's C API
+    (:mod:`core.shadows.embree_build`: about 20 ns per triangle, the GIL
+    released in the commit), "embreex" by embreex's ``TriangleMesh``
+    (Python-level indexing, about 0.8 us per triangle), "auto" (the default)
+    the first where it works, else the second, with the same buffers and so
+    the same answers (``filled_by`` records which, per part).  Raises
+    RuntimeError for "numpy" where the direct path is off (the reason:
+    ``embree_build.unavailable_reason()``).  The valid triangles are copied in
     geometries of :data:`EMBREE_TRIANGLES_PER_GEOMETRY` consecutive ones
     (meshes in scene order: nearby triangles stay together), several to a
     scene of up to :data:`EMBREE_TRIANGLES_PER_SCENE`, which is then
@@ -216,35 +259,47 @@ class EmbreeScene:
     no ray that could hit is left out).
     """
 
-    def __init__(self, geometry, progress=None):
+    def __init__(self, geometry, progress=None, fill="auto"):
         embree = _load_embree()
         if embree is None:
             raise ShadowUnavailable(f"shadows='raytraced': {_EMBREE_ERROR}; install embreex (pip install embreex)")
-        rtcore_scene, mesh_construction = embree
+        if fill not in FILLS:
+            raise ValueError(f"fill: must be one of {', '.join(FILLS)}; got {fill!r}")
+        _, mesh_construction = embree
         valid = np.flatnonzero(geometry.valid)
         n = len(valid)
         self.empty = n == 0
-        # Each mesh object must stay alive as long as its scene: keep both.
+        # Per part (the scene, its geometries: embreex's mesh objects, which must stay alive as long as
+        # the scene, or the geomIDs of the NumPy fill).
         self.parts, self.boxes = [], []
         self.starts = []      # per part: (geometries,) int64, the index into the valid triangles of each one's first
+        self.filled_by = []   # per part: "numpy" (embree_build) or "embreex" (its TriangleMesh)
         no_rays = np.zeros((0, 3), dtype=np.float32)
         per_scene = max(EMBREE_TRIANGLES_PER_SCENE, 1)
         per_geometry = max(min(EMBREE_TRIANGLES_PER_GEOMETRY, per_scene), 1)
         for a in range(0, n, per_scene):
-            scene = rtcore_scene.EmbreeScene()
+            direct, scene = _new_scene(fill)
             meshes, lo, hi = [], [], []
             self.starts.append(np.arange(a, min(a + per_scene, n), per_geometry, dtype=np.int64))
             for g in range(a, min(a + per_scene, n), per_geometry):
                 if progress is not None:
                     progress(g / n, "Embree scene")
                 vertices, indices = _part_mesh(geometry, valid[g:min(g + per_geometry, a + per_scene)])
-                meshes.append(mesh_construction.TriangleMesh(scene, vertices, indices))
-                lo.append(vertices.min(axis=0))       # (a slice may hold a few vertices no triangle uses)
-                hi.append(vertices.max(axis=0))
+                if direct is not None:
+                    meshes.append(direct.add(vertices, indices))      # its geomID
+                else:
+                    meshes.append(mesh_construction.TriangleMesh(scene, vertices, indices))
+                lo.append(_column_extreme(vertices, np.min))   # (a slice may hold a few vertices no triangle uses)
+                hi.append(_column_extreme(vertices, np.max))
             if progress is not None:
                 progress(min(a + per_scene, n) / n, "Embree scene")
-            scene.run(no_rays, no_rays, query="OCCLUDED")      # commits: the BVH is built now, not in a query
+            # The BVH is built now, not in the first query.
+            if direct is not None:
+                direct.commit()
+            else:
+                scene.run(no_rays, no_rays, query="OCCLUDED")      # embreex commits in its first run
             self.parts.append((scene, meshes))
+            self.filled_by.append("embreex" if direct is None else "numpy")
             lo, hi = np.min(lo, axis=0).astype(np.float64), np.max(hi, axis=0).astype(np.float64)
             pad = 1e-4 * float((hi - lo).max()) + 1e-5 * float(max(np.abs(lo).max(), np.abs(hi).max())) + 1e-30
             self.boxes.append((lo - pad, hi + pad))
@@ -327,23 +382,33 @@ class EmbreeScene:
 def _part_mesh(geometry, tri):
     """(vertices (N, 3) float32, indices (F, 3) int32) of the triangles ``tri`` (F,), for one Embree scene part.
 
-    embreex copies its input into Embree's buffers element by element in
-    Python-level indexing (about 0.3 us per element): indexed vertices cost
-    three elements per vertex and three per triangle corner, a third of the
-    nine per triangle of the (F, 3, 3) corner layout (measured 0.19 s
-    against 0.65 s for 262k triangles; Embree's BVH build itself is 0.05 s).
-    The vertices are the slice of the geometry's the part's triangles index
-    (meshes' vertices are consecutive), or, where that slice is more than
-    three times the corners (a few triangles of a huge mesh), only the
-    vertices they use.  The float32 values are the ones :func:`to_float32`
-    gives the corners, so Embree sees the same triangles either way.
+    Indexed vertices, the layout both fills write (:mod:`core.shadows.embree_build`,
+    or embreex's ``TriangleMesh``, which copies element by element in
+    Python-level indexing, about 0.3 us per element: there the indexed
+    layout costs a third of the nine elements per triangle of the (F, 3, 3)
+    corner layout).  The vertices are the slice of the geometry's the part's
+    triangles index (meshes' vertices are consecutive), or, where that slice
+    is more than three times the corners (a few triangles of a huge mesh),
+    only the vertices they use.  The float32 values are the ones
+    :func:`to_float32` gives the corners, so Embree sees the same triangles
+    either way.
     """
-    corners = geometry.triangles[tri]
+    if len(tri) and tri[-1] - tri[0] == len(tri) - 1:     # consecutive triangles (sorted, distinct): a view
+        corners = geometry.triangles[tri[0]:tri[-1] + 1]
+    else:
+        corners = geometry.triangles[tri]
     v0, v1 = (int(corners.min()), int(corners.max()) + 1) if len(corners) else (0, 0)
     if v1 - v0 <= 3 * len(corners):
-        return to_float32(geometry.positions[v0:v1]), (corners - v0).astype(np.int32)
+        return (to_float32(geometry.positions[v0:v1]),
+                np.subtract(corners, v0, out=np.empty(corners.shape, np.int32), casting="unsafe"))
     used, local = np.unique(corners, return_inverse=True)
     return to_float32(geometry.positions[used]), local.reshape(-1, 3).astype(np.int32)
+
+
+def _column_extreme(rows, reduce):
+    """(3,) the ``reduce`` (np.min or np.max) of each column of (N, 3) rows, N >= 1: the same values
+    as ``reduce(rows, axis=0)``, ten times faster (NumPy's axis-0 reduction of three columns is slow)."""
+    return np.array([reduce(rows[:, j]) for j in range(rows.shape[1])], dtype=rows.dtype)
 
 
 def _meets_box(o, inv, length, box):
@@ -449,8 +514,15 @@ def triangle_magnitude(geometry, tri):
     From each vertex's largest |coordinate| (one pass over the vertices), then
     the largest of each sample triangle's three (no sort of the samples).
     """
-    vertex = np.abs(geometry.positions).max(axis=1, initial=0.0)                  # (V,)
-    return np.take(vertex, np.take(geometry.triangles, tri, axis=0)).max(axis=1, initial=0.0)
+    vertex = row_max(np.abs(geometry.positions))                                   # (V,)
+    return row_max(np.take(vertex, np.take(geometry.triangles, tri, axis=0)))
+
+
+def row_max(rows):
+    """(N,) the largest of each row of (N, 3) non-negative values: ``rows.max(axis=1, initial=0.0)``
+    to the bit (a max is exact), by two element-wise maxima, 10x faster than NumPy's reduction over
+    an axis of three."""
+    return np.maximum(np.maximum(rows[:, 0], rows[:, 1]), rows[:, 2])
 
 
 def point_error(points, magnitude):
