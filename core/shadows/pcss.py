@@ -71,9 +71,15 @@ s(d) (Fernando counts every nearer texel of the region; the test keeps
 casters beside the cone out of the mean).  No blocker: S = 1 and no filter
 is run.  Then the filter: ``pcss_filter_samples`` taps at scale s(d_b) for the
 blockers' mean stored depth d_b (at most s_search); S is the fraction that
-pass.  The pyramid also gives exact shortcuts: a sample whose region holds
-no texel that can fail its test is lit, one whose every texel fails it is
-in the umbra, without a tap (:data:`SHORTCUTS`; the same S either way).
+pass.  The pyramid also gives exact shortcuts (:data:`SHORTCUTS`; the same
+S either way, tested against the plain tap loop): a sample whose region
+holds no texel that can fail its test is lit; one whose every texel fails
+it, and whose deepest texel lies inside the cone of its nearest tap (so
+that some tap counts), is in the umbra; and a sample whose region's
+nearest depth lies beyond the cone depth of its nearest tap is lit
+(:func:`outside_cone`: a tilted receiver's own depths span more than its
+bias, so the depth test's bounds cannot decide it, but they lie outside
+the cone).
 
 The taps
 --------
@@ -119,7 +125,7 @@ import math
 
 import numpy as np
 
-from .. import raster
+from .. import raster, threads
 from ..scene import AreaLight, DirectionalLight
 from . import light_samples
 from .technique import Option
@@ -136,10 +142,38 @@ MAX_WIDEN = 1.5            # a map is widened for the search by at most this fac
 PLANE_T_MAX = 0.5          # the receiver plane's depth at a tap at most doubles (seen edge-on)
 WHOLE_FRACTION = 0.8       # regions reaching more of a map's tiles than this: the map is rendered whole
 SHORTCUTS = True           # the pyramid's exact lit and umbra shortcuts (off: every sample runs its taps)
+BOX_GROW, BOX_PAD = 1.001, 0.0625   # the boxes of the shortcuts: a margin for the taps' rounding (box)
+FINE_BOUNDS = True          # the cone shortcut's search reads nine finer blocks of the pyramid, not four
+THRESHOLD_SLACK = 2.0 ** -20        # the shortcuts' threshold bounds: a margin for a tap's rounding
 SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its region holds (narrowed)
 NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
+
+
+def product(a, b):
+    """a @ b of a long (N, k) ``a`` and a small ``b``, or a small ``a`` and a long (k, N) ``b``, in
+    blocks of :data:`core.raster.BLAS_ROWS` along N (:func:`core.threads.ranges`).
+
+    OpenBLAS splits a larger product over threads of its own, which then busy-wait on another
+    core for about 0.1 s of CPU time (measured): the core the soft maps' own threads use next.
+    A block this small runs in the caller's thread.  Each element is its own dot product, the
+    same in any block of two or more (checked, tests/test_pcss_shortcuts.py), so the blocks
+    join to the one product's array to the bit.
+    """
+    a, b = np.asarray(a), np.asarray(b)
+    rows = raster.BLAS_ROWS
+    if a.ndim == 2 and len(a) > rows:
+        out = np.empty(a.shape[:1] + b.shape[1:], dtype=np.result_type(a, b))
+        for lo, hi in threads.ranges(len(a), rows):
+            out[lo:hi] = a[lo:hi] @ b
+        return out
+    if b.ndim == 2 and b.shape[1] > rows:
+        out = np.empty(a.shape[:-1] + b.shape[1:], dtype=np.result_type(a, b))
+        for lo, hi in threads.ranges(b.shape[1], rows):
+            out[..., lo:hi] = a @ b[:, lo:hi]
+        return out
+    return a @ b
 
 
 def is_soft(light, filter_name):
@@ -204,13 +238,35 @@ class SoftFilter:
         search regions of the samples ``sel`` (None: all), whose world rows are ``points`` (3, k)."""
         e1, e2, s = self.e1, self.e2, self.scale
         if sel is not None:
-            e1, e2, s = e1[:, sel], e2[:, sel], s[sel]
+            e1, e2, s = np.take(e1, sel, axis=1), np.take(e2, sel, axis=1), s[sel]    # contiguous rows
         x, y, view = probe.image(points, with_view=True)
-        k1u, k1v, k2u, k2v = probe.texel_jacobian(points, e1, e2, view)
         per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
-        ex = s * (np.abs(k1u) + np.abs(k2u)) * per_texel
-        ey = s * (np.abs(k1v) + np.abs(k2v)) * per_texel
-        need = float(np.max(np.maximum(np.abs(x) + ex, np.abs(y) + ey), initial=0.0))
+
+        def reach(idx):               # the samples idx's exact extent in tan units (elementwise: the same values)
+            p, v = np.take(points, idx, axis=1), tuple(np.take(c, idx) for c in view)
+            k1u, k1v, k2u, k2v = probe.texel_jacobian(p, np.take(e1, idx, axis=1), np.take(e2, idx, axis=1), v)
+            si = np.take(s, idx)
+            ex = si * (np.abs(k1u) + np.abs(k2u)) * per_texel
+            ey = si * (np.abs(k1v) + np.abs(k2v)) * per_texel
+            return float(np.max(np.maximum(np.abs(np.take(x, idx)) + ex, np.abs(np.take(y, idx)) + ey),
+                                initial=0.0))
+
+        # Only the samples that can hold the largest extent are measured: per texel a world vector e
+        # at view depth d moves the image by at most |e| (1 + |x|) / d (texel_jacobian), so with
+        # m = max(|x|, |y|) the extent is at most m + s (|e1| + |e2|) (1 + m) / d (|e1| + |e2| from
+        # the light, with a margin for rounding).  The largest exact extent of the samples of the
+        # top bounds rules out every sample bounded below it.
+        depth = -view[2]
+        m = np.maximum(np.abs(x), np.abs(y))
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            bound = (s * (axes_length(self.light) * (1.0 + 1e-6))) / depth
+            bound *= 1.0 + m
+            bound += m
+        bound[~((depth > 0) & np.isfinite(bound))] = np.inf
+        top = np.argpartition(bound, len(bound) - 64)[-64:] if len(bound) > 64 else np.arange(len(bound))
+        need = reach(np.sort(top))
+        if math.isfinite(need):       # every sample that can reach it (the top's largest among them), NaN kept
+            need = reach(np.nonzero(bound >= need)[0])
         if not math.isfinite(need):
             return MAX_WIDEN
         return min(max(need / base, 1.0), MAX_WIDEN)
@@ -221,9 +277,19 @@ class SoftFilter:
         ext = 0.0
         for row in axes:
             r = np.asarray(row, dtype=np.float64)
-            e = self.scale * (np.abs(r @ self.e1) + np.abs(r @ self.e2))
+            e = self.scale * (np.abs(product(r, self.e1)) + np.abs(product(r, self.e2)))
             ext = max(ext, float(e.max(initial=0.0)))
         return ext
+
+
+def axes_length(light):
+    """|e1| + |e2| of :func:`half_axes` (the same for every sample), float."""
+    if isinstance(light, AreaLight):
+        return 0.5 * (light.size * float(np.linalg.norm(light.axis_x))
+                      + light.size_y * float(np.linalg.norm(light.axis_y)))
+    if isinstance(light, DirectionalLight):
+        return 2.0 * math.tan(math.radians(0.5 * light.angle_deg))
+    return 2.0 * light.radius
 
 
 def half_axes(light, points):
@@ -254,10 +320,10 @@ def light_depth(light, points):
     """The samples' depth (K,) in the light's own measure: distance to the centre (sphere), to the
     light's plane (area), or along the light's direction (sun)."""
     if isinstance(light, DirectionalLight):
-        return np.asarray(light.direction) @ points
+        return product(np.asarray(light.direction), points)
     v = points - np.asarray(light.position, dtype=np.float64)[:, None]
     if isinstance(light, AreaLight):
-        return np.asarray(light.direction) @ v
+        return product(np.asarray(light.direction), v)
     return np.sqrt(_norm2(v))
 
 
@@ -282,20 +348,22 @@ def nearest_caster_depth(light, geometry, points):
     if not valid.any():
         return math.inf
     if isinstance(light, DirectionalLight):
-        return float(np.take(geometry.positions @ np.asarray(light.direction, dtype=np.float64),
+        return float(np.take(product(geometry.positions, np.asarray(light.direction, dtype=np.float64)),
                              geometry.triangles[valid]).min())
     c = np.asarray(light.position, dtype=np.float64)
     distance = nearest_caster_distance(c, geometry)
     if not isinstance(light, AreaLight):
         return distance
     direction = np.asarray(light.direction, dtype=np.float64)
-    tri = np.take(geometry.positions @ direction - float(direction @ c), geometry.triangles[valid])   # (F, 3)
-    tri = tri[(tri > 0).any(axis=1)]
-    if len(tri) == 0:
+    depth = product(geometry.positions, direction) - float(direction @ c)        # per vertex
+    tris = geometry.triangles if valid.all() else geometry.triangles[valid]
+    d0, d1, d2 = (np.take(depth, tris[:, j]) for j in range(3))                  # per corner, (F,) each
+    front = np.maximum(np.maximum(d0, d1), d2) > 0                               # a vertex in front
+    if not front.any():
         return math.inf
-    plane = float(max(tri.min(), 0.0))
+    plane = float(max(np.minimum(np.minimum(d0, d1), d2)[front].min(), 0.0))
     v = points - c[:, None]
-    d = direction @ v
+    d = product(direction, v)
     lateral = np.sqrt(np.maximum(_norm2(v) - d * d, 0.0))
     front = d > 0
     t = float((lateral[front] / d[front]).max(initial=0.0))
@@ -315,7 +383,7 @@ def nearest_caster_distance(c, geometry):
     every = bool(valid.all())             # the common case: no copies of the (F, 3) normals
     normal, plane_d, mesh = ((a if every else a[valid]) for a in (geometry.face_normal, geometry.plane_d,
                                                                    geometry.mesh_id))
-    plane = np.abs(normal @ c - plane_d)
+    plane = np.abs(product(normal, c) - plane_d)
     return float(np.maximum(box[mesh], plane).min())
 
 
@@ -323,7 +391,7 @@ def nearest_caster_distance(c, geometry):
 # the taps
 # --------------------------------------------------------------------------
 
-def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
+def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64, with_norm=True):
     """The n taps on the unit shape, and each sample's own placement of them.
 
     Returns (a, b, norm, rotation): for a square, a, b (n, k) the lattice
@@ -331,19 +399,34 @@ def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64):
     None; for a disk, a, b (n,) the lattice's concentric map, the same for
     every sample, and rotation = (cos, sin) (k,) of each sample's angle (a
     rotated disk: two cosines per sample, not per tap).  norm: |(a, b)| in
-    the shape's norm (max for a square, Euclidean for a disk), a's shape.
+    the shape's norm (max for a square, Euclidean for a disk), a's shape
+    (None for a square when not ``with_norm``).
     """
     shift = light_samples.rotations(sample_ids, light, int(seed) ^ salt)
     pattern = light_samples.lattice(n)
     if shape == "square":
-        # frac(pattern + shift) (light_samples.unit_square_points), laid out (n, k): tap i's row is contiguous.
-        u = (pattern[:, :, None] + shift[:, None, :]).astype(dtype)
-        u -= np.floor(u)
-        a, b = 2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0
-        return a, b, np.maximum(np.abs(a), np.abs(b)), None
-    a, b = (x.astype(dtype) for x in light_samples._concentric(pattern[0], pattern[1]))
+        # frac(pattern + shift) (light_samples.unit_square_points), laid out (n, k): tap i's row is
+        # contiguous; made a row at a time (no (2, n, k) float64 temporary).
+        k = shift.shape[1]
+        a, b = np.empty((n, k), dtype=dtype), np.empty((n, k), dtype=dtype)
+        for i in range(n):
+            for out, p, sh in ((a[i], pattern[0, i], shift[0]), (b[i], pattern[1, i], shift[1])):
+                u = (p + sh).astype(dtype)
+                u -= np.floor(u)
+                np.multiply(u, 2.0, out=out)
+                out -= 1.0
+        return a, b, (np.maximum(np.abs(a), np.abs(b)) if with_norm else None), None
+    a, b, norm = disk_taps(n, dtype)
     angle = 2.0 * math.pi * shift[0]
-    return a, b, np.sqrt(a * a + b * b), (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
+    return a, b, norm, (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
+
+
+def disk_taps(n, dtype=np.float64):
+    """The n taps on the unit disk before each sample's rotation: (a, b, norm), (n,) ``dtype`` each
+    (the lattice's concentric map; :func:`unit_taps`)."""
+    pattern = light_samples.lattice(n)
+    a, b = (x.astype(dtype) for x in light_samples._concentric(pattern[0], pattern[1]))
+    return a, b, np.sqrt(a * a + b * b)
 
 
 def kernel_texels(project, points, e1, e2):
@@ -398,20 +481,13 @@ class DepthPyramid:
             half = lo.shape[0] // 2
             y0, y1, x0, x1 = y0 // 2, -(-y1 // 2), x0 // 2, -(-x1 // 2)       # the window one level up
             if (y0, y1, x0, x1) == (0, half, 0, half):
-                # Pairs of rows, then pairs of columns (strided views: no reduction over scattered axes).
-                lo = np.minimum(lo[0::2], lo[1::2])
-                lo = np.minimum(lo[:, 0::2], lo[:, 1::2])
-                hi = np.maximum(hi[0::2], hi[1::2])
-                hi = np.maximum(hi[:, 0::2], hi[:, 1::2])
+                lo, hi = _halved(lo, np.minimum), _halved(hi, np.maximum)
             else:     # blocks beyond the window hold +inf texels only: +inf both ways
                 rows, cols = slice(2 * y0, 2 * y1), slice(2 * x0, 2 * x1)
                 new_lo, new_hi = np.full((half, half), np.inf, lo.dtype), np.full((half, half), np.inf, hi.dtype)
                 if y1 > y0 and x1 > x0:
-                    a, b = lo[rows, cols], hi[rows, cols]
-                    a = np.minimum(a[0::2], a[1::2])
-                    new_lo[y0:y1, x0:x1] = np.minimum(a[:, 0::2], a[:, 1::2])
-                    b = np.maximum(b[0::2], b[1::2])
-                    new_hi[y0:y1, x0:x1] = np.maximum(b[:, 0::2], b[:, 1::2])
+                    new_lo[y0:y1, x0:x1] = _halved(lo[rows, cols], np.minimum)
+                    new_hi[y0:y1, x0:x1] = _halved(hi[rows, cols], np.maximum)
                 lo, hi = new_lo, new_hi
             los.append(lo.reshape(-1))
             his.append(hi.reshape(-1))
@@ -423,32 +499,69 @@ class DepthPyramid:
         # most two blocks of level 1 as well.
         self.sides = np.array(sides, dtype=np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
+        self.inv = np.ldexp(1.0, -np.arange(1, len(sides) + 1))          # 1 / 2^level, exact
         self.lo, self.hi = np.concatenate(los), np.concatenate(his)
 
-    def bounds(self, u, v, ru, rv, highest=True):
+    def bounds(self, u, v, ru, rv, highest=True, fine=False):
         """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
         ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region.
-        ``highest`` False: the largest is not gathered (None in its place)."""
+        ``highest`` False: the largest is not gathered (None in its place).  ``fine``: nine blocks of
+        the level below (at most three span the region per axis): a tighter superset for twice the
+        gathers."""
         x0, x1 = np.floor(u - ru), np.floor(u + ru)
         y0, y1 = np.floor(v - rv), np.floor(v + rv)
-        span = np.maximum(x1 - x0, y1 - y0) + 1.0
+        span = np.maximum(x1 - x0, y1 - y0)
+        span += 1.0
         mantissa, exponent = np.frexp(span)                  # span = m 2^e, 0.5 <= m < 1
-        level = np.clip(exponent - (mantissa == 0.5), 1, len(self.sides))       # ceil(log2(span)), >= 1
-        n = self.sides[level - 1]
-        inv = np.ldexp(1.0, -level)                          # 1 / 2^level, exact
-        last = n - 1
-        bx0, bx1, by0, by1 = (np.clip(np.floor(c * inv), 0, last).astype(np.int64) for c in (x0, x1, y0, y1))
-        base = self.offsets[level - 1]
-        r0, r1 = base + by0 * n, base + by1 * n
-        corners = (r0 + bx0, r0 + bx1, r1 + bx0, r1 + bx1)     # the four blocks, one index each
-        take = np.take
-        lo = np.minimum(np.minimum(take(self.lo, corners[0]), take(self.lo, corners[1])),
-                        np.minimum(take(self.lo, corners[2]), take(self.lo, corners[3])))
+        exponent -= mantissa == 0.5                          # ceil(log2(span))
+        if fine:
+            exponent -= 1
+        level = np.minimum(np.maximum(exponent, 1, out=exponent), len(self.sides), out=exponent)  # >= 1
+        level -= 1
+        # In the inputs' dtype: 2^-level scales exactly, and block indices are whole numbers, exact
+        # while the flat index (level offset + row x side + column) stays below 2^24 (float32), else
+        # in float64.
+        dt = span.dtype if len(self.lo) <= 2 ** (np.finfo(span.dtype).nmant + 1) else np.float64
+        level = level.astype(np.intp)
+        inv, side = (np.take(t.astype(dt, copy=False), level) for t in (self.inv, self.sides))
+        last = side - 1.0
+        bx0, bx1, by0, by1 = (np.minimum(np.maximum(np.floor(np.multiply(c, inv, dtype=dt), out=c), 0.0, out=c),
+                                         last, out=c) for c in (x0.astype(dt, copy=False), x1.astype(dt, copy=False),
+                                                                y0.astype(dt, copy=False), y1.astype(dt, copy=False)))
+        base = np.take(self.offsets.astype(dt), level)
+        cols, rows = (bx0, bx1), (by0, by1)
+        if fine:                     # the middle block of three (or the last again)
+            cols, rows = (bx0, np.minimum(bx0 + 1.0, bx1), bx1), (by0, np.minimum(by0 + 1.0, by1), by1)
+        flat = []
+        for r in rows:
+            r = r * side
+            r += base
+            flat += [(r + c).astype(np.intp) for c in cols]
+        take, lo_t = np.take, self.lo
+        lo = take(lo_t, flat[0])
+        for f in flat[1:]:
+            np.minimum(lo, take(lo_t, f), out=lo)
         if not highest:
             return lo, None
-        hi = np.maximum(np.maximum(take(self.hi, corners[0]), take(self.hi, corners[1])),
-                        np.maximum(take(self.hi, corners[2]), take(self.hi, corners[3])))
+        hi_t = self.hi
+        hi = take(hi_t, flat[0])
+        for f in flat[1:]:
+            np.maximum(hi, take(hi_t, f), out=hi)
         return lo, hi
+
+
+def _halved(a, op, band=128):
+    """op (np.minimum or np.maximum) over the 2 x 2 blocks of ``a`` (2R, 2C): (R, C).  Pairs of rows,
+    then pairs of columns (strided views: no reduction over scattered axes), in bands of ``band``
+    output rows on the render's threads (each band on its own: the same values on any thread)."""
+    out = np.empty((a.shape[0] // 2, a.shape[1] // 2), dtype=a.dtype)
+
+    def rows(r0):
+        r1 = min(r0 + band, len(out))
+        pairs = op(a[2 * r0:2 * r1:2], a[2 * r0 + 1:2 * r1:2])
+        op(pairs[:, 0::2], pairs[:, 1::2], out=out[r0:r1])
+    threads.parallel_map(rows, range(0, len(out), band), threads.current())
+    return out
 
 
 class Block:
@@ -506,6 +619,9 @@ class Block:
             near, far = self.depth / (1.0 + t), self.depth / (1.0 - np.minimum(t, PLANE_T_MAX))
         else:
             near, far = self.depth - lift, self.depth + lift
+        # A margin of 2^-20 of the depths for the rounding of a tap's own plane (d^2 / (d - lift)).
+        slack = (np.abs(near) + np.abs(far)) * THRESHOLD_SLACK
+        near, far = near - slack, far + slack
         a, b = self.sign * near - self.bias, self.sign * far - self.bias
         return np.minimum(a, b), np.maximum(a, b)
 
@@ -523,6 +639,7 @@ class Block:
                       and (self.v - rv).min() >= 0 and (self.v + rv).max() < res)
         self.lift_max = PLANE_T_MAX * self.depth
         self.depth2 = self.depth * self.depth
+        self.exact_index = 2 ** (np.finfo(self.u.dtype).nmant + 1)      # whole numbers below this are exact
         return (scale * k1u, scale * k2u, scale * k1v, scale * k2v), all_in
 
     def tap(self, vectors, all_in, a, b, stored):
@@ -530,10 +647,19 @@ class Block:
         (:meth:`placed`), +inf beyond the map, and the test's threshold there (the receiver's plane at
         the texel's centre less the bias): (stored (k,), threshold (k,)) float64."""
         pu, qu, pv, qv = vectors
-        fx = np.floor(self.u + a * pu + b * qu)
-        fy = np.floor(self.v + a * pv + b * qv)
+        fx, fy = a * pu, a * pv                  # u + a pu + b qu, summed in that order, in place
+        fx += self.u
+        fx += b * qu
+        np.floor(fx, out=fx)
+        fy += self.v
+        fy += b * qv
+        np.floor(fy, out=fy)
         res = self.res
-        if all_in:
+        if all_in and res * res <= self.exact_index:
+            flat = fy * res                      # row * res + column: whole numbers, exact in the dtype
+            flat += fx
+            depth = np.take(stored, flat.astype(np.intp))
+        elif all_in:
             flat = fy.astype(np.int64)
             flat *= res
             flat += fx.astype(np.int64)
@@ -542,12 +668,12 @@ class Block:
             inside = self.front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)     # False for NaN
             flat = np.where(inside, fy, 0).astype(np.int64) * res + np.where(inside, fx, 0).astype(np.int64)
             depth = np.where(inside, np.take(stored, flat), np.inf)
-        lift = self.gu * fx
-        lift += self.gv * fy
+        lift = np.multiply(self.gu, fx, out=fx)
+        lift += np.multiply(self.gv, fy, out=fy)
         lift += self.lift0
         if self.perspective:       # d / (1 - t), t = lift / d at most PLANE_T_MAX
             np.minimum(lift, self.lift_max, out=lift)
-            plane = self.depth2 / (self.depth - lift)
+            plane = np.divide(self.depth2, np.subtract(self.depth, lift, out=lift), out=lift)
         else:
             plane = lift
             plane += self.depth
@@ -588,37 +714,56 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     if record is not None:
         record["search"][:] = scale
     ru, rv = block.extent(scale)
-    lo, hi = pyramid.bounds(block.u, block.v, ru, rv)
+    bx, by = box(ru), box(rv)
+    # The cone shortcut (disks' taps in world maps) gains from the finer bounds; the others do not.
+    cone = world_scale is None and SHORTCUTS and block.sign > 0 and soft.shape == "disk"
+    lo, hi = pyramid.bounds(block.u, block.v, bx, by, fine=cone and FINE_BOUNDS)
     lowest, highest = block.thresholds(ru, rv)
-    # Exact shortcuts: no texel in reach can block (lit), or every one fails the test
-    # (umbra: the filter's region lies inside the search's, so every filter tap fails).
-    umbra = block.inside(ru, rv) & (hi < lowest) & SHORTCUTS
+    # Exact shortcuts: no texel in reach can block (lit), or every one fails the test (umbra:
+    # some tap counts, so the filter runs, and its region lies inside the search's, so every
+    # filter tap fails).  With the cone test, the tap of the smallest norm counts when the
+    # deepest texel lies below its cone's depth.
+    umbra = block.inside(bx, by) & (hi < lowest) & SHORTCUTS
+    if world_scale is None and SHORTCUTS:
+        nearest = nearest_norm(soft, block.u.dtype)
+        umbra &= hi < block.sign * accept_depth(block.m.projection, block.depth, nearest * scale)
     lit[umbra] = 0.0
     if record is not None:
         record["filter"][umbra] = -np.inf
     ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
     if len(ask) == 0:
         return lit
+    if cone:
+        # Exact: a sample none of whose taps can pass the cone test is lit (no tap counts).  (A
+        # square's shifted taps often hold one near its centre, which this cannot rule out.)
+        near = outside_cone(block.m.projection, np.take(block.depth, ask), np.take(scale, ask),
+                            disk_taps(soft.search, block.u.dtype)[2], np.take(lo, ask))
+        ask = ask[~near]
+        if len(ask) == 0:
+            return lit
     sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
     ru, rv = ru[ask], rv[ask]
     a, b, norm, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT,
                                      sub.u.dtype)
     vectors, all_in = sub.placed(scale, rotation, ru, rv)
-    count = np.zeros(len(ask))
+    count = np.zeros(len(ask), dtype=np.int32)
     total = np.zeros(len(ask))
+    blocked = np.empty(len(ask), dtype=bool)
     for i in range(soft.search):              # the search taps, each vectorized over the block
         ai, bi, ni = a[i], b[i], norm[i]      # (k,) rows for a square, scalars for a rotated disk
         depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
         if world_scale is None:               # ... inside the cone at its own depth
-            limit = sub.sign * accept_depth(sub.m.projection, sub.depth, ni * scale)
-            threshold = np.minimum(threshold, limit)
-        blocked = depth < threshold
+            limit = accept_depth(sub.m.projection, sub.depth, ni * scale)
+            if sub.sign < 0:
+                limit = -limit
+            np.minimum(threshold, limit, out=threshold)
+        np.less(depth, threshold, out=blocked)
         count += blocked
-        total += np.where(blocked, depth, 0.0)
+        np.add(total, depth, out=total, where=blocked)      # the blockers' depths, summed in tap order
     found = np.nonzero(count > 0)[0]
     if len(found) == 0:
         return lit
-    mean = total[found] / count[found]
+    mean = total[found] / count[found].astype(np.float64)
     if world_scale is None:
         f_scale = scale_of_depth(sub.m.projection, sub.depth[found], sub.sign * mean)
     else:
@@ -629,6 +774,63 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     if record is not None:
         record["filter"][ask[found]] = f_scale
     return lit
+
+
+def box(r):
+    """The half-extent (k,) of a box of texels that surely holds every tap within r (k,) texels of a
+    sample: r with a margin (:data:`BOX_GROW`, :data:`BOX_PAD`) for the rounding of the taps' positions."""
+    return r * BOX_GROW + BOX_PAD
+
+
+def nearest_norm(soft, dtype):
+    """A norm (``dtype`` scalar) at least that of the search tap nearest the centre, for every
+    sample: a rotated disk's smallest norm, or a bound for the shifted squares
+    (:func:`square_nearest_norm`)."""
+    if soft.shape == "disk":
+        return disk_taps(soft.search, dtype)[2].min()
+    return np.asarray(square_nearest_norm(soft.search), dtype=dtype)[()]
+
+
+_SQUARE_NEAREST = {}
+
+
+def square_nearest_norm(n, grid=256):
+    """An upper bound (float) of the smallest norm max(|a|, |b|) among the n square taps of
+    :func:`unit_taps`, over every Cranley-Patterson shift.
+
+    The smallest norm moves by at most 2 |shift change| (max norm; |2 frac(x) - 1| is continuous
+    across the wrap), so its largest value on a grid of ``grid`` x ``grid`` cell centres plus
+    2 x half a cell (and a little for float32 rounding) bounds it everywhere.  Cached per n.
+    """
+    if n not in _SQUARE_NEAREST:
+        pattern = light_samples.lattice(n)
+        shifts = (np.arange(grid) + 0.5) / grid
+        u1 = np.abs(2.0 * np.mod(pattern[1][:, None] + shifts[None, :], 1.0) - 1.0)       # (n, grid)
+        worst = 0.0
+        for s0 in shifts:                       # one row of shifts at a time: (n, grid) arrays
+            a = np.abs(2.0 * np.mod(pattern[0] + s0, 1.0) - 1.0)
+            worst = max(worst, float(np.maximum(a[:, None], u1).min(axis=0).max()))
+        _SQUARE_NEAREST[n] = min(worst + 1.0 / grid + 2.0 ** -12, 1.0)      # and float32 rounding
+    return _SQUARE_NEAREST[n]
+
+
+def outside_cone(projection, depth, scale, norm, lo):
+    """(k,) bool: no search tap of the samples can pass the cone test, so none counts as a blocker
+    and S = 1 without a tap (world maps from the light's centre: ``depth`` (k,) the receivers' view
+    depths; ``scale`` (k,) the search's; ``norm`` (n,) a rotated disk's tap norms).
+
+    A tap of norm n (|(a, b)|, :func:`unit_taps`) counts only where the
+    stored depth is below L(n) = accept_depth(d_r, n s), which falls as n
+    grows, so L of the smallest norm bounds every tap's; ``lo`` (k,) is the
+    smallest depth of a box holding every tap's texel (the region's, with a
+    margin, :meth:`DepthPyramid.bounds`).  lo >= L rules every tap out.  L
+    is formed by the very operations of the tap loop and rounding is
+    monotone, so the bound holds to the bit.  A receiver's own surface
+    lies outside the cone unless the light grazes it, so this decides
+    lit samples around casters, which the depth test's bounds cannot (a
+    tilted receiver's own depths span more than its bias).
+    """
+    return lo >= accept_depth(projection, depth, norm.min() * scale)      # as the tap loop forms it
 
 
 def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
@@ -670,39 +872,43 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     """S (k,) float32: the fraction of the filter's taps at ``scale`` that pass (with the shortcuts)."""
     out = np.ones(len(block.u), dtype=np.float32)
     ru, rv = block.extent(scale)
-    lo, hi = pyramid.bounds(block.u, block.v, ru, rv)
+    bx, by = box(ru), box(rv)
+    lo, hi = pyramid.bounds(block.u, block.v, bx, by)
     lowest, highest = block.thresholds(ru, rv)
-    umbra = block.inside(ru, rv) & (hi < lowest) & SHORTCUTS     # every texel in reach fails the test
+    umbra = block.inside(bx, by) & (hi < lowest) & SHORTCUTS     # every texel in reach fails the test
     out[umbra] = 0.0
     ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
     if len(ask) == 0:
         return out
     sub = block.subset(ask)
     a, b, _, rotation = unit_taps(soft.taps, soft.shape, sel_ids[ask], soft.light, soft.seed, FILTER_SALT,
-                                  sub.u.dtype)
+                                  sub.u.dtype, with_norm=False)
     vectors, all_in = sub.placed(scale[ask], rotation, ru[ask], rv[ask])
-    acc = np.zeros(len(ask), dtype=np.float32)
+    acc = np.zeros(len(ask), dtype=np.int32)
+    passed = np.empty(len(ask), dtype=bool)
     for i in range(soft.taps):                # the filter taps, each vectorized over the block
         depth, threshold = sub.tap(vectors, all_in, a[i], b[i], stored)
-        acc += threshold <= depth
-    out[ask] = acc / np.float32(soft.taps)
+        acc += np.less_equal(threshold, depth, out=passed)
+    out[ask] = acc.astype(np.float32) / np.float32(soft.taps)
     return out
 
 
 def order_depths(m, dtype, chunk=1 << 16, window=None):
     """The order depths of the whole rendered map ``m``, (res * res,) ``dtype``, +inf where empty:
-    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks.  ``window``:
-    None, or (y0, y1, x0, x1) outside which the map holds no depth (:func:`tiles_window`): only its
-    rows are converted (a cube face drawn in tiles is mostly empty)."""
+    :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks of rows.
+    ``window``: None, or (y0, y1, x0, x1) outside which the map holds no depth
+    (:func:`tiles_window`): only it is converted (a cube face drawn in tiles is mostly empty)."""
     z = m.z_ndc
     res = m.resolution
-    lo, hi = (0, len(z)) if window is None else (window[0] * res, window[1] * res)
-    out = np.empty(len(z), dtype=dtype)
-    out[:lo] = np.inf
-    out[hi:] = np.inf
-    for a in range(lo, hi, chunk):
-        b = min(a + chunk, hi)
-        out[a:b] = m.order_from_ndc(z[a:b])
+    y0, y1, x0, x1 = (0, res, 0, res) if window is None else window
+    out = np.full(len(z), np.inf, dtype=dtype) if (y0, y1, x0, x1) != (0, res, 0, res) else np.empty(len(z), dtype)
+    zz, oo = z.reshape(res, res), out.reshape(res, res)
+    rows = max(chunk // max(x1 - x0, 1), 1)
+
+    def convert(a):                  # each band of rows on its own: the same values on any thread
+        b = min(a + rows, y1)
+        oo[a:b, x0:x1] = m.order_from_ndc(zz[a:b, x0:x1])
+    threads.parallel_map(convert, range(y0, y1, rows), threads.current())
     return out
 
 
@@ -729,8 +935,11 @@ def region_tiles(resolution, blocks, size):
     difference grid of tiles (one bincount per corner) and integrated.
     """
     n = -(-resolution // size)
-    grid = np.zeros((n + 1) * (n + 1), dtype=np.int64)
-    for blk, scale in blocks:
+    side = n + 1
+
+    def corners(item):               # one block's boxes as +-1 counts at their corners (integers)
+        blk, scale = item
+        grid = np.zeros(side * side, dtype=np.int64)
         ru, rv = blk.extent(scale)
         ok = blk.front & np.isfinite(blk.u) & np.isfinite(blk.v)
         u, v, ru, rv = (np.asarray(x[ok], dtype=np.float64) for x in (blk.u, blk.v, ru, rv))
@@ -738,9 +947,12 @@ def region_tiles(resolution, blocks, size):
                           for c, d in ((u - ru, -1.0), (u + ru, 1.0), (v - rv, -1.0), (v + rv, 1.0)))
         keep = (u + ru >= -1) & (u - ru < resolution + 1) & (v + rv >= -1) & (v - rv < resolution + 1)
         x0, x1, y0, y1 = x0[keep], x1[keep] + 1, y0[keep], y1[keep] + 1
-        side = n + 1
         for flat, sign in ((y0 * side + x0, 1), (y0 * side + x1, -1), (y1 * side + x0, -1), (y1 * side + x1, 1)):
             grid += sign * np.bincount(flat, minlength=side * side)
+        return grid
+    grid = np.zeros(side * side, dtype=np.int64)
+    for g in threads.parallel_map(corners, blocks, threads.current()):
+        grid += g
     mask = grid.reshape(n + 1, n + 1).cumsum(0).cumsum(1)[:n, :n] > 0
     if mask.mean() > WHOLE_FRACTION:
         return None
