@@ -501,13 +501,26 @@ class DepthPyramid:
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
         self.inv = np.ldexp(1.0, -np.arange(1, len(sides) + 1))          # 1 / 2^level, exact
         self.lo, self.hi = np.concatenate(los), np.concatenate(his)
+        self.count = len(self.lo)
 
-    def bounds(self, u, v, ru, rv, highest=True, fine=False):
-        """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
-        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region.
-        ``highest`` False: the largest is not gathered (None in its place).  ``fine``: nine blocks of
-        the level below (at most three span the region per axis): a tighter superset for twice the
-        gathers."""
+    @classmethod
+    def layout(cls, resolution):
+        """A pyramid of a ``resolution`` map without depths: its levels' sides only, for
+        :meth:`blocks` (which blocks a look-up will gather, before the map is drawn)."""
+        p = object.__new__(cls)
+        sides, n = [], resolution
+        while n > 1:                  # as __init__ pads odd sides and halves
+            n = -(-n // 2)
+            sides.append(n)
+        p.sides = np.array(sides or [1], dtype=np.int64)
+        p.inv = np.ldexp(1.0, -np.arange(1, len(p.sides) + 1))
+        p.count = int((p.sides * p.sides).sum())
+        return p
+
+    def blocks(self, u, v, ru, rv, fine=False):
+        """The blocks :meth:`bounds` gathers: (level index (k,) intp, 1 / 2^(level index + 1), the
+        level's side, bx0, bx1, by0, by1 (k,) block columns and rows, whole numbers in the dtype ``dt``,
+        and ``dt``).  The blocks bx0 .. bx1 x by0 .. by1 hold every texel within ru, rv of (u, v)."""
         x0, x1 = np.floor(u - ru), np.floor(u + ru)
         y0, y1 = np.floor(v - rv), np.floor(v + rv)
         span = np.maximum(x1 - x0, y1 - y0)
@@ -521,13 +534,22 @@ class DepthPyramid:
         # In the inputs' dtype: 2^-level scales exactly, and block indices are whole numbers, exact
         # while the flat index (level offset + row x side + column) stays below 2^24 (float32), else
         # in float64.
-        dt = span.dtype if len(self.lo) <= 2 ** (np.finfo(span.dtype).nmant + 1) else np.float64
+        dt = span.dtype if self.count <= 2 ** (np.finfo(span.dtype).nmant + 1) else np.float64
         level = level.astype(np.intp)
         inv, side = (np.take(t.astype(dt, copy=False), level) for t in (self.inv, self.sides))
         last = side - 1.0
         bx0, bx1, by0, by1 = (np.minimum(np.maximum(np.floor(np.multiply(c, inv, dtype=dt), out=c), 0.0, out=c),
                                          last, out=c) for c in (x0.astype(dt, copy=False), x1.astype(dt, copy=False),
                                                                 y0.astype(dt, copy=False), y1.astype(dt, copy=False)))
+        return level, inv, side, bx0, bx1, by0, by1, dt
+
+    def bounds(self, u, v, ru, rv, highest=True, fine=False):
+        """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
+        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region.
+        ``highest`` False: the largest is not gathered (None in its place).  ``fine``: nine blocks of
+        the level below (at most three span the region per axis): a tighter superset for twice the
+        gathers."""
+        level, inv, side, bx0, bx1, by0, by1, dt = self.blocks(u, v, ru, rv, fine)
         base = np.take(self.offsets.astype(dt), level)
         cols, rows = (bx0, bx1), (by0, by1)
         if fine:                     # the middle block of three (or the last again)
@@ -833,6 +855,37 @@ def outside_cone(projection, depth, scale, norm, lo):
     return lo >= accept_depth(projection, depth, norm.min() * scale)      # as the tap loop forms it
 
 
+def _first_search(block, scale):
+    """The search scales (k,) cut to the map's own size, and the region's half-extents (ax, ay) and
+    their larger one (reach) per unit of scale (k,): where :func:`narrowed` starts."""
+    ax = np.abs(block.k1u) + np.abs(block.k2u)
+    ay = np.abs(block.k1v) + np.abs(block.k2v)
+    reach = np.maximum(ax, ay)
+    return np.minimum(scale, block.res / np.maximum(reach, 1e-30)).astype(scale.dtype), ax, ay, reach
+
+
+def narrowing_boxes(block, scale, layout):
+    """The texel boxes (x0, x1, y0, y1) (n,) int64, ends excluded, of the pyramid blocks that the first
+    round of :func:`narrowed` gathers for the samples it narrows (``scale`` (k,): the search's,
+    ``layout``: :meth:`DepthPyramid.layout` of the map).
+
+    A map drawn only where it is read must hold these blocks whole: the smallest depth they hold
+    sets the narrowed scale, so an undrawn texel in them (+inf) may narrow a search less than the
+    whole map would, and move every tap.  Later rounds read blocks inside these (a region inside
+    the first, so blocks of the same or a lower level, each inside one of the first's).
+    """
+    scale, ax, ay, reach = _first_search(block, np.asarray(scale).astype(block.u.dtype))
+    wide = np.nonzero(scale * reach > NARROW_TEXELS)[0]
+    if len(wide) == 0:
+        return (np.zeros(0, dtype=np.int64),) * 4
+    s_wide = scale[wide]
+    level, _, _, bx0, bx1, by0, by1, _ = layout.blocks(np.take(block.u, wide), np.take(block.v, wide),
+                                                       s_wide * np.take(ax, wide), s_wide * np.take(ay, wide))
+    size = np.left_shift(np.int64(2), level.astype(np.int64))        # 2^(level index + 1) texels
+    res = block.res
+    return tuple(np.minimum(c.astype(np.int64) * size, res) for c in (bx0, bx1 + 1.0, by0, by1 + 1.0))
+
+
 def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
     """The search scales (k,) narrowed by the nearest depth their regions hold.
 
@@ -847,10 +900,7 @@ def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
     texels are left as they are.
     """
     rounds = SEARCH_ROUNDS if rounds is None else rounds
-    ax = np.abs(block.k1u) + np.abs(block.k2u)          # the region's half-extent per unit of scale
-    ay = np.abs(block.k1v) + np.abs(block.k2v)
-    reach = np.maximum(ax, ay)
-    scale = np.minimum(scale, block.res / np.maximum(reach, 1e-30)).astype(scale.dtype)
+    scale, ax, ay, reach = _first_search(block, scale)
     for _ in range(rounds):
         wide = np.nonzero(scale * reach > NARROW_TEXELS)[0]
         if len(wide) == 0:
@@ -925,17 +975,20 @@ def tiles_window(tiles, resolution):
             int(x[0]) * size, min(int(x[-1] + 1) * size, resolution))
 
 
-def region_tiles(resolution, blocks, size):
+def region_tiles(resolution, blocks, size, narrowing=False):
     """The :class:`core.raster.Tiles` of ``size`` texels that the regions of the samples reach, or None
     when they reach more than :data:`WHOLE_FRACTION` of the map (render it whole).
 
     blocks : (Block, scale (k,)) pairs; a sample's region is the box of its
     taps at that scale (:meth:`Block.extent`, the search's for PCSS) and a
-    texel of margin for rounding.  The boxes are summed into a
+    texel of margin for rounding.  ``narrowing`` (PCSS): the pyramid blocks
+    the search's narrowing reads as well (:func:`narrowing_boxes`), so that
+    it narrows as over the whole map.  The boxes are summed into a
     difference grid of tiles (one bincount per corner) and integrated.
     """
     n = -(-resolution // size)
     side = n + 1
+    layout = DepthPyramid.layout(resolution) if narrowing else None
 
     def corners(item):               # one block's boxes as +-1 counts at their corners (integers)
         blk, scale = item
@@ -947,6 +1000,10 @@ def region_tiles(resolution, blocks, size):
                           for c, d in ((u - ru, -1.0), (u + ru, 1.0), (v - rv, -1.0), (v + rv, 1.0)))
         keep = (u + ru >= -1) & (u - ru < resolution + 1) & (v + rv >= -1) & (v - rv < resolution + 1)
         x0, x1, y0, y1 = x0[keep], x1[keep] + 1, y0[keep], y1[keep] + 1
+        if narrowing:                # texel ends (excluded) to tiles (their ends excluded)
+            nx0, nx1, ny0, ny1 = narrowing_boxes(blk.subset(np.nonzero(ok)[0]), np.asarray(scale)[ok], layout)
+            x0, y0 = np.concatenate([x0, nx0 // size]), np.concatenate([y0, ny0 // size])
+            x1, y1 = np.concatenate([x1, -(-nx1 // size)]), np.concatenate([y1, -(-ny1 // size)])
         for flat, sign in ((y0 * side + x0, 1), (y0 * side + x1, -1), (y1 * side + x0, -1), (y1 * side + x1, 1)):
             grid += sign * np.bincount(flat, minlength=side * side)
         return grid
