@@ -864,10 +864,10 @@ def _first_search(block, scale):
     return np.minimum(scale, block.res / np.maximum(reach, 1e-30)).astype(scale.dtype), ax, ay, reach
 
 
-def narrowing_boxes(block, scale, layout):
+def narrowing_boxes(block, scale, layout, ok=None):
     """The texel boxes (x0, x1, y0, y1) (n,) int64, ends excluded, of the pyramid blocks that the first
     round of :func:`narrowed` gathers for the samples it narrows (``scale`` (k,): the search's,
-    ``layout``: :meth:`DepthPyramid.layout` of the map).
+    ``layout``: :meth:`DepthPyramid.layout` of the map; ``ok`` (k,) bool or None: only these samples).
 
     A map drawn only where it is read must hold these blocks whole: the smallest depth they hold
     sets the narrowed scale, so an undrawn texel in them (+inf) may narrow a search less than the
@@ -875,7 +875,8 @@ def narrowing_boxes(block, scale, layout):
     the first, so blocks of the same or a lower level, each inside one of the first's).
     """
     scale, ax, ay, reach = _first_search(block, np.asarray(scale).astype(block.u.dtype))
-    wide = np.nonzero(scale * reach > NARROW_TEXELS)[0]
+    wide = scale * reach > NARROW_TEXELS
+    wide = np.nonzero(wide if ok is None else wide & ok)[0]
     if len(wide) == 0:
         return (np.zeros(0, dtype=np.int64),) * 4
     s_wide = scale[wide]
@@ -1001,7 +1002,7 @@ def region_tiles(resolution, blocks, size, narrowing=False):
         keep = (u + ru >= -1) & (u - ru < resolution + 1) & (v + rv >= -1) & (v - rv < resolution + 1)
         x0, x1, y0, y1 = x0[keep], x1[keep] + 1, y0[keep], y1[keep] + 1
         if narrowing:                # texel ends (excluded) to tiles (their ends excluded)
-            nx0, nx1, ny0, ny1 = narrowing_boxes(blk.subset(np.nonzero(ok)[0]), np.asarray(scale)[ok], layout)
+            nx0, nx1, ny0, ny1 = narrowing_boxes(blk, scale, layout, ok)
             x0, y0 = np.concatenate([x0, nx0 // size]), np.concatenate([y0, ny0 // size])
             x1, y1 = np.concatenate([x1, -(-nx1 // size)]), np.concatenate([y1, -(-ny1 // size)])
         for flat, sign in ((y0 * side + x0, 1), (y0 * side + x1, -1), (y1 * side + x0, -1), (y1 * side + x1, 1)):
