@@ -847,8 +847,10 @@ class LightMaps:
         the map is rendered in the tiles their regions reach
         (``render="where_read"``: :func:`core.shadows.pcss.region_tiles`, or
         whole when they reach most of it) or whole (``"whole"``), the same S
-        either way (every texel a tap reads is rendered, and the shortcuts
-        only ever see more empty texels); its order depths are taken once
+        either way (every texel a tap reads is rendered, and so is every
+        pyramid block the search's narrowing reads, whose smallest depth sets
+        the search's scale; the exact shortcuts only ever see more empty
+        texels); its order depths are taken once
         (float32 for a world map, float64 in PSM's post-perspective space,
         whose depths crowd together), with their :class:`~core.shadows.pcss.DepthPyramid`.
         """
