@@ -875,7 +875,7 @@ class LightMaps:
             if render == "where_read":
                 with stage("tiles"):
                     tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
-                                              sparse_maps.TILE, narrowing=soft.mode == "pcss")
+                                              sparse_maps.TILE, soft.mode == "pcss")   # and the narrowing's blocks
             drawn = None if progress is None else (
                 lambda f, _, i=i, message=message: progress((i + 0.1 + 0.7 * f) / len(per_map), message))
             buffer = None if state is None else state.take_map_buffer(m.resolution ** 2)
