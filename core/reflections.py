@@ -312,21 +312,87 @@ def _near_far(geometry, centre):
     return max(1e-6 * geometry.scale, 1e-9 * far), far
 
 
-def cube_views(renderer, meshes, resolution, progress=None):
+CULL_RELATIVE = 1e-9     # face_triangles' margins: relative to a vertex's coordinates ...
+CULL_ABSOLUTE = 1e-12    # ... and to the scene's extent from the origin (both far above float64 rounding)
+
+
+def _along(d, axis):
+    """d . axis for coordinate rows ``d`` (three (V,)): one row (or its negative) where ``axis`` is a
+    signed coordinate axis (a cube face's frame, exactly), else the dot product."""
+    nonzero = np.flatnonzero(axis)
+    if len(nonzero) == 1 and abs(axis[nonzero[0]]) == 1.0:
+        k = int(nonzero[0])
+        return d[k] if axis[k] > 0 else -d[k]
+    return d[0] * axis[0] + d[1] * axis[1] + d[2] * axis[2]
+
+
+def face_triangles(geometry, valid, cameras):
+    """Per camera (perspective), the ascending global indices of the ``valid`` (F,) triangles that may
+    cover one of its samples: the others lie wholly outside one of its four side planes or in front
+    of its near plane (all three corners), so they draw no fragment.
+
+    Every vertex is compared with every camera's five planes in one pass
+    (the faces of a cube map share the vertices' offsets from their eye): a
+    corner counts as outside a plane only when it is beyond it by a margin
+    of CULL_RELATIVE of the largest offset plus CULL_ABSOLUTE of the
+    scene's extent from the origin, far more than the rounding of its clip
+    coordinates, while a sample's ray lies half a pixel inside the side
+    planes.  So a triangle left out covers no sample of the rasterizer's,
+    snapped and clipped, and the z-buffer of the others is the full one
+    (:func:`core.visibility.camera_pass`'s ``subset``).
+    """
+    if len(cameras) * 5 > 32:
+        raise ValueError(f"face_triangles: at most 6 cameras per call, got {len(cameras)}")
+    lo, hi = geometry.bounds
+    extent = float(max(np.max(np.abs(lo)), np.max(np.abs(hi)), *(np.max(np.abs(c.eye)) for c in cameras)))
+    codes = np.zeros(len(geometry.positions), dtype=np.uint32)
+    offsets = {}
+    for i, cam in enumerate(cameras):
+        if cam.projection != "perspective":
+            raise ValueError("face_triangles: perspective cameras only")
+        key = tuple(float(x) for x in cam.eye)
+        if key not in offsets:
+            d = [geometry.positions[:, k] - cam.eye[k] for k in range(3)]
+            offsets[key] = d, float(sum(np.max(np.abs(x), initial=0.0) for x in d))
+        d, size = offsets[key]
+        r = cam.world_from_camera[:3, :3]
+        u, v, f = _along(d, r[:, 0]), _along(d, r[:, 1]), _along(d, -r[:, 2])
+        t = math.tan(math.radians(cam.fov_deg) / 2.0)
+        margin = CULL_RELATIVE * (1.0 + 2.0 * t * max(cam.aspect, 1.0)) * size + CULL_ABSOLUTE * extent
+        reach_v = t * f + margin                               # beyond the side plane: |v| > t f + margin
+        reach_u = reach_v if cam.aspect == 1.0 else t * cam.aspect * f + margin
+        tests = (u > reach_u, u < -reach_u, v > reach_v, v < -reach_v,
+                 f < cam.near * (1.0 - CULL_RELATIVE) - margin)
+        for j, out in enumerate(tests):
+            codes |= out.view(np.uint8).astype(np.uint32) << np.uint32(5 * i + j)
+    tri = geometry.triangles
+    common = np.take(codes, tri[:, 0])
+    common &= np.take(codes, tri[:, 1])
+    common &= np.take(codes, tri[:, 2])
+    return [np.flatnonzero(valid & ((common & np.uint32(31 << (5 * i))) == 0)) for i in range(len(cameras))]
+
+
+def cube_views(renderer, meshes, resolution, progress=None, cull=True):
     """The six face renderers of the meshes' cube map (:meth:`core.Renderer.view`), in :data:`FACES` order.
 
     A renderer keeps them (:meth:`core.Renderer.cube_map`), so that the
     variants of a comparison grid share each face's camera pass and
     shadows and differ only in shading.  ``progress(fraction, message)``
     (optional; may raise core.Cancelled) is called within each face's
-    renders, the fraction over the six faces.
+    renders, the fraction over the six faces.  ``cull``: each face's camera
+    pass draws only the triangles that reach its frustum
+    (:func:`face_triangles`; a 90 degree face sees about a sixth of the
+    scene); False draws every triangle, the reference the culled faces
+    equal to the bit.
     """
     geometry = renderer.base_geometry
     centre = object_centre(geometry, meshes)
     near, far = _near_far(geometry, centre)
     views = []
     hidden = without_hidden(geometry, meshes)       # one copy for the six faces (Renderer.surface reads it)
-    for i, cam in enumerate(face_cameras(centre, resolution, near, far)):
+    cameras = face_cameras(centre, resolution, near, far)
+    culled = face_triangles(hidden, hidden.valid, cameras) if cull else [None] * 6
+    for i, cam in enumerate(cameras):
         def face(f, m, i=i):
             # Faces rendered side by side (render_cube_map) report from the caller's thread only.
             if progress is not None and not thread_pool.in_worker():
@@ -335,6 +401,7 @@ def cube_views(renderer, meshes, resolution, progress=None):
         view.cube_centre = centre
         view.face_progress = face
         view.hidden_geometry = (geometry, hidden)
+        view.face_triangles = culled[i]
         views.append(view)
     return views
 

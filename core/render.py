@@ -419,7 +419,8 @@ class Renderer:
             with self.timings.stage("visibility"):     # (after an Embree build, in the second half of the part)
                 self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub((a + b) / 2 if built
                                                                                               else a, b),
-                                            n_threads=self.threads, cutout=cutout, rays=rays)
+                                            n_threads=self.threads, cutout=cutout, rays=rays,
+                                            subset=getattr(self, "face_triangles", None))   # a cube map face's
             self._view_builds["visibility"] += 1
         return self._surface
 

@@ -359,7 +359,63 @@ def camera_ray_directions(camera, index):
     return d / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
 
 
-def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1, rays=None):
+def _subset_zbuffer(geometry, camera, subset, valid, progress, n_threads):
+    """The z-buffer of the valid triangles ``valid`` drawn as only their part ``subset`` (ascending
+    global indices): what :func:`_zbuffer` of all of them gives, to the bit, when the others cover
+    no sample (a cube map's face, :func:`core.reflections.face_triangles`).
+
+    Only the subset's vertices are transformed and projected (a row's clip
+    coordinates are its own: :func:`core.raster.clip_coordinates`).  The
+    drawing order is kept: :func:`core.raster.fragments` draws a chunk's
+    unclipped triangles before its clipped ones, so each run of the subset
+    within one of the full pass's chunks of :data:`core.raster.TRIANGLES_PER_CHUNK`
+    valid triangles is drawn as a chunk of its own, the runs in order, into
+    one buffer (with several threads: consecutive runs per part, the parts'
+    buffers joined in order, as :func:`_zbuffer` does).
+
+    Returns (tri_buf, zbuf, clip (U, 4) of the used vertices, corners (K, 3)
+    of each subset triangle into ``clip``, used (U,) vertex indices).
+    """
+    w, h = camera.width, camera.height
+    rows = np.take(geometry.triangles, subset, axis=0)
+    mark = np.zeros(len(geometry.positions), dtype=bool)
+    mark[rows.reshape(-1)] = True
+    if np.count_nonzero(mark) == 1 < len(mark):
+        mark[int(not mark[0])] = True     # two rows at least: a product of one row may round otherwise
+    used = np.flatnonzero(mark)
+    local = np.zeros(len(mark), dtype=np.int64)
+    local[used] = np.arange(len(used))
+    corners = np.take(local, rows)
+    clip = raster.clip_coordinates(camera.clip_from_world, np.take(geometry.positions, used, axis=0), n_threads)
+    projected = raster.project_vertices(clip, w, h)
+    chunk = np.searchsorted(valid, subset) // raster.TRIANGLES_PER_CHUNK
+    cuts = np.flatnonzero(np.diff(chunk)) + 1
+    runs = list(zip(np.concatenate([[0], cuts]).tolist(), np.concatenate([cuts, [len(subset)]]).tolist()))
+    parts = min(n_threads, len(runs), 1 + ZBUFFER_PARTS_BYTES // max(16 * w * h, 1))
+    per = -(-len(runs) // max(parts, 1))
+    groups = [runs[a:a + per] for a in range(0, len(runs), per)]
+
+    def part(group, tick):
+        # raster.zbuffer's update (the last fragment of the least depth wins), over the group's runs.
+        depth = np.full(w * h, np.inf)
+        tri = np.full(w * h, -1, dtype=np.int64)
+        for j, (a, b) in enumerate(group):
+            for frag in raster.fragments(clip, w, h, ids=subset[a:b], triangles=corners[a:b], projected=projected):
+                np.minimum.at(depth, frag.pixel, frag.depth)
+                win = frag.depth <= depth[frag.pixel]
+                tri[frag.pixel[win]] = frag.tri[win]
+            tick((j + 1) / len(group))
+        return tri, depth
+
+    buffers = threads.polled_map(part, groups, len(groups), progress) if groups else \
+        [(np.full(w * h, -1, dtype=np.int64), np.full(w * h, np.inf))]
+    out = buffers[0]
+    for later in buffers[1:]:
+        out = raster.join_zbuffers(out, later)
+    return out[0], out[1], clip, corners, used
+
+
+def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1, rays=None, subset=None):
     """Rasterize the scene from ``camera`` and reconstruct the visible surface.
 
     Per covered sample, the triangle's plane functions (:func:`triangle_planes`)
@@ -395,6 +451,13 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1, rays=
     to within its vertex snapping; the shadow volumes' evaluation offset
     covers that, :func:`core.shadows.volume.evaluation_offset`).  Not with
     ``cutout`` (the alpha test needs the rasterizer's fragments).
+
+    ``subset``: (K,) int64 ascending global indices of valid triangles that
+    hold every valid triangle able to cover a sample (a cube map's face,
+    culled to its frustum: :func:`core.reflections.face_triangles`), or
+    None.  Rasterized without a cutout, only they are transformed, drawn
+    and set up (:func:`_subset_zbuffer`); the surface is the full pass's to
+    the bit.  Ignored with ``rays`` or ``cutout``.
     """
     def report(a, b):                      # this pass's part [a, b] of the progress
         return None if progress is None else lambda f, m: progress(a + (b - a) * f, "visibility")
@@ -402,15 +465,21 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1, rays=
     w, h = camera.width, camera.height
     clip_from_world = camera.clip_from_world
     valid = np.nonzero(geometry.valid)[0]
-    clip = _clip_coordinates(clip_from_world, geometry.positions, report(0.0, 0.02), n_threads)  # (V, 4)
-    triangles = _valid_triangles(geometry.triangles, valid, report(0.02, 0.05))
-    if rays is not None and cutout is None:
-        tri_buf, zbuf = _cast_rays(rays, camera, valid, report(0.05, 0.8), n_threads), None
-    elif cutout is None:
-        tri_buf, zbuf = _zbuffer(clip, w, h, valid, triangles, report(0.05, 0.8), n_threads)
+    if subset is not None and (rays is not None or cutout is not None):
+        subset = None
+    if subset is not None:
+        tri_buf, zbuf, clip, corners, used = _subset_zbuffer(geometry, camera, subset, valid, report(0.0, 0.8),
+                                                             n_threads)
     else:
-        tri_buf, zbuf = cutout.zbuffer(clip, w, h, ids=valid, triangles=triangles, progress=report(0.05, 0.8))
-    del triangles
+        clip = _clip_coordinates(clip_from_world, geometry.positions, report(0.0, 0.02), n_threads)  # (V, 4)
+        triangles = _valid_triangles(geometry.triangles, valid, report(0.02, 0.05))
+        if rays is not None and cutout is None:
+            tri_buf, zbuf = _cast_rays(rays, camera, valid, report(0.05, 0.8), n_threads), None
+        elif cutout is None:
+            tri_buf, zbuf = _zbuffer(clip, w, h, valid, triangles, report(0.05, 0.8), n_threads)
+        else:
+            tri_buf, zbuf = cutout.zbuffer(clip, w, h, ids=valid, triangles=triangles, progress=report(0.05, 0.8))
+        del triangles
     index = np.nonzero(tri_buf >= 0)[0]
     tri = tri_buf[index]
     if progress is not None:
@@ -429,7 +498,13 @@ def camera_pass(geometry, camera, progress=None, cutout=None, n_threads=1, rays=
     slot[visible] = np.arange(len(visible))
     if progress is not None:
         progress(0.8, "visibility")
-    planes, front = triangle_planes(camera, clip, geometry.triangles[visible], geometry.positions,
+    if subset is not None:      # the visible triangles' corners among the used vertices (clip's rows)
+        rows_visible = np.take(corners, np.searchsorted(subset, visible), axis=0)
+        corner_positions = geometry.positions if camera.projection == "perspective" else \
+            np.take(geometry.positions, used, axis=0)
+    else:
+        rows_visible, corner_positions = geometry.triangles[visible], geometry.positions
+    planes, front = triangle_planes(camera, clip, rows_visible, corner_positions,
                                     progress=report(0.8, 0.85), n_threads=n_threads)
     eye = camera.eye[:, None]
     perspective = camera.projection == "perspective"
