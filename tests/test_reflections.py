@@ -141,6 +141,86 @@ def test_a_hidden_object_still_casts_its_shadow_into_its_cube_map():
     assert b[centre, centre].mean() < 0.5 * a[centre, centre].mean()
 
 
+def culling_scene(width=40, height=30):
+    """The chrome ball in a room (the cube map's centre inside the room's bounding box: its walls cross
+    every face's edges), spheres on the faces' edges and corners, and triangles that cross, or lie
+    within, the faces' near plane at the ball's centre."""
+    room = scenes.box((6.0, 5.0, 4.0), (0.3, 0.2, 1.5), name="room")
+    meshes = [core.Mesh(*core.primitives.plane(8, 4), material_ids=2, name="ground"),
+              core.Mesh(scenes.sphere(0.7, (0, 0, 0.7), 24, 12).vertices,
+                        scenes.sphere(0.7, (0, 0, 0.7), 24, 12).triangles, material_ids=0, name="ball"),
+              core.Mesh(room.vertices, room.triangles, transform=room.transform, material_ids=3, name="room")]
+    for k, at in enumerate([(1.5, 1.5, 0.7), (-1.2, 0.1, 1.9), (1.3, -1.3, 2.0), (0.0, -1.8, 0.7), (0.2, 0.1, 2.6)]):
+        s = scenes.sphere(0.5, at, 16, 8, name=f"s{k}")
+        meshes.append(core.Mesh(s.vertices, s.triangles, transform=s.transform, material_ids=1 + k % 3,
+                                name=s.name))
+    mats = [chrome("cube_map"), _material("red", ambient=0.2, diffuse=(0.8, 0.2, 0.1), specular=0.3),
+            _material("green", ambient=0.2, diffuse=(0.3, 0.5, 0.3), specular=0.0),
+            _material("grey", ambient=0.2, diffuse=(0.5, 0.5, 0.6), specular=0.2)]
+    cam = scenes.camera((0, -2.5, 1.6), (0, 0, 0.7), width, height, far=200)
+    scene = core.Scene(meshes, mats, [core.PointLight((1.8, -1.4, 2.8), intensity=10)], cam, ambient=0.1)
+    # The near plane at the centre the faces will have: triangles reaching into it, and one within it.
+    geometry = Renderer(scene).base_geometry
+    centre = reflections.object_centre(geometry, [1])
+    near = reflections._near_far(geometry, centre)[0]
+    c = centre
+    close = np.array([c + (0.5 * near, 0.2 * near, 0.0), c + (2.0, 1.0, 0.5), c + (2.0, -1.2, -0.3),   # +x near
+                      c + (0.1 * near, -0.3 * near, 0.2 * near), c + (-1.5, 0.4, 1.5), c + (0.3, 1.6, 1.4),
+                      c + (0.2 * near, 0.1 * near, 0.0), c + (-0.3 * near, 0.2 * near, 0.1 * near),
+                      c + (0.1 * near, -0.4 * near, 0.3 * near)])                                 # within it
+    meshes.append(core.Mesh(close, np.arange(9).reshape(3, 3), material_ids=1, name="near"))
+    return core.Scene(meshes, mats, scene.lights, cam, ambient=0.1)
+
+
+@pytest.mark.parametrize("shadows, threads", [("none", 1), ("none", 2), ("raytraced", 2), ("shadow_map", 1)])
+def test_culled_cube_map_faces_equal_the_unculled_faces_to_the_bit(shadows, threads):
+    scene = culling_scene()
+    renderer = Renderer(scene, threads=threads, reflection_options={"cube_map_resolution": 24})
+    renderer.render(lighting=CT, shadows=shadows)
+    culled = reflections.cube_views(renderer, [1], 24)
+    full = reflections.cube_views(renderer, [1], 24, cull=False)
+    valid = np.count_nonzero(culled[0].hidden_geometry[1].valid)
+    kept = [len(v.face_triangles) for v in culled]
+    assert max(kept) < valid and min(kept) < valid / 2, (kept, valid)     # the culling does cull
+    for a, b in zip(culled, full):
+        ra, rb = a.render(CT, shadows=shadows), b.render(CT, shadows=shadows)
+        for image in ("color", "alpha", "depth", "triangle", "normal", "shadow"):
+            assert np.array_equal(getattr(ra, image), getattr(rb, image)), image
+    faces = reflections.render_cube_map(renderer, [1], 24, CT, shadows=shadows, views=culled).faces
+    reference = reflections.render_cube_map(renderer, [1], 24, CT, shadows=shadows, views=full).faces
+    assert np.array_equal(faces, reference)
+    assert np.array_equal(renderer.cube_map(1, CT, shadows=shadows).faces, reference)    # the renderer's culls
+
+
+def test_the_triangles_a_face_leaves_out_draw_no_fragment():
+    # A soup of triangles of every size around a centre, from 1e-7 to 10 units away (many cross the
+    # faces' side planes and the near plane); what each face leaves out, drawn alone, covers nothing.
+    rng = np.random.default_rng(7)
+    centre = np.array([0.4, -0.3, 1.1])
+    n = 4000
+    direction = rng.normal(size=(3 * n, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    points = centre + direction * 10.0 ** rng.uniform(-7, 1, size=(3 * n, 1))
+    mesh = core.Mesh(points, np.arange(3 * n).reshape(n, 3), name="soup")
+    scene = core.Scene([mesh], [core.Material()], [core.PointLight((0, 0, 5))],
+                       scenes.camera((0, -5, 1), (0, 0, 1), 16, 16))
+    geometry = Renderer(scene).base_geometry
+    near, far = 1e-6, 100.0
+    cams = reflections.face_cameras(centre, 30, near, far)
+    subsets = reflections.face_triangles(geometry, geometry.valid, cams)
+    for cam, subset in zip(cams, subsets):
+        left_out = np.setdiff1d(np.arange(n), subset)
+        assert 0 < len(subset) < n and len(left_out) > n / 4
+        clip = core.raster.clip_coordinates(cam.clip_from_world, geometry.positions)
+        drawn = sum(len(f.pixel) for f in core.raster.fragments(clip, cam.width, cam.height,
+                                                               triangles=geometry.triangles[left_out]))
+        assert drawn == 0
+        full = core.visibility.camera_pass(geometry, cam)
+        part = core.visibility.camera_pass(geometry, cam, subset=subset)
+        assert np.array_equal(full.tri_buffer, part.tri_buffer) and np.array_equal(full.zbuffer, part.zbuffer)
+        assert np.array_equal(full.bary, part.bary) and np.array_equal(full.position, part.position)
+
+
 def test_reflection_options_are_validated():
     assert reflections.read_options(None) == {"cube_map_resolution": 256}
     for bad in ({"cube_map_resolution": 2}, {"cube_map_resolution": 1.5}, {"cube_map_resolution": True}):
