@@ -6,7 +6,12 @@ a ground plane, 196k triangles, a point light and a spotlight, no shadows):
 - a reflection cube map of 6 x 256^2 at most 0.4 s: one sphere's material
   is "cube_map"; the figure is the renderer's "reflections: cube map"
   stage (six face renders from its centre, the sphere hidden), measured on
-  a new renderer each time (the cube map is cached per renderer);
+  a new renderer each time (the cube map is cached per renderer).  Beside
+  it, the same cube map with every face drawing every triangle (the
+  unculled reference, ``core.reflections.cube_views(cull=False)``), timed
+  in alternation with it, checked equal to the bit, and the culled faces'
+  stages summed over the six faces (exclusive with --threads 1; with
+  several threads the faces overlap);
 - ray-traced mirrors at most 0.15 s at 960x540 when a mirror fills the
   view: every mesh (the spheres and the ground) is a "mirror", seen from
   above so that every pixel is a mirror sample; the
@@ -21,7 +26,7 @@ all threads: the renders use every core, so CPU time can exceed the wall
 time) are printed, each with the target beside it (on a loaded machine the
 CPU time is the steadier figure).
 
-    .venv/bin/python bench/bench_reflections.py [--repeat 5] [--no-record] [--threads N]
+    .venv/bin/python bench/bench_reflections.py [--repeat 5] [--no-record] [--threads N] [--only cube|mirrors]
 """
 
 import argparse
@@ -40,6 +45,7 @@ from bench_render import scene as render_scene  # noqa: E402
 from report import record  # noqa: E402
 
 import core  # noqa: E402
+from core import reflections  # noqa: E402
 
 
 def with_kind(scene, material, kind):
@@ -98,19 +104,8 @@ def every_mesh(scene, kind):
     return out
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=5)
-    parser.add_argument("--no-record", action="store_true", help="only print; leave docs/benchmarks.md as it is")
-    parser.add_argument("--threads", type=int, default=None,
-                        help="the renderers' threads (default: all cores); 1 gives the steadier CPU figures on a "
-                             "loaded machine (implies --no-record)")
-    args = parser.parse_args(argv)
-    threads = args.threads
-    if threads is not None:
-        args.no_record = True
-    rows = []
-
+def cube_figure(threads, repeat):
+    """The cube map's figure (printed), its row for docs/benchmarks.md."""
     scene, mesh = cube_map_scene()
     scene = with_kind(scene, 3, "cube_map")
 
@@ -119,21 +114,46 @@ def main(argv=None):
         r.render(lighting="blinn_phong")
         return r.cube_map(mesh, "blinn_phong")
 
-    def cube_only():
+    def unculled():
+        r = core.Renderer(scene, threads=threads)
+        r.surface()
+        resolution = r.reflection_options["cube_map_resolution"]
+        t, c = time.perf_counter(), time.process_time()
+        cube = reflections.render_cube_map(r, [mesh], resolution, "blinn_phong",
+                                           views=reflections.cube_views(r, [mesh], resolution, cull=False))
+        return time.perf_counter() - t, time.process_time() - c, cube
+
+    cube()
+    unculled()
+    runs, reference, stages = [], [], {}
+    for _ in range(repeat):                  # alternating: both see the same load
         r = core.Renderer(scene, threads=threads)
         r.surface()
         t, c = time.perf_counter(), time.process_time()
-        r.cube_map(mesh, "blinn_phong")
-        return time.perf_counter() - t, time.process_time() - c
-
-    cube()
-    runs = [cube_only() for _ in range(args.repeat)]
+        culled = r.cube_map(mesh, "blinn_phong")
+        runs.append((time.perf_counter() - t, time.process_time() - c))
+        for view in r._cube_views[mesh]:
+            for name, sec in view.timings.seconds.items():
+                w0, c0 = stages.get(name, (0.0, 0.0))
+                stages[name] = (w0 + sec / repeat, c0 + view.timings.cpu_seconds[name] / repeat)
+        rw, rc, ref = unculled()
+        reference.append((rw, rc))
+        if not np.array_equal(culled.faces, ref.faces):
+            raise SystemExit("bench_reflections: the culled cube map differs from the unculled one")
     wall, cpu = statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
+    ref_wall, ref_cpu = statistics.median(r[0] for r in reference), statistics.median(r[1] for r in reference)
     print(f"reflection cube map, 6 x 256^2, {scene.triangle_count} triangles: {wall:.3f} s wall "
           f"({verdict(wall, 0.4)}), {cpu:.3f} s CPU ({verdict(cpu, 0.4)}); target 0.4 s")
-    rows.append((f"reflection cube map, 6 x 256^2, {scene.triangle_count / 1000:.0f}k triangles",
-                 f"{wall:.3f} s (CPU {cpu:.3f} s)", "0.4 s"))
+    print(f"  unculled reference (every face draws every triangle): {ref_wall:.3f} s wall, {ref_cpu:.3f} s CPU; "
+          "the faces equal to the bit")
+    split = ", ".join(f"{name} {w:.3f} s ({c:.3f} s CPU)" for name, (w, c) in stages.items())
+    print(f"  the six faces' stages, summed: {split}; the rest (the faces' triangle sets, the views) "
+          f"{wall - sum(w for w, _ in stages.values()):.3f} s")
+    return (f"reflection cube map, 6 x 256^2, {scene.triangle_count / 1000:.0f}k triangles",
+            f"{wall:.3f} s (CPU {cpu:.3f} s)", "0.4 s")
 
+def mirror_figure(threads, repeat):
+    """The mirrors' figure (printed), its row for docs/benchmarks.md."""
     mirror = mirror_scene()
     plain = core.Renderer(every_mesh(mirror, "none"), threads=threads)
     traced = core.Renderer(every_mesh(mirror, "mirror"), threads=threads)
@@ -141,16 +161,36 @@ def main(argv=None):
     embree = traced.timings.seconds.get("raytraced: Embree scene", 0.0)
     share = float(np.mean(r.triangle >= 0))
     # Both renderers keep their camera pass: a render is then the shading, the mirrors and the resolve.
-    base_wall, base_cpu = timed(lambda: plain.render(lighting="blinn_phong"), args.repeat)
-    full_wall, full_cpu = timed(lambda: traced.render(lighting="blinn_phong"), args.repeat)
+    base_wall, base_cpu = timed(lambda: plain.render(lighting="blinn_phong"), repeat)
+    full_wall, full_cpu = timed(lambda: traced.render(lighting="blinn_phong"), repeat)
     added, added_cpu = full_wall - base_wall, full_cpu - base_cpu
     print(f"ray-traced mirrors at 960x540 ({100 * share:.0f}% of the pixels mirror): +{added:.3f} s wall "
           f"({verdict(added, 0.15)}), +{added_cpu:.3f} s CPU ({verdict(added_cpu, 0.15)}) over the shading's "
           f"{base_wall:.3f} s wall, {base_cpu:.3f} s CPU; target 0.15 s; the Embree scene, built once per "
           f"renderer: {embree:.3f} s")
-    rows.append((f"ray-traced mirrors added at 960x540, {100 * share:.0f}% of the pixels mirror",
-                 f"{added:.3f} s (CPU {added_cpu:.3f} s); + {embree:.2f} s to build the Embree scene once "
-                 "per geometry", "0.15 s"))
+    return (f"ray-traced mirrors added at 960x540, {100 * share:.0f}% of the pixels mirror",
+            f"{added:.3f} s (CPU {added_cpu:.3f} s); + {embree:.2f} s to build the Embree scene once "
+            "per geometry", "0.15 s")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--no-record", action="store_true", help="only print; leave docs/benchmarks.md as it is")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="the renderers' threads (default: all cores); 1 gives the steadier CPU figures on a "
+                             "loaded machine (implies --no-record)")
+    parser.add_argument("--only", choices=("cube", "mirrors"), default=None,
+                        help="one of the two figures (implies --no-record)")
+    args = parser.parse_args(argv)
+    threads = args.threads
+    if args.only is not None or threads is not None:
+        args.no_record = True
+    rows = []
+    if args.only != "mirrors":
+        rows.append(cube_figure(threads, args.repeat))
+    if args.only != "cube":
+        rows.append(mirror_figure(threads, args.repeat))
     if not args.no_record:
         load = os.getloadavg()[0]
         record("reflections", rows, note=f"Medians of {args.repeat}; the first call of each is a warm-up; load "

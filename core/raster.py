@@ -555,6 +555,7 @@ def _emit(t, width, depth_only=False, at=None):
 
 # Outcode bits of a clip-space vertex.
 _RIGHT, _LEFT, _TOP, _BOTTOM, _NEAR, _FAR, _GUARD = 1, 2, 4, 8, 16, 32, 64
+CLIPPED = _NEAR | _FAR | _GUARD    # the bits of project_vertices' codes whose triangles fragments clips
 
 
 def _outcodes(v, clip_far):

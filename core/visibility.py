@@ -371,7 +371,10 @@ def _subset_zbuffer(geometry, camera, subset, valid, progress, n_threads):
     within one of the full pass's chunks of :data:`core.raster.TRIANGLES_PER_CHUNK`
     valid triangles is drawn as a chunk of its own, the runs in order, into
     one buffer (with several threads: consecutive runs per part, the parts'
-    buffers joined in order, as :func:`_zbuffer` does).
+    buffers joined in order, as :func:`_zbuffer` does).  Consecutive runs are
+    drawn in one call where that keeps the order: while no run but the last
+    has a triangle to clip, and that last one, if it has, lies within the
+    call's first chunk.
 
     Returns (tri_buf, zbuf, clip (U, 4) of the used vertices, corners (K, 3)
     of each subset triangle into ``clip``, used (U,) vertex indices).
@@ -389,10 +392,23 @@ def _subset_zbuffer(geometry, camera, subset, valid, progress, n_threads):
     clip = raster.clip_coordinates(camera.clip_from_world, np.take(geometry.positions, used, axis=0), n_threads)
     projected = raster.project_vertices(clip, w, h)
     chunk = np.searchsorted(valid, subset) // raster.TRIANGLES_PER_CHUNK
-    cuts = np.flatnonzero(np.diff(chunk)) + 1
-    runs = list(zip(np.concatenate([[0], cuts]).tolist(), np.concatenate([cuts, [len(subset)]]).tolist()))
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(chunk)) + 1]).astype(np.int64)
+    codes = projected[0]
+    either = np.take(codes, corners[:, 0]) | np.take(codes, corners[:, 1]) | np.take(codes, corners[:, 2])
+    clipped = np.maximum.reduceat((either & raster.CLIPPED) != 0, starts).tolist() if len(subset) else []
+    # Runs joined into one call of the rasterizer while no run before the last has a triangle it
+    # clips (which it would draw after the others of its chunk), and a last run that has lies in the
+    # call's first chunk (the rasterizer's chunks of a call without clipped triangles draw in order).
+    runs, bounds = [], (starts.tolist() + [len(subset)]) if len(subset) else []
+    for r in range(len(bounds) - 1):
+        a, b = bounds[r], bounds[r + 1]
+        if runs and not runs[-1][2] and (not clipped[r] or b - runs[-1][0] <= raster.TRIANGLES_PER_CHUNK):
+            runs[-1] = (runs[-1][0], b, clipped[r])
+        else:
+            runs.append((a, b, clipped[r]))
+    runs = [(a, b) for a, b, _ in runs]
     parts = min(n_threads, len(runs), 1 + ZBUFFER_PARTS_BYTES // max(16 * w * h, 1))
-    per = -(-len(runs) // max(parts, 1))
+    per = max(-(-len(runs) // max(parts, 1)), 1)
     groups = [runs[a:a + per] for a in range(0, len(runs), per)]
 
     def part(group, tick):
