@@ -408,19 +408,20 @@ class Renderer:
 
     def surface(self):
         if self._surface is None:
-            geometry = self.base_geometry
+            geometry, subset = self.base_geometry, None
             if self._hidden:
                 shared = getattr(self, "hidden_geometry", None)       # a cube map's six faces share one
-                geometry = shared[1] if shared is not None and shared[0] is geometry else \
-                    reflections.without_hidden(geometry, self._hidden)
+                if shared is not None and shared[0] is geometry:
+                    geometry, subset = shared[1], getattr(self, "face_triangles", None)   # (and its triangles)
+                else:
+                    geometry = reflections.without_hidden(geometry, self._hidden)
             cutout = Cutout.of(self.scene, geometry)
             a, b = _VISIBILITY
             rays, built = self._camera_rays(cutout, self.progress.sub(a, (a + b) / 2))
             with self.timings.stage("visibility"):     # (after an Embree build, in the second half of the part)
                 self._surface = camera_pass(geometry, self.camera, progress=self.progress.sub((a + b) / 2 if built
                                                                                               else a, b),
-                                            n_threads=self.threads, cutout=cutout, rays=rays,
-                                            subset=getattr(self, "face_triangles", None))   # a cube map face's
+                                            n_threads=self.threads, cutout=cutout, rays=rays, subset=subset)
             self._view_builds["visibility"] += 1
         return self._surface
 
