@@ -9,9 +9,9 @@ a ground plane, 196k triangles, a point light and a spotlight, no shadows):
   a new renderer each time (the cube map is cached per renderer).  Beside
   it, the same cube map with every face drawing every triangle (the
   unculled reference, ``core.reflections.cube_views(cull=False)``), timed
-  in alternation with it, checked equal to the bit, and the culled faces'
+  in alternation with it, checked equal to the bit, and the median run's
   stages summed over the six faces (exclusive with --threads 1; with
-  several threads the faces overlap);
+  several threads the faces overlap and the rest comes out negative);
 - ray-traced mirrors at most 0.15 s at 960x540 when a mirror fills the
   view: every mesh (the spheres and the ground) is a "mirror", seen from
   above so that every pixel is a mirror sample; the
@@ -125,17 +125,19 @@ def cube_figure(threads, repeat):
 
     cube()
     unculled()
-    runs, reference, stages = [], [], {}
+    runs, reference, splits = [], [], []
     for _ in range(repeat):                  # alternating: both see the same load
         r = core.Renderer(scene, threads=threads)
         r.surface()
         t, c = time.perf_counter(), time.process_time()
         culled = r.cube_map(mesh, "blinn_phong")
         runs.append((time.perf_counter() - t, time.process_time() - c))
+        stages = {}
         for view in r._cube_views[mesh]:
             for name, sec in view.timings.seconds.items():
                 w0, c0 = stages.get(name, (0.0, 0.0))
-                stages[name] = (w0 + sec / repeat, c0 + view.timings.cpu_seconds[name] / repeat)
+                stages[name] = (w0 + sec, c0 + view.timings.cpu_seconds[name])
+        splits.append(stages)
         rw, rc, ref = unculled()
         reference.append((rw, rc))
         if not np.array_equal(culled.faces, ref.faces):
@@ -146,9 +148,11 @@ def cube_figure(threads, repeat):
           f"({verdict(wall, 0.4)}), {cpu:.3f} s CPU ({verdict(cpu, 0.4)}); target 0.4 s")
     print(f"  unculled reference (every face draws every triangle): {ref_wall:.3f} s wall, {ref_cpu:.3f} s CPU; "
           "the faces equal to the bit")
+    middle = sorted(range(repeat), key=lambda i: runs[i][0])[repeat // 2]      # the median run's split
+    stages = splits[middle]
     split = ", ".join(f"{name} {w:.3f} s ({c:.3f} s CPU)" for name, (w, c) in stages.items())
-    print(f"  the six faces' stages, summed: {split}; the rest (the faces' triangle sets, the views) "
-          f"{wall - sum(w for w, _ in stages.values()):.3f} s")
+    print(f"  the median run's six faces' stages, summed: {split}; the rest (the faces' triangle sets, the "
+          f"views, the cube map) {runs[middle][0] - sum(w for w, _ in stages.values()):.3f} s")
     return (f"reflection cube map, 6 x 256^2, {scene.triangle_count / 1000:.0f}k triangles",
             f"{wall:.3f} s (CPU {cpu:.3f} s)", "0.4 s")
 
