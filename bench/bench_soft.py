@@ -36,7 +36,6 @@ import os
 import platform
 import statistics
 import sys
-import time
 import warnings
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -47,22 +46,11 @@ import bench_render  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_render import scene as render_scene  # noqa: E402
 from bench_volumes import soft_cases  # noqa: E402
+from report import median_timed, run_timed  # noqa: E402
 
 import core  # noqa: E402
 from core import threads as thread_pool  # noqa: E402
 from core.shadows import ShadowState, raytrace, volume  # noqa: E402
-
-
-def timed(fn, repeat):
-    """(median wall seconds, median CPU seconds) of ``fn()`` over ``repeat`` calls after one warm-up."""
-    fn()
-    wall, cpu = [], []
-    for _ in range(repeat):
-        w, c = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - w)
-        cpu.append(time.process_time() - c)
-    return statistics.median(wall), statistics.median(cpu)
 
 
 def line(label, wall, cpu, target, unit="s"):
@@ -93,12 +81,10 @@ class Bench:
 
         def call():
             return core.shadows.compute(technique, one, self.geometry, self.surface, options, state=state)
-        figures = timed(call, repeat)
+        figures = median_timed(call, repeat)
         if steps:                 # one more call, its steps' wall times (the technique's StageTimes)
             state.timings.clear()
-            w = time.perf_counter()
-            call()
-            w = time.perf_counter() - w
+            _, w, _ = run_timed(call)
             split = dict(state.timings.seconds)
             split["other (reach, samples, set-up)"] = w - sum(split.values())
             print("    steps, wall: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in split.items()))
@@ -175,10 +161,9 @@ def pcss_against(old_tree, repeat, n_threads):
         times = {"old": ([], []), "new": ([], [])}
         for _ in range(repeat):
             for name in ("old", "new"):
-                w, c = time.perf_counter(), time.process_time()
-                runs[name, ln]()
-                times[name][0].append(time.perf_counter() - w)
-                times[name][1].append(time.process_time() - c)
+                _, w, c = run_timed(runs[name, ln])
+                times[name][0].append(w)
+                times[name][1].append(c)
         (ow, oc), (nw, nc) = times["old"], times["new"]
         print(f"  {ln:<6s} old: wall {min(ow):.3f} / {statistics.median(ow):.3f} s, CPU {min(oc):.3f} / "
               f"{statistics.median(oc):.3f} s;  new: wall {min(nw):.3f} / {statistics.median(nw):.3f} s, "

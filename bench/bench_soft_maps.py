@@ -15,9 +15,7 @@ figure), and the hard map's time for comparison.
 import argparse
 import os
 import platform
-import statistics
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
@@ -25,6 +23,7 @@ sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
 from bench_render import scene as render_scene  # noqa: E402
+from report import median_timed  # noqa: E402
 
 import core  # noqa: E402
 from core.shadows import ShadowState  # noqa: E402
@@ -34,17 +33,8 @@ TARGET = 0.4
 
 def timed(technique, scene, state, options, repeat):
     """Median wall and CPU seconds of core.shadows.compute over ``repeat`` calls (after one warm-up)."""
-    def run():
-        core.shadows.compute(technique, scene, state.geometry, state.surface, options, state=state)
-    run()
-    wall, cpu = [], []
-    for _ in range(repeat):
-        w, c = time.perf_counter(), time.process_time()
-        run()
-        wall.append(time.perf_counter() - w)
-        cpu.append(time.process_time() - c)
-    return statistics.median(wall), statistics.median(cpu)
-
+    return median_timed(lambda: core.shadows.compute(technique, scene, state.geometry, state.surface, options,
+                                                     state=state), repeat)
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
