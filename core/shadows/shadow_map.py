@@ -104,6 +104,7 @@ post-perspective space.  Samples come as (3, K) coordinate rows.
 from __future__ import annotations
 
 import math
+from contextlib import nullcontext
 from typing import NamedTuple
 
 import numpy as np
@@ -348,9 +349,10 @@ class DepthMap:
             return None if progress is None else lambda f, msg: progress(a + (b - a) * f, msg)
 
         if len(depth) and n:
-            rasterize_depth(casters.vertices @ m, self.resolution, casters.triangles, depth, at, part(0.0, split))
+            rasterize_depth(pcss.product(casters.vertices, m), self.resolution, casters.triangles, depth, at,
+                            part(0.0, split))
         if len(depth) and n_corners:
-            rasterize_depth(casters.corners @ m, self.resolution, None, depth, at, part(split, 1.0))
+            rasterize_depth(pcss.product(casters.corners, m), self.resolution, None, depth, at, part(split, 1.0))
         return depth
 
     def release(self):
@@ -568,8 +570,12 @@ def cube_maps(centre, near, far, resolution, pcf, reverse=False, widen=1.0):
 def cube_face(centre, points):
     """Index (K,) of the cube face whose frustum holds each of the points (3, K) (the major axis)."""
     d = points - np.asarray(centre, dtype=np.float64)[:, None]
-    axis = np.argmax(np.abs(d), axis=0)
-    negative = d[axis, np.arange(d.shape[1])] < 0
+    ax, ay, az = np.abs(d)
+    # argmax over the rows (the first of equal ones), written per row: no strided reduction.
+    x_major = (ax >= ay) & (ax >= az)
+    y_major = ~x_major & (ay >= az)
+    axis = np.where(x_major, 0, np.where(y_major, 1, 2))
+    negative = np.where(x_major, d[0], np.where(y_major, d[1], d[2])) < 0
     return axis * 2 + negative
 
 
@@ -591,8 +597,8 @@ def tan_of_cos(cos):
 
 def homogeneous_divide(matrix, points):
     """Points (3, K) through the (4, 4) ``matrix`` and divided by w, (3, K)."""
-    h = matrix[:3, :3] @ points + matrix[:3, 3:4]
-    w = matrix[3, :3] @ points + matrix[3, 3]
+    h = pcss.product(matrix[:3, :3], points) + matrix[:3, 3:4]     # in blocks: no OpenBLAS threads
+    w = pcss.product(matrix[3, :3], points) + matrix[3, 3]
     return h / w
 
 
@@ -823,7 +829,7 @@ class LightMaps:
         inverse = np.linalg.inv(self.clip_from_world)
 
         def scale(found, mean):
-            p = points[:, found]
+            p = np.take(points, found, axis=1)
             _, _, order, _ = m.project(p)
             if m.projection == "perspective":
                 eye = m.eye[:, None]
@@ -831,7 +837,7 @@ class LightMaps:
             else:
                 sign = -1.0 if m.reverse else 1.0
                 x = p + (sign * (mean - order)) * m.forward[:, None]
-            return self.soft.scale_of_world(world[:, found], homogeneous_divide(inverse, x))
+            return self.soft.scale_of_world(np.take(world, found, axis=1), homogeneous_divide(inverse, x))
         return scale
 
     def soft_shadow(self, casters, bias_slope=1.0, progress=None, state=None, render="where_read"):
@@ -850,6 +856,9 @@ class LightMaps:
         lit = np.ones(len(self), dtype=np.float32)
         per_map = list(self.per_map())
         dtype = np.float32 if self.clip_from_world is None else np.float64
+
+        def stage(name):            # the steps' wall times (state.timings), for the benchmarks
+            return nullcontext() if state is None else state.timings.stage(f"soft maps: {name}")
         for i, (m, sel_all) in enumerate(per_map):
             message = f"shadow map: {self.light.name} {m.name}"
             if progress is not None:
@@ -857,28 +866,33 @@ class LightMaps:
             n_threads = threads.current()
             # Blocks of samples are independent: built and looked up on the render's threads
             # (each block's S depends on its own samples only, so any thread count gives the same S).
-            blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
-                                          self.blocks(sel_all), n_threads)
+            with stage("blocks"):
+                blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
+                                              self.blocks(sel_all), n_threads)
             tiles = None
             if render == "where_read":
-                tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
-                                          sparse_maps.TILE)
+                with stage("tiles"):
+                    tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
+                                              sparse_maps.TILE)
             drawn = None if progress is None else (
                 lambda f, _, i=i, message=message: progress((i + 0.1 + 0.7 * f) / len(per_map), message))
             buffer = None if state is None else state.take_map_buffer(m.resolution ** 2)
-            if tiles is None:
-                m.render(casters, buffer, drawn)
-            else:
-                z = np.full(m.resolution ** 2, np.inf) if buffer is None else buffer
-                z.fill(np.inf)
-                m.z_ndc = z
-                m.draw(casters, z, tiles, drawn)
+            with stage("draw"):
+                if tiles is None:
+                    m.render(casters, buffer, drawn)
+                else:
+                    z = np.full(m.resolution ** 2, np.inf) if buffer is None else buffer
+                    z.fill(np.inf)
+                    m.z_ndc = z
+                    m.draw(casters, z, tiles, drawn)
             # Drawn in tiles, the map holds depths only inside their bounding box (depth-only
             # drawing cuts every span to the wanted tiles it crosses; the alpha test's fragments
             # are not cut, so cut-out casters keep the whole map): +inf elsewhere.
-            window = None if tiles is None or casters.alpha is not None else pcss.tiles_window(tiles, m.resolution)
-            stored = pcss.order_depths(m, dtype, window=window)
-            pyramid = pcss.DepthPyramid(stored, m.resolution, window)
+            with stage("depths and pyramid"):
+                window = None if tiles is None or casters.alpha is not None else pcss.tiles_window(tiles,
+                                                                                                  m.resolution)
+                stored = pcss.order_depths(m, dtype, window=window)
+                pyramid = pcss.DepthPyramid(stored, m.resolution, window)
 
             def look(item, m=m, stored=stored, pyramid=pyramid):
                 sel, blk = item
@@ -890,8 +904,9 @@ class LightMaps:
                     # from the centre: the rim that reaches it is taken as unblocked (core.shadows.pcss).
                     lit[sel] = np.where(_pick(soft.rim_only, sel), np.float32(1.0), lit[sel])
 
-            threads.parallel_map(look, blocks, n_threads, None if progress is None else (   # per block (may cancel)
-                lambda f, _, i=i, message=message: progress((i + 0.8 + 0.2 * f) / len(per_map), message)))
+            with stage("lookups"):
+                threads.parallel_map(look, blocks, n_threads, None if progress is None else (   # per block (may cancel)
+                    lambda f, _, i=i, message=message: progress((i + 0.8 + 0.2 * f) / len(per_map), message)))
             del stored, pyramid, blocks
             if state is not None:
                 state.give_map_buffer(m.z_ndc)
@@ -972,9 +987,9 @@ def caster_triangles(geometry, light, orientation):
     if not sign.any():
         return np.nonzero(geometry.valid)[0]
     if isinstance(light, DirectionalLight):
-        facing = geometry.face_normal @ -np.asarray(light.direction)
+        facing = pcss.product(geometry.face_normal, -np.asarray(light.direction))
     else:
-        facing = geometry.face_normal @ np.asarray(light.position) - geometry.plane_d
+        facing = pcss.product(geometry.face_normal, np.asarray(light.position)) - geometry.plane_d
     keep = geometry.valid & ((sign == 0) | (facing * sign > 0))
     return np.nonzero(keep)[0]
 
@@ -1005,7 +1020,7 @@ def depth_range(position, points, geometry):
     near = NEAR_FRACTION * far
     if geometry.valid.any():
         n = geometry.face_normal[geometry.valid]
-        gap = np.abs(n @ position - geometry.plane_d[geometry.valid])
+        gap = np.abs(pcss.product(n, position) - geometry.plane_d[geometry.valid])
         near = min(near, 0.25 * float(gap.min()))
     return max(near, NEAR_MIN_FRACTION * far), far
 
@@ -1037,7 +1052,7 @@ def constant_bias(light, points, bias_constant, axes=None):
     if isinstance(light, DirectionalLight):
         if axes is None:
             r = view_from_world(np.zeros(3), light.direction)[:3, :3]
-            axes = r @ points
+            axes = pcss.product(r, points)
         extent = max((float(np.ptp(axes[i])) for i in range(3)), default=0.0) if axes.shape[1] else 0.0
         return bias_constant * extent
     position = np.asarray(light.position, dtype=np.float64)
@@ -1151,7 +1166,7 @@ def light_maps(light, geometry, points, normals, opts):
         for i, probe in enumerate(cube_maps(position, near, far, cres, 1)):
             sel = np.nonzero(face == i)[0]
             if len(sel):
-                widen = max(widen, soft.widen(probe, 1.0, points[:, sel], sel))
+                widen = max(widen, soft.widen(probe, 1.0, np.take(points, sel, axis=1), sel))
         if widen > 1.0:
             notes.append(f"faces widened x {widen:.3g} for the soft filter's search")
     maps = cube_maps(position, near, far, cres, pcf, widen=widen)
