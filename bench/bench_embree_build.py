@@ -24,23 +24,17 @@ import os
 import platform
 import statistics
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
 from bench_render import scene as bench_scene  # noqa: E402
+from report import run_timed  # noqa: E402
 
 import core  # noqa: E402
 from core.geometry import SceneGeometry  # noqa: E402
 from core.shadows import embree_build, raytrace  # noqa: E402
-
-
-def timed(fn):
-    wall, cpu = time.perf_counter(), time.process_time()
-    out = fn()
-    return out, time.perf_counter() - wall, time.process_time() - cpu
 
 
 def main():
@@ -75,25 +69,26 @@ def main():
     real_commit = embree_build.DirectScene.commit
 
     def commit(self):
-        _, wall, cpu = timed(lambda: real_commit(self))
+        _, wall, cpu = run_timed(lambda: real_commit(self))
         commits.append((wall, cpu))
 
     embree_build.DirectScene.commit = commit
     rows = {"geometry": [], "Embree, NumPy fill": [], "  of which commit (BVH build)": [],
             "Embree, embreex TriangleMesh": [], "cold set-up to the camera pass": []}
     for _ in range(args.rounds):
-        rows["geometry"].append(timed(lambda: SceneGeometry(scene))[1:])
+        rows["geometry"].append(run_timed(lambda: SceneGeometry(scene))[1:])
         del commits[:]
-        rows["Embree, NumPy fill"].append(timed(lambda: raytrace.EmbreeScene(geometry))[1:])
+        rows["Embree, NumPy fill"].append(run_timed(lambda: raytrace.EmbreeScene(geometry))[1:])
         rows["  of which commit (BVH build)"].append(tuple(map(sum, zip(*commits))) if commits else (0.0, 0.0))
-        rows["Embree, embreex TriangleMesh"].append(timed(lambda: raytrace.EmbreeScene(geometry, fill="embreex"))[1:])
+        rows["Embree, embreex TriangleMesh"].append(
+            run_timed(lambda: raytrace.EmbreeScene(geometry, fill="embreex"))[1:])
 
         def setup():
             r = core.Renderer(scene)
             r._rays_wanted = True          # what render(shadows="raytraced") sets before its camera pass
             return r._camera_rays(None, r.progress)
 
-        rows["cold set-up to the camera pass"].append(timed(setup)[1:])
+        rows["cold set-up to the camera pass"].append(run_timed(setup)[1:])
     embree_build.DirectScene.commit = real_commit
     print(f"median of {args.rounds}, interleaved (wall s / CPU s):")
     for name, values in rows.items():

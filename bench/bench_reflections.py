@@ -34,7 +34,6 @@ import copy
 import os
 import statistics
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
@@ -42,7 +41,7 @@ sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
 from bench_render import scene as render_scene  # noqa: E402
-from report import record  # noqa: E402
+from report import median_timed, record, run_timed  # noqa: E402
 
 import core  # noqa: E402
 from core import reflections  # noqa: E402
@@ -55,17 +54,6 @@ def with_kind(scene, material, kind):
     m.reflection = kind
     out.materials[material] = m
     return out
-
-
-def timed(fn, repeat):
-    fn()                                          # warm up
-    wall, cpu = [], []
-    for _ in range(repeat):
-        t, c = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - t)
-        cpu.append(time.process_time() - c)
-    return statistics.median(wall), statistics.median(cpu)
 
 
 def verdict(seconds, target):
@@ -118,10 +106,9 @@ def cube_figure(threads, repeat):
         r = core.Renderer(scene, threads=threads)
         r.surface()
         resolution = r.reflection_options["cube_map_resolution"]
-        t, c = time.perf_counter(), time.process_time()
-        cube = reflections.render_cube_map(r, [mesh], resolution, "blinn_phong",
-                                           views=reflections.cube_views(r, [mesh], resolution, cull=False))
-        return time.perf_counter() - t, time.process_time() - c, cube
+        cube, t, c = run_timed(lambda: reflections.render_cube_map(
+            r, [mesh], resolution, "blinn_phong", views=reflections.cube_views(r, [mesh], resolution, cull=False)))
+        return t, c, cube
 
     cube()
     unculled()
@@ -129,9 +116,8 @@ def cube_figure(threads, repeat):
     for _ in range(repeat):                  # alternating: both see the same load
         r = core.Renderer(scene, threads=threads)
         r.surface()
-        t, c = time.perf_counter(), time.process_time()
-        culled = r.cube_map(mesh, "blinn_phong")
-        runs.append((time.perf_counter() - t, time.process_time() - c))
+        culled, t, c = run_timed(lambda r=r: r.cube_map(mesh, "blinn_phong"))
+        runs.append((t, c))
         stages = {}
         for view in r._cube_views[mesh]:
             for name, sec in view.timings.seconds.items():
@@ -165,8 +151,8 @@ def mirror_figure(threads, repeat):
     embree = traced.timings.seconds.get("raytraced: Embree scene", 0.0)
     share = float(np.mean(r.triangle >= 0))
     # Both renderers keep their camera pass: a render is then the shading, the mirrors and the resolve.
-    base_wall, base_cpu = timed(lambda: plain.render(lighting="blinn_phong"), repeat)
-    full_wall, full_cpu = timed(lambda: traced.render(lighting="blinn_phong"), repeat)
+    base_wall, base_cpu = median_timed(lambda: plain.render(lighting="blinn_phong"), repeat)
+    full_wall, full_cpu = median_timed(lambda: traced.render(lighting="blinn_phong"), repeat)
     added, added_cpu = full_wall - base_wall, full_cpu - base_cpu
     print(f"ray-traced mirrors at 960x540 ({100 * share:.0f}% of the pixels mirror): +{added:.3f} s wall "
           f"({verdict(added, 0.15)}), +{added_cpu:.3f} s CPU ({verdict(added_cpu, 0.15)}) over the shading's "
