@@ -97,6 +97,12 @@ def check_threads(threads):
 
 
 PROGRESS_INTERVAL = 0.05    # seconds: calls within one stage closer than this are not passed on
+# The shading's normals and material parameters are made beside the shadows (Renderer._shading_inputs)
+# only up to this many samples (960x540 at one sample a pixel): they are then alive through the
+# shadow pass's peak, at about 20-25 bytes a sample (+35-50 MiB at 1920x1080 and 1M triangles,
+# measured by bench/bench_memory.py), for about 0.02 s of a 960x540 frame on two cores.  Larger
+# renders make them after the shadows, within the memory the issue's figures allow.
+EARLY_SHADING_MAX_SAMPLES = 1 << 19
 
 
 class _Progress:
@@ -638,13 +644,16 @@ class Renderer:
     def _shading_inputs(self, geometry, shading, weighting, interpolation):
         """The shading's normals and material parameters, started on a pool thread while the
         shadows are traced (:func:`core.threads.started`; neither pass reads the other's), or
-        None (one thread, flat shading, or both made already).  The future's result is
+        None (one thread, flat shading, both made already, or more than
+        :data:`EARLY_SHADING_MAX_SAMPLES` samples).  The future's result is
         (normals key, normals, params or None), for the caller's thread to keep: the very
         arrays :meth:`normals` and :meth:`material_params` would make."""
         key = ("smooth", weighting, interpolation)
         if shading == "flat" or key in self._normals:      # (flat: the normals the shadows' reach makes)
             return None
         surf = self.surface()
+        if surf.count > EARLY_SHADING_MAX_SAMPLES:        # large: not alive through the shadows' peak
+            return None
         bary = self.barycentrics(interpolation)
         base = self.base_geometry if self._params is None else None
 

@@ -86,3 +86,22 @@ def test_a_cancel_in_the_shadows_waits_for_the_shading_inputs_and_the_next_rende
     expected = core.Renderer(scene, threads=1).render(shadows="raytraced")
     again = core.Renderer(scene, threads=2, cache=r.cache).render(shadows="raytraced")
     assert np.array_equal(expected.color.view(np.uint8), again.color.view(np.uint8))
+
+
+def test_large_renders_make_the_shading_inputs_after_the_shadows(monkeypatch):
+    """Above EARLY_SHADING_MAX_SAMPLES the normals and parameters are not made beside the
+    shadows (they would be alive through the shadow pass's peak), with the same image."""
+    import sys
+    render_module = sys.modules["core.render"]
+    scene = _small_scene()
+    r = core.Renderer(scene, threads=2)
+    early = r._shading_inputs(r.geometry("area"), "phong", "area", "perspective")
+    assert early is not None
+    early.result()
+    monkeypatch.setattr(render_module, "EARLY_SHADING_MAX_SAMPLES", r.surface().count - 1)
+    r2 = core.Renderer(scene, threads=2)
+    assert r2._shading_inputs(r2.geometry("area"), "phong", "area", "perspective") is None
+    a = core.Renderer(scene, threads=1).render(shadows="raytraced")
+    b = r2.render(shadows="raytraced")
+    assert np.array_equal(a.color.view(np.uint8), b.color.view(np.uint8))
+    assert r2._view_builds["material params"] == 1
