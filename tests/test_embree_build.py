@@ -11,6 +11,7 @@ scene must then come from TriangleMesh with the same answers.
 
 import gc
 import os
+import sys
 import types
 import warnings
 
@@ -388,3 +389,28 @@ def test_meshes_without_instances_keep_nothing_more():
     for m in meshes:
         same.normals(m, np.ascontiguousarray(m.vertices.T), True)
         assert same.known == {}
+
+
+def test_a_host_programs_own_embree_is_the_one_called(fresh, monkeypatch):
+    """Where the process's global symbol scope defines Embree's functions (a host program linked
+    with an Embree of its own, as Debian's Blender 4.3 for Cycles), embreex's calls bind there
+    (ELF's rules), so the direct path must call that one too: calling the copy beside embreex on
+    the host Embree's device crashed.  Simulated with the embreex.libs copy as the host's."""
+    geometry = SceneGeometry(_scene("spheres"))
+    rays = _rays(np.random.default_rng(4), 2000)
+    reference = _answers(raytrace.EmbreeScene(geometry, fill="embreex"), *rays)
+    handle = embree_build._open_loaded(embree_build._library_path(raytrace._EMBREEX[0]))
+    monkeypatch.setattr(embree_build, "_global_scope", lambda: handle)
+    scene = raytrace.EmbreeScene(geometry, fill="numpy")
+    assert embree_build._LIB.path.startswith("the process's global scope")
+    _assert_same(_answers(scene, *rays), reference)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ELF's global scope")
+def test_without_a_host_embree_the_copy_beside_embreex_is_called(fresh):
+    """Python loads embreex's modules (and the Embree beside them) RTLD_LOCAL: in a plain
+    interpreter the global scope has no rtc* functions, and the direct path opens embreex.libs."""
+    geometry = SceneGeometry(_scene("spheres"))
+    raytrace.EmbreeScene(geometry, fill="numpy")
+    assert embree_build._global_scope() is None
+    assert "embreex.libs" in embree_build._LIB.path

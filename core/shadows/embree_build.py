@@ -143,13 +143,34 @@ def _open_loaded(path):
     return ctypes.CDLL(path, mode=os.RTLD_NOLOAD)     # OSError unless already loaded
 
 
+def _global_scope():
+    """On Linux, a handle of the process's global symbol scope if it defines Embree's functions
+    (a host program linked with an Embree of its own), else None.
+
+    embreex's modules bind their rtc* calls by ELF's rules: the first definition in the global
+    scope wins over the copy beside them.  Distribution builds of Blender (Debian's, Blender
+    4.3) link the system's Embree for Cycles, so embreex's scenes and devices there are made by
+    that Embree; calling the copy in embreex.libs on them crashed (rtcNewGeometry, a segfault
+    in the real Blender 4.3).  So the functions are taken from where embreex's come from.
+    (macOS's two-level namespace and Windows bind each module to its own library: no such case.)
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    everything = ctypes.CDLL(None)
+    return everything if hasattr(everything, "rtcNewGeometry") else None
+
+
 def _load(embreex_package):
     """The :class:`_Library`, or None (the reason kept) when it cannot be found or lacks a function."""
     global _LIB
     if _LIB is None and _REASON is None:
         try:
-            path = _library_path(embreex_package)
-            _LIB = _Library(_open_loaded(path), path)
+            host = _global_scope()
+            if host is not None:
+                _LIB = _Library(host, "the process's global scope (a host program's own Embree)")
+            else:
+                path = _library_path(embreex_package)
+                _LIB = _Library(_open_loaded(path), path)
         except (LookupError, OSError, AttributeError) as exc:
             return _off(f"embreex's Embree library unusable ({type(exc).__name__}: {exc})")
     return _LIB
