@@ -32,15 +32,22 @@ def empty_linear_scene(bpy, width, height):
     return scene
 
 
-def ball_camera(bpy, scene):
-    """The camera of the ball tests: 6 m in front of :func:`principled_ball`, 1.5 m up, 35 mm."""
+def add_camera(bpy, scene, location, rotation, lens=None):
+    """A camera object "Camera" at ``location`` with Euler ``rotation`` (radians) and, if given,
+    the focal length ``lens`` (mm), linked to ``scene`` and made its camera."""
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    cam.location = (0.0, -6.0, 1.5)
-    cam.rotation_euler = (math.radians(80), 0.0, 0.0)
-    cam.data.lens = 35.0
+    cam.location = location
+    cam.rotation_euler = rotation
+    if lens is not None:
+        cam.data.lens = lens
     scene.collection.objects.link(cam)
     scene.camera = cam
     return cam
+
+
+def ball_camera(bpy, scene):
+    """The camera of the ball tests: 6 m in front of :func:`principled_ball`, 1.5 m up, 35 mm."""
+    return add_camera(bpy, scene, (0.0, -6.0, 1.5), (math.radians(80), 0.0, 0.0), lens=35.0)
 
 
 def principled_ball(bpy, name, **inputs):
@@ -102,12 +109,7 @@ def build_simple_scene(bpy, width=64, height=48, light=True, camera=True):
         lamp_ob.location = (2.0, -1.0, 4.0)
         scene.collection.objects.link(lamp_ob)
     if camera:
-        cam = bpy.data.cameras.new("Camera")
-        cam_ob = bpy.data.objects.new("Camera", cam)
-        cam_ob.location = (0.0, -6.0, 3.0)
-        cam_ob.rotation_euler = (1.1, 0.0, 0.0)
-        scene.collection.objects.link(cam_ob)
-        scene.camera = cam_ob
+        add_camera(bpy, scene, (0.0, -6.0, 3.0), (1.1, 0.0, 0.0))
     return scene
 
 

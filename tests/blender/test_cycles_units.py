@@ -25,7 +25,7 @@ import os
 
 import numpy as np
 import pytest
-from blender_support import empty_linear_scene, render_cycles_direct
+from blender_support import add_camera, empty_linear_scene, render_cycles_direct
 from failures import save_failure
 
 WIDTH, HEIGHT = 96, 72
@@ -71,11 +71,7 @@ def build_scene(bpy, kind):
     box_f = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
     add("Box", box_v, box_f, location=(0.0, 0.3, 0.0))
 
-    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    cam.location = (0.0, -6.0, 6.5)
-    cam.rotation_euler = (math.radians(40), 0.0, 0.0)
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    add_camera(bpy, scene, (0.0, -6.0, 6.5), (math.radians(40), 0.0, 0.0))
 
     energy, location = LIGHTS[kind]
     data = bpy.data.lights.new("Light", kind)

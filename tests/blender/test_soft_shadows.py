@@ -30,7 +30,7 @@ import os
 
 import numpy as np
 import pytest
-from blender_support import CYCLES_RENDERS, render_cycles_direct
+from blender_support import CYCLES_RENDERS, add_camera, render_cycles_direct
 from failures import save_failure
 from test_cycles_units import build_scene as build_box_scene
 
@@ -220,12 +220,8 @@ def build_terminator_scene(bpy):
     bsdf.inputs["Specular IOR Level"].default_value = 0.0
     sphere = samples.uv_sphere(scene, "Sphere", lambert, 12, 8, 1.0, (0.0, 0.0, 0.0), smooth=True)
     assert sphere.shadow_terminator_geometry_offset == pytest.approx(0.1)    # Cycles' default
-    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    cam.data.lens = 50.0
-    cam.location = (0.0, -5.0, 0.6)
-    cam.rotation_euler = (-cam.location).to_track_quat("-Z", "Y").to_euler()
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    eye = Vector((0.0, -5.0, 0.6))
+    add_camera(bpy, scene, eye, (-eye).to_track_quat("-Z", "Y").to_euler(), lens=50.0)
     data = bpy.data.lights.new("Sun", "SUN")
     data.energy, data.angle = 3.0, 0.0
     sun = bpy.data.objects.new("Sun", data)

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 import pytest
-from blender_support import render_cycles_direct
+from blender_support import add_camera, render_cycles_direct
 
 SIZE = 128
 MIN_PSNR = 30.0
@@ -74,12 +74,7 @@ def _base_scene(bpy, sun_rotation=(30.0, 15.0, 0.0)):
     sun.data.angle = 0.0
     sun.rotation_euler = tuple(math.radians(a) for a in sun_rotation)
     scene.collection.objects.link(sun)
-    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    cam.location = (0.0, -3.2, 3.2)
-    cam.rotation_euler = (math.radians(45), 0.0, 0.0)
-    cam.data.lens = 40
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    add_camera(bpy, scene, (0.0, -3.2, 3.2), (math.radians(45), 0.0, 0.0), lens=40)
     return scene
 
 
