@@ -130,13 +130,13 @@ OPTIONS = (
            note="shadow rays per sample towards a light with a size (area, radius, sun angle); 256 converges"),
     Option("soft_shadow_seed", 0, "int", 0, 2 ** 31 - 1,
            note="the seed of the soft shadows' per-pixel pattern rotation"),
-    # A first pass of a quarter of the rays; the rest only where the light may be partly visible.
+    # A first pass of half of the rays; the rest only where the light may be partly visible.
     Option("soft_shadow_adaptive", True, "choice", choices=(True, False)),
 )
 DEFAULT_RAY_OFFSET = OPTIONS[0].default
 CONVERGED_SOFT_SHADOW_RAYS = 256   # the soft-shadow reference's rays per sample (scores)
 SOFT_RAYS_PER_CHUNK = 1 << 18      # soft-shadow rays alive at once (<= 265 bytes each: 66 MB)
-FIRST_PASS_STRIDE = 2              # the adaptive first pass traces every 4th ray of the pattern ...
+FIRST_PASS_STRIDE = 2              # the adaptive first pass traces every 2nd ray of the pattern ...
 FIRST_PASS_MIN_RAYS = 8            # ... when there are at least this many
 
 NUMPY_FALLBACK_MAX_TRIANGLES = 2000
@@ -751,7 +751,7 @@ def first_pass_rays(rays, adaptive=True):
     converged mode (at least :data:`CONVERGED_SOFT_SHADOW_RAYS` rays: a reference traces every ray).
 
     The first pass is every :data:`FIRST_PASS_STRIDE`-th point of the lattice, (i + 1/2) / N
-    in steps of 4 / N along its stratified axis: itself a stratified lattice of N / 4 points.
+    in steps of 2 / N along its stratified axis: itself a stratified lattice of N / 2 points.
     """
     if not adaptive or rays < FIRST_PASS_MIN_RAYS or rays >= CONVERGED_SOFT_SHADOW_RAYS:
         return None, None
@@ -782,7 +782,7 @@ def soft_visibility(light, geometry, points, normals, magnitude, occluders, samp
     progress : callable(fraction, message) or None, called per chunk
     n_threads : the chunks run on that many threads (each sample's S
         depends on its own rays only: the same S for any count)
-    adaptive : the first pass (``soft_shadow_adaptive``, :func:`first_pass_rays`): a quarter
+    adaptive : the first pass (``soft_shadow_adaptive``, :func:`first_pass_rays`): half
         of the rays first; where they all carry weight and agree, S is 1 or 0 without the rest
     """
     k = points.shape[1]
