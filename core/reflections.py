@@ -397,11 +397,9 @@ def cube_views(renderer, meshes, resolution, progress=None, cull=True):
             # Faces rendered side by side (render_cube_map) report from the caller's thread only.
             if progress is not None and not thread_pool.in_worker():
                 progress((i + f) / 6.0, f"reflections: cube map face {FACES[i][0]}")
-        view = renderer.view(cam, hidden=meshes, progress=face)
+        view = renderer.view(cam, hidden=meshes, progress=face, without_hidden=(geometry, hidden), subset=culled[i])
         view.cube_centre = centre
         view.face_progress = face
-        view.hidden_geometry = (geometry, hidden)
-        view.face_triangles = culled[i]
         views.append(view)
     return views
 

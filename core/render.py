@@ -324,6 +324,8 @@ class Renderer:
         self._cube_part = (0.0, 1.0)    # the part of the shading stage the cube map being made reports in
         self._hidden = ()           # meshes left out of the camera pass (a cube map's own object)
         self._parent = None         # the renderer a view was made from (view())
+        self._without_hidden = None  # view(): (base geometry, that geometry less the hidden meshes)
+        self._subset = None         # view(): the triangles its camera pass draws (a cube face's), or None
         self._drop_view()
 
     @property
@@ -416,9 +418,9 @@ class Renderer:
         if self._surface is None:
             geometry, subset = self.base_geometry, None
             if self._hidden:
-                shared = getattr(self, "hidden_geometry", None)       # a cube map's six faces share one
+                shared = self._without_hidden             # a cube map's six faces share one
                 if shared is not None and shared[0] is geometry:
-                    geometry, subset = shared[1], getattr(self, "face_triangles", None)   # (and its triangles)
+                    geometry, subset = shared[1], self._subset    # (and its triangles)
                 else:
                     geometry = reflections.without_hidden(geometry, self._hidden)
             cutout = Cutout.of(self.scene, geometry)
@@ -587,7 +589,7 @@ class Renderer:
         prog(1.0, "done")
         return mirror_result(result) if self.scene.camera.mirrored else result
 
-    def view(self, camera, hidden=(), progress=None):
+    def view(self, camera, hidden=(), progress=None, without_hidden=None, subset=None):
         """A renderer of this scene seen by ``camera`` (a reflection cube map's face).
 
         It shares this renderer's :class:`SceneCache` (the geometry, the
@@ -595,12 +597,18 @@ class Renderer:
         ``hidden`` (indices), which still cast shadows; reflective materials
         there reflect the environment (one bounce, :mod:`core.reflections`).
         ``progress`` as for the constructor (may raise :class:`Cancelled`).
+        ``without_hidden``: (the base geometry, it less the hidden meshes),
+        one copy shared by several views (used while the base geometry is
+        that one); ``subset``: the triangles the camera pass draws, as
+        :func:`core.visibility.camera_pass` takes them (a cube face's,
+        :func:`core.reflections.face_triangles`), read with ``without_hidden``.
         """
         scene = copy.copy(self.scene)
         scene.camera = camera
         r = Renderer(scene, 1, self.shadow_options, progress, cache=self.cache, threads=self.threads,
                      visibility=self.visibility)
         r._hidden, r._parent = tuple(int(i) for i in hidden), self
+        r._without_hidden, r._subset = without_hidden, subset
         return r
 
     def cube_map(self, mesh, lighting="phong", shading="phong", shadows="none", interpolation="perspective",

@@ -179,8 +179,8 @@ def test_culled_cube_map_faces_equal_the_unculled_faces_to_the_bit(shadows, thre
     renderer.render(lighting=CT, shadows=shadows)
     culled = reflections.cube_views(renderer, [1], 24)
     full = reflections.cube_views(renderer, [1], 24, cull=False)
-    valid = np.count_nonzero(culled[0].hidden_geometry[1].valid)
-    kept = [len(v.face_triangles) for v in culled]
+    valid = np.count_nonzero(culled[0]._without_hidden[1].valid)
+    kept = [len(v._subset) for v in culled]
     assert max(kept) < valid and min(kept) < valid / 2, (kept, valid)     # the culling does cull
     for a, b in zip(culled, full):
         ra, rb = a.render(CT, shadows=shadows), b.render(CT, shadows=shadows)
