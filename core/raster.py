@@ -728,12 +728,19 @@ def zbuffer(clip, width, height, *, ids=None, triangles=None, cull=None, progres
     n = width * height
     depth = np.full(n, np.inf)
     tri = np.full(n, -1, dtype=np.int64)
-    for frag in fragments(clip, width, height, ids=ids, triangles=triangles, cull=cull, progress=progress,
-                          projected=projected):
+    draw(tri, depth, fragments(clip, width, height, ids=ids, triangles=triangles, cull=cull, progress=progress,
+                               projected=projected))
+    return tri, depth
+
+
+def draw(tri, depth, frags):
+    """The depth test of :func:`zbuffer`: the fragments ``frags`` (an iterable of :class:`Fragments`)
+    drawn into the buffers ``tri`` and ``depth`` in place, each pixel keeping the last fragment of
+    the least depth (so fragments drawn by several calls in order give one call's buffers)."""
+    for frag in frags:
         np.minimum.at(depth, frag.pixel, frag.depth)
         win = frag.depth <= depth[frag.pixel]
         tri[frag.pixel[win]] = frag.tri[win]
-    return tri, depth
 
 
 def join_zbuffers(first, later):

@@ -412,14 +412,12 @@ def _subset_zbuffer(geometry, camera, subset, valid, progress, n_threads):
     groups = [runs[a:a + per] for a in range(0, len(runs), per)]
 
     def part(group, tick):
-        # raster.zbuffer's update (the last fragment of the least depth wins), over the group's runs.
+        # raster.zbuffer's depth test, over the group's runs in order.
         depth = np.full(w * h, np.inf)
         tri = np.full(w * h, -1, dtype=np.int64)
         for j, (a, b) in enumerate(group):
-            for frag in raster.fragments(clip, w, h, ids=subset[a:b], triangles=corners[a:b], projected=projected):
-                np.minimum.at(depth, frag.pixel, frag.depth)
-                win = frag.depth <= depth[frag.pixel]
-                tri[frag.pixel[win]] = frag.tri[win]
+            raster.draw(tri, depth, raster.fragments(clip, w, h, ids=subset[a:b], triangles=corners[a:b],
+                                                     projected=projected))
             tick((j + 1) / len(group))
         return tri, depth
 
