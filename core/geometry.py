@@ -7,7 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .normals import face_cross, normal_matrices, normalize, unit_columns, vertex_normal_sums
+from .normals import face_cross, normal_matrices, transform_normals, unit_columns, vertex_normal_sums
 
 SAME_MESH_CANDIDATES = 4   # distinct meshes of one shape and sampled rows compared against (_SameMeshes)
 
@@ -125,7 +125,7 @@ class SceneGeometry:
             if mesh.normals is None:
                 source = np.ascontiguousarray(unit_columns(nm @ sums)[0].T)
             else:
-                source = normalize(mesh.normals.reshape(-1, 3) @ nm.T)   # normals.transform_normals
+                source = transform_normals(nm, mesh.normals.reshape(-1, 3))
             if progress is not None:
                 progress((f0 + 0.5 * (f1 - f0)) / max(n_faces, 1), "geometry")
             # A zero shading normal (a vertex of only degenerate faces, or a zero

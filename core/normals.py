@@ -48,10 +48,10 @@ def normalize(v, eps=1e-30):
     return v / np.maximum(n, eps)[..., None]
 
 
-def transform_normals(world_from_object, normals):
-    """Object-space normals (..., 3) to unit world-space normals."""
-    nm = normal_matrix(world_from_object)
-    return normalize(normals @ nm.T)
+def transform_normals(normal_mat, normals):
+    """Object-space normals (..., 3) to unit world-space normals by the (3, 3) normal matrix
+    ``normal_mat`` (:func:`normal_matrix`, or a row of :func:`normal_matrices`)."""
+    return normalize(normals @ normal_mat.T)
 
 
 def _columns(vertices):
