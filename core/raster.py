@@ -789,3 +789,28 @@ def clip_coordinates(clip_from_world, positions, n_threads=1):
 
     threads.parallel_map(block, threads.ranges(n, BLAS_ROWS), n_threads)
     return out
+
+
+def blocked_product(a, b):
+    """a @ b of a long (N, k) ``a`` and a small ``b``, or a small ``a`` and a long (k, N) ``b``, in
+    blocks of :data:`BLAS_ROWS` along N (:func:`core.threads.ranges`), in the caller's thread.
+
+    OpenBLAS splits a larger product over threads of its own, which then busy-wait on another
+    core for about 0.1 s of CPU time (measured, :func:`clip_coordinates`): the core the passes'
+    own threads use next.  Each element is its own dot product, the same in any block of two or
+    more (checked, tests/test_pcss_shortcuts.py), so the blocks join to the one product's array
+    to the bit.
+    """
+    a, b = np.asarray(a), np.asarray(b)
+    rows = BLAS_ROWS
+    if a.ndim == 2 and len(a) > rows:
+        out = np.empty(a.shape[:1] + b.shape[1:], dtype=np.result_type(a, b))
+        for lo, hi in threads.ranges(len(a), rows):
+            out[lo:hi] = a[lo:hi] @ b
+        return out
+    if b.ndim == 2 and b.shape[1] > rows:
+        out = np.empty(a.shape[:-1] + b.shape[1:], dtype=np.result_type(a, b))
+        for lo, hi in threads.ranges(b.shape[1], rows):
+            out[..., lo:hi] = a @ b[:, lo:hi]
+        return out
+    return a @ b

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import core
+from core import raster
 from core.shadows import pcss
 from tests.scenes import box, camera, ground, sphere
 
@@ -210,11 +211,11 @@ def test_the_search_fit_measuring_few_samples_gives_the_factor_of_all(case):
 
 
 def test_the_blocked_products_join_to_the_one_products_array_to_the_bit():
-    """pcss.product cuts long matrix products into blocks (so that OpenBLAS's own threads never wake
+    """raster.blocked_product cuts long matrix products into blocks (so that OpenBLAS's own threads never wake
     and spin beside the maps' threads); every element must be the one product's."""
     rng = np.random.default_rng(5)
     for shape_a, shape_b in [((98153, 4), (4, 4)), ((196160, 3), (3,)), ((3,), (3, 330166)), ((2, 3), (3, 70001)),
                              ((3, 3), (3, 40000)), ((16385, 3), (3,)), ((100, 4), (4, 4))]:
         a = rng.normal(size=shape_a) * 10.0 ** rng.uniform(-3, 3, size=shape_a)
         b = rng.normal(size=shape_b)
-        assert np.array_equal(pcss.product(a, b), a @ b), (shape_a, shape_b)
+        assert np.array_equal(raster.blocked_product(a, b), a @ b), (shape_a, shape_b)

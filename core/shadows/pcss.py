@@ -151,31 +151,6 @@ FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
 
 
-def product(a, b):
-    """a @ b of a long (N, k) ``a`` and a small ``b``, or a small ``a`` and a long (k, N) ``b``, in
-    blocks of :data:`core.raster.BLAS_ROWS` along N (:func:`core.threads.ranges`).
-
-    OpenBLAS splits a larger product over threads of its own, which then busy-wait on another
-    core for about 0.1 s of CPU time (measured): the core the soft maps' own threads use next.
-    A block this small runs in the caller's thread.  Each element is its own dot product, the
-    same in any block of two or more (checked, tests/test_pcss_shortcuts.py), so the blocks
-    join to the one product's array to the bit.
-    """
-    a, b = np.asarray(a), np.asarray(b)
-    rows = raster.BLAS_ROWS
-    if a.ndim == 2 and len(a) > rows:
-        out = np.empty(a.shape[:1] + b.shape[1:], dtype=np.result_type(a, b))
-        for lo, hi in threads.ranges(len(a), rows):
-            out[lo:hi] = a[lo:hi] @ b
-        return out
-    if b.ndim == 2 and b.shape[1] > rows:
-        out = np.empty(a.shape[:-1] + b.shape[1:], dtype=np.result_type(a, b))
-        for lo, hi in threads.ranges(b.shape[1], rows):
-            out[..., lo:hi] = a @ b[:, lo:hi]
-        return out
-    return a @ b
-
-
 def is_soft(light, filter_name):
     """True when ``light`` (with a size) is filtered softly by ``filter_name``."""
     return filter_name != "pcf" and light_samples.is_soft(light)
@@ -277,7 +252,7 @@ class SoftFilter:
         ext = 0.0
         for row in axes:
             r = np.asarray(row, dtype=np.float64)
-            e = self.scale * (np.abs(product(r, self.e1)) + np.abs(product(r, self.e2)))
+            e = self.scale * (np.abs(raster.blocked_product(r, self.e1)) + np.abs(raster.blocked_product(r, self.e2)))
             ext = max(ext, float(e.max(initial=0.0)))
         return ext
 
@@ -320,10 +295,10 @@ def light_depth(light, points):
     """The samples' depth (K,) in the light's own measure: distance to the centre (sphere), to the
     light's plane (area), or along the light's direction (sun)."""
     if isinstance(light, DirectionalLight):
-        return product(np.asarray(light.direction), points)
+        return raster.blocked_product(np.asarray(light.direction), points)
     v = points - np.asarray(light.position, dtype=np.float64)[:, None]
     if isinstance(light, AreaLight):
-        return product(np.asarray(light.direction), v)
+        return raster.blocked_product(np.asarray(light.direction), v)
     return np.sqrt(_norm2(v))
 
 
@@ -348,14 +323,14 @@ def nearest_caster_depth(light, geometry, points):
     if not valid.any():
         return math.inf
     if isinstance(light, DirectionalLight):
-        return float(np.take(product(geometry.positions, np.asarray(light.direction, dtype=np.float64)),
+        return float(np.take(raster.blocked_product(geometry.positions, np.asarray(light.direction, dtype=np.float64)),
                              geometry.triangles[valid]).min())
     c = np.asarray(light.position, dtype=np.float64)
     distance = nearest_caster_distance(c, geometry)
     if not isinstance(light, AreaLight):
         return distance
     direction = np.asarray(light.direction, dtype=np.float64)
-    depth = product(geometry.positions, direction) - float(direction @ c)        # per vertex
+    depth = raster.blocked_product(geometry.positions, direction) - float(direction @ c)        # per vertex
     tris = geometry.triangles if valid.all() else geometry.triangles[valid]
     d0, d1, d2 = (np.take(depth, tris[:, j]) for j in range(3))                  # per corner, (F,) each
     front = np.maximum(np.maximum(d0, d1), d2) > 0                               # a vertex in front
@@ -363,7 +338,7 @@ def nearest_caster_depth(light, geometry, points):
         return math.inf
     plane = float(max(np.minimum(np.minimum(d0, d1), d2)[front].min(), 0.0))
     v = points - c[:, None]
-    d = product(direction, v)
+    d = raster.blocked_product(direction, v)
     lateral = np.sqrt(np.maximum(_norm2(v) - d * d, 0.0))
     front = d > 0
     t = float((lateral[front] / d[front]).max(initial=0.0))
@@ -383,7 +358,7 @@ def nearest_caster_distance(c, geometry):
     every = bool(valid.all())             # the common case: no copies of the (F, 3) normals
     normal, plane_d, mesh = ((a if every else a[valid]) for a in (geometry.face_normal, geometry.plane_d,
                                                                    geometry.mesh_id))
-    plane = np.abs(product(normal, c) - plane_d)
+    plane = np.abs(raster.blocked_product(normal, c) - plane_d)
     return float(np.maximum(box[mesh], plane).min())
 
 

@@ -349,10 +349,11 @@ class DepthMap:
             return None if progress is None else lambda f, msg: progress(a + (b - a) * f, msg)
 
         if len(depth) and n:
-            rasterize_depth(pcss.product(casters.vertices, m), self.resolution, casters.triangles, depth, at,
-                            part(0.0, split))
+            rasterize_depth(raster.blocked_product(casters.vertices, m), self.resolution, casters.triangles, depth,
+                            at, part(0.0, split))
         if len(depth) and n_corners:
-            rasterize_depth(pcss.product(casters.corners, m), self.resolution, None, depth, at, part(split, 1.0))
+            rasterize_depth(raster.blocked_product(casters.corners, m), self.resolution, None, depth, at,
+                            part(split, 1.0))
         return depth
 
     def release(self):
@@ -597,8 +598,8 @@ def tan_of_cos(cos):
 
 def homogeneous_divide(matrix, points):
     """Points (3, K) through the (4, 4) ``matrix`` and divided by w, (3, K)."""
-    h = pcss.product(matrix[:3, :3], points) + matrix[:3, 3:4]     # in blocks: no OpenBLAS threads
-    w = pcss.product(matrix[3, :3], points) + matrix[3, 3]
+    h = raster.blocked_product(matrix[:3, :3], points) + matrix[:3, 3:4]     # in blocks: no OpenBLAS threads
+    w = raster.blocked_product(matrix[3, :3], points) + matrix[3, 3]
     return h / w
 
 
@@ -989,9 +990,9 @@ def caster_triangles(geometry, light, orientation):
     if not sign.any():
         return np.nonzero(geometry.valid)[0]
     if isinstance(light, DirectionalLight):
-        facing = pcss.product(geometry.face_normal, -np.asarray(light.direction))
+        facing = raster.blocked_product(geometry.face_normal, -np.asarray(light.direction))
     else:
-        facing = pcss.product(geometry.face_normal, np.asarray(light.position)) - geometry.plane_d
+        facing = raster.blocked_product(geometry.face_normal, np.asarray(light.position)) - geometry.plane_d
     keep = geometry.valid & ((sign == 0) | (facing * sign > 0))
     return np.nonzero(keep)[0]
 
@@ -1022,7 +1023,7 @@ def depth_range(position, points, geometry):
     near = NEAR_FRACTION * far
     if geometry.valid.any():
         n = geometry.face_normal[geometry.valid]
-        gap = np.abs(pcss.product(n, position) - geometry.plane_d[geometry.valid])
+        gap = np.abs(raster.blocked_product(n, position) - geometry.plane_d[geometry.valid])
         near = min(near, 0.25 * float(gap.min()))
     return max(near, NEAR_MIN_FRACTION * far), far
 
@@ -1054,7 +1055,7 @@ def constant_bias(light, points, bias_constant, axes=None):
     if isinstance(light, DirectionalLight):
         if axes is None:
             r = view_from_world(np.zeros(3), light.direction)[:3, :3]
-            axes = pcss.product(r, points)
+            axes = raster.blocked_product(r, points)
         extent = max((float(np.ptp(axes[i])) for i in range(3)), default=0.0) if axes.shape[1] else 0.0
         return bias_constant * extent
     position = np.asarray(light.position, dtype=np.float64)
