@@ -760,6 +760,7 @@ def join_zbuffers(first, later):
 
 
 BLAS_ROWS = 1 << 14     # rows per matrix product of clip_coordinates (see there)
+GEMV_ELEMENTS = 8192    # elements per matrix-vector product of blocked_product (see there)
 
 
 def clip_coordinates(clip_from_world, positions, n_threads=1):
@@ -793,22 +794,27 @@ def clip_coordinates(clip_from_world, positions, n_threads=1):
 
 def blocked_product(a, b):
     """a @ b of a long (N, k) ``a`` and a small ``b``, or a small ``a`` and a long (k, N) ``b``, in
-    blocks of :data:`BLAS_ROWS` along N (:func:`core.threads.ranges`), in the caller's thread.
+    blocks along N (:func:`core.threads.ranges`), in the caller's thread.
 
     OpenBLAS splits a larger product over threads of its own, which then busy-wait on another
     core for about 0.1 s of CPU time (measured, :func:`clip_coordinates`): the core the passes'
-    own threads use next.  Each element is its own dot product, the same in any block of two or
-    more (checked, tests/test_pcss_shortcuts.py), so the blocks join to the one product's array
-    to the bit.
+    own threads use next.  A matrix times a matrix stays in the caller's thread up to
+    m n k = 2^18 (:data:`BLAS_ROWS` rows of four by four); a matrix times a vector (gemv) up to
+    m n < 9216 only, so those run in blocks of :data:`GEMV_ELEMENTS` // k rows (measured: a
+    (3100, 3) @ (3,) product wakes the threads, a (3000, 3) one does not).  Each element is its
+    own dot product, the same in any block of two or more (checked, tests/test_pcss_shortcuts.py),
+    so the blocks join to the one product's array to the bit.
     """
     a, b = np.asarray(a), np.asarray(b)
-    rows = BLAS_ROWS
-    if a.ndim == 2 and len(a) > rows:
+    vector = a.ndim == 1 or b.ndim == 1
+    if a.ndim == 2 and len(a) > BLAS_ROWS or vector and a.ndim == 2 and a.size >= GEMV_ELEMENTS:
+        rows = GEMV_ELEMENTS // a.shape[1] if vector else BLAS_ROWS
         out = np.empty(a.shape[:1] + b.shape[1:], dtype=np.result_type(a, b))
         for lo, hi in threads.ranges(len(a), rows):
             out[lo:hi] = a[lo:hi] @ b
         return out
-    if b.ndim == 2 and b.shape[1] > rows:
+    if b.ndim == 2 and b.shape[1] > BLAS_ROWS or vector and b.ndim == 2 and b.size >= GEMV_ELEMENTS:
+        rows = GEMV_ELEMENTS // b.shape[0] if vector else BLAS_ROWS
         out = np.empty(a.shape[:-1] + b.shape[1:], dtype=np.result_type(a, b))
         for lo, hi in threads.ranges(b.shape[1], rows):
             out[..., lo:hi] = a @ b[:, lo:hi]
