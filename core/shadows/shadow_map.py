@@ -131,6 +131,7 @@ OPTIONS = (
 
 SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
+SOFT_LOOKUPS_PER_CHUNK = 1 << 17     # at most this many samples per block of soft lookups (LightMaps.soft_blocks)
 CASTERS_PART = 0.2                   # the part of a light's progress given to picking its casters
 MAX_SLOPE = 10.0
 NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane, at most ...
@@ -199,13 +200,19 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
         return depth
     # In parts of the triangles side by side (:func:`core.threads.polled_map`), each into a buffer
     # of its own (the first into ``depth``), joined by their minimum: the least depth of every
-    # texel, as one pass gives it (whatever the order, up to the sign of a zero depth).
+    # texel, as one pass gives it (whatever the order, up to the sign of a zero depth).  Only the
+    # texels the fragments can reach are filled and joined (:func:`drawn_rows`).
     clip = np.asarray(clip, dtype=np.float64)
     projected = None if triangles is None else raster.project_vertices(clip, resolution, resolution, progress=progress)
     per = -(-chunks // parts) * raster.TRIANGLES_PER_CHUNK
+    lo, hi = drawn_rows(at, resolution, len(depth))
 
     def part(a, tick):
-        z = depth if a == 0 else np.full(len(depth), np.inf)
+        if a == 0:
+            z = depth
+        else:
+            z = np.empty(len(depth))
+            z[lo:hi] = np.inf
         sl = slice(a, min(a + per, n))
         source = clip[sl] if triangles is None else clip
         for frag in raster.fragments(source, resolution, resolution,
@@ -217,8 +224,20 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
     buffers = threads.polled_map(part, range(0, n, per), parts,
                                  None if progress is None else lambda f, _: progress(f, "rasterize"))
     for z in buffers[1:]:
-        np.minimum(depth, z, out=depth)
+        np.minimum(depth[lo:hi], z[lo:hi], out=depth[lo:hi])
     return depth
+
+
+def drawn_rows(at, resolution, n):
+    """The flat texels [lo, hi) that a depth-only draw at ``at`` can write (``n``: the buffer's length):
+    the whole rows of the wanted tiles of a :class:`core.raster.Tiles` (its depth-only spans are
+    cut to the wanted tiles they cross), every texel otherwise."""
+    if not isinstance(at, raster.Tiles):
+        return 0, n
+    rows = np.flatnonzero(at.mask.any(axis=1))
+    if len(rows) == 0:
+        return 0, 0
+    return int(rows[0]) * at.size * resolution, min(int(rows[-1] + 1) * at.size, resolution) * resolution
 
 
 class Casters:
@@ -742,6 +761,25 @@ class LightMaps:
             return [slice(a, a + LOOKUPS_PER_CHUNK) for a in range(0, len(self), LOOKUPS_PER_CHUNK)]
         return [sel_all[a:a + LOOKUPS_PER_CHUNK] for a in range(0, len(sel_all), LOOKUPS_PER_CHUNK)]
 
+    def soft_blocks(self, sel_all, n_threads):
+        """Blocks of the samples ``sel_all`` (None: all) for the soft lookups: slices, or index arrays.
+
+        A soft lookup runs some fifty passes over its block's arrays (the taps), each
+        too short at :data:`LOOKUPS_PER_CHUNK` samples for two threads to run side by
+        side (a pass of a few microseconds, a good part of it spent holding the GIL):
+        measured, the lookups took as long on two threads as on one.  So the blocks are
+        up to :data:`SOFT_LOOKUPS_PER_CHUNK` samples, of equal sizes, their count a
+        multiple of ``n_threads`` (equal shares).  S does not depend on the blocks: every
+        step of a lookup is per sample (:func:`core.shadows.pcss.soft_lookup`).
+        """
+        n = len(self) if sel_all is None else len(sel_all)
+        pieces = -(-n // SOFT_LOOKUPS_PER_CHUNK)
+        pieces = max(min(-(-pieces // n_threads) * n_threads, n // LOOKUPS_PER_CHUNK), pieces, 1)
+        cuts = [n * j // pieces for j in range(pieces + 1)]
+        if sel_all is None:
+            return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+        return [sel_all[a:b] for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+
     def lookup_terms(self, m, sel):
         """:class:`LookupTerms` of the samples ``sel`` in map ``m`` (the world angle's tan for PSM)."""
         axes = None if self.axes is None else _pick(self.axes, sel, axis=1)
@@ -871,7 +909,7 @@ class LightMaps:
             # (each block's S depends on its own samples only, so any thread count gives the same S).
             with stage("blocks"):
                 blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
-                                              self.blocks(sel_all), n_threads)
+                                              self.soft_blocks(sel_all, n_threads), n_threads)
             tiles = None
             if render == "where_read":
                 with stage("tiles"):
@@ -884,16 +922,19 @@ class LightMaps:
                 if tiles is None:
                     m.render(casters, buffer, drawn)
                 else:
-                    z = np.full(m.resolution ** 2, np.inf) if buffer is None else buffer
-                    z.fill(np.inf)
+                    # Drawn in tiles, the map holds depths only inside their bounding box (depth-only
+                    # drawing cuts every span to the wanted tiles it crosses; the alpha test's fragments
+                    # are not cut, so cut-out casters keep the whole map): only its rows are cleared,
+                    # and only the window is read (+inf elsewhere).
+                    window = None if casters.alpha is not None else pcss.tiles_window(tiles, m.resolution)
+                    z = np.empty(m.resolution ** 2) if buffer is None else buffer
+                    lo, hi = (0, len(z)) if window is None else drawn_rows(tiles, m.resolution, len(z))
+                    z[lo:hi] = np.inf
                     m.z_ndc = z
                     m.draw(casters, z, tiles, drawn)
-            # Drawn in tiles, the map holds depths only inside their bounding box (depth-only
-            # drawing cuts every span to the wanted tiles it crosses; the alpha test's fragments
-            # are not cut, so cut-out casters keep the whole map): +inf elsewhere.
             with stage("depths and pyramid"):
-                window = None if tiles is None or casters.alpha is not None else pcss.tiles_window(tiles,
-                                                                                                  m.resolution)
+                if tiles is None:
+                    window = None
                 stored = pcss.order_depths(m, dtype, window=window)
                 pyramid = pcss.DepthPyramid(stored, m.resolution, window)
 
