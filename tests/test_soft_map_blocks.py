@@ -1,0 +1,98 @@
+"""The soft maps' S does not depend on how their work is cut: the samples' blocks, the threads, the
+parts of a map drawn side by side.
+
+``LightMaps.soft_blocks`` cuts a light's samples into blocks whose size depends on the thread count,
+and a map drawn in tiles on several threads is drawn in parts, each into a buffer of its own of
+which only the rows of the wanted tiles are cleared and joined (``shadow_map.drawn_rows``).  Every
+step of a soft lookup is per sample, and every fragment of a depth-only draw in tiles lies in those
+rows, so S must be the same to the bit as one block on one thread.
+"""
+
+import numpy as np
+import pytest
+
+import core
+from core import raster
+from core.shadows import shadow_map
+from tests.scenes import box, camera, ground
+
+pytest.importorskip("embreex")
+
+LIGHTS = {
+    "point": lambda: core.PointLight((0, 0, 1), radius=0.3, name="point"),       # across cube faces
+    "spot": lambda: core.SpotLight((0, 0, 3), (-0.2, 0, -1), cutoff_deg=50, radius=0.3, name="spot"),
+    "sun": lambda: core.DirectionalLight((0.3, 0, -1), angle_deg=10, name="sun"),
+    "area": lambda: core.AreaLight((0, 0, 3), (0, 0, -1), size=0.8, name="area"),
+}
+
+
+def scene(name):
+    cam = camera((-1.4, -0.01, 2.5), (-1.4, 0, 0), 96, 72, fov_deg=35)
+    return core.Scene([ground(8.0, 6), box(0.4, (-1.0, 0, 0.2)), box(0.25, (-1.6, 0.3, 0.5), name="cube")],
+                      [core.Material()], [LIGHTS[name]()], cam)
+
+
+def _s(sc, technique, options, n_threads):
+    return np.asarray(core.Renderer(sc, threads=n_threads, shadow_options=options).shadow(technique))[0]
+
+
+@pytest.mark.parametrize("technique", ["shadow_map", "psm"])
+@pytest.mark.parametrize("name", list(LIGHTS))
+def test_soft_s_is_the_same_in_any_blocks_threads_and_parts(name, technique, monkeypatch):
+    sc = scene(name)
+    options = {"shadow_filter": "pcss", "shadow_map_resolution": 256}
+    one = _s(sc, technique, options, 1)
+    assert np.count_nonzero(one < 0.95) > 30 and np.count_nonzero((one > 0.05) & (one < 0.95)) > 10, \
+        "a penumbra to compare"
+    blocks, parts = [], []
+    soft_blocks, drawn_rows = shadow_map.LightMaps.soft_blocks, shadow_map.drawn_rows
+
+    def spy_blocks(self, sel_all, n_threads):
+        out = soft_blocks(self, sel_all, n_threads)
+        blocks.append(len(out))
+        return out
+
+    def spy_rows(at, resolution, n):
+        out = drawn_rows(at, resolution, n)
+        parts.append((out, n))
+        return out
+    monkeypatch.setattr(shadow_map.LightMaps, "soft_blocks", spy_blocks)
+    monkeypatch.setattr(shadow_map, "drawn_rows", spy_rows)
+    monkeypatch.setattr(shadow_map, "LOOKUPS_PER_CHUNK", 97)
+    monkeypatch.setattr(shadow_map, "SOFT_LOOKUPS_PER_CHUNK", 301)
+    monkeypatch.setattr(raster, "TRIANGLES_PER_CHUNK", 8)          # several chunks: the map drawn in parts
+    cut = _s(sc, technique, options, 2)
+    assert max(blocks) > 4, blocks
+    assert parts, "a map drawn in parts"
+    if technique == "shadow_map" and name != "sun":    # (the others may draw the maps whole, or in every row)
+        assert any(0 < hi - lo < n for (lo, hi), n in parts), "a map drawn in parts, in some of its rows"
+    assert np.array_equal(one, cut), (int(np.count_nonzero(one != cut)), float(np.abs(one - cut).max()))
+
+
+def test_a_map_drawn_in_parts_in_tiles_is_the_whole_map_there():
+    """rasterize_depth on two threads in tiles: inside the wanted tiles every texel is the whole
+    map's (one thread, no tiles); a join that left out a row of theirs would differ."""
+    rng = np.random.default_rng(3)
+    res, n = 96, 600
+    centres = rng.uniform(-1.2, 1.2, size=(n, 1, 2))
+    corners = np.concatenate([centres + rng.normal(scale=0.15, size=(n, 3, 2)),
+                              rng.uniform(-0.9, 0.9, size=(n, 3, 1)), np.ones((n, 3, 1))], axis=2)
+    whole = shadow_map.rasterize_depth(corners, res)
+    mask = np.zeros((res // 8, res // 8), dtype=bool)
+    mask[3:7, 2:5] = True
+    mask[9, 10] = True
+    tiles = raster.Tiles(mask, 8)
+    lo, hi = shadow_map.drawn_rows(tiles, res, res * res)
+    chunk = raster.TRIANGLES_PER_CHUNK
+    try:
+        raster.TRIANGLES_PER_CHUNK = 64
+        with core.threads.using(2):
+            depth = np.empty(res * res)
+            depth[lo:hi] = np.inf
+            parts = shadow_map.rasterize_depth(corners, res, depth=depth, at=tiles)
+    finally:
+        raster.TRIANGLES_PER_CHUNK = chunk
+    wanted = np.kron(mask, np.ones((8, 8), dtype=bool)).reshape(-1)
+    assert np.isfinite(whole[wanted]).sum() > 200
+    assert np.array_equal(parts[wanted], whole[wanted])
+    assert (lo, hi) == (3 * 8 * res, 10 * 8 * res)
