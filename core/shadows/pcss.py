@@ -369,31 +369,41 @@ def nearest_caster_distance(c, geometry):
 def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64, with_norm=True):
     """The n taps on the unit shape, and each sample's own placement of them.
 
-    Returns (a, b, norm, rotation): for a square, a, b (n, k) the lattice
-    shifted per sample (Cranley-Patterson) and mapped to [-1, 1]^2, rotation
-    None; for a disk, a, b (n,) the lattice's concentric map, the same for
-    every sample, and rotation = (cos, sin) (k,) of each sample's angle (a
-    rotated disk: two cosines per sample, not per tap).  norm: |(a, b)| in
-    the shape's norm (max for a square, Euclidean for a disk), a's shape
-    (None for a square when not ``with_norm``).
+    Returns (taps, rotation); ``taps`` yields (a, b, norm) of tap 0, 1, ...
+    n - 1 in turn.  For a square, a, b (k,) are the lattice shifted per
+    sample (Cranley-Patterson) and mapped to [-1, 1]^2, rotation None; for a
+    disk, a, b are scalars, the lattice's concentric map, the same for every
+    sample, and rotation = (cos, sin) (k,) of each sample's angle (a rotated
+    disk: two cosines per sample, not per tap).  norm: |(a, b)| in the
+    shape's norm (max for a square, Euclidean for a disk), a's shape (None
+    for a square when not ``with_norm``).
     """
     shift = light_samples.rotations(sample_ids, light, int(seed) ^ salt)
     pattern = light_samples.lattice(n)
     if shape == "square":
-        # frac(pattern + shift) (light_samples.unit_square_points), laid out (n, k): tap i's row is
-        # contiguous; made a row at a time (no (2, n, k) float64 temporary).
-        k = shift.shape[1]
-        a, b = np.empty((n, k), dtype=dtype), np.empty((n, k), dtype=dtype)
-        for i in range(n):
-            for out, p, sh in ((a[i], pattern[0, i], shift[0]), (b[i], pattern[1, i], shift[1])):
-                u = (p + sh).astype(dtype)
-                u -= np.floor(u)
-                np.multiply(u, 2.0, out=out)
-                out -= 1.0
-        return a, b, (np.maximum(np.abs(a), np.abs(b)) if with_norm else None), None
+        return _square_taps(pattern, shift, dtype, with_norm), None
     a, b, norm = disk_taps(n, dtype)
     angle = 2.0 * math.pi * shift[0]
-    return a, b, norm, (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
+    return zip(a, b, norm), (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
+
+
+def _square_taps(pattern, shift, dtype, with_norm):
+    """(a, b, norm) (k,) ``dtype`` of each square tap in turn: frac(pattern + shift)
+    (light_samples.unit_square_points) mapped to [-1, 1]^2.  Made as the tap loop reaches each
+    tap, into the same three rows (each valid until the next tap): no (n, k) arrays of every tap
+    to write and read back."""
+    k = shift.shape[1]
+    a, b = np.empty(k, dtype=dtype), np.empty(k, dtype=dtype)
+    norm = np.empty(k, dtype=dtype) if with_norm else None
+    for i in range(pattern.shape[1]):
+        for out, p, sh in ((a, pattern[0, i], shift[0]), (b, pattern[1, i], shift[1])):
+            u = (p + sh).astype(dtype)
+            u -= np.floor(u)
+            np.multiply(u, 2.0, out=out)
+            out -= 1.0
+        if with_norm:
+            np.maximum(np.abs(a), np.abs(b), out=norm)
+        yield a, b, norm
 
 
 def disk_taps(n, dtype=np.float64):
@@ -740,14 +750,13 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
             return lit
     sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
     ru, rv = ru[ask], rv[ask]
-    a, b, norm, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT,
-                                     sub.u.dtype)
+    taps, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT, sub.u.dtype)
     vectors, all_in = sub.placed(scale, rotation, ru, rv)
     count = np.zeros(len(ask), dtype=np.int32)
     total = np.zeros(len(ask))
     blocked = np.empty(len(ask), dtype=bool)
-    for i in range(soft.search):              # the search taps, each vectorized over the block
-        ai, bi, ni = a[i], b[i], norm[i]      # (k,) rows for a square, scalars for a rotated disk
+    for ai, bi, ni in taps:                   # the search taps, each vectorized over the block
+        # (a, b, norm: (k,) rows for a square, scalars for a rotated disk)
         depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
         if world_scale is None:               # ... inside the cone at its own depth
             limit = accept_depth(sub.m.projection, sub.depth, ni * scale)
@@ -907,13 +916,13 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     if len(ask) == 0:
         return out
     sub = block.subset(ask)
-    a, b, _, rotation = unit_taps(soft.taps, soft.shape, sel_ids[ask], soft.light, soft.seed, FILTER_SALT,
-                                  sub.u.dtype, with_norm=False)
+    taps, rotation = unit_taps(soft.taps, soft.shape, sel_ids[ask], soft.light, soft.seed, FILTER_SALT,
+                               sub.u.dtype, with_norm=False)
     vectors, all_in = sub.placed(scale[ask], rotation, ru[ask], rv[ask])
     acc = np.zeros(len(ask), dtype=np.int32)
     passed = np.empty(len(ask), dtype=bool)
-    for i in range(soft.taps):                # the filter taps, each vectorized over the block
-        depth, threshold = sub.tap(vectors, all_in, a[i], b[i], stored)
+    for ai, bi, _ in taps:                    # the filter taps, each vectorized over the block
+        depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
         acc += np.less_equal(threshold, depth, out=passed)
     out[ask] = acc.astype(np.float32) / np.float32(soft.taps)
     return out
