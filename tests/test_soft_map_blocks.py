@@ -2,10 +2,11 @@
 parts of a map drawn side by side.
 
 ``LightMaps.soft_blocks`` cuts a light's samples into blocks whose size depends on the thread count,
-and a map drawn in tiles on several threads is drawn in parts, each into a buffer of its own of
-which only the rows of the wanted tiles are cleared and joined (``shadow_map.drawn_rows``).  Every
-step of a soft lookup is per sample, and every fragment of a depth-only draw in tiles lies in those
-rows, so S must be the same to the bit as one block on one thread.
+and a map drawn on several threads is drawn in bands of its rows side by side
+(``shadow_map.row_bands``), of which the caller clears only the rows of the wanted tiles
+(``shadow_map.drawn_rows``).  Every step of a soft lookup is per sample, and every fragment of a
+depth-only draw in tiles lies in those rows, so S must be the same to the bit as one block on one
+thread.
 """
 
 import numpy as np
@@ -45,33 +46,34 @@ def test_soft_s_is_the_same_in_any_blocks_threads_and_parts(name, technique, mon
     assert np.count_nonzero(one < 0.95) > 30 and np.count_nonzero((one > 0.05) & (one < 0.95)) > 10, \
         "a penumbra to compare"
     blocks, parts = [], []
-    soft_blocks, drawn_rows = shadow_map.LightMaps.soft_blocks, shadow_map.drawn_rows
+    soft_blocks, row_bands = shadow_map.LightMaps.soft_blocks, shadow_map.row_bands
 
     def spy_blocks(self, sel_all, n_threads):
         out = soft_blocks(self, sel_all, n_threads)
         blocks.append(len(out))
         return out
 
-    def spy_rows(at, resolution, n):
-        out = drawn_rows(at, resolution, n)
-        parts.append((out, n))
+    def spy_bands(at, resolution, n):
+        out = row_bands(at, resolution, n)
+        parts.append((at is None or bool(at.mask.all()), len(out)))
         return out
     monkeypatch.setattr(shadow_map.LightMaps, "soft_blocks", spy_blocks)
-    monkeypatch.setattr(shadow_map, "drawn_rows", spy_rows)
+    monkeypatch.setattr(shadow_map, "row_bands", spy_bands)
     monkeypatch.setattr(shadow_map, "LOOKUPS_PER_CHUNK", 97)
     monkeypatch.setattr(shadow_map, "SOFT_LOOKUPS_PER_CHUNK", 301)
-    monkeypatch.setattr(raster, "TRIANGLES_PER_CHUNK", 8)          # several chunks: the map drawn in parts
+    monkeypatch.setattr(raster, "TRIANGLES_PER_CHUNK", 8)          # several chunks: the map drawn in bands
     cut = _s(sc, technique, options, 2)
     assert max(blocks) > 4, blocks
-    assert parts, "a map drawn in parts"
-    if technique == "shadow_map" and name != "sun":    # (the others may draw the maps whole, or in every row)
-        assert any(0 < hi - lo < n for (lo, hi), n in parts), "a map drawn in parts, in some of its rows"
+    assert any(count > 1 for _, count in parts), ("a map drawn in bands", parts)
+    if technique == "shadow_map" and name != "sun":   # (the sun and PSM may draw their maps whole)
+        assert any(not whole and count > 1 for whole, count in parts), ("a map drawn in tiles, in bands", parts)
     assert np.array_equal(one, cut), (int(np.count_nonzero(one != cut)), float(np.abs(one - cut).max()))
 
 
-def test_a_map_drawn_in_parts_in_tiles_is_the_whole_map_there():
-    """rasterize_depth on two threads in tiles: inside the wanted tiles every texel is the whole
-    map's (one thread, no tiles); a join that left out a row of theirs would differ."""
+def test_a_map_drawn_in_bands_in_tiles_is_the_whole_map_there():
+    """rasterize_depth on two threads in tiles (in bands of rows, into the rows the caller cleared,
+    drawn_rows): inside the wanted tiles every texel is the whole map's (one thread, no tiles); a
+    band or a cleared range that left out a row of theirs would differ."""
     rng = np.random.default_rng(3)
     res, n = 96, 600
     centres = rng.uniform(-1.2, 1.2, size=(n, 1, 2))
@@ -89,10 +91,11 @@ def test_a_map_drawn_in_parts_in_tiles_is_the_whole_map_there():
         with core.threads.using(2):
             depth = np.empty(res * res)
             depth[lo:hi] = np.inf
-            parts = shadow_map.rasterize_depth(corners, res, depth=depth, at=tiles)
+            bands = shadow_map.rasterize_depth(corners, res, depth=depth, at=tiles)
+            assert len(shadow_map.row_bands(tiles, res, 2)) == 2
     finally:
         raster.TRIANGLES_PER_CHUNK = chunk
     wanted = np.kron(mask, np.ones((8, 8), dtype=bool)).reshape(-1)
     assert np.isfinite(whole[wanted]).sum() > 200
-    assert np.array_equal(parts[wanted], whole[wanted])
+    assert np.array_equal(bands[wanted], whole[wanted])
     assert (lo, hi) == (3 * 8 * res, 10 * 8 * res)

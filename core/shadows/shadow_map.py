@@ -198,21 +198,31 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
                                      progress=progress):
             np.minimum.at(depth, frag.pixel, frag.depth)
         return depth
-    # In parts of the triangles side by side (:func:`core.threads.polled_map`), each into a buffer
-    # of its own (the first into ``depth``), joined by their minimum: the least depth of every
-    # texel, as one pass gives it (whatever the order, up to the sign of a zero depth).  Only the
-    # texels the fragments can reach are filled and joined (:func:`drawn_rows`).
     clip = np.asarray(clip, dtype=np.float64)
     projected = None if triangles is None else raster.project_vertices(clip, resolution, resolution, progress=progress)
+    if not isinstance(at, raster.Texels):
+        # In bands of the map's rows side by side (:func:`row_bands`), each drawing every triangle
+        # into its own rows of ``depth``: every texel gets the fragments one pass gives it, in the
+        # same order, so the same depth to the bit; no buffer to clear and join per thread.
+        def band(tiles, tick):
+            for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True, at=tiles,
+                                         progress=lambda f, _: tick(f), projected=projected):
+                np.minimum.at(depth, frag.pixel, frag.depth)
+
+        bands = row_bands(at, resolution, parts)
+        if progress is None:
+            threads.parallel_map(lambda tiles: band(tiles, lambda f: None), bands, len(bands))
+        else:
+            threads.polled_map(band, bands, len(bands), lambda f, _: progress(f, "rasterize"))
+        return depth
+    # At texels (ranks, not rows): in parts of the triangles side by side
+    # (:func:`core.threads.polled_map`), each into a buffer of its own (the first into ``depth``),
+    # joined by their minimum: the least depth of every texel, as one pass gives it (whatever the
+    # order, up to the sign of a zero depth).
     per = -(-chunks // parts) * raster.TRIANGLES_PER_CHUNK
-    lo, hi = drawn_rows(at, resolution, len(depth))
 
     def part(a, tick):
-        if a == 0:
-            z = depth
-        else:
-            z = np.empty(len(depth))
-            z[lo:hi] = np.inf
+        z = depth if a == 0 else np.full(len(depth), np.inf)
         sl = slice(a, min(a + per, n))
         source = clip[sl] if triangles is None else clip
         for frag in raster.fragments(source, resolution, resolution,
@@ -224,8 +234,34 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
     buffers = threads.polled_map(part, range(0, n, per), parts,
                                  None if progress is None else lambda f, _: progress(f, "rasterize"))
     for z in buffers[1:]:
-        np.minimum(depth[lo:hi], z[lo:hi], out=depth[lo:hi])
+        np.minimum(depth, z, out=depth)
     return depth
+
+
+BAND_TILE = 16               # rows of the tiles of row_bands for a map drawn whole
+
+
+def row_bands(at, resolution, parts):
+    """The :class:`core.raster.Tiles` of ``parts`` bands of whole tile rows that cut the wanted tiles
+    of ``at`` (a Tiles; None: every texel, in tiles of :data:`BAND_TILE`) into shares of about equal
+    numbers of tiles (bands without a wanted tile left out): a depth-only draw at a band yields
+    exactly the fragments of a draw at ``at`` that lie in its rows."""
+    if at is None:
+        n = -(-resolution // BAND_TILE)
+        mask, size = np.ones((n, n), dtype=bool), BAND_TILE
+    else:
+        mask, size = at.mask, at.size
+    csum = np.cumsum(mask.sum(axis=1))
+    total = int(csum[-1]) if len(csum) else 0
+    cuts = [0] + [int(np.searchsorted(csum, total * j / parts, side="left")) + 1 for j in range(1, parts)]
+    cuts = sorted(set(min(c, len(mask)) for c in cuts)) + [len(mask)]
+    bands = []
+    for r0, r1 in zip(cuts[:-1], cuts[1:]):
+        if r1 > r0 and mask[r0:r1].any():
+            band = np.zeros_like(mask)
+            band[r0:r1] = mask[r0:r1]
+            bands.append(raster.Tiles(band, size))
+    return bands
 
 
 def drawn_rows(at, resolution, n):
