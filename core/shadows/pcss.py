@@ -164,7 +164,8 @@ class SoftFilter:
     light : the light
     mode : "pcf_sized" or "pcss"
     shape : "square" or "disk", the unit shape of the taps
-    e1, e2 : (3, K) float64, the shape's half-axes at each sample (world vectors)
+    e1, e2 : (3, K) float64, the shape's half-axes at each sample (world vectors; a sphere's are
+        made on first use, :meth:`axes` makes those of some samples)
     scale : (K,) float64, s_search (pcss) or the fixed filter scale (pcf_sized)
     search, taps : int, the number of search and filter taps
     seed : int, soft_shadow_seed
@@ -184,7 +185,10 @@ class SoftFilter:
             self.rim_only = (normals * to_centre).sum(axis=0) <= 0
         self.shape = "square" if isinstance(light, AreaLight) and light.shape in ("square", "rectangle") \
             else "disk"
-        self.e1, self.e2 = half_axes(light, points)
+        # A sphere's axes differ per sample: made per block of samples on the render's threads
+        # (axes), not here in one pass; an area light's and a sun's are one pair, repeated.
+        self.points = points
+        self._axes = None if self.per_sample_axes else half_axes(light, points)
         d_r = light_depth(light, points)
         d_min = nearest_caster_depth(light, geometry, points)
         if isinstance(light, DirectionalLight):
@@ -197,7 +201,36 @@ class SoftFilter:
             self.scale = np.maximum(d_r - d_min, 0.0) / d_min if mode == "pcss" else np.ones(k)
 
     def __len__(self):
-        return self.e1.shape[1]
+        return len(self.scale)
+
+    @property
+    def per_sample_axes(self):
+        """True when the half-axes differ from sample to sample (a point or spot light's sphere)."""
+        return not isinstance(self.light, (AreaLight, DirectionalLight))
+
+    @property
+    def e1(self):
+        return self._every_axes()[0]
+
+    @property
+    def e2(self):
+        return self._every_axes()[1]
+
+    def _every_axes(self):
+        if self._axes is None:
+            self._axes = half_axes(self.light, self.points)
+        return self._axes
+
+    def axes(self, sel):
+        """The half-axes (e1, e2) (3, k) of the samples ``sel`` (a slice, or indices): per sample
+        (elementwise), the values of :attr:`e1` and :attr:`e2` there."""
+        if self._axes is None and self.per_sample_axes:
+            return half_axes(self.light, self.points[:, sel] if isinstance(sel, slice)
+                             else np.take(self.points, sel, axis=1))
+        e1, e2 = self._every_axes()
+        if isinstance(sel, slice):
+            return e1[:, sel], e2[:, sel]
+        return np.take(e1, sel, axis=1), np.take(e2, sel, axis=1)
 
     def scale_of_world(self, receivers, blockers):
         """The patch scale s (k,) of blocker points for receivers, both (3, k) world rows:
@@ -211,15 +244,14 @@ class SoftFilter:
         """The factor (1 .. MAX_WIDEN) by which a perspective map like ``probe`` (a DepthMap; its
         field of view does not matter) of half-width ``base`` (tan units) must grow to hold the
         search regions of the samples ``sel`` (None: all), whose world rows are ``points`` (3, k)."""
-        e1, e2, s = self.e1, self.e2, self.scale
-        if sel is not None:
-            e1, e2, s = np.take(e1, sel, axis=1), np.take(e2, sel, axis=1), s[sel]    # contiguous rows
+        s = self.scale if sel is None else self.scale[sel]
         x, y, view = probe.image(points, with_view=True)
         per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
 
         def reach(idx):               # the samples idx's exact extent in tan units (elementwise: the same values)
             p, v = np.take(points, idx, axis=1), tuple(np.take(c, idx) for c in view)
-            k1u, k1v, k2u, k2v = probe.texel_jacobian(p, np.take(e1, idx, axis=1), np.take(e2, idx, axis=1), v)
+            e1, e2 = self.axes(idx if sel is None else np.take(sel, idx))
+            k1u, k1v, k2u, k2v = probe.texel_jacobian(p, e1, e2, v)
             si = np.take(s, idx)
             ex = si * (np.abs(k1u) + np.abs(k2u)) * per_texel
             ey = si * (np.abs(k1v) + np.abs(k2v)) * per_texel
@@ -274,15 +306,14 @@ def half_axes(light, points):
         e1 = np.repeat((0.5 * light.size * np.asarray(light.axis_x))[:, None], k, axis=1)
         e2 = np.repeat((0.5 * light.size_y * np.asarray(light.axis_y))[:, None], k, axis=1)
         return e1, e2
-    if isinstance(light, DirectionalLight):
-        w = np.repeat(np.asarray(light.direction, dtype=np.float64)[:, None], k, axis=1)
+    if isinstance(light, DirectionalLight):      # one frame (elementwise: each sample's), repeated
+        t, b = light_samples._frame(np.asarray(light.direction, dtype=np.float64)[:, None])
         size = math.tan(math.radians(0.5 * light.angle_deg))
-    else:
-        v = points - np.asarray(light.position, dtype=np.float64)[:, None]
-        w = v / np.maximum(np.sqrt(_norm2(v)), 1e-300)
-        size = light.radius
+        return np.repeat(size * t, k, axis=1), np.repeat(size * b, k, axis=1)
+    v = points - np.asarray(light.position, dtype=np.float64)[:, None]
+    w = v / np.maximum(np.sqrt(_norm2(v)), 1e-300)
     t, b = light_samples._frame(w)
-    return size * t, size * b
+    return light.radius * t, light.radius * b
 
 
 def _norm2(v):

@@ -886,7 +886,7 @@ class LightMaps:
         """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m`` (its arrays ``dtype``)."""
         soft = self.soft
         points, normals = _pick(self.points, sel, axis=1), _pick(self.normals, sel, axis=1)
-        e1, e2 = _pick(soft.e1, sel, axis=1), _pick(soft.e2, sel, axis=1)
+        e1, e2 = soft.axes(slice(None) if sel is None else sel)
         if self.clip_from_world is None:
             terms, slopes, kernel = m.soft_terms(points, normals, e1, e2)
         else:        # PSM: the kernel through the virtual camera's projection, by central differences
