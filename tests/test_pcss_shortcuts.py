@@ -11,6 +11,8 @@ plate under a tall post, where the search region holds nearer depths than
 any tap reads (the umbra test must then check that some tap counts).
 """
 
+import time
+
 import numpy as np
 import pytest
 
@@ -219,3 +221,27 @@ def test_the_blocked_products_join_to_the_one_products_array_to_the_bit():
         a = rng.normal(size=shape_a) * 10.0 ** rng.uniform(-3, 3, size=shape_a)
         b = rng.normal(size=shape_b)
         assert np.array_equal(raster.blocked_product(a, b), a @ b), (shape_a, shape_b)
+
+
+def _cpu_while_asleep(seconds=0.25):
+    """The process's CPU seconds while this thread sleeps: what other threads (a BLAS's own) burn."""
+    start = time.process_time()
+    time.sleep(seconds)
+    return time.process_time() - start
+
+
+@pytest.mark.parametrize("shape_a, shape_b", [((196160, 3), (3,)), ((3,), (3, 330166)), ((98153, 4), (4, 4)),
+                                              ((2, 3), (3, 330166))])
+def test_the_blocked_products_wake_no_blas_thread(shape_a, shape_b):
+    """A matrix-vector product wakes OpenBLAS's threads from m n = 9216 on (a matrix product from
+    m n k = 2^18): blocks of 16384 rows of three did, and the threads then spun for 0.1 s of CPU
+    beside the maps' threads.  The blocks must stay below both."""
+    rng = np.random.default_rng(6)
+    a, b = rng.normal(size=shape_a), rng.normal(size=shape_b)
+    _cpu_while_asleep(0.15)
+    a @ b
+    spun = _cpu_while_asleep()
+    if spun < 0.01:
+        pytest.skip(f"this NumPy's BLAS does not busy-wait after a large product ({spun:.3f} s of CPU)")
+    raster.blocked_product(a, b)
+    assert _cpu_while_asleep() < spun / 3
