@@ -516,8 +516,14 @@ class DepthPyramid:
         self.sides = np.array(sides, dtype=np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
         self.inv = np.ldexp(1.0, -np.arange(1, len(sides) + 1))          # 1 / 2^level, exact
-        self.lo, self.hi = np.concatenate(los), np.concatenate(his)
-        self.count = len(self.lo)
+        # Each block's (smallest, -largest) side by side, gathered as one item of twice the size:
+        # one gather and one minimum per block for both bounds, from one cache line.
+        self.count = int(sum(len(x) for x in los))
+        self.dtype = los[0].dtype
+        pairs = np.empty((self.count, 2), dtype=self.dtype)
+        np.concatenate(los, out=pairs[:, 0])
+        np.negative(np.concatenate(his), out=pairs[:, 1])
+        self.pairs = pairs.reshape(-1).view(np.complex128 if self.dtype == np.float64 else np.uint64)
 
     @classmethod
     def layout(cls, resolution):
@@ -575,17 +581,12 @@ class DepthPyramid:
             r = r * side
             r += base
             flat += [(r + c).astype(np.intp) for c in cols]
-        take, lo_t = np.take, self.lo
-        lo = take(lo_t, flat[0])
+        take, pairs, dtype, k = np.take, self.pairs, self.dtype, len(flat[0])
+        both = take(pairs, flat[0]).view(dtype).reshape(k, 2)        # (smallest, -largest) per sample
         for f in flat[1:]:
-            np.minimum(lo, take(lo_t, f), out=lo)
-        if not highest:
-            return lo, None
-        hi_t = self.hi
-        hi = take(hi_t, flat[0])
-        for f in flat[1:]:
-            np.maximum(hi, take(hi_t, f), out=hi)
-        return lo, hi
+            np.minimum(both, take(pairs, f).view(dtype).reshape(k, 2), out=both)
+        lo = np.ascontiguousarray(both[:, 0])
+        return lo, (np.negative(both[:, 1]) if highest else None)
 
 
 def _halved(a, op, band=128):
