@@ -99,3 +99,38 @@ def test_a_map_drawn_in_bands_in_tiles_is_the_whole_map_there():
     assert np.isfinite(whole[wanted]).sum() > 200
     assert np.array_equal(bands[wanted], whole[wanted])
     assert (lo, hi) == (3 * 8 * res, 10 * 8 * res)
+
+
+def test_a_map_of_indexed_triangles_drawn_in_bands_is_the_whole_map():
+    """The bands set up only the triangles whose rows can reach them (band_triangles): drawn in
+    bands on two threads (whole, and in tiles) the map is the one-thread map to the bit, with
+    triangles the rasterizer clips (corners behind the eye and beyond the guard band) among them."""
+    rng = np.random.default_rng(4)
+    res, n = 128, 900
+    xy = rng.uniform(-1.3, 1.3, size=(n, 2))
+    vertices = np.concatenate([xy, rng.uniform(-0.9, 0.9, size=(n, 1)), np.ones((n, 1))], axis=1)
+    vertices[:20, 3] = -0.5                         # behind the eye: clipped
+    vertices[20:30, :2] *= 40.0                     # beyond the guard band: clipped
+    near = np.argsort(np.abs(xy[:, None, 0] - xy[None, :, 0]) + np.abs(xy[:, None, 1] - xy[None, :, 1]), axis=1)
+    triangles = np.stack([np.arange(n), near[:, 1], near[:, 2]], axis=1)
+    whole = shadow_map.rasterize_depth(vertices, res, triangles)
+    mask = np.zeros((res // 8, res // 8), dtype=bool)
+    mask[2:9, 3:12] = True
+    mask[12:15, 1] = True
+    tiles = raster.Tiles(mask, 8)
+    chunk = raster.TRIANGLES_PER_CHUNK
+    try:
+        raster.TRIANGLES_PER_CHUNK = 64
+        with core.threads.using(2):
+            banded = shadow_map.rasterize_depth(vertices, res, triangles)
+            depth = np.full(res * res, np.inf)
+            in_tiles = shadow_map.rasterize_depth(vertices, res, triangles, depth=depth, at=tiles)
+            own = shadow_map.band_triangles(raster.project_vertices(vertices, res, res), triangles,
+                                            shadow_map.row_bands(None, res, 2))
+    finally:
+        raster.TRIANGLES_PER_CHUNK = chunk
+    assert len(own) == 2 and all(len(o) < n for o in own), [len(o) for o in own]   # the bands split the work
+    assert np.isfinite(whole).sum() > 2000
+    assert np.array_equal(banded, whole)
+    wanted = np.kron(mask, np.ones((8, 8), dtype=bool)).reshape(-1)
+    assert np.array_equal(in_tiles[wanted], whole[wanted])

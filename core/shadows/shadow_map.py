@@ -203,17 +203,23 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
     if not isinstance(at, raster.Texels):
         # In bands of the map's rows side by side (:func:`row_bands`), each drawing every triangle
         # into its own rows of ``depth``: every texel gets the fragments one pass gives it, in the
-        # same order, so the same depth to the bit; no buffer to clear and join per thread.
-        def band(tiles, tick):
-            for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True, at=tiles,
+        # same order, so the same depth to the bit; no buffer to clear and join per thread.  A band
+        # sets up only the triangles whose rows can reach it (band_triangles), in their order.
+        bands = row_bands(at, resolution, parts)
+        own = [None] * len(bands) if triangles is None else band_triangles(projected, triangles, bands)
+
+        def band(item, tick):
+            tiles, sel = item
+            for frag in raster.fragments(clip, resolution, resolution, depth_only=True, at=tiles,
+                                         triangles=triangles if sel is None else np.take(triangles, sel, axis=0),
                                          progress=lambda f, _: tick(f), projected=projected):
                 np.minimum.at(depth, frag.pixel, frag.depth)
 
-        bands = row_bands(at, resolution, parts)
+        items = list(zip(bands, own))
         if progress is None:
-            threads.parallel_map(lambda tiles: band(tiles, lambda f: None), bands, len(bands))
+            threads.parallel_map(lambda item: band(item, lambda f: None), items, len(items))
         else:
-            threads.polled_map(band, bands, len(bands), lambda f, _: progress(f, "rasterize"))
+            threads.polled_map(band, items, len(items), lambda f, _: progress(f, "rasterize"))
         return depth
     # At texels (ranks, not rows): in parts of the triangles side by side
     # (:func:`core.threads.polled_map`), each into a buffer of its own (the first into ``depth``),
@@ -239,6 +245,25 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
 
 
 BAND_TILE = 16               # rows of the tiles of row_bands for a map drawn whole
+
+
+def band_triangles(projected, triangles, bands):
+    """Per band (:func:`row_bands`), the indices (ascending) of the ``triangles`` (F, 3) whose rows
+    can reach it: their snapped corners' rows (``projected``: :func:`core.raster.project_vertices`),
+    a row to spare either way, meet the band's; and every triangle that the rasterizer clips first
+    (its projected corners are not yet its own)."""
+    codes, _, Y, _ = projected
+    y0, y1, y2 = (np.take(Y, triangles[:, j]) for j in range(3))
+    top = np.minimum(np.minimum(y0, y1), y2) // raster.SUBPIXEL - 1
+    bottom = np.maximum(np.maximum(y0, y1), y2) // raster.SUBPIXEL + 1
+    clipped = ((np.take(codes, triangles[:, 0]) | np.take(codes, triangles[:, 1]) | np.take(codes, triangles[:, 2]))
+               & raster.CLIPPED) != 0
+    out = []
+    for tiles in bands:
+        rows = np.flatnonzero(tiles.mask.any(axis=1))
+        r0, r1 = int(rows[0]) * tiles.size, int(rows[-1] + 1) * tiles.size
+        out.append(np.flatnonzero(clipped | ((bottom >= r0) & (top < r1))))
+    return out
 
 
 def row_bands(at, resolution, parts):
