@@ -922,16 +922,22 @@ def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
         wide = np.nonzero(scale * reach > NARROW_TEXELS)[0]
         if len(wide) == 0:
             break
-        s_wide = scale[wide]
-        lo, _ = pyramid.bounds(np.take(block.u, wide), np.take(block.v, wide), s_wide * np.take(ax, wide),
-                               s_wide * np.take(ay, wide), highest=False)
+        every = len(wide) == len(scale)            # (then no gathers: the same values)
+
+        def pick(a):
+            return a if every else np.take(a, wide)
+        s_wide = pick(scale)
+        lo, _ = pyramid.bounds(pick(block.u), pick(block.v), s_wide * pick(ax), s_wide * pick(ay), highest=False)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             if world_scale is None:
-                s = scale_of_depth(block.m.projection, np.take(block.depth, wide), block.sign * lo)
+                s = scale_of_depth(block.m.projection, pick(block.depth), block.sign * lo)
             else:
                 s = world_scale(wide, lo)
         s = np.where(np.isfinite(lo) & np.isfinite(s), np.maximum(s, 0.0), 0.0)
-        scale[wide] = np.minimum(s_wide, s)
+        if every:
+            scale = np.minimum(s_wide, s)
+        else:
+            scale[wide] = np.minimum(s_wide, s)
     return scale
 
 
