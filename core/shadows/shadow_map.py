@@ -170,7 +170,7 @@ def read_options(options, resolution_key="shadow_map_resolution"):
 # one depth map
 # --------------------------------------------------------------------------
 
-MAP_PARTS_BYTES = 1 << 28   # at most this much for the extra buffers of a map drawn on several threads
+MAP_PARTS_BYTES = 1 << 28   # at most this much for the extra buffers of a map at texels drawn on several threads
 
 
 def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progress=None):
@@ -192,7 +192,9 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
         return depth
     n = len(clip) if triangles is None else len(triangles)
     chunks = -(-n // raster.TRIANGLES_PER_CHUNK)
-    parts = min(threads.current(), chunks, 1 + MAP_PARTS_BYTES // max(8 * len(depth), 1))
+    parts = min(threads.current(), chunks)
+    if isinstance(at, raster.Texels):        # parts of the triangles, a buffer each (bands need none)
+        parts = min(parts, 1 + MAP_PARTS_BYTES // max(8 * len(depth), 1))
     if parts <= 1:
         for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True, at=at,
                                      progress=progress):
