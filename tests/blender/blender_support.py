@@ -32,12 +32,24 @@ def empty_linear_scene(bpy, width, height):
     return scene
 
 
-def add_camera(bpy, scene, location, rotation, lens=None):
-    """A camera object "Camera" at ``location`` with Euler ``rotation`` (radians) and, if given,
-    the focal length ``lens`` (mm), linked to ``scene`` and made its camera."""
+def aim(ob, target):
+    """Turn ``ob`` (a camera or a light, which look down their local -Z with +Y up) toward the
+    point ``target``."""
+    from mathutils import Vector
+    ob.rotation_euler = (Vector(target) - ob.location).to_track_quat("-Z", "Y").to_euler()
+
+
+def add_camera(bpy, scene, location, rotation=None, lens=None, target=None):
+    """A camera object "Camera" at ``location``, turned by Euler ``rotation`` (radians) or toward
+    the point ``target``, with the focal length ``lens`` (mm) if given, linked to ``scene`` and
+    made its camera."""
+    assert (rotation is None) != (target is None), "give a rotation or a target"
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     cam.location = location
-    cam.rotation_euler = rotation
+    if target is None:
+        cam.rotation_euler = rotation
+    else:
+        aim(cam, target)
     if lens is not None:
         cam.data.lens = lens
     scene.collection.objects.link(cam)

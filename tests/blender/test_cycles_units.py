@@ -25,7 +25,7 @@ import os
 
 import numpy as np
 import pytest
-from blender_support import add_camera, empty_linear_scene, render_cycles_direct
+from blender_support import add_camera, aim, empty_linear_scene, render_cycles_direct
 from failures import save_failure
 
 WIDTH, HEIGHT = 96, 72
@@ -42,8 +42,6 @@ LIGHTS = {
 
 
 def build_scene(bpy, kind):
-    from mathutils import Vector
-
     scene = empty_linear_scene(bpy, WIDTH, HEIGHT)
     world = bpy.data.worlds.new("Black")
     world.color = (0.0, 0.0, 0.0)
@@ -87,7 +85,7 @@ def build_scene(bpy, kind):
         data.spot_blend = 0.0
     light = bpy.data.objects.new("Light", data)
     light.location = location
-    light.rotation_euler = (Vector((0.0, 0.3, 0.6)) - Vector(location)).to_track_quat("-Z", "Y").to_euler()
+    aim(light, (0.0, 0.3, 0.6))
     scene.collection.objects.link(light)
     return scene
 

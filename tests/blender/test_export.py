@@ -3,6 +3,7 @@
 import hashlib
 import math
 
+import blender_support
 import numpy as np
 import pytest
 
@@ -29,11 +30,9 @@ TETRA_F = [(0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2)]
 
 
 def add_camera(bpy, location=(0.0, -8.0, 4.0), rotation=(1.1, 0.0, 0.0)):
+    """blender_support's camera, in the current scene, rendering 64 x 48."""
     scene = bpy.context.scene
-    ob = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    ob.location, ob.rotation_euler = location, rotation
-    scene.collection.objects.link(ob)
-    scene.camera = ob
+    ob = blender_support.add_camera(bpy, scene, location, rotation)
     scene.render.resolution_x, scene.render.resolution_y = 64, 48
     scene.render.resolution_percentage = 100
     return ob

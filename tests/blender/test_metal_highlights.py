@@ -15,7 +15,7 @@ record (the lecture's lobes: Blinn-Phong 1.03 to 1.11, Phong 3.7 to 4.0, its
 
 import numpy as np
 import pytest
-from blender_support import ball_camera, empty_linear_scene, principled_ball, render_cycles_direct
+from blender_support import aim, ball_camera, empty_linear_scene, principled_ball, render_cycles_direct
 from failures import save_failure
 from test_cycles_units import erode
 
@@ -24,8 +24,6 @@ TOLERANCE = 0.10
 
 
 def metal_ball_under_a_sun(bpy, roughness):
-    from mathutils import Vector
-
     scene = empty_linear_scene(bpy, WIDTH, HEIGHT)
     world = bpy.data.worlds.new("Black")
     world.color = (0.0, 0.0, 0.0)
@@ -39,7 +37,7 @@ def metal_ball_under_a_sun(bpy, roughness):
     sun.angle = 0.0
     light = bpy.data.objects.new("Sun", sun)
     light.location = (3.0, -4.0, 4.0)
-    light.rotation_euler = (Vector((0.0, 0.0, 1.0)) - Vector(light.location)).to_track_quat("-Z", "Y").to_euler()
+    aim(light, (0.0, 0.0, 1.0))
     scene.collection.objects.link(light)
     return scene
 

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from blender_support import add_camera, aim
 
 
 def _loop_polygon_index(mesh):
@@ -19,11 +20,6 @@ def _add_mesh(bpy, name, vertices, faces, location=(0.0, 0.0, 0.0)):
     ob.location = location
     bpy.context.scene.collection.objects.link(ob)
     return ob
-
-
-def _look_at(ob, target):
-    from mathutils import Vector
-    ob.rotation_euler = (Vector(target) - ob.location).to_track_quat("-Z", "Y").to_euler()
 
 
 @pytest.fixture
@@ -58,7 +54,7 @@ def test_default_cube_flat_shaded_is_six_colours(bpy, chiaro, default_cube):
     scene.collection.objects.link(lamp)
     opposite = bpy.data.objects.new("Opposite", bpy.data.cameras.new("Opposite"))
     opposite.location = -np.asarray(scene.camera.location)
-    _look_at(opposite, (0.0, 0.0, 0.0))
+    aim(opposite, (0.0, 0.0, 0.0))
     scene.collection.objects.link(opposite)
     ids = np.array(_loop_polygon_index(cube.data))
     assert len(ids) == 12 and len(cube.data.polygons) == 6
@@ -87,11 +83,7 @@ def test_default_cube_flat_shaded_is_six_colours(bpy, chiaro, default_cube):
 def test_exported_polygon_ids_follow_the_loop_triangles(bpy, chiaro, empty_file):
     # Quads, a triangle and an n-gon in one mesh with three materials; a linked
     # duplicate (an instance sharing the mesh) and a copy flattened to rank 2.
-    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    cam.location = (2.0, -6.0, 5.0)
-    _look_at(cam, (2.0, 0.5, 0.0))
-    bpy.context.scene.collection.objects.link(cam)
-    bpy.context.scene.camera = cam
+    add_camera(bpy, bpy.context.scene, (2.0, -6.0, 5.0), target=(2.0, 0.5, 0.0))
     hexagon = [(3.0 + math.cos(a), 0.5 + math.sin(a), 0.0) for a in np.arange(6) * math.pi / 3]
     verts = [(x, y, 0.0) for y in (0, 1) for x in range(3)] + [(1.0, 2.0, 0.0)] + hexagon
     faces = [(0, 1, 4, 3), (1, 2, 5, 4), (3, 4, 6), tuple(range(7, 13))]
@@ -133,11 +125,7 @@ def test_exported_polygon_ids_follow_the_loop_triangles(bpy, chiaro, empty_file)
 def test_a_flattened_object_keeps_its_polygons_in_range(bpy, chiaro, empty_file):
     # A cube scaled (1, 1, 0): its side faces vanish edge-on, top and bottom stay,
     # and the ids of what is left are renumbered below the triangle count.
-    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    cam.location = (0.0, -0.5, 6.0)
-    _look_at(cam, (0.0, 0.0, 0.0))
-    bpy.context.scene.collection.objects.link(cam)
-    bpy.context.scene.camera = cam
+    add_camera(bpy, bpy.context.scene, (0.0, -0.5, 6.0), target=(0.0, 0.0, 0.0))
     cube_v = [(x - 0.5, y - 0.5, z - 0.5) for x in (0, 1) for y in (0, 1) for z in (0, 1)]
     cube_f = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
     ob = _add_mesh(bpy, "Squashed", cube_v, cube_f)

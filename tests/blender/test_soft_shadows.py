@@ -221,7 +221,7 @@ def build_terminator_scene(bpy):
     sphere = samples.uv_sphere(scene, "Sphere", lambert, 12, 8, 1.0, (0.0, 0.0, 0.0), smooth=True)
     assert sphere.shadow_terminator_geometry_offset == pytest.approx(0.1)    # Cycles' default
     eye = Vector((0.0, -5.0, 0.6))
-    add_camera(bpy, scene, eye, (-eye).to_track_quat("-Z", "Y").to_euler(), lens=50.0)
+    add_camera(bpy, scene, eye, lens=50.0, target=(0.0, 0.0, 0.0))
     data = bpy.data.lights.new("Sun", "SUN")
     data.energy, data.angle = 3.0, 0.0
     sun = bpy.data.objects.new("Sun", data)

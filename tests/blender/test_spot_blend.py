@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 import pytest
+from blender_support import aim
 from test_cycles_units import build_scene, render_cycles, save_debug
 
 MEDIAN_TOLERANCE = 0.03
@@ -32,8 +33,6 @@ SIZE = 128
 def spot_scene(bpy, blend, tilt_deg):
     """The units test's scene without the box: a 70 degree spot 2 m above the ground, tilted
     by ``tilt_deg`` about X, seen by an orthographic camera from above."""
-    from mathutils import Vector
-
     scene = build_scene(bpy, "SPOT")
     bpy.data.objects.remove(bpy.data.objects["Box"])
     light = bpy.data.objects["Light"]
@@ -41,8 +40,7 @@ def spot_scene(bpy, blend, tilt_deg):
     light.data.spot_blend = blend
     light.data.energy = 200.0
     light.location = (0.0, -2.0 * math.tan(math.radians(tilt_deg)), 2.0)
-    target = Vector((0.0, 0.0, 0.0))
-    light.rotation_euler = (target - light.location).to_track_quat("-Z", "Y").to_euler()
+    aim(light, (0.0, 0.0, 0.0))
     cam = scene.camera
     cam.data.type = "ORTHO"
     cam.data.ortho_scale = 5.0 if tilt_deg else 3.6          # the footprint, with a margin
