@@ -556,6 +556,7 @@ def _emit(t, width, depth_only=False, at=None):
 # Outcode bits of a clip-space vertex.
 _RIGHT, _LEFT, _TOP, _BOTTOM, _NEAR, _FAR, _GUARD = 1, 2, 4, 8, 16, 32, 64
 CLIPPED = _NEAR | _FAR | _GUARD    # the bits of project_vertices' codes whose triangles fragments clips
+OUTSIDE = _RIGHT | _LEFT | _TOP | _BOTTOM | _NEAR | _FAR   # a bit all three corners share: fragments drops it
 
 
 def _outcodes(v, clip_far):
@@ -680,7 +681,7 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
             c = np.take(codes, tri)
             both = c[:, 0] & c[:, 1] & c[:, 2]
             either = c[:, 0] | c[:, 1] | c[:, 2]
-            visible = (both & (_RIGHT | _LEFT | _TOP | _BOTTOM | _NEAR | _FAR)) == 0
+            visible = (both & OUTSIDE) == 0
             needs_clip = (either & (_NEAR | _FAR | _GUARD)) != 0
             easy = np.nonzero(visible & ~needs_clip)[0]
             hard = np.nonzero(visible & needs_clip)[0]

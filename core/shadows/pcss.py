@@ -924,7 +924,7 @@ def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
             break
         every = len(wide) == len(scale)            # (then no gathers: the same values)
 
-        def pick(a):
+        def pick(a, every=every, wide=wide):
             return a if every else np.take(a, wide)
         s_wide = pick(scale)
         lo, _ = pyramid.bounds(pick(block.u), pick(block.v), s_wide * pick(ax), s_wide * pick(ay), highest=False)

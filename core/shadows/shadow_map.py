@@ -203,10 +203,10 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
     clip = np.asarray(clip, dtype=np.float64)
     projected = None if triangles is None else raster.project_vertices(clip, resolution, resolution, progress=progress)
     if not isinstance(at, raster.Texels):
-        # In bands of the map's rows side by side (:func:`row_bands`), each drawing every triangle
-        # into its own rows of ``depth``: every texel gets the fragments one pass gives it, in the
-        # same order, so the same depth to the bit; no buffer to clear and join per thread.  A band
-        # sets up only the triangles whose rows can reach it (band_triangles), in their order.
+        # In bands of the map's rows side by side (:func:`row_bands`), each drawing the triangles
+        # whose rows can reach it (:func:`band_triangles`, in their order) into its own rows of
+        # ``depth``: every texel gets the fragments one pass gives it, in the same order, so the
+        # same depth to the bit; no buffer to clear and join per thread.
         bands = row_bands(at, resolution, parts)
         own = [None] * len(bands) if triangles is None else band_triangles(projected, triangles, bands)
 
@@ -253,18 +253,20 @@ def band_triangles(projected, triangles, bands):
     """Per band (:func:`row_bands`), the indices (ascending) of the ``triangles`` (F, 3) whose rows
     can reach it: their snapped corners' rows (``projected``: :func:`core.raster.project_vertices`),
     a row to spare either way, meet the band's; and every triangle that the rasterizer clips first
-    (its projected corners are not yet its own)."""
+    (its projected corners are not yet its own).  Left out: the triangles the rasterizer drops
+    whole (all three corners beyond one plane of the view: a cube face's triangles behind it)."""
     codes, _, Y, _ = projected
     y0, y1, y2 = (np.take(Y, triangles[:, j]) for j in range(3))
     top = np.minimum(np.minimum(y0, y1), y2) // raster.SUBPIXEL - 1
     bottom = np.maximum(np.maximum(y0, y1), y2) // raster.SUBPIXEL + 1
-    clipped = ((np.take(codes, triangles[:, 0]) | np.take(codes, triangles[:, 1]) | np.take(codes, triangles[:, 2]))
-               & raster.CLIPPED) != 0
+    c0, c1, c2 = (np.take(codes, triangles[:, j]) for j in range(3))
+    clipped = ((c0 | c1 | c2) & raster.CLIPPED) != 0
+    visible = (c0 & c1 & c2 & raster.OUTSIDE) == 0
     out = []
     for tiles in bands:
         rows = np.flatnonzero(tiles.mask.any(axis=1))
         r0, r1 = int(rows[0]) * tiles.size, int(rows[-1] + 1) * tiles.size
-        out.append(np.flatnonzero(clipped | ((bottom >= r0) & (top < r1))))
+        out.append(np.flatnonzero(visible & (clipped | ((bottom >= r0) & (top < r1)))))
     return out
 
 
