@@ -8,6 +8,7 @@ from functools import cached_property
 import numpy as np
 
 from .normals import face_cross, normal_matrices, transform_normals, unit_columns, vertex_normal_sums
+from .raster import blocked_product
 
 SAME_MESH_CANDIDATES = 4   # distinct meshes of one shape and sampled rows compared against (_SameMeshes)
 
@@ -113,7 +114,7 @@ class SceneGeometry:
             f1, v1 = f0 + len(t), v0 + len(verts)
             mirrored = dets[i] < 0
             vt = np.ascontiguousarray(verts.T)                          # (3, V): coordinate rows
-            world = m[:3, :3] @ vt + m[:3, 3:4]
+            world = blocked_product(m[:3, :3], vt) + m[:3, 3:4]   # no OpenBLAS threads
             self.positions[v0:v1] = world.T
             self.mesh_bounds.append((world.min(axis=1), world.max(axis=1)) if len(verts) else None)
             if progress is not None:     # a mesh's passes are steps too (a 625k-triangle mesh: 0.5 s)
@@ -121,9 +122,9 @@ class SceneGeometry:
             nm = normal_mats[i]
             # Normals in object space (shared by instances: _SameMeshes), carried by the normal matrix (slide 48).
             n_obj, dbl, sums = same.normals(mesh, vt, mesh.normals is None)
-            n_face = unit_columns(nm @ n_obj)[0].T                      # (F, 3)
+            n_face = unit_columns(blocked_product(nm, n_obj))[0].T                      # (F, 3)
             if mesh.normals is None:
-                source = np.ascontiguousarray(unit_columns(nm @ sums)[0].T)
+                source = np.ascontiguousarray(unit_columns(blocked_product(nm, sums))[0].T)
             else:
                 source = transform_normals(nm, mesh.normals.reshape(-1, 3))
             if progress is not None:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .raster import blocked_product
+
 WEIGHTINGS = ("uniform", "area", "inverse_area", "angle")
 
 
@@ -50,8 +52,10 @@ def normalize(v, eps=1e-30):
 
 def transform_normals(normal_mat, normals):
     """Object-space normals (..., 3) to unit world-space normals by the (3, 3) normal matrix
-    ``normal_mat`` (:func:`normal_matrix`, or a row of :func:`normal_matrices`)."""
-    return normalize(normals @ normal_mat.T)
+    ``normal_mat`` (:func:`normal_matrix`, or a row of :func:`normal_matrices`).  The product runs
+    in blocks (:func:`core.raster.blocked_product`): a mesh's 30k normals or more would wake
+    OpenBLAS's threads."""
+    return normalize(blocked_product(normals, normal_mat.T))
 
 
 def _columns(vertices):

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .raster import blocked_product
+
 
 def view_axes(forward, up):
     """Unit right, up and back (-forward) axes of a view looking along ``forward``, three (3,) float64.
@@ -88,6 +90,7 @@ def affine(m, points):
     """Points (K, 3) through the affine part of the (4, 4) matrix ``m``, (K, 3).
 
     The 3x3 block is copied to a contiguous array first: with a strided view of
-    ``m`` the product takes NumPy's slow path.
+    ``m`` the product takes NumPy's slow path; it runs in blocks
+    (:func:`core.raster.blocked_product`), which wake no OpenBLAS threads.
     """
-    return points @ np.ascontiguousarray(m[:3, :3].T) + m[:3, 3]
+    return blocked_product(points, np.ascontiguousarray(m[:3, :3].T)) + m[:3, 3]

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import core
-from core import primitives, raster, shading, threads, visibility
+from core import geometry, primitives, raster, shading, threads, visibility
 from core.shadows import raytrace
 
 render = importlib.import_module("core.render")     # the module (core.render is the function)
@@ -300,6 +300,26 @@ def test_clip_coordinates_in_blocks_are_the_one_product_and_wake_no_blas_thread(
         pytest.skip(f"this NumPy's BLAS does not busy-wait after a large product ({spun:.3f} s of CPU)")
     raster.clip_coordinates(m, positions)
     assert _cpu_while_asleep() < spun / 3
+
+
+def test_the_geometry_of_one_large_mesh_wakes_no_blas_thread():
+    # One mesh of 100k vertices (a user's scene, unlike the benchmark's 16 small spheres):
+    # its positions and normals go through (3, 3) products that OpenBLAS would split over
+    # threads of its own above about 29k columns; in blocks they give the one product's bits.
+    v, t = primitives.uv_sphere(1.0, 320, 320)
+    m = np.array([[0.8, -0.6, 0.0, 0.3], [0.6, 0.8, 0.0, 0.1], [0.0, 0.0, 1.7, 1.0], [0.0, 0.0, 0.0, 1.0]])
+    meshes = [core.Mesh(v, t, transform=m, name="big"), core.Mesh(v, t, normals=v, transform=m, name="given")]
+    scene = core.Scene(meshes, [core.Material("a")], [core.PointLight((3.0, -3.0, 5.0), intensity=30.0)],
+                       core.Camera.look_at((4.0, -5.0, 3.5), (0.0, 0.0, 0.3), width=64, height=48))
+    _cpu_while_asleep(0.15)
+    world = np.ascontiguousarray((m[:3, :3] @ np.ascontiguousarray(v.T) + m[:3, 3:4]).T)   # the one product
+    spun = _cpu_while_asleep()
+    if spun < 0.01:
+        pytest.skip(f"this NumPy's BLAS does not busy-wait after a large product ({spun:.3f} s of CPU)")
+    g = geometry.SceneGeometry(scene)
+    assert _cpu_while_asleep() < spun / 3
+    assert np.array_equal(g.positions[:len(v)].view(np.uint8), world.view(np.uint8))
+    assert np.array_equal(g.positions[len(v):].view(np.uint8), world.view(np.uint8))
 
 
 def test_a_camera_inverts_its_placement_once_and_shares_it_with_its_resolutions():
