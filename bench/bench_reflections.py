@@ -26,14 +26,25 @@ all threads: the renders use every core, so CPU time can exceed the wall
 time) are printed, each with the target beside it (on a loaded machine the
 CPU time is the steadier figure).
 
+``--steps`` prints the mirrors' split instead (implies --no-record): the
+CPU seconds of each step of the mirror stage, summed over the threads that
+ran it (``time.thread_time`` around the functions core.reflections calls,
+wrapped where it looks them up), per frame and per ray, the median of
+--repeat frames; Embree's own INTERSECT query is timed by running the
+frame's rays through embreex again, alone, on one thread.
+
     .venv/bin/python bench/bench_reflections.py [--repeat 5] [--no-record] [--threads N] [--only cube|mirrors]
+    .venv/bin/python bench/bench_reflections.py --steps [--repeat 5] [--threads N]
 """
 
 import argparse
+import contextlib
 import copy
 import os
 import statistics
 import sys
+import threading
+import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
@@ -44,7 +55,9 @@ from bench_render import scene as render_scene  # noqa: E402
 from report import median_timed, record, run_timed  # noqa: E402
 
 import core  # noqa: E402
-from core import reflections  # noqa: E402
+from core import envmap, reflections  # noqa: E402
+from core import shading as shading_modes  # noqa: E402
+from core.shadows import raytrace  # noqa: E402
 
 
 def with_kind(scene, material, kind):
@@ -163,6 +176,132 @@ def mirror_figure(threads, repeat):
             "per geometry", "0.15 s")
 
 
+# The mirror stage's steps for --steps: (label, module, function name, parent label or None).  A step
+# counts only while its parent runs in the same thread (the shading functions are also the main view's).
+MIRROR_STEPS = (
+    ("reflection vectors", reflections, "reflection_vectors", None),
+    ("traced light per block (_trace_block)", reflections, "_trace_block", None),
+    ("  ray origins (offset)", raytrace, "ray_offset", "traced light per block (_trace_block)"),
+    ("  first hit (to float32, query, hit mapping)", reflections, "first_hit",
+     "traced light per block (_trace_block)"),
+    ("    EmbreeScene.first_hit", raytrace.EmbreeScene, "first_hit", "  first hit (to float32, query, hit mapping)"),
+    ("  hit surfaces", reflections, "hit_surface", "traced light per block (_trace_block)"),
+    ("  local shading at the hits", reflections, "shade_hits", "traced light per block (_trace_block)"),
+    ("    shading normals", shading_modes, "sample_normals", "  local shading at the hits"),
+    ("    material parameters", shading_modes, "sample_params", "  local shading at the hits"),
+    ("    shade (lamps, the hits' own environment term)", shading_modes, "shade", "  local shading at the hits"),
+    ("      of which the environment term", envmap, "environment_specular",
+     "    shade (lamps, the hits' own environment term)"),
+    ("specular term alpha_sp A P (environment_specular)", envmap, "environment_specular", None),
+)
+
+
+class StepTimes:
+    """Thread CPU seconds per step of :data:`MIRROR_STEPS`, summed over threads, while ``on``."""
+
+    def __init__(self):
+        self.seconds = {label: 0.0 for label, *_ in MIRROR_STEPS}
+        self.local = threading.local()
+        self.lock = threading.Lock()
+        self.on = False
+        self.rays = []           # the (origins, directions, lengths) EmbreeScene.first_hit was asked
+
+    def active(self, label):
+        return label in getattr(self.local, "stack", ())
+
+    @contextlib.contextmanager
+    def wrapped(self):
+        """The functions of MIRROR_STEPS wrapped, restored after the block."""
+        saved = []
+        for _, owner, name, _ in MIRROR_STEPS:
+            if any(o is owner and n == name for o, n, _ in saved):
+                continue
+            original = getattr(owner, name)
+            saved.append((owner, name, original))
+            mine = [(lbl, par) for lbl, o, n, par in MIRROR_STEPS if o is owner and n == name]
+            setattr(owner, name, self._timed(original, mine, owner is raytrace.EmbreeScene))
+        try:
+            yield self
+        finally:
+            for owner, name, original in saved:
+                setattr(owner, name, original)
+
+    def _timed(self, fn, labels, method):
+        def timed(*args, **kwargs):
+            if not self.on:
+                return fn(*args, **kwargs)
+            stack = self.local.__dict__.setdefault("stack", [])
+            # Top-level steps run on the mirror blocks' threads; a nested one only inside its parent.
+            label = next((lbl for lbl, par in labels if (par is None and not stack) or
+                          (par is not None and par in stack)), None)
+            if label is None:
+                return fn(*args, **kwargs)
+            if method:
+                self_, origins, directions = args[:3]
+                lengths = kwargs.get("lengths", args[3] if len(args) > 3 else None)
+                with self.lock:
+                    self.rays.append((self_, raytrace.to_float32(origins), raytrace.to_float32(directions),
+                                      lengths))
+            stack.append(label)
+            start = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent = time.thread_time() - start
+                stack.pop()
+                with self.lock:
+                    self.seconds[label] += spent
+        return timed
+
+    def embree_alone(self):
+        """Thread CPU seconds of embreex's INTERSECT query on the recorded rays, alone, on this thread."""
+        total = 0.0
+        for emb, o, d, lengths in self.rays:
+            for scene, _ in emb.parts:
+                tfar = np.full(len(o), 1e37, dtype=np.float32) if lengths is None else \
+                    np.array(lengths, dtype=np.float32)
+                start = time.thread_time()
+                scene.run(o, d, dists=tfar, query="INTERSECT", output=1)
+                total += time.thread_time() - start
+        return total
+
+
+def mirror_steps(threads, repeat):
+    """Print the mirror stage's split (--steps)."""
+    traced = core.Renderer(every_mesh(mirror_scene(), "mirror"), threads=threads)
+    traced.render(lighting="blinn_phong")
+    rays = traced.surface().count
+    frames = []
+    timer = StepTimes()
+    with timer.wrapped():
+        for _ in range(repeat):
+            timer.seconds = dict.fromkeys(timer.seconds, 0.0)
+            timer.rays = []
+            wall0, cpu0 = traced.timings.seconds.get("reflections: mirror", 0.0), \
+                traced.timings.cpu_seconds.get("reflections: mirror", 0.0)
+            timer.on = True
+            traced.render(lighting="blinn_phong")
+            timer.on = False
+            stage = (traced.timings.seconds["reflections: mirror"] - wall0,
+                     traced.timings.cpu_seconds["reflections: mirror"] - cpu0)
+            frames.append((stage, dict(timer.seconds), timer.embree_alone()))
+    middle = sorted(range(repeat), key=lambda i: frames[i][0][1])[repeat // 2]     # the median frame by CPU
+    (wall, cpu), seconds, embree = frames[middle]
+    print(f"mirror stage at 960x540, {rays} rays, {traced.threads} thread(s): {wall:.3f} s wall, {cpu:.3f} s CPU "
+          f"(the median frame of {repeat} by CPU); thread CPU per step (ms, ns per ray):")
+    top = 0.0
+    for label, _, _, parent in MIRROR_STEPS:
+        print(f"  {label:58s} {1e3 * seconds[label]:7.1f} ms {1e9 * seconds[label] / rays:6.0f} ns")
+        if parent is None:
+            top += seconds[label]
+        if label == "    EmbreeScene.first_hit":
+            print(f"      {'Embree INTERSECT alone (embreex, rerun on one thread)':54s} {1e3 * embree:7.1f} ms "
+                  f"{1e9 * embree / rays:6.0f} ns")
+    rest = cpu - top
+    print(f"  {'the rest of the stage (gathers, the pool; CPU less the steps)':58s} {1e3 * rest:7.1f} ms "
+          f"{1e9 * rest / rays:6.0f} ns")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
@@ -172,8 +311,13 @@ def main(argv=None):
                              "loaded machine (implies --no-record)")
     parser.add_argument("--only", choices=("cube", "mirrors"), default=None,
                         help="one of the two figures (implies --no-record)")
+    parser.add_argument("--steps", action="store_true",
+                        help="the mirror stage's CPU per step instead of the figures (implies --no-record)")
     args = parser.parse_args(argv)
     threads = args.threads
+    if args.steps:
+        mirror_steps(threads, args.repeat)
+        return
     if args.only is not None or threads is not None:
         args.no_record = True
     rows = []

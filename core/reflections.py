@@ -482,7 +482,8 @@ def reflection_vectors(normals, view_dirs, normal_geo=None):
     n = normals if np.asarray(normals).dtype in (np.float32, np.float64) else np.asarray(normals, dtype=np.float64)
     v = np.asarray(view_dirs, dtype=np.float64)
     nv = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
-    r = 2.0 * nv * n - v
+    r = (2.0 * nv) * n                   # 2 (n.v) n - v, the subtraction in place
+    r -= v
     if normal_geo is not None:
         g = np.asarray(normal_geo, dtype=np.float64)
         rg = r[0] * g[0] + r[1] * g[1] + r[2] * g[2]
@@ -506,34 +507,23 @@ def first_hit(occluders, geometry, origins, directions):
     """The nearest triangle each ray hits: (tri (K,) int64 global, -1 where it escapes; bary (3, K) float64).
 
     ``occluders``: the render's :class:`core.shadows.raytrace.EmbreeScene`
-    (its parts are consecutive runs of the valid triangles; each part is
-    asked and the nearest hit kept) or a :class:`~core.shadows.raytrace.NumpyOccluders`
+    (its :meth:`~core.shadows.raytrace.EmbreeScene.first_hit` with the
+    barycentrics, the camera pass's query) or a :class:`~core.shadows.raytrace.NumpyOccluders`
     (the slow twin, :func:`core.shadows.cutout.nearest_hits`).  origins, directions : (3, K)
     float64 rows (unit directions, origins already offset).
     """
     k = origins.shape[1]
     tri = np.full(k, -1, dtype=np.int64)
-    bary = np.zeros((3, k))
+    bary = np.zeros((3, k))               # every row is written below (misses: 0)
     every = bool(geometry.valid.all())          # every triangle is an occluder: its index is its own
     valid = None if every else np.flatnonzero(geometry.valid)
     if k == 0 or (valid is not None and len(valid) == 0) or len(geometry.valid) == 0:
         return tri, bary
     if isinstance(occluders, raytrace.EmbreeScene):
-        o, d = raytrace.to_float32(origins.T), raytrace.to_float32(directions.T)
-        best = None
-        for part, (scene, _mesh) in enumerate(occluders.parts):
-            out = scene.run(o, d, query="INTERSECT", output=1)
-            prim = np.asarray(out["primID"], dtype=np.int64)
-            t = np.asarray(out["tfar"], dtype=np.float32)
-            if best is None:                      # the first (up to EMBREE_TRIANGLES_PER_SCENE: the only) part
-                closer = np.flatnonzero(prim >= 0)
-                best, u, v = t, np.asarray(out["u"]), np.asarray(out["v"])
-            else:
-                closer = np.flatnonzero((prim >= 0) & (t < best))
-                best[closer] = t[closer]
-                u[closer], v[closer] = np.asarray(out["u"])[closer], np.asarray(out["v"])[closer]
-            index = occluders.valid_index(part, np.take(out["geomID"], closer), np.take(prim, closer))
-            tri[closer] = index if every else np.take(valid, index)
+        index, u, v = occluders.first_hit(raytrace.to_float32(origins.T), raytrace.to_float32(directions.T),
+                                          barycentrics=True, out=tri)
+        if not every:
+            np.copyto(tri, np.take(valid, index, mode="clip"), where=index >= 0)
     else:
         _, _, j, u, v = nearest_hits(occluders.corners, raytrace._rounded(origins.T),
                                      raytrace._rounded(directions.T))
@@ -541,9 +531,11 @@ def first_hit(occluders, geometry, origins, directions):
     miss = tri < 0
     bary[1] = u
     bary[2] = v
-    bary[0] = 1.0 - bary[1] - bary[2]
-    for row in bary:                     # per row: a boolean scatter along the second axis is slower
-        row[miss] = 0.0
+    np.subtract(1.0, bary[1], out=bary[0])      # 1 - u - v, in place
+    bary[0] -= bary[2]
+    if miss.any():
+        for row in bary:                 # per row: a boolean scatter along the second axis is slower
+            row[miss] = 0.0
     return tri, np.clip(bary, 0.0, 1.0, out=bary)
 
 
@@ -615,19 +607,33 @@ def _rays_per_block(shadows):
 
 
 def _trace_block(renderer, occluders, points, normal_geo, magnitude, directions, lighting, shadows,
-                 normal_weighting, distribution):
-    """:func:`trace_mirror` of one block of rays: (3, K) float64."""
+                 normal_weighting, distribution, out):
+    """:func:`trace_mirror` of one block of rays, written into ``out`` (3, K) (float32 or float64: the
+    hits' float32 light and the environment's float64 radiance as that dtype holds them); returns it."""
     scene = renderer.scene
     geometry = renderer.base_geometry
     eps = raytrace.ray_offset(points, normal_geo, magnitude)
     origins = points + normal_geo * eps
     hit_tri, bary = first_hit(occluders, geometry, origins, directions)
     hit = np.flatnonzero(hit_tri >= 0)
-    out = np.zeros(points.shape)
     if len(hit) == len(hit_tri):         # every ray hits: no gathers
         surf = hit_surface(geometry, hit_tri, bary, origins, directions)
         out[...] = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
         return out
+    # The escaping rays see the environment (black without one).  A uniform one fills the block, and
+    # the hits are written over it: no index of the misses (most of a mirror's rays, often).
+    env = scene.environment
+    if env is None:
+        out[...] = 0.0
+    elif env.is_uniform:                  # the same radiance along every ray (core.Environment.radiance)
+        light = env.color * env.strength
+        for c in range(3):
+            out[c].fill(light[c])
+    else:
+        miss = np.flatnonzero(hit_tri < 0)
+        light = env.radiance(np.take(directions, miss, axis=1))
+        for c in range(3):
+            out[c][miss] = light[c]
     # Gathers and scatters of the (3, K) rows per row or with np.take: NumPy's fancy indexing along
     # the second axis is several times slower (the same values either way).
     if len(hit):
@@ -636,17 +642,6 @@ def _trace_block(renderer, occluders, points, normal_geo, magnitude, directions,
         shaded = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
         for c in range(3):
             out[c][hit] = shaded[c]
-    env = scene.environment
-    if env is not None and len(hit) < len(hit_tri):
-        miss = np.flatnonzero(hit_tri < 0)
-        if env.is_uniform:                # the same radiance along every ray (core.Environment.radiance)
-            light = env.color * env.strength
-            for c in range(3):
-                out[c][miss] = light[c]
-        else:
-            light = env.radiance(np.take(directions, miss, axis=1))
-            for c in range(3):
-                out[c][miss] = light[c]
     return out
 
 
@@ -674,8 +669,8 @@ def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong"
     magnitude = np.take(renderer.triangle_magnitude(), tri)
 
     def block(sl):
-        out[:, sl] = _trace_block(renderer, occluders, points[:, sl], normal_geo[:, sl], magnitude[sl],
-                                  directions[:, sl], lighting, shadows, normal_weighting, distribution)
+        _trace_block(renderer, occluders, points[:, sl], normal_geo[:, sl], magnitude[sl], directions[:, sl],
+                     lighting, shadows, normal_weighting, distribution, out[:, sl])
 
     blocks = _blocks(k, _rays_per_block(shadows))
     threads = 1 if hit_technique(shadows) == "shadow_map" else renderer.threads
@@ -763,6 +758,9 @@ def _add_mirrors(renderer, color, samples, normals, lighting, shadows, normal_we
     magnitude = renderer.triangle_magnitude()
     every = len(samples) == surf.count           # all covered samples reflect: slices, no gathers
     m = len(samples)
+    # The traced light in the dtype environment_specular computes in (that of the normals): it would
+    # convert a float64 light to it, the same values.
+    dtype = normals.dtype if normals.dtype in (np.float32, np.float64) else np.dtype(np.float64)
 
     def block(sl):
         at = sl if every else samples[sl]
@@ -772,7 +770,7 @@ def _add_mirrors(renderer, color, samples, normals, lighting, shadows, normal_we
         n_geo, p, v, n = pick(surf.normal_geo), pick(surf.position), pick(surf.view_dir), pick(normals)
         r = reflection_vectors(n, v, n_geo)
         light = _trace_block(renderer, occluders, p, n_geo, np.take(magnitude, surf.tri[at]), r, lighting, shadows,
-                             normal_weighting, distribution)
+                             normal_weighting, distribution, np.empty(r.shape, dtype=dtype))
         sub = params.take(at)
         color[:, at] += envmap.environment_specular(lighting, sub, n, v, light, distribution, p)
 

@@ -218,8 +218,19 @@ def embree_unavailable_reason():
 
 
 def to_float32(array):
-    """The one float64 -> float32 conversion for Embree: C-contiguous float32."""
-    return np.ascontiguousarray(array, dtype=np.float32)
+    """The one float64 -> float32 conversion for Embree: C-contiguous float32.
+
+    A (K, 3) array that is the transpose of (3, K) coordinate rows (Fortran
+    order, the rows' ``.T``) is converted a column at a time: the same
+    values, several times faster than NumPy's transposing copy.
+    """
+    a = np.asarray(array)
+    if a.ndim == 2 and 1 < a.shape[1] <= 4 and a.flags.f_contiguous and not a.flags.c_contiguous:
+        out = np.empty(a.shape, dtype=np.float32)
+        for j in range(a.shape[1]):
+            out[:, j] = a[:, j]
+        return out
+    return np.ascontiguousarray(a, dtype=np.float32)
 
 
 def _corners(geometry):
@@ -349,23 +360,37 @@ class EmbreeScene:
                 blocked[ask[hit]] = True
         return blocked
 
-    def first_hit(self, origins, directions, lengths, out=None):
+    def first_hit(self, origins, directions, lengths=None, out=None, barycentrics=False):
         """Embree's INTERSECT query: (K,) int64, the index into the geometry's valid triangles of each
         ray's nearest hit at 0 <= t <= length, -1 where none (the camera pass's rays,
-        :func:`core.visibility.camera_pass`).  origins (K, 3), directions (K, 3) or (1, 3) (one
-        for every ray), lengths (K,), float32 as Embree reads them; ``out``: a (K,) int64 array
-        to write into (returned), or None.  Parts are asked in turn, each only for hits nearer
-        than the nearest so far (embreex shortens the lengths in place).  A part of one geometry
-        is asked for the triangle alone (embreex then writes no hit record)."""
-        hit = np.empty(len(origins), dtype=np.int64) if out is None else out
+        :func:`core.visibility.camera_pass`, and the mirrors', :func:`core.reflections.first_hit`).
+
+        origins (K, 3), directions (K, 3) or (1, 3) (one for every ray), lengths (K,) or None
+        (unbounded: Embree's 1e37, as embreex's own default), float32 as Embree reads them;
+        ``out``: a (K,) int64 array to write into (returned), or None.  ``barycentrics``: also
+        Embree's (u, v) of each hit, (K,) float32 each (undefined where a ray hits nothing):
+        returns (hit, u, v).
+
+        Parts are asked in turn, each only for hits at t <= the nearest so far: embreex writes
+        each hit's t into the lengths it is given, in the query with the hit record (``output``),
+        which every part but a last one of a single geometry is asked (embreex's bare query
+        returns the triangle alone and leaves the lengths as they were).  A later part's hit at
+        exactly that t replaces the earlier one, as Embree's own depth test (t <= tfar) does
+        within a part.
+        """
+        k = len(origins)
+        hit = np.empty(k, dtype=np.int64) if out is None else out
         hit.fill(-1)
-        if len(origins) == 0 or self.empty:
-            return hit
+        u = v = None
+        if k == 0 or self.empty:
+            return (hit, np.zeros(k, dtype=np.float32), np.zeros(k, dtype=np.float32)) if barycentrics else hit
         origins, directions = to_float32(origins), to_float32(directions)
-        tfar = np.array(lengths, dtype=np.float32)          # a copy: embreex writes each hit's t into it
+        # A copy: embreex writes each hit's t into it.
+        tfar = np.full(k, 1e37, dtype=np.float32) if lengths is None else np.array(lengths, dtype=np.float32)
+        last = len(self.parts) - 1
         for part, (scene, _) in enumerate(self.parts):
             starts = self.starts[part]
-            if len(starts) == 1:
+            if len(starts) == 1 and part == last and not barycentrics:
                 prim = scene.run(origins, directions, dists=tfar, query="INTERSECT")
                 geom = prim
             else:
@@ -375,8 +400,15 @@ class EmbreeScene:
             # left out), as int64 in one pass each.
             index = np.take(starts, geom, mode="clip") if len(starts) > 1 else np.full(len(prim), starts[0])
             index += prim
-            np.copyto(hit, index, where=geom >= 0)
-        return hit
+            found = geom >= 0
+            np.copyto(hit, index, where=found)
+            if barycentrics:
+                if u is None:              # the first part: its record as it is (misses are -1 in hit)
+                    u, v = record["u"], record["v"]
+                else:
+                    np.copyto(u, record["u"], where=found)
+                    np.copyto(v, record["v"], where=found)
+        return (hit, u, v) if barycentrics else hit
 
 
 def _part_mesh(geometry, tri):
