@@ -72,6 +72,7 @@ from .shadows.cutout import nearest_hits
 from .visibility import Surface
 
 __all__ = ["KINDS", "REFLECTING", "CubeMap", "face_cameras", "object_centre", "render_cube_map", "cube_views",
+           "CubeViews",
            "reflection_vectors", "first_hit", "shade_hits", "trace_mirror", "hit_technique", "mirror_light",
            "add_reflections", "reflection_sources", "NO_LIGHT",
            "read_options", "reflection_kind", "DEFAULT_CUBE_MAP_RESOLUTION"]
@@ -372,8 +373,32 @@ def face_triangles(geometry, valid, cameras):
     return [np.flatnonzero(valid & ((common & np.uint32(31 << (5 * i))) == 0)) for i in range(len(cameras))]
 
 
+class CubeViews:
+    """The six face renderers of a cube map (:func:`cube_views`), a sequence of them in :data:`FACES`
+    order, with what :func:`render_cube_map` needs besides: ``centre`` (3,) float64, where the faces
+    are rendered from, and ``face_progress``, per face a callable(fraction, message) reporting in that
+    face's part of the six."""
+
+    def __init__(self, views, centre, face_progress):
+        if len(views) != 6 or len(face_progress) != 6:
+            raise ValueError(f"CubeViews: six views and six progress callables, got {len(views)} and "
+                             f"{len(face_progress)}")
+        self.views = tuple(views)
+        self.centre = np.asarray(centre, dtype=np.float64)
+        self.face_progress = tuple(face_progress)
+
+    def __len__(self):
+        return len(self.views)
+
+    def __getitem__(self, i):
+        return self.views[i]
+
+    def __iter__(self):
+        return iter(self.views)
+
+
 def cube_views(renderer, meshes, resolution, progress=None, cull=True):
-    """The six face renderers of the meshes' cube map (:meth:`core.Renderer.view`), in :data:`FACES` order.
+    """The six face renderers of the meshes' cube map (:meth:`core.Renderer.view`), a :class:`CubeViews`.
 
     A renderer keeps them (:meth:`core.Renderer.cube_map`), so that the
     variants of a comparison grid share each face's camera pass and
@@ -388,7 +413,7 @@ def cube_views(renderer, meshes, resolution, progress=None, cull=True):
     geometry = renderer.base_geometry
     centre = object_centre(geometry, meshes)
     near, far = _near_far(geometry, centre)
-    views = []
+    views, reports = [], []
     hidden = without_hidden(geometry, meshes)       # one copy for the six faces (Renderer.surface reads it)
     cameras = face_cameras(centre, resolution, near, far)
     culled = face_triangles(hidden, hidden.valid, cameras) if cull else [None] * 6
@@ -397,11 +422,10 @@ def cube_views(renderer, meshes, resolution, progress=None, cull=True):
             # Faces rendered side by side (render_cube_map) report from the caller's thread only.
             if progress is not None and not thread_pool.in_worker():
                 progress((i + f) / 6.0, f"reflections: cube map face {FACES[i][0]}")
-        view = renderer.view(cam, hidden=meshes, progress=face, without_hidden=(geometry, hidden), subset=culled[i])
-        view.cube_centre = centre
-        view.face_progress = face
-        views.append(view)
-    return views
+        views.append(renderer.view(cam, hidden=meshes, progress=face, without_hidden=(geometry, hidden),
+                                   subset=culled[i]))
+        reports.append(face)
+    return CubeViews(views, centre, reports)
 
 
 def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="phong", shadows="none",
@@ -411,7 +435,7 @@ def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="pho
 
     ``renderer`` is the main view's :class:`core.Renderer`; each face is a
     render of a :meth:`core.Renderer.view` (:func:`cube_views`, or
-    ``views``, six of them: the same geometry and Embree scene, the meshes
+    ``views``, a :class:`CubeViews` of six: the same geometry and Embree scene, the meshes
     hidden from its camera but casting shadows) with the main view's
     lighting model, shading mode and shadow technique.  Where a face sees
     nothing it shows the environment (also when the environment is hidden
@@ -450,11 +474,11 @@ def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="pho
     parallel = shadows in ("none", "raytraced") and renderer.threads > 1
     if parallel:
         thread_pool.parallel_map(render_face, range(6), renderer.threads,
-                                 lambda f, _: views[int(round(f * 6))].face_progress(0.0, None))
+                                 lambda f, _: views.face_progress[int(round(f * 6))](0.0, None))
     else:
         for i in range(6):                 # six renders, each vectorized
             render_face(i)
-    return CubeMap.from_cameras(faces, [v.camera for v in views], views[0].cube_centre)
+    return CubeMap.from_cameras(faces, [v.camera for v in views], views.centre)
 
 
 def _pixel_directions(camera, index):
