@@ -557,10 +557,12 @@ def first_hit(occluders, geometry, origins, directions):
     bary[2] = v
     np.subtract(1.0, bary[1], out=bary[0])      # 1 - u - v, in place
     bary[0] -= bary[2]
+    np.maximum(bary, 0.0, out=bary)             # clipped to [0, 1] (np.clip's values, in place)
+    np.minimum(bary, 1.0, out=bary)
     if miss.any():
-        for row in bary:                 # per row: a boolean scatter along the second axis is slower
-            row[miss] = 0.0
-    return tri, np.clip(bary, 0.0, 1.0, out=bary)
+        for row in bary:                 # per row: a masked copy along the second axis is slower
+            np.copyto(row, 0.0, where=miss)
+    return tri, bary
 
 
 def hit_surface(geometry, tri, bary, origins, directions):
