@@ -325,6 +325,40 @@ def test_first_hit_of_embree_and_the_numpy_twin_agree(monkeypatch, split):
     np.testing.assert_allclose(b1[:, same], b2[:, same], atol=1e-4)
 
 
+def _hdr_world():
+    """A latitude-longitude world that varies with every direction (escaping rays read it per ray)."""
+    h, w = 16, 32
+    y, x = np.mgrid[0:h, 0:w]
+    return core.Environment(image=np.stack([0.2 + x / w, 0.3 + 0.5 * y / h, 0.5 + 0.2 * np.sin(x / 3.0)], -1),
+                            rotation_deg=25)
+
+
+@pytest.mark.parametrize("world", ["uniform", "hdr", "none"])
+@pytest.mark.parametrize("mirrors", ["all", "ball"], ids=["every mesh a mirror", "one mirror among others"])
+def test_the_mirror_image_is_the_same_for_any_block_size_and_thread_count(monkeypatch, world, mirrors):
+    # The blocks' rays miss and hit in every mix: a block's escaping rays see the world (filled before the
+    # hits are written over it), its hits their local light; each sample's light is its own.
+    scene = ball_scene(environment=False)
+    env = {"uniform": core.Environment(color=(0.3, 0.4, 0.6)), "hdr": _hdr_world(), "none": None}[world]
+    kinds = ["mirror"] * 3 if mirrors == "all" else ["mirror", "none", "none"]
+    mats = [copy.copy(m) for m in scene.materials]
+    for m, kind in zip(mats, kinds):
+        m.reflection = kind
+    scene = core.Scene(scene.meshes, mats, scene.lights, scene.camera, scene.ambient, environment=env)
+    reference = Renderer(scene, threads=1).render(CT, shadows="raytraced")
+    monkeypatch.setattr(reflections, "MIRROR_RAYS_PER_BLOCK", 101)
+    for threads in (1, 2):
+        got = Renderer(scene, threads=threads).render(CT, shadows="raytraced")
+        assert np.array_equal(got.color, reference.color), threads
+    # Not trivially equal: the mirrors' rays both hit the scene and escape, and what they bring shows.
+    renderer = Renderer(scene)
+    _, light, samples, _ = traced_image(renderer, "raytraced")
+    assert len(samples) > 300 and np.ptp(light) > 0.05
+    plain = core.render(sheet.with_reflection(scene, [0] if mirrors == "ball" else [0, 1, 2], "none"), CT,
+                        shadows="raytraced")
+    assert np.abs(plain.color - reference.color).max() > 0.05
+
+
 def test_reflection_vectors_mirror_the_view_and_stay_above_the_surface():
     n = np.array([[0.0, 0.0, 1.0]]).T
     v = np.array([[0.6, 0.0, 0.8]]).T
