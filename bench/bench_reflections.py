@@ -35,6 +35,12 @@ frame's rays through embreex again, alone, on one thread.
 
     .venv/bin/python bench/bench_reflections.py [--repeat 5] [--no-record] [--threads N] [--only cube|mirrors]
     .venv/bin/python bench/bench_reflections.py --steps [--repeat 5] [--threads N]
+    .venv/bin/python bench/bench_reflections.py --against OLD_TREE [--repeat 9] [--threads N]
+
+``--against OLD_TREE`` times the mirror stage of another checkout's ``core``
+(A, loaded beside this one's, B, as ``bench_revisions.py`` does) on the
+same scene, alternating A and B, and prints the medians, the ratio B / A
+and whether the two images are equal to the bit (implies --no-record).
 """
 
 import argparse
@@ -268,7 +274,7 @@ class StepTimes:
 
 def mirror_steps(threads, repeat):
     """Print the mirror stage's split (--steps)."""
-    traced = core.Renderer(every_mesh(mirror_scene(), "mirror"), threads=threads)
+    traced = mirror_renderer(core, threads)
     traced.render(lighting="blinn_phong")
     rays = traced.surface().count
     frames = []
@@ -302,6 +308,47 @@ def mirror_steps(threads, repeat):
           f"{1e9 * rest / rays:6.0f} ns")
 
 
+def mirror_renderer(lib, threads):
+    """A renderer of the mirror scene (every mesh a mirror) made with the ``core`` package ``lib``
+    (this checkout's, or another's loaded by bench_revisions.load_core): the scene's builders here and
+    in bench_render.py are pointed at ``lib`` while they run."""
+    import bench_render
+    global core
+    saved = bench_render.core, core
+    bench_render.core = core = lib
+    try:
+        scene = every_mesh(mirror_scene(), "mirror")
+    finally:
+        bench_render.core, core = saved
+    return lib.Renderer(scene, threads=threads)
+
+
+def mirror_against(tree, threads, repeat):
+    """Print the mirror stage of ``tree`` (A) and of this checkout (B), alternating (--against)."""
+    from bench_revisions import load_core
+    runs = {"A": mirror_renderer(load_core(tree, "core_a"), threads), "B": mirror_renderer(core, threads)}
+    images = {}
+    for label, r in runs.items():          # warm-up: the camera pass, the Embree scene
+        images[label] = r.render(lighting="blinn_phong").color
+        r.render(lighting="blinn_phong")
+    stage = "reflections: mirror"
+    times = {"A": [], "B": []}
+    for _ in range(repeat):
+        for label, r in runs.items():
+            wall, cpu = r.timings.seconds[stage], r.timings.cpu_seconds[stage]
+            r.render(lighting="blinn_phong")
+            times[label].append((r.timings.seconds[stage] - wall, r.timings.cpu_seconds[stage] - cpu))
+    print(f"the mirror stage at 960x540, {runs['B'].threads} thread(s), {repeat} rounds alternating; "
+          f"A = {os.path.abspath(tree)}, B = this checkout")
+    med = {}
+    for label, t in times.items():
+        med[label] = statistics.median(w for w, _ in t), statistics.median(c for _, c in t)
+        print(f"  {label}: wall median {med[label][0]:.3f} s (best {min(w for w, _ in t):.3f}), CPU median "
+              f"{med[label][1]:.3f} s (best {min(c for _, c in t):.3f})")
+    print(f"  B / A: wall {med['B'][0] / med['A'][0]:.3f}, CPU {med['B'][1] / med['A'][1]:.3f}; the images "
+          f"{'are' if np.array_equal(images['A'], images['B']) else 'are NOT'} equal to the bit")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
@@ -313,10 +360,15 @@ def main(argv=None):
                         help="one of the two figures (implies --no-record)")
     parser.add_argument("--steps", action="store_true",
                         help="the mirror stage's CPU per step instead of the figures (implies --no-record)")
+    parser.add_argument("--against", metavar="OLD_TREE", default=None,
+                        help="time the mirror stage against another checkout's core (implies --no-record)")
     args = parser.parse_args(argv)
     threads = args.threads
     if args.steps:
         mirror_steps(threads, args.repeat)
+        return
+    if args.against is not None:
+        mirror_against(args.against, threads, args.repeat)
         return
     if args.only is not None or threads is not None:
         args.no_record = True
