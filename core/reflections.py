@@ -538,7 +538,7 @@ def first_hit(occluders, geometry, origins, directions):
     """
     k = origins.shape[1]
     tri = np.full(k, -1, dtype=np.int64)
-    bary = np.zeros((3, k))               # every row is written below (misses: 0)
+    bary = np.zeros((3, k))
     every = bool(geometry.valid.all())          # every triangle is an occluder: its index is its own
     valid = None if every else np.flatnonzero(geometry.valid)
     if k == 0 or (valid is not None and len(valid) == 0) or len(geometry.valid) == 0:

@@ -319,11 +319,6 @@ class EmbreeScene:
         if progress is not None:
             progress(1.0, "Embree scene")
 
-    def valid_index(self, part, geom_id, prim_id):
-        """(K,) int64: the index into the geometry's valid triangles of Embree hits in ``part``,
-        from their ``geomID`` and ``primID`` (K,) (Embree counts triangles within a geometry)."""
-        return self.starts[part][np.asarray(geom_id, dtype=np.int64)] + np.asarray(prim_id, dtype=np.int64)
-
     def occluded(self, origins, directions, lengths):
         """Embree occlusion query.
 
