@@ -1,0 +1,136 @@
+"""The soft maps' S does not depend on how their work is cut: the samples' blocks, the threads, the
+parts of a map drawn side by side.
+
+``LightMaps.soft_blocks`` cuts a light's samples into blocks whose size depends on the thread count,
+and a map drawn on several threads is drawn in bands of its rows side by side
+(``shadow_map.row_bands``), of which the caller clears only the rows of the wanted tiles
+(``shadow_map.drawn_rows``).  Every step of a soft lookup is per sample, and every fragment of a
+depth-only draw in tiles lies in those rows, so S must be the same to the bit as one block on one
+thread.
+"""
+
+import numpy as np
+import pytest
+
+import core
+from core import raster
+from core.shadows import shadow_map
+from tests.scenes import box, camera, ground
+
+pytest.importorskip("embreex")
+
+LIGHTS = {
+    "point": lambda: core.PointLight((0, 0, 1), radius=0.3, name="point"),       # across cube faces
+    "spot": lambda: core.SpotLight((0, 0, 3), (-0.2, 0, -1), cutoff_deg=50, radius=0.3, name="spot"),
+    "sun": lambda: core.DirectionalLight((0.3, 0, -1), angle_deg=10, name="sun"),
+    "area": lambda: core.AreaLight((0, 0, 3), (0, 0, -1), size=0.8, name="area"),
+}
+
+
+def scene(name):
+    cam = camera((-1.4, -0.01, 2.5), (-1.4, 0, 0), 96, 72, fov_deg=35)
+    return core.Scene([ground(8.0, 6), box(0.4, (-1.0, 0, 0.2)), box(0.25, (-1.6, 0.3, 0.5), name="cube")],
+                      [core.Material()], [LIGHTS[name]()], cam)
+
+
+def _s(sc, technique, options, n_threads):
+    return np.asarray(core.Renderer(sc, threads=n_threads, shadow_options=options).shadow(technique))[0]
+
+
+@pytest.mark.parametrize("technique", ["shadow_map", "psm"])
+@pytest.mark.parametrize("name", list(LIGHTS))
+def test_soft_s_is_the_same_in_any_blocks_threads_and_parts(name, technique, monkeypatch):
+    sc = scene(name)
+    options = {"shadow_filter": "pcss", "shadow_map_resolution": 256}
+    one = _s(sc, technique, options, 1)
+    assert np.count_nonzero(one < 0.95) > 30 and np.count_nonzero((one > 0.05) & (one < 0.95)) > 10, \
+        "a penumbra to compare"
+    blocks, parts = [], []
+    soft_blocks, row_bands = shadow_map.LightMaps.soft_blocks, shadow_map.row_bands
+
+    def spy_blocks(self, sel_all, n_threads):
+        out = soft_blocks(self, sel_all, n_threads)
+        blocks.append(len(out))
+        return out
+
+    def spy_bands(at, resolution, n):
+        out = row_bands(at, resolution, n)
+        parts.append((at is None or bool(at.mask.all()), len(out)))
+        return out
+    monkeypatch.setattr(shadow_map.LightMaps, "soft_blocks", spy_blocks)
+    monkeypatch.setattr(shadow_map, "row_bands", spy_bands)
+    monkeypatch.setattr(shadow_map, "LOOKUPS_PER_CHUNK", 97)
+    monkeypatch.setattr(shadow_map, "SOFT_LOOKUPS_PER_CHUNK", 301)
+    monkeypatch.setattr(raster, "TRIANGLES_PER_CHUNK", 8)          # several chunks: the map drawn in bands
+    cut = _s(sc, technique, options, 2)
+    assert max(blocks) > 4, blocks
+    assert any(count > 1 for _, count in parts), ("a map drawn in bands", parts)
+    if technique == "shadow_map" and name != "sun":   # (the sun and PSM may draw their maps whole)
+        assert any(not whole and count > 1 for whole, count in parts), ("a map drawn in tiles, in bands", parts)
+    assert np.array_equal(one, cut), (int(np.count_nonzero(one != cut)), float(np.abs(one - cut).max()))
+
+
+def test_a_map_drawn_in_bands_in_tiles_is_the_whole_map_there():
+    """rasterize_depth on two threads in tiles (in bands of rows, into the rows the caller cleared,
+    drawn_rows): inside the wanted tiles every texel is the whole map's (one thread, no tiles); a
+    band or a cleared range that left out a row of theirs would differ."""
+    rng = np.random.default_rng(3)
+    res, n = 96, 600
+    centres = rng.uniform(-1.2, 1.2, size=(n, 1, 2))
+    corners = np.concatenate([centres + rng.normal(scale=0.15, size=(n, 3, 2)),
+                              rng.uniform(-0.9, 0.9, size=(n, 3, 1)), np.ones((n, 3, 1))], axis=2)
+    whole = shadow_map.rasterize_depth(corners, res)
+    mask = np.zeros((res // 8, res // 8), dtype=bool)
+    mask[3:7, 2:5] = True
+    mask[9, 10] = True
+    tiles = raster.Tiles(mask, 8)
+    lo, hi = shadow_map.drawn_rows(tiles, res, res * res)
+    chunk = raster.TRIANGLES_PER_CHUNK
+    try:
+        raster.TRIANGLES_PER_CHUNK = 64
+        with core.threads.using(2):
+            depth = np.empty(res * res)
+            depth[lo:hi] = np.inf
+            bands = shadow_map.rasterize_depth(corners, res, depth=depth, at=tiles)
+            assert len(shadow_map.row_bands(tiles, res, 2)) == 2
+    finally:
+        raster.TRIANGLES_PER_CHUNK = chunk
+    wanted = np.kron(mask, np.ones((8, 8), dtype=bool)).reshape(-1)
+    assert np.isfinite(whole[wanted]).sum() > 200
+    assert np.array_equal(bands[wanted], whole[wanted])
+    assert (lo, hi) == (3 * 8 * res, 10 * 8 * res)
+
+
+def test_a_map_of_indexed_triangles_drawn_in_bands_is_the_whole_map():
+    """The bands set up only the triangles whose rows can reach them (band_triangles): drawn in
+    bands on two threads (whole, and in tiles) the map is the one-thread map to the bit, with
+    triangles the rasterizer clips (corners behind the eye and beyond the guard band) among them."""
+    rng = np.random.default_rng(4)
+    res, n = 128, 900
+    xy = rng.uniform(-1.3, 1.3, size=(n, 2))
+    vertices = np.concatenate([xy, rng.uniform(-0.9, 0.9, size=(n, 1)), np.ones((n, 1))], axis=1)
+    vertices[:20, 3] = -0.5                         # behind the eye: clipped
+    vertices[20:30, :2] *= 40.0                     # beyond the guard band: clipped
+    near = np.argsort(np.abs(xy[:, None, 0] - xy[None, :, 0]) + np.abs(xy[:, None, 1] - xy[None, :, 1]), axis=1)
+    triangles = np.stack([np.arange(n), near[:, 1], near[:, 2]], axis=1)
+    whole = shadow_map.rasterize_depth(vertices, res, triangles)
+    mask = np.zeros((res // 8, res // 8), dtype=bool)
+    mask[2:9, 3:12] = True
+    mask[12:15, 1] = True
+    tiles = raster.Tiles(mask, 8)
+    chunk = raster.TRIANGLES_PER_CHUNK
+    try:
+        raster.TRIANGLES_PER_CHUNK = 64
+        with core.threads.using(2):
+            banded = shadow_map.rasterize_depth(vertices, res, triangles)
+            depth = np.full(res * res, np.inf)
+            in_tiles = shadow_map.rasterize_depth(vertices, res, triangles, depth=depth, at=tiles)
+            own = shadow_map.band_triangles(raster.project_vertices(vertices, res, res), triangles,
+                                            shadow_map.row_bands(None, res, 2))
+    finally:
+        raster.TRIANGLES_PER_CHUNK = chunk
+    assert len(own) == 2 and all(len(o) < n for o in own), [len(o) for o in own]   # the bands split the work
+    assert np.isfinite(whole).sum() > 2000
+    assert np.array_equal(banded, whole)
+    wanted = np.kron(mask, np.ones((8, 8), dtype=bool)).reshape(-1)
+    assert np.array_equal(in_tiles[wanted], whole[wanted])
