@@ -72,6 +72,7 @@ from .shadows.cutout import nearest_hits
 from .visibility import Surface
 
 __all__ = ["KINDS", "REFLECTING", "CubeMap", "face_cameras", "object_centre", "render_cube_map", "cube_views",
+           "CubeViews",
            "reflection_vectors", "first_hit", "shade_hits", "trace_mirror", "hit_technique", "mirror_light",
            "add_reflections", "reflection_sources", "NO_LIGHT",
            "read_options", "reflection_kind", "DEFAULT_CUBE_MAP_RESOLUTION"]
@@ -372,8 +373,32 @@ def face_triangles(geometry, valid, cameras):
     return [np.flatnonzero(valid & ((common & np.uint32(31 << (5 * i))) == 0)) for i in range(len(cameras))]
 
 
+class CubeViews:
+    """The six face renderers of a cube map (:func:`cube_views`), a sequence of them in :data:`FACES`
+    order, with what :func:`render_cube_map` needs besides: ``centre`` (3,) float64, where the faces
+    are rendered from, and ``face_progress``, per face a callable(fraction, message) reporting in that
+    face's part of the six."""
+
+    def __init__(self, views, centre, face_progress):
+        if len(views) != 6 or len(face_progress) != 6:
+            raise ValueError(f"CubeViews: six views and six progress callables, got {len(views)} and "
+                             f"{len(face_progress)}")
+        self.views = tuple(views)
+        self.centre = np.asarray(centre, dtype=np.float64)
+        self.face_progress = tuple(face_progress)
+
+    def __len__(self):
+        return len(self.views)
+
+    def __getitem__(self, i):
+        return self.views[i]
+
+    def __iter__(self):
+        return iter(self.views)
+
+
 def cube_views(renderer, meshes, resolution, progress=None, cull=True):
-    """The six face renderers of the meshes' cube map (:meth:`core.Renderer.view`), in :data:`FACES` order.
+    """The six face renderers of the meshes' cube map (:meth:`core.Renderer.view`), a :class:`CubeViews`.
 
     A renderer keeps them (:meth:`core.Renderer.cube_map`), so that the
     variants of a comparison grid share each face's camera pass and
@@ -388,7 +413,7 @@ def cube_views(renderer, meshes, resolution, progress=None, cull=True):
     geometry = renderer.base_geometry
     centre = object_centre(geometry, meshes)
     near, far = _near_far(geometry, centre)
-    views = []
+    views, reports = [], []
     hidden = without_hidden(geometry, meshes)       # one copy for the six faces (Renderer.surface reads it)
     cameras = face_cameras(centre, resolution, near, far)
     culled = face_triangles(hidden, hidden.valid, cameras) if cull else [None] * 6
@@ -397,11 +422,10 @@ def cube_views(renderer, meshes, resolution, progress=None, cull=True):
             # Faces rendered side by side (render_cube_map) report from the caller's thread only.
             if progress is not None and not thread_pool.in_worker():
                 progress((i + f) / 6.0, f"reflections: cube map face {FACES[i][0]}")
-        view = renderer.view(cam, hidden=meshes, progress=face, without_hidden=(geometry, hidden), subset=culled[i])
-        view.cube_centre = centre
-        view.face_progress = face
-        views.append(view)
-    return views
+        views.append(renderer.view(cam, hidden=meshes, progress=face, without_hidden=(geometry, hidden),
+                                   subset=culled[i]))
+        reports.append(face)
+    return CubeViews(views, centre, reports)
 
 
 def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="phong", shadows="none",
@@ -411,7 +435,7 @@ def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="pho
 
     ``renderer`` is the main view's :class:`core.Renderer`; each face is a
     render of a :meth:`core.Renderer.view` (:func:`cube_views`, or
-    ``views``, six of them: the same geometry and Embree scene, the meshes
+    ``views``, a :class:`CubeViews` of six: the same geometry and Embree scene, the meshes
     hidden from its camera but casting shadows) with the main view's
     lighting model, shading mode and shadow technique.  Where a face sees
     nothing it shows the environment (also when the environment is hidden
@@ -450,11 +474,11 @@ def render_cube_map(renderer, meshes, resolution, lighting="phong", shading="pho
     parallel = shadows in ("none", "raytraced") and renderer.threads > 1
     if parallel:
         thread_pool.parallel_map(render_face, range(6), renderer.threads,
-                                 lambda f, _: views[int(round(f * 6))].face_progress(0.0, None))
+                                 lambda f, _: views.face_progress[int(round(f * 6))](0.0, None))
     else:
         for i in range(6):                 # six renders, each vectorized
             render_face(i)
-    return CubeMap.from_cameras(faces, [v.camera for v in views], views[0].cube_centre)
+    return CubeMap.from_cameras(faces, [v.camera for v in views], views.centre)
 
 
 def _pixel_directions(camera, index):
@@ -482,7 +506,8 @@ def reflection_vectors(normals, view_dirs, normal_geo=None):
     n = normals if np.asarray(normals).dtype in (np.float32, np.float64) else np.asarray(normals, dtype=np.float64)
     v = np.asarray(view_dirs, dtype=np.float64)
     nv = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
-    r = 2.0 * nv * n - v
+    r = (2.0 * nv) * n                   # 2 (n.v) n - v, the subtraction in place
+    r -= v
     if normal_geo is not None:
         g = np.asarray(normal_geo, dtype=np.float64)
         rg = r[0] * g[0] + r[1] * g[1] + r[2] * g[2]
@@ -506,8 +531,8 @@ def first_hit(occluders, geometry, origins, directions):
     """The nearest triangle each ray hits: (tri (K,) int64 global, -1 where it escapes; bary (3, K) float64).
 
     ``occluders``: the render's :class:`core.shadows.raytrace.EmbreeScene`
-    (its parts are consecutive runs of the valid triangles; each part is
-    asked and the nearest hit kept) or a :class:`~core.shadows.raytrace.NumpyOccluders`
+    (its :meth:`~core.shadows.raytrace.EmbreeScene.first_hit` with the
+    barycentrics, the camera pass's query) or a :class:`~core.shadows.raytrace.NumpyOccluders`
     (the slow twin, :func:`core.shadows.cutout.nearest_hits`).  origins, directions : (3, K)
     float64 rows (unit directions, origins already offset).
     """
@@ -519,21 +544,10 @@ def first_hit(occluders, geometry, origins, directions):
     if k == 0 or (valid is not None and len(valid) == 0) or len(geometry.valid) == 0:
         return tri, bary
     if isinstance(occluders, raytrace.EmbreeScene):
-        o, d = raytrace.to_float32(origins.T), raytrace.to_float32(directions.T)
-        best = None
-        for part, (scene, _mesh) in enumerate(occluders.parts):
-            out = scene.run(o, d, query="INTERSECT", output=1)
-            prim = np.asarray(out["primID"], dtype=np.int64)
-            t = np.asarray(out["tfar"], dtype=np.float32)
-            if best is None:                      # the first (up to EMBREE_TRIANGLES_PER_SCENE: the only) part
-                closer = np.flatnonzero(prim >= 0)
-                best, u, v = t, np.asarray(out["u"]), np.asarray(out["v"])
-            else:
-                closer = np.flatnonzero((prim >= 0) & (t < best))
-                best[closer] = t[closer]
-                u[closer], v[closer] = np.asarray(out["u"])[closer], np.asarray(out["v"])[closer]
-            index = occluders.valid_index(part, np.take(out["geomID"], closer), np.take(prim, closer))
-            tri[closer] = index if every else np.take(valid, index)
+        index, u, v = occluders.first_hit(raytrace.to_float32(origins.T), raytrace.to_float32(directions.T),
+                                          barycentrics=True, out=tri)
+        if not every:
+            np.copyto(tri, np.take(valid, index, mode="clip"), where=index >= 0)
     else:
         _, _, j, u, v = nearest_hits(occluders.corners, raytrace._rounded(origins.T),
                                      raytrace._rounded(directions.T))
@@ -541,10 +555,14 @@ def first_hit(occluders, geometry, origins, directions):
     miss = tri < 0
     bary[1] = u
     bary[2] = v
-    bary[0] = 1.0 - bary[1] - bary[2]
-    for row in bary:                     # per row: a boolean scatter along the second axis is slower
-        row[miss] = 0.0
-    return tri, np.clip(bary, 0.0, 1.0, out=bary)
+    np.subtract(1.0, bary[1], out=bary[0])      # 1 - u - v, in place
+    bary[0] -= bary[2]
+    np.maximum(bary, 0.0, out=bary)             # clipped to [0, 1] (np.clip's values, in place)
+    np.minimum(bary, 1.0, out=bary)
+    if miss.any():
+        for row in bary:                 # per row: a masked copy along the second axis is slower
+            np.copyto(row, 0.0, where=miss)
+    return tri, bary
 
 
 def hit_surface(geometry, tri, bary, origins, directions):
@@ -615,19 +633,33 @@ def _rays_per_block(shadows):
 
 
 def _trace_block(renderer, occluders, points, normal_geo, magnitude, directions, lighting, shadows,
-                 normal_weighting, distribution):
-    """:func:`trace_mirror` of one block of rays: (3, K) float64."""
+                 normal_weighting, distribution, out):
+    """:func:`trace_mirror` of one block of rays, written into ``out`` (3, K) (float32 or float64: the
+    hits' float32 light and the environment's float64 radiance as that dtype holds them); returns it."""
     scene = renderer.scene
     geometry = renderer.base_geometry
     eps = raytrace.ray_offset(points, normal_geo, magnitude)
     origins = points + normal_geo * eps
     hit_tri, bary = first_hit(occluders, geometry, origins, directions)
     hit = np.flatnonzero(hit_tri >= 0)
-    out = np.zeros(points.shape)
     if len(hit) == len(hit_tri):         # every ray hits: no gathers
         surf = hit_surface(geometry, hit_tri, bary, origins, directions)
         out[...] = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
         return out
+    # The escaping rays see the environment (black without one).  A uniform one fills the block, and
+    # the hits are written over it: no index of the misses (most of a mirror's rays, often).
+    env = scene.environment
+    if env is None:
+        out[...] = 0.0
+    elif env.is_uniform:                  # the same radiance along every ray (core.Environment.radiance)
+        light = env.color * env.strength
+        for c in range(3):
+            out[c].fill(light[c])
+    else:
+        miss = np.flatnonzero(hit_tri < 0)
+        light = env.radiance(np.take(directions, miss, axis=1))
+        for c in range(3):
+            out[c][miss] = light[c]
     # Gathers and scatters of the (3, K) rows per row or with np.take: NumPy's fancy indexing along
     # the second axis is several times slower (the same values either way).
     if len(hit):
@@ -636,17 +668,6 @@ def _trace_block(renderer, occluders, points, normal_geo, magnitude, directions,
         shaded = shade_hits(renderer, surf, lighting, shadows, normal_weighting, distribution)
         for c in range(3):
             out[c][hit] = shaded[c]
-    env = scene.environment
-    if env is not None and len(hit) < len(hit_tri):
-        miss = np.flatnonzero(hit_tri < 0)
-        if env.is_uniform:                # the same radiance along every ray (core.Environment.radiance)
-            light = env.color * env.strength
-            for c in range(3):
-                out[c][miss] = light[c]
-        else:
-            light = env.radiance(np.take(directions, miss, axis=1))
-            for c in range(3):
-                out[c][miss] = light[c]
     return out
 
 
@@ -674,8 +695,8 @@ def trace_mirror(renderer, points, normal_geo, tri, directions, lighting="phong"
     magnitude = np.take(renderer.triangle_magnitude(), tri)
 
     def block(sl):
-        out[:, sl] = _trace_block(renderer, occluders, points[:, sl], normal_geo[:, sl], magnitude[sl],
-                                  directions[:, sl], lighting, shadows, normal_weighting, distribution)
+        _trace_block(renderer, occluders, points[:, sl], normal_geo[:, sl], magnitude[sl], directions[:, sl],
+                     lighting, shadows, normal_weighting, distribution, out[:, sl])
 
     blocks = _blocks(k, _rays_per_block(shadows))
     threads = 1 if hit_technique(shadows) == "shadow_map" else renderer.threads
@@ -763,6 +784,9 @@ def _add_mirrors(renderer, color, samples, normals, lighting, shadows, normal_we
     magnitude = renderer.triangle_magnitude()
     every = len(samples) == surf.count           # all covered samples reflect: slices, no gathers
     m = len(samples)
+    # The traced light in the dtype environment_specular computes in (that of the normals): it would
+    # convert a float64 light to it, the same values.
+    dtype = normals.dtype if normals.dtype in (np.float32, np.float64) else np.dtype(np.float64)
 
     def block(sl):
         at = sl if every else samples[sl]
@@ -772,7 +796,7 @@ def _add_mirrors(renderer, color, samples, normals, lighting, shadows, normal_we
         n_geo, p, v, n = pick(surf.normal_geo), pick(surf.position), pick(surf.view_dir), pick(normals)
         r = reflection_vectors(n, v, n_geo)
         light = _trace_block(renderer, occluders, p, n_geo, np.take(magnitude, surf.tri[at]), r, lighting, shadows,
-                             normal_weighting, distribution)
+                             normal_weighting, distribution, np.empty(r.shape, dtype=dtype))
         sub = params.take(at)
         color[:, at] += envmap.environment_specular(lighting, sub, n, v, light, distribution, p)
 
