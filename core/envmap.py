@@ -96,6 +96,7 @@ __all__ = [
     "lobe_kernel",
     "directional_albedo",
     "prefiltered_radiance",
+    "background",
     "view_narrowing",
     "irradiance",
     "environment_specular",
@@ -748,23 +749,30 @@ def _ladder(env, model, distribution, first, last, dtype):
     """(records (M,) complex128, the lookup tables of :meth:`_Arena.table`) with levels ``first`` ..
     ``last`` of the model's ladder in them, computing the missing ones (each a cache miss)."""
     levels = {lv: _level_key(env, model, distribution, lv) for lv in range(first, last + 1)}
+    return _ensure(env, levels.values(), lambda arena: (arena.records, arena.table(model, distribution, levels,
+                                                                                       dtype)))
+
+
+def _ensure(env, keys, read):
+    """``read(arena)`` (under the module's lock) of ``env``'s arena once the maps ``keys`` are in it,
+    computing the missing ones (each a cache miss; the FFTs outside the lock)."""
+    keys = list(dict.fromkeys(keys))
     while True:
         key, arena = _arena(env)
         with _LOCK:
-            missing = [k for k in dict.fromkeys(levels.values()) if k not in arena.where]
+            missing = [k for k in keys if k not in arena.where]
             if not missing:
                 _CACHE_STATS["hits"] += 1
-                known = {lv: k for lv, k in levels.items()}
-                return arena.records, arena.table(model, distribution, known, dtype)
+                return read(arena)
         made = [(k,) + _compute(env, k) for k in missing]          # outside the lock: the FFTs
         with _LOCK:
             if _CACHE.get(key) is not arena:
                 continue                                          # dropped meanwhile: start again
             need = sum(p.shape[0] * p.shape[1] * 16 for _, p, _, _ in made)
             if arena.nbytes and arena.nbytes + need > CACHE_BYTES:
-                # Over the bound: a fresh arena with the levels asked for (the others computed again later).
+                # Over the bound: a fresh arena with the maps asked for (the others computed again later).
                 fresh = _Arena()
-                for k in dict.fromkeys(levels.values()):
+                for k in keys:
                     if k in arena.where:
                         fresh.add(k, arena.view(k), *arena.where[k][3:])
                 _CACHE_STATS["bytes"] -= arena.nbytes
@@ -884,6 +892,57 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
         frac = (t - lo).astype(dt)
         block = _lookup_block(records, table, lo, np.minimum(lo + 1, top), frac, u, v, out[:, at])
         block *= strength
+    return out
+
+
+def background(env, directions):
+    """L(d) x strength of world-space unit ``directions`` (3, N) float64 (camera rays), (3, N) float32.
+
+    :meth:`core.Environment.radiance`'s bilinear lookup (the same u, v in
+    float64, the same texels, wraps and clamps) read from the map's float32
+    padded records in the arena (:class:`_Arena`, made once per environment
+    and kept with its levels): one 16-byte gather per corner, the weights
+    and sums in float32.  It differs from the float64 lookup by the
+    rounding of the map to float32 and of the sums, a few units in the last
+    place of float32 (docs/choices.md, "The background in float32").
+    """
+    directions = np.asarray(directions, dtype=np.float64)
+    n = directions.shape[1]
+    if env.is_uniform:
+        return np.broadcast_to((env.color * env.strength).astype(np.float32)[:, None], (3, n)).copy()
+    records, (offset, _rows, cols, a, b) = _ensure(env, ["mirror"],
+                                                   lambda arena: (arena.records, arena.where["mirror"]))
+    out = np.empty((3, n), dtype=np.float32)
+    tmp = np.empty(n, dtype=np.float32)
+    u, v = lat_long.direction_to_equirectangular(lat_long.rotate_z(directions, env.rotation_deg))
+    x = u * (cols - 2)
+    x += 0.5
+    c0 = np.floor(x)
+    fx = (x - c0).astype(np.float32)
+    y = (1.0 - v) * a
+    y += b
+    r0 = np.floor(y)
+    fy = (y - r0).astype(np.float32)
+    index = np.empty((4, n), dtype=np.intp)
+    np.multiply(r0.astype(np.intp), cols, out=index[0])
+    index[0] += c0.astype(np.intp)
+    index[0] += offset
+    np.add(index[0], 1, out=index[1])
+    np.add(index[0], cols, out=index[2])
+    np.add(index[2], 1, out=index[3])
+    strength = np.float32(env.strength)
+    gx, gy = 1 - fx, 1 - fy
+    gy *= strength
+    fy *= strength
+    weights = (gx * gy, fx * gy, gx * fy, fx * fy)
+    corners = np.take(records, index, mode="clip").view(np.float32).reshape(4, n, 4)     # valid by construction
+    for k in range(4):                     # corners, then channels: a fixed 4 x 3, vectorized over points
+        for ch in range(3):
+            if k == 0:
+                np.multiply(corners[k, :, ch], weights[k], out=out[ch])
+            else:
+                np.multiply(corners[k, :, ch], weights[k], out=tmp)
+                out[ch] += tmp
     return out
 
 

@@ -21,7 +21,7 @@ from collections import Counter
 
 import numpy as np
 
-from . import budget, memory, reflections
+from . import budget, envmap, memory, reflections
 from . import lighting as lighting_models
 from . import shading as shading_modes
 from . import shadows as shadow_techniques
@@ -768,7 +768,7 @@ class Renderer:
         def block(a):                      # bounded blocks of rays, each writing its own rows, on the threads
             rows = empty[a:a + shading_modes.SAMPLES_PER_CHUNK]
             rays = camera_ray_directions(surf.camera, rows)
-            scatter_rows(full, rows, self.scene.environment.radiance(rays).T.astype(np.float32))
+            scatter_rows(full, rows, envmap.background(self.scene.environment, rays).T)
 
         thread_pool.parallel_map(block, range(0, len(empty), shading_modes.SAMPLES_PER_CHUNK), self.threads)
         cover[empty] = 1.0

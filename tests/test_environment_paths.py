@@ -5,7 +5,8 @@
 - materials whose environment specular term is 0 (core.shading's
   _no_specular_light) are left out of the lookups, and the image is the
   one the lookups would have made;
-- the background's blocks of camera rays on any number of threads.
+- the background's blocks of camera rays on any number of threads, and its float32 lookup
+  (core.envmap.background) within a few units in the last place of the float64 one.
 """
 
 import numpy as np
@@ -106,8 +107,22 @@ def test_the_background_is_the_same_on_any_number_of_threads(monkeypatch):
     assert (one.triangle < 0).sum() > 4 * 256
     np.testing.assert_array_equal(one.color, two.color)
     d = core.visibility.camera_ray_directions(one_pass_surface(scene), np.flatnonzero(one.triangle.reshape(-1) < 0))
-    np.testing.assert_allclose(one.color.reshape(-1, 3)[one.triangle.reshape(-1) < 0],
-                               scene.environment.radiance(d).T.astype(np.float32), rtol=0, atol=0)
+    shown = one.color.reshape(-1, 3)[one.triangle.reshape(-1) < 0]
+    np.testing.assert_array_equal(shown, envmap.background(scene.environment, d).T)
+    np.testing.assert_allclose(shown, scene.environment.radiance(d).T, rtol=1e-6, atol=0)
+
+
+@pytest.mark.parametrize("rotation", [0.0, 71.0])
+def test_the_float32_background_is_the_float64_lookup_to_a_few_ulp(rotation):
+    rng = np.random.default_rng(8)
+    env = core.Environment(image=sky(9, 14) * rng.uniform(0.5, 2.0, (9, 14, 3)), strength=1.7, rotation_deg=rotation)
+    d = rng.normal(size=(3, 4000))
+    d = np.concatenate([d, [[0, 0, 1, -1, 1, 1e-9], [0, 0, 0, 0, 0, -1e-9], [1, -1, 1e-9, 1e-9, 0, 0]]], axis=1)
+    d /= np.linalg.norm(d, axis=0)                 # the poles and the seam (y = -0 and +0 behind x < 0)
+    got = envmap.background(env, d)
+    want = env.radiance(d)
+    assert got.dtype == np.float32 and got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=4 * np.finfo(np.float32).eps, atol=0)
 
 
 def one_pass_surface(scene):
