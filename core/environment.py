@@ -30,6 +30,8 @@ import numpy as np
 
 __all__ = [
     "direction_to_equirectangular",
+    "direction_to_equirectangular_f32",
+    "atan2_f32",
     "texel_directions",
     "bilinear",
     "rotate_z",
@@ -67,6 +69,52 @@ def direction_to_equirectangular(directions):
     x, y, z = directions
     u = 0.5 - np.arctan2(y, x) / (2.0 * np.pi)
     v = 1.0 - np.arccos(np.clip(z, -1.0, 1.0)) / np.pi
+    return u, v
+
+
+# atan(a) / a as a polynomial in a^2 on [0, 1], highest power first (a weighted least-squares fit, float32):
+# |a P(a^2) - atan(a)| <= 1.2e-7 over [0, 1] in float32 arithmetic, about one unit in the last place.
+_ATAN_POLY = np.array([0.0029041962698101997, -0.016285419464111328, 0.04304301366209984, -0.07533961534500122,
+                       0.1065479964017868, -0.14207161962985992, 0.1999305784702301, -0.3333309292793274, 1.0],
+                      dtype=np.float32)
+
+
+def atan2_f32(y, x):
+    """atan2(y, x) of float32 (N,) arrays by a polynomial, (N,) float32, within 3e-7 of the exact angle.
+
+    The C library's atan2f costs 15-30 ns a point (it has no vector form
+    here); the polynomial, a few NumPy passes, about 7: atan of the ratio
+    a = min(|x|, |y|) / max(|x|, |y|) in [0, 1], then the octant by
+    pi / 2 - a, pi - a and the sign of y (so -0 in y gives -pi behind,
+    as atan2 does).  0 where x = y = 0.
+    """
+    ax, ay = np.abs(x), np.abs(y)
+    big = np.maximum(ax, ay)
+    a = np.minimum(ax, ay)
+    np.divide(a, big, out=a, where=big > 0)
+    s = a * a
+    p = _ATAN_POLY[0] * s
+    for c in _ATAN_POLY[1:-1]:             # Horner's rule, eight passes over the points
+        p += c
+        p *= s
+    p += _ATAN_POLY[-1]
+    p *= a
+    np.subtract(np.float32(0.5 * np.pi), p, out=p, where=ay > ax)
+    np.subtract(np.float32(np.pi), p, out=p, where=np.signbit(x))
+    return np.copysign(p, y, out=p)
+
+
+def direction_to_equirectangular_f32(directions):
+    """:func:`direction_to_equirectangular` of float32 unit ``directions`` (3, N), (u, v) float32, with
+    :func:`atan2_f32` for the longitude (within 1e-7 of the exact u; the latitude by the C library's
+    acos, which is fast).  For the pre-filtered levels' lookups, whose maps are smooth over texels."""
+    x, y, z = directions
+    u = atan2_f32(y, x)
+    u *= np.float32(-0.5 / np.pi)
+    u += np.float32(0.5)
+    v = np.arccos(np.clip(z, -1, 1))
+    v *= np.float32(-1.0 / np.pi)
+    v += np.float32(1.0)
     return u, v
 
 

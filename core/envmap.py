@@ -129,15 +129,19 @@ _MAX_LEVEL = {"phong": 80, "blinn_phong": 80, "cook_torrance": 160}
 # the ladder of lobe widths
 # --------------------------------------------------------------------------
 
-def level_of(model, params):
-    """The (fractional) level t of each point's lobe, (N,) or (1,) float64 (module docstring)."""
+def level_of(model, params, dtype=np.float64):
+    """The (fractional) level t of each point's lobe, (N,) or (1,) in ``dtype`` (module docstring).
+
+    The lookups of float32 points take it in float32 (a level's fraction to about 1e-6 of a level,
+    where the levels' maps are 9 % apart)."""
+    dt = np.dtype(dtype)
     if model == "cook_torrance":
-        m = np.asarray(params.roughness, dtype=np.float64)
-        t = _LEVELS_PER_OCTAVE[model] * np.log2(_M_TOP / m)
+        m = np.asarray(params.roughness, dtype=dt)
+        t = dt.type(_LEVELS_PER_OCTAVE[model]) * np.log2(dt.type(_M_TOP) / m)
     else:
-        s = np.asarray(params.shininess, dtype=np.float64)
-        t = _LEVELS_PER_OCTAVE[model] * np.log2(s + 1.0)
-    return np.clip(t, 0.0, _MAX_LEVEL[model])
+        s = np.asarray(params.shininess, dtype=dt)
+        t = dt.type(_LEVELS_PER_OCTAVE[model]) * np.log2(s + dt.type(1.0))
+    return np.clip(t, dt.type(0.0), dt.type(_MAX_LEVEL[model]))
 
 
 def level_parameter(model, level):
@@ -368,11 +372,10 @@ def _bilerp_flat(table, at0, at1, g, f):
     """Two levels' (V,) tables at node i + g, blended by f: (1 - f) table0 + f table1, each linear in the
     nodes; ``table`` the rows of a stacked table (levels x V, flattened) as node pairs, complex128
     (node j + i node j + 1: :func:`_stacked_tables`), at0 and at1 the flat indices of node i of each
-    point's two levels, g (N,) float64, f (N,) in the points' dtype.
+    point's two levels, g and f (N,) in the table's real dtype (complex64 tables: float32).
 
-    The arithmetic of the tables' own dtype promoted to float64 (1 - f taken in f's dtype, as a mix of
-    dtypes would), with every operand already float64: no casting loop per operation; one gather per
-    level fetches both nodes.
+    Every operand in one dtype: no casting loop per operation; one gather per level fetches both
+    nodes.
     """
     one_g = 1 - g
     p0 = np.take(table, at0)
@@ -381,16 +384,16 @@ def _bilerp_flat(table, at0, at1, g, f):
     p1 = np.take(table, at1)
     t1 = p1.real * one_g
     t1 += p1.imag * g
-    t0 *= (1 - f).astype(np.float64)
-    t1 *= f.astype(np.float64)
+    t0 *= (1 - f).astype(t0.dtype, copy=False)
+    t1 *= f.astype(t0.dtype, copy=False)
     t0 += t1
     return t0
 
 
 def _node_pairs(flat):
-    """(M,) float64 as (M,) complex128: entry j holds node j and node j + 1 (the last one's own value
-    twice), so that one gather reads both nodes of a linear interpolation."""
-    out = np.empty(len(flat), dtype=np.complex128)
+    """(M,) float64 or float32 as (M,) complex128 or complex64: entry j holds node j and node j + 1
+    (the last one's own value twice), so that one gather reads both nodes of a linear interpolation."""
+    out = np.empty(len(flat), dtype=np.complex64 if flat.dtype == np.float32 else np.complex128)
     out.real = flat
     out.imag[:-1] = flat[1:]
     out.imag[-1:] = flat[-1:]
@@ -399,18 +402,19 @@ def _node_pairs(flat):
 
 def _stacked_tables(model, distribution, first, last, dtype, fresnel=False):
     """The log tables of levels ``first`` .. ``last`` (:func:`_log_table` in ``dtype``, ``fresnel`` as
-    there) stacked, flattened and held as float64 (exactly) node pairs (:func:`_node_pairs`): (log
-    scale, log bias, no_bias (levels,) bool: the levels whose bias is 0), cached."""
+    there) stacked, flattened and held as node pairs of ``dtype`` (:func:`_node_pairs`; complex64 for
+    float32): (log scale, log bias, no_bias (levels,) bool: the levels whose bias is 0), cached."""
     key = ("stack", model, distribution if model == "cook_torrance" else None, first, last, np.dtype(dtype).str,
            fresnel)
     with _LOCK:
         found = _TABLES.get(key)
     if found is None:
         rows = [_log_table(model, distribution, lv, dtype, fresnel) for lv in range(first, last + 1)]
-        scales = _node_pairs(np.concatenate([s for s, _ in rows]).astype(np.float64))
+        real = np.float32 if np.dtype(dtype) == np.float32 else np.float64
+        scales = _node_pairs(np.concatenate([s for s, _ in rows]).astype(real))
         no_bias = np.array([b is None for _, b in rows], dtype=bool)
         biases = _node_pairs(np.concatenate([np.zeros_like(s) if b is None else b for s, b in rows]
-                                            ).astype(np.float64))
+                                            ).astype(real))
         found = (scales, biases, no_bias)
         with _LOCK:
             _TABLES[key] = found
@@ -428,20 +432,26 @@ def _albedo(model, distribution, level, cos_view, f0, fresnel=False):
     dt = cos_view.dtype
     n = cos_view.shape[0]
     t = np.broadcast_to(level, (n,))
-    lo = np.floor(t).astype(np.int64)
-    frac = (t - lo).astype(dt)
+    whole = np.floor(t)
+    lo = whole.astype(np.intp)
+    frac = (t - whole).astype(dt, copy=False)          # exact: t - floor(t)
     theta_v = np.arccos(np.clip(cos_view, dt.type(math.cos(_THETA_V_MAX)), 1))
-    x = theta_v * dt.type((_VIEW_ANGLES - 1) / _THETA_V_MAX)
-    i0 = np.minimum(x.astype(np.int64), _VIEW_ANGLES - 2)
-    fx = x - i0
+    x = theta_v
+    x *= dt.type((_VIEW_ANGLES - 1) / _THETA_V_MAX)
+    i0 = np.minimum(x.astype(np.intp), _VIEW_ANGLES - 2)
+    fx = x - i0.astype(dt)
     top = _MAX_LEVEL[model]
     first = int(lo.min()) if n else 0
     last = min(int(lo.max()) + 1, top) if n else 0
     scales, biases, no_bias = _stacked_tables(model, distribution, first, last, dt, fresnel)
     # One gather per table corner: rows (level - first) of the stacked tables, the same arithmetic as a
     # loop over the levels in use would do, vectorized over all points at once.
-    at0 = (lo - first) * _VIEW_ANGLES + i0
-    at1 = (np.minimum(lo + 1, top) - first) * _VIEW_ANGLES + i0
+    at0 = lo - first
+    at0 *= _VIEW_ANGLES
+    at0 += i0
+    at1 = at0 + _VIEW_ANGLES
+    if last == top and n:
+        at1[lo == top] -= _VIEW_ANGLES                # the top level has no level above it: itself
     log_scale = _bilerp_flat(scales, at0, at1, fx, frac).astype(dt, copy=False)
     log_bias = None
     if model == "cook_torrance" or fresnel:
@@ -886,10 +896,12 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
     for a in range(0, n, LOOKUP_BLOCK):     # blocks of points, each vectorized
         at = slice(a, min(a + LOOKUP_BLOCK, n))
         d = lat_long.rotate_z(directions[:, at].astype(dt, copy=False), env.rotation_deg)
-        u, v = lat_long.direction_to_equirectangular(d)
+        u, v = lat_long.direction_to_equirectangular_f32(d) if dt == np.float32 else \
+            lat_long.direction_to_equirectangular(d)
         t = t_all if t_all.shape == (1,) else t_all[at]
-        lo = np.floor(t).astype(np.intp)
-        frac = (t - lo).astype(dt)
+        whole = np.floor(t)
+        lo = whole.astype(np.intp)
+        frac = (t - whole).astype(dt, copy=False)       # exact: t - floor(t)
         block = _lookup_block(records, table, lo, np.minimum(lo + 1, top), frac, u, v, out[:, at])
         block *= strength
     return out
@@ -1052,7 +1064,7 @@ def _specular_block(model, params, nn, vv, source, distribution, points, out):
     if nn.shape[1] == 0:
         return out
     n_v = nn[0] * vv[0] + nn[1] * vv[1] + nn[2] * vv[2]
-    level = level_of(model, params)
+    level = level_of(model, params, n_v.dtype)
     if isinstance(source, np.ndarray) or (isinstance(source, Environment) and source.is_uniform):
         # The light is already there, or the same along every r at every level: no lookup to make.
         light = source if isinstance(source, np.ndarray) else \

@@ -343,3 +343,19 @@ def test_damaged_environment_in_a_scene_file_is_refused(tmp_path, change, words)
     bad = _rewrite_header(good, tmp_path / "bad.npz", change)
     with pytest.raises(core.SceneFileError, match=words.replace("(", r"\(")):
         core.load_scene(bad)
+
+
+def test_the_float32_polynomial_atan2_is_within_3e_7_of_the_exact_angle():
+    rng = np.random.default_rng(11)
+    d = rng.normal(size=(2, 20000)) * rng.choice([1e-3, 1.0, 1e3], size=(1, 20000))
+    edges = np.array([[0.0, -0.0, 0.0, -0.0, 1.0, -1.0, 1.0, -1.0, 1e-30, 3.0],
+                      [0.0, 0.0, -0.0, -0.0, 0.0, -0.0, 1.0, 1.0, -1.0, -3.0]])     # x; y: axes, signed zeros
+    x, y = (np.concatenate([d, edges], axis=1)).astype(np.float32)
+    got = lat_long.atan2_f32(y, x)
+    want = np.arctan2(y.astype(np.float64), x.astype(np.float64))
+    assert got.dtype == np.float32
+    np.testing.assert_allclose(got, want, rtol=0, atol=3e-7)
+    np.testing.assert_array_equal(np.signbit(got[-10:]), np.signbit(want[-10:]))     # -pi behind at y = -0
+    u, v = lat_long.direction_to_equirectangular_f32(np.stack([x, y, np.zeros_like(x)]))
+    u0, _ = lat_long.direction_to_equirectangular(np.stack([x, y, np.zeros_like(x)]).astype(np.float64))
+    np.testing.assert_allclose(u, u0, rtol=0, atol=1e-7)
