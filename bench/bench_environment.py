@@ -180,7 +180,7 @@ def prefiltering(sky):
 
         def ladder(env=env, model=model, top=top):
             for lv in range(top + 1):
-                envmap._level_map(env, model, "beckmann", lv)
+                envmap._pair_map(env, model, "beckmann", lv)
         _, wall, cpu = run_timed(ladder)
         info = envmap.cache_info()
         print(f"every level of {model} ({top + 1} levels, {info['misses']} maps computed, {info['entries']} cache "

@@ -55,9 +55,10 @@ level t of Phong and Blinn-Phong has s = 2^(t/4) - 1 (t = 0, 1, ...: s from 0
 to 10^6 in steps of 2^(1/4) in s + 1), of Cook-Torrance m = 1000 2^(-t/8)
 (m from 1000 down to 10^-3, steps of 2^(1/8) in m, about 2^(1/4) in the
 shininess of the same width); a parameter between two levels blends the two
-(A in log, exact for the power laws above; P linearly).  Each level is
-computed when it is first needed, once per environment image, model and
-distribution, and kept in a module-level cache (:data:`CACHE_BYTES`).
+(A in log, exact for the power laws above; P linearly, both levels read from
+one map that holds them on the finer level's grid, :func:`_compute_pair`).
+Each level is computed when it is first needed, once per environment image,
+model and distribution, and kept in a module-level cache (:data:`CACHE_BYTES`).
 
 Pre-filtering one level is an exact convolution of the map's texels (taken as
 constant over their patch of the sphere, as :func:`core.environment.sh_project`
@@ -600,6 +601,8 @@ def _convolve(image, model, parameter, distribution, reach):
 #: mapped from the system afresh each time, and their page faults cost more than the lookup).
 LOOKUP_BLOCK = 1 << 14
 
+_PAIR = np.dtype((np.void, 32))      # a texel of a pair map: two float32 RGB0 records, one gather
+
 
 class _Arena:
     """Every pre-filtered level of one environment (all models), and the map itself, in one buffer.
@@ -618,9 +621,15 @@ class _Arena:
     a = H, b = 0 for the nodes (H + 1 rows at theta = a pi / H); a = H,
     b = 1/2 for the map itself (rows at the texel centres), the same
     arithmetic, to the bit, as the unpadded lookups with their wraps and
-    clamps.  Because all levels live in one buffer, a lookup reads the two
+    clamps.
+
+    The lookups read *pair maps* (:func:`_compute_pair`): levels t and t + 1
+    on the grid of t + 1, a texel two records (32 bytes, at an even record),
+    so that the two levels of a point share one index and a corner is one
+    gather.  Because all pair maps live in one buffer, a lookup reads the
     levels of every point with one index, whatever the levels of its
-    neighbours: no sort by level, no loop over the levels in use.
+    neighbours: no sort by level, no loop over the levels in use.  The map
+    itself (single records) serves the background (:func:`background`).
 
     Bounded: when adding levels would take it over :data:`CACHE_BYTES`, the
     arena starts afresh with the levels asked for (the others are computed
@@ -638,29 +647,36 @@ class _Arena:
         return self.used * 16
 
     def add(self, key, padded, a, b):
-        """Append the padded records (R, C, 4) float32 of map ``key``; returns the bytes added."""
-        n = padded.shape[0] * padded.shape[1]
-        if self.used + n > len(self.records):
-            grown = np.empty(max(2 * len(self.records), self.used + n, 1 << 12), dtype=np.complex128)
+        """Append the padded records (R, C, 4) float32 of map ``key``, or (R, C, 8) of a pair map (at
+        an even record: the pairs are read as 32-byte elements); returns the bytes added."""
+        depth = padded.shape[2] // 4
+        start = self.used + (self.used % 2 if depth == 2 else 0)
+        n = padded.shape[0] * padded.shape[1] * depth
+        if start + n > len(self.records):
+            size = max(2 * len(self.records), start + n, 1 << 12)
+            grown = np.empty(size + size % 2, dtype=np.complex128)
             grown[:self.used] = self.records[:self.used]
             self.records = grown        # lookups running on the old buffer keep it (their levels are in it)
-        self.records[self.used:self.used + n] = _flat(padded)
-        self.where[key] = (self.used, padded.shape[0], padded.shape[1], a, b)
-        self.used += n
+        self.records[start:start + n] = _flat(padded)
+        self.where[key] = (start, padded.shape[0], padded.shape[1], a, b)
+        added = start + n - self.used
+        self.used = start + n
         self.tables.clear()
-        return n * 16
+        return added * 16
 
     def view(self, key):
-        """The padded records (R, C, 4) float32 of map ``key`` (a view of the buffer)."""
+        """The padded records (R, C, 4) float32 of map ``key``, (R, C, 8) of a pair map (a view)."""
         offset, rows, cols = self.where[key][:3]
-        return self.records[offset:offset + rows * cols].view(np.float32).reshape(rows, cols, 4)
+        depth = 2 if key[0] == "pair" else 1
+        return self.records[offset:offset + rows * cols * depth].view(np.float32).reshape(rows, cols, 4 * depth)
 
     def table(self, model, distribution, levels, dtype):
         """Per level of the model's ladder (index = level): offset (intp), row stride (intp), W, a, b
         (``dtype``), read by the lookups with one small gather each.  ``levels``: level -> map key of
         the levels a lookup reads (filled in where an earlier lookup's table lacks them; call under
         the module's lock)."""
-        key = (model, distribution, np.dtype(dtype).str)
+        pairs = any(k[0] == "pair" for k in levels.values())
+        key = (model, distribution, np.dtype(dtype).str, pairs)
         found = self.tables.get(key)
         if found is None:
             top = _MAX_LEVEL[model]
@@ -670,7 +686,7 @@ class _Arena:
         for level, mkey in levels.items():
             if level not in filled:
                 off, _rows, cols, aa, bb = self.where[mkey]
-                offset[level], stride[level] = off, cols
+                offset[level], stride[level] = (off // 2 if pairs else off), cols
                 width[level], a[level], b[level] = cols - 2, aa, bb
                 filled.add(level)
         return found[:5]
@@ -723,6 +739,11 @@ def _grow(key, added):
         _CACHE_STATS["bytes"] -= 0 if old is None else old.nbytes
 
 
+def _pair_key(model, distribution, level):
+    """The arena key of the pair map of levels ``level`` and ``level + 1`` (:func:`_compute_pair`)."""
+    return ("pair", model, distribution if model == "cook_torrance" else None, int(level))
+
+
 def _level_key(env, model, distribution, level):
     """The arena key of a level's map: (model, distribution, level), or "mirror" (the map itself)."""
     return _level_key_of(env.image.shape[0], model, distribution, int(level))
@@ -737,30 +758,84 @@ def _level_key_of(env_rows, model, distribution, level):
 
 
 def _compute(env, key):
-    """The padded records and (a, b) of map ``key`` (:func:`_level_key`), computed (a cache miss)."""
+    """The padded records and (a, b) of map ``key`` (:func:`_level_key`, :func:`_pair_key`), computed
+    (a cache miss)."""
     h = env.image.shape[0]
     if key == "mirror":
         return _padded(_records(env.image), nodes=False), float(h), 0.5
+    if key[0] == "pair":
+        return _compute_pair(env, *key[1:])
     model, distribution, level = key
-    distribution = distribution or "beckmann"
     start = time.perf_counter()
-    parameter = level_parameter(model, level)
-    rows, reach = _grid_rows(h, model, parameter, distribution)
-    base_rows = min(MAX_ROWS, h)
-    base = _cached((_content_key(env), "averaged", base_rows), lambda: _averaged(env.image, base_rows))
-    source = base if rows == base_rows else _averaged(base, rows)
-    padded = _padded(_records(_convolve(source, model, parameter, distribution, reach)), nodes=True)
+    rows, _ = _grid_rows(h, model, level_parameter(model, level), distribution or "beckmann")
+    padded = _level_on(env, model, distribution, level, rows)
     with _LOCK:
         _CACHE_STATS["prefilter_seconds"] += time.perf_counter() - start
     return padded, float(rows), 0.0
 
 
-def _ladder(env, model, distribution, first, last, dtype):
-    """(records (M,) complex128, the lookup tables of :meth:`_Arena.table`) with levels ``first`` ..
-    ``last`` of the model's ladder in them, computing the missing ones (each a cache miss)."""
-    levels = {lv: _level_key(env, model, distribution, lv) for lv in range(first, last + 1)}
-    return _ensure(env, levels.values(), lambda arena: (arena.records, arena.table(model, distribution, levels,
-                                                                                       dtype)))
+def _level_on(env, model, distribution, level, rows):
+    """Level ``level``'s padded node records (rows + 1, 2 rows + 2, 4) float32, convolved on a grid of
+    ``rows`` rows (its own, :func:`_grid_rows`, or a finer one's)."""
+    distribution = distribution or "beckmann"
+    parameter = level_parameter(model, level)
+    reach = _kernel_shape(model, parameter, distribution)[1]
+    base_rows = min(MAX_ROWS, env.image.shape[0])
+    base = _cached((_content_key(env), "averaged", base_rows), lambda: _averaged(env.image, base_rows))
+    source = base if rows == base_rows else _averaged(base, rows)
+    return _padded(_records(_convolve(source, model, parameter, distribution, reach)), nodes=True)
+
+
+def _compute_pair(env, model, distribution, level):
+    """Levels ``level`` and ``level + 1`` (the top level twice) on one grid, (R, C, 8) float32 records
+    (RGB0 of the lower, RGB0 of the upper level) and (a, b): the upper level's own map, and the lower
+    level on its grid (the upper level's lobe is the narrower, its grid the finer or the same).
+
+    Where both levels have the same grid the lower level is its own map; on a finer grid of nodes it
+    is convolved there (exact at those nodes, as on its own); where the upper level is the map itself
+    (a mirror, texels at their centres) the lower one is read bilinearly at the texel centres."""
+    start = time.perf_counter()
+    h = env.image.shape[0]
+    upper = min(level + 1, _MAX_LEVEL[model])
+    lo_key, hi_key = (_level_key_of(h, model, distribution or "beckmann", lv) for lv in (level, upper))
+    hi, a, b = _compute(env, hi_key)
+    if lo_key == hi_key:
+        lo = hi
+    elif hi_key == "mirror":
+        lo_map, lo_a, lo_b = _compute(env, lo_key)
+        w = env.image.shape[1]
+        v, u = np.meshgrid(1.0 - (np.arange(h) + 0.5) / h, (np.arange(w) + 0.5) / w, indexing="ij")
+        at = _records(_bilinear_records(lo_map, lo_a, lo_b, u.reshape(-1), v.reshape(-1)).reshape(h, w, 3))
+        lo = _padded(at, nodes=False)
+    else:
+        rows = int(a)
+        lo_rows = _grid_rows(h, model, level_parameter(model, level), distribution or "beckmann")[0]
+        lo = _compute(env, lo_key)[0] if lo_rows == rows else _level_on(env, model, distribution, level, rows)
+    with _LOCK:
+        _CACHE_STATS["prefilter_seconds"] += time.perf_counter() - start
+    return np.concatenate([lo, hi], axis=-1), a, b
+
+
+def _bilinear_records(padded, a, b, u, v):
+    """The padded records (R, C, 4) read bilinearly at (u, v) (N,) float64, as the lookups read them:
+    (N, 3) float64."""
+    cols = padded.shape[1]
+    x = u * (cols - 2) + 0.5
+    y = (1.0 - v) * a + b
+    c0, r0 = np.floor(x), np.floor(y)
+    fx, fy = x - c0, y - r0
+    c0, r0 = c0.astype(np.intp), np.minimum(r0.astype(np.intp), padded.shape[0] - 2)
+    p = padded[..., :3].astype(np.float64)
+    return (p[r0, c0] * ((1 - fx) * (1 - fy))[:, None] + p[r0, c0 + 1] * (fx * (1 - fy))[:, None]
+            + p[r0 + 1, c0] * ((1 - fx) * fy)[:, None] + p[r0 + 1, c0 + 1] * (fx * fy)[:, None])
+
+
+def _pair_ladder(env, model, distribution, first, last, dtype):
+    """(the arena's records as (M / 2,) 32-byte pairs, the tables of :meth:`_Arena.table` of the pair
+    maps) with the pairs of levels ``first`` .. ``last`` (each with the level above it) in them."""
+    pairs = {lv: _pair_key(model, distribution, lv) for lv in range(first, last + 1)}
+    return _ensure(env, pairs.values(), lambda arena: (arena.records.view(_PAIR),
+                                                       arena.table(model, distribution, pairs, dtype)))
 
 
 def _ensure(env, keys, read):
@@ -778,7 +853,7 @@ def _ensure(env, keys, read):
         with _LOCK:
             if _CACHE.get(key) is not arena:
                 continue                                          # dropped meanwhile: start again
-            need = sum(p.shape[0] * p.shape[1] * 16 for _, p, _, _ in made)
+            need = sum(p.nbytes for _, p, _, _ in made)
             if arena.nbytes and arena.nbytes + need > CACHE_BYTES:
                 # Over the bound: a fresh arena with the maps asked for (the others computed again later).
                 fresh = _Arena()
@@ -794,15 +869,11 @@ def _ensure(env, keys, read):
                     _CACHE_STATS["misses"] += 1
 
 
-def _level_map(env, model, distribution, level):
-    """The pre-filtered map of ``level`` as padded RGBA records (rows + 2, 2 rows + 2, 4) float32
-    (:class:`_Arena`), or None (the level is the map itself), computed once and cached."""
-    _ladder(env, model, distribution, int(level), int(level), np.float32)
-    key = _level_key(env, model, distribution, level)
-    if key == "mirror":
-        return None
-    with _LOCK:
-        return _arena(env)[1].view(key)
+def _pair_map(env, model, distribution, level):
+    """The pair map of ``level`` and ``level + 1`` (:func:`_compute_pair`) as padded records (R, C, 8)
+    float32 (:class:`_Arena`), computed once and cached."""
+    key = _pair_key(model, distribution, level)
+    return _ensure(env, [key], lambda arena: arena.view(key))
 
 
 _SCRATCH = threading.local()      # per thread: the lookups' largest temporaries, reused block after block
@@ -822,50 +893,51 @@ def _scratch(name, shape, dtype):
     return found[:size].reshape(shape)
 
 
-def _lookup_block(records, table, lo, hi, frac, u, v, out):
-    """out (3, n) = the two levels ``lo``, ``hi`` (n,) of every point blended by ``frac``: eight weighted
-    records (the four corners of each level's bilinear lookup, times 1 - f and f), gathered from the
-    arena, summed per channel."""
+def _lookup_block(pairs, table, lo, frac, u, v, out):
+    """out (3, n) = levels ``lo`` and ``lo + 1`` (n,) of every point blended by ``frac``: the four
+    corners of a bilinear lookup in the pair map of ``lo`` (:func:`_compute_pair`: both levels on one
+    grid, one 32-byte gather per corner), each corner's two records weighted by 1 - f and f, summed
+    per channel."""
     offset, stride, width, a, b = table
     n = out.shape[1]
     tmp = _scratch("tmp", (n,), out.dtype)
     index = _scratch("index", (4, n), np.intp)
-    weights = _scratch("weights", (4, n), out.dtype)
-    gathered = _scratch("corners", (4, n), np.complex128)
-    first = True
-    for level, weight in ((lo, 1 - frac), (hi, frac)):
-        constant = level.shape == (1,)
-        o, s, w, aa, bb = (t[level[0]] if constant else np.take(t, level) for t in (offset, stride, width, a, b))
-        x = u * w
-        x += 0.5
-        c0 = np.floor(x)
-        fx = x - c0
-        y = (1 - v) * aa
-        y += bb
-        r0 = np.floor(y)
-        fy = y - r0
-        np.multiply(r0.astype(np.intp), s, out=index[0])
-        index[0] += c0.astype(np.intp)
-        index[0] += o
-        np.add(index[0], 1, out=index[1])
-        np.add(index[0], s, out=index[2])
-        np.add(index[2], 1, out=index[3])
-        gx, gy = 1 - fx, 1 - fy
-        np.multiply(gx, gy, out=weights[0])
-        np.multiply(fx, gy, out=weights[1])
-        np.multiply(gx, fy, out=weights[2])
-        np.multiply(fx, fy, out=weights[3])
-        weights *= weight
-        np.take(records, index, out=gathered, mode="clip")     # valid by construction; "raise" would buffer
-        corners = gathered.view(np.float32).reshape(4, n, 4)                  # (4, n, RGBA)
-        for k in range(4):                 # corners, then channels: a fixed 4 x 3, vectorized over points
+    weights = _scratch("weights", (2, 4, n), out.dtype)
+    gathered = _scratch("corners", (4, n), _PAIR)
+    constant = lo.shape == (1,)
+    o, s, w, aa, bb = (t[lo[0]] if constant else np.take(t, lo) for t in (offset, stride, width, a, b))
+    x = u * w
+    x += 0.5
+    c0 = np.floor(x)
+    fx = x - c0
+    y = (1 - v) * aa
+    y += bb
+    r0 = np.floor(y)
+    fy = y - r0
+    np.multiply(r0.astype(np.intp), s, out=index[0])
+    index[0] += c0.astype(np.intp)
+    index[0] += o
+    np.add(index[0], 1, out=index[1])
+    np.add(index[0], s, out=index[2])
+    np.add(index[2], 1, out=index[3])
+    gx, gy = 1 - fx, 1 - fy
+    upper = weights[1]
+    np.multiply(gx, gy, out=upper[0])
+    np.multiply(fx, gy, out=upper[1])
+    np.multiply(gx, fy, out=upper[2])
+    np.multiply(fx, fy, out=upper[3])
+    np.multiply(upper, 1 - frac, out=weights[0])
+    upper *= frac
+    np.take(pairs, index, out=gathered, mode="clip")      # valid by construction; "raise" would buffer
+    corners = gathered.view(np.float32).reshape(4, n, 8)                  # (4, n, RGB0 RGB0)
+    for k in range(4):                 # corners, then levels and channels: a fixed 4 x 2 x 3
+        for half in range(2):
             for ch in range(3):
-                if first:
-                    np.multiply(corners[k, :, ch], weights[k], out=out[ch])
+                if k == 0 and half == 0:
+                    np.multiply(corners[k, :, ch], weights[0, k], out=out[ch])
                 else:
-                    np.multiply(corners[k, :, ch], weights[k], out=tmp)
+                    np.multiply(corners[k, :, 4 * half + ch], weights[half, k], out=tmp)
                     out[ch] += tmp
-            first = False
     return out
 
 
@@ -874,7 +946,8 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
 
     ``level`` (N,) or (1,) fractional: the two levels around it blended
     linearly, folded into the corners' weights (eight weighted records per
-    point: the four of each level's bilinear lookup, times 1 - f and f;
+    point: the four corners of a bilinear lookup in the pair map that holds
+    both levels on one grid, times 1 - f and f; :func:`_compute_pair`,
     :class:`_Arena`).  A uniform environment is its colour at every level.
     Blocks of :data:`LOOKUP_BLOCK` points.
     """
@@ -886,12 +959,11 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
     out = np.empty((3, n), dtype=dt)
     if n == 0:
         return out
-    top = _MAX_LEVEL[model]
     level = np.asarray(level)
     t_all = level.reshape(-1) if level.size == 1 else np.broadcast_to(level, (n,))
     first = int(np.floor(t_all.min()))
-    last = min(int(np.floor(t_all.max())) + 1, top)
-    records, table = _ladder(env, model, distribution, first, last, dt)
+    last = int(np.floor(t_all.max()))
+    pairs, table = _pair_ladder(env, model, distribution, first, last, dt)
     strength = dt.type(env.strength)
     for a in range(0, n, LOOKUP_BLOCK):     # blocks of points, each vectorized
         at = slice(a, min(a + LOOKUP_BLOCK, n))
@@ -902,7 +974,7 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
         whole = np.floor(t)
         lo = whole.astype(np.intp)
         frac = (t - whole).astype(dt, copy=False)       # exact: t - floor(t)
-        block = _lookup_block(records, table, lo, np.minimum(lo + 1, top), frac, u, v, out[:, at])
+        block = _lookup_block(pairs, table, lo, frac, u, v, out[:, at])
         block *= strength
     return out
 

@@ -128,3 +128,67 @@ def test_the_float32_background_is_the_float64_lookup_to_a_few_ulp(rotation):
 def one_pass_surface(scene):
     r = core.Renderer(scene, threads=1)
     return r.surface().camera
+
+
+def _grids(env, model, levels):
+    """The grid rows of each level (None: the map itself)."""
+    h = env.image.shape[0]
+    return [envmap._grid_rows(h, model, envmap.level_parameter(model, lv), "beckmann")[0] for lv in levels]
+
+
+def test_a_pair_map_holds_its_two_levels_on_the_finer_grid():
+    """Same grid: both halves are the levels' own maps, to the bit.  A finer grid: the lower level
+    convolved at its nodes, which its own coarser map's bilinear lookup approaches (to its
+    interpolation error).  The map itself above: the lower level read at the texel centres."""
+    env = core.Environment(image=sky(64, 128) + 0.5)
+    model = "blinn_phong"
+    rows = _grids(env, model, range(0, 81))
+    same = next(lv for lv in range(80) if rows[lv] is not None and rows[lv] == rows[lv + 1])
+    finer = next(lv for lv in range(80) if rows[lv] is not None and rows[lv + 1] is not None
+                 and rows[lv + 1] > rows[lv])
+    mirror = next(lv for lv in range(80) if rows[lv] is not None and rows[lv + 1] is None)
+    own = {lv: envmap._compute(env, envmap._level_key(env, model, "beckmann", lv)) for lv in
+           (same, same + 1, finer, finer + 1, mirror, mirror + 1)}
+    pair = envmap._pair_map(env, model, "beckmann", same)
+    np.testing.assert_array_equal(pair[..., :4], own[same][0])
+    np.testing.assert_array_equal(pair[..., 4:], own[same + 1][0])
+    pair = envmap._pair_map(env, model, "beckmann", finer)
+    np.testing.assert_array_equal(pair[..., 4:], own[finer + 1][0])
+    r = rows[finer + 1]
+    v, u = np.meshgrid(1.0 - np.arange(r + 1) / r, (np.arange(2 * r) + 0.5) / (2 * r), indexing="ij")
+    coarse = envmap._bilinear_records(own[finer][0], own[finer][1], own[finer][2], u.reshape(-1), v.reshape(-1))
+    nodes = pair[:r + 1, 1:2 * r + 1, :3].reshape(-1, 3)
+    np.testing.assert_allclose(nodes, coarse, rtol=2e-2)
+    assert np.abs(nodes - coarse).max() > 1e-6 * np.abs(coarse).max()       # convolved anew, not resampled
+    pair = envmap._pair_map(env, model, "beckmann", mirror)
+    np.testing.assert_array_equal(pair[..., 4:], own[mirror + 1][0])
+    h, w = env.image.shape[:2]
+    v, u = np.meshgrid(1.0 - (np.arange(h) + 0.5) / h, (np.arange(w) + 0.5) / w, indexing="ij")
+    want = envmap._bilinear_records(own[mirror][0], own[mirror][1], own[mirror][2], u.reshape(-1), v.reshape(-1))
+    np.testing.assert_allclose(pair[1:h + 1, 1:w + 1, :3].reshape(-1, 3), want, rtol=1e-6)
+
+
+@pytest.mark.parametrize("model", ["phong", "cook_torrance"])
+def test_the_pair_lookup_is_the_trilinear_formula_point_by_point(model):
+    env = core.Environment(image=sky(32, 64) * 3.0, strength=0.8, rotation_deg=20.0)
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(3, 400))
+    d /= np.linalg.norm(d, axis=0)
+    top = envmap._MAX_LEVEL[model]
+    t = rng.uniform(0.0, top, 400)
+    t[:3] = [0.0, top, top - 0.5]
+    got = envmap.prefiltered_radiance(env, model, t, d)
+    want = np.empty_like(got)
+    u_all, v_all = lat_long.direction_to_equirectangular(lat_long.rotate_z(d, env.rotation_deg))
+    for i in range(d.shape[1]):               # the slow reference: a loop over points
+        lo = int(np.floor(t[i]))
+        f = t[i] - lo
+        pair = envmap._pair_map(env, model, "beckmann", lo).astype(np.float64)
+        a, b = envmap._arena(env)[1].where[envmap._pair_key(model, "beckmann", lo)][3:]
+        x, y = u_all[i] * (pair.shape[1] - 2) + 0.5, (1 - v_all[i]) * a + b
+        c, r = int(np.floor(x)), int(np.floor(y))
+        fx, fy = x - c, y - r
+        corners = (pair[r, c] * (1 - fx) * (1 - fy) + pair[r, c + 1] * fx * (1 - fy)
+                   + pair[r + 1, c] * (1 - fx) * fy + pair[r + 1, c + 1] * fx * fy)
+        want[:, i] = ((1 - f) * corners[:3] + f * corners[4:7]) * env.strength
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
