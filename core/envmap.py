@@ -1163,8 +1163,7 @@ def _weighted(model, params, level, n_v, light, distribution, out):
     alpha_sp = np.asarray(params.specular_for(model)).astype(dt, copy=False)
     grazing = None if model == "cook_torrance" else params.specular_grazing
     if grazing is None:
-        albedo = _albedo(model, distribution, level, n_v, np.asarray(params.f0))
-        spec = alpha_sp * albedo * light
+        weight = alpha_sp * _albedo(model, distribution, level, n_v, np.asarray(params.f0))
     else:                                  # Fresnel on environment light (Material.specular_grazing)
         grazing = np.asarray(grazing).astype(dt, copy=False)
         scale, bias = _albedo(model, distribution, level, n_v, None, fresnel=True)
@@ -1173,8 +1172,7 @@ def _weighted(model, params, level, n_v, light, distribution, out):
         if np.any(unset):                  # materials without it: the model's own term
             own = alpha_sp * _albedo(model, distribution, level, n_v, None)
             weight = np.where(unset, own, weight)
-        spec = weight * light
+    np.multiply(weight, light, out=out)            # in the operands' dtype, rounded into float32 out
     if model == "cook_torrance":
-        spec = np.where(n_v > 0, spec, 0)
-    out[...] = spec
+        np.copyto(out, 0, where=~(n_v > 0))
     return out

@@ -177,7 +177,9 @@ def environment_light(model, scene, normals, view_dirs, params, material_ids, re
         nn, vv, pts = (a if a is None or whole else np.take(a, idx, axis=1) for a in (normals, view_dirs, points))
         sub = params if whole else params.take(idx)
         spec = envmap.environment_specular(model, sub, nn, vv, source, distribution, pts)
-        if whole:
+        if whole and len(groups) == 1:
+            out = spec                    # the one source's light on every point: 0 + spec is spec
+        elif whole:
             out += spec
         else:
             out[:, idx] += spec
@@ -186,7 +188,9 @@ def environment_light(model, scene, normals, view_dirs, params, material_ids, re
         idx = None if whole else np.flatnonzero(on)
         nn = normals if whole else np.take(normals, idx, axis=1)
         diffuse = params.diffuse if whole or params.diffuse.shape[1] == 1 else np.take(params.diffuse, idx, axis=1)
-        e = (diffuse * (envmap.irradiance(env, nn.astype(_DTYPE, copy=False)) / np.float32(np.pi))).astype(_DTYPE)
+        e = envmap.irradiance(env, nn.astype(_DTYPE, copy=False))
+        e /= np.float32(np.pi)
+        e *= diffuse                      # in place: the same products as diffuse * (E / pi)
         if whole:
             out += e
         else:
