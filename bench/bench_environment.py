@@ -13,20 +13,25 @@ Prints and records in docs/benchmarks.md:
   computed again); and every level of each model's ladder;
 * the 960 x 540 frame of bench_render.py with the HDR as the world (ambient
   from the environment, environment mapping on every material) against the
-  same frame without an environment (targets: <= 15 % more, <= 1 s, 0 s).
+  same frame without an environment (targets: <= 15 % more, <= 1 s, 0 s);
+* ``--only steps``: the environment's steps one by one on that frame's own
+  points (its 351k shading samples and 167k background rays, recorded from
+  one render), thread CPU nanoseconds per point, and NumPy's own cost of the
+  operations they are made of (what the floor is made of; not recorded).
 
 Wall-clock and CPU seconds (time.process_time, all threads) both, the
 target beside each figure: on a loaded machine the CPU time is the steadier
 figure.  The frame's renders use the renderer's default thread count (all
 cores), as bench_render.py's do.
 
-    .venv/bin/python bench/bench_environment.py [--no-record] [--no-plot] [--only prefilter|frame] [--threads N]
+    .venv/bin/python bench/bench_environment.py [--no-record] [--no-plot] [--only prefilter|frame|steps] [--threads N]
 """
 
 import argparse
 import os
 import statistics
 import sys
+import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -226,19 +231,118 @@ def frame(sky, threads=None):
     return rows
 
 
+def _per_point(fn, points, repeat=7):
+    """The least thread CPU nanoseconds per point of ``repeat`` calls of ``fn()`` (after one)."""
+    fn()
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.thread_time()
+        fn()
+        best = min(best, time.thread_time() - start)
+    return best / points * 1e9
+
+
+def steps(sky):
+    """The environment's steps on the frame's own points, thread CPU ns per point (module docstring)."""
+    plain = scene(200_000, 960, 540)
+    env = core.Environment(image=sky)
+    lit = core.Scene(plain.meshes, plain.materials, plain.lights, plain.camera, ambient=plain.ambient,
+                     environment=env, ambient_source="environment")
+    calls, rays = [], []
+    real_specular, real_background = envmap.environment_specular, envmap.background
+
+    def recording_specular(model, params, normals, view_dirs, source, *args, **kwargs):
+        calls.append((params, np.array(normals), np.array(view_dirs)))
+        return real_specular(model, params, normals, view_dirs, source, *args, **kwargs)
+
+    def recording_background(environment, directions):
+        rays.append(np.array(directions))
+        return real_background(environment, directions)
+
+    envmap.environment_specular, envmap.background = recording_specular, recording_background
+    try:
+        core.render(lit, lighting="blinn_phong", shading="phong", threads=1)
+    finally:
+        envmap.environment_specular, envmap.background = real_specular, real_background
+    model, block = "blinn_phong", envmap.LOOKUP_BLOCK
+    k, m = sum(c[1].shape[1] for c in calls), sum(r.shape[1] for r in rays)
+    print(f"the frame's environment work, one thread: {k} shading samples (blocks of {block} here), {m} background "
+          "rays; thread CPU ns per point, the least of 7 runs")
+    pieces = []                                   # the frame's samples cut into lookup blocks
+    for params, n, v in calls:
+        for a in range(0, n.shape[1], block):
+            pieces.append((params.take(slice(a, a + block)), n[:, a:a + block], v[:, a:a + block]))
+    prepared = []
+    for params, n, v in pieces:
+        n_v = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
+        level = envmap.level_of(model, params, n_v.dtype)
+        lookup = np.clip(level + envmap.view_narrowing(n_v), 0.0, envmap._MAX_LEVEL[model])
+        r = 2 * n_v * n - v
+        u, w = lat_long.direction_to_equirectangular_f32(r)
+        whole = np.floor(lookup)
+        table = envmap._pair_ladder(env, model, "beckmann", int(whole.min()), int(whole.max()), np.float32)
+        prepared.append((params, n, v, n_v, level, lookup, r, u, w, whole.astype(np.intp), lookup - whole, table))
+    out = np.empty((3, block), dtype=np.float32)
+
+    def each(fn):
+        return lambda: [fn(*p) for p in prepared]
+    rows = [
+        ("specular, the whole hook (environment_specular)",
+         each(lambda pa, n, v, *_: envmap.environment_specular(model, pa, n, v, env))),
+        ("  n.v and r = 2 (n.v) n - v",
+         each(lambda pa, n, v, *_: 2 * (n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) * n - v)),
+        ("  level of the lobe (log2 of s + 1)", each(lambda pa, *_: envmap.level_of(model, pa, np.float32))),
+        ("  the lookup's level (view narrowing, log2 of n.v)",
+         each(lambda pa, n, v, n_v, level, *_: np.clip(level + envmap.view_narrowing(n_v), 0.0, 80.0))),
+        ("  r to (u, v) (polynomial atan2, acos)", each(lambda *p: lat_long.direction_to_equirectangular_f32(p[6]))),
+        ("  the pair lookup: 4 corners x 2 levels x RGB", each(
+            lambda *p: envmap._lookup_block(p[11][0], p[11][1], p[9], p[10], p[7], p[8], out[:, :len(p[7])]))),
+        ("  the albedo A(level, n.v) (acos, two table gathers, exp)",
+         each(lambda pa, n, v, n_v, level, *_: envmap._albedo(model, "beckmann", level, n_v, np.asarray(pa.f0)))),
+        ("SH irradiance E(n) (nine coefficients, float32)", each(lambda pa, n, *_: envmap.irradiance(env, n))),
+    ]
+    for label, fn in rows:
+        print(f"  {label:60s} {_per_point(fn, k):6.1f} ns")
+    camera = core.Renderer(lit, threads=1).surface().camera
+    shown = core.render(lit, lighting="blinn_phong", shading="phong", threads=1)
+    empty = np.flatnonzero(shown.triangle.reshape(-1) < 0)
+    chunks = [empty[a:a + 32768] for a in range(0, len(empty), 32768)]
+    print(f"  {'background, camera rays (float64)':60s} "
+          f"{_per_point(lambda: [core.visibility.camera_ray_directions(camera, c) for c in chunks], m):6.1f} ns")
+    print(f"  {'background, rays to (u, v) (float64 atan2, acos)':60s} "
+          f"{_per_point(lambda: [lat_long.direction_to_equirectangular(r) for r in rays], m):6.1f} ns")
+    print(f"  {'background, the whole lookup (envmap.background)':60s} "
+          f"{_per_point(lambda: [envmap.background(env, r) for r in rays], m):6.1f} ns")
+    rng = np.random.default_rng(0)
+    x, y = rng.random(block, dtype=np.float32), rng.random(block, dtype=np.float32)
+    t = np.empty(block, dtype=np.float32)
+    pairs = np.zeros(1 << 17, dtype=np.dtype((np.void, 32)))
+    index = np.sort(rng.integers(0, len(pairs) - 600, (4, block)), axis=1)
+    got = np.empty((4, block), dtype=pairs.dtype)
+    print(f"NumPy's own cost here ({block} float32 points): ns per point of one pass")
+    for label, fn in (("a product or sum, contiguous", lambda: np.multiply(x, y, out=t)),
+                      ("a product of a strided channel (a record's R)",
+                       lambda: np.multiply(got.view(np.float32).reshape(4, block, 8)[0, :, 0], y, out=t)),
+                      ("log2", lambda: np.log2(x, out=t)), ("acos", lambda: np.arccos(x, out=t)),
+                      ("atan2 (the C library)", lambda: np.arctan2(y, x, out=t)),
+                      ("four 32-byte gathers, sorted indices", lambda: np.take(pairs, index, out=got, mode="clip"))):
+        print(f"  {label:60s} {_per_point(fn, block, 50):6.2f} ns")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-record", action="store_true", help="only print; leave docs/benchmarks.md as it is")
     parser.add_argument("--no-plot", action="store_true", help="do not write docs/images/lobe_energy.png")
-    parser.add_argument("--only", choices=("prefilter", "frame"),
-                        help="only the pre-filtering or only the frame's figures (implies --no-record --no-plot)")
+    parser.add_argument("--only", choices=("prefilter", "frame", "steps"),
+                        help="only the pre-filtering, the frame's figures or the frame's environment steps one by "
+                             "one (implies --no-record --no-plot)")
     parser.add_argument("--threads", type=int, default=None,
                         help="the frame's render threads (default: all cores, as bench_render.py); 1 gives the "
                              "steadier CPU figures on a loaded machine (implies --no-record)")
     args = parser.parse_args(argv)
     if args.only:
         sky = hdr_sky()
-        prefiltering(sky) if args.only == "prefilter" else frame(sky, args.threads)
+        {"prefilter": prefiltering, "frame": lambda s: frame(s, args.threads), "steps": steps}[args.only](sky)
         return
     if args.threads is not None:
         args.no_record = True

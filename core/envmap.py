@@ -117,8 +117,9 @@ MIN_ROWS = 32
 _TEXELS_PER_WIDTH = 5.0       # grid texels per RMS lobe angle
 _MIRROR_TEXELS = 1.5          # a lobe narrower than this many texels is the map itself
 _KERNEL_FLOOR = 1e-6          # the kernel's reach: where it falls below this fraction of its peak
-_VIEW_ANGLES = 65             # nodes of the albedo tables in theta_v over [0, THETA_V_MAX]
+_VIEW_ANGLES = 65             # nodes of the albedo tables, uniform in n.v from 1 down to cos(THETA_V_MAX)
 _THETA_V_MAX = math.radians(89.5)
+_X_MAX = 1.0 - math.cos(_THETA_V_MAX)
 _QUAD_THETA, _QUAD_PHI = 48, 64
 
 _LEVELS_PER_OCTAVE = {"phong": 4.0, "blinn_phong": 4.0, "cook_torrance": 8.0}
@@ -218,7 +219,13 @@ _LOCK = threading.RLock()
 
 
 def _view_nodes():
-    theta_v = np.linspace(0.0, _THETA_V_MAX, _VIEW_ANGLES)
+    """The albedo tables' view angles theta_v (V,): uniform in x = 1 - cos theta_v, so that a lookup
+    finds its node from n.v itself, no acos.  A is even in theta_v, so linear in n.v head-on, where
+    these nodes are sparse; towards grazing, where A changes fastest, they are denser than nodes
+    uniform in theta_v (1.4 times at 45 degrees, 2.3 at 80)."""
+    x = np.linspace(0.0, _X_MAX, _VIEW_ANGLES)
+    theta_v = np.arccos(np.clip(1.0 - x, -1.0, 1.0))
+    theta_v[-1] = _THETA_V_MAX
     return theta_v
 
 
@@ -426,7 +433,8 @@ def _albedo(model, distribution, level, cos_view, f0, fresnel=False):
     """alpha_sp-free A per point, (3, N) or (1, N) in the dtype of ``cos_view``.
 
     The tables at (level, n.v), interpolated in log A (bilinear in level and
-    theta_v): exact for the power laws A ~ 2 / (s + 1) between levels.
+    n.v, :func:`_view_nodes`): exact for the power laws A ~ 2 / (s + 1)
+    between levels.
     ``fresnel`` (Phong, Blinn-Phong): (scale, bias) (1, N) each of
     :func:`_fresnel_table` instead.
     """
@@ -436,9 +444,8 @@ def _albedo(model, distribution, level, cos_view, f0, fresnel=False):
     whole = np.floor(t)
     lo = whole.astype(np.intp)
     frac = (t - whole).astype(dt, copy=False)          # exact: t - floor(t)
-    theta_v = np.arccos(np.clip(cos_view, dt.type(math.cos(_THETA_V_MAX)), 1))
-    x = theta_v
-    x *= dt.type((_VIEW_ANGLES - 1) / _THETA_V_MAX)
+    x = np.clip(1 - cos_view, 0, dt.type(_X_MAX))                  # the nodes' coordinate (_view_nodes)
+    x *= dt.type((_VIEW_ANGLES - 1) / _X_MAX)
     i0 = np.minimum(x.astype(np.intp), _VIEW_ANGLES - 2)
     fx = x - i0.astype(dt)
     top = _MAX_LEVEL[model]

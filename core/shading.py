@@ -72,8 +72,12 @@ def environment_ambient(scene, normals):
     """
     if scene.ambient_source != "environment":
         return None
-    # float32 normals stay float32 (core.envmap.irradiance: the same nine-coefficient sum)
-    return (envmap.irradiance(scene.environment, normals) / np.float32(np.pi)).astype(_DTYPE)
+    # float32 normals stay float32 (core.envmap.irradiance: the same nine-coefficient sum); E / pi in place
+    e = envmap.irradiance(scene.environment, normals)
+    if e.dtype == _DTYPE:
+        e /= np.float32(np.pi)
+        return e
+    return (e / np.float32(np.pi)).astype(_DTYPE)
 
 
 def reflecting_materials(scene, reflection_sources=None):
