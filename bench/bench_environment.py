@@ -297,7 +297,7 @@ def steps(sky):
         ("  r to (u, v) (polynomial atan2, acos)", each(lambda *p: lat_long.direction_to_equirectangular_f32(p[6]))),
         ("  the pair lookup: 4 corners x 2 levels x RGB", each(
             lambda *p: envmap._lookup_block(p[11][0], p[11][1], p[9], p[10], p[7], p[8], out[:, :len(p[7])]))),
-        ("  the albedo A(level, n.v) (acos, two table gathers, exp)",
+        ("  the albedo A(level, n.v) (two table gathers, exp)",
          each(lambda pa, n, v, n_v, level, *_: envmap._albedo(model, "beckmann", level, n_v, np.asarray(pa.f0)))),
         ("SH irradiance E(n) (nine coefficients, float32)", each(lambda pa, n, *_: envmap.irradiance(env, n))),
     ]
