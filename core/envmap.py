@@ -105,9 +105,11 @@ __all__ = [
     "clear_cache",
 ]
 
-#: The module cache's bound: pre-filtered levels (float32 maps) and averaged
-#: source maps, least recently used dropped first.  A 256 x 512 level is
-#: 1.5 MB; a render needs two levels per distinct material parameter.
+#: The module cache's bound: pre-filtered levels (float32 pair maps, two levels
+#: each) and averaged source maps, least recently used dropped first.  A pair
+#: map on a 256 x 512 grid is 4.2 MB; a render needs the pairs from a material's
+#: level up to 16 levels above it (a half-vector lobe seen at grazing angles,
+#: :func:`view_narrowing`): the benchmark's frame holds 11 MiB of them.
 CACHE_BYTES = 64 << 20
 
 #: The finest grid a level is computed on (rows; twice as many columns).
@@ -764,36 +766,43 @@ def _level_key_of(env_rows, model, distribution, level):
     return "mirror" if rows is None else (model, distribution if model == "cook_torrance" else None, level)
 
 
-def _compute(env, key):
+def _compute(env, key, memo=None):
     """The padded records and (a, b) of map ``key`` (:func:`_level_key`, :func:`_pair_key`), computed
-    (a cache miss)."""
+    (a cache miss).  ``memo``: a dict of the single levels computed so far by the caller (pair maps
+    next to each other share a level), filled in."""
+    memo = {} if memo is None else memo
+    if key in memo:
+        return memo[key]
     h = env.image.shape[0]
     if key == "mirror":
-        return _padded(_records(env.image), nodes=False), float(h), 0.5
-    if key[0] == "pair":
-        return _compute_pair(env, *key[1:])
-    model, distribution, level = key
-    start = time.perf_counter()
-    rows, _ = _grid_rows(h, model, level_parameter(model, level), distribution or "beckmann")
-    padded = _level_on(env, model, distribution, level, rows)
-    with _LOCK:
-        _CACHE_STATS["prefilter_seconds"] += time.perf_counter() - start
-    return padded, float(rows), 0.0
+        found = _padded(_records(env.image), nodes=False), float(h), 0.5
+    elif key[0] == "pair":
+        return _compute_pair(env, *key[1:], memo=memo)
+    else:
+        model, distribution, level = key
+        rows, _ = _grid_rows(h, model, level_parameter(model, level), distribution or "beckmann")
+        found = _level_on(env, model, distribution, level, rows), float(rows), 0.0
+    memo[key] = found
+    return found
 
 
 def _level_on(env, model, distribution, level, rows):
     """Level ``level``'s padded node records (rows + 1, 2 rows + 2, 4) float32, convolved on a grid of
     ``rows`` rows (its own, :func:`_grid_rows`, or a finer one's)."""
+    start = time.perf_counter()
     distribution = distribution or "beckmann"
     parameter = level_parameter(model, level)
     reach = _kernel_shape(model, parameter, distribution)[1]
     base_rows = min(MAX_ROWS, env.image.shape[0])
     base = _cached((_content_key(env), "averaged", base_rows), lambda: _averaged(env.image, base_rows))
     source = base if rows == base_rows else _averaged(base, rows)
-    return _padded(_records(_convolve(source, model, parameter, distribution, reach)), nodes=True)
+    padded = _padded(_records(_convolve(source, model, parameter, distribution, reach)), nodes=True)
+    with _LOCK:
+        _CACHE_STATS["prefilter_seconds"] += time.perf_counter() - start
+    return padded
 
 
-def _compute_pair(env, model, distribution, level):
+def _compute_pair(env, model, distribution, level, memo=None):
     """Levels ``level`` and ``level + 1`` (the top level twice) on one grid, (R, C, 8) float32 records
     (RGB0 of the lower, RGB0 of the upper level) and (a, b): the upper level's own map, and the lower
     level on its grid (the upper level's lobe is the narrower, its grid the finer or the same).
@@ -801,15 +810,14 @@ def _compute_pair(env, model, distribution, level):
     Where both levels have the same grid the lower level is its own map; on a finer grid of nodes it
     is convolved there (exact at those nodes, as on its own); where the upper level is the map itself
     (a mirror, texels at their centres) the lower one is read bilinearly at the texel centres."""
-    start = time.perf_counter()
     h = env.image.shape[0]
     upper = min(level + 1, _MAX_LEVEL[model])
     lo_key, hi_key = (_level_key_of(h, model, distribution or "beckmann", lv) for lv in (level, upper))
-    hi, a, b = _compute(env, hi_key)
+    hi, a, b = _compute(env, hi_key, memo)
     if lo_key == hi_key:
         lo = hi
     elif hi_key == "mirror":
-        lo_map, lo_a, lo_b = _compute(env, lo_key)
+        lo_map, lo_a, lo_b = _compute(env, lo_key, memo)
         w = env.image.shape[1]
         v, u = np.meshgrid(1.0 - (np.arange(h) + 0.5) / h, (np.arange(w) + 0.5) / w, indexing="ij")
         at = _records(_bilinear_records(lo_map, lo_a, lo_b, u.reshape(-1), v.reshape(-1)).reshape(h, w, 3))
@@ -817,9 +825,7 @@ def _compute_pair(env, model, distribution, level):
     else:
         rows = int(a)
         lo_rows = _grid_rows(h, model, level_parameter(model, level), distribution or "beckmann")[0]
-        lo = _compute(env, lo_key)[0] if lo_rows == rows else _level_on(env, model, distribution, level, rows)
-    with _LOCK:
-        _CACHE_STATS["prefilter_seconds"] += time.perf_counter() - start
+        lo = _compute(env, lo_key, memo)[0] if lo_rows == rows else _level_on(env, model, distribution, level, rows)
     return np.concatenate([lo, hi], axis=-1), a, b
 
 
@@ -845,10 +851,21 @@ def _pair_ladder(env, model, distribution, first, last, dtype):
                                                        arena.table(model, distribution, pairs, dtype)))
 
 
+_PENDING = {}      # (arena key, map key) -> threading.Event of a map some thread is computing
+
+
 def _ensure(env, keys, read):
     """``read(arena)`` (under the module's lock) of ``env``'s arena once the maps ``keys`` are in it,
-    computing the missing ones (each a cache miss; the FFTs outside the lock)."""
+    computing the missing ones (each a cache miss; the FFTs outside the lock).
+
+    Threads share the work: each computes one missing map no other thread is computing, adds it,
+    and takes the next; a thread that finds the rest in progress waits for them.  A thread goes on
+    with the map after its last one while that is free, else starts in the middle of the longest
+    run of free maps (``keys`` is a ladder of levels, lowest first), so each computes neighbouring
+    pairs, which share their levels (``memo``), and the threads' runs meet at a few seams."""
     keys = list(dict.fromkeys(keys))
+    memo = {}
+    last = None
     while True:
         key, arena = _arena(env)
         with _LOCK:
@@ -856,24 +873,57 @@ def _ensure(env, keys, read):
             if not missing:
                 _CACHE_STATS["hits"] += 1
                 return read(arena)
-        made = [(k,) + _compute(env, k) for k in missing]          # outside the lock: the FFTs
-        with _LOCK:
-            if _CACHE.get(key) is not arena:
-                continue                                          # dropped meanwhile: start again
-            need = sum(p.nbytes for _, p, _, _ in made)
-            if arena.nbytes and arena.nbytes + need > CACHE_BYTES:
-                # Over the bound: a fresh arena with the maps asked for (the others computed again later).
-                fresh = _Arena()
-                for k in keys:
-                    if k in arena.where:
-                        fresh.add(k, arena.view(k), *arena.where[k][3:])
-                _CACHE_STATS["bytes"] -= arena.nbytes
-                _CACHE[key] = arena = fresh
-                _grow(key, arena.nbytes)
-            for k, padded, a, b in made:
-                if k not in arena.where:
-                    _grow(key, arena.add(k, padded, a, b))
+            free = [k for k in missing if (key, k) not in _PENDING]
+            if free:
+                mine = _next_map(keys, missing, free, last)
+                last = mine
+                done = _PENDING[(key, mine)] = threading.Event()
+            else:
+                waits = [_PENDING[(key, k)] for k in missing]
+        if not free:
+            for event in waits:
+                event.wait()
+            continue
+        try:
+            padded, a, b = _compute(env, mine, memo)              # outside the lock: the FFTs
+            with _LOCK:
+                if _CACHE.get(key) is arena and mine not in arena.where:      # else dropped meanwhile: again
+                    if arena.nbytes and arena.nbytes + padded.nbytes > CACHE_BYTES:
+                        # Over the bound: a fresh arena with the maps asked for (the others computed again later).
+                        fresh = _Arena()
+                        for k in keys:
+                            if k in arena.where:
+                                fresh.add(k, arena.view(k), *arena.where[k][3:])
+                        _CACHE_STATS["bytes"] -= arena.nbytes
+                        _CACHE[key] = arena = fresh
+                        _grow(key, arena.nbytes)
+                    _grow(key, arena.add(mine, padded, a, b))
                     _CACHE_STATS["misses"] += 1
+        finally:
+            with _LOCK:
+                _PENDING.pop((key, mine), None)
+            done.set()
+
+
+def _next_map(keys, missing, free, last):
+    """The map a thread computes next (:func:`_ensure`): the one after ``last`` in ``keys`` if it is
+    free, else the middle of the longest run of free maps (the first when none is in progress)."""
+    free_set = set(free)
+    if last is not None:
+        after = keys.index(last) + 1
+        if after < len(keys) and keys[after] in free_set:
+            return keys[after]
+    if len(free) == len(missing):
+        return free[0]
+    best, run = [], []
+    for k in keys:                          # runs of consecutive free maps, in ladder order
+        if k in free_set:
+            run.append(k)
+            if len(run) > len(best):
+                best = list(run)
+        else:
+            run = []
+    return best[len(best) // 2]
 
 
 def _pair_map(env, model, distribution, level):

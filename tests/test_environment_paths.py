@@ -9,6 +9,8 @@
   (core.envmap.background) within a few units in the last place of the float64 one.
 """
 
+import threading
+
 import numpy as np
 import pytest
 from scenes import camera
@@ -192,3 +194,39 @@ def test_the_pair_lookup_is_the_trilinear_formula_point_by_point(model):
                    + pair[r + 1, c] * (1 - fx) * fy + pair[r + 1, c + 1] * fx * fy)
         want[:, i] = ((1 - f) * corners[:3] + f * corners[4:7]) * env.strength
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+
+
+def test_threads_share_the_pre_filtering_and_compute_each_map_once(monkeypatch):
+    """Three threads asking for the same ladder at once compute it about once between them (a
+    level at the seam of two threads' runs may be convolved twice), and see the same light."""
+    convolved = []
+    real = envmap._level_on
+
+    def counting(*args):
+        convolved.append(args[3])
+        return real(*args)
+
+    monkeypatch.setattr(envmap, "_level_on", counting)
+    env = core.Environment(image=sky(64, 128) * 2.0)
+    rng = np.random.default_rng(9)
+    d = rng.normal(size=(3, 3000))
+    d /= np.linalg.norm(d, axis=0)
+    t = rng.uniform(10.0, 40.0, 3000)
+    envmap.clear_cache()
+    alone = envmap.prefiltered_radiance(env, "blinn_phong", t, d)
+    computed_alone, convolved_alone = envmap.cache_info()["misses"], len(convolved)
+    envmap.clear_cache()
+    convolved.clear()
+    results = [None] * 3
+
+    def look(i):
+        results[i] = envmap.prefiltered_radiance(env, "blinn_phong", t, d)
+    workers = [threading.Thread(target=look, args=(i,)) for i in range(3)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    assert envmap.cache_info()["misses"] == computed_alone > 10
+    assert convolved_alone <= len(convolved) <= convolved_alone + 8     # every thread alone: 3 x
+    for got in results:
+        np.testing.assert_array_equal(got, alone)
