@@ -13,7 +13,10 @@ Prints and records in docs/benchmarks.md:
   computed again); and every level of each model's ladder;
 * the 960 x 540 frame of bench_render.py with the HDR as the world (ambient
   from the environment, environment mapping on every material) against the
-  same frame without an environment (targets: <= 15 % more, <= 1 s, 0 s);
+  same frame without an environment (targets: <= 15 % more, <= 1 s, 0 s), and
+  the thread CPU of the environment's own calls inside the frame (the
+  background, the SH ambient, the environment's light in shading), which the
+  rest of the frame's noise does not blur;
 * ``--only steps``: the environment's steps one by one on that frame's own
   points (its 351k shading samples and 167k background rays, recorded from
   one render), thread CPU nanoseconds per point, and NumPy's own cost of the
@@ -211,12 +214,17 @@ def frame(sky, threads=None):
         core.render(s, lighting="blinn_phong", shading="phong", threads=threads)   # warm up: levels pre-filtered
     walls = {label: [] for label, _ in cases}
     cpus = {label: [] for label, _ in cases}
-    for _ in range(5):                     # interleaved, so that a change of the machine's load hits all three
-        for label, s in cases:
-            _, wall, cpu = run_timed(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong",
-                                                             threads=threads))
-            walls[label].append(wall)
-            cpus[label].append(cpu)
+    own = {label: [] for label, _ in cases}
+    spent = []
+    with _timing_the_environment(spent):
+        for _ in range(5):                 # interleaved, so that a change of the machine's load hits all three
+            for label, s in cases:
+                spent.clear()
+                _, wall, cpu = run_timed(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong",
+                                                                 threads=threads))
+                walls[label].append(wall)
+                cpus[label].append(cpu)
+                own[label].append(sum(spent))
     base = None
     for label, _ in cases:
         t, c = statistics.median(walls[label]), statistics.median(cpus[label])
@@ -225,10 +233,43 @@ def frame(sky, threads=None):
             f"; target +15 %: {'met' if max(t / base[0], c / base[1]) <= 1.15 else 'MISSED'}"
         print(f"960x540 frame, {label}: {t:.3f} s wall, {c:.3f} s CPU (medians of 5, interleaved): "
               f"{100 * (t / base[0] - 1):+.1f} % wall, {100 * (c / base[1] - 1):+.1f} % CPU{added}")
+        if base != (t, c):
+            e = statistics.median(own[label])
+            print(f"  of which the environment's own calls (background rays and lookup, SH ambient, environment "
+                  f"light): {e * 1e3:.1f} ms CPU, {100 * e / base[1]:.1f} % of the frame without an environment")
         rows.append((f"960x540 frame of bench_render, {label}",
                      f"{t:.3f} s ({100 * (t / base[0] - 1):+.1f} %; {c:.3f} s CPU, {100 * (c / base[1] - 1):+.1f} %)",
                      "+15 %" if base != (t, c) else None))
     return rows
+
+
+class _timing_the_environment:
+    """Within the block, every call of the renderer's environment steps (the background's camera
+    rays and lookup, the SH ambient, the environment's light in shading, each on the thread that
+    runs it) adds its thread CPU seconds to ``spent`` (a list: appends are safe from the renderer's
+    threads).  The background's copy into the image is left out."""
+
+    def __init__(self, spent):
+        self.spent = spent
+        self.owners = [(sys.modules["core.shading"], "environment_light"),
+                       (sys.modules["core.shading"], "environment_ambient"),
+                       (envmap, "background"), (sys.modules["core.render"], "camera_ray_directions")]
+
+    def __enter__(self):
+        self.real = [getattr(owner, name) for owner, name in self.owners]
+        for (owner, name), fn in zip(self.owners, self.real):
+            def timed(*args, _fn=fn, **kwargs):
+                start = time.thread_time()
+                try:
+                    return _fn(*args, **kwargs)
+                finally:
+                    self.spent.append(time.thread_time() - start)
+            setattr(owner, name, timed)
+        return self
+
+    def __exit__(self, *exc):
+        for (owner, name), fn in zip(self.owners, self.real):
+            setattr(owner, name, fn)
 
 
 def _per_point(fn, points, repeat=7):
