@@ -164,7 +164,8 @@ class SoftFilter:
     light : the light
     mode : "pcf_sized" or "pcss"
     shape : "square" or "disk", the unit shape of the taps
-    e1, e2 : (3, K) float64, the shape's half-axes at each sample (world vectors)
+    e1, e2 : (3, K) float64, the shape's half-axes at each sample (world vectors; a sphere's are
+        made on first use, :meth:`axes` makes those of some samples)
     scale : (K,) float64, s_search (pcss) or the fixed filter scale (pcf_sized)
     search, taps : int, the number of search and filter taps
     seed : int, soft_shadow_seed
@@ -184,7 +185,10 @@ class SoftFilter:
             self.rim_only = (normals * to_centre).sum(axis=0) <= 0
         self.shape = "square" if isinstance(light, AreaLight) and light.shape in ("square", "rectangle") \
             else "disk"
-        self.e1, self.e2 = half_axes(light, points)
+        # A sphere's axes differ per sample: made per block of samples on the render's threads
+        # (axes), not here in one pass; an area light's and a sun's are one pair, repeated.
+        self.points = points
+        self._axes = None if self.per_sample_axes else half_axes(light, points)
         d_r = light_depth(light, points)
         d_min = nearest_caster_depth(light, geometry, points)
         if isinstance(light, DirectionalLight):
@@ -197,7 +201,36 @@ class SoftFilter:
             self.scale = np.maximum(d_r - d_min, 0.0) / d_min if mode == "pcss" else np.ones(k)
 
     def __len__(self):
-        return self.e1.shape[1]
+        return len(self.scale)
+
+    @property
+    def per_sample_axes(self):
+        """True when the half-axes differ from sample to sample (a point or spot light's sphere)."""
+        return not isinstance(self.light, (AreaLight, DirectionalLight))
+
+    @property
+    def e1(self):
+        return self._every_axes()[0]
+
+    @property
+    def e2(self):
+        return self._every_axes()[1]
+
+    def _every_axes(self):
+        if self._axes is None:
+            self._axes = half_axes(self.light, self.points)
+        return self._axes
+
+    def axes(self, sel):
+        """The half-axes (e1, e2) (3, k) of the samples ``sel`` (a slice, or indices): per sample
+        (elementwise), the values of :attr:`e1` and :attr:`e2` there."""
+        if self._axes is None and self.per_sample_axes:
+            return half_axes(self.light, self.points[:, sel] if isinstance(sel, slice)
+                             else np.take(self.points, sel, axis=1))
+        e1, e2 = self._every_axes()
+        if isinstance(sel, slice):
+            return e1[:, sel], e2[:, sel]
+        return np.take(e1, sel, axis=1), np.take(e2, sel, axis=1)
 
     def scale_of_world(self, receivers, blockers):
         """The patch scale s (k,) of blocker points for receivers, both (3, k) world rows:
@@ -211,15 +244,14 @@ class SoftFilter:
         """The factor (1 .. MAX_WIDEN) by which a perspective map like ``probe`` (a DepthMap; its
         field of view does not matter) of half-width ``base`` (tan units) must grow to hold the
         search regions of the samples ``sel`` (None: all), whose world rows are ``points`` (3, k)."""
-        e1, e2, s = self.e1, self.e2, self.scale
-        if sel is not None:
-            e1, e2, s = np.take(e1, sel, axis=1), np.take(e2, sel, axis=1), s[sel]    # contiguous rows
+        s = self.scale if sel is None else self.scale[sel]
         x, y, view = probe.image(points, with_view=True)
         per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
 
         def reach(idx):               # the samples idx's exact extent in tan units (elementwise: the same values)
             p, v = np.take(points, idx, axis=1), tuple(np.take(c, idx) for c in view)
-            k1u, k1v, k2u, k2v = probe.texel_jacobian(p, np.take(e1, idx, axis=1), np.take(e2, idx, axis=1), v)
+            e1, e2 = self.axes(idx if sel is None else np.take(sel, idx))
+            k1u, k1v, k2u, k2v = probe.texel_jacobian(p, e1, e2, v)
             si = np.take(s, idx)
             ex = si * (np.abs(k1u) + np.abs(k2u)) * per_texel
             ey = si * (np.abs(k1v) + np.abs(k2v)) * per_texel
@@ -274,15 +306,14 @@ def half_axes(light, points):
         e1 = np.repeat((0.5 * light.size * np.asarray(light.axis_x))[:, None], k, axis=1)
         e2 = np.repeat((0.5 * light.size_y * np.asarray(light.axis_y))[:, None], k, axis=1)
         return e1, e2
-    if isinstance(light, DirectionalLight):
-        w = np.repeat(np.asarray(light.direction, dtype=np.float64)[:, None], k, axis=1)
+    if isinstance(light, DirectionalLight):      # one frame (elementwise: each sample's), repeated
+        t, b = light_samples._frame(np.asarray(light.direction, dtype=np.float64)[:, None])
         size = math.tan(math.radians(0.5 * light.angle_deg))
-    else:
-        v = points - np.asarray(light.position, dtype=np.float64)[:, None]
-        w = v / np.maximum(np.sqrt(_norm2(v)), 1e-300)
-        size = light.radius
+        return np.repeat(size * t, k, axis=1), np.repeat(size * b, k, axis=1)
+    v = points - np.asarray(light.position, dtype=np.float64)[:, None]
+    w = v / np.maximum(np.sqrt(_norm2(v)), 1e-300)
     t, b = light_samples._frame(w)
-    return size * t, size * b
+    return light.radius * t, light.radius * b
 
 
 def _norm2(v):
@@ -369,31 +400,41 @@ def nearest_caster_distance(c, geometry):
 def unit_taps(n, shape, sample_ids, light, seed, salt, dtype=np.float64, with_norm=True):
     """The n taps on the unit shape, and each sample's own placement of them.
 
-    Returns (a, b, norm, rotation): for a square, a, b (n, k) the lattice
-    shifted per sample (Cranley-Patterson) and mapped to [-1, 1]^2, rotation
-    None; for a disk, a, b (n,) the lattice's concentric map, the same for
-    every sample, and rotation = (cos, sin) (k,) of each sample's angle (a
-    rotated disk: two cosines per sample, not per tap).  norm: |(a, b)| in
-    the shape's norm (max for a square, Euclidean for a disk), a's shape
-    (None for a square when not ``with_norm``).
+    Returns (taps, rotation); ``taps`` yields (a, b, norm) of tap 0, 1, ...
+    n - 1 in turn.  For a square, a, b (k,) are the lattice shifted per
+    sample (Cranley-Patterson) and mapped to [-1, 1]^2, rotation None; for a
+    disk, a, b are scalars, the lattice's concentric map, the same for every
+    sample, and rotation = (cos, sin) (k,) of each sample's angle (a rotated
+    disk: two cosines per sample, not per tap).  norm: |(a, b)| in the
+    shape's norm (max for a square, Euclidean for a disk), a's shape (None
+    for a square when not ``with_norm``).
     """
     shift = light_samples.rotations(sample_ids, light, int(seed) ^ salt)
     pattern = light_samples.lattice(n)
     if shape == "square":
-        # frac(pattern + shift) (light_samples.unit_square_points), laid out (n, k): tap i's row is
-        # contiguous; made a row at a time (no (2, n, k) float64 temporary).
-        k = shift.shape[1]
-        a, b = np.empty((n, k), dtype=dtype), np.empty((n, k), dtype=dtype)
-        for i in range(n):
-            for out, p, sh in ((a[i], pattern[0, i], shift[0]), (b[i], pattern[1, i], shift[1])):
-                u = (p + sh).astype(dtype)
-                u -= np.floor(u)
-                np.multiply(u, 2.0, out=out)
-                out -= 1.0
-        return a, b, (np.maximum(np.abs(a), np.abs(b)) if with_norm else None), None
+        return _square_taps(pattern, shift, dtype, with_norm), None
     a, b, norm = disk_taps(n, dtype)
     angle = 2.0 * math.pi * shift[0]
-    return a, b, norm, (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
+    return zip(a, b, norm), (np.cos(angle).astype(dtype), np.sin(angle).astype(dtype))
+
+
+def _square_taps(pattern, shift, dtype, with_norm):
+    """(a, b, norm) (k,) ``dtype`` of each square tap in turn: frac(pattern + shift)
+    (light_samples.unit_square_points) mapped to [-1, 1]^2.  Made as the tap loop reaches each
+    tap, into the same three rows (each valid until the next tap): no (n, k) arrays of every tap
+    to write and read back."""
+    k = shift.shape[1]
+    a, b = np.empty(k, dtype=dtype), np.empty(k, dtype=dtype)
+    norm = np.empty(k, dtype=dtype) if with_norm else None
+    for i in range(pattern.shape[1]):
+        for out, p, sh in ((a, pattern[0, i], shift[0]), (b, pattern[1, i], shift[1])):
+            u = (p + sh).astype(dtype)
+            u -= np.floor(u)
+            np.multiply(u, 2.0, out=out)
+            out -= 1.0
+        if with_norm:
+            np.maximum(np.abs(a), np.abs(b), out=norm)
+        yield a, b, norm
 
 
 def disk_taps(n, dtype=np.float64):
@@ -475,8 +516,14 @@ class DepthPyramid:
         self.sides = np.array(sides, dtype=np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
         self.inv = np.ldexp(1.0, -np.arange(1, len(sides) + 1))          # 1 / 2^level, exact
-        self.lo, self.hi = np.concatenate(los), np.concatenate(his)
-        self.count = len(self.lo)
+        # Each block's (smallest, -largest) side by side, gathered as one item of twice the size:
+        # one gather and one minimum per block for both bounds, from one cache line.
+        self.count = int(sum(len(x) for x in los))
+        self.dtype = los[0].dtype
+        pairs = np.empty((self.count, 2), dtype=self.dtype)
+        np.concatenate(los, out=pairs[:, 0])
+        np.negative(np.concatenate(his), out=pairs[:, 1])
+        self.pairs = pairs.reshape(-1).view(np.complex128 if self.dtype == np.float64 else np.uint64)
 
     @classmethod
     def layout(cls, resolution):
@@ -534,17 +581,12 @@ class DepthPyramid:
             r = r * side
             r += base
             flat += [(r + c).astype(np.intp) for c in cols]
-        take, lo_t = np.take, self.lo
-        lo = take(lo_t, flat[0])
+        take, pairs, dtype, k = np.take, self.pairs, self.dtype, len(flat[0])
+        both = take(pairs, flat[0]).view(dtype).reshape(k, 2)        # (smallest, -largest) per sample
         for f in flat[1:]:
-            np.minimum(lo, take(lo_t, f), out=lo)
-        if not highest:
-            return lo, None
-        hi_t = self.hi
-        hi = take(hi_t, flat[0])
-        for f in flat[1:]:
-            np.maximum(hi, take(hi_t, f), out=hi)
-        return lo, hi
+            np.minimum(both, take(pairs, f).view(dtype).reshape(k, 2), out=both)
+        lo = np.ascontiguousarray(both[:, 0])
+        return lo, (np.negative(both[:, 1]) if highest else None)
 
 
 def _halved(a, op, band=128):
@@ -740,14 +782,13 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
             return lit
     sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
     ru, rv = ru[ask], rv[ask]
-    a, b, norm, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT,
-                                     sub.u.dtype)
+    taps, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT, sub.u.dtype)
     vectors, all_in = sub.placed(scale, rotation, ru, rv)
     count = np.zeros(len(ask), dtype=np.int32)
     total = np.zeros(len(ask))
     blocked = np.empty(len(ask), dtype=bool)
-    for i in range(soft.search):              # the search taps, each vectorized over the block
-        ai, bi, ni = a[i], b[i], norm[i]      # (k,) rows for a square, scalars for a rotated disk
+    for ai, bi, ni in taps:                   # the search taps, each vectorized over the block
+        # (a, b, norm: (k,) rows for a square, scalars for a rotated disk)
         depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
         if world_scale is None:               # ... inside the cone at its own depth
             limit = accept_depth(sub.m.projection, sub.depth, ni * scale)
@@ -881,16 +922,22 @@ def narrowed(block, scale, pyramid, world_scale=None, rounds=None):
         wide = np.nonzero(scale * reach > NARROW_TEXELS)[0]
         if len(wide) == 0:
             break
-        s_wide = scale[wide]
-        lo, _ = pyramid.bounds(np.take(block.u, wide), np.take(block.v, wide), s_wide * np.take(ax, wide),
-                               s_wide * np.take(ay, wide), highest=False)
+        every = len(wide) == len(scale)            # (then no gathers: the same values)
+
+        def pick(a, every=every, wide=wide):
+            return a if every else np.take(a, wide)
+        s_wide = pick(scale)
+        lo, _ = pyramid.bounds(pick(block.u), pick(block.v), s_wide * pick(ax), s_wide * pick(ay), highest=False)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             if world_scale is None:
-                s = scale_of_depth(block.m.projection, np.take(block.depth, wide), block.sign * lo)
+                s = scale_of_depth(block.m.projection, pick(block.depth), block.sign * lo)
             else:
                 s = world_scale(wide, lo)
         s = np.where(np.isfinite(lo) & np.isfinite(s), np.maximum(s, 0.0), 0.0)
-        scale[wide] = np.minimum(s_wide, s)
+        if every:
+            scale = np.minimum(s_wide, s)
+        else:
+            scale[wide] = np.minimum(s_wide, s)
     return scale
 
 
@@ -907,13 +954,13 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     if len(ask) == 0:
         return out
     sub = block.subset(ask)
-    a, b, _, rotation = unit_taps(soft.taps, soft.shape, sel_ids[ask], soft.light, soft.seed, FILTER_SALT,
-                                  sub.u.dtype, with_norm=False)
+    taps, rotation = unit_taps(soft.taps, soft.shape, sel_ids[ask], soft.light, soft.seed, FILTER_SALT,
+                               sub.u.dtype, with_norm=False)
     vectors, all_in = sub.placed(scale[ask], rotation, ru[ask], rv[ask])
     acc = np.zeros(len(ask), dtype=np.int32)
     passed = np.empty(len(ask), dtype=bool)
-    for i in range(soft.taps):                # the filter taps, each vectorized over the block
-        depth, threshold = sub.tap(vectors, all_in, a[i], b[i], stored)
+    for ai, bi, _ in taps:                    # the filter taps, each vectorized over the block
+        depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
         acc += np.less_equal(threshold, depth, out=passed)
     out[ask] = acc.astype(np.float32) / np.float32(soft.taps)
     return out

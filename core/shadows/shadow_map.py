@@ -131,6 +131,7 @@ OPTIONS = (
 
 SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
+SOFT_LOOKUPS_PER_CHUNK = 1 << 17     # at most this many samples per block of soft lookups (LightMaps.soft_blocks)
 CASTERS_PART = 0.2                   # the part of a light's progress given to picking its casters
 MAX_SLOPE = 10.0
 NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane, at most ...
@@ -169,7 +170,7 @@ def read_options(options, resolution_key="shadow_map_resolution"):
 # one depth map
 # --------------------------------------------------------------------------
 
-MAP_PARTS_BYTES = 1 << 28   # at most this much for the extra buffers of a map drawn on several threads
+MAP_PARTS_BYTES = 1 << 28   # at most this much for the extra buffers of a map at texels drawn on several threads
 
 
 def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progress=None):
@@ -191,17 +192,41 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
         return depth
     n = len(clip) if triangles is None else len(triangles)
     chunks = -(-n // raster.TRIANGLES_PER_CHUNK)
-    parts = min(threads.current(), chunks, 1 + MAP_PARTS_BYTES // max(8 * len(depth), 1))
+    parts = min(threads.current(), chunks)
+    if isinstance(at, raster.Texels):        # parts of the triangles, a buffer each (bands need none)
+        parts = min(parts, 1 + MAP_PARTS_BYTES // max(8 * len(depth), 1))
     if parts <= 1:
         for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True, at=at,
                                      progress=progress):
             np.minimum.at(depth, frag.pixel, frag.depth)
         return depth
-    # In parts of the triangles side by side (:func:`core.threads.polled_map`), each into a buffer
-    # of its own (the first into ``depth``), joined by their minimum: the least depth of every
-    # texel, as one pass gives it (whatever the order, up to the sign of a zero depth).
     clip = np.asarray(clip, dtype=np.float64)
     projected = None if triangles is None else raster.project_vertices(clip, resolution, resolution, progress=progress)
+    if not isinstance(at, raster.Texels):
+        # In bands of the map's rows side by side (:func:`row_bands`), each drawing the triangles
+        # whose rows can reach it (:func:`band_triangles`, in their order) into its own rows of
+        # ``depth``: every texel gets the fragments one pass gives it, in the same order, so the
+        # same depth to the bit; no buffer to clear and join per thread.
+        bands = row_bands(at, resolution, parts)
+        own = [None] * len(bands) if triangles is None else band_triangles(projected, triangles, bands)
+
+        def band(item, tick):
+            tiles, sel = item
+            for frag in raster.fragments(clip, resolution, resolution, depth_only=True, at=tiles,
+                                         triangles=triangles if sel is None else np.take(triangles, sel, axis=0),
+                                         progress=lambda f, _: tick(f), projected=projected):
+                np.minimum.at(depth, frag.pixel, frag.depth)
+
+        items = list(zip(bands, own))
+        if progress is None:
+            threads.parallel_map(lambda item: band(item, lambda f: None), items, len(items))
+        else:
+            threads.polled_map(band, items, len(items), lambda f, _: progress(f, "rasterize"))
+        return depth
+    # At texels (ranks, not rows): in parts of the triangles side by side
+    # (:func:`core.threads.polled_map`), each into a buffer of its own (the first into ``depth``),
+    # joined by their minimum: the least depth of every texel, as one pass gives it (whatever the
+    # order, up to the sign of a zero depth).
     per = -(-chunks // parts) * raster.TRIANGLES_PER_CHUNK
 
     def part(a, tick):
@@ -219,6 +244,65 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
     for z in buffers[1:]:
         np.minimum(depth, z, out=depth)
     return depth
+
+
+BAND_TILE = 16               # rows of the tiles of row_bands for a map drawn whole
+
+
+def band_triangles(projected, triangles, bands):
+    """Per band (:func:`row_bands`), the indices (ascending) of the ``triangles`` (F, 3) whose rows
+    can reach it: their snapped corners' rows (``projected``: :func:`core.raster.project_vertices`),
+    a row to spare either way, meet the band's; and every triangle that the rasterizer clips first
+    (its projected corners are not yet its own).  Left out: the triangles the rasterizer drops
+    whole (all three corners beyond one plane of the view: a cube face's triangles behind it)."""
+    codes, _, Y, _ = projected
+    y0, y1, y2 = (np.take(Y, triangles[:, j]) for j in range(3))
+    top = np.minimum(np.minimum(y0, y1), y2) // raster.SUBPIXEL - 1
+    bottom = np.maximum(np.maximum(y0, y1), y2) // raster.SUBPIXEL + 1
+    c0, c1, c2 = (np.take(codes, triangles[:, j]) for j in range(3))
+    clipped = ((c0 | c1 | c2) & raster.CLIPPED) != 0
+    visible = (c0 & c1 & c2 & raster.OUTSIDE) == 0
+    out = []
+    for tiles in bands:
+        rows = np.flatnonzero(tiles.mask.any(axis=1))
+        r0, r1 = int(rows[0]) * tiles.size, int(rows[-1] + 1) * tiles.size
+        out.append(np.flatnonzero(visible & (clipped | ((bottom >= r0) & (top < r1)))))
+    return out
+
+
+def row_bands(at, resolution, parts):
+    """The :class:`core.raster.Tiles` of ``parts`` bands of whole tile rows that cut the wanted tiles
+    of ``at`` (a Tiles; None: every texel, in tiles of :data:`BAND_TILE`) into shares of about equal
+    numbers of tiles (bands without a wanted tile left out): a depth-only draw at a band yields
+    exactly the fragments of a draw at ``at`` that lie in its rows."""
+    if at is None:
+        n = -(-resolution // BAND_TILE)
+        mask, size = np.ones((n, n), dtype=bool), BAND_TILE
+    else:
+        mask, size = at.mask, at.size
+    csum = np.cumsum(mask.sum(axis=1))
+    total = int(csum[-1]) if len(csum) else 0
+    cuts = [0] + [int(np.searchsorted(csum, total * j / parts, side="left")) + 1 for j in range(1, parts)]
+    cuts = sorted(set(min(c, len(mask)) for c in cuts)) + [len(mask)]
+    bands = []
+    for r0, r1 in zip(cuts[:-1], cuts[1:]):
+        if r1 > r0 and mask[r0:r1].any():
+            band = np.zeros_like(mask)
+            band[r0:r1] = mask[r0:r1]
+            bands.append(raster.Tiles(band, size))
+    return bands
+
+
+def drawn_rows(at, resolution, n):
+    """The flat texels [lo, hi) that a depth-only draw at ``at`` can write (``n``: the buffer's length):
+    the whole rows of the wanted tiles of a :class:`core.raster.Tiles` (its depth-only spans are
+    cut to the wanted tiles they cross), every texel otherwise."""
+    if not isinstance(at, raster.Tiles):
+        return 0, n
+    rows = np.flatnonzero(at.mask.any(axis=1))
+    if len(rows) == 0:
+        return 0, 0
+    return int(rows[0]) * at.size * resolution, min(int(rows[-1] + 1) * at.size, resolution) * resolution
 
 
 class Casters:
@@ -742,6 +826,25 @@ class LightMaps:
             return [slice(a, a + LOOKUPS_PER_CHUNK) for a in range(0, len(self), LOOKUPS_PER_CHUNK)]
         return [sel_all[a:a + LOOKUPS_PER_CHUNK] for a in range(0, len(sel_all), LOOKUPS_PER_CHUNK)]
 
+    def soft_blocks(self, sel_all, n_threads):
+        """Blocks of the samples ``sel_all`` (None: all) for the soft lookups: slices, or index arrays.
+
+        A soft lookup runs some fifty passes over its block's arrays (the taps), each
+        too short at :data:`LOOKUPS_PER_CHUNK` samples for two threads to run side by
+        side (a pass of a few microseconds, a good part of it spent holding the GIL):
+        measured, the lookups took as long on two threads as on one.  So the blocks are
+        up to :data:`SOFT_LOOKUPS_PER_CHUNK` samples, of equal sizes, their count a
+        multiple of ``n_threads`` (equal shares).  S does not depend on the blocks: every
+        step of a lookup is per sample (:func:`core.shadows.pcss.soft_lookup`).
+        """
+        n = len(self) if sel_all is None else len(sel_all)
+        pieces = -(-n // SOFT_LOOKUPS_PER_CHUNK)
+        pieces = max(min(-(-pieces // n_threads) * n_threads, n // LOOKUPS_PER_CHUNK), pieces, 1)
+        cuts = [n * j // pieces for j in range(pieces + 1)]
+        if sel_all is None:
+            return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+        return [sel_all[a:b] for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+
     def lookup_terms(self, m, sel):
         """:class:`LookupTerms` of the samples ``sel`` in map ``m`` (the world angle's tan for PSM)."""
         axes = None if self.axes is None else _pick(self.axes, sel, axis=1)
@@ -812,7 +915,7 @@ class LightMaps:
         """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m`` (its arrays ``dtype``)."""
         soft = self.soft
         points, normals = _pick(self.points, sel, axis=1), _pick(self.normals, sel, axis=1)
-        e1, e2 = _pick(soft.e1, sel, axis=1), _pick(soft.e2, sel, axis=1)
+        e1, e2 = soft.axes(slice(None) if sel is None else sel)
         if self.clip_from_world is None:
             terms, slopes, kernel = m.soft_terms(points, normals, e1, e2)
         else:        # PSM: the kernel through the virtual camera's projection, by central differences
@@ -871,7 +974,7 @@ class LightMaps:
             # (each block's S depends on its own samples only, so any thread count gives the same S).
             with stage("blocks"):
                 blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
-                                              self.blocks(sel_all), n_threads)
+                                              self.soft_blocks(sel_all, n_threads), n_threads)
             tiles = None
             if render == "where_read":
                 with stage("tiles"):
@@ -884,16 +987,19 @@ class LightMaps:
                 if tiles is None:
                     m.render(casters, buffer, drawn)
                 else:
-                    z = np.full(m.resolution ** 2, np.inf) if buffer is None else buffer
-                    z.fill(np.inf)
+                    # Drawn in tiles, the map holds depths only inside their bounding box (depth-only
+                    # drawing cuts every span to the wanted tiles it crosses; the alpha test's fragments
+                    # are not cut, so cut-out casters keep the whole map): only its rows are cleared,
+                    # and only the window is read (+inf elsewhere).
+                    window = None if casters.alpha is not None else pcss.tiles_window(tiles, m.resolution)
+                    z = np.empty(m.resolution ** 2) if buffer is None else buffer
+                    lo, hi = (0, len(z)) if window is None else drawn_rows(tiles, m.resolution, len(z))
+                    z[lo:hi] = np.inf
                     m.z_ndc = z
                     m.draw(casters, z, tiles, drawn)
-            # Drawn in tiles, the map holds depths only inside their bounding box (depth-only
-            # drawing cuts every span to the wanted tiles it crosses; the alpha test's fragments
-            # are not cut, so cut-out casters keep the whole map): +inf elsewhere.
             with stage("depths and pyramid"):
-                window = None if tiles is None or casters.alpha is not None else pcss.tiles_window(tiles,
-                                                                                                  m.resolution)
+                if tiles is None:
+                    window = None
                 stored = pcss.order_depths(m, dtype, window=window)
                 pyramid = pcss.DepthPyramid(stored, m.resolution, window)
 
