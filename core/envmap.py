@@ -55,9 +55,10 @@ level t of Phong and Blinn-Phong has s = 2^(t/4) - 1 (t = 0, 1, ...: s from 0
 to 10^6 in steps of 2^(1/4) in s + 1), of Cook-Torrance m = 1000 2^(-t/8)
 (m from 1000 down to 10^-3, steps of 2^(1/8) in m, about 2^(1/4) in the
 shininess of the same width); a parameter between two levels blends the two
-(A in log, exact for the power laws above; P linearly).  Each level is
-computed when it is first needed, once per environment image, model and
-distribution, and kept in a module-level cache (:data:`CACHE_BYTES`).
+(A in log, exact for the power laws above; P linearly, both levels read from
+one map that holds them on the finer level's grid, :func:`_compute_pair`).
+Each level is computed when it is first needed, once per environment image,
+model and distribution, and kept in a module-level cache (:data:`CACHE_BYTES`).
 
 Pre-filtering one level is an exact convolution of the map's texels (taken as
 constant over their patch of the sphere, as :func:`core.environment.sh_project`
@@ -96,6 +97,7 @@ __all__ = [
     "lobe_kernel",
     "directional_albedo",
     "prefiltered_radiance",
+    "background",
     "view_narrowing",
     "irradiance",
     "environment_specular",
@@ -103,9 +105,11 @@ __all__ = [
     "clear_cache",
 ]
 
-#: The module cache's bound: pre-filtered levels (float32 maps) and averaged
-#: source maps, least recently used dropped first.  A 256 x 512 level is
-#: 1.5 MB; a render needs two levels per distinct material parameter.
+#: The module cache's bound: pre-filtered levels (float32 pair maps, two levels
+#: each) and averaged source maps, least recently used dropped first.  A pair
+#: map on a 256 x 512 grid is 4.2 MB; a render needs the pairs from a material's
+#: level up to 16 levels above it (a half-vector lobe seen at grazing angles,
+#: :func:`view_narrowing`): the benchmark's frame holds 11 MiB of them.
 CACHE_BYTES = 64 << 20
 
 #: The finest grid a level is computed on (rows; twice as many columns).
@@ -115,8 +119,9 @@ MIN_ROWS = 32
 _TEXELS_PER_WIDTH = 5.0       # grid texels per RMS lobe angle
 _MIRROR_TEXELS = 1.5          # a lobe narrower than this many texels is the map itself
 _KERNEL_FLOOR = 1e-6          # the kernel's reach: where it falls below this fraction of its peak
-_VIEW_ANGLES = 65             # nodes of the albedo tables in theta_v over [0, THETA_V_MAX]
+_VIEW_ANGLES = 65             # nodes of the albedo tables, uniform in n.v from 1 down to cos(THETA_V_MAX)
 _THETA_V_MAX = math.radians(89.5)
+_X_MAX = 1.0 - math.cos(_THETA_V_MAX)
 _QUAD_THETA, _QUAD_PHI = 48, 64
 
 _LEVELS_PER_OCTAVE = {"phong": 4.0, "blinn_phong": 4.0, "cook_torrance": 8.0}
@@ -128,15 +133,19 @@ _MAX_LEVEL = {"phong": 80, "blinn_phong": 80, "cook_torrance": 160}
 # the ladder of lobe widths
 # --------------------------------------------------------------------------
 
-def level_of(model, params):
-    """The (fractional) level t of each point's lobe, (N,) or (1,) float64 (module docstring)."""
+def level_of(model, params, dtype=np.float64):
+    """The (fractional) level t of each point's lobe, (N,) or (1,) in ``dtype`` (module docstring).
+
+    The lookups of float32 points take it in float32 (a level's fraction to about 1e-6 of a level,
+    where the levels' maps are 9 % apart)."""
+    dt = np.dtype(dtype)
     if model == "cook_torrance":
-        m = np.asarray(params.roughness, dtype=np.float64)
-        t = _LEVELS_PER_OCTAVE[model] * np.log2(_M_TOP / m)
+        m = np.asarray(params.roughness, dtype=dt)
+        t = dt.type(_LEVELS_PER_OCTAVE[model]) * np.log2(dt.type(_M_TOP) / m)
     else:
-        s = np.asarray(params.shininess, dtype=np.float64)
-        t = _LEVELS_PER_OCTAVE[model] * np.log2(s + 1.0)
-    return np.clip(t, 0.0, _MAX_LEVEL[model])
+        s = np.asarray(params.shininess, dtype=dt)
+        t = dt.type(_LEVELS_PER_OCTAVE[model]) * np.log2(s + dt.type(1.0))
+    return np.clip(t, dt.type(0.0), dt.type(_MAX_LEVEL[model]))
 
 
 def level_parameter(model, level):
@@ -212,7 +221,13 @@ _LOCK = threading.RLock()
 
 
 def _view_nodes():
-    theta_v = np.linspace(0.0, _THETA_V_MAX, _VIEW_ANGLES)
+    """The albedo tables' view angles theta_v (V,): uniform in x = 1 - cos theta_v, so that a lookup
+    finds its node from n.v itself, no acos.  A is even in theta_v, so linear in n.v head-on, where
+    these nodes are sparse; towards grazing, where A changes fastest, they are denser than nodes
+    uniform in theta_v (1.4 times at 45 degrees, 2.3 at 80)."""
+    x = np.linspace(0.0, _X_MAX, _VIEW_ANGLES)
+    theta_v = np.arccos(np.clip(1.0 - x, -1.0, 1.0))
+    theta_v[-1] = _THETA_V_MAX
     return theta_v
 
 
@@ -367,11 +382,10 @@ def _bilerp_flat(table, at0, at1, g, f):
     """Two levels' (V,) tables at node i + g, blended by f: (1 - f) table0 + f table1, each linear in the
     nodes; ``table`` the rows of a stacked table (levels x V, flattened) as node pairs, complex128
     (node j + i node j + 1: :func:`_stacked_tables`), at0 and at1 the flat indices of node i of each
-    point's two levels, g (N,) float64, f (N,) in the points' dtype.
+    point's two levels, g and f (N,) in the table's real dtype (complex64 tables: float32).
 
-    The arithmetic of the tables' own dtype promoted to float64 (1 - f taken in f's dtype, as a mix of
-    dtypes would), with every operand already float64: no casting loop per operation; one gather per
-    level fetches both nodes.
+    Every operand in one dtype: no casting loop per operation; one gather per level fetches both
+    nodes.
     """
     one_g = 1 - g
     p0 = np.take(table, at0)
@@ -380,16 +394,16 @@ def _bilerp_flat(table, at0, at1, g, f):
     p1 = np.take(table, at1)
     t1 = p1.real * one_g
     t1 += p1.imag * g
-    t0 *= (1 - f).astype(np.float64)
-    t1 *= f.astype(np.float64)
+    t0 *= (1 - f).astype(t0.dtype, copy=False)
+    t1 *= f.astype(t0.dtype, copy=False)
     t0 += t1
     return t0
 
 
 def _node_pairs(flat):
-    """(M,) float64 as (M,) complex128: entry j holds node j and node j + 1 (the last one's own value
-    twice), so that one gather reads both nodes of a linear interpolation."""
-    out = np.empty(len(flat), dtype=np.complex128)
+    """(M,) float64 or float32 as (M,) complex128 or complex64: entry j holds node j and node j + 1
+    (the last one's own value twice), so that one gather reads both nodes of a linear interpolation."""
+    out = np.empty(len(flat), dtype=np.complex64 if flat.dtype == np.float32 else np.complex128)
     out.real = flat
     out.imag[:-1] = flat[1:]
     out.imag[-1:] = flat[-1:]
@@ -398,18 +412,19 @@ def _node_pairs(flat):
 
 def _stacked_tables(model, distribution, first, last, dtype, fresnel=False):
     """The log tables of levels ``first`` .. ``last`` (:func:`_log_table` in ``dtype``, ``fresnel`` as
-    there) stacked, flattened and held as float64 (exactly) node pairs (:func:`_node_pairs`): (log
-    scale, log bias, no_bias (levels,) bool: the levels whose bias is 0), cached."""
+    there) stacked, flattened and held as node pairs of ``dtype`` (:func:`_node_pairs`; complex64 for
+    float32): (log scale, log bias, no_bias (levels,) bool: the levels whose bias is 0), cached."""
     key = ("stack", model, distribution if model == "cook_torrance" else None, first, last, np.dtype(dtype).str,
            fresnel)
     with _LOCK:
         found = _TABLES.get(key)
     if found is None:
         rows = [_log_table(model, distribution, lv, dtype, fresnel) for lv in range(first, last + 1)]
-        scales = _node_pairs(np.concatenate([s for s, _ in rows]).astype(np.float64))
+        real = np.float32 if np.dtype(dtype) == np.float32 else np.float64
+        scales = _node_pairs(np.concatenate([s for s, _ in rows]).astype(real))
         no_bias = np.array([b is None for _, b in rows], dtype=bool)
         biases = _node_pairs(np.concatenate([np.zeros_like(s) if b is None else b for s, b in rows]
-                                            ).astype(np.float64))
+                                            ).astype(real))
         found = (scales, biases, no_bias)
         with _LOCK:
             _TABLES[key] = found
@@ -420,27 +435,33 @@ def _albedo(model, distribution, level, cos_view, f0, fresnel=False):
     """alpha_sp-free A per point, (3, N) or (1, N) in the dtype of ``cos_view``.
 
     The tables at (level, n.v), interpolated in log A (bilinear in level and
-    theta_v): exact for the power laws A ~ 2 / (s + 1) between levels.
+    n.v, :func:`_view_nodes`): exact for the power laws A ~ 2 / (s + 1)
+    between levels.
     ``fresnel`` (Phong, Blinn-Phong): (scale, bias) (1, N) each of
     :func:`_fresnel_table` instead.
     """
     dt = cos_view.dtype
     n = cos_view.shape[0]
     t = np.broadcast_to(level, (n,))
-    lo = np.floor(t).astype(np.int64)
-    frac = (t - lo).astype(dt)
-    theta_v = np.arccos(np.clip(cos_view, dt.type(math.cos(_THETA_V_MAX)), 1))
-    x = theta_v * dt.type((_VIEW_ANGLES - 1) / _THETA_V_MAX)
-    i0 = np.minimum(x.astype(np.int64), _VIEW_ANGLES - 2)
-    fx = x - i0
+    whole = np.floor(t)
+    lo = whole.astype(np.intp)
+    frac = (t - whole).astype(dt, copy=False)          # exact: t - floor(t)
+    x = np.clip(1 - cos_view, 0, dt.type(_X_MAX))                  # the nodes' coordinate (_view_nodes)
+    x *= dt.type((_VIEW_ANGLES - 1) / _X_MAX)
+    i0 = np.minimum(x.astype(np.intp), _VIEW_ANGLES - 2)
+    fx = x - i0.astype(dt)
     top = _MAX_LEVEL[model]
     first = int(lo.min()) if n else 0
     last = min(int(lo.max()) + 1, top) if n else 0
     scales, biases, no_bias = _stacked_tables(model, distribution, first, last, dt, fresnel)
     # One gather per table corner: rows (level - first) of the stacked tables, the same arithmetic as a
     # loop over the levels in use would do, vectorized over all points at once.
-    at0 = (lo - first) * _VIEW_ANGLES + i0
-    at1 = (np.minimum(lo + 1, top) - first) * _VIEW_ANGLES + i0
+    at0 = lo - first
+    at0 *= _VIEW_ANGLES
+    at0 += i0
+    at1 = at0 + _VIEW_ANGLES
+    if last == top and n:
+        at1[lo == top] -= _VIEW_ANGLES                # the top level has no level above it: itself
     log_scale = _bilerp_flat(scales, at0, at1, fx, frac).astype(dt, copy=False)
     log_bias = None
     if model == "cook_torrance" or fresnel:
@@ -589,6 +610,8 @@ def _convolve(image, model, parameter, distribution, reach):
 #: mapped from the system afresh each time, and their page faults cost more than the lookup).
 LOOKUP_BLOCK = 1 << 14
 
+_PAIR = np.dtype((np.void, 32))      # a texel of a pair map: two float32 RGB0 records, one gather
+
 
 class _Arena:
     """Every pre-filtered level of one environment (all models), and the map itself, in one buffer.
@@ -607,9 +630,15 @@ class _Arena:
     a = H, b = 0 for the nodes (H + 1 rows at theta = a pi / H); a = H,
     b = 1/2 for the map itself (rows at the texel centres), the same
     arithmetic, to the bit, as the unpadded lookups with their wraps and
-    clamps.  Because all levels live in one buffer, a lookup reads the two
+    clamps.
+
+    The lookups read *pair maps* (:func:`_compute_pair`): levels t and t + 1
+    on the grid of t + 1, a texel two records (32 bytes, at an even record),
+    so that the two levels of a point share one index and a corner is one
+    gather.  Because all pair maps live in one buffer, a lookup reads the
     levels of every point with one index, whatever the levels of its
-    neighbours: no sort by level, no loop over the levels in use.
+    neighbours: no sort by level, no loop over the levels in use.  The map
+    itself (single records) serves the background (:func:`background`).
 
     Bounded: when adding levels would take it over :data:`CACHE_BYTES`, the
     arena starts afresh with the levels asked for (the others are computed
@@ -627,29 +656,36 @@ class _Arena:
         return self.used * 16
 
     def add(self, key, padded, a, b):
-        """Append the padded records (R, C, 4) float32 of map ``key``; returns the bytes added."""
-        n = padded.shape[0] * padded.shape[1]
-        if self.used + n > len(self.records):
-            grown = np.empty(max(2 * len(self.records), self.used + n, 1 << 12), dtype=np.complex128)
+        """Append the padded records (R, C, 4) float32 of map ``key``, or (R, C, 8) of a pair map (at
+        an even record: the pairs are read as 32-byte elements); returns the bytes added."""
+        depth = padded.shape[2] // 4
+        start = self.used + (self.used % 2 if depth == 2 else 0)
+        n = padded.shape[0] * padded.shape[1] * depth
+        if start + n > len(self.records):
+            size = max(2 * len(self.records), start + n, 1 << 12)
+            grown = np.empty(size + size % 2, dtype=np.complex128)
             grown[:self.used] = self.records[:self.used]
             self.records = grown        # lookups running on the old buffer keep it (their levels are in it)
-        self.records[self.used:self.used + n] = _flat(padded)
-        self.where[key] = (self.used, padded.shape[0], padded.shape[1], a, b)
-        self.used += n
+        self.records[start:start + n] = _flat(padded)
+        self.where[key] = (start, padded.shape[0], padded.shape[1], a, b)
+        added = start + n - self.used
+        self.used = start + n
         self.tables.clear()
-        return n * 16
+        return added * 16
 
     def view(self, key):
-        """The padded records (R, C, 4) float32 of map ``key`` (a view of the buffer)."""
+        """The padded records (R, C, 4) float32 of map ``key``, (R, C, 8) of a pair map (a view)."""
         offset, rows, cols = self.where[key][:3]
-        return self.records[offset:offset + rows * cols].view(np.float32).reshape(rows, cols, 4)
+        depth = 2 if key[0] == "pair" else 1
+        return self.records[offset:offset + rows * cols * depth].view(np.float32).reshape(rows, cols, 4 * depth)
 
     def table(self, model, distribution, levels, dtype):
         """Per level of the model's ladder (index = level): offset (intp), row stride (intp), W, a, b
         (``dtype``), read by the lookups with one small gather each.  ``levels``: level -> map key of
         the levels a lookup reads (filled in where an earlier lookup's table lacks them; call under
         the module's lock)."""
-        key = (model, distribution, np.dtype(dtype).str)
+        pairs = any(k[0] == "pair" for k in levels.values())
+        key = (model, distribution, np.dtype(dtype).str, pairs)
         found = self.tables.get(key)
         if found is None:
             top = _MAX_LEVEL[model]
@@ -659,7 +695,7 @@ class _Arena:
         for level, mkey in levels.items():
             if level not in filled:
                 off, _rows, cols, aa, bb = self.where[mkey]
-                offset[level], stride[level] = off, cols
+                offset[level], stride[level] = (off // 2 if pairs else off), cols
                 width[level], a[level], b[level] = cols - 2, aa, bb
                 filled.add(level)
         return found[:5]
@@ -712,6 +748,11 @@ def _grow(key, added):
         _CACHE_STATS["bytes"] -= 0 if old is None else old.nbytes
 
 
+def _pair_key(model, distribution, level):
+    """The arena key of the pair map of levels ``level`` and ``level + 1`` (:func:`_compute_pair`)."""
+    return ("pair", model, distribution if model == "cook_torrance" else None, int(level))
+
+
 def _level_key(env, model, distribution, level):
     """The arena key of a level's map: (model, distribution, level), or "mirror" (the map itself)."""
     return _level_key_of(env.image.shape[0], model, distribution, int(level))
@@ -725,66 +766,171 @@ def _level_key_of(env_rows, model, distribution, level):
     return "mirror" if rows is None else (model, distribution if model == "cook_torrance" else None, level)
 
 
-def _compute(env, key):
-    """The padded records and (a, b) of map ``key`` (:func:`_level_key`), computed (a cache miss)."""
+def _compute(env, key, memo=None):
+    """The padded records and (a, b) of map ``key`` (:func:`_level_key`, :func:`_pair_key`), computed
+    (a cache miss).  ``memo``: a dict of the single levels computed so far by the caller (pair maps
+    next to each other share a level), filled in."""
+    memo = {} if memo is None else memo
+    if key in memo:
+        return memo[key]
     h = env.image.shape[0]
     if key == "mirror":
-        return _padded(_records(env.image), nodes=False), float(h), 0.5
-    model, distribution, level = key
-    distribution = distribution or "beckmann"
+        found = _padded(_records(env.image), nodes=False), float(h), 0.5
+    elif key[0] == "pair":
+        return _compute_pair(env, *key[1:], memo=memo)
+    else:
+        model, distribution, level = key
+        rows, _ = _grid_rows(h, model, level_parameter(model, level), distribution or "beckmann")
+        found = _level_on(env, model, distribution, level, rows), float(rows), 0.0
+    memo[key] = found
+    return found
+
+
+def _level_on(env, model, distribution, level, rows):
+    """Level ``level``'s padded node records (rows + 1, 2 rows + 2, 4) float32, convolved on a grid of
+    ``rows`` rows (its own, :func:`_grid_rows`, or a finer one's)."""
     start = time.perf_counter()
+    distribution = distribution or "beckmann"
     parameter = level_parameter(model, level)
-    rows, reach = _grid_rows(h, model, parameter, distribution)
-    base_rows = min(MAX_ROWS, h)
+    reach = _kernel_shape(model, parameter, distribution)[1]
+    base_rows = min(MAX_ROWS, env.image.shape[0])
     base = _cached((_content_key(env), "averaged", base_rows), lambda: _averaged(env.image, base_rows))
     source = base if rows == base_rows else _averaged(base, rows)
     padded = _padded(_records(_convolve(source, model, parameter, distribution, reach)), nodes=True)
     with _LOCK:
         _CACHE_STATS["prefilter_seconds"] += time.perf_counter() - start
-    return padded, float(rows), 0.0
+    return padded
 
 
-def _ladder(env, model, distribution, first, last, dtype):
-    """(records (M,) complex128, the lookup tables of :meth:`_Arena.table`) with levels ``first`` ..
-    ``last`` of the model's ladder in them, computing the missing ones (each a cache miss)."""
-    levels = {lv: _level_key(env, model, distribution, lv) for lv in range(first, last + 1)}
+def _compute_pair(env, model, distribution, level, memo=None):
+    """Levels ``level`` and ``level + 1`` (the top level twice) on one grid, (R, C, 8) float32 records
+    (RGB0 of the lower, RGB0 of the upper level) and (a, b): the upper level's own map, and the lower
+    level on its grid (the upper level's lobe is the narrower, its grid the finer or the same).
+
+    Where both levels have the same grid the lower level is its own map; on a finer grid of nodes it
+    is convolved there (exact at those nodes, as on its own); where the upper level is the map itself
+    (a mirror, texels at their centres) the lower one is read bilinearly at the texel centres."""
+    h = env.image.shape[0]
+    upper = min(level + 1, _MAX_LEVEL[model])
+    lo_key, hi_key = (_level_key_of(h, model, distribution or "beckmann", lv) for lv in (level, upper))
+    hi, a, b = _compute(env, hi_key, memo)
+    if lo_key == hi_key:
+        lo = hi
+    elif hi_key == "mirror":
+        lo_map, lo_a, lo_b = _compute(env, lo_key, memo)
+        w = env.image.shape[1]
+        v, u = np.meshgrid(1.0 - (np.arange(h) + 0.5) / h, (np.arange(w) + 0.5) / w, indexing="ij")
+        at = _records(_bilinear_records(lo_map, lo_a, lo_b, u.reshape(-1), v.reshape(-1)).reshape(h, w, 3))
+        lo = _padded(at, nodes=False)
+    else:
+        rows = int(a)
+        lo_rows = _grid_rows(h, model, level_parameter(model, level), distribution or "beckmann")[0]
+        lo = _compute(env, lo_key, memo)[0] if lo_rows == rows else _level_on(env, model, distribution, level, rows)
+    return np.concatenate([lo, hi], axis=-1), a, b
+
+
+def _bilinear_records(padded, a, b, u, v):
+    """The padded records (R, C, 4) read bilinearly at (u, v) (N,) float64, as the lookups read them:
+    (N, 3) float64."""
+    cols = padded.shape[1]
+    x = u * (cols - 2) + 0.5
+    y = (1.0 - v) * a + b
+    c0, r0 = np.floor(x), np.floor(y)
+    fx, fy = x - c0, y - r0
+    c0, r0 = c0.astype(np.intp), np.minimum(r0.astype(np.intp), padded.shape[0] - 2)
+    p = padded[..., :3].astype(np.float64)
+    return (p[r0, c0] * ((1 - fx) * (1 - fy))[:, None] + p[r0, c0 + 1] * (fx * (1 - fy))[:, None]
+            + p[r0 + 1, c0] * ((1 - fx) * fy)[:, None] + p[r0 + 1, c0 + 1] * (fx * fy)[:, None])
+
+
+def _pair_ladder(env, model, distribution, first, last, dtype):
+    """(the arena's records as (M / 2,) 32-byte pairs, the tables of :meth:`_Arena.table` of the pair
+    maps) with the pairs of levels ``first`` .. ``last`` (each with the level above it) in them."""
+    pairs = {lv: _pair_key(model, distribution, lv) for lv in range(first, last + 1)}
+    return _ensure(env, pairs.values(), lambda arena: (arena.records.view(_PAIR),
+                                                       arena.table(model, distribution, pairs, dtype)))
+
+
+_PENDING = {}      # (arena key, map key) -> threading.Event of a map some thread is computing
+
+
+def _ensure(env, keys, read):
+    """``read(arena)`` (under the module's lock) of ``env``'s arena once the maps ``keys`` are in it,
+    computing the missing ones (each a cache miss; the FFTs outside the lock).
+
+    Threads share the work: each computes one missing map no other thread is computing, adds it,
+    and takes the next; a thread that finds the rest in progress waits for them.  A thread goes on
+    with the map after its last one while that is free, else starts in the middle of the longest
+    run of free maps (``keys`` is a ladder of levels, lowest first), so each computes neighbouring
+    pairs, which share their levels (``memo``), and the threads' runs meet at a few seams."""
+    keys = list(dict.fromkeys(keys))
+    memo = {}
+    last = None
     while True:
         key, arena = _arena(env)
         with _LOCK:
-            missing = [k for k in dict.fromkeys(levels.values()) if k not in arena.where]
+            missing = [k for k in keys if k not in arena.where]
             if not missing:
                 _CACHE_STATS["hits"] += 1
-                known = {lv: k for lv, k in levels.items()}
-                return arena.records, arena.table(model, distribution, known, dtype)
-        made = [(k,) + _compute(env, k) for k in missing]          # outside the lock: the FFTs
-        with _LOCK:
-            if _CACHE.get(key) is not arena:
-                continue                                          # dropped meanwhile: start again
-            need = sum(p.shape[0] * p.shape[1] * 16 for _, p, _, _ in made)
-            if arena.nbytes and arena.nbytes + need > CACHE_BYTES:
-                # Over the bound: a fresh arena with the levels asked for (the others computed again later).
-                fresh = _Arena()
-                for k in dict.fromkeys(levels.values()):
-                    if k in arena.where:
-                        fresh.add(k, arena.view(k), *arena.where[k][3:])
-                _CACHE_STATS["bytes"] -= arena.nbytes
-                _CACHE[key] = arena = fresh
-                _grow(key, arena.nbytes)
-            for k, padded, a, b in made:
-                if k not in arena.where:
-                    _grow(key, arena.add(k, padded, a, b))
+                return read(arena)
+            free = [k for k in missing if (key, k) not in _PENDING]
+            if free:
+                mine = _next_map(keys, missing, free, last)
+                last = mine
+                done = _PENDING[(key, mine)] = threading.Event()
+            else:
+                waits = [_PENDING[(key, k)] for k in missing]
+        if not free:
+            for event in waits:
+                event.wait()
+            continue
+        try:
+            padded, a, b = _compute(env, mine, memo)              # outside the lock: the FFTs
+            with _LOCK:
+                if _CACHE.get(key) is arena and mine not in arena.where:      # else dropped meanwhile: again
+                    if arena.nbytes and arena.nbytes + padded.nbytes > CACHE_BYTES:
+                        # Over the bound: a fresh arena with the maps asked for (the others computed again later).
+                        fresh = _Arena()
+                        for k in keys:
+                            if k in arena.where:
+                                fresh.add(k, arena.view(k), *arena.where[k][3:])
+                        _CACHE_STATS["bytes"] -= arena.nbytes
+                        _CACHE[key] = arena = fresh
+                        _grow(key, arena.nbytes)
+                    _grow(key, arena.add(mine, padded, a, b))
                     _CACHE_STATS["misses"] += 1
+        finally:
+            with _LOCK:
+                _PENDING.pop((key, mine), None)
+            done.set()
 
 
-def _level_map(env, model, distribution, level):
-    """The pre-filtered map of ``level`` as padded RGBA records (rows + 2, 2 rows + 2, 4) float32
-    (:class:`_Arena`), or None (the level is the map itself), computed once and cached."""
-    _ladder(env, model, distribution, int(level), int(level), np.float32)
-    key = _level_key(env, model, distribution, level)
-    if key == "mirror":
-        return None
-    with _LOCK:
-        return _arena(env)[1].view(key)
+def _next_map(keys, missing, free, last):
+    """The map a thread computes next (:func:`_ensure`): the one after ``last`` in ``keys`` if it is
+    free, else the middle of the longest run of free maps (the first when none is in progress)."""
+    free_set = set(free)
+    if last is not None:
+        after = keys.index(last) + 1
+        if after < len(keys) and keys[after] in free_set:
+            return keys[after]
+    if len(free) == len(missing):
+        return free[0]
+    best, run = [], []
+    for k in keys:                          # runs of consecutive free maps, in ladder order
+        if k in free_set:
+            run.append(k)
+            if len(run) > len(best):
+                best = list(run)
+        else:
+            run = []
+    return best[len(best) // 2]
+
+
+def _pair_map(env, model, distribution, level):
+    """The pair map of ``level`` and ``level + 1`` (:func:`_compute_pair`) as padded records (R, C, 8)
+    float32 (:class:`_Arena`), computed once and cached."""
+    key = _pair_key(model, distribution, level)
+    return _ensure(env, [key], lambda arena: arena.view(key))
 
 
 _SCRATCH = threading.local()      # per thread: the lookups' largest temporaries, reused block after block
@@ -804,50 +950,51 @@ def _scratch(name, shape, dtype):
     return found[:size].reshape(shape)
 
 
-def _lookup_block(records, table, lo, hi, frac, u, v, out):
-    """out (3, n) = the two levels ``lo``, ``hi`` (n,) of every point blended by ``frac``: eight weighted
-    records (the four corners of each level's bilinear lookup, times 1 - f and f), gathered from the
-    arena, summed per channel."""
+def _lookup_block(pairs, table, lo, frac, u, v, out):
+    """out (3, n) = levels ``lo`` and ``lo + 1`` (n,) of every point blended by ``frac``: the four
+    corners of a bilinear lookup in the pair map of ``lo`` (:func:`_compute_pair`: both levels on one
+    grid, one 32-byte gather per corner), each corner's two records weighted by 1 - f and f, summed
+    per channel."""
     offset, stride, width, a, b = table
     n = out.shape[1]
     tmp = _scratch("tmp", (n,), out.dtype)
     index = _scratch("index", (4, n), np.intp)
-    weights = _scratch("weights", (4, n), out.dtype)
-    gathered = _scratch("corners", (4, n), np.complex128)
-    first = True
-    for level, weight in ((lo, 1 - frac), (hi, frac)):
-        constant = level.shape == (1,)
-        o, s, w, aa, bb = (t[level[0]] if constant else np.take(t, level) for t in (offset, stride, width, a, b))
-        x = u * w
-        x += 0.5
-        c0 = np.floor(x)
-        fx = x - c0
-        y = (1 - v) * aa
-        y += bb
-        r0 = np.floor(y)
-        fy = y - r0
-        np.multiply(r0.astype(np.intp), s, out=index[0])
-        index[0] += c0.astype(np.intp)
-        index[0] += o
-        np.add(index[0], 1, out=index[1])
-        np.add(index[0], s, out=index[2])
-        np.add(index[2], 1, out=index[3])
-        gx, gy = 1 - fx, 1 - fy
-        np.multiply(gx, gy, out=weights[0])
-        np.multiply(fx, gy, out=weights[1])
-        np.multiply(gx, fy, out=weights[2])
-        np.multiply(fx, fy, out=weights[3])
-        weights *= weight
-        np.take(records, index, out=gathered, mode="clip")     # valid by construction; "raise" would buffer
-        corners = gathered.view(np.float32).reshape(4, n, 4)                  # (4, n, RGBA)
-        for k in range(4):                 # corners, then channels: a fixed 4 x 3, vectorized over points
+    weights = _scratch("weights", (2, 4, n), out.dtype)
+    gathered = _scratch("corners", (4, n), _PAIR)
+    constant = lo.shape == (1,)
+    o, s, w, aa, bb = (t[lo[0]] if constant else np.take(t, lo) for t in (offset, stride, width, a, b))
+    x = u * w
+    x += 0.5
+    c0 = np.floor(x)
+    fx = x - c0
+    y = (1 - v) * aa
+    y += bb
+    r0 = np.floor(y)
+    fy = y - r0
+    np.multiply(r0.astype(np.intp), s, out=index[0])
+    index[0] += c0.astype(np.intp)
+    index[0] += o
+    np.add(index[0], 1, out=index[1])
+    np.add(index[0], s, out=index[2])
+    np.add(index[2], 1, out=index[3])
+    gx, gy = 1 - fx, 1 - fy
+    upper = weights[1]
+    np.multiply(gx, gy, out=upper[0])
+    np.multiply(fx, gy, out=upper[1])
+    np.multiply(gx, fy, out=upper[2])
+    np.multiply(fx, fy, out=upper[3])
+    np.multiply(upper, 1 - frac, out=weights[0])
+    upper *= frac
+    np.take(pairs, index, out=gathered, mode="clip")      # valid by construction; "raise" would buffer
+    corners = gathered.view(np.float32).reshape(4, n, 8)                  # (4, n, RGB0 RGB0)
+    for k in range(4):                 # corners, then levels and channels: a fixed 4 x 2 x 3
+        for half in range(2):
             for ch in range(3):
-                if first:
-                    np.multiply(corners[k, :, ch], weights[k], out=out[ch])
+                if k == 0 and half == 0:
+                    np.multiply(corners[k, :, ch], weights[0, k], out=out[ch])
                 else:
-                    np.multiply(corners[k, :, ch], weights[k], out=tmp)
+                    np.multiply(corners[k, :, 4 * half + ch], weights[half, k], out=tmp)
                     out[ch] += tmp
-            first = False
     return out
 
 
@@ -856,7 +1003,8 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
 
     ``level`` (N,) or (1,) fractional: the two levels around it blended
     linearly, folded into the corners' weights (eight weighted records per
-    point: the four of each level's bilinear lookup, times 1 - f and f;
+    point: the four corners of a bilinear lookup in the pair map that holds
+    both levels on one grid, times 1 - f and f; :func:`_compute_pair`,
     :class:`_Arena`).  A uniform environment is its colour at every level.
     Blocks of :data:`LOOKUP_BLOCK` points.
     """
@@ -868,22 +1016,74 @@ def prefiltered_radiance(env, model, level, directions, distribution="beckmann")
     out = np.empty((3, n), dtype=dt)
     if n == 0:
         return out
-    top = _MAX_LEVEL[model]
     level = np.asarray(level)
     t_all = level.reshape(-1) if level.size == 1 else np.broadcast_to(level, (n,))
     first = int(np.floor(t_all.min()))
-    last = min(int(np.floor(t_all.max())) + 1, top)
-    records, table = _ladder(env, model, distribution, first, last, dt)
+    last = int(np.floor(t_all.max()))
+    pairs, table = _pair_ladder(env, model, distribution, first, last, dt)
     strength = dt.type(env.strength)
     for a in range(0, n, LOOKUP_BLOCK):     # blocks of points, each vectorized
         at = slice(a, min(a + LOOKUP_BLOCK, n))
         d = lat_long.rotate_z(directions[:, at].astype(dt, copy=False), env.rotation_deg)
-        u, v = lat_long.direction_to_equirectangular(d)
+        u, v = lat_long.direction_to_equirectangular_f32(d) if dt == np.float32 else \
+            lat_long.direction_to_equirectangular(d)
         t = t_all if t_all.shape == (1,) else t_all[at]
-        lo = np.floor(t).astype(np.intp)
-        frac = (t - lo).astype(dt)
-        block = _lookup_block(records, table, lo, np.minimum(lo + 1, top), frac, u, v, out[:, at])
+        whole = np.floor(t)
+        lo = whole.astype(np.intp)
+        frac = (t - whole).astype(dt, copy=False)       # exact: t - floor(t)
+        block = _lookup_block(pairs, table, lo, frac, u, v, out[:, at])
         block *= strength
+    return out
+
+
+def background(env, directions):
+    """L(d) x strength of world-space unit ``directions`` (3, N) float64 (camera rays), (3, N) float32.
+
+    :meth:`core.Environment.radiance`'s bilinear lookup (the same u, v in
+    float64, the same texels, wraps and clamps) read from the map's float32
+    padded records in the arena (:class:`_Arena`, made once per environment
+    and kept with its levels): one 16-byte gather per corner, the weights
+    and sums in float32.  It differs from the float64 lookup by the
+    rounding of the map to float32 and of the sums, a few units in the last
+    place of float32 (docs/choices.md, "The background in float32").
+    """
+    directions = np.asarray(directions, dtype=np.float64)
+    n = directions.shape[1]
+    if env.is_uniform:
+        return np.broadcast_to((env.color * env.strength).astype(np.float32)[:, None], (3, n)).copy()
+    records, (offset, _rows, cols, a, b) = _ensure(env, ["mirror"],
+                                                   lambda arena: (arena.records, arena.where["mirror"]))
+    out = np.empty((3, n), dtype=np.float32)
+    tmp = np.empty(n, dtype=np.float32)
+    u, v = lat_long.direction_to_equirectangular(lat_long.rotate_z(directions, env.rotation_deg))
+    x = u * (cols - 2)
+    x += 0.5
+    c0 = np.floor(x)
+    fx = (x - c0).astype(np.float32)
+    y = (1.0 - v) * a
+    y += b
+    r0 = np.floor(y)
+    fy = (y - r0).astype(np.float32)
+    index = np.empty((4, n), dtype=np.intp)
+    np.multiply(r0.astype(np.intp), cols, out=index[0])
+    index[0] += c0.astype(np.intp)
+    index[0] += offset
+    np.add(index[0], 1, out=index[1])
+    np.add(index[0], cols, out=index[2])
+    np.add(index[2], 1, out=index[3])
+    strength = np.float32(env.strength)
+    gx, gy = 1 - fx, 1 - fy
+    gy *= strength
+    fy *= strength
+    weights = (gx * gy, fx * gy, gx * fy, fx * fy)
+    corners = np.take(records, index, mode="clip").view(np.float32).reshape(4, n, 4)     # valid by construction
+    for k in range(4):                     # corners, then channels: a fixed 4 x 3, vectorized over points
+        for ch in range(3):
+            if k == 0:
+                np.multiply(corners[k, :, ch], weights[k], out=out[ch])
+            else:
+                np.multiply(corners[k, :, ch], weights[k], out=tmp)
+                out[ch] += tmp
     return out
 
 
@@ -993,7 +1193,7 @@ def _specular_block(model, params, nn, vv, source, distribution, points, out):
     if nn.shape[1] == 0:
         return out
     n_v = nn[0] * vv[0] + nn[1] * vv[1] + nn[2] * vv[2]
-    level = level_of(model, params)
+    level = level_of(model, params, n_v.dtype)
     if isinstance(source, np.ndarray) or (isinstance(source, Environment) and source.is_uniform):
         # The light is already there, or the same along every r at every level: no lookup to make.
         light = source if isinstance(source, np.ndarray) else \
@@ -1020,8 +1220,7 @@ def _weighted(model, params, level, n_v, light, distribution, out):
     alpha_sp = np.asarray(params.specular_for(model)).astype(dt, copy=False)
     grazing = None if model == "cook_torrance" else params.specular_grazing
     if grazing is None:
-        albedo = _albedo(model, distribution, level, n_v, np.asarray(params.f0))
-        spec = alpha_sp * albedo * light
+        weight = alpha_sp * _albedo(model, distribution, level, n_v, np.asarray(params.f0))
     else:                                  # Fresnel on environment light (Material.specular_grazing)
         grazing = np.asarray(grazing).astype(dt, copy=False)
         scale, bias = _albedo(model, distribution, level, n_v, None, fresnel=True)
@@ -1030,8 +1229,7 @@ def _weighted(model, params, level, n_v, light, distribution, out):
         if np.any(unset):                  # materials without it: the model's own term
             own = alpha_sp * _albedo(model, distribution, level, n_v, None)
             weight = np.where(unset, own, weight)
-        spec = weight * light
+    np.multiply(weight, light, out=out)            # in the operands' dtype, rounded into float32 out
     if model == "cook_torrance":
-        spec = np.where(n_v > 0, spec, 0)
-    out[...] = spec
+        np.copyto(out, 0, where=~(n_v > 0))
     return out
