@@ -76,11 +76,16 @@ class Bench:
             state.embree()
         return one, state
 
-    def run(self, technique, lights, options, repeat, embree=False, steps=False):
+    def caller(self, technique, lights, options, embree=False):
+        """(the call of ``technique`` for ``lights`` alone, its ShadowState)."""
         one, state = self.state(lights, embree)
 
         def call():
             return core.shadows.compute(technique, one, self.geometry, self.surface, options, state=state)
+        return call, state
+
+    def run(self, technique, lights, options, repeat, embree=False, steps=False):
+        call, state = self.caller(technique, lights, options, embree)
         figures = median_timed(call, repeat)
         if steps:                 # one more call, its steps' wall times (the technique's StageTimes)
             state.timings.clear()
@@ -178,12 +183,20 @@ def volumes(b, repeat, k=8):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", volume.ShadowVolumeWarning)      # the open ground plane
         for name, sized, hard in cases:
-            hw, hc = b.run("shadow_volume", hard, opts, repeat)
-            sw, sc = b.run("shadow_volume", sized, opts, repeat)
+            # Interleaved, hard then sized, and the ratio the median of each pair's: this machine's
+            # speed drifts by tens of percent within a minute, which the medians of two separate
+            # series turned into ratios from 4.7x to 8.7x for the same trees.
+            calls = [b.caller("shadow_volume", lights, opts)[0] for lights in (hard, sized)]
+            for call in calls:
+                call()                                          # warm-up
+            pairs = [tuple(run_timed(call)[1:] for call in calls) for _ in range(max(repeat, 5))]
+            hw, hc = (statistics.median(p[0][j] for p in pairs) for j in (0, 1))
+            sw, sc = (statistics.median(p[1][j] for p in pairs) for j in (0, 1))
             print(f"  {name:<44s} hard: wall {hw:.3f} s, CPU {hc:.3f} s; K = {k}: wall {sw:.3f} s, CPU {sc:.3f} s")
-            ratio_w, ratio_c = sw / hw, sc / hc
+            ratio_w, ratio_c = (statistics.median(p[1][j] / p[0][j] for p in pairs) for j in (0, 1))
             print(f"  {'':<44s} ratio: wall {ratio_w:.2f}x, CPU {ratio_c:.2f}x   target <= {k}x: "
-                  f"wall {'ok' if ratio_w <= k else 'MISSED'}, CPU {'ok' if ratio_c <= k else 'over'}")
+                  f"wall {'ok' if ratio_w <= k else 'MISSED'}, CPU {'ok' if ratio_c <= k else 'over'} "
+                  f"(medians of {len(pairs)} interleaved pairs)")
 
 
 def main(argv=None):
