@@ -96,7 +96,7 @@ def test_a_map_drawn_in_bands_in_tiles_is_the_whole_map_there():
     finally:
         raster.TRIANGLES_PER_CHUNK = chunk
     wanted = np.kron(mask, np.ones((8, 8), dtype=bool)).reshape(-1)
-    assert np.isfinite(whole[wanted]).sum() > 200
+    assert np.isfinite(whole[wanted]).sum() > 400
     assert np.array_equal(bands[wanted], whole[wanted])
     assert (lo, hi) == (3 * 8 * res, 10 * 8 * res)
 
@@ -134,3 +134,46 @@ def test_a_map_of_indexed_triangles_drawn_in_bands_is_the_whole_map():
     assert np.array_equal(banded, whole)
     wanted = np.kron(mask, np.ones((8, 8), dtype=bool)).reshape(-1)
     assert np.array_equal(in_tiles[wanted], whole[wanted])
+
+
+def test_the_triangles_left_out_in_tiles_give_no_fragment_there():
+    """tile_triangles sets up only the triangles whose boxes meet a wanted tile (and every clipped
+    one): each triangle it leaves out, drawn alone in those tiles, gives no fragment; it leaves most
+    of them out; and a map drawn in tiles on one and on two threads is the whole map there, to the bit."""
+    rng = np.random.default_rng(7)
+    res, n = 128, 2500
+    centres = rng.uniform(-1.3, 1.3, size=(n, 2))
+    corners = centres[:, None, :] + rng.uniform(-0.06, 0.06, size=(n, 3, 2))     # small triangles
+    vertices = np.concatenate([corners.reshape(-1, 2), rng.uniform(-0.9, 0.9, size=(3 * n, 1)),
+                               np.ones((3 * n, 1))], axis=1)
+    vertices[0:90:3, 3] = -0.5                       # one corner behind the eye: clipped
+    vertices[90:150:3, :2] *= 40.0                   # one corner beyond the guard band: clipped
+    triangles = np.arange(3 * n).reshape(n, 3)
+    mask = np.zeros((res // 8, res // 8), dtype=bool)
+    mask[2:6, 3:7] = True
+    mask[12:15, 1] = True
+    mask[9, 14] = True
+    tiles = raster.Tiles(mask, 8)
+    projected = raster.project_vertices(vertices, res, res)
+    kept = shadow_map.tile_triangles(projected, triangles, tiles, res)
+    assert np.all(np.diff(kept) > 0) and 0 < len(kept) < n // 3, len(kept)
+    out = np.setdiff1d(np.arange(n), kept)
+    wanted = np.kron(mask, np.ones((8, 8), dtype=bool)).reshape(-1)
+    drawn = [sum(len(f.pixel) for f in raster.fragments(vertices, res, res, triangles=triangles[[i]],
+                                                         depth_only=True, at=tiles)) for i in out]
+    assert sum(drawn) == 0
+    near = [i for i in out if sum(len(f.pixel) for f in raster.fragments(vertices, res, res,
+                                                                       triangles=triangles[[i]])) > 0]
+    assert len(near) > 100                           # left-out triangles that do cover texels elsewhere
+    whole = shadow_map.rasterize_depth(vertices, res, triangles)
+    assert np.isfinite(whole[wanted]).sum() > 400
+    chunk = raster.TRIANGLES_PER_CHUNK
+    try:
+        raster.TRIANGLES_PER_CHUNK = 64
+        for n_threads in (1, 2):
+            with core.threads.using(n_threads):
+                depth = np.full(res * res, np.inf)
+                shadow_map.rasterize_depth(vertices, res, triangles, depth=depth, at=tiles)
+            assert np.array_equal(depth[wanted], whole[wanted]), n_threads
+    finally:
+        raster.TRIANGLES_PER_CHUNK = chunk

@@ -195,13 +195,26 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
     parts = min(threads.current(), chunks)
     if isinstance(at, raster.Texels):        # parts of the triangles, a buffer each (bands need none)
         parts = min(parts, 1 + MAP_PARTS_BYTES // max(8 * len(depth), 1))
+    projected = None
+    if triangles is not None and isinstance(at, raster.Tiles):
+        # Each vertex projected once, and only the triangles that can reach a wanted tile set up
+        # (:func:`tile_triangles`): a cube face drawn in a fifth of its tiles skips most of them.
+        clip = np.asarray(clip, dtype=np.float64)
+        projected = raster.project_vertices(clip, resolution, resolution, progress=progress)
+        triangles = np.take(triangles, tile_triangles(projected, triangles, at, resolution), axis=0)
+        if len(triangles) == 0:
+            return depth
+        n = len(triangles)
+        chunks = -(-n // raster.TRIANGLES_PER_CHUNK)
+        parts = min(threads.current(), chunks)
     if parts <= 1:
         for frag in raster.fragments(clip, resolution, resolution, triangles=triangles, depth_only=True, at=at,
-                                     progress=progress):
+                                     progress=progress, projected=projected):
             np.minimum.at(depth, frag.pixel, frag.depth)
         return depth
     clip = np.asarray(clip, dtype=np.float64)
-    projected = None if triangles is None else raster.project_vertices(clip, resolution, resolution, progress=progress)
+    if projected is None and triangles is not None:
+        projected = raster.project_vertices(clip, resolution, resolution, progress=progress)
     if not isinstance(at, raster.Texels):
         # In bands of the map's rows side by side (:func:`row_bands`), each drawing the triangles
         # whose rows can reach it (:func:`band_triangles`, in their order) into its own rows of
@@ -247,6 +260,37 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
 
 
 BAND_TILE = 16               # rows of the tiles of row_bands for a map drawn whole
+
+
+def tile_triangles(projected, triangles, tiles, resolution):
+    """The indices (ascending) of the ``triangles`` (F, 3) that a depth-only draw at the
+    :class:`core.raster.Tiles` ``tiles`` can give a fragment: every triangle the rasterizer clips
+    first (its projected corners are not yet its own), and the others whose snapped corners'
+    bounding box (``projected``: :func:`core.raster.project_vertices`), a texel to spare each way,
+    meets a wanted tile.  Left out: the triangles the rasterizer drops whole (all three corners
+    beyond one plane of the view: a cube face's triangles behind it or beside it), and the ones
+    its set-up drops for meeting no wanted tile; so the fragments of the others, drawn in their
+    order, are the draw's."""
+    codes, X, Y, _ = projected
+    c0, c1, c2 = (np.take(codes, triangles[:, j]) for j in range(3))
+    visible = (c0 & c1 & c2 & raster.OUTSIDE) == 0
+    clipped = ((c0 | c1 | c2) & raster.CLIPPED) != 0
+    easy = np.flatnonzero(visible & ~clipped)
+    tri = np.take(triangles, easy, axis=0)
+    last = resolution - 1
+    box = []
+    for coords in (X, Y):
+        a, b, c = (np.take(coords, tri[:, j]) for j in range(3))
+        lo = np.minimum(np.minimum(a, b), c) // raster.SUBPIXEL - 1
+        hi = np.maximum(np.maximum(a, b), c) // raster.SUBPIXEL + 1
+        inside = (hi >= 0) & (lo <= last)
+        box.append((np.minimum(np.maximum(lo, 0), last), np.minimum(np.maximum(hi, 0), last), inside))
+    (x0, x1, x_in), (y0, y1, y_in) = box
+    meets = x_in & y_in & tiles.any_in(y0, y1, x0, x1)
+    keep = np.zeros(len(triangles), dtype=bool)
+    keep[easy[meets]] = True
+    keep |= visible & clipped
+    return np.flatnonzero(keep)
 
 
 def band_triangles(projected, triangles, bands):
