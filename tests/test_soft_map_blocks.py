@@ -45,8 +45,13 @@ def test_soft_s_is_the_same_in_any_blocks_threads_and_parts(name, technique, mon
     one = _s(sc, technique, options, 1)
     assert np.count_nonzero(one < 0.95) > 30 and np.count_nonzero((one > 0.05) & (one < 0.95)) > 10, \
         "a penumbra to compare"
-    blocks, parts = [], []
+    blocks, parts, sides = [], [], []
     soft_blocks, row_bands = shadow_map.LightMaps.soft_blocks, shadow_map.row_bands
+    side_by_side = shadow_map.LightMaps._faces_side_by_side
+
+    def spy_sides(self, faces, looked_up, n_threads, *args):
+        sides.append(len(faces))
+        return side_by_side(self, faces, looked_up, n_threads if len(sides) == 1 else 1, *args)
 
     def spy_blocks(self, sel_all, n_threads):
         out = soft_blocks(self, sel_all, n_threads)
@@ -59,13 +64,21 @@ def test_soft_s_is_the_same_in_any_blocks_threads_and_parts(name, technique, mon
         return out
     monkeypatch.setattr(shadow_map.LightMaps, "soft_blocks", spy_blocks)
     monkeypatch.setattr(shadow_map, "row_bands", spy_bands)
+    monkeypatch.setattr(shadow_map.LightMaps, "_faces_side_by_side", spy_sides)
     monkeypatch.setattr(shadow_map, "LOOKUPS_PER_CHUNK", 97)
     monkeypatch.setattr(shadow_map, "SOFT_LOOKUPS_PER_CHUNK", 301)
     monkeypatch.setattr(raster, "TRIANGLES_PER_CHUNK", 8)          # several chunks: the map drawn in bands
     cut = _s(sc, technique, options, 2)
     assert max(blocks) > 4, blocks
-    assert any(count > 1 for _, count in parts), ("a map drawn in bands", parts)
-    if technique == "shadow_map" and name != "sun":   # (the sun and PSM may draw their maps whole)
+    if name == "point" and technique == "shadow_map":
+        # A cube map: its faces side by side, a thread each; then (a second render) all on one thread
+        # in turn, each face drawn into the buffer the one before left (only its own rows cleared).
+        assert sides == [2], sides
+        assert np.array_equal(one, _s(sc, technique, options, 2)) and sides == [2, 2]
+    else:
+        assert any(count > 1 for _, count in parts), ("a map drawn in bands", parts)
+    if technique == "shadow_map" and name not in ("sun", "point"):   # (the sun and PSM may draw their maps whole;
+        # the point light's faces are drawn a face per thread)
         assert any(not whole and count > 1 for whole, count in parts), ("a map drawn in tiles, in bands", parts)
     assert np.array_equal(one, cut), (int(np.count_nonzero(one != cut)), float(np.abs(one - cut).max()))
 

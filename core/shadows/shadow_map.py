@@ -1006,14 +1006,15 @@ class LightMaps:
         lit = np.ones(len(self), dtype=np.float32)
         per_map = list(self.per_map())
         dtype = np.float32 if self.clip_from_world is None else np.float64
+        n_threads = threads.current()
 
         def stage(name):            # the steps' wall times (state.timings), for the benchmarks
             return nullcontext() if state is None else state.timings.stage(f"soft maps: {name}")
-        for i, (m, sel_all) in enumerate(per_map):
-            message = f"shadow map: {self.light.name} {m.name}"
+
+        def prepared(i, m, sel_all):
+            """The face's blocks of samples and the tiles their regions reach (None: whole)."""
             if progress is not None:
-                progress(i / len(per_map), message)
-            n_threads = threads.current()
+                progress(i / len(per_map), f"shadow map: {self.light.name} {m.name}")
             # Blocks of samples are independent: built and looked up on the render's threads
             # (each block's S depends on its own samples only, so any thread count gives the same S).
             with stage("blocks"):
@@ -1024,12 +1025,16 @@ class LightMaps:
                 with stage("tiles"):
                     tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
                                               sparse_maps.TILE, soft.mode == "pcss")   # and the narrowing's blocks
-            drawn = None if progress is None else (
-                lambda f, _, i=i, message=message: progress((i + 0.1 + 0.7 * f) / len(per_map), message))
-            buffer = None if state is None else state.take_map_buffer(m.resolution ** 2)
-            with stage("draw"):
+            return blocks, tiles
+
+        def looked_up(i, m, blocks, tiles, buffer, report, timed=stage):
+            """The face drawn (in ``tiles``), its order depths and pyramid made and its blocks looked up
+            into ``lit``; ``report(fraction)`` of this face's work; the buffer, to give back."""
+            drawn = None if report is None else (lambda f, _: report(0.1 + 0.7 * f))
+            with timed("draw"):
                 if tiles is None:
                     m.render(casters, buffer, drawn)
+                    window = None
                 else:
                     # Drawn in tiles, the map holds depths only inside their bounding box (depth-only
                     # drawing cuts every span to the wanted tiles it crosses; the alpha test's fragments
@@ -1041,13 +1046,11 @@ class LightMaps:
                     z[lo:hi] = np.inf
                     m.z_ndc = z
                     m.draw(casters, z, tiles, drawn)
-            with stage("depths and pyramid"):
-                if tiles is None:
-                    window = None
+            with timed("depths and pyramid"):
                 stored = pcss.order_depths(m, dtype, window=window)
                 pyramid = pcss.DepthPyramid(stored, m.resolution, window)
 
-            def look(item, m=m, stored=stored, pyramid=pyramid):
+            def look(item):
                 sel, blk = item
                 lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel),
                                             _pick(soft.scale, sel).astype(dtype), stored, pyramid,
@@ -1057,14 +1060,66 @@ class LightMaps:
                     # from the centre: the rim that reaches it is taken as unblocked (core.shadows.pcss).
                     lit[sel] = np.where(_pick(soft.rim_only, sel), np.float32(1.0), lit[sel])
 
-            with stage("lookups"):
-                threads.parallel_map(look, blocks, n_threads, None if progress is None else (   # per block (may cancel)
-                    lambda f, _, i=i, message=message: progress((i + 0.8 + 0.2 * f) / len(per_map), message)))
-            del stored, pyramid, blocks
-            if state is not None:
-                state.give_map_buffer(m.z_ndc)
+            with timed("lookups"):
+                threads.parallel_map(look, blocks, n_threads, None if report is None else (   # per block (may cancel)
+                    lambda f, _: report(0.8 + 0.2 * f)))
+            z, m.z_ndc = m.z_ndc, None
             m.release()
+            return z
+
+        if len(per_map) > 1 and n_threads > 1 and casters.alpha is None:
+            # A cube map's faces side by side, one per thread: each face drawn, reduced and looked up
+            # on one thread (a face's steps are many short NumPy passes that two threads share badly,
+            # its draw on two threads in bands of rows took as long as on one).  Every face's S
+            # depends on its own samples only, so S is the same; at most one face per thread alive.
+            prepared_faces = [(i, m) + prepared(i, m, sel_all) for i, (m, sel_all) in enumerate(per_map)]
+            with stage(f"faces side by side (draw, depths, pyramid, lookups of {len(per_map)})"):
+                self._faces_side_by_side(prepared_faces, looked_up, n_threads, progress, state)
+            return lit
+        for i, (m, sel_all) in enumerate(per_map):
+            blocks, tiles = prepared(i, m, sel_all)
+            buffer = None if state is None else state.take_map_buffer(m.resolution ** 2)
+            report = None if progress is None else (
+                lambda f, i=i, message=f"shadow map: {self.light.name} {m.name}": progress((i + f) / len(per_map),
+                                                                                          message))
+            z = looked_up(i, m, blocks, tiles, buffer, report)
+            del blocks
+            if state is not None:
+                state.give_map_buffer(z)
         return lit
+
+    def _faces_side_by_side(self, faces, looked_up, n_threads, progress, state):
+        """Run ``looked_up`` for the prepared ``faces`` (i, map, blocks, tiles) on ``n_threads`` threads,
+        each thread taking its share in turn: the faces shared out, the most drawn tiles first, to the
+        thread with the least so far (a face's work is about proportional to its drawn tiles)."""
+        def weight(face):
+            tiles = face[3]
+            return 1.0 if tiles is None else float(tiles.mask.mean())
+        shares = [[] for _ in range(min(n_threads, len(faces)))]
+        loads = [0.0] * len(shares)
+        for face in sorted(faces, key=weight, reverse=True):
+            j = loads.index(min(loads))
+            shares[j].append(face)
+            loads[j] += weight(face)
+        # The buffers taken here, in the caller's thread (ShadowState's is not shared between threads).
+        buffers = [state.take_map_buffer(faces[0][1].resolution ** 2) if state is not None and j == 0 else None
+                   for j in range(len(shares))]
+
+        def run(item, tick):
+            share, buffer = item
+            for k, (i, m, blocks, tiles) in enumerate(share):
+                buffer = looked_up(i, m, blocks, tiles, buffer,
+                                   lambda f, k=k: tick((k + min(max(f, 0.0), 1.0)) / len(share)),
+                                   timed=lambda name: nullcontext())
+            return buffer
+        items = list(zip(shares, buffers))
+        if progress is None:
+            kept = threads.parallel_map(lambda item: run(item, lambda f: None), items, len(items))
+        else:
+            message = f"shadow map: {self.light.name}"
+            kept = threads.polled_map(run, items, len(items), lambda f, _: progress(f, message))
+        if state is not None:
+            state.give_map_buffer(kept[0])
 
     def soft_terms(self, bias_slope=1.0):
         """What the soft filter did at each sample, from the rendered whole maps (:meth:`render`).
