@@ -90,9 +90,13 @@ class Bench:
         if steps:                 # one more call, its steps' wall times (the technique's StageTimes)
             state.timings.clear()
             _, w, _ = run_timed(call)
-            split = dict(state.timings.seconds)
+            split = {k: v for k, v in state.timings.seconds.items() if "summed over" not in k}
             split["other (reach, samples, set-up)"] = w - sum(split.values())
             print("    steps, wall: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in split.items()))
+            inside = {k: v for k, v in state.timings.seconds.items() if "summed over" in k}
+            if inside:        # a cube map's faces side by side: the steps within, each thread's wall summed
+                print("      within the faces side by side, summed over the threads: "
+                      + ", ".join(f"{k.split(': ')[1].split(',')[0]} {v * 1000:.0f} ms" for k, v in inside.items()))
         return figures
 
 

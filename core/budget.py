@@ -493,6 +493,10 @@ def _shadow_pass(z, technique, scene, options):
             # Soft filters (core.shadows.pcss): the whole map, its float32 order depths and
             # pyramid, and the blocks' terms (measured: 5 bytes a texel and 24 a sample more).
             total += 5 * texels + 24 * z.K
+            # A cube map's faces side by side, one per thread: a second face's map, depths and pyramid.
+            cube_texels = max((t for t, maps in (_maps(light, res, cube) for light in scene.lights) if maps > 1),
+                              default=0)
+            total += 13 * cube_texels
     return total
 
 

@@ -112,6 +112,7 @@ import numpy as np
 from .. import raster, threads
 from ..alpha import Cutout
 from ..scene import AreaLight, DirectionalLight, SpotLight
+from ..timings import StageTimes
 from ..transforms import affine, orthographic, perspective, view_from_world
 from . import pcss, sparse_maps
 from .cutout import AlphaCasters
@@ -1073,7 +1074,7 @@ class LightMaps:
             # its draw on two threads in bands of rows took as long as on one).  Every face's S
             # depends on its own samples only, so S is the same; at most one face per thread alive.
             prepared_faces = [(i, m) + prepared(i, m, sel_all) for i, (m, sel_all) in enumerate(per_map)]
-            with stage(f"faces side by side (draw, depths, pyramid, lookups of {len(per_map)})"):
+            with stage(f"faces side by side (draw, depths, pyramid, lookups of {len(per_map)} faces)"):
                 self._faces_side_by_side(prepared_faces, looked_up, n_threads, progress, state)
             return lit
         for i, (m, sel_all) in enumerate(per_map):
@@ -1107,11 +1108,12 @@ class LightMaps:
 
         def run(item, tick):
             share, buffer = item
+            own = StageTimes()            # this thread's steps (wall), summed into the state's after
             for k, (i, m, blocks, tiles) in enumerate(share):
                 buffer = looked_up(i, m, blocks, tiles, buffer,
                                    lambda f, k=k: tick((k + min(max(f, 0.0), 1.0)) / len(share)),
-                                   timed=lambda name: nullcontext())
-            return buffer
+                                   timed=lambda name, own=own: own.stage(name))
+            return buffer, own
         items = list(zip(shares, buffers))
         if progress is None:
             kept = threads.parallel_map(lambda item: run(item, lambda f: None), items, len(items))
@@ -1119,7 +1121,11 @@ class LightMaps:
             message = f"shadow map: {self.light.name}"
             kept = threads.polled_map(run, items, len(items), lambda f, _: progress(f, message))
         if state is not None:
-            state.give_map_buffer(kept[0])
+            state.give_map_buffer(kept[0][0])
+            for _, own in kept:          # (reported apart: they overlap the side-by-side step's wall time)
+                for name, seconds in own.seconds.items():
+                    key = f"soft maps: {name}, summed over the faces' threads"
+                    state.timings.seconds[key] = state.timings.seconds.get(key, 0.0) + seconds
 
     def soft_terms(self, bias_slope=1.0):
         """What the soft filter did at each sample, from the rendered whole maps (:meth:`render`).
