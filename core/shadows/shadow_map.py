@@ -1002,6 +1002,8 @@ class LightMaps:
         texels); its order depths are taken once
         (float32 for a world map, float64 in PSM's post-perspective space,
         whose depths crowd together), with their :class:`~core.shadows.pcss.DepthPyramid`.
+        A cube map on several threads: its faces side by side, a face per thread
+        (:meth:`_faces_side_by_side`), the same S.
         """
         soft = self.soft
         lit = np.ones(len(self), dtype=np.float32)
@@ -1012,10 +1014,11 @@ class LightMaps:
         def stage(name):            # the steps' wall times (state.timings), for the benchmarks
             return nullcontext() if state is None else state.timings.stage(f"soft maps: {name}")
 
-        def prepared(i, m, sel_all):
-            """The face's blocks of samples and the tiles their regions reach (None: whole)."""
+        def prepared(i, m, sel_all, done):
+            """The face's blocks of samples and the tiles their regions reach (None: whole); ``done``:
+            the fraction of the work reported before them."""
             if progress is not None:
-                progress(i / len(per_map), f"shadow map: {self.light.name} {m.name}")
+                progress(done, f"shadow map: {self.light.name} {m.name}")
             # Blocks of samples are independent: built and looked up on the render's threads
             # (each block's S depends on its own samples only, so any thread count gives the same S).
             with stage("blocks"):
@@ -1073,12 +1076,14 @@ class LightMaps:
             # on one thread (a face's steps are many short NumPy passes that two threads share badly,
             # its draw on two threads in bands of rows took as long as on one).  Every face's S
             # depends on its own samples only, so S is the same; at most one face per thread alive.
-            prepared_faces = [(i, m) + prepared(i, m, sel_all) for i, (m, sel_all) in enumerate(per_map)]
+            # (Progress: the faces' blocks and tiles the first tenth, the faces side by side the rest.)
+            prepared_faces = [(i, m) + prepared(i, m, sel_all, 0.1 * i / len(per_map))
+                              for i, (m, sel_all) in enumerate(per_map)]
             with stage(f"faces side by side (draw, depths, pyramid, lookups of {len(per_map)} faces)"):
                 self._faces_side_by_side(prepared_faces, looked_up, n_threads, progress, state)
             return lit
         for i, (m, sel_all) in enumerate(per_map):
-            blocks, tiles = prepared(i, m, sel_all)
+            blocks, tiles = prepared(i, m, sel_all, i / len(per_map))
             buffer = None if state is None else state.take_map_buffer(m.resolution ** 2)
             report = None if progress is None else (
                 lambda f, i=i, message=f"shadow map: {self.light.name} {m.name}": progress((i + f) / len(per_map),
@@ -1119,7 +1124,7 @@ class LightMaps:
             kept = threads.parallel_map(lambda item: run(item, lambda f: None), items, len(items))
         else:
             message = f"shadow map: {self.light.name}"
-            kept = threads.polled_map(run, items, len(items), lambda f, _: progress(f, message))
+            kept = threads.polled_map(run, items, len(items), lambda f, _: progress(0.1 + 0.9 * f, message))
         if state is not None:
             state.give_map_buffer(kept[0][0])
             for _, own in kept:          # (reported apart: they overlap the side-by-side step's wall time)
