@@ -608,7 +608,11 @@ def _convolve(image, model, parameter, distribution, reach):
 #: Points per block of a lookup: the block's temporaries (a few dozen arrays of its points) stay in
 #: the processor's cache and in the allocator's free lists (arrays of 10^5 points and more are
 #: mapped from the system afresh each time, and their page faults cost more than the lookup).
-LOOKUP_BLOCK = 1 << 14
+#: As large as shading's blocks (``shading.SAMPLES_PER_CHUNK``), so a shading block is one lookup
+#: block: each NumPy call of a block releases and takes the GIL, and with the renderer's threads
+#: all in short calls every call is a hand-over between the threads (a context switch); halving
+#: the calls per point cut the environment's CPU in a two-thread frame by a sixth.
+LOOKUP_BLOCK = 1 << 15
 
 _PAIR = np.dtype((np.void, 32))      # a texel of a pair map: two float32 RGB0 records, one gather
 
