@@ -961,7 +961,7 @@ def _lookup_block(pairs, table, lo, frac, u, v, out):
     per channel."""
     offset, stride, width, a, b = table
     n = out.shape[1]
-    tmp = _scratch("tmp", (n,), out.dtype)
+    products = _scratch("products", (4, 2, n), out.dtype)
     index = _scratch("index", (4, n), np.intp)
     weights = _scratch("weights", (2, 4, n), out.dtype)
     gathered = _scratch("corners", (4, n), _PAIR)
@@ -990,15 +990,15 @@ def _lookup_block(pairs, table, lo, frac, u, v, out):
     np.multiply(upper, 1 - frac, out=weights[0])
     upper *= frac
     np.take(pairs, index, out=gathered, mode="clip")      # valid by construction; "raise" would buffer
-    corners = gathered.view(np.float32).reshape(4, n, 8)                  # (4, n, RGB0 RGB0)
-    for k in range(4):                 # corners, then levels and channels: a fixed 4 x 2 x 3
-        for half in range(2):
-            for ch in range(3):
-                if k == 0 and half == 0:
-                    np.multiply(corners[k, :, ch], weights[0, k], out=out[ch])
-                else:
-                    np.multiply(corners[k, :, 4 * half + ch], weights[half, k], out=tmp)
-                    out[ch] += tmp
+    corners = gathered.view(np.float32).reshape(4, n, 2, 4).transpose(0, 2, 1, 3)   # (corner, level, n, RGB0)
+    by_corner = weights.transpose(1, 0, 2)                                           # (corner, level, n)
+    terms = products.reshape(8, n)
+    for ch in range(3):
+        # The eight weighted records of a channel in one product, summed in one reduction along its
+        # first axis, which NumPy adds in order (corner 0 level 0, corner 0 level 1, ...): the same
+        # products and sums as a loop over corners and levels, in 2 NumPy calls a channel, not 16.
+        np.multiply(corners[..., ch], by_corner, out=products)
+        np.add.reduce(terms, axis=0, out=out[ch])
     return out
 
 

@@ -230,3 +230,69 @@ def test_threads_share_the_pre_filtering_and_compute_each_map_once(monkeypatch):
     assert convolved_alone <= len(convolved) <= convolved_alone + 8     # every thread alone: 3 x
     for got in results:
         np.testing.assert_array_equal(got, alone)
+
+
+def corner_loop(pairs, table, lo, frac, u, v, out):
+    """The pair lookup's sum as a loop over corners, levels and channels (16 NumPy calls a channel: the
+    lookup before its products were taken a channel at a time): the same indices and weights as
+    core.envmap._lookup_block, the products added one by one in the order corner, level."""
+    offset, stride, width, a, b = (np.take(t, lo) for t in table)
+    x = u * width + 0.5
+    y = (1 - v) * a + b
+    c0, r0 = np.floor(x), np.floor(y)
+    fx, fy = x - c0, y - r0
+    first = r0.astype(np.intp) * stride + c0.astype(np.intp) + offset
+    index = np.stack([first, first + 1, first + stride, first + stride + 1])
+    gx, gy = 1 - fx, 1 - fy
+    upper = np.stack([gx * gy, fx * gy, gx * fy, fx * fy])
+    weights = np.stack([upper * (1 - frac), upper * frac])
+    corners = np.take(pairs, index).view(np.float32).reshape(4, len(u), 8)
+    for ch in range(3):
+        out[ch] = corners[0, :, ch] * weights[0, 0]
+        for k in range(4):
+            for half in range(2):
+                if k or half:
+                    out[ch] += corners[k, :, 4 * half + ch] * weights[half, k]
+    return out
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_pair_lookups_sums_are_the_corner_loops_to_the_bit(dtype):
+    env = core.Environment(image=sky(32, 64) * 3.0, rotation_deg=20.0)
+    rng = np.random.default_rng(11)
+    n = 3000
+    d = rng.normal(size=(3, n))
+    d /= np.linalg.norm(d, axis=0)
+    t = rng.uniform(0.0, 40.0, n).astype(dtype)
+    lo = np.floor(t).astype(np.intp)
+    frac = (t - np.floor(t)).astype(dtype)
+    pairs, table = envmap._pair_ladder(env, "blinn_phong", "beckmann", int(lo.min()), int(lo.max()), dtype)
+    u, v = (np.asarray(c, dtype=dtype) for c in lat_long.direction_to_equirectangular(d))
+    wide = np.full((3, 2 * n), np.nan, dtype=dtype)
+    got = envmap._lookup_block(pairs, table, lo, frac, u, v, wide[:, ::2])   # a strided out, as in blocks
+    want = corner_loop(pairs, table, lo, frac, u, v, np.empty((3, n), dtype=dtype))
+    assert got.dtype == dtype
+    np.testing.assert_array_equal(got, want)
+    assert np.isnan(wide[:, 1::2]).all()                # only its own columns written
+
+
+@pytest.mark.parametrize("model", ["blinn_phong", "cook_torrance"])
+def test_the_specular_light_does_not_depend_on_the_lookup_block(monkeypatch, model):
+    """environment_specular in blocks of 2^15 points (shading's blocks) and of 1000: the same bits."""
+    env = core.Environment(image=sky(32, 64) * 3.0, rotation_deg=-35.0)
+    rng = np.random.default_rng(12)
+    k = 5000
+    nn = rng.normal(size=(3, k)).astype(np.float32)
+    nn /= np.linalg.norm(nn, axis=0)
+    vv = rng.normal(size=(3, k)).astype(np.float32)
+    vv /= np.linalg.norm(vv, axis=0)
+    vv *= np.where(np.sum(nn * vv, axis=0) < 0, -1, 1).astype(np.float32)       # in front
+    params = core.lighting.SurfaceParams(
+        np.full((3, 1), 0.1, np.float32), np.full((3, 1), 0.5, np.float32), np.full((3, 1), 0.5, np.float32),
+        rng.uniform(1, 3000, k).astype(np.float32), rng.uniform(0.02, 0.8, k).astype(np.float32),
+        np.full((3, 1), 0.04, np.float32), count=k)
+    whole = envmap.environment_specular(model, params, nn, vv, env)
+    monkeypatch.setattr(envmap, "LOOKUP_BLOCK", 1000)
+    blocks = envmap.environment_specular(model, params, nn, vv, env)
+    assert np.all(whole > 0)
+    np.testing.assert_array_equal(whole, blocks)
