@@ -1058,7 +1058,6 @@ def background(env, directions):
     records, (offset, _rows, cols, a, b) = _ensure(env, ["mirror"],
                                                    lambda arena: (arena.records, arena.where["mirror"]))
     out = np.empty((3, n), dtype=np.float32)
-    tmp = np.empty(n, dtype=np.float32)
     u, v = lat_long.direction_to_equirectangular(lat_long.rotate_z(directions, env.rotation_deg))
     x = u * (cols - 2)
     x += 0.5
@@ -1079,15 +1078,16 @@ def background(env, directions):
     gx, gy = 1 - fx, 1 - fy
     gy *= strength
     fy *= strength
-    weights = (gx * gy, fx * gy, gx * fy, fx * fy)
+    weights = np.empty((4, n), dtype=np.float32)
+    np.multiply(gx, gy, out=weights[0])
+    np.multiply(fx, gy, out=weights[1])
+    np.multiply(gx, fy, out=weights[2])
+    np.multiply(fx, fy, out=weights[3])
     corners = np.take(records, index, mode="clip").view(np.float32).reshape(4, n, 4)     # valid by construction
-    for k in range(4):                     # corners, then channels: a fixed 4 x 3, vectorized over points
-        for ch in range(3):
-            if k == 0:
-                np.multiply(corners[k, :, ch], weights[k], out=out[ch])
-            else:
-                np.multiply(corners[k, :, ch], weights[k], out=tmp)
-                out[ch] += tmp
+    products = np.empty((4, n), dtype=np.float32)
+    for ch in range(3):                    # a channel's four weighted corners summed in order, as _lookup_block
+        np.multiply(corners[:, :, ch], weights, out=products)
+        np.add.reduce(products, axis=0, out=out[ch])
     return out
 
 

@@ -296,3 +296,31 @@ def test_the_specular_light_does_not_depend_on_the_lookup_block(monkeypatch, mod
     blocks = envmap.environment_specular(model, params, nn, vv, env)
     assert np.all(whole > 0)
     np.testing.assert_array_equal(whole, blocks)
+
+
+@pytest.mark.parametrize("rotation", [0.0, 71.0])
+def test_the_background_sums_its_corners_as_the_corner_loop_to_the_bit(rotation):
+    """core.envmap.background against its formula written corner by corner (float32 weights and sums)."""
+    env = core.Environment(image=sky(32, 64) * 3.0, strength=0.7, rotation_deg=rotation)
+    rng = np.random.default_rng(13)
+    d = rng.normal(size=(3, 5000))
+    d /= np.linalg.norm(d, axis=0)
+    records, (offset, _rows, cols, a, b) = envmap._ensure(env, ["mirror"],
+                                                          lambda arena: (arena.records, arena.where["mirror"]))
+    u, v = lat_long.direction_to_equirectangular(lat_long.rotate_z(d, rotation))
+    x, y = u * (cols - 2) + 0.5, (1.0 - v) * a + b
+    c0, r0 = np.floor(x), np.floor(y)
+    fx, fy = (x - c0).astype(np.float32), (y - r0).astype(np.float32)
+    first = r0.astype(np.intp) * cols + c0.astype(np.intp) + offset
+    corners = np.take(records, np.stack([first, first + 1, first + cols, first + cols + 1]))
+    corners = corners.view(np.float32).reshape(4, -1, 4)
+    gy, fy = (1 - fy) * np.float32(0.7), fy * np.float32(0.7)
+    weights = ((1 - fx) * gy, fx * gy, (1 - fx) * fy, fx * fy)
+    want = np.empty((3, d.shape[1]), dtype=np.float32)
+    for ch in range(3):
+        want[ch] = corners[0, :, ch] * weights[0]
+        for k in range(1, 4):
+            want[ch] += corners[k, :, ch] * weights[k]
+    got = envmap.background(env, d)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, want)
