@@ -1123,13 +1123,22 @@ def irradiance(env, normals):
               ).astype(np.float32)                                                                 # (9, 3)
     x, y, z = lat_long.rotate_z(normals, env.rotation_deg)
     out = np.empty((3, n), dtype=np.float32)
-    xy, yz, xz = x * y, y * z, x * z
-    z2 = 3 * z * z - 1
-    x2 = x * x - y * y
+    basis = np.empty((9, n), dtype=np.float32)          # 1, y, z, x, xy, yz, 3 z^2 - 1, xz, x^2 - y^2
+    basis[0] = 1
+    basis[1], basis[2], basis[3] = y, z, x
+    np.multiply(x, y, out=basis[4])
+    np.multiply(y, z, out=basis[5])
+    np.multiply(3 * z, z, out=basis[6])
+    basis[6] -= 1
+    np.multiply(x, z, out=basis[7])
+    np.multiply(x, x, out=basis[8])
+    basis[8] -= y * y
+    terms = np.empty((9, n), dtype=np.float32)
     for ch in range(3):                    # a loop over colour channels, vectorized over points
-        f = folded[:, ch]
-        out[ch] = (f[0] + f[1] * y + f[2] * z + f[3] * x + f[4] * xy + f[5] * yz + f[6] * z2 + f[7] * xz
-                   + f[8] * x2)
+        # f_0 + f_1 y + ... + f_8 (x^2 - y^2): the nine products in one call, summed in order by one
+        # reduction along the first axis (f_0 x 1 is f_0), the same sums as the polynomial written out.
+        np.multiply(folded[:, ch, None], basis, out=terms)
+        np.add.reduce(terms, axis=0, out=out[ch])
     return np.maximum(out, 0, out=out)
 
 

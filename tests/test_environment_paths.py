@@ -324,3 +324,19 @@ def test_the_background_sums_its_corners_as_the_corner_loop_to_the_bit(rotation)
     got = envmap.background(env, d)
     assert got.dtype == np.float32
     np.testing.assert_array_equal(got, want)
+
+
+def test_the_float32_irradiance_is_its_polynomial_written_out_to_the_bit():
+    """core.envmap.irradiance (nine products a channel, one reduction) against the polynomial term by term."""
+    env = core.Environment(image=sky(32, 64) * 3.0, rotation_deg=33.0)
+    rng = np.random.default_rng(14)
+    nn = rng.normal(size=(3, 4000)).astype(np.float32)
+    nn /= np.linalg.norm(nn, axis=0)
+    f = (env.sh_coefficients() * (lat_long.SH_BAND_FACTORS * lat_long.SH_NORMALISATION)[:, None]).astype(np.float32)
+    x, y, z = lat_long.rotate_z(nn, 33.0)
+    want = np.stack([f[0, c] + f[1, c] * y + f[2, c] * z + f[3, c] * x + f[4, c] * (x * y) + f[5, c] * (y * z)
+                     + f[6, c] * (3 * z * z - 1) + f[7, c] * (x * z) + f[8, c] * (x * x - y * y) for c in range(3)])
+    got = envmap.irradiance(env, nn)
+    assert got.dtype == np.float32 and (got > 0).any()
+    np.testing.assert_array_equal(got, np.maximum(want, 0))
+    np.testing.assert_allclose(got, env.irradiance(nn.astype(np.float64)), rtol=1e-5, atol=1e-6)
