@@ -16,7 +16,9 @@ Prints and records in docs/benchmarks.md:
   same frame without an environment (targets: <= 15 % more, <= 1 s, 0 s), and
   the thread CPU of the environment's own calls inside the frame (the
   background, the SH ambient, the environment's light in shading), which the
-  rest of the frame's noise does not blur;
+  rest of the frame's noise does not blur, and the GIL waits in them (their
+  threads' voluntary context switches: with two render threads in short NumPy
+  calls, each wait is a hand-over of the GIL, and each costs CPU);
 * ``--only steps``: the environment's steps one by one on that frame's own
   points (its 351k shading samples and 167k background rays, recorded from
   one render), thread CPU nanoseconds per point, and NumPy's own cost of the
@@ -215,16 +217,19 @@ def frame(sky, threads=None):
     walls = {label: [] for label, _ in cases}
     cpus = {label: [] for label, _ in cases}
     own = {label: [] for label, _ in cases}
-    spent = []
-    with _timing_the_environment(spent):
+    spent, waits = [], []
+    switches = {label: [] for label, _ in cases}
+    with _timing_the_environment(spent, waits):
         for _ in range(5):                 # interleaved, so that a change of the machine's load hits all three
             for label, s in cases:
                 spent.clear()
+                waits.clear()
                 _, wall, cpu = run_timed(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong",
                                                                  threads=threads))
                 walls[label].append(wall)
                 cpus[label].append(cpu)
                 own[label].append(sum(spent))
+                switches[label].append(sum(waits))
     base = None
     for label, _ in cases:
         t, c = statistics.median(walls[label]), statistics.median(cpus[label])
@@ -236,7 +241,8 @@ def frame(sky, threads=None):
         if base != (t, c):
             e = statistics.median(own[label])
             print(f"  of which the environment's own calls (background rays and lookup, SH ambient, environment "
-                  f"light): {e * 1e3:.1f} ms CPU, {100 * e / base[1]:.1f} % of the frame without an environment")
+                  f"light): {e * 1e3:.1f} ms CPU, {100 * e / base[1]:.1f} % of the frame without an environment; "
+                  f"{statistics.median(switches[label]):.0f} GIL waits in them (voluntary context switches)")
         rows.append((f"960x540 frame of bench_render, {label}",
                      f"{t:.3f} s ({100 * (t / base[0] - 1):+.1f} %; {c:.3f} s CPU, {100 * (c / base[1] - 1):+.1f} %)",
                      "+15 %" if base != (t, c) else None))
@@ -249,8 +255,8 @@ class _timing_the_environment:
     runs it) adds its thread CPU seconds to ``spent`` (a list: appends are safe from the renderer's
     threads).  The background's copy into the image is left out."""
 
-    def __init__(self, spent):
-        self.spent = spent
+    def __init__(self, spent, waits):
+        self.spent, self.waits = spent, waits
         self.owners = [(sys.modules["core.shading"], "environment_light"),
                        (sys.modules["core.shading"], "environment_ambient"),
                        (envmap, "background"), (sys.modules["core.render"], "camera_ray_directions")]
@@ -259,17 +265,35 @@ class _timing_the_environment:
         self.real = [getattr(owner, name) for owner, name in self.owners]
         for (owner, name), fn in zip(self.owners, self.real):
             def timed(*args, _fn=fn, **kwargs):
-                start = time.thread_time()
+                start, waits = time.thread_time(), _voluntary_switches()
                 try:
                     return _fn(*args, **kwargs)
                 finally:
                     self.spent.append(time.thread_time() - start)
+                    self.waits.append(_voluntary_switches() - waits)
             setattr(owner, name, timed)
         return self
 
     def __exit__(self, *exc):
         for (owner, name), fn in zip(self.owners, self.real):
             setattr(owner, name, fn)
+
+
+try:
+    import resource
+except ImportError:                        # not on Windows: no per-thread switch counts there
+    resource = None
+
+
+def _voluntary_switches():
+    """This thread's voluntary context switches so far (0 where the system does not count them per thread).
+
+    Inside the environment's calls they are GIL waits: every NumPy call releases the GIL for its loop
+    and takes it again after, and while the other render thread holds it this thread sleeps."""
+    try:
+        return resource.getrusage(resource.RUSAGE_THREAD).ru_nvcsw
+    except (AttributeError, OSError):      # no resource module, or no RUSAGE_THREAD (not Linux)
+        return 0
 
 
 def _per_point(fn, points, repeat=7):
