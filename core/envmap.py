@@ -1123,7 +1123,9 @@ def irradiance(env, normals):
               ).astype(np.float32)                                                                 # (9, 3)
     x, y, z = lat_long.rotate_z(normals, env.rotation_deg)
     out = np.empty((3, n), dtype=np.float32)
-    basis = np.empty((9, n), dtype=np.float32)          # 1, y, z, x, xy, yz, 3 z^2 - 1, xz, x^2 - y^2
+    # In the rotated normals' dtype: float32, or float64 where NumPy 2 promotes the rotation's products.
+    dt = np.result_type(x, y, z)
+    basis = np.empty((9, n), dtype=dt)                  # 1, y, z, x, xy, yz, 3 z^2 - 1, xz, x^2 - y^2
     basis[0] = 1
     basis[1], basis[2], basis[3] = y, z, x
     np.multiply(x, y, out=basis[4])
@@ -1133,12 +1135,15 @@ def irradiance(env, normals):
     np.multiply(x, z, out=basis[7])
     np.multiply(x, x, out=basis[8])
     basis[8] -= y * y
-    terms = np.empty((9, n), dtype=np.float32)
+    terms = np.empty((9, n), dtype=dt)
     for ch in range(3):                    # a loop over colour channels, vectorized over points
         # f_0 + f_1 y + ... + f_8 (x^2 - y^2): the nine products in one call, summed in order by one
         # reduction along the first axis (f_0 x 1 is f_0), the same sums as the polynomial written out.
         np.multiply(folded[:, ch, None], basis, out=terms)
-        np.add.reduce(terms, axis=0, out=out[ch])
+        if dt == np.float32:
+            np.add.reduce(terms, axis=0, out=out[ch])
+        else:
+            out[ch] = np.add.reduce(terms, axis=0)
     return np.maximum(out, 0, out=out)
 
 

@@ -338,5 +338,5 @@ def test_the_float32_irradiance_is_its_polynomial_written_out_to_the_bit():
                      + f[6, c] * (3 * z * z - 1) + f[7, c] * (x * z) + f[8, c] * (x * x - y * y) for c in range(3)])
     got = envmap.irradiance(env, nn)
     assert got.dtype == np.float32 and (got > 0).any()
-    np.testing.assert_array_equal(got, np.maximum(want, 0))
+    np.testing.assert_array_equal(got, np.maximum(want, 0).astype(np.float32))    # (NumPy 2: computed in float64)
     np.testing.assert_allclose(got, env.irradiance(nn.astype(np.float64)), rtol=1e-5, atol=1e-6)
