@@ -954,6 +954,20 @@ def _scratch(name, shape, dtype):
     return found[:size].reshape(shape)
 
 
+def _sum_rows(terms, out):
+    """out (n,) = terms[0] + terms[1] + ... + terms[-1] of ``terms`` (rows, n), added in that order.
+
+    np.add.reduce along the first axis adds the rows one after the other, each over all n points,
+    when the points run along the inner loop; a single column (n = 1) it sums pairwise, in another
+    order, so few points take the loop (tests/test_environment_paths.py checks both against it)."""
+    if terms.shape[1] >= 8:
+        return np.add.reduce(terms, axis=0, out=out)
+    np.copyto(out, terms[0])
+    for row in terms[1:]:
+        out += row
+    return out
+
+
 def _lookup_block(pairs, table, lo, frac, u, v, out):
     """out (3, n) = levels ``lo`` and ``lo + 1`` (n,) of every point blended by ``frac``: the four
     corners of a bilinear lookup in the pair map of ``lo`` (:func:`_compute_pair`: both levels on one
@@ -995,10 +1009,10 @@ def _lookup_block(pairs, table, lo, frac, u, v, out):
     terms = products.reshape(8, n)
     for ch in range(3):
         # The eight weighted records of a channel in one product, summed in one reduction along its
-        # first axis, which NumPy adds in order (corner 0 level 0, corner 0 level 1, ...): the same
+        # first axis in order (corner 0 level 0, corner 0 level 1, ...; :func:`_sum_rows`): the same
         # products and sums as a loop over corners and levels, in 2 NumPy calls a channel, not 16.
         np.multiply(corners[..., ch], by_corner, out=products)
-        np.add.reduce(terms, axis=0, out=out[ch])
+        _sum_rows(terms, out[ch])
     return out
 
 
@@ -1087,7 +1101,7 @@ def background(env, directions):
     products = np.empty((4, n), dtype=np.float32)
     for ch in range(3):                    # a channel's four weighted corners summed in order, as _lookup_block
         np.multiply(corners[:, :, ch], weights, out=products)
-        np.add.reduce(products, axis=0, out=out[ch])
+        _sum_rows(products, out[ch])
     return out
 
 
@@ -1141,9 +1155,9 @@ def irradiance(env, normals):
         # reduction along the first axis (f_0 x 1 is f_0), the same sums as the polynomial written out.
         np.multiply(folded[:, ch, None], basis, out=terms)
         if dt == np.float32:
-            np.add.reduce(terms, axis=0, out=out[ch])
+            _sum_rows(terms, out[ch])
         else:
-            out[ch] = np.add.reduce(terms, axis=0)
+            out[ch] = _sum_rows(terms, np.empty(n, dtype=dt))
     return np.maximum(out, 0, out=out)
 
 

@@ -256,11 +256,28 @@ def corner_loop(pairs, table, lo, frac, u, v, out):
     return out
 
 
+@pytest.mark.parametrize("rows", [4, 8, 9])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_the_pair_lookups_sums_are_the_corner_loops_to_the_bit(dtype):
+def test_the_rows_are_summed_in_order_for_any_number_of_points(rows, dtype):
+    """core.envmap._sum_rows against the rows added one by one, for 1 to 40 points and a block's 2^15
+    (np.add.reduce alone sums a single column pairwise: 8 or 9 float32 rows of one point differ)."""
+    rng = np.random.default_rng(15)
+    for n in [1] * 100 + [*range(2, 41), 1 << 15]:        # one point a hundred times: it may add up alike
+        terms = (rng.random((rows, n)) * 10 - 5).astype(dtype)
+        want = terms[0].copy()
+        for row in terms[1:]:
+            want += row
+        np.testing.assert_array_equal(envmap._sum_rows(terms, np.empty(n, dtype=dtype)), want, err_msg=f"{n} points")
+        out = np.full((2, 2 * n), np.nan, dtype=dtype)          # a strided row, as the lookups' outputs are
+        envmap._sum_rows(terms, out[1, ::2])
+        np.testing.assert_array_equal(out[1, ::2], want, err_msg=f"{n} points, strided")
+
+
+@pytest.mark.parametrize("n", [1, 3, 3000])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_pair_lookups_sums_are_the_corner_loops_to_the_bit(dtype, n):
     env = core.Environment(image=sky(32, 64) * 3.0, rotation_deg=20.0)
     rng = np.random.default_rng(11)
-    n = 3000
     d = rng.normal(size=(3, n))
     d /= np.linalg.norm(d, axis=0)
     t = rng.uniform(0.0, 40.0, n).astype(dtype)
@@ -298,12 +315,13 @@ def test_the_specular_light_does_not_depend_on_the_lookup_block(monkeypatch, mod
     np.testing.assert_array_equal(whole, blocks)
 
 
+@pytest.mark.parametrize("n", [1, 5000])
 @pytest.mark.parametrize("rotation", [0.0, 71.0])
-def test_the_background_sums_its_corners_as_the_corner_loop_to_the_bit(rotation):
+def test_the_background_sums_its_corners_as_the_corner_loop_to_the_bit(rotation, n):
     """core.envmap.background against its formula written corner by corner (float32 weights and sums)."""
     env = core.Environment(image=sky(32, 64) * 3.0, strength=0.7, rotation_deg=rotation)
     rng = np.random.default_rng(13)
-    d = rng.normal(size=(3, 5000))
+    d = rng.normal(size=(3, n))
     d /= np.linalg.norm(d, axis=0)
     records, (offset, _rows, cols, a, b) = envmap._ensure(env, ["mirror"],
                                                           lambda arena: (arena.records, arena.where["mirror"]))
@@ -326,11 +344,12 @@ def test_the_background_sums_its_corners_as_the_corner_loop_to_the_bit(rotation)
     np.testing.assert_array_equal(got, want)
 
 
-def test_the_float32_irradiance_is_its_polynomial_written_out_to_the_bit():
+@pytest.mark.parametrize("n", [1, 4000])
+def test_the_float32_irradiance_is_its_polynomial_written_out_to_the_bit(n):
     """core.envmap.irradiance (nine products a channel, one reduction) against the polynomial term by term."""
     env = core.Environment(image=sky(32, 64) * 3.0, rotation_deg=33.0)
     rng = np.random.default_rng(14)
-    nn = rng.normal(size=(3, 4000)).astype(np.float32)
+    nn = rng.normal(size=(3, n)).astype(np.float32)
     nn /= np.linalg.norm(nn, axis=0)
     f = (env.sh_coefficients() * (lat_long.SH_BAND_FACTORS * lat_long.SH_NORMALISATION)[:, None]).astype(np.float32)
     x, y, z = lat_long.rotate_z(nn, 33.0)
