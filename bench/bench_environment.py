@@ -29,7 +29,11 @@ target beside each figure: on a loaded machine the CPU time is the steadier
 figure.  The frame's renders use the renderer's default thread count (all
 cores), as bench_render.py's do.
 
+``--against OLD_TREE`` renders that frame with another checkout's core and this one's, alternating in
+one process (the steadier comparison on a loaded machine), and says whether the images are equal.
+
     .venv/bin/python bench/bench_environment.py [--no-record] [--no-plot] [--only prefilter|frame|steps] [--threads N]
+    .venv/bin/python bench/bench_environment.py --against OLD_TREE [--repeat 9] [--threads N]
 """
 
 import argparse
@@ -255,11 +259,13 @@ class _timing_the_environment:
     runs it) adds its thread CPU seconds to ``spent`` (a list: appends are safe from the renderer's
     threads).  The background's copy into the image is left out."""
 
-    def __init__(self, spent, waits):
+    def __init__(self, spent, waits, package=core):
         self.spent, self.waits = spent, waits
-        self.owners = [(sys.modules["core.shading"], "environment_light"),
-                       (sys.modules["core.shading"], "environment_ambient"),
-                       (envmap, "background"), (sys.modules["core.render"], "camera_ray_directions")]
+        name = package.__name__
+        self.owners = [(sys.modules[f"{name}.shading"], "environment_light"),
+                       (sys.modules[f"{name}.shading"], "environment_ambient"),
+                       (sys.modules[f"{name}.envmap"], "background"),
+                       (sys.modules[f"{name}.render"], "camera_ray_directions")]
 
     def __enter__(self):
         self.real = [getattr(owner, name) for owner, name in self.owners]
@@ -283,6 +289,48 @@ try:
     import resource
 except ImportError:                        # not on Windows: no per-thread switch counts there
     resource = None
+
+
+def frame_against(sky, tree, threads, repeat):
+    """The SH + environment-mapping frame of ``tree``'s core (A) and of this checkout's (B), alternating in one
+    process (--against): wall and CPU, the environment's own calls (each core's own functions) and the GIL
+    waits in them, and whether the two images are equal to the bit."""
+    import tempfile
+
+    from bench_revisions import load_core
+    cores = {"A": load_core(tree, "core_a"), "B": core}
+    plain = scene(200_000, 960, 540)
+    lit = core.Scene(plain.meshes, plain.materials, plain.lights, plain.camera, ambient=plain.ambient,
+                     environment=core.Environment(image=sky), ambient_source="environment")
+    with tempfile.TemporaryDirectory() as folder:           # both through the scene file: A's classes, the same arrays
+        path = os.path.join(folder, "frame.npz")
+        core.save_scene(lit, path)
+        scenes = {label: c.load_scene(path) for label, c in cores.items()}
+    spent, waits = [], []
+    timers = {label: _timing_the_environment(spent, waits, c) for label, c in cores.items()}
+    images, times = {}, {label: [] for label in cores}
+    for round_ in range(repeat + 1):                      # the first round warms up (levels pre-filtered)
+        for label in ("A", "B") if round_ % 2 else ("B", "A"):    # ABBA: neither is always second
+            c = cores[label]
+            spent.clear()
+            waits.clear()
+            with timers[label]:
+                result, wall, cpu = run_timed(lambda c=c, label=label: c.render(
+                    scenes[label], lighting="blinn_phong", shading="phong", threads=threads))
+            images[label] = np.concatenate([result.color, result.alpha[..., None]], axis=-1)
+            if round_:
+                times[label].append((wall, cpu, sum(spent), sum(waits)))
+    print(f"960x540 frame, HDR world, SH ambient + environment mapping; {repeat} rounds alternating, "
+          f"A = {os.path.abspath(tree)}, B = this checkout, load average {os.getloadavg()[0]:.1f}")
+    med = {}
+    for label, t in times.items():
+        med[label] = [statistics.median(x[i] for x in t) for i in range(4)]
+        wall, cpu, own, gil = med[label]
+        print(f"  {label}: {wall:.3f} s wall, {cpu:.3f} s CPU; the environment's own calls {own * 1e3:.1f} ms CPU, "
+              f"{gil:.0f} GIL waits in them")
+    equal = "are" if np.array_equal(images["A"], images["B"]) else "are NOT"
+    print(f"  B / A: wall {med['B'][0] / med['A'][0]:.3f}, CPU {med['B'][1] / med['A'][1]:.3f}, own calls "
+          f"{med['B'][2] / med['A'][2]:.3f}; the images {equal} equal to the bit")
 
 
 def _voluntary_switches():
@@ -404,7 +452,15 @@ def main(argv=None):
     parser.add_argument("--threads", type=int, default=None,
                         help="the frame's render threads (default: all cores, as bench_render.py); 1 gives the "
                              "steadier CPU figures on a loaded machine (implies --no-record)")
+    parser.add_argument("--against", metavar="OLD_TREE", default=None,
+                        help="the frame with environment mapping of another checkout's core (A) and of this one "
+                             "(B), alternating in one process, and whether their images are equal (implies "
+                             "--no-record)")
+    parser.add_argument("--repeat", type=int, default=9, help="rounds of --against (default 9)")
     args = parser.parse_args(argv)
+    if args.against is not None:
+        frame_against(hdr_sky(), args.against, args.threads, args.repeat)
+        return
     if args.only:
         sky = hdr_sky()
         {"prefilter": prefiltering, "frame": lambda s: frame(s, args.threads), "steps": steps}[args.only](sky)
