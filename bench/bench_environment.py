@@ -431,7 +431,7 @@ def steps(sky):
     t = np.empty(block, dtype=np.float32)
     pairs = np.zeros(1 << 17, dtype=np.dtype((np.void, 32)))
     index = np.sort(rng.integers(0, len(pairs) - 600, (4, block)), axis=1)
-    got = np.empty((4, block), dtype=pairs.dtype)
+    got = np.zeros((4, block), dtype=pairs.dtype)           # zeros: the product below reads it before a gather
     print(f"NumPy's own cost here ({block} float32 points): ns per point of one pass")
     for label, fn in (("a product or sum, contiguous", lambda: np.multiply(x, y, out=t)),
                       ("a product of a strided channel (a record's R)",
