@@ -16,7 +16,9 @@ Prints and records in docs/benchmarks.md:
   same frame without an environment (targets: <= 15 % more, <= 1 s, 0 s), and
   the thread CPU of the environment's own calls inside the frame (the
   background, the SH ambient, the environment's light in shading), which the
-  rest of the frame's noise does not blur;
+  rest of the frame's noise does not blur, and the GIL waits in them (their
+  threads' voluntary context switches: with two render threads in short NumPy
+  calls, each wait is a hand-over of the GIL, and each costs CPU);
 * ``--only steps``: the environment's steps one by one on that frame's own
   points (its 351k shading samples and 167k background rays, recorded from
   one render), thread CPU nanoseconds per point, and NumPy's own cost of the
@@ -27,7 +29,11 @@ target beside each figure: on a loaded machine the CPU time is the steadier
 figure.  The frame's renders use the renderer's default thread count (all
 cores), as bench_render.py's do.
 
+``--against OLD_TREE`` renders that frame with another checkout's core and this one's, alternating in
+one process (the steadier comparison on a loaded machine), and says whether the images are equal.
+
     .venv/bin/python bench/bench_environment.py [--no-record] [--no-plot] [--only prefilter|frame|steps] [--threads N]
+    .venv/bin/python bench/bench_environment.py --against OLD_TREE [--repeat 9] [--threads N]
 """
 
 import argparse
@@ -215,16 +221,19 @@ def frame(sky, threads=None):
     walls = {label: [] for label, _ in cases}
     cpus = {label: [] for label, _ in cases}
     own = {label: [] for label, _ in cases}
-    spent = []
-    with _timing_the_environment(spent):
+    spent, waits = [], []
+    switches = {label: [] for label, _ in cases}
+    with _timing_the_environment(spent, waits):
         for _ in range(5):                 # interleaved, so that a change of the machine's load hits all three
             for label, s in cases:
                 spent.clear()
+                waits.clear()
                 _, wall, cpu = run_timed(lambda s=s: core.render(s, lighting="blinn_phong", shading="phong",
                                                                  threads=threads))
                 walls[label].append(wall)
                 cpus[label].append(cpu)
                 own[label].append(sum(spent))
+                switches[label].append(sum(waits))
     base = None
     for label, _ in cases:
         t, c = statistics.median(walls[label]), statistics.median(cpus[label])
@@ -236,7 +245,8 @@ def frame(sky, threads=None):
         if base != (t, c):
             e = statistics.median(own[label])
             print(f"  of which the environment's own calls (background rays and lookup, SH ambient, environment "
-                  f"light): {e * 1e3:.1f} ms CPU, {100 * e / base[1]:.1f} % of the frame without an environment")
+                  f"light): {e * 1e3:.1f} ms CPU, {100 * e / base[1]:.1f} % of the frame without an environment; "
+                  f"{statistics.median(switches[label]):.0f} GIL waits in them (voluntary context switches)")
         rows.append((f"960x540 frame of bench_render, {label}",
                      f"{t:.3f} s ({100 * (t / base[0] - 1):+.1f} %; {c:.3f} s CPU, {100 * (c / base[1] - 1):+.1f} %)",
                      "+15 %" if base != (t, c) else None))
@@ -249,27 +259,89 @@ class _timing_the_environment:
     runs it) adds its thread CPU seconds to ``spent`` (a list: appends are safe from the renderer's
     threads).  The background's copy into the image is left out."""
 
-    def __init__(self, spent):
-        self.spent = spent
-        self.owners = [(sys.modules["core.shading"], "environment_light"),
-                       (sys.modules["core.shading"], "environment_ambient"),
-                       (envmap, "background"), (sys.modules["core.render"], "camera_ray_directions")]
+    def __init__(self, spent, waits, package=core):
+        self.spent, self.waits = spent, waits
+        name = package.__name__
+        self.owners = [(sys.modules[f"{name}.shading"], "environment_light"),
+                       (sys.modules[f"{name}.shading"], "environment_ambient"),
+                       (sys.modules[f"{name}.envmap"], "background"),
+                       (sys.modules[f"{name}.render"], "camera_ray_directions")]
 
     def __enter__(self):
         self.real = [getattr(owner, name) for owner, name in self.owners]
         for (owner, name), fn in zip(self.owners, self.real):
             def timed(*args, _fn=fn, **kwargs):
-                start = time.thread_time()
+                start, waits = time.thread_time(), _voluntary_switches()
                 try:
                     return _fn(*args, **kwargs)
                 finally:
                     self.spent.append(time.thread_time() - start)
+                    self.waits.append(_voluntary_switches() - waits)
             setattr(owner, name, timed)
         return self
 
     def __exit__(self, *exc):
         for (owner, name), fn in zip(self.owners, self.real):
             setattr(owner, name, fn)
+
+
+try:
+    import resource
+except ImportError:                        # not on Windows: no per-thread switch counts there
+    resource = None
+
+
+def frame_against(sky, tree, threads, repeat):
+    """The SH + environment-mapping frame of ``tree``'s core (A) and of this checkout's (B), alternating in one
+    process (--against): wall and CPU, the environment's own calls (each core's own functions) and the GIL
+    waits in them, and whether the two images are equal to the bit."""
+    import tempfile
+
+    from bench_revisions import load_core
+    cores = {"A": load_core(tree, "core_a"), "B": core}
+    plain = scene(200_000, 960, 540)
+    lit = core.Scene(plain.meshes, plain.materials, plain.lights, plain.camera, ambient=plain.ambient,
+                     environment=core.Environment(image=sky), ambient_source="environment")
+    with tempfile.TemporaryDirectory() as folder:           # both through the scene file: A's classes, the same arrays
+        path = os.path.join(folder, "frame.npz")
+        core.save_scene(lit, path)
+        scenes = {label: c.load_scene(path) for label, c in cores.items()}
+    spent, waits = [], []
+    timers = {label: _timing_the_environment(spent, waits, c) for label, c in cores.items()}
+    images, times = {}, {label: [] for label in cores}
+    for round_ in range(repeat + 1):                      # the first round warms up (levels pre-filtered)
+        for label in ("A", "B") if round_ % 2 else ("B", "A"):    # ABBA: neither is always second
+            c = cores[label]
+            spent.clear()
+            waits.clear()
+            with timers[label]:
+                result, wall, cpu = run_timed(lambda c=c, label=label: c.render(
+                    scenes[label], lighting="blinn_phong", shading="phong", threads=threads))
+            images[label] = np.concatenate([result.color, result.alpha[..., None]], axis=-1)
+            if round_:
+                times[label].append((wall, cpu, sum(spent), sum(waits)))
+    print(f"960x540 frame, HDR world, SH ambient + environment mapping; {repeat} rounds alternating, "
+          f"A = {os.path.abspath(tree)}, B = this checkout, load average {os.getloadavg()[0]:.1f}")
+    med = {}
+    for label, t in times.items():
+        med[label] = [statistics.median(x[i] for x in t) for i in range(4)]
+        wall, cpu, own, gil = med[label]
+        print(f"  {label}: {wall:.3f} s wall, {cpu:.3f} s CPU; the environment's own calls {own * 1e3:.1f} ms CPU, "
+              f"{gil:.0f} GIL waits in them")
+    equal = "are" if np.array_equal(images["A"], images["B"]) else "are NOT"
+    print(f"  B / A: wall {med['B'][0] / med['A'][0]:.3f}, CPU {med['B'][1] / med['A'][1]:.3f}, own calls "
+          f"{med['B'][2] / med['A'][2]:.3f}; the images {equal} equal to the bit")
+
+
+def _voluntary_switches():
+    """This thread's voluntary context switches so far (0 where the system does not count them per thread).
+
+    Inside the environment's calls they are GIL waits: every NumPy call releases the GIL for its loop
+    and takes it again after, and while the other render thread holds it this thread sleeps."""
+    try:
+        return resource.getrusage(resource.RUSAGE_THREAD).ru_nvcsw
+    except (AttributeError, OSError):      # no resource module, or no RUSAGE_THREAD (not Linux)
+        return 0
 
 
 def _per_point(fn, points, repeat=7):
@@ -359,7 +431,7 @@ def steps(sky):
     t = np.empty(block, dtype=np.float32)
     pairs = np.zeros(1 << 17, dtype=np.dtype((np.void, 32)))
     index = np.sort(rng.integers(0, len(pairs) - 600, (4, block)), axis=1)
-    got = np.empty((4, block), dtype=pairs.dtype)
+    got = np.zeros((4, block), dtype=pairs.dtype)           # zeros: the product below reads it before a gather
     print(f"NumPy's own cost here ({block} float32 points): ns per point of one pass")
     for label, fn in (("a product or sum, contiguous", lambda: np.multiply(x, y, out=t)),
                       ("a product of a strided channel (a record's R)",
@@ -380,7 +452,15 @@ def main(argv=None):
     parser.add_argument("--threads", type=int, default=None,
                         help="the frame's render threads (default: all cores, as bench_render.py); 1 gives the "
                              "steadier CPU figures on a loaded machine (implies --no-record)")
+    parser.add_argument("--against", metavar="OLD_TREE", default=None,
+                        help="the frame with environment mapping of another checkout's core (A) and of this one "
+                             "(B), alternating in one process, and whether their images are equal (implies "
+                             "--no-record)")
+    parser.add_argument("--repeat", type=int, default=9, help="rounds of --against (default 9)")
     args = parser.parse_args(argv)
+    if args.against is not None:
+        frame_against(hdr_sky(), args.against, args.threads, args.repeat)
+        return
     if args.only:
         sky = hdr_sky()
         {"prefilter": prefiltering, "frame": lambda s: frame(s, args.threads), "steps": steps}[args.only](sky)

@@ -608,7 +608,11 @@ def _convolve(image, model, parameter, distribution, reach):
 #: Points per block of a lookup: the block's temporaries (a few dozen arrays of its points) stay in
 #: the processor's cache and in the allocator's free lists (arrays of 10^5 points and more are
 #: mapped from the system afresh each time, and their page faults cost more than the lookup).
-LOOKUP_BLOCK = 1 << 14
+#: As large as shading's blocks (``shading.SAMPLES_PER_CHUNK``), so a shading block is one lookup
+#: block: each NumPy call of a block releases and takes the GIL, and with the renderer's threads
+#: all in short calls every call is a hand-over between the threads (a context switch); halving
+#: the calls per point cut the environment's CPU in a two-thread frame by a sixth.
+LOOKUP_BLOCK = 1 << 15
 
 _PAIR = np.dtype((np.void, 32))      # a texel of a pair map: two float32 RGB0 records, one gather
 
@@ -950,6 +954,20 @@ def _scratch(name, shape, dtype):
     return found[:size].reshape(shape)
 
 
+def _sum_rows(terms, out):
+    """out (n,) = terms[0] + terms[1] + ... + terms[-1] of ``terms`` (rows, n), added in that order.
+
+    np.add.reduce along the first axis adds the rows one after the other, each over all n points,
+    when the points run along the inner loop; a single column (n = 1) it sums pairwise, in another
+    order, so few points take the loop (tests/test_environment_paths.py checks both against it)."""
+    if terms.shape[1] >= 8:
+        return np.add.reduce(terms, axis=0, out=out)
+    np.copyto(out, terms[0])
+    for row in terms[1:]:
+        out += row
+    return out
+
+
 def _lookup_block(pairs, table, lo, frac, u, v, out):
     """out (3, n) = levels ``lo`` and ``lo + 1`` (n,) of every point blended by ``frac``: the four
     corners of a bilinear lookup in the pair map of ``lo`` (:func:`_compute_pair`: both levels on one
@@ -957,7 +975,7 @@ def _lookup_block(pairs, table, lo, frac, u, v, out):
     per channel."""
     offset, stride, width, a, b = table
     n = out.shape[1]
-    tmp = _scratch("tmp", (n,), out.dtype)
+    products = _scratch("products", (4, 2, n), out.dtype)
     index = _scratch("index", (4, n), np.intp)
     weights = _scratch("weights", (2, 4, n), out.dtype)
     gathered = _scratch("corners", (4, n), _PAIR)
@@ -986,15 +1004,15 @@ def _lookup_block(pairs, table, lo, frac, u, v, out):
     np.multiply(upper, 1 - frac, out=weights[0])
     upper *= frac
     np.take(pairs, index, out=gathered, mode="clip")      # valid by construction; "raise" would buffer
-    corners = gathered.view(np.float32).reshape(4, n, 8)                  # (4, n, RGB0 RGB0)
-    for k in range(4):                 # corners, then levels and channels: a fixed 4 x 2 x 3
-        for half in range(2):
-            for ch in range(3):
-                if k == 0 and half == 0:
-                    np.multiply(corners[k, :, ch], weights[0, k], out=out[ch])
-                else:
-                    np.multiply(corners[k, :, 4 * half + ch], weights[half, k], out=tmp)
-                    out[ch] += tmp
+    corners = gathered.view(np.float32).reshape(4, n, 2, 4).transpose(0, 2, 1, 3)   # (corner, level, n, RGB0)
+    by_corner = weights.transpose(1, 0, 2)                                           # (corner, level, n)
+    terms = products.reshape(8, n)
+    for ch in range(3):
+        # The eight weighted records of a channel in one product, summed in one reduction along its
+        # first axis in order (corner 0 level 0, corner 0 level 1, ...; :func:`_sum_rows`): the same
+        # products and sums as a loop over corners and levels, in 2 NumPy calls a channel, not 16.
+        np.multiply(corners[..., ch], by_corner, out=products)
+        _sum_rows(terms, out[ch])
     return out
 
 
@@ -1054,7 +1072,6 @@ def background(env, directions):
     records, (offset, _rows, cols, a, b) = _ensure(env, ["mirror"],
                                                    lambda arena: (arena.records, arena.where["mirror"]))
     out = np.empty((3, n), dtype=np.float32)
-    tmp = np.empty(n, dtype=np.float32)
     u, v = lat_long.direction_to_equirectangular(lat_long.rotate_z(directions, env.rotation_deg))
     x = u * (cols - 2)
     x += 0.5
@@ -1075,15 +1092,16 @@ def background(env, directions):
     gx, gy = 1 - fx, 1 - fy
     gy *= strength
     fy *= strength
-    weights = (gx * gy, fx * gy, gx * fy, fx * fy)
+    weights = np.empty((4, n), dtype=np.float32)
+    np.multiply(gx, gy, out=weights[0])
+    np.multiply(fx, gy, out=weights[1])
+    np.multiply(gx, fy, out=weights[2])
+    np.multiply(fx, fy, out=weights[3])
     corners = np.take(records, index, mode="clip").view(np.float32).reshape(4, n, 4)     # valid by construction
-    for k in range(4):                     # corners, then channels: a fixed 4 x 3, vectorized over points
-        for ch in range(3):
-            if k == 0:
-                np.multiply(corners[k, :, ch], weights[k], out=out[ch])
-            else:
-                np.multiply(corners[k, :, ch], weights[k], out=tmp)
-                out[ch] += tmp
+    products = np.empty((4, n), dtype=np.float32)
+    for ch in range(3):                    # a channel's four weighted corners summed in order, as _lookup_block
+        np.multiply(corners[:, :, ch], weights, out=products)
+        _sum_rows(products, out[ch])
     return out
 
 
@@ -1119,13 +1137,27 @@ def irradiance(env, normals):
               ).astype(np.float32)                                                                 # (9, 3)
     x, y, z = lat_long.rotate_z(normals, env.rotation_deg)
     out = np.empty((3, n), dtype=np.float32)
-    xy, yz, xz = x * y, y * z, x * z
-    z2 = 3 * z * z - 1
-    x2 = x * x - y * y
+    # In the rotated normals' dtype: float32, or float64 where NumPy 2 promotes the rotation's products.
+    dt = np.result_type(x, y, z)
+    basis = np.empty((9, n), dtype=dt)                  # 1, y, z, x, xy, yz, 3 z^2 - 1, xz, x^2 - y^2
+    basis[0] = 1
+    basis[1], basis[2], basis[3] = y, z, x
+    np.multiply(x, y, out=basis[4])
+    np.multiply(y, z, out=basis[5])
+    np.multiply(3 * z, z, out=basis[6])
+    basis[6] -= 1
+    np.multiply(x, z, out=basis[7])
+    np.multiply(x, x, out=basis[8])
+    basis[8] -= y * y
+    terms = np.empty((9, n), dtype=dt)
     for ch in range(3):                    # a loop over colour channels, vectorized over points
-        f = folded[:, ch]
-        out[ch] = (f[0] + f[1] * y + f[2] * z + f[3] * x + f[4] * xy + f[5] * yz + f[6] * z2 + f[7] * xz
-                   + f[8] * x2)
+        # f_0 + f_1 y + ... + f_8 (x^2 - y^2): the nine products in one call, summed in order by one
+        # reduction along the first axis (f_0 x 1 is f_0), the same sums as the polynomial written out.
+        np.multiply(folded[:, ch, None], basis, out=terms)
+        if dt == np.float32:
+            _sum_rows(terms, out[ch])
+        else:
+            out[ch] = _sum_rows(terms, np.empty(n, dtype=dt))
     return np.maximum(out, 0, out=out)
 
 

@@ -230,3 +230,132 @@ def test_threads_share_the_pre_filtering_and_compute_each_map_once(monkeypatch):
     assert convolved_alone <= len(convolved) <= convolved_alone + 8     # every thread alone: 3 x
     for got in results:
         np.testing.assert_array_equal(got, alone)
+
+
+def corner_loop(pairs, table, lo, frac, u, v, out):
+    """The pair lookup's sum as a loop over corners, levels and channels (16 NumPy calls a channel: the
+    lookup before its products were taken a channel at a time): the same indices and weights as
+    core.envmap._lookup_block, the products added one by one in the order corner, level."""
+    offset, stride, width, a, b = (np.take(t, lo) for t in table)
+    x = u * width + 0.5
+    y = (1 - v) * a + b
+    c0, r0 = np.floor(x), np.floor(y)
+    fx, fy = x - c0, y - r0
+    first = r0.astype(np.intp) * stride + c0.astype(np.intp) + offset
+    index = np.stack([first, first + 1, first + stride, first + stride + 1])
+    gx, gy = 1 - fx, 1 - fy
+    upper = np.stack([gx * gy, fx * gy, gx * fy, fx * fy])
+    weights = np.stack([upper * (1 - frac), upper * frac])
+    corners = np.take(pairs, index).view(np.float32).reshape(4, len(u), 8)
+    for ch in range(3):
+        out[ch] = corners[0, :, ch] * weights[0, 0]
+        for k in range(4):
+            for half in range(2):
+                if k or half:
+                    out[ch] += corners[k, :, 4 * half + ch] * weights[half, k]
+    return out
+
+
+@pytest.mark.parametrize("rows", [4, 8, 9])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_rows_are_summed_in_order_for_any_number_of_points(rows, dtype):
+    """core.envmap._sum_rows against the rows added one by one, for 1 to 40 points and a block's 2^15
+    (np.add.reduce alone sums a single column pairwise: 8 or 9 float32 rows of one point differ)."""
+    rng = np.random.default_rng(15)
+    for n in [1] * 100 + [*range(2, 41), 1 << 15]:        # one point a hundred times: it may add up alike
+        terms = (rng.random((rows, n)) * 10 - 5).astype(dtype)
+        want = terms[0].copy()
+        for row in terms[1:]:
+            want += row
+        np.testing.assert_array_equal(envmap._sum_rows(terms, np.empty(n, dtype=dtype)), want, err_msg=f"{n} points")
+        out = np.full((2, 2 * n), np.nan, dtype=dtype)          # a strided row, as the lookups' outputs are
+        envmap._sum_rows(terms, out[1, ::2])
+        np.testing.assert_array_equal(out[1, ::2], want, err_msg=f"{n} points, strided")
+
+
+@pytest.mark.parametrize("n", [1, 3, 3000])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_pair_lookups_sums_are_the_corner_loops_to_the_bit(dtype, n):
+    env = core.Environment(image=sky(32, 64) * 3.0, rotation_deg=20.0)
+    rng = np.random.default_rng(11)
+    d = rng.normal(size=(3, n))
+    d /= np.linalg.norm(d, axis=0)
+    t = rng.uniform(0.0, 40.0, n).astype(dtype)
+    lo = np.floor(t).astype(np.intp)
+    frac = (t - np.floor(t)).astype(dtype)
+    pairs, table = envmap._pair_ladder(env, "blinn_phong", "beckmann", int(lo.min()), int(lo.max()), dtype)
+    u, v = (np.asarray(c, dtype=dtype) for c in lat_long.direction_to_equirectangular(d))
+    wide = np.full((3, 2 * n), np.nan, dtype=dtype)
+    got = envmap._lookup_block(pairs, table, lo, frac, u, v, wide[:, ::2])   # a strided out, as in blocks
+    want = corner_loop(pairs, table, lo, frac, u, v, np.empty((3, n), dtype=dtype))
+    assert got.dtype == dtype
+    np.testing.assert_array_equal(got, want)
+    assert np.isnan(wide[:, 1::2]).all()                # only its own columns written
+
+
+@pytest.mark.parametrize("model", ["blinn_phong", "cook_torrance"])
+def test_the_specular_light_does_not_depend_on_the_lookup_block(monkeypatch, model):
+    """environment_specular in blocks of 2^15 points (shading's blocks) and of 1000: the same bits."""
+    env = core.Environment(image=sky(32, 64) * 3.0, rotation_deg=-35.0)
+    rng = np.random.default_rng(12)
+    k = 5000
+    nn = rng.normal(size=(3, k)).astype(np.float32)
+    nn /= np.linalg.norm(nn, axis=0)
+    vv = rng.normal(size=(3, k)).astype(np.float32)
+    vv /= np.linalg.norm(vv, axis=0)
+    vv *= np.where(np.sum(nn * vv, axis=0) < 0, -1, 1).astype(np.float32)       # in front
+    params = core.lighting.SurfaceParams(
+        np.full((3, 1), 0.1, np.float32), np.full((3, 1), 0.5, np.float32), np.full((3, 1), 0.5, np.float32),
+        rng.uniform(1, 3000, k).astype(np.float32), rng.uniform(0.02, 0.8, k).astype(np.float32),
+        np.full((3, 1), 0.04, np.float32), count=k)
+    whole = envmap.environment_specular(model, params, nn, vv, env)
+    monkeypatch.setattr(envmap, "LOOKUP_BLOCK", 1000)
+    blocks = envmap.environment_specular(model, params, nn, vv, env)
+    assert np.all(whole > 0)
+    np.testing.assert_array_equal(whole, blocks)
+
+
+@pytest.mark.parametrize("n", [1, 5000])
+@pytest.mark.parametrize("rotation", [0.0, 71.0])
+def test_the_background_sums_its_corners_as_the_corner_loop_to_the_bit(rotation, n):
+    """core.envmap.background against its formula written corner by corner (float32 weights and sums)."""
+    env = core.Environment(image=sky(32, 64) * 3.0, strength=0.7, rotation_deg=rotation)
+    rng = np.random.default_rng(13)
+    d = rng.normal(size=(3, n))
+    d /= np.linalg.norm(d, axis=0)
+    records, (offset, _rows, cols, a, b) = envmap._ensure(env, ["mirror"],
+                                                          lambda arena: (arena.records, arena.where["mirror"]))
+    u, v = lat_long.direction_to_equirectangular(lat_long.rotate_z(d, rotation))
+    x, y = u * (cols - 2) + 0.5, (1.0 - v) * a + b
+    c0, r0 = np.floor(x), np.floor(y)
+    fx, fy = (x - c0).astype(np.float32), (y - r0).astype(np.float32)
+    first = r0.astype(np.intp) * cols + c0.astype(np.intp) + offset
+    corners = np.take(records, np.stack([first, first + 1, first + cols, first + cols + 1]))
+    corners = corners.view(np.float32).reshape(4, -1, 4)
+    gy, fy = (1 - fy) * np.float32(0.7), fy * np.float32(0.7)
+    weights = ((1 - fx) * gy, fx * gy, (1 - fx) * fy, fx * fy)
+    want = np.empty((3, d.shape[1]), dtype=np.float32)
+    for ch in range(3):
+        want[ch] = corners[0, :, ch] * weights[0]
+        for k in range(1, 4):
+            want[ch] += corners[k, :, ch] * weights[k]
+    got = envmap.background(env, d)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("n", [1, 4000])
+def test_the_float32_irradiance_is_its_polynomial_written_out_to_the_bit(n):
+    """core.envmap.irradiance (nine products a channel, one reduction) against the polynomial term by term."""
+    env = core.Environment(image=sky(32, 64) * 3.0, rotation_deg=33.0)
+    rng = np.random.default_rng(14)
+    nn = rng.normal(size=(3, n)).astype(np.float32)
+    nn /= np.linalg.norm(nn, axis=0)
+    f = (env.sh_coefficients() * (lat_long.SH_BAND_FACTORS * lat_long.SH_NORMALISATION)[:, None]).astype(np.float32)
+    x, y, z = lat_long.rotate_z(nn, 33.0)
+    want = np.stack([f[0, c] + f[1, c] * y + f[2, c] * z + f[3, c] * x + f[4, c] * (x * y) + f[5, c] * (y * z)
+                     + f[6, c] * (3 * z * z - 1) + f[7, c] * (x * z) + f[8, c] * (x * x - y * y) for c in range(3)])
+    got = envmap.irradiance(env, nn)
+    assert got.dtype == np.float32 and (got > 0).any()
+    np.testing.assert_array_equal(got, np.maximum(want, 0).astype(np.float32))    # (NumPy 2: computed in float64)
+    np.testing.assert_allclose(got, env.irradiance(nn.astype(np.float64)), rtol=1e-5, atol=1e-6)
