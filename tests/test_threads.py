@@ -284,6 +284,14 @@ def _cpu_while_asleep(seconds=0.25):
     return time.process_time() - start
 
 
+def _until_quiet(longest=3.0):
+    """Sleep until no other thread of the process burns CPU (a tenth of a second at a time), at most
+    ``longest`` seconds."""
+    end = time.monotonic() + longest
+    while _cpu_while_asleep(0.1) > 0.002 and time.monotonic() < end:
+        pass
+
+
 def test_clip_coordinates_in_blocks_are_the_one_product_and_wake_no_blas_thread():
     rng = np.random.default_rng(3)
     positions = rng.normal(size=(100_003, 3)) * 40.0         # several blocks, and one large product
@@ -316,6 +324,7 @@ def test_the_geometry_of_one_large_mesh_wakes_no_blas_thread():
     spun = _cpu_while_asleep()
     if spun < 0.01:
         pytest.skip(f"this NumPy's BLAS does not busy-wait after a large product ({spun:.3f} s of CPU)")
+    _until_quiet()        # under load the spin outlasts the quarter second: let it end first
     g = geometry.SceneGeometry(scene)
     assert _cpu_while_asleep() < spun / 3
     assert np.array_equal(g.positions[:len(v)].view(np.uint8), world.view(np.uint8))
