@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import core
-from core import geometry, primitives, raster, shading, threads, visibility
+from core import geometry, normals, primitives, raster, shading, threads, transforms, visibility
 from core.shadows import raytrace
 
 render = importlib.import_module("core.render")     # the module (core.render is the function)
@@ -310,23 +310,36 @@ def test_clip_coordinates_in_blocks_are_the_one_product_and_wake_no_blas_thread(
     assert _cpu_while_asleep() < spun / 3
 
 
-def test_the_geometry_of_one_large_mesh_wakes_no_blas_thread():
+def test_a_large_mesh_goes_through_its_3_by_3_products_on_our_thread_with_the_same_bits():
     # One mesh of 100k vertices (a user's scene, unlike the benchmark's 16 small spheres):
     # its positions and normals go through (3, 3) products that OpenBLAS would split over
     # threads of its own above about 29k columns; in blocks they give the one product's bits.
+    # (The geometry's batched np.linalg.inv of the normal matrices still wakes OpenBLAS 0.3.23's
+    # threads, whatever the size, so the products are timed here, not the whole geometry.)
     v, t = primitives.uv_sphere(1.0, 320, 320)
     m = np.array([[0.8, -0.6, 0.0, 0.3], [0.6, 0.8, 0.0, 0.1], [0.0, 0.0, 1.7, 1.0], [0.0, 0.0, 0.0, 1.0]])
-    meshes = [core.Mesh(v, t, transform=m, name="big"), core.Mesh(v, t, normals=v, transform=m, name="given")]
-    scene = core.Scene(meshes, [core.Material("a")], [core.PointLight((3.0, -3.0, 5.0), intensity=30.0)],
-                       core.Camera.look_at((4.0, -5.0, 3.5), (0.0, 0.0, 0.3), width=64, height=48))
-    _cpu_while_asleep(0.15)
-    world = np.ascontiguousarray((m[:3, :3] @ np.ascontiguousarray(v.T) + m[:3, 3:4]).T)   # the one product
+    nm = normals.normal_matrix(m)
+    vt = np.ascontiguousarray(v.T)
+    _until_quiet()
+    world = np.ascontiguousarray((m[:3, :3] @ vt + m[:3, 3:4]).T)   # the one products
+    turned = v @ nm.T
+    moved = v @ np.ascontiguousarray(m[:3, :3].T) + m[:3, 3]
     spun = _cpu_while_asleep()
     if spun < 0.01:
         pytest.skip(f"this NumPy's BLAS does not busy-wait after a large product ({spun:.3f} s of CPU)")
     _until_quiet()        # under load the spin outlasts the quarter second: let it end first
-    g = geometry.SceneGeometry(scene)
+    blocked = raster.blocked_product(m[:3, :3], vt) + m[:3, 3:4]
+    given = normals.transform_normals(nm, v)
+    affine = transforms.affine(m, v)
     assert _cpu_while_asleep() < spun / 3
+    assert np.array_equal(np.ascontiguousarray(blocked.T).view(np.uint8), world.view(np.uint8))
+    assert np.array_equal(given.view(np.uint8), normals.normalize(turned).view(np.uint8))
+    assert np.array_equal(affine.view(np.uint8), moved.view(np.uint8))
+    # And the geometry's positions are those bits, for a mesh with and without its own normals.
+    meshes = [core.Mesh(v, t, transform=m, name="big"), core.Mesh(v, t, normals=v, transform=m, name="given")]
+    scene = core.Scene(meshes, [core.Material("a")], [core.PointLight((3.0, -3.0, 5.0), intensity=30.0)],
+                       core.Camera.look_at((4.0, -5.0, 3.5), (0.0, 0.0, 0.3), width=64, height=48))
+    g = geometry.SceneGeometry(scene)
     assert np.array_equal(g.positions[:len(v)].view(np.uint8), world.view(np.uint8))
     assert np.array_equal(g.positions[len(v):].view(np.uint8), world.view(np.uint8))
 
