@@ -968,6 +968,29 @@ def _sum_rows(terms, out):
     return out
 
 
+def _corner_index(u, v, width, a, b, stride, offset, index):
+    """The four corners of a bilinear lookup at (u, v) in a padded map of the arena: their flat
+    record indices into ``index`` (4, n) (top left, top right, bottom left, bottom right: the
+    column u width + 1/2, the row (1 - v) a + b, rows ``stride`` records apart from ``offset``);
+    returns the fractions (fx, fy) toward the right and bottom corners.  ``width``, ``a``, ``b``,
+    ``stride`` and ``offset`` are the map's (scalars) or each point's (arrays)."""
+    x = u * width
+    x += 0.5
+    c0 = np.floor(x)
+    fx = x - c0
+    y = (1 - v) * a
+    y += b
+    r0 = np.floor(y)
+    fy = y - r0
+    np.multiply(r0.astype(np.intp), stride, out=index[0])
+    index[0] += c0.astype(np.intp)
+    index[0] += offset
+    np.add(index[0], 1, out=index[1])
+    np.add(index[0], stride, out=index[2])
+    np.add(index[2], 1, out=index[3])
+    return fx, fy
+
+
 def _lookup_block(pairs, table, lo, frac, u, v, out):
     """out (3, n) = levels ``lo`` and ``lo + 1`` (n,) of every point blended by ``frac``: the four
     corners of a bilinear lookup in the pair map of ``lo`` (:func:`_compute_pair`: both levels on one
@@ -981,20 +1004,7 @@ def _lookup_block(pairs, table, lo, frac, u, v, out):
     gathered = _scratch("corners", (4, n), _PAIR)
     constant = lo.shape == (1,)
     o, s, w, aa, bb = (t[lo[0]] if constant else np.take(t, lo) for t in (offset, stride, width, a, b))
-    x = u * w
-    x += 0.5
-    c0 = np.floor(x)
-    fx = x - c0
-    y = (1 - v) * aa
-    y += bb
-    r0 = np.floor(y)
-    fy = y - r0
-    np.multiply(r0.astype(np.intp), s, out=index[0])
-    index[0] += c0.astype(np.intp)
-    index[0] += o
-    np.add(index[0], 1, out=index[1])
-    np.add(index[0], s, out=index[2])
-    np.add(index[2], 1, out=index[3])
+    fx, fy = _corner_index(u, v, w, aa, bb, s, o, index)
     gx, gy = 1 - fx, 1 - fy
     upper = weights[1]
     np.multiply(gx, gy, out=upper[0])
@@ -1073,21 +1083,9 @@ def background(env, directions):
                                                    lambda arena: (arena.records, arena.where["mirror"]))
     out = np.empty((3, n), dtype=np.float32)
     u, v = lat_long.direction_to_equirectangular(lat_long.rotate_z(directions, env.rotation_deg))
-    x = u * (cols - 2)
-    x += 0.5
-    c0 = np.floor(x)
-    fx = (x - c0).astype(np.float32)
-    y = (1.0 - v) * a
-    y += b
-    r0 = np.floor(y)
-    fy = (y - r0).astype(np.float32)
     index = np.empty((4, n), dtype=np.intp)
-    np.multiply(r0.astype(np.intp), cols, out=index[0])
-    index[0] += c0.astype(np.intp)
-    index[0] += offset
-    np.add(index[0], 1, out=index[1])
-    np.add(index[0], cols, out=index[2])
-    np.add(index[2], 1, out=index[3])
+    fx, fy = _corner_index(u, v, cols - 2, a, b, cols, offset, index)
+    fx, fy = fx.astype(np.float32), fy.astype(np.float32)
     strength = np.float32(env.strength)
     gx, gy = 1 - fx, 1 - fy
     gy *= strength
