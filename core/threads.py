@@ -30,6 +30,7 @@ import concurrent.futures
 import contextlib
 import contextvars
 import os
+import queue
 import threading
 
 BEAT = 0.1          # seconds between the progress calls of a step run by :func:`beating`
@@ -182,41 +183,58 @@ def started(fn, threads):
     return _pool(threads).submit(fn)
 
 
-def polled_map(fn, items, threads=1, progress=None):
+def polled_map(fn, items, threads=1, progress=None, each_tick=False):
     """[fn(item, tick) for item in items] with all items running at once, results in item order.
 
-    For a few long items (one per thread: the parts of a z-buffer), whose
-    ``fn`` calls ``tick(fraction)`` between its own bounded steps.  In a
-    pool, each tick records the item's fraction and the caller's thread
-    calls ``progress(mean fraction, None)`` every :data:`BEAT` seconds; once
-    ``progress`` has raised, the next tick in every item raises too, the
-    caller waits for the items to end (one step each) and re-raises.  With
-    one thread the items run here in turn and ``tick`` calls ``progress``
-    directly.
+    For a few long items (one per thread: the parts of a z-buffer, a cube
+    map's faces), whose ``fn`` calls ``tick(fraction, message=None)`` between
+    its own bounded steps.  In a pool, each tick records the item's fraction
+    and the caller's thread calls ``progress(mean fraction, None)`` every
+    :data:`BEAT` seconds, or, with ``each_tick``, ``progress(mean fraction,
+    message)`` for every tick, in the order they came; once ``progress`` has
+    raised, the next tick in every item raises too, the caller waits for the
+    items to end (one step each) and re-raises.  With one thread the items
+    run here in turn and ``tick`` calls ``progress`` directly (with its message).
     """
     items = list(items)
     n = len(items)
     if threads <= 1 or n <= 1 or in_worker() or progress is None:
         out = []
         for i, item in enumerate(items):
-            def tick(fraction, i=i):
+            def tick(fraction, message=None, i=i):
                 if progress is not None:
-                    progress((i + min(max(fraction, 0.0), 1.0)) / n, None)
+                    progress((i + min(max(fraction, 0.0), 1.0)) / n, message)
             out.append(fn(item, tick))
         return out
     done = [0.0] * n
     stopped = [False]
+    events = queue.SimpleQueue()          # each_tick: the ticks' messages, and None as an item ends
 
     def run(i):
-        def tick(fraction):
+        def tick(fraction, message=None):
             if stopped[0]:
                 raise _Stopped("the caller stopped")
             done[i] = min(max(fraction, 0.0), 1.0)
-        return fn(items[i], tick)
+            if each_tick:
+                events.put(message)
+        try:
+            return fn(items[i], tick)
+        finally:
+            if each_tick:
+                events.put(None)
 
     pool = _pool(max(threads, n))
     futures = [pool.submit(run, i) for i in range(n)]
     try:
+        if each_tick:
+            ended = 0
+            while ended < n:
+                message = events.get()
+                if message is None:
+                    ended += 1
+                else:
+                    progress(min(sum(done) / n, 1.0), message)
+            return [f.result() for f in futures]
         while True:
             _, pending = concurrent.futures.wait(futures, timeout=BEAT)
             if not pending:

@@ -192,6 +192,46 @@ def test_polled_map_beats_and_a_cancel_ends_the_items_at_their_next_tick():
     assert ticks == stopped                                 # both items have ended
 
 
+def test_polled_map_each_tick_relays_every_message_and_a_cancel_ends_the_items():
+    def item(name, tick):
+        for k in range(5):
+            time.sleep(0.002)
+            tick((k + 1) / 5, f"{name} {k}")
+        return name
+
+    seen = []
+    assert threads.polled_map(item, ["a", "b"], 2, lambda f, m: seen.append((f, m)), each_tick=True) == ["a", "b"]
+    assert sorted(m for _, m in seen) == sorted(f"{n} {k}" for n in "ab" for k in range(5))   # every tick, once
+    fractions = [f for f, _ in seen]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    for name in "ab":                                       # each item's ticks in the order it made them
+        assert [m for _, m in seen if m.startswith(name)] == [f"{name} {k}" for k in range(5)]
+
+    ticks = [0, 0]
+
+    def long_item(i, tick):
+        for _ in range(200):                               # 2 s if nobody stops it
+            time.sleep(0.01)
+            ticks[i] += 1
+            tick(ticks[i] / 200, "step")
+        return i
+
+    calls = []
+
+    def cancel_at_3(fraction, message):
+        calls.append(message)
+        if len(calls) == 3:
+            raise core.Cancelled("stop")
+
+    start = time.perf_counter()
+    with pytest.raises(core.Cancelled):
+        threads.polled_map(long_item, [0, 1], 2, cancel_at_3, each_tick=True)
+    assert time.perf_counter() - start < 0.5
+    stopped = list(ticks)
+    time.sleep(0.1)
+    assert ticks == stopped                                 # both items have ended
+
+
 def test_a_beating_step_reports_while_it_runs_and_a_cancel_returns_at_once():
     seen = []
     assert threads.beating(lambda p: (time.sleep(0.35), p(0.5), 7)[2], lambda f, m: seen.append(m), "step") == 7

@@ -103,9 +103,7 @@ post-perspective space.  Samples come as (3, K) coordinate rows.
 
 from __future__ import annotations
 
-import concurrent.futures
 import math
-import queue
 from contextlib import nullcontext
 from typing import NamedTuple
 
@@ -1124,7 +1122,11 @@ class LightMaps:
                                    timed=lambda name, own=own: own.stage(name))
             return buffer, own
         items = list(zip(shares, buffers))
-        kept = _side_by_side(run, items, None if progress is None else lambda f, msg: progress(0.1 + 0.9 * f, msg))
+        if progress is None:
+            kept = threads.parallel_map(lambda item: run(item, lambda f, message=None: None), items, len(items))
+        else:
+            kept = threads.polled_map(run, items, len(items), lambda f, msg: progress(0.1 + 0.9 * f, msg),
+                                      each_tick=True)
         if state is not None:
             state.give_map_buffer(kept[0][0])
             for _, own in kept:          # (reported apart: they overlap the side-by-side step's wall time)
@@ -1176,49 +1178,6 @@ class LightMaps:
                 out[sel[ok]] = offset + iy[ok] * m.resolution + ix[ok]
             offset += m.resolution * m.resolution
         return out
-
-
-class _Stopped(Exception):
-    """Raised in a side-by-side face's thread at its next tick once the caller's progress has raised."""
-
-
-def _side_by_side(fn, items, progress):
-    """[fn(item, tick) for item in items], each item on a pool thread of its own, results in order.
-
-    ``fn`` calls ``tick(fraction of its item, message)`` between its bounded steps (a chunk of
-    triangles drawn, a block looked up); the caller's thread calls ``progress(mean fraction,
-    message)`` for each tick, in the order they came.  Once ``progress`` has raised (a cancel),
-    every item's next tick raises, the caller waits for the items to end and re-raises.
-    """
-    n = len(items)
-    if n <= 1:                            # here, in turn, each tick reported at once
-        return [fn(item, lambda f, message: progress is not None and progress(f, message)) for item in items]
-    done, stopped, events = [0.0] * n, [False], queue.SimpleQueue()
-
-    def run(j):
-        def tick(fraction, message):
-            if stopped[0]:
-                raise _Stopped("the caller stopped")
-            done[j] = fraction
-            events.put(message)
-        try:
-            return fn(items[j], tick)
-        finally:
-            events.put(None)              # this item has ended (returned or raised)
-    futures = [threads.started(lambda j=j: run(j), n) for j in range(n)]
-    try:
-        ended = 0
-        while ended < n:
-            message = events.get()
-            if message is None:
-                ended += 1
-            elif progress is not None:
-                progress(min(sum(done) / n, 1.0), message)
-        return [f.result() for f in futures]
-    except BaseException:
-        stopped[0] = True
-        concurrent.futures.wait(futures)
-        raise
 
 
 # --------------------------------------------------------------------------
