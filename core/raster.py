@@ -41,6 +41,19 @@ MAX_FRAGMENTS_PER_CHUNK = 1 << 17
 VERTICES_PER_CHUNK = 1 << 20     # the passes over every vertex, in steps (progress between them)
 
 
+def gather(a, index, axis=None):
+    """``np.take(a, index, axis=axis)`` for an ``index`` made in range, 0 <= index < n (n: the length
+    of ``a`` along ``axis``, or its size): the same elements, 2x faster.
+
+    It is NumPy's "clip" mode, which skips the default mode's check of every index (for an error
+    that a valid index never raises): measured on the shadow maps' gathers, numpy 1.26, 1.0-1.4 ns
+    per element against 2.3-2.8 ns (numpy 2: 1.2 against 1.8).  An index outside [0, n) would be
+    clamped, not reported, so this is for the indices the rasterizer makes itself (spans of a
+    triangle, fragments of a span, the entries of a tile table), never for a caller's.
+    """
+    return np.take(a, index, axis=axis, mode="clip")
+
+
 class Fragments:
     """A batch of fragments.
 
@@ -94,8 +107,8 @@ class Tiles:
             self._prev = prev        # before _next: a thread that sees _next set finds _prev too
             self._next = np.minimum.accumulate(nxt, axis=1)[:, ::-1].reshape(-1)
         base = (rows // p) * tw
-        first = np.take(self._next, base + np.minimum(x_lo // p, tw - 1))
-        last = np.take(self._prev, base + np.clip((x_lo + length - 1) // p, 0, tw - 1))
+        first = gather(self._next, base + np.minimum(x_lo // p, tw - 1))
+        last = gather(self._prev, base + np.clip((x_lo + length - 1) // p, 0, tw - 1))
         lo = np.maximum(x_lo, first * p)
         return lo, np.maximum(np.minimum(x_lo + length, (last + 1) * p) - lo, 0)
 
@@ -118,8 +131,8 @@ class Tiles:
         p, tw1 = self.size, self.mask.shape[1] + 1
         r0, r1, c0, c1 = row0 // p, row1 // p + 1, col0 // p, col1 // p + 1
         sat = self._sat
-        n = (np.take(sat, r1 * tw1 + c1) - np.take(sat, r0 * tw1 + c1)
-             - np.take(sat, r1 * tw1 + c0) + np.take(sat, r0 * tw1 + c0))
+        n = (gather(sat, r1 * tw1 + c1) - gather(sat, r0 * tw1 + c1)
+             - gather(sat, r1 * tw1 + c0) + gather(sat, r0 * tw1 + c0))
         return n > 0
 
 
@@ -171,9 +184,9 @@ class Texels:
         self.tiles = Tiles(packed[:th * 8].reshape(th, 8, nb).max(axis=1) != 0, 8)
         bits = packed.reshape(-1)[:h * nb + 1]
         nz = np.flatnonzero(bits != 0)              # never the last byte (a zero one)
-        value = np.take(bits, nz)
+        value = gather(bits, nz)
         counts = np.zeros(len(bits), dtype=np.int32)        # (int32: at most 2^31 pixels)
-        counts[nz + 1] = np.take(_POP, value)
+        counts[nz + 1] = gather(_POP, value)
         self._before = np.cumsum(counts, dtype=np.int32)    # B(j): wanted pixels before byte j
         self._bits8 = bits.astype(np.int16) << 3             # 8 x byte j: the row of _LOW_POP
         # The wanted pixels in row-major order: bit b of the i-th nonzero byte is
@@ -181,7 +194,7 @@ class Texels:
         f = np.flatnonzero(np.unpackbits(value, bitorder="little").view(bool))
         self._first, bit = f >> 3, f & 7            # the nonzero byte of each wanted pixel, and its bit
         self._nz = nz
-        self.col = np.take((nz % nb) * 8, self._first)
+        self.col = gather((nz % nb) * 8, self._first)
         self.col += bit
         self._index = None
 
@@ -192,13 +205,13 @@ class Texels:
     def index(self):
         """(N,) int64, the wanted pixels' flat indices (made on first use: a map's lookups need none)."""
         if self._index is None:
-            self._index = np.take(self._nz // self._bytes, self._first) * self.width + self.col
+            self._index = gather(self._nz // self._bytes, self._first) * self.width + self.col
         return self._index
 
     def rank(self, row, x):
         """The number of wanted pixels before (row, x) in row-major order, (K,) int64, 0 <= x <= W."""
         j = row * self._bytes + (x >> 3)
-        return np.take(self._before, j) + np.take(_LOW_POP, np.take(self._bits8, j) + (x & 7))
+        return gather(self._before, j) + gather(_LOW_POP, gather(self._bits8, j) + (x & 7))
 
 
 # --------------------------------------------------------------------------
@@ -368,9 +381,9 @@ def _setup(X, Y, z, ids, width, height, cull, tiles=None):
                              np.minimum(np.maximum(col0, 0), width - 1), np.minimum(np.maximum(col1, 0), width - 1))
     sel = np.flatnonzero(keep)
     if len(sel) < len(keep):
-        X, Y, z = np.take(X, sel, axis=1), np.take(Y, sel, axis=1), np.take(z, sel, axis=1)
-        ids, front, area = np.take(ids, sel), np.take(front, sel), np.take(area, sel)
-        row0, row1, ymax = np.take(row0, sel), np.take(row1, sel), np.take(ymax, sel)
+        X, Y, z = gather(X, sel, axis=1), gather(Y, sel, axis=1), gather(z, sel, axis=1)
+        ids, front, area = gather(ids, sel), gather(front, sel), gather(area, sel)
+        row0, row1, ymax = gather(row0, sel), gather(row1, sel), gather(ymax, sel)
     n = len(sel)
     # Edge e from corner e to e+1: E(p) = (b - a) x (p - a) = gx px + gy py + c.  Orient
     # every triangle so that E >= 0 inside: for a clockwise one, negate (the same as
@@ -390,19 +403,19 @@ def _setup(X, Y, z, ids, width, height, cull, tiles=None):
     d = SUBPIXEL * gx
     b = d - gx * (_HALF - X) + gy * Y - inclusive
     code = ((gx > 0) + 2 * (gx < 0)) * np.array([[1], [3], [9]])
-    slots = np.take(_SLOTS, code[0] + code[1] + code[2], axis=0)            # (F, 4)
+    slots = gather(_SLOTS, code[0] + code[1] + code[2], axis=0)            # (F, 4)
     per_edge = np.empty((3, 3, n))                                         # (a, b, d) of edge e at e * n + i
     np.negative(gy, out=per_edge[0])
     per_edge[1], per_edge[2] = b, d
-    bounds = np.take(per_edge.reshape(3, 3 * n), slots.T * n + _ranges(n)[0], axis=1)   # (3, 4, F)
+    bounds = gather(per_edge.reshape(3, 3 * n), slots.T * n + _ranges(n)[0], axis=1)   # (3, 4, F)
     bounds[1, 2:] += 1
     # A horizontal edge lies at the triangle's top (inclusive) or bottom (exclusive):
     # a row whose centre is exactly on a bottom edge belongs to the triangle below.
     last = ymax - _HALF
     on_row = np.flatnonzero(last % SUBPIXEL == 0)            # a bottom corner exactly on a row centre (rare)
     if len(on_row):
-        gx_r, gy_r = np.take(gx, on_row, axis=1), np.take(gy, on_row, axis=1)
-        bottom = ((gx_r == 0) & (gy_r < 0)).any(axis=0) & (np.take(row1, on_row) == last[on_row] // SUBPIXEL)
+        gx_r, gy_r = gather(gx, on_row, axis=1), gather(gy, on_row, axis=1)
+        bottom = ((gx_r == 0) & (gy_r < 0)).any(axis=0) & (gather(row1, on_row) == last[on_row] // SUBPIXEL)
         row1 = row1.copy()
         row1[on_row[bottom]] -= 1
     # Depth plane z(x, y) = zc + dzdx x + dzdy y, in pixel units.
@@ -472,28 +485,28 @@ def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     dzdx per column.
     """
     keep = np.flatnonzero(length)
-    tri_index, rows, x_lo, length = (np.take(a, keep) for a in (tri_index, rows, x_lo, length))
+    tri_index, rows, x_lo, length = (gather(a, keep) for a in (tri_index, rows, x_lo, length))
     start = np.cumsum(length) - length
     own = np.repeat(_ranges(len(length))[0], length)                 # span of each fragment
     index, findex = _ranges(len(own))
-    pixel = np.take(rows * width + x_lo - start, own) + index       # span start + column within it
-    zc, dzdx, dzdy = np.take(t["plane"], tri_index, axis=1)
+    pixel = gather(rows * width + x_lo - start, own) + index       # span start + column within it
+    zc, dzdx, dzdy = gather(t["plane"], tri_index, axis=1)
     if depth_only:
         # The plane at the pixel centre, as _expand_at computes it: a depth map
         # rendered whole and one rendered at some texels agree there to the bit.
-        col = np.take((x_lo - start).astype(np.float64), own)
+        col = gather((x_lo - start).astype(np.float64), own)
         col += findex
-        depth = np.take(dzdx, own) * col
-        depth += np.take(zc + dzdy * (rows + 0.5) + 0.5 * dzdx, own)
+        depth = gather(dzdx, own) * col
+        depth += gather(zc + dzdy * (rows + 0.5) + 0.5 * dzdx, own)
         return Fragments(pixel, depth, None, None)
     # Column within the span, exact in float64 (integers far below 2^53): a fragment's
     # depth does not depend on the batch, so passes that compare depths of the same
     # triangle (the camera's z-buffer and the shadow volumes' caps) agree to the bit.
-    offset = findex - np.take(start.astype(np.float64), own)
+    offset = findex - gather(start.astype(np.float64), own)
     z_lo = zc + dzdy * (rows + 0.5) + dzdx * (x_lo + 0.5)
-    depth = np.take(z_lo, own) + np.take(dzdx, own) * offset
-    span_tri = np.take(tri_index, own)
-    return Fragments(pixel, depth, np.take(t["ids"], span_tri), np.take(t["front"], span_tri))
+    depth = gather(z_lo, own) + gather(dzdx, own) * offset
+    span_tri = gather(tri_index, own)
+    return Fragments(pixel, depth, gather(t["ids"], span_tri), gather(t["front"], span_tri))
 
 
 def _expand_at(t, at, tri_index, rows, first, count):
@@ -507,13 +520,13 @@ def _expand_at(t, at, tri_index, rows, first, count):
     gives depth-only fragments too.
     """
     keep = np.flatnonzero(count)
-    tri_index, rows, first, count = (np.take(a, keep) for a in (tri_index, rows, first, count))
+    tri_index, rows, first, count = (gather(a, keep) for a in (tri_index, rows, first, count))
     start = np.cumsum(count) - count
     own = np.repeat(_ranges(len(count))[0], count)                   # span of each fragment
-    rank = np.take(first - start, own) + _ranges(len(own))[0]
-    zc, dzdx, dzdy = np.take(t["plane"], tri_index, axis=1)
-    depth = np.take(dzdx, own) * np.take(at.col, rank)
-    depth += np.take(zc + dzdy * (rows + 0.5) + 0.5 * dzdx, own)
+    rank = gather(first - start, own) + _ranges(len(own))[0]
+    zc, dzdx, dzdy = gather(t["plane"], tri_index, axis=1)
+    depth = gather(dzdx, own) * gather(at.col, rank)
+    depth += gather(zc + dzdy * (rows + 0.5) + 0.5 * dzdx, own)
     return Fragments(rank, depth, None, None)
 
 
@@ -536,8 +549,8 @@ def _emit(t, width, depth_only=False, at=None):
         tri_index = np.repeat(np.arange(i, j), nr)
         # Row of span p of triangle k: row0[k] + p - (first span of k) = (row0 - first)[k] + p.
         first = np.cumsum(nr) - nr
-        rows = np.take(row0[i:j] - first, tri_index - i) + np.arange(len(tri_index))
-        x_lo, length = _spans(np.take(t["bounds"], tri_index, axis=1), rows, width)
+        rows = gather(row0[i:j] - first, tri_index - i) + np.arange(len(tri_index))
+        x_lo, length = _spans(gather(t["bounds"], tri_index, axis=1), rows, width)
         if isinstance(at, Texels):
             # The span of row r, columns [x0, x0 + length), holds the wanted pixels of
             # ranks rank0 .. rank0 + count - 1 (see Texels).
@@ -678,15 +691,15 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
                 progress(done, "rasterize")
             tri = triangles[c0:c0 + TRIANGLES_PER_CHUNK]
             tid = ids[c0:c0 + TRIANGLES_PER_CHUNK]
-            c = np.take(codes, tri)
+            c = np.take(codes, tri)          # (the caller's vertex indices: checked here)
             both = c[:, 0] & c[:, 1] & c[:, 2]
             either = c[:, 0] | c[:, 1] | c[:, 2]
             visible = (both & OUTSIDE) == 0
             needs_clip = (either & (_NEAR | _FAR | _GUARD)) != 0
             easy = np.nonzero(visible & ~needs_clip)[0]
             hard = np.nonzero(visible & needs_clip)[0]
-            t_easy = np.take(tri, easy, axis=0).T       # (3, F): corner-major for _setup (np.take: 4x a fancy index)
-            yield from _reporting(_emit(_setup(X[t_easy], Y[t_easy], z[t_easy], np.take(tid, easy), width, height, cull,
+            t_easy = gather(tri, easy, axis=0).T       # (3, F): corner-major for _setup (a take: 4x a fancy index)
+            yield from _reporting(_emit(_setup(X[t_easy], Y[t_easy], z[t_easy], gather(tid, easy), width, height, cull,
                                                tiles), width, depth_only, at), progress, done)
             if len(hard):
                 hc, hi = clip_triangles(clip[tri[hard]], tid[hard], clip_far=clip_far)
@@ -755,8 +768,8 @@ def join_zbuffers(first, later):
     tri, depth = first
     tri2, depth2 = later
     win = np.flatnonzero(depth2 <= depth)
-    tri[win] = np.take(tri2, win)
-    depth[win] = np.take(depth2, win)
+    tri[win] = gather(tri2, win)
+    depth[win] = gather(depth2, win)
     return tri, depth
 
 

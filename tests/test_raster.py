@@ -420,3 +420,18 @@ def test_fragments_at_some_pixels_are_exactly_those_of_a_full_pass(seed):
     assert 50 < n_full and n_left < 0.7 * n_full
     with pytest.raises(ValueError, match="viewport"):
         list(raster.fragments(clip_v, w + 1, h, triangles=tris, at=at))
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.int64, np.uint8, bool])
+def test_gather_is_take_for_indices_in_range(dtype):
+    # raster.gather (NumPy's "clip" take, without the default mode's per-index check) gives
+    # np.take's elements for every index in [0, n), along any axis and for index arrays of any
+    # shape, as the rasterizer's gathers use it; and it keeps the source's dtype.
+    rng = np.random.default_rng(7)
+    a = (rng.random((5, 300)) * 200).astype(dtype)
+    for axis, n in ((None, a.size), (0, 5), (1, 300)):
+        index = rng.integers(0, n, size=(3, 41))
+        index[0, :2] = (0, n - 1)                     # both ends
+        got = raster.gather(a, index, axis=axis)
+        assert got.dtype == a.dtype
+        np.testing.assert_array_equal(got, np.take(a, index, axis=axis))

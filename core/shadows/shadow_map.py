@@ -202,7 +202,7 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
         # (:func:`tile_triangles`): a cube face drawn in a fifth of its tiles skips most of them.
         clip = np.asarray(clip, dtype=np.float64)
         projected = raster.project_vertices(clip, resolution, resolution, progress=progress)
-        triangles = np.take(triangles, tile_triangles(projected, triangles, at, resolution), axis=0)
+        triangles = raster.gather(triangles, tile_triangles(projected, triangles, at, resolution), axis=0)
         if len(triangles) == 0:
             return depth
         n = len(triangles)
@@ -227,7 +227,7 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
         def band(item, tick):
             tiles, sel = item
             for frag in raster.fragments(clip, resolution, resolution, depth_only=True, at=tiles,
-                                         triangles=triangles if sel is None else np.take(triangles, sel, axis=0),
+                                         triangles=triangles if sel is None else raster.gather(triangles, sel, axis=0),
                                          progress=lambda f, _: tick(f), projected=projected):
                 np.minimum.at(depth, frag.pixel, frag.depth)
 
@@ -277,7 +277,7 @@ def tile_triangles(projected, triangles, tiles, resolution):
     visible = (c0 & c1 & c2 & raster.OUTSIDE) == 0
     clipped = ((c0 | c1 | c2) & raster.CLIPPED) != 0
     easy = np.flatnonzero(visible & ~clipped)
-    tri = np.take(triangles, easy, axis=0)
+    tri = raster.gather(triangles, easy, axis=0)
     last = resolution - 1
     box = []
     for coords in (X, Y):
