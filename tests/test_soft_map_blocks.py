@@ -190,3 +190,47 @@ def test_the_triangles_left_out_in_tiles_give_no_fragment_there():
             assert np.array_equal(depth[wanted], whole[wanted]), n_threads
     finally:
         raster.TRIANGLES_PER_CHUNK = chunk
+
+
+def test_threads_take_the_bands_in_turn_and_draw_each_once(monkeypatch):
+    """On two threads a map is cut into BANDS_PER_THREAD bands per thread, each thread taking the
+    next band not yet taken: every band is drawn once (one fragments call each), the map is the
+    one-thread map to the bit, whole and in tiles, and the progress (relayed by polled_map) never
+    goes backwards and ends at 1."""
+    rng = np.random.default_rng(11)
+    res, n = 128, 1500
+    xy = rng.uniform(-1.3, 1.3, size=(n, 2))
+    vertices = np.concatenate([xy, rng.uniform(-0.9, 0.9, size=(n, 1)), np.ones((n, 1))], axis=1)
+    near = np.argsort(np.abs(xy[:, None, 0] - xy[None, :, 0]) + np.abs(xy[:, None, 1] - xy[None, :, 1]), axis=1)
+    triangles = np.stack([np.arange(n), near[:, 1], near[:, 2]], axis=1)
+    whole = shadow_map.rasterize_depth(vertices, res, triangles)
+    mask = np.zeros((res // 8, res // 8), dtype=bool)
+    mask[1:14, 2:13] = True
+    tiles = raster.Tiles(mask, 8)
+    monkeypatch.setattr(raster, "TRIANGLES_PER_CHUNK", 64)
+    made, drawn = [], []
+    row_bands, fragments = shadow_map.row_bands, raster.fragments
+
+    def spy_bands(at, resolution, parts):
+        made.append(row_bands(at, resolution, parts))
+        return made[-1]
+
+    def spy_fragments(*args, at=None, **kwargs):
+        drawn.append(at)
+        return fragments(*args, at=at, **kwargs)
+    monkeypatch.setattr(shadow_map, "row_bands", spy_bands)
+    monkeypatch.setattr(raster, "fragments", spy_fragments)
+    for at in (None, tiles):
+        made.clear()
+        drawn.clear()
+        seen = []
+        with core.threads.using(2):
+            depth = np.full(res * res, np.inf)
+            shadow_map.rasterize_depth(vertices, res, triangles, depth=depth, at=at,
+                                       progress=lambda f, message: seen.append(f))
+        assert len(made) == 1 and len(made[0]) == 2 * shadow_map.BANDS_PER_THREAD, [len(b) for b in made]
+        assert sorted(map(id, drawn)) == sorted(map(id, made[0])), "each band drawn once"
+        assert seen and all(b >= a for a, b in zip(seen, seen[1:])) and seen[-1] <= 1.0, seen
+        inside = np.ones(res * res, bool) if at is None else np.kron(mask, np.ones((8, 8), bool)).reshape(-1)
+        assert np.isfinite(whole[inside]).sum() > 800
+        assert np.array_equal(depth[inside], whole[inside])

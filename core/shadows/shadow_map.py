@@ -104,6 +104,7 @@ post-perspective space.  Samples come as (3, K) coordinate rows.
 from __future__ import annotations
 
 import math
+import threading
 from contextlib import nullcontext
 from typing import NamedTuple
 
@@ -221,21 +222,38 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
         # whose rows can reach it (:func:`band_triangles`, in their order) into its own rows of
         # ``depth``: every texel gets the fragments one pass gives it, in the same order, so the
         # same depth to the bit; no buffer to clear and join per thread.
-        bands = row_bands(at, resolution, parts)
+        # More bands than threads (:data:`BANDS_PER_THREAD`), each thread taking the next band
+        # not yet taken, in row order: a band's work follows its triangles and spans, which its
+        # count of wanted tiles (how row_bands shares them out) tells only roughly (measured: the
+        # two halves of a map took 1.3x to 1.8x each other's time), so fewer threads wait (two bands
+        # per thread: the largest one-thread share of the spot, sun and area maps 0.8-0.9x that of
+        # one band each, for 1-3% more work; three per thread no better).
+        bands = row_bands(at, resolution, BANDS_PER_THREAD * parts)
         own = [None] * len(bands) if triangles is None else band_triangles(projected, triangles, bands)
-
-        def band(item, tick):
-            tiles, sel = item
-            for frag in raster.fragments(clip, resolution, resolution, depth_only=True, at=tiles,
-                                         triangles=triangles if sel is None else raster.gather(triangles, sel, axis=0),
-                                         progress=lambda f, _: tick(f), projected=projected):
-                np.minimum.at(depth, frag.pixel, frag.depth)
-
         items = list(zip(bands, own))
+        taken = iter(range(len(items)))
+        lock = threading.Lock()
+
+        def worker(_, tick):
+            while True:
+                with lock:
+                    k = next(taken, None)
+                if k is None:
+                    tick(1.0)
+                    return
+                tiles, sel = items[k]
+                # Progress: the bands taken before this one and this one's fraction (never less
+                # than this thread's last tick: a thread takes the bands in increasing order).
+                for frag in raster.fragments(clip, resolution, resolution, depth_only=True, at=tiles,
+                                             triangles=triangles if sel is None else raster.gather(triangles, sel, axis=0),
+                                             progress=lambda f, _, k=k: tick((k + f) / len(items)), projected=projected):
+                    np.minimum.at(depth, frag.pixel, frag.depth)
+
+        workers = range(min(parts, len(items)))
         if progress is None:
-            threads.parallel_map(lambda item: band(item, lambda f: None), items, len(items))
+            threads.parallel_map(lambda w: worker(w, lambda f: None), workers, len(workers))
         else:
-            threads.polled_map(band, items, len(items), lambda f, _: progress(f, "rasterize"))
+            threads.polled_map(worker, workers, len(workers), lambda f, _: progress(f, "rasterize"))
         return depth
     # At texels (ranks, not rows): in parts of the triangles side by side
     # (:func:`core.threads.polled_map`), each into a buffer of its own (the first into ``depth``),
@@ -261,6 +279,7 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
 
 
 BAND_TILE = 16               # rows of the tiles of row_bands for a map drawn whole
+BANDS_PER_THREAD = 2         # bands of a map drawn on several threads, per thread (rasterize_depth)
 
 
 def tile_triangles(projected, triangles, tiles, resolution):
