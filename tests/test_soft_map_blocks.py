@@ -227,7 +227,7 @@ def test_threads_take_the_bands_in_turn_and_draw_each_once(monkeypatch):
         with core.threads.using(2):
             depth = np.full(res * res, np.inf)
             shadow_map.rasterize_depth(vertices, res, triangles, depth=depth, at=at,
-                                       progress=lambda f, message: seen.append(f))
+                                       progress=lambda f, message, seen=seen: seen.append(f))
         assert len(made) == 1 and len(made[0]) == 2 * shadow_map.BANDS_PER_THREAD, [len(b) for b in made]
         assert sorted(map(id, drawn)) == sorted(map(id, made[0])), "each band drawn once"
         assert seen and all(b >= a for a, b in zip(seen, seen[1:])) and seen[-1] <= 1.0, seen

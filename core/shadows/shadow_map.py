@@ -242,11 +242,12 @@ def rasterize_depth(clip, resolution, triangles=None, depth=None, at=None, progr
                     tick(1.0)
                     return
                 tiles, sel = items[k]
+                mine = triangles if sel is None else raster.gather(triangles, sel, axis=0)
                 # Progress: the bands taken before this one and this one's fraction (never less
                 # than this thread's last tick: a thread takes the bands in increasing order).
-                for frag in raster.fragments(clip, resolution, resolution, depth_only=True, at=tiles,
-                                             triangles=triangles if sel is None else raster.gather(triangles, sel, axis=0),
-                                             progress=lambda f, _, k=k: tick((k + f) / len(items)), projected=projected):
+                for frag in raster.fragments(clip, resolution, resolution, depth_only=True, at=tiles, triangles=mine,
+                                             progress=lambda f, _, k=k: tick((k + f) / len(items)),
+                                             projected=projected):
                     np.minimum.at(depth, frag.pixel, frag.depth)
 
         workers = range(min(parts, len(items)))
