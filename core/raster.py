@@ -54,6 +54,14 @@ def gather(a, index, axis=None):
     return np.take(a, index, axis=axis, mode="clip")
 
 
+def vertex_take(index, n):
+    """The take for the vertex indices ``index`` of arrays of ``n`` vertices: :func:`gather` when every
+    one lies in [0, n) (checked here, once for the several arrays it then indexes), else ``np.take``
+    (which wraps a negative index and raises for one out of range, as a fancy index does)."""
+    inside = index.size == 0 or (int(index.min()) >= 0 and int(index.max()) < n)
+    return gather if inside else np.take
+
+
 class Fragments:
     """A batch of fragments.
 
@@ -691,7 +699,8 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
                 progress(done, "rasterize")
             tri = triangles[c0:c0 + TRIANGLES_PER_CHUNK]
             tid = ids[c0:c0 + TRIANGLES_PER_CHUNK]
-            c = np.take(codes, tri)          # (the caller's vertex indices: checked here)
+            take = vertex_take(tri, len(codes))          # the caller's vertex indices: checked once
+            c = take(codes, tri)
             both = c[:, 0] & c[:, 1] & c[:, 2]
             either = c[:, 0] | c[:, 1] | c[:, 2]
             visible = (both & OUTSIDE) == 0
@@ -699,8 +708,9 @@ def fragments(clip, width, height, *, ids=None, triangles=None, cull=None, clip_
             easy = np.nonzero(visible & ~needs_clip)[0]
             hard = np.nonzero(visible & needs_clip)[0]
             t_easy = gather(tri, easy, axis=0).T       # (3, F): corner-major for _setup (a take: 4x a fancy index)
-            yield from _reporting(_emit(_setup(X[t_easy], Y[t_easy], z[t_easy], gather(tid, easy), width, height, cull,
-                                               tiles), width, depth_only, at), progress, done)
+            corners = (take(X, t_easy), take(Y, t_easy), take(z, t_easy))
+            yield from _reporting(_emit(_setup(*corners, gather(tid, easy), width, height, cull, tiles), width,
+                                        depth_only, at), progress, done)
             if len(hard):
                 hc, hi = clip_triangles(clip[tri[hard]], tid[hard], clip_far=clip_far)
                 ok = np.all(hc[..., 3] > 0, axis=1)      # as below: guards NaN corners

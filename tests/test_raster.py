@@ -435,3 +435,23 @@ def test_gather_is_take_for_indices_in_range(dtype):
         got = raster.gather(a, index, axis=axis)
         assert got.dtype == a.dtype
         np.testing.assert_array_equal(got, np.take(a, index, axis=axis))
+
+
+def test_vertex_take_checks_the_callers_indices_once():
+    # vertex_take gives the clip-mode gather only when every index lies in [0, n); otherwise
+    # np.take, which wraps a negative index and raises for one out of range (as before), so a
+    # caller's bad triangle still fails loudly in fragments.
+    a = np.arange(10.0) * 3
+    ok = np.array([[0, 9, 4], [1, 2, 3]])
+    assert raster.vertex_take(ok, 10) is raster.gather
+    assert raster.vertex_take(np.zeros((0, 3), np.int64), 10) is raster.gather
+    assert raster.vertex_take(ok - 1, 10) is np.take
+    assert raster.vertex_take(ok + 1, 10) is np.take
+    np.testing.assert_array_equal(raster.vertex_take(ok - 1, 10)(a, ok - 1), a[ok - 1])
+    clip = np.array([[-0.5, -0.5, 0.0, 1.0], [0.5, -0.5, 0.0, 1.0], [0.0, 0.5, 0.0, 1.0]])
+    with pytest.raises(IndexError):
+        list(raster.fragments(clip, 16, 16, triangles=np.array([[0, 1, 3]]), depth_only=True))
+    wrapped = list(raster.fragments(clip, 16, 16, triangles=np.array([[0, 1, -1]]), depth_only=True))
+    plain = list(raster.fragments(clip, 16, 16, triangles=np.array([[0, 1, 2]]), depth_only=True))
+    assert sum(len(f.pixel) for f in plain) > 20
+    np.testing.assert_array_equal(np.concatenate([f.pixel for f in wrapped]), np.concatenate([f.pixel for f in plain]))

@@ -293,7 +293,8 @@ def tile_triangles(projected, triangles, tiles, resolution):
     its set-up drops for meeting no wanted tile; so the fragments of the others, drawn in their
     order, are the draw's."""
     codes, X, Y, _ = projected
-    c0, c1, c2 = (np.take(codes, triangles[:, j]) for j in range(3))
+    take = raster.vertex_take(triangles, len(codes))
+    c0, c1, c2 = (take(codes, triangles[:, j]) for j in range(3))
     visible = (c0 & c1 & c2 & raster.OUTSIDE) == 0
     clipped = ((c0 | c1 | c2) & raster.CLIPPED) != 0
     easy = np.flatnonzero(visible & ~clipped)
@@ -301,7 +302,7 @@ def tile_triangles(projected, triangles, tiles, resolution):
     last = resolution - 1
     box = []
     for coords in (X, Y):
-        a, b, c = (np.take(coords, tri[:, j]) for j in range(3))
+        a, b, c = (take(coords, tri[:, j]) for j in range(3))
         lo = np.minimum(np.minimum(a, b), c) // raster.SUBPIXEL - 1
         hi = np.maximum(np.maximum(a, b), c) // raster.SUBPIXEL + 1
         inside = (hi >= 0) & (lo <= last)
@@ -321,10 +322,11 @@ def band_triangles(projected, triangles, bands):
     (its projected corners are not yet its own).  Left out: the triangles the rasterizer drops
     whole (all three corners beyond one plane of the view: a cube face's triangles behind it)."""
     codes, _, Y, _ = projected
-    y0, y1, y2 = (np.take(Y, triangles[:, j]) for j in range(3))
+    take = raster.vertex_take(triangles, len(codes))
+    y0, y1, y2 = (take(Y, triangles[:, j]) for j in range(3))
     top = np.minimum(np.minimum(y0, y1), y2) // raster.SUBPIXEL - 1
     bottom = np.maximum(np.maximum(y0, y1), y2) // raster.SUBPIXEL + 1
-    c0, c1, c2 = (np.take(codes, triangles[:, j]) for j in range(3))
+    c0, c1, c2 = (take(codes, triangles[:, j]) for j in range(3))
     clipped = ((c0 | c1 | c2) & raster.CLIPPED) != 0
     visible = (c0 & c1 & c2 & raster.OUTSIDE) == 0
     out = []
