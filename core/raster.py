@@ -30,6 +30,7 @@ import numpy as np
 from . import threads
 
 SUBPIXEL = 256            # snapping grid: 1/256 pixel (8 bits), as GPUs do
+SUBPIXEL_BITS = 8         # SUBPIXEL = 2^8: a shift right by it is the floor of a division by it
 GUARD_BAND = 8.0          # clip x and y at |ndc| <= GUARD_BAND: keeps snapped
                           # coordinates well inside int64-exact range
 # Chunk sizes: small enough that a chunk's arrays stay in the CPU caches and are
@@ -93,32 +94,40 @@ class Tiles:
     :class:`Texels` carries the tiles of its pixels for the culling.)
     """
 
-    __slots__ = ("mask", "size", "_sat", "_next", "_prev")
+    __slots__ = ("mask", "size", "_shift", "_sat", "_starts", "_ends")
 
     def __init__(self, mask, size):
         self.mask = np.asarray(mask, dtype=bool)
         self.size = int(size)
+        # Pixels to tiles by a shift where the size is a power of two (the same floor as // for
+        # any int64, negative ones too, at half the cost).
+        self._shift = self.size.bit_length() - 1 if self.size & (self.size - 1) == 0 else None
         th, tw = self.mask.shape
         sat = np.zeros((th + 1, tw + 1), dtype=np.int64)   # summed-area table: wanted tiles in a rectangle
         sat[1:, 1:] = self.mask.cumsum(0).cumsum(1)
         self._sat = sat.reshape(-1)
-        self._next = self._prev = None
+        self._starts = self._ends = None
+
+    def tile(self, pixels):
+        """The tile row or column of pixel rows or columns (int64 arrays): floor(pixels / size)."""
+        return pixels >> self._shift if self._shift is not None else pixels // self.size
 
     def cut(self, rows, x_lo, length):
         """Spans cut to their first and last wanted tile: (x_lo, length), length 0 where none is wanted."""
         p, tw = self.size, self.mask.shape[1]
-        if self._next is None:
-            # Per tile row: the nearest wanted tile column at or after / at or before each column.
+        if self._starts is None:
+            # Per tile row and column, in pixels: where the nearest wanted tile at or after the
+            # column starts (tw p: none), and where the nearest one at or before it ends (0: none).
             col = np.arange(tw)
             nxt = np.where(self.mask, col, tw)[:, ::-1]
             prev = np.maximum.accumulate(np.where(self.mask, col, -1), axis=1).reshape(-1)
-            self._prev = prev        # before _next: a thread that sees _next set finds _prev too
-            self._next = np.minimum.accumulate(nxt, axis=1)[:, ::-1].reshape(-1)
-        base = (rows // p) * tw
-        first = gather(self._next, base + np.minimum(x_lo // p, tw - 1))
-        last = gather(self._prev, base + np.clip((x_lo + length - 1) // p, 0, tw - 1))
-        lo = np.maximum(x_lo, first * p)
-        return lo, np.maximum(np.minimum(x_lo + length, (last + 1) * p) - lo, 0)
+            self._ends = (prev + 1) * p      # before _starts: a thread that sees _starts set finds _ends too
+            self._starts = np.minimum.accumulate(nxt, axis=1)[:, ::-1].reshape(-1) * p
+        base = self.tile(rows) * tw
+        lo = np.maximum(x_lo, gather(self._starts, base + np.minimum(self.tile(x_lo), tw - 1)))
+        end = x_lo + length
+        hi = np.minimum(end, gather(self._ends, base + np.clip(self.tile(end - 1), 0, tw - 1)))
+        return lo, np.maximum(hi - lo, 0)
 
     @classmethod
     def of_mask(cls, mask, size=8):
@@ -136,8 +145,8 @@ class Tiles:
 
     def any_in(self, row0, row1, col0, col1):
         """Whether any wanted tile meets each pixel rectangle [row0, row1] x [col0, col1] (inclusive, in range)."""
-        p, tw1 = self.size, self.mask.shape[1] + 1
-        r0, r1, c0, c1 = row0 // p, row1 // p + 1, col0 // p, col1 // p + 1
+        tw1 = self.mask.shape[1] + 1
+        r0, r1, c0, c1 = self.tile(row0), self.tile(row1) + 1, self.tile(col0), self.tile(col1) + 1
         sat = self._sat
         n = (gather(sat, r1 * tw1 + c1) - gather(sat, r0 * tw1 + c1)
              - gather(sat, r1 * tw1 + c0) + gather(sat, r0 * tw1 + c0))
@@ -377,10 +386,10 @@ def _setup(X, Y, z, ids, width, height, cull, tiles=None):
     # Rows (and columns) whose pixel centres lie within the triangle's extent.
     ymin, ymax = np.minimum(np.minimum(Y[0], Y[1]), Y[2]), np.maximum(np.maximum(Y[0], Y[1]), Y[2])
     xmin, xmax = np.minimum(np.minimum(X[0], X[1]), X[2]), np.maximum(np.maximum(X[0], X[1]), X[2])
-    row0 = np.maximum(-((_HALF - ymin) // SUBPIXEL), 0)          # ceil((ymin - half) / S)
-    row1 = np.minimum((ymax - _HALF) // SUBPIXEL, height - 1)
-    col0 = -((_HALF - xmin) // SUBPIXEL)
-    col1 = (xmax - _HALF) // SUBPIXEL
+    row0 = np.maximum(-((_HALF - ymin) >> SUBPIXEL_BITS), 0)     # ceil((ymin - half) / S)
+    row1 = np.minimum((ymax - _HALF) >> SUBPIXEL_BITS, height - 1)
+    col0 = -((_HALF - xmin) >> SUBPIXEL_BITS)
+    col1 = (xmax - _HALF) >> SUBPIXEL_BITS
     keep &= (row1 >= row0) & (col1 >= np.maximum(col0, 0)) & (np.minimum(col1, width - 1) >= col0)
     if tiles is not None:
         # Only the rectangles that remain are meaningful; the others are clamped into range.

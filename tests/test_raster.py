@@ -455,3 +455,15 @@ def test_vertex_take_checks_the_callers_indices_once():
     plain = list(raster.fragments(clip, 16, 16, triangles=np.array([[0, 1, 2]]), depth_only=True))
     assert sum(len(f.pixel) for f in plain) > 20
     np.testing.assert_array_equal(np.concatenate([f.pixel for f in wrapped]), np.concatenate([f.pixel for f in plain]))
+
+
+def test_pixel_shifts_are_floor_divisions():
+    # The rasterizer takes pixels to tiles and subpixels to pixels by shifts (Tiles.tile,
+    # SUBPIXEL_BITS): for every int64, negative ones too, the floor of the division; and a tile
+    # size that is no power of two divides.
+    assert raster.SUBPIXEL == 1 << raster.SUBPIXEL_BITS
+    v = np.concatenate([np.arange(-3000, 3000), np.array([-2**40 - 1, 2**40 + 7])])
+    np.testing.assert_array_equal(v >> raster.SUBPIXEL_BITS, v // raster.SUBPIXEL)
+    for size in (8, 16, 6):
+        tiles = raster.Tiles(np.ones((3, 3), bool), size)
+        np.testing.assert_array_equal(tiles.tile(v), v // size)

@@ -303,8 +303,8 @@ def tile_triangles(projected, triangles, tiles, resolution):
     box = []
     for coords in (X, Y):
         a, b, c = (take(coords, tri[:, j]) for j in range(3))
-        lo = np.minimum(np.minimum(a, b), c) // raster.SUBPIXEL - 1
-        hi = np.maximum(np.maximum(a, b), c) // raster.SUBPIXEL + 1
+        lo = (np.minimum(np.minimum(a, b), c) >> raster.SUBPIXEL_BITS) - 1
+        hi = (np.maximum(np.maximum(a, b), c) >> raster.SUBPIXEL_BITS) + 1
         inside = (hi >= 0) & (lo <= last)
         box.append((np.minimum(np.maximum(lo, 0), last), np.minimum(np.maximum(hi, 0), last), inside))
     (x0, x1, x_in), (y0, y1, y_in) = box
@@ -324,8 +324,8 @@ def band_triangles(projected, triangles, bands):
     codes, _, Y, _ = projected
     take = raster.vertex_take(triangles, len(codes))
     y0, y1, y2 = (take(Y, triangles[:, j]) for j in range(3))
-    top = np.minimum(np.minimum(y0, y1), y2) // raster.SUBPIXEL - 1
-    bottom = np.maximum(np.maximum(y0, y1), y2) // raster.SUBPIXEL + 1
+    top = (np.minimum(np.minimum(y0, y1), y2) >> raster.SUBPIXEL_BITS) - 1
+    bottom = (np.maximum(np.maximum(y0, y1), y2) >> raster.SUBPIXEL_BITS) + 1
     c0, c1, c2 = (take(codes, triangles[:, j]) for j in range(3))
     clipped = ((c0 | c1 | c2) & raster.CLIPPED) != 0
     visible = (c0 & c1 & c2 & raster.OUTSIDE) == 0
