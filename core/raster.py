@@ -506,12 +506,13 @@ def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     start = np.cumsum(length) - length
     own = np.repeat(_ranges(len(length))[0], length)                 # span of each fragment
     index, findex = _ranges(len(own))
-    pixel = gather(rows * width + x_lo - start, own) + index       # span start + column within it
+    x_first = x_lo - start                                          # the column of fragment 0's place
+    pixel = gather(rows * width + x_first, own) + index             # span start + column within it
     zc, dzdx, dzdy = gather(t["plane"], tri_index, axis=1)
     if depth_only:
         # The plane at the pixel centre, as _expand_at computes it: a depth map
         # rendered whole and one rendered at some texels agree there to the bit.
-        col = gather((x_lo - start).astype(np.float64), own)
+        col = gather(x_first.astype(np.float64), own)
         col += findex
         depth = gather(dzdx, own) * col
         depth += gather(zc + dzdy * (rows + 0.5) + 0.5 * dzdx, own)
@@ -563,10 +564,11 @@ def _emit(t, width, depth_only=False, at=None):
     nrows, row0 = t["nrows"], t["row0"]
     for i, j in _chunks(nrows, MAX_ROWS_PER_CHUNK):
         nr = nrows[i:j]
-        tri_index = np.repeat(np.arange(i, j), nr)
+        local = np.repeat(_ranges(j - i)[0], nr)              # each span's triangle, from i
+        tri_index = local + i if i else local
         # Row of span p of triangle k: row0[k] + p - (first span of k) = (row0 - first)[k] + p.
         first = np.cumsum(nr) - nr
-        rows = gather(row0[i:j] - first, tri_index - i) + np.arange(len(tri_index))
+        rows = gather(row0[i:j] - first, local) + _ranges(len(local))[0]
         x_lo, length = _spans(gather(t["bounds"], tri_index, axis=1), rows, width)
         if isinstance(at, Texels):
             # The span of row r, columns [x0, x0 + length), holds the wanted pixels of
