@@ -502,8 +502,8 @@ def _expand(t, tri_index, rows, x_lo, length, width, depth_only=False):
     dzdx per column.
     """
     if not depth_only:
-        # (Depth-only spans stay, empty ones too: they come cut, with few empty, and a span of no
-        # fragment yields none below.)
+        # (Depth-only spans stay, empty ones too: _emit dropped those without a pixel centre,
+        # the cut empties few, and a span of no fragment yields none below.)
         keep = np.flatnonzero(length)
         tri_index, rows, x_lo, length = (gather(a, keep) for a in (tri_index, rows, x_lo, length))
     start = np.cumsum(length) - length
@@ -582,13 +582,15 @@ def _emit(t, width, depth_only=False, at=None):
             for a, b in _chunks(count, MAX_FRAGMENTS_PER_CHUNK):
                 yield _expand_at(t, at, tri_index[a:b], rows[a:b], rank0[a:b], count[a:b])
             continue
-        if at is not None and depth_only:
+        if depth_only:
             # A quarter to a third of the rows of small triangles hold no pixel centre: those
-            # are dropped before their cut (which empties few others), and _expand keeps the rest.
+            # are dropped here, before their cut to the tiles (which empties few others), and
+            # _expand keeps the rest.
             live = np.flatnonzero(length)
             if len(live) < len(length):
                 tri_index, rows, x_lo, length = (gather(a, live) for a in (tri_index, rows, x_lo, length))
-            x_lo, length = at.cut(rows, x_lo, length)
+            if at is not None:
+                x_lo, length = at.cut(rows, x_lo, length)
         for a, b in _chunks(length, MAX_FRAGMENTS_PER_CHUNK):
             yield _expand(t, tri_index[a:b], rows[a:b], x_lo[a:b], length[a:b], width, depth_only)
 
