@@ -8,7 +8,7 @@ the tiles the soft lookups read) is kept.  Then each map is drawn again with
 a buffer whose drawn rows are cleared as the soft filter clears them:
 
 - on one thread, the CPU time of the calling thread (the steadier figure on a
-  loaded machine); fragments and spans per map beside it, and the time per
+  loaded machine); fragments and spans (rows that hold a pixel centre) per map beside it, and the time per
   fragment, set-up included;
 - on two threads (``--threads 2``, bands of rows side by side), wall time and
   the process's CPU time.

@@ -112,10 +112,34 @@ class Tiles:
         """The tile row or column of pixel rows or columns (int64 arrays): floor(pixels / size)."""
         return pixels >> self._shift if self._shift is not None else pixels // self.size
 
-    def cut(self, rows, x_lo, length):
-        """Spans cut to their first and last wanted tile: (x_lo, length), length 0 where none is wanted."""
-        p, tw = self.size, self.mask.shape[1]
+    def rows(self, r0, r1):
+        """These tiles in the tile rows [r0, r1) only: the same as ``Tiles(mask with the other rows
+        False, size)``, made from this one's tables (a band of a map drawn on several threads:
+        building each band's tables anew took longer than slicing them)."""
+        band = Tiles.__new__(Tiles)
+        band.mask = np.zeros_like(self.mask)
+        band.mask[r0:r1] = self.mask[r0:r1]
+        band.size, band._shift = self.size, self._shift
+        th, tw = self.mask.shape
+        sat = self._sat.reshape(th + 1, tw + 1)            # the wanted tiles in rows < i, columns < j
+        own = np.empty_like(sat)                           # ... and in rows [r0, min(i, r1)) only
+        own[:r0 + 1] = 0
+        own[r0 + 1:r1 + 1] = sat[r0 + 1:r1 + 1] - sat[r0]
+        own[r1 + 1:] = sat[r1] - sat[r0]
+        band._sat = own.reshape(-1)
+        starts, ends = self._tables()
+        keep = slice(r0 * tw, r1 * tw)                      # the band's rows of the tables; no tile elsewhere
+        band_ends = np.zeros_like(ends)
+        band_ends[keep] = ends[keep]
+        band_starts = np.full_like(starts, tw * self.size)
+        band_starts[keep] = starts[keep]
+        band._ends, band._starts = band_ends, band_starts
+        return band
+
+    def _tables(self):
+        """The cut's tables (starts, ends), each (th * tw,) int64, made on first use."""
         if self._starts is None:
+            p, tw = self.size, self.mask.shape[1]
             # Per tile row and column, in pixels: where the nearest wanted tile at or after the
             # column starts (tw p: none), and where the nearest one at or before it ends (0: none).
             col = np.arange(tw)
@@ -123,6 +147,12 @@ class Tiles:
             prev = np.maximum.accumulate(np.where(self.mask, col, -1), axis=1).reshape(-1)
             self._ends = (prev + 1) * p      # before _starts: a thread that sees _starts set finds _ends too
             self._starts = np.minimum.accumulate(nxt, axis=1)[:, ::-1].reshape(-1) * p
+        return self._starts, self._ends
+
+    def cut(self, rows, x_lo, length):
+        """Spans cut to their first and last wanted tile: (x_lo, length), length 0 where none is wanted."""
+        tw = self.mask.shape[1]
+        self._tables()
         base = self.tile(rows) * tw
         lo = np.maximum(x_lo, gather(self._starts, base + np.minimum(self.tile(x_lo), tw - 1)))
         end = x_lo + length

@@ -467,3 +467,32 @@ def test_pixel_shifts_are_floor_divisions():
     for size in (8, 16, 6):
         tiles = raster.Tiles(np.ones((3, 3), bool), size)
         np.testing.assert_array_equal(tiles.tile(v), v // size)
+
+
+@pytest.mark.parametrize("size", [8, 6])
+def test_a_band_of_tiles_is_the_tiles_of_its_rows(size):
+    # Tiles.rows(r0, r1) (the bands of a map drawn on several threads) is made from the whole
+    # tiles' tables, and answers as the tiles of the mask with the other rows False would: the
+    # same summed-area table, the same cut of every span and the same any_in.
+    rng = np.random.default_rng(size)
+    th, tw = 13, 11
+    mask = rng.random((th, tw)) < 0.45
+    whole = raster.Tiles(mask, size)
+    w, h = tw * size - 3, th * size - 2
+    rows = rng.integers(0, h, 4000)
+    x_lo = rng.integers(0, w, 4000)
+    length = np.minimum(rng.integers(0, 3 * size + 20, 4000), w - x_lo)
+    row0, col0 = rng.integers(0, h, 500), rng.integers(0, w, 500)
+    row1, col1 = np.minimum(row0 + rng.integers(0, 20, 500), h - 1), np.minimum(col0 + rng.integers(0, 20, 500), w - 1)
+    for r0, r1 in ((0, th), (0, 4), (4, 9), (9, th), (5, 6)):
+        own = mask.copy()
+        own[:r0] = own[r1:] = False
+        plain = raster.Tiles(own, size)
+        band = whole.rows(r0, r1)
+        np.testing.assert_array_equal(band.mask, own)
+        np.testing.assert_array_equal(band._sat, plain._sat)
+        got, want = band.cut(rows, x_lo, length), plain.cut(rows, x_lo, length)
+        assert np.count_nonzero(want[1]) > 100 or r1 - r0 == 1
+        for g, e in zip(got, want):
+            np.testing.assert_array_equal(g, e)
+        np.testing.assert_array_equal(band.any_in(row0, row1, col0, col1), plain.any_in(row0, row1, col0, col1))

@@ -344,9 +344,8 @@ def row_bands(at, resolution, parts):
     exactly the fragments of a draw at ``at`` that lie in its rows."""
     if at is None:
         n = -(-resolution // BAND_TILE)
-        mask, size = np.ones((n, n), dtype=bool), BAND_TILE
-    else:
-        mask, size = at.mask, at.size
+        at = raster.Tiles(np.ones((n, n), dtype=bool), BAND_TILE)
+    mask = at.mask
     csum = np.cumsum(mask.sum(axis=1))
     total = int(csum[-1]) if len(csum) else 0
     cuts = [0] + [int(np.searchsorted(csum, total * j / parts, side="left")) + 1 for j in range(1, parts)]
@@ -354,9 +353,7 @@ def row_bands(at, resolution, parts):
     bands = []
     for r0, r1 in zip(cuts[:-1], cuts[1:]):
         if r1 > r0 and mask[r0:r1].any():
-            band = np.zeros_like(mask)
-            band[r0:r1] = mask[r0:r1]
-            bands.append(raster.Tiles(band, size))
+            bands.append(at.rows(r0, r1))
     return bands
 
 
