@@ -104,7 +104,9 @@ class Tiles:
         self._shift = self.size.bit_length() - 1 if self.size & (self.size - 1) == 0 else None
         th, tw = self.mask.shape
         sat = np.zeros((th + 1, tw + 1), dtype=np.int64)   # summed-area table: wanted tiles in a rectangle
-        sat[1:, 1:] = self.mask.cumsum(0).cumsum(1)
+        inner = sat[1:, 1:]
+        np.cumsum(self.mask, axis=1, out=inner)
+        np.cumsum(inner, axis=0, out=inner)
         self._sat = sat.reshape(-1)
         self._starts = self._ends = None
 
@@ -143,10 +145,12 @@ class Tiles:
             # Per tile row and column, in pixels: where the nearest wanted tile at or after the
             # column starts (tw p: none), and where the nearest one at or before it ends (0: none).
             col = np.arange(tw)
-            nxt = np.where(self.mask, col, tw)[:, ::-1]
-            prev = np.maximum.accumulate(np.where(self.mask, col, -1), axis=1).reshape(-1)
-            self._ends = (prev + 1) * p      # before _starts: a thread that sees _starts set finds _ends too
-            self._starts = np.minimum.accumulate(nxt, axis=1)[:, ::-1].reshape(-1) * p
+            ends = np.where(self.mask, col + 1, 0)                  # one past each wanted column
+            np.maximum.accumulate(ends, axis=1, out=ends)
+            starts = np.where(self.mask[:, ::-1], col[::-1], tw)    # the columns right to left
+            np.minimum.accumulate(starts, axis=1, out=starts)
+            self._ends = (ends * p).reshape(-1)      # before _starts: a thread that sees _starts set finds _ends too
+            self._starts = (starts[:, ::-1] * p).reshape(-1)
         return self._starts, self._ends
 
     def cut(self, rows, x_lo, length):

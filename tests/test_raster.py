@@ -496,3 +496,26 @@ def test_a_band_of_tiles_is_the_tiles_of_its_rows(size):
         for g, e in zip(got, want):
             np.testing.assert_array_equal(g, e)
         np.testing.assert_array_equal(band.any_in(row0, row1, col0, col1), plain.any_in(row0, row1, col0, col1))
+
+
+def test_the_cut_of_a_span_runs_from_its_first_to_its_last_wanted_tile():
+    # Tiles.cut against a loop: a span of row r, columns [x0, x0 + n), keeps the columns from the
+    # start of the first wanted tile it meets to the end of the last one (nothing if it meets
+    # none); columns of unwanted tiles between them stay.
+    rng = np.random.default_rng(21)
+    for size in (8, 5):
+        mask = rng.random((7, 9)) < 0.4
+        tiles = raster.Tiles(mask, size)
+        w = 9 * size
+        rows = rng.integers(0, 7 * size, 600)
+        x_lo = rng.integers(0, w, 600)
+        length = np.minimum(rng.integers(0, 4 * size, 600), w - x_lo)
+        lo, n = tiles.cut(rows, x_lo, length)
+        for r, x0, k, a, m in zip(rows, x_lo, length, lo, n):
+            wanted = [c for c in range(x0, x0 + k) if mask[r // size, c // size]]
+            if not wanted:
+                assert m == 0
+                continue
+            first, last = wanted[0] // size * size, (wanted[-1] // size + 1) * size
+            assert (a, m) == (max(x0, first), min(x0 + k, last) - max(x0, first))
+        assert np.count_nonzero(n) > 100 and np.count_nonzero((n > 0) & (n < length)) > 20
