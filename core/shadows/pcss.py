@@ -174,7 +174,9 @@ class SoftFilter:
         centre (only a rim of the light reaches it; see :func:`soft_lookup`)
     """
 
-    def __init__(self, light, geometry, points, normals, mode, search, taps, seed):
+    def __init__(self, light, geometry, points, normals, mode, search, taps, seed, offsets=None):
+        """``offsets``: None, or the light's plane offsets of every triangle
+        (:func:`core.shadows.shadow_map.plane_offsets`, made once per light by its fit)."""
         self.light, self.mode = light, mode
         self.search, self.taps, self.seed = int(search), int(taps), int(seed)
         k = points.shape[1]
@@ -190,7 +192,7 @@ class SoftFilter:
         self.points = points
         self._axes = None if self.per_sample_axes else half_axes(light, points)
         d_r = light_depth(light, points)
-        d_min = nearest_caster_depth(light, geometry, points)
+        d_min = nearest_caster_depth(light, geometry, points, offsets)
         if isinstance(light, DirectionalLight):
             reach = np.maximum(d_r - d_min, 0.0)
             self.scale = reach if mode == "pcss" else 0.5 * reach
@@ -333,7 +335,7 @@ def light_depth(light, points):
     return np.sqrt(_norm2(v))
 
 
-def nearest_caster_depth(light, geometry, points):
+def nearest_caster_depth(light, geometry, points, offsets=None):
     """A lower bound of the depth (:func:`light_depth`) of every caster that can shade one of the
     samples ``points`` (3, K), float.
 
@@ -349,6 +351,7 @@ def nearest_caster_depth(light, geometry, points):
     within h + d T of the light's axis (h the light's half-diagonal, T the
     largest tan of a sample's angle off the axis), hence
     |x - c| <= d sqrt(1 + T^2) + h and d >= (|x - c| - h) / sqrt(1 + T^2).
+    ``offsets``: see :func:`nearest_caster_distance`.
     """
     valid = geometry.valid
     if not valid.any():
@@ -357,7 +360,7 @@ def nearest_caster_depth(light, geometry, points):
         return float(np.take(raster.blocked_product(geometry.positions, np.asarray(light.direction, dtype=np.float64)),
                              geometry.triangles[valid]).min())
     c = np.asarray(light.position, dtype=np.float64)
-    distance = nearest_caster_distance(c, geometry)
+    distance = nearest_caster_distance(c, geometry, offsets)
     if not isinstance(light, AreaLight):
         return distance
     direction = np.asarray(light.direction, dtype=np.float64)
@@ -377,20 +380,18 @@ def nearest_caster_depth(light, geometry, points):
     return max(plane, (distance - h) / math.sqrt(1.0 + t * t))
 
 
-def nearest_caster_distance(c, geometry):
+def nearest_caster_distance(c, geometry, offsets=None):
     """A lower bound of the distance from the point c (3,) to every valid triangle, float: per
-    triangle the larger of its plane's distance and its mesh's bounding box's."""
+    triangle the larger of its plane's distance and its mesh's bounding box's.  ``offsets``: None,
+    or :func:`core.shadows.shadow_map.plane_offsets` of c (made once per light, read here)."""
+    from .shadow_map import plane_gaps             # (shadow_map imports this module)
     valid = geometry.valid
     box = np.zeros(len(geometry.vertex_ranges))
-    for i, (v0, v1) in enumerate(geometry.vertex_ranges):           # per mesh
-        if v1 > v0:
-            pts = geometry.positions[v0:v1]
-            box[i] = np.sqrt((np.maximum(np.maximum(pts.min(axis=0) - c, c - pts.max(axis=0)), 0.0) ** 2).sum())
-    every = bool(valid.all())             # the common case: no copies of the (F, 3) normals
-    normal, plane_d, mesh = ((a if every else a[valid]) for a in (geometry.face_normal, geometry.plane_d,
-                                                                   geometry.mesh_id))
-    plane = np.abs(raster.blocked_product(normal, c) - plane_d)
-    return float(np.maximum(box[mesh], plane).min())
+    for i, bounds in enumerate(geometry.mesh_bounds):             # per mesh: its box's distance
+        if bounds is not None:
+            box[i] = np.sqrt((np.maximum(np.maximum(bounds[0] - c, c - bounds[1]), 0.0) ** 2).sum())
+    mesh = geometry.mesh_id if valid.all() else geometry.mesh_id[valid]
+    return float(np.maximum(np.take(box, mesh), plane_gaps(geometry, c, offsets)).min())
 
 
 # --------------------------------------------------------------------------

@@ -150,7 +150,7 @@ def virtual_camera(camera, light, geometry, points):
     return clip_from_camera @ camera_from_world, shift, near
 
 
-def ndc_casters(geometry, light, clip_from_world, orientation, progress=None, cutout=None):
+def ndc_casters(geometry, light, clip_from_world, orientation, progress=None, cutout=None, offsets=None):
     """:class:`~core.shadows.shadow_map.Casters` in the virtual camera's homogeneous clip space.
 
     Triangles wholly before the near plane cannot cast onto a visible sample
@@ -159,6 +159,7 @@ def ndc_casters(geometry, light, clip_from_world, orientation, progress=None, cu
     see :func:`core.shadows.shadow_map.caster_triangles`.  ``progress(fraction,
     message)``: called between its passes over the vertices and triangles.
     ``cutout``: the scene's :class:`core.alpha.Cutout` (None: no alpha-tested casters).
+    ``offsets``: None, or :func:`core.shadows.shadow_map.plane_offsets` of a point light's centre.
     """
     def report(fraction):
         if progress is not None:
@@ -166,7 +167,7 @@ def ndc_casters(geometry, light, clip_from_world, orientation, progress=None, cu
 
     vertices = raster.clip_coordinates(clip_from_world, geometry.positions)
     report(0.2)
-    ids = sm.caster_triangles(geometry, light, orientation)
+    ids = sm.caster_triangles(geometry, light, orientation, offsets)
     tri = geometry.triangles[ids]
     report(0.6)
     d = (vertices[:, 2] + vertices[:, 3])[tri]          # >= 0 in front of the near plane
@@ -261,8 +262,13 @@ def light_maps(light, camera, geometry, world_points, world_normals, opts, orien
     m, shift, near = virtual_camera(camera, light, geometry, world_points)
     notes = [f"virtual camera shifted back by {shift:.4g}, near plane {near:.4g}"]
     report(0.1)
+    # The planes' offsets from a point light's centre (one pass over every triangle), for the
+    # casters' culling and the soft filter's nearest caster alike (made when one of them reads it).
+    offsets = None
+    if not isinstance(light, DirectionalLight) and (np.any(orientation) or pcss.is_soft(light, opts["filter"])):
+        offsets = sm.plane_offsets(geometry, light.position)
     tris = ndc_casters(geometry, light, m, orientation,
-                       None if progress is None else lambda f, msg: progress(0.1 + 0.6 * f, msg), cutout)
+                       None if progress is None else lambda f, msg: progress(0.1 + 0.6 * f, msg), cutout, offsets)
     report(0.7)
     points = to_ndc(m, world_points)
     normals = planes_to_ndc(m, world_points, world_normals)
@@ -291,7 +297,7 @@ def light_maps(light, camera, geometry, world_points, world_normals, opts, orien
                           notes + ["directional in post-perspective space (orthographic map)"])
         _set_bias(lm, nudged)
         lm.world_tan = world_tan
-        _set_soft(lm, light, geometry, world_points, world_normals, m, opts)
+        _set_soft(lm, light, geometry, world_points, world_normals, m, opts, offsets)
         return lm, tris
     q = xyz / w
     reverse = w < 0
@@ -324,16 +330,17 @@ def light_maps(light, camera, geometry, world_points, world_normals, opts, orien
                           notes + ["the light sees the samples over more than 60 degrees: cube map in NDC"])
     _set_bias(lm, nudged)
     lm.world_tan = world_tan
-    _set_soft(lm, light, geometry, world_points, world_normals, m, opts)
+    _set_soft(lm, light, geometry, world_points, world_normals, m, opts, offsets)
     return lm, tris
 
 
-def _set_soft(lm, light, geometry, world_points, world_normals, clip_from_world, opts):
-    """The soft filter of a light with a size (:mod:`core.shadows.pcss`), looked up in NDC."""
+def _set_soft(lm, light, geometry, world_points, world_normals, clip_from_world, opts, offsets=None):
+    """The soft filter of a light with a size (:mod:`core.shadows.pcss`), looked up in NDC (``offsets``:
+    see :func:`ndc_casters`)."""
     lm.world_points, lm.clip_from_world = world_points, clip_from_world
     if pcss.is_soft(light, opts["filter"]):
         lm.soft = pcss.SoftFilter(light, geometry, world_points, world_normals, opts["filter"], opts["search"],
-                                  opts["taps"], opts["seed"])
+                                  opts["taps"], opts["seed"], offsets)
         lm.notes.append(f"{opts['filter']} in post-perspective space: the kernel by the map's Jacobian at each "
                         "sample, the blockers carried back to world space (no cone test in the search)")
 
@@ -367,7 +374,7 @@ def maps_and_casters(light, camera, geometry, points, normals, opts, orientation
         warnings.warn(f"psm: light {light.name!r}: {reason}", PSMWarning, stacklevel=4)
         lm = sm.light_maps(light, geometry, points, normals, opts)
         lm.notes.insert(0, f"fallback: {reason}")
-        return lm, sm.world_casters(geometry, light, orientation, cutout)
+        return lm, sm.world_casters(geometry, light, orientation, cutout, lm.caster_offsets)
     return light_maps(light, camera, geometry, points, normals, opts, orientation, progress, cutout)
 
 

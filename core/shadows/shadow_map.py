@@ -828,6 +828,8 @@ class LightMaps:
     world_points : (3, K) float64, the samples in world space (``points`` for world maps)
     clip_from_world : None (the maps' space is the world), or (4, 4) float64,
         the homogeneous transform into the maps' space (PSM's virtual camera)
+    caster_offsets : None, or (F,) float64, :func:`plane_offsets` of a point, spot or area light's
+        centre, made by its fit and read again by its casters (:func:`world_casters`)
     """
 
     def __init__(self, light, maps, kind, points, normals, face, bias_constant, notes=None, world_tan=None):
@@ -840,6 +842,7 @@ class LightMaps:
         self.soft = None
         self.world_points = points
         self.clip_from_world = None
+        self.caster_offsets = None
 
     def __len__(self):
         return self.points.shape[1]
@@ -1184,7 +1187,7 @@ class LightMaps:
 # standard shadow maps in world space
 # --------------------------------------------------------------------------
 
-def caster_triangles(geometry, light, orientation):
+def caster_triangles(geometry, light, orientation, offsets=None):
     """Indices of the valid triangles that can be nearest to ``light``, (F',) int64.
 
     On a closed mesh wound outwards the surface nearest to a light outside it
@@ -1194,31 +1197,51 @@ def caster_triangles(geometry, light, orientation):
     a mesh whose bounding box holds a point or spot light keeps every face
     too (the light may be inside it).  ``orientation`` (M,) int64: per mesh
     +1 closed and wound outwards, -1 inwards, 0 open
-    (:func:`core.shadows.volume.closed_orientation`).
+    (:func:`core.shadows.volume.closed_orientation`).  ``offsets``: None, or
+    :func:`plane_offsets` of the light's position (made once per light, its fit's too).
     """
     orient = orientation
     sign = orient[geometry.mesh_id]
     if not isinstance(light, DirectionalLight):
         lp = np.asarray(light.position)
-        for i, (v0, v1) in enumerate(geometry.vertex_ranges):   # per mesh
-            if orient[i] != 0 and v1 > v0:
-                pts = geometry.positions[v0:v1]
-                if np.all(pts.min(0) <= lp) and np.all(lp <= pts.max(0)):
-                    sign = np.where(geometry.mesh_id == i, 0, sign)
+        for i, bounds in enumerate(geometry.mesh_bounds):   # per mesh
+            if orient[i] != 0 and bounds is not None and np.all(bounds[0] <= lp) and np.all(lp <= bounds[1]):
+                sign = np.where(geometry.mesh_id == i, 0, sign)
     if not sign.any():
         return np.nonzero(geometry.valid)[0]
     if isinstance(light, DirectionalLight):
         facing = raster.blocked_product(geometry.face_normal, -np.asarray(light.direction))
     else:
-        facing = raster.blocked_product(geometry.face_normal, np.asarray(light.position)) - geometry.plane_d
+        facing = plane_offsets(geometry, light.position) if offsets is None else offsets
     keep = geometry.valid & ((sign == 0) | (facing * sign > 0))
     return np.nonzero(keep)[0]
 
 
-def world_casters(geometry, light, orientation, cutout=None):
+def plane_offsets(geometry, position):
+    """n . c - d (F,) float64 of every triangle's plane for the point c = ``position`` (3,): the signed
+    distance of a point light from each plane.  A light's fit (:func:`depth_range`,
+    :func:`core.shadows.pcss.nearest_caster_distance`) and its casters (:func:`caster_triangles`)
+    read the same array, made once per light (a pass over every triangle)."""
+    return raster.blocked_product(geometry.face_normal, np.asarray(position, dtype=np.float64)) - geometry.plane_d
+
+
+def plane_gaps(geometry, position, offsets=None):
+    """|n . c - d| (F',) float64 of the valid triangles' planes for the point c = ``position``: from
+    ``offsets`` (:func:`plane_offsets`) when every triangle is valid, else over the valid ones (as
+    before: their own product, the same values in any block of rows)."""
+    if offsets is not None and geometry.valid.all():
+        return np.abs(offsets)
+    valid = geometry.valid
+    every = bool(valid.all())
+    normal, plane_d = (geometry.face_normal, geometry.plane_d) if every else (geometry.face_normal[valid],
+                                                                           geometry.plane_d[valid])
+    return np.abs(raster.blocked_product(normal, np.asarray(position, dtype=np.float64)) - plane_d)
+
+
+def world_casters(geometry, light, orientation, cutout=None, offsets=None):
     """:class:`Casters` of a standard map: world vertices (w = 1) and the light's caster triangles
-    (``cutout``: the scene's :class:`core.alpha.Cutout`, or None)."""
-    ids = caster_triangles(geometry, light, orientation)
+    (``cutout``: the scene's :class:`core.alpha.Cutout`, or None; ``offsets``: see :func:`caster_triangles`)."""
+    ids = caster_triangles(geometry, light, orientation, offsets)
     alpha = None if cutout is None else AlphaCasters(cutout, ids)
     return Casters(geometry.homogeneous, np.take(geometry.triangles, ids, axis=0), alpha=alpha)
 
@@ -1228,7 +1251,7 @@ def _bounds_corners(bounds):
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
-def depth_range(position, points, geometry):
+def depth_range(position, points, geometry, offsets=None):
     """(near, far) of a point or spot light's perspective maps for the samples (3, K).
 
     far = :func:`receiver_far`; near = NEAR_FRACTION x far, or a quarter of
@@ -1236,13 +1259,12 @@ def depth_range(position, points, geometry):
     when that is smaller (a quarter of a lower bound of every caster's
     distance: a lower bound of its view depth within 75 degrees of a map's
     axis), but not below NEAR_MIN_FRACTION x far.  See the module docstring.
+    ``offsets``: None, or :func:`plane_offsets` of ``position``.
     """
     far = receiver_far(position, points)
     near = NEAR_FRACTION * far
     if geometry.valid.any():
-        n = geometry.face_normal[geometry.valid]
-        gap = np.abs(raster.blocked_product(n, position) - geometry.plane_d[geometry.valid])
-        near = min(near, 0.25 * float(gap.min()))
+        near = min(near, 0.25 * float(plane_gaps(geometry, position, offsets).min()))
     return max(near, NEAR_MIN_FRACTION * far), far
 
 
@@ -1336,9 +1358,12 @@ def light_maps(light, geometry, points, normals, opts):
     res, pcf = opts["resolution"], opts["pcf"]
     k = points.shape[1]
     soft = None
+    # The planes' offsets from a point light's centre, one pass over every triangle shared by the
+    # near plane, the soft filter's nearest caster and the casters (LightMaps.caster_offsets).
+    offsets = None if isinstance(light, DirectionalLight) else plane_offsets(geometry, light.position)
     if pcss.is_soft(light, opts["filter"]):
         soft = pcss.SoftFilter(light, geometry, points, normals, opts["filter"], opts["search"], opts["taps"],
-                               opts["seed"])
+                               opts["seed"], offsets)
     if isinstance(light, DirectionalLight):
         axes = np.empty((3, k))
         m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf, axes=axes,
@@ -1348,10 +1373,11 @@ def light_maps(light, geometry, points, normals, opts):
                        [f"orthographic {res}^2 fitted to the visible samples"])
         lm.axes = axes
         lm.soft = soft
+        lm.caster_offsets = offsets
         return lm
     c = constant_bias(light, points, opts["bias_constant"])
     position = np.asarray(light.position, dtype=np.float64)
-    near, far = depth_range(position, points, geometry)
+    near, far = depth_range(position, points, geometry, offsets)
     if isinstance(light, SpotLight) and light.cutoff_deg <= SPOT_CUBE_CUTOFF_DEG:
         tan_half = math.tan(math.radians(light.cutoff_deg))
         view = view_from_world(position, light.direction)
@@ -1362,6 +1388,7 @@ def light_maps(light, geometry, points, normals, opts):
         lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
                        [f"perspective {res}^2, field of view {2 * light.cutoff_deg:g} deg (the cone)"])
         lm.soft = soft
+        lm.caster_offsets = offsets
         return lm
     if soft is not None and isinstance(light, AreaLight):
         view = view_from_world(position, light.direction, light.axis_y)
@@ -1376,6 +1403,7 @@ def light_maps(light, geometry, points, normals, opts):
                            [f"perspective {res}^2 along the area light's normal, half-angle "
                             f"{math.degrees(math.atan(tan_half)):.1f} deg (fitted to the samples)"])
             lm.soft = soft
+            lm.caster_offsets = offsets
             return lm
     cres = opts["cube_resolution"]
     notes = [f"cube map 6 x {cres}^2"]
@@ -1393,13 +1421,14 @@ def light_maps(light, geometry, points, normals, opts):
     maps = cube_maps(position, near, far, cres, pcf, widen=widen)
     lm = LightMaps(light, maps, "cube", points, normals, face, c, notes)
     lm.soft = soft
+    lm.caster_offsets = offsets
     return lm
 
 
 def prepare_light(light, geometry, points, normals, opts, orientation):
     """Rendered (whole) :class:`LightMaps` of one light for the given world-space samples (3, K)."""
     lm = light_maps(light, geometry, points, normals, opts)
-    return lm.render(world_casters(geometry, light, orientation))
+    return lm.render(world_casters(geometry, light, orientation, offsets=lm.caster_offsets))
 
 
 def set_sample_ids(lm, samples, count):
@@ -1437,7 +1466,8 @@ class ShadowMaps(Technique):
         with self.state.timings.stage("shadow_map: fit and casters"):
             orientation = self.state.closed_orientation()
             # One pass over every triangle that reports nothing: beside a reporting thread.
-            casters = threads.beating(lambda _: world_casters(self.geometry, lm.light, orientation, self.cutout),
+            casters = threads.beating(lambda _: world_casters(self.geometry, lm.light, orientation, self.cutout,
+                                                              lm.caster_offsets),
                                       progress, message, first=False)
         return self.lookup(lm, casters, progress, message)
 
