@@ -188,9 +188,11 @@ class SoftFilter:
         self.shape = "square" if isinstance(light, AreaLight) and light.shape in ("square", "rectangle") \
             else "disk"
         # A sphere's axes differ per sample: made per block of samples on the render's threads
-        # (axes), not here in one pass; an area light's and a sun's are one pair, repeated.
+        # (axes), not here in one pass; an area light's and a sun's are one pair (block_axes), repeated
+        # per sample only where a (3, K) row is asked for (e1, e2).
         self.points = points
-        self._axes = None if self.per_sample_axes else half_axes(light, points)
+        self._axes = None
+        self._pair = None if self.per_sample_axes else constant_axes(light)
         d_r = light_depth(light, points)
         d_min = nearest_caster_depth(light, geometry, points, offsets)
         if isinstance(light, DirectionalLight):
@@ -223,6 +225,14 @@ class SoftFilter:
             self._axes = half_axes(self.light, self.points)
         return self._axes
 
+    def block_axes(self, sel):
+        """The half-axes (e1, e2) of the samples ``sel`` (a slice, or indices): (3, 1) columns when they
+        are the same for every sample (an area light, a sun: the values :attr:`e1` repeats), else
+        :meth:`axes`.  Elementwise arithmetic on them gives each sample what its own column would."""
+        if self._pair is not None:
+            return tuple(e[:, None] for e in self._pair)
+        return self.axes(sel)
+
     def axes(self, sel):
         """The half-axes (e1, e2) (3, k) of the samples ``sel`` (a slice, or indices): per sample
         (elementwise), the values of :attr:`e1` and :attr:`e2` there."""
@@ -252,7 +262,7 @@ class SoftFilter:
 
         def reach(idx):               # the samples idx's exact extent in tan units (elementwise: the same values)
             p, v = np.take(points, idx, axis=1), tuple(np.take(c, idx) for c in view)
-            e1, e2 = self.axes(idx if sel is None else np.take(sel, idx))
+            e1, e2 = self.block_axes(idx if sel is None else np.take(sel, idx))
             k1u, k1v, k2u, k2v = probe.texel_jacobian(p, e1, e2, v)
             si = np.take(s, idx)
             ex = si * (np.abs(k1u) + np.abs(k2u)) * per_texel
@@ -301,17 +311,24 @@ def axes_length(light):
     return 2.0 * light.radius
 
 
+def constant_axes(light):
+    """The half-axes e1, e2 (3,) float64 of an area light or a sun, the same at every sample (None for
+    a point or spot light's sphere, whose axes turn with the sample)."""
+    if isinstance(light, AreaLight):
+        return 0.5 * light.size * np.asarray(light.axis_x), 0.5 * light.size_y * np.asarray(light.axis_y)
+    if isinstance(light, DirectionalLight):      # one frame (elementwise: each sample's)
+        t, b = light_samples._frame(np.asarray(light.direction, dtype=np.float64)[:, None])
+        size = math.tan(math.radians(0.5 * light.angle_deg))
+        return (size * t)[:, 0], (size * b)[:, 0]
+    return None
+
+
 def half_axes(light, points):
     """The shape's half-axes e1, e2 (3, K) at the samples ``points`` (3, K) (module docstring)."""
     k = points.shape[1]
-    if isinstance(light, AreaLight):
-        e1 = np.repeat((0.5 * light.size * np.asarray(light.axis_x))[:, None], k, axis=1)
-        e2 = np.repeat((0.5 * light.size_y * np.asarray(light.axis_y))[:, None], k, axis=1)
-        return e1, e2
-    if isinstance(light, DirectionalLight):      # one frame (elementwise: each sample's), repeated
-        t, b = light_samples._frame(np.asarray(light.direction, dtype=np.float64)[:, None])
-        size = math.tan(math.radians(0.5 * light.angle_deg))
-        return np.repeat(size * t, k, axis=1), np.repeat(size * b, k, axis=1)
+    pair = constant_axes(light)
+    if pair is not None:                          # one pair, repeated
+        return tuple(np.repeat(e[:, None], k, axis=1) for e in pair)
     v = points - np.asarray(light.position, dtype=np.float64)[:, None]
     w = v / np.maximum(np.sqrt(_norm2(v)), 1e-300)
     t, b = light_samples._frame(w)
@@ -604,6 +621,12 @@ def _halved(a, op, band=128):
     return out
 
 
+def _per_sample(a, k, dtype):
+    """``a`` as a (k,) array of ``dtype`` (a (1,) or scalar value repeated)."""
+    a = np.asarray(a, dtype=dtype)
+    return a if a.shape == (k,) else np.repeat(a.reshape(-1)[:1], k)
+
+
 class Block:
     """One block of samples in one map: what every tap of them needs.
 
@@ -625,9 +648,12 @@ class Block:
         bias = bias_constant + bias_slope * 0.5 * (np.abs(gu) + np.abs(gv))
         # float32 (world maps): texel coordinates to 2^-10 texel at 16384, depths to 6e-8 relative,
         # far below the bias; the flat texel index is formed in int64.
+        # (An orthographic map's kernel of a light whose axes are the same at every sample: (1,) each,
+        # repeated per sample.)
         fields = (terms.u, terms.v, self.sign * terms.order, gu, gv, bias) + tuple(kernel)
+        k = len(terms.u)
         (self.u, self.v, self.depth, self.gu, self.gv, self.bias,
-         self.k1u, self.k1v, self.k2u, self.k2v) = (np.asarray(f, dtype=dtype) for f in fields)
+         self.k1u, self.k1v, self.k2u, self.k2v) = (_per_sample(f, k, dtype) for f in fields)
         self.lift0 = np.asarray(gu * (0.5 - terms.u) + gv * (0.5 - terms.v), dtype=dtype)
         self.perspective = m.projection == "perspective"
 

@@ -567,10 +567,9 @@ class DepthMap:
         normals (3, K) of the map's space): what ``_slope`` gives, with signs (v runs down).
         ``view``, ``n``: the points' and normals' view coordinates, when the caller has them.
         """
-        view = self._view(points) if view is None else view
         nx, ny, nz = self._rotate(normals) if n is None else n
         if self.projection == "perspective":
-            vx, vy, vz = view
+            vx, vy, vz = self._view(points) if view is None else view
             depth = np.maximum(-vz, 1e-300)
             denom = (nx * vx + ny * vy) / depth - nz
             denom = np.where(denom < 0, np.minimum(denom, -1e-12), np.maximum(denom, 1e-12))
@@ -583,7 +582,9 @@ class DepthMap:
     def texel_jacobian(self, points, e1, e2, view=None):
         """Texel vectors (d u, d v) of the world vectors e1, e2 (3, K) at points (3, K) of the map's
         space: the projection's exact derivative, (k1u, k1v, k2u, k2v) (K,) each (``view``: the
-        points' view coordinates, when the caller has them)."""
+        points' view coordinates, when the caller has them).  e1, e2 may be (3, 1) columns, the same
+        vectors at every point (each point's values are those of its own column; an orthographic
+        map's are then (1,) each)."""
         half_res = 0.5 * self.resolution
         out = []
         if self.projection == "perspective":
@@ -605,11 +606,11 @@ class DepthMap:
         """What a soft lookup needs of points and unit normals (3, K) of the map's space with the
         world half-axes e1, e2 (3, K): (LookupTerms without the unsigned slopes, the signed
         slopes, the texel Jacobian of e1 and e2), the points' view coordinates computed once."""
-        if self.projection != "perspective":
-            terms = self.lookup_terms(points, normals)
-            return terms, self.signed_slopes(points, normals), self.texel_jacobian(points, e1, e2)
-        view = self._view(points)
         n = self._rotate(normals)
+        if self.projection != "perspective":        # (no view coordinates: the terms are affine)
+            terms = self.lookup_terms(points, normals, n=n)
+            return terms, self.signed_slopes(points, normals, n=n), self.texel_jacobian(points, e1, e2)
+        view = self._view(points)
         u, v, order, front = self._texels(*view)
         vx, vy, vz = view
         length = np.sqrt(np.maximum(vx * vx + vy * vy + vz * vz, 1e-300))
@@ -627,7 +628,7 @@ class DepthMap:
             vx, vy = vx / depth, vy / depth
         return (vx, vy, view) if with_view else (vx, vy)
 
-    def lookup_terms(self, points, normals, axes=None):
+    def lookup_terms(self, points, normals, axes=None, n=None):
         """:class:`LookupTerms` of points and unit normals (3, K) of the map's space.
 
         u, v, order, front (as :meth:`project`), gu, gv (the depth slopes per
@@ -636,9 +637,10 @@ class DepthMap:
         world, or any space a rotation away from it).
         ``axes`` (orthographic maps): the points' coordinates along the
         view's axes, (3, K) rows without the view's translation, when the
-        caller has them already (:func:`orthographic_fit` does).
+        caller has them already (:func:`orthographic_fit` does); ``n``: the normals' view
+        coordinates, when the caller has them.
         """
-        n = self._rotate(normals)
+        n = self._rotate(normals) if n is None else n
         if self.projection == "orthographic":
             # Texel coordinates and order depth are affine in the points: one combined
             # row each (what _texels of _view gives, in fewer passes); the light
@@ -963,7 +965,7 @@ class LightMaps:
         """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m`` (its arrays ``dtype``)."""
         soft = self.soft
         points, normals = _pick(self.points, sel, axis=1), _pick(self.normals, sel, axis=1)
-        e1, e2 = soft.axes(slice(None) if sel is None else sel)
+        e1, e2 = soft.block_axes(slice(None) if sel is None else sel)    # (3, 1) when the same for all
         if self.clip_from_world is None:
             terms, slopes, kernel = m.soft_terms(points, normals, e1, e2)
         else:        # PSM: the kernel through the virtual camera's projection, by central differences

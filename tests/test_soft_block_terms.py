@@ -1,0 +1,89 @@
+"""The soft lookups' blocks from their shortcuts against the plain per-sample rows.
+
+An area light's and a sun's half-axes are one pair for every sample: the
+blocks take them as (3, 1) columns (SoftFilter.block_axes) instead of
+(3, K) rows repeated per sample, and an orthographic map's terms rotate the
+normals once.  Every Block field must be the one the repeated rows and the
+plain DepthMap calls give, to the bit, for world maps and PSM's.
+"""
+
+import numpy as np
+import pytest
+from scenes import box, camera, ground, sphere
+
+import core
+from core.shadows import pcss, psm
+from core.shadows import shadow_map as sm
+
+LIGHTS = {
+    "area": core.AreaLight((0.3, 0.1, 3.5), (0.05, -0.1, -1.0), size=1.2, size_y=0.6, shape="rectangle"),
+    "disk": core.AreaLight((0.3, 0.1, 3.5), (0.0, 0.0, -1.0), size=0.8, shape="disk"),
+    "sun": core.DirectionalLight((0.4, 0.5, -1.0), angle_deg=8.0),
+    "spot": core.SpotLight((1.0, -1.0, 4.0), (-0.2, 0.2, -1.0), cutoff_deg=40.0, radius=0.3),
+}
+
+
+def _maps(light, technique):
+    scene = core.Scene([ground(8.0, 4), box(1.0, (0, 0, 0.5)), sphere(0.5, (1.5, 0.8, 0.6), 16, 8)],
+                       [core.Material()], [light], camera((5, -6, 5), (0, 0, 0.3), 96, 72))
+    renderer = core.Renderer(scene, threads=1)
+    geometry, surface = renderer.base_geometry, renderer.surface()
+    state = core.shadows.ShadowState(scene, geometry, surface)
+    opts = core.shadows.validated_options({"shadow_filter": "pcss", "shadow_map_resolution": 256,
+                                           "psm_resolution": 256})
+    reached = state.reach(opts["terminator_offset"])
+    samples = core.shadows.reached_samples(surface, reached[0], None, light)
+    if technique == "psm":
+        lm, _ = psm.maps_and_casters(light, scene.camera, geometry, samples.position, samples.normal,
+                                     psm.read_options(opts), state.closed_orientation())
+        return lm
+    return sm.light_maps(light, geometry, samples.position, samples.normal, sm.read_options(opts))
+
+
+def _plain_block(lm, m, sel, dtype):
+    """The Block as made from (3, K) rows of the half-axes and the plain DepthMap calls."""
+    points, normals = sm._pick(lm.points, sel, axis=1), sm._pick(lm.normals, sel, axis=1)
+    e1, e2 = lm.soft.axes(slice(None) if sel is None else sel)
+    assert e1.shape == points.shape
+    if lm.clip_from_world is None:
+        terms = m.lookup_terms(points, normals)._replace(gu=None, gv=None)
+        slopes = m.signed_slopes(points, normals)
+        kernel = m.texel_jacobian(points, e1, e2)
+    else:
+        terms, slopes = lm.lookup_terms(m, sel), m.signed_slopes(points, normals)
+        kernel = pcss.kernel_texels(lambda p: m.project(lm.to_space(p))[:2],
+                                    sm._pick(lm.world_points, sel, axis=1), e1, e2)
+    return pcss.Block(m, terms, slopes, lm.bias(sel), 1.0, kernel, dtype)
+
+
+@pytest.mark.parametrize("technique", ["shadow_map", "psm"])
+@pytest.mark.parametrize("name", sorted(LIGHTS))
+def test_a_block_holds_what_the_plain_rows_give(name, technique):
+    lm = _maps(LIGHTS[name], technique)
+    assert lm.soft is not None and len(lm) > 100
+    dtype = np.float32 if lm.clip_from_world is None else np.float64
+    e1, e2 = lm.soft.block_axes(slice(None))
+    assert e1.shape == ((3, 1) if name != "spot" else (3, len(lm)))
+    checked = 0
+    for m, sel_all in lm.per_map():
+        for sel in lm.soft_blocks(sel_all, 2):
+            fast, plain = lm.soft_block(m, sel, 1.0, dtype), _plain_block(lm, m, sel, dtype)
+            for field in pcss.Block.FIELDS:
+                a, b = getattr(fast, field), getattr(plain, field)
+                assert a.shape == b.shape and a.dtype == b.dtype, field
+                np.testing.assert_array_equal(a, b, err_msg=field)
+            checked += 1
+    assert checked
+
+
+def test_one_column_of_axes_is_each_samples_own():
+    lm = _maps(LIGHTS["sun"], "shadow_map")
+    m = lm.maps[0]
+    points = lm.points
+    e1, e2 = lm.soft.block_axes(slice(None))
+    column = m.texel_jacobian(points, e1, e2)
+    rows = m.texel_jacobian(points, *lm.soft.axes(slice(None)))
+    for c, r in zip(column, rows):
+        assert c.shape == (1,) and r.shape == (len(lm),)
+        np.testing.assert_array_equal(np.broadcast_to(c, r.shape), r)
+        assert np.all(r != 0) or np.all(r == 0)
