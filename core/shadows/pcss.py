@@ -1039,23 +1039,64 @@ def region_tiles(resolution, blocks, size, narrowing=False):
     n = -(-resolution // size)
     side = n + 1
     layout = DepthPyramid.layout(resolution) if narrowing else None
+    shift = size.bit_length() - 1 if size & (size - 1) == 0 else None     # size = 2^shift
+    last = (resolution - 1) // size
+
+    def tile(c, d):
+        """clip(floor(c + d), 0, resolution - 1) // size (k,) intp, ``c`` (k,) float64 overwritten: for
+        a size 2^shift as floor((c + d) / size) clipped to the last tile (the same integers: the
+        division by a power of two is exact, and floor(floor(x) / size) = floor(x / size))."""
+        c += d
+        if shift is None:
+            return np.clip(np.floor(c), 0, resolution - 1).astype(np.intp) // size
+        c *= 1.0 / size
+        np.floor(c, out=c)
+        np.maximum(c, 0.0, out=c)
+        np.minimum(c, last, out=c)
+        return c.astype(np.intp)
 
     def corners(item):               # one block's boxes as +-1 counts at their corners (integers)
         blk, scale = item
-        grid = np.zeros(side * side, dtype=np.int64)
-        ru, rv = blk.extent(scale)
         ok = blk.front & np.isfinite(blk.u) & np.isfinite(blk.v)
-        u, v, ru, rv = (np.asarray(x[ok], dtype=np.float64) for x in (blk.u, blk.v, ru, rv))
-        x0, x1, y0, y1 = (np.clip(np.floor(c + d), 0, resolution - 1).astype(np.int64) // size
-                          for c, d in ((u - ru, -1.0), (u + ru, 1.0), (v - rv, -1.0), (v + rv, 1.0)))
-        keep = (u + ru >= -1) & (u - ru < resolution + 1) & (v + rv >= -1) & (v - rv < resolution + 1)
-        x0, x1, y0, y1 = x0[keep], x1[keep] + 1, y0[keep], y1[keep] + 1
+        # The half-extents as Block.extent forms them (the kernel's dtype, then x scale), and the box's
+        # ends, each once (float64; u, v converted exactly).  Out of the map, behind the view, NaN or an
+        # infinite u, v: not kept (every comparison of a NaN end is False; an infinite u gives an
+        # infinite or NaN end on the map's far side).
+        ax, ay = np.abs(blk.k1u), np.abs(blk.k1v)
+        ax += np.abs(blk.k2u)
+        ay += np.abs(blk.k2v)
+        ru, rv = scale * ax, scale * ay
+        lo_u, hi_u = np.subtract(blk.u, ru, dtype=np.float64), np.add(blk.u, ru, dtype=np.float64)
+        lo_v, hi_v = np.subtract(blk.v, rv, dtype=np.float64), np.add(blk.v, rv, dtype=np.float64)
+        keep = ok & (hi_u >= -1) & (lo_u < resolution + 1) & (hi_v >= -1) & (lo_v < resolution + 1)
+        if not keep.all():
+            at = np.flatnonzero(keep)
+            lo_u, hi_u, lo_v, hi_v = (np.take(a, at) for a in (lo_u, hi_u, lo_v, hi_v))
+        boxes = [tile(lo_u, -1.0), tile(hi_u, 1.0), tile(lo_v, -1.0), tile(hi_v, 1.0)]
+        boxes[1] += 1
+        boxes[3] += 1
         if narrowing:                # texel ends (excluded) to tiles (their ends excluded)
             nx0, nx1, ny0, ny1 = narrowing_boxes(blk, scale, layout, ok)
-            x0, y0 = np.concatenate([x0, nx0 // size]), np.concatenate([y0, ny0 // size])
-            x1, y1 = np.concatenate([x1, -(-nx1 // size)]), np.concatenate([y1, -(-ny1 // size)])
-        for flat, sign in ((y0 * side + x0, 1), (y0 * side + x1, -1), (y1 * side + x0, -1), (y1 * side + x1, 1)):
-            grid += sign * np.bincount(flat, minlength=side * side)
+            if len(nx0) > 1:         # pyramid blocks: neighbours mostly read the same ones (once is enough)
+                new = nx0[1:] != nx0[:-1]
+                for c in (nx1, ny0, ny1):
+                    new |= c[1:] != c[:-1]
+                at = np.flatnonzero(new)
+                at += 1
+                at = np.concatenate([[0], at])
+                nx0, nx1, ny0, ny1 = (np.take(c, at) for c in (nx0, nx1, ny0, ny1))
+            if shift is None:
+                wide = [nx0 // size, -(-nx1 // size), ny0 // size, -(-ny1 // size)]
+            else:                    # (whole numbers >= 0: shifts are the floor divisions)
+                wide = [nx0 >> shift, (nx1 + (size - 1)) >> shift, ny0 >> shift, (ny1 + (size - 1)) >> shift]
+            boxes = [np.concatenate([a, b.astype(np.intp)]) for a, b in zip(boxes, wide)]
+        x0, x1, y0, y1 = boxes
+        y0 *= side
+        y1 *= side
+        grid = np.bincount(x0 + y0, minlength=side * side)
+        grid -= np.bincount(x1 + y0, minlength=side * side)
+        grid -= np.bincount(x0 + y1, minlength=side * side)
+        grid += np.bincount(x1 + y1, minlength=side * side)
         return grid
     grid = np.zeros(side * side, dtype=np.int64)
     for g in threads.parallel_map(corners, blocks, threads.current()):
