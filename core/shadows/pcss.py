@@ -182,9 +182,14 @@ class SoftFilter:
         k = points.shape[1]
         self.sample_ids = np.arange(k, dtype=np.int64)
         self.rim_only = None
+        rows = None
         if isinstance(light, AreaLight):
-            to_centre = np.asarray(light.position, dtype=np.float64)[:, None] - points
-            self.rim_only = (normals * to_centre).sum(axis=0) <= 0
+            # The samples from the centre, v = p - c, and their depth along the light's normal, made once
+            # (light_depth's, nearest_caster_depth's).  The rim: n . (c - p) <= 0, i.e. n . v >= 0 (the
+            # same sums negated, exactly).
+            v = points - np.asarray(light.position, dtype=np.float64)[:, None]
+            rows = v, raster.blocked_product(np.asarray(light.direction), v)
+            self.rim_only = normals[0] * v[0] + normals[1] * v[1] + normals[2] * v[2] >= 0
         self.shape = "square" if isinstance(light, AreaLight) and light.shape in ("square", "rectangle") \
             else "disk"
         # A sphere's axes differ per sample: made per block of samples on the render's threads
@@ -193,8 +198,8 @@ class SoftFilter:
         self.points = points
         self._axes = None
         self._pair = None if self.per_sample_axes else constant_axes(light)
-        d_r = light_depth(light, points)
-        d_min = nearest_caster_depth(light, geometry, points, offsets)
+        d_r = light_depth(light, points) if rows is None else rows[1]
+        d_min = nearest_caster_depth(light, geometry, points, offsets, rows)
         if isinstance(light, DirectionalLight):
             reach = np.maximum(d_r - d_min, 0.0)
             self.scale = reach if mode == "pcss" else 0.5 * reach
@@ -252,12 +257,13 @@ class SoftFilter:
             return d_r - d_b
         return (d_r - d_b) / np.maximum(d_b, 1e-300)
 
-    def widen(self, probe, base, points, sel=None):
+    def widen(self, probe, base, points, sel=None, image=None):
         """The factor (1 .. MAX_WIDEN) by which a perspective map like ``probe`` (a DepthMap; its
         field of view does not matter) of half-width ``base`` (tan units) must grow to hold the
-        search regions of the samples ``sel`` (None: all), whose world rows are ``points`` (3, k)."""
+        search regions of the samples ``sel`` (None: all), whose world rows are ``points`` (3, k).
+        ``image``: ``probe.image(points, with_view=True)``, when the caller has it."""
         s = self.scale if sel is None else self.scale[sel]
-        x, y, view = probe.image(points, with_view=True)
+        x, y, view = probe.image(points, with_view=True) if image is None else image
         per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
 
         def reach(idx):               # the samples idx's exact extent in tan units (elementwise: the same values)
@@ -352,7 +358,7 @@ def light_depth(light, points):
     return np.sqrt(_norm2(v))
 
 
-def nearest_caster_depth(light, geometry, points, offsets=None):
+def nearest_caster_depth(light, geometry, points, offsets=None, rows=None):
     """A lower bound of the depth (:func:`light_depth`) of every caster that can shade one of the
     samples ``points`` (3, K), float.
 
@@ -368,7 +374,8 @@ def nearest_caster_depth(light, geometry, points, offsets=None):
     within h + d T of the light's axis (h the light's half-diagonal, T the
     largest tan of a sample's angle off the axis), hence
     |x - c| <= d sqrt(1 + T^2) + h and d >= (|x - c| - h) / sqrt(1 + T^2).
-    ``offsets``: see :func:`nearest_caster_distance`.
+    ``offsets``: see :func:`nearest_caster_distance`; ``rows``: None, or an area light's (v, d) of the
+    samples, v = points - c (3, K) and d (K,) its :func:`light_depth`, when the caller has them.
     """
     valid = geometry.valid
     if not valid.any():
@@ -388,8 +395,8 @@ def nearest_caster_depth(light, geometry, points, offsets=None):
     if not front.any():
         return math.inf
     plane = float(max(np.minimum(np.minimum(d0, d1), d2)[front].min(), 0.0))
-    v = points - c[:, None]
-    d = raster.blocked_product(direction, v)
+    v, d = (points - c[:, None], None) if rows is None else rows
+    d = raster.blocked_product(direction, v) if d is None else d
     lateral = np.sqrt(np.maximum(_norm2(v) - d * d, 0.0))
     front = d > 0
     t = float((lateral[front] / d[front]).max(initial=0.0))

@@ -1395,11 +1395,12 @@ def light_maps(light, geometry, points, normals, opts):
     if soft is not None and isinstance(light, AreaLight):
         view = view_from_world(position, light.direction, light.axis_y)
         probe = DepthMap(view, "perspective", res, near, far, tan_half=1.0)
-        x, y = probe.image(points)
+        image = probe.image(points, with_view=True)             # (the search's widening reads it again)
+        x, y = image[:2]
         base = float(np.max(np.maximum(np.abs(x), np.abs(y)), initial=0.0))
         if k and np.isfinite(base) and base <= math.tan(math.radians(SPOT_CUBE_CUTOFF_DEG)):
             base = max(base, 1e-6)
-            tan_half = base * soft.widen(probe, base, points) * pad_for_filter(res, pcf)
+            tan_half = base * soft.widen(probe, base, points, image=image) * pad_for_filter(res, pcf)
             m = DepthMap(view, "perspective", res, near, far, tan_half=tan_half, name="area")
             lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
                            [f"perspective {res}^2 along the area light's normal, half-angle "
