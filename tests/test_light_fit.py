@@ -101,3 +101,22 @@ def test_a_light_fit_keeps_the_offsets_for_its_casters():
         np.testing.assert_array_equal(lm.caster_offsets, sm.plane_offsets(geometry, light.position))
     sun = sm.light_maps(core.DirectionalLight((0, 0, -1), angle_deg=5.0), geometry, points, normals, opts)
     assert sun.caster_offsets is None
+
+
+def test_an_area_lights_rows_from_its_centre_are_made_once_with_the_same_values():
+    geometry = SceneGeometry(_scene(False))
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-2.0, 2.0, (3, 500)) * np.array([[1.0], [1.0], [0.5]])
+    normals = rng.normal(size=(3, 500))
+    normals /= np.linalg.norm(normals, axis=0)
+    light = core.AreaLight((0.2, -0.1, 3.0), (0.1, 0.05, -1.0), size=1.0, size_y=0.5, shape="rectangle")
+    soft = pcss.SoftFilter(light, geometry, points, normals, "pcss", 16, 32, 0, sm.plane_offsets(geometry, light.position))
+    to_centre = np.asarray(light.position)[:, None] - points
+    rim = (normals * to_centre).sum(axis=0) <= 0
+    assert 0 < rim.sum() < len(rim)
+    np.testing.assert_array_equal(soft.rim_only, rim)
+    d_min = pcss.nearest_caster_depth(light, geometry, points)
+    assert 0 < d_min < 3.0
+    d_r = pcss.light_depth(light, points)
+    expected = np.maximum(d_r - max(d_min, 1e-9 * float(d_r.max())), 0.0) / max(d_min, 1e-9 * float(d_r.max()))
+    np.testing.assert_array_equal(soft.scale, expected)
