@@ -914,10 +914,12 @@ def _first_search(block, scale):
     return np.minimum(scale, block.res / np.maximum(reach, 1e-30)).astype(scale.dtype), ax, ay, reach
 
 
-def narrowing_boxes(block, scale, layout, ok=None):
+def narrowing_boxes(block, scale, layout, ok=None, runs=False):
     """The texel boxes (x0, x1, y0, y1) (n,) int64, ends excluded, of the pyramid blocks that the first
     round of :func:`narrowed` gathers for the samples it narrows (``scale`` (k,): the search's,
     ``layout``: :meth:`DepthPyramid.layout` of the map; ``ok`` (k,) bool or None: only these samples).
+    ``runs``: a run of samples in a row that read the same blocks gives one box (neighbours mostly
+    do: the union of the boxes is the same, in a twentieth of the rows on the benchmark's lights).
 
     A map drawn only where it is read must hold these blocks whole: the smallest depth they hold
     sets the narrowed scale, so an undrawn texel in them (+inf) may narrow a search less than the
@@ -929,9 +931,21 @@ def narrowing_boxes(block, scale, layout, ok=None):
     wide = np.nonzero(wide if ok is None else wide & ok)[0]
     if len(wide) == 0:
         return (np.zeros(0, dtype=np.int64),) * 4
-    s_wide = scale[wide]
-    level, _, _, bx0, bx1, by0, by1, _ = layout.blocks(np.take(block.u, wide), np.take(block.v, wide),
-                                                       s_wide * np.take(ax, wide), s_wide * np.take(ay, wide))
+    every = len(wide) == len(scale)            # (then no gathers: the same values)
+
+    def pick(a):
+        return a if every else np.take(a, wide)
+    s_wide = pick(scale)
+    level, _, _, bx0, bx1, by0, by1, _ = layout.blocks(pick(block.u), pick(block.v), s_wide * pick(ax),
+                                                       s_wide * pick(ay))
+    if runs and len(level) > 1:       # the first of each run of equal (level, blocks)
+        new = level[1:] != level[:-1]
+        for c in (bx0, bx1, by0, by1):
+            new |= c[1:] != c[:-1]
+        first = np.flatnonzero(new)
+        first += 1
+        first = np.concatenate([np.zeros(1, dtype=first.dtype), first])
+        level, bx0, bx1, by0, by1 = (np.take(c, first) for c in (level, bx0, bx1, by0, by1))
     size = np.left_shift(np.int64(2), level.astype(np.int64))        # 2^(level index + 1) texels
     res = block.res
     return tuple(np.minimum(c.astype(np.int64) * size, res) for c in (bx0, bx1 + 1.0, by0, by1 + 1.0))
@@ -1083,15 +1097,7 @@ def region_tiles(resolution, blocks, size, narrowing=False):
         boxes[1] += 1
         boxes[3] += 1
         if narrowing:                # texel ends (excluded) to tiles (their ends excluded)
-            nx0, nx1, ny0, ny1 = narrowing_boxes(blk, scale, layout, ok)
-            if len(nx0) > 1:         # pyramid blocks: neighbours mostly read the same ones (once is enough)
-                new = nx0[1:] != nx0[:-1]
-                for c in (nx1, ny0, ny1):
-                    new |= c[1:] != c[:-1]
-                at = np.flatnonzero(new)
-                at += 1
-                at = np.concatenate([[0], at])
-                nx0, nx1, ny0, ny1 = (np.take(c, at) for c in (nx0, nx1, ny0, ny1))
+            nx0, nx1, ny0, ny1 = narrowing_boxes(blk, scale, layout, ok, runs=True)
             if shift is None:
                 wide = [nx0 // size, -(-nx1 // size), ny0 // size, -(-ny1 // size)]
             else:                    # (whole numbers >= 0: shifts are the floor divisions)
