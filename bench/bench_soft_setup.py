@@ -60,7 +60,8 @@ def cases(pkg):
         orientation = state.closed_orientation()
         map_opts = sm.read_options(opts)
 
-        def run(light=light, reached=reached, smooth=smooth, orientation=orientation, map_opts=map_opts):
+        def run(light=light, reached=reached, smooth=smooth, orientation=orientation, map_opts=map_opts,
+                cutoff=cutoff):
             times = {}
 
             def timed(step, fn):

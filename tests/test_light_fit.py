@@ -110,7 +110,8 @@ def test_an_area_lights_rows_from_its_centre_are_made_once_with_the_same_values(
     normals = rng.normal(size=(3, 500))
     normals /= np.linalg.norm(normals, axis=0)
     light = core.AreaLight((0.2, -0.1, 3.0), (0.1, 0.05, -1.0), size=1.0, size_y=0.5, shape="rectangle")
-    soft = pcss.SoftFilter(light, geometry, points, normals, "pcss", 16, 32, 0, sm.plane_offsets(geometry, light.position))
+    offsets = sm.plane_offsets(geometry, light.position)
+    soft = pcss.SoftFilter(light, geometry, points, normals, "pcss", 16, 32, 0, offsets)
     to_centre = np.asarray(light.position)[:, None] - points
     rim = (normals * to_centre).sum(axis=0) <= 0
     assert 0 < rim.sum() < len(rim)

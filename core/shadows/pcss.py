@@ -176,7 +176,7 @@ class SoftFilter:
 
     def __init__(self, light, geometry, points, normals, mode, search, taps, seed, offsets=None):
         """``offsets``: None, or the light's plane offsets of every triangle
-        (:func:`core.shadows.shadow_map.plane_offsets`, made once per light by its fit)."""
+        (:func:`plane_offsets`, made once per light by its fit)."""
         self.light, self.mode = light, mode
         self.search, self.taps, self.seed = int(search), int(taps), int(seed)
         k = points.shape[1]
@@ -404,11 +404,31 @@ def nearest_caster_depth(light, geometry, points, offsets=None, rows=None):
     return max(plane, (distance - h) / math.sqrt(1.0 + t * t))
 
 
+def plane_offsets(geometry, position):
+    """n . c - d (F,) float64 of every triangle's plane for the point c = ``position`` (3,): the signed
+    distance of a point light from each plane.  A light's fit (:func:`core.shadows.shadow_map.depth_range`,
+    :func:`nearest_caster_distance`) and its casters (:func:`core.shadows.shadow_map.caster_triangles`)
+    read the same array, made once per light (a pass over every triangle)."""
+    return raster.blocked_product(geometry.face_normal, np.asarray(position, dtype=np.float64)) - geometry.plane_d
+
+
+def plane_gaps(geometry, position, offsets=None):
+    """|n . c - d| (F',) float64 of the valid triangles' planes for the point c = ``position``: from
+    ``offsets`` (:func:`plane_offsets`) when every triangle is valid, else over the valid ones (as
+    before: their own product, the same values in any block of rows)."""
+    if offsets is not None and geometry.valid.all():
+        return np.abs(offsets)
+    valid = geometry.valid
+    every = bool(valid.all())
+    normal, plane_d = (geometry.face_normal, geometry.plane_d) if every else (geometry.face_normal[valid],
+                                                                           geometry.plane_d[valid])
+    return np.abs(raster.blocked_product(normal, np.asarray(position, dtype=np.float64)) - plane_d)
+
+
 def nearest_caster_distance(c, geometry, offsets=None):
     """A lower bound of the distance from the point c (3,) to every valid triangle, float: per
     triangle the larger of its plane's distance and its mesh's bounding box's.  ``offsets``: None,
-    or :func:`core.shadows.shadow_map.plane_offsets` of c (made once per light, read here)."""
-    from .shadow_map import plane_gaps             # (shadow_map imports this module)
+    or :func:`plane_offsets` of c (made once per light, read here)."""
     valid = geometry.valid
     box = np.zeros(len(geometry.vertex_ranges))
     for i, bounds in enumerate(geometry.mesh_bounds):             # per mesh: its box's distance

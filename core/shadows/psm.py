@@ -159,7 +159,7 @@ def ndc_casters(geometry, light, clip_from_world, orientation, progress=None, cu
     see :func:`core.shadows.shadow_map.caster_triangles`.  ``progress(fraction,
     message)``: called between its passes over the vertices and triangles.
     ``cutout``: the scene's :class:`core.alpha.Cutout` (None: no alpha-tested casters).
-    ``offsets``: None, or :func:`core.shadows.shadow_map.plane_offsets` of a point light's centre.
+    ``offsets``: None, or :func:`core.shadows.pcss.plane_offsets` of a point light's centre.
     """
     def report(fraction):
         if progress is not None:

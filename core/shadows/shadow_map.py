@@ -116,6 +116,7 @@ from ..timings import StageTimes
 from ..transforms import affine, orthographic, perspective, view_from_world
 from . import pcss, sparse_maps
 from .cutout import AlphaCasters
+from .pcss import plane_gaps, plane_offsets
 from .technique import Option, Technique
 
 RENDER_MODES = ("where_read", "whole")
@@ -830,8 +831,8 @@ class LightMaps:
     world_points : (3, K) float64, the samples in world space (``points`` for world maps)
     clip_from_world : None (the maps' space is the world), or (4, 4) float64,
         the homogeneous transform into the maps' space (PSM's virtual camera)
-    caster_offsets : None, or (F,) float64, :func:`plane_offsets` of a point, spot or area light's
-        centre, made by its fit and read again by its casters (:func:`world_casters`)
+    caster_offsets : None, or (F,) float64, :func:`~core.shadows.pcss.plane_offsets` of a point, spot or
+        area light's centre, made by its fit and read again by its casters (:func:`world_casters`)
     """
 
     def __init__(self, light, maps, kind, points, normals, face, bias_constant, notes=None, world_tan=None):
@@ -1200,7 +1201,7 @@ def caster_triangles(geometry, light, orientation, offsets=None):
     too (the light may be inside it).  ``orientation`` (M,) int64: per mesh
     +1 closed and wound outwards, -1 inwards, 0 open
     (:func:`core.shadows.volume.closed_orientation`).  ``offsets``: None, or
-    :func:`plane_offsets` of the light's position (made once per light, its fit's too).
+    :func:`~core.shadows.pcss.plane_offsets` of the light's position (made once per light, its fit's too).
     """
     orient = orientation
     sign = orient[geometry.mesh_id]
@@ -1217,27 +1218,6 @@ def caster_triangles(geometry, light, orientation, offsets=None):
         facing = plane_offsets(geometry, light.position) if offsets is None else offsets
     keep = geometry.valid & ((sign == 0) | (facing * sign > 0))
     return np.nonzero(keep)[0]
-
-
-def plane_offsets(geometry, position):
-    """n . c - d (F,) float64 of every triangle's plane for the point c = ``position`` (3,): the signed
-    distance of a point light from each plane.  A light's fit (:func:`depth_range`,
-    :func:`core.shadows.pcss.nearest_caster_distance`) and its casters (:func:`caster_triangles`)
-    read the same array, made once per light (a pass over every triangle)."""
-    return raster.blocked_product(geometry.face_normal, np.asarray(position, dtype=np.float64)) - geometry.plane_d
-
-
-def plane_gaps(geometry, position, offsets=None):
-    """|n . c - d| (F',) float64 of the valid triangles' planes for the point c = ``position``: from
-    ``offsets`` (:func:`plane_offsets`) when every triangle is valid, else over the valid ones (as
-    before: their own product, the same values in any block of rows)."""
-    if offsets is not None and geometry.valid.all():
-        return np.abs(offsets)
-    valid = geometry.valid
-    every = bool(valid.all())
-    normal, plane_d = (geometry.face_normal, geometry.plane_d) if every else (geometry.face_normal[valid],
-                                                                           geometry.plane_d[valid])
-    return np.abs(raster.blocked_product(normal, np.asarray(position, dtype=np.float64)) - plane_d)
 
 
 def world_casters(geometry, light, orientation, cutout=None, offsets=None):
@@ -1261,7 +1241,7 @@ def depth_range(position, points, geometry, offsets=None):
     when that is smaller (a quarter of a lower bound of every caster's
     distance: a lower bound of its view depth within 75 degrees of a map's
     axis), but not below NEAR_MIN_FRACTION x far.  See the module docstring.
-    ``offsets``: None, or :func:`plane_offsets` of ``position``.
+    ``offsets``: None, or :func:`~core.shadows.pcss.plane_offsets` of ``position``.
     """
     far = receiver_far(position, points)
     near = NEAR_FRACTION * far
