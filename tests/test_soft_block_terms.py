@@ -87,3 +87,20 @@ def test_one_column_of_axes_is_each_samples_own():
         assert c.shape == (1,) and r.shape == (len(lm),)
         np.testing.assert_array_equal(np.broadcast_to(c, r.shape), r)
         assert np.all(r != 0) or np.all(r == 0)
+
+
+@pytest.mark.parametrize("name", ["spot", "sun"])
+def test_a_block_made_in_pieces_is_the_block_made_whole(name, monkeypatch):
+    lm = _maps(LIGHTS[name], "shadow_map")
+    k = len(lm)
+    whole = {}
+    for sel in (slice(0, k), slice(3, k - 5), slice(1, k, 3), np.arange(2, k, 2)):
+        monkeypatch.setattr(sm, "SOFT_TERMS_PER_CHUNK", 1 << 30)
+        whole = lm.soft_block(lm.maps[0], sel, 1.0, np.float32)
+        monkeypatch.setattr(sm, "SOFT_TERMS_PER_CHUNK", 37)                # pieces of 37 samples, and a rest
+        pieces = lm.soft_block(lm.maps[0], sel, 1.0, np.float32)
+        n = len(range(k)[sel]) if isinstance(sel, slice) else len(sel)
+        assert n > 2 * 37 and len(pieces.u) == n
+        for field in pcss.Block.FIELDS:
+            np.testing.assert_array_equal(getattr(pieces, field), getattr(whole, field), err_msg=field)
+        assert (pieces.res, pieces.sign, pieces.perspective) == (whole.res, whole.sign, whole.perspective)

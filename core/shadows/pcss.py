@@ -684,6 +684,16 @@ class Block:
         self.lift0 = np.asarray(gu * (0.5 - terms.u) + gv * (0.5 - terms.v), dtype=dtype)
         self.perspective = m.projection == "perspective"
 
+    @classmethod
+    def joined(cls, parts):
+        """One block of the samples of ``parts`` (Blocks of one map, in order), their fields joined."""
+        block = object.__new__(cls)
+        first = parts[0]
+        block.m, block.res, block.sign, block.perspective = first.m, first.res, first.sign, first.perspective
+        for name in cls.FIELDS:
+            setattr(block, name, np.concatenate([getattr(p, name) for p in parts]))
+        return block
+
     def subset(self, idx):
         """The block of the samples ``idx`` (int64, increasing) of this one (itself when that is all)."""
         if len(idx) == len(self.u):

@@ -134,6 +134,7 @@ OPTIONS = (
 SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
 SOFT_LOOKUPS_PER_CHUNK = 1 << 17     # at most this many samples per block of soft lookups (LightMaps.soft_blocks)
+SOFT_TERMS_PER_CHUNK = 1 << 14       # samples per piece of a soft block's terms (LightMaps.soft_block)
 CASTERS_PART = 0.2                   # the part of a light's progress given to picking its casters
 MAX_SLOPE = 10.0
 NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane, at most ...
@@ -963,7 +964,27 @@ class LightMaps:
         return homogeneous_divide(self.clip_from_world, world_points)
 
     def soft_block(self, m, sel, bias_slope, dtype=np.float64):
-        """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m`` (its arrays ``dtype``)."""
+        """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m`` (its arrays ``dtype``).
+
+        Made in pieces of :data:`SOFT_TERMS_PER_CHUNK` samples, joined: its some two hundred
+        passes then make temporaries that stay in cache and that the allocator hands back
+        without fresh pages (a block's (k,) float64 temporaries of up to 1 MB each came from
+        new, zeroed pages of the system: a third of its time).  Every step is per sample, so
+        the pieces give the values the whole block would.
+        """
+        rows = range(len(self))[sel] if isinstance(sel, slice) else sel       # (a range: no array made)
+        n = len(rows)
+        if n <= 2 * SOFT_TERMS_PER_CHUNK:
+            return self._soft_block(m, sel, bias_slope, dtype)
+        cuts = [a for a, _ in threads.ranges(n, SOFT_TERMS_PER_CHUNK)] + [n]
+        if isinstance(sel, slice):
+            pieces = [slice(rows.start + a * rows.step, rows.start + b * rows.step, rows.step)
+                      for a, b in zip(cuts[:-1], cuts[1:])]
+        else:
+            pieces = [sel[a:b] for a, b in zip(cuts[:-1], cuts[1:])]
+        return pcss.Block.joined([self._soft_block(m, piece, bias_slope, dtype) for piece in pieces])
+
+    def _soft_block(self, m, sel, bias_slope, dtype):
         soft = self.soft
         points, normals = _pick(self.points, sel, axis=1), _pick(self.normals, sel, axis=1)
         e1, e2 = soft.block_axes(slice(None) if sel is None else sel)    # (3, 1) when the same for all
