@@ -23,9 +23,17 @@ LIGHTS = {
 }
 
 
+def _scene(light):
+    return core.Scene([ground(8.0, 4), box(1.0, (0, 0, 0.5)), sphere(0.5, (1.5, 0.8, 0.6), 16, 8)],
+                      [core.Material()], [light], camera((5, -6, 5), (0, 0, 0.3), 96, 72))
+
+
+def _geometry(light):
+    return core.Renderer(_scene(light), threads=1).base_geometry
+
+
 def _maps(light, technique):
-    scene = core.Scene([ground(8.0, 4), box(1.0, (0, 0, 0.5)), sphere(0.5, (1.5, 0.8, 0.6), 16, 8)],
-                       [core.Material()], [light], camera((5, -6, 5), (0, 0, 0.3), 96, 72))
+    scene = _scene(light)
     renderer = core.Renderer(scene, threads=1)
     geometry, surface = renderer.base_geometry, renderer.surface()
     state = core.shadows.ShadowState(scene, geometry, surface)
@@ -93,7 +101,6 @@ def test_one_column_of_axes_is_each_samples_own():
 def test_a_block_made_in_pieces_is_the_block_made_whole(name, monkeypatch):
     lm = _maps(LIGHTS[name], "shadow_map")
     k = len(lm)
-    whole = {}
     for sel in (slice(0, k), slice(3, k - 5), slice(1, k, 3), np.arange(2, k, 2)):
         monkeypatch.setattr(sm, "SOFT_TERMS_PER_CHUNK", 1 << 30)
         whole = lm.soft_block(lm.maps[0], sel, 1.0, np.float32)
@@ -104,3 +111,46 @@ def test_a_block_made_in_pieces_is_the_block_made_whole(name, monkeypatch):
         for field in pcss.Block.FIELDS:
             np.testing.assert_array_equal(getattr(pieces, field), getattr(whole, field), err_msg=field)
         assert (pieces.res, pieces.sign, pieces.perspective) == (whole.res, whole.sign, whole.perspective)
+
+
+@pytest.mark.parametrize("name", ["spot", "area", "point"])
+def test_the_widening_is_the_largest_extent_of_every_sample(name, monkeypatch):
+    """SoftFilter.widen prunes by a bound and works in pieces: its factor must be that of the exact
+    extent of every sample's search region, however the pieces fall."""
+    light = {"spot": LIGHTS["spot"], "point": core.PointLight((0.5, -0.5, 2.5), radius=0.4),
+             "area": core.AreaLight((0.2, 0.1, 9.0), (0.0, 0.0, -1.0), size=2.0)}[name]   # (its one map)
+    lm = _maps(light, "shadow_map")
+    soft, points = lm.soft, lm.world_points
+    position = np.asarray(light.position, dtype=np.float64)
+    near, far = sm.depth_range(position, points, _geometry(light))
+    if name == "point":
+        probes = [(probe, np.nonzero(lm.face == i)[0]) for i, probe in enumerate(sm.cube_maps(position, near, far,
+                                                                                               256, 1))]
+    else:                                        # the light's one map, its samples all in front
+        assert lm.kind == "perspective"
+        probes = [(sm.DepthMap(lm.maps[0].view_from_space, "perspective", 256, near, far, tan_half=0.8), None)]
+    checked = 0
+    for probe, sel in probes:
+        if sel is not None and len(sel) == 0:
+            continue
+        idx = np.arange(len(lm)) if sel is None else sel
+        p = points[:, idx]
+        x, y, v = probe.image(p, with_view=True)
+        e1, e2 = soft.axes(idx)
+        k1u, k1v, k2u, k2v = probe.texel_jacobian(p, e1, e2, v)
+        per_texel = 2.0 * probe.tan_half / probe.resolution
+        s = soft.scale[idx]
+        extent = np.maximum(np.abs(x) + s * (np.abs(k1u) + np.abs(k2u)) * per_texel,
+                            np.abs(y) + s * (np.abs(k1v) + np.abs(k2v)) * per_texel)
+        assert (v[2] < 0).all()                  # every sample in front of its probe
+        base = float(extent.max()) / 1.25        # a factor between 1 and MAX_WIDEN
+        expected = min(max(float(extent.max()) / base, 1.0), pcss.MAX_WIDEN)
+        assert 1.0 < expected < pcss.MAX_WIDEN
+        for chunk in (1 << 30, 37):              # one piece, and pieces of 37 samples
+            monkeypatch.setattr(pcss, "WIDEN_PER_CHUNK", chunk)
+            got = soft.widen(probe, base, points, sel)
+            assert got == expected
+            if sel is None:              # the caller's image: the same factor
+                assert soft.widen(probe, base, points, None, probe.image(points, with_view=True)) == got
+        checked += 1
+    assert checked

@@ -149,6 +149,7 @@ SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its regi
 NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
+WIDEN_PER_CHUNK = 1 << 14  # samples per piece of SoftFilter.widen's bounds
 
 
 def is_soft(light, filter_name):
@@ -260,34 +261,47 @@ class SoftFilter:
     def widen(self, probe, base, points, sel=None, image=None):
         """The factor (1 .. MAX_WIDEN) by which a perspective map like ``probe`` (a DepthMap; its
         field of view does not matter) of half-width ``base`` (tan units) must grow to hold the
-        search regions of the samples ``sel`` (None: all), whose world rows are ``points`` (3, k).
-        ``image``: ``probe.image(points, with_view=True)``, when the caller has it."""
-        s = self.scale if sel is None else self.scale[sel]
-        x, y, view = probe.image(points, with_view=True) if image is None else image
+        search regions of the samples ``sel`` (None: all), the world rows of every sample being
+        ``points`` (3, K).  ``image``: ``probe.image(points, with_view=True)``, when the caller has it
+        (``sel`` None).  In pieces of :data:`WIDEN_PER_CHUNK` samples (temporaries that stay in cache).
+        """
+        n = len(self.scale) if sel is None else len(sel)
         per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
 
+        def rows(idx):                # the samples idx (positions among sel) of every sample's rows
+            return np.take(points, idx if sel is None else np.take(sel, idx), axis=1)
+
         def reach(idx):               # the samples idx's exact extent in tan units (elementwise: the same values)
-            p, v = np.take(points, idx, axis=1), tuple(np.take(c, idx) for c in view)
+            p = rows(idx)
+            x, y, v = probe.image(p, with_view=True)
             e1, e2 = self.block_axes(idx if sel is None else np.take(sel, idx))
             k1u, k1v, k2u, k2v = probe.texel_jacobian(p, e1, e2, v)
-            si = np.take(s, idx)
+            si = np.take(self.scale, idx if sel is None else np.take(sel, idx))
             ex = si * (np.abs(k1u) + np.abs(k2u)) * per_texel
             ey = si * (np.abs(k1v) + np.abs(k2v)) * per_texel
-            return float(np.max(np.maximum(np.abs(np.take(x, idx)) + ex, np.abs(np.take(y, idx)) + ey),
-                                initial=0.0))
+            return float(np.max(np.maximum(np.abs(x) + ex, np.abs(y) + ey), initial=0.0))
 
         # Only the samples that can hold the largest extent are measured: per texel a world vector e
         # at view depth d moves the image by at most |e| (1 + |x|) / d (texel_jacobian), so with
         # m = max(|x|, |y|) the extent is at most m + s (|e1| + |e2|) (1 + m) / d (|e1| + |e2| from
         # the light, with a margin for rounding).  The largest exact extent of the samples of the
         # top bounds rules out every sample bounded below it.
-        depth = -view[2]
-        m = np.maximum(np.abs(x), np.abs(y))
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            bound = (s * (axes_length(self.light) * (1.0 + 1e-6))) / depth
-            bound *= 1.0 + m
-            bound += m
-        bound[~((depth > 0) & np.isfinite(bound))] = np.inf
+        bound = np.empty(n)
+        length = axes_length(self.light) * (1.0 + 1e-6)
+        for a, b in threads.ranges(n, WIDEN_PER_CHUNK):
+            if image is None:
+                x, y, view = probe.image(points[:, a:b] if sel is None else rows(np.arange(a, b)), with_view=True)
+            else:
+                x, y, view = image[0][a:b], image[1][a:b], tuple(c[a:b] for c in image[2])
+            s = self.scale[a:b] if sel is None else np.take(self.scale, sel[a:b])
+            depth = -view[2]
+            m = np.maximum(np.abs(x), np.abs(y))
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                part = (s * length) / depth
+                part *= 1.0 + m
+                part += m
+            part[~((depth > 0) & np.isfinite(part))] = np.inf
+            bound[a:b] = part
         top = np.argpartition(bound, len(bound) - 64)[-64:] if len(bound) > 64 else np.arange(len(bound))
         need = reach(np.sort(top))
         if math.isfinite(need):       # every sample that can reach it (the top's largest among them), NaN kept

@@ -1419,7 +1419,7 @@ def light_maps(light, geometry, points, normals, opts):
         for i, probe in enumerate(cube_maps(position, near, far, cres, 1)):
             sel = np.nonzero(face == i)[0]
             if len(sel):
-                widen = max(widen, soft.widen(probe, 1.0, np.take(points, sel, axis=1), sel))
+                widen = max(widen, soft.widen(probe, 1.0, points, sel))
         if widen > 1.0:
             notes.append(f"faces widened x {widen:.3g} for the soft filter's search")
     maps = cube_maps(position, near, far, cres, pcf, widen=widen)
