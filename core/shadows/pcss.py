@@ -199,7 +199,10 @@ class SoftFilter:
         self.points = points
         self._axes = None
         self._pair = None if self.per_sample_axes else constant_axes(light)
-        d_r = light_depth(light, points) if rows is None else rows[1]
+        if rows is not None:
+            d_r = rows[1]
+        else:
+            d_r = light_depth(light, points) if isinstance(light, DirectionalLight) else _sphere_depth(light, points)
         d_min = nearest_caster_depth(light, geometry, points, offsets, rows)
         if isinstance(light, DirectionalLight):
             reach = np.maximum(d_r - d_min, 0.0)
@@ -370,6 +373,17 @@ def light_depth(light, points):
     if isinstance(light, AreaLight):
         return raster.blocked_product(np.asarray(light.direction), v)
     return np.sqrt(_norm2(v))
+
+
+def _sphere_depth(light, points):
+    """:func:`light_depth` of a point or spot light, in pieces of WIDEN_PER_CHUNK samples (the same
+    values: per sample; no (3, K) temporaries on fresh pages)."""
+    out = np.empty(points.shape[1])
+    c = np.asarray(light.position, dtype=np.float64)[:, None]
+    for a, b in threads.ranges(points.shape[1], WIDEN_PER_CHUNK):
+        v = points[:, a:b] - c
+        np.sqrt(_norm2(v), out=out[a:b])
+    return out
 
 
 def nearest_caster_depth(light, geometry, points, offsets=None, rows=None):

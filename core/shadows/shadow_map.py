@@ -702,17 +702,22 @@ def cube_maps(centre, near, far, resolution, pcf, reverse=False, widen=1.0):
 
 
 def cube_face(centre, points):
-    """Index (K,) of the cube face whose frustum holds each of the points (3, K) (the major axis)."""
-    d = points - np.asarray(centre, dtype=np.float64)[:, None]
-    ax, ay, az = np.abs(d)
-    # argmax over the rows (the first of equal ones), written per row: no strided reduction.
-    x_major = (ax >= ay) & (ax >= az)
-    y_major = ~x_major & (ay >= az)
-    axis = np.where(x_major, 0, np.where(y_major, 1, 2))
-    negative = np.where(x_major, d[0], np.where(y_major, d[1], d[2])) < 0
-    return axis * 2 + negative
+    """Index (K,) of the cube face whose frustum holds each of the points (3, K) (the major axis).
 
-
+    In cache-sized pieces of LOOKUPS_PER_CHUNK points (no (3, K) temporaries on fresh pages)."""
+    c = np.asarray(centre, dtype=np.float64)
+    k = points.shape[1]
+    out = np.empty(k, dtype=np.int64)
+    for a in range(0, k, LOOKUPS_PER_CHUNK):
+        d = points[:, a:a + LOOKUPS_PER_CHUNK] - c[:, None]
+        ax, ay, az = np.abs(d)
+        # argmax over the rows (the first of equal ones), written per row: no strided reduction.
+        x_major = (ax >= ay) & (ax >= az)
+        y_major = ~x_major & (ay >= az)
+        axis = np.where(x_major, 0, np.where(y_major, 1, 2))
+        negative = np.where(x_major, d[0], np.where(y_major, d[1], d[2])) < 0
+        out[a:a + LOOKUPS_PER_CHUNK] = axis * 2 + negative
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -1302,8 +1307,11 @@ def constant_bias(light, points, bias_constant, axes=None):
         extent = max((float(np.ptp(axes[i])) for i in range(3)), default=0.0) if axes.shape[1] else 0.0
         return bias_constant * extent
     position = np.asarray(light.position, dtype=np.float64)
-    x, y, z = (points[j] - position[j] for j in range(3))
-    return bias_constant * np.sqrt(x * x + y * y + z * z)
+    out = np.empty(points.shape[1])
+    for a in range(0, points.shape[1], LOOKUPS_PER_CHUNK):   # cache-sized blocks
+        x, y, z = (points[j, a:a + LOOKUPS_PER_CHUNK] - position[j] for j in range(3))
+        out[a:a + LOOKUPS_PER_CHUNK] = bias_constant * np.sqrt(x * x + y * y + z * z)
+    return out
 
 
 def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directional", axes=None, widen=None):
