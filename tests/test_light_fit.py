@@ -121,3 +121,25 @@ def test_an_area_lights_rows_from_its_centre_are_made_once_with_the_same_values(
     d_r = pcss.light_depth(light, points)
     expected = np.maximum(d_r - max(d_min, 1e-9 * float(d_r.max())), 0.0) / max(d_min, 1e-9 * float(d_r.max()))
     np.testing.assert_array_equal(soft.scale, expected)
+
+
+def test_the_pieces_of_the_fit_give_every_samples_own_value():
+    """cube_face, constant_bias and a sphere's light depths run in pieces of samples: against the
+    whole-array formulas on more samples than two pieces hold."""
+    rng = np.random.default_rng(7)
+    k = 2 * sm.LOOKUPS_PER_CHUNK + 1234
+    points = rng.normal(size=(3, k)) * 3.0
+    points[:, :6] = [[1, -1, 0, 0, 0, 0], [0, 0, 1, -1, 0, 0], [0, 0, 0, 0, 1, -1]]     # on the axes
+    centre = np.array([0.1, -0.2, 0.3])
+    points[:, :6] += centre[:, None]
+    d = points - centre[:, None]
+    major = np.argmax(np.abs(d), axis=0)                 # the first of equal ones, as cube_face's order
+    expected = 2 * major + (np.take_along_axis(d, major[None], axis=0)[0] < 0)
+    face = sm.cube_face(centre, points)
+    np.testing.assert_array_equal(face, expected)
+    np.testing.assert_array_equal(face[:6], [0, 1, 2, 3, 4, 5])
+    light = core.PointLight(centre, radius=0.2)
+    distance = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    np.testing.assert_array_equal(sm.constant_bias(light, points, 1e-3), 1e-3 * distance)
+    np.testing.assert_array_equal(pcss._sphere_depth(light, points), distance)
+    np.testing.assert_array_equal(pcss._sphere_depth(light, points), pcss.light_depth(light, points))
