@@ -99,6 +99,8 @@ def test_a_light_fit_keeps_the_offsets_for_its_casters():
                   core.AreaLight((0.0, 0.0, 3.0), (0.0, 0.0, -1.0), size=1.0)):
         lm = sm.light_maps(light, geometry, points, normals, opts)
         np.testing.assert_array_equal(lm.caster_offsets, sm.plane_offsets(geometry, light.position))
+        rendered = sm.prepare_light(light, geometry, points, normals, opts, _orientation(geometry))
+        assert rendered.caster_offsets is None            # let go once the casters are made
     sun = sm.light_maps(core.DirectionalLight((0, 0, -1), angle_deg=5.0), geometry, points, normals, opts)
     assert sun.caster_offsets is None
 

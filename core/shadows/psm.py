@@ -374,7 +374,9 @@ def maps_and_casters(light, camera, geometry, points, normals, opts, orientation
         warnings.warn(f"psm: light {light.name!r}: {reason}", PSMWarning, stacklevel=4)
         lm = sm.light_maps(light, geometry, points, normals, opts)
         lm.notes.insert(0, f"fallback: {reason}")
-        return lm, sm.world_casters(geometry, light, orientation, cutout, lm.caster_offsets)
+        casters = sm.world_casters(geometry, light, orientation, cutout, lm.caster_offsets)
+        lm.caster_offsets = None
+        return lm, casters
     return light_maps(light, camera, geometry, points, normals, opts, orientation, progress, cutout)
 
 

@@ -838,7 +838,8 @@ class LightMaps:
     clip_from_world : None (the maps' space is the world), or (4, 4) float64,
         the homogeneous transform into the maps' space (PSM's virtual camera)
     caster_offsets : None, or (F,) float64, :func:`~core.shadows.pcss.plane_offsets` of a point, spot or
-        area light's centre, made by its fit and read again by its casters (:func:`world_casters`)
+        area light's centre, made by its fit and read again by its casters (:func:`world_casters`),
+        then let go (None)
     """
 
     def __init__(self, light, maps, kind, points, normals, face, bias_constant, notes=None, world_tan=None):
@@ -1440,7 +1441,9 @@ def light_maps(light, geometry, points, normals, opts):
 def prepare_light(light, geometry, points, normals, opts, orientation):
     """Rendered (whole) :class:`LightMaps` of one light for the given world-space samples (3, K)."""
     lm = light_maps(light, geometry, points, normals, opts)
-    return lm.render(world_casters(geometry, light, orientation, offsets=lm.caster_offsets))
+    casters = world_casters(geometry, light, orientation, offsets=lm.caster_offsets)
+    lm.caster_offsets = None
+    return lm.render(casters)
 
 
 def set_sample_ids(lm, samples, count):
@@ -1481,6 +1484,7 @@ class ShadowMaps(Technique):
             casters = threads.beating(lambda _: world_casters(self.geometry, lm.light, orientation, self.cutout,
                                                               lm.caster_offsets),
                                       progress, message, first=False)
+            lm.caster_offsets = None              # read: not held through the drawing and the lookups
         return self.lookup(lm, casters, progress, message)
 
     def lookup(self, lm, casters, progress, message):
