@@ -12,8 +12,10 @@ import pytest
 from scenes import box, camera, ground, sphere
 
 import core
+from core import raster
 from core.shadows import pcss, psm
 from core.shadows import shadow_map as sm
+from core.transforms import view_from_world
 
 LIGHTS = {
     "area": core.AreaLight((0.3, 0.1, 3.5), (0.05, -0.1, -1.0), size=1.2, size_y=0.6, shape="rectangle"),
@@ -154,3 +156,22 @@ def test_the_widening_is_the_largest_extent_of_every_sample(name, monkeypatch):
                 assert soft.widen(probe, base, points, None, probe.image(points, with_view=True)) == got
         checked += 1
     assert checked
+
+
+@pytest.mark.parametrize("k", [5, 3071, 3073, 20000, 100_003])
+def test_a_suns_search_extent_from_its_one_pair_is_that_of_the_repeated_rows(k):
+    """SoftFilter.world_extent takes a sun's half-axes as (3, K) views of one column: the blocked
+    products must give what the (3, K) rows repeated in memory give, for any K and block split."""
+    rng = np.random.default_rng(k)
+    light = core.DirectionalLight((0.4, 0.5, -1.0), angle_deg=7.0)
+    soft = object.__new__(pcss.SoftFilter)
+    soft.light, soft._pair, soft._axes = light, pcss.constant_axes(light), None
+    soft.points = rng.normal(size=(3, k))
+    soft.scale = rng.uniform(0.0, 3.0, k)
+    axes = view_from_world(np.zeros(3), light.direction)[:2, :3]
+    fast = soft.world_extent(axes)
+    e1, e2 = soft.e1, soft.e2                       # the rows repeated per sample
+    assert e1.shape == (3, k) and e1.flags.c_contiguous
+    slow = max(float((soft.scale * (np.abs(raster.blocked_product(np.asarray(r), e1))
+                                    + np.abs(raster.blocked_product(np.asarray(r), e2)))).max()) for r in axes)
+    assert fast == slow > 0

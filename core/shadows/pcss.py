@@ -317,9 +317,14 @@ class SoftFilter:
         """The largest half-extent (world units) of the samples' search regions along the rows of
         ``axes`` (2, 3) (an orthographic map's image axes)."""
         ext = 0.0
+        if self._pair is None:
+            e1, e2 = self.e1, self.e2
+        else:   # the one pair as (3, K) views of its columns: no rows repeated in memory (8 MB each at 330k
+            # samples, on fresh pages); each block of the product is then made of the same values
+            e1, e2 = (np.broadcast_to(e[:, None], (3, len(self.scale))) for e in self._pair)
         for row in axes:
             r = np.asarray(row, dtype=np.float64)
-            e = self.scale * (np.abs(raster.blocked_product(r, self.e1)) + np.abs(raster.blocked_product(r, self.e2)))
+            e = self.scale * (np.abs(raster.blocked_product(r, e1)) + np.abs(raster.blocked_product(r, e2)))
             ext = max(ext, float(e.max(initial=0.0)))
         return ext
 
@@ -409,8 +414,9 @@ def nearest_caster_depth(light, geometry, points, offsets=None, rows=None):
     if not valid.any():
         return math.inf
     if isinstance(light, DirectionalLight):
+        tris = geometry.triangles if valid.all() else geometry.triangles[valid]       # (no copy of them all)
         return float(np.take(raster.blocked_product(geometry.positions, np.asarray(light.direction, dtype=np.float64)),
-                             geometry.triangles[valid]).min())
+                             tris).min())
     c = np.asarray(light.position, dtype=np.float64)
     distance = nearest_caster_distance(c, geometry, offsets)
     if not isinstance(light, AreaLight):
