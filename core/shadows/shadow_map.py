@@ -974,9 +974,10 @@ class LightMaps:
 
         Made in pieces of :data:`SOFT_TERMS_PER_CHUNK` samples, joined: its some two hundred
         passes then make temporaries that stay in cache and that the allocator hands back
-        without fresh pages (a block's (k,) float64 temporaries of up to 1 MB each came from
-        new, zeroed pages of the system: a third of its time).  Every step is per sample, so
-        the pieces give the values the whole block would.
+        without fresh pages (a whole block's (k,) float64 temporaries of up to 1 MB each came
+        from new, zeroed pages of the system; measured with bench/bench_soft_setup.py, the
+        blocks took 0.60-0.92x of their time unsplit).  Every step is per sample, so the pieces
+        give the values the whole block would.
         """
         rows = range(len(self))[sel] if isinstance(sel, slice) else sel       # (a range: no array made)
         n = len(rows)
