@@ -975,9 +975,9 @@ class LightMaps:
         Made in pieces of :data:`SOFT_TERMS_PER_CHUNK` samples, joined: its some two hundred
         passes then make temporaries that stay in cache and that the allocator hands back
         without fresh pages (a whole block's (k,) float64 temporaries of up to 1 MB each came
-        from new, zeroed pages of the system; measured with bench/bench_soft_setup.py, the
-        blocks took 0.60-0.92x of their time unsplit).  Every step is per sample, so the pieces
-        give the values the whole block would.
+        from new, zeroed pages of the system; bench/bench_soft_setup.py against the tree before:
+        the blocks 0.60-0.92x in pieces, 0.67-1.11x whole).  Every step is per sample, so the
+        pieces give the values the whole block would.
         """
         rows = range(len(self))[sel] if isinstance(sel, slice) else sel       # (a range: no array made)
         n = len(rows)
