@@ -149,6 +149,7 @@ SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its regi
 NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
+WIDEN_PER_CHUNK = 1 << 14  # samples per piece of SoftFilter.widen's bounds
 
 
 def is_soft(light, filter_name):
@@ -174,23 +175,35 @@ class SoftFilter:
         centre (only a rim of the light reaches it; see :func:`soft_lookup`)
     """
 
-    def __init__(self, light, geometry, points, normals, mode, search, taps, seed):
+    def __init__(self, light, geometry, points, normals, mode, search, taps, seed, offsets=None):
+        """``offsets``: None, or the light's plane offsets of every triangle
+        (:func:`plane_offsets`, made once per light by its fit)."""
         self.light, self.mode = light, mode
         self.search, self.taps, self.seed = int(search), int(taps), int(seed)
         k = points.shape[1]
         self.sample_ids = np.arange(k, dtype=np.int64)
         self.rim_only = None
+        rows = None
         if isinstance(light, AreaLight):
-            to_centre = np.asarray(light.position, dtype=np.float64)[:, None] - points
-            self.rim_only = (normals * to_centre).sum(axis=0) <= 0
+            # The samples from the centre, v = p - c, and their depth along the light's normal, made once
+            # (light_depth's, nearest_caster_depth's).  The rim: n . (c - p) <= 0, i.e. n . v >= 0 (the
+            # same sums negated, exactly).
+            v = points - np.asarray(light.position, dtype=np.float64)[:, None]
+            rows = v, raster.blocked_product(np.asarray(light.direction), v)
+            self.rim_only = normals[0] * v[0] + normals[1] * v[1] + normals[2] * v[2] >= 0
         self.shape = "square" if isinstance(light, AreaLight) and light.shape in ("square", "rectangle") \
             else "disk"
         # A sphere's axes differ per sample: made per block of samples on the render's threads
-        # (axes), not here in one pass; an area light's and a sun's are one pair, repeated.
+        # (axes), not here in one pass; an area light's and a sun's are one pair (block_axes), repeated
+        # per sample only where a (3, K) row is asked for (e1, e2).
         self.points = points
-        self._axes = None if self.per_sample_axes else half_axes(light, points)
-        d_r = light_depth(light, points)
-        d_min = nearest_caster_depth(light, geometry, points)
+        self._axes = None
+        self._pair = None if self.per_sample_axes else constant_axes(light)
+        if rows is not None:
+            d_r = rows[1]
+        else:
+            d_r = light_depth(light, points) if isinstance(light, DirectionalLight) else _sphere_depth(light, points)
+        d_min = nearest_caster_depth(light, geometry, points, offsets, rows)
         if isinstance(light, DirectionalLight):
             reach = np.maximum(d_r - d_min, 0.0)
             self.scale = reach if mode == "pcss" else 0.5 * reach
@@ -221,6 +234,14 @@ class SoftFilter:
             self._axes = half_axes(self.light, self.points)
         return self._axes
 
+    def block_axes(self, sel):
+        """The half-axes (e1, e2) of the samples ``sel`` (a slice, or indices): (3, 1) columns when they
+        are the same for every sample (an area light, a sun: the values :attr:`e1` repeats), else
+        :meth:`axes`.  Elementwise arithmetic on them gives each sample what its own column would."""
+        if self._pair is not None:
+            return tuple(e[:, None] for e in self._pair)
+        return self.axes(sel)
+
     def axes(self, sel):
         """The half-axes (e1, e2) (3, k) of the samples ``sel`` (a slice, or indices): per sample
         (elementwise), the values of :attr:`e1` and :attr:`e2` there."""
@@ -240,36 +261,50 @@ class SoftFilter:
             return d_r - d_b
         return (d_r - d_b) / np.maximum(d_b, 1e-300)
 
-    def widen(self, probe, base, points, sel=None):
+    def widen(self, probe, base, points, sel=None, image=None):
         """The factor (1 .. MAX_WIDEN) by which a perspective map like ``probe`` (a DepthMap; its
         field of view does not matter) of half-width ``base`` (tan units) must grow to hold the
-        search regions of the samples ``sel`` (None: all), whose world rows are ``points`` (3, k)."""
-        s = self.scale if sel is None else self.scale[sel]
-        x, y, view = probe.image(points, with_view=True)
+        search regions of the samples ``sel`` (None: all), the world rows of every sample being
+        ``points`` (3, K).  ``image``: ``probe.image(points, with_view=True)``, when the caller has it
+        (``sel`` None).  In pieces of :data:`WIDEN_PER_CHUNK` samples (temporaries that stay in cache).
+        """
+        n = len(self.scale) if sel is None else len(sel)
         per_texel = 2.0 * probe.tan_half / probe.resolution        # tan units per texel
 
+        def rows(idx):                # the samples idx (positions among sel) of every sample's rows
+            return np.take(points, idx if sel is None else np.take(sel, idx), axis=1)
+
         def reach(idx):               # the samples idx's exact extent in tan units (elementwise: the same values)
-            p, v = np.take(points, idx, axis=1), tuple(np.take(c, idx) for c in view)
-            e1, e2 = self.axes(idx if sel is None else np.take(sel, idx))
+            p = rows(idx)
+            x, y, v = probe.image(p, with_view=True)
+            e1, e2 = self.block_axes(idx if sel is None else np.take(sel, idx))
             k1u, k1v, k2u, k2v = probe.texel_jacobian(p, e1, e2, v)
-            si = np.take(s, idx)
+            si = np.take(self.scale, idx if sel is None else np.take(sel, idx))
             ex = si * (np.abs(k1u) + np.abs(k2u)) * per_texel
             ey = si * (np.abs(k1v) + np.abs(k2v)) * per_texel
-            return float(np.max(np.maximum(np.abs(np.take(x, idx)) + ex, np.abs(np.take(y, idx)) + ey),
-                                initial=0.0))
+            return float(np.max(np.maximum(np.abs(x) + ex, np.abs(y) + ey), initial=0.0))
 
         # Only the samples that can hold the largest extent are measured: per texel a world vector e
         # at view depth d moves the image by at most |e| (1 + |x|) / d (texel_jacobian), so with
         # m = max(|x|, |y|) the extent is at most m + s (|e1| + |e2|) (1 + m) / d (|e1| + |e2| from
         # the light, with a margin for rounding).  The largest exact extent of the samples of the
         # top bounds rules out every sample bounded below it.
-        depth = -view[2]
-        m = np.maximum(np.abs(x), np.abs(y))
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            bound = (s * (axes_length(self.light) * (1.0 + 1e-6))) / depth
-            bound *= 1.0 + m
-            bound += m
-        bound[~((depth > 0) & np.isfinite(bound))] = np.inf
+        bound = np.empty(n)
+        length = axes_length(self.light) * (1.0 + 1e-6)
+        for a, b in threads.ranges(n, WIDEN_PER_CHUNK):
+            if image is None:
+                x, y, view = probe.image(points[:, a:b] if sel is None else rows(np.arange(a, b)), with_view=True)
+            else:
+                x, y, view = image[0][a:b], image[1][a:b], tuple(c[a:b] for c in image[2])
+            s = self.scale[a:b] if sel is None else np.take(self.scale, sel[a:b])
+            depth = -view[2]
+            m = np.maximum(np.abs(x), np.abs(y))
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                part = (s * length) / depth
+                part *= 1.0 + m
+                part += m
+            part[~((depth > 0) & np.isfinite(part))] = np.inf
+            bound[a:b] = part
         top = np.argpartition(bound, len(bound) - 64)[-64:] if len(bound) > 64 else np.arange(len(bound))
         need = reach(np.sort(top))
         if math.isfinite(need):       # every sample that can reach it (the top's largest among them), NaN kept
@@ -282,9 +317,14 @@ class SoftFilter:
         """The largest half-extent (world units) of the samples' search regions along the rows of
         ``axes`` (2, 3) (an orthographic map's image axes)."""
         ext = 0.0
+        if self._pair is None:
+            e1, e2 = self.e1, self.e2
+        else:   # the one pair as (3, K) views of its columns: no rows repeated in memory (8 MB each at 330k
+            # samples, on fresh pages); each block of the product is then made of the same values
+            e1, e2 = (np.broadcast_to(e[:, None], (3, len(self.scale))) for e in self._pair)
         for row in axes:
             r = np.asarray(row, dtype=np.float64)
-            e = self.scale * (np.abs(raster.blocked_product(r, self.e1)) + np.abs(raster.blocked_product(r, self.e2)))
+            e = self.scale * (np.abs(raster.blocked_product(r, e1)) + np.abs(raster.blocked_product(r, e2)))
             ext = max(ext, float(e.max(initial=0.0)))
         return ext
 
@@ -299,17 +339,24 @@ def axes_length(light):
     return 2.0 * light.radius
 
 
+def constant_axes(light):
+    """The half-axes e1, e2 (3,) float64 of an area light or a sun, the same at every sample (None for
+    a point or spot light's sphere, whose axes turn with the sample)."""
+    if isinstance(light, AreaLight):
+        return 0.5 * light.size * np.asarray(light.axis_x), 0.5 * light.size_y * np.asarray(light.axis_y)
+    if isinstance(light, DirectionalLight):      # one frame (elementwise: each sample's)
+        t, b = light_samples._frame(np.asarray(light.direction, dtype=np.float64)[:, None])
+        size = math.tan(math.radians(0.5 * light.angle_deg))
+        return (size * t)[:, 0], (size * b)[:, 0]
+    return None
+
+
 def half_axes(light, points):
     """The shape's half-axes e1, e2 (3, K) at the samples ``points`` (3, K) (module docstring)."""
     k = points.shape[1]
-    if isinstance(light, AreaLight):
-        e1 = np.repeat((0.5 * light.size * np.asarray(light.axis_x))[:, None], k, axis=1)
-        e2 = np.repeat((0.5 * light.size_y * np.asarray(light.axis_y))[:, None], k, axis=1)
-        return e1, e2
-    if isinstance(light, DirectionalLight):      # one frame (elementwise: each sample's), repeated
-        t, b = light_samples._frame(np.asarray(light.direction, dtype=np.float64)[:, None])
-        size = math.tan(math.radians(0.5 * light.angle_deg))
-        return np.repeat(size * t, k, axis=1), np.repeat(size * b, k, axis=1)
+    pair = constant_axes(light)
+    if pair is not None:                          # one pair, repeated
+        return tuple(np.repeat(e[:, None], k, axis=1) for e in pair)
     v = points - np.asarray(light.position, dtype=np.float64)[:, None]
     w = v / np.maximum(np.sqrt(_norm2(v)), 1e-300)
     t, b = light_samples._frame(w)
@@ -333,7 +380,18 @@ def light_depth(light, points):
     return np.sqrt(_norm2(v))
 
 
-def nearest_caster_depth(light, geometry, points):
+def _sphere_depth(light, points):
+    """:func:`light_depth` of a point or spot light, in pieces of WIDEN_PER_CHUNK samples (the same
+    values: per sample; no (3, K) temporaries on fresh pages)."""
+    out = np.empty(points.shape[1])
+    c = np.asarray(light.position, dtype=np.float64)[:, None]
+    for a, b in threads.ranges(points.shape[1], WIDEN_PER_CHUNK):
+        v = points[:, a:b] - c
+        np.sqrt(_norm2(v), out=out[a:b])
+    return out
+
+
+def nearest_caster_depth(light, geometry, points, offsets=None, rows=None):
     """A lower bound of the depth (:func:`light_depth`) of every caster that can shade one of the
     samples ``points`` (3, K), float.
 
@@ -349,15 +407,18 @@ def nearest_caster_depth(light, geometry, points):
     within h + d T of the light's axis (h the light's half-diagonal, T the
     largest tan of a sample's angle off the axis), hence
     |x - c| <= d sqrt(1 + T^2) + h and d >= (|x - c| - h) / sqrt(1 + T^2).
+    ``offsets``: see :func:`nearest_caster_distance`; ``rows``: None, or an area light's (v, d) of the
+    samples, v = points - c (3, K) and d (K,) its :func:`light_depth`, when the caller has them.
     """
     valid = geometry.valid
     if not valid.any():
         return math.inf
     if isinstance(light, DirectionalLight):
+        tris = geometry.triangles if valid.all() else geometry.triangles[valid]       # (no copy of them all)
         return float(np.take(raster.blocked_product(geometry.positions, np.asarray(light.direction, dtype=np.float64)),
-                             geometry.triangles[valid]).min())
+                             tris).min())
     c = np.asarray(light.position, dtype=np.float64)
-    distance = nearest_caster_distance(c, geometry)
+    distance = nearest_caster_distance(c, geometry, offsets)
     if not isinstance(light, AreaLight):
         return distance
     direction = np.asarray(light.direction, dtype=np.float64)
@@ -368,8 +429,8 @@ def nearest_caster_depth(light, geometry, points):
     if not front.any():
         return math.inf
     plane = float(max(np.minimum(np.minimum(d0, d1), d2)[front].min(), 0.0))
-    v = points - c[:, None]
-    d = raster.blocked_product(direction, v)
+    v, d = (points - c[:, None], None) if rows is None else rows
+    d = raster.blocked_product(direction, v) if d is None else d
     lateral = np.sqrt(np.maximum(_norm2(v) - d * d, 0.0))
     front = d > 0
     t = float((lateral[front] / d[front]).max(initial=0.0))
@@ -377,20 +438,38 @@ def nearest_caster_depth(light, geometry, points):
     return max(plane, (distance - h) / math.sqrt(1.0 + t * t))
 
 
-def nearest_caster_distance(c, geometry):
+def plane_offsets(geometry, position):
+    """n . c - d (F,) float64 of every triangle's plane for the point c = ``position`` (3,): the signed
+    distance of a point light from each plane.  A light's fit (:func:`core.shadows.shadow_map.depth_range`,
+    :func:`nearest_caster_distance`) and its casters (:func:`core.shadows.shadow_map.caster_triangles`)
+    read the same array, made once per light (a pass over every triangle)."""
+    return raster.blocked_product(geometry.face_normal, np.asarray(position, dtype=np.float64)) - geometry.plane_d
+
+
+def plane_gaps(geometry, position, offsets=None):
+    """|n . c - d| (F',) float64 of the valid triangles' planes for the point c = ``position``: from
+    ``offsets`` (:func:`plane_offsets`) when every triangle is valid, else over the valid ones (as
+    before: their own product, the same values in any block of rows)."""
+    if offsets is not None and geometry.valid.all():
+        return np.abs(offsets)
+    valid = geometry.valid
+    every = bool(valid.all())
+    normal, plane_d = (geometry.face_normal, geometry.plane_d) if every else (geometry.face_normal[valid],
+                                                                           geometry.plane_d[valid])
+    return np.abs(raster.blocked_product(normal, np.asarray(position, dtype=np.float64)) - plane_d)
+
+
+def nearest_caster_distance(c, geometry, offsets=None):
     """A lower bound of the distance from the point c (3,) to every valid triangle, float: per
-    triangle the larger of its plane's distance and its mesh's bounding box's."""
+    triangle the larger of its plane's distance and its mesh's bounding box's.  ``offsets``: None,
+    or :func:`plane_offsets` of c (made once per light, read here)."""
     valid = geometry.valid
     box = np.zeros(len(geometry.vertex_ranges))
-    for i, (v0, v1) in enumerate(geometry.vertex_ranges):           # per mesh
-        if v1 > v0:
-            pts = geometry.positions[v0:v1]
-            box[i] = np.sqrt((np.maximum(np.maximum(pts.min(axis=0) - c, c - pts.max(axis=0)), 0.0) ** 2).sum())
-    every = bool(valid.all())             # the common case: no copies of the (F, 3) normals
-    normal, plane_d, mesh = ((a if every else a[valid]) for a in (geometry.face_normal, geometry.plane_d,
-                                                                   geometry.mesh_id))
-    plane = np.abs(raster.blocked_product(normal, c) - plane_d)
-    return float(np.maximum(box[mesh], plane).min())
+    for i, bounds in enumerate(geometry.mesh_bounds):             # per mesh: its box's distance
+        if bounds is not None:
+            box[i] = np.sqrt((np.maximum(np.maximum(bounds[0] - c, c - bounds[1]), 0.0) ** 2).sum())
+    mesh = geometry.mesh_id if valid.all() else geometry.mesh_id[valid]
+    return float(np.maximum(np.take(box, mesh), plane_gaps(geometry, c, offsets)).min())
 
 
 # --------------------------------------------------------------------------
@@ -603,6 +682,12 @@ def _halved(a, op, band=128):
     return out
 
 
+def _per_sample(a, k, dtype):
+    """``a`` as a (k,) array of ``dtype`` (a (1,) or scalar value repeated)."""
+    a = np.asarray(a, dtype=dtype)
+    return a if a.shape == (k,) else np.repeat(a.reshape(-1)[:1], k)
+
+
 class Block:
     """One block of samples in one map: what every tap of them needs.
 
@@ -624,11 +709,24 @@ class Block:
         bias = bias_constant + bias_slope * 0.5 * (np.abs(gu) + np.abs(gv))
         # float32 (world maps): texel coordinates to 2^-10 texel at 16384, depths to 6e-8 relative,
         # far below the bias; the flat texel index is formed in int64.
+        # (An orthographic map's kernel of a light whose axes are the same at every sample: (1,) each,
+        # repeated per sample.)
         fields = (terms.u, terms.v, self.sign * terms.order, gu, gv, bias) + tuple(kernel)
+        k = len(terms.u)
         (self.u, self.v, self.depth, self.gu, self.gv, self.bias,
-         self.k1u, self.k1v, self.k2u, self.k2v) = (np.asarray(f, dtype=dtype) for f in fields)
+         self.k1u, self.k1v, self.k2u, self.k2v) = (_per_sample(f, k, dtype) for f in fields)
         self.lift0 = np.asarray(gu * (0.5 - terms.u) + gv * (0.5 - terms.v), dtype=dtype)
         self.perspective = m.projection == "perspective"
+
+    @classmethod
+    def joined(cls, parts):
+        """One block of the samples of ``parts`` (Blocks of one map, in order), their fields joined."""
+        block = object.__new__(cls)
+        first = parts[0]
+        block.m, block.res, block.sign, block.perspective = first.m, first.res, first.sign, first.perspective
+        for name in cls.FIELDS:
+            setattr(block, name, np.concatenate([getattr(p, name) for p in parts]))
+        return block
 
     def subset(self, idx):
         """The block of the samples ``idx`` (int64, increasing) of this one (itself when that is all)."""
@@ -880,10 +978,12 @@ def _first_search(block, scale):
     return np.minimum(scale, block.res / np.maximum(reach, 1e-30)).astype(scale.dtype), ax, ay, reach
 
 
-def narrowing_boxes(block, scale, layout, ok=None):
+def narrowing_boxes(block, scale, layout, ok=None, runs=False):
     """The texel boxes (x0, x1, y0, y1) (n,) int64, ends excluded, of the pyramid blocks that the first
     round of :func:`narrowed` gathers for the samples it narrows (``scale`` (k,): the search's,
     ``layout``: :meth:`DepthPyramid.layout` of the map; ``ok`` (k,) bool or None: only these samples).
+    ``runs``: a run of samples in a row that read the same blocks gives one box (neighbours mostly
+    do: the union of the boxes is the same, in a twentieth of the rows on the benchmark's lights).
 
     A map drawn only where it is read must hold these blocks whole: the smallest depth they hold
     sets the narrowed scale, so an undrawn texel in them (+inf) may narrow a search less than the
@@ -895,9 +995,21 @@ def narrowing_boxes(block, scale, layout, ok=None):
     wide = np.nonzero(wide if ok is None else wide & ok)[0]
     if len(wide) == 0:
         return (np.zeros(0, dtype=np.int64),) * 4
-    s_wide = scale[wide]
-    level, _, _, bx0, bx1, by0, by1, _ = layout.blocks(np.take(block.u, wide), np.take(block.v, wide),
-                                                       s_wide * np.take(ax, wide), s_wide * np.take(ay, wide))
+    every = len(wide) == len(scale)            # (then no gathers: the same values)
+
+    def pick(a):
+        return a if every else np.take(a, wide)
+    s_wide = pick(scale)
+    level, _, _, bx0, bx1, by0, by1, _ = layout.blocks(pick(block.u), pick(block.v), s_wide * pick(ax),
+                                                       s_wide * pick(ay))
+    if runs and len(level) > 1:       # the first of each run of equal (level, blocks)
+        new = level[1:] != level[:-1]
+        for c in (bx0, bx1, by0, by1):
+            new |= c[1:] != c[:-1]
+        first = np.flatnonzero(new)
+        first += 1
+        first = np.concatenate([np.zeros(1, dtype=first.dtype), first])
+        level, bx0, bx1, by0, by1 = (np.take(c, first) for c in (level, bx0, bx1, by0, by1))
     size = np.left_shift(np.int64(2), level.astype(np.int64))        # 2^(level index + 1) texels
     res = block.res
     return tuple(np.minimum(c.astype(np.int64) * size, res) for c in (bx0, bx1 + 1.0, by0, by1 + 1.0))
@@ -1012,23 +1124,56 @@ def region_tiles(resolution, blocks, size, narrowing=False):
     n = -(-resolution // size)
     side = n + 1
     layout = DepthPyramid.layout(resolution) if narrowing else None
+    shift = size.bit_length() - 1 if size & (size - 1) == 0 else None     # size = 2^shift
+    last = (resolution - 1) // size
+
+    def tile(c, d):
+        """clip(floor(c + d), 0, resolution - 1) // size (k,) intp, ``c`` (k,) float64 overwritten: for
+        a size 2^shift as floor((c + d) / size) clipped to the last tile (the same integers: the
+        division by a power of two is exact, and floor(floor(x) / size) = floor(x / size))."""
+        c += d
+        if shift is None:
+            return np.clip(np.floor(c), 0, resolution - 1).astype(np.intp) // size
+        c *= 1.0 / size
+        np.floor(c, out=c)
+        np.maximum(c, 0.0, out=c)
+        np.minimum(c, last, out=c)
+        return c.astype(np.intp)
 
     def corners(item):               # one block's boxes as +-1 counts at their corners (integers)
         blk, scale = item
-        grid = np.zeros(side * side, dtype=np.int64)
-        ru, rv = blk.extent(scale)
         ok = blk.front & np.isfinite(blk.u) & np.isfinite(blk.v)
-        u, v, ru, rv = (np.asarray(x[ok], dtype=np.float64) for x in (blk.u, blk.v, ru, rv))
-        x0, x1, y0, y1 = (np.clip(np.floor(c + d), 0, resolution - 1).astype(np.int64) // size
-                          for c, d in ((u - ru, -1.0), (u + ru, 1.0), (v - rv, -1.0), (v + rv, 1.0)))
-        keep = (u + ru >= -1) & (u - ru < resolution + 1) & (v + rv >= -1) & (v - rv < resolution + 1)
-        x0, x1, y0, y1 = x0[keep], x1[keep] + 1, y0[keep], y1[keep] + 1
+        # The half-extents as Block.extent forms them (the kernel's dtype, then x scale), and the box's
+        # ends, each once (float64; u, v converted exactly).  Out of the map, behind the view, NaN or an
+        # infinite u, v: not kept (every comparison of a NaN end is False; an infinite u gives an
+        # infinite or NaN end on the map's far side).
+        ax, ay = np.abs(blk.k1u), np.abs(blk.k1v)
+        ax += np.abs(blk.k2u)
+        ay += np.abs(blk.k2v)
+        ru, rv = scale * ax, scale * ay
+        lo_u, hi_u = np.subtract(blk.u, ru, dtype=np.float64), np.add(blk.u, ru, dtype=np.float64)
+        lo_v, hi_v = np.subtract(blk.v, rv, dtype=np.float64), np.add(blk.v, rv, dtype=np.float64)
+        keep = ok & (hi_u >= -1) & (lo_u < resolution + 1) & (hi_v >= -1) & (lo_v < resolution + 1)
+        if not keep.all():
+            at = np.flatnonzero(keep)
+            lo_u, hi_u, lo_v, hi_v = (np.take(a, at) for a in (lo_u, hi_u, lo_v, hi_v))
+        boxes = [tile(lo_u, -1.0), tile(hi_u, 1.0), tile(lo_v, -1.0), tile(hi_v, 1.0)]
+        boxes[1] += 1
+        boxes[3] += 1
         if narrowing:                # texel ends (excluded) to tiles (their ends excluded)
-            nx0, nx1, ny0, ny1 = narrowing_boxes(blk, scale, layout, ok)
-            x0, y0 = np.concatenate([x0, nx0 // size]), np.concatenate([y0, ny0 // size])
-            x1, y1 = np.concatenate([x1, -(-nx1 // size)]), np.concatenate([y1, -(-ny1 // size)])
-        for flat, sign in ((y0 * side + x0, 1), (y0 * side + x1, -1), (y1 * side + x0, -1), (y1 * side + x1, 1)):
-            grid += sign * np.bincount(flat, minlength=side * side)
+            nx0, nx1, ny0, ny1 = narrowing_boxes(blk, scale, layout, ok, runs=True)
+            if shift is None:
+                wide = [nx0 // size, -(-nx1 // size), ny0 // size, -(-ny1 // size)]
+            else:                    # (whole numbers >= 0: shifts are the floor divisions)
+                wide = [nx0 >> shift, (nx1 + (size - 1)) >> shift, ny0 >> shift, (ny1 + (size - 1)) >> shift]
+            boxes = [np.concatenate([a, b.astype(np.intp)]) for a, b in zip(boxes, wide)]
+        x0, x1, y0, y1 = boxes
+        y0 *= side
+        y1 *= side
+        grid = np.bincount(x0 + y0, minlength=side * side)
+        grid -= np.bincount(x1 + y0, minlength=side * side)
+        grid -= np.bincount(x0 + y1, minlength=side * side)
+        grid += np.bincount(x1 + y1, minlength=side * side)
         return grid
     grid = np.zeros(side * side, dtype=np.int64)
     for g in threads.parallel_map(corners, blocks, threads.current()):

@@ -117,6 +117,7 @@ from ..timings import StageTimes
 from ..transforms import affine, orthographic, perspective, view_from_world
 from . import pcss, sparse_maps
 from .cutout import AlphaCasters
+from .pcss import plane_gaps, plane_offsets
 from .technique import Option, Technique
 
 RENDER_MODES = ("where_read", "whole")
@@ -134,6 +135,7 @@ OPTIONS = (
 SPOT_CUBE_CUTOFF_DEG = 60.0
 LOOKUPS_PER_CHUNK = 1 << 15          # samples per block of lookups (keeps the arrays in cache)
 SOFT_LOOKUPS_PER_CHUNK = 1 << 17     # at most this many samples per block of soft lookups (LightMaps.soft_blocks)
+SOFT_TERMS_PER_CHUNK = 1 << 14       # samples per piece of a soft block's terms (LightMaps.soft_block)
 CASTERS_PART = 0.2                   # the part of a light's progress given to picking its casters
 MAX_SLOPE = 10.0
 NEAR_FRACTION = 1e-5                 # near plane of perspective maps, x their far plane, at most ...
@@ -586,10 +588,9 @@ class DepthMap:
         normals (3, K) of the map's space): what ``_slope`` gives, with signs (v runs down).
         ``view``, ``n``: the points' and normals' view coordinates, when the caller has them.
         """
-        view = self._view(points) if view is None else view
         nx, ny, nz = self._rotate(normals) if n is None else n
         if self.projection == "perspective":
-            vx, vy, vz = view
+            vx, vy, vz = self._view(points) if view is None else view
             depth = np.maximum(-vz, 1e-300)
             denom = (nx * vx + ny * vy) / depth - nz
             denom = np.where(denom < 0, np.minimum(denom, -1e-12), np.maximum(denom, 1e-12))
@@ -602,7 +603,9 @@ class DepthMap:
     def texel_jacobian(self, points, e1, e2, view=None):
         """Texel vectors (d u, d v) of the world vectors e1, e2 (3, K) at points (3, K) of the map's
         space: the projection's exact derivative, (k1u, k1v, k2u, k2v) (K,) each (``view``: the
-        points' view coordinates, when the caller has them)."""
+        points' view coordinates, when the caller has them).  e1, e2 may be (3, 1) columns, the same
+        vectors at every point (each point's values are those of its own column; an orthographic
+        map's are then (1,) each)."""
         half_res = 0.5 * self.resolution
         out = []
         if self.projection == "perspective":
@@ -624,11 +627,11 @@ class DepthMap:
         """What a soft lookup needs of points and unit normals (3, K) of the map's space with the
         world half-axes e1, e2 (3, K): (LookupTerms without the unsigned slopes, the signed
         slopes, the texel Jacobian of e1 and e2), the points' view coordinates computed once."""
-        if self.projection != "perspective":
-            terms = self.lookup_terms(points, normals)
-            return terms, self.signed_slopes(points, normals), self.texel_jacobian(points, e1, e2)
-        view = self._view(points)
         n = self._rotate(normals)
+        if self.projection != "perspective":        # (no view coordinates: the terms are affine)
+            terms = self.lookup_terms(points, normals, n=n)
+            return terms, self.signed_slopes(points, normals, n=n), self.texel_jacobian(points, e1, e2)
+        view = self._view(points)
         u, v, order, front = self._texels(*view)
         vx, vy, vz = view
         length = np.sqrt(np.maximum(vx * vx + vy * vy + vz * vz, 1e-300))
@@ -646,7 +649,7 @@ class DepthMap:
             vx, vy = vx / depth, vy / depth
         return (vx, vy, view) if with_view else (vx, vy)
 
-    def lookup_terms(self, points, normals, axes=None):
+    def lookup_terms(self, points, normals, axes=None, n=None):
         """:class:`LookupTerms` of points and unit normals (3, K) of the map's space.
 
         u, v, order, front (as :meth:`project`), gu, gv (the depth slopes per
@@ -655,9 +658,10 @@ class DepthMap:
         world, or any space a rotation away from it).
         ``axes`` (orthographic maps): the points' coordinates along the
         view's axes, (3, K) rows without the view's translation, when the
-        caller has them already (:func:`orthographic_fit` does).
+        caller has them already (:func:`orthographic_fit` does); ``n``: the normals' view
+        coordinates, when the caller has them.
         """
-        n = self._rotate(normals)
+        n = self._rotate(normals) if n is None else n
         if self.projection == "orthographic":
             # Texel coordinates and order depth are affine in the points: one combined
             # row each (what _texels of _view gives, in fewer passes); the light
@@ -717,17 +721,22 @@ def cube_maps(centre, near, far, resolution, pcf, reverse=False, widen=1.0):
 
 
 def cube_face(centre, points):
-    """Index (K,) of the cube face whose frustum holds each of the points (3, K) (the major axis)."""
-    d = points - np.asarray(centre, dtype=np.float64)[:, None]
-    ax, ay, az = np.abs(d)
-    # argmax over the rows (the first of equal ones), written per row: no strided reduction.
-    x_major = (ax >= ay) & (ax >= az)
-    y_major = ~x_major & (ay >= az)
-    axis = np.where(x_major, 0, np.where(y_major, 1, 2))
-    negative = np.where(x_major, d[0], np.where(y_major, d[1], d[2])) < 0
-    return axis * 2 + negative
+    """Index (K,) of the cube face whose frustum holds each of the points (3, K) (the major axis).
 
-
+    In cache-sized pieces of LOOKUPS_PER_CHUNK points (no (3, K) temporaries on fresh pages)."""
+    c = np.asarray(centre, dtype=np.float64)
+    k = points.shape[1]
+    out = np.empty(k, dtype=np.int64)
+    for a in range(0, k, LOOKUPS_PER_CHUNK):
+        d = points[:, a:a + LOOKUPS_PER_CHUNK] - c[:, None]
+        ax, ay, az = np.abs(d)
+        # argmax over the rows (the first of equal ones), written per row: no strided reduction.
+        x_major = (ax >= ay) & (ax >= az)
+        y_major = ~x_major & (ay >= az)
+        axis = np.where(x_major, 0, np.where(y_major, 1, 2))
+        negative = np.where(x_major, d[0], np.where(y_major, d[1], d[2])) < 0
+        out[a:a + LOOKUPS_PER_CHUNK] = axis * 2 + negative
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -847,6 +856,9 @@ class LightMaps:
     world_points : (3, K) float64, the samples in world space (``points`` for world maps)
     clip_from_world : None (the maps' space is the world), or (4, 4) float64,
         the homogeneous transform into the maps' space (PSM's virtual camera)
+    caster_offsets : None, or (F,) float64, :func:`~core.shadows.pcss.plane_offsets` of a point, spot or
+        area light's centre, made by its fit and read again by its casters (:func:`world_casters`),
+        then let go (None)
     """
 
     def __init__(self, light, maps, kind, points, normals, face, bias_constant, notes=None, world_tan=None):
@@ -859,6 +871,7 @@ class LightMaps:
         self.soft = None
         self.world_points = points
         self.clip_from_world = None
+        self.caster_offsets = None
 
     def __len__(self):
         return self.points.shape[1]
@@ -976,10 +989,31 @@ class LightMaps:
         return homogeneous_divide(self.clip_from_world, world_points)
 
     def soft_block(self, m, sel, bias_slope, dtype=np.float64):
-        """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m`` (its arrays ``dtype``)."""
+        """The :class:`core.shadows.pcss.Block` of the samples ``sel`` in map ``m`` (its arrays ``dtype``).
+
+        Made in pieces of :data:`SOFT_TERMS_PER_CHUNK` samples, joined: its some two hundred
+        passes then make temporaries that stay in cache and that the allocator hands back
+        without fresh pages (a whole block's (k,) float64 temporaries of up to 1 MB each came
+        from new, zeroed pages of the system; bench/bench_soft_setup.py against the tree before:
+        the blocks 0.60-0.92x in pieces, 0.67-1.11x whole).  Every step is per sample, so the
+        pieces give the values the whole block would.
+        """
+        rows = range(len(self))[sel] if isinstance(sel, slice) else sel       # (a range: no array made)
+        n = len(rows)
+        if n <= 2 * SOFT_TERMS_PER_CHUNK:
+            return self._soft_block(m, sel, bias_slope, dtype)
+        cuts = [a for a, _ in threads.ranges(n, SOFT_TERMS_PER_CHUNK)] + [n]
+        if isinstance(sel, slice):
+            pieces = [slice(rows.start + a * rows.step, rows.start + b * rows.step, rows.step)
+                      for a, b in zip(cuts[:-1], cuts[1:])]
+        else:
+            pieces = [sel[a:b] for a, b in zip(cuts[:-1], cuts[1:])]
+        return pcss.Block.joined([self._soft_block(m, piece, bias_slope, dtype) for piece in pieces])
+
+    def _soft_block(self, m, sel, bias_slope, dtype):
         soft = self.soft
         points, normals = _pick(self.points, sel, axis=1), _pick(self.normals, sel, axis=1)
-        e1, e2 = soft.axes(slice(None) if sel is None else sel)
+        e1, e2 = soft.block_axes(slice(None) if sel is None else sel)    # (3, 1) when the same for all
         if self.clip_from_world is None:
             terms, slopes, kernel = m.soft_terms(points, normals, e1, e2)
         else:        # PSM: the kernel through the virtual camera's projection, by central differences
@@ -1203,7 +1237,7 @@ class LightMaps:
 # standard shadow maps in world space
 # --------------------------------------------------------------------------
 
-def caster_triangles(geometry, light, orientation):
+def caster_triangles(geometry, light, orientation, offsets=None):
     """Indices of the valid triangles that can be nearest to ``light``, (F',) int64.
 
     On a closed mesh wound outwards the surface nearest to a light outside it
@@ -1213,31 +1247,30 @@ def caster_triangles(geometry, light, orientation):
     a mesh whose bounding box holds a point or spot light keeps every face
     too (the light may be inside it).  ``orientation`` (M,) int64: per mesh
     +1 closed and wound outwards, -1 inwards, 0 open
-    (:func:`core.shadows.volume.closed_orientation`).
+    (:func:`core.shadows.volume.closed_orientation`).  ``offsets``: None, or
+    :func:`~core.shadows.pcss.plane_offsets` of the light's position (made once per light, its fit's too).
     """
     orient = orientation
     sign = orient[geometry.mesh_id]
     if not isinstance(light, DirectionalLight):
         lp = np.asarray(light.position)
-        for i, (v0, v1) in enumerate(geometry.vertex_ranges):   # per mesh
-            if orient[i] != 0 and v1 > v0:
-                pts = geometry.positions[v0:v1]
-                if np.all(pts.min(0) <= lp) and np.all(lp <= pts.max(0)):
-                    sign = np.where(geometry.mesh_id == i, 0, sign)
+        for i, bounds in enumerate(geometry.mesh_bounds):   # per mesh
+            if orient[i] != 0 and bounds is not None and np.all(bounds[0] <= lp) and np.all(lp <= bounds[1]):
+                sign = np.where(geometry.mesh_id == i, 0, sign)
     if not sign.any():
         return np.nonzero(geometry.valid)[0]
     if isinstance(light, DirectionalLight):
         facing = raster.blocked_product(geometry.face_normal, -np.asarray(light.direction))
     else:
-        facing = raster.blocked_product(geometry.face_normal, np.asarray(light.position)) - geometry.plane_d
+        facing = plane_offsets(geometry, light.position) if offsets is None else offsets
     keep = geometry.valid & ((sign == 0) | (facing * sign > 0))
     return np.nonzero(keep)[0]
 
 
-def world_casters(geometry, light, orientation, cutout=None):
+def world_casters(geometry, light, orientation, cutout=None, offsets=None):
     """:class:`Casters` of a standard map: world vertices (w = 1) and the light's caster triangles
-    (``cutout``: the scene's :class:`core.alpha.Cutout`, or None)."""
-    ids = caster_triangles(geometry, light, orientation)
+    (``cutout``: the scene's :class:`core.alpha.Cutout`, or None; ``offsets``: see :func:`caster_triangles`)."""
+    ids = caster_triangles(geometry, light, orientation, offsets)
     alpha = None if cutout is None else AlphaCasters(cutout, ids)
     return Casters(geometry.homogeneous, np.take(geometry.triangles, ids, axis=0), alpha=alpha)
 
@@ -1247,7 +1280,7 @@ def _bounds_corners(bounds):
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
-def depth_range(position, points, geometry):
+def depth_range(position, points, geometry, offsets=None):
     """(near, far) of a point or spot light's perspective maps for the samples (3, K).
 
     far = :func:`receiver_far`; near = NEAR_FRACTION x far, or a quarter of
@@ -1255,13 +1288,12 @@ def depth_range(position, points, geometry):
     when that is smaller (a quarter of a lower bound of every caster's
     distance: a lower bound of its view depth within 75 degrees of a map's
     axis), but not below NEAR_MIN_FRACTION x far.  See the module docstring.
+    ``offsets``: None, or :func:`~core.shadows.pcss.plane_offsets` of ``position``.
     """
     far = receiver_far(position, points)
     near = NEAR_FRACTION * far
     if geometry.valid.any():
-        n = geometry.face_normal[geometry.valid]
-        gap = np.abs(raster.blocked_product(n, position) - geometry.plane_d[geometry.valid])
-        near = min(near, 0.25 * float(gap.min()))
+        near = min(near, 0.25 * float(plane_gaps(geometry, position, offsets).min()))
     return max(near, NEAR_MIN_FRACTION * far), far
 
 
@@ -1296,8 +1328,11 @@ def constant_bias(light, points, bias_constant, axes=None):
         extent = max((float(np.ptp(axes[i])) for i in range(3)), default=0.0) if axes.shape[1] else 0.0
         return bias_constant * extent
     position = np.asarray(light.position, dtype=np.float64)
-    x, y, z = (points[j] - position[j] for j in range(3))
-    return bias_constant * np.sqrt(x * x + y * y + z * z)
+    out = np.empty(points.shape[1])
+    for a in range(0, points.shape[1], LOOKUPS_PER_CHUNK):   # cache-sized blocks
+        x, y, z = (points[j, a:a + LOOKUPS_PER_CHUNK] - position[j] for j in range(3))
+        out[a:a + LOOKUPS_PER_CHUNK] = bias_constant * np.sqrt(x * x + y * y + z * z)
+    return out
 
 
 def orthographic_fit(forward, receivers, casters, resolution, pcf, name="directional", axes=None, widen=None):
@@ -1355,9 +1390,12 @@ def light_maps(light, geometry, points, normals, opts):
     res, pcf = opts["resolution"], opts["pcf"]
     k = points.shape[1]
     soft = None
+    # The planes' offsets from a point light's centre, one pass over every triangle shared by the
+    # near plane, the soft filter's nearest caster and the casters (LightMaps.caster_offsets).
+    offsets = None if isinstance(light, DirectionalLight) else plane_offsets(geometry, light.position)
     if pcss.is_soft(light, opts["filter"]):
         soft = pcss.SoftFilter(light, geometry, points, normals, opts["filter"], opts["search"], opts["taps"],
-                               opts["seed"])
+                               opts["seed"], offsets)
     if isinstance(light, DirectionalLight):
         axes = np.empty((3, k))
         m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf, axes=axes,
@@ -1367,10 +1405,11 @@ def light_maps(light, geometry, points, normals, opts):
                        [f"orthographic {res}^2 fitted to the visible samples"])
         lm.axes = axes
         lm.soft = soft
+        lm.caster_offsets = offsets
         return lm
     c = constant_bias(light, points, opts["bias_constant"])
     position = np.asarray(light.position, dtype=np.float64)
-    near, far = depth_range(position, points, geometry)
+    near, far = depth_range(position, points, geometry, offsets)
     if isinstance(light, SpotLight) and light.cutoff_deg <= SPOT_CUBE_CUTOFF_DEG:
         tan_half = math.tan(math.radians(light.cutoff_deg))
         view = view_from_world(position, light.direction)
@@ -1381,20 +1420,23 @@ def light_maps(light, geometry, points, normals, opts):
         lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
                        [f"perspective {res}^2, field of view {2 * light.cutoff_deg:g} deg (the cone)"])
         lm.soft = soft
+        lm.caster_offsets = offsets
         return lm
     if soft is not None and isinstance(light, AreaLight):
         view = view_from_world(position, light.direction, light.axis_y)
         probe = DepthMap(view, "perspective", res, near, far, tan_half=1.0)
-        x, y = probe.image(points)
+        image = probe.image(points, with_view=True)             # (the search's widening reads it again)
+        x, y = image[:2]
         base = float(np.max(np.maximum(np.abs(x), np.abs(y)), initial=0.0))
         if k and np.isfinite(base) and base <= math.tan(math.radians(SPOT_CUBE_CUTOFF_DEG)):
             base = max(base, 1e-6)
-            tan_half = base * soft.widen(probe, base, points) * pad_for_filter(res, pcf)
+            tan_half = base * soft.widen(probe, base, points, image=image) * pad_for_filter(res, pcf)
             m = DepthMap(view, "perspective", res, near, far, tan_half=tan_half, name="area")
             lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
                            [f"perspective {res}^2 along the area light's normal, half-angle "
                             f"{math.degrees(math.atan(tan_half)):.1f} deg (fitted to the samples)"])
             lm.soft = soft
+            lm.caster_offsets = offsets
             return lm
     cres = opts["cube_resolution"]
     notes = [f"cube map 6 x {cres}^2"]
@@ -1406,19 +1448,22 @@ def light_maps(light, geometry, points, normals, opts):
         for i, probe in enumerate(cube_maps(position, near, far, cres, 1)):
             sel = np.nonzero(face == i)[0]
             if len(sel):
-                widen = max(widen, soft.widen(probe, 1.0, np.take(points, sel, axis=1), sel))
+                widen = max(widen, soft.widen(probe, 1.0, points, sel))
         if widen > 1.0:
             notes.append(f"faces widened x {widen:.3g} for the soft filter's search")
     maps = cube_maps(position, near, far, cres, pcf, widen=widen)
     lm = LightMaps(light, maps, "cube", points, normals, face, c, notes)
     lm.soft = soft
+    lm.caster_offsets = offsets
     return lm
 
 
 def prepare_light(light, geometry, points, normals, opts, orientation):
     """Rendered (whole) :class:`LightMaps` of one light for the given world-space samples (3, K)."""
     lm = light_maps(light, geometry, points, normals, opts)
-    return lm.render(world_casters(geometry, light, orientation))
+    casters = world_casters(geometry, light, orientation, offsets=lm.caster_offsets)
+    lm.caster_offsets = None
+    return lm.render(casters)
 
 
 def set_sample_ids(lm, samples, count):
@@ -1456,8 +1501,10 @@ class ShadowMaps(Technique):
         with self.state.timings.stage("shadow_map: fit and casters"):
             orientation = self.state.closed_orientation()
             # One pass over every triangle that reports nothing: beside a reporting thread.
-            casters = threads.beating(lambda _: world_casters(self.geometry, lm.light, orientation, self.cutout),
+            casters = threads.beating(lambda _: world_casters(self.geometry, lm.light, orientation, self.cutout,
+                                                              lm.caster_offsets),
                                       progress, message, first=False)
+            lm.caster_offsets = None              # read: not held through the drawing and the lookups
         return self.lookup(lm, casters, progress, message)
 
     def lookup(self, lm, casters, progress, message):
