@@ -14,7 +14,7 @@ import pytest
 
 import core
 from core import raster
-from core.shadows import shadow_map
+from core.shadows import pcss, shadow_map
 from tests.scenes import box, camera, ground
 
 pytest.importorskip("embreex")
@@ -49,9 +49,9 @@ def test_soft_s_is_the_same_in_any_blocks_threads_and_parts(name, technique, mon
     soft_blocks, row_bands = shadow_map.LightMaps.soft_blocks, shadow_map.row_bands
     side_by_side = shadow_map.LightMaps._faces_side_by_side
 
-    def spy_sides(self, faces, looked_up, n_threads, *args):
+    def spy_sides(self, faces, prepared, drawn, look, released, n_threads, *args):
         sides.append(len(faces))
-        return side_by_side(self, faces, looked_up, n_threads if len(sides) == 1 else 1, *args)
+        return side_by_side(self, faces, prepared, drawn, look, released, n_threads if len(sides) == 1 else 1, *args)
 
     def spy_blocks(self, sel_all, n_threads):
         out = soft_blocks(self, sel_all, n_threads)
@@ -68,6 +68,7 @@ def test_soft_s_is_the_same_in_any_blocks_threads_and_parts(name, technique, mon
     monkeypatch.setattr(shadow_map, "LOOKUPS_PER_CHUNK", 97)
     monkeypatch.setattr(shadow_map, "SOFT_LOOKUPS_PER_CHUNK", 301)
     monkeypatch.setattr(raster, "TRIANGLES_PER_CHUNK", 8)          # several chunks: the map drawn in bands
+    monkeypatch.setattr(pcss, "TAP_CHUNK", 53)                     # the tap loops in pieces of 53 samples
     cut = _s(sc, technique, options, 2)
     assert max(blocks) > 4, blocks
     if name == "point" and technique == "shadow_map":

@@ -146,6 +146,7 @@ BOX_GROW, BOX_PAD = 1.001, 0.0625   # the boxes of the shortcuts: a margin for t
 FINE_BOUNDS = True          # the cone shortcut's search reads nine finer blocks of the pyramid, not four
 THRESHOLD_SLACK = 2.0 ** -20        # the shortcuts' threshold bounds: a margin for a tap's rounding
 SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its region holds (narrowed)
+TAP_CHUNK = 1 << 15        # samples per piece of the tap loops (None: the whole block at once)
 NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
@@ -640,6 +641,16 @@ class Block:
             setattr(sub, name, getattr(self, name)[idx])
         return sub
 
+    def piece(self, a, b):
+        """The block of the samples a .. b - 1 of this one: views of its arrays (itself when that is all)."""
+        if a == 0 and b == len(self.u):
+            return self
+        sub = object.__new__(Block)
+        sub.m, sub.res, sub.sign, sub.perspective = self.m, self.res, self.sign, self.perspective
+        for name in self.FIELDS:
+            setattr(sub, name, getattr(self, name)[a:b])
+        return sub
+
     def extent(self, scale):
         """The half-extent (ru, rv) (k,) in texels of the taps at ``scale`` (k,): the patch's box."""
         return (scale * (np.abs(self.k1u) + np.abs(self.k2u)), scale * (np.abs(self.k1v) + np.abs(self.k2v)))
@@ -679,25 +690,39 @@ class Block:
         self.lift_max = PLANE_T_MAX * self.depth
         self.depth2 = self.depth * self.depth
         self.exact_index = 2 ** (np.finfo(self.u.dtype).nmant + 1)      # whole numbers below this are exact
+        self._work = None
         return (scale * k1u, scale * k2u, scale * k1v, scale * k2v), all_in
+
+    def work(self, stored_dtype):
+        """The buffers every :meth:`tap` of this block (after :meth:`placed`) writes: (fx, fy, tmp) in
+        the block's dtype, the flat texel index (intp) and the stored depths (``stored_dtype``)."""
+        if self._work is None or self._work[4].dtype != stored_dtype:
+            k, dt = len(self.u), self.u.dtype
+            self._work = (np.empty(k, dt), np.empty(k, dt), np.empty(k, dt), np.empty(k, np.intp),
+                          np.empty(k, stored_dtype))
+        return self._work
 
     def tap(self, vectors, all_in, a, b, stored):
         """Order depths stored at the taps (a, b) (scalars, or (k,) each) placed by ``vectors``
         (:meth:`placed`), +inf beyond the map, and the test's threshold there (the receiver's plane at
-        the texel's centre less the bias): (stored (k,), threshold (k,)) float64."""
+        the texel's centre less the bias): (stored (k,), threshold (k,)), both valid until the next tap
+        (they may be the block's :meth:`work` buffers)."""
         pu, qu, pv, qv = vectors
-        fx, fy = a * pu, a * pv                  # u + a pu + b qu, summed in that order, in place
+        fx, fy, tmp, index, depth = self.work(stored.dtype)      # (each tap writes the same buffers)
+        np.multiply(a, pu, out=fx)               # u + a pu + b qu, summed in that order, in place
         fx += self.u
-        fx += b * qu
+        fx += np.multiply(b, qu, out=tmp)
         np.floor(fx, out=fx)
+        np.multiply(a, pv, out=fy)
         fy += self.v
-        fy += b * qv
+        fy += np.multiply(b, qv, out=tmp)
         np.floor(fy, out=fy)
         res = self.res
         if all_in and res * res <= self.exact_index:
-            flat = fy * res                      # row * res + column: whole numbers, exact in the dtype
+            flat = np.multiply(fy, res, out=tmp)        # row * res + column: whole numbers, exact in the dtype
             flat += fx
-            depth = np.take(stored, flat.astype(np.intp))
+            np.copyto(index, flat, casting="unsafe")
+            np.take(stored, index, out=depth, mode="clip")       # (every index is on the map)
         elif all_in:
             flat = fy.astype(np.int64)
             flat *= res
@@ -782,22 +807,7 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
             return lit
     sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
     ru, rv = ru[ask], rv[ask]
-    taps, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT, sub.u.dtype)
-    vectors, all_in = sub.placed(scale, rotation, ru, rv)
-    count = np.zeros(len(ask), dtype=np.int32)
-    total = np.zeros(len(ask))
-    blocked = np.empty(len(ask), dtype=bool)
-    for ai, bi, ni in taps:                   # the search taps, each vectorized over the block
-        # (a, b, norm: (k,) rows for a square, scalars for a rotated disk)
-        depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
-        if world_scale is None:               # ... inside the cone at its own depth
-            limit = accept_depth(sub.m.projection, sub.depth, ni * scale)
-            if sub.sign < 0:
-                limit = -limit
-            np.minimum(threshold, limit, out=threshold)
-        np.less(depth, threshold, out=blocked)
-        count += blocked
-        np.add(total, depth, out=total, where=blocked)      # the blockers' depths, summed in tap order
+    count, total = _search_taps(sub, soft, ids, scale, ru, rv, stored, world_scale is None)
     found = np.nonzero(count > 0)[0]
     if len(found) == 0:
         return lit
@@ -812,6 +822,42 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     if record is not None:
         record["filter"][ask[found]] = f_scale
     return lit
+
+
+def _pieces(n):
+    """(a, b) ranges of at most :data:`TAP_CHUNK` samples over 0..n (the tap loops' pieces)."""
+    size = n if TAP_CHUNK is None else TAP_CHUNK
+    return [(a, min(a + size, n)) for a in range(0, n, max(size, 1))]
+
+
+def _search_taps(sub, soft, ids, scale, ru, rv, stored, cone):
+    """The search's taps of the block ``sub``: (count (k,) int32 of the taps that count as blockers,
+    total (k,) float64 of their stored depths, summed in tap order).  ``cone``: a tap counts only
+    inside the cone at its own depth (world maps).  Run piece by piece (:data:`TAP_CHUNK` samples,
+    views: each piece's arrays stay in the cache over all its taps); every step is per sample."""
+    k = len(sub.u)
+    count = np.zeros(k, dtype=np.int32)
+    total = np.zeros(k)
+    blocked = np.empty(k, dtype=bool)
+    for a, b in _pieces(k):
+        piece = sub.piece(a, b)
+        taps, rotation = unit_taps(soft.search, soft.shape, ids[a:b], soft.light, soft.seed, SEARCH_SALT,
+                                   sub.u.dtype)
+        s = scale[a:b]
+        vectors, all_in = piece.placed(s, rotation, ru[a:b], rv[a:b])
+        c, t, bl = count[a:b], total[a:b], blocked[a:b]
+        for ai, bi, ni in taps:                   # the search taps, each vectorized over the piece
+            # (a, b, norm: (k,) rows for a square, scalars for a rotated disk)
+            depth, threshold = piece.tap(vectors, all_in, ai, bi, stored)
+            if cone:                              # ... inside the cone at its own depth
+                limit = accept_depth(piece.m.projection, piece.depth, ni * s)
+                if piece.sign < 0:
+                    limit = -limit
+                np.minimum(threshold, limit, out=threshold)
+            np.less(depth, threshold, out=bl)
+            c += bl
+            np.add(t, depth, out=t, where=bl)      # the blockers' depths, summed in tap order
+    return count, total
 
 
 def box(r):
@@ -954,14 +1000,18 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     if len(ask) == 0:
         return out
     sub = block.subset(ask)
-    taps, rotation = unit_taps(soft.taps, soft.shape, sel_ids[ask], soft.light, soft.seed, FILTER_SALT,
-                               sub.u.dtype, with_norm=False)
-    vectors, all_in = sub.placed(scale[ask], rotation, ru[ask], rv[ask])
+    s, ru, rv, ids = scale[ask], ru[ask], rv[ask], sel_ids[ask]
     acc = np.zeros(len(ask), dtype=np.int32)
     passed = np.empty(len(ask), dtype=bool)
-    for ai, bi, _ in taps:                    # the filter taps, each vectorized over the block
-        depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
-        acc += np.less_equal(threshold, depth, out=passed)
+    for a, b in _pieces(len(ask)):            # piece by piece, as the search (_search_taps)
+        piece = sub.piece(a, b)
+        taps, rotation = unit_taps(soft.taps, soft.shape, ids[a:b], soft.light, soft.seed, FILTER_SALT,
+                                   sub.u.dtype, with_norm=False)
+        vectors, all_in = piece.placed(s[a:b], rotation, ru[a:b], rv[a:b])
+        ac, pa = acc[a:b], passed[a:b]
+        for ai, bi, _ in taps:                # the filter taps, each vectorized over the piece
+            depth, threshold = piece.tap(vectors, all_in, ai, bi, stored)
+            ac += np.less_equal(threshold, depth, out=pa)
     out[ask] = acc.astype(np.float32) / np.float32(soft.taps)
     return out
 

@@ -104,6 +104,7 @@ post-perspective space.  Samples come as (3, K) coordinate rows.
 from __future__ import annotations
 
 import math
+import threading
 from contextlib import nullcontext
 from typing import NamedTuple
 
@@ -1002,42 +1003,41 @@ class LightMaps:
         texels); its order depths are taken once
         (float32 for a world map, float64 in PSM's post-perspective space,
         whose depths crowd together), with their :class:`~core.shadows.pcss.DepthPyramid`.
-        A cube map on several threads: its faces side by side, a face per thread
-        (:meth:`_faces_side_by_side`), the same S.
+        A cube map on several threads: its faces' steps shared out over the threads as they
+        become ready (:meth:`_faces_side_by_side`), the same S.
         """
         soft = self.soft
         lit = np.ones(len(self), dtype=np.float32)
         per_map = list(self.per_map())
         dtype = np.float32 if self.clip_from_world is None else np.float64
         n_threads = threads.current()
+        cube = len(per_map) > 1 and n_threads > 1 and casters.alpha is None
 
         def stage(name):            # the steps' wall times (state.timings), for the benchmarks
             return nullcontext() if state is None else state.timings.stage(f"soft maps: {name}")
 
-        def prepared(i, m, sel_all, done):
-            """The face's blocks of samples and the tiles their regions reach (None: whole); ``done``:
-            the fraction of the work reported before them."""
-            if progress is not None:
-                progress(done, f"shadow map: {self.light.name} {m.name}")
+        def prepared(m, sel_all, timed=stage):
+            """The face's blocks of samples and the tiles their regions reach (None: whole)."""
             # Blocks of samples are independent: built and looked up on the render's threads
             # (each block's S depends on its own samples only, so any thread count gives the same S).
-            with stage("blocks"):
+            # A cube map's faces share the threads block by block: twice as many blocks of a large
+            # face, so that a thread done with its own faces can take part of the largest's lookups.
+            with timed("blocks"):
                 blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
-                                              self.soft_blocks(sel_all, n_threads), n_threads)
+                                              self.soft_blocks(sel_all, n_threads * (2 if cube else 1)), n_threads)
             tiles = None
             if render == "where_read":
-                with stage("tiles"):
+                with timed("tiles"):
                     tiles = pcss.region_tiles(m.resolution, [(blk, _pick(soft.scale, sel)) for sel, blk in blocks],
                                               sparse_maps.TILE, soft.mode == "pcss")   # and the narrowing's blocks
             return blocks, tiles
 
-        def looked_up(i, m, blocks, tiles, buffer, report, timed=stage):
-            """The face drawn (in ``tiles``), its order depths and pyramid made and its blocks looked up
-            into ``lit``; ``report(fraction)`` of this face's work; the buffer, to give back."""
-            drawn = None if report is None else (lambda f, _: report(0.1 + 0.7 * f))
+        def drawn(m, tiles, buffer, report, timed=stage):
+            """The face drawn (in ``tiles``) into ``buffer`` (None: a new one), kept as ``m.z_ndc``, and its
+            order depths and pyramid (stored, pyramid); ``report(fraction, message)`` of the drawing, or None."""
             with timed("draw"):
                 if tiles is None:
-                    m.render(casters, buffer, drawn)
+                    m.render(casters, buffer, report)
                     window = None
                 else:
                     # Drawn in tiles, the map holds depths only inside their bounding box (depth-only
@@ -1049,87 +1049,194 @@ class LightMaps:
                     lo, hi = (0, len(z)) if window is None else drawn_rows(tiles, m.resolution, len(z))
                     z[lo:hi] = np.inf
                     m.z_ndc = z
-                    m.draw(casters, z, tiles, drawn)
+                    m.draw(casters, z, tiles, report)
             with timed("depths and pyramid"):
                 stored = pcss.order_depths(m, dtype, window=window)
-                pyramid = pcss.DepthPyramid(stored, m.resolution, window)
+                return stored, pcss.DepthPyramid(stored, m.resolution, window)
 
-            def look(item):
-                sel, blk = item
-                lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel),
-                                            _pick(soft.scale, sel).astype(dtype), stored, pyramid,
-                                            self.world_scale(m, sel))
-                if soft.rim_only is not None:
-                    # A map from an area light's centre holds no depth of a surface turned away
-                    # from the centre: the rim that reaches it is taken as unblocked (core.shadows.pcss).
-                    lit[sel] = np.where(_pick(soft.rim_only, sel), np.float32(1.0), lit[sel])
+        def look(m, item, stored, pyramid):
+            sel, blk = item
+            lit[sel] = pcss.soft_lookup(blk, soft, _pick(soft.sample_ids, sel),
+                                        _pick(soft.scale, sel).astype(dtype), stored, pyramid,
+                                        self.world_scale(m, sel))
+            if soft.rim_only is not None:
+                # A map from an area light's centre holds no depth of a surface turned away
+                # from the centre: the rim that reaches it is taken as unblocked (core.shadows.pcss).
+                lit[sel] = np.where(_pick(soft.rim_only, sel), np.float32(1.0), lit[sel])
 
-            with timed("lookups"):
-                threads.parallel_map(look, blocks, n_threads, None if report is None else (   # per block (may cancel)
-                    lambda f, _: report(0.8 + 0.2 * f)))
+        def released(m):
             z, m.z_ndc = m.z_ndc, None
             m.release()
             return z
 
-        if len(per_map) > 1 and n_threads > 1 and casters.alpha is None:
-            # A cube map's faces side by side, one per thread: each face drawn, reduced and looked up
-            # on one thread (a face's steps are many short NumPy passes that two threads share badly,
-            # its draw on two threads in bands of rows took as long as on one).  Every face's S
-            # depends on its own samples only, so S is the same; at most one face per thread alive.
-            # (Progress: the faces' blocks and tiles the first tenth, the faces side by side the rest.)
-            prepared_faces = [(i, m) + prepared(i, m, sel_all, 0.1 * i / len(per_map))
-                              for i, (m, sel_all) in enumerate(per_map)]
-            with stage(f"faces side by side (draw, depths, pyramid, lookups of {len(per_map)} faces)"):
-                self._faces_side_by_side(prepared_faces, looked_up, n_threads, progress, state)
+        if cube:
+            # A cube map's faces' steps (blocks and tiles, drawing, depths and pyramid, each block's
+            # lookups) shared out over the threads as they become ready (a face's steps are many short
+            # NumPy passes that two threads share badly: its draw on two threads in bands of rows took
+            # as long as on one).  Every face's S depends on its own samples only, so S is the same.
+            # The face with the most samples is prepared first, here, on every thread.
+            with stage(f"faces side by side (blocks, tiles, draw, depths, pyramid, lookups of {len(per_map)} faces)"):
+                self._faces_side_by_side(per_map, prepared, drawn, look, released, n_threads, progress, state)
             return lit
         for i, (m, sel_all) in enumerate(per_map):
-            blocks, tiles = prepared(i, m, sel_all, i / len(per_map))
+            message = f"shadow map: {self.light.name} {m.name}"
+            if progress is not None:
+                progress(i / len(per_map), message)
+            blocks, tiles = prepared(m, sel_all)
             buffer = None if state is None else state.take_map_buffer(m.resolution ** 2)
-            report = None if progress is None else (
-                lambda f, i=i, message=f"shadow map: {self.light.name} {m.name}": progress((i + f) / len(per_map),
-                                                                                          message))
-            z = looked_up(i, m, blocks, tiles, buffer, report)
-            del blocks
+
+            def report(f, _=None, i=i, message=message):
+                progress((i + f) / len(per_map), message)
+            stored, pyramid = drawn(m, tiles, buffer, None if progress is None else
+                                    (lambda f, _, report=report: report(0.1 + 0.7 * f)))
+            with stage("lookups"):
+                threads.parallel_map(lambda item, m=m, st=stored, py=pyramid: look(m, item, st, py), blocks, n_threads,
+                                     None if progress is None else (lambda f, _, report=report: report(0.8 + 0.2 * f)))
+            z = released(m)
+            del blocks, stored, pyramid
             if state is not None:
                 state.give_map_buffer(z)
         return lit
 
-    def _faces_side_by_side(self, faces, looked_up, n_threads, progress, state):
-        """Run ``looked_up`` for the prepared ``faces`` (i, map, blocks, tiles) on ``n_threads`` threads,
-        each thread taking its share in turn: the faces shared out, the most drawn tiles first, to the
-        thread with the least so far (a face's work is about proportional to its drawn tiles)."""
-        def weight(face):
-            tiles = face[3]
-            return 1.0 if tiles is None else float(tiles.mask.mean())
-        shares = [[] for _ in range(min(n_threads, len(faces)))]
-        loads = [0.0] * len(shares)
-        for face in sorted(faces, key=weight, reverse=True):
-            j = loads.index(min(loads))
-            shares[j].append(face)
-            loads[j] += weight(face)
-        # The buffers taken here, in the caller's thread (ShadowState's is not shared between threads).
-        buffers = [state.take_map_buffer(faces[0][1].resolution ** 2) if state is not None and j == 0 else None
-                   for j in range(len(shares))]
+    def _faces_side_by_side(self, per_map, prepared, drawn, look, released, n_threads, progress, state):
+        """A cube map's faces on ``n_threads`` threads: ``per_map``'s (map, samples) faces prepared
+        (``prepared`` -> blocks, tiles), drawn (``drawn`` -> stored, pyramid), looked up block by block
+        (``look``) and let go (``released`` -> the buffer), each step run by whichever thread is free.
 
-        def run(item, tick):
-            share, buffer = item
-            own = StageTimes()            # this thread's steps (wall), summed into the state's after
-            for k, (i, m, blocks, tiles) in enumerate(share):
-                message = f"shadow map: {self.light.name} {m.name}"
-                buffer = looked_up(i, m, blocks, tiles, buffer,
-                                   lambda f, k=k, message=message: tick((k + min(max(f, 0.0), 1.0)) / len(share),
-                                                                        message),
-                                   timed=lambda name, own=own: own.stage(name))
-            return buffer, own
-        items = list(zip(shares, buffers))
-        if progress is None:
-            kept = threads.parallel_map(lambda item: run(item, lambda f, message=None: None), items, len(items))
-        else:
-            kept = threads.polled_map(run, items, len(items), lambda f, msg: progress(0.1 + 0.9 * f, msg),
-                                      each_tick=True)
+        Each thread takes, in this order: a block of lookups of a face already drawn; a face to draw,
+        the most drawn tiles first, while fewer faces than threads are alive (drawn and not yet let
+        go: at most one per thread, as one face per thread would hold); a face to prepare, the most
+        samples first.  The face with the most samples is prepared before the threads start, on
+        every thread.  So the largest face's draw starts first, the others are prepared and drawn
+        beside it, and its lookups are shared by both threads at the end.  Progress is reported from
+        the caller's thread and never goes backwards; a cancel ends every thread at its next step.
+        """
+        faces = sorted(per_map, key=lambda face: -len(face[1]))          # the most samples first
+        width = min(n_threads, len(faces))
+        lock = threading.Condition()
+        # Progress units: a face's preparing 1, its drawing 7 (with the rasterizer's own fractions),
+        # its depths and pyramid 1, its lookups 1 (shared out by the blocks' samples).
+        total = 10.0 * len(faces)
+        work = {"prepare": list(range(1, len(faces))), "draw": [], "look": [], "alive": 0, "in_flight": 0,
+                "done": 0.0, "partial": {}, "failed": False, "buffers": [], "left": {}}
+        sizes = [len(sel) for _, sel in faces]
+        message = [f"shadow map: {self.light.name} {m.name}" for m, _ in faces]
+        prep = [None] * len(faces)
+        built = [None] * len(faces)
+
+        def ready(j, blocks, tiles):          # (under the lock) face j prepared: a face to draw
+            prep[j] = blocks, tiles
+            work["draw"].append(j)
+            work["draw"].sort(key=lambda f: -(1.0 if prep[f][1] is None else float(prep[f][1].mask.mean())))
+
+        if progress is not None:
+            progress(0.0, message[0])
+        first = StageTimes()
+        ready(0, *prepared(*faces[0], timed=first.stage))
+        work["done"] = 1.0
         if state is not None:
-            state.give_map_buffer(kept[0][0])
-            for _, own in kept:          # (reported apart: they overlap the side-by-side step's wall time)
+            buffer = state.take_map_buffer(faces[0][0].resolution ** 2)
+            if buffer is not None:
+                work["buffers"].append(buffer)
+
+        def fraction():
+            return min((work["done"] + sum(work["partial"].values())) / total, 1.0)
+
+        def take():                   # (under the lock) the next step, or None when none is left for anyone
+            if work["failed"]:
+                return None
+            if work["look"]:
+                return ("look",) + work["look"].pop(0)
+            if work["draw"] and work["alive"] < width:
+                work["alive"] += 1
+                return "draw", work["draw"].pop(0), work["buffers"].pop() if work["buffers"] else None
+            if work["prepare"]:
+                return "prepare", work["prepare"].pop(0)
+            if work["in_flight"] == 0:       # (and so no face alive: every step is done)
+                return None
+            lock.wait(threads.BEAT)          # another thread's step will bring work
+            return "wait", None
+
+        def run(worker, tick):
+            own = StageTimes()            # this thread's steps (wall), summed into the state's after
+
+            def timed(name):
+                return own.stage(name)
+            try:
+                while True:
+                    with lock:
+                        step = take()
+                        if step is None:
+                            return own
+                        if step[0] != "wait":
+                            work["in_flight"] += 1
+                        now = fraction()
+                    kind, j = step[0], step[1]
+                    if kind == "wait":
+                        tick(now)               # (raises once the caller has stopped)
+                        continue
+                    tick(now, message[j])
+                    units = 1.0
+                    if kind == "prepare":
+                        blocks, tiles = prepared(*faces[j], timed=timed)
+                    elif kind == "draw":
+                        m = faces[j][0]
+
+                        def drawing(f, _=None, j=j):
+                            with lock:
+                                work["partial"][worker] = 7.0 * min(max(f, 0.0), 1.0)
+                                now = fraction()
+                            tick(now, message[j])
+                        stored, pyramid = drawn(m, prep[j][1], step[2], drawing, timed=timed)
+                        units = 8.0
+                        del m
+                    else:
+                        item, share = step[2], step[3]
+                        stored, pyramid = built[j]
+                        with timed("lookups"):
+                            look(faces[j][0], item, stored, pyramid)
+                        units = share
+                    with lock:
+                        work["in_flight"] -= 1
+                        work["partial"].pop(worker, None)
+                        work["done"] += units
+                        if kind == "prepare":
+                            ready(j, blocks, tiles)
+                            del blocks, tiles
+                        elif kind == "draw":
+                            blocks = prep[j][0]
+                            built[j] = stored, pyramid
+                            work["left"][j] = len(blocks)
+                            work["look"] += [(j, item, len(item[0]) / max(sizes[j], 1)) for item in blocks]
+                            prep[j] = None
+                        else:
+                            work["left"][j] -= 1
+                            if work["left"][j] == 0:     # the face's last lookup: let it go
+                                built[j] = None
+                                buffer = released(faces[j][0])
+                                work["alive"] -= 1
+                                if buffer is not None:
+                                    work["buffers"].append(buffer)
+                        lock.notify_all()
+            except BaseException:
+                with lock:
+                    work["failed"] = True
+                    lock.notify_all()
+                raise
+        items = list(range(width))
+        try:
+            if progress is None:
+                kept = threads.parallel_map(lambda w: run(w, lambda f, message=None: None), items, width)
+            else:
+                kept = threads.polled_map(run, items, width, progress, each_tick=True)
+        finally:
+            for m, _ in faces:      # (after a cancel or an error: no face left alive)
+                if m.z_ndc is not None:
+                    released(m)
+        if state is not None:
+            if work["buffers"]:
+                state.give_map_buffer(work["buffers"][0])
+            for own in [first] + kept:          # (reported apart: they overlap the side-by-side step's wall time)
                 for name, seconds in own.seconds.items():
                     key = f"soft maps: {name}, summed over the faces' threads"
                     state.timings.seconds[key] = state.timings.seconds.get(key, 0.0) + seconds
