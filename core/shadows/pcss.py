@@ -693,12 +693,13 @@ class Block:
         self._work = None
         return (scale * k1u, scale * k2u, scale * k1v, scale * k2v), all_in
 
-    def work(self, stored_dtype):
+    def work(self, dtype, stored_dtype):
         """The buffers every :meth:`tap` of this block (after :meth:`placed`) writes: (fx, fy, tmp) in
-        the block's dtype, the flat texel index (intp) and the stored depths (``stored_dtype``)."""
-        if self._work is None or self._work[4].dtype != stored_dtype:
-            k, dt = len(self.u), self.u.dtype
-            self._work = (np.empty(k, dt), np.empty(k, dt), np.empty(k, dt), np.empty(k, np.intp),
+        ``dtype`` (the taps' vectors' and the block's: the filter's scales are float64), the flat
+        texel index (intp) and the stored depths (``stored_dtype``)."""
+        if self._work is None or self._work[0].dtype != dtype or self._work[4].dtype != stored_dtype:
+            k = len(self.u)
+            self._work = (np.empty(k, dtype), np.empty(k, dtype), np.empty(k, dtype), np.empty(k, np.intp),
                           np.empty(k, stored_dtype))
         return self._work
 
@@ -708,7 +709,7 @@ class Block:
         the texel's centre less the bias): (stored (k,), threshold (k,)), both valid until the next tap
         (they may be the block's :meth:`work` buffers)."""
         pu, qu, pv, qv = vectors
-        fx, fy, tmp, index, depth = self.work(stored.dtype)      # (each tap writes the same buffers)
+        fx, fy, tmp, index, depth = self.work(np.result_type(pu, self.u), stored.dtype)   # (every tap's)
         np.multiply(a, pu, out=fx)               # u + a pu + b qu, summed in that order, in place
         fx += self.u
         fx += np.multiply(b, qu, out=tmp)

@@ -1,0 +1,74 @@
+"""PCSS's tap step (core.shadows.pcss.Block.tap) against the plain expressions, to the bit.
+
+``Block.tap`` writes its steps into buffers it reuses from tap to tap (and from piece to piece
+of the tap loops, :data:`core.shadows.pcss.TAP_CHUNK`).  Each of its results must be what the
+plain NumPy expressions below give, in their dtype: the search's taps are float32 in a world
+map, but the filter's scales (and so its taps' texel vectors) are float64, and a buffer in the
+block's float32 would round the filter's thresholds differently.
+"""
+
+import numpy as np
+import pytest
+
+import core
+from core.shadows import pcss
+from tests.scenes import box, camera, ground, sphere
+
+pytest.importorskip("embreex")
+
+
+def plain_tap(block, vectors, all_in, a, b, stored):
+    """The tap as plain expressions, each a new array (the reference)."""
+    pu, qu, pv, qv = vectors
+    fx = np.floor(a * pu + block.u + b * qu)
+    fy = np.floor(a * pv + block.v + b * qv)
+    res = block.res
+    if all_in:
+        depth = np.take(stored, (fy.astype(np.int64) * res + fx.astype(np.int64)))
+    else:
+        inside = block.front & (fx >= 0) & (fx < res) & (fy >= 0) & (fy < res)
+        flat = np.where(inside, fy, 0).astype(np.int64) * res + np.where(inside, fx, 0).astype(np.int64)
+        depth = np.where(inside, np.take(stored, flat), np.inf)
+    lift = block.gu * fx + block.gv * fy + block.lift0
+    if block.perspective:
+        plane = block.depth2 / (block.depth - np.minimum(lift, block.lift_max))
+    else:
+        plane = lift + block.depth
+    return depth, block.sign * plane - block.bias
+
+
+def scene(light):
+    meshes = [ground(6.0, 4), sphere(0.5, (0, 0, 0.5), 24, 12, name="ball"),
+              box((0.2, 0.2, 1.5), (1.0, 0.3, 0.75), name="post")]
+    return core.Scene(meshes, [core.Material()], [light], camera((0, -6, 5), (0, 0, 0), 96, 72))
+
+
+LIGHTS = {
+    "spot": lambda: core.SpotLight((1.5, -1.5, 3), (-0.4, 0.4, -1), cutoff_deg=40, radius=0.3, name="spot"),
+    "area": lambda: core.AreaLight((0.5, -0.3, 3), (0, 0, -1), size=1.6, name="square"),
+    "sun": lambda: core.DirectionalLight((-0.4, 0.3, -1), angle_deg=10, name="sun"),
+    "point": lambda: core.PointLight((0.2, 0.1, 1.9), radius=0.25, name="point"),
+}
+
+
+@pytest.mark.parametrize("technique", ["shadow_map", "psm"])
+@pytest.mark.parametrize("name", list(LIGHTS))
+def test_every_tap_is_the_plain_expressions_to_the_bit(name, technique, monkeypatch):
+    tap = pcss.Block.tap
+    seen = {"taps": 0, "float64 vectors": 0, "edge": 0}
+
+    def checked(block, vectors, all_in, a, b, stored):
+        depth, threshold = tap(block, vectors, all_in, a, b, stored)
+        want_depth, want_threshold = plain_tap(block, vectors, all_in, a, b, stored)
+        assert depth.dtype == want_depth.dtype and threshold.dtype == want_threshold.dtype
+        assert np.array_equal(depth, want_depth) and np.array_equal(threshold, want_threshold)
+        seen["taps"] += 1
+        seen["float64 vectors"] += vectors[0].dtype == np.float64
+        seen["edge"] += not all_in
+        return depth, threshold
+    monkeypatch.setattr(pcss.Block, "tap", checked)
+    monkeypatch.setattr(pcss, "TAP_CHUNK", 211)              # in pieces, into the same buffers
+    options = {"shadow_filter": "pcss", "shadow_map_resolution": 256}
+    s = np.asarray(core.Renderer(scene(LIGHTS[name]()), threads=1, shadow_options=options).shadow(technique))
+    assert np.count_nonzero((s > 0.05) & (s < 0.95)) > 10, "a penumbra"
+    assert seen["taps"] > 40 and seen["float64 vectors"] > 0, seen
