@@ -72,3 +72,35 @@ def test_every_tap_is_the_plain_expressions_to_the_bit(name, technique, monkeypa
     s = np.asarray(core.Renderer(scene(LIGHTS[name]()), threads=1, shadow_options=options).shadow(technique))
     assert np.count_nonzero((s > 0.05) & (s < 0.95)) > 10, "a penumbra"
     assert seen["taps"] > 40 and seen["float64 vectors"] > 0, seen
+
+
+def plain_bounds(pyramid, u, v, ru, rv, fine):
+    """DepthPyramid.bounds from the floating-point blocks of :meth:`DepthPyramid.blocks` (the reference)."""
+    level, _, side, bx0, bx1, by0, by1, dt = pyramid.blocks(u, v, ru, rv, fine)
+    base = np.take(pyramid.offsets.astype(dt), level)
+    cols, rows = (bx0, bx1), (by0, by1)
+    if fine:
+        cols, rows = (bx0, np.minimum(bx0 + 1.0, bx1), bx1), (by0, np.minimum(by0 + 1.0, by1), by1)
+    pairs = [np.take(pyramid.pairs, (r * side + base + c).astype(np.intp)).view(pyramid.dtype).reshape(-1, 2)
+             for r in rows for c in cols]
+    both = np.minimum.reduce(pairs)
+    return both[:, 0], -both[:, 1]
+
+
+@pytest.mark.parametrize("resolution", [256, 97, 2])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_pyramids_bounds_are_its_blocks_to_the_bit(resolution, dtype):
+    rng = np.random.default_rng(resolution)
+    stored = rng.uniform(1.0, 5.0, resolution * resolution).astype(dtype)
+    stored[rng.random(len(stored)) < 0.3] = np.inf
+    pyramid = pcss.DepthPyramid(stored, resolution)
+    k = 4000
+    u, v = (rng.uniform(-20, resolution + 20, k).astype(dtype) for _ in range(2))
+    u[:50] = np.floor(u[:50])                       # whole texels, and regions of every width
+    ru, rv = (np.concatenate([np.zeros(100), rng.exponential(8.0, k - 200), rng.uniform(0, 3 * resolution, 100)])
+              .astype(ru_dtype) for ru_dtype in (dtype, np.float64))
+    for fine in (False, True):
+        lo, hi = pyramid.bounds(u, v, ru, rv, fine=fine)
+        want_lo, want_hi = plain_bounds(pyramid, u, v, ru, rv, fine)
+        assert np.array_equal(lo, want_lo) and np.array_equal(hi, want_hi)
+        assert pyramid.bounds(u, v, ru, rv, highest=False, fine=fine)[1] is None

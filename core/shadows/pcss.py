@@ -146,7 +146,7 @@ BOX_GROW, BOX_PAD = 1.001, 0.0625   # the boxes of the shortcuts: a margin for t
 FINE_BOUNDS = True          # the cone shortcut's search reads nine finer blocks of the pyramid, not four
 THRESHOLD_SLACK = 2.0 ** -20        # the shortcuts' threshold bounds: a margin for a tap's rounding
 SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its region holds (narrowed)
-TAP_CHUNK = 1 << 15        # samples per piece of the tap loops (None: the whole block at once)
+TAP_CHUNK = 1 << 16        # samples per piece of the tap loops (None: the whole block at once)
 NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
@@ -566,14 +566,38 @@ class DepthPyramid:
                                                                 y0.astype(dt, copy=False), y1.astype(dt, copy=False)))
         return level, inv, side, bx0, bx1, by0, by1, dt
 
-    def bounds(self, u, v, ru, rv, highest=True, fine=False):
-        """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
-        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region.
-        ``highest`` False: the largest is not gathered (None in its place).  ``fine``: nine blocks of
-        the level below (at most three span the region per axis): a tighter superset for twice the
-        gathers."""
-        level, inv, side, bx0, bx1, by0, by1, dt = self.blocks(u, v, ru, rv, fine)
-        base = np.take(self.offsets.astype(dt), level)
+    def _flat(self, u, v, ru, rv, fine):
+        """The flat indices (into :attr:`pairs`) of the blocks :meth:`blocks` names, (k,) intp each:
+        four, or nine (``fine``), in row order.
+
+        The same blocks as :meth:`blocks`, the same whole numbers: the level is ceil(log2(span)) of
+        the whole number span = max(x1 - x0, y1 - y0) + 1 >= 1 (ru, rv >= 0), which is the exponent
+        of frexp(span - 1) (the bit length of span - 1).  The four ends are one (4, k) array: a few
+        long passes instead of many short ones."""
+        k = len(u)
+        c = np.empty((4, k), dtype=np.result_type(u, ru))          # x0, y0, x1, y1
+        np.subtract(u, ru, out=c[0])
+        np.subtract(v, rv, out=c[1])
+        np.add(u, ru, out=c[2])
+        np.add(v, rv, out=c[3])
+        np.floor(c, out=c)
+        d = np.subtract(c[2:], c[:2])
+        _, level = np.frexp(np.maximum(d[0], d[1], out=d[0]))       # ceil(log2(span))
+        if fine:
+            level -= 1
+        np.minimum(np.maximum(level, 1, out=level), len(self.sides), out=level)
+        level -= 1                                                   # the level's index
+        # In the inputs' dtype: 2^-level scales exactly, and block indices are whole numbers, exact
+        # while the flat index stays below 2^24 (float32), else in float64 (as :meth:`blocks`).
+        dt = c.dtype if self.count <= 2 ** (np.finfo(c.dtype).nmant + 1) else np.float64
+        c = c.astype(dt, copy=False)
+        inv, side, base = (np.take(t.astype(dt, copy=False), level) for t in (self.inv, self.sides, self.offsets))
+        c *= inv
+        np.floor(c, out=c)
+        np.maximum(c, 0.0, out=c)
+        side_1 = side - 1.0
+        np.minimum(c, side_1, out=c)
+        bx0, by0, bx1, by1 = c
         cols, rows = (bx0, bx1), (by0, by1)
         if fine:                     # the middle block of three (or the last again)
             cols, rows = (bx0, np.minimum(bx0 + 1.0, bx1), bx1), (by0, np.minimum(by0 + 1.0, by1), by1)
@@ -581,7 +605,16 @@ class DepthPyramid:
         for r in rows:
             r = r * side
             r += base
-            flat += [(r + c).astype(np.intp) for c in cols]
+            flat += [(r + col).astype(np.intp) for col in cols]
+        return flat
+
+    def bounds(self, u, v, ru, rv, highest=True, fine=False):
+        """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
+        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region.
+        ``highest`` False: the largest is not gathered (None in its place).  ``fine``: nine blocks of
+        the level below (at most three span the region per axis): a tighter superset for twice the
+        gathers."""
+        flat = self._flat(u, v, ru, rv, fine)
         take, pairs, dtype, k = np.take, self.pairs, self.dtype, len(flat[0])
         both = take(pairs, flat[0]).view(dtype).reshape(k, 2)        # (smallest, -largest) per sample
         for f in flat[1:]:
@@ -1031,7 +1064,7 @@ def order_depths(m, dtype, chunk=1 << 16, window=None):
 
     def convert(a):                  # each band of rows on its own: the same values on any thread
         b = min(a + rows, y1)
-        oo[a:b, x0:x1] = m.order_from_ndc(zz[a:b, x0:x1])
+        m.order_from_ndc(zz[a:b, x0:x1], out=oo[a:b, x0:x1], work=np.empty((b - a, x1 - x0)))
     threads.parallel_map(convert, range(y0, y1, rows), threads.current())
     return out
 

@@ -494,17 +494,40 @@ class DepthMap:
         """Order depth (K,) float64 stored at flat texel indices (K,) int64 (+inf where empty)."""
         return self.order_from_ndc(np.take(self.z_ndc, texels))
 
-    def order_from_ndc(self, z):
-        """Stored order depth from the rasterizer's z_ndc (inverse of the projection's z row)."""
+    def order_from_ndc(self, z, out=None, work=None):
+        """Stored order depth from the rasterizer's z_ndc (inverse of the projection's z row).
+
+        ``out``: None (a new float64 array), or an array of z's shape (float32 or float64) to write
+        into; ``work``: None, or a float64 array of z's shape for the steps.  The same steps in the
+        same order either way (float64, then rounded once into ``out``): the same values."""
         n, f = self.near, self.far
-        zz = -z if self.reverse else z
+        if out is None:
+            zz = -z if self.reverse else z
+            with np.errstate(invalid="ignore", divide="ignore"):
+                if self.projection == "perspective":
+                    d = 2.0 * f * n / ((f + n) - zz * (f - n))
+                else:
+                    d = (zz * (f - n) + (f + n)) / 2.0
+            order = -d if self.reverse else d
+            return np.where(np.isfinite(z), order, np.inf)
+        t = np.empty(z.shape) if work is None else work
+        if self.reverse:
+            np.negative(z, out=t)
+            np.multiply(t, f - n, out=t)
+        else:
+            np.multiply(z, f - n, out=t)
         with np.errstate(invalid="ignore", divide="ignore"):
             if self.projection == "perspective":
-                d = 2.0 * f * n / ((f + n) - zz * (f - n))
+                np.subtract(f + n, t, out=t)
+                np.divide(2.0 * f * n, t, out=t)
             else:
-                d = (zz * (f - n) + (f + n)) / 2.0
-        order = -d if self.reverse else d
-        return np.where(np.isfinite(z), order, np.inf)
+                t += f + n
+                t /= 2.0
+        if self.reverse:
+            np.negative(t, out=t)
+        np.copyto(out, t, casting="same_kind")
+        np.copyto(out, np.inf, where=~np.isfinite(z))
+        return out
 
     def _view(self, points):
         """View-space x, y, z (three (K,) arrays) of points (3, K) of the map's space.
