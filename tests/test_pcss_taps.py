@@ -104,3 +104,59 @@ def test_the_pyramids_bounds_are_its_blocks_to_the_bit(resolution, dtype):
         want_lo, want_hi = plain_bounds(pyramid, u, v, ru, rv, fine)
         assert np.array_equal(lo, want_lo) and np.array_equal(hi, want_hi)
         assert pyramid.bounds(u, v, ru, rv, highest=False, fine=fine)[1] is None
+
+
+def plain_search(sub, soft, ids, scale, ru, rv, stored, cone):
+    """The search's tap loop as plain expressions over the whole block (the reference)."""
+    taps, rotation = pcss.unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, pcss.SEARCH_SALT,
+                                    sub.u.dtype)
+    vectors, all_in = sub.placed(scale, rotation, ru, rv)
+    count, total = np.zeros(len(sub.u), dtype=np.int64), np.zeros(len(sub.u))
+    for a, b, n in taps:
+        depth, threshold = plain_tap(sub, vectors, all_in, a, b, stored)
+        if cone:
+            threshold = np.minimum(threshold, sub.sign * pcss.accept_depth(sub.m.projection, sub.depth, n * scale))
+        blocked = depth < threshold
+        count += blocked
+        total = np.where(blocked, total + depth, total)
+    return count, total
+
+
+def plain_filter(sub, soft, ids, scale, ru, rv, stored):
+    taps, rotation = pcss.unit_taps(soft.taps, soft.shape, ids, soft.light, soft.seed, pcss.FILTER_SALT,
+                                    sub.u.dtype, with_norm=False)
+    vectors, all_in = sub.placed(scale, rotation, ru, rv)
+    count = np.zeros(len(sub.u), dtype=np.int64)
+    for a, b, _ in taps:
+        depth, threshold = plain_tap(sub, vectors, all_in, a, b, stored)
+        count += threshold <= depth
+    return count
+
+
+@pytest.mark.parametrize("technique", ["shadow_map", "psm"])
+@pytest.mark.parametrize("name", list(LIGHTS))
+def test_the_tap_loops_count_as_the_plain_loops_to_the_bit(name, technique, monkeypatch):
+    """The search's counts and depth sums and the filter's counts, in pieces into reused buffers and
+    small counters, against plain loops over the whole block."""
+    search, filt = pcss._search_taps, pcss._filter_taps
+    seen = {"search": 0, "filter": 0}
+
+    def checked_search(sub, soft, ids, scale, ru, rv, stored, cone):
+        count, total = search(sub, soft, ids, scale, ru, rv, stored, cone)
+        want_count, want_total = plain_search(sub, soft, ids, scale, ru, rv, stored, cone)
+        assert np.array_equal(count, want_count) and np.array_equal(total, want_total)
+        assert total.dtype == np.float64
+        seen["search"] += int(np.count_nonzero(count))
+        return count, total
+
+    def checked_filter(sub, soft, ids, scale, ru, rv, stored):
+        count = filt(sub, soft, ids, scale, ru, rv, stored)
+        assert np.array_equal(count, plain_filter(sub, soft, ids, scale, ru, rv, stored))
+        seen["filter"] += int(np.count_nonzero((count > 0) & (count < soft.taps)))
+        return count
+    monkeypatch.setattr(pcss, "_search_taps", checked_search)
+    monkeypatch.setattr(pcss, "_filter_taps", checked_filter)
+    monkeypatch.setattr(pcss, "TAP_CHUNK", 211)
+    options = {"shadow_filter": "pcss", "shadow_map_resolution": 256, "pcss_filter_samples": 300}
+    core.Renderer(scene(LIGHTS[name]()), threads=1, shadow_options=options).shadow(technique)
+    assert seen["search"] > 20 and seen["filter"] > 10, seen

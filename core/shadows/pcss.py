@@ -864,15 +864,22 @@ def _pieces(n):
     return [(a, min(a + size, n)) for a in range(0, n, max(size, 1))]
 
 
+def _counter(n, k):
+    """(k,) zeros to count up to n taps in: uint8 while n fits (a quarter of int32's passes)."""
+    return np.zeros(k, dtype=np.uint8 if n <= 255 else np.int32)
+
+
 def _search_taps(sub, soft, ids, scale, ru, rv, stored, cone):
-    """The search's taps of the block ``sub``: (count (k,) int32 of the taps that count as blockers,
-    total (k,) float64 of their stored depths, summed in tap order).  ``cone``: a tap counts only
-    inside the cone at its own depth (world maps).  Run piece by piece (:data:`TAP_CHUNK` samples,
-    views: each piece's arrays stay in the cache over all its taps); every step is per sample."""
+    """The search's taps of the block ``sub``: (count (k,) of the taps that count as blockers
+    (uint8 or int32, :func:`_counter`), total (k,) float64 of their stored depths, summed in tap
+    order).  ``cone``: a tap counts only inside the cone at its own depth (world maps).  Run piece
+    by piece (:data:`TAP_CHUNK` samples, views), each step into buffers reused from tap to tap;
+    every step is per sample."""
     k = len(sub.u)
-    count = np.zeros(k, dtype=np.int32)
+    count = _counter(soft.search, k)
     total = np.zeros(k)
     blocked = np.empty(k, dtype=bool)
+    perspective = sub.m.projection == "perspective"
     for a, b in _pieces(k):
         piece = sub.piece(a, b)
         taps, rotation = unit_taps(soft.search, soft.shape, ids[a:b], soft.light, soft.seed, SEARCH_SALT,
@@ -880,18 +887,44 @@ def _search_taps(sub, soft, ids, scale, ru, rv, stored, cone):
         s = scale[a:b]
         vectors, all_in = piece.placed(s, rotation, ru[a:b], rv[a:b])
         c, t, bl = count[a:b], total[a:b], blocked[a:b]
+        limit = None
         for ai, bi, ni in taps:                   # the search taps, each vectorized over the piece
             # (a, b, norm: (k,) rows for a square, scalars for a rotated disk)
             depth, threshold = piece.tap(vectors, all_in, ai, bi, stored)
-            if cone:                              # ... inside the cone at its own depth
-                limit = accept_depth(piece.m.projection, piece.depth, ni * s)
+            if cone:                              # ... inside the cone at its own depth: accept_depth
+                if limit is None:                 # (of ni s, as it forms it, in place)
+                    limit = np.empty(b - a, dtype=np.result_type(s, ni))
+                np.multiply(s, ni, out=limit)
+                if perspective:
+                    limit += 1.0
+                    np.divide(piece.depth, limit, out=limit)
+                else:
+                    np.subtract(piece.depth, limit, out=limit)
                 if piece.sign < 0:
-                    limit = -limit
+                    np.negative(limit, out=limit)
                 np.minimum(threshold, limit, out=threshold)
             np.less(depth, threshold, out=bl)
             c += bl
             np.add(t, depth, out=t, where=bl)      # the blockers' depths, summed in tap order
     return count, total
+
+
+def _filter_taps(sub, soft, ids, scale, ru, rv, stored):
+    """The filter's taps of the block ``sub`` at ``scale``: the count (k,) of those that pass
+    (uint8 or int32, :func:`_counter`); piece by piece, as :func:`_search_taps`."""
+    k = len(sub.u)
+    acc = _counter(soft.taps, k)
+    passed = np.empty(k, dtype=bool)
+    for a, b in _pieces(k):
+        piece = sub.piece(a, b)
+        taps, rotation = unit_taps(soft.taps, soft.shape, ids[a:b], soft.light, soft.seed, FILTER_SALT,
+                                   sub.u.dtype, with_norm=False)
+        vectors, all_in = piece.placed(scale[a:b], rotation, ru[a:b], rv[a:b])
+        ac, pa = acc[a:b], passed[a:b]
+        for ai, bi, _ in taps:                # the filter taps, each vectorized over the piece
+            depth, threshold = piece.tap(vectors, all_in, ai, bi, stored)
+            ac += np.less_equal(threshold, depth, out=pa)
+    return acc
 
 
 def box(r):
@@ -1033,19 +1066,7 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
     if len(ask) == 0:
         return out
-    sub = block.subset(ask)
-    s, ru, rv, ids = scale[ask], ru[ask], rv[ask], sel_ids[ask]
-    acc = np.zeros(len(ask), dtype=np.int32)
-    passed = np.empty(len(ask), dtype=bool)
-    for a, b in _pieces(len(ask)):            # piece by piece, as the search (_search_taps)
-        piece = sub.piece(a, b)
-        taps, rotation = unit_taps(soft.taps, soft.shape, ids[a:b], soft.light, soft.seed, FILTER_SALT,
-                                   sub.u.dtype, with_norm=False)
-        vectors, all_in = piece.placed(s[a:b], rotation, ru[a:b], rv[a:b])
-        ac, pa = acc[a:b], passed[a:b]
-        for ai, bi, _ in taps:                # the filter taps, each vectorized over the piece
-            depth, threshold = piece.tap(vectors, all_in, ai, bi, stored)
-            ac += np.less_equal(threshold, depth, out=pa)
+    acc = _filter_taps(block.subset(ask), soft, sel_ids[ask], scale[ask], ru[ask], rv[ask], stored)
     out[ask] = acc.astype(np.float32) / np.float32(soft.taps)
     return out
 
