@@ -9,6 +9,10 @@ depth-only draw in tiles lies in those rows, so S must be the same to the bit as
 thread.
 """
 
+import sys
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -191,3 +195,70 @@ def test_the_triangles_left_out_in_tiles_give_no_fragment_there():
             assert np.array_equal(depth[wanted], whole[wanted]), n_threads
     finally:
         raster.TRIANGLES_PER_CHUNK = chunk
+
+
+@pytest.mark.parametrize("fail_at", ["draw", "lookup", "prepare"])
+def test_a_cube_maps_failing_step_ends_every_thread_and_leaves_no_face_alive(fail_at, monkeypatch):
+    """The cube faces' steps on two threads (LightMaps._faces_side_by_side): an error in one step
+    (a face's drawing, a block's lookups, a face's blocks) reaches the caller, the other thread
+    stops at its next step (no hang), every face is let go, and the next render gives the
+    one-thread S."""
+    sc = scene("point")
+    options = {"shadow_filter": "pcss", "shadow_map_resolution": 256}
+    one = _s(sc, "shadow_map", options, 1)
+    maps, calls = [], {"n": 0}
+    light_maps = shadow_map.light_maps
+
+    def kept(*args, **kwargs):
+        lm = light_maps(*args, **kwargs)
+        maps.append(lm)
+        return lm
+    target = {"draw": (shadow_map.DepthMap, "draw"), "lookup": (pcss, "soft_lookup"),
+              "prepare": (shadow_map.LightMaps, "soft_block")}[fail_at]
+    original = getattr(*target)
+
+    def failing(*args, **kwargs):
+        calls["n"] += 1
+        if fail_at == "prepare":         # the first block of a face other than the first prepared (a thread's)
+            calls.setdefault("first", args[1])
+            if args[1] is not calls["first"]:
+                raise RuntimeError("a step failed")
+        elif calls["n"] == 2:
+            raise RuntimeError("a step failed")
+        return original(*args, **kwargs)
+    monkeypatch.setattr(shadow_map, "light_maps", kept)
+    monkeypatch.setattr(shadow_map, "SOFT_LOOKUPS_PER_CHUNK", 301)     # several blocks per face
+    monkeypatch.setattr(*target, failing)
+    r = core.Renderer(sc, threads=2, shadow_options=options)
+    raised = []
+
+    def render():
+        try:
+            r.shadow("shadow_map")
+        except RuntimeError as e:
+            raised.append(str(e))
+    caller = threading.Thread(target=render, daemon=True)
+    caller.start()
+    caller.join(timeout=60.0)
+    assert not caller.is_alive(), "a thread kept waiting for the failed step"
+    assert raised == ["a step failed"], raised
+    # ... and no thread is still in the faces' step loop (one waiting for the failed step would be)
+    for _ in range(100):
+        stuck = [t for t, frame in sys._current_frames().items()
+                 if any(f.f_code is shadow_map.LightMaps._faces_side_by_side.__code__
+                        or f.f_code.co_qualname.startswith("LightMaps._faces_side_by_side.")
+                        for f in _stack(frame))]
+        if not stuck:
+            break
+        time.sleep(0.05)
+    assert not stuck, "a thread kept waiting for the failed step"
+    assert maps and len(maps[-1].maps) == 6
+    assert all(m.z_ndc is None for lm in maps for m in lm.maps)
+    monkeypatch.setattr(*target, original)
+    assert np.array_equal(np.asarray(r.shadow("shadow_map"))[0], one)
+
+
+def _stack(frame):
+    while frame is not None:
+        yield frame
+        frame = frame.f_back

@@ -1185,6 +1185,7 @@ class LightMaps:
 
             def timed(name):
                 return own.stage(name)
+            waiting = message[0]
             try:
                 while True:
                     with lock:
@@ -1195,9 +1196,10 @@ class LightMaps:
                             work["in_flight"] += 1
                         now = fraction()
                     kind, j = step[0], step[1]
-                    if kind == "wait":
-                        tick(now)               # (raises once the caller has stopped)
+                    if kind == "wait":          # (a message: polled_map takes None as an item's end)
+                        tick(now, waiting)      # (raises once the caller has stopped)
                         continue
+                    waiting = message[j]
                     tick(now, message[j])
                     units = 1.0
                     if kind == "prepare":
