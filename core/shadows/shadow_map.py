@@ -1177,7 +1177,7 @@ class LightMaps:
                 return "prepare", work["prepare"].pop(0)
             if work["in_flight"] == 0:       # (and so no face alive: every step is done)
                 return None
-            lock.wait(threads.BEAT)          # another thread's step will bring work
+            lock.wait(threads.BEAT)          # another thread's step will bring work (or fail)
             return "wait", None
 
         def run(worker, tick):
@@ -1185,7 +1185,6 @@ class LightMaps:
 
             def timed(name):
                 return own.stage(name)
-            waiting = message[0]
             try:
                 while True:
                     with lock:
@@ -1196,10 +1195,11 @@ class LightMaps:
                             work["in_flight"] += 1
                         now = fraction()
                     kind, j = step[0], step[1]
-                    if kind == "wait":          # (a message: polled_map takes None as an item's end)
-                        tick(now, waiting)      # (raises once the caller has stopped)
+                    if kind == "wait":
+                        # No tick: the progress calls stay the same in number whatever the timing (a
+                        # cancel at the n-th call is repeatable).  A cancel reaches the thread in
+                        # flight at its next tick, and its failure wakes this one (take: None).
                         continue
-                    waiting = message[j]
                     tick(now, message[j])
                     units = 1.0
                     if kind == "prepare":
