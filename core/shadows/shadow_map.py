@@ -1236,13 +1236,14 @@ class LightMaps:
                             prep[j] = None
                         else:
                             work["left"][j] -= 1
-                            if work["left"][j] == 0:     # the face's last lookup: let it go
-                                built[j] = None
-                                buffer = released(faces[j][0])
-                                work["alive"] -= 1
-                                if buffer is not None:
-                                    work["buffers"].append(buffer)
+                        if kind != "prepare" and work["left"][j] == 0:     # the face's last lookup: let it go
+                            built[j] = None
+                            buffer = released(faces[j][0])
+                            work["alive"] -= 1
+                            if buffer is not None:
+                                work["buffers"].append(buffer)
                         lock.notify_all()
+                    stored = pyramid = buffer = None       # (no face held here beyond its last step)
             except BaseException:
                 with lock:
                     work["failed"] = True
