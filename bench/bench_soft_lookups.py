@@ -50,9 +50,9 @@ def recorded(pkg, name):
     faces, lookups = [], []
     order_depths, soft_lookup = pcss.order_depths, pcss.soft_lookup
 
-    def recording_depths(m, dtype, chunk=1 << 16, window=None):
-        faces.append((m.z_ndc.copy(), window, dtype, m))
-        return order_depths(m, dtype, chunk, window)
+    def recording_depths(m, dtype, **options):      # (window=, and tiles= where the tree has it)
+        faces.append((m.z_ndc.copy(), options, dtype, m))
+        return order_depths(m, dtype, **options)
 
     def recording_lookup(block, soft, ids, scale, stored, pyramid, world_scale=None, record=None):
         out = soft_lookup(block, soft, ids, scale, stored, pyramid, world_scale, record)
@@ -70,10 +70,10 @@ def recorded(pkg, name):
 def built(faces, pcss):
     """Every map's (order depths, pyramid), from its recorded z-buffer."""
     out = []
-    for z, window, dtype, m in faces:
+    for z, options, dtype, m in faces:
         m.z_ndc = z
-        stored = pcss.order_depths(m, dtype, window=window)
-        out.append((stored, pcss.DepthPyramid(stored, m.resolution, window)))
+        stored = pcss.order_depths(m, dtype, **options)
+        out.append((stored, pcss.DepthPyramid(stored, m.resolution, options.get("window"))))
     return out
 
 

@@ -262,3 +262,29 @@ def _stack(frame):
     while frame is not None:
         yield frame
         frame = frame.f_back
+
+
+def test_order_depths_of_a_map_drawn_in_tiles_are_the_windows_in_each_bands_wanted_columns():
+    """pcss.order_depths(tiles=): each band of rows converted only from its first to its last wanted
+    tile (a depth-only span is cut to run between the wanted tiles it crosses) gives the window's
+    order depths to the bit; spans that ran past the band's last wanted tile would differ."""
+    from core.shadows import pcss
+    rng = np.random.default_rng(5)
+    res, n = 96, 400
+    centres = rng.uniform(-1.2, 1.2, size=(n, 1, 2))
+    corners = np.concatenate([centres + rng.normal(scale=0.2, size=(n, 3, 2)),
+                              rng.uniform(-0.9, 0.9, size=(n, 3, 1)), np.ones((n, 3, 1))], axis=2)
+    mask = np.zeros((res // 8, res // 8), dtype=bool)
+    mask[2:5, 3] = mask[2, 9] = mask[6:9, 1:4] = mask[11, 6] = True       # gaps between wanted tiles
+    tiles = raster.Tiles(mask, 8)
+    depth = np.full(res * res, np.inf)
+    shadow_map.rasterize_depth(corners, res, depth=depth, at=tiles)
+    m = shadow_map.DepthMap(np.eye(4), "perspective", res, 0.1, 10.0, tan_half=1.0)
+    m.z_ndc = depth
+    window = pcss.tiles_window(tiles, res)
+    for chunk in (1 << 16, 200):                 # one band, and bands of one tile row
+        with_tiles = pcss.order_depths(m, np.float32, chunk=chunk, window=window, tiles=tiles)
+        assert np.array_equal(with_tiles, pcss.order_depths(m, np.float32, window=window))
+    assert np.isfinite(with_tiles).sum() > 300
+    whole = pcss.order_depths(m, np.float32)
+    assert np.array_equal(with_tiles, whole)

@@ -1071,22 +1071,37 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     return out
 
 
-def order_depths(m, dtype, chunk=1 << 16, window=None):
+def order_depths(m, dtype, chunk=1 << 16, window=None, tiles=None):
     """The order depths of the whole rendered map ``m``, (res * res,) ``dtype``, +inf where empty:
     :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks of rows.
     ``window``: None, or (y0, y1, x0, x1) outside which the map holds no depth
-    (:func:`tiles_window`): only it is converted (a cube face drawn in tiles is mostly empty)."""
+    (:func:`tiles_window`): only it is converted (a cube face drawn in tiles is mostly empty).
+    ``tiles``: None, or the :class:`core.raster.Tiles` the map was drawn in (depth-only, with that
+    window): in each band of rows only the columns from its first to its last wanted tile are
+    converted (a depth-only span is cut to run from the first to the last wanted tile it crosses,
+    so the rest of the band holds no depth)."""
     z = m.z_ndc
     res = m.resolution
     y0, y1, x0, x1 = (0, res, 0, res) if window is None else window
     out = np.full(len(z), np.inf, dtype=dtype) if (y0, y1, x0, x1) != (0, res, 0, res) else np.empty(len(z), dtype)
     zz, oo = z.reshape(res, res), out.reshape(res, res)
     rows = max(chunk // max(x1 - x0, 1), 1)
+    if tiles is None or window is None:
+        items = [(a, min(a + rows, y1), x0, x1) for a in range(y0, y1, rows)]
+    else:                            # bands of whole tile rows (y0 is a tile row's first), each its columns
+        size = tiles.size
+        rows = max(rows // size, 1) * size
+        items = []
+        for a in range(y0, y1, rows):
+            b = min(a + rows, y1)
+            cols = np.flatnonzero(tiles.mask[a // size:-(-b // size)].any(axis=0))
+            if len(cols):
+                items.append((a, b, max(int(cols[0]) * size, x0), min(int(cols[-1] + 1) * size, x1)))
 
-    def convert(a):                  # each band of rows on its own: the same values on any thread
-        b = min(a + rows, y1)
-        m.order_from_ndc(zz[a:b, x0:x1], out=oo[a:b, x0:x1], work=np.empty((b - a, x1 - x0)))
-    threads.parallel_map(convert, range(y0, y1, rows), threads.current())
+    def convert(item):               # each band of rows on its own: the same values on any thread
+        a, b, c0, c1 = item
+        m.order_from_ndc(zz[a:b, c0:c1], out=oo[a:b, c0:c1], work=np.empty((b - a, c1 - c0)))
+    threads.parallel_map(convert, items, threads.current())
     return out
 
 

@@ -1074,7 +1074,7 @@ class LightMaps:
                     m.z_ndc = z
                     m.draw(casters, z, tiles, report)
             with timed("depths and pyramid"):
-                stored = pcss.order_depths(m, dtype, window=window)
+                stored = pcss.order_depths(m, dtype, window=window, tiles=None if window is None else tiles)
                 return stored, pcss.DepthPyramid(stored, m.resolution, window)
 
         def look(m, item, stored, pyramid):
