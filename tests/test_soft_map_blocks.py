@@ -9,12 +9,16 @@ depth-only draw in tiles lies in those rows, so S must be the same to the bit as
 thread.
 """
 
+import sys
+import threading
+import time
+
 import numpy as np
 import pytest
 
 import core
 from core import raster
-from core.shadows import shadow_map
+from core.shadows import pcss, shadow_map
 from tests.scenes import box, camera, ground
 
 pytest.importorskip("embreex")
@@ -49,9 +53,9 @@ def test_soft_s_is_the_same_in_any_blocks_threads_and_parts(name, technique, mon
     soft_blocks, row_bands = shadow_map.LightMaps.soft_blocks, shadow_map.row_bands
     side_by_side = shadow_map.LightMaps._faces_side_by_side
 
-    def spy_sides(self, faces, looked_up, n_threads, *args):
+    def spy_sides(self, faces, prepared, drawn, look, released, n_threads, *args):
         sides.append(len(faces))
-        return side_by_side(self, faces, looked_up, n_threads if len(sides) == 1 else 1, *args)
+        return side_by_side(self, faces, prepared, drawn, look, released, n_threads if len(sides) == 1 else 1, *args)
 
     def spy_blocks(self, sel_all, n_threads):
         out = soft_blocks(self, sel_all, n_threads)
@@ -68,6 +72,7 @@ def test_soft_s_is_the_same_in_any_blocks_threads_and_parts(name, technique, mon
     monkeypatch.setattr(shadow_map, "LOOKUPS_PER_CHUNK", 97)
     monkeypatch.setattr(shadow_map, "SOFT_LOOKUPS_PER_CHUNK", 301)
     monkeypatch.setattr(raster, "TRIANGLES_PER_CHUNK", 8)          # several chunks: the map drawn in bands
+    monkeypatch.setattr(pcss, "TAP_CHUNK", 53)                     # the tap loops in pieces of 53 samples
     cut = _s(sc, technique, options, 2)
     assert max(blocks) > 4, blocks
     if name == "point" and technique == "shadow_map":
@@ -234,3 +239,96 @@ def test_threads_take_the_bands_in_turn_and_draw_each_once(monkeypatch):
         inside = np.ones(res * res, bool) if at is None else np.kron(mask, np.ones((8, 8), bool)).reshape(-1)
         assert np.isfinite(whole[inside]).sum() > 800
         assert np.array_equal(depth[inside], whole[inside])
+
+
+@pytest.mark.parametrize("fail_at", ["draw", "lookup", "prepare"])
+def test_a_cube_maps_failing_step_ends_every_thread_and_leaves_no_face_alive(fail_at, monkeypatch):
+    """The cube faces' steps on two threads (LightMaps._faces_side_by_side): an error in one step
+    (a face's drawing, a block's lookups, a face's blocks) reaches the caller, the other thread
+    stops at its next step (no hang), every face is let go, and the next render gives the
+    one-thread S."""
+    sc = scene("point")
+    options = {"shadow_filter": "pcss", "shadow_map_resolution": 256}
+    one = _s(sc, "shadow_map", options, 1)
+    maps, calls = [], {"n": 0}
+    light_maps = shadow_map.light_maps
+
+    def kept(*args, **kwargs):
+        lm = light_maps(*args, **kwargs)
+        maps.append(lm)
+        return lm
+    target = {"draw": (shadow_map.DepthMap, "draw"), "lookup": (pcss, "soft_lookup"),
+              "prepare": (shadow_map.LightMaps, "soft_block")}[fail_at]
+    original = getattr(*target)
+
+    def failing(*args, **kwargs):
+        calls["n"] += 1
+        if fail_at == "prepare":         # the first block of a face other than the first prepared (a thread's)
+            calls.setdefault("first", args[1])
+            if args[1] is not calls["first"]:
+                raise RuntimeError("a step failed")
+        elif calls["n"] == 2:
+            raise RuntimeError("a step failed")
+        return original(*args, **kwargs)
+    monkeypatch.setattr(shadow_map, "light_maps", kept)
+    monkeypatch.setattr(shadow_map, "SOFT_LOOKUPS_PER_CHUNK", 301)     # several blocks per face
+    monkeypatch.setattr(*target, failing)
+    r = core.Renderer(sc, threads=2, shadow_options=options)
+    raised = []
+
+    def render():
+        try:
+            r.shadow("shadow_map")
+        except RuntimeError as e:
+            raised.append(str(e))
+    caller = threading.Thread(target=render, daemon=True)
+    caller.start()
+    caller.join(timeout=60.0)
+    assert not caller.is_alive(), "a thread kept waiting for the failed step"
+    assert raised == ["a step failed"], raised
+    # ... and no thread is still in the faces' step loop (one waiting for the failed step would be)
+    for _ in range(100):
+        stuck = [t for t, frame in sys._current_frames().items()
+                 if any(f.f_code is shadow_map.LightMaps._faces_side_by_side.__code__
+                        or f.f_code.co_qualname.startswith("LightMaps._faces_side_by_side.")
+                        for f in _stack(frame))]
+        if not stuck:
+            break
+        time.sleep(0.05)
+    assert not stuck, "a thread kept waiting for the failed step"
+    assert maps and len(maps[-1].maps) == 6
+    assert all(m.z_ndc is None for lm in maps for m in lm.maps)
+    monkeypatch.setattr(*target, original)
+    assert np.array_equal(np.asarray(r.shadow("shadow_map"))[0], one)
+
+
+def _stack(frame):
+    while frame is not None:
+        yield frame
+        frame = frame.f_back
+
+
+def test_order_depths_of_a_map_drawn_in_tiles_are_the_windows_in_each_bands_wanted_columns():
+    """pcss.order_depths(tiles=): each band of rows converted only from its first to its last wanted
+    tile (a depth-only span is cut to run between the wanted tiles it crosses) gives the window's
+    order depths to the bit; spans that ran past the band's last wanted tile would differ."""
+    from core.shadows import pcss
+    rng = np.random.default_rng(5)
+    res, n = 96, 400
+    centres = rng.uniform(-1.2, 1.2, size=(n, 1, 2))
+    corners = np.concatenate([centres + rng.normal(scale=0.2, size=(n, 3, 2)),
+                              rng.uniform(-0.9, 0.9, size=(n, 3, 1)), np.ones((n, 3, 1))], axis=2)
+    mask = np.zeros((res // 8, res // 8), dtype=bool)
+    mask[2:5, 3] = mask[2, 9] = mask[6:9, 1:4] = mask[11, 6] = True       # gaps between wanted tiles
+    tiles = raster.Tiles(mask, 8)
+    depth = np.full(res * res, np.inf)
+    shadow_map.rasterize_depth(corners, res, depth=depth, at=tiles)
+    m = shadow_map.DepthMap(np.eye(4), "perspective", res, 0.1, 10.0, tan_half=1.0)
+    m.z_ndc = depth
+    window = pcss.tiles_window(tiles, res)
+    for chunk in (1 << 16, 200):                 # one band, and bands of one tile row
+        with_tiles = pcss.order_depths(m, np.float32, chunk=chunk, window=window, tiles=tiles)
+        assert np.array_equal(with_tiles, pcss.order_depths(m, np.float32, window=window))
+    assert np.isfinite(with_tiles).sum() > 300
+    whole = pcss.order_depths(m, np.float32)
+    assert np.array_equal(with_tiles, whole)

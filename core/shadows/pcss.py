@@ -146,6 +146,7 @@ BOX_GROW, BOX_PAD = 1.001, 0.0625   # the boxes of the shortcuts: a margin for t
 FINE_BOUNDS = True          # the cone shortcut's search reads nine finer blocks of the pyramid, not four
 THRESHOLD_SLACK = 2.0 ** -20        # the shortcuts' threshold bounds: a margin for a tap's rounding
 SEARCH_ROUNDS = 2          # rounds of narrowing a search by the depths its region holds (narrowed)
+TAP_CHUNK = 1 << 16        # samples per piece of the tap loops (None: the whole block at once)
 NARROW_TEXELS = 8.0        # a search region narrower than this (texels) is not narrowed
 FD_STEP = 1e-3             # central-difference step of the kernel's Jacobian, x the shape's half-axes
 SEARCH_SALT, FILTER_SALT = 0x5EA4C4, 0xF117E4   # distinct shifts of the two sets of taps
@@ -644,14 +645,38 @@ class DepthPyramid:
                                                                 y0.astype(dt, copy=False), y1.astype(dt, copy=False)))
         return level, inv, side, bx0, bx1, by0, by1, dt
 
-    def bounds(self, u, v, ru, rv, highest=True, fine=False):
-        """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
-        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region.
-        ``highest`` False: the largest is not gathered (None in its place).  ``fine``: nine blocks of
-        the level below (at most three span the region per axis): a tighter superset for twice the
-        gathers."""
-        level, inv, side, bx0, bx1, by0, by1, dt = self.blocks(u, v, ru, rv, fine)
-        base = np.take(self.offsets.astype(dt), level)
+    def _flat(self, u, v, ru, rv, fine):
+        """The flat indices (into :attr:`pairs`) of the blocks :meth:`blocks` names, (k,) intp each:
+        four, or nine (``fine``), in row order.
+
+        The same blocks as :meth:`blocks`, the same whole numbers: the level is ceil(log2(span)) of
+        the whole number span = max(x1 - x0, y1 - y0) + 1 >= 1 (ru, rv >= 0), which is the exponent
+        of frexp(span - 1) (the bit length of span - 1).  The four ends are one (4, k) array: a few
+        long passes instead of many short ones."""
+        k = len(u)
+        c = np.empty((4, k), dtype=np.result_type(u, ru))          # x0, y0, x1, y1
+        np.subtract(u, ru, out=c[0])
+        np.subtract(v, rv, out=c[1])
+        np.add(u, ru, out=c[2])
+        np.add(v, rv, out=c[3])
+        np.floor(c, out=c)
+        d = np.subtract(c[2:], c[:2])
+        _, level = np.frexp(np.maximum(d[0], d[1], out=d[0]))       # ceil(log2(span))
+        if fine:
+            level -= 1
+        np.minimum(np.maximum(level, 1, out=level), len(self.sides), out=level)
+        level -= 1                                                   # the level's index
+        # In the inputs' dtype: 2^-level scales exactly, and block indices are whole numbers, exact
+        # while the flat index stays below 2^24 (float32), else in float64 (as :meth:`blocks`).
+        dt = c.dtype if self.count <= 2 ** (np.finfo(c.dtype).nmant + 1) else np.float64
+        c = c.astype(dt, copy=False)
+        inv, side, base = (np.take(t.astype(dt, copy=False), level) for t in (self.inv, self.sides, self.offsets))
+        c *= inv
+        np.floor(c, out=c)
+        np.maximum(c, 0.0, out=c)
+        side_1 = side - 1.0
+        np.minimum(c, side_1, out=c)
+        bx0, by0, bx1, by1 = c
         cols, rows = (bx0, bx1), (by0, by1)
         if fine:                     # the middle block of three (or the last again)
             cols, rows = (bx0, np.minimum(bx0 + 1.0, bx1), bx1), (by0, np.minimum(by0 + 1.0, by1), by1)
@@ -659,7 +684,16 @@ class DepthPyramid:
         for r in rows:
             r = r * side
             r += base
-            flat += [(r + c).astype(np.intp) for c in cols]
+            flat += [(r + col).astype(np.intp) for col in cols]
+        return flat
+
+    def bounds(self, u, v, ru, rv, highest=True, fine=False):
+        """Smallest and largest stored depth (k,) over (a superset of) the texels that taps within
+        ru, rv (k,) texels of (u, v) (k,) can read: four blocks of the level whose blocks span the region.
+        ``highest`` False: the largest is not gathered (None in its place).  ``fine``: nine blocks of
+        the level below (at most three span the region per axis): a tighter superset for twice the
+        gathers."""
+        flat = self._flat(u, v, ru, rv, fine)
         take, pairs, dtype, k = np.take, self.pairs, self.dtype, len(flat[0])
         both = take(pairs, flat[0]).view(dtype).reshape(k, 2)        # (smallest, -largest) per sample
         for f in flat[1:]:
@@ -738,6 +772,16 @@ class Block:
             setattr(sub, name, getattr(self, name)[idx])
         return sub
 
+    def piece(self, a, b):
+        """The block of the samples a .. b - 1 of this one: views of its arrays (itself when that is all)."""
+        if a == 0 and b == len(self.u):
+            return self
+        sub = object.__new__(Block)
+        sub.m, sub.res, sub.sign, sub.perspective = self.m, self.res, self.sign, self.perspective
+        for name in self.FIELDS:
+            setattr(sub, name, getattr(self, name)[a:b])
+        return sub
+
     def extent(self, scale):
         """The half-extent (ru, rv) (k,) in texels of the taps at ``scale`` (k,): the patch's box."""
         return (scale * (np.abs(self.k1u) + np.abs(self.k2u)), scale * (np.abs(self.k1v) + np.abs(self.k2v)))
@@ -777,25 +821,40 @@ class Block:
         self.lift_max = PLANE_T_MAX * self.depth
         self.depth2 = self.depth * self.depth
         self.exact_index = 2 ** (np.finfo(self.u.dtype).nmant + 1)      # whole numbers below this are exact
+        self._work = None
         return (scale * k1u, scale * k2u, scale * k1v, scale * k2v), all_in
+
+    def work(self, dtype, stored_dtype):
+        """The buffers every :meth:`tap` of this block (after :meth:`placed`) writes: (fx, fy, tmp) in
+        ``dtype`` (the taps' vectors' and the block's: the filter's scales are float64), the flat
+        texel index (intp) and the stored depths (``stored_dtype``)."""
+        if self._work is None or self._work[0].dtype != dtype or self._work[4].dtype != stored_dtype:
+            k = len(self.u)
+            self._work = (np.empty(k, dtype), np.empty(k, dtype), np.empty(k, dtype), np.empty(k, np.intp),
+                          np.empty(k, stored_dtype))
+        return self._work
 
     def tap(self, vectors, all_in, a, b, stored):
         """Order depths stored at the taps (a, b) (scalars, or (k,) each) placed by ``vectors``
         (:meth:`placed`), +inf beyond the map, and the test's threshold there (the receiver's plane at
-        the texel's centre less the bias): (stored (k,), threshold (k,)) float64."""
+        the texel's centre less the bias): (stored (k,), threshold (k,)), both valid until the next tap
+        (they may be the block's :meth:`work` buffers)."""
         pu, qu, pv, qv = vectors
-        fx, fy = a * pu, a * pv                  # u + a pu + b qu, summed in that order, in place
+        fx, fy, tmp, index, depth = self.work(np.result_type(pu, self.u), stored.dtype)   # (every tap's)
+        np.multiply(a, pu, out=fx)               # u + a pu + b qu, summed in that order, in place
         fx += self.u
-        fx += b * qu
+        fx += np.multiply(b, qu, out=tmp)
         np.floor(fx, out=fx)
+        np.multiply(a, pv, out=fy)
         fy += self.v
-        fy += b * qv
+        fy += np.multiply(b, qv, out=tmp)
         np.floor(fy, out=fy)
         res = self.res
         if all_in and res * res <= self.exact_index:
-            flat = fy * res                      # row * res + column: whole numbers, exact in the dtype
+            flat = np.multiply(fy, res, out=tmp)        # row * res + column: whole numbers, exact in the dtype
             flat += fx
-            depth = np.take(stored, flat.astype(np.intp))
+            np.copyto(index, flat, casting="unsafe")
+            np.take(stored, index, out=depth, mode="clip")       # (every index is on the map)
         elif all_in:
             flat = fy.astype(np.int64)
             flat *= res
@@ -880,22 +939,7 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
             return lit
     sub, scale, ids = block.subset(ask), scale[ask], sel_ids[ask]
     ru, rv = ru[ask], rv[ask]
-    taps, rotation = unit_taps(soft.search, soft.shape, ids, soft.light, soft.seed, SEARCH_SALT, sub.u.dtype)
-    vectors, all_in = sub.placed(scale, rotation, ru, rv)
-    count = np.zeros(len(ask), dtype=np.int32)
-    total = np.zeros(len(ask))
-    blocked = np.empty(len(ask), dtype=bool)
-    for ai, bi, ni in taps:                   # the search taps, each vectorized over the block
-        # (a, b, norm: (k,) rows for a square, scalars for a rotated disk)
-        depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
-        if world_scale is None:               # ... inside the cone at its own depth
-            limit = accept_depth(sub.m.projection, sub.depth, ni * scale)
-            if sub.sign < 0:
-                limit = -limit
-            np.minimum(threshold, limit, out=threshold)
-        np.less(depth, threshold, out=blocked)
-        count += blocked
-        np.add(total, depth, out=total, where=blocked)      # the blockers' depths, summed in tap order
+    count, total = _search_taps(sub, soft, ids, scale, ru, rv, stored, world_scale is None)
     found = np.nonzero(count > 0)[0]
     if len(found) == 0:
         return lit
@@ -910,6 +954,75 @@ def soft_lookup(block, soft, sel_ids, scale, stored, pyramid, world_scale=None, 
     if record is not None:
         record["filter"][ask[found]] = f_scale
     return lit
+
+
+def _pieces(n):
+    """(a, b) ranges of at most :data:`TAP_CHUNK` samples over 0..n (the tap loops' pieces)."""
+    size = n if TAP_CHUNK is None else TAP_CHUNK
+    return [(a, min(a + size, n)) for a in range(0, n, max(size, 1))]
+
+
+def _counter(n, k):
+    """(k,) zeros to count up to n taps in: uint8 while n fits (a quarter of int32's passes)."""
+    return np.zeros(k, dtype=np.uint8 if n <= 255 else np.int32)
+
+
+def _search_taps(sub, soft, ids, scale, ru, rv, stored, cone):
+    """The search's taps of the block ``sub``: (count (k,) of the taps that count as blockers
+    (uint8 or int32, :func:`_counter`), total (k,) float64 of their stored depths, summed in tap
+    order).  ``cone``: a tap counts only inside the cone at its own depth (world maps).  Run piece
+    by piece (:data:`TAP_CHUNK` samples, views), each step into buffers reused from tap to tap;
+    every step is per sample."""
+    k = len(sub.u)
+    count = _counter(soft.search, k)
+    total = np.zeros(k)
+    blocked = np.empty(k, dtype=bool)
+    perspective = sub.m.projection == "perspective"
+    for a, b in _pieces(k):
+        piece = sub.piece(a, b)
+        taps, rotation = unit_taps(soft.search, soft.shape, ids[a:b], soft.light, soft.seed, SEARCH_SALT,
+                                   sub.u.dtype)
+        s = scale[a:b]
+        vectors, all_in = piece.placed(s, rotation, ru[a:b], rv[a:b])
+        c, t, bl = count[a:b], total[a:b], blocked[a:b]
+        limit = None
+        for ai, bi, ni in taps:                   # the search taps, each vectorized over the piece
+            # (a, b, norm: (k,) rows for a square, scalars for a rotated disk)
+            depth, threshold = piece.tap(vectors, all_in, ai, bi, stored)
+            if cone:                              # ... inside the cone at its own depth: accept_depth
+                if limit is None:                 # (of ni s, as it forms it, in place)
+                    limit = np.empty(b - a, dtype=np.result_type(s, ni))
+                np.multiply(s, ni, out=limit)
+                if perspective:
+                    limit += 1.0
+                    np.divide(piece.depth, limit, out=limit)
+                else:
+                    np.subtract(piece.depth, limit, out=limit)
+                if piece.sign < 0:
+                    np.negative(limit, out=limit)
+                np.minimum(threshold, limit, out=threshold)
+            np.less(depth, threshold, out=bl)
+            c += bl
+            np.add(t, depth, out=t, where=bl)      # the blockers' depths, summed in tap order
+    return count, total
+
+
+def _filter_taps(sub, soft, ids, scale, ru, rv, stored):
+    """The filter's taps of the block ``sub`` at ``scale``: the count (k,) of those that pass
+    (uint8 or int32, :func:`_counter`); piece by piece, as :func:`_search_taps`."""
+    k = len(sub.u)
+    acc = _counter(soft.taps, k)
+    passed = np.empty(k, dtype=bool)
+    for a, b in _pieces(k):
+        piece = sub.piece(a, b)
+        taps, rotation = unit_taps(soft.taps, soft.shape, ids[a:b], soft.light, soft.seed, FILTER_SALT,
+                                   sub.u.dtype, with_norm=False)
+        vectors, all_in = piece.placed(scale[a:b], rotation, ru[a:b], rv[a:b])
+        ac, pa = acc[a:b], passed[a:b]
+        for ai, bi, _ in taps:                # the filter taps, each vectorized over the piece
+            depth, threshold = piece.tap(vectors, all_in, ai, bi, stored)
+            ac += np.less_equal(threshold, depth, out=pa)
+    return acc
 
 
 def box(r):
@@ -1065,35 +1178,42 @@ def _filter(block, soft, sel_ids, scale, stored, pyramid):
     ask = np.nonzero(((lo < highest) | (not SHORTCUTS)) & ~umbra)[0]
     if len(ask) == 0:
         return out
-    sub = block.subset(ask)
-    taps, rotation = unit_taps(soft.taps, soft.shape, sel_ids[ask], soft.light, soft.seed, FILTER_SALT,
-                               sub.u.dtype, with_norm=False)
-    vectors, all_in = sub.placed(scale[ask], rotation, ru[ask], rv[ask])
-    acc = np.zeros(len(ask), dtype=np.int32)
-    passed = np.empty(len(ask), dtype=bool)
-    for ai, bi, _ in taps:                    # the filter taps, each vectorized over the block
-        depth, threshold = sub.tap(vectors, all_in, ai, bi, stored)
-        acc += np.less_equal(threshold, depth, out=passed)
+    acc = _filter_taps(block.subset(ask), soft, sel_ids[ask], scale[ask], ru[ask], rv[ask], stored)
     out[ask] = acc.astype(np.float32) / np.float32(soft.taps)
     return out
 
 
-def order_depths(m, dtype, chunk=1 << 16, window=None):
+def order_depths(m, dtype, chunk=1 << 16, window=None, tiles=None):
     """The order depths of the whole rendered map ``m``, (res * res,) ``dtype``, +inf where empty:
     :meth:`~core.shadows.shadow_map.DepthMap.order_from_ndc` in cache-sized chunks of rows.
     ``window``: None, or (y0, y1, x0, x1) outside which the map holds no depth
-    (:func:`tiles_window`): only it is converted (a cube face drawn in tiles is mostly empty)."""
+    (:func:`tiles_window`): only it is converted (a cube face drawn in tiles is mostly empty).
+    ``tiles``: None, or the :class:`core.raster.Tiles` the map was drawn in (depth-only, with that
+    window): in each band of rows only the columns from its first to its last wanted tile are
+    converted (a depth-only span is cut to run from the first to the last wanted tile it crosses,
+    so the rest of the band holds no depth)."""
     z = m.z_ndc
     res = m.resolution
     y0, y1, x0, x1 = (0, res, 0, res) if window is None else window
     out = np.full(len(z), np.inf, dtype=dtype) if (y0, y1, x0, x1) != (0, res, 0, res) else np.empty(len(z), dtype)
     zz, oo = z.reshape(res, res), out.reshape(res, res)
     rows = max(chunk // max(x1 - x0, 1), 1)
+    if tiles is None or window is None:
+        items = [(a, min(a + rows, y1), x0, x1) for a in range(y0, y1, rows)]
+    else:                            # bands of whole tile rows (y0 is a tile row's first), each its columns
+        size = tiles.size
+        rows = max(rows // size, 1) * size
+        items = []
+        for a in range(y0, y1, rows):
+            b = min(a + rows, y1)
+            cols = np.flatnonzero(tiles.mask[a // size:-(-b // size)].any(axis=0))
+            if len(cols):
+                items.append((a, b, max(int(cols[0]) * size, x0), min(int(cols[-1] + 1) * size, x1)))
 
-    def convert(a):                  # each band of rows on its own: the same values on any thread
-        b = min(a + rows, y1)
-        oo[a:b, x0:x1] = m.order_from_ndc(zz[a:b, x0:x1])
-    threads.parallel_map(convert, range(y0, y1, rows), threads.current())
+    def convert(item):               # each band of rows on its own: the same values on any thread
+        a, b, c0, c1 = item
+        m.order_from_ndc(zz[a:b, c0:c1], out=oo[a:b, c0:c1], work=np.empty((b - a, c1 - c0)))
+    threads.parallel_map(convert, items, threads.current())
     return out
 
 
