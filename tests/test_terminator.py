@@ -230,3 +230,25 @@ def test_the_option_is_validated_and_off_restores_the_facet_shadows():
     s = r.shadow("shadow_volume")
     from core.shadows import reach
     assert np.array_equal(s[0] > 0, reach(scene, r.surface())[0])     # exactly the geometric reach
+
+
+def test_the_smooth_surface_on_threads_is_the_one_thread_one_to_the_bit(monkeypatch):
+    # SmoothSurface.at's blocks spread over two threads (the reach and a light's moved samples ask it
+    # on the render's threads): every value is its own sample's, so any blocks and threads agree.
+    v, t = prim.uv_sphere(1.0, 12, 8)
+    scene = Scene([Mesh(v, t)], [Material()], [SIDE_SUN], camera((0, -5, 0.6), (0, 0, 0), 160, 120))
+    r = core.Renderer(scene)
+    smooth = term.smooth_surface(r.base_geometry, r.surface())
+    pos = np.flatnonzero(np.arange(len(smooth)) % 3 != 1)      # a scattered subset
+    height, normal = smooth.at(pos)
+    monkeypatch.setattr(term, "SAMPLES_PER_CHUNK", 200)
+    monkeypatch.setattr(term, "MIN_THREAD_BLOCK", 100)
+    calls = []
+    real = term.threads.parallel_map
+    monkeypatch.setattr(term.threads, "parallel_map",
+                        lambda fn, items, n, *a: calls.append(len(list(items))) or real(fn, list(items), n, *a))
+    for n_threads in (1, 2, 3):
+        h, n = smooth.at(pos, n_threads)
+        assert np.array_equal(h, height) and np.array_equal(n, normal), n_threads
+    assert len(pos) > 1000 and min(calls) >= 5, calls
+    assert np.array_equal(height, smooth.height[pos]) and np.array_equal(normal, smooth.normal[:, pos])

@@ -694,7 +694,8 @@ class DepthPyramid:
         the level below (at most three span the region per axis): a tighter superset for twice the
         gathers."""
         flat = self._flat(u, v, ru, rv, fine)
-        take, pairs, dtype, k = np.take, self.pairs, self.dtype, len(flat[0])
+        # (Every flat index is a block of its level, clamped on the pyramid: raster.gather's clip mode.)
+        take, pairs, dtype, k = raster.gather, self.pairs, self.dtype, len(flat[0])
         both = take(pairs, flat[0]).view(dtype).reshape(k, 2)        # (smallest, -largest) per sample
         for f in flat[1:]:
             np.minimum(both, take(pairs, f).view(dtype).reshape(k, 2), out=both)

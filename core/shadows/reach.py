@@ -63,7 +63,7 @@ def reach(scene, surface, smooth=None, n_threads=1):
             # The smooth surface is made only where the facet test left a curved sample out.
             pos = np.flatnonzero(~np.take(out[i], smooth.index))
             if len(pos):
-                height, normal = smooth.at(pos)
+                height, normal = smooth.at(pos, n_threads)
                 pick = np.flatnonzero(height > 0)
                 sel = np.take(smooth.index, np.take(pos, pick))
                 out[i, sel] = _reach_light(light, np.take(surface.position, sel, axis=1),
@@ -175,7 +175,7 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0, n_thr
     ng = np.take(samples.normal, at, axis=1)
     to_light = _to_light(light, p)
     ng_l = ng[0] * to_light[0] + ng[1] * to_light[1] + ng[2] * to_light[2]
-    height, ns = smooth.at(mine)
+    height, ns = smooth.at(mine, n_threads)
     ns_l = ns[0] * to_light[0] + ns[1] * to_light[1] + ns[2] * to_light[2]
     # An area light lights the smooth surface while any of it is above the smooth tangent
     # plane (its clipped polygon), beyond the horizon of its centre.

@@ -76,6 +76,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import threads
+
 DEFAULT_TERMINATOR_OFFSET = 0.1    # Cycles' default geometry offset (Blender 4 and 5)
 
 # A triangle is curved when a corner normal differs from its face normal by more than this
@@ -88,6 +90,7 @@ CURVED_TOLERANCE = 1e-4
 MAX_CORNER_DEVIATION_DEG = 45.0
 
 SAMPLES_PER_CHUNK = 1 << 16        # the per-sample gathers in blocks of ~15 MB
+MIN_THREAD_BLOCK = 1 << 12         # ... and on several threads, blocks of at least this many (a share each)
 
 # The shadow point moves along the camera ray by height / cos(view angle), the view angle's
 # cosine clamped here: at grazing views the ray runs nearly along the facet, and the
@@ -122,11 +125,12 @@ class SmoothSurface:
     def __len__(self):
         return len(self.index)
 
-    def at(self, pos):
+    def at(self, pos, n_threads=1):
         """(height (n,) float64, normal (3, n) float64) at ``pos`` (n,) int, positions in ``index``.
 
         Hanika's height and the interpolated normal of the module docstring, in
-        blocks of SAMPLES_PER_CHUNK samples.  Computed with the unsigned corner
+        blocks of SAMPLES_PER_CHUNK samples, spread over ``n_threads`` threads
+        (every value is its own sample's: the same for any blocks and threads).  Computed with the unsigned corner
         normals u_i and the face normal f of the triangle's table column and
         turned to the seen side (the sign s = -1 on back faces) at the end:
         (V_i - p) . (s u_i) = s ((V_i - p) . u_i), (s u_i) . (s f) = u_i . f,
@@ -138,8 +142,11 @@ class SmoothSurface:
         surf = self.surface
         height = np.empty(n)
         normal = np.empty((3, n))
-        for a in range(0, n, SAMPLES_PER_CHUNK):
-            sl = slice(a, min(a + SAMPLES_PER_CHUNK, n))
+        size = SAMPLES_PER_CHUNK if n_threads <= 1 else max(min(SAMPLES_PER_CHUNK, -(-n // n_threads)),
+                                                            min(SAMPLES_PER_CHUNK, MIN_THREAD_BLOCK))
+
+        def block(a):
+            sl = slice(a, min(a + size, n))
             s_ = np.take(self.index, pos[sl])
             t = np.take(self._table, np.take(self._row, pos[sl]), axis=1)       # (24, k)
             b = np.take(surf.bary, s_, axis=1)                                   # (3, k)
@@ -162,6 +169,8 @@ class SmoothSurface:
             n_s /= np.maximum(length, 1e-300)
             normal[:, sl] = np.where(length > 1e-12, n_s, t[18:21]) * sign
             height[sl] = h
+
+        threads.parallel_map(block, range(0, n, size), n_threads)
         return height, normal
 
     def _every(self):
