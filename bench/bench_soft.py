@@ -127,6 +127,17 @@ def pcss(b, repeat, steps=False):
 PCSS_LIGHTS = ("spot", "sun", "area", "point")
 
 
+def package_scene(pkg):
+    """bench_render's scene (200k triangles, 960x540) made of the classes of the package ``pkg`` (this
+    tree's ``core``, or another tree's loaded beside it)."""
+    saved = bench_render.core, bench_render.primitives
+    bench_render.core, bench_render.primitives = pkg, pkg.primitives
+    try:
+        return bench_render.scene(200_000, 960, 540)
+    finally:
+        bench_render.core, bench_render.primitives = saved
+
+
 def pcss_lights(pkg, base):
     """The four PCSS lights of :func:`pcss` made by the package ``pkg`` (a ``core``), by name."""
     point, spot = base.lights
@@ -147,12 +158,7 @@ def pcss_against(old_tree, repeat, n_threads):
     importlib.import_module("core_against.primitives")
     runs = {}
     for name, pkg in (("old", old), ("new", core)):
-        saved = bench_render.core, bench_render.primitives
-        bench_render.core, bench_render.primitives = pkg, pkg.primitives      # the same scene, its classes
-        try:
-            base = bench_render.scene(200_000, 960, 540)
-        finally:
-            bench_render.core, bench_render.primitives = saved
+        base = package_scene(pkg)
         r = pkg.Renderer(base, threads=n_threads)
         geometry, surface = r.base_geometry, r.surface()
         for ln, light in pcss_lights(pkg, base).items():

@@ -26,10 +26,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-import bench_render  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_revisions import load_core  # noqa: E402
-from bench_soft import PCSS_LIGHTS, pcss_lights  # noqa: E402
+from bench_soft import PCSS_LIGHTS, package_scene, pcss_lights  # noqa: E402
 
 import core  # noqa: E402
 
@@ -37,12 +36,7 @@ import core  # noqa: E402
 def recorded(pkg, name):
     """(the light's S, its maps' (z, window, dtype, map), its blocks' soft_lookup arguments and S,
     the tree's pcss module) from one call of ``pkg`` on one thread."""
-    saved = bench_render.core, bench_render.primitives
-    bench_render.core, bench_render.primitives = pkg, pkg.primitives     # the same scene, its classes
-    try:
-        base = bench_render.scene(200_000, 960, 540)
-    finally:
-        bench_render.core, bench_render.primitives = saved
+    base = package_scene(pkg)
     r = pkg.Renderer(base, threads=1)
     one = pkg.Scene(base.meshes, base.materials, [pcss_lights(pkg, base)[name]], base.camera)
     state = pkg.shadows.ShadowState(one, r.base_geometry, r.surface(), threads=1)

@@ -28,10 +28,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
-import bench_render  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_revisions import load_core  # noqa: E402
-from bench_soft import PCSS_LIGHTS, pcss_lights  # noqa: E402
+from bench_soft import PCSS_LIGHTS, package_scene, pcss_lights  # noqa: E402
 
 import core  # noqa: E402
 
@@ -40,12 +39,7 @@ STEPS = ("samples", "fit", "casters", "blocks", "tiles")
 
 def cases(pkg):
     """{light name: callable() -> {step: (CPU seconds, result)}} for the package ``pkg`` (a core)."""
-    saved = bench_render.core, bench_render.primitives
-    bench_render.core, bench_render.primitives = pkg, pkg.primitives     # the same scene, its classes
-    try:
-        base = bench_render.scene(200_000, 960, 540)
-    finally:
-        bench_render.core, bench_render.primitives = saved
+    base = package_scene(pkg)
     renderer = pkg.Renderer(base, threads=1)
     geometry, surface = renderer.base_geometry, renderer.surface()
     sm, pcss = pkg.shadows.shadow_map, pkg.shadows.pcss
