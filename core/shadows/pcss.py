@@ -566,44 +566,61 @@ class DepthPyramid:
 
     def __init__(self, stored, resolution, window=None):
         """``window``: None, or (y0, y1, x0, x1), the texels outside which every stored depth is +inf
-        (a map rendered in tiles): the levels are reduced inside it only, +inf elsewhere."""
-        lo = hi = stored.reshape(resolution, resolution)
-        y0, y1, x0, x1 = (0, resolution, 0, resolution) if window is None else window
-        los, his, sides = [], [], []
-        while lo.shape[0] > 1:
-            if lo.shape[0] % 2:
-                lo = np.pad(lo, ((0, 1), (0, 1)), constant_values=np.inf)
-                hi = np.pad(hi, ((0, 1), (0, 1)), constant_values=-np.inf)
-            half = lo.shape[0] // 2
-            y0, y1, x0, x1 = y0 // 2, -(-y1 // 2), x0 // 2, -(-x1 // 2)       # the window one level up
-            if (y0, y1, x0, x1) == (0, half, 0, half):
-                lo, hi = _halved(lo, np.minimum), _halved(hi, np.maximum)
-            else:     # blocks beyond the window hold +inf texels only: +inf both ways
-                rows, cols = slice(2 * y0, 2 * y1), slice(2 * x0, 2 * x1)
-                new_lo, new_hi = np.full((half, half), np.inf, lo.dtype), np.full((half, half), np.inf, hi.dtype)
-                if y1 > y0 and x1 > x0:
-                    new_lo[y0:y1, x0:x1] = _halved(lo[rows, cols], np.minimum)
-                    new_hi[y0:y1, x0:x1] = _halved(hi[rows, cols], np.maximum)
-                lo, hi = new_lo, new_hi
-            los.append(lo.reshape(-1))
-            his.append(hi.reshape(-1))
-            sides.append(lo.shape[0])
-        if not sides:                 # a 1 x 1 map: its one texel is its own block
-            los, his, sides = [lo.reshape(-1)], [hi.reshape(-1)], [1]
+        (a map rendered in tiles): the levels are reduced inside it only and written straight into
+        :attr:`pairs`, whose blocks beyond it are +inf both ways (as their texels are)."""
+        texels = stored.reshape(resolution, resolution)
+        dtype = texels.dtype
+        sides, n = [], resolution
+        while n > 1:                  # each level pads an odd side (+inf smallest, -inf largest) and halves
+            n = -(-n // 2)
+            sides.append(n)
         # Levels 1, 2, ... in one array (level l starts at offsets[l - 1]): one gather for any mix of
         # levels.  Level 0 (the texels) is left out, not copied: a region of up to 2 texels lies in at
         # most two blocks of level 1 as well.
-        self.sides = np.array(sides, dtype=np.int64)
+        self.sides = np.array(sides or [1], dtype=np.int64)
         self.offsets = np.concatenate([[0], np.cumsum(self.sides * self.sides)[:-1]])
-        self.inv = np.ldexp(1.0, -np.arange(1, len(sides) + 1))          # 1 / 2^level, exact
+        self.inv = np.ldexp(1.0, -np.arange(1, len(self.sides) + 1))          # 1 / 2^level, exact
+        self.count = int((self.sides * self.sides).sum())
+        self.dtype = dtype
         # Each block's (smallest, -largest) side by side, gathered as one item of twice the size:
         # one gather and one minimum per block for both bounds, from one cache line.
-        self.count = int(sum(len(x) for x in los))
-        self.dtype = los[0].dtype
-        pairs = np.empty((self.count, 2), dtype=self.dtype)
-        np.concatenate(los, out=pairs[:, 0])
-        np.negative(np.concatenate(his), out=pairs[:, 1])
-        self.pairs = pairs.reshape(-1).view(np.complex128 if self.dtype == np.float64 else np.uint64)
+        pairs = np.empty((self.count, 2), dtype=dtype)
+        self.pairs = pairs.reshape(-1).view(np.complex128 if dtype == np.float64 else np.uint64)
+        if not sides:                 # a 1 x 1 map: its one texel is its own block
+            pairs[:, 0] = texels.reshape(-1)
+            np.negative(texels.reshape(-1), out=pairs[:, 1])
+            return
+        empty = np.array([np.inf, -np.inf], dtype=dtype).view(self.pairs.dtype)[0]   # a block of +inf texels only
+        y0, y1, x0, x1 = (0, resolution, 0, resolution) if window is None else window
+        if y1 <= y0 or x1 <= x0:
+            self.pairs.fill(empty)
+            return
+        lo = hi = texels[y0:y1, x0:x1]
+        side = resolution
+        for s, start in zip(sides, self.offsets):
+            ny0, ny1, nx0, nx1 = y0 // 2, -(-y1 // 2), x0 // 2, -(-x1 // 2)     # the window one level up
+            if (2 * ny0, 2 * ny1, 2 * nx0, 2 * nx1) != (y0, y1, x0, x1):
+                # Its blocks reach a row or column beyond the window (+inf texels) or beyond the side
+                # (the padding: +inf smallest, -inf largest).
+                r, c = 2 * (ny1 - ny0), 2 * (nx1 - nx0)
+                wide_lo = np.full((r, c), np.inf, dtype)
+                wide_hi = np.full((r, c), np.inf, dtype)
+                wide_hi[side - 2 * ny0:] = -np.inf
+                wide_hi[:, side - 2 * nx0:] = -np.inf
+                inner = slice(y0 - 2 * ny0, y1 - 2 * ny0), slice(x0 - 2 * nx0, x1 - 2 * nx0)
+                wide_lo[inner], wide_hi[inner] = lo, hi
+                lo, hi = wide_lo, wide_hi
+            lo, hi = _halved(lo, np.minimum), _halved(hi, np.maximum)
+            level = pairs[start:start + s * s].reshape(s, s, 2)
+            level[ny0:ny1, nx0:nx1, 0] = lo
+            np.negative(hi, out=level[ny0:ny1, nx0:nx1, 1])
+            if (ny0, ny1, nx0, nx1) != (0, s, 0, s):             # the blocks beyond the window
+                blocks = self.pairs[start:start + s * s].reshape(s, s)  # (one item per block: whole fills)
+                blocks[:ny0] = empty
+                blocks[ny1:] = empty
+                blocks[ny0:ny1, :nx0] = empty
+                blocks[ny0:ny1, nx1:] = empty
+            y0, y1, x0, x1, side = ny0, ny1, nx0, nx1, s
 
     @classmethod
     def layout(cls, resolution):
