@@ -1091,15 +1091,19 @@ class LightMaps:
         def stage(name):            # the steps' wall times (state.timings), for the benchmarks
             return nullcontext() if state is None else state.timings.stage(f"soft maps: {name}")
 
-        def prepared(m, sel_all, timed=stage):
-            """The face's blocks of samples and the tiles their regions reach (None: whole)."""
+        def prepared(m, sel_all, timed=stage, blocks=None, tiles=True):
+            """The face's blocks of samples and the tiles their regions reach (None: whole); ``blocks``:
+            None, or the face's blocks already built; ``tiles`` False: the blocks only (tiles None)."""
             # Blocks of samples are independent: built and looked up on the render's threads
             # (each block's S depends on its own samples only, so any thread count gives the same S).
             # A cube map's faces share the threads block by block: twice as many blocks of a large
             # face, so that a thread done with its own faces can take part of the largest's lookups.
-            with timed("blocks"):
-                blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
-                                              self.soft_blocks(sel_all, n_threads * (2 if cube else 1)), n_threads)
+            if blocks is None:
+                with timed("blocks"):
+                    blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
+                                                  self.soft_blocks(sel_all, n_threads * (2 if cube else 1)), n_threads)
+            if not tiles:
+                return blocks, None
             tiles = None
             if render == "where_read":
                 with timed("tiles"):
@@ -1181,8 +1185,9 @@ class LightMaps:
         Each thread takes, in this order: a block of lookups of a face already drawn; a face to draw,
         the most drawn tiles first, while fewer faces than threads are alive (drawn and not yet let
         go: at most one per thread, as one face per thread would hold); a face to prepare, the most
-        samples first.  The face with the most samples is prepared before the threads start, on
-        every thread.  So the largest face's draw starts first, the others are prepared and drawn
+        samples first.  The blocks of the face with the most samples are built before the threads
+        start, on every thread; its tiles are the first step a thread takes, beside the next face's
+        preparing.  So the largest face's draw starts first, the others are prepared and drawn
         beside it, and its lookups are shared by both threads at the end.  Progress is reported from
         the caller's thread and never goes backwards; a cancel ends every thread at its next step.
         """
@@ -1192,7 +1197,7 @@ class LightMaps:
         # Progress units: a face's preparing 1, its drawing 7 (with the rasterizer's own fractions),
         # its depths and pyramid 1, its lookups 1 (shared out by the blocks' samples).
         total = 10.0 * len(faces)
-        work = {"prepare": list(range(1, len(faces))), "draw": [], "look": [], "alive": 0, "in_flight": 0,
+        work = {"prepare": list(range(len(faces))), "draw": [], "look": [], "alive": 0, "in_flight": 0,
                 "done": 0.0, "partial": {}, "failed": False, "buffers": [], "left": {}}
         sizes = [len(sel) for _, sel in faces]
         message = [f"shadow map: {self.light.name} {m.name}" for m, _ in faces]
@@ -1207,8 +1212,10 @@ class LightMaps:
         if progress is not None:
             progress(0.0, message[0])
         first = StageTimes()
-        ready(0, *prepared(*faces[0], timed=first.stage))
-        work["done"] = 1.0
+        # (Its tiles, one thread's pass over its blocks, are left to the threads: taken first, while
+        # another thread prepares the next face.)
+        early = {0: prepared(*faces[0], timed=first.stage, tiles=False)[0]}
+        work["done"] = 0.5
         if state is not None:
             buffer = state.take_map_buffer(faces[0][0].resolution ** 2)
             if buffer is not None:
@@ -1255,7 +1262,8 @@ class LightMaps:
                     tick(now, message[j])
                     units = 1.0
                     if kind == "prepare":
-                        blocks, tiles = prepared(*faces[j], timed=timed)
+                        blocks, tiles = prepared(*faces[j], timed=timed, blocks=early.pop(j, None))
+                        units = 0.5 if j == 0 else 1.0
                     elif kind == "draw":
                         m = faces[j][0]
 
