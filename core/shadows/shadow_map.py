@@ -891,6 +891,7 @@ class LightMaps:
         self.world_tan = world_tan
         self.notes = list(notes or [])
         self.axes = None
+        self.face_samples = None        # None, or per map the indices of its samples (face == i)
         self.soft = None
         self.world_points = points
         self.clip_from_world = None
@@ -915,8 +916,9 @@ class LightMaps:
         if len(self.maps) == 1:
             yield self.maps[0], None
             return
+        groups = self.face_samples          # (the cube fit's, when it kept them)
         for i, m in enumerate(self.maps):
-            sel = np.nonzero(self.face == i)[0]
+            sel = np.nonzero(self.face == i)[0] if groups is None else groups[i]
             if len(sel):
                 yield m, sel
 
@@ -1583,16 +1585,18 @@ def light_maps(light, geometry, points, normals, opts):
     if isinstance(light, SpotLight):
         notes.append(f"cone of {light.cutoff_deg:g} deg > {SPOT_CUBE_CUTOFF_DEG:g} deg: cube map instead of one map")
     face = cube_face(position, points)
+    groups = [np.nonzero(face == i)[0] for i in range(len(CUBE_FACES))]      # (kept for LightMaps.per_map)
     widen = 1.0
     if soft is not None:
-        for i, probe in enumerate(cube_maps(position, near, far, cres, 1)):
-            sel = np.nonzero(face == i)[0]
-            if len(sel):
-                widen = max(widen, soft.widen(probe, 1.0, points, sel))
+        # Each face's factor on the render's threads (the largest of them: the same in any order).
+        wanted = [(probe, sel) for probe, sel in zip(cube_maps(position, near, far, cres, 1), groups) if len(sel)]
+        widen = max([widen] + threads.parallel_map(lambda item: soft.widen(item[0], 1.0, points, item[1]), wanted,
+                                                   threads.current()))
         if widen > 1.0:
             notes.append(f"faces widened x {widen:.3g} for the soft filter's search")
     maps = cube_maps(position, near, far, cres, pcf, widen=widen)
     lm = LightMaps(light, maps, "cube", points, normals, face, c, notes)
+    lm.face_samples = groups
     lm.soft = soft
     lm.caster_offsets = offsets
     return lm
