@@ -1155,7 +1155,7 @@ class LightMaps:
             # lookups) shared out over the threads as they become ready (a face's steps are many short
             # NumPy passes that two threads share badly: its draw on two threads in bands of rows took
             # as long as on one).  Every face's S depends on its own samples only, so S is the same.
-            # The face with the most samples is prepared first, here, on every thread.
+            # The blocks of the face with the most samples are built first, on every thread.
             with stage(f"faces side by side (blocks, tiles, draw, depths, pyramid, lookups of {len(per_map)} faces)"):
                 self._faces_side_by_side(per_map, prepared, drawn, look, released, n_threads, progress, state)
             return lit
