@@ -9,6 +9,7 @@ Real cast shadows (a box and a sphere on a flat ground) stay where they were,
 and flat-shaded meshes are unchanged to the bit.
 """
 
+import importlib
 import warnings
 
 import numpy as np
@@ -252,3 +253,67 @@ def test_the_smooth_surface_on_threads_is_the_one_thread_one_to_the_bit(monkeypa
         assert np.array_equal(h, height) and np.array_equal(n, normal), n_threads
     assert len(pos) > 1000 and min(calls) >= 5, calls
     assert np.array_equal(height, smooth.height[pos]) and np.array_equal(normal, smooth.normal[:, pos])
+
+
+@pytest.mark.parametrize("segments, rings", [(12, 8), (48, 32)])
+def test_the_deviation_bounds_how_far_the_smooth_normal_turns_from_the_facet(segments, rings):
+    # SmoothSurface.deviation bounds |n_s - n_geo| at every sample (reached_samples leaves out the
+    # samples whose facet faces the light by more than c + D / 2), and is no larger than its bound
+    # 2 max |u_i - f| over the mesh's corner normals u_i (most samples lie inside a facet: below it).
+    v, t = prim.uv_sphere(1.0, segments, rings)
+    scene = Scene([Mesh(v, t)], [Material()], [SIDE_SUN], camera((0, -5, 0.6), (0, 0, 0), 160, 120))
+    r = core.Renderer(scene)
+    smooth = term.smooth_surface(r.base_geometry, r.surface())
+    n_geo = np.take(r.surface().geometric_normals(), smooth.index, axis=1)
+    seen = float(np.sqrt(((smooth.normal - n_geo) ** 2).sum(axis=0)).max())
+    g = r.base_geometry
+    corner = float(np.linalg.norm(g.corner_normal - g.face_normal[:, None, :], axis=2).max())
+    assert 0.0 < seen <= smooth.deviation <= 2.0 * corner * (1.0 + 1e-5) + 2e-6
+    assert seen > 0.7 * corner                        # (the samples reach near the corners)
+
+
+AREA_LIGHTS = {
+    "area beside": core.AreaLight((3.0, -0.5, 0.8), direction=(-1.0, 0.15, -0.25), size=1.2, intensity=30,
+                                  name="area"),
+    "wide area above": core.AreaLight((0.5, -1.0, 2.0), direction=(-0.2, 0.4, -1.0), size=3.0, size_y=1.0,
+                                      shape="rectangle", intensity=30, name="wide"),
+    "disk": core.AreaLight((-2.0, -1.0, 0.3), direction=(1.0, 0.4, -0.1), size=2.0, shape="disk", intensity=30,
+                           name="disk"),
+}
+
+
+@pytest.mark.parametrize("light", list(AREA_LIGHTS) + list(LIGHTS))
+@pytest.mark.parametrize("cutoff", [0.05, 0.1, 0.4])
+@pytest.mark.parametrize("segments, rings", [(12, 8), (32, 16)])
+def test_the_samples_left_out_of_the_offset_are_those_it_would_not_move(monkeypatch, light, cutoff,
+                                                                          segments, rings):
+    # reached_samples asks the smooth surface only where the facet faces the light by less than
+    # c + D / 2 (and 2 c for a point, spot or sun): the samples, normals and moves are the same to the
+    # bit as when every curved sample is asked, and some are left out.
+    from core.shadows import reach as reach_fn  # (the function; the module below)
+    reach_mod = importlib.import_module("core.shadows.reach")
+    lt = AREA_LIGHTS.get(light) or LIGHTS[light]
+    v, t = prim.uv_sphere(1.0, segments, rings)
+    gv, gt = prim.plane(8.0, 2)
+    meshes = [Mesh(v, t, transform=prim.translate_scale((0.0, 0.0, 1.0)), name="sphere"), Mesh(gv, gt, name="ground")]
+    scene = Scene(meshes, [Material()], [lt], camera((0.5, -5, 1.6), (0, 0, 0.8), 200, 150))
+    r = core.Renderer(scene)
+    surface = r.surface()
+    smooth = term.smooth_surface(r.base_geometry, surface)
+    reached = reach_fn(scene, surface, smooth)[0]
+    asked = []
+    real_at = term.SmoothSurface.at
+    monkeypatch.setattr(term.SmoothSurface, "at",
+                        lambda self, pos, n=1: asked.append(len(pos)) or real_at(self, pos, n))
+    new = reach_mod.reached_samples(surface, reached, smooth, lt, cutoff)
+    real_facing = reach_mod._facing_less_than
+    monkeypatch.setattr(reach_mod, "_facing_less_than",
+                        lambda light, p, n, c, n_threads=1: np.ones(p.shape[1], dtype=bool))
+    old = reach_mod.reached_samples(surface, reached, smooth, lt, cutoff)
+    monkeypatch.setattr(reach_mod, "_facing_less_than", real_facing)
+    assert old.moved_rows() is not None and new.moved_rows() is not None
+    assert np.array_equal(new.offset, old.offset)
+    assert np.array_equal(new.position, old.position) and np.array_equal(new.normal, old.normal)
+    assert np.array_equal(new.distance, old.distance)
+    assert (new.index == old.index if isinstance(old.index, slice) else np.array_equal(new.index, old.index))
+    assert asked[0] < asked[1], asked                     # some were left out

@@ -157,20 +157,25 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0, n_thr
         del rank
     if len(mine) == 0:
         return samples
-    # Only samples whose facet turns less than 2 c towards the light can move: elsewhere
-    # n_geo . l >= 2 c, and with 0 < n_s . l the fade is 0 (2 - (n_geo . l + n_s . l) / c < 0 below
-    # c, 1 - n_geo . l / c < 0 above it).  They are found over all reached samples' rows (a
-    # stream, cheaper than gathering the curved ones), unnormalized, with a margin above any
-    # rounding; the fade itself is then computed as before.  An area light lights a smooth
-    # surface that turns away from its centre (n_s . l < 0), where the fade can be 1: all
-    # are asked there.
+    # Only samples whose facet turns less than c + D / 2 towards the light can move, D the smooth
+    # surface's bound of |n_s - n_geo| (SmoothSurface.deviation): n_s . l >= n_geo . l - D, so with
+    # n_geo . l >= c + D / 2 the fade is 0 (2 - (n_geo . l + n_s . l) / c <= 0 below c,
+    # 1 - n_geo . l / c <= 0 above it), whatever gates it.  A point, spot or sun light lights only
+    # where 0 < n_s . l, which gives 2 c as well (the smaller one is taken); an area light lights a
+    # smooth surface that turns away from its centre too (n_s . l < 0, its rim above the tangent
+    # plane), where only D bounds it.  They are found over all reached samples' rows (a stream,
+    # cheaper than gathering the curved ones), unnormalized, with a margin above any rounding; the
+    # fade itself is then computed as before (the samples left out keep their rows: fade 0, and
+    # n_geo . l > 0).
+    limit = cutoff + 0.5 * smooth.deviation
     if not isinstance(light, AreaLight):
-        near = np.flatnonzero(np.take(_facing_less_than(light, samples.position, samples.normal,
-                                                        2.0 * cutoff + 1e-6, n_threads), at))
-        if len(near) == 0:
-            return samples
-        if len(near) < len(mine):
-            mine, at = np.take(mine, near), np.take(at, near)
+        limit = min(limit, 2.0 * cutoff)
+    near = np.flatnonzero(np.take(_facing_less_than(light, samples.position, samples.normal, limit + 1e-6,
+                                                    n_threads), at))
+    if len(near) == 0:
+        return samples
+    if len(near) < len(mine):
+        mine, at = np.take(mine, near), np.take(at, near)
     p = np.take(samples.position, at, axis=1)
     ng = np.take(samples.normal, at, axis=1)
     to_light = _to_light(light, p)
@@ -200,7 +205,7 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0, n_thr
 
 def _facing_less_than(light, p, n, c, n_threads=1):
     """(k,) bool: n . l < c for the unit direction l from the points p (3, k) to the light (point,
-    spot or directional), tested as n . (L - p) < c |L - p| (no division); in blocks of
+    spot or directional; an area light's centre), tested as n . (L - p) < c |L - p| (no division); in blocks of
     SAMPLES_PER_CHUNK points on ``n_threads`` threads (each point's answer is its own)."""
     k = p.shape[1]
     if n_threads > 1 and k > SAMPLES_PER_CHUNK:

@@ -121,6 +121,7 @@ class SmoothSurface:
     def __init__(self, surface, index, row, table):
         self.surface, self.index, self._row, self._table = surface, index, row, table
         self._all = None
+        self._deviation = None
 
     def __len__(self):
         return len(self.index)
@@ -172,6 +173,24 @@ class SmoothSurface:
 
         threads.parallel_map(block, range(0, n, size), n_threads)
         return height, normal
+
+    @property
+    def deviation(self):
+        """A bound (float) of |n_s - n_geo| at every sample: 2 max_i |u_i - f| over the table's corner
+        normals u_i and face normals f, with a margin for rounding (made once, kept).
+
+        n_s is m / |m| for m = sum_i b_i u_i (b_i >= 0 summing to 1), so |m - f| <= max_i |u_i - f| = e,
+        |m| lies within e of |f| = 1, and |n_s - f| <= | |m| - 1 | + |m - f| <= 2 e (a facet's own
+        normal, where the corner normals cancel, is 0 from it); the seen side's sign turns both alike.
+        """
+        if self._deviation is None:
+            t = self._table
+            e = 0.0
+            for i in range(3):
+                d = t[9 + 3 * i:12 + 3 * i] - t[18:21]
+                e = max(e, float(np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).max(initial=0.0)))
+            self._deviation = 2.0 * e * (1.0 + 1e-6) + 1e-6
+        return self._deviation
 
     def _every(self):
         if self._all is None:
