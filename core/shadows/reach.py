@@ -170,14 +170,14 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0, n_thr
     limit = cutoff + 0.5 * smooth.deviation
     if not isinstance(light, AreaLight):
         limit = min(limit, 2.0 * cutoff)
-    near = np.flatnonzero(np.take(_facing_less_than(light, samples.position, samples.normal, limit + 1e-6,
-                                                    n_threads), at))
+    p = _columns(samples.position, at, n_threads)
+    ng = _columns(samples.normal, at, n_threads)
+    near = np.flatnonzero(_facing_less_than(light, p, ng, limit + 1e-6, n_threads))
     if len(near) == 0:
         return samples
     if len(near) < len(mine):
         mine, at = np.take(mine, near), np.take(at, near)
-    p = np.take(samples.position, at, axis=1)
-    ng = np.take(samples.normal, at, axis=1)
+        p, ng = np.take(p, near, axis=1), np.take(ng, near, axis=1)
     to_light = _to_light(light, p)
     ng_l = ng[0] * to_light[0] + ng[1] * to_light[1] + ng[2] * to_light[2]
     height, ns = smooth.at(mine, n_threads)
