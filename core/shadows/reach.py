@@ -163,10 +163,11 @@ def reached_samples(surface, reached, smooth=None, light=None, cutoff=0.0, n_thr
     # 1 - n_geo . l / c <= 0 above it), whatever gates it.  A point, spot or sun light lights only
     # where 0 < n_s . l, which gives 2 c as well (the smaller one is taken); an area light lights a
     # smooth surface that turns away from its centre too (n_s . l < 0, its rim above the tangent
-    # plane), where only D bounds it.  They are found over all reached samples' rows (a stream,
-    # cheaper than gathering the curved ones), unnormalized, with a margin above any rounding; the
-    # fade itself is then computed as before (the samples left out keep their rows: fade 0, and
-    # n_geo . l > 0).
+    # plane), where only D bounds it.  They are found on the curved samples' rows, gathered once for
+    # the moved ones too (a stream over every reached sample's rows was slower: 26.6 against 24.1 ms
+    # of reached_samples on the benchmark's area light, 39 against 28 on its spot, one thread),
+    # unnormalized, with a margin above any rounding; the fade itself is then computed as before
+    # (the samples left out keep their rows: fade 0, and n_geo . l > 0).
     limit = cutoff + 0.5 * smooth.deviation
     if not isinstance(light, AreaLight):
         limit = min(limit, 2.0 * cutoff)
