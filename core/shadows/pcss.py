@@ -547,11 +547,17 @@ def scale_of_depth(projection, d_r, d):
     return d_r - d
 
 
-def accept_depth(projection, d_r, s):
-    """The largest stored depth whose cone at p is at least s wide (the inverse of scale_of_depth)."""
+def accept_depth(projection, d_r, s, out=None):
+    """The largest stored depth whose cone at p is at least s wide (the inverse of scale_of_depth).
+    ``out``: None, or an array to write it into (it may be ``s`` itself: the same steps in place)."""
+    if out is None:
+        if projection == "perspective":
+            return d_r / (1.0 + s)
+        return d_r - s
     if projection == "perspective":
-        return d_r / (1.0 + s)
-    return d_r - s
+        np.add(s, 1.0, out=out)
+        return np.divide(d_r, out, out=out)
+    return np.subtract(d_r, s, out=out)
 
 
 class DepthPyramid:
@@ -995,7 +1001,6 @@ def _search_taps(sub, soft, ids, scale, ru, rv, stored, cone):
     count = _counter(soft.search, k)
     total = np.zeros(k)
     blocked = np.empty(k, dtype=bool)
-    perspective = sub.m.projection == "perspective"
     for a, b in _pieces(k):
         piece = sub.piece(a, b)
         taps, rotation = unit_taps(soft.search, soft.shape, ids[a:b], soft.light, soft.seed, SEARCH_SALT,
@@ -1007,15 +1012,11 @@ def _search_taps(sub, soft, ids, scale, ru, rv, stored, cone):
         for ai, bi, ni in taps:                   # the search taps, each vectorized over the piece
             # (a, b, norm: (k,) rows for a square, scalars for a rotated disk)
             depth, threshold = piece.tap(vectors, all_in, ai, bi, stored)
-            if cone:                              # ... inside the cone at its own depth: accept_depth
-                if limit is None:                 # (of ni s, as it forms it, in place)
+            if cone:                              # ... inside the cone at its own depth (in place)
+                if limit is None:
                     limit = np.empty(b - a, dtype=np.result_type(s, ni))
                 np.multiply(s, ni, out=limit)
-                if perspective:
-                    limit += 1.0
-                    np.divide(piece.depth, limit, out=limit)
-                else:
-                    np.subtract(piece.depth, limit, out=limit)
+                accept_depth(sub.m.projection, piece.depth, limit, out=limit)
                 if piece.sign < 0:
                     np.negative(limit, out=limit)
                 np.minimum(threshold, limit, out=threshold)
