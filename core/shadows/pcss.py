@@ -779,32 +779,27 @@ class Block:
     @classmethod
     def joined(cls, parts):
         """One block of the samples of ``parts`` (Blocks of one map, in order), their fields joined."""
-        block = object.__new__(cls)
-        first = parts[0]
-        block.m, block.res, block.sign, block.perspective = first.m, first.res, first.sign, first.perspective
-        for name in cls.FIELDS:
-            setattr(block, name, np.concatenate([getattr(p, name) for p in parts]))
+        return parts[0]._made(lambda name: np.concatenate([getattr(p, name) for p in parts]))
+
+    def _made(self, field):
+        """A block of this one's map whose fields are ``field(name)`` (the arrays of its samples)."""
+        block = object.__new__(Block)
+        block.m, block.res, block.sign, block.perspective = self.m, self.res, self.sign, self.perspective
+        for name in self.FIELDS:
+            setattr(block, name, field(name))
         return block
 
     def subset(self, idx):
         """The block of the samples ``idx`` (int64, increasing) of this one (itself when that is all)."""
         if len(idx) == len(self.u):
             return self
-        sub = object.__new__(Block)
-        sub.m, sub.res, sub.sign, sub.perspective = self.m, self.res, self.sign, self.perspective
-        for name in self.FIELDS:
-            setattr(sub, name, getattr(self, name)[idx])
-        return sub
+        return self._made(lambda name: getattr(self, name)[idx])
 
     def piece(self, a, b):
         """The block of the samples a .. b - 1 of this one: views of its arrays (itself when that is all)."""
         if a == 0 and b == len(self.u):
             return self
-        sub = object.__new__(Block)
-        sub.m, sub.res, sub.sign, sub.perspective = self.m, self.res, self.sign, self.perspective
-        for name in self.FIELDS:
-            setattr(sub, name, getattr(self, name)[a:b])
-        return sub
+        return self._made(lambda name: getattr(self, name)[a:b])
 
     def extent(self, scale):
         """The half-extent (ru, rv) (k,) in texels of the taps at ``scale`` (k,): the patch's box."""
