@@ -522,15 +522,8 @@ class DepthMap:
         same order either way (float64, then rounded once into ``out``): the same values."""
         n, f = self.near, self.far
         if out is None:
-            zz = -z if self.reverse else z
-            with np.errstate(invalid="ignore", divide="ignore"):
-                if self.projection == "perspective":
-                    d = 2.0 * f * n / ((f + n) - zz * (f - n))
-                else:
-                    d = (zz * (f - n) + (f + n)) / 2.0
-            order = -d if self.reverse else d
-            return np.where(np.isfinite(z), order, np.inf)
-        t = np.empty(z.shape) if work is None else work
+            out = np.empty(np.shape(z))
+        t = np.empty(np.shape(z)) if work is None else work
         if self.reverse:
             np.negative(z, out=t)
             np.multiply(t, f - n, out=t)
