@@ -183,6 +183,9 @@ def started(fn, threads):
     return _pool(threads).submit(fn)
 
 
+_ENDED = object()    # polled_map(each_tick=True): an item's last event (a tick's message may be None)
+
+
 def polled_map(fn, items, threads=1, progress=None, each_tick=False):
     """[fn(item, tick) for item in items] with all items running at once, results in item order.
 
@@ -208,7 +211,7 @@ def polled_map(fn, items, threads=1, progress=None, each_tick=False):
         return out
     done = [0.0] * n
     stopped = [False]
-    events = queue.SimpleQueue()          # each_tick: the ticks' messages, and None as an item ends
+    events = queue.SimpleQueue()          # each_tick: the ticks' messages, and _ENDED as an item ends
 
     def run(i):
         def tick(fraction, message=None):
@@ -221,7 +224,7 @@ def polled_map(fn, items, threads=1, progress=None, each_tick=False):
             return fn(items[i], tick)
         finally:
             if each_tick:
-                events.put(None)
+                events.put(_ENDED)
 
     pool = _pool(max(threads, n))
     futures = [pool.submit(run, i) for i in range(n)]
@@ -230,7 +233,7 @@ def polled_map(fn, items, threads=1, progress=None, each_tick=False):
             ended = 0
             while ended < n:
                 message = events.get()
-                if message is None:
+                if message is _ENDED:
                     ended += 1
                 else:
                     progress(min(sum(done) / n, 1.0), message)

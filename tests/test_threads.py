@@ -397,3 +397,16 @@ def test_a_camera_inverts_its_placement_once_and_shares_it_with_its_resolutions(
     moved = core.Camera.look_at((2.0, -4.0, 2.0), (0.0, 0.0, 0.5), width=64, height=48)
     cam.world_from_camera = moved.world_from_camera
     assert np.array_equal(cam.camera_from_world, np.linalg.inv(moved.world_from_camera))
+
+
+def test_polled_map_each_tick_relays_ticks_without_a_message_too():
+    # A tick without a message (None) is relayed like any other, not taken for an item's end.
+    def item(name, tick):
+        for k in range(5):
+            time.sleep(0.002)
+            tick((k + 1) / 5)
+        return name
+
+    seen = []
+    assert threads.polled_map(item, ["a", "b"], 2, lambda f, m: seen.append((f, m)), each_tick=True) == ["a", "b"]
+    assert len(seen) == 10 and all(m is None for _, m in seen) and seen[-1][0] == 1.0, seen
