@@ -165,16 +165,22 @@ def test_a_cancel_in_parallel_map_stops_the_items_not_started():
     assert len(started) == count and count <= 3 + 2 + 1          # the window: no item starts after the cancel
 
 
-def test_polled_map_beats_and_a_cancel_ends_the_items_at_their_next_tick():
+def _long_items(*message):
+    """(ticks, fn(i, tick)): two items of 200 ticks 10 ms apart (2 s if nobody stops them), ``ticks``
+    counting each one's, every tick made with ``message`` (none: tick(fraction) alone)."""
     ticks = [0, 0]
 
     def long_item(i, tick):
-        for _ in range(200):                               # 2 s if nobody stops it
+        for _ in range(200):
             time.sleep(0.01)
             ticks[i] += 1
-            tick(ticks[i] / 200)
+            tick(ticks[i] / 200, *message)
         return i
+    return ticks, long_item
 
+
+def test_polled_map_beats_and_a_cancel_ends_the_items_at_their_next_tick():
+    ticks, long_item = _long_items()
     beats = []
 
     def cancel_after_2_beats(fraction, message):
@@ -207,15 +213,7 @@ def test_polled_map_each_tick_relays_every_message_and_a_cancel_ends_the_items()
     for name in "ab":                                       # each item's ticks in the order it made them
         assert [m for _, m in seen if m.startswith(name)] == [f"{name} {k}" for k in range(5)]
 
-    ticks = [0, 0]
-
-    def long_item(i, tick):
-        for _ in range(200):                               # 2 s if nobody stops it
-            time.sleep(0.01)
-            ticks[i] += 1
-            tick(ticks[i] / 200, "step")
-        return i
-
+    ticks, long_item = _long_items("step")
     calls = []
 
     def cancel_at_3(fraction, message):
