@@ -374,9 +374,7 @@ def maps_and_casters(light, camera, geometry, points, normals, opts, orientation
         warnings.warn(f"psm: light {light.name!r}: {reason}", PSMWarning, stacklevel=4)
         lm = sm.light_maps(light, geometry, points, normals, opts)
         lm.notes.insert(0, f"fallback: {reason}")
-        casters = sm.world_casters(geometry, light, orientation, cutout, lm.caster_offsets)
-        lm.caster_offsets = None
-        return lm, casters
+        return lm, lm.world_casters(geometry, orientation, cutout)
     return light_maps(light, camera, geometry, points, normals, opts, orientation, progress, cutout)
 
 

@@ -873,7 +873,7 @@ class LightMaps:
     clip_from_world : None (the maps' space is the world), or (4, 4) float64,
         the homogeneous transform into the maps' space (PSM's virtual camera)
     caster_offsets : None, or (F,) float64, :func:`~core.shadows.pcss.plane_offsets` of a point, spot or
-        area light's centre, made by its fit and read again by its casters (:func:`world_casters`),
+        area light's centre, made by its fit and read again by its casters (:meth:`world_casters`),
         then let go (None)
     """
 
@@ -892,6 +892,12 @@ class LightMaps:
 
     def __len__(self):
         return self.points.shape[1]
+
+    def world_casters(self, geometry, orientation, cutout=None):
+        """:func:`world_casters` of this light, from the plane offsets its fit made
+        (:attr:`caster_offsets`), which are then let go (not held through the drawing and lookups)."""
+        offsets, self.caster_offsets = self.caster_offsets, None
+        return world_casters(geometry, self.light, orientation, cutout, offsets)
 
     def render(self, casters, progress=None, start=0.0, stop=1.0):
         """Render every map, whole, from :class:`Casters` in the maps' space."""
@@ -1531,6 +1537,10 @@ def light_maps(light, geometry, points, normals, opts):
     if pcss.is_soft(light, opts["filter"]):
         soft = pcss.SoftFilter(light, geometry, points, normals, opts["filter"], opts["search"], opts["taps"],
                                opts["seed"], offsets)
+
+    def fitted(lm):              # every fit's maps: with the soft filter, and the offsets for the casters
+        lm.soft, lm.caster_offsets = soft, offsets
+        return lm
     if isinstance(light, DirectionalLight):
         axes = np.empty((3, k))
         m = orthographic_fit(light.direction, points, _bounds_corners(geometry.bounds), res, pcf, axes=axes,
@@ -1539,9 +1549,7 @@ def light_maps(light, geometry, points, normals, opts):
         lm = LightMaps(light, [m], "orthographic", points, normals, np.zeros(k, np.int64), c,
                        [f"orthographic {res}^2 fitted to the visible samples"])
         lm.axes = axes
-        lm.soft = soft
-        lm.caster_offsets = offsets
-        return lm
+        return fitted(lm)
     c = constant_bias(light, points, opts["bias_constant"])
     position = np.asarray(light.position, dtype=np.float64)
     near, far = depth_range(position, points, geometry, offsets)
@@ -1554,9 +1562,7 @@ def light_maps(light, geometry, points, normals, opts):
         m = DepthMap(view, "perspective", res, near, far, tan_half=tan_half * pad_for_filter(res, pcf), name="spot")
         lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
                        [f"perspective {res}^2, field of view {2 * light.cutoff_deg:g} deg (the cone)"])
-        lm.soft = soft
-        lm.caster_offsets = offsets
-        return lm
+        return fitted(lm)
     if soft is not None and isinstance(light, AreaLight):
         view = view_from_world(position, light.direction, light.axis_y)
         probe = DepthMap(view, "perspective", res, near, far, tan_half=1.0)
@@ -1570,9 +1576,7 @@ def light_maps(light, geometry, points, normals, opts):
             lm = LightMaps(light, [m], "perspective", points, normals, np.zeros(k, np.int64), c,
                            [f"perspective {res}^2 along the area light's normal, half-angle "
                             f"{math.degrees(math.atan(tan_half)):.1f} deg (fitted to the samples)"])
-            lm.soft = soft
-            lm.caster_offsets = offsets
-            return lm
+            return fitted(lm)
     cres = opts["cube_resolution"]
     notes = [f"cube map 6 x {cres}^2"]
     if isinstance(light, SpotLight):
@@ -1590,17 +1594,13 @@ def light_maps(light, geometry, points, normals, opts):
     maps = cube_maps(position, near, far, cres, pcf, widen=widen)
     lm = LightMaps(light, maps, "cube", points, normals, face, c, notes)
     lm.face_samples = groups
-    lm.soft = soft
-    lm.caster_offsets = offsets
-    return lm
+    return fitted(lm)
 
 
 def prepare_light(light, geometry, points, normals, opts, orientation):
     """Rendered (whole) :class:`LightMaps` of one light for the given world-space samples (3, K)."""
     lm = light_maps(light, geometry, points, normals, opts)
-    casters = world_casters(geometry, light, orientation, offsets=lm.caster_offsets)
-    lm.caster_offsets = None
-    return lm.render(casters)
+    return lm.render(lm.world_casters(geometry, orientation))
 
 
 def set_sample_ids(lm, samples, count):
@@ -1638,10 +1638,8 @@ class ShadowMaps(Technique):
         with self.state.timings.stage("shadow_map: fit and casters"):
             orientation = self.state.closed_orientation()
             # One pass over every triangle that reports nothing: beside a reporting thread.
-            casters = threads.beating(lambda _: world_casters(self.geometry, lm.light, orientation, self.cutout,
-                                                              lm.caster_offsets),
+            casters = threads.beating(lambda _: lm.world_casters(self.geometry, orientation, self.cutout),
                                       progress, message, first=False)
-            lm.caster_offsets = None              # read: not held through the drawing and the lookups
         return self.lookup(lm, casters, progress, message)
 
     def lookup(self, lm, casters, progress, message):
