@@ -1092,9 +1092,9 @@ class LightMaps:
         def stage(name):            # the steps' wall times (state.timings), for the benchmarks
             return nullcontext() if state is None else state.timings.stage(f"soft maps: {name}")
 
-        def prepared(m, sel_all, timed=stage, blocks=None, tiles=True):
+        def prepared(m, sel_all, timed=stage, blocks=None, with_tiles=True):
             """The face's blocks of samples and the tiles their regions reach (None: whole); ``blocks``:
-            None, or the face's blocks already built; ``tiles`` False: the blocks only (tiles None)."""
+            None, or the face's blocks already built; ``with_tiles`` False: the blocks only (tiles None)."""
             # Blocks of samples are independent: built and looked up on the render's threads
             # (each block's S depends on its own samples only, so any thread count gives the same S).
             # A cube map's faces share the threads block by block: twice as many blocks of a large
@@ -1103,7 +1103,7 @@ class LightMaps:
                 with timed("blocks"):
                     blocks = threads.parallel_map(lambda sel, m=m: (sel, self.soft_block(m, sel, bias_slope, dtype)),
                                                   self.soft_blocks(sel_all, n_threads * (2 if cube else 1)), n_threads)
-            if not tiles:
+            if not with_tiles:
                 return blocks, None
             tiles = None
             if render == "where_read":
@@ -1215,7 +1215,7 @@ class LightMaps:
         first = StageTimes()
         # (Its tiles, one thread's pass over its blocks, are left to the threads: taken first, while
         # another thread prepares the next face.)
-        early = {0: prepared(*faces[0], timed=first.stage, tiles=False)[0]}
+        early = {0: prepared(*faces[0], timed=first.stage, with_tiles=False)[0]}
         work["done"] = 0.5
         if state is not None:
             buffer = state.take_map_buffer(faces[0][0].resolution ** 2)
